@@ -1,0 +1,10 @@
+//! `odocal design` (being built).
+
+use super::Outcome;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {}
+
+pub fn run(_args: &Args) -> anyhow::Result<Outcome> {
+    anyhow::bail!("`odocal design` is not implemented yet")
+}

@@ -1,0 +1,10 @@
+//! `odocal simulate` (being built).
+
+use super::Outcome;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {}
+
+pub fn run(_args: &Args) -> anyhow::Result<Outcome> {
+    anyhow::bail!("`odocal simulate` is not implemented yet")
+}

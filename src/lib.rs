@@ -1,0 +1,11 @@
+//! odocal: offline odometry calibration of two-wheel differential-drive robots from ROS
+//! recordings (MCAP, ROS1 bag, rosbag2). See ARCHITECTURE.md for the pipeline and code map.
+
+pub mod cli;
+pub mod design;
+pub mod estimate;
+pub mod ingest;
+pub mod model;
+pub mod msg;
+pub mod sim;
+pub mod stats;

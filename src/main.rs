@@ -1,0 +1,39 @@
+use clap::{Parser, Subcommand};
+use odocal::cli::{self, EXIT_ERROR};
+
+/// Odometry calibration of two-wheel differential-drive robots from ROS recordings.
+#[derive(Parser, Debug)]
+#[command(name = "odocal", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Simulate a full calibration session and write it as a ROS 2 MCAP recording.
+    Simulate(cli::simulate::Args),
+    /// Track design (paper §3.4, §4): error budget per side length, Monte Carlo, recommendation.
+    Design(cli::design::Args),
+    /// Show what a recording holds: format, duration, topics, types, counts, rates.
+    Inspect(cli::inspect::Args),
+    /// Export messages of a topic (or a reconstructed trajectory) to CSV, Parquet, JSON lines or TUM.
+    Export(cli::export::Args),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Simulate(a) => cli::simulate::run(a),
+        Command::Design(a) => cli::design::run(a),
+        Command::Inspect(a) => cli::inspect::run(a),
+        Command::Export(a) => cli::export::run(a),
+    };
+    match result {
+        Ok(outcome) => std::process::exit(outcome.exit_code()),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(EXIT_ERROR);
+        }
+    }
+}
