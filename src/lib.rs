@@ -7,5 +7,7 @@ pub mod estimate;
 pub mod ingest;
 pub mod model;
 pub mod msg;
+pub mod segment;
+pub mod signals;
 pub mod sim;
 pub mod stats;
