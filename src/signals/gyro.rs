@@ -67,7 +67,11 @@ pub fn interpolate(g: &GyroTrack, t: i64) -> f64 {
 /// Pools the gyro rate over standstill windows (where the wheels did not move). A window in
 /// which the integrated rate exceeds `max_turn_rad` (the robot was turned by hand, or lifted)
 /// is rejected. Returns `None` if no samples remain.
-pub fn estimate_bias(g: &GyroTrack, windows: &[(i64, i64)], max_turn_rad: f64) -> Option<BiasEstimate> {
+pub fn estimate_bias(
+    g: &GyroTrack,
+    windows: &[(i64, i64)],
+    max_turn_rad: f64,
+) -> Option<BiasEstimate> {
     let (mut n, mut sum, mut sum2) = (0usize, 0.0, 0.0);
     let (mut used, mut rejected) = (0, 0);
     for &(a, b) in windows {
@@ -131,8 +135,22 @@ mod tests {
 
     #[test]
     fn bias_pools_windows_and_rejects_hand_turns() {
-        let g = track(|t| if (10.0..12.0).contains(&t) { 0.5 } else { 0.001 }, 100.0, 20.0);
-        let w = [(0, 5_000_000_000), (9_000_000_000, 13_000_000_000), (15_000_000_000, 19_000_000_000)];
+        let g = track(
+            |t| {
+                if (10.0..12.0).contains(&t) {
+                    0.5
+                } else {
+                    0.001
+                }
+            },
+            100.0,
+            20.0,
+        );
+        let w = [
+            (0, 5_000_000_000),
+            (9_000_000_000, 13_000_000_000),
+            (15_000_000_000, 19_000_000_000),
+        ];
         let b = estimate_bias(&g, &w, 0.05).unwrap();
         assert_eq!(b.windows_used, 2);
         assert_eq!(b.windows_rejected, 1);

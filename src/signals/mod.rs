@@ -95,6 +95,9 @@ mod tests {
         let sorted: Vec<i64> = idx.iter().map(|&i| t[i]).collect();
         assert_eq!(sorted, vec![1, 3, 5, 9]);
         assert_eq!(lower_bound(&sorted, 4), 2);
-        assert!((largest_gap_s(&[0, 1_000_000_000, 4_000_000_000], 0, 5_000_000_000) - 3.0).abs() < 1e-12);
+        assert!(
+            (largest_gap_s(&[0, 1_000_000_000, 4_000_000_000], 0, 5_000_000_000) - 3.0).abs()
+                < 1e-12
+        );
     }
 }

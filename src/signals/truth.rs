@@ -29,7 +29,12 @@ pub fn median(v: &mut [f64]) -> Option<f64> {
 /// jump beyond what the robot can do). Δt is the offset of the neighbours' median time from
 /// the sample's (zero inside a regular stream, non-zero at the ends and around gaps), so a
 /// robot moving steadily is never flagged. Returns a keep-mask.
-pub fn reject_outliers(track: &PoseTrack, half_window: usize, max_jump_m: f64, max_speed_mps: f64) -> Vec<bool> {
+pub fn reject_outliers(
+    track: &PoseTrack,
+    half_window: usize,
+    max_jump_m: f64,
+    max_speed_mps: f64,
+) -> Vec<bool> {
     let n = track.len();
     let mut keep = vec![true; n];
     let mut xs = Vec::with_capacity(2 * half_window);
@@ -88,7 +93,13 @@ pub struct StopPose {
 /// Averages the poses in [from, to]: the robust centre is the median, samples farther than
 /// `inlier_m` from it are dropped (outliers inside the stop), the rest are averaged (yaw as a
 /// circular mean). `None` if fewer than `min_samples` remain.
-pub fn average_pose(track: &PoseTrack, from: i64, to: i64, inlier_m: f64, min_samples: usize) -> Option<StopPose> {
+pub fn average_pose(
+    track: &PoseTrack,
+    from: i64,
+    to: i64,
+    inlier_m: f64,
+    min_samples: usize,
+) -> Option<StopPose> {
     let a = lower_bound(&track.t_ns, from);
     let b = lower_bound(&track.t_ns, to.saturating_add(1));
     if b <= a {
@@ -117,7 +128,11 @@ pub fn average_pose(track: &PoseTrack, from: i64, to: i64, inlier_m: f64, min_sa
             var += d2;
         }
     }
-    let position_sd = if n > 1 { (var / (n - 1) as f64).sqrt() } else { 0.0 };
+    let position_sd = if n > 1 {
+        (var / (n - 1) as f64).sqrt()
+    } else {
+        0.0
+    };
     Some(StopPose {
         pose: Pose2::new(x, y, wrap_angle(ss.atan2(sc))),
         samples: n,
@@ -132,18 +147,26 @@ mod tests {
     #[test]
     fn yaw_of_quaternions() {
         let h = 0.7f64;
-        assert!((yaw_from_quaternion(0.0, 0.0, (h / 2.0).sin(), (h / 2.0).cos()) - h).abs() < 1e-15);
+        assert!(
+            (yaw_from_quaternion(0.0, 0.0, (h / 2.0).sin(), (h / 2.0).cos()) - h).abs() < 1e-15
+        );
         assert!(yaw_from_quaternion(0.0, 0.0, 0.0, 1.0).abs() < 1e-15);
         // 180° about z.
-        assert!((yaw_from_quaternion(0.0, 0.0, 1.0, 0.0).abs() - std::f64::consts::PI).abs() < 1e-12);
+        assert!(
+            (yaw_from_quaternion(0.0, 0.0, 1.0, 0.0).abs() - std::f64::consts::PI).abs() < 1e-12
+        );
     }
 
     fn still(n: usize) -> PoseTrack {
         PoseTrack {
             t_ns: (0..n as i64).map(|i| i * 100_000_000).collect(),
-            x: (0..n).map(|i| 1.0 + 0.001 * ((i % 3) as f64 - 1.0)).collect(),
+            x: (0..n)
+                .map(|i| 1.0 + 0.001 * ((i % 3) as f64 - 1.0))
+                .collect(),
             y: vec![2.0; n],
-            yaw: (0..n).map(|i| if i % 2 == 0 { 3.1 } else { -3.1 }).collect(),
+            yaw: (0..n)
+                .map(|i| if i % 2 == 0 { 3.1 } else { -3.1 })
+                .collect(),
         }
     }
 
