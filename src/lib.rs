@@ -1,6 +1,7 @@
 //! odocal: offline odometry calibration of two-wheel differential-drive robots from ROS
 //! recordings (MCAP, ROS1 bag, rosbag2). See ARCHITECTURE.md for the pipeline and code map.
 
+pub mod calibrate;
 pub mod cli;
 pub mod design;
 pub mod estimate;

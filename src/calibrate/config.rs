@@ -1,0 +1,244 @@
+//! The `--config FILE.toml` schema: nominal geometry, role topics and field paths, units,
+//! segmentation overrides. Unknown keys are errors (a typo must not be silently ignored).
+
+use crate::model::Geometry;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    #[serde(default)]
+    pub robot: RobotConfig,
+    pub encoder: Option<EncoderConfig>,
+    pub gyro: Option<GyroConfig>,
+    pub ground_truth: Option<TruthConfig>,
+    #[serde(default)]
+    pub segment: SegmentOverrides,
+    #[serde(default)]
+    pub time: TimeConfig,
+}
+
+/// Nominal geometry the robot used while recording (its belief).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    #[serde(default = "default_diameter")]
+    pub wheel_diameter_m: f64,
+    #[serde(default = "default_wheelbase")]
+    pub wheelbase_m: f64,
+    #[serde(default = "default_ticks")]
+    pub ticks_per_rev: u32,
+}
+
+fn default_diameter() -> f64 {
+    Geometry::PAPER.wheel_diameter_m
+}
+fn default_wheelbase() -> f64 {
+    Geometry::PAPER.wheelbase_m
+}
+fn default_ticks() -> u32 {
+    Geometry::PAPER.ticks_per_rev
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        RobotConfig {
+            wheel_diameter_m: default_diameter(),
+            wheelbase_m: default_wheelbase(),
+            ticks_per_rev: default_ticks(),
+        }
+    }
+}
+
+impl RobotConfig {
+    pub fn geometry(&self) -> Geometry {
+        Geometry {
+            wheel_diameter_m: self.wheel_diameter_m,
+            wheelbase_m: self.wheelbase_m,
+            ticks_per_rev: self.ticks_per_rev,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EncoderUnit {
+    /// Tick counters (wrap at `counter_bits`), converted with `ticks_per_rev`.
+    Ticks,
+    /// Accumulated wheel angle in radians (JointState positions).
+    Rad,
+    /// Accumulated wheel travel in metres.
+    M,
+    /// A nav_msgs/Odometry topic from the robot's controller; wheel motion is recovered.
+    Odometry,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EncoderConfig {
+    pub topic: String,
+    /// Field paths, as in `export` (e.g. `position[name=wheel_left_joint]`, `left_ticks`).
+    pub left: Option<String>,
+    pub right: Option<String>,
+    #[serde(default = "default_unit")]
+    pub unit: EncoderUnit,
+    #[serde(default = "default_bits")]
+    pub counter_bits: u32,
+}
+
+fn default_unit() -> EncoderUnit {
+    EncoderUnit::Rad
+}
+fn default_bits() -> u32 {
+    32
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GyroConfig {
+    pub topic: String,
+    #[serde(default = "default_rate")]
+    pub rate: String,
+}
+
+fn default_rate() -> String {
+    "angular_velocity.z".into()
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AngleUnit {
+    Rad,
+    Deg,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TruthConfig {
+    pub topic: String,
+    pub x: Option<String>,
+    pub y: Option<String>,
+    /// A quaternion field (e.g. `pose.orientation`) or a scalar angle field.
+    pub yaw: Option<String>,
+    #[serde(default = "default_angle_unit")]
+    pub yaw_unit: AngleUnit,
+    /// Scale applied to x and y (e.g. 0.01 for centimetres).
+    #[serde(default = "one")]
+    pub position_scale: f64,
+}
+
+fn default_angle_unit() -> AngleUnit {
+    AngleUnit::Rad
+}
+fn one() -> f64 {
+    1.0
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentOverrides {
+    /// A stop at least this long separates runs, s.
+    pub run_gap_s: Option<f64>,
+    /// Wheel speed above which the robot moves, m/s.
+    pub min_speed_mps: Option<f64>,
+    /// Time ranges to ignore, in seconds from the start of the recording: [[t0, t1], ...].
+    #[serde(default)]
+    pub exclude: Vec<[f64; 2]>,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TimeSource {
+    /// Header stamps where the message has one, else log time.
+    #[default]
+    Header,
+    /// The recorder's log time.
+    Log,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimeConfig {
+    #[serde(default)]
+    pub source: TimeSource,
+}
+
+impl Config {
+    /// Reads and validates a config file; errors name the file and the offending key.
+    pub fn load(path: &Path) -> anyhow::Result<Config> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("cannot read config {}: {e}", path.display()))?;
+        Self::parse(&text).map_err(|e| anyhow::anyhow!("config {}: {e}", path.display()))
+    }
+
+    pub fn parse(text: &str) -> anyhow::Result<Config> {
+        let cfg: Config = toml::from_str(text).map_err(|e| anyhow::anyhow!("{e}"))?;
+        cfg.robot
+            .geometry()
+            .validate()
+            .map_err(|e| anyhow::anyhow!("[robot]: {e}"))?;
+        if let Some(e) = &cfg.encoder {
+            if ![8, 16, 32, 64].contains(&e.counter_bits) {
+                anyhow::bail!(
+                    "[encoder] counter_bits = {}: must be 8, 16, 32 or 64",
+                    e.counter_bits
+                );
+            }
+        }
+        Ok(cfg)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn issue_example_parses() {
+        let text = r#"
+[robot]
+wheel_diameter_m = 0.150
+wheelbase_m = 0.385
+ticks_per_rev = 4096
+[encoder]
+topic = "/wheel_encoder"
+left = "left_ticks"
+right = "right_ticks"
+unit = "ticks"
+counter_bits = 32
+[gyro]
+topic = "/imu"
+rate = "angular_velocity.z"
+[ground_truth]
+topic = "/stargazer/pose"
+x = "pose.position.x"
+y = "pose.position.y"
+yaw = "pose.orientation"
+yaw_unit = "rad"
+"#;
+        let c = Config::parse(text).unwrap();
+        assert_eq!(c.encoder.as_ref().unwrap().unit, EncoderUnit::Ticks);
+        assert_eq!(c.robot.ticks_per_rev, 4096);
+        assert_eq!(
+            c.ground_truth.unwrap().yaw.as_deref(),
+            Some("pose.orientation")
+        );
+    }
+
+    #[test]
+    fn typos_and_absurd_values_are_errors() {
+        let e = Config::parse("[robot]\nwheel_diamter_m = 0.1\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("wheel_diamter_m"), "{e}");
+        let e = Config::parse("[robot]\nwheel_diameter_m = 150\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("mm"), "{e}");
+        let e = Config::parse("[encoder]\ntopic = \"/e\"\ncounter_bits = 12\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("counter_bits"), "{e}");
+    }
+}

@@ -1,0 +1,5 @@
+//! `calibrate`: roles → signals → segmentation → per-run measurements → estimation →
+//! verification → report.
+
+pub mod config;
+pub mod roles;

@@ -1,0 +1,415 @@
+//! Assignment of topics to the three roles (wheel encoders, gyro, ground truth): from the
+//! config where given, automatically where unambiguous, and an error that lists the
+//! candidates and the config lines to resolve it otherwise.
+
+use super::config::{AngleUnit, Config, EncoderUnit};
+use serde::Serialize;
+
+/// What the role stage needs to know about a topic.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TopicInfo {
+    pub name: String,
+    /// Message type as in the file (`sensor_msgs/msg/JointState` or `sensor_msgs/JointState`).
+    pub msgtype: String,
+    pub count: u64,
+    /// For JointState topics: joint names of the first message.
+    pub joint_names: Option<Vec<String>>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EncoderRole {
+    pub topic: String,
+    pub left: String,
+    pub right: String,
+    pub unit: EncoderUnit,
+    pub counter_bits: u32,
+    pub reason: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GyroRole {
+    pub topic: String,
+    pub rate: String,
+    pub reason: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TruthRole {
+    pub topic: String,
+    pub x: String,
+    pub y: String,
+    pub yaw: String,
+    pub yaw_unit: AngleUnit,
+    pub position_scale: f64,
+    pub reason: String,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Roles {
+    pub encoder: Option<EncoderRole>,
+    pub gyro: Option<GyroRole>,
+    pub ground_truth: Option<TruthRole>,
+}
+
+/// `pkg/msg/Type` and `pkg/Type` → `pkg/Type`.
+pub fn short_type(t: &str) -> String {
+    let parts: Vec<&str> = t.split('/').collect();
+    match parts.as_slice() {
+        [p, "msg", n] => format!("{p}/{n}"),
+        _ => t.to_string(),
+    }
+}
+
+fn is_truth_name(topic: &str) -> bool {
+    let lower = topic.to_ascii_lowercase();
+    if [
+        "stargazer",
+        "ground_truth",
+        "groundtruth",
+        "mocap",
+        "vicon",
+        "optitrack",
+    ]
+    .iter()
+    .any(|k| lower.contains(k))
+    {
+        return true;
+    }
+    lower
+        .split(|c: char| !c.is_ascii_alphanumeric())
+        .any(|tok| tok == "gt")
+}
+
+/// Finds the left and right wheel joints among JointState names (names containing
+/// "left"/"right", or ending in `_l`/`_r`).
+pub fn wheel_joints(names: &[String]) -> Option<(String, String)> {
+    let find = |side: &str, suffix: &str| -> Vec<&String> {
+        names
+            .iter()
+            .filter(|n| {
+                let l = n.to_ascii_lowercase();
+                l.contains(side) || l.ends_with(suffix) || l.contains(&format!("{suffix}_"))
+            })
+            .collect()
+    };
+    let left = find("left", "_l");
+    let right = find("right", "_r");
+    match (left.as_slice(), right.as_slice()) {
+        ([l], [r]) if l != r => Some(((*l).clone(), (*r).clone())),
+        _ => None,
+    }
+}
+
+/// Error listing candidates for a role and how to pick one.
+fn ambiguous(role: &str, candidates: &[&TopicInfo], example: &str) -> anyhow::Error {
+    let list: Vec<String> = candidates
+        .iter()
+        .map(|t| format!("  {} ({}, {} messages)", t.name, t.msgtype, t.count))
+        .collect();
+    anyhow::anyhow!(
+        "more than one topic could be the {role}:\n{}\nchoose one in a config file (--config FILE.toml), e.g.\n{example}",
+        list.join("\n")
+    )
+}
+
+fn truth_paths(msgtype: &str) -> Option<(&'static str, &'static str, &'static str)> {
+    match short_type(msgtype).as_str() {
+        "geometry_msgs/PoseStamped" => {
+            Some(("pose.position.x", "pose.position.y", "pose.orientation"))
+        }
+        "geometry_msgs/PoseWithCovarianceStamped" | "nav_msgs/Odometry" => Some((
+            "pose.pose.position.x",
+            "pose.pose.position.y",
+            "pose.pose.orientation",
+        )),
+        "geometry_msgs/Pose2D" => Some(("x", "y", "theta")),
+        _ => None,
+    }
+}
+
+/// Assigns roles. Config sections win; missing ones are filled automatically where exactly
+/// one candidate fits.
+pub fn assign(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Roles> {
+    let find = |name: &str| topics.iter().find(|t| t.name == name);
+    let mut roles = Roles::default();
+
+    // Ground truth first: its topics are excluded from the encoder's odometry fallback.
+    roles.ground_truth = match &cfg.ground_truth {
+        Some(c) => {
+            let t =
+                find(&c.topic).ok_or_else(|| missing_topic("ground_truth", &c.topic, topics))?;
+            let d = truth_paths(&t.msgtype);
+            let pick = |v: &Option<String>, k: usize| -> anyhow::Result<String> {
+                v.clone()
+                    .or_else(|| d.map(|d| [d.0, d.1, d.2][k].to_string()))
+                    .ok_or_else(|| {
+                        anyhow::anyhow!(
+                            "[ground_truth] topic {} has type {}: give x, y and yaw field paths",
+                            t.name,
+                            t.msgtype
+                        )
+                    })
+            };
+            Some(TruthRole {
+                topic: t.name.clone(),
+                x: pick(&c.x, 0)?,
+                y: pick(&c.y, 1)?,
+                yaw: pick(&c.yaw, 2)?,
+                yaw_unit: c.yaw_unit,
+                position_scale: c.position_scale,
+                reason: "config [ground_truth]".into(),
+            })
+        }
+        None => {
+            let cands: Vec<&TopicInfo> = topics
+                .iter()
+                .filter(|t| truth_paths(&t.msgtype).is_some() && is_truth_name(&t.name))
+                .collect();
+            match cands.as_slice() {
+                [] => None,
+                [t] => {
+                    let (x, y, yaw) = truth_paths(&t.msgtype).unwrap();
+                    Some(TruthRole {
+                        topic: t.name.clone(),
+                        x: x.into(),
+                        y: y.into(),
+                        yaw: yaw.into(),
+                        yaw_unit: AngleUnit::Rad,
+                        position_scale: 1.0,
+                        reason: format!(
+                            "{} on a topic named like ground truth",
+                            short_type(&t.msgtype)
+                        ),
+                    })
+                }
+                many => {
+                    return Err(ambiguous(
+                        "ground truth",
+                        many,
+                        &format!("  [ground_truth]\n  topic = \"{}\"", many[0].name),
+                    ))
+                }
+            }
+        }
+    };
+    let truth_topic = roles.ground_truth.as_ref().map(|r| r.topic.clone());
+
+    roles.gyro = match &cfg.gyro {
+        Some(c) => {
+            let t = find(&c.topic).ok_or_else(|| missing_topic("gyro", &c.topic, topics))?;
+            Some(GyroRole {
+                topic: t.name.clone(),
+                rate: c.rate.clone(),
+                reason: "config [gyro]".into(),
+            })
+        }
+        None => {
+            let cands: Vec<&TopicInfo> = topics
+                .iter()
+                .filter(|t| short_type(&t.msgtype) == "sensor_msgs/Imu")
+                .collect();
+            match cands.as_slice() {
+                [] => None,
+                [t] => Some(GyroRole {
+                    topic: t.name.clone(),
+                    rate: "angular_velocity.z".into(),
+                    reason: "the only sensor_msgs/Imu topic".into(),
+                }),
+                many => {
+                    return Err(ambiguous(
+                        "gyro",
+                        many,
+                        &format!(
+                            "  [gyro]\n  topic = \"{}\"\n  rate = \"angular_velocity.z\"",
+                            many[0].name
+                        ),
+                    ))
+                }
+            }
+        }
+    };
+
+    roles.encoder = match &cfg.encoder {
+        Some(c) => {
+            let t = find(&c.topic).ok_or_else(|| missing_topic("encoder", &c.topic, topics))?;
+            let (left, right) = match (&c.left, &c.right) {
+                (Some(l), Some(r)) => (l.clone(), r.clone()),
+                _ if c.unit == EncoderUnit::Odometry => (String::new(), String::new()),
+                _ => {
+                    let joints = t.joint_names.as_deref().and_then(wheel_joints).ok_or_else(|| {
+                        anyhow::anyhow!(
+                            "[encoder] topic {}: give `left` and `right` field paths (e.g. left = \"position[name=left_wheel_joint]\")",
+                            t.name
+                        )
+                    })?;
+                    (
+                        format!("position[name={}]", joints.0),
+                        format!("position[name={}]", joints.1),
+                    )
+                }
+            };
+            Some(EncoderRole {
+                topic: t.name.clone(),
+                left,
+                right,
+                unit: c.unit,
+                counter_bits: c.counter_bits,
+                reason: "config [encoder]".into(),
+            })
+        }
+        None => auto_encoder(topics, truth_topic.as_deref())?,
+    };
+    Ok(roles)
+}
+
+fn auto_encoder(
+    topics: &[TopicInfo],
+    truth_topic: Option<&str>,
+) -> anyhow::Result<Option<EncoderRole>> {
+    let js: Vec<(&TopicInfo, (String, String))> = topics
+        .iter()
+        .filter(|t| short_type(&t.msgtype) == "sensor_msgs/JointState")
+        .filter_map(|t| {
+            t.joint_names
+                .as_deref()
+                .and_then(wheel_joints)
+                .map(|j| (t, j))
+        })
+        .collect();
+    match js.as_slice() {
+        [(t, (l, r))] => {
+            return Ok(Some(EncoderRole {
+                topic: t.name.clone(),
+                left: format!("position[name={l}]"),
+                right: format!("position[name={r}]"),
+                unit: EncoderUnit::Rad,
+                counter_bits: 64,
+                reason: format!("sensor_msgs/JointState with wheel joints {l}, {r}"),
+            }))
+        }
+        [] => {}
+        many => {
+            let c: Vec<&TopicInfo> = many.iter().map(|(t, _)| *t).collect();
+            return Err(ambiguous(
+                "wheel encoders",
+                &c,
+                &format!("  [encoder]\n  topic = \"{}\"\n  unit = \"rad\"", c[0].name),
+            ));
+        }
+    }
+    let odom: Vec<&TopicInfo> = topics
+        .iter()
+        .filter(|t| {
+            short_type(&t.msgtype) == "nav_msgs/Odometry"
+                && Some(t.name.as_str()) != truth_topic
+                && !is_truth_name(&t.name)
+        })
+        .collect();
+    match odom.as_slice() {
+        [] => Ok(None),
+        [t] => Ok(Some(EncoderRole {
+            topic: t.name.clone(),
+            left: String::new(),
+            right: String::new(),
+            unit: EncoderUnit::Odometry,
+            counter_bits: 64,
+            reason: "no wheel JointState; wheel motion recovered from the robot's own nav_msgs/Odometry through the nominal geometry".into(),
+        })),
+        many => Err(ambiguous(
+            "wheel odometry",
+            many,
+            &format!("  [encoder]\n  topic = \"{}\"\n  unit = \"odometry\"", many[0].name),
+        )),
+    }
+}
+
+fn missing_topic(role: &str, topic: &str, topics: &[TopicInfo]) -> anyhow::Error {
+    let names: Vec<&str> = topics.iter().map(|t| t.name.as_str()).collect();
+    anyhow::anyhow!(
+        "[{role}] topic {topic} is not in the recording; topics present: {}",
+        names.join(", ")
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn topic(name: &str, t: &str, joints: Option<&[&str]>) -> TopicInfo {
+        TopicInfo {
+            name: name.into(),
+            msgtype: t.into(),
+            count: 10,
+            joint_names: joints.map(|j| j.iter().map(|s| s.to_string()).collect()),
+        }
+    }
+
+    #[test]
+    fn automatic_assignment_of_the_simulated_session() {
+        let topics = vec![
+            topic(
+                "/joint_states",
+                "sensor_msgs/msg/JointState",
+                Some(&["left_wheel_joint", "right_wheel_joint"]),
+            ),
+            topic("/imu", "sensor_msgs/msg/Imu", None),
+            topic("/stargazer/pose", "geometry_msgs/msg/PoseStamped", None),
+            topic("/cmd_vel", "geometry_msgs/msg/Twist", None),
+        ];
+        let r = assign(&topics, &Config::default()).unwrap();
+        let e = r.encoder.unwrap();
+        assert_eq!(e.left, "position[name=left_wheel_joint]");
+        assert_eq!(e.unit, EncoderUnit::Rad);
+        assert_eq!(r.gyro.unwrap().topic, "/imu");
+        assert_eq!(r.ground_truth.unwrap().yaw, "pose.orientation");
+    }
+
+    #[test]
+    fn wheel_odometry_fallback_and_truth_names() {
+        let topics = vec![
+            topic(
+                "/jackal_velocity_controller/odom",
+                "nav_msgs/Odometry",
+                None,
+            ),
+            topic("/mocap/odom", "nav_msgs/Odometry", None),
+            topic("/imu/data", "sensor_msgs/Imu", None),
+        ];
+        let r = assign(&topics, &Config::default()).unwrap();
+        assert_eq!(r.ground_truth.unwrap().topic, "/mocap/odom");
+        let e = r.encoder.unwrap();
+        assert_eq!(e.unit, EncoderUnit::Odometry);
+        assert_eq!(e.topic, "/jackal_velocity_controller/odom");
+        assert!(is_truth_name("/robot/gt_pose") && !is_truth_name("/weight"));
+    }
+
+    #[test]
+    fn ambiguity_lists_candidates_and_config_lines() {
+        let topics = vec![
+            topic("/imu_a", "sensor_msgs/Imu", None),
+            topic("/imu_b", "sensor_msgs/msg/Imu", None),
+        ];
+        let e = assign(&topics, &Config::default()).unwrap_err().to_string();
+        assert!(
+            e.contains("/imu_a") && e.contains("/imu_b") && e.contains("[gyro]"),
+            "{e}"
+        );
+        let cfg = Config::parse("[gyro]\ntopic = \"/imu_b\"\n").unwrap();
+        assert_eq!(assign(&topics, &cfg).unwrap().gyro.unwrap().topic, "/imu_b");
+        let cfg = Config::parse("[gyro]\ntopic = \"/nope\"\n").unwrap();
+        assert!(assign(&topics, &cfg)
+            .unwrap_err()
+            .to_string()
+            .contains("/imu_a"));
+    }
+
+    #[test]
+    fn wheel_joint_names() {
+        let n = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        assert_eq!(
+            wheel_joints(&n(&["wheel_right_joint", "wheel_left_joint"])),
+            Some(("wheel_left_joint".into(), "wheel_right_joint".into()))
+        );
+        assert_eq!(wheel_joints(&n(&["joint_0", "joint_1"])), None);
+    }
+}
