@@ -1,1 +1,41 @@
-//! (being built)
+//! Calibration estimators as pure functions (math.md §2–§4):
+//! - [`umbmark`]: Borenstein's UMBmark (x, y and averaged forms) and the exact position-based
+//!   Gauss–Newton alternative;
+//! - [`heading`]: the exact heading method (closed form, least squares over runs, encoder sums);
+//! - [`nonsys`]: the non-systematic constants k_r, k_l from repeated back-and-forth runs;
+//! - [`uncertainty`]: confidence intervals and the run bootstrap.
+//!
+//! All factor estimates are **belief-relative** (math.md §3.2): apply them with
+//! [`crate::model::WheelParams::corrected`].
+
+pub mod heading;
+pub mod nonsys;
+pub mod umbmark;
+pub mod uncertainty;
+
+pub use uncertainty::Interval;
+
+/// Why an estimator could not produce a result.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EstimateError {
+    #[error("not enough data: {0}")]
+    NotEnoughData(String),
+    #[error("invalid input: {0}")]
+    InvalidInput(String),
+    #[error("degenerate geometry: {0}")]
+    Degenerate(String),
+    #[error("did not converge: {0}")]
+    NoConvergence(String),
+}
+
+pub type Result<T> = std::result::Result<T, EstimateError>;
+
+pub(crate) fn require_finite(what: &str, v: &[f64]) -> Result<()> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(EstimateError::InvalidInput(format!(
+            "{what} contains a non-finite value"
+        )))
+    }
+}

@@ -1,0 +1,424 @@
+//! The exact heading method (math.md §3): the final heading error of any run of straight legs
+//! and spot turns is e = S·u + Φ·w (eq. H) with u = 2γ*/(E_b* b̂), w = 1/E_b* − 1, for
+//! belief-relative factors. Closed form for the bidirectional polygon, least squares over any
+//! runs (optionally with a gyro-bias column), and the encoder-sum form.
+
+use super::uncertainty::{normal_quantile, Interval};
+use super::{require_finite, EstimateError, Result};
+use crate::model::path::{commanded_totals, Segment};
+use crate::model::{ErrorFactors, WheelParams};
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+
+/// One run as the heading method sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct HeadingRun {
+    /// Signed total straight length S (reverse driving negative), m.
+    pub straight_m: f64,
+    /// Signed total commanded turning Φ, rad (CCW positive).
+    pub turning_rad: f64,
+    /// Final heading error θ_true − θ_cmd (unwrapped), rad.
+    pub heading_error_rad: f64,
+    /// Run duration, s (only used with the gyro-bias column).
+    pub duration_s: f64,
+    /// Belief wheel travel Σ|Δs_R|, Σ|Δs_L| (m), for the analytic noise model; see
+    /// [`wheel_travel`].
+    pub travel_r_m: f64,
+    pub travel_l_m: f64,
+}
+
+impl HeadingRun {
+    /// A run along a commanded `path` with the given heading error and duration.
+    pub fn from_path(
+        path: &[Segment],
+        belief: &WheelParams,
+        heading_error_rad: f64,
+        duration_s: f64,
+    ) -> Self {
+        let (s, phi) = commanded_totals(path);
+        let (tr, tl) = wheel_travel(path, belief);
+        HeadingRun {
+            straight_m: s,
+            turning_rad: phi,
+            heading_error_rad,
+            duration_s,
+            travel_r_m: tr,
+            travel_l_m: tl,
+        }
+    }
+}
+
+/// Belief wheel travel (Σ|Δs_R|, Σ|Δs_L|) of a path: |ℓ| per leg plus |φ|·b̂/2 per turn.
+pub fn wheel_travel(path: &[Segment], belief: &WheelParams) -> (f64, f64) {
+    let t: f64 = path
+        .iter()
+        .map(|s| match *s {
+            Segment::Straight { length_m } => length_m.abs(),
+            Segment::SpotTurn { angle_rad } => angle_rad.abs() * belief.wheelbase / 2.0,
+        })
+        .sum();
+    (t, t)
+}
+
+/// Factors from the model coefficients (u, w) of eq. H: E_b* = 1/(1+w), γ* = u·E_b*·b̂/2.
+pub fn factors_from_uw(u: f64, w: f64, b_belief: f64) -> Result<ErrorFactors> {
+    if !(1.0 + w > 0.0) {
+        return Err(EstimateError::Degenerate(format!(
+            "turning coefficient w = {w} gives no positive E_b"
+        )));
+    }
+    let e_b = 1.0 / (1.0 + w);
+    let gamma = u * e_b * b_belief / 2.0;
+    if !(gamma.abs() < 1.0) {
+        return Err(EstimateError::Degenerate(format!(
+            "diameter coefficient gives |γ| = {} ≥ 1",
+            gamma.abs()
+        )));
+    }
+    Ok(ErrorFactors {
+        e_b,
+        e_d: ErrorFactors::e_d_from_gamma(gamma),
+    })
+}
+
+/// Closed form for the bidirectional polygon (math.md §3.3): N legs of length L and total
+/// commanded turning ±Φ per run (Φ = 2π for a square with 4 turns; (N−1)·2π/N without the final
+/// turn). `e_ccw`, `e_cw` are the (mean) heading errors; `b_belief` the believed wheelbase.
+/// E_b = 2Φ/(2Φ + e_ccw − e_cw), γ = (e_ccw + e_cw)·E_b·b/(4NL).
+pub fn polygon_closed_form(
+    e_ccw: f64,
+    e_cw: f64,
+    legs: usize,
+    side_m: f64,
+    total_turn_rad: f64,
+    b_belief: f64,
+) -> Result<ErrorFactors> {
+    require_finite(
+        "heading errors",
+        &[e_ccw, e_cw, side_m, total_turn_rad, b_belief],
+    )?;
+    if legs == 0 || !(side_m > 0.0) || !(total_turn_rad > 0.0) || !(b_belief > 0.0) {
+        return Err(EstimateError::InvalidInput(format!(
+            "polygon needs legs ≥ 1, side > 0, total turning > 0 and wheelbase > 0 (got {legs}, {side_m}, {total_turn_rad}, {b_belief})"
+        )));
+    }
+    let phi = total_turn_rad;
+    let denom = 2.0 * phi + e_ccw - e_cw;
+    if !(denom > 0.0) {
+        return Err(EstimateError::Degenerate(format!(
+            "2Φ + e_ccw − e_cw = {denom} ≤ 0: are the CW/CCW errors swapped or wrapped?"
+        )));
+    }
+    let e_b = 2.0 * phi / denom;
+    let gamma = (e_ccw + e_cw) * e_b * b_belief / (4.0 * legs as f64 * side_m);
+    if !(gamma.abs() < 1.0) {
+        return Err(EstimateError::Degenerate(format!(
+            "|γ| = {} ≥ 1",
+            gamma.abs()
+        )));
+    }
+    Ok(ErrorFactors {
+        e_b,
+        e_d: ErrorFactors::e_d_from_gamma(gamma),
+    })
+}
+
+/// UMBmark-language view of the heading estimate (math.md §3.3): per-turn error
+/// α = (π/2)(1 − 1/E_b) and per-leg curvature β = 2γL/(E_b b̂).
+pub fn alpha_beta(f: ErrorFactors, side_m: f64, b_belief: f64, turn_rad: f64) -> (f64, f64) {
+    (
+        turn_rad * (1.0 - 1.0 / f.e_b),
+        2.0 * f.gamma() * side_m / (f.e_b * b_belief),
+    )
+}
+
+/// Least-squares heading fit.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HeadingFit {
+    pub factors: ErrorFactors,
+    pub u: f64,
+    pub w: f64,
+    /// Gyro bias b_g in rad/s (only with the bias column).
+    pub gyro_bias_radps: Option<f64>,
+    /// Covariance of the coefficients (u, w[, b_g]) scaled by the residual variance
+    /// (NaN when there are no residual degrees of freedom).
+    pub residual_sd_rad: f64,
+    pub dof: usize,
+}
+
+/// Least squares over any set of runs (math.md §3.4): e_i = S_i u + Φ_i w (+ T_i b_g).
+/// Needs runs with turning in both directions (or different S/Φ ratios), and one more run
+/// for the bias column.
+pub fn least_squares(runs: &[HeadingRun], b_belief: f64, gyro_bias: bool) -> Result<HeadingFit> {
+    let p = if gyro_bias { 3 } else { 2 };
+    if runs.len() < p {
+        return Err(EstimateError::NotEnoughData(format!(
+            "the heading least squares needs at least {p} runs (got {}); drive CW and CCW",
+            runs.len()
+        )));
+    }
+    let mut x = DMatrix::<f64>::zeros(runs.len(), p);
+    let mut y = DVector::<f64>::zeros(runs.len());
+    for (i, r) in runs.iter().enumerate() {
+        require_finite(
+            "heading run",
+            &[
+                r.straight_m,
+                r.turning_rad,
+                r.heading_error_rad,
+                r.duration_s,
+            ],
+        )?;
+        x[(i, 0)] = r.straight_m;
+        x[(i, 1)] = r.turning_rad;
+        if gyro_bias {
+            x[(i, 2)] = r.duration_s;
+        }
+        y[i] = r.heading_error_rad;
+    }
+    let coef = solve_ls(&x, &y)?;
+    let resid = &y - &x * &coef;
+    let dof = runs.len() - p;
+    let residual_sd_rad = if dof > 0 {
+        (resid.norm_squared() / dof as f64).sqrt()
+    } else {
+        f64::NAN
+    };
+    Ok(HeadingFit {
+        factors: factors_from_uw(coef[0], coef[1], b_belief)?,
+        u: coef[0],
+        w: coef[1],
+        gyro_bias_radps: gyro_bias.then(|| coef[2]),
+        residual_sd_rad,
+        dof,
+    })
+}
+
+fn solve_ls(x: &DMatrix<f64>, y: &DVector<f64>) -> Result<DVector<f64>> {
+    // Column scaling keeps the SVD rank test meaningful for mixed units (m, rad, s).
+    let scale: Vec<f64> = (0..x.ncols())
+        .map(|j| x.column(j).norm().max(f64::MIN_POSITIVE))
+        .collect();
+    let mut xs = x.clone();
+    for (j, s) in scale.iter().enumerate() {
+        xs.column_mut(j).scale_mut(1.0 / s);
+    }
+    let svd = xs.clone().svd(true, true);
+    let smax = svd.singular_values.max();
+    let smin = svd.singular_values.min();
+    if !(smin > 1e-10 * smax) {
+        return Err(EstimateError::Degenerate(
+            "runs do not separate the straight-leg and turning effects; drive both CW and CCW \
+             (or vary the ratio of straight length to turning)"
+                .into(),
+        ));
+    }
+    let c = svd
+        .solve(y, 1e-12 * smax)
+        .map_err(|e| EstimateError::Degenerate(e.to_string()))?;
+    Ok(DVector::from_iterator(
+        c.len(),
+        c.iter().zip(&scale).map(|(v, s)| v / s),
+    ))
+}
+
+/// One run for the encoder-sum form: total commanded wheel rotations and the true heading
+/// change (gyro or external), all unwrapped.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EncoderRun {
+    pub sum_dphi_r: f64,
+    pub sum_dphi_l: f64,
+    pub dtheta_true_rad: f64,
+    pub duration_s: f64,
+}
+
+/// Encoder-sum fit.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EncoderFit {
+    /// c_R = r_R/b, c_L = r_L/b (1/1 units: rad of heading per rad of wheel).
+    pub c_r: f64,
+    pub c_l: f64,
+    pub gyro_bias_radps: Option<f64>,
+    pub factors: ErrorFactors,
+}
+
+/// Directly from encoder sums (math.md §3.4, Antonelli's orientation step):
+/// Δθ_i = c_R ΣΔφ_R,i − c_L ΣΔφ_L,i (+ T_i b_g). Belief-relative factors, assuming the mean
+/// ratio (r_R/r̂_R + r_L/r̂_L)/2 = 1 (scale is unobservable):
+/// E_d* = (c_R r̂_L)/(c_L r̂_R), E_b* = 2/(b̂ (c_R/r̂_R + c_L/r̂_L)).
+pub fn from_encoder_sums(
+    runs: &[EncoderRun],
+    belief: &WheelParams,
+    gyro_bias: bool,
+) -> Result<EncoderFit> {
+    let p = if gyro_bias { 3 } else { 2 };
+    if runs.len() < p {
+        return Err(EstimateError::NotEnoughData(format!(
+            "the encoder-sum fit needs at least {p} runs with turning in both directions (got {})",
+            runs.len()
+        )));
+    }
+    let mut x = DMatrix::<f64>::zeros(runs.len(), p);
+    let mut y = DVector::<f64>::zeros(runs.len());
+    for (i, r) in runs.iter().enumerate() {
+        require_finite(
+            "encoder run",
+            &[r.sum_dphi_r, r.sum_dphi_l, r.dtheta_true_rad, r.duration_s],
+        )?;
+        x[(i, 0)] = r.sum_dphi_r;
+        x[(i, 1)] = -r.sum_dphi_l;
+        if gyro_bias {
+            x[(i, 2)] = r.duration_s;
+        }
+        y[i] = r.dtheta_true_rad;
+    }
+    let c = solve_ls(&x, &y)?;
+    let (c_r, c_l) = (c[0], c[1]);
+    if !(c_r > 0.0 && c_l > 0.0) {
+        return Err(EstimateError::Degenerate(format!(
+            "non-positive wheel coefficients c_R = {c_r}, c_L = {c_l}"
+        )));
+    }
+    let (rr, rl, b) = (belief.r_right, belief.r_left, belief.wheelbase);
+    Ok(EncoderFit {
+        c_r,
+        c_l,
+        gyro_bias_radps: gyro_bias.then(|| c[2]),
+        factors: ErrorFactors {
+            e_b: 2.0 / (b * (c_r / rr + c_l / rl)),
+            e_d: (c_r * rl) / (c_l * rr),
+        },
+    })
+}
+
+/// Analytic uncertainty of the heading least squares (math.md §3.5).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct HeadingUncertainty {
+    pub e_b: Interval,
+    pub e_d: Interval,
+    /// Correlation of the E_b and E_d estimates.
+    pub corr: f64,
+    /// "known k (exact Gaussian)" or "residual variance (Student t)".
+    pub method: &'static str,
+}
+
+/// Uncertainty of the heading LS (no bias column). With `k = Some((k_r, k_l))` the per-run
+/// heading variance σ_i² = (k_r Σ|Δs_R| + k_l Σ|Δs_L|)/b̂² is known and the (u, w) estimate is
+/// exactly Gaussian (weighted LS covariance; the E_b interval maps the exact w interval
+/// through the monotone 1/(1+w), E_d uses the delta method). With `k = None` the residual
+/// variance is used with Student-t quantiles (needs more runs than 2).
+pub fn heading_uncertainty(
+    runs: &[HeadingRun],
+    b_belief: f64,
+    k: Option<(f64, f64)>,
+    level: f64,
+) -> Result<HeadingUncertainty> {
+    if runs.len() < 2 {
+        return Err(EstimateError::NotEnoughData(
+            "uncertainty needs at least 2 runs".into(),
+        ));
+    }
+    // Weighted normal equations for (u, w).
+    let var_i = |r: &HeadingRun| match k {
+        Some((kr, kl)) => (kr * r.travel_r_m + kl * r.travel_l_m) / (b_belief * b_belief),
+        None => 1.0,
+    };
+    let (mut a, mut g) = ([[0.0; 2]; 2], [0.0; 2]);
+    for r in runs {
+        let v = var_i(r);
+        if !(v > 0.0) {
+            return Err(EstimateError::InvalidInput(
+                "known-k uncertainty needs k_r, k_l and wheel travel > 0".into(),
+            ));
+        }
+        let xr = [r.straight_m, r.turning_rad];
+        for i in 0..2 {
+            g[i] += xr[i] * r.heading_error_rad / v;
+            for j in 0..2 {
+                a[i][j] += xr[i] * xr[j] / v;
+            }
+        }
+    }
+    let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
+    if !(det > 0.0) {
+        return Err(EstimateError::Degenerate(
+            "runs do not separate straight and turning effects".into(),
+        ));
+    }
+    let mut cov = [
+        [a[1][1] / det, -a[0][1] / det],
+        [-a[1][0] / det, a[0][0] / det],
+    ];
+    let u = cov[0][0] * g[0] + cov[0][1] * g[1];
+    let w = cov[1][0] * g[0] + cov[1][1] * g[1];
+    let (quant, method) = match k {
+        Some(_) => (
+            normal_quantile(0.5 + level / 2.0),
+            "known k (exact Gaussian)",
+        ),
+        None => {
+            let dof = runs.len() as f64 - 2.0;
+            if dof < 1.0 {
+                return Err(EstimateError::NotEnoughData(
+                    "without k the residual variance needs at least 3 runs".into(),
+                ));
+            }
+            let rss: f64 = runs
+                .iter()
+                .map(|r| (r.heading_error_rad - r.straight_m * u - r.turning_rad * w).powi(2))
+                .sum();
+            let s2 = rss / dof;
+            for row in cov.iter_mut() {
+                for c in row.iter_mut() {
+                    *c *= s2;
+                }
+            }
+            (
+                super::uncertainty::student_quantile(0.5 + level / 2.0, dof),
+                "residual variance (Student t)",
+            )
+        }
+    };
+    let f = factors_from_uw(u, w, b_belief)?;
+    let sd_w = cov[1][1].sqrt();
+    // E_b = 1/(1+w): exact interval by monotone mapping.
+    let eb_sd = f.e_b * f.e_b * sd_w;
+    let (w_lo, w_hi) = (w - quant * sd_w, w + quant * sd_w);
+    let e_b = Interval {
+        estimate: f.e_b,
+        sd: eb_sd,
+        lo: 1.0 / (1.0 + w_hi),
+        hi: 1.0 / (1.0 + w_lo),
+        level,
+    };
+    // γ = u E_b b/2 = u b / (2(1+w)); E_d = (1+γ)/(1−γ). Delta method.
+    let gamma = f.gamma();
+    let dg_du = b_belief / (2.0 * (1.0 + w));
+    let dg_dw = -u * b_belief / (2.0 * (1.0 + w).powi(2));
+    let ded_dg = 2.0 / (1.0 - gamma).powi(2);
+    let j_ed = [ded_dg * dg_du, ded_dg * dg_dw];
+    let j_eb = [0.0, -f.e_b * f.e_b];
+    let q = |x: [f64; 2], y: [f64; 2]| {
+        x[0] * (cov[0][0] * y[0] + cov[0][1] * y[1]) + x[1] * (cov[1][0] * y[0] + cov[1][1] * y[1])
+    };
+    let var_ed = q(j_ed, j_ed);
+    let cov_be = q(j_eb, j_ed);
+    let ed_sd = var_ed.sqrt();
+    let e_d = Interval {
+        estimate: f.e_d,
+        sd: ed_sd,
+        lo: f.e_d - quant * ed_sd,
+        hi: f.e_d + quant * ed_sd,
+        level,
+    };
+    Ok(HeadingUncertainty {
+        e_b,
+        e_d,
+        corr: if eb_sd > 0.0 && ed_sd > 0.0 {
+            cov_be / (eb_sd * ed_sd)
+        } else {
+            0.0
+        },
+        method,
+    })
+}
