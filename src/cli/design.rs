@@ -1,10 +1,487 @@
-//! `odocal design` (being built).
+//! `odocal design`: the paper's §3.4 and §4 as a tool (math.md §5). Per-leg error budget over
+//! side lengths (Fig. 3, 4, 8), Monte Carlo calibration on squares of several sides evaluated on
+//! a reference square with t-tests (Fig. 5, Table 1), and a recommended side length.
 
 use super::Outcome;
+use crate::design::{self, CalMethod, LegError, McConfig, McResult, Recommendation, Variant};
+use crate::model::execute::{Motion, NoiseConstants};
+use crate::model::{ErrorFactors, Geometry};
+use anyhow::Context;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
 
-#[derive(clap::Args, Debug)]
-pub struct Args {}
+/// Defaults are the paper's simulation: per-leg part E_b 0.990, E_d 0.995, √k 0.001 m^½;
+/// Monte Carlo variant B of math.md §5.3 (E_b 0.975, E_d 0.992).
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// Wheelbase error factor E_b (both parts; default 0.990 per-leg, 0.975 Monte Carlo).
+    #[arg(long)]
+    pub e_b: Option<f64>,
+    /// Diameter error factor E_d = D_R/D_L (both parts; default 0.995 per-leg, 0.992 Monte Carlo).
+    #[arg(long)]
+    pub e_d: Option<f64>,
+    /// Monte Carlo E_b (overrides --e-b there).
+    #[arg(long)]
+    pub mc_e_b: Option<f64>,
+    /// Monte Carlo E_d (overrides --e-d there).
+    #[arg(long)]
+    pub mc_e_d: Option<f64>,
+    /// Right-wheel non-systematic constant k_r in m (variance m² per m of travel; √k 0.001 ⇒ 1e-6).
+    #[arg(long, default_value_t = 1e-6)]
+    pub k_r: f64,
+    /// Left-wheel non-systematic constant k_l in m.
+    #[arg(long, default_value_t = 1e-6)]
+    pub k_l: f64,
+    /// Nominal wheel diameter, m.
+    #[arg(long, default_value_t = Geometry::PAPER.wheel_diameter_m)]
+    pub wheel_diameter_m: f64,
+    /// Nominal wheelbase, m.
+    #[arg(long, default_value_t = Geometry::PAPER.wheelbase_m)]
+    pub wheelbase_m: f64,
+    /// Side lengths of the calibration squares, m (comma-separated).
+    #[arg(long, value_delimiter = ',', num_args = 1.., default_values_t = vec![0.5, 1.0, 2.0, 3.0, 4.0, 8.0])]
+    pub sides: Vec<f64>,
+    /// Side the others are t-tested against, m.
+    #[arg(long, default_value_t = 4.0)]
+    pub reference_side_m: f64,
+    /// Side of the CCW evaluation square, m.
+    #[arg(long, default_value_t = 4.0)]
+    pub eval_side_m: f64,
+    /// Monte Carlo repetitions per side.
+    #[arg(long, default_value_t = 20)]
+    pub reps: usize,
+    /// Calibration runs per direction (default from the variant: A/C 1, B/D 5).
+    #[arg(long)]
+    pub runs_per_direction: Option<usize>,
+    /// Monte Carlo variant (math.md §5.3): A 1+1 runs noise-free evaluation, B 5+5 noise-free,
+    /// C 1+1 noisy evaluation, D 5+5 noisy.
+    #[arg(long, value_enum, default_value_t = Variant::B)]
+    pub variant: Variant,
+    /// Calibration method in the Monte Carlo.
+    #[arg(long, value_enum, default_value_t = CalMethod::Heading)]
+    pub method: CalMethod,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Largest square side that fits in the space available, m.
+    #[arg(long)]
+    pub max_side_m: Option<f64>,
+    /// Target per-leg relative size ρ* (0..1): the design-rule side and a constraint on the
+    /// recommendation.
+    #[arg(long)]
+    pub target_ratio: Option<f64>,
+    /// Skip the Monte Carlo (per-leg budget only).
+    #[arg(long)]
+    pub no_monte_carlo: bool,
+    /// Print JSON to stdout instead of the human report.
+    #[arg(long)]
+    pub json: bool,
+    /// Write SVG figures (fig3_leg_error.svg, fig4_relative_size.svg, fig5_monte_carlo.svg)
+    /// into this directory.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
 
-pub fn run(_args: &Args) -> anyhow::Result<Outcome> {
-    anyhow::bail!("`odocal design` is not implemented yet")
+/// One Monte Carlo row of the report.
+#[derive(Debug, Clone, Serialize)]
+pub struct McRow {
+    pub side_m: f64,
+    pub mean_error_m: f64,
+    pub sd_error_m: f64,
+    /// Reported (Levene-chosen) row vs the reference side; null for the reference.
+    pub t: Option<f64>,
+    pub df: Option<f64>,
+    pub p: Option<f64>,
+    pub mean_difference_m: Option<f64>,
+    pub reported_row: Option<crate::stats::Row>,
+    pub student: Option<crate::stats::TTest>,
+    pub welch: Option<crate::stats::TTest>,
+    pub levene: Option<crate::stats::Levene>,
+}
+
+/// The whole report (`--json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub leg_factors: ErrorFactors,
+    pub noise: NoiseConstants,
+    pub geometry: Geometry,
+    pub legs: Vec<LegError>,
+    pub design_rule_side_m: Option<f64>,
+    pub target_ratio: Option<f64>,
+    pub monte_carlo_config: Option<McConfig>,
+    pub monte_carlo: Vec<McRow>,
+    pub monte_carlo_steps: u64,
+    pub recommended_side_m: Option<f64>,
+    pub recommendation: Option<Recommendation>,
+}
+
+fn check_args(a: &Args) -> anyhow::Result<Geometry> {
+    let g = Geometry {
+        wheel_diameter_m: a.wheel_diameter_m,
+        wheelbase_m: a.wheelbase_m,
+        ..Geometry::PAPER
+    };
+    g.validate().map_err(anyhow::Error::msg)?;
+    for (name, v) in [("--k-r", a.k_r), ("--k-l", a.k_l)] {
+        anyhow::ensure!(v.is_finite() && v >= 0.0, "{name} must be ≥ 0 (got {v})");
+        anyhow::ensure!(
+            v < 1e-2,
+            "{name} = {v} m is implausibly large (√k 0.001 m^½ is 1e-6)"
+        );
+    }
+    for (name, v) in [
+        ("--e-b", a.e_b),
+        ("--e-d", a.e_d),
+        ("--mc-e-b", a.mc_e_b),
+        ("--mc-e-d", a.mc_e_d),
+    ] {
+        if let Some(v) = v {
+            anyhow::ensure!(
+                v > 0.5 && v < 2.0,
+                "{name} = {v} is not a plausible factor (≈ 1)"
+            );
+        }
+    }
+    anyhow::ensure!(
+        !a.sides.is_empty() && a.sides.iter().all(|s| s.is_finite() && *s > 0.0),
+        "--sides must be positive lengths in m"
+    );
+    if let Some(t) = a.target_ratio {
+        anyhow::ensure!(t > 0.0 && t < 1.0, "--target-ratio must be in (0, 1)");
+    }
+    Ok(g)
+}
+
+/// Builds the report (no printing).
+pub fn build_report(a: &Args) -> anyhow::Result<(Report, Option<McResult>)> {
+    let g = check_args(a)?;
+    let f = ErrorFactors {
+        e_b: a.e_b.unwrap_or(0.990),
+        e_d: a.e_d.unwrap_or(0.995),
+    };
+    let k = NoiseConstants {
+        k_r: a.k_r,
+        k_l: a.k_l,
+    };
+    let legs: Vec<LegError> = a
+        .sides
+        .iter()
+        .map(|&s| design::leg_error(s, f, k, g.wheelbase_m))
+        .collect();
+    let design_rule_side_m = a
+        .target_ratio
+        .and_then(|t| design::design_rule_side(t, f, k));
+    let (runs, noisy_eval) = a.variant.settings();
+    let mut report = Report {
+        leg_factors: f,
+        noise: k,
+        geometry: g,
+        legs,
+        design_rule_side_m,
+        target_ratio: a.target_ratio,
+        monte_carlo_config: None,
+        monte_carlo: Vec::new(),
+        monte_carlo_steps: 0,
+        recommended_side_m: None,
+        recommendation: None,
+    };
+    if a.no_monte_carlo {
+        return Ok((report, None));
+    }
+    let cfg = McConfig {
+        geometry: g,
+        truth: ErrorFactors {
+            e_b: a.mc_e_b.or(a.e_b).unwrap_or(0.975),
+            e_d: a.mc_e_d.or(a.e_d).unwrap_or(0.992),
+        },
+        noise: k,
+        motion: Motion::default(),
+        sides_m: a.sides.clone(),
+        reference_side_m: a.reference_side_m,
+        eval_side_m: a.eval_side_m,
+        reps: a.reps,
+        runs_per_direction: a.runs_per_direction.unwrap_or(runs),
+        noisy_eval,
+        method: a.method,
+        seed: a.seed,
+        alpha: 0.05,
+    };
+    let mc = design::monte_carlo(&cfg).context("Monte Carlo")?;
+    report.monte_carlo = mc
+        .sides
+        .iter()
+        .map(|s| {
+            let r = s.test.as_ref().map(|t| *t.reported_row());
+            McRow {
+                side_m: s.side_m,
+                mean_error_m: s.mean_error_m,
+                sd_error_m: s.sd_error_m,
+                t: r.map(|r| r.t),
+                df: r.map(|r| r.df),
+                p: r.map(|r| r.p),
+                mean_difference_m: r.map(|r| r.mean_difference),
+                reported_row: s.test.as_ref().map(|t| t.reported),
+                student: s.test.as_ref().map(|t| t.student),
+                welch: s.test.as_ref().map(|t| t.welch),
+                levene: s.test.as_ref().map(|t| t.levene),
+            }
+        })
+        .collect();
+    let rec = design::recommend(
+        &mc.sides,
+        a.max_side_m,
+        a.target_ratio,
+        |s| design::leg_error(s, f, k, g.wheelbase_m).relative_size,
+        cfg.alpha,
+    );
+    report.recommended_side_m = rec.side_m;
+    report.recommendation = Some(rec);
+    report.monte_carlo_steps = mc.steps;
+    report.monte_carlo_config = Some(cfg);
+    Ok((report, Some(mc)))
+}
+
+pub fn run(args: &Args) -> anyhow::Result<Outcome> {
+    let (report, mc) = build_report(args)?;
+    if let Some(dir) = &args.plot {
+        write_plots(dir, &report, mc.as_ref())
+            .with_context(|| format!("writing plots to {}", dir.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", human(&report));
+        if let Some(dir) = &args.plot {
+            println!("\nFigures written to {}", dir.display());
+        }
+    }
+    Ok(Outcome::Clean)
+}
+
+fn opt(v: Option<f64>, prec: usize) -> String {
+    v.map_or("—".into(), |v| format!("{v:.prec$}"))
+}
+
+/// Human-readable report with aligned tables.
+pub fn human(r: &Report) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "Per-leg orientation error (math.md §5.1–5.2): E_b {}, E_d {}, k_r {:e}, k_l {:e}, b_n {} m",
+        r.leg_factors.e_b, r.leg_factors.e_d, r.noise.k_r, r.noise.k_l, r.geometry.wheelbase_m
+    );
+    let _ = writeln!(
+        s,
+        "{:>8}  {:>10}  {:>10}  {:>10}  {:>8}",
+        "side m", "|θsys| °", "1σ °", "total °", "ρ"
+    );
+    for l in &r.legs {
+        let _ = writeln!(
+            s,
+            "{:>8.2}  {:>10.3}  {:>10.3}  {:>10.3}  {:>8.3}",
+            l.side_m, l.systematic_deg, l.nonsystematic_sd_deg, l.total_deg, l.relative_size
+        );
+    }
+    if let (Some(t), Some(l)) = (r.target_ratio, r.design_rule_side_m) {
+        let _ = writeln!(s, "Design rule: ρ ≥ {t} needs a side ≥ {l:.2} m");
+    }
+    if let Some(c) = &r.monte_carlo_config {
+        let _ = writeln!(
+            s,
+            "\nMonte Carlo (math.md §5.3): true E_b {}, E_d {}; {} + {} {:?} calibration runs per repetition, \
+             {} repetitions; evaluation: {} m CCW square ({}); t-tests vs {} m ({} odometry steps)",
+            c.truth.e_b,
+            c.truth.e_d,
+            c.runs_per_direction,
+            c.runs_per_direction,
+            c.method,
+            c.reps,
+            c.eval_side_m,
+            if c.noisy_eval { "noisy" } else { "noise-free" },
+            c.reference_side_m,
+            r.monte_carlo_steps
+        );
+        let _ = writeln!(
+            s,
+            "{:>8}  {:>10}  {:>10}  {:>8}  {:>8}  {:>10}  {:>7}  {:>9}",
+            "side m", "mean m", "sd m", "t", "df", "p", "row", "Levene p"
+        );
+        for m in &r.monte_carlo {
+            let _ = writeln!(
+                s,
+                "{:>8.2}  {:>10.4}  {:>10.4}  {:>8}  {:>8}  {:>10}  {:>7}  {:>9}",
+                m.side_m,
+                m.mean_error_m,
+                m.sd_error_m,
+                opt(m.t, 3),
+                opt(m.df, 2),
+                m.p.map_or("—".into(), |p| format!("{p:.3e}")),
+                m.reported_row.map_or("ref", |r| match r {
+                    crate::stats::Row::Student => "student",
+                    crate::stats::Row::Welch => "welch",
+                }),
+                opt(m.levene.map(|l| l.p), 3)
+            );
+        }
+    }
+    if let Some(rec) = &r.recommendation {
+        let _ = writeln!(
+            s,
+            "\nRecommended side: {} m\n  rule: {}\n  {}",
+            opt(rec.side_m, 2),
+            rec.rule,
+            rec.note
+        );
+    }
+    s
+}
+
+// ---------------------------------------------------------------------------------------------
+// SVG figures
+
+fn write_plots(dir: &Path, r: &Report, mc: Option<&McResult>) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let max_side = r.legs.iter().map(|l| l.side_m).fold(0.0, f64::max).max(0.5);
+    let grid: Vec<f64> = (1..=200).map(|i| max_side * i as f64 / 200.0).collect();
+    let curve: Vec<LegError> = grid
+        .iter()
+        .map(|&s| design::leg_error(s, r.leg_factors, r.noise, r.geometry.wheelbase_m))
+        .collect();
+    plot_fig3(&dir.join("fig3_leg_error.svg"), &curve, max_side)?;
+    plot_fig4(&dir.join("fig4_relative_size.svg"), &curve, max_side)?;
+    if let Some(mc) = mc {
+        plot_fig5(&dir.join("fig5_monte_carlo.svg"), mc)?;
+    }
+    Ok(())
+}
+
+fn plot_fig3(path: &Path, c: &[LegError], max_side: f64) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    let root = SVGBackend::new(path, (800, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let ymax = c.iter().map(|l| l.total_deg).fold(0.0, f64::max) * 1.1;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Orientation error of one straight leg (Fig. 3)",
+            ("sans-serif", 22),
+        )
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..max_side, 0.0..ymax)?;
+    chart
+        .configure_mesh()
+        .x_desc("side length L [m]")
+        .y_desc("orientation error [deg]")
+        .draw()?;
+    let series: [(&str, RGBColor, fn(&LegError) -> f64); 3] = [
+        ("systematic |θ_sys|", BLUE, |l| l.systematic_deg),
+        ("non-systematic 1σ", RED, |l| l.nonsystematic_sd_deg),
+        ("total", BLACK, |l| l.total_deg),
+    ];
+    for (name, color, f) in series {
+        chart
+            .draw_series(LineSeries::new(
+                c.iter().map(|l| (l.side_m, f(l))),
+                color.stroke_width(2),
+            ))?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE)
+        .border_style(BLACK)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+fn plot_fig4(path: &Path, c: &[LegError], max_side: f64) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    let root = SVGBackend::new(path, (800, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Relative size of the systematic error (Fig. 4)",
+            ("sans-serif", 22),
+        )
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0..max_side, 0.0..1.0)?;
+    chart
+        .configure_mesh()
+        .x_desc("side length L [m]")
+        .y_desc("|θ_sys| / (|θ_sys| + σ_θ)")
+        .draw()?;
+    chart.draw_series(LineSeries::new(
+        c.iter().map(|l| (l.side_m, l.relative_size)),
+        BLUE.stroke_width(2),
+    ))?;
+    root.present()?;
+    Ok(())
+}
+
+fn plot_fig5(path: &Path, mc: &McResult) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    let root = SVGBackend::new(path, (800, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let n = mc.sides.len();
+    let ymax = mc
+        .sides
+        .iter()
+        .map(|s| s.mean_error_m + s.sd_error_m)
+        .fold(0.0, f64::max)
+        * 1.15;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Evaluation error after calibration, mean ± sd (Fig. 5)",
+            ("sans-serif", 22),
+        )
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..ymax.max(1e-6))?;
+    let labels: Vec<String> = mc.sides.iter().map(|s| format!("{} m", s.side_m)).collect();
+    chart
+        .configure_mesh()
+        .x_labels(n)
+        .x_label_formatter(&|x| {
+            let i = x.round();
+            if (x - i).abs() < 1e-6 && i >= 0.0 && (i as usize) < labels.len() {
+                labels[i as usize].clone()
+            } else {
+                String::new()
+            }
+        })
+        .x_desc("calibration square side")
+        .y_desc("final position error [m]")
+        .draw()?;
+    for (i, s) in mc.sides.iter().enumerate() {
+        let x = i as f64;
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(x - 0.3, 0.0), (x + 0.3, s.mean_error_m)],
+            BLUE.mix(0.5).filled(),
+        )))?;
+        let (lo, hi) = (
+            (s.mean_error_m - s.sd_error_m).max(0.0),
+            s.mean_error_m + s.sd_error_m,
+        );
+        chart.draw_series(std::iter::once(PathElement::new(
+            vec![(x, lo), (x, hi)],
+            BLACK.stroke_width(2),
+        )))?;
+        chart.draw_series(std::iter::once(PathElement::new(
+            vec![(x - 0.1, hi), (x + 0.1, hi)],
+            BLACK,
+        )))?;
+        chart.draw_series(std::iter::once(PathElement::new(
+            vec![(x - 0.1, lo), (x + 0.1, lo)],
+            BLACK,
+        )))?;
+    }
+    root.present()?;
+    Ok(())
 }
