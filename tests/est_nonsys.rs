@@ -1,0 +1,146 @@
+//! k estimators on simulated back-and-forth runs (Robot::drive with noise, seeded): coverage of
+//! the stated 95 % intervals over 40 repetitions, and the identifiability verdicts.
+
+use odocal::estimate::nonsys::{
+    equal_k, estimate_k, heading_only_ks, ml, moments, reverse_protocol, KEstimate, ALL,
+};
+use odocal::model::covariance::{sensitivity, Cov3};
+use odocal::model::execute::{Motion, NoiseConstants, Robot};
+use odocal::model::path::{back_and_forth, commanded_end, commanded_totals};
+use odocal::model::{Geometry, Pose2, Protocol, WheelParams};
+use rand::SeedableRng;
+
+const L: f64 = 5.0;
+const N: usize = 30;
+const REPS: u64 = 40;
+
+fn motion() -> Motion {
+    Motion {
+        rate_hz: 10.0,
+        ..Motion::default()
+    }
+}
+
+fn runs(protocol: Protocol, k: NoiseConstants, seed: u64) -> (Vec<[f64; 3]>, Cov3, Cov3) {
+    let g = Geometry::PAPER;
+    let belief = WheelParams::nominal(&g);
+    let robot = Robot {
+        belief,
+        truth: belief,
+        noise: k,
+        motion: motion(),
+    };
+    let path = back_and_forth(L, protocol);
+    let cmd = commanded_end(&path);
+    let (_, phi) = commanded_totals(&path);
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+    let e = (0..N)
+        .map(|_| {
+            let p = robot.drive(&path, Pose2::ORIGIN, &mut rng, |_| {});
+            [p.x - cmd.x, p.y - cmd.y, p.theta - phi]
+        })
+        .collect();
+    let (a_r, a_l) = sensitivity(&path, &belief, &motion());
+    (e, a_r, a_l)
+}
+
+fn assert_coverage(name: &str, hits: u64) {
+    eprintln!("{name}: coverage {hits}/{REPS}");
+    assert!(hits >= 34, "{name}: coverage {hits}/{REPS} < 85 %");
+}
+
+#[test]
+fn heading_only_and_equal_k_cover_the_truth() {
+    let k = 1e-6;
+    let (mut hs, mut he) = (0, 0);
+    for rep in 0..REPS {
+        let (e, a_r, a_l) = runs(Protocol::TurnAround, NoiseConstants::equal(k), 100 + rep);
+        let ks = heading_only_ks(&e, &a_r, &a_l, 0.95).unwrap();
+        hs += ks.contains(2.0 * k) as u64;
+        let eq = equal_k(&e, &ALL, &a_r, &a_l, 0.95).unwrap();
+        he += eq.k.contains(k) as u64;
+    }
+    assert_coverage("heading-only k_s", hs);
+    assert_coverage("equal-k", he);
+}
+
+#[test]
+fn reverse_protocol_separates_k_r_and_k_l() {
+    let k = NoiseConstants {
+        k_r: 1.69e-6,
+        k_l: 0.845e-6,
+    };
+    let (mut hr, mut hl, mut mr, mut ml_hits) = (0, 0, 0, 0);
+    let mut mean_kr = 0.0;
+    for rep in 0..REPS {
+        let (e, a_r, a_l) = runs(Protocol::Reverse, k, 500 + rep);
+        let r = reverse_protocol(&e, &a_r, &a_l, 0.95, 400, rep).unwrap();
+        hr += r.k_r.contains(k.k_r) as u64;
+        hl += r.k_l.contains(k.k_l) as u64;
+        mean_kr += r.k_r.estimate / REPS as f64;
+        let m = ml(&e, &ALL, &a_r, &a_l, 0.95).unwrap();
+        mr += m.k_r.contains(k.k_r) as u64;
+        ml_hits += m.k_l.contains(k.k_l) as u64;
+    }
+    assert_coverage("reverse k_r (bootstrap)", hr);
+    assert_coverage("reverse k_l (bootstrap)", hl);
+    assert_coverage("ML k_r (Fisher)", mr);
+    assert_coverage("ML k_l (Fisher)", ml_hits);
+    assert!((mean_kr / k.k_r - 1.0).abs() < 0.15, "mean k_r {mean_kr}");
+}
+
+#[test]
+fn turn_protocol_is_not_separately_identifiable() {
+    let (e, a_r, a_l) = runs(Protocol::TurnAround, NoiseConstants::equal(1e-6), 7);
+    match estimate_k(&e, &a_r, &a_l, Protocol::TurnAround, 0.95, 1).unwrap() {
+        KEstimate::NotSeparatelyIdentifiable { k, reason, .. } => {
+            assert!(k.estimate > 3e-7 && k.estimate < 3e-6);
+            assert!(reason.contains("not separately identifiable"));
+        }
+        other => panic!("expected NotSeparatelyIdentifiable, got {other:?}"),
+    }
+    let (e, a_r, a_l) = runs(Protocol::Reverse, NoiseConstants::equal(1e-6), 8);
+    assert!(matches!(
+        estimate_k(&e, &a_r, &a_l, Protocol::Reverse, 0.95, 1).unwrap(),
+        KEstimate::Separate { .. }
+    ));
+}
+
+#[test]
+fn moments_are_exact_for_the_model_covariance_and_errors_are_explained() {
+    // Errors whose sample covariance is exactly P(k): ±√(d)·columns of a square root of P.
+    let b = 0.385;
+    let k = NoiseConstants {
+        k_r: 1.69e-6,
+        k_l: 0.845e-6,
+    };
+    let (a_r, a_l) = (
+        odocal::model::covariance::closed_form_back_and_forth(10.0, Protocol::Reverse, 1.0, 0.0, b),
+        odocal::model::covariance::closed_form_back_and_forth(10.0, Protocol::Reverse, 0.0, 1.0, b),
+    );
+    let p = a_r * k.k_r + a_l * k.k_l;
+    let l = p.cholesky().unwrap().l();
+    // 6 points ±c·l_j have mean 0 and scatter 2c²·LLᵀ; with N − 1 = 5: c² = 5/2.
+    let c = (2.5f64).sqrt();
+    let mut e = Vec::new();
+    for j in 0..3 {
+        for s in [1.0, -1.0] {
+            let v = l.column(j) * (s * c);
+            e.push([v[0], v[1], v[2]]);
+        }
+    }
+    let (kr, kl) = moments(&e, &ALL, &a_r, &a_l).unwrap();
+    assert!(
+        (kr - k.k_r).abs() < 1e-12 && (kl - k.k_l).abs() < 1e-12,
+        "{kr} {kl}"
+    );
+    let m = ml(&e, &ALL, &a_r, &a_l, 0.95).unwrap();
+    assert!(
+        (m.k_r.estimate / k.k_r - 1.0).abs() < 1e-6 && (m.k_l.estimate / k.k_l - 1.0).abs() < 1e-6,
+        "{m:?}"
+    );
+    let eq = equal_k(&e, &[2], &a_r, &a_l, 0.95).unwrap();
+    assert!((eq.k.estimate - (k.k_r + k.k_l) / 2.0).abs() < 1e-15);
+    assert!(equal_k(&e[..1], &ALL, &a_r, &a_l, 0.95).is_err());
+    assert!(ml(&e, &[], &a_r, &a_l, 0.95).is_err());
+}
