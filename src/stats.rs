@@ -42,7 +42,7 @@ pub fn sd(x: &[f64]) -> f64 {
 /// Two-sided p-value of a Student-t statistic: p = 2·(1 − F_ν(|t|)), computed as 2·F_ν(−|t|)
 /// to avoid cancellation (math.md §6).
 pub fn two_sided_p(t: f64, df: f64) -> f64 {
-    if t.is_nan() || !(df > 0.0) {
+    if t.is_nan() || df.is_nan() || df <= 0.0 {
         return f64::NAN;
     }
     match StudentsT::new(0.0, 1.0, df) {

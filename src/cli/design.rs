@@ -20,12 +20,6 @@ pub struct Args {
     /// Diameter error factor E_d = D_R/D_L (both parts; default 0.995 per-leg, 0.992 Monte Carlo).
     #[arg(long)]
     pub e_d: Option<f64>,
-    /// Monte Carlo E_b (overrides --e-b there).
-    #[arg(long)]
-    pub mc_e_b: Option<f64>,
-    /// Monte Carlo E_d (overrides --e-d there).
-    #[arg(long)]
-    pub mc_e_d: Option<f64>,
     /// Right-wheel non-systematic constant k_r in m (variance m² per m of travel; √k 0.001 ⇒ 1e-6).
     #[arg(long, default_value_t = 1e-6)]
     pub k_r: f64,
@@ -41,6 +35,35 @@ pub struct Args {
     /// Side lengths of the calibration squares, m (comma-separated).
     #[arg(long, value_delimiter = ',', num_args = 1.., default_values_t = vec![0.5, 1.0, 2.0, 3.0, 4.0, 8.0])]
     pub sides: Vec<f64>,
+    /// Largest square side that fits in the space available, m.
+    #[arg(long)]
+    pub max_side_m: Option<f64>,
+    /// Target per-leg relative size ρ* (0..1): the design-rule side and a constraint on the
+    /// recommendation.
+    #[arg(long)]
+    pub target_ratio: Option<f64>,
+    /// Monte Carlo options (boxed: keeps the subcommand enum small).
+    #[command(flatten)]
+    pub mc: Box<McArgs>,
+    /// Print JSON to stdout instead of the human report.
+    #[arg(long)]
+    pub json: bool,
+    /// Write SVG figures (fig3_leg_error.svg, fig4_relative_size.svg, fig5_monte_carlo.svg)
+    /// into this directory.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+/// Options of the Monte Carlo part (math.md §5.3).
+#[derive(clap::Args, Debug, Clone)]
+#[command(next_help_heading = "Monte Carlo")]
+pub struct McArgs {
+    /// Monte Carlo E_b (overrides --e-b there).
+    #[arg(long)]
+    pub mc_e_b: Option<f64>,
+    /// Monte Carlo E_d (overrides --e-d there).
+    #[arg(long)]
+    pub mc_e_d: Option<f64>,
     /// Side the others are t-tested against, m.
     #[arg(long, default_value_t = 4.0)]
     pub reference_side_m: f64,
@@ -63,23 +86,9 @@ pub struct Args {
     /// Random seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Largest square side that fits in the space available, m.
-    #[arg(long)]
-    pub max_side_m: Option<f64>,
-    /// Target per-leg relative size ρ* (0..1): the design-rule side and a constraint on the
-    /// recommendation.
-    #[arg(long)]
-    pub target_ratio: Option<f64>,
     /// Skip the Monte Carlo (per-leg budget only).
     #[arg(long)]
     pub no_monte_carlo: bool,
-    /// Print JSON to stdout instead of the human report.
-    #[arg(long)]
-    pub json: bool,
-    /// Write SVG figures (fig3_leg_error.svg, fig4_relative_size.svg, fig5_monte_carlo.svg)
-    /// into this directory.
-    #[arg(long)]
-    pub plot: Option<PathBuf>,
 }
 
 /// One Monte Carlo row of the report.
@@ -132,8 +141,8 @@ fn check_args(a: &Args) -> anyhow::Result<Geometry> {
     for (name, v) in [
         ("--e-b", a.e_b),
         ("--e-d", a.e_d),
-        ("--mc-e-b", a.mc_e_b),
-        ("--mc-e-d", a.mc_e_d),
+        ("--mc-e-b", a.mc.mc_e_b),
+        ("--mc-e-d", a.mc.mc_e_d),
     ] {
         if let Some(v) = v {
             anyhow::ensure!(
@@ -171,7 +180,7 @@ pub fn build_report(a: &Args) -> anyhow::Result<(Report, Option<McResult>)> {
     let design_rule_side_m = a
         .target_ratio
         .and_then(|t| design::design_rule_side(t, f, k));
-    let (runs, noisy_eval) = a.variant.settings();
+    let (runs, noisy_eval) = a.mc.variant.settings();
     let mut report = Report {
         leg_factors: f,
         noise: k,
@@ -185,25 +194,25 @@ pub fn build_report(a: &Args) -> anyhow::Result<(Report, Option<McResult>)> {
         recommended_side_m: None,
         recommendation: None,
     };
-    if a.no_monte_carlo {
+    if a.mc.no_monte_carlo {
         return Ok((report, None));
     }
     let cfg = McConfig {
         geometry: g,
         truth: ErrorFactors {
-            e_b: a.mc_e_b.or(a.e_b).unwrap_or(0.975),
-            e_d: a.mc_e_d.or(a.e_d).unwrap_or(0.992),
+            e_b: a.mc.mc_e_b.or(a.e_b).unwrap_or(0.975),
+            e_d: a.mc.mc_e_d.or(a.e_d).unwrap_or(0.992),
         },
         noise: k,
         motion: Motion::default(),
         sides_m: a.sides.clone(),
-        reference_side_m: a.reference_side_m,
-        eval_side_m: a.eval_side_m,
-        reps: a.reps,
-        runs_per_direction: a.runs_per_direction.unwrap_or(runs),
+        reference_side_m: a.mc.reference_side_m,
+        eval_side_m: a.mc.eval_side_m,
+        reps: a.mc.reps,
+        runs_per_direction: a.mc.runs_per_direction.unwrap_or(runs),
         noisy_eval,
-        method: a.method,
-        seed: a.seed,
+        method: a.mc.method,
+        seed: a.mc.seed,
         alpha: 0.05,
     };
     let mc = design::monte_carlo(&cfg).context("Monte Carlo")?;
@@ -375,7 +384,8 @@ fn plot_fig3(path: &Path, c: &[LegError], max_side: f64) -> anyhow::Result<()> {
         .x_desc("side length L [m]")
         .y_desc("orientation error [deg]")
         .draw()?;
-    let series: [(&str, RGBColor, fn(&LegError) -> f64); 3] = [
+    type Series = (&'static str, RGBColor, fn(&LegError) -> f64);
+    let series: [Series; 3] = [
         ("systematic |θ_sys|", BLUE, |l| l.systematic_deg),
         ("non-systematic 1σ", RED, |l| l.nonsystematic_sd_deg),
         ("total", BLACK, |l| l.total_deg),

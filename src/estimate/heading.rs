@@ -4,7 +4,7 @@
 //! runs (optionally with a gyro-bias column), and the encoder-sum form.
 
 use super::uncertainty::{normal_quantile, Interval};
-use super::{require_finite, EstimateError, Result};
+use super::{gt, lt, require_finite, EstimateError, Result};
 use crate::model::path::{commanded_totals, Segment};
 use crate::model::{ErrorFactors, WheelParams};
 use nalgebra::{DMatrix, DVector};
@@ -62,14 +62,14 @@ pub fn wheel_travel(path: &[Segment], belief: &WheelParams) -> (f64, f64) {
 
 /// Factors from the model coefficients (u, w) of eq. H: E_b* = 1/(1+w), γ* = u·E_b*·b̂/2.
 pub fn factors_from_uw(u: f64, w: f64, b_belief: f64) -> Result<ErrorFactors> {
-    if !(1.0 + w > 0.0) {
+    if !gt(1.0 + w, 0.0) {
         return Err(EstimateError::Degenerate(format!(
             "turning coefficient w = {w} gives no positive E_b"
         )));
     }
     let e_b = 1.0 / (1.0 + w);
     let gamma = u * e_b * b_belief / 2.0;
-    if !(gamma.abs() < 1.0) {
+    if !lt(gamma.abs(), 1.0) {
         return Err(EstimateError::Degenerate(format!(
             "diameter coefficient gives |γ| = {} ≥ 1",
             gamma.abs()
@@ -97,21 +97,21 @@ pub fn polygon_closed_form(
         "heading errors",
         &[e_ccw, e_cw, side_m, total_turn_rad, b_belief],
     )?;
-    if legs == 0 || !(side_m > 0.0) || !(total_turn_rad > 0.0) || !(b_belief > 0.0) {
+    if legs == 0 || !gt(side_m, 0.0) || !gt(total_turn_rad, 0.0) || !gt(b_belief, 0.0) {
         return Err(EstimateError::InvalidInput(format!(
             "polygon needs legs ≥ 1, side > 0, total turning > 0 and wheelbase > 0 (got {legs}, {side_m}, {total_turn_rad}, {b_belief})"
         )));
     }
     let phi = total_turn_rad;
     let denom = 2.0 * phi + e_ccw - e_cw;
-    if !(denom > 0.0) {
+    if !gt(denom, 0.0) {
         return Err(EstimateError::Degenerate(format!(
             "2Φ + e_ccw − e_cw = {denom} ≤ 0: are the CW/CCW errors swapped or wrapped?"
         )));
     }
     let e_b = 2.0 * phi / denom;
     let gamma = (e_ccw + e_cw) * e_b * b_belief / (4.0 * legs as f64 * side_m);
-    if !(gamma.abs() < 1.0) {
+    if !lt(gamma.abs(), 1.0) {
         return Err(EstimateError::Degenerate(format!(
             "|γ| = {} ≥ 1",
             gamma.abs()
@@ -206,7 +206,7 @@ fn solve_ls(x: &DMatrix<f64>, y: &DVector<f64>) -> Result<DVector<f64>> {
     let svd = xs.clone().svd(true, true);
     let smax = svd.singular_values.max();
     let smin = svd.singular_values.min();
-    if !(smin > 1e-10 * smax) {
+    if !gt(smin, 1e-10 * smax) {
         return Err(EstimateError::Degenerate(
             "runs do not separate the straight-leg and turning effects; drive both CW and CCW \
              (or vary the ratio of straight length to turning)"
@@ -326,7 +326,7 @@ pub fn heading_uncertainty(
     let (mut a, mut g) = ([[0.0; 2]; 2], [0.0; 2]);
     for r in runs {
         let v = var_i(r);
-        if !(v > 0.0) {
+        if !gt(v, 0.0) {
             return Err(EstimateError::InvalidInput(
                 "known-k uncertainty needs k_r, k_l and wheel travel > 0".into(),
             ));
@@ -340,7 +340,7 @@ pub fn heading_uncertainty(
         }
     }
     let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
-    if !(det > 0.0) {
+    if !gt(det, 0.0) {
         return Err(EstimateError::Degenerate(
             "runs do not separate straight and turning effects".into(),
         ));

@@ -39,3 +39,15 @@ pub(crate) fn require_finite(what: &str, v: &[f64]) -> Result<()> {
         )))
     }
 }
+
+/// `a > b`; false when either is NaN, so `!gt(x, 0.0)` also rejects NaN.
+#[inline]
+pub(crate) fn gt(a: f64, b: f64) -> bool {
+    a > b
+}
+
+/// `a < b`; false when either is NaN.
+#[inline]
+pub(crate) fn lt(a: f64, b: f64) -> bool {
+    a < b
+}

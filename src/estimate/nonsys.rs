@@ -6,7 +6,7 @@
 //! of freedom: ν·S ~ Wishart(P, ν).
 
 use super::uncertainty::{chi2_scale_interval, mix_seed, percentile_interval, Interval};
-use super::{EstimateError, Result};
+use super::{gt, EstimateError, Result};
 use crate::model::covariance::Cov3;
 use crate::model::Protocol;
 use nalgebra::{DMatrix, DVector};
@@ -107,7 +107,7 @@ pub fn heading_only_ks(
     check(errors, &[THETA], 2)?;
     let s2 = sample_cov(errors, &[THETA])[(0, 0)];
     let a = a_r[(2, 2)] + a_l[(2, 2)];
-    if !(a > 0.0) {
+    if !gt(a, 0.0) {
         return Err(EstimateError::Degenerate("path has no wheel travel".into()));
     }
     Ok(chi2_scale_interval(
@@ -140,7 +140,7 @@ pub fn moments(errors: &[[f64; 3]], comps: &[usize], a_r: &Cov3, a_l: &Cov3) -> 
     let y = DVector::from_iterator(rows.len(), rows.iter().map(|r| r.2));
     let svd = m.svd(true, true);
     let smax = svd.singular_values.max();
-    if !(svd.singular_values.min() > 1e-9 * smax) {
+    if !gt(svd.singular_values.min(), 1e-9 * smax) {
         return Err(EstimateError::Degenerate(
             "A_r and A_l are proportional on these components: k_r, k_l not separable".into(),
         ));

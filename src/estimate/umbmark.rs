@@ -4,7 +4,7 @@
 //! the four c.g. coordinates through the model's noise-free forward simulation.
 
 use super::uncertainty::{mix_seed, percentile_interval, Interval};
-use super::{require_finite, EstimateError, Result};
+use super::{gt, require_finite, EstimateError, Result};
 use crate::model::execute::{Motion, NoiseConstants, Robot};
 use crate::model::path::{commanded_end, polygon};
 use crate::model::{Direction, ErrorFactors, Pose2, WheelParams};
@@ -233,7 +233,7 @@ pub fn exact_position_fit(
             }
         }
         let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
-        if !(det.abs() > 0.0) || !det.is_finite() {
+        if !gt(det.abs(), 0.0) || !det.is_finite() {
             return Err(EstimateError::Degenerate(
                 "the c.g. coordinates do not determine (E_b, E_d) (singular Jacobian)".into(),
             ));
