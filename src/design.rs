@@ -622,4 +622,39 @@ mod tests {
         };
         assert!(matches!(monte_carlo(&cfg), Err(DesignError::Invalid(_))));
     }
+
+    fn side(side_m: f64, errors_m: Vec<f64>) -> McSide {
+        McSide {
+            side_m,
+            mean_error_m: stats::mean(&errors_m),
+            sd_error_m: stats::sd(&errors_m),
+            errors_m,
+            test: None,
+        }
+    }
+
+    #[test]
+    fn recommendation_rule() {
+        let mc = vec![
+            side(0.5, vec![0.9, 1.1, 1.0, 0.95, 1.05]),
+            side(2.0, vec![0.21, 0.19, 0.2, 0.22, 0.18]),
+            side(4.0, vec![0.2, 0.18, 0.19, 0.21, 0.17]),
+            side(8.0, vec![0.15, 0.16, 0.14, 0.15, 0.155]),
+        ];
+        // Best that fits in 4 m is 4 m; 2 m is not significantly worse; 0.5 m is.
+        let r = recommend(&mc, Some(4.0), None, |_| 1.0, 0.05);
+        assert_eq!((r.side_m, r.best_side_m), (Some(2.0), Some(4.0)));
+        // A relative-size target excludes 2 m.
+        let r = recommend(
+            &mc,
+            Some(4.0),
+            Some(0.9),
+            |s| if s >= 3.0 { 0.95 } else { 0.8 },
+            0.05,
+        );
+        assert_eq!(r.side_m, Some(4.0));
+        // With all the space, 8 m is clearly best.
+        assert_eq!(recommend(&mc, None, None, |_| 1.0, 0.05).side_m, Some(8.0));
+        assert_eq!(recommend(&mc, Some(0.1), None, |_| 1.0, 0.05).side_m, None);
+    }
 }
