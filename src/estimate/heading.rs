@@ -422,3 +422,30 @@ pub fn heading_uncertainty(
         method,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::{PI, TAU};
+
+    #[test]
+    fn closed_form_by_hand() {
+        let f = polygon_closed_form(0.1, -0.2, 4, 4.0, TAU, 0.4).unwrap();
+        let e_b = 4.0 * PI / (4.0 * PI + 0.3);
+        assert!((f.e_b - e_b).abs() < 1e-15);
+        let gamma = -0.1 * e_b * 0.4 / 64.0;
+        assert!((f.gamma() - gamma).abs() < 1e-15);
+        // LS over the two runs agrees; u, w by hand.
+        let run = |phi: f64, e: f64| HeadingRun {
+            straight_m: 16.0,
+            turning_rad: phi,
+            heading_error_rad: e,
+            duration_s: 0.0,
+            travel_r_m: 16.0,
+            travel_l_m: 16.0,
+        };
+        let ls = least_squares(&[run(TAU, 0.1), run(-TAU, -0.2)], 0.4, false).unwrap();
+        assert!((ls.u - (-0.1 / 32.0)).abs() < 1e-15 && (ls.w - 0.3 / (2.0 * TAU)).abs() < 1e-15);
+        assert!((ls.factors.e_b - e_b).abs() < 1e-14);
+    }
+}

@@ -307,3 +307,28 @@ pub fn umbmark_bootstrap(
         percentile_interval(est.xy.e_d, &mut ed, level),
     ))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// First-order return errors (math.md §2) are inverted exactly by both forms.
+    #[test]
+    fn inverts_first_order_errors_by_hand() {
+        let (l, a, b) = (4.0, 0.01, -0.02);
+        let ccw = [2.0 * l * (b - a), 2.0 * l * (a - b)];
+        let cw = [-2.0 * l * (a + b), -2.0 * l * (a + b)];
+        let u = umbmark(&[cw, cw], &[ccw], l, 0.385).unwrap();
+        for form in [u.x, u.y, u.xy] {
+            assert!((form.alpha - a).abs() < 1e-15 && (form.beta - b).abs() < 1e-15);
+        }
+        assert!((u.xy.e_b - FRAC_PI_2 / (FRAC_PI_2 - 0.01)).abs() < 1e-15);
+        let uu = 0.385 * (-0.01f64).sin() / 4.0;
+        assert!((u.xy.e_d - (1.0 + uu) / (1.0 - uu)).abs() < 1e-15);
+        assert!((u.r_ccw - (ccw[0].hypot(ccw[1]))).abs() < 1e-15);
+        assert!((u.xy.radius_m - 2.0 / (-0.01f64).sin()).abs() < 1e-9);
+        // β = 0: infinite radius, E_d = 1.
+        let z = form_from_angles(0.0, 0.0, 4.0, 0.385);
+        assert!(z.radius_m.is_infinite() && z.e_d == 1.0 && z.e_b == 1.0);
+    }
+}
