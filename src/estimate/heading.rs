@@ -140,9 +140,10 @@ pub struct HeadingFit {
     pub w: f64,
     /// Gyro bias b_g in rad/s (only with the bias column).
     pub gyro_bias_radps: Option<f64>,
-    /// Covariance of the coefficients (u, w[, b_g]) scaled by the residual variance
-    /// (NaN when there are no residual degrees of freedom).
+    /// Residual standard deviation of the heading errors, rad (NaN when there are no residual
+    /// degrees of freedom).
     pub residual_sd_rad: f64,
+    /// Residual degrees of freedom (runs − coefficients).
     pub dof: usize,
 }
 
