@@ -2,7 +2,8 @@
 //! the stated 95 % intervals over 40 repetitions, and the identifiability verdicts.
 
 use odocal::estimate::nonsys::{
-    equal_k, estimate_k, heading_only_ks, ml, moments, reverse_protocol, KEstimate, ALL,
+    equal_k, estimate_k, heading_only_ks, ml, moments, moments_with_ci, reverse_protocol,
+    KEstimate, ALL,
 };
 use odocal::model::covariance::{sensitivity, Cov3};
 use odocal::model::execute::{Motion, NoiseConstants, Robot};
@@ -70,7 +71,7 @@ fn reverse_protocol_separates_k_r_and_k_l() {
         k_r: 1.69e-6,
         k_l: 0.845e-6,
     };
-    let (mut hr, mut hl, mut mr, mut ml_hits) = (0, 0, 0, 0);
+    let (mut hr, mut hl, mut mr, mut ml_hits, mut mom) = (0, 0, 0, 0, 0);
     let mut mean_kr = 0.0;
     for rep in 0..REPS {
         let (e, a_r, a_l) = runs(Protocol::Reverse, k, 500 + rep);
@@ -80,12 +81,15 @@ fn reverse_protocol_separates_k_r_and_k_l() {
         mean_kr += r.k_r.estimate / REPS as f64;
         let m = ml(&e, &ALL, &a_r, &a_l, 0.95).unwrap();
         mr += m.k_r.contains(k.k_r) as u64;
+        let (mmr, mml) = moments_with_ci(&e, &ALL, &a_r, &a_l, 0.95, 300, rep).unwrap();
+        mom += (mmr.contains(k.k_r) && mml.contains(k.k_l)) as u64;
         ml_hits += m.k_l.contains(k.k_l) as u64;
     }
     assert_coverage("reverse k_r (bootstrap)", hr);
     assert_coverage("reverse k_l (bootstrap)", hl);
     assert_coverage("ML k_r (Fisher)", mr);
     assert_coverage("ML k_l (Fisher)", ml_hits);
+    assert_coverage("moments k_r and k_l (bootstrap)", mom);
     assert!((mean_kr / k.k_r - 1.0).abs() < 0.15, "mean k_r {mean_kr}");
 }
 

@@ -151,6 +151,43 @@ pub fn moments(errors: &[[f64; 3]], comps: &[usize], a_r: &Cov3, a_l: &Cov3) -> 
     Ok((c[0], c[1]))
 }
 
+/// Method of moments with parametric-bootstrap intervals: `boot_reps` samples of N Gaussian
+/// errors with covariance P(k̂) (negative k̂ clamped to a tiny positive value for sampling),
+/// re-estimated by [`moments`]; percentile intervals (approximate).
+pub fn moments_with_ci(
+    errors: &[[f64; 3]],
+    comps: &[usize],
+    a_r: &Cov3,
+    a_l: &Cov3,
+    level: f64,
+    boot_reps: usize,
+    seed: u64,
+) -> Result<(Interval, Interval)> {
+    let (kr, kl) = moments(errors, comps, a_r, a_l)?;
+    let floor = 1e-6 * (kr.abs() + kl.abs()).max(f64::MIN_POSITIVE);
+    let p = a_r * kr.max(floor) + a_l * kl.max(floor);
+    let l = nalgebra::Cholesky::new(p)
+        .ok_or_else(|| EstimateError::Degenerate("fitted P(k) is not positive definite".into()))?
+        .l();
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(mix_seed(seed, 41, 3));
+    let mut sample = vec![[0.0; 3]; errors.len()];
+    let (mut br, mut bl) = (Vec::new(), Vec::new());
+    for _ in 0..boot_reps.max(1) {
+        for e in sample.iter_mut() {
+            let v = l * nalgebra::Vector3::from_fn(|_, _| StandardNormal.sample(&mut rng));
+            *e = [v[0], v[1], v[2]];
+        }
+        if let Ok((r, q)) = moments(&sample, comps, a_r, a_l) {
+            br.push(r);
+            bl.push(q);
+        }
+    }
+    Ok((
+        percentile_interval(kr, &mut br, level),
+        percentile_interval(kl, &mut bl, level),
+    ))
+}
+
 /// Negative log-likelihood per ν/2: log det P + tr(P⁻¹S) (∞ if P is not positive definite).
 pub fn objective(
     k_r: f64,
