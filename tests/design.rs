@@ -87,7 +87,16 @@ fn cli_fig8_relative_size_and_errors() {
 fn cli_human_output_and_svg_plots() {
     let dir = common::tempdir();
     let out = common::odocal()
-        .args(["design", "--reps", "4", "--sides", "0.5,2,4", "--plot"])
+        .args([
+            "design",
+            "--reps",
+            "4",
+            "--variant",
+            "B",
+            "--sides",
+            "0.5,2,4",
+            "--plot",
+        ])
         .arg(dir.path())
         .output()
         .unwrap();

@@ -46,11 +46,11 @@ pub struct Args {
     #[command(flatten)]
     pub mc: Box<McArgs>,
     /// Print JSON to stdout instead of the human report.
-    #[arg(long)]
+    #[arg(long, help_heading = "Output")]
     pub json: bool,
     /// Write SVG figures (fig3_leg_error.svg, fig4_relative_size.svg, fig5_monte_carlo.svg)
     /// into this directory.
-    #[arg(long)]
+    #[arg(long, help_heading = "Output")]
     pub plot: Option<PathBuf>,
 }
 
@@ -78,10 +78,10 @@ pub struct McArgs {
     pub runs_per_direction: Option<usize>,
     /// Monte Carlo variant (math.md §5.3): A 1+1 runs noise-free evaluation, B 5+5 noise-free,
     /// C 1+1 noisy evaluation, D 5+5 noisy.
-    #[arg(long, value_enum, default_value_t = Variant::B)]
+    #[arg(long, value_enum, ignore_case = true, default_value_t = Variant::B)]
     pub variant: Variant,
     /// Calibration method in the Monte Carlo.
-    #[arg(long, value_enum, default_value_t = CalMethod::Heading)]
+    #[arg(long, value_enum, ignore_case = true, default_value_t = CalMethod::Heading)]
     pub method: CalMethod,
     /// Random seed.
     #[arg(long, default_value_t = 1)]
