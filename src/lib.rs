@@ -7,5 +7,6 @@ pub mod estimate;
 pub mod ingest;
 pub mod model;
 pub mod msg;
+pub mod output;
 pub mod sim;
 pub mod stats;

@@ -1,0 +1,87 @@
+//! Outputs of an analysis: a format-neutral [`Scene`] (trajectories, runs, legs, series,
+//! warnings) that the calibrate/replay pipeline fills, and sinks that write it: Rerun
+//! (`rerun_log`, feature `viz`), trajectory files (TUM, CSV, Parquet, JSON) and SVG plots.
+//! Every file is written atomically and never overwrites without `force`.
+
+use crate::model::Pose2;
+use serde::Serialize;
+
+/// One reconstructed or measured trajectory in the world (ground-truth map) frame.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Trajectory {
+    /// `ground_truth`, `nominal`, `umbmark`, `heading`, or a user name.
+    pub method: String,
+    pub t_ns: Vec<i64>,
+    pub x: Vec<f64>,
+    pub y: Vec<f64>,
+    pub yaw: Vec<f64>,
+    /// Run index per pose (−1: not in a run).
+    pub run: Vec<i64>,
+    /// Leg index within the run per pose (−1: not in a leg).
+    pub leg: Vec<i64>,
+}
+
+/// Final pose and error of one method at the end of a run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MethodEnd {
+    pub method: String,
+    /// End pose in the world frame.
+    pub end: Pose2,
+    /// Final position error against ground truth, m (None without ground truth).
+    pub error_m: Option<f64>,
+}
+
+/// A run as shown to the user.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunMarker {
+    pub id: usize,
+    /// `square_cw`, `square_ccw`, `polygon_cw`, `polygon_ccw`, `back_and_forth`, `other`.
+    pub kind: String,
+    /// Human label, e.g. "CCW #3, 4.00 m".
+    pub label: String,
+    pub start_ns: i64,
+    pub end_ns: i64,
+    /// Start pose in the world frame (ground truth at the stop before the run).
+    pub start: Pose2,
+    /// Measured end pose (ground truth at the stop after the run), world frame.
+    pub end_truth: Option<Pose2>,
+    pub ends: Vec<MethodEnd>,
+    /// Position covariance [[xx, xy], [xy, yy]] at the run end from eq. 9, world frame.
+    pub covariance_xy: Option<[[f64; 2]; 2]>,
+}
+
+/// A leg's time span, for colouring by kind.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LegSpan {
+    pub run: usize,
+    pub index: usize,
+    /// `straight`, `spot_turn`, `other`.
+    pub kind: String,
+    pub start_ns: i64,
+    pub end_ns: i64,
+}
+
+/// A scalar time series (e.g. `wheels/left_speed_mps`, `gyro/rate_radps`,
+/// `heading_error/nominal_deg`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Series {
+    pub name: String,
+    pub t_ns: Vec<i64>,
+    pub v: Vec<f64>,
+}
+
+/// Everything an analysis shows.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Scene {
+    /// Recording file name(s), for titles.
+    pub recording: String,
+    pub trajectories: Vec<Trajectory>,
+    pub runs: Vec<RunMarker>,
+    pub legs: Vec<LegSpan>,
+    pub series: Vec<Series>,
+    /// Final errors (true − odometry, start frame) of the back-and-forth runs: the
+    /// non-systematic spread.
+    pub back_and_forth_errors: Vec<Pose2>,
+    /// (time ns, message).
+    pub warnings: Vec<(i64, String)>,
+}
