@@ -1,10 +1,288 @@
-//! `odocal simulate` (being built).
+//! `odocal simulate`: simulate a calibration session and write it as a ROS 2 MCAP recording,
+//! optionally with its ground-truth script as JSON.
 
 use super::Outcome;
+use crate::model::execute::NoiseConstants;
+use crate::model::{ErrorFactors, Protocol};
+use crate::sim::mcap_out::{write_atomically, write_mcap_file, Counts};
+use crate::sim::{simulate, SessionSpec};
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Return protocol of the back-and-forth runs.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ProtocolArg {
+    /// Forward, spot turn of 180°, forward back.
+    TurnAround,
+    /// Forward, then backward in reverse.
+    Reverse,
+}
 
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Output MCAP file.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write the ground-truth script and true parameters as JSON.
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Overwrite existing output files.
+    #[arg(long)]
+    pub force: bool,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Random seed (the session is deterministic for a seed).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// True wheelbase factor E_b = b_actual / b_nominal.
+    #[arg(long, default_value_t = 0.980)]
+    pub e_b: f64,
+    /// True diameter factor E_d = D_R / D_L.
+    #[arg(long, default_value_t = 0.992)]
+    pub e_d: f64,
+    /// Non-systematic constant of the right wheel, m (variance m² per m; √k 0.0013 ⇒ 1.69e-6).
+    #[arg(long, default_value_t = 1.69e-6)]
+    pub k_r: f64,
+    /// Non-systematic constant of the left wheel, m.
+    #[arg(long, default_value_t = 1.69e-6)]
+    pub k_l: f64,
+    /// Switch off every random effect (floor and sensor noise, bias, dropouts, outliers, jitter).
+    #[arg(long)]
+    pub noise_free: bool,
 
-pub fn run(_args: &Args) -> anyhow::Result<Outcome> {
-    anyhow::bail!("`odocal simulate` is not implemented yet")
+    /// Nominal wheel diameter, m.
+    #[arg(long, default_value_t = 0.150)]
+    pub wheel_diameter: f64,
+    /// Nominal wheelbase, m.
+    #[arg(long, default_value_t = 0.385)]
+    pub wheelbase: f64,
+    /// Encoder ticks per wheel revolution.
+    #[arg(long, default_value_t = 4096)]
+    pub ticks_per_rev: u32,
+    /// Encoder counter width in bits (16, 32, 64); the counter wraps.
+    #[arg(long, default_value_t = 32)]
+    pub counter_bits: u32,
+
+    /// Initial standstill, s.
+    #[arg(long, default_value_t = 20.0)]
+    pub standstill_s: f64,
+    /// Number of back-and-forth runs.
+    #[arg(long, default_value_t = 30)]
+    pub back_and_forth: usize,
+    /// Length of the back-and-forth line, m.
+    #[arg(long, default_value_t = 10.0)]
+    pub line_m: f64,
+    /// Return protocol of the back-and-forth runs.
+    #[arg(long, value_enum, default_value_t = ProtocolArg::TurnAround)]
+    pub protocol: ProtocolArg,
+    /// Number of square runs per direction (CW, then CCW).
+    #[arg(long, default_value_t = 5)]
+    pub squares: usize,
+    /// Side of the square, m.
+    #[arg(long, default_value_t = 4.0)]
+    pub side_m: f64,
+    /// Number of verification polygon runs (CCW).
+    #[arg(long, default_value_t = 1)]
+    pub verification: usize,
+    /// Sides of the verification polygon.
+    #[arg(long, default_value_t = 3)]
+    pub verification_sides: usize,
+    /// Side of the verification polygon, m.
+    #[arg(long, default_value_t = 5.0)]
+    pub verification_side_m: f64,
+    /// Stop after each leg or turn, s.
+    #[arg(long, default_value_t = 1.5)]
+    pub leg_stop_s: f64,
+    /// Stop after each run, s.
+    #[arg(long, default_value_t = 5.0)]
+    pub run_stop_s: f64,
+    /// Straight-line speed, m/s.
+    #[arg(long, default_value_t = 0.2)]
+    pub speed: f64,
+    /// Spot-turn rate, rad/s.
+    #[arg(long, default_value_t = 0.5)]
+    pub turn_rate: f64,
+
+    /// JointState rate, Hz.
+    #[arg(long, default_value_t = 50.0)]
+    pub joint_rate: f64,
+    /// Imu rate, Hz.
+    #[arg(long, default_value_t = 100.0)]
+    pub imu_rate: f64,
+    /// Gyro rate noise density, rad/s/√Hz.
+    #[arg(long, default_value_t = 0.002)]
+    pub gyro_noise: f64,
+    /// Gyro bias, rad/s.
+    #[arg(long, default_value_t = 1e-4)]
+    pub gyro_bias: f64,
+    /// Ground-truth rate, Hz.
+    #[arg(long, default_value_t = 10.0)]
+    pub gt_rate: f64,
+    /// Ground-truth position noise (sd per axis), m.
+    #[arg(long, default_value_t = 0.005)]
+    pub gt_pos_sd: f64,
+    /// Ground-truth heading noise (sd), degrees.
+    #[arg(long, default_value_t = 0.2)]
+    pub gt_heading_sd_deg: f64,
+    /// Probability of a missing ground-truth sample.
+    #[arg(long, default_value_t = 0.01)]
+    pub gt_dropout: f64,
+    /// Probability of a gross ground-truth outlier.
+    #[arg(long, default_value_t = 0.002)]
+    pub gt_outlier: f64,
+    /// Size of a ground-truth outlier jump, m.
+    #[arg(long, default_value_t = 0.5)]
+    pub gt_outlier_m: f64,
+    /// Header stamp jitter (sd), ms.
+    #[arg(long, default_value_t = 1.0)]
+    pub jitter_ms: f64,
+    /// Recording latency (log time − sample time), ms.
+    #[arg(long, default_value_t = 2.0)]
+    pub latency_ms: f64,
+
+    /// Field condition: the robot is carried back home between runs (wheels still).
+    #[arg(long)]
+    pub carried: bool,
+    /// Field condition: encoders rock by ±1 tick during long stops.
+    #[arg(long)]
+    pub rocking: bool,
+    /// Field condition: the JointState publisher restarts mid-session (joint order swaps).
+    #[arg(long)]
+    pub publisher_restart: bool,
+    /// Field condition: probability of dropping any message.
+    #[arg(long, default_value_t = 0.0)]
+    pub drop_prob: f64,
+}
+
+impl Args {
+    /// The session specification these arguments describe.
+    pub fn spec(&self) -> SessionSpec {
+        let mut s = SessionSpec::paper();
+        s.geometry.wheel_diameter_m = self.wheel_diameter;
+        s.geometry.wheelbase_m = self.wheelbase;
+        s.geometry.ticks_per_rev = self.ticks_per_rev;
+        s.belief = crate::model::WheelParams::nominal(&s.geometry);
+        s.factors = ErrorFactors {
+            e_b: self.e_b,
+            e_d: self.e_d,
+        };
+        s.noise = NoiseConstants {
+            k_r: self.k_r,
+            k_l: self.k_l,
+        };
+        s.motion.speed_mps = self.speed;
+        s.motion.turn_rate_radps = self.turn_rate;
+        let p = &mut s.protocols;
+        p.standstill_s = self.standstill_s;
+        p.back_and_forth = self.back_and_forth;
+        p.line_m = self.line_m;
+        p.protocol = match self.protocol {
+            ProtocolArg::TurnAround => Protocol::TurnAround,
+            ProtocolArg::Reverse => Protocol::Reverse,
+        };
+        p.squares = self.squares;
+        p.side_m = self.side_m;
+        p.verification = self.verification;
+        p.verification_sides = self.verification_sides;
+        p.verification_side_m = self.verification_side_m;
+        p.leg_stop_s = self.leg_stop_s;
+        p.run_stop_s = self.run_stop_s;
+        s.encoder.rate_hz = self.joint_rate;
+        s.encoder.counter_bits = self.counter_bits;
+        s.gyro.rate_hz = self.imu_rate;
+        s.gyro.noise_density = self.gyro_noise;
+        s.gyro.bias_radps = self.gyro_bias;
+        let g = &mut s.ground_truth;
+        g.rate_hz = self.gt_rate;
+        g.position_sd_m = self.gt_pos_sd;
+        g.heading_sd_rad = self.gt_heading_sd_deg.to_radians();
+        g.dropout_prob = self.gt_dropout;
+        g.outlier_prob = self.gt_outlier;
+        g.outlier_jump_m = self.gt_outlier_m;
+        s.timing.stamp_jitter_s = self.jitter_ms * 1e-3;
+        s.timing.latency_s = self.latency_ms * 1e-3;
+        s.field.carried_between_runs = self.carried;
+        s.field.rocking = self.rocking;
+        s.field.publisher_restart = self.publisher_restart;
+        s.field.drop_prob = self.drop_prob;
+        s.seed = self.seed;
+        if self.noise_free {
+            s = s.noise_free();
+        }
+        s
+    }
+}
+
+/// What `simulate` reports.
+#[derive(Debug, serde::Serialize)]
+struct Summary {
+    out: PathBuf,
+    truth: Option<PathBuf>,
+    seed: u64,
+    duration_s: f64,
+    start_ns: u64,
+    end_ns: u64,
+    runs: usize,
+    messages: Counts,
+    file_bytes: u64,
+    elapsed_s: f64,
+}
+
+pub fn run(args: &Args) -> Result<Outcome> {
+    let t0 = Instant::now();
+    let spec = args.spec();
+    spec.validate()
+        .map_err(|e| anyhow::anyhow!("invalid simulation settings: {e}"))?;
+    if let Some(t) = &args.truth {
+        if t.exists() && !args.force {
+            anyhow::bail!("{} already exists (use --force to overwrite)", t.display());
+        }
+    }
+    let session = simulate(&spec);
+    let counts = write_mcap_file(&session, &args.out, args.force)?;
+    if let Some(t) = &args.truth {
+        write_atomically(t, args.force, |w| {
+            serde_json::to_writer_pretty(&mut *w, &session.script)?;
+            use std::io::Write;
+            writeln!(w)?;
+            Ok(())
+        })
+        .with_context(|| format!("writing {}", t.display()))?;
+    }
+    let file_bytes = std::fs::metadata(&args.out)
+        .with_context(|| format!("reading the size of {}", args.out.display()))?
+        .len();
+    let summary = Summary {
+        out: args.out.clone(),
+        truth: args.truth.clone(),
+        seed: spec.seed,
+        duration_s: session.duration_s(),
+        start_ns: session.script.start_ns,
+        end_ns: session.script.end_ns,
+        runs: session.script.runs.len(),
+        messages: counts,
+        file_bytes,
+        elapsed_s: t0.elapsed().as_secs_f64(),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "wrote {} ({:.1} MB): {:.1} s, {} runs, /joint_states {}, /imu {}, /stargazer/pose {} messages ({:.1} s)",
+            args.out.display(),
+            file_bytes as f64 / 1e6,
+            summary.duration_s,
+            summary.runs,
+            counts.joint_states,
+            counts.imu,
+            counts.stargazer_pose,
+            summary.elapsed_s
+        );
+        if let Some(t) = &args.truth {
+            println!("wrote {}", t.display());
+        }
+    }
+    Ok(Outcome::Clean)
 }

@@ -1,0 +1,214 @@
+//! Writes a simulated [`Session`] as a ROS 2 MCAP recording: profile `ros2`, zstd chunks,
+//! `ros2msg` schemas with the full concatenated definitions, `cdr` channels, messages in
+//! log-time order. The file appears atomically (temporary file in the same directory, then
+//! rename).
+
+use super::ros::{self, Header, Imu, JointState, Pose, PoseStamped, Quaternion, Time, Vector3};
+use super::session::{ImuSample, JointSample, PoseSample, Session, LEFT_JOINT, RIGHT_JOINT};
+use anyhow::{bail, Context, Result};
+use std::collections::BTreeMap;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+
+/// Topic names and types written by the simulator.
+pub const JOINT_TOPIC: &str = "/joint_states";
+pub const IMU_TOPIC: &str = "/imu";
+pub const POSE_TOPIC: &str = "/stargazer/pose";
+pub const JOINT_TYPE: &str = "sensor_msgs/msg/JointState";
+pub const IMU_TYPE: &str = "sensor_msgs/msg/Imu";
+pub const POSE_TYPE: &str = "geometry_msgs/msg/PoseStamped";
+/// Frame ids.
+pub const BASE_FRAME: &str = "base_link";
+pub const IMU_FRAME: &str = "imu_link";
+pub const MAP_FRAME: &str = "map";
+
+/// Message counts per topic of a written file.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Counts {
+    pub joint_states: usize,
+    pub imu: usize,
+    pub stargazer_pose: usize,
+}
+
+/// The JointState message of a sample.
+pub fn joint_state(s: &JointSample) -> JointState {
+    let (order, idx) = if s.right_first {
+        ([RIGHT_JOINT, LEFT_JOINT], [1, 0])
+    } else {
+        ([LEFT_JOINT, RIGHT_JOINT], [0, 1])
+    };
+    JointState {
+        header: Header {
+            stamp: Time::from_ns(s.stamp_ns),
+            frame_id: BASE_FRAME.into(),
+        },
+        name: order.iter().map(|n| n.to_string()).collect(),
+        position: idx.iter().map(|&i| s.position[i]).collect(),
+        velocity: idx.iter().map(|&i| s.velocity[i]).collect(),
+        effort: vec![],
+    }
+}
+
+/// The Imu message of a sample: no orientation (covariance[0] = −1), z rate with its
+/// variance, gravity on z.
+pub fn imu(s: &ImuSample) -> Imu {
+    let mut orientation_covariance = [0.0; 9];
+    orientation_covariance[0] = -1.0;
+    let var = (s.noise_sd * s.noise_sd).max(1e-12);
+    let mut angular_velocity_covariance = [0.0; 9];
+    angular_velocity_covariance[0] = var;
+    angular_velocity_covariance[4] = var;
+    angular_velocity_covariance[8] = var;
+    let mut linear_acceleration_covariance = [0.0; 9];
+    linear_acceleration_covariance[0] = -1.0;
+    Imu {
+        header: Header {
+            stamp: Time::from_ns(s.stamp_ns),
+            frame_id: IMU_FRAME.into(),
+        },
+        orientation: Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        },
+        orientation_covariance,
+        angular_velocity: Vector3 {
+            x: 0.0,
+            y: 0.0,
+            z: s.yaw_rate,
+        },
+        angular_velocity_covariance,
+        linear_acceleration: Vector3 {
+            x: 0.0,
+            y: 0.0,
+            z: 9.80665,
+        },
+        linear_acceleration_covariance,
+    }
+}
+
+/// The PoseStamped message of a ground-truth sample (frame `map`, z = 0).
+pub fn pose_stamped(s: &PoseSample) -> PoseStamped {
+    PoseStamped {
+        header: Header {
+            stamp: Time::from_ns(s.stamp_ns),
+            frame_id: MAP_FRAME.into(),
+        },
+        pose: Pose {
+            position: Vector3 {
+                x: s.pose.x,
+                y: s.pose.y,
+                z: 0.0,
+            },
+            orientation: Quaternion::from_yaw(s.pose.theta),
+        },
+    }
+}
+
+/// Writes the session as MCAP into any seekable sink and returns the counts.
+pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts> {
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .library(concat!("odocal ", env!("CARGO_PKG_VERSION")))
+        .compression(Some(mcap::Compression::Zstd))
+        .create(sink)
+        .context("starting the MCAP writer")?;
+    let meta = BTreeMap::new();
+    let mut channel = |ty: &str, def: String, topic: &str| -> Result<u16> {
+        let schema = w.add_schema(ty, "ros2msg", def.as_bytes())?;
+        Ok(w.add_channel(schema, topic, "cdr", &meta)?)
+    };
+    let ch_joint = channel(JOINT_TYPE, ros::joint_state_definition(), JOINT_TOPIC)?;
+    let ch_imu = channel(IMU_TYPE, ros::imu_definition(), IMU_TOPIC)?;
+    let ch_pose = channel(POSE_TYPE, ros::pose_stamped_definition(), POSE_TOPIC)?;
+
+    // Merge the three sorted-by-sample-time streams by log time.
+    let mut order: Vec<(u64, u8, usize)> = Vec::with_capacity(
+        session.joints.len() + session.imu.len() + session.ground_truth.len(),
+    );
+    order.extend(session.joints.iter().enumerate().map(|(i, s)| (s.log_time_ns, 0, i)));
+    order.extend(session.imu.iter().enumerate().map(|(i, s)| (s.log_time_ns, 1, i)));
+    order.extend(
+        session
+            .ground_truth
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (s.log_time_ns, 2, i)),
+    );
+    order.sort_unstable();
+
+    let mut seq = [0u32; 3];
+    for (log_time, topic, i) in order {
+        let (channel_id, data) = match topic {
+            0 => (ch_joint, ros::encode(&joint_state(&session.joints[i]))),
+            1 => (ch_imu, ros::encode(&imu(&session.imu[i]))),
+            _ => (ch_pose, ros::encode(&pose_stamped(&session.ground_truth[i]))),
+        };
+        let data = data.context("CDR encoding")?;
+        let s = &mut seq[topic as usize];
+        *s += 1;
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id,
+                sequence: *s,
+                log_time,
+                publish_time: log_time,
+            },
+            &data,
+        )?;
+    }
+    w.finish().context("finishing the MCAP file")?;
+    Ok(Counts {
+        joint_states: session.joints.len(),
+        imu: session.imu.len(),
+        stargazer_pose: session.ground_truth.len(),
+    })
+}
+
+/// Temporary path next to `path` for an atomic write.
+fn temp_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
+}
+
+/// Writes `path` atomically: `fill` writes into a temporary file in the same directory, which
+/// is renamed over `path` on success and removed on failure. Refuses to replace an existing
+/// file unless `force`.
+pub fn write_atomically<T>(
+    path: &Path,
+    force: bool,
+    fill: impl FnOnce(&mut BufWriter<std::fs::File>) -> Result<T>,
+) -> Result<T> {
+    if path.exists() && !force {
+        bail!(
+            "{} already exists (use --force to overwrite)",
+            path.display()
+        );
+    }
+    let tmp = temp_path(path);
+    let result = (|| {
+        let file = std::fs::File::create(&tmp)
+            .with_context(|| format!("cannot create {}", tmp.display()))?;
+        let mut buf = BufWriter::new(file);
+        let value = fill(&mut buf)?;
+        let file = buf.into_inner().map_err(|e| e.into_error())?;
+        file.sync_all()?;
+        std::fs::rename(&tmp, path)
+            .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
+        Ok(value)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Writes the session to an MCAP file atomically.
+pub fn write_mcap_file(session: &Session, path: &Path, force: bool) -> Result<Counts> {
+    write_atomically(path, force, |w| write_mcap(session, w))
+        .with_context(|| format!("writing {}", path.display()))
+}

@@ -1,0 +1,576 @@
+//! Simulation of a calibration session: the robot drives the planned runs (true motion with
+//! exact arcs and non-systematic noise, model::execute), and the sensors sample the true
+//! motion at their own rates. Pure and deterministic for a seed; everything stays in memory.
+
+use super::script::{Event, EventKind, Run, RunKind, Script, ScriptSegment};
+use super::spec::SessionSpec;
+use crate::model::execute::Robot;
+use crate::model::odometry::wrap_angle;
+use crate::model::path::{back_and_forth, commanded_end, polygon};
+use crate::model::{Direction, Pose2, Segment};
+use rand::{Rng, SeedableRng};
+use rand_distr::StandardNormal;
+use rand_pcg::Pcg64Mcg;
+use std::f64::consts::TAU;
+
+/// Joint names on /joint_states.
+pub const LEFT_JOINT: &str = "left_wheel_joint";
+pub const RIGHT_JOINT: &str = "right_wheel_joint";
+
+/// A point of the true trajectory. Between consecutive knots the wheels turn and the robot
+/// rotates at constant rates (exact for the simulated increments).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Knot {
+    /// Seconds since the session start.
+    pub t: f64,
+    /// True pose in `map`, θ unwrapped.
+    pub pose: Pose2,
+    /// Accumulated commanded (= encoder) wheel rotations, rad.
+    pub phi_r: f64,
+    pub phi_l: f64,
+}
+
+/// One /joint_states message.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointSample {
+    pub stamp_ns: u64,
+    pub log_time_ns: u64,
+    /// After a publisher restart the right joint is listed first.
+    pub right_first: bool,
+    /// Unwrapped tick counts (left, right), including rocking.
+    pub ticks: [i64; 2],
+    /// Published positions (left, right), rad: wrapped counter × 2π/ticks_per_rev.
+    pub position: [f64; 2],
+    /// Published velocities (left, right), rad/s (true wheel rates, not quantised).
+    pub velocity: [f64; 2],
+}
+
+/// One /imu message.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImuSample {
+    pub stamp_ns: u64,
+    pub log_time_ns: u64,
+    /// Measured z rate, rad/s (true + bias + noise).
+    pub yaw_rate: f64,
+    /// True z rate, rad/s.
+    pub true_yaw_rate: f64,
+    /// Per-sample noise standard deviation, rad/s.
+    pub noise_sd: f64,
+}
+
+/// One /stargazer/pose message.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoseSample {
+    pub stamp_ns: u64,
+    pub log_time_ns: u64,
+    /// Measured pose in `map`, θ wrapped to (−π, π].
+    pub pose: Pose2,
+    /// Whether this sample is a gross outlier.
+    pub outlier: bool,
+}
+
+/// A simulated session: the script plus every sensor message, in memory.
+#[derive(Clone, Debug)]
+pub struct Session {
+    pub script: Script,
+    /// The true trajectory.
+    pub knots: Vec<Knot>,
+    pub joints: Vec<JointSample>,
+    pub imu: Vec<ImuSample>,
+    pub ground_truth: Vec<PoseSample>,
+}
+
+/// Independent random streams, so that e.g. changing the ground-truth noise does not change
+/// the driven motion.
+#[derive(Clone, Copy)]
+enum Stream {
+    Motion = 1,
+    Encoder = 2,
+    Gyro = 3,
+    GroundTruth = 4,
+    Timing = 5,
+    Field = 6,
+    Placement = 7,
+}
+
+fn rng_for(seed: u64, stream: Stream) -> Pcg64Mcg {
+    Pcg64Mcg::seed_from_u64(seed ^ (stream as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+}
+
+fn gauss<R: Rng>(rng: &mut R, sd: f64) -> f64 {
+    if sd == 0.0 {
+        0.0
+    } else {
+        sd * rng.sample::<f64, _>(StandardNormal)
+    }
+}
+
+/// A run to drive: its kind and commanded path.
+#[derive(Clone, Debug)]
+pub struct PlannedRun {
+    pub kind: RunKind,
+    pub sides: usize,
+    pub size_m: f64,
+    pub protocol: Option<crate::model::Protocol>,
+    pub path: Vec<Segment>,
+}
+
+/// The driving order of a spec: back-and-forth runs, then CW squares, CCW squares, then the
+/// CCW verification polygons (the initial standstill is not included).
+pub fn plan(spec: &SessionSpec) -> Vec<PlannedRun> {
+    let p = &spec.protocols;
+    let mut out = Vec::new();
+    for _ in 0..p.back_and_forth {
+        out.push(PlannedRun {
+            kind: RunKind::BackAndForth,
+            sides: 0,
+            size_m: p.line_m,
+            protocol: Some(p.protocol),
+            path: back_and_forth(p.line_m, p.protocol),
+        });
+    }
+    for (dir, kind) in [
+        (Direction::Cw, RunKind::SquareCw),
+        (Direction::Ccw, RunKind::SquareCcw),
+    ] {
+        for _ in 0..p.squares {
+            out.push(PlannedRun {
+                kind,
+                sides: 4,
+                size_m: p.side_m,
+                protocol: None,
+                path: polygon(4, p.side_m, dir, true),
+            });
+        }
+    }
+    for _ in 0..p.verification {
+        out.push(PlannedRun {
+            kind: RunKind::PolygonCcw,
+            sides: p.verification_sides,
+            size_m: p.verification_side_m,
+            protocol: None,
+            path: polygon(p.verification_sides, p.verification_side_m, Direction::Ccw, true),
+        });
+    }
+    out
+}
+
+/// Converts session seconds to ns since the epoch.
+fn to_ns(spec: &SessionSpec, t: f64) -> u64 {
+    let off = (t * 1e9).round();
+    (spec.timing.start_time_ns as i128 + off as i128).max(0) as u64
+}
+
+/// Heading θ0 + 2πm closest to `theta`.
+fn nearest_equivalent(theta0: f64, theta: f64) -> f64 {
+    theta0 + TAU * ((theta - theta0) / TAU).round()
+}
+
+/// The true motion: knots, script runs, stop intervals (s) and events.
+struct Drive {
+    knots: Vec<Knot>,
+    runs: Vec<Run>,
+    stops: Vec<(f64, f64)>,
+    events: Vec<Event>,
+}
+
+fn drive(spec: &SessionSpec) -> Drive {
+    let robot = Robot {
+        belief: spec.belief,
+        truth: spec.truth(),
+        noise: spec.noise,
+        motion: spec.motion,
+    };
+    let mut rng = rng_for(spec.seed, Stream::Motion);
+    let mut placement = rng_for(spec.seed, Stream::Placement);
+    let p = &spec.protocols;
+    let home = spec.start_pose;
+    let mut knots = vec![Knot {
+        t: 0.0,
+        pose: home,
+        phi_r: 0.0,
+        phi_l: 0.0,
+    }];
+    let mut runs = Vec::new();
+    let mut stops = Vec::new();
+    let mut events = Vec::new();
+    let rest = |knots: &mut Vec<Knot>, stops: &mut Vec<(f64, f64)>, dur: f64| {
+        let mut k = *knots.last().expect("knots start non-empty");
+        let t0 = k.t;
+        k.t += dur;
+        if dur > 0.0 {
+            knots.push(k);
+        }
+        stops.push((t0, k.t));
+    };
+    if p.standstill_s > 0.0 {
+        rest(&mut knots, &mut stops, p.standstill_s);
+        runs.push(Run {
+            index: 0,
+            kind: RunKind::Standstill,
+            sides: 0,
+            size_m: 0.0,
+            protocol: None,
+            start_ns: to_ns(spec, 0.0),
+            end_ns: to_ns(spec, p.standstill_s),
+            segments: vec![],
+            true_start: home,
+            true_end: home,
+            commanded_end: Pose2::ORIGIN,
+            true_relative_end: Pose2::ORIGIN,
+        });
+    }
+    let planned = plan(spec);
+    let n_planned = planned.len();
+    for (i, pr) in planned.into_iter().enumerate() {
+        let start = *knots.last().expect("non-empty");
+        let mut segments = Vec::with_capacity(pr.path.len());
+        for (j, seg) in pr.path.iter().enumerate() {
+            let t_seg = knots.last().expect("non-empty").t;
+            let base = *knots.last().expect("non-empty");
+            let (mut t, mut phi_r, mut phi_l) = (base.t, base.phi_r, base.phi_l);
+            robot.drive(std::slice::from_ref(seg), base.pose, &mut rng, |inc| {
+                t += inc.dt;
+                phi_r += inc.dphi_r;
+                phi_l += inc.dphi_l;
+                knots.push(Knot {
+                    t,
+                    pose: inc.pose,
+                    phi_r,
+                    phi_l,
+                });
+            });
+            segments.push(ScriptSegment {
+                segment: *seg,
+                start_ns: to_ns(spec, t_seg),
+                end_ns: to_ns(spec, t),
+            });
+            if j + 1 < pr.path.len() {
+                rest(&mut knots, &mut stops, p.leg_stop_s);
+            }
+        }
+        let end = *knots.last().expect("non-empty");
+        runs.push(Run {
+            index: runs.len(),
+            kind: pr.kind,
+            sides: pr.sides,
+            size_m: pr.size_m,
+            protocol: pr.protocol,
+            start_ns: to_ns(spec, start.t),
+            end_ns: to_ns(spec, end.t),
+            segments,
+            true_start: start.pose,
+            true_end: end.pose,
+            commanded_end: commanded_end(&pr.path),
+            true_relative_end: end.pose.relative_to(&start.pose),
+        });
+        // The stop after the run, possibly with a carry back home in its middle 60 %.
+        let stop = p.run_stop_s;
+        if spec.field.carried_between_runs && i + 1 < n_planned && stop > 0.0 {
+            let k0 = end;
+            let target = Pose2 {
+                x: home.x + gauss(&mut placement, spec.placement_sd_m),
+                y: home.y + gauss(&mut placement, spec.placement_sd_m),
+                theta: nearest_equivalent(home.theta, k0.pose.theta)
+                    + gauss(&mut placement, spec.placement_sd_rad),
+            };
+            let (a, b) = (k0.t + 0.2 * stop, k0.t + 0.8 * stop);
+            knots.push(Knot { t: a, ..k0 });
+            knots.push(Knot {
+                t: b,
+                pose: target,
+                ..k0
+            });
+            knots.push(Knot {
+                t: k0.t + stop,
+                pose: target,
+                ..k0
+            });
+            stops.push((k0.t, a));
+            stops.push((b, k0.t + stop));
+            events.push(Event {
+                kind: EventKind::Carried,
+                start_ns: to_ns(spec, a),
+                end_ns: to_ns(spec, b),
+            });
+        } else {
+            rest(&mut knots, &mut stops, stop);
+        }
+    }
+    Drive {
+        knots,
+        runs,
+        stops,
+        events,
+    }
+}
+
+/// Walks the knots for monotonically increasing query times.
+struct Track<'a> {
+    knots: &'a [Knot],
+    i: usize,
+}
+
+/// The true state at a time: pose, wheel rotations and their rates.
+#[derive(Clone, Copy, Debug)]
+struct State {
+    pose: Pose2,
+    phi_r: f64,
+    phi_l: f64,
+    rate_r: f64,
+    rate_l: f64,
+    yaw_rate: f64,
+}
+
+impl<'a> Track<'a> {
+    fn new(knots: &'a [Knot]) -> Self {
+        Track { knots, i: 0 }
+    }
+
+    fn at(&mut self, t: f64) -> State {
+        let k = self.knots;
+        while self.i + 1 < k.len() && k[self.i + 1].t <= t {
+            self.i += 1;
+        }
+        let a = k[self.i];
+        let Some(b) = k.get(self.i + 1) else {
+            return State {
+                pose: a.pose,
+                phi_r: a.phi_r,
+                phi_l: a.phi_l,
+                rate_r: 0.0,
+                rate_l: 0.0,
+                yaw_rate: 0.0,
+            };
+        };
+        let dt = b.t - a.t;
+        let u = ((t - a.t) / dt).clamp(0.0, 1.0);
+        let lerp = |x: f64, y: f64| x + u * (y - x);
+        State {
+            pose: Pose2 {
+                x: lerp(a.pose.x, b.pose.x),
+                y: lerp(a.pose.y, b.pose.y),
+                theta: lerp(a.pose.theta, b.pose.theta),
+            },
+            phi_r: lerp(a.phi_r, b.phi_r),
+            phi_l: lerp(a.phi_l, b.phi_l),
+            rate_r: (b.phi_r - a.phi_r) / dt,
+            rate_l: (b.phi_l - a.phi_l) / dt,
+            yaw_rate: (b.pose.theta - a.pose.theta) / dt,
+        }
+    }
+}
+
+/// Sample times k/rate for k = 0.. while ≤ `end`.
+fn sample_times(rate_hz: f64, end: f64) -> impl Iterator<Item = f64> {
+    (0u64..)
+        .map(move |k| k as f64 / rate_hz)
+        .take_while(move |&t| t <= end + 1e-12)
+}
+
+/// Two's-complement wrap of an unbounded counter to `bits` bits (64 = no wrap).
+pub fn wrap_counter(ticks: i64, bits: u32) -> i64 {
+    if bits >= 64 {
+        return ticks;
+    }
+    let shift = 64 - bits;
+    (ticks << shift) >> shift
+}
+
+/// Ticks counted by an incremental encoder after `phi` rad, with the index at fractional
+/// offset `offset` ∈ [0, 1) of a tick.
+pub fn ticks_of(phi: f64, ticks_per_rev: u32, offset: f64) -> i64 {
+    (phi * ticks_per_rev as f64 / TAU + offset).floor() as i64
+}
+
+/// Header stamp and log time of a sample taken at true time `t`.
+fn stamps<R: Rng>(spec: &SessionSpec, rng: &mut R, t: f64) -> (u64, u64) {
+    let j = spec.timing.stamp_jitter_s;
+    let stamp = t + gauss(rng, j);
+    let log = t + spec.timing.latency_s + gauss(rng, j).abs();
+    (to_ns(spec, stamp), to_ns(spec, log))
+}
+
+fn in_long_stop(stops: &[(f64, f64)], t: f64) -> bool {
+    stops.iter().any(|&(a, b)| b - a > 2.0 && t > a && t < b)
+}
+
+/// The publisher-restart gap: 2 s (at most half the stop) in the stop before the middle
+/// driving run.
+fn restart_gap(spec: &SessionSpec, runs: &[Run]) -> Option<(f64, f64)> {
+    let driving: Vec<&Run> = runs
+        .iter()
+        .filter(|r| r.kind != RunKind::Standstill)
+        .collect();
+    let mid = driving.get(driving.len() / 2)?;
+    let start = (mid.start_ns - spec.timing.start_time_ns) as f64 * 1e-9;
+    let len = spec.protocols.run_stop_s;
+    let gap = 2.0f64.min(0.5 * len);
+    if gap <= 0.0 {
+        return None;
+    }
+    Some((start - 0.25 * len - gap, start - 0.25 * len))
+}
+
+fn sample_joints(spec: &SessionSpec, d: &Drive, gap: Option<(f64, f64)>) -> Vec<JointSample> {
+    let mut rng = rng_for(spec.seed, Stream::Encoder);
+    let mut timing = rng_for(spec.seed, Stream::Timing);
+    let mut field = rng_for(spec.seed, Stream::Field);
+    let n = spec.geometry.ticks_per_rev;
+    let offsets: [f64; 2] = [rng.random(), rng.random()];
+    let tick = TAU / n as f64;
+    let end = d.knots.last().map_or(0.0, |k| k.t);
+    let mut track = Track::new(&d.knots);
+    let mut out = Vec::new();
+    for t in sample_times(spec.encoder.rate_hz, end) {
+        let s = track.at(t);
+        let (stamp_ns, log_time_ns) = stamps(spec, &mut timing, t);
+        if gap.is_some_and(|(a, b)| t >= a && t < b) {
+            continue;
+        }
+        if spec.field.drop_prob > 0.0 && field.random::<f64>() < spec.field.drop_prob {
+            continue;
+        }
+        let mut ticks = [
+            ticks_of(s.phi_l, n, offsets[0]),
+            ticks_of(s.phi_r, n, offsets[1]),
+        ];
+        if spec.field.rocking && in_long_stop(&d.stops, t) {
+            for tk in &mut ticks {
+                *tk += field.random_range(-1i64..=1);
+            }
+        }
+        let bits = spec.encoder.counter_bits;
+        out.push(JointSample {
+            stamp_ns,
+            log_time_ns,
+            right_first: gap.is_some_and(|(_, b)| t >= b),
+            ticks,
+            position: ticks.map(|k| wrap_counter(k, bits) as f64 * tick),
+            velocity: [s.rate_l, s.rate_r],
+        });
+    }
+    out
+}
+
+fn sample_imu(spec: &SessionSpec, d: &Drive) -> Vec<ImuSample> {
+    let mut rng = rng_for(spec.seed, Stream::Gyro);
+    let mut timing = rng_for(spec.seed, Stream::Timing);
+    let mut field = rng_for(spec.seed ^ 0xA5, Stream::Field);
+    let g = &spec.gyro;
+    let sd = g.noise_density * g.rate_hz.sqrt();
+    let end = d.knots.last().map_or(0.0, |k| k.t);
+    let mut track = Track::new(&d.knots);
+    let mut out = Vec::new();
+    for t in sample_times(g.rate_hz, end) {
+        let s = track.at(t);
+        let (stamp_ns, log_time_ns) = stamps(spec, &mut timing, t);
+        let noise = gauss(&mut rng, sd);
+        if spec.field.drop_prob > 0.0 && field.random::<f64>() < spec.field.drop_prob {
+            continue;
+        }
+        out.push(ImuSample {
+            stamp_ns,
+            log_time_ns,
+            yaw_rate: s.yaw_rate + g.bias_radps + noise,
+            true_yaw_rate: s.yaw_rate,
+            noise_sd: sd,
+        });
+    }
+    out
+}
+
+fn sample_ground_truth(spec: &SessionSpec, d: &Drive) -> Vec<PoseSample> {
+    let mut rng = rng_for(spec.seed, Stream::GroundTruth);
+    let mut timing = rng_for(spec.seed, Stream::Timing);
+    let mut field = rng_for(spec.seed ^ 0x5A, Stream::Field);
+    let g = &spec.ground_truth;
+    let end = d.knots.last().map_or(0.0, |k| k.t);
+    let mut track = Track::new(&d.knots);
+    let mut out = Vec::new();
+    for t in sample_times(g.rate_hz, end) {
+        let s = track.at(t);
+        let (stamp_ns, log_time_ns) = stamps(spec, &mut timing, t);
+        let mut pose = Pose2 {
+            x: s.pose.x + gauss(&mut rng, g.position_sd_m),
+            y: s.pose.y + gauss(&mut rng, g.position_sd_m),
+            theta: s.pose.theta + gauss(&mut rng, g.heading_sd_rad),
+        };
+        let dropped = g.dropout_prob > 0.0 && rng.random::<f64>() < g.dropout_prob;
+        let outlier = g.outlier_prob > 0.0 && rng.random::<f64>() < g.outlier_prob;
+        if outlier {
+            let dir: f64 = rng.random_range(0.0..TAU);
+            pose.x += g.outlier_jump_m * dir.cos();
+            pose.y += g.outlier_jump_m * dir.sin();
+        }
+        if dropped || (spec.field.drop_prob > 0.0 && field.random::<f64>() < spec.field.drop_prob)
+        {
+            continue;
+        }
+        pose.theta = wrap_angle(pose.theta);
+        out.push(PoseSample {
+            stamp_ns,
+            log_time_ns,
+            pose,
+            outlier,
+        });
+    }
+    out
+}
+
+/// Simulates a session. Call [`SessionSpec::validate`] first for user-supplied specs.
+pub fn simulate(spec: &SessionSpec) -> Session {
+    let mut d = drive(spec);
+    let gap = if spec.field.publisher_restart {
+        restart_gap(spec, &d.runs)
+    } else {
+        None
+    };
+    if let Some((a, b)) = gap {
+        d.events.push(Event {
+            kind: EventKind::PublisherRestart,
+            start_ns: to_ns(spec, a),
+            end_ns: to_ns(spec, b),
+        });
+    }
+    let joints = sample_joints(spec, &d, gap);
+    let imu = sample_imu(spec, &d);
+    let ground_truth = sample_ground_truth(spec, &d);
+    let end = d.knots.last().map_or(0.0, |k| k.t);
+    let truth = spec.truth();
+    let script = Script {
+        start_ns: to_ns(spec, 0.0),
+        end_ns: to_ns(spec, end),
+        truth,
+        belief: spec.belief,
+        factors_relative_to_belief: truth.factors_relative_to(&spec.belief),
+        left_joint: LEFT_JOINT.into(),
+        right_joint: RIGHT_JOINT.into(),
+        runs: d.runs,
+        events: d.events,
+        spec: *spec,
+    };
+    Session {
+        script,
+        knots: d.knots,
+        joints,
+        imu,
+        ground_truth,
+    }
+}
+
+impl Session {
+    /// Duration from the first to the last true sample, s.
+    pub fn duration_s(&self) -> f64 {
+        (self.script.end_ns - self.script.start_ns) as f64 * 1e-9
+    }
+
+    /// Knots whose time lies in [start_ns, end_ns] (ns since the epoch).
+    pub fn knots_between(&self, start_ns: u64, end_ns: u64) -> &[Knot] {
+        let t = |ns: u64| (ns as i128 - self.script.start_ns as i128) as f64 * 1e-9;
+        let (a, b) = (t(start_ns) - 1e-9, t(end_ns) + 1e-9);
+        let lo = self.knots.partition_point(|k| k.t < a);
+        let hi = self.knots.partition_point(|k| k.t <= b);
+        &self.knots[lo..hi]
+    }
+}

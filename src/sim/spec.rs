@@ -1,0 +1,277 @@
+//! What to simulate: robot, noise, motion, the list of runs, sensors, timing and field
+//! conditions. Every field has a default that follows the paper (see [`SessionSpec::paper`]).
+
+use crate::model::execute::{Motion, NoiseConstants};
+use crate::model::{ErrorFactors, Geometry, Pose2, Protocol, WheelParams};
+use serde::{Deserialize, Serialize};
+
+/// Incremental wheel encoders, published as `sensor_msgs/JointState` positions in rad.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EncoderSpec {
+    /// Publishing rate in Hz.
+    pub rate_hz: f64,
+    /// Width of the tick counter in bits (16, 32 or 64). The counter is two's-complement
+    /// signed and wraps; the published position is `wrapped_ticks · 2π / ticks_per_rev`.
+    pub counter_bits: u32,
+}
+
+/// Rate gyro about +z, published as `sensor_msgs/Imu` `angular_velocity.z`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GyroSpec {
+    pub rate_hz: f64,
+    /// White rate noise density in rad/s/√Hz; the per-sample standard deviation is
+    /// `density · √rate_hz`.
+    pub noise_density: f64,
+    /// Constant bias in rad/s.
+    pub bias_radps: f64,
+}
+
+/// External ground truth (STARGAZER-like), published as `geometry_msgs/PoseStamped` in `map`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GroundTruthSpec {
+    pub rate_hz: f64,
+    /// Standard deviation of each position coordinate, m.
+    pub position_sd_m: f64,
+    /// Standard deviation of the heading, rad.
+    pub heading_sd_rad: f64,
+    /// Probability that a sample is missing.
+    pub dropout_prob: f64,
+    /// Probability that a sample is a gross outlier.
+    pub outlier_prob: f64,
+    /// Size of an outlier's position jump, m (random direction).
+    pub outlier_jump_m: f64,
+}
+
+/// Timestamps: header stamps jitter around the true sample time; log time is later by a
+/// latency. Both in seconds.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TimingSpec {
+    /// Recording start (time of the first sample) in ns since the Unix epoch.
+    pub start_time_ns: u64,
+    /// Standard deviation of the header stamp around the true sample time, s.
+    pub stamp_jitter_s: f64,
+    /// log_time = true sample time + latency + |N(0, stamp_jitter)|, s.
+    pub latency_s: f64,
+}
+
+/// Field conditions for robustness tests; all off by default.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FieldConditions {
+    /// Between runs the robot is lifted and carried back to the home pose (with placement
+    /// noise) during the inter-run stop: gyro and ground truth see the motion, wheels do not.
+    pub carried_between_runs: bool,
+    /// During stops longer than 2 s each encoder reading rocks by −1, 0 or +1 tick.
+    pub rocking: bool,
+    /// The JointState publisher restarts in the stop before the middle run: 2 s without
+    /// messages, after which the joints are listed in the other order.
+    pub publisher_restart: bool,
+    /// Probability that any message on any topic is dropped.
+    pub drop_prob: f64,
+}
+
+/// Counts and sizes of the calibration runs, in driving order: standstill, back-and-forth
+/// runs, alternating CW/CCW squares, verification polygons (CCW).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Protocols {
+    /// Initial standstill, s (gyro bias, ground-truth noise).
+    pub standstill_s: f64,
+    /// Number of back-and-forth runs and the line length, m.
+    pub back_and_forth: usize,
+    pub line_m: f64,
+    pub protocol: Protocol,
+    /// Number of square runs *per direction* and the side, m.
+    pub squares: usize,
+    pub side_m: f64,
+    /// Number of verification polygon runs, their number of sides and side length, m.
+    pub verification: usize,
+    pub verification_sides: usize,
+    pub verification_side_m: f64,
+    /// Stop after every leg or turn, s.
+    pub leg_stop_s: f64,
+    /// Stop after every run, s.
+    pub run_stop_s: f64,
+}
+
+/// Everything needed to simulate a calibration session, deterministically for a seed.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SessionSpec {
+    pub geometry: Geometry,
+    /// True systematic factors (Borenstein's parameterisation around the nominal geometry).
+    pub factors: ErrorFactors,
+    /// What the robot believes about itself (commands and integrates with it).
+    pub belief: WheelParams,
+    pub noise: NoiseConstants,
+    /// Speeds; `rate_hz` is the internal integration rate of the true motion.
+    pub motion: Motion,
+    pub protocols: Protocols,
+    /// Home pose of the robot in the `map` frame (start of the session).
+    pub start_pose: Pose2,
+    /// Placement noise when the robot is carried back (field condition): sd of x/y (m) and
+    /// heading (rad).
+    pub placement_sd_m: f64,
+    pub placement_sd_rad: f64,
+    pub encoder: EncoderSpec,
+    pub gyro: GyroSpec,
+    pub ground_truth: GroundTruthSpec,
+    pub timing: TimingSpec,
+    pub field: FieldConditions,
+    pub seed: u64,
+}
+
+impl SessionSpec {
+    /// The paper's robot and experimental values (E_b 0.980, E_d 0.992, √k = 0.0013 m^½) and
+    /// calibration session: 20 s standstill, 30 back-and-forth runs on 10 m (turn-around),
+    /// 5 CW + 5 CCW runs on a 4 m square, one 5 m CCW triangle for verification.
+    pub fn paper() -> SessionSpec {
+        let geometry = Geometry::PAPER;
+        SessionSpec {
+            geometry,
+            factors: ErrorFactors {
+                e_b: 0.980,
+                e_d: 0.992,
+            },
+            belief: WheelParams::nominal(&geometry),
+            noise: NoiseConstants::equal(1.69e-6),
+            motion: Motion {
+                speed_mps: 0.2,
+                turn_rate_radps: 0.5,
+                rate_hz: 100.0,
+            },
+            protocols: Protocols {
+                standstill_s: 20.0,
+                back_and_forth: 30,
+                line_m: 10.0,
+                protocol: Protocol::TurnAround,
+                squares: 5,
+                side_m: 4.0,
+                verification: 1,
+                verification_sides: 3,
+                verification_side_m: 5.0,
+                leg_stop_s: 1.5,
+                run_stop_s: 5.0,
+            },
+            start_pose: Pose2::new(2.0, 1.0, 0.25),
+            placement_sd_m: 0.005,
+            placement_sd_rad: 0.5f64.to_radians(),
+            encoder: EncoderSpec {
+                rate_hz: 50.0,
+                counter_bits: 32,
+            },
+            gyro: GyroSpec {
+                rate_hz: 100.0,
+                noise_density: 0.002,
+                bias_radps: 1e-4,
+            },
+            ground_truth: GroundTruthSpec {
+                rate_hz: 10.0,
+                position_sd_m: 0.005,
+                heading_sd_rad: 0.2f64.to_radians(),
+                dropout_prob: 0.01,
+                outlier_prob: 0.002,
+                outlier_jump_m: 0.5,
+            },
+            timing: TimingSpec {
+                start_time_ns: 1_765_584_000_000_000_000, // 2025-12-13T00:00:00Z
+                stamp_jitter_s: 0.001,
+                latency_s: 0.002,
+            },
+            field: FieldConditions::default(),
+            seed: 1,
+        }
+    }
+
+    /// The same session with every random effect switched off: no floor noise, no sensor
+    /// noise, bias, dropouts, outliers or jitter. Encoders still quantise.
+    pub fn noise_free(mut self) -> SessionSpec {
+        self.noise = NoiseConstants::ZERO;
+        self.gyro.noise_density = 0.0;
+        self.gyro.bias_radps = 0.0;
+        self.ground_truth.position_sd_m = 0.0;
+        self.ground_truth.heading_sd_rad = 0.0;
+        self.ground_truth.dropout_prob = 0.0;
+        self.ground_truth.outlier_prob = 0.0;
+        self.timing.stamp_jitter_s = 0.0;
+        self.placement_sd_m = 0.0;
+        self.placement_sd_rad = 0.0;
+        self.field.drop_prob = 0.0;
+        self
+    }
+
+    /// True wheel parameters from the geometry and factors.
+    pub fn truth(&self) -> WheelParams {
+        WheelParams::from_factors(&self.geometry, self.factors)
+    }
+
+    /// Checks the values a user can set and says what is wrong.
+    pub fn validate(&self) -> Result<(), String> {
+        self.geometry.validate()?;
+        let pos = |v: f64, what: &str| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{what} must be > 0 (got {v})"))
+            }
+        };
+        let nonneg = |v: f64, what: &str| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{what} must be ≥ 0 (got {v})"))
+            }
+        };
+        let prob = |v: f64, what: &str| {
+            if (0.0..1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("{what} must be in [0, 1) (got {v})"))
+            }
+        };
+        pos(self.factors.e_b, "E_b")?;
+        pos(self.factors.e_d, "E_d")?;
+        nonneg(self.noise.k_r, "k_r")?;
+        nonneg(self.noise.k_l, "k_l")?;
+        pos(self.motion.speed_mps, "speed")?;
+        pos(self.motion.turn_rate_radps, "turn rate")?;
+        pos(self.motion.rate_hz, "integration rate")?;
+        pos(self.encoder.rate_hz, "encoder rate")?;
+        pos(self.gyro.rate_hz, "gyro rate")?;
+        pos(self.ground_truth.rate_hz, "ground-truth rate")?;
+        let p = &self.protocols;
+        nonneg(p.standstill_s, "standstill")?;
+        nonneg(p.leg_stop_s, "leg stop")?;
+        nonneg(p.run_stop_s, "run stop")?;
+        if p.back_and_forth > 0 {
+            pos(p.line_m, "line length")?;
+        }
+        if p.squares > 0 {
+            pos(p.side_m, "square side")?;
+        }
+        if p.verification > 0 {
+            pos(p.verification_side_m, "verification side")?;
+            if p.verification_sides < 3 {
+                return Err("a verification polygon needs at least 3 sides".into());
+            }
+        }
+        if ![16, 32, 64].contains(&self.encoder.counter_bits) {
+            return Err(format!(
+                "encoder counter width must be 16, 32 or 64 bits (got {})",
+                self.encoder.counter_bits
+            ));
+        }
+        nonneg(self.gyro.noise_density, "gyro noise density")?;
+        nonneg(self.ground_truth.position_sd_m, "ground-truth position sd")?;
+        nonneg(self.ground_truth.heading_sd_rad, "ground-truth heading sd")?;
+        prob(self.ground_truth.dropout_prob, "ground-truth dropout probability")?;
+        prob(self.ground_truth.outlier_prob, "ground-truth outlier probability")?;
+        prob(self.field.drop_prob, "message drop probability")?;
+        nonneg(self.timing.stamp_jitter_s, "stamp jitter")?;
+        nonneg(self.timing.latency_s, "latency")?;
+        Ok(())
+    }
+}
+
+impl Default for SessionSpec {
+    fn default() -> Self {
+        SessionSpec::paper()
+    }
+}
