@@ -215,8 +215,10 @@ mod tests {
             effort: vec![],
         };
         let b = encode(&j).unwrap();
-        // 16 (header) + 4 (count) + 4 (len) + 2 ("a\0") = 26 → count at 26, pad to 32, f64.
-        assert_eq!(&b[4 + 26..4 + 30], &1u32.to_le_bytes());
+        // 16 (header) + 4 (count) + 4 (len) + 2 ("a\0") = 26 → pad to 28 for the position
+        // count, then 32 is 8-aligned for the f64.
+        assert_eq!(&b[4 + 26..4 + 28], &[0, 0]);
+        assert_eq!(&b[4 + 28..4 + 32], &1u32.to_le_bytes());
         assert_eq!(&b[4 + 32..4 + 40], &2.0f64.to_le_bytes());
     }
 

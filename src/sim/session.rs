@@ -88,9 +88,13 @@ enum Stream {
     Encoder = 2,
     Gyro = 3,
     GroundTruth = 4,
-    Timing = 5,
-    Field = 6,
-    Placement = 7,
+    JointTiming = 5,
+    ImuTiming = 6,
+    PoseTiming = 7,
+    JointField = 8,
+    ImuField = 9,
+    PoseField = 10,
+    Placement = 11,
 }
 
 fn rng_for(seed: u64, stream: Stream) -> Pcg64Mcg {
@@ -414,8 +418,8 @@ fn restart_gap(spec: &SessionSpec, runs: &[Run]) -> Option<(f64, f64)> {
 
 fn sample_joints(spec: &SessionSpec, d: &Drive, gap: Option<(f64, f64)>) -> Vec<JointSample> {
     let mut rng = rng_for(spec.seed, Stream::Encoder);
-    let mut timing = rng_for(spec.seed, Stream::Timing);
-    let mut field = rng_for(spec.seed, Stream::Field);
+    let mut timing = rng_for(spec.seed, Stream::JointTiming);
+    let mut field = rng_for(spec.seed, Stream::JointField);
     let n = spec.geometry.ticks_per_rev;
     let offsets: [f64; 2] = [rng.random(), rng.random()];
     let tick = TAU / n as f64;
@@ -455,8 +459,8 @@ fn sample_joints(spec: &SessionSpec, d: &Drive, gap: Option<(f64, f64)>) -> Vec<
 
 fn sample_imu(spec: &SessionSpec, d: &Drive) -> Vec<ImuSample> {
     let mut rng = rng_for(spec.seed, Stream::Gyro);
-    let mut timing = rng_for(spec.seed, Stream::Timing);
-    let mut field = rng_for(spec.seed ^ 0xA5, Stream::Field);
+    let mut timing = rng_for(spec.seed, Stream::ImuTiming);
+    let mut field = rng_for(spec.seed, Stream::ImuField);
     let g = &spec.gyro;
     let sd = g.noise_density * g.rate_hz.sqrt();
     let end = d.knots.last().map_or(0.0, |k| k.t);
@@ -482,8 +486,8 @@ fn sample_imu(spec: &SessionSpec, d: &Drive) -> Vec<ImuSample> {
 
 fn sample_ground_truth(spec: &SessionSpec, d: &Drive) -> Vec<PoseSample> {
     let mut rng = rng_for(spec.seed, Stream::GroundTruth);
-    let mut timing = rng_for(spec.seed, Stream::Timing);
-    let mut field = rng_for(spec.seed ^ 0x5A, Stream::Field);
+    let mut timing = rng_for(spec.seed, Stream::PoseTiming);
+    let mut field = rng_for(spec.seed, Stream::PoseField);
     let g = &spec.ground_truth;
     let end = d.knots.last().map_or(0.0, |k| k.t);
     let mut track = Track::new(&d.knots);
@@ -572,5 +576,257 @@ impl Session {
         let lo = self.knots.partition_point(|k| k.t < a);
         let hi = self.knots.partition_point(|k| k.t <= b);
         &self.knots[lo..hi]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::odometry::odometry_step;
+    use crate::model::path::commanded_end;
+
+    /// A small session: 2 back-and-forth runs on 3 m, 1 CW + 1 CCW square of 2 m, one 2 m
+    /// triangle, short stops.
+    fn small() -> SessionSpec {
+        let mut s = SessionSpec::paper();
+        let p = &mut s.protocols;
+        p.standstill_s = 3.0;
+        p.back_and_forth = 2;
+        p.line_m = 3.0;
+        p.squares = 1;
+        p.side_m = 2.0;
+        p.verification_side_m = 2.0;
+        p.run_stop_s = 3.0;
+        p.leg_stop_s = 0.5;
+        s
+    }
+
+    fn path_of(run: &Run) -> Vec<Segment> {
+        run.segments.iter().map(|s| s.segment).collect()
+    }
+
+    #[test]
+    fn noise_free_encoder_totals_close_the_commanded_path() {
+        let spec = small().noise_free();
+        let s = simulate(&spec);
+        let b = spec.belief;
+        for run in s.script.runs.iter().filter(|r| r.kind != RunKind::Standstill) {
+            let k = s.knots_between(run.start_ns, run.end_ns);
+            let mut odo = Pose2::ORIGIN;
+            for w in k.windows(2) {
+                let dr = b.r_right * (w[1].phi_r - w[0].phi_r);
+                let dl = b.r_left * (w[1].phi_l - w[0].phi_l);
+                odo = odometry_step(odo, dr, dl, b.wheelbase);
+            }
+            let want = commanded_end(&path_of(run));
+            assert_eq!(want, run.commanded_end);
+            assert!(
+                (odo.x - want.x).abs() < 1e-9
+                    && (odo.y - want.y).abs() < 1e-9
+                    && (odo.theta - want.theta).abs() < 1e-9,
+                "{:?}: {odo:?} vs {want:?}",
+                run.kind
+            );
+        }
+    }
+
+    #[test]
+    fn noise_free_truth_matches_the_model() {
+        let spec = small().noise_free();
+        let s = simulate(&spec);
+        let robot = Robot {
+            belief: spec.belief,
+            truth: spec.truth(),
+            noise: spec.noise,
+            motion: spec.motion,
+        };
+        for run in s.script.runs.iter().filter(|r| r.kind != RunKind::Standstill) {
+            let want = robot.drive_noise_free(&path_of(run));
+            let got = run.true_relative_end;
+            assert!((got.x - want.x).abs() < 1e-9 && (got.y - want.y).abs() < 1e-9);
+            assert!((got.theta - want.theta).abs() < 1e-12);
+        }
+    }
+
+    /// Odometry from the *published* (quantised) JointState positions of each run closes the
+    /// commanded path to the quantisation level: with 2^24 ticks/rev one tick is 2.8e-8 m of
+    /// wheel travel, so 1e-5 m / 1e-6 rad is generous.
+    #[test]
+    fn quantised_joint_states_close_the_commanded_path() {
+        let mut spec = small().noise_free();
+        spec.geometry.ticks_per_rev = 1 << 24;
+        spec.encoder.counter_bits = 64;
+        let s = simulate(&spec);
+        let b = spec.belief;
+        for run in s.script.runs.iter().filter(|r| r.kind != RunKind::Standstill) {
+            // Samples at rest just before the start and just after the end.
+            let j: Vec<&JointSample> = s
+                .joints
+                .iter()
+                .filter(|j| j.stamp_ns + 30_000_000 >= run.start_ns && j.stamp_ns <= run.end_ns + 30_000_000)
+                .collect();
+            let mut odo = Pose2::ORIGIN;
+            for w in j.windows(2) {
+                let dl = b.r_left * (w[1].position[0] - w[0].position[0]);
+                let dr = b.r_right * (w[1].position[1] - w[0].position[1]);
+                odo = odometry_step(odo, dr, dl, b.wheelbase);
+            }
+            let want = run.commanded_end;
+            assert!(
+                (odo.x - want.x).abs() < 1e-5
+                    && (odo.y - want.y).abs() < 1e-5
+                    && (odo.theta - want.theta).abs() < 1e-6,
+                "{:?}: {odo:?} vs {want:?}",
+                run.kind
+            );
+        }
+    }
+
+    #[test]
+    fn counter_wraps_like_int16() {
+        assert_eq!(wrap_counter(32767, 16), 32767);
+        assert_eq!(wrap_counter(32768, 16), -32768);
+        assert_eq!(wrap_counter(-32769, 16), 32767);
+        assert_eq!(wrap_counter(65536 + 5, 16), 5);
+        assert_eq!(wrap_counter(1 << 40, 32), 0);
+        assert_eq!(wrap_counter(i64::MAX, 64), i64::MAX);
+        assert_eq!(ticks_of(TAU, 4096, 0.0), 4096);
+        assert_eq!(ticks_of(-1e-9, 4096, 0.0), -1);
+    }
+
+    #[test]
+    fn sixteen_bit_positions_unwrap_to_the_tick_counts() {
+        let mut spec = small();
+        spec.encoder.counter_bits = 16;
+        let s = simulate(&spec);
+        let tick = TAU / spec.geometry.ticks_per_rev as f64;
+        let max = s.joints.iter().map(|j| j.ticks[0].abs()).max().unwrap();
+        assert!(max > 40_000, "no wrap happened (max {max} ticks)");
+        for w in 0..2 {
+            let mut acc = s.joints[0].ticks[w];
+            for pair in s.joints.windows(2) {
+                let a = (pair[0].position[w] / tick).round() as i64;
+                let b = (pair[1].position[w] / tick).round() as i64;
+                acc += wrap_counter(b - a, 16);
+                assert_eq!(acc, pair[1].ticks[w]);
+                assert!(pair[1].position[w].abs() <= 32768.0 * tick);
+            }
+        }
+    }
+
+    #[test]
+    fn deterministic_for_a_seed() {
+        let spec = small();
+        let a = simulate(&spec);
+        let b = simulate(&spec);
+        assert_eq!(a.joints, b.joints);
+        assert_eq!(a.imu, b.imu);
+        assert_eq!(a.ground_truth, b.ground_truth);
+        assert_eq!(a.script, b.script);
+        let c = simulate(&SessionSpec { seed: 2, ..spec });
+        assert_ne!(a.imu, c.imu);
+        assert_ne!(a.script.runs[1].true_end, c.script.runs[1].true_end);
+    }
+
+    #[test]
+    fn script_matches_what_was_driven() {
+        let spec = small();
+        let s = simulate(&spec);
+        let kinds: Vec<RunKind> = s.script.runs.iter().map(|r| r.kind).collect();
+        use RunKind::*;
+        assert_eq!(
+            kinds,
+            [Standstill, BackAndForth, BackAndForth, SquareCw, SquareCcw, PolygonCcw]
+        );
+        let m = spec.motion;
+        let mut last_end = 0;
+        for (i, run) in s.script.runs.iter().enumerate() {
+            assert_eq!(run.index, i);
+            assert!(run.start_ns >= last_end && run.end_ns >= run.start_ns);
+            last_end = run.end_ns;
+            let expect_segments = match run.kind {
+                Standstill => 0,
+                BackAndForth => 3,
+                SquareCw | SquareCcw => 8,
+                _ => 6,
+            };
+            assert_eq!(run.segments.len(), expect_segments);
+            for (j, seg) in run.segments.iter().enumerate() {
+                let dur = (seg.end_ns - seg.start_ns) as f64 * 1e-9;
+                assert!((dur - m.duration_s(&seg.segment)).abs() < 1e-6);
+                if j > 0 {
+                    let gap = (seg.start_ns - run.segments[j - 1].end_ns) as f64 * 1e-9;
+                    assert!((gap - spec.protocols.leg_stop_s).abs() < 1e-6);
+                }
+            }
+            // The true pose at the run's start/end instants is the recorded one.
+            let k = s.knots_between(run.start_ns, run.end_ns);
+            assert_eq!(k.first().unwrap().pose, run.true_start);
+            assert_eq!(k.last().unwrap().pose, run.true_end);
+        }
+        // Runs follow each other: each starts where the previous ended.
+        for w in s.script.runs.windows(2) {
+            assert_eq!(w[0].true_end, w[1].true_start);
+        }
+        let end = s.script.end_ns;
+        let gap = (s.script.runs.last().unwrap().end_ns as f64 - end as f64).abs() * 1e-9;
+        assert!((gap - spec.protocols.run_stop_s).abs() < 1e-6);
+        assert!((s.script.factors_relative_to_belief.e_b - 0.98).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sensor_counts_and_standstill_gyro() {
+        let mut spec = small().noise_free();
+        spec.gyro.bias_radps = 1e-3;
+        let s = simulate(&spec);
+        let dur = s.duration_s();
+        assert_eq!(s.joints.len(), (dur * 50.0).floor() as usize + 1);
+        assert_eq!(s.imu.len(), (dur * 100.0).floor() as usize + 1);
+        assert_eq!(s.ground_truth.len(), (dur * 10.0).floor() as usize + 1);
+        // During the standstill the gyro reads exactly its bias and GT the home pose.
+        for i in &s.imu[..250] {
+            assert_eq!(i.yaw_rate, 1e-3);
+        }
+        let g = s.ground_truth[5].pose;
+        assert!((g.x - 2.0).abs() < 1e-12 && (g.theta - 0.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn field_conditions() {
+        let mut spec = small();
+        spec.field = crate::sim::spec::FieldConditions {
+            carried_between_runs: true,
+            rocking: true,
+            publisher_restart: true,
+            drop_prob: 0.05,
+        };
+        let s = simulate(&spec);
+        let carried = s
+            .script
+            .events
+            .iter()
+            .filter(|e| e.kind == EventKind::Carried)
+            .count();
+        assert_eq!(carried, 4);
+        for r in s.script.runs.iter().skip(2) {
+            let d = (r.true_start.x - 2.0).hypot(r.true_start.y - 1.0);
+            assert!(d < 0.05, "run {} starts {d} m from home", r.index);
+        }
+        let restart = s
+            .script
+            .events
+            .iter()
+            .find(|e| e.kind == EventKind::PublisherRestart)
+            .unwrap();
+        assert!(s.joints.iter().all(|j| j.stamp_ns < restart.start_ns + 5_000_000
+            || j.stamp_ns > restart.end_ns - 5_000_000));
+        assert!(s.joints.iter().any(|j| j.right_first));
+        assert!(!s.joints[0].right_first);
+        // Rocking: the counts change during the initial standstill.
+        let first: Vec<i64> = s.joints[..100].iter().map(|j| j.ticks[0]).collect();
+        assert!(first.iter().any(|&t| t != first[0]));
+        // Drops: about 5 % fewer messages.
+        let full = (s.duration_s() * 100.0) as usize;
+        assert!(s.imu.len() < full * 97 / 100 && s.imu.len() > full * 90 / 100);
     }
 }
