@@ -124,11 +124,22 @@ pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts>
     let ch_pose = channel(POSE_TYPE, ros::pose_stamped_definition(), POSE_TOPIC)?;
 
     // Merge the three sorted-by-sample-time streams by log time.
-    let mut order: Vec<(u64, u8, usize)> = Vec::with_capacity(
-        session.joints.len() + session.imu.len() + session.ground_truth.len(),
+    let mut order: Vec<(u64, u8, usize)> =
+        Vec::with_capacity(session.joints.len() + session.imu.len() + session.ground_truth.len());
+    order.extend(
+        session
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (s.log_time_ns, 0, i)),
     );
-    order.extend(session.joints.iter().enumerate().map(|(i, s)| (s.log_time_ns, 0, i)));
-    order.extend(session.imu.iter().enumerate().map(|(i, s)| (s.log_time_ns, 1, i)));
+    order.extend(
+        session
+            .imu
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (s.log_time_ns, 1, i)),
+    );
     order.extend(
         session
             .ground_truth
@@ -143,7 +154,10 @@ pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts>
         let (channel_id, data) = match topic {
             0 => (ch_joint, ros::encode(&joint_state(&session.joints[i]))),
             1 => (ch_imu, ros::encode(&imu(&session.imu[i]))),
-            _ => (ch_pose, ros::encode(&pose_stamped(&session.ground_truth[i]))),
+            _ => (
+                ch_pose,
+                ros::encode(&pose_stamped(&session.ground_truth[i])),
+            ),
         };
         let data = data.context("CDR encoding")?;
         let s = &mut seq[topic as usize];

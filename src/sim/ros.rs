@@ -174,10 +174,7 @@ mod tests {
     #[test]
     fn header_and_alignment_by_hand() {
         let h = Header {
-            stamp: Time {
-                sec: 1,
-                nanosec: 2,
-            },
+            stamp: Time { sec: 1, nanosec: 2 },
             frame_id: "map".into(),
         };
         let p = PoseStamped {
@@ -226,7 +223,10 @@ mod tests {
     fn definitions_have_rosbags_layout() {
         let d = joint_state_definition();
         assert!(d.starts_with("std_msgs/Header header\n"));
-        assert!(d.contains(&format!("\n{}MSG: std_msgs/Header\n", "=".repeat(80) + "\n")));
+        assert!(d.contains(&format!(
+            "\n{}MSG: std_msgs/Header\n",
+            "=".repeat(80) + "\n"
+        )));
         assert!(d.ends_with("uint32 nanosec\n"));
     }
 }

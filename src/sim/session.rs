@@ -153,7 +153,12 @@ pub fn plan(spec: &SessionSpec) -> Vec<PlannedRun> {
             sides: p.verification_sides,
             size_m: p.verification_side_m,
             protocol: None,
-            path: polygon(p.verification_sides, p.verification_side_m, Direction::Ccw, true),
+            path: polygon(
+                p.verification_sides,
+                p.verification_side_m,
+                Direction::Ccw,
+                true,
+            ),
         });
     }
     out
@@ -507,8 +512,7 @@ fn sample_ground_truth(spec: &SessionSpec, d: &Drive) -> Vec<PoseSample> {
             pose.x += g.outlier_jump_m * dir.cos();
             pose.y += g.outlier_jump_m * dir.sin();
         }
-        if dropped || (spec.field.drop_prob > 0.0 && field.random::<f64>() < spec.field.drop_prob)
-        {
+        if dropped || (spec.field.drop_prob > 0.0 && field.random::<f64>() < spec.field.drop_prob) {
             continue;
         }
         pose.theta = wrap_angle(pose.theta);
@@ -610,7 +614,12 @@ mod tests {
         let spec = small().noise_free();
         let s = simulate(&spec);
         let b = spec.belief;
-        for run in s.script.runs.iter().filter(|r| r.kind != RunKind::Standstill) {
+        for run in s
+            .script
+            .runs
+            .iter()
+            .filter(|r| r.kind != RunKind::Standstill)
+        {
             let k = s.knots_between(run.start_ns, run.end_ns);
             let mut odo = Pose2::ORIGIN;
             for w in k.windows(2) {
@@ -640,7 +649,12 @@ mod tests {
             noise: spec.noise,
             motion: spec.motion,
         };
-        for run in s.script.runs.iter().filter(|r| r.kind != RunKind::Standstill) {
+        for run in s
+            .script
+            .runs
+            .iter()
+            .filter(|r| r.kind != RunKind::Standstill)
+        {
             let want = robot.drive_noise_free(&path_of(run));
             let got = run.true_relative_end;
             assert!((got.x - want.x).abs() < 1e-9 && (got.y - want.y).abs() < 1e-9);
@@ -658,12 +672,19 @@ mod tests {
         spec.encoder.counter_bits = 64;
         let s = simulate(&spec);
         let b = spec.belief;
-        for run in s.script.runs.iter().filter(|r| r.kind != RunKind::Standstill) {
+        for run in s
+            .script
+            .runs
+            .iter()
+            .filter(|r| r.kind != RunKind::Standstill)
+        {
             // Samples at rest just before the start and just after the end.
             let j: Vec<&JointSample> = s
                 .joints
                 .iter()
-                .filter(|j| j.stamp_ns + 30_000_000 >= run.start_ns && j.stamp_ns <= run.end_ns + 30_000_000)
+                .filter(|j| {
+                    j.stamp_ns + 30_000_000 >= run.start_ns && j.stamp_ns <= run.end_ns + 30_000_000
+                })
                 .collect();
             let mut odo = Pose2::ORIGIN;
             for w in j.windows(2) {
@@ -736,7 +757,14 @@ mod tests {
         use RunKind::*;
         assert_eq!(
             kinds,
-            [Standstill, BackAndForth, BackAndForth, SquareCw, SquareCcw, PolygonCcw]
+            [
+                Standstill,
+                BackAndForth,
+                BackAndForth,
+                SquareCw,
+                SquareCcw,
+                PolygonCcw
+            ]
         );
         let m = spec.motion;
         let mut last_end = 0;
@@ -818,8 +846,11 @@ mod tests {
             .iter()
             .find(|e| e.kind == EventKind::PublisherRestart)
             .unwrap();
-        assert!(s.joints.iter().all(|j| j.stamp_ns < restart.start_ns + 5_000_000
-            || j.stamp_ns > restart.end_ns - 5_000_000));
+        assert!(s
+            .joints
+            .iter()
+            .all(|j| j.stamp_ns < restart.start_ns + 5_000_000
+                || j.stamp_ns > restart.end_ns - 5_000_000));
         assert!(s.joints.iter().any(|j| j.right_first));
         assert!(!s.joints[0].right_first);
         // Rocking: the counts change during the initial standstill.

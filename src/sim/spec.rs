@@ -261,8 +261,14 @@ impl SessionSpec {
         nonneg(self.gyro.noise_density, "gyro noise density")?;
         nonneg(self.ground_truth.position_sd_m, "ground-truth position sd")?;
         nonneg(self.ground_truth.heading_sd_rad, "ground-truth heading sd")?;
-        prob(self.ground_truth.dropout_prob, "ground-truth dropout probability")?;
-        prob(self.ground_truth.outlier_prob, "ground-truth outlier probability")?;
+        prob(
+            self.ground_truth.dropout_prob,
+            "ground-truth dropout probability",
+        )?;
+        prob(
+            self.ground_truth.outlier_prob,
+            "ground-truth outlier probability",
+        )?;
         prob(self.field.drop_prob, "message drop probability")?;
         nonneg(self.timing.stamp_jitter_s, "stamp jitter")?;
         nonneg(self.timing.latency_s, "latency")?;

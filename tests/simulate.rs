@@ -1,0 +1,255 @@
+//! `odocal simulate` end to end: write a small session with the binary, read it back with the
+//! independent Python `mcap` + `mcap_ros2` and `rosbags` libraries, and compare with the same
+//! session simulated in-process.
+
+mod common;
+
+use clap::Parser;
+use odocal::sim::{simulate, Script};
+
+/// Flags of a small session (≈ 110 s): 2 back-and-forth runs on 3 m, 1 CW + 1 CCW square of
+/// 2 m, one 2 m triangle, 16-bit counters, the publisher-restart field condition.
+const SMALL: &[&str] = &[
+    "--back-and-forth",
+    "2",
+    "--line-m",
+    "3",
+    "--squares",
+    "1",
+    "--side-m",
+    "2",
+    "--verification-side-m",
+    "2",
+    "--standstill-s",
+    "5",
+    "--run-stop-s",
+    "3",
+    "--counter-bits",
+    "16",
+    "--publisher-restart",
+    "--seed",
+    "7",
+];
+
+#[derive(Parser)]
+struct Wrap {
+    #[command(flatten)]
+    args: odocal::cli::simulate::Args,
+}
+
+const READ_BACK: &str = r#"
+import json, sys
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.typesys import get_typestore, Stores
+
+ts = get_typestore(Stores.ROS2_HUMBLE)
+out = {"topics": {}, "schemas": {}, "reserialized_equal": True, "log_time_sorted": True}
+with open(sys.argv[1], "rb") as f:
+    r = make_reader(f, decoder_factories=[DecoderFactory()])
+    out["profile"] = r.get_header().profile
+    s = r.get_summary()
+    for cid, c in s.channels.items():
+        sc = s.schemas[c.schema_id]
+        out["topics"][c.topic] = {"type": sc.name, "encoding": c.message_encoding,
+                                  "schema_encoding": sc.encoding,
+                                  "count": s.statistics.channel_message_counts[cid]}
+        want, _ = ts.generate_msgdef(sc.name, ros_version=2)
+        out["schemas"][sc.name] = sc.data.decode() == want
+    out["compression"] = sorted({ci.compression for ci in s.chunk_indexes})
+    last = 0
+    firsts, lasts, imu = {}, {}, []
+    for schema, channel, msg, dec in r.iter_decoded_messages():
+        raw = ts.deserialize_cdr(msg.data, schema.name)
+        if ts.serialize_cdr(raw, schema.name) != msg.data:
+            out["reserialized_equal"] = False
+        if msg.log_time < last:
+            out["log_time_sorted"] = False
+        last = msg.log_time
+        st = raw.header.stamp
+        stamp = st.sec * 1_000_000_000 + st.nanosec
+        t = channel.topic
+        if t == "/joint_states":
+            rec = {"stamp": stamp, "name": list(dec.name), "position": list(raw.position),
+                   "velocity": list(raw.velocity)}
+        elif t == "/imu":
+            assert dec.angular_velocity.z == raw.angular_velocity.z
+            rec = {"stamp": stamp, "z": raw.angular_velocity.z,
+                   "ocov0": raw.orientation_covariance[0], "frame": raw.header.frame_id}
+            if len(imu) < 500:
+                imu.append(raw.angular_velocity.z)
+        else:
+            p = raw.pose
+            rec = {"stamp": stamp, "x": p.position.x, "y": p.position.y,
+                   "qz": p.orientation.z, "qw": p.orientation.w, "frame": dec.header.frame_id}
+        firsts.setdefault(t, rec)
+        lasts[t] = rec
+    out["first"] = firsts
+    out["last"] = lasts
+    out["imu_z_first500"] = imu
+print(json.dumps(out))
+"#;
+
+#[test]
+fn simulate_writes_an_mcap_that_rosbags_and_mcap_read_back() {
+    let dir = common::tempdir();
+    let mcap = dir.path().join("s.mcap");
+    let truth = dir.path().join("s.truth.json");
+    let out = common::odocal()
+        .arg("simulate")
+        .arg("--out")
+        .arg(&mcap)
+        .arg("--truth")
+        .arg(&truth)
+        .arg("--json")
+        .args(SMALL)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+
+    // The same session in-process.
+    let wrap = Wrap::parse_from(
+        ["x", "--out", "unused"]
+            .iter()
+            .copied()
+            .chain(SMALL.iter().copied()),
+    );
+    let session = simulate(&wrap.args.spec());
+    let script: Script = serde_json::from_slice(&std::fs::read(&truth).unwrap()).unwrap();
+    assert_eq!(script, session.script);
+
+    let py = common::run_python(READ_BACK, &[&mcap]);
+    let rb: serde_json::Value = serde_json::from_str(&py).unwrap();
+    assert_eq!(rb["profile"], "ros2");
+    assert_eq!(rb["compression"], serde_json::json!(["zstd"]));
+    assert_eq!(
+        rb["reserialized_equal"], true,
+        "rosbags re-encodes differently"
+    );
+    assert_eq!(rb["log_time_sorted"], true);
+    for (topic, ty, n, key) in [
+        (
+            "/joint_states",
+            "sensor_msgs/msg/JointState",
+            session.joints.len(),
+            "joint_states",
+        ),
+        ("/imu", "sensor_msgs/msg/Imu", session.imu.len(), "imu"),
+        (
+            "/stargazer/pose",
+            "geometry_msgs/msg/PoseStamped",
+            session.ground_truth.len(),
+            "stargazer_pose",
+        ),
+    ] {
+        let t = &rb["topics"][topic];
+        assert_eq!(t["type"], ty);
+        assert_eq!(t["encoding"], "cdr");
+        assert_eq!(t["schema_encoding"], "ros2msg");
+        assert_eq!(t["count"], n as u64, "{topic}");
+        assert_eq!(summary["messages"][key], n as u64, "{topic}");
+        assert_eq!(
+            rb["schemas"][ty], true,
+            "schema text of {ty} differs from rosbags'"
+        );
+    }
+
+    // JointState: names and order before/after the publisher restart, positions, last stamp.
+    let first = &rb["first"]["/joint_states"];
+    assert_eq!(
+        first["name"],
+        serde_json::json!(["left_wheel_joint", "right_wheel_joint"])
+    );
+    let last = &rb["last"]["/joint_states"];
+    assert_eq!(
+        last["name"],
+        serde_json::json!(["right_wheel_joint", "left_wheel_joint"])
+    );
+    let lj = session.joints.last().unwrap();
+    assert_eq!(last["stamp"], lj.stamp_ns);
+    assert_eq!(last["position"][0].as_f64().unwrap(), lj.position[1]);
+    assert_eq!(last["position"][1].as_f64().unwrap(), lj.position[0]);
+    assert_eq!(last["velocity"][1].as_f64().unwrap(), lj.velocity[0]);
+
+    // Imu: the first 500 z rates exactly, no orientation.
+    let zs: Vec<f64> = rb["imu_z_first500"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let want: Vec<f64> = session.imu[..500].iter().map(|s| s.yaw_rate).collect();
+    assert_eq!(zs, want);
+    assert_eq!(rb["first"]["/imu"]["ocov0"], -1.0);
+    assert_eq!(rb["first"]["/imu"]["frame"], "imu_link");
+    assert_eq!(
+        rb["last"]["/imu"]["stamp"],
+        session.imu.last().unwrap().stamp_ns
+    );
+
+    // Ground truth: frame, pose of the last sample, quaternion from yaw.
+    let g = &rb["last"]["/stargazer/pose"];
+    let lg = session.ground_truth.last().unwrap();
+    assert_eq!(g["frame"], "map");
+    assert_eq!(g["x"].as_f64().unwrap(), lg.pose.x);
+    assert_eq!(g["y"].as_f64().unwrap(), lg.pose.y);
+    let yaw = 2.0 * g["qz"].as_f64().unwrap().atan2(g["qw"].as_f64().unwrap());
+    assert!((yaw - lg.pose.theta).abs() < 1e-12);
+    assert_eq!(g["stamp"], lg.stamp_ns);
+
+    assert_eq!(summary["end_ns"], session.script.end_ns);
+    let bytes = std::fs::metadata(&mcap).unwrap().len();
+    assert_eq!(summary["file_bytes"], bytes);
+}
+
+#[test]
+fn simulate_refuses_to_overwrite_without_force() {
+    let dir = common::tempdir();
+    let mcap = dir.path().join("s.mcap");
+    std::fs::write(&mcap, b"keep me").unwrap();
+    let small = [
+        "--back-and-forth",
+        "0",
+        "--squares",
+        "0",
+        "--verification",
+        "0",
+    ];
+    let out = common::odocal()
+        .args(["simulate", "--out"])
+        .arg(&mcap)
+        .args(small)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--force"));
+    assert_eq!(std::fs::read(&mcap).unwrap(), b"keep me");
+    let out = common::odocal()
+        .args(["simulate", "--force", "--out"])
+        .arg(&mcap)
+        .args(small)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert_eq!(&std::fs::read(&mcap).unwrap()[..8], b"\x89MCAP0\r\n");
+    // No temporary files left behind.
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+}
+
+#[test]
+fn simulate_rejects_bad_settings() {
+    let dir = common::tempdir();
+    let out = common::odocal()
+        .args(["simulate", "--counter-bits", "12", "--out"])
+        .arg(dir.path().join("x.mcap"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("16, 32 or 64"));
+    assert!(!dir.path().join("x.mcap").exists());
+}
