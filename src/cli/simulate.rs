@@ -51,7 +51,14 @@ pub struct Args {
     /// Switch off every random effect (floor and sensor noise, bias, dropouts, outliers, jitter).
     #[arg(long)]
     pub noise_free: bool,
+    /// Robot, track, sensor and field-condition settings.
+    #[command(flatten)]
+    pub more: Box<MoreArgs>,
+}
 
+/// The less common `simulate` settings (boxed to keep [`Args`] small).
+#[derive(clap::Args, Debug)]
+pub struct MoreArgs {
     /// Nominal wheel diameter, m.
     #[arg(long, default_value_t = 0.150)]
     pub wheel_diameter: f64,
@@ -159,11 +166,7 @@ pub struct Args {
 impl Args {
     /// The session specification these arguments describe.
     pub fn spec(&self) -> SessionSpec {
-        let mut s = SessionSpec::paper();
-        s.geometry.wheel_diameter_m = self.wheel_diameter;
-        s.geometry.wheelbase_m = self.wheelbase;
-        s.geometry.ticks_per_rev = self.ticks_per_rev;
-        s.belief = crate::model::WheelParams::nominal(&s.geometry);
+        let mut s = self.more.spec();
         s.factors = ErrorFactors {
             e_b: self.e_b,
             e_d: self.e_d,
@@ -172,6 +175,22 @@ impl Args {
             k_r: self.k_r,
             k_l: self.k_l,
         };
+        s.seed = self.seed;
+        if self.noise_free {
+            s = s.noise_free();
+        }
+        s
+    }
+}
+
+impl MoreArgs {
+    /// The paper's session with these settings applied.
+    fn spec(&self) -> SessionSpec {
+        let mut s = SessionSpec::paper();
+        s.geometry.wheel_diameter_m = self.wheel_diameter;
+        s.geometry.wheelbase_m = self.wheelbase;
+        s.geometry.ticks_per_rev = self.ticks_per_rev;
+        s.belief = crate::model::WheelParams::nominal(&s.geometry);
         s.motion.speed_mps = self.speed;
         s.motion.turn_rate_radps = self.turn_rate;
         let p = &mut s.protocols;
@@ -207,10 +226,6 @@ impl Args {
         s.field.rocking = self.rocking;
         s.field.publisher_restart = self.publisher_restart;
         s.field.drop_prob = self.drop_prob;
-        s.seed = self.seed;
-        if self.noise_free {
-            s = s.noise_free();
-        }
         s
     }
 }
