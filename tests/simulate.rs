@@ -253,3 +253,32 @@ fn simulate_rejects_bad_settings() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("16, 32 or 64"));
     assert!(!dir.path().join("x.mcap").exists());
 }
+
+/// The committed demo fixture still matches what the simulator makes from its recorded spec
+/// (run kinds and times exactly, poses to 1e-9 to allow for libm differences). If this fails
+/// after a deliberate simulator change, regenerate the fixture (fixtures/README.md).
+#[test]
+fn demo_fixture_matches_the_simulator() {
+    let text = std::fs::read(common::fixture("demo/session.truth.json")).unwrap();
+    let script: Script = serde_json::from_slice(&text).unwrap();
+    let again = simulate(&script.spec).script;
+    assert_eq!(again.runs.len(), script.runs.len());
+    assert_eq!(again.end_ns, script.end_ns);
+    for (a, b) in again.runs.iter().zip(&script.runs) {
+        assert_eq!(
+            (a.kind, a.start_ns, a.end_ns),
+            (b.kind, b.start_ns, b.end_ns)
+        );
+        for (p, q) in [
+            (a.true_end, b.true_end),
+            (a.true_relative_end, b.true_relative_end),
+        ] {
+            assert!((p.x - q.x).abs() < 1e-9 && (p.y - q.y).abs() < 1e-9);
+            assert!((p.theta - q.theta).abs() < 1e-9);
+        }
+    }
+    let size = std::fs::metadata(common::fixture("demo/session.mcap"))
+        .unwrap()
+        .len();
+    assert!(size < 5_000_000, "demo fixture grew to {size} bytes");
+}
