@@ -226,3 +226,52 @@ pub fn write_mcap_file(session: &Session, path: &Path, force: bool) -> Result<Co
     write_atomically(path, force, |w| write_mcap(session, w))
         .with_context(|| format!("writing {}", path.display()))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{simulate, SessionSpec};
+
+    #[test]
+    fn written_file_reads_back_in_log_time_order() {
+        let mut spec = SessionSpec::paper();
+        spec.protocols.back_and_forth = 1;
+        spec.protocols.line_m = 1.0;
+        spec.protocols.squares = 0;
+        spec.protocols.verification = 0;
+        spec.protocols.standstill_s = 2.0;
+        let s = simulate(&spec);
+        let mut buf = std::io::Cursor::new(Vec::new());
+        let counts = write_mcap(&s, &mut buf).unwrap();
+        let bytes = buf.into_inner();
+        let mut last = 0;
+        let mut n = [0usize; 3];
+        let mut first_joint = None;
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            assert!(m.log_time >= last);
+            last = m.log_time;
+            let schema = m.channel.schema.as_ref().unwrap();
+            assert_eq!(schema.encoding, "ros2msg");
+            assert_eq!(m.channel.message_encoding, "cdr");
+            match m.channel.topic.as_str() {
+                JOINT_TOPIC => {
+                    n[0] += 1;
+                    first_joint.get_or_insert(m.data.into_owned());
+                }
+                IMU_TOPIC => n[1] += 1,
+                POSE_TOPIC => n[2] += 1,
+                t => panic!("unexpected topic {t}"),
+            }
+        }
+        assert_eq!(n, [counts.joint_states, counts.imu, counts.stargazer_pose]);
+        assert_eq!(n[0], s.joints.len());
+        let want = ros::encode(&joint_state(&s.joints[0])).unwrap();
+        assert_eq!(first_joint.unwrap(), want);
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert_eq!(
+            summary.stats.unwrap().message_count as usize,
+            n.iter().sum::<usize>()
+        );
+    }
+}

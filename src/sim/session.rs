@@ -860,4 +860,57 @@ mod tests {
         let full = (s.duration_s() * 100.0) as usize;
         assert!(s.imu.len() < full * 97 / 100 && s.imu.len() > full * 90 / 100);
     }
+
+    /// The true end headings of many back-and-forth runs scatter with the variance of
+    /// math.md §3.5: σ² = (k_r Σ|Δs_R| + k_l Σ|Δs_L|)/b², here with Σ|Δs| ≈ 2L + πb̂/2 per wheel.
+    #[test]
+    fn heading_scatter_matches_the_noise_model() {
+        let mut spec = small();
+        spec.protocols.back_and_forth = 300;
+        spec.protocols.squares = 0;
+        spec.protocols.verification = 0;
+        spec.noise = crate::model::execute::NoiseConstants {
+            k_r: 4e-6,
+            k_l: 1e-6,
+        };
+        spec.encoder.rate_hz = 1.0;
+        spec.gyro.rate_hz = 1.0;
+        spec.ground_truth.rate_hz = 1.0;
+        let s = simulate(&spec);
+        let e: Vec<f64> = s
+            .script
+            .runs_of(RunKind::BackAndForth)
+            .map(|r| r.true_relative_end.theta - r.commanded_end.theta)
+            .collect();
+        let n = e.len() as f64;
+        let mean = e.iter().sum::<f64>() / n;
+        let var = e.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+        let t = spec.truth();
+        let travel =
+            |r: f64| 2.0 * 3.0 * r / 0.075 + std::f64::consts::PI * 0.385 / 2.0 * r / 0.075;
+        let want = (4e-6 * travel(t.r_right) + 1e-6 * travel(t.r_left)) / t.wheelbase.powi(2);
+        // n = 300: the sample variance has a relative sd of √(2/299) ≈ 8 %.
+        assert!((var / want - 1.0).abs() < 0.25, "var {var:e} vs {want:e}");
+    }
+
+    #[test]
+    fn ground_truth_dropouts_and_outliers() {
+        let mut spec = small();
+        spec.ground_truth.dropout_prob = 0.2;
+        spec.ground_truth.outlier_prob = 0.05;
+        let s = simulate(&spec);
+        let full = (s.duration_s() * spec.ground_truth.rate_hz) as f64;
+        let n = s.ground_truth.len() as f64;
+        assert!((n / full - 0.8).abs() < 0.05, "kept {n} of {full}");
+        let out = s.ground_truth.iter().filter(|g| g.outlier).count() as f64;
+        assert!(out > 0.02 * n && out < 0.09 * n, "{out} outliers of {n}");
+        // An outlier is 0.5 m away from the true pose.
+        let mut track = Track::new(&s.knots);
+        for g in s.ground_truth.iter().filter(|g| g.outlier).take(5) {
+            let t = (g.stamp_ns as f64 - s.script.start_ns as f64) * 1e-9;
+            let p = track.at(t).pose;
+            let d = (g.pose.x - p.x).hypot(g.pose.y - p.y);
+            assert!((d - 0.5).abs() < 0.05, "outlier {d} m off");
+        }
+    }
 }
