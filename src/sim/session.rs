@@ -899,7 +899,7 @@ mod tests {
         spec.ground_truth.dropout_prob = 0.2;
         spec.ground_truth.outlier_prob = 0.05;
         let s = simulate(&spec);
-        let full = (s.duration_s() * spec.ground_truth.rate_hz) as f64;
+        let full = s.duration_s() * spec.ground_truth.rate_hz;
         let n = s.ground_truth.len() as f64;
         assert!((n / full - 0.8).abs() < 0.05, "kept {n} of {full}");
         let out = s.ground_truth.iter().filter(|g| g.outlier).count() as f64;
