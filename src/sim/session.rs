@@ -52,7 +52,9 @@ pub struct ImuSample {
     pub log_time_ns: u64,
     /// Measured z rate, rad/s (true + bias + noise).
     pub yaw_rate: f64,
-    /// True z rate, rad/s.
+    /// True z rate averaged over the sample interval ending at this sample, rad/s:
+    /// (θ(t_k) − θ(t_{k−1}))·rate, so that Σ rate⁻¹·z telescopes to the true heading change
+    /// (an IMU's anti-aliased output; θ(t_{−1}) = θ(0)).
     pub true_yaw_rate: f64,
     /// Per-sample noise standard deviation, rad/s.
     pub noise_sd: f64,
@@ -328,7 +330,6 @@ struct State {
     phi_l: f64,
     rate_r: f64,
     rate_l: f64,
-    yaw_rate: f64,
 }
 
 impl<'a> Track<'a> {
@@ -349,7 +350,6 @@ impl<'a> Track<'a> {
                 phi_l: a.phi_l,
                 rate_r: 0.0,
                 rate_l: 0.0,
-                yaw_rate: 0.0,
             };
         };
         let dt = b.t - a.t;
@@ -365,7 +365,6 @@ impl<'a> Track<'a> {
             phi_l: lerp(a.phi_l, b.phi_l),
             rate_r: (b.phi_r - a.phi_r) / dt,
             rate_l: (b.phi_l - a.phi_l) / dt,
-            yaw_rate: (b.pose.theta - a.pose.theta) / dt,
         }
     }
 }
@@ -471,8 +470,11 @@ fn sample_imu(spec: &SessionSpec, d: &Drive) -> Vec<ImuSample> {
     let end = d.knots.last().map_or(0.0, |k| k.t);
     let mut track = Track::new(&d.knots);
     let mut out = Vec::new();
+    let mut prev_theta = d.knots.first().map_or(0.0, |k| k.pose.theta);
     for t in sample_times(g.rate_hz, end) {
-        let s = track.at(t);
+        let theta = track.at(t).pose.theta;
+        let rate = (theta - prev_theta) * g.rate_hz;
+        prev_theta = theta;
         let (stamp_ns, log_time_ns) = stamps(spec, &mut timing, t);
         let noise = gauss(&mut rng, sd);
         if spec.field.drop_prob > 0.0 && field.random::<f64>() < spec.field.drop_prob {
@@ -481,8 +483,8 @@ fn sample_imu(spec: &SessionSpec, d: &Drive) -> Vec<ImuSample> {
         out.push(ImuSample {
             stamp_ns,
             log_time_ns,
-            yaw_rate: s.yaw_rate + g.bias_radps + noise,
-            true_yaw_rate: s.yaw_rate,
+            yaw_rate: rate + g.bias_radps + noise,
+            true_yaw_rate: rate,
             noise_sd: sd,
         });
     }
@@ -571,6 +573,19 @@ impl Session {
     /// Duration from the first to the last true sample, s.
     pub fn duration_s(&self) -> f64 {
         (self.script.end_ns - self.script.start_ns) as f64 * 1e-9
+    }
+
+    /// The true pose in `map` (θ unwrapped) at `ns` since the epoch, interpolated between knots
+    /// (linear in x, y, θ; exact for θ, within micrometres of the arc for x, y).
+    pub fn true_pose_at(&self, ns: u64) -> Pose2 {
+        let t = (ns as i128 - self.script.start_ns as i128) as f64 * 1e-9;
+        let i = self.knots.partition_point(|k| k.t <= t).saturating_sub(1);
+        Track {
+            knots: &self.knots,
+            i,
+        }
+        .at(t)
+        .pose
     }
 
     /// Knots whose time lies in [start_ns, end_ns] (ns since the epoch).
@@ -911,6 +926,31 @@ mod tests {
             let p = track.at(t).pose;
             let d = (g.pose.x - p.x).hypot(g.pose.y - p.y);
             assert!((d - 0.5).abs() < 0.05, "outlier {d} m off");
+        }
+    }
+
+    /// Noise-free gyro: Σ z/rate over a run's samples is the true heading change (the samples
+    /// are interval averages, so the sum telescopes), to 1e-9 rad.
+    #[test]
+    fn integrated_gyro_is_the_true_heading_change() {
+        let spec = small().noise_free();
+        let s = simulate(&spec);
+        let dt = 1.0 / spec.gyro.rate_hz;
+        for run in s
+            .script
+            .runs
+            .iter()
+            .filter(|r| r.kind != RunKind::Standstill)
+        {
+            // Samples from just after the start instant to just after the end (at rest).
+            let sum: f64 = s
+                .imu
+                .iter()
+                .filter(|i| i.stamp_ns > run.start_ns && i.stamp_ns <= run.end_ns + 20_000_000)
+                .map(|i| i.yaw_rate * dt)
+                .sum();
+            let want = run.true_end.theta - run.true_start.theta;
+            assert!((sum - want).abs() < 1e-9, "{:?}: {sum} vs {want}", run.kind);
         }
     }
 }
