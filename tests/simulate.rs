@@ -44,7 +44,8 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.typesys import get_typestore, Stores
 
 ts = get_typestore(Stores.ROS2_HUMBLE)
-out = {"topics": {}, "schemas": {}, "reserialized_equal": True, "log_time_sorted": True}
+out = {"topics": {}, "schemas": {}, "reserialized_equal": True, "log_time_sorted": True,
+       "log_after_stamp": True}
 with open(sys.argv[1], "rb") as f:
     r = make_reader(f, decoder_factories=[DecoderFactory()])
     out["profile"] = r.get_header().profile
@@ -68,6 +69,8 @@ with open(sys.argv[1], "rb") as f:
         last = msg.log_time
         st = raw.header.stamp
         stamp = st.sec * 1_000_000_000 + st.nanosec
+        if msg.log_time < stamp or msg.publish_time != msg.log_time:
+            out["log_after_stamp"] = False
         t = channel.topic
         if t == "/joint_states":
             rec = {"stamp": stamp, "name": list(dec.name), "position": list(raw.position),
@@ -132,6 +135,7 @@ fn simulate_writes_an_mcap_that_rosbags_and_mcap_read_back() {
         "rosbags re-encodes differently"
     );
     assert_eq!(rb["log_time_sorted"], true);
+    assert_eq!(rb["log_after_stamp"], true);
     for (topic, ty, n, key) in [
         (
             "/joint_states",

@@ -395,7 +395,7 @@ pub fn ticks_of(phi: f64, ticks_per_rev: u32, offset: f64) -> i64 {
 fn stamps<R: Rng>(spec: &SessionSpec, rng: &mut R, t: f64) -> (u64, u64) {
     let j = spec.timing.stamp_jitter_s;
     let stamp = t + gauss(rng, j);
-    let log = t + spec.timing.latency_s + gauss(rng, j).abs();
+    let log = stamp + spec.timing.latency_s + gauss(rng, j).abs();
     (to_ns(spec, stamp), to_ns(spec, log))
 }
 

@@ -42,15 +42,15 @@ pub struct GroundTruthSpec {
     pub outlier_jump_m: f64,
 }
 
-/// Timestamps: header stamps jitter around the true sample time; log time is later by a
-/// latency. Both in seconds.
+/// Timestamps: header stamps jitter around the true sample time; the log time (MCAP
+/// log_time = publish_time) is later than the stamp by a latency.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TimingSpec {
     /// Recording start (time of the first sample) in ns since the Unix epoch.
     pub start_time_ns: u64,
     /// Standard deviation of the header stamp around the true sample time, s.
     pub stamp_jitter_s: f64,
-    /// log_time = true sample time + latency + |N(0, stamp_jitter)|, s.
+    /// log_time = header stamp + latency + |N(0, stamp_jitter)|, s (always after the stamp).
     pub latency_s: f64,
 }
 
