@@ -1,6 +1,7 @@
 //! `odocal simulate` end to end: write a small session with the binary, read it back with the
-//! independent Python `mcap` + `mcap_ros2` and `rosbags` libraries, and compare with the same
-//! session simulated in-process.
+//! independent Python `mcap` + `mcap_ros2` readers and `rosbags` (its CDR codec on the raw
+//! payloads, and `AnyReader` on the file), and compare with the same session simulated
+//! in-process.
 
 mod common;
 
@@ -90,6 +91,19 @@ with open(sys.argv[1], "rb") as f:
     out["first"] = firsts
     out["last"] = lasts
     out["imu_z_first500"] = imu
+
+# rosbags' AnyReader opens the MCAP file directly and decodes with the file's own schemas.
+from pathlib import Path
+from rosbags.highlevel import AnyReader
+with AnyReader([Path(sys.argv[1])]) as ar:
+    out["anyreader_counts"] = {c.topic: c.msgcount for c in ar.connections}
+    decoded = {}
+    for con, t, raw in ar.messages():
+        m = ar.deserialize(raw, con.msgtype)
+        decoded[con.topic] = decoded.get(con.topic, 0) + 1
+        if con.topic == "/joint_states":
+            out["anyreader_last_names"] = list(m.name)
+    out["anyreader_decoded"] = decoded
 print(json.dumps(out))
 "#;
 
@@ -174,6 +188,7 @@ fn simulate_writes_an_mcap_that_rosbags_and_mcap_read_back() {
         last["name"],
         serde_json::json!(["right_wheel_joint", "left_wheel_joint"])
     );
+    assert_eq!(rb["anyreader_last_names"], last["name"]);
     let lj = session.joints.last().unwrap();
     assert_eq!(last["stamp"], lj.stamp_ns);
     assert_eq!(last["position"][0].as_f64().unwrap(), lj.position[1]);
