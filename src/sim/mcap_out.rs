@@ -49,7 +49,7 @@ pub fn joint_state(s: &JointSample) -> JointState {
     }
 }
 
-/// The Imu message of a sample: no orientation (covariance[0] = −1), z rate with its
+/// The Imu message of a sample: no orientation (`orientation_covariance[0] = -1`), z rate with its
 /// variance, gravity on z.
 pub fn imu(s: &ImuSample) -> Imu {
     let mut orientation_covariance = [0.0; 9];
@@ -59,8 +59,8 @@ pub fn imu(s: &ImuSample) -> Imu {
     angular_velocity_covariance[0] = var;
     angular_velocity_covariance[4] = var;
     angular_velocity_covariance[8] = var;
-    let mut linear_acceleration_covariance = [0.0; 9];
-    linear_acceleration_covariance[0] = -1.0;
+    // Gravity only; covariance 0 = "unknown" in sensor_msgs/Imu.
+    let linear_acceleration_covariance = [0.0; 9];
     Imu {
         header: Header {
             stamp: Time::from_ns(s.stamp_ns),

@@ -626,9 +626,21 @@ mod tests {
 
     #[test]
     fn noise_free_encoder_totals_close_the_commanded_path() {
-        let spec = small().noise_free();
-        let s = simulate(&spec);
+        for protocol in [
+            crate::model::Protocol::TurnAround,
+            crate::model::Protocol::Reverse,
+        ] {
+            let mut spec = small().noise_free();
+            spec.protocols.protocol = protocol;
+            closes(&spec);
+        }
+    }
+
+    fn closes(spec: &SessionSpec) {
+        let s = simulate(spec);
         let b = spec.belief;
+        let baf = s.script.runs_of(RunKind::BackAndForth).next().unwrap();
+        assert_eq!(baf.protocol, Some(spec.protocols.protocol));
         for run in s
             .script
             .runs
