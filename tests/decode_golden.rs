@@ -35,7 +35,11 @@ fn goldens() -> Vec<Golden> {
         .filter(|p| p.extension().is_some_and(|x| x == "json"))
         .collect();
     files.sort();
-    assert!(files.len() >= 30, "expected the golden fixtures, found {}", files.len());
+    assert!(
+        files.len() >= 30,
+        "expected the golden fixtures, found {}",
+        files.len()
+    );
     files
         .iter()
         .map(|p| {
@@ -82,8 +86,13 @@ fn hexbits(s: &str) -> u64 {
 /// Compares a decoded value with rosbags' typed golden JSON; returns a description of the
 /// first difference.
 fn compare(v: &Value, g: &J, path: &str) -> Result<(), String> {
-    let obj = g.as_object().ok_or_else(|| format!("{path}: golden not an object"))?;
-    let (tag, gv) = obj.iter().next().ok_or_else(|| format!("{path}: empty golden"))?;
+    let obj = g
+        .as_object()
+        .ok_or_else(|| format!("{path}: golden not an object"))?;
+    let (tag, gv) = obj
+        .iter()
+        .next()
+        .ok_or_else(|| format!("{path}: empty golden"))?;
     let bad = || Err(format!("{path}: decoded {v:?}, golden {tag} {gv}"));
     match (tag.as_str(), v) {
         ("struct", Value::Struct(fields)) => {
@@ -107,7 +116,11 @@ fn compare(v: &Value, g: &J, path: &str) -> Result<(), String> {
         ("array", Value::Array(items)) => {
             let ga = gv.as_array().unwrap();
             if ga.len() != items.len() {
-                return Err(format!("{path}: {} items vs golden {}", items.len(), ga.len()));
+                return Err(format!(
+                    "{path}: {} items vs golden {}",
+                    items.len(),
+                    ga.len()
+                ));
             }
             for (i, (x, gx)) in items.iter().zip(ga).enumerate() {
                 compare(x, gx, &format!("{path}[{i}]"))?;
@@ -146,8 +159,7 @@ fn every_golden_message_decodes_exactly() {
             let v = dec
                 .decode(raw)
                 .unwrap_or_else(|e| panic!("{} message {i}: {e}", g.file));
-            compare(&v, want, "")
-                .unwrap_or_else(|e| panic!("{} message {i}: {e}", g.file));
+            compare(&v, want, "").unwrap_or_else(|e| panic!("{} message {i}: {e}", g.file));
             n += 1;
         }
     }
@@ -196,7 +208,10 @@ fn builtin_definitions_agree_with_rosbags() {
         }
         checked += 1;
     }
-    assert!(checked >= 20, "only {checked} goldens had built-in definitions");
+    assert!(
+        checked >= 20,
+        "only {checked} goldens had built-in definitions"
+    );
 }
 
 fn scalar_of(v: &Value) -> Scalar<'_> {
@@ -242,7 +257,12 @@ fn extraction_of_every_leaf_agrees_with_full_decode() {
                 .fields
                 .iter()
                 .find(|f| matches!(f.card, odocal::msg::Card::Seq(_)))
-                .filter(|f| matches!(f.ty, odocal::msg::TypeRef::Prim(_) | odocal::msg::TypeRef::String(_)))
+                .filter(|f| {
+                    matches!(
+                        f.ty,
+                        odocal::msg::TypeRef::Prim(_) | odocal::msg::TypeRef::String(_)
+                    )
+                })
                 .map(|f| FieldPath::parse(&format!("{}[100000]", f.name)).unwrap());
             if let Some(p) = &extra_missing {
                 paths.push(p.clone());
@@ -287,7 +307,10 @@ fn extraction_of_every_leaf_agrees_with_full_decode() {
 
 #[test]
 fn joint_positions_by_name() {
-    for g in goldens().iter().filter(|g| g.msgtype == "sensor_msgs/msg/JointState") {
+    for g in goldens()
+        .iter()
+        .filter(|g| g.msgtype == "sensor_msgs/msg/JointState")
+    {
         let defs = defs_of(g);
         let dec = Decoder::new(&defs, g.wire).unwrap();
         let paths: Vec<FieldPath> = [
@@ -306,7 +329,9 @@ fn joint_positions_by_name() {
         let mut found = 0;
         for (raw, _) in &g.messages {
             let v = dec.decode(raw).unwrap();
-            let Value::Array(names) = v.get("name").unwrap() else { panic!() };
+            let Value::Array(names) = v.get("name").unwrap() else {
+                panic!()
+            };
             let idx = |n: &str| names.iter().position(|x| *x == Value::String(n.into()));
             let at = |field: &str, i: Option<usize>| -> Scalar<'static> {
                 match (v.get(field).unwrap(), i) {
@@ -385,7 +410,12 @@ fn truncations_and_byte_flips_never_panic() {
             // Every truncation fails cleanly (rosbags writes no trailing padding).
             for len in 0..raw.len() {
                 let e = dec.decode(&raw[..len]);
-                assert!(e.is_err(), "{}: truncated to {len} of {} decoded", g.file, raw.len());
+                assert!(
+                    e.is_err(),
+                    "{}: truncated to {len} of {} decoded",
+                    g.file,
+                    raw.len()
+                );
                 let msg = e.unwrap_err().to_string();
                 assert!(msg.contains("at byte"), "{msg}");
                 let _ = ex.extract(&raw[..len], &mut out);
@@ -400,7 +430,8 @@ fn truncations_and_byte_flips_never_panic() {
                 }
                 if rng.next() % 4 == 0 && bad.len() >= 8 {
                     let i = (rng.next() as usize) % (bad.len() - 4);
-                    let v: u32 = [0xffff_ffff, 0x7fff_ffff, 0x8000_0000, 1 << 20][rng.next() as usize % 4];
+                    let v: u32 =
+                        [0xffff_ffff, 0x7fff_ffff, 0x8000_0000, 1 << 20][rng.next() as usize % 4];
                     bad[i..i + 4].copy_from_slice(&v.to_le_bytes());
                 }
                 let _ = dec.decode(&bad);
@@ -432,7 +463,11 @@ fn absurd_lengths_fail_fast() {
     assert!(e.to_string().contains("data"), "{e}");
     // JointState whose name array declares 0xFFFFFFFF elements.
     for (dialect, wire, mut raw) in [
-        (Dialect::Ros2, Wire::Cdr, vec![0u8, 1, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0]),
+        (
+            Dialect::Ros2,
+            Wire::Cdr,
+            vec![0u8, 1, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0],
+        ),
         (Dialect::Ros1, Wire::Ros1, vec![0u8; 16]),
     ] {
         raw.extend_from_slice(&[0xff; 4]);
@@ -465,12 +500,19 @@ fn bad_encapsulation_is_refused() {
         let e = d.decode(&raw).unwrap_err().to_string();
         assert!(e.contains(needle), "{e}");
     }
-    assert!(d.decode(&[0, 1]).unwrap_err().to_string().contains("header"));
+    assert!(d
+        .decode(&[0, 1])
+        .unwrap_err()
+        .to_string()
+        .contains("header"));
     // Trailing bytes: up to 3 (padding) are accepted like rosbags, more are not.
     let mut raw = vec![0, 1, 0, 0];
     raw.extend_from_slice(&1.5f64.to_le_bytes());
     raw.extend_from_slice(&[0, 0, 0]);
-    assert_eq!(d.decode(&raw).unwrap(), Value::Struct(vec![("data".into(), Value::F64(1.5))]));
+    assert_eq!(
+        d.decode(&raw).unwrap(),
+        Value::Struct(vec![("data".into(), Value::F64(1.5))])
+    );
     raw.push(0);
     assert!(d.decode(&raw).is_err());
 }
@@ -479,7 +521,10 @@ fn bad_encapsulation_is_refused() {
 #[test]
 fn goldens_are_reproducible_with_rosbags() {
     let g = goldens();
-    let imu = g.iter().find(|g| g.file == "sensor_msgs.imu.cdr_le.json").unwrap();
+    let imu = g
+        .iter()
+        .find(|g| g.file == "sensor_msgs.imu.cdr_le.json")
+        .unwrap();
     let script = r#"
 import sys, json
 from rosbags.typesys import Stores, get_typestore
@@ -487,7 +532,11 @@ ts = get_typestore(Stores.ROS2_HUMBLE)
 m = ts.deserialize_cdr(bytes.fromhex(sys.argv[1]), 'sensor_msgs/msg/Imu')
 print(json.dumps(ts.serialize_cdr(m, 'sensor_msgs/msg/Imu', little_endian=False).hex()))
 "#;
-    let hex: String = imu.messages[0].0.iter().map(|b| format!("{b:02x}")).collect();
+    let hex: String = imu.messages[0]
+        .0
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
     let out = common::run_python(script, &[&hex]);
     let be: String = serde_json::from_str(out.trim()).unwrap();
     let defs = defs_of(imu);

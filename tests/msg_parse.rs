@@ -46,7 +46,10 @@ fn parses_concatenated_ros1_definition() {
             "points"
         ]
     );
-    assert_eq!(root.fields[0].ty, TypeRef::Msg("std_msgs/msg/Header".into()));
+    assert_eq!(
+        root.fields[0].ty,
+        TypeRef::Msg("std_msgs/msg/Header".into())
+    );
     assert_eq!(root.fields[1].default.as_deref(), Some("0"));
     assert_eq!(root.fields[2].card, Card::Fixed(3));
     assert_eq!(root.fields[3].card, Card::Seq(Some(4)));
@@ -55,14 +58,23 @@ fn parses_concatenated_ros1_definition() {
     assert_eq!(root.fields[6].card, Card::Fixed(2));
     assert_eq!(root.fields[7].ty, TypeRef::Prim(Prim::U8));
     assert_eq!(root.fields[8].ty, TypeRef::Prim(Prim::I8));
-    assert_eq!(root.fields[9].ty, TypeRef::Msg("builtin_interfaces/msg/Time".into()));
-    assert_eq!(root.fields[10].ty, TypeRef::Msg("builtin_interfaces/msg/Duration".into()));
+    assert_eq!(
+        root.fields[9].ty,
+        TypeRef::Msg("builtin_interfaces/msg/Time".into())
+    );
+    assert_eq!(
+        root.fields[10].ty,
+        TypeRef::Msg("builtin_interfaces/msg/Duration".into())
+    );
     assert_eq!(root.fields[11].ty, TypeRef::Msg("my_pkg/msg/Point".into()));
     assert_eq!(root.constants.len(), 2);
     assert_eq!(root.constants[0].value, "3");
     assert_eq!(root.constants[1].value, "abc # not a comment");
     // ROS1 Header has seq; time comes from the built-ins.
-    assert_eq!(defs.get("std_msgs/msg/Header").unwrap().fields[0].name, "seq");
+    assert_eq!(
+        defs.get("std_msgs/msg/Header").unwrap().fields[0].name,
+        "seq"
+    );
     assert_eq!(
         defs.source("builtin_interfaces/msg/Time"),
         Some(DefSource::Builtin)
@@ -118,9 +130,17 @@ fn errors_name_type_line_and_problem() {
 
 #[test]
 fn schema_encodings() {
-    assert_eq!(Dialect::from_schema_encoding("ros1msg").unwrap(), Dialect::Ros1);
-    assert_eq!(Dialect::from_schema_encoding("ros2msg").unwrap(), Dialect::Ros2);
-    let e = Dialect::from_schema_encoding("ros2idl").unwrap_err().to_string();
+    assert_eq!(
+        Dialect::from_schema_encoding("ros1msg").unwrap(),
+        Dialect::Ros1
+    );
+    assert_eq!(
+        Dialect::from_schema_encoding("ros2msg").unwrap(),
+        Dialect::Ros2
+    );
+    let e = Dialect::from_schema_encoding("ros2idl")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("not supported"), "{e}");
     assert!(Dialect::from_schema_encoding("jsonschema").is_err());
     assert_eq!(Wire::from_message_encoding("cdr").unwrap(), Wire::Cdr);
@@ -156,4 +176,19 @@ fn value_json_is_exact_and_ordered() {
         serde_json::to_string(&v).unwrap(),
         r#"{"z":0.1,"a":18446744073709551615,"n":null,"b":[1,2]}"#
     );
+}
+
+#[test]
+fn empty_message_has_dummy_byte_in_cdr_only() {
+    let defs = MsgDefs::parse("std_msgs/Empty", "# nothing\n", Dialect::Ros2).unwrap();
+    let cdr = Decoder::new(&defs, Wire::Cdr).unwrap();
+    assert_eq!(
+        cdr.decode(&[0, 1, 0, 0, 0]).unwrap(),
+        Value::Struct(vec![(
+            "structure_needs_at_least_one_member".into(),
+            Value::U8(0)
+        )])
+    );
+    let ros1 = Decoder::new(&defs, Wire::Ros1).unwrap();
+    assert_eq!(ros1.decode(&[]).unwrap(), Value::Struct(vec![]));
 }

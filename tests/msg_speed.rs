@@ -58,7 +58,12 @@ fn extraction_speed() {
     ] {
         let imu_defs = MsgDefs::builtin("sensor_msgs/Imu", dialect).unwrap();
         let js_defs = MsgDefs::builtin("sensor_msgs/JointState", dialect).unwrap();
-        let r1 = rate(&imu_defs, wire, &["angular_velocity.z", "header.stamp"], &imu);
+        let r1 = rate(
+            &imu_defs,
+            wire,
+            &["angular_velocity.z", "header.stamp"],
+            &imu,
+        );
         let r2 = rate(
             &js_defs,
             wire,

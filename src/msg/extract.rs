@@ -203,6 +203,7 @@ struct Item {
 
 #[derive(Debug, Clone)]
 struct Keyed {
+    key_field: usize,
     key_rec: usize,
     value_rec: usize,
     value_field: usize,
@@ -252,12 +253,11 @@ impl Extractor {
             .enumerate()
             .map(|(i, p)| (i, p.segments()))
             .collect();
-        let root =
-            compile_sel(&plan, plan.root, &reqs, paths).map_err(|(slot, what)| MsgError::Path {
-                msgtype: defs.root().to_string(),
-                path: paths[slot].as_str().to_string(),
-                what,
-            })?;
+        let root = compile_sel(&plan, plan.root, &reqs).map_err(|(slot, what)| MsgError::Path {
+            msgtype: defs.root().to_string(),
+            path: paths[slot].as_str().to_string(),
+            what,
+        })?;
         Ok(Extractor {
             plan,
             root,
@@ -345,13 +345,12 @@ impl Extractor {
                 p.push(format!(".{}", f.name));
                 (r, p)
             };
-            match find_key(&mut kc, &kn.key).map_err(|e| (e, vec![String::new()]))? {
-                Some(i) => {
-                    kc.pos = recs[kn.value_rec];
-                    self.at(&mut kc, f.elem, f.card, i, &kn.then, out)
-                        .map_err(pre)?;
-                }
-                None => {}
+            let found = find_key(&mut kc, &kn.key)
+                .map_err(|e| (e, vec![format!(".{}", s.fields[kn.key_field].name)]))?;
+            if let Some(i) = found {
+                kc.pos = recs[kn.value_rec];
+                self.at(&mut kc, f.elem, f.card, i, &kn.then, out)
+                    .map_err(pre)?;
             }
         }
         if need_end {
@@ -525,13 +524,7 @@ fn field_list(plan: &Plan, sid: usize) -> String {
         .join(", ")
 }
 
-fn elem_need(
-    plan: &Plan,
-    elem: Elem,
-    reqs: &[Req<'_>],
-    paths: &[FieldPath],
-    what: &str,
-) -> Result<ElemNeed, CErr> {
+fn elem_need(plan: &Plan, elem: Elem, reqs: &[Req<'_>], what: &str) -> Result<ElemNeed, CErr> {
     // Either all requests end here (leaf) or all continue into a struct.
     let leaf_slots: Vec<usize> = reqs
         .iter()
@@ -559,19 +552,12 @@ fn elem_need(
         return Ok(ElemNeed::Leaf(leaf, leaf_slots));
     }
     match elem {
-        Elem::Struct(id) => Ok(ElemNeed::Sub(Box::new(compile_sel(
-            plan, id, &deeper, paths,
-        )?))),
+        Elem::Struct(id) => Ok(ElemNeed::Sub(Box::new(compile_sel(plan, id, &deeper)?))),
         _ => Err((deeper[0].0, format!("{what} is a value, it has no fields"))),
     }
 }
 
-fn compile_sel(
-    plan: &Plan,
-    sid: usize,
-    reqs: &[Req<'_>],
-    paths: &[FieldPath],
-) -> Result<Sel, CErr> {
+fn compile_sel(plan: &Plan, sid: usize, reqs: &[Req<'_>]) -> Result<Sel, CErr> {
     let s = &plan.structs[sid];
     // field index -> (scalar requests, indexed requests by position, keyed requests)
     type Groups<'p> = Vec<(Option<Index>, Vec<Req<'p>>)>;
@@ -626,16 +612,16 @@ fn compile_sel(
     for (&fi, groups) in &by_field {
         let f = &s.fields[fi];
         for (idx, rs) in groups {
-            let what = format!("{}", f.name);
+            let what = f.name.to_string();
             match idx {
                 None => needs
                     .entry(fi)
                     .or_default()
-                    .push(Need::Scalar(elem_need(plan, f.elem, rs, paths, &what)?)),
+                    .push(Need::Scalar(elem_need(plan, f.elem, rs, &what)?)),
                 Some(Index::Pos(i)) => needs
                     .entry(fi)
                     .or_default()
-                    .push(Need::At(*i, elem_need(plan, f.elem, rs, paths, &what)?)),
+                    .push(Need::At(*i, elem_need(plan, f.elem, rs, &what)?)),
                 Some(Index::Key { field, value }) => {
                     let kfi = s
                         .fields
@@ -653,11 +639,12 @@ fn compile_sel(
                         ));
                     }
                     keyed.push(Keyed {
+                        key_field: kfi,
                         key_rec,
                         value_rec,
                         value_field: fi,
                         key: value.as_str().into(),
-                        then: elem_need(plan, f.elem, rs, paths, &what)?,
+                        then: elem_need(plan, f.elem, rs, &what)?,
                     });
                 }
             }

@@ -158,6 +158,16 @@ impl Plan {
                 fixed,
             });
         }
+        if fields.is_empty() && self.wire == Wire::Cdr {
+            // An empty ROS 2 message is serialized with one dummy byte (rosbags and rosidl
+            // add `uint8 structure_needs_at_least_one_member`).
+            fields.push(FieldPlan {
+                name: "structure_needs_at_least_one_member".into(),
+                elem: Elem::Prim(Prim::U8),
+                card: Card::Scalar,
+                fixed: Some(prim_table(Prim::U8, self.wire)),
+            });
+        }
         let fixed = fields.iter().try_fold([0u32; 8], |acc, f| {
             f.fixed.as_ref().map(|t| compose(&acc, t))
         });
