@@ -428,7 +428,7 @@ fn truncations_and_byte_flips_never_panic() {
                     let i = (rng.next() as usize) % bad.len();
                     bad[i] ^= 1 << (rng.next() % 8);
                 }
-                if rng.next() % 4 == 0 && bad.len() >= 8 {
+                if rng.next().is_multiple_of(4) && bad.len() >= 8 {
                     let i = (rng.next() as usize) % (bad.len() - 4);
                     let v: u32 =
                         [0xffff_ffff, 0x7fff_ffff, 0x8000_0000, 1 << 20][rng.next() as usize % 4];
