@@ -367,6 +367,7 @@ impl<'a> Cursor<'a> {
     /// Reads a string's bytes (CDR: length includes the NUL, which must be present).
     #[inline]
     pub fn str_bytes(&mut self) -> Result<&'a [u8], RawErr> {
+        self.align(4);
         let at = *self;
         let len = self.u32()? as usize;
         if self.cdr {
@@ -409,11 +410,13 @@ impl<'a> Cursor<'a> {
     /// Reads a sequence count and checks that `count * min_elem` bytes can follow.
     #[inline]
     pub fn count(&mut self, min_elem: usize) -> Result<usize, RawErr> {
+        self.align(4);
         let at = *self;
         let n = self.u32()? as usize;
         if n.saturating_mul(min_elem) > self.remaining() {
             return Err(at.err(format!(
-                "a sequence count that fits the {} remaining bytes, found {n} elements of at least {min_elem} bytes",
+                "a sequence count that fits the data, found {n} elements of at least \
+                 {min_elem} bytes each but only {} bytes follow the count",
                 self.remaining()
             )));
         }
