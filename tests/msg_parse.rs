@@ -192,3 +192,14 @@ fn empty_message_has_dummy_byte_in_cdr_only() {
     let ros1 = Decoder::new(&defs, Wire::Ros1).unwrap();
     assert_eq!(ros1.decode(&[]).unwrap(), Value::Struct(vec![]));
 }
+
+#[test]
+fn absurdly_deep_definitions_are_refused() {
+    let mut text = String::from("T0 a\n");
+    for i in 0..200 {
+        text.push_str(&format!("=====\nMSG: p/T{i}\nT{} a\n", i + 1));
+    }
+    text.push_str("=====\nMSG: p/T200\nint32 x\n");
+    let e = MsgDefs::parse("p/Root", &text, Dialect::Ros1).unwrap_err();
+    assert!(e.to_string().contains("nested"), "{e}");
+}

@@ -156,6 +156,9 @@ pub struct MsgDef {
     pub constants: Vec<ConstDef>,
 }
 
+/// Deepest nesting of message types accepted (bounds recursion on hostile definitions).
+pub const MAX_DEPTH: usize = 64;
+
 /// Where a type definition came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DefSource {
@@ -537,7 +540,15 @@ impl MsgDefs {
             defs: &'a BTreeMap<String, (MsgDef, DefSource)>,
             n: &'a str,
             state: &mut BTreeMap<&'a str, u8>,
+            depth: usize,
         ) -> Result<(), MsgError> {
+            if depth > MAX_DEPTH {
+                return Err(MsgError::Parse {
+                    msgtype: n.to_string(),
+                    line: 0,
+                    what: format!("message types nested more than {MAX_DEPTH} levels deep"),
+                });
+            }
             match state.get(n) {
                 Some(2) => return Ok(()),
                 Some(_) => {
@@ -553,14 +564,14 @@ impl MsgDefs {
             if let Some((d, _)) = defs.get(n) {
                 for f in &d.fields {
                     if let TypeRef::Msg(dep) = &f.ty {
-                        visit(defs, dep, state)?;
+                        visit(defs, dep, state, depth + 1)?;
                     }
                 }
             }
             state.insert(n, 2);
             Ok(())
         }
-        visit(&self.types, &self.root, &mut state)
+        visit(&self.types, &self.root, &mut state, 0)
     }
 
     /// Normalised root type name (`pkg/msg/Type`).
