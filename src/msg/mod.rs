@@ -13,6 +13,20 @@
 //!   skipping the rest, without heap allocation. [`header_stamp_path`] gives `header.stamp`
 //!   when the type has a top-level `std_msgs/Header`.
 //!
+//! # Example
+//! ```
+//! use odocal::msg::{Dialect, Extractor, FieldPath, MsgDefs, Scalar, Wire};
+//! // A std_msgs/Float64 as rosbags serializes it (CDR little endian).
+//! let defs = MsgDefs::builtin("std_msgs/msg/Float64", Dialect::Ros2)?;
+//! let mut raw = vec![0u8, 1, 0, 0];
+//! raw.extend_from_slice(&2.5f64.to_le_bytes());
+//! let ex = Extractor::compile(&defs, Wire::Cdr, &[FieldPath::parse("data")?])?;
+//! let mut out = [Scalar::Missing];
+//! ex.extract(&raw, &mut out)?;
+//! assert_eq!(out[0], Scalar::F64(2.5));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
 //! # Wire rules (as rosbags)
 //! CDR: 4-byte encapsulation header `00 00` (big endian) or `00 01` (little endian), every
 //! primitive aligned to its size relative to the byte after the header, strings as u32 length
