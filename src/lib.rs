@@ -8,6 +8,7 @@ pub mod estimate;
 pub mod ingest;
 pub mod model;
 pub mod msg;
+pub mod output;
 pub mod segment;
 pub mod signals;
 pub mod sim;

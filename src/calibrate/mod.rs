@@ -2,4 +2,6 @@
 //! verification → report.
 
 pub mod config;
+pub mod measure;
+pub mod pipeline;
 pub mod roles;

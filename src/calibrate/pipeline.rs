@@ -1,0 +1,500 @@
+//! From conditioned signals to estimates and verification: segmentation, per-run
+//! measurements, k_r/k_l from back-and-forth runs, E_b/E_d by UMBmark and by the heading
+//! method, replay with each parameter set, t-tests between methods, and a track-size
+//! recommendation. Missing pieces give a diagnosis (in `warnings`/`diagnoses`), not a number.
+
+use super::measure::{bias_windows, measure_run, replay, sensitivity_along, RunMeasure, Signals};
+use crate::design::{design_rule_side, leg_error, LegError};
+use crate::estimate::heading::{heading_uncertainty, least_squares, HeadingRun};
+use crate::estimate::nonsys::{estimate_k, KEstimate};
+use crate::estimate::umbmark::{umbmark, umbmark_bootstrap, Umbmark};
+use crate::estimate::uncertainty::Interval;
+use crate::model::execute::NoiseConstants;
+use crate::model::{ErrorFactors, Geometry, Pose2, Protocol, WheelParams};
+use crate::segment::{segment, RunKind, SegmentConfig, Segmentation};
+use crate::signals::gyro::{estimate_bias, BiasEstimate};
+use crate::stats::{spss_ttest, SpssTTest};
+use serde::Serialize;
+
+/// Which estimate the calibrated parameters come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    Heading,
+    Umbmark,
+}
+
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// Nominal geometry (data sheet) the multipliers are relative to.
+    pub geometry: Geometry,
+    /// The geometry the robot used while recording.
+    pub belief: WheelParams,
+    pub segment: SegmentConfig,
+    pub level: f64,
+    pub seed: u64,
+    /// Time ranges to ignore, absolute ns.
+    pub exclude: Vec<(i64, i64)>,
+}
+
+impl Options {
+    pub fn new(geometry: Geometry) -> Self {
+        Options {
+            geometry,
+            belief: WheelParams::nominal(&geometry),
+            segment: SegmentConfig::default(),
+            level: 0.95,
+            seed: 1,
+            exclude: Vec::new(),
+        }
+    }
+}
+
+/// Estimated non-systematic constants.
+#[derive(Clone, Debug, Serialize)]
+pub struct Nonsystematic {
+    pub runs_used: usize,
+    pub protocol: Protocol,
+    pub line_m: f64,
+    pub k_r: f64,
+    pub k_l: f64,
+    pub k_r_ci95: [f64; 2],
+    pub k_l_ci95: [f64; 2],
+    pub separately_identifiable: bool,
+    pub detail: KEstimate,
+}
+
+/// A systematic estimate by one method.
+#[derive(Clone, Debug, Serialize)]
+pub struct MethodEstimate {
+    pub e_b: f64,
+    pub e_d: f64,
+    pub e_b_ci95: [f64; 2],
+    pub e_d_ci95: [f64; 2],
+    pub runs_used: usize,
+    /// The corrected wheel parameters (belief with the estimate applied).
+    pub params: WheelParams,
+    pub uncertainty: String,
+}
+
+/// Final position error of every method on one run.
+#[derive(Clone, Debug, Serialize)]
+pub struct VerificationRow {
+    pub run: usize,
+    pub kind: &'static str,
+    pub label: String,
+    /// True if the run was used to estimate E_b/E_d (in-sample).
+    pub used_for_calibration: bool,
+    pub nominal_m: f64,
+    pub umbmark_m: Option<f64>,
+    pub heading_m: Option<f64>,
+}
+
+/// A t-test between two methods' verification errors.
+#[derive(Clone, Debug, Serialize)]
+pub struct Comparison {
+    pub a: &'static str,
+    pub b: &'static str,
+    pub runs: usize,
+    pub in_sample: bool,
+    pub mean_a_m: f64,
+    pub mean_b_m: f64,
+    pub test: SpssTTest,
+}
+
+/// Track design from the estimated constants.
+#[derive(Clone, Debug, Serialize)]
+pub struct TrackAdvice {
+    pub legs: Vec<LegError>,
+    /// Smallest side with relative size ρ ≥ 0.9 (math.md §5.2).
+    pub side_for_90_percent_m: Option<f64>,
+}
+
+/// Everything `calibrate` found.
+#[derive(Clone, Debug, Serialize)]
+pub struct Calibration {
+    pub segmentation: Segmentation,
+    #[serde(skip)]
+    pub measures: Vec<RunMeasure>,
+    pub gyro_bias: Option<BiasEstimate>,
+    pub nonsystematic: Option<Nonsystematic>,
+    pub umbmark: Option<MethodEstimate>,
+    #[serde(skip)]
+    pub umbmark_detail: Option<Umbmark>,
+    pub heading: Option<MethodEstimate>,
+    pub verification: Vec<VerificationRow>,
+    pub comparisons: Vec<Comparison>,
+    pub track: Option<TrackAdvice>,
+    pub warnings: Vec<String>,
+}
+
+fn ci(i: &Interval) -> [f64; 2] {
+    [i.lo, i.hi]
+}
+
+/// Run label as shown to users, e.g. "CCW #3, 4.00 m".
+pub fn run_label(kind: RunKind, ordinal: usize, side: Option<f64>) -> String {
+    let name = match kind {
+        RunKind::SquareCw => "CW square",
+        RunKind::SquareCcw => "CCW square",
+        RunKind::PolygonCw => "CW polygon",
+        RunKind::PolygonCcw => "CCW polygon",
+        RunKind::BackAndForth => "back-and-forth",
+        RunKind::Other => "other",
+    };
+    match side {
+        Some(s) => format!("{name} #{ordinal}, {s:.2} m"),
+        None => format!("{name} #{ordinal}"),
+    }
+}
+
+/// Runs the whole analysis on one set of signals.
+pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
+    let mut warnings = Vec::new();
+    let mut seg = segment(&s.wheels, &opt.belief, &opt.segment);
+    if !opt.exclude.is_empty() {
+        let before = seg.runs.len();
+        seg.runs
+            .retain(|r| !opt.exclude.iter().any(|&(a, b)| r.start_ns < b && r.end_ns > a));
+        if seg.runs.len() < before {
+            warnings.push(format!("{} run(s) excluded by the config", before - seg.runs.len()));
+        }
+    }
+    if seg.runs.is_empty() {
+        warnings.push(format!(
+            "no runs found: the wheels never moved faster than {} m/s for a leg ({} wheel samples); check the encoder topic and unit",
+            opt.segment.min_speed_mps,
+            s.wheels.len()
+        ));
+    }
+
+    // Gyro bias pooled over every standstill.
+    let gyro_bias = s.gyro.as_ref().and_then(|g| {
+        let b = estimate_bias(g, &bias_windows(&seg.stops), 2f64.to_radians());
+        if b.is_none() {
+            warnings.push("gyro bias not estimated: no standstill of at least 1 s with gyro data".into());
+        }
+        b
+    });
+    if let Some(b) = &gyro_bias {
+        if b.windows_rejected > 0 {
+            warnings.push(format!(
+                "{} standstill window(s) left out of the gyro bias: the gyro turned more than 2° while the wheels were still (robot moved by hand?)",
+                b.windows_rejected
+            ));
+        }
+    }
+    if s.gyro.is_none() {
+        warnings.push("no gyro: the heading method uses the ground-truth heading instead".into());
+    }
+    if s.truth.is_none() {
+        warnings.push("no ground truth: UMBmark, k_r/k_l and verification need an external pose reference (STARGAZER, motion capture); only the gyro heading method can run".into());
+    }
+
+    let measures: Vec<RunMeasure> = seg
+        .runs
+        .iter()
+        .map(|r| measure_run(s, r, &opt.belief, gyro_bias.as_ref()))
+        .collect();
+    for (i, (r, m)) in seg.runs.iter().zip(&measures).enumerate() {
+        if s.truth.is_some() && (m.truth_start.is_none() || m.truth_end.is_none()) {
+            warnings.push(format!(
+                "run {i} ({}) has no ground truth at its {} stop (dropout?); it is left out of position-based estimates",
+                r.kind.label(),
+                if m.truth_start.is_none() { "start" } else { "end" }
+            ));
+        }
+    }
+    swap_and_sign_checks(&seg, &measures, &mut warnings);
+
+    let nonsystematic = estimate_nonsys(s, &seg, &measures, opt, &mut warnings);
+    let (umb, umbmark_detail) = estimate_umbmark(&seg, &measures, opt, &mut warnings);
+    let heading = estimate_heading(&seg, &measures, opt, &mut warnings);
+
+    let (verification, comparisons) = verify(s, &seg, &measures, opt, umb.as_ref(), heading.as_ref());
+
+    let track = match (&heading, &nonsystematic) {
+        (Some(h), Some(n)) => {
+            let f = ErrorFactors { e_b: h.e_b, e_d: h.e_d };
+            let k = NoiseConstants { k_r: n.k_r, k_l: n.k_l };
+            Some(TrackAdvice {
+                legs: [0.5, 1.0, 2.0, 3.0, 4.0, 8.0]
+                    .iter()
+                    .map(|&l| leg_error(l, f, k, opt.geometry.wheelbase_m))
+                    .collect(),
+                side_for_90_percent_m: design_rule_side(0.9, f, k),
+            })
+        }
+        _ => None,
+    };
+
+    Calibration {
+        segmentation: seg,
+        measures,
+        gyro_bias,
+        nonsystematic,
+        umbmark: umb,
+        umbmark_detail,
+        heading,
+        verification,
+        comparisons,
+        track,
+        warnings,
+    }
+}
+
+/// Left/right swap and sign errors: a closed polygon that the wheels say turned one way
+/// while the gyro (or ground truth) says the other way.
+fn swap_and_sign_checks(seg: &Segmentation, m: &[RunMeasure], warnings: &mut Vec<String>) {
+    for (i, (r, mm)) in seg.runs.iter().zip(m).enumerate() {
+        if !r.kind.is_closed_polygon() && r.kind != RunKind::BackAndForth {
+            continue;
+        }
+        let Some(g) = mm.gyro_turn else { continue };
+        let odo = mm.odo_end.theta;
+        if odo.abs() > 1.0 && g * odo < 0.0 {
+            warnings.push(format!(
+                "run {i} ({}): the encoders say the robot turned {:.0}° but the gyro says {:.0}°: left and right wheels are swapped or one encoder's sign is inverted; fix [encoder] left/right (or negate) in the config",
+                r.kind.label(),
+                odo.to_degrees(),
+                g.to_degrees()
+            ));
+        } else if odo.abs() > 1.0 && (g / odo - 1.0).abs() > 0.3 {
+            warnings.push(format!(
+                "run {i} ({}): encoders turned {:.0}°, gyro {:.0}°: wheel diameter, wheelbase or encoder units look wrong",
+                r.kind.label(),
+                odo.to_degrees(),
+                g.to_degrees()
+            ));
+        }
+    }
+}
+
+fn estimate_nonsys(s: &Signals, seg: &Segmentation, m: &[RunMeasure], opt: &Options, warnings: &mut Vec<String>) -> Option<Nonsystematic> {
+    let bnf: Vec<usize> = (0..seg.runs.len())
+        .filter(|&i| seg.runs[i].kind == RunKind::BackAndForth && m[i].error().is_some())
+        .collect();
+    if bnf.is_empty() {
+        warnings.push("k_r, k_l not estimated: no back-and-forth runs with ground truth (the paper drives 30 on a 10 m line)".into());
+        return None;
+    }
+    let turn = bnf.iter().filter(|&&i| seg.runs[i].protocol == Some(Protocol::TurnAround)).count();
+    let protocol = if 2 * turn >= bnf.len() { Protocol::TurnAround } else { Protocol::Reverse };
+    let used: Vec<usize> = bnf.into_iter().filter(|&i| seg.runs[i].protocol == Some(protocol)).collect();
+    if used.len() < 5 {
+        warnings.push(format!(
+            "k_r, k_l not estimated: {} back-and-forth run(s) found; at least 5 are needed (30 recommended)",
+            used.len()
+        ));
+        return None;
+    }
+    let errors: Vec<[f64; 3]> = used.iter().map(|&i| {
+        let e = m[i].error().unwrap();
+        [e.x, e.y, e.theta]
+    }).collect();
+    let (mut a_r, mut a_l) = (crate::model::covariance::Cov3::zeros(), crate::model::covariance::Cov3::zeros());
+    for &i in &used {
+        let (r, l) = sensitivity_along(&s.wheels, &opt.belief, m[i].i0, m[i].i1);
+        a_r += r;
+        a_l += l;
+    }
+    a_r /= used.len() as f64;
+    a_l /= used.len() as f64;
+    let line_m = used.iter().filter_map(|&i| seg.runs[i].side_m).sum::<f64>() / used.len() as f64;
+    match estimate_k(&errors, &a_r, &a_l, protocol, opt.level, opt.seed) {
+        Ok(est) => {
+            let (k_r, k_l, sep) = match &est {
+                KEstimate::Separate { k_r, k_l, .. } => (*k_r, *k_l, true),
+                KEstimate::NotSeparatelyIdentifiable { k, .. } => (*k, *k, false),
+            };
+            Some(Nonsystematic {
+                runs_used: used.len(),
+                protocol,
+                line_m,
+                k_r: k_r.estimate,
+                k_l: k_l.estimate,
+                k_r_ci95: ci(&k_r),
+                k_l_ci95: ci(&k_l),
+                separately_identifiable: sep,
+                detail: est,
+            })
+        }
+        Err(e) => {
+            warnings.push(format!("k_r, k_l not estimated: {e}"));
+            None
+        }
+    }
+}
+
+fn estimate_umbmark(seg: &Segmentation, m: &[RunMeasure], opt: &Options, warnings: &mut Vec<String>) -> (Option<MethodEstimate>, Option<Umbmark>) {
+    let pick = |k: RunKind| -> Vec<usize> {
+        (0..seg.runs.len()).filter(|&i| seg.runs[i].kind == k && m[i].error().is_some()).collect()
+    };
+    let (cw, ccw) = (pick(RunKind::SquareCw), pick(RunKind::SquareCcw));
+    if cw.is_empty() || ccw.is_empty() {
+        warnings.push(format!(
+            "UMBmark not estimated: it needs CW and CCW square runs with ground truth (found {} CW, {} CCW)",
+            cw.len(),
+            ccw.len()
+        ));
+        return (None, None);
+    }
+    let xy = |v: &[usize]| -> Vec<[f64; 2]> { v.iter().map(|&i| { let e = m[i].error().unwrap(); [e.x, e.y] }).collect() };
+    let sides: Vec<f64> = cw.iter().chain(&ccw).filter_map(|&i| seg.runs[i].side_m).collect();
+    let side = sides.iter().sum::<f64>() / sides.len() as f64;
+    if sides.iter().any(|s| (s / side - 1.0).abs() > 0.05) {
+        warnings.push("UMBmark: the squares differ in size by more than 5 %; their mean side is used".into());
+    }
+    let (ecw, eccw) = (xy(&cw), xy(&ccw));
+    let b = opt.belief.wheelbase;
+    let est = match umbmark(&ecw, &eccw, side, b) {
+        Ok(u) => u,
+        Err(e) => {
+            warnings.push(format!("UMBmark failed: {e}"));
+            return (None, None);
+        }
+    };
+    let f = est.xy.factors();
+    let (eb, ed, how) = match umbmark_bootstrap(&ecw, &eccw, side, b, 2000, opt.seed, opt.level) {
+        Ok((eb, ed)) => (ci(&eb), ci(&ed), "bootstrap over runs (2000 resamples), 95 % percentile".to_string()),
+        Err(e) => {
+            warnings.push(format!("UMBmark uncertainty not available: {e}"));
+            ([f64::NAN; 2], [f64::NAN; 2], "none".to_string())
+        }
+    };
+    (
+        Some(MethodEstimate {
+            e_b: f.e_b,
+            e_d: f.e_d,
+            e_b_ci95: eb,
+            e_d_ci95: ed,
+            runs_used: cw.len() + ccw.len(),
+            params: opt.belief.corrected(f),
+            uncertainty: how,
+        }),
+        Some(est),
+    )
+}
+
+fn estimate_heading(seg: &Segmentation, m: &[RunMeasure], opt: &Options, warnings: &mut Vec<String>) -> Option<MethodEstimate> {
+    let closed: Vec<usize> = (0..seg.runs.len()).filter(|&i| seg.runs[i].kind.is_closed_polygon()).collect();
+    let runs: Vec<HeadingRun> = closed
+        .iter()
+        .filter_map(|&i| {
+            let mm = &m[i];
+            let err = mm.gyro_heading_error().or_else(|| mm.error().map(|e| e.theta))?;
+            Some(HeadingRun {
+                straight_m: mm.straight_m,
+                turning_rad: mm.turning_rad,
+                heading_error_rad: err,
+                duration_s: mm.duration_s,
+                travel_r_m: mm.travel_r_m,
+                travel_l_m: mm.travel_l_m,
+            })
+        })
+        .collect();
+    let cw = closed.iter().filter(|&&i| !seg.runs[i].kind.is_ccw()).count();
+    if runs.len() < 2 || cw == 0 || cw == closed.len() {
+        warnings.push(format!(
+            "heading method not estimated: it needs closed polygon runs in both directions with a gyro or ground-truth heading (found {} CW, {} CCW)",
+            cw,
+            closed.len() - cw
+        ));
+        return None;
+    }
+    let b = opt.belief.wheelbase;
+    let fit = match least_squares(&runs, b, false) {
+        Ok(f) => f,
+        Err(e) => {
+            warnings.push(format!("heading method failed: {e}"));
+            return None;
+        }
+    };
+    let (eb, ed, how) = match heading_uncertainty(&runs, b, None, opt.level) {
+        Ok(u) => (ci(&u.e_b), ci(&u.e_d), u.method.to_string()),
+        Err(e) => {
+            warnings.push(format!("heading uncertainty not available: {e}"));
+            ([f64::NAN; 2], [f64::NAN; 2], "none".into())
+        }
+    };
+    Some(MethodEstimate {
+        e_b: fit.factors.e_b,
+        e_d: fit.factors.e_d,
+        e_b_ci95: eb,
+        e_d_ci95: ed,
+        runs_used: runs.len(),
+        params: opt.belief.corrected(fit.factors),
+        uncertainty: how,
+    })
+}
+
+/// Final position error of a replay with `params` against ground truth, in the start frame.
+fn replay_error(s: &Signals, m: &RunMeasure, params: &WheelParams) -> Option<f64> {
+    let t = m.truth_relative()?;
+    let end = replay(&s.wheels, params, m.i0, m.i1, Pose2::ORIGIN, |_, _| {});
+    Some((t.x - end.x).hypot(t.y - end.y))
+}
+
+fn verify(
+    s: &Signals,
+    seg: &Segmentation,
+    m: &[RunMeasure],
+    opt: &Options,
+    umb: Option<&MethodEstimate>,
+    head: Option<&MethodEstimate>,
+) -> (Vec<VerificationRow>, Vec<Comparison>) {
+    let mut rows = Vec::new();
+    let mut ordinal = std::collections::HashMap::new();
+    for (i, (r, mm)) in seg.runs.iter().zip(m).enumerate() {
+        let n = ordinal.entry(r.kind.label()).or_insert(0usize);
+        *n += 1;
+        if !r.kind.is_closed_polygon() {
+            continue;
+        }
+        let Some(nominal) = replay_error(s, mm, &opt.belief) else { continue };
+        rows.push(VerificationRow {
+            run: i,
+            kind: r.kind.label(),
+            label: run_label(r.kind, *n, r.side_m),
+            used_for_calibration: matches!(r.kind, RunKind::SquareCw | RunKind::SquareCcw) || head.is_some() && r.kind.is_closed_polygon() && !matches!(r.kind, RunKind::PolygonCw | RunKind::PolygonCcw),
+            nominal_m: nominal,
+            umbmark_m: umb.and_then(|u| replay_error(s, mm, &u.params)),
+            heading_m: head.and_then(|h| replay_error(s, mm, &h.params)),
+        });
+    }
+    // Heading used every closed polygon; UMBmark only squares. Out-of-sample = polygons that
+    // are not squares when any exist.
+    for r in rows.iter_mut() {
+        r.used_for_calibration = matches!(r.kind, "square_cw" | "square_ccw") || (head.is_some() && r.kind.starts_with("polygon"));
+    }
+    let held_out: Vec<&VerificationRow> = rows.iter().filter(|r| r.kind.starts_with("polygon")).collect();
+    let (set, in_sample): (Vec<&VerificationRow>, bool) = if held_out.len() >= 2 {
+        (held_out, head.is_some())
+    } else {
+        (rows.iter().collect(), true)
+    };
+    let col = |f: &dyn Fn(&VerificationRow) -> Option<f64>| -> Option<Vec<f64>> { set.iter().map(|r| f(r)).collect() };
+    let nominal = col(&|r| Some(r.nominal_m));
+    let um = col(&|r| r.umbmark_m);
+    let hd = col(&|r| r.heading_m);
+    let mut comps = Vec::new();
+    let mut add = |a: &'static str, va: &Option<Vec<f64>>, b: &'static str, vb: &Option<Vec<f64>>| {
+        if let (Some(x), Some(y)) = (va, vb) {
+            if let Ok(t) = spss_ttest(x, y, 0.05) {
+                comps.push(Comparison {
+                    a,
+                    b,
+                    runs: x.len(),
+                    in_sample,
+                    mean_a_m: crate::stats::mean(x),
+                    mean_b_m: crate::stats::mean(y),
+                    test: t,
+                });
+            }
+        }
+    };
+    add("heading", &hd, "nominal", &nominal);
+    add("umbmark", &um, "nominal", &nominal);
+    add("heading", &hd, "umbmark", &um);
+    (rows, comps)
+}
