@@ -1,1 +1,580 @@
-//! (being built)
+//! Container readers: MCAP, ROS1 bag v2.0 and rosbag2 (sqlite3 or MCAP storage) behind one
+//! format-neutral view.
+//!
+//! [`open`] detects the format of one or more paths and reads the container's summary (or scans
+//! it when there is none) into a [`Recording`]: its [`Connection`]s (topic, type, definition,
+//! encodings, message count), time range and compression. [`Recording::read`] then streams the
+//! messages in log-time order to a callback, borrowing each payload from the decompressed chunk
+//! (no allocation per message), reading only the chunks that hold wanted topics where the index
+//! allows. Damaged input never panics: it is either a fatal [`IngestError`] naming file, offset
+//! and topic, or a [`Warning`] in the [`ReadReport`] after every intact message was delivered.
+//!
+//! Container code does not decode payloads; see `crate::msg` for that.
+
+mod decompress;
+mod error;
+mod mcap_file;
+mod merge;
+mod ros1;
+mod rosbag2;
+
+use std::collections::{BTreeSet, HashMap};
+use std::fmt;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+pub use error::{IngestError, Location, Warning};
+use merge::Emitted;
+
+/// MCAP file magic.
+pub const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+/// ROS1 bag v2.0 magic.
+pub const ROS1_MAGIC: &[u8] = b"#ROSBAG V2.0\n";
+
+/// Container format of a recording.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Format {
+    /// A plain MCAP file.
+    Mcap,
+    /// A ROS1 bag v2.0.
+    Ros1Bag,
+    /// A rosbag2 bag with sqlite3 (`.db3`) storage.
+    Rosbag2Sqlite3,
+    /// A rosbag2 bag with MCAP storage.
+    Rosbag2Mcap,
+}
+
+impl fmt::Display for Format {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Format::Mcap => "MCAP",
+            Format::Ros1Bag => "ROS1 bag v2.0",
+            Format::Rosbag2Sqlite3 => "rosbag2 (sqlite3)",
+            Format::Rosbag2Mcap => "rosbag2 (mcap)",
+        })
+    }
+}
+
+/// A stream of messages of one topic and type (an MCAP channel, a ROS1 connection, a rosbag2
+/// topic). Connections of several files (split bags) with the same topic, type and encoding
+/// are merged into one.
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Connection {
+    /// Index into [`Recording::connections`].
+    pub id: u32,
+    pub topic: String,
+    /// Message type, e.g. `sensor_msgs/msg/Imu` or `sensor_msgs/Imu`.
+    pub msgtype: String,
+    /// Payload encoding: `cdr` (ROS 2), `ros1`, or whatever the file says.
+    pub message_encoding: String,
+    /// Encoding of [`Connection::definition`]: `ros2msg`, `ros1msg`, `ros2idl` or empty.
+    pub schema_encoding: String,
+    /// The message definition the file carries (may be empty: older rosbag2 `.db3` bags).
+    pub definition: String,
+    /// ROS1 md5sum or rosbag2 type hash, when the file has one.
+    pub type_hash: String,
+    /// Number of messages (from the summary/index when present, else counted).
+    pub message_count: u64,
+}
+
+/// A message handed to the [`Recording::read`] callback. The payload borrows from the
+/// decompressed chunk and is only valid during the call.
+#[derive(Clone, Copy, Debug)]
+pub struct MessageRef<'a> {
+    pub connection: &'a Connection,
+    pub log_time_ns: u64,
+    /// Raw serialized payload (CDR with its 4-byte encapsulation header, or ROS1).
+    pub data: &'a [u8],
+}
+
+/// Which topics to deliver.
+#[derive(Clone, Debug, Default)]
+pub enum TopicFilter {
+    /// Every topic.
+    #[default]
+    All,
+    /// Only these topics.
+    Topics(BTreeSet<String>),
+}
+
+impl TopicFilter {
+    /// A filter for the given topic names.
+    pub fn topics<I: IntoIterator<Item = S>, S: Into<String>>(t: I) -> Self {
+        TopicFilter::Topics(t.into_iter().map(Into::into).collect())
+    }
+
+    fn wants(&self, topic: &str) -> bool {
+        match self {
+            TopicFilter::All => true,
+            TopicFilter::Topics(t) => t.contains(topic),
+        }
+    }
+}
+
+/// What [`Recording::read`] did.
+#[derive(Clone, Debug, Default)]
+pub struct ReadReport {
+    /// Messages delivered to the callback.
+    pub messages_read: u64,
+    /// Problems met on the way (also those found when opening).
+    pub warnings: Vec<Warning>,
+    /// Whether any message was lost (truncation, corrupt chunk, …): exit code 3.
+    pub data_loss: bool,
+    /// Whether the callback stopped the read early.
+    pub stopped: bool,
+}
+
+impl ReadReport {
+    fn warn(&mut self, w: Warning) {
+        self.data_loss |= w.data_loss;
+        self.warnings.push(w);
+    }
+}
+
+/// Maps a reader's local connection ids (MCAP channel id, ROS1 conn, sqlite topic id) to
+/// global [`Connection::id`]s.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct LocalMap {
+    map: HashMap<u64, u32>,
+    dense: Vec<u32>,
+}
+
+impl LocalMap {
+    const NONE: u32 = u32::MAX;
+
+    fn insert(&mut self, local: u64, global: u32) {
+        if local < 1 << 16 {
+            let i = local as usize;
+            if self.dense.len() <= i {
+                self.dense.resize(i + 1, Self::NONE);
+            }
+            self.dense[i] = global;
+        } else {
+            self.map.insert(local, global);
+        }
+    }
+
+    /// The global id of a local one.
+    pub(crate) fn get(&self, local: u64) -> Option<u32> {
+        if local < 1 << 16 {
+            self.dense
+                .get(local as usize)
+                .copied()
+                .filter(|&g| g != Self::NONE)
+        } else {
+            self.map.get(&local).copied()
+        }
+    }
+}
+
+/// What a reader learnt about one file when opening it.
+#[derive(Debug, Default)]
+pub(crate) struct SourceInfo {
+    /// Local id and connection (its `id` is ignored, `message_count` is the file's count).
+    pub conns: Vec<(u64, Connection)>,
+    pub start_ns: Option<u64>,
+    pub end_ns: Option<u64>,
+    pub compression: BTreeSet<String>,
+    pub warnings: Vec<Warning>,
+}
+
+impl SourceInfo {
+    /// Extends the time range by one message time.
+    pub fn see_time(&mut self, t: u64) {
+        self.start_ns = Some(self.start_ns.map_or(t, |s| s.min(t)));
+        self.end_ns = Some(self.end_ns.map_or(t, |e| e.max(t)));
+    }
+}
+
+/// Shared state while reading: delivers merged messages to the user's callback.
+pub(crate) struct Sink<'c, 'f> {
+    conns: &'c [Connection],
+    /// Per global connection: wanted by the filter.
+    pub wanted: Vec<bool>,
+    f: &'f mut dyn FnMut(MessageRef<'_>) -> ControlFlow<()>,
+    pub report: ReadReport,
+    /// Payloads are zstd frames (rosbag2 per-message compression of MCAP storage).
+    pub payload_zstd: bool,
+    scratch: Vec<u8>,
+}
+
+impl Sink<'_, '_> {
+    /// Delivers one message.
+    pub fn emit(&mut self, e: Emitted<'_>) -> ControlFlow<()> {
+        let connection = &self.conns[e.conn as usize];
+        let data = if self.payload_zstd {
+            if let Err(what) = rosbag2::unzstd(e.data, &mut self.scratch) {
+                self.report.warn(Warning {
+                    loc: Location::default().with_topic(connection.topic.clone()),
+                    what: format!("message at {} ns: {what}; skipped", e.log_time),
+                    data_loss: true,
+                });
+                return ControlFlow::Continue(());
+            }
+            &self.scratch[..]
+        } else {
+            e.data
+        };
+        self.report.messages_read += 1;
+        (self.f)(MessageRef {
+            connection,
+            log_time_ns: e.log_time,
+            data,
+        })
+    }
+
+    /// Whether a global connection is wanted.
+    pub fn wants(&self, global: u32) -> bool {
+        self.wanted.get(global as usize).copied().unwrap_or(false)
+    }
+
+    /// Topic of a global connection (for messages).
+    pub fn topic(&self, global: u32) -> &str {
+        &self.conns[global as usize].topic
+    }
+
+    /// Records a warning.
+    pub fn warn(&mut self, w: Warning) {
+        self.report.warn(w);
+    }
+}
+
+/// One file of a recording with its reader.
+enum Reader {
+    Mcap(mcap_file::McapFile),
+    Ros1(ros1::BagFile),
+    Sqlite(rosbag2::SqliteFile),
+}
+
+impl Reader {
+    fn read(
+        &self,
+        map: &LocalMap,
+        sink: &mut Sink<'_, '_>,
+    ) -> Result<ControlFlow<()>, IngestError> {
+        match self {
+            Reader::Mcap(r) => r.read(map, sink),
+            Reader::Ros1(r) => r.read(map, sink),
+            Reader::Sqlite(r) => r.read(map, sink),
+        }
+    }
+}
+
+struct Source {
+    reader: Reader,
+    map: LocalMap,
+    start_ns: Option<u64>,
+    end_ns: Option<u64>,
+}
+
+/// An opened recording: one file, a rosbag2 directory, or several files read as one.
+pub struct Recording {
+    pub format: Format,
+    /// The paths given to [`open`].
+    pub paths: Vec<PathBuf>,
+    /// Storage files actually read, in time order.
+    pub files: Vec<PathBuf>,
+    /// Chunk/file/message compressions met (`zstd`, `lz4`, `bz2`, `none`, …).
+    pub compression: BTreeSet<String>,
+    pub start_ns: Option<u64>,
+    pub end_ns: Option<u64>,
+    connections: Vec<Connection>,
+    sources: Vec<Source>,
+    open_warnings: Vec<Warning>,
+}
+
+impl fmt::Debug for Recording {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Recording")
+            .field("format", &self.format)
+            .field("files", &self.files)
+            .field("connections", &self.connections)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Recording {
+    /// All connections, indexed by [`Connection::id`].
+    pub fn connections(&self) -> &[Connection] {
+        &self.connections
+    }
+
+    /// Connections of a topic.
+    pub fn connections_of<'a>(&'a self, topic: &'a str) -> impl Iterator<Item = &'a Connection> {
+        self.connections.iter().filter(move |c| c.topic == topic)
+    }
+
+    /// Total number of messages (summary or counted).
+    pub fn message_count(&self) -> u64 {
+        self.connections.iter().map(|c| c.message_count).sum()
+    }
+
+    /// Problems found while opening (e.g. a truncated file found by the scan).
+    pub fn open_warnings(&self) -> &[Warning] {
+        &self.open_warnings
+    }
+
+    /// Duration from first to last message, in nanoseconds.
+    pub fn duration_ns(&self) -> u64 {
+        match (self.start_ns, self.end_ns) {
+            (Some(s), Some(e)) => e.saturating_sub(s),
+            _ => 0,
+        }
+    }
+
+    /// Streams the messages of the wanted topics in log-time order to `f`, which may return
+    /// `ControlFlow::Break(())` to stop. Returns what was read, with warnings about lost data.
+    pub fn read(
+        &self,
+        filter: &TopicFilter,
+        mut f: impl FnMut(MessageRef<'_>) -> ControlFlow<()>,
+    ) -> Result<ReadReport, IngestError> {
+        let wanted = self
+            .connections
+            .iter()
+            .map(|c| filter.wants(&c.topic))
+            .collect();
+        let mut sink = Sink {
+            conns: &self.connections,
+            wanted,
+            f: &mut f,
+            report: ReadReport::default(),
+            payload_zstd: false,
+            scratch: Vec::new(),
+        };
+        for w in &self.open_warnings {
+            sink.warn(w.clone());
+        }
+        for s in &self.sources {
+            if s.reader.read(&s.map, &mut sink)?.is_break() {
+                sink.report.stopped = true;
+                break;
+            }
+        }
+        Ok(sink.report)
+    }
+}
+
+/// Opens one recording from one or more paths: MCAP files, ROS1 bags, rosbag2 directories or
+/// their storage files. Several paths (split bags) are read as one recording and must share a
+/// format.
+pub fn open(paths: &[PathBuf]) -> Result<Recording, IngestError> {
+    if paths.is_empty() {
+        return Err(IngestError::UnknownFormat {
+            loc: Location::default(),
+            what: "no recording given".into(),
+        });
+    }
+    let mut files: Vec<(Format, PathBuf, Option<rosbag2::Metadata>)> = Vec::new();
+    for p in paths {
+        files.extend(expand(p)?);
+    }
+    let format = files[0].0;
+    if let Some((f, p, _)) = files.iter().find(|(f, _, _)| *f != format) {
+        return Err(IngestError::Unsupported {
+            loc: Location::file(p),
+            what: format!(
+                "is a {f} file but the first input is {format}; give files of one recording"
+            ),
+        });
+    }
+    let mut builder = Builder::default();
+    for (fmt_, path, meta) in files {
+        let (reader, info) = match fmt_ {
+            Format::Mcap | Format::Rosbag2Mcap => {
+                let (r, i) = mcap_file::McapFile::open(&path, meta.as_ref())?;
+                (Reader::Mcap(r), i)
+            }
+            Format::Ros1Bag => {
+                let (r, i) = ros1::BagFile::open(&path)?;
+                (Reader::Ros1(r), i)
+            }
+            Format::Rosbag2Sqlite3 => {
+                let (r, i) = rosbag2::SqliteFile::open(&path, meta.as_ref())?;
+                (Reader::Sqlite(r), i)
+            }
+        };
+        builder.add(path, reader, info);
+    }
+    Ok(builder.finish(format, paths.to_vec()))
+}
+
+/// Accumulates files into a [`Recording`], merging their connections.
+#[derive(Default)]
+struct Builder {
+    connections: Vec<Connection>,
+    by_key: HashMap<(String, String, String), u32>,
+    sources: Vec<(PathBuf, Source)>,
+    compression: BTreeSet<String>,
+    start_ns: Option<u64>,
+    end_ns: Option<u64>,
+    warnings: Vec<Warning>,
+}
+
+impl Builder {
+    fn add(&mut self, path: PathBuf, reader: Reader, info: SourceInfo) {
+        let mut map = LocalMap::default();
+        for (local, c) in info.conns {
+            let key = (
+                c.topic.clone(),
+                c.msgtype.clone(),
+                c.message_encoding.clone(),
+            );
+            let global = match self.by_key.get(&key) {
+                Some(&g) => {
+                    let existing = &mut self.connections[g as usize];
+                    existing.message_count += c.message_count;
+                    if existing.definition.is_empty() && !c.definition.is_empty() {
+                        existing.definition = c.definition;
+                        existing.schema_encoding = c.schema_encoding;
+                    }
+                    g
+                }
+                None => {
+                    let g = self.connections.len() as u32;
+                    self.connections.push(Connection { id: g, ..c });
+                    self.by_key.insert(key, g);
+                    g
+                }
+            };
+            map.insert(local, global);
+        }
+        self.compression.extend(info.compression);
+        self.start_ns = min_opt(self.start_ns, info.start_ns);
+        self.end_ns = max_opt(self.end_ns, info.end_ns);
+        self.warnings.extend(info.warnings);
+        self.sources.push((
+            path,
+            Source {
+                reader,
+                map,
+                start_ns: info.start_ns,
+                end_ns: info.end_ns,
+            },
+        ));
+    }
+
+    fn finish(mut self, format: Format, paths: Vec<PathBuf>) -> Recording {
+        self.sources
+            .sort_by_key(|(_, s)| s.start_ns.unwrap_or(u64::MAX));
+        let mut warnings = self.warnings;
+        warn_overlapping(&self.sources, &mut warnings);
+        Recording {
+            format,
+            paths,
+            files: self.sources.iter().map(|(p, _)| p.clone()).collect(),
+            compression: self.compression,
+            start_ns: self.start_ns,
+            end_ns: self.end_ns,
+            connections: self.connections,
+            sources: self.sources.into_iter().map(|(_, s)| s).collect(),
+            open_warnings: warnings,
+        }
+    }
+}
+
+/// Split files are read one after another: say so if their time ranges overlap.
+fn warn_overlapping(sources: &[(PathBuf, Source)], warnings: &mut Vec<Warning>) {
+    for pair in sources.windows(2) {
+        let (a, b) = (&pair[0], &pair[1]);
+        if let (Some(end), Some(start)) = (a.1.end_ns, b.1.start_ns) {
+            if end > start {
+                warnings.push(Warning {
+                    loc: Location::file(&b.0),
+                    what: format!(
+                        "overlaps {} in time; files are read one after the other, so messages are in \
+                         log-time order within each file only",
+                        a.0.display()
+                    ),
+                    data_loss: false,
+                });
+            }
+        }
+    }
+}
+
+fn min_opt(a: Option<u64>, b: Option<u64>) -> Option<u64> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    }
+}
+
+fn max_opt(a: Option<u64>, b: Option<u64>) -> Option<u64> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some(a.max(b)),
+        (a, b) => a.or(b),
+    }
+}
+
+/// Detects the format of a path; a rosbag2 directory expands to its storage files.
+fn expand(p: &Path) -> Result<Vec<(Format, PathBuf, Option<rosbag2::Metadata>)>, IngestError> {
+    if p.is_dir() {
+        return rosbag2::expand_dir(p);
+    }
+    let magic = read_magic(p)?;
+    if magic.starts_with(MCAP_MAGIC) {
+        let fmt_ = if rosbag2::has_sibling_metadata(p) {
+            Format::Rosbag2Mcap
+        } else {
+            Format::Mcap
+        };
+        return Ok(vec![(fmt_, p.to_path_buf(), rosbag2::sibling_metadata(p))]);
+    }
+    if magic.starts_with(ROS1_MAGIC) {
+        return Ok(vec![(Format::Ros1Bag, p.to_path_buf(), None)]);
+    }
+    if magic.starts_with(b"SQLite format 3\0") {
+        return Ok(vec![(
+            Format::Rosbag2Sqlite3,
+            p.to_path_buf(),
+            rosbag2::sibling_metadata(p),
+        )]);
+    }
+    if p.file_name().is_some_and(|n| n == "metadata.yaml") {
+        if let Some(dir) = p.parent() {
+            return rosbag2::expand_dir(dir);
+        }
+    }
+    if magic.starts_with(&[0x28, 0xb5, 0x2f, 0xfd]) {
+        return rosbag2::expand_compressed_file(p);
+    }
+    let what = if magic.is_empty() {
+        "the file is empty (0 bytes)".to_string()
+    } else {
+        format!("unrecognised first bytes {}", show_bytes(&magic))
+    };
+    Err(IngestError::UnknownFormat {
+        loc: Location::file(p),
+        what,
+    })
+}
+
+/// First 16 bytes of a file.
+fn read_magic(p: &Path) -> Result<Vec<u8>, IngestError> {
+    use std::io::Read;
+    let mut f =
+        std::fs::File::open(p).map_err(|e| IngestError::io(Location::file(p), "cannot open", e))?;
+    let mut buf = Vec::with_capacity(16);
+    f.by_ref()
+        .take(16)
+        .read_to_end(&mut buf)
+        .map_err(|e| IngestError::io(Location::file(p), "cannot read", e))?;
+    Ok(buf)
+}
+
+/// Bytes as an escaped string for error messages.
+fn show_bytes(b: &[u8]) -> String {
+    format!("\"{}\"", b.escape_ascii())
+}
+
+/// Memory-maps a file read-only.
+pub(crate) fn map_file(path: &Path) -> Result<memmap2::Mmap, IngestError> {
+    let f = std::fs::File::open(path)
+        .map_err(|e| IngestError::io(Location::file(path), "cannot open", e))?;
+    // SAFETY: the map is read-only; a recording being modified while we read it can give
+    // wrong bytes (caught as corrupt input), not unsoundness in our safe slice handling.
+    unsafe { memmap2::Mmap::map(&f) }
+        .map_err(|e| IngestError::io(Location::file(path), "cannot memory-map", e))
+}

@@ -1,0 +1,639 @@
+//! MCAP reader. With an intact summary that lists every channel and has chunk indexes, only the
+//! chunks holding wanted channels are decompressed, visited in start-time order; otherwise the
+//! file is scanned linearly (tolerating a missing end, a damaged summary and missing
+//! message-index records). Chunk CRCs are checked whenever the writer stored one.
+
+use std::borrow::Cow;
+use std::collections::{BTreeMap, HashMap};
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use mcap::records::{op, Record};
+
+use super::decompress::{decompress, Codec};
+use super::error::{IngestError, Location, Warning, HINT_TRUNCATED};
+use super::merge::{Entry, Merger, Window};
+use super::{map_file, rosbag2, Connection, LocalMap, Sink, SourceInfo, MCAP_MAGIC};
+
+/// Size of an MCAP record's opcode + length prefix.
+const RECORD_PREFIX: usize = 9;
+/// Size of a message record's fixed header (channel, sequence, log and publish time).
+const MESSAGE_HEADER: usize = 22;
+
+/// One chunk to visit, from the summary's chunk index.
+#[derive(Clone, Debug)]
+struct ChunkRef {
+    start_time: u64,
+    /// File offset of the chunk record (its opcode byte).
+    offset: u64,
+    /// Channels with messages in the chunk; empty when the file has no message indexes.
+    channels: Vec<u16>,
+}
+
+/// An open MCAP file (plain or rosbag2 storage).
+pub struct McapFile {
+    path: PathBuf,
+    map: memmap2::Mmap,
+    /// Chunks to read in index order, or `None` for a linear scan.
+    chunks: Option<Vec<ChunkRef>>,
+    /// Local channel id → topic (for messages).
+    topics: HashMap<u16, String>,
+    /// rosbag2 `compression_mode: message`: every payload is a zstd frame.
+    per_message_zstd: bool,
+}
+
+/// A top-level or in-chunk record.
+struct Rec<'a> {
+    op: u8,
+    body: &'a [u8],
+    /// Offset of the opcode byte within the buffer walked.
+    offset: usize,
+}
+
+/// Reads the record at `pos` of `buf`; `Ok(None)` at the end of `buf`.
+fn record_at(buf: &[u8], pos: usize) -> Result<Option<Rec<'_>>, String> {
+    if pos >= buf.len() {
+        return Ok(None);
+    }
+    let rest = &buf[pos..];
+    if rest.len() < RECORD_PREFIX {
+        return Err(format!(
+            "record header needs {RECORD_PREFIX} bytes but only {} are left",
+            rest.len()
+        ));
+    }
+    let op = rest[0];
+    let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes"));
+    let avail = (rest.len() - RECORD_PREFIX) as u64;
+    if len > avail {
+        return Err(format!(
+            "record (opcode 0x{op:02x}) declares {len} bytes but only {avail} are left"
+        ));
+    }
+    Ok(Some(Rec {
+        op,
+        body: &rest[RECORD_PREFIX..RECORD_PREFIX + len as usize],
+        offset: pos,
+    }))
+}
+
+/// Channel id and log time of a message record body.
+fn message_header(body: &[u8]) -> Option<(u16, u64)> {
+    if body.len() < MESSAGE_HEADER {
+        return None;
+    }
+    let chan = u16::from_le_bytes([body[0], body[1]]);
+    let t = u64::from_le_bytes(body[6..14].try_into().ok()?);
+    Some((chan, t))
+}
+
+/// Maps an MCAP chunk compression string to a codec.
+fn codec(name: &str) -> Option<Codec> {
+    match name {
+        "" => Some(Codec::None),
+        "zstd" => Some(Codec::Zstd),
+        "lz4" => Some(Codec::Lz4Frame),
+        _ => None,
+    }
+}
+
+/// Schemas and channels met so far, turned into connections.
+#[derive(Default)]
+struct Catalog {
+    schemas: HashMap<u16, (String, String, String)>,
+    channels: BTreeMap<u16, Connection>,
+    counts: BTreeMap<u16, u64>,
+}
+
+impl Catalog {
+    fn add_record(&mut self, op: u8, body: &[u8]) -> Result<(), String> {
+        match op {
+            op::SCHEMA => {
+                if let Record::Schema { header, data } =
+                    mcap::parse_record(op, body).map_err(|e| format!("bad schema record: {e}"))?
+                {
+                    let text = String::from_utf8_lossy(&data).into_owned();
+                    self.schemas
+                        .insert(header.id, (header.name, header.encoding, text));
+                }
+            }
+            op::CHANNEL => {
+                if let Record::Channel(c) =
+                    mcap::parse_record(op, body).map_err(|e| format!("bad channel record: {e}"))?
+                {
+                    let (name, enc, def) =
+                        self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                    self.channels.entry(c.id).or_insert(Connection {
+                        topic: c.topic,
+                        msgtype: name,
+                        message_encoding: c.message_encoding,
+                        schema_encoding: enc,
+                        definition: def,
+                        type_hash: c
+                            .metadata
+                            .get("type_description_hash")
+                            .cloned()
+                            .unwrap_or_default(),
+                        ..Connection::default()
+                    });
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn into_conns(self) -> Vec<(u64, Connection)> {
+        let counts = self.counts;
+        self.channels
+            .into_iter()
+            .map(|(id, mut c)| {
+                c.message_count = counts.get(&id).copied().unwrap_or(0);
+                (u64::from(id), c)
+            })
+            .collect()
+    }
+}
+
+impl McapFile {
+    /// Opens an MCAP file: summary when usable, else a full linear scan for channels/counts.
+    pub fn open(
+        path: &Path,
+        meta: Option<&rosbag2::Metadata>,
+    ) -> Result<(Self, SourceInfo), IngestError> {
+        let tmp = rosbag2::decompressed_copy(path)?;
+        let map = map_file(tmp.as_ref().map_or(path, |t| t.path()))?;
+        drop(tmp); // the map keeps the data of the (now unlinked) temporary file
+        if !map.starts_with(MCAP_MAGIC) {
+            return Err(IngestError::corrupt(
+                Location::at(path, 0),
+                "missing MCAP magic",
+            ));
+        }
+        let mut file = McapFile {
+            path: path.to_path_buf(),
+            map,
+            chunks: None,
+            topics: HashMap::new(),
+            per_message_zstd: false,
+        };
+        let mut info = SourceInfo::default();
+        if let Some(m) = meta {
+            if m.per_message() {
+                info.compression
+                    .insert(format!("{} (message)", m.compression_format));
+                file.per_message_zstd = true;
+            } else if m.compression_mode.eq_ignore_ascii_case("file") {
+                info.compression
+                    .insert(format!("{} (file)", m.compression_format));
+            }
+        }
+        let indexed = match file.summary() {
+            Ok(Some(s)) => file.from_summary(&s, &mut info),
+            Ok(None) => false,
+            Err(what) => {
+                info.warnings.push(Warning {
+                    loc: Location::file(path),
+                    what: format!("summary unreadable ({what}); scanning the whole file"),
+                    data_loss: false,
+                });
+                false
+            }
+        };
+        if !indexed {
+            info.conns.clear();
+            file.scan(&mut info);
+        }
+        file.topics = info
+            .conns
+            .iter()
+            .map(|(id, c)| (*id as u16, c.topic.clone()))
+            .collect();
+        Ok((file, info))
+    }
+
+    /// `Summary::read`, with a panic in the crate turned into an error.
+    fn summary(&self) -> Result<Option<mcap::Summary>, String> {
+        let map: &[u8] = &self.map;
+        match std::panic::catch_unwind(|| mcap::Summary::read(map)) {
+            Ok(Ok(s)) => Ok(s),
+            Ok(Err(e)) => Err(e.to_string()),
+            Err(_) => Err("the mcap crate panicked on the summary".into()),
+        }
+    }
+
+    /// Uses a summary if it is complete; returns whether the file can be read by index.
+    fn from_summary(&mut self, s: &mcap::Summary, info: &mut SourceInfo) -> bool {
+        let Some(stats) = &s.stats else { return false };
+        let known = |id: &u16| s.channels.contains_key(id);
+        let complete = !s.channels.is_empty()
+            && stats.channel_message_counts.keys().all(known)
+            && s.chunk_indexes
+                .iter()
+                .all(|c| c.message_index_offsets.keys().all(known));
+        let len = self.map.len() as u64;
+        let in_file = s.chunk_indexes.iter().all(|c| {
+            c.chunk_start_offset
+                .checked_add(c.chunk_length)
+                .is_some_and(|end| end <= len)
+        });
+        if !complete || !in_file || s.chunk_indexes.is_empty() {
+            return false;
+        }
+        for (id, ch) in &s.channels {
+            let (name, enc, def) = match &ch.schema {
+                Some(sc) => (
+                    sc.name.clone(),
+                    sc.encoding.clone(),
+                    String::from_utf8_lossy(&sc.data).into_owned(),
+                ),
+                None => Default::default(),
+            };
+            info.conns.push((
+                u64::from(*id),
+                Connection {
+                    topic: ch.topic.clone(),
+                    msgtype: name,
+                    message_encoding: ch.message_encoding.clone(),
+                    schema_encoding: enc,
+                    definition: def,
+                    type_hash: ch
+                        .metadata
+                        .get("type_description_hash")
+                        .cloned()
+                        .unwrap_or_default(),
+                    message_count: stats.channel_message_counts.get(id).copied().unwrap_or(0),
+                    ..Connection::default()
+                },
+            ));
+        }
+        if stats.message_count > 0 {
+            info.see_time(stats.message_start_time);
+            info.see_time(stats.message_end_time);
+        }
+        let mut chunks: Vec<ChunkRef> = s
+            .chunk_indexes
+            .iter()
+            .map(|c| {
+                info.compression.insert(compression_name(&c.compression));
+                ChunkRef {
+                    start_time: c.message_start_time,
+                    offset: c.chunk_start_offset,
+                    channels: c.message_index_offsets.keys().copied().collect(),
+                }
+            })
+            .collect();
+        chunks.sort_by_key(|c| (c.start_time, c.offset));
+        self.chunks = Some(chunks);
+        true
+    }
+
+    /// Linear scan collecting channels, counts, times and damage.
+    fn scan(&self, info: &mut SourceInfo) {
+        let mut cat = Catalog::default();
+        let mut buf = Vec::new();
+        let mut times: (Option<u64>, Option<u64>) = (None, None);
+        let end = self.walk(|file, rec| {
+            match rec.op {
+                op::CHUNK => {
+                    let res = file.chunk_records(rec, &mut buf, |inner| {
+                        if inner.op == op::MESSAGE {
+                            if let Some((ch, t)) = message_header(inner.body) {
+                                *cat.counts.entry(ch).or_default() += 1;
+                                see(&mut times, t);
+                            }
+                        } else {
+                            let _ = cat.add_record(inner.op, inner.body);
+                        }
+                    });
+                    match res {
+                        Ok(name) => {
+                            info.compression.insert(name);
+                        }
+                        Err(w) => info.warnings.push(w),
+                    }
+                }
+                op::MESSAGE => {
+                    if let Some((ch, t)) = message_header(rec.body) {
+                        *cat.counts.entry(ch).or_default() += 1;
+                        see(&mut times, t);
+                    }
+                    info.compression.insert("none (unchunked)".into());
+                }
+                _ => {
+                    if let Err(what) = cat.add_record(rec.op, rec.body) {
+                        info.warnings.push(Warning {
+                            loc: Location::at(&file.path, rec.offset as u64),
+                            what,
+                            data_loss: false,
+                        });
+                    }
+                }
+            }
+            ControlFlow::Continue(())
+        });
+        if let Some(w) = end {
+            info.warnings.push(w);
+        }
+        if let (Some(s), Some(e)) = times {
+            info.see_time(s);
+            info.see_time(e);
+        }
+        for id in cat.counts.keys() {
+            if !cat.channels.contains_key(id) {
+                info.warnings.push(Warning {
+                    loc: Location::file(&self.path),
+                    what: format!(
+                        "{} messages on channel {id} which has no Channel record; they are skipped",
+                        cat.counts[id]
+                    ),
+                    data_loss: true,
+                });
+            }
+        }
+        info.conns = cat.into_conns();
+    }
+
+    /// Walks the top-level records of the data section until the data end/footer; returns a
+    /// warning if the file ends early or a record is damaged.
+    fn walk(&self, mut f: impl FnMut(&Self, &Rec<'_>) -> ControlFlow<()>) -> Option<Warning> {
+        let buf: &[u8] = &self.map;
+        let mut pos = MCAP_MAGIC.len();
+        loop {
+            match record_at(buf, pos) {
+                Ok(Some(rec)) => {
+                    if rec.op == op::DATA_END || rec.op == op::FOOTER {
+                        return None;
+                    }
+                    let next = pos + RECORD_PREFIX + rec.body.len();
+                    if f(self, &rec).is_break() {
+                        return None;
+                    }
+                    pos = next;
+                }
+                Ok(None) => {
+                    return Some(self.truncated(pos, "the file ends without a data-end record"))
+                }
+                Err(what) => return Some(self.truncated(pos, &what)),
+            }
+        }
+    }
+
+    fn truncated(&self, pos: usize, what: &str) -> Warning {
+        Warning {
+            loc: Location::at(&self.path, pos as u64),
+            what: format!(
+                "truncated or damaged: {what}; the {} bytes from here on were not read ({HINT_TRUNCATED})",
+                self.map.len().saturating_sub(pos)
+            ),
+            data_loss: true,
+        }
+    }
+
+    /// Decompresses a chunk record into `buf` (checking its CRC) and calls `f` on every record
+    /// inside it. Returns the chunk's compression name, or a data-loss warning.
+    fn chunk_records(
+        &self,
+        rec: &Rec<'_>,
+        buf: &mut Vec<u8>,
+        mut f: impl FnMut(&Rec<'_>),
+    ) -> Result<String, Warning> {
+        let loc = Location::at(&self.path, rec.offset as u64);
+        let fail = |what: String| Warning {
+            loc: loc.clone(),
+            what: format!("chunk skipped, its messages are lost: {what}"),
+            data_loss: true,
+        };
+        let (header, data) = match mcap::parse_record(op::CHUNK, rec.body) {
+            Ok(Record::Chunk { header, data }) => (header, data),
+            Ok(_) => return Err(fail("not a chunk".into())),
+            Err(e) => return Err(fail(format!("bad chunk header: {e}"))),
+        };
+        let codec = codec(&header.compression)
+            .ok_or_else(|| fail(format!("unsupported compression `{}`", header.compression)))?;
+        decompress(codec, &data, header.uncompressed_size, buf).map_err(fail)?;
+        if header.uncompressed_crc != 0 {
+            let crc = crc32fast::hash(buf);
+            if crc != header.uncompressed_crc {
+                return Err(fail(format!(
+                    "CRC mismatch (stored {:08x}, computed {crc:08x})",
+                    header.uncompressed_crc
+                )));
+            }
+        }
+        let mut pos = 0;
+        loop {
+            match record_at(buf, pos) {
+                Ok(Some(r)) => {
+                    pos += RECORD_PREFIX + r.body.len();
+                    f(&r);
+                }
+                Ok(None) => break,
+                Err(what) => {
+                    return Err(Warning {
+                        loc,
+                        what: format!(
+                            "inside the chunk at byte {pos} of its decompressed data: {what}; the rest of the chunk is lost"
+                        ),
+                        data_loss: true,
+                    })
+                }
+            }
+        }
+        Ok(compression_name(&header.compression))
+    }
+
+    /// Streams the wanted messages in log-time order.
+    pub fn read(
+        &self,
+        map: &LocalMap,
+        sink: &mut Sink<'_, '_>,
+    ) -> Result<ControlFlow<()>, IngestError> {
+        sink.payload_zstd = self.per_message_zstd;
+        let mut merger = Merger::default();
+        let flow = match &self.chunks {
+            Some(chunks) => self.read_indexed(chunks, map, sink, &mut merger),
+            None => self.read_linear(map, sink, &mut merger),
+        };
+        let flow = if flow.is_break() {
+            flow
+        } else {
+            merger.finish(&mut |e| sink.emit(e))
+        };
+        sink.payload_zstd = false;
+        Ok(flow)
+    }
+
+    /// Visits the chunks of the index that may hold wanted channels.
+    fn read_indexed<'m>(
+        &'m self,
+        chunks: &[ChunkRef],
+        map: &LocalMap,
+        sink: &mut Sink<'_, '_>,
+        merger: &mut Merger<'m>,
+    ) -> ControlFlow<()> {
+        for c in chunks {
+            let wanted = c.channels.is_empty()
+                || c.channels
+                    .iter()
+                    .any(|&ch| map.get(u64::from(ch)).is_some_and(|g| sink.wants(g)));
+            if !wanted {
+                continue;
+            }
+            merger.drain(c.start_time, &mut |e| sink.emit(e))?;
+            match record_at(&self.map, c.offset as usize) {
+                Ok(Some(rec)) if rec.op == op::CHUNK => self.load_chunk(&rec, map, sink, merger),
+                Ok(_) => sink.warn(Warning {
+                    loc: Location::at(&self.path, c.offset),
+                    what: "chunk index points at something that is not a chunk; chunk skipped"
+                        .into(),
+                    data_loss: true,
+                }),
+                Err(what) => sink.warn(self.truncated(c.offset as usize, &what)),
+            }
+        }
+        ControlFlow::Continue(())
+    }
+
+    /// Reads the whole data section in file order.
+    fn read_linear<'m>(
+        &'m self,
+        map: &LocalMap,
+        sink: &mut Sink<'_, '_>,
+        merger: &mut Merger<'m>,
+    ) -> ControlFlow<()> {
+        let base = self.map.as_ptr() as usize;
+        let mut loose: Vec<Entry> = Vec::new();
+        let mut stop = false;
+        let end = self.walk(|_, rec| match rec.op {
+            op::CHUNK => {
+                merger.push(Window::new(
+                    Cow::Borrowed(&self.map[..]),
+                    std::mem::take(&mut loose),
+                ));
+                if let Ok(Record::Chunk { header, .. }) = mcap::parse_record(op::CHUNK, rec.body) {
+                    if merger
+                        .drain(header.message_start_time, &mut |e| sink.emit(e))
+                        .is_break()
+                    {
+                        stop = true;
+                        return ControlFlow::Break(());
+                    }
+                }
+                self.load_chunk(rec, map, sink, merger);
+                ControlFlow::Continue(())
+            }
+            op::MESSAGE => {
+                if let Some((ch, t)) = message_header(rec.body) {
+                    if let Some(g) = map.get(u64::from(ch)).filter(|&g| sink.wants(g)) {
+                        if loose.is_empty() && merger.drain(t, &mut |e| sink.emit(e)).is_break() {
+                            stop = true;
+                            return ControlFlow::Break(());
+                        }
+                        let start = rec.body.as_ptr() as usize - base + MESSAGE_HEADER;
+                        loose.push(Entry {
+                            log_time: t,
+                            conn: g,
+                            start,
+                            len: rec.body.len() - MESSAGE_HEADER,
+                        });
+                    }
+                }
+                ControlFlow::Continue(())
+            }
+            _ => ControlFlow::Continue(()),
+        });
+        merger.push(Window::new(Cow::Borrowed(&self.map[..]), loose));
+        if stop {
+            return ControlFlow::Break(());
+        }
+        if let Some(w) = end {
+            // The scan at open time already reported it when the file had no usable summary.
+            if !sink.report.warnings.contains(&w) {
+                sink.warn(w);
+            }
+        }
+        ControlFlow::Continue(())
+    }
+
+    /// Decompresses one chunk and adds its wanted messages to the merger.
+    fn load_chunk<'m>(
+        &'m self,
+        rec: &Rec<'_>,
+        map: &LocalMap,
+        sink: &mut Sink<'_, '_>,
+        merger: &mut Merger<'m>,
+    ) {
+        let mut buf = merger.take_buffer();
+        let mut entries = Vec::new();
+        let mut unknown = 0u64;
+        let res = {
+            let entries = &mut entries;
+            let wanted = &sink.wanted;
+            self.chunk_records(rec, &mut buf, |inner| {
+                if inner.op != op::MESSAGE {
+                    return;
+                }
+                let Some((ch, t)) = message_header(inner.body) else {
+                    return;
+                };
+                match map.get(u64::from(ch)) {
+                    Some(g) if wanted.get(g as usize).copied().unwrap_or(false) => {
+                        entries.push(Entry {
+                            log_time: t,
+                            conn: g,
+                            start: inner.offset + RECORD_PREFIX + MESSAGE_HEADER,
+                            len: inner.body.len() - MESSAGE_HEADER,
+                        })
+                    }
+                    Some(_) => {}
+                    None => unknown += 1,
+                }
+            })
+        };
+        // Without an index the scan at open time already reported chunk damage.
+        let reported = self.chunks.is_none();
+        if let Err(mut w) = res.filter_reported(reported) {
+            if let Some(e) = entries.first() {
+                w.loc.topic = Some(sink.topic(e.conn).to_string());
+            }
+            sink.warn(w);
+        }
+        if unknown > 0 && !reported {
+            sink.warn(Warning {
+                loc: Location::at(&self.path, rec.offset as u64),
+                what: format!("{unknown} messages in this chunk are on channels without a Channel record; skipped"),
+                data_loss: true,
+            });
+        }
+        merger.push(Window::new(Cow::Owned(buf), entries));
+    }
+}
+
+fn see(times: &mut (Option<u64>, Option<u64>), t: u64) {
+    times.0 = Some(times.0.map_or(t, |s| s.min(t)));
+    times.1 = Some(times.1.map_or(t, |e| e.max(t)));
+}
+
+/// Display name of an MCAP compression string.
+fn compression_name(c: &str) -> String {
+    if c.is_empty() {
+        "none".into()
+    } else {
+        c.to_string()
+    }
+}
+
+/// Drops a chunk warning that the open-time scan already reported.
+trait FilterReported {
+    fn filter_reported(self, reported: bool) -> Result<(), Warning>;
+}
+
+impl FilterReported for Result<String, Warning> {
+    fn filter_reported(self, reported: bool) -> Result<(), Warning> {
+        match self {
+            Err(w) if !reported => Err(w),
+            _ => Ok(()),
+        }
+    }
+}
