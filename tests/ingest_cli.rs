@@ -1,0 +1,216 @@
+//! `odocal inspect` and `odocal export` from the command line: output, JSON keys, exit codes
+//! (0 clean, 1 error, 2 usage, 3 data loss) and no overwrite without `--force`.
+
+mod common;
+
+fn jackal() -> std::path::PathBuf {
+    common::shared_data("jackal_odom_imu.bag")
+}
+
+#[test]
+fn inspect_table_and_json() {
+    let out = common::odocal()
+        .arg("inspect")
+        .arg(jackal())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("ROS1 bag v2.0") && text.contains("/imu/data") && text.contains("embedded"),
+        "{text}"
+    );
+
+    let out = common::odocal()
+        .arg("inspect")
+        .arg("--json")
+        .arg(jackal())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for k in [
+        "format",
+        "start_ns",
+        "end_ns",
+        "topics",
+        "compression",
+        "duration_s",
+    ] {
+        assert!(v.get(k).is_some(), "missing key {k}");
+    }
+    let topics = v["topics"].as_array().unwrap();
+    let imu = topics.iter().find(|t| t["name"] == "/imu/data").unwrap();
+    assert_eq!(imu["type"], "sensor_msgs/Imu");
+    assert_eq!(imu["count"], 3061);
+    assert_eq!(v["start_ns"], 47_580_000_000u64);
+}
+
+#[test]
+fn exit_codes() {
+    let dir = common::tempdir();
+    // usage
+    let out = common::odocal().arg("inspect").output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    // error: not a recording
+    let junk = dir.path().join("junk.bag");
+    std::fs::write(&junk, b"hello world").unwrap();
+    let out = common::odocal().arg("inspect").arg(&junk).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("junk.bag"));
+    // data loss: a truncated bag
+    let bytes = std::fs::read(jackal()).unwrap();
+    let cut = dir.path().join("cut.bag");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let out = common::odocal().arg("inspect").arg(&cut).output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("truncated"));
+    let o = dir.path().join("cut.jsonl");
+    let out = common::odocal()
+        .args([
+            "export",
+            "--topic",
+            "/imu/data",
+            "--format",
+            "jsonl",
+            "--out",
+        ])
+        .arg(&o)
+        .arg(&cut)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(std::fs::read_to_string(&o).unwrap().lines().count() > 100);
+}
+
+#[test]
+fn export_jsonl_fields_and_no_overwrite() {
+    let dir = common::tempdir();
+    let o = dir.path().join("imu.jsonl");
+    let run = |force: bool| {
+        let mut c = common::odocal();
+        c.args([
+            "export",
+            "--topic",
+            "/imu/data",
+            "--fields",
+            "angular_velocity.z,linear_acceleration.x",
+            "--format",
+            "jsonl",
+            "--out",
+        ])
+        .arg(&o)
+        .arg(jackal());
+        if force {
+            c.arg("--force");
+        }
+        c.output().unwrap()
+    };
+    let out = run(false);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&o).unwrap();
+    assert_eq!(text.lines().count(), 3061);
+    let first: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    for k in [
+        "log_time_ns",
+        "stamp_ns",
+        "angular_velocity.z",
+        "linear_acceleration.x",
+    ] {
+        assert!(first.get(k).is_some(), "missing {k}: {first}");
+    }
+    assert_eq!(first["stamp_ns"], 47_580_000_000u64);
+    // existing file: refused, untouched
+    std::fs::write(&o, "keep").unwrap();
+    let out = run(false);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--force"));
+    assert_eq!(std::fs::read_to_string(&o).unwrap(), "keep");
+    let out = run(true);
+    assert_eq!(out.status.code(), Some(0));
+    assert_eq!(std::fs::read_to_string(&o).unwrap().lines().count(), 3061);
+}
+
+#[test]
+fn export_refuses_unknown_topic_and_field() {
+    let dir = common::tempdir();
+    let o = dir.path().join("x.jsonl");
+    for extra in [
+        vec!["--topic", "/nope"],
+        vec!["--topic", "/imu/data", "--fields", "no_such_field"],
+    ] {
+        let out = common::odocal()
+            .arg("export")
+            .args(&extra)
+            .args(["--format", "jsonl", "--out"])
+            .arg(&o)
+            .arg(jackal())
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(1), "{extra:?}");
+        assert!(!o.exists());
+    }
+}
+
+#[test]
+fn export_full_rows_round_trip_floats_exactly() {
+    let dir = common::tempdir();
+    let o = dir.path().join("odom.jsonl");
+    let out = common::odocal()
+        .args([
+            "export",
+            "--topic",
+            "/jackal_velocity_controller/odom",
+            "--format",
+            "jsonl",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&o)
+        .arg(jackal())
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Compare with rosbags' deserialization, bit for bit.
+    let script = r#"
+import sys, json
+from pathlib import Path
+from rosbags.rosbag1 import Reader
+from rosbags.typesys import Stores, get_typestore
+ts = get_typestore(Stores.ROS1_NOETIC)
+rows = [json.loads(l) for l in open(sys.argv[2])]
+with Reader(Path(sys.argv[1])) as r:
+    msgs = [(t, ts.deserialize_ros1(raw, c.msgtype)) for c, t, raw in r.messages()
+            if c.topic == '/jackal_velocity_controller/odom']
+assert len(rows) == len(msgs), (len(rows), len(msgs))
+for row, (t, m) in zip(rows, msgs):
+    assert row['log_time_ns'] == t
+    assert row['pose.pose.position.x'] == m.pose.pose.position.x
+    assert row['twist.twist.angular.z'] == m.twist.twist.angular.z
+    assert row['pose.covariance[35]'] == m.pose.covariance[35]
+    assert row['child_frame_id'] == m.child_frame_id
+print('ok')
+"#;
+    let res = common::run_python(script, &[&jackal(), &o]);
+    assert_eq!(res.trim(), "ok");
+}
