@@ -11,19 +11,25 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Find the runs, estimate k_r/k_l and E_b/E_d with 95 % intervals, verify, write parameters.
+    Calibrate(Box<cli::calibrate::Args>),
+    /// Print the runs and legs found in a recording.
+    Segment(Box<cli::segment::Args>),
     /// Simulate a full calibration session and write it as a ROS 2 MCAP recording.
-    Simulate(cli::simulate::Args),
+    Simulate(Box<cli::simulate::Args>),
     /// Track design (paper §3.4, §4): error budget per side length, Monte Carlo, recommendation.
-    Design(cli::design::Args),
+    Design(Box<cli::design::Args>),
     /// Show what a recording holds: format, duration, topics, types, counts, rates.
-    Inspect(cli::inspect::Args),
+    Inspect(Box<cli::inspect::Args>),
     /// Export messages of a topic (or a reconstructed trajectory) to CSV, Parquet, JSON lines or TUM.
-    Export(cli::export::Args),
+    Export(Box<cli::export::Args>),
 }
 
 fn main() {
     let cli = Cli::parse();
     let result = match &cli.command {
+        Command::Calibrate(a) => cli::calibrate::run(a),
+        Command::Segment(a) => cli::segment::run(a),
         Command::Simulate(a) => cli::simulate::run(a),
         Command::Design(a) => cli::design::run(a),
         Command::Inspect(a) => cli::inspect::run(a),

@@ -77,7 +77,14 @@ impl RunMeasure {
 
 /// Replays the wheel samples i0..=i1 through eq. 8 with `params`, from `start`; calls
 /// `visit(index, pose)` for every sample (including i0 at `start`). Returns the end pose.
-pub fn replay(w: &WheelTrack, params: &WheelParams, i0: usize, i1: usize, start: Pose2, mut visit: impl FnMut(usize, Pose2)) -> Pose2 {
+pub fn replay(
+    w: &WheelTrack,
+    params: &WheelParams,
+    i0: usize,
+    i1: usize,
+    start: Pose2,
+    mut visit: impl FnMut(usize, Pose2),
+) -> Pose2 {
     let mut p = start;
     visit(i0, p);
     for i in i0..i1 {
@@ -90,7 +97,12 @@ pub fn replay(w: &WheelTrack, params: &WheelParams, i0: usize, i1: usize, start:
 }
 
 /// (A_r, A_l) of eq. 9 along the recorded increments of samples i0..=i1 (belief odometry).
-pub fn sensitivity_along(w: &WheelTrack, belief: &WheelParams, i0: usize, i1: usize) -> (Cov3, Cov3) {
+pub fn sensitivity_along(
+    w: &WheelTrack,
+    belief: &WheelParams,
+    i0: usize,
+    i1: usize,
+) -> (Cov3, Cov3) {
     let (mut a_r, mut a_l) = (Cov3::zeros(), Cov3::zeros());
     let mut p = Pose2::ORIGIN;
     for i in i0..i1 {
@@ -129,7 +141,12 @@ pub fn stop_pose(truth: &PoseTrack, stop: (i64, i64), edge: i64, before: bool) -
 }
 
 /// Measures one run.
-pub fn measure_run(s: &Signals, run: &Run, belief: &WheelParams, bias: Option<&BiasEstimate>) -> RunMeasure {
+pub fn measure_run(
+    s: &Signals,
+    run: &Run,
+    belief: &WheelParams,
+    bias: Option<&BiasEstimate>,
+) -> RunMeasure {
     let w = &s.wheels;
     let i0 = run.legs.first().map(|l| l.i0).unwrap_or(0);
     let i1 = run.legs.last().map(|l| l.i1).unwrap_or(i0);
@@ -151,8 +168,18 @@ pub fn measure_run(s: &Signals, run: &Run, belief: &WheelParams, bias: Option<&B
         ),
         None => (None, None),
     };
-    let straight_m = run.legs.iter().filter(|l| l.kind == LegKind::Straight).map(|l| l.length_m).sum();
-    let turning_rad = run.legs.iter().filter(|l| l.kind == LegKind::SpotTurn).map(|l| l.turn_rad).sum();
+    let straight_m = run
+        .legs
+        .iter()
+        .filter(|l| l.kind == LegKind::Straight)
+        .map(|l| l.length_m)
+        .sum();
+    let turning_rad = run
+        .legs
+        .iter()
+        .filter(|l| l.kind == LegKind::SpotTurn)
+        .map(|l| l.turn_rad)
+        .sum();
     RunMeasure {
         i0,
         i1,

@@ -2,6 +2,9 @@
 //! verification → report.
 
 pub mod config;
+pub mod extract;
 pub mod measure;
 pub mod pipeline;
+pub mod report;
 pub mod roles;
+pub mod session;

@@ -154,10 +154,16 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
     let mut seg = segment(&s.wheels, &opt.belief, &opt.segment);
     if !opt.exclude.is_empty() {
         let before = seg.runs.len();
-        seg.runs
-            .retain(|r| !opt.exclude.iter().any(|&(a, b)| r.start_ns < b && r.end_ns > a));
+        seg.runs.retain(|r| {
+            !opt.exclude
+                .iter()
+                .any(|&(a, b)| r.start_ns < b && r.end_ns > a)
+        });
         if seg.runs.len() < before {
-            warnings.push(format!("{} run(s) excluded by the config", before - seg.runs.len()));
+            warnings.push(format!(
+                "{} run(s) excluded by the config",
+                before - seg.runs.len()
+            ));
         }
     }
     if seg.runs.is_empty() {
@@ -172,7 +178,9 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
     let gyro_bias = s.gyro.as_ref().and_then(|g| {
         let b = estimate_bias(g, &bias_windows(&seg.stops), 2f64.to_radians());
         if b.is_none() {
-            warnings.push("gyro bias not estimated: no standstill of at least 1 s with gyro data".into());
+            warnings.push(
+                "gyro bias not estimated: no standstill of at least 1 s with gyro data".into(),
+            );
         }
         b
     });
@@ -207,16 +215,31 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
     }
     swap_and_sign_checks(&seg, &measures, &mut warnings);
 
-    let nonsystematic = estimate_nonsys(s, &seg, &measures, opt, &mut warnings);
     let (umb, umbmark_detail) = estimate_umbmark(&seg, &measures, opt, &mut warnings);
     let heading = estimate_heading(&seg, &measures, opt, &mut warnings);
+    // Non-systematic errors are measured about the calibrated odometry: with large
+    // systematic errors the true path leaves the believed one and eq. 9 linearised along the
+    // belief would mix heading noise into the along-track error.
+    let reference = heading
+        .as_ref()
+        .or(umb.as_ref())
+        .map(|m| m.params)
+        .unwrap_or(opt.belief);
+    let nonsystematic = estimate_nonsys(s, &seg, &measures, opt, &reference, &mut warnings);
 
-    let (verification, comparisons) = verify(s, &seg, &measures, opt, umb.as_ref(), heading.as_ref());
+    let (verification, comparisons) =
+        verify(s, &seg, &measures, opt, umb.as_ref(), heading.as_ref());
 
     let track = match (&heading, &nonsystematic) {
         (Some(h), Some(n)) => {
-            let f = ErrorFactors { e_b: h.e_b, e_d: h.e_d };
-            let k = NoiseConstants { k_r: n.k_r, k_l: n.k_l };
+            let f = ErrorFactors {
+                e_b: h.e_b,
+                e_d: h.e_d,
+            };
+            let k = NoiseConstants {
+                k_r: n.k_r,
+                k_l: n.k_l,
+            };
             Some(TrackAdvice {
                 legs: [0.5, 1.0, 2.0, 3.0, 4.0, 8.0]
                     .iter()
@@ -270,7 +293,14 @@ fn swap_and_sign_checks(seg: &Segmentation, m: &[RunMeasure], warnings: &mut Vec
     }
 }
 
-fn estimate_nonsys(s: &Signals, seg: &Segmentation, m: &[RunMeasure], opt: &Options, warnings: &mut Vec<String>) -> Option<Nonsystematic> {
+fn estimate_nonsys(
+    s: &Signals,
+    seg: &Segmentation,
+    m: &[RunMeasure],
+    opt: &Options,
+    params: &WheelParams,
+    warnings: &mut Vec<String>,
+) -> Option<Nonsystematic> {
     let bnf: Vec<usize> = (0..seg.runs.len())
         .filter(|&i| seg.runs[i].kind == RunKind::BackAndForth && m[i].error().is_some())
         .collect();
@@ -278,9 +308,19 @@ fn estimate_nonsys(s: &Signals, seg: &Segmentation, m: &[RunMeasure], opt: &Opti
         warnings.push("k_r, k_l not estimated: no back-and-forth runs with ground truth (the paper drives 30 on a 10 m line)".into());
         return None;
     }
-    let turn = bnf.iter().filter(|&&i| seg.runs[i].protocol == Some(Protocol::TurnAround)).count();
-    let protocol = if 2 * turn >= bnf.len() { Protocol::TurnAround } else { Protocol::Reverse };
-    let used: Vec<usize> = bnf.into_iter().filter(|&i| seg.runs[i].protocol == Some(protocol)).collect();
+    let turn = bnf
+        .iter()
+        .filter(|&&i| seg.runs[i].protocol == Some(Protocol::TurnAround))
+        .count();
+    let protocol = if 2 * turn >= bnf.len() {
+        Protocol::TurnAround
+    } else {
+        Protocol::Reverse
+    };
+    let used: Vec<usize> = bnf
+        .into_iter()
+        .filter(|&i| seg.runs[i].protocol == Some(protocol))
+        .collect();
     if used.len() < 5 {
         warnings.push(format!(
             "k_r, k_l not estimated: {} back-and-forth run(s) found; at least 5 are needed (30 recommended)",
@@ -288,13 +328,28 @@ fn estimate_nonsys(s: &Signals, seg: &Segmentation, m: &[RunMeasure], opt: &Opti
         ));
         return None;
     }
-    let errors: Vec<[f64; 3]> = used.iter().map(|&i| {
-        let e = m[i].error().unwrap();
-        [e.x, e.y, e.theta]
-    }).collect();
-    let (mut a_r, mut a_l) = (crate::model::covariance::Cov3::zeros(), crate::model::covariance::Cov3::zeros());
+    let errors: Vec<[f64; 3]> = used
+        .iter()
+        .map(|&i| {
+            let t = m[i].truth_relative().unwrap();
+            let o = replay(
+                &s.wheels,
+                params,
+                m[i].i0,
+                m[i].i1,
+                Pose2::ORIGIN,
+                |_, _| {},
+            );
+            let dth = crate::model::odometry::wrap_angle(t.theta - o.theta);
+            [t.x - o.x, t.y - o.y, dth]
+        })
+        .collect();
+    let (mut a_r, mut a_l) = (
+        crate::model::covariance::Cov3::zeros(),
+        crate::model::covariance::Cov3::zeros(),
+    );
     for &i in &used {
-        let (r, l) = sensitivity_along(&s.wheels, &opt.belief, m[i].i0, m[i].i1);
+        let (r, l) = sensitivity_along(&s.wheels, params, m[i].i0, m[i].i1);
         a_r += r;
         a_l += l;
     }
@@ -326,9 +381,16 @@ fn estimate_nonsys(s: &Signals, seg: &Segmentation, m: &[RunMeasure], opt: &Opti
     }
 }
 
-fn estimate_umbmark(seg: &Segmentation, m: &[RunMeasure], opt: &Options, warnings: &mut Vec<String>) -> (Option<MethodEstimate>, Option<Umbmark>) {
+fn estimate_umbmark(
+    seg: &Segmentation,
+    m: &[RunMeasure],
+    opt: &Options,
+    warnings: &mut Vec<String>,
+) -> (Option<MethodEstimate>, Option<Umbmark>) {
     let pick = |k: RunKind| -> Vec<usize> {
-        (0..seg.runs.len()).filter(|&i| seg.runs[i].kind == k && m[i].error().is_some()).collect()
+        (0..seg.runs.len())
+            .filter(|&i| seg.runs[i].kind == k && m[i].error().is_some())
+            .collect()
     };
     let (cw, ccw) = (pick(RunKind::SquareCw), pick(RunKind::SquareCcw));
     if cw.is_empty() || ccw.is_empty() {
@@ -339,11 +401,24 @@ fn estimate_umbmark(seg: &Segmentation, m: &[RunMeasure], opt: &Options, warning
         ));
         return (None, None);
     }
-    let xy = |v: &[usize]| -> Vec<[f64; 2]> { v.iter().map(|&i| { let e = m[i].error().unwrap(); [e.x, e.y] }).collect() };
-    let sides: Vec<f64> = cw.iter().chain(&ccw).filter_map(|&i| seg.runs[i].side_m).collect();
+    let xy = |v: &[usize]| -> Vec<[f64; 2]> {
+        v.iter()
+            .map(|&i| {
+                let e = m[i].error().unwrap();
+                [e.x, e.y]
+            })
+            .collect()
+    };
+    let sides: Vec<f64> = cw
+        .iter()
+        .chain(&ccw)
+        .filter_map(|&i| seg.runs[i].side_m)
+        .collect();
     let side = sides.iter().sum::<f64>() / sides.len() as f64;
     if sides.iter().any(|s| (s / side - 1.0).abs() > 0.05) {
-        warnings.push("UMBmark: the squares differ in size by more than 5 %; their mean side is used".into());
+        warnings.push(
+            "UMBmark: the squares differ in size by more than 5 %; their mean side is used".into(),
+        );
     }
     let (ecw, eccw) = (xy(&cw), xy(&ccw));
     let b = opt.belief.wheelbase;
@@ -356,7 +431,11 @@ fn estimate_umbmark(seg: &Segmentation, m: &[RunMeasure], opt: &Options, warning
     };
     let f = est.xy.factors();
     let (eb, ed, how) = match umbmark_bootstrap(&ecw, &eccw, side, b, 2000, opt.seed, opt.level) {
-        Ok((eb, ed)) => (ci(&eb), ci(&ed), "bootstrap over runs (2000 resamples), 95 % percentile".to_string()),
+        Ok((eb, ed)) => (
+            ci(&eb),
+            ci(&ed),
+            "bootstrap over runs (2000 resamples), 95 % percentile".to_string(),
+        ),
         Err(e) => {
             warnings.push(format!("UMBmark uncertainty not available: {e}"));
             ([f64::NAN; 2], [f64::NAN; 2], "none".to_string())
@@ -376,13 +455,37 @@ fn estimate_umbmark(seg: &Segmentation, m: &[RunMeasure], opt: &Options, warning
     )
 }
 
-fn estimate_heading(seg: &Segmentation, m: &[RunMeasure], opt: &Options, warnings: &mut Vec<String>) -> Option<MethodEstimate> {
-    let closed: Vec<usize> = (0..seg.runs.len()).filter(|&i| seg.runs[i].kind.is_closed_polygon()).collect();
+fn estimate_heading(
+    seg: &Segmentation,
+    m: &[RunMeasure],
+    opt: &Options,
+    warnings: &mut Vec<String>,
+) -> Option<MethodEstimate> {
+    // The calibration track is the CW/CCW square pair when there is one (other polygons then
+    // verify); otherwise every closed polygon.
+    let squares: Vec<usize> = (0..seg.runs.len())
+        .filter(|&i| matches!(seg.runs[i].kind, RunKind::SquareCw | RunKind::SquareCcw))
+        .collect();
+    let both = squares
+        .iter()
+        .any(|&i| seg.runs[i].kind == RunKind::SquareCw)
+        && squares
+            .iter()
+            .any(|&i| seg.runs[i].kind == RunKind::SquareCcw);
+    let closed: Vec<usize> = if both {
+        squares
+    } else {
+        (0..seg.runs.len())
+            .filter(|&i| seg.runs[i].kind.is_closed_polygon())
+            .collect()
+    };
     let runs: Vec<HeadingRun> = closed
         .iter()
         .filter_map(|&i| {
             let mm = &m[i];
-            let err = mm.gyro_heading_error().or_else(|| mm.error().map(|e| e.theta))?;
+            let err = mm
+                .gyro_heading_error()
+                .or_else(|| mm.error().map(|e| e.theta))?;
             Some(HeadingRun {
                 straight_m: mm.straight_m,
                 turning_rad: mm.turning_rad,
@@ -393,7 +496,10 @@ fn estimate_heading(seg: &Segmentation, m: &[RunMeasure], opt: &Options, warning
             })
         })
         .collect();
-    let cw = closed.iter().filter(|&&i| !seg.runs[i].kind.is_ccw()).count();
+    let cw = closed
+        .iter()
+        .filter(|&&i| !seg.runs[i].kind.is_ccw())
+        .count();
     if runs.len() < 2 || cw == 0 || cw == closed.len() {
         warnings.push(format!(
             "heading method not estimated: it needs closed polygon runs in both directions with a gyro or ground-truth heading (found {} CW, {} CCW)",
@@ -451,48 +557,55 @@ fn verify(
         if !r.kind.is_closed_polygon() {
             continue;
         }
-        let Some(nominal) = replay_error(s, mm, &opt.belief) else { continue };
+        let Some(nominal) = replay_error(s, mm, &opt.belief) else {
+            continue;
+        };
         rows.push(VerificationRow {
             run: i,
             kind: r.kind.label(),
             label: run_label(r.kind, *n, r.side_m),
-            used_for_calibration: matches!(r.kind, RunKind::SquareCw | RunKind::SquareCcw) || head.is_some() && r.kind.is_closed_polygon() && !matches!(r.kind, RunKind::PolygonCw | RunKind::PolygonCcw),
+            used_for_calibration: false,
             nominal_m: nominal,
             umbmark_m: umb.and_then(|u| replay_error(s, mm, &u.params)),
             heading_m: head.and_then(|h| replay_error(s, mm, &h.params)),
         });
     }
-    // Heading used every closed polygon; UMBmark only squares. Out-of-sample = polygons that
-    // are not squares when any exist.
+    // Both methods calibrate on the squares when CW and CCW squares exist; other polygons
+    // are then held out for verification.
+    let squares_both =
+        rows.iter().any(|r| r.kind == "square_cw") && rows.iter().any(|r| r.kind == "square_ccw");
     for r in rows.iter_mut() {
-        r.used_for_calibration = matches!(r.kind, "square_cw" | "square_ccw") || (head.is_some() && r.kind.starts_with("polygon"));
+        r.used_for_calibration = !squares_both || r.kind.starts_with("square");
     }
-    let held_out: Vec<&VerificationRow> = rows.iter().filter(|r| r.kind.starts_with("polygon")).collect();
+    let held_out: Vec<&VerificationRow> = rows.iter().filter(|r| !r.used_for_calibration).collect();
     let (set, in_sample): (Vec<&VerificationRow>, bool) = if held_out.len() >= 2 {
-        (held_out, head.is_some())
+        (held_out, false)
     } else {
         (rows.iter().collect(), true)
     };
-    let col = |f: &dyn Fn(&VerificationRow) -> Option<f64>| -> Option<Vec<f64>> { set.iter().map(|r| f(r)).collect() };
+    let col = |f: &dyn Fn(&VerificationRow) -> Option<f64>| -> Option<Vec<f64>> {
+        set.iter().map(|r| f(r)).collect()
+    };
     let nominal = col(&|r| Some(r.nominal_m));
     let um = col(&|r| r.umbmark_m);
     let hd = col(&|r| r.heading_m);
     let mut comps = Vec::new();
-    let mut add = |a: &'static str, va: &Option<Vec<f64>>, b: &'static str, vb: &Option<Vec<f64>>| {
-        if let (Some(x), Some(y)) = (va, vb) {
-            if let Ok(t) = spss_ttest(x, y, 0.05) {
-                comps.push(Comparison {
-                    a,
-                    b,
-                    runs: x.len(),
-                    in_sample,
-                    mean_a_m: crate::stats::mean(x),
-                    mean_b_m: crate::stats::mean(y),
-                    test: t,
-                });
+    let mut add =
+        |a: &'static str, va: &Option<Vec<f64>>, b: &'static str, vb: &Option<Vec<f64>>| {
+            if let (Some(x), Some(y)) = (va, vb) {
+                if let Ok(t) = spss_ttest(x, y, 0.05) {
+                    comps.push(Comparison {
+                        a,
+                        b,
+                        runs: x.len(),
+                        in_sample,
+                        mean_a_m: crate::stats::mean(x),
+                        mean_b_m: crate::stats::mean(y),
+                        test: t,
+                    });
+                }
             }
-        }
-    };
+        };
     add("heading", &hd, "nominal", &nominal);
     add("umbmark", &um, "nominal", &nominal);
     add("heading", &hd, "umbmark", &um);

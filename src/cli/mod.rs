@@ -1,9 +1,11 @@
 //! Command-line front end: one module per subcommand, each with its clap `Args` and a `run`.
 //! `main.rs` only parses and dispatches; exit codes are defined here.
 
+pub mod calibrate;
 pub mod design;
 pub mod export;
 pub mod inspect;
+pub mod segment;
 pub mod simulate;
 
 /// How a command finished, mapped to the process exit code (README "Exit codes").

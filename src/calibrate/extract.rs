@@ -1,0 +1,467 @@
+//! From a recording to conditioned signals: role topics are read in one pass (only their
+//! chunks), the wanted fields are extracted without decoding the rest, and each role's
+//! samples are put in time order, unwrapped and converted to SI units.
+
+use super::config::{AngleUnit, Config, EncoderUnit, TimeSource};
+use super::measure::Signals;
+use super::roles::{assign, short_type, Roles, TopicInfo};
+use crate::cli::inspect::definitions;
+use crate::ingest::{Recording, TopicFilter};
+use crate::model::WheelParams;
+use crate::msg::{header_stamp_path, Decoder, Extractor, FieldPath, MsgDefs, Scalar, Value, Wire};
+use crate::signals::truth::{filter, reject_outliers, yaw_from_quaternion};
+use crate::signals::wheels::{from_odometry, ticks_to_rad, unwrap_ticks};
+use crate::signals::{sort_by_time, GyroTrack, PoseTrack, WheelTrack};
+use anyhow::{anyhow, Context, Result};
+use std::collections::HashMap;
+use std::ops::ControlFlow;
+
+/// Signals plus what was done to get them.
+pub struct Extracted {
+    pub signals: Signals,
+    pub roles: Roles,
+    pub notes: Vec<String>,
+    pub warnings: Vec<String>,
+    /// Messages were lost while reading (exit code 3).
+    pub data_loss: bool,
+}
+
+/// Topic list with JointState joint names (from the first message of each JointState topic).
+pub fn topic_infos(rec: &Recording) -> Vec<TopicInfo> {
+    let mut out: Vec<TopicInfo> = Vec::new();
+    for c in rec.connections() {
+        if let Some(t) = out.iter_mut().find(|t| t.name == c.topic) {
+            t.count += c.message_count;
+            continue;
+        }
+        let joint_names = (short_type(&c.msgtype) == "sensor_msgs/JointState")
+            .then(|| first_joint_names(rec, &c.topic))
+            .flatten();
+        out.push(TopicInfo {
+            name: c.topic.clone(),
+            msgtype: c.msgtype.clone(),
+            count: c.message_count,
+            joint_names,
+        });
+    }
+    out
+}
+
+fn first_joint_names(rec: &Recording, topic: &str) -> Option<Vec<String>> {
+    let mut names = None;
+    let _ = rec.read(&TopicFilter::topics([topic]), |m| {
+        let decoded = definitions(m.connection).ok().and_then(|(defs, _)| {
+            let wire = Wire::from_message_encoding(&m.connection.message_encoding).ok()?;
+            Decoder::new(&defs, wire).ok()?.decode(m.data).ok()
+        });
+        if let Some(Value::Struct(fields)) = decoded {
+            if let Some((_, Value::Array(a))) = fields.iter().find(|(k, _)| &**k == "name") {
+                names = Some(
+                    a.iter()
+                        .filter_map(|v| match v {
+                            Value::String(s) => Some(s.clone()),
+                            _ => None,
+                        })
+                        .collect(),
+                );
+            }
+        }
+        ControlFlow::Break(())
+    });
+    names
+}
+
+fn as_f64(s: &Scalar) -> Option<f64> {
+    match *s {
+        Scalar::F64(v) => Some(v),
+        Scalar::I64(v) => Some(v as f64),
+        Scalar::U64(v) => Some(v as f64),
+        Scalar::Bool(b) => Some(b as u8 as f64),
+        _ => None,
+    }
+}
+
+fn as_i64(s: &Scalar) -> Option<i64> {
+    match *s {
+        Scalar::I64(v) => Some(v),
+        Scalar::U64(v) => Some(v as i64),
+        Scalar::F64(v) if v.fract() == 0.0 => Some(v as i64),
+        _ => None,
+    }
+}
+
+/// What one role reads from a connection: field paths after the stamp.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
+enum Role {
+    Encoder,
+    Gyro,
+    Truth,
+}
+
+struct Plan {
+    role: Role,
+    extractor: Extractor,
+    has_stamp: bool,
+    quaternion: bool,
+    fields: usize,
+}
+
+fn paths(list: &[String]) -> Result<Vec<FieldPath>> {
+    list.iter()
+        .map(|p| FieldPath::parse(p).map_err(|e| anyhow!("field path `{p}`: {e}")))
+        .collect()
+}
+
+/// Compiles the extraction plan of a role for one connection.
+fn plan_for(
+    defs: &MsgDefs,
+    wire: Wire,
+    role: Role,
+    fields: &[String],
+    quaternion_field: Option<&str>,
+    time: TimeSource,
+) -> Result<Plan> {
+    let stamp = match time {
+        TimeSource::Header => header_stamp_path(defs),
+        TimeSource::Log => None,
+    };
+    let mut list: Vec<FieldPath> = Vec::new();
+    if let Some(s) = &stamp {
+        list.push(s.clone());
+    }
+    list.extend(paths(fields)?);
+    let mut quaternion = false;
+    if let Some(q) = quaternion_field {
+        let qp = paths(&[
+            format!("{q}.x"),
+            format!("{q}.y"),
+            format!("{q}.z"),
+            format!("{q}.w"),
+        ])?;
+        let mut with_q = list.clone();
+        with_q.extend(qp);
+        if let Ok(ex) = Extractor::compile(defs, wire, &with_q) {
+            quaternion = true;
+            return Ok(Plan {
+                role,
+                extractor: ex,
+                has_stamp: stamp.is_some(),
+                quaternion,
+                fields: fields.len() + 4,
+            });
+        }
+        list.extend(paths(&[q.to_string()])?);
+    }
+    let n = list.len() - stamp.is_some() as usize;
+    let extractor = Extractor::compile(defs, wire, &list).map_err(|e| anyhow!("{e}"))?;
+    Ok(Plan {
+        role,
+        extractor,
+        has_stamp: stamp.is_some(),
+        quaternion,
+        fields: n,
+    })
+}
+
+/// Reads the role topics of `rec` and conditions them.
+pub fn extract(
+    rec: &Recording,
+    cfg: &Config,
+    belief: &WheelParams,
+    quiet: bool,
+) -> Result<Extracted> {
+    let infos = topic_infos(rec);
+    let roles = assign(&infos, cfg)?;
+    let mut notes = Vec::new();
+    let mut warnings = Vec::new();
+    let enc = roles.encoder.clone().ok_or_else(|| {
+        let list: Vec<String> = infos.iter().map(|t| format!("  {} ({})", t.name, t.msgtype)).collect();
+        anyhow!(
+            "no wheel encoder topic found. odocal needs a sensor_msgs/JointState with left/right wheel joints, a tick-counter message or nav_msgs/Odometry from the wheels. Topics present:\n{}\nname one in a config file:\n  [encoder]\n  topic = \"/your/topic\"\n  left = \"left_ticks\"\n  right = \"right_ticks\"\n  unit = \"ticks\"",
+            list.join("\n")
+        )
+    })?;
+    notes.push(format!("wheel encoders: {} ({})", enc.topic, enc.reason));
+    if let Some(g) = &roles.gyro {
+        notes.push(format!("gyro: {} {} ({})", g.topic, g.rate, g.reason));
+    }
+    if let Some(t) = &roles.ground_truth {
+        notes.push(format!("ground truth: {} ({})", t.topic, t.reason));
+    }
+
+    // Plans per connection.
+    let time = cfg.time.source;
+    let mut plans: HashMap<u32, Plan> = HashMap::new();
+    let mut topics = Vec::new();
+    for c in rec.connections() {
+        let role_fields: Option<(Role, Vec<String>, Option<String>)> = if c.topic == enc.topic {
+            Some(match enc.unit {
+                EncoderUnit::Odometry => (
+                    Role::Encoder,
+                    vec!["pose.pose.position.x".into(), "pose.pose.position.y".into()],
+                    Some("pose.pose.orientation".into()),
+                ),
+                _ => (
+                    Role::Encoder,
+                    vec![enc.left.clone(), enc.right.clone()],
+                    None,
+                ),
+            })
+        } else if roles.gyro.as_ref().is_some_and(|g| g.topic == c.topic) {
+            Some((
+                Role::Gyro,
+                vec![roles.gyro.as_ref().unwrap().rate.clone()],
+                None,
+            ))
+        } else if let Some(t) = roles.ground_truth.as_ref().filter(|t| t.topic == c.topic) {
+            Some((
+                Role::Truth,
+                vec![t.x.clone(), t.y.clone()],
+                Some(t.yaw.clone()),
+            ))
+        } else {
+            None
+        };
+        let Some((role, fields, q)) = role_fields else {
+            continue;
+        };
+        let (defs, _) =
+            definitions(c).map_err(|e| anyhow!("topic {} ({}): {e}", c.topic, c.msgtype))?;
+        let wire = Wire::from_message_encoding(&c.message_encoding)
+            .map_err(|e| anyhow!("topic {}: {e}", c.topic))?;
+        let plan = plan_for(&defs, wire, role, &fields, q.as_deref(), time)
+            .with_context(|| format!("topic {} ({})", c.topic, c.msgtype))?;
+        if !plan.has_stamp {
+            notes.push(format!("{}: no header stamp, log time used", c.topic));
+        }
+        plans.insert(c.id, plan);
+        topics.push(c.topic.clone());
+    }
+
+    let total: u64 = rec
+        .connections()
+        .iter()
+        .filter(|c| plans.contains_key(&c.id))
+        .map(|c| c.message_count)
+        .sum();
+    let bar = progress(total, quiet);
+    let mut enc_t = Vec::new();
+    let mut enc_v: Vec<[f64; 4]> = Vec::new();
+    let mut tick_raw: Vec<[i64; 2]> = Vec::new();
+    let mut gyro = GyroTrack::default();
+    let mut truth_raw: Vec<(i64, f64, f64, f64)> = Vec::new();
+    let mut missing = HashMap::<&'static str, u64>::new();
+    let mut bad = 0u64;
+    let mut first_error: Option<String> = None;
+    let mut n = 0u64;
+    let report = rec.read(&TopicFilter::topics(topics.iter().cloned()), |m| {
+        n += 1;
+        if n % 65536 == 0 {
+            bar.set_position(n);
+        }
+        let Some(p) = plans.get(&m.connection.id) else {
+            return ControlFlow::Continue(());
+        };
+        let k = p.has_stamp as usize + p.fields;
+        let mut out = [Scalar::Missing; 10];
+        if let Err(e) = p.extractor.extract(m.data, &mut out[..k]) {
+            bad += 1;
+            if first_error.is_none() {
+                first_error = Some(format!(
+                    "topic {} at log time {} ns: {e}",
+                    m.connection.topic, m.log_time_ns
+                ));
+            }
+            return ControlFlow::Continue(());
+        }
+        let t = if p.has_stamp {
+            as_i64(&out[0]).unwrap_or(m.log_time_ns as i64)
+        } else {
+            m.log_time_ns as i64
+        };
+        let v = &out[p.has_stamp as usize..k];
+        match p.role {
+            Role::Encoder if enc.unit == EncoderUnit::Ticks => match (as_i64(&v[0]), as_i64(&v[1]))
+            {
+                (Some(l), Some(r)) => {
+                    enc_t.push(t);
+                    tick_raw.push([l, r]);
+                }
+                _ => *missing.entry("encoder").or_default() += 1,
+            },
+            Role::Encoder => {
+                let vals: Option<Vec<f64>> = v.iter().map(as_f64).collect();
+                match vals {
+                    Some(vals) => {
+                        let mut a = [0.0; 4];
+                        if enc.unit == EncoderUnit::Odometry {
+                            a = [
+                                vals[0],
+                                vals[1],
+                                yaw_from_quaternion(vals[2], vals[3], vals[4], vals[5]),
+                                0.0,
+                            ];
+                        } else {
+                            a[0] = vals[0];
+                            a[1] = vals[1];
+                        }
+                        enc_t.push(t);
+                        enc_v.push(a);
+                    }
+                    None => *missing.entry("encoder").or_default() += 1,
+                }
+            }
+            Role::Gyro => match as_f64(&v[0]) {
+                Some(r) => {
+                    gyro.t_ns.push(t);
+                    gyro.rate.push(r);
+                }
+                None => *missing.entry("gyro").or_default() += 1,
+            },
+            Role::Truth => {
+                let vals: Option<Vec<f64>> = v.iter().map(as_f64).collect();
+                match vals {
+                    Some(vals) => {
+                        let yaw = if p.quaternion {
+                            yaw_from_quaternion(vals[2], vals[3], vals[4], vals[5])
+                        } else {
+                            vals[2]
+                        };
+                        truth_raw.push((t, vals[0], vals[1], yaw));
+                    }
+                    None => *missing.entry("ground truth").or_default() += 1,
+                }
+            }
+        }
+        ControlFlow::Continue(())
+    })?;
+    bar.finish_and_clear();
+    for w in &report.warnings {
+        warnings.push(w.to_string());
+    }
+    if bad > 0 {
+        warnings.push(format!(
+            "{bad} message(s) could not be decoded and were skipped; first: {}",
+            first_error.unwrap_or_default()
+        ));
+    }
+    for (role, k) in &missing {
+        warnings.push(format!("{k} {role} message(s) lack the configured fields (e.g. a joint missing after a restart) and were skipped"));
+    }
+
+    // Encoders → accumulated wheel rotation.
+    let (idx, back) = sort_by_time(&enc_t);
+    if back > 0 {
+        warnings.push(format!("encoder stamps went backwards {back} time(s) (clock jump or out-of-order delivery); samples were put in time order"));
+    }
+    let t_sorted: Vec<i64> = idx.iter().map(|&i| enc_t[i]).collect();
+    let wheels = match enc.unit {
+        EncoderUnit::Ticks => {
+            let l: Vec<i64> = idx.iter().map(|&i| tick_raw[i][0]).collect();
+            let r: Vec<i64> = idx.iter().map(|&i| tick_raw[i][1]).collect();
+            let tpr = cfg.robot.ticks_per_rev;
+            notes.push(format!(
+                "encoder ticks unwrapped at {} bits, {} ticks/rev",
+                enc.counter_bits, tpr
+            ));
+            WheelTrack {
+                t_ns: t_sorted,
+                left_rad: ticks_to_rad(&unwrap_ticks(&l, enc.counter_bits), tpr),
+                right_rad: ticks_to_rad(&unwrap_ticks(&r, enc.counter_bits), tpr),
+            }
+        }
+        EncoderUnit::Rad => WheelTrack {
+            t_ns: t_sorted,
+            left_rad: idx.iter().map(|&i| enc_v[i][0]).collect(),
+            right_rad: idx.iter().map(|&i| enc_v[i][1]).collect(),
+        },
+        EncoderUnit::M => WheelTrack {
+            t_ns: t_sorted,
+            left_rad: idx.iter().map(|&i| enc_v[i][0] / belief.r_left).collect(),
+            right_rad: idx.iter().map(|&i| enc_v[i][1] / belief.r_right).collect(),
+        },
+        EncoderUnit::Odometry => {
+            let odom = PoseTrack {
+                t_ns: t_sorted,
+                x: idx.iter().map(|&i| enc_v[i][0]).collect(),
+                y: idx.iter().map(|&i| enc_v[i][1]).collect(),
+                yaw: idx.iter().map(|&i| enc_v[i][2]).collect(),
+            };
+            notes.push("wheel motion recovered from the robot's own wheel odometry through the nominal geometry (an approximation: the controller's own parameters are what E_b, E_d are then relative to)".into());
+            from_odometry(&odom, belief.mean_radius(), belief.wheelbase)
+        }
+    };
+
+    // Gyro in time order.
+    let gyro = if gyro.t_ns.is_empty() {
+        None
+    } else {
+        let (idx, back) = sort_by_time(&gyro.t_ns);
+        if back > 0 {
+            warnings.push(format!(
+                "gyro stamps went backwards {back} time(s); put in time order"
+            ));
+        }
+        Some(GyroTrack {
+            t_ns: idx.iter().map(|&i| gyro.t_ns[i]).collect(),
+            rate: idx.iter().map(|&i| gyro.rate[i]).collect(),
+        })
+    };
+
+    // Ground truth: units, order, outliers.
+    let truth = roles.ground_truth.as_ref().and_then(|tr| {
+        if truth_raw.is_empty() {
+            return None;
+        }
+        let t: Vec<i64> = truth_raw.iter().map(|s| s.0).collect();
+        let (idx, _) = sort_by_time(&t);
+        let s = tr.position_scale;
+        let yaw_k = if tr.yaw_unit == AngleUnit::Deg { std::f64::consts::PI / 180.0 } else { 1.0 };
+        let track = PoseTrack {
+            t_ns: idx.iter().map(|&i| truth_raw[i].0).collect(),
+            x: idx.iter().map(|&i| truth_raw[i].1 * s).collect(),
+            y: idx.iter().map(|&i| truth_raw[i].2 * s).collect(),
+            yaw: idx.iter().map(|&i| truth_raw[i].3 * yaw_k).collect(),
+        };
+        let keep = reject_outliers(&track, 5, 0.15, 1.5);
+        let dropped = keep.iter().filter(|k| !**k).count();
+        if dropped > 0 {
+            notes.push(format!("ground truth: {dropped} gross outlier(s) rejected (jumps beyond what the robot can do)"));
+        }
+        Some(filter(&track, &keep))
+    });
+    if wheels.len() < 10 {
+        anyhow::bail!(
+            "encoder topic {} has {} usable message(s); a calibration needs a log of the robot driving the test runs",
+            enc.topic,
+            wheels.len()
+        );
+    }
+    Ok(Extracted {
+        signals: Signals {
+            wheels,
+            gyro,
+            truth,
+        },
+        roles,
+        notes,
+        warnings,
+        data_loss: report.data_loss,
+    })
+}
+
+/// A progress bar on stderr when it is a terminal and not `quiet`.
+pub fn progress(total: u64, quiet: bool) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if quiet || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} reading {pos}/{len} messages [{elapsed_precise}] {wide_bar} {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}

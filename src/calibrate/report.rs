@@ -1,0 +1,357 @@
+//! The calibrate report: JSON (machine-readable) and the human text on stdout, plus the
+//! ros2_control parameter file.
+
+use super::pipeline::{Calibration, Method, MethodEstimate};
+use crate::model::{Geometry, WheelParams};
+use serde::Serialize;
+use serde_json::{json, Value};
+use std::fmt::Write as _;
+
+/// Run rows for the report.
+fn runs_json(c: &Calibration) -> Vec<Value> {
+    c.segmentation
+        .runs
+        .iter()
+        .zip(&c.measures)
+        .enumerate()
+        .map(|(i, (r, m))| {
+            json!({
+                "index": i,
+                "kind": r.kind.label(),
+                "sides": r.sides,
+                "side_m": r.side_m,
+                "protocol": r.protocol,
+                "start_ns": r.start_ns,
+                "end_ns": r.end_ns,
+                "legs": r.legs,
+                "final_error": m.error().map(|e| json!({"x_m": e.x, "y_m": e.y, "theta_rad": e.theta})),
+                "gyro_heading_error_rad": m.gyro_heading_error(),
+                "duration_s": m.duration_s,
+            })
+        })
+        .collect()
+}
+
+fn method_json(m: &Option<MethodEstimate>) -> Value {
+    serde_json::to_value(m).unwrap_or(Value::Null)
+}
+
+/// Parameters for ros2_control's diff_drive_controller from the chosen estimate.
+#[derive(Clone, Debug, Serialize)]
+pub struct ControllerParams {
+    pub method: Method,
+    pub wheel_separation: f64,
+    pub wheel_radius: f64,
+    pub wheel_separation_multiplier: f64,
+    pub left_wheel_radius_multiplier: f64,
+    pub right_wheel_radius_multiplier: f64,
+}
+
+pub fn controller_params(
+    c: &Calibration,
+    method: Method,
+    g: &Geometry,
+) -> Option<ControllerParams> {
+    let est = match method {
+        Method::Heading => c.heading.as_ref(),
+        Method::Umbmark => c.umbmark.as_ref(),
+    }?;
+    let (ws, l, r) = est.params.multipliers(g);
+    Some(ControllerParams {
+        method,
+        wheel_separation: g.wheelbase_m,
+        wheel_radius: g.wheel_diameter_m / 2.0,
+        wheel_separation_multiplier: ws,
+        left_wheel_radius_multiplier: l,
+        right_wheel_radius_multiplier: r,
+    })
+}
+
+/// YAML for diff_drive_controller (ROS 2; with `ros1`, the ROS 1 keys as a second document).
+pub fn ros2_control_yaml(p: &ControllerParams, controller: &str, ros1: bool) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# odocal calibration ({} method). Multipliers are relative to the nominal",
+        match p.method {
+            Method::Heading => "heading",
+            Method::Umbmark => "UMBmark",
+        }
+    );
+    let _ = writeln!(s, "# wheel_separation and wheel_radius below; scale (mean radius) is not observable by closed runs.");
+    let _ = writeln!(s, "{controller}:\n  ros__parameters:");
+    let _ = writeln!(s, "    wheel_separation: {}", p.wheel_separation);
+    let _ = writeln!(s, "    wheel_radius: {}", p.wheel_radius);
+    let _ = writeln!(
+        s,
+        "    wheel_separation_multiplier: {:.6}",
+        p.wheel_separation_multiplier
+    );
+    let _ = writeln!(
+        s,
+        "    left_wheel_radius_multiplier: {:.6}",
+        p.left_wheel_radius_multiplier
+    );
+    let _ = writeln!(
+        s,
+        "    right_wheel_radius_multiplier: {:.6}",
+        p.right_wheel_radius_multiplier
+    );
+    if ros1 {
+        let _ = writeln!(
+            s,
+            "---\n# ROS 1 diff_drive_controller (ros_controllers)\n{controller}:"
+        );
+        let _ = writeln!(s, "  wheel_separation: {}", p.wheel_separation);
+        let _ = writeln!(s, "  wheel_radius: {}", p.wheel_radius);
+        let _ = writeln!(
+            s,
+            "  wheel_separation_multiplier: {:.6}",
+            p.wheel_separation_multiplier
+        );
+        let _ = writeln!(
+            s,
+            "  left_wheel_radius_multiplier: {:.6}",
+            p.left_wheel_radius_multiplier
+        );
+        let _ = writeln!(
+            s,
+            "  right_wheel_radius_multiplier: {:.6}",
+            p.right_wheel_radius_multiplier
+        );
+    }
+    s
+}
+
+/// The JSON report.
+pub fn json_report(
+    c: &Calibration,
+    recordings: &[String],
+    notes: &[String],
+    extra_warnings: &[String],
+    params: Option<&ControllerParams>,
+    belief: &WheelParams,
+) -> Value {
+    let mut warnings: Vec<String> = extra_warnings.to_vec();
+    warnings.extend(c.warnings.iter().cloned());
+    json!({
+        "recordings": recordings,
+        "belief": belief,
+        "notes": notes,
+        "runs": runs_json(c),
+        "gyro_bias": c.gyro_bias,
+        "nonsystematic": c.nonsystematic,
+        "methods": {"umbmark": method_json(&c.umbmark), "heading": method_json(&c.heading)},
+        "verification": c.verification,
+        "comparisons": c.comparisons,
+        "track": c.track,
+        "parameters": params,
+        "warnings": warnings,
+    })
+}
+
+fn fmt_ci(v: [f64; 2], digits: usize) -> String {
+    if v[0].is_finite() && v[1].is_finite() {
+        format!("[{:.*}, {:.*}]", digits, v[0], digits, v[1])
+    } else {
+        "(n/a)".into()
+    }
+}
+
+/// The human report.
+pub fn text_report(
+    c: &Calibration,
+    recordings: &[String],
+    notes: &[String],
+    extra_warnings: &[String],
+    params: Option<&ControllerParams>,
+) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "odocal calibrate: {}", recordings.join(", "));
+    for n in notes {
+        let _ = writeln!(s, "  {n}");
+    }
+    let seg = &c.segmentation;
+    let count = |k: &str| seg.runs.iter().filter(|r| r.kind.label() == k).count();
+    let _ = writeln!(
+        s,
+        "\nRuns found: {} ({} back-and-forth, {} CW squares, {} CCW squares, {} other polygons, {} other)",
+        seg.runs.len(),
+        count("back_and_forth"),
+        count("square_cw"),
+        count("square_ccw"),
+        count("polygon_cw") + count("polygon_ccw"),
+        count("other")
+    );
+    let _ = writeln!(
+        s,
+        "  {:>3}  {:<15} {:>7} {:>9} {:>9} {:>9} {:>10}",
+        "#", "kind", "size m", "start s", "err x m", "err y m", "err θ °"
+    );
+    let t0 = seg.runs.first().map(|r| r.start_ns).unwrap_or(0);
+    for (i, (r, m)) in seg.runs.iter().zip(&c.measures).enumerate() {
+        let e = m.error();
+        let _ = writeln!(
+            s,
+            "  {:>3}  {:<15} {:>7} {:>9.1} {:>9} {:>9} {:>10}",
+            i,
+            r.kind.label(),
+            r.side_m.map(|v| format!("{v:.3}")).unwrap_or_default(),
+            (r.start_ns - t0) as f64 * 1e-9,
+            e.map(|e| format!("{:.4}", e.x))
+                .unwrap_or_else(|| "-".into()),
+            e.map(|e| format!("{:.4}", e.y))
+                .unwrap_or_else(|| "-".into()),
+            e.map(|e| format!("{:.3}", e.theta.to_degrees()))
+                .unwrap_or_else(|| "-".into()),
+        );
+    }
+    if let Some(b) = &c.gyro_bias {
+        let _ = writeln!(
+            s,
+            "\nGyro bias: {:.3e} rad/s ± {:.1e} (pooled over {} standstill windows, {} samples; removed)",
+            b.bias, b.std_error, b.windows_used, b.samples
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nNon-systematic constants (k in m: variance m² per m of wheel travel)"
+    );
+    match &c.nonsystematic {
+        Some(n) => {
+            let _ = writeln!(
+                s,
+                "  from {} back-and-forth runs ({:?}, {:.2} m line)",
+                n.runs_used, n.protocol, n.line_m
+            );
+            let _ = writeln!(
+                s,
+                "  k_r = {:.3e}  95 % CI {}   (√k_r = {:.5} m^½)",
+                n.k_r,
+                fmt_ci_e(n.k_r_ci95),
+                n.k_r.max(0.0).sqrt()
+            );
+            let _ = writeln!(
+                s,
+                "  k_l = {:.3e}  95 % CI {}   (√k_l = {:.5} m^½)",
+                n.k_l,
+                fmt_ci_e(n.k_l_ci95),
+                n.k_l.max(0.0).sqrt()
+            );
+            if !n.separately_identifiable {
+                let _ = writeln!(s, "  k_r and k_l are not separately identifiable from the turn-around protocol: k_r = k_l assumed (drive back in reverse to separate them)");
+            }
+        }
+        None => {
+            let _ = writeln!(s, "  not estimated (see warnings)");
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\nSystematic errors (relative to the geometry used while recording)"
+    );
+    let _ = writeln!(
+        s,
+        "  {:<8} {:>9} {:>22} {:>9} {:>22} {:>5}",
+        "method", "E_b", "95 % CI", "E_d", "95 % CI", "runs"
+    );
+    for (name, m) in [("UMBmark", &c.umbmark), ("heading", &c.heading)] {
+        match m {
+            Some(m) => {
+                let _ = writeln!(
+                    s,
+                    "  {:<8} {:>9.5} {:>22} {:>9.5} {:>22} {:>5}",
+                    name,
+                    m.e_b,
+                    fmt_ci(m.e_b_ci95, 5),
+                    m.e_d,
+                    fmt_ci(m.e_d_ci95, 5),
+                    m.runs_used
+                );
+            }
+            None => {
+                let _ = writeln!(s, "  {name:<8} not estimated (see warnings)");
+            }
+        }
+    }
+    if !c.verification.is_empty() {
+        let _ = writeln!(s, "\nVerification: final position error per run when replayed with each parameter set [m]");
+        let _ = writeln!(
+            s,
+            "  {:<26} {:>9} {:>9} {:>9} {:>10}",
+            "run", "nominal", "UMBmark", "heading", "in-sample"
+        );
+        let f = |v: Option<f64>| v.map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into());
+        for r in &c.verification {
+            let _ = writeln!(
+                s,
+                "  {:<26} {:>9.4} {:>9} {:>9} {:>10}",
+                r.label,
+                r.nominal_m,
+                f(r.umbmark_m),
+                f(r.heading_m),
+                if r.used_for_calibration { "yes" } else { "no" }
+            );
+        }
+        for cmp in &c.comparisons {
+            let row = cmp.test.reported_row();
+            let _ = writeln!(
+                s,
+                "  t-test {} vs {} ({} runs{}): means {:.4} vs {:.4} m, t = {:.3}, df = {:.1}, p = {:.3e}",
+                cmp.a,
+                cmp.b,
+                cmp.runs,
+                if cmp.in_sample { ", in-sample" } else { "" },
+                cmp.mean_a_m,
+                cmp.mean_b_m,
+                row.t,
+                row.df,
+                row.p
+            );
+        }
+    }
+    if let Some(t) = &c.track {
+        let _ = writeln!(
+            s,
+            "\nTrack design from these constants (per straight leg, paper §3.4)"
+        );
+        let _ = writeln!(
+            s,
+            "  {:>7} {:>10} {:>10} {:>9}",
+            "side m", "sys °", "1σ °", "ratio"
+        );
+        for l in &t.legs {
+            let _ = writeln!(
+                s,
+                "  {:>7.1} {:>10.3} {:>10.3} {:>9.3}",
+                l.side_m, l.systematic_deg, l.nonsystematic_sd_deg, l.relative_size
+            );
+        }
+        if let Some(l) = t.side_for_90_percent_m {
+            let _ = writeln!(s, "  relative size ≥ 0.9 from a side of {l:.2} m (run `odocal design` for the Monte Carlo)");
+        }
+    }
+    if let Some(p) = params {
+        let _ = writeln!(
+            s,
+            "\ndiff_drive_controller ({:?}): wheel_separation_multiplier {:.6}, left_wheel_radius_multiplier {:.6}, right_wheel_radius_multiplier {:.6}",
+            p.method, p.wheel_separation_multiplier, p.left_wheel_radius_multiplier, p.right_wheel_radius_multiplier
+        );
+    }
+    let warnings: Vec<&String> = extra_warnings.iter().chain(&c.warnings).collect();
+    if !warnings.is_empty() {
+        let _ = writeln!(s, "\nWarnings");
+        for w in warnings {
+            let _ = writeln!(s, "  - {w}");
+        }
+    }
+    s
+}
+
+fn fmt_ci_e(v: [f64; 2]) -> String {
+    if v[0].is_finite() && v[1].is_finite() {
+        format!("[{:.3e}, {:.3e}]", v[0], v[1])
+    } else {
+        "(n/a)".into()
+    }
+}

@@ -1,0 +1,141 @@
+//! One analysis session: open recordings, extract signals, pool several recordings, and
+//! calibrate. Shared by `calibrate`, `segment`, `replay` and trajectory export.
+
+use super::config::Config;
+use super::extract::{extract, Extracted};
+use super::measure::Signals;
+use super::pipeline::{calibrate, Calibration, Options};
+use crate::ingest;
+use crate::model::WheelParams;
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+
+/// Signals of one or more recordings, ready for analysis.
+pub struct Loaded {
+    pub names: Vec<String>,
+    pub signals: Signals,
+    pub notes: Vec<String>,
+    pub warnings: Vec<String>,
+    pub data_loss: bool,
+}
+
+/// Options from the config.
+pub fn options(cfg: &Config) -> Options {
+    let g = cfg.robot.geometry();
+    let mut o = Options::new(g);
+    o.belief = WheelParams::nominal(&g);
+    if let Some(v) = cfg.segment.run_gap_s {
+        o.segment.run_gap_s = v;
+    }
+    if let Some(v) = cfg.segment.min_speed_mps {
+        o.segment.min_speed_mps = v;
+    }
+    o
+}
+
+/// Opens one recording (a file, a rosbag2 directory, or split files given together).
+pub fn load_one(path: &PathBuf, cfg: &Config, quiet: bool) -> Result<Loaded> {
+    let rec = ingest::open(std::slice::from_ref(path))
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    let belief = WheelParams::nominal(&cfg.robot.geometry());
+    let Extracted {
+        signals,
+        notes,
+        warnings,
+        data_loss,
+        ..
+    } = extract(&rec, cfg, &belief, quiet).with_context(|| format!("{}", path.display()))?;
+    Ok(Loaded {
+        names: vec![path.display().to_string()],
+        signals,
+        notes,
+        warnings,
+        data_loss,
+    })
+}
+
+/// Pools several recordings into one signal set: each later recording is shifted in time to
+/// start 60 s after the previous one ends (a long stop, so no run spans two files) and its
+/// wheel angles continue from the previous end. Runs are analysed relative to their own
+/// start, so different map frames do not matter.
+pub fn pool(mut parts: Vec<Loaded>) -> Loaded {
+    let mut out = parts.remove(0);
+    for p in parts {
+        let end = last_time(&out.signals);
+        let start = first_time(&p.signals);
+        let shift = end + 60_000_000_000 - start;
+        let w = &mut out.signals.wheels;
+        let (l0, r0) = (
+            w.left_rad.last().copied().unwrap_or(0.0),
+            w.right_rad.last().copied().unwrap_or(0.0),
+        );
+        let pw = &p.signals.wheels;
+        let (pl, pr) = (
+            pw.left_rad.first().copied().unwrap_or(0.0),
+            pw.right_rad.first().copied().unwrap_or(0.0),
+        );
+        w.t_ns.extend(pw.t_ns.iter().map(|t| t + shift));
+        w.left_rad.extend(pw.left_rad.iter().map(|v| v - pl + l0));
+        w.right_rad.extend(pw.right_rad.iter().map(|v| v - pr + r0));
+        match (&mut out.signals.gyro, p.signals.gyro) {
+            (Some(g), Some(pg)) => {
+                g.t_ns.extend(pg.t_ns.iter().map(|t| t + shift));
+                g.rate.extend(pg.rate);
+            }
+            (g @ None, Some(_)) => *g = None,
+            _ => {}
+        }
+        match (&mut out.signals.truth, p.signals.truth) {
+            (Some(t), Some(pt)) => {
+                t.t_ns.extend(pt.t_ns.iter().map(|v| v + shift));
+                t.x.extend(pt.x);
+                t.y.extend(pt.y);
+                t.yaw.extend(pt.yaw);
+            }
+            (t @ None, Some(_)) => *t = None,
+            _ => {}
+        }
+        out.names.extend(p.names);
+        out.notes.extend(p.notes);
+        out.warnings.extend(p.warnings);
+        out.data_loss |= p.data_loss;
+    }
+    out
+}
+
+fn first_time(s: &Signals) -> i64 {
+    let mut t = s.wheels.t_ns.first().copied().unwrap_or(0);
+    if let Some(g) = &s.gyro {
+        t = t.min(g.t_ns.first().copied().unwrap_or(t));
+    }
+    if let Some(p) = &s.truth {
+        t = t.min(p.t_ns.first().copied().unwrap_or(t));
+    }
+    t
+}
+
+fn last_time(s: &Signals) -> i64 {
+    let mut t = s.wheels.t_ns.last().copied().unwrap_or(0);
+    if let Some(g) = &s.gyro {
+        t = t.max(g.t_ns.last().copied().unwrap_or(t));
+    }
+    if let Some(p) = &s.truth {
+        t = t.max(p.t_ns.last().copied().unwrap_or(t));
+    }
+    t
+}
+
+/// Calibrates loaded signals with the config's options (exclusions are relative to the
+/// first wheel sample).
+pub fn run(l: &Loaded, cfg: &Config, seed: u64) -> Calibration {
+    let mut o = options(cfg);
+    o.seed = seed;
+    let t0 = l.signals.wheels.t_ns.first().copied().unwrap_or(0);
+    o.exclude = cfg
+        .segment
+        .exclude
+        .iter()
+        .map(|[a, b]| (t0 + (a * 1e9) as i64, t0 + (b * 1e9) as i64))
+        .collect();
+    calibrate(&l.signals, &o)
+}

@@ -1,0 +1,155 @@
+//! `odocal calibrate REC...`: find the runs, estimate k_r/k_l and E_b/E_d (UMBmark and the
+//! heading method) with 95 % intervals, verify by replay, and write parameters.
+
+use super::Outcome;
+use crate::calibrate::config::Config;
+use crate::calibrate::pipeline::Method;
+use crate::calibrate::report::{controller_params, json_report, ros2_control_yaml, text_report};
+use crate::calibrate::session::{self, load_one, pool, Loaded};
+use anyhow::Result;
+use std::io::Write;
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Recordings (MCAP, ROS1 bag, rosbag2 directory or storage file). Several are pooled
+    /// into one calibration unless --each is given.
+    #[arg(required = true)]
+    pub rec: Vec<PathBuf>,
+    /// Config file (TOML): geometry, role topics and field paths, segmentation overrides.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// One report per recording instead of one pooled calibration.
+    #[arg(long)]
+    pub each: bool,
+    /// Which estimate the written parameters come from.
+    #[arg(long, value_enum, default_value = "heading")]
+    pub method: Method,
+    /// Write a diff_drive_controller parameter file (YAML) for ros2_control.
+    #[arg(long, value_name = "FILE.yaml")]
+    pub ros2_control: Option<PathBuf>,
+    /// Also write the ROS 1 diff_drive_controller keys into the --ros2-control file.
+    #[arg(long)]
+    pub ros1_keys: bool,
+    /// Controller name in the parameter file.
+    #[arg(long, default_value = "diff_drive_controller")]
+    pub controller: String,
+    /// Overwrite existing output files.
+    #[arg(long)]
+    pub force: bool,
+    /// Seed for bootstrap intervals.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub fn load_config(path: &Option<PathBuf>) -> Result<Config> {
+    match path {
+        Some(p) => Config::load(p),
+        None => Ok(Config::default()),
+    }
+}
+
+/// Loads the recordings, pooled unless `each`.
+pub fn load_all(recs: &[PathBuf], cfg: &Config, each: bool, quiet: bool) -> Result<Vec<Loaded>> {
+    let loaded: Vec<Loaded> = recs
+        .iter()
+        .map(|p| load_one(p, cfg, quiet))
+        .collect::<Result<_>>()?;
+    Ok(if each || loaded.len() < 2 {
+        loaded
+    } else {
+        vec![pool(loaded)]
+    })
+}
+
+pub fn run_cmd(a: &Args) -> Result<Outcome> {
+    let cfg = load_config(&a.config)?;
+    let sets = load_all(&a.rec, &cfg, a.each, a.quiet)?;
+    let g = cfg.robot.geometry();
+    let mut data_loss = false;
+    let mut json_out = Vec::new();
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    for l in &sets {
+        data_loss |= l.data_loss;
+        let c = session::run(l, &cfg, a.seed);
+        let params = controller_params(&c, a.method, &g);
+        if let Some(path) = &a.ros2_control {
+            match &params {
+                Some(p) => {
+                    let path = if sets.len() > 1 {
+                        suffixed(path, &l.names[0])
+                    } else {
+                        path.clone()
+                    };
+                    let text = ros2_control_yaml(p, &a.controller, a.ros1_keys);
+                    crate::sim::mcap_out::write_atomically(&path, a.force, |w| {
+                        w.write_all(text.as_bytes()).map_err(Into::into)
+                    })?;
+                    eprintln!("wrote {}", path.display());
+                }
+                None => anyhow::bail!(
+                    "no {:?} estimate, so no parameter file was written: {}",
+                    a.method,
+                    c.warnings.join("; ")
+                ),
+            }
+        }
+        let opts = crate::calibrate::session::options(&cfg);
+        if a.json {
+            json_out.push(json_report(
+                &c,
+                &l.names,
+                &l.notes,
+                &l.warnings,
+                params.as_ref(),
+                &opts.belief,
+            ));
+        } else {
+            write!(
+                out,
+                "{}",
+                text_report(&c, &l.names, &l.notes, &l.warnings, params.as_ref())
+            )?;
+        }
+    }
+    if a.json {
+        let v = if json_out.len() == 1 {
+            json_out.remove(0)
+        } else {
+            serde_json::Value::Array(json_out)
+        };
+        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+    }
+    Ok(if data_loss {
+        Outcome::DataLoss
+    } else {
+        Outcome::Clean
+    })
+}
+
+/// `out.yaml` + `rec.bag` → `out.rec.yaml` (one file per recording with --each).
+fn suffixed(path: &std::path::Path, rec: &str) -> PathBuf {
+    let stem = std::path::Path::new(rec)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("rec");
+    let mut p = path.to_path_buf();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("yaml")
+        .to_string();
+    p.set_extension(format!("{stem}.{ext}"));
+    p
+}
+
+pub fn run(a: &Args) -> Result<Outcome> {
+    run_cmd(a)
+}
