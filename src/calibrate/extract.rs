@@ -213,14 +213,18 @@ pub fn extract(
                 vec![roles.gyro.as_ref().unwrap().rate.clone()],
                 None,
             ))
-        } else if let Some(t) = roles.ground_truth.as_ref().filter(|t| t.topic == c.topic) {
-            Some((
-                Role::Truth,
-                vec![t.x.clone(), t.y.clone()],
-                Some(t.yaw.clone()),
-            ))
         } else {
-            None
+            roles
+                .ground_truth
+                .as_ref()
+                .filter(|t| t.topic == c.topic)
+                .map(|t| {
+                    (
+                        Role::Truth,
+                        vec![t.x.clone(), t.y.clone()],
+                        Some(t.yaw.clone()),
+                    )
+                })
         };
         let Some((role, fields, q)) = role_fields else {
             continue;
@@ -256,7 +260,7 @@ pub fn extract(
     let mut n = 0u64;
     let report = rec.read(&TopicFilter::topics(topics.iter().cloned()), |m| {
         n += 1;
-        if n % 65536 == 0 {
+        if n.is_multiple_of(65536) {
             bar.set_position(n);
         }
         let Some(p) = plans.get(&m.connection.id) else {
@@ -423,12 +427,11 @@ pub fn extract(
             y: idx.iter().map(|&i| truth_raw[i].2 * s).collect(),
             yaw: idx.iter().map(|&i| truth_raw[i].3 * yaw_k).collect(),
         };
-        let keep = reject_outliers(&track, 5, 0.15, 1.5);
-        let dropped = keep.iter().filter(|k| !**k).count();
+        let (track, dropped) = condition_truth(&track);
         if dropped > 0 {
             notes.push(format!("ground truth: {dropped} gross outlier(s) rejected (jumps beyond what the robot can do)"));
         }
-        Some(filter(&track, &keep))
+        Some(track)
     });
     if wheels.len() < 10 {
         anyhow::bail!(
@@ -448,6 +451,14 @@ pub fn extract(
         warnings,
         data_loss: report.data_loss,
     })
+}
+
+/// Rejects gross ground-truth outliers (jumps of more than 0.15 m beyond what 1.5 m/s
+/// allows); returns the cleaned track and the number dropped.
+pub fn condition_truth(track: &PoseTrack) -> (PoseTrack, usize) {
+    let keep = reject_outliers(track, 5, 0.15, 1.5);
+    let dropped = keep.iter().filter(|k| !**k).count();
+    (filter(track, &keep), dropped)
 }
 
 /// A progress bar on stderr when it is a terminal and not `quiet`.

@@ -116,28 +116,27 @@ pub fn sensitivity_along(
 }
 
 /// Ground truth averaged over the part of a stop next to a run: the last
-/// [`STOP_AVERAGE_S`] before it (`before = true`) or the first after it. If the robot was
-/// moved within that window (spread > 2 cm) only the 1 s next to the run is used; with too
-/// few samples (dropouts) the whole stop is used.
+/// [`STOP_AVERAGE_S`] before it (`before = true`) or the first after it. A window is accepted
+/// when at least 80 % of its samples agree with its median (within [`STOP_INLIER_M`]) and
+/// their spread is below 2 cm; otherwise the robot was moved in it (carried, pushed) and a
+/// shorter window next to the run is tried (1 s, then 0.5 s). Outliers and dropouts inside
+/// the window are tolerated by the same rule.
 pub fn stop_pose(truth: &PoseTrack, stop: (i64, i64), edge: i64, before: bool) -> Option<StopPose> {
-    let span = (STOP_AVERAGE_S * 1e9) as i64;
-    let window = |len: i64| {
-        if before {
+    for secs in [STOP_AVERAGE_S, 1.0, 0.5] {
+        let len = (secs * 1e9) as i64;
+        let (a, b) = if before {
             ((edge - len).max(stop.0), edge)
         } else {
             (edge, (edge + len).min(stop.1))
+        };
+        let total = lower_bound(&truth.t_ns, b.saturating_add(1)) - lower_bound(&truth.t_ns, a);
+        if let Some(p) = average_pose(truth, a, b, STOP_INLIER_M, 2) {
+            if p.samples * 5 >= total * 4 && p.position_sd <= 0.02 {
+                return Some(p);
+            }
         }
-    };
-    let (a, b) = window(span);
-    let p = average_pose(truth, a, b, STOP_INLIER_M, 3);
-    match p {
-        Some(p) if p.position_sd <= 0.02 => Some(p),
-        Some(_) => {
-            let (a, b) = window(1_000_000_000);
-            average_pose(truth, a, b, STOP_INLIER_M, 2)
-        }
-        None => average_pose(truth, stop.0, stop.1, STOP_INLIER_M, 2),
     }
+    None
 }
 
 /// Measures one run.

@@ -6,7 +6,7 @@
 use super::measure::{bias_windows, measure_run, replay, sensitivity_along, RunMeasure, Signals};
 use crate::design::{design_rule_side, leg_error, LegError};
 use crate::estimate::heading::{heading_uncertainty, least_squares, HeadingRun};
-use crate::estimate::nonsys::{estimate_k, KEstimate};
+use crate::estimate::nonsys::{estimate_k, ml, KEstimate, ALL};
 use crate::estimate::umbmark::{umbmark, umbmark_bootstrap, Umbmark};
 use crate::estimate::uncertainty::Interval;
 use crate::model::execute::NoiseConstants;
@@ -216,7 +216,8 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
     swap_and_sign_checks(&seg, &measures, &mut warnings);
 
     let (umb, umbmark_detail) = estimate_umbmark(&seg, &measures, opt, &mut warnings);
-    let heading = estimate_heading(&seg, &measures, opt, &mut warnings);
+    let bias_se = gyro_bias.as_ref().map(|b| b.std_error).unwrap_or(0.0);
+    let heading = estimate_heading(&seg, &measures, opt, bias_se, &mut warnings);
     // Non-systematic errors are measured about the calibrated odometry: with large
     // systematic errors the true path leaves the believed one and eq. 9 linearised along the
     // belief would mix heading noise into the along-track error.
@@ -356,7 +357,23 @@ fn estimate_nonsys(
     a_r /= used.len() as f64;
     a_l /= used.len() as f64;
     let line_m = used.iter().filter_map(|&i| seg.runs[i].side_m).sum::<f64>() / used.len() as f64;
-    match estimate_k(&errors, &a_r, &a_l, protocol, opt.level, opt.seed) {
+    // The reverse protocol separates k_r and k_l through the x–θ correlation; the closed
+    // form k_d = k_s·ρ holds only on a straight true path, so use maximum likelihood with
+    // A_r, A_l propagated along the (calibrated) recorded path instead.
+    let result = match protocol {
+        Protocol::Reverse => ml(&errors, &ALL, &a_r, &a_l, opt.level).map(|f| KEstimate::Separate {
+            k_s: Interval::wald(
+                f.k_r.estimate + f.k_l.estimate,
+                (f.k_r.sd.powi(2) + f.k_l.sd.powi(2) + 2.0 * f.corr * f.k_r.sd * f.k_l.sd).max(0.0).sqrt(),
+                opt.level,
+            ),
+            k_r: f.k_r,
+            k_l: f.k_l,
+            method: "reverse protocol: Gaussian maximum likelihood of (x, y, θ) end errors with eq. 9 along the recorded path; Wald intervals from the Fisher information".into(),
+        }),
+        Protocol::TurnAround => estimate_k(&errors, &a_r, &a_l, protocol, opt.level, opt.seed),
+    };
+    match result {
         Ok(est) => {
             let (k_r, k_l, sep) = match &est {
                 KEstimate::Separate { k_r, k_l, .. } => (*k_r, *k_l, true),
@@ -459,6 +476,7 @@ fn estimate_heading(
     seg: &Segmentation,
     m: &[RunMeasure],
     opt: &Options,
+    gyro_bias_se: f64,
     warnings: &mut Vec<String>,
 ) -> Option<MethodEstimate> {
     // The calibration track is the CW/CCW square pair when there is one (other polygons then
@@ -479,13 +497,16 @@ fn estimate_heading(
             .filter(|&i| seg.runs[i].kind.is_closed_polygon())
             .collect()
     };
+    let used_gyro = closed.iter().all(|&i| m[i].gyro_turn.is_some());
     let runs: Vec<HeadingRun> = closed
         .iter()
         .filter_map(|&i| {
             let mm = &m[i];
-            let err = mm
-                .gyro_heading_error()
-                .or_else(|| mm.error().map(|e| e.theta))?;
+            let err = if used_gyro {
+                mm.gyro_heading_error()
+            } else {
+                mm.error().map(|e| e.theta)
+            }?;
             Some(HeadingRun {
                 straight_m: mm.straight_m,
                 turning_rad: mm.turning_rad,
@@ -516,7 +537,37 @@ fn estimate_heading(
             return None;
         }
     };
+    let bias_se = if used_gyro { gyro_bias_se } else { 0.0 };
     let (eb, ed, how) = match heading_uncertainty(&runs, b, None, opt.level) {
+        Ok(u) if bias_se > 0.0 => {
+            // The standstill bias estimate is common to every run: its error δb adds δb·T_i
+            // to each heading error, which the residuals cannot show. Propagate it by refitting
+            // with the errors shifted by one standard error and add in quadrature.
+            let shifted: Vec<HeadingRun> = runs
+                .iter()
+                .map(|r| HeadingRun {
+                    heading_error_rad: r.heading_error_rad + bias_se * r.duration_s,
+                    ..*r
+                })
+                .collect();
+            let z = crate::estimate::uncertainty::normal_quantile(0.5 + opt.level / 2.0);
+            let widen = |iv: &Interval, d: f64| -> [f64; 2] {
+                let lo = iv.estimate - ((iv.estimate - iv.lo).powi(2) + (z * d).powi(2)).sqrt();
+                let hi = iv.estimate + ((iv.hi - iv.estimate).powi(2) + (z * d).powi(2)).sqrt();
+                [lo, hi]
+            };
+            match least_squares(&shifted, b, false) {
+                Ok(f2) => (
+                    widen(&u.e_b, (f2.factors.e_b - fit.factors.e_b).abs()),
+                    widen(&u.e_d, (f2.factors.e_d - fit.factors.e_d).abs()),
+                    format!(
+                        "{} combined with the gyro-bias standard error {:.1e} rad/s",
+                        u.method, bias_se
+                    ),
+                ),
+                Err(_) => (ci(&u.e_b), ci(&u.e_d), u.method.to_string()),
+            }
+        }
         Ok(u) => (ci(&u.e_b), ci(&u.e_d), u.method.to_string()),
         Err(e) => {
             warnings.push(format!("heading uncertainty not available: {e}"));

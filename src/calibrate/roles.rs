@@ -131,10 +131,8 @@ fn truth_paths(msgtype: &str) -> Option<(&'static str, &'static str, &'static st
 /// one candidate fits.
 pub fn assign(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Roles> {
     let find = |name: &str| topics.iter().find(|t| t.name == name);
-    let mut roles = Roles::default();
-
     // Ground truth first: its topics are excluded from the encoder's odometry fallback.
-    roles.ground_truth = match &cfg.ground_truth {
+    let ground_truth = match &cfg.ground_truth {
         Some(c) => {
             let t =
                 find(&c.topic).ok_or_else(|| missing_topic("ground_truth", &c.topic, topics))?;
@@ -192,9 +190,9 @@ pub fn assign(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Roles> {
             }
         }
     };
-    let truth_topic = roles.ground_truth.as_ref().map(|r| r.topic.clone());
+    let truth_topic = ground_truth.as_ref().map(|r| r.topic.clone());
 
-    roles.gyro = match &cfg.gyro {
+    let gyro = match &cfg.gyro {
         Some(c) => {
             let t = find(&c.topic).ok_or_else(|| missing_topic("gyro", &c.topic, topics))?;
             Some(GyroRole {
@@ -229,7 +227,7 @@ pub fn assign(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Roles> {
         }
     };
 
-    roles.encoder = match &cfg.encoder {
+    let encoder = match &cfg.encoder {
         Some(c) => {
             let t = find(&c.topic).ok_or_else(|| missing_topic("encoder", &c.topic, topics))?;
             let (left, right) = match (&c.left, &c.right) {
@@ -259,7 +257,11 @@ pub fn assign(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Roles> {
         }
         None => auto_encoder(topics, truth_topic.as_deref())?,
     };
-    Ok(roles)
+    Ok(Roles {
+        encoder,
+        gyro,
+        ground_truth,
+    })
 }
 
 fn auto_encoder(

@@ -139,3 +139,40 @@ pub fn run(l: &Loaded, cfg: &Config, seed: u64) -> Calibration {
         .collect();
     calibrate(&l.signals, &o)
 }
+
+/// Signals straight from a simulated session (no file in between), conditioned like a
+/// recording's: for tests, benchmarks and the design study.
+pub fn from_simulation(sess: &crate::sim::Session) -> Signals {
+    use crate::signals::{GyroTrack, PoseTrack, WheelTrack};
+    let wheels = WheelTrack {
+        t_ns: sess.joints.iter().map(|j| j.stamp_ns as i64).collect(),
+        left_rad: sess.joints.iter().map(|j| j.position[0]).collect(),
+        right_rad: sess.joints.iter().map(|j| j.position[1]).collect(),
+    };
+    let gyro = (!sess.imu.is_empty()).then(|| GyroTrack {
+        t_ns: sess.imu.iter().map(|s| s.stamp_ns as i64).collect(),
+        rate: sess.imu.iter().map(|s| s.yaw_rate).collect(),
+    });
+    let truth = (!sess.ground_truth.is_empty()).then(|| {
+        let raw = PoseTrack {
+            t_ns: sess
+                .ground_truth
+                .iter()
+                .map(|s| s.stamp_ns as i64)
+                .collect(),
+            x: sess.ground_truth.iter().map(|s| s.pose.x).collect(),
+            y: sess.ground_truth.iter().map(|s| s.pose.y).collect(),
+            yaw: sess
+                .ground_truth
+                .iter()
+                .map(|s| crate::model::odometry::wrap_angle(s.pose.theta))
+                .collect(),
+        };
+        super::extract::condition_truth(&raw).0
+    });
+    Signals {
+        wheels,
+        gyro,
+        truth,
+    }
+}

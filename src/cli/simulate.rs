@@ -119,7 +119,7 @@ pub struct MoreArgs {
     #[arg(long, default_value_t = 100.0)]
     pub imu_rate: f64,
     /// Gyro rate noise density, rad/s/√Hz.
-    #[arg(long, default_value_t = 0.002)]
+    #[arg(long, default_value_t = 0.0003)]
     pub gyro_noise: f64,
     /// Gyro bias, rad/s.
     #[arg(long, default_value_t = 1e-4)]

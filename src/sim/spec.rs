@@ -159,7 +159,7 @@ impl SessionSpec {
             },
             gyro: GyroSpec {
                 rate_hz: 100.0,
-                noise_density: 0.002,
+                noise_density: 0.0003,
                 bias_radps: 1e-4,
             },
             ground_truth: GroundTruthSpec {

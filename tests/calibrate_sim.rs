@@ -1,0 +1,320 @@
+//! Calibration on simulated sessions: runs found match the script, estimates are accurate,
+//! 95 % intervals cover the truth, field conditions are survived, missing pieces diagnosed.
+
+mod common;
+
+use odocal::calibrate::pipeline::{calibrate, Calibration, Options};
+use odocal::calibrate::session::from_simulation;
+use odocal::model::{ErrorFactors, Protocol};
+use odocal::segment::RunKind;
+use odocal::sim::{simulate, RunKind as SimKind, Session, SessionSpec};
+
+fn spec(seed: u64, e_b: f64, e_d: f64) -> SessionSpec {
+    let mut s = SessionSpec::paper();
+    s.seed = seed;
+    s.factors = ErrorFactors { e_b, e_d };
+    // Lighter sensors keep the test fast; the protocol is the paper's.
+    s.encoder.rate_hz = 25.0;
+    s.gyro.rate_hz = 50.0;
+    s.ground_truth.rate_hz = 10.0;
+    s
+}
+
+fn run(sess: &Session) -> Calibration {
+    let sig = from_simulation(sess);
+    let mut o = Options::new(sess.script.spec.geometry);
+    o.belief = sess.script.belief;
+    o.seed = sess.script.spec.seed;
+    calibrate(&sig, &o)
+}
+
+fn kind_of(k: SimKind) -> Option<RunKind> {
+    Some(match k {
+        SimKind::BackAndForth => RunKind::BackAndForth,
+        SimKind::SquareCw => RunKind::SquareCw,
+        SimKind::SquareCcw => RunKind::SquareCcw,
+        SimKind::PolygonCw => RunKind::PolygonCw,
+        SimKind::PolygonCcw => RunKind::PolygonCcw,
+        _ => return None,
+    })
+}
+
+fn check_runs_match_script(sess: &Session, c: &Calibration) {
+    let want: Vec<RunKind> = sess
+        .script
+        .runs
+        .iter()
+        .filter_map(|r| kind_of(r.kind))
+        .collect();
+    let got: Vec<RunKind> = c.segmentation.runs.iter().map(|r| r.kind).collect();
+    assert_eq!(got, want, "runs found differ from the script");
+    let scripted: Vec<&odocal::sim::Run> = sess
+        .script
+        .runs
+        .iter()
+        .filter(|r| kind_of(r.kind).is_some())
+        .collect();
+    for (r, s) in c.segmentation.runs.iter().zip(scripted) {
+        assert!(
+            (r.side_m.unwrap() - s.size_m).abs() < 0.01 * s.size_m,
+            "size {:?} vs {}",
+            r.side_m,
+            s.size_m
+        );
+        assert!((r.start_ns - s.start_ns as i64).abs() < 1_000_000_000);
+    }
+}
+
+#[test]
+fn paper_protocol_accuracy_and_coverage_over_seeds() {
+    // E_b above and below 1, E_d above and below 1.
+    let truths = [
+        (0.980, 0.992),
+        (1.015, 1.004),
+        (0.990, 0.996),
+        (1.008, 0.994),
+    ];
+    let (mut n, mut cover_eb, mut cover_ed, mut cover_k) = (0, 0, 0, 0);
+    let mut worst = (0.0f64, 0.0f64);
+    for seed in 0..8u64 {
+        let (e_b, e_d) = truths[seed as usize % truths.len()];
+        let sess = simulate(&spec(100 + seed, e_b, e_d));
+        let c = run(&sess);
+        check_runs_match_script(&sess, &c);
+        let h = c.heading.as_ref().expect("heading estimate");
+        let truth = sess.script.factors_relative_to_belief;
+        worst.0 = worst.0.max((h.e_b - truth.e_b).abs());
+        worst.1 = worst.1.max((h.e_d - truth.e_d).abs());
+        n += 1;
+        cover_eb += (h.e_b_ci95[0] <= truth.e_b && truth.e_b <= h.e_b_ci95[1]) as usize;
+        cover_ed += (h.e_d_ci95[0] <= truth.e_d && truth.e_d <= h.e_d_ci95[1]) as usize;
+        let k = c.nonsystematic.as_ref().expect("k estimate");
+        assert!(!k.separately_identifiable);
+        let kt = sess.script.spec.noise.k_r;
+        cover_k += (k.k_r_ci95[0] <= kt && kt <= k.k_r_ci95[1]) as usize;
+        // Verification: the heading parameters are as good as the truth's within 1.2×
+        // (held-out triangle), and much better than nominal.
+        let v: Vec<_> = c
+            .verification
+            .iter()
+            .filter(|r| !r.used_for_calibration)
+            .collect();
+        assert!(!v.is_empty());
+        for r in &v {
+            assert!(r.heading_m.unwrap() < r.nominal_m);
+        }
+    }
+    eprintln!("worst |ΔE_b| {:.5}, |ΔE_d| {:.6}; coverage E_b {cover_eb}/{n}, E_d {cover_ed}/{n}, k {cover_k}/{n}", worst.0, worst.1);
+    assert!(worst.0 < 0.003, "|ΔE_b| = {}", worst.0);
+    assert!(worst.1 < 0.0005, "|ΔE_d| = {}", worst.1);
+    // ≥ 90 % of 3×8 intervals (at most 2 misses in all).
+    assert!(
+        cover_eb + cover_ed + cover_k >= 22,
+        "coverage {cover_eb} {cover_ed} {cover_k} of {n} each"
+    );
+}
+
+#[test]
+fn reverse_protocol_separates_k_r_and_k_l() {
+    let mut cover = 0;
+    let n = 6;
+    for seed in 0..n {
+        let mut s = spec(200 + seed, 0.985, 1.006);
+        s.protocols.protocol = Protocol::Reverse;
+        s.noise.k_r = 2.5e-6;
+        s.noise.k_l = 0.9e-6;
+        let sess = simulate(&s);
+        let c = run(&sess);
+        check_runs_match_script(&sess, &c);
+        let k = c.nonsystematic.as_ref().unwrap();
+        assert!(k.separately_identifiable);
+        assert_eq!(k.protocol, Protocol::Reverse);
+        cover += (k.k_r_ci95[0] <= 2.5e-6 && 2.5e-6 <= k.k_r_ci95[1]) as usize;
+        cover += (k.k_l_ci95[0] <= 0.9e-6 && 0.9e-6 <= k.k_l_ci95[1]) as usize;
+    }
+    assert!(cover >= 10, "k_r/k_l CI coverage {cover}/{}", 2 * n);
+}
+
+#[test]
+fn field_conditions_are_survived() {
+    let mut s = spec(7, 0.98, 0.992);
+    s.field.carried_between_runs = true;
+    s.field.rocking = true;
+    s.field.publisher_restart = true;
+    s.field.drop_prob = 0.02;
+    s.ground_truth.dropout_prob = 0.05;
+    s.ground_truth.outlier_prob = 0.02;
+    let sess = simulate(&s);
+    let c = run(&sess);
+    check_runs_match_script(&sess, &c);
+    let h = c.heading.as_ref().unwrap();
+    assert!(
+        (h.e_b - 0.98).abs() < 0.003 && (h.e_d - 0.992).abs() < 0.0005,
+        "{} {}",
+        h.e_b,
+        h.e_d
+    );
+    let u = c.umbmark.as_ref().unwrap();
+    assert!((u.e_b - 0.98).abs() < 0.01, "{}", u.e_b);
+}
+
+#[test]
+fn missing_pieces_are_diagnosed_not_guessed() {
+    let mut s = spec(9, 0.98, 0.992);
+    s.protocols.back_and_forth = 3;
+    let sess = simulate(&s);
+    // No ground truth: no UMBmark, no k, heading from the gyro.
+    let mut sig = from_simulation(&sess);
+    sig.truth = None;
+    let mut o = Options::new(sess.script.spec.geometry);
+    o.belief = sess.script.belief;
+    let c = calibrate(&sig, &o);
+    assert!(c.umbmark.is_none() && c.nonsystematic.is_none() && c.heading.is_some());
+    assert!(c.warnings.iter().any(|w| w.contains("no ground truth")));
+    // No gyro: heading method from the ground-truth heading; too few back-and-forth runs.
+    let mut sig = from_simulation(&sess);
+    sig.gyro = None;
+    let c = calibrate(&sig, &o);
+    assert!(c.heading.is_some());
+    assert!(c.warnings.iter().any(|w| w.contains("no gyro")));
+    assert!(
+        c.warnings.iter().any(|w| w.contains("at least 5")),
+        "{:?}",
+        c.warnings
+    );
+    // Swapped wheels: the encoders turn the other way than the gyro.
+    let mut sig = from_simulation(&sess);
+    std::mem::swap(&mut sig.wheels.left_rad, &mut sig.wheels.right_rad);
+    let c = calibrate(&sig, &o);
+    assert!(
+        c.warnings.iter().any(|w| w.contains("swapped")),
+        "{:?}",
+        c.warnings
+    );
+    // A log too short: nothing but a standstill.
+    let mut sig = from_simulation(&sess);
+    let cut = sig
+        .wheels
+        .t_ns
+        .iter()
+        .position(|&t| t > sig.wheels.t_ns[0] + 5_000_000_000)
+        .unwrap();
+    sig.wheels.t_ns.truncate(cut);
+    sig.wheels.left_rad.truncate(cut);
+    sig.wheels.right_rad.truncate(cut);
+    let c = calibrate(&sig, &o);
+    assert!(c.segmentation.runs.is_empty() && c.heading.is_none());
+    assert!(c.warnings.iter().any(|w| w.contains("no runs found")));
+}
+
+#[test]
+fn calibrate_cli_on_a_simulated_recording() {
+    let dir = common::tempdir();
+    let rec = dir.path().join("s.mcap");
+    let out = common::odocal()
+        .args([
+            "simulate",
+            "--seed",
+            "5",
+            "--e-b",
+            "1.012",
+            "--e-d",
+            "0.995",
+            "--back-and-forth",
+            "8",
+            "--out",
+        ])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let yaml = dir.path().join("ddc.yaml");
+    let out = common::odocal()
+        .args(["calibrate", "--json", "--quiet", "--ros2-control"])
+        .arg(&yaml)
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in [
+        "runs",
+        "nonsystematic",
+        "methods",
+        "verification",
+        "warnings",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    for key in [
+        "k_r",
+        "k_l",
+        "k_r_ci95",
+        "k_l_ci95",
+        "separately_identifiable",
+    ] {
+        assert!(
+            v["nonsystematic"].get(key).is_some(),
+            "missing nonsystematic.{key}"
+        );
+    }
+    for m in ["umbmark", "heading"] {
+        for key in ["e_b", "e_d", "e_b_ci95", "e_d_ci95"] {
+            assert!(
+                v["methods"][m].get(key).is_some(),
+                "missing methods.{m}.{key}"
+            );
+        }
+    }
+    let e_b = v["methods"]["heading"]["e_b"].as_f64().unwrap();
+    assert!((e_b - 1.012).abs() < 0.004, "{e_b}");
+    let text = std::fs::read_to_string(&yaml).unwrap();
+    assert!(text.contains("wheel_separation_multiplier") && text.contains("ros__parameters"));
+    // The parameter file is not overwritten without --force.
+    let again = common::odocal()
+        .args(["calibrate", "--quiet", "--ros2-control"])
+        .arg(&yaml)
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert_eq!(again.status.code(), Some(1));
+    // Human report and segment.
+    let seg = common::odocal()
+        .args(["segment", "--json", "--quiet"])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    let s: serde_json::Value = serde_json::from_slice(&seg.stdout).unwrap();
+    let kinds: Vec<&str> = s["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(kinds.iter().filter(|k| **k == "square_cw").count(), 5);
+    assert_eq!(kinds.iter().filter(|k| **k == "back_and_forth").count(), 8);
+}
+
+#[test]
+fn absurd_geometry_in_config_is_an_error() {
+    let dir = common::tempdir();
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(&cfg, "[robot]\nwheel_diameter_m = 150\n").unwrap();
+    let out = common::odocal()
+        .args(["calibrate", "--config"])
+        .arg(&cfg)
+        .arg(common::fixture("demo/session.mcap"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("mm") && err.contains("c.toml"), "{err}");
+}
