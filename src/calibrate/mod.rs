@@ -7,4 +7,5 @@ pub mod measure;
 pub mod pipeline;
 pub mod report;
 pub mod roles;
+pub mod scene;
 pub mod session;
