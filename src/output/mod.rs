@@ -6,6 +6,19 @@
 use crate::model::Pose2;
 use serde::Serialize;
 
+pub mod atomic;
+pub mod demo;
+pub mod plots;
+#[cfg(feature = "viz")]
+pub mod rerun_log;
+pub mod trajectory;
+
+pub use atomic::write_atomic;
+pub use plots::write_plots;
+#[cfg(feature = "viz")]
+pub use rerun_log::{log_scene, RerunTarget};
+pub use trajectory::{write_trajectory, TrajectoryFormat};
+
 /// One reconstructed or measured trajectory in the world (ground-truth map) frame.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Trajectory {
@@ -84,4 +97,54 @@ pub struct Scene {
     pub back_and_forth_errors: Vec<Pose2>,
     /// (time ns, message).
     pub warnings: Vec<(i64, String)>,
+}
+
+/// Whether `method` names the ground-truth trajectory.
+pub fn is_ground_truth(method: &str) -> bool {
+    matches!(method, "ground_truth" | "ground-truth" | "truth")
+}
+
+/// The colour (sRGB) every sink uses for a method: ground truth near-black, nominal red,
+/// UMBmark blue, heading green; other methods from a palette by `index`.
+pub fn method_rgb(method: &str, index: usize) -> [u8; 3] {
+    const PALETTE: [[u8; 3]; 5] = [
+        [148, 103, 189],
+        [255, 127, 14],
+        [140, 86, 75],
+        [227, 119, 194],
+        [23, 190, 207],
+    ];
+    match method {
+        m if is_ground_truth(m) => [20, 20, 20],
+        "nominal" => [214, 39, 40],
+        "umbmark" => [31, 119, 180],
+        "heading" => [44, 160, 44],
+        _ => PALETTE[index % PALETTE.len()],
+    }
+}
+
+/// The colour of a leg kind (`straight`, `spot_turn`, other).
+pub fn leg_rgb(kind: &str) -> [u8; 3] {
+    match kind {
+        "straight" => [0, 150, 136],
+        "spot_turn" => [233, 30, 99],
+        _ => [158, 158, 158],
+    }
+}
+
+impl Scene {
+    /// The ground-truth trajectory, if the scene has one.
+    pub fn ground_truth(&self) -> Option<&Trajectory> {
+        self.trajectories
+            .iter()
+            .find(|t| is_ground_truth(&t.method))
+    }
+
+    /// Index of the trajectory of `method` (for [`method_rgb`]), or 0.
+    pub fn method_index(&self, method: &str) -> usize {
+        self.trajectories
+            .iter()
+            .position(|t| t.method == method)
+            .unwrap_or(0)
+    }
 }

@@ -1,0 +1,271 @@
+//! Atomic file output: every file odocal writes goes to a temporary file in the target's
+//! directory, is flushed and fsynced, and is then renamed into place. A reader never sees a
+//! half-written file, a failed write leaves no debris, and an existing file is only replaced
+//! when the caller passes `force` (the CLI's `--force`).
+
+use anyhow::{bail, Context, Result};
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, ErrorKind, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Writes `path` atomically: `write` fills a buffered temporary file next to `path`, which is
+/// then fsynced and renamed over `path`.
+///
+/// Refuses (before calling `write`) if `path` exists and `force` is false. On any error the
+/// temporary file is removed and `path` is left untouched.
+pub fn write_atomic(
+    path: &Path,
+    force: bool,
+    write: impl FnOnce(&mut BufWriter<File>) -> Result<()>,
+) -> Result<()> {
+    let tmp = TempTarget::new(path, force)?;
+    let file = tmp.create_file()?;
+    let mut out = BufWriter::new(file);
+    write(&mut out).with_context(|| format!("cannot write {}", path.display()))?;
+    out.flush()
+        .with_context(|| format!("cannot write {}", tmp.path().display()))?;
+    let file = out
+        .into_inner()
+        .map_err(|e| e.into_error())
+        .with_context(|| format!("cannot write {}", tmp.path().display()))?;
+    file.sync_all()
+        .with_context(|| format!("cannot sync {}", tmp.path().display()))?;
+    drop(file);
+    tmp.commit()
+}
+
+/// Fails with a message telling the user about `--force` if `path` exists and `!force`, or if
+/// `path` is a directory or its parent directory does not exist.
+pub fn check_target(path: &Path, force: bool) -> Result<()> {
+    if path.is_dir() {
+        bail!("{} is a directory; give a file name", path.display());
+    }
+    if path.exists() && !force {
+        bail!("{} exists; pass --force to overwrite", path.display());
+    }
+    let dir = parent_dir(path);
+    if !dir.is_dir() {
+        bail!(
+            "cannot write {}: directory {} does not exist; create it first",
+            path.display(),
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// A temporary path next to a target, for writers that must open the file themselves (e.g.
+/// the Rerun file sink). Dropping it without [`TempTarget::commit`] deletes the temporary file.
+#[derive(Debug)]
+pub struct TempTarget {
+    tmp: PathBuf,
+    target: PathBuf,
+    force: bool,
+    done: bool,
+}
+
+impl TempTarget {
+    /// Checks the target (see [`check_target`]) and reserves a unique temporary name in the
+    /// same directory (so the final rename never crosses file systems).
+    pub fn new(target: &Path, force: bool) -> Result<Self> {
+        check_target(target, force)?;
+        Ok(TempTarget {
+            tmp: temp_name(target),
+            target: target.to_path_buf(),
+            force,
+            done: false,
+        })
+    }
+
+    /// The temporary path to write to.
+    pub fn path(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// The final path.
+    pub fn target(&self) -> &Path {
+        &self.target
+    }
+
+    /// Creates the temporary file (it must not exist yet).
+    pub fn create_file(&self) -> Result<File> {
+        OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&self.tmp)
+            .with_context(|| format!("cannot create {}", self.tmp.display()))
+    }
+
+    /// Moves the temporary file into place. Without `force` this never replaces a file that
+    /// appeared meanwhile (a hard link is used where the file system supports it).
+    pub fn commit(mut self) -> Result<()> {
+        if !self.tmp.exists() {
+            bail!(
+                "cannot write {}: the temporary file {} was not created",
+                self.target.display(),
+                self.tmp.display()
+            );
+        }
+        if self.force {
+            self.rename()?;
+        } else {
+            self.link_no_clobber()?;
+        }
+        sync_dir(parent_dir(&self.target));
+        self.done = true;
+        Ok(())
+    }
+
+    fn rename(&self) -> Result<()> {
+        std::fs::rename(&self.tmp, &self.target).with_context(|| {
+            format!(
+                "cannot move {} to {}",
+                self.tmp.display(),
+                self.target.display()
+            )
+        })
+    }
+
+    fn link_no_clobber(&self) -> Result<()> {
+        match std::fs::hard_link(&self.tmp, &self.target) {
+            Ok(()) => {
+                // The data now lives under the target name too; dropping the temporary name
+                // cannot lose it.
+                let _ = std::fs::remove_file(&self.tmp);
+                Ok(())
+            }
+            Err(e) if e.kind() == ErrorKind::AlreadyExists => bail!(
+                "{} exists; pass --force to overwrite",
+                self.target.display()
+            ),
+            // File systems without hard links: best effort check, then rename.
+            Err(_) => {
+                if self.target.exists() {
+                    bail!(
+                        "{} exists; pass --force to overwrite",
+                        self.target.display()
+                    );
+                }
+                self.rename()
+            }
+        }
+    }
+}
+
+impl Drop for TempTarget {
+    fn drop(&mut self) {
+        if !self.done {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+fn parent_dir(path: &Path) -> &Path {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    }
+}
+
+/// `.<name>.<pid>.<n>.tmp` in the target's directory.
+fn temp_name(target: &Path) -> PathBuf {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let name = target
+        .file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "output".into());
+    parent_dir(target).join(format!(".{name}.{}.{n}.tmp", std::process::id()))
+}
+
+/// Makes the rename durable where the platform allows opening a directory (best effort).
+fn sync_dir(dir: &Path) {
+    if let Ok(d) = File::open(dir) {
+        let _ = d.sync_all();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir() -> tempfile::TempDir {
+        tempfile::tempdir().unwrap()
+    }
+
+    fn entries(d: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        v.sort();
+        v
+    }
+
+    #[test]
+    fn writes_and_leaves_no_temp() {
+        let d = dir();
+        let p = d.path().join("a.txt");
+        write_atomic(&p, false, |w| Ok(w.write_all(b"hello")?)).unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "hello");
+        assert_eq!(entries(d.path()), vec!["a.txt"]);
+    }
+
+    #[test]
+    fn refuses_existing_without_force() {
+        let d = dir();
+        let p = d.path().join("a.txt");
+        std::fs::write(&p, "old").unwrap();
+        let mut called = false;
+        let err = write_atomic(&p, false, |_| {
+            called = true;
+            Ok(())
+        })
+        .unwrap_err();
+        assert!(!called);
+        let msg = format!("{err:#}");
+        assert!(msg.contains("exists; pass --force to overwrite"), "{msg}");
+        assert!(msg.contains("a.txt"), "{msg}");
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "old");
+        write_atomic(&p, true, |w| Ok(w.write_all(b"new")?)).unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "new");
+        assert_eq!(entries(d.path()), vec!["a.txt"]);
+    }
+
+    #[test]
+    fn cleans_up_on_error() {
+        let d = dir();
+        let p = d.path().join("b.txt");
+        std::fs::write(&p, "old").unwrap();
+        let err = write_atomic(&p, true, |w| {
+            w.write_all(b"partial")?;
+            bail!("boom")
+        })
+        .unwrap_err();
+        assert!(format!("{err:#}").contains("boom"));
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "old");
+        assert_eq!(entries(d.path()), vec!["b.txt"]);
+    }
+
+    #[test]
+    fn missing_directory_and_directory_target() {
+        let d = dir();
+        let err = write_atomic(&d.path().join("no/such/x.txt"), false, |_| Ok(())).unwrap_err();
+        assert!(format!("{err:#}").contains("does not exist"));
+        let err = write_atomic(d.path(), true, |_| Ok(())).unwrap_err();
+        assert!(format!("{err:#}").contains("is a directory"));
+    }
+
+    #[test]
+    fn temp_target_dropped_removes_file() {
+        let d = dir();
+        let p = d.path().join("c.rrd");
+        {
+            let t = TempTarget::new(&p, false).unwrap();
+            t.create_file().unwrap();
+            assert!(t.path().exists());
+        }
+        assert!(entries(d.path()).is_empty());
+    }
+}

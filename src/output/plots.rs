@@ -1,0 +1,764 @@
+//! SVG figures of an analysis (plotters, SVG backend only — no font or bitmap dependencies;
+//! text is laid out with plotters' built-in size estimate and rendered by the SVG viewer):
+//!
+//! * `run_NN_<kind>.svg` — each run top-down: ground truth and every method's odometry, start
+//!   and end markers, the 2-σ position ellipse of eq. 9 at the end; equal axis scaling.
+//! * `final_errors.svg` — final position error per method, one point per run (CW/CCW/other
+//!   coloured and offset), mean ± standard deviation per method (cf. the paper's Fig. 11).
+//! * `back_and_forth_spread.svg` — the non-systematic spread: x–y scatter of the
+//!   back-and-forth end errors with their sample 2-σ ellipse (equal axes), and a histogram of
+//!   the heading errors.
+//!
+//! [`write_plots`] writes the figures that the scene has data for and returns their paths.
+
+use super::atomic::write_atomic;
+use super::{RunMarker, Scene, Trajectory};
+use crate::model::covariance::{position_ellipse, Cov3};
+use crate::model::Pose2;
+use anyhow::{anyhow, Context, Result};
+use plotters::coord::types::RangedCoordf64;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::io::Write;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+
+/// Figure size, px.
+const SIZE: (u32, u32) = (900, 760);
+/// Most vertices drawn per polyline (longer trajectories are decimated for the figure).
+const MAX_LINE_POINTS: usize = 4000;
+const MARGIN: u32 = 12;
+const X_LABEL_AREA: u32 = 45;
+const Y_LABEL_AREA: u32 = 70;
+
+type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
+
+/// Writes every figure the scene has data for into `dir` (created if missing) and returns the
+/// paths written. Existing files are replaced only with `force`.
+pub fn write_plots(scene: &Scene, dir: &Path, force: bool) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create plot directory {}", dir.display()))?;
+    let mut written = Vec::new();
+    for run in &scene.runs {
+        if let Some(svg) = run_figure(scene, run)? {
+            let name = format!("run_{:02}_{}.svg", run.id, file_safe(&run.kind));
+            written.push(save(dir, &name, &svg, force)?);
+        }
+    }
+    if let Some(svg) = final_errors_figure(scene)? {
+        written.push(save(dir, "final_errors.svg", &svg, force)?);
+    }
+    if let Some(svg) = spread_figure(scene)? {
+        written.push(save(dir, "back_and_forth_spread.svg", &svg, force)?);
+    }
+    Ok(written)
+}
+
+fn save(dir: &Path, name: &str, svg: &str, force: bool) -> Result<PathBuf> {
+    let path = dir.join(name);
+    write_atomic(&path, force, |w| Ok(w.write_all(svg.as_bytes())?))?;
+    Ok(path)
+}
+
+fn file_safe(s: &str) -> String {
+    s.chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect()
+}
+
+/// Renders into an SVG string; `draw` gets the whole canvas, already filled white.
+fn render(size: (u32, u32), draw: impl FnOnce(&Area<'_>) -> Result<()>) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        draw(&root)?;
+        root.present().map_err(plot_err)?;
+    }
+    Ok(svg)
+}
+
+fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow!("drawing failed: {e:?}")
+}
+
+// ---------------------------------------------------------------------------------------
+// Colours and styles
+
+/// The plotters colour of a method (see [`super::method_rgb`]).
+pub fn method_color(method: &str, index: usize) -> RGBColor {
+    let [r, g, b] = super::method_rgb(method, index);
+    RGBColor(r, g, b)
+}
+
+fn is_truth(method: &str) -> bool {
+    super::is_ground_truth(method)
+}
+
+/// Direction group of a run kind, for colouring: 0 CW, 1 CCW, 2 other.
+fn kind_group(kind: &str) -> usize {
+    if kind.ends_with("_ccw") || kind == "ccw" {
+        1
+    } else if kind.ends_with("_cw") || kind == "cw" {
+        0
+    } else {
+        2
+    }
+}
+
+const GROUP_NAMES: [&str; 3] = ["CW runs", "CCW runs", "other runs"];
+const GROUP_COLORS: [RGBColor; 3] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(120, 120, 120),
+];
+
+fn title_font() -> TextStyle<'static> {
+    ("sans-serif", 22).into_font().into()
+}
+
+fn caption(scene: &Scene, what: &str) -> String {
+    if scene.recording.is_empty() {
+        what.to_string()
+    } else {
+        format!("{what} — {}", scene.recording)
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Geometry helpers
+
+/// Axis-aligned bounds that grow to include points.
+#[derive(Clone, Copy, Debug)]
+struct Bounds {
+    x0: f64,
+    x1: f64,
+    y0: f64,
+    y1: f64,
+}
+
+impl Bounds {
+    fn empty() -> Self {
+        Bounds {
+            x0: f64::INFINITY,
+            x1: f64::NEG_INFINITY,
+            y0: f64::INFINITY,
+            y1: f64::NEG_INFINITY,
+        }
+    }
+
+    fn add(&mut self, x: f64, y: f64) {
+        if x.is_finite() && y.is_finite() {
+            self.x0 = self.x0.min(x);
+            self.x1 = self.x1.max(x);
+            self.y0 = self.y0.min(y);
+            self.y1 = self.y1.max(y);
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        self.x0 > self.x1
+    }
+
+    /// Ranges with a `pad` fraction on each side and the same metres per pixel on both axes
+    /// for a plotting area of `px` pixels; at least `min_extent` wide and high.
+    fn equal_scale(&self, px: (u32, u32), pad: f64, min_extent: f64) -> (Range<f64>, Range<f64>) {
+        let (w, h) = (
+            (self.x1 - self.x0).max(min_extent),
+            (self.y1 - self.y0).max(min_extent),
+        );
+        let (pw, ph) = (f64::from(px.0.max(1)), f64::from(px.1.max(1)));
+        let scale = (w / pw).max(h / ph) * (1.0 + 2.0 * pad);
+        let (cx, cy) = (0.5 * (self.x0 + self.x1), 0.5 * (self.y0 + self.y1));
+        let (hw, hh) = (0.5 * scale * pw, 0.5 * scale * ph);
+        (cx - hw..cx + hw, cy - hh..cy + hh)
+    }
+
+    /// Ranges with a `pad` fraction, independently per axis.
+    fn padded(&self, pad: f64, min_extent: f64) -> (Range<f64>, Range<f64>) {
+        let pad_range = |a: f64, b: f64| {
+            let e = (b - a).max(min_extent);
+            let c = 0.5 * (a + b);
+            c - e * (0.5 + pad)..c + e * (0.5 + pad)
+        };
+        (pad_range(self.x0, self.x1), pad_range(self.y0, self.y1))
+    }
+}
+
+/// Pixel size of the plotting area a chart with our margins and label areas gets in `area`.
+fn plot_pixels(area: &Area<'_>) -> (u32, u32) {
+    let (w, h) = area.dim_in_pixel();
+    (
+        w.saturating_sub(2 * MARGIN + Y_LABEL_AREA),
+        h.saturating_sub(2 * MARGIN + X_LABEL_AREA),
+    )
+}
+
+/// Closed polyline of an ellipse with semi-axes `a`, `b`, major axis at `angle`, centred at
+/// (`cx`, `cy`).
+pub fn ellipse_points(cx: f64, cy: f64, a: f64, b: f64, angle: f64, n: usize) -> Vec<(f64, f64)> {
+    let (s, c) = angle.sin_cos();
+    (0..=n)
+        .map(|i| {
+            let t = std::f64::consts::TAU * i as f64 / n as f64;
+            let (u, v) = (a * t.cos(), b * t.sin());
+            (cx + c * u - s * v, cy + s * u + c * v)
+        })
+        .collect()
+}
+
+/// 2-σ ellipse (a, b, angle) of a 2×2 position covariance.
+pub fn ellipse_2sigma(cov: &[[f64; 2]; 2]) -> (f64, f64, f64) {
+    let mut p = Cov3::zeros();
+    p[(0, 0)] = cov[0][0];
+    p[(0, 1)] = cov[0][1];
+    p[(1, 0)] = cov[1][0];
+    p[(1, 1)] = cov[1][1];
+    position_ellipse(&p, 2.0)
+}
+
+/// The poses of `traj` inside [start, end] ns, decimated to at most `max` vertices (the last
+/// pose is always kept).
+fn window(traj: &Trajectory, start: i64, end: i64, max: usize) -> Vec<(f64, f64)> {
+    let idx: Vec<usize> = (0..traj.t_ns.len().min(traj.x.len()).min(traj.y.len()))
+        .filter(|&i| traj.t_ns[i] >= start && traj.t_ns[i] <= end)
+        .collect();
+    let step = idx.len().div_ceil(max.max(2)).max(1);
+    let mut pts: Vec<(f64, f64)> = idx
+        .iter()
+        .step_by(step)
+        .map(|&i| (traj.x[i], traj.y[i]))
+        .collect();
+    if let Some(&last) = idx.last() {
+        if idx.len() > 1 && (idx.len() - 1) % step != 0 {
+            pts.push((traj.x[last], traj.y[last]));
+        }
+    }
+    pts.retain(|p| p.0.is_finite() && p.1.is_finite());
+    pts
+}
+
+// ---------------------------------------------------------------------------------------
+// (a) Per-run top-down trajectories
+
+fn run_figure(scene: &Scene, run: &RunMarker) -> Result<Option<String>> {
+    let lines: Vec<(usize, &Trajectory, Vec<(f64, f64)>)> = scene
+        .trajectories
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (i, t, window(t, run.start_ns, run.end_ns, MAX_LINE_POINTS)))
+        .filter(|(_, _, pts)| pts.len() >= 2)
+        .collect();
+    if lines.is_empty() {
+        return Ok(None);
+    }
+    let mut b = Bounds::empty();
+    for (_, _, pts) in &lines {
+        pts.iter().for_each(|p| b.add(p.0, p.1));
+    }
+    b.add(run.start.x, run.start.y);
+    let ellipse = run_ellipse(run);
+    if let Some(e) = &ellipse {
+        e.iter().for_each(|p| b.add(p.0, p.1));
+    }
+    let title = caption(scene, &format!("Run {}: {}", run.id, run.label));
+    let svg = render(SIZE, |root| {
+        let area = root.titled(&title, title_font()).map_err(plot_err)?;
+        let (xr, yr) = b.equal_scale(plot_pixels(&area), 0.06, 0.2);
+        let mut chart = ChartBuilder::on(&area)
+            .margin(MARGIN)
+            .x_label_area_size(X_LABEL_AREA)
+            .y_label_area_size(Y_LABEL_AREA)
+            .build_cartesian_2d(xr, yr)
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .x_desc("x [m]")
+            .y_desc("y [m]")
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(plot_err)?;
+        for (i, traj, pts) in &lines {
+            let color = method_color(&traj.method, *i);
+            let width = if is_truth(&traj.method) { 3 } else { 2 };
+            chart
+                .draw_series(LineSeries::new(pts.clone(), color.stroke_width(width)))
+                .map_err(plot_err)?
+                .label(traj.method.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(width))
+                });
+        }
+        draw_run_markers(&mut chart, scene, run)?;
+        if let Some(e) = ellipse {
+            chart
+                .draw_series(LineSeries::new(e, RGBColor(90, 90, 90).stroke_width(1)))
+                .map_err(plot_err)?
+                .label("2σ end position (eq. 9)")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], RGBColor(90, 90, 90)));
+        }
+        draw_legend(&mut chart)
+    })?;
+    Ok(Some(svg))
+}
+
+/// The run's eq. 9 ellipse, centred on the measured end (or the first method's end).
+fn run_ellipse(run: &RunMarker) -> Option<Vec<(f64, f64)>> {
+    let cov = run.covariance_xy?;
+    let centre = run.end_truth.or_else(|| run.ends.first().map(|e| e.end))?;
+    let (a, b, angle) = ellipse_2sigma(&cov);
+    (a.is_finite() && b.is_finite() && a > 0.0)
+        .then(|| ellipse_points(centre.x, centre.y, a, b, angle, 72))
+}
+
+type Chart2<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+fn draw_run_markers(chart: &mut Chart2<'_, '_>, scene: &Scene, run: &RunMarker) -> Result<()> {
+    let start = (run.start.x, run.start.y);
+    chart
+        .draw_series(std::iter::once(Circle::new(
+            start,
+            6,
+            RGBColor(20, 20, 20).stroke_width(2),
+        )))
+        .map_err(plot_err)?
+        .label("start")
+        .legend(|(x, y)| Circle::new((x + 11, y), 5, RGBColor(20, 20, 20).stroke_width(2)));
+    if let Some(e) = run.end_truth {
+        chart
+            .draw_series(std::iter::once(TriangleMarker::new(
+                (e.x, e.y),
+                7,
+                RGBColor(20, 20, 20).filled(),
+            )))
+            .map_err(plot_err)?
+            .label("measured end")
+            .legend(|(x, y)| TriangleMarker::new((x + 11, y), 6, RGBColor(20, 20, 20).filled()));
+    }
+    for end in &run.ends {
+        let color = method_color(&end.method, scene.method_index(&end.method));
+        chart
+            .draw_series(std::iter::once(Cross::new(
+                (end.end.x, end.end.y),
+                6,
+                color.stroke_width(2),
+            )))
+            .map_err(plot_err)?;
+        if let Some(err) = end.error_m {
+            let text = format!("{}: {:.1} mm", end.method, err * 1e3);
+            chart
+                .draw_series(std::iter::once(
+                    EmptyElement::at((end.end.x, end.end.y))
+                        + Text::new(text, (8, -4), ("sans-serif", 14).into_font().color(&color)),
+                ))
+                .map_err(plot_err)?;
+        }
+    }
+    Ok(())
+}
+
+fn draw_legend<'a, 'b: 'a>(chart: &mut Chart2<'a, 'b>) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(160, 160, 160))
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(plot_err)
+}
+
+// ---------------------------------------------------------------------------------------
+// (b) Final errors per method
+
+/// (method, per run: (kind group, error in mm)) in order of first appearance.
+fn final_errors(scene: &Scene) -> Vec<(String, Vec<(usize, f64)>)> {
+    let mut out: Vec<(String, Vec<(usize, f64)>)> = Vec::new();
+    for run in &scene.runs {
+        for end in &run.ends {
+            let Some(e) = end.error_m.filter(|e| e.is_finite()) else {
+                continue;
+            };
+            let slot = match out.iter().position(|(m, _)| *m == end.method) {
+                Some(i) => i,
+                None => {
+                    out.push((end.method.clone(), Vec::new()));
+                    out.len() - 1
+                }
+            };
+            out[slot].1.push((kind_group(&run.kind), e * 1e3));
+        }
+    }
+    out
+}
+
+/// Mean and sample standard deviation (0 for fewer than two values).
+pub fn mean_sd(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    if v.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, var.sqrt())
+}
+
+fn final_errors_figure(scene: &Scene) -> Result<Option<String>> {
+    let data = final_errors(scene);
+    if data.is_empty() {
+        return Ok(None);
+    }
+    let stats: Vec<(f64, f64)> = data
+        .iter()
+        .map(|(_, v)| mean_sd(&v.iter().map(|p| p.1).collect::<Vec<_>>()))
+        .collect();
+    let top = data
+        .iter()
+        .flat_map(|(_, v)| v.iter().map(|p| p.1))
+        .chain(stats.iter().map(|(m, s)| m + s))
+        .fold(0.0_f64, f64::max);
+    let n = data.len();
+    let names: Vec<String> = data.iter().map(|(m, _)| m.clone()).collect();
+    let title = caption(scene, "Final position error per method");
+    let svg = render((900, 620), |root| {
+        let area = root.titled(&title, title_font()).map_err(plot_err)?;
+        let fmt_x = |v: &f64| category_label(&names, *v);
+        let mut chart = ChartBuilder::on(&area)
+            .margin(MARGIN)
+            .x_label_area_size(X_LABEL_AREA)
+            .y_label_area_size(Y_LABEL_AREA)
+            .build_cartesian_2d(-0.5..n as f64 - 0.5, 0.0..(top * 1.15).max(1.0))
+            .map_err(plot_err)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(n + 1)
+            .x_label_formatter(&fmt_x)
+            .x_desc("method")
+            .y_desc("final position error [mm]")
+            .light_line_style(RGBColor(235, 235, 235))
+            .label_style(("sans-serif", 15))
+            .draw()
+            .map_err(plot_err)?;
+        for g in 0..3 {
+            let pts: Vec<(f64, f64)> = data
+                .iter()
+                .enumerate()
+                .flat_map(|(i, (_, v))| {
+                    v.iter()
+                        .filter(move |p| p.0 == g)
+                        .map(move |p| (i as f64 + 0.18 * (g as f64 - 1.0), p.1))
+                })
+                .collect();
+            if pts.is_empty() {
+                continue;
+            }
+            let color = GROUP_COLORS[g];
+            chart
+                .draw_series(
+                    pts.into_iter()
+                        .map(|p| Circle::new(p, 5, color.mix(0.8).filled())),
+                )
+                .map_err(plot_err)?
+                .label(GROUP_NAMES[g])
+                .legend(move |(x, y)| Circle::new((x + 11, y), 5, color.filled()));
+        }
+        draw_mean_sd(&mut chart, &stats)?;
+        draw_legend(&mut chart)
+    })?;
+    Ok(Some(svg))
+}
+
+fn category_label(names: &[String], v: f64) -> String {
+    let i = v.round();
+    if (v - i).abs() > 1e-6 || i < 0.0 {
+        return String::new();
+    }
+    names.get(i as usize).cloned().unwrap_or_default()
+}
+
+/// Black mean tick with ± sd whiskers at each category, and the mean written beside it.
+fn draw_mean_sd(chart: &mut Chart2<'_, '_>, stats: &[(f64, f64)]) -> Result<()> {
+    let black = RGBColor(20, 20, 20);
+    for (i, &(m, s)) in stats.iter().enumerate() {
+        let x = i as f64;
+        let segs = [
+            vec![(x - 0.3, m), (x + 0.3, m)],
+            vec![(x, m - s), (x, m + s)],
+            vec![(x - 0.1, m - s), (x + 0.1, m - s)],
+            vec![(x - 0.1, m + s), (x + 0.1, m + s)],
+        ];
+        chart
+            .draw_series(
+                segs.into_iter()
+                    .map(|pts| PathElement::new(pts, black.stroke_width(2))),
+            )
+            .map_err(plot_err)?;
+        chart
+            .draw_series(std::iter::once(
+                EmptyElement::at((x + 0.3, m))
+                    + Text::new(
+                        format!("{m:.1} ± {s:.1} mm"),
+                        (4, -16),
+                        ("sans-serif", 14).into_font().color(&black),
+                    ),
+            ))
+            .map_err(plot_err)?;
+    }
+    if !stats.is_empty() {
+        // Legend entry for the mean ± sd marker.
+        chart
+            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+            .map_err(plot_err)?
+            .label("mean ± sd")
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], black.stroke_width(2))
+            });
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// (c) Non-systematic spread of the back-and-forth end errors
+
+fn spread_figure(scene: &Scene) -> Result<Option<String>> {
+    let e = &scene.back_and_forth_errors;
+    let e: Vec<Pose2> = e
+        .iter()
+        .copied()
+        .filter(|p| p.x.is_finite() && p.y.is_finite() && p.theta.is_finite())
+        .collect();
+    if e.is_empty() {
+        return Ok(None);
+    }
+    let title = caption(
+        scene,
+        &format!(
+            "Back-and-forth end errors (n = {}): non-systematic spread",
+            e.len()
+        ),
+    );
+    let svg = render((1200, 620), |root| {
+        let area = root.titled(&title, title_font()).map_err(plot_err)?;
+        let (left, right) = area.split_horizontally(660);
+        spread_scatter(&left, &e)?;
+        theta_histogram(&right, &e)
+    })?;
+    Ok(Some(svg))
+}
+
+/// Sample covariance of (x, y) in mm² (None for fewer than three points).
+fn sample_cov_mm(e: &[Pose2]) -> Option<[[f64; 2]; 2]> {
+    if e.len() < 3 {
+        return None;
+    }
+    let n = e.len() as f64;
+    let (mx, my) = (
+        e.iter().map(|p| p.x).sum::<f64>() / n * 1e3,
+        e.iter().map(|p| p.y).sum::<f64>() / n * 1e3,
+    );
+    let (mut xx, mut xy, mut yy) = (0.0, 0.0, 0.0);
+    for p in e {
+        let (dx, dy) = (p.x * 1e3 - mx, p.y * 1e3 - my);
+        xx += dx * dx;
+        xy += dx * dy;
+        yy += dy * dy;
+    }
+    let k = 1.0 / (n - 1.0);
+    Some([[xx * k, xy * k], [xy * k, yy * k]])
+}
+
+fn spread_scatter(area: &Area<'_>, e: &[Pose2]) -> Result<()> {
+    let pts: Vec<(f64, f64)> = e.iter().map(|p| (p.x * 1e3, p.y * 1e3)).collect();
+    let n = pts.len() as f64;
+    let mean = (
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let ellipse = sample_cov_mm(e).map(|c| {
+        let (a, b, ang) = ellipse_2sigma(&c);
+        ellipse_points(mean.0, mean.1, a, b, ang, 72)
+    });
+    let mut b = Bounds::empty();
+    pts.iter().for_each(|p| b.add(p.0, p.1));
+    b.add(0.0, 0.0);
+    if let Some(el) = &ellipse {
+        el.iter().for_each(|p| b.add(p.0, p.1));
+    }
+    let (xr, yr) = b.equal_scale(plot_pixels(area), 0.08, 1.0);
+    let mut chart = ChartBuilder::on(area)
+        .margin(MARGIN)
+        .x_label_area_size(X_LABEL_AREA)
+        .y_label_area_size(Y_LABEL_AREA)
+        .build_cartesian_2d(xr, yr)
+        .map_err(plot_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("x error [mm]")
+        .y_desc("y error [mm]")
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(plot_err)?;
+    let blue = GROUP_COLORS[0];
+    chart
+        .draw_series(
+            pts.iter()
+                .map(|&p| Circle::new(p, 4, blue.mix(0.75).filled())),
+        )
+        .map_err(plot_err)?
+        .label("end error (true − odometry)")
+        .legend(move |(x, y)| Circle::new((x + 11, y), 4, blue.filled()));
+    let black = RGBColor(20, 20, 20);
+    chart
+        .draw_series(std::iter::once(Cross::new(mean, 8, black.stroke_width(2))))
+        .map_err(plot_err)?
+        .label(format!("mean ({:.1}, {:.1}) mm", mean.0, mean.1))
+        .legend(move |(x, y)| Cross::new((x + 11, y), 6, black.stroke_width(2)));
+    if let Some(el) = ellipse {
+        let red = RGBColor(214, 39, 40);
+        chart
+            .draw_series(LineSeries::new(el, red.stroke_width(2)))
+            .map_err(plot_err)?
+            .label("2σ ellipse (sample)")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], red.stroke_width(2)));
+    }
+    draw_legend(&mut chart)
+}
+
+/// Histogram bin counts of `v` over [lo, hi) with `bins` bins (the maximum lands in the last).
+pub fn histogram(v: &[f64], lo: f64, hi: f64, bins: usize) -> Vec<usize> {
+    let mut counts = vec![0; bins.max(1)];
+    let w = (hi - lo) / counts.len() as f64;
+    for &x in v {
+        if w > 0.0 && x.is_finite() {
+            let i = ((x - lo) / w).floor().max(0.0) as usize;
+            let last = counts.len() - 1;
+            counts[i.min(last)] += 1;
+        } else {
+            counts[0] += 1;
+        }
+    }
+    counts
+}
+
+fn theta_histogram(area: &Area<'_>, e: &[Pose2]) -> Result<()> {
+    let deg: Vec<f64> = e
+        .iter()
+        .map(|p| crate::model::odometry::wrap_angle(p.theta).to_degrees())
+        .collect();
+    let mut b = Bounds::empty();
+    deg.iter().for_each(|&d| b.add(d, 0.0));
+    let (xr, _) = b.padded(0.05, 0.2);
+    let bins = (deg.len() as f64).sqrt().ceil().clamp(5.0, 20.0) as usize;
+    let counts = histogram(&deg, xr.start, xr.end, bins);
+    let width = (xr.end - xr.start) / bins as f64;
+    let top = counts.iter().copied().max().unwrap_or(1) as f64;
+    let (mean, sd) = mean_sd(&deg);
+    let mut chart = ChartBuilder::on(area)
+        .margin(MARGIN)
+        .x_label_area_size(X_LABEL_AREA)
+        .y_label_area_size(50)
+        .caption(
+            format!("heading error: {mean:.3}° ± {sd:.3}°"),
+            ("sans-serif", 16),
+        )
+        .build_cartesian_2d(xr.clone(), 0.0..top * 1.15)
+        .map_err(plot_err)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_desc("θ error [deg]")
+        .y_desc("runs")
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(plot_err)?;
+    let blue = GROUP_COLORS[0];
+    chart
+        .draw_series(
+            counts
+                .iter()
+                .enumerate()
+                .filter(|(_, &c)| c > 0)
+                .map(|(i, &c)| {
+                    let x0 = xr.start + i as f64 * width;
+                    Rectangle::new([(x0, 0.0), (x0 + width, c as f64)], blue.mix(0.7).filled())
+                }),
+        )
+        .map_err(plot_err)?;
+    chart
+        .draw_series(
+            deg.iter()
+                .map(|&d| PathElement::new(vec![(d, 0.0), (d, top * 0.04)], RGBColor(20, 20, 20))),
+        )
+        .map_err(plot_err)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn equal_scale_has_same_units_per_pixel() {
+        let mut b = Bounds::empty();
+        b.add(0.0, 0.0);
+        b.add(4.0, 1.0);
+        let (x, y) = b.equal_scale((800, 400), 0.05, 0.1);
+        let sx = (x.end - x.start) / 800.0;
+        let sy = (y.end - y.start) / 400.0;
+        assert!((sx - sy).abs() < 1e-12);
+        assert!(x.start < 0.0 && x.end > 4.0 && y.start < 0.0 && y.end > 1.0);
+    }
+
+    #[test]
+    fn ellipse_is_closed_and_sized() {
+        let (a, b, ang) = ellipse_2sigma(&[[4.0, 0.0], [0.0, 1.0]]);
+        assert!((a - 4.0).abs() < 1e-12 && (b - 2.0).abs() < 1e-12 && ang.abs() < 1e-12);
+        let pts = ellipse_points(1.0, 2.0, a, b, ang, 36);
+        assert_eq!(pts.len(), 37);
+        assert!((pts[0].0 - 5.0).abs() < 1e-12 && (pts[0].1 - 2.0).abs() < 1e-12);
+        assert!((pts[36].0 - pts[0].0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn histogram_counts_everything() {
+        let c = histogram(&[0.0, 0.5, 0.99, 1.0, 2.0], 0.0, 2.0, 2);
+        assert_eq!(c, vec![3, 2]);
+    }
+
+    #[test]
+    fn mean_sd_sample() {
+        let (m, s) = mean_sd(&[1.0, 2.0, 3.0]);
+        assert!((m - 2.0).abs() < 1e-12 && (s - 1.0).abs() < 1e-12);
+        assert_eq!(mean_sd(&[5.0]), (5.0, 0.0));
+    }
+
+    #[test]
+    fn window_decimates_and_keeps_last() {
+        let t = Trajectory {
+            method: "x".into(),
+            t_ns: (0..10_000).collect(),
+            x: (0..10_000).map(f64::from).collect(),
+            y: vec![0.0; 10_000],
+            yaw: vec![0.0; 10_000],
+            run: vec![],
+            leg: vec![],
+        };
+        let w = window(&t, 100, 9_999, 1000);
+        assert!(w.len() <= 1001, "{}", w.len());
+        assert_eq!(w.first().unwrap().0, 100.0);
+        assert_eq!(w.last().unwrap().0, 9_999.0);
+    }
+
+    #[test]
+    fn category_labels_only_at_integers() {
+        let names = vec!["a".to_string(), "b".to_string()];
+        assert_eq!(category_label(&names, 1.0), "b");
+        assert_eq!(category_label(&names, 0.5), "");
+        assert_eq!(category_label(&names, -1.0), "");
+    }
+}

@@ -1,0 +1,516 @@
+//! Rerun sink (feature `viz`): streams a [`Scene`] to a spawned or running Rerun viewer, or
+//! saves it as an `.rrd` file (atomically, never overwriting without `force`).
+//!
+//! Time: everything temporal is on the timeline `ros_time` (recording time, a timestamp in
+//! ns since the Unix epoch). The SDK's automatic wall-clock `log_time` timeline is disabled
+//! (a timeline of that name would be overwritten by it).
+//!
+//! Entity layout (the map on the left, the time series on the right):
+//!
+//! | entity                               | archetype      | time                 |
+//! |--------------------------------------|----------------|----------------------|
+//! | `map`                                | ViewCoordinates (right-handed, z up) | static |
+//! | `map/<method>/path`                  | LineStrips3D (z = 0), whole trajectory | static |
+//! | `map/<method>/pose`                  | Arrows3D: current position and heading | one row per pose (`send_columns`) |
+//! | `map/legs`                           | LineStrips3D, one strip per leg of the ground truth (or first) trajectory, coloured by leg kind | static |
+//! | `map/runs/<id>/start`                | Points3D labelled with the run label, e.g. "CCW #3, 4.00 m" | run start |
+//! | `map/runs/<id>/ends`                 | Points3D, one per method, labelled "<method>: 12.3 mm" | run end |
+//! | `map/runs/<id>/measured_end`         | Points3D (ground-truth end)  | run end |
+//! | `map/runs/<id>/covariance`           | closed LineStrips3D: 2-σ ellipse of eq. 9 | run end |
+//! | `plots/<series name>`                | Scalars (`send_columns`), SeriesLines (static) | per sample |
+//! | `plots/final_error_mm/<method>`      | Scalars at each run end, SeriesPoints (static) | run end |
+//! | `log/warnings`                       | TextLog (level WARN) | per warning |
+//!
+//! A blueprint (sent first) arranges a 3-D map view of `/map` beside one time-series view per
+//! top-level group of `/plots` and a text-log view of `/log`. The Rust blueprint API of
+//! 0.36.3 cannot set the 3-D view's eye, so the map opens in the viewer's default 3-D camera
+//! (z up) rather than looking straight down.
+
+use super::atomic::TempTarget;
+use super::{is_ground_truth, leg_rgb, method_rgb, LegSpan, RunMarker, Scene, Series, Trajectory};
+use anyhow::{anyhow, bail, Context, Result};
+use rerun::blueprint::{
+    Blueprint, ContainerLike, Horizontal, Spatial3DView, TextLogView, TimeSeriesView, Vertical,
+};
+use rerun::{RecordingStream, RecordingStreamBuilder, TimeColumn};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// The timeline of recording time.
+pub const TIMELINE: &str = "ros_time";
+/// Application id of the recordings odocal writes.
+pub const APP_ID: &str = "odocal";
+/// Length of the heading arrow of the current pose, m.
+const ARROW_M: f32 = 0.25;
+/// How long streaming to a viewer may take to flush before giving up.
+const FLUSH_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// Where the scene goes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum RerunTarget {
+    /// Start a Rerun viewer (the `rerun` executable on PATH) and stream to it.
+    Spawn,
+    /// Stream to a running viewer over gRPC; `None` is the viewer's default address
+    /// (`rerun+http://127.0.0.1:9876/proxy`).
+    Connect(Option<String>),
+    /// Write an `.rrd` file.
+    Save(PathBuf),
+}
+
+/// Logs `scene` to `target`. For [`RerunTarget::Save`] the file is written to a temporary
+/// name and renamed into place; an existing file is replaced only with `force`.
+pub fn log_scene(scene: &Scene, target: &RerunTarget, force: bool) -> Result<()> {
+    match target {
+        RerunTarget::Save(path) => save(scene, path, force),
+        RerunTarget::Spawn => {
+            require_viewer_on_path()?;
+            let rec = builder(scene)
+                .spawn()
+                .context("cannot start the Rerun viewer")?;
+            stream(&rec, scene, "the spawned Rerun viewer")
+        }
+        RerunTarget::Connect(url) => {
+            let url = url.clone().unwrap_or_else(|| {
+                format!(
+                    "rerun+http://127.0.0.1:{}/proxy",
+                    rerun::DEFAULT_SERVER_PORT
+                )
+            });
+            let rec = builder(scene)
+                .connect_grpc_opts(url.clone())
+                .with_context(|| format!("cannot connect to a Rerun viewer at {url}"))?;
+            stream(&rec, scene, &format!("the Rerun viewer at {url}"))
+        }
+    }
+}
+
+fn builder(scene: &Scene) -> RecordingStreamBuilder {
+    let mut b = RecordingStreamBuilder::new(APP_ID).with_blueprint(blueprint(scene));
+    if !scene.recording.is_empty() {
+        b = b.recording_name(scene.recording.clone());
+    }
+    b
+}
+
+fn stream(rec: &RecordingStream, scene: &Scene, what: &str) -> Result<()> {
+    log_to(rec, scene)?;
+    rec.flush_with_timeout(FLUSH_TIMEOUT)
+        .map_err(|e| anyhow!("could not send the data to {what}: {e}; is the viewer running?"))
+}
+
+fn save(scene: &Scene, path: &Path, force: bool) -> Result<()> {
+    let tmp = TempTarget::new(path, force)?;
+    {
+        let rec = builder(scene)
+            .save(tmp.path())
+            .with_context(|| format!("cannot create {}", tmp.path().display()))?;
+        log_to(&rec, scene)?;
+        rec.flush_blocking()
+            .map_err(|e| anyhow!("cannot write {}: {e}", path.display()))?;
+        // Dropping the file sink joins its writer thread and closes the file.
+        rec.disconnect();
+    }
+    std::fs::File::open(tmp.path())
+        .and_then(|f| f.sync_all())
+        .with_context(|| format!("cannot sync {}", tmp.path().display()))?;
+    tmp.commit()
+}
+
+/// Fails with installation instructions if no `rerun` executable is on PATH.
+fn require_viewer_on_path() -> Result<()> {
+    if find_on_path("rerun").is_some() {
+        return Ok(());
+    }
+    bail!(
+        "--rerun-spawn needs the Rerun viewer, but no `rerun` executable is on PATH. Install \
+         the matching version with `pip install rerun-sdk==0.36.3` or `cargo install \
+         rerun-cli@0.36.3 --locked`, or use --rerun-save FILE.rrd and open the file later"
+    )
+}
+
+fn find_on_path(name: &str) -> Option<PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path)
+        .map(|d| d.join(name))
+        .find(|p| p.is_file())
+}
+
+/// Logs the whole scene into an existing stream (for callers that manage the stream
+/// themselves). Disables the automatic `log_time` timeline on `rec`.
+pub fn log_to(rec: &RecordingStream, scene: &Scene) -> Result<()> {
+    rec.set_log_time_enabled(false);
+    rec.log_static("map", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
+    for (i, traj) in scene.trajectories.iter().enumerate() {
+        log_trajectory(rec, traj, method_rgb(&traj.method, i))
+            .with_context(|| format!("cannot log trajectory {:?}", traj.method))?;
+    }
+    log_legs(rec, scene)?;
+    for run in &scene.runs {
+        log_run(rec, scene, run).with_context(|| format!("cannot log run {}", run.id))?;
+    }
+    log_final_errors(rec, scene)?;
+    for s in &scene.series {
+        log_series(rec, s).with_context(|| format!("cannot log series {:?}", s.name))?;
+    }
+    log_warnings(rec, &scene.warnings)?;
+    rec.reset_time();
+    Ok(())
+}
+
+/// An entity path part made of `[A-Za-z0-9_-]` (others become `_`).
+pub fn path_part(s: &str) -> String {
+    let p: String = s
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if p.is_empty() {
+        "_".into()
+    } else {
+        p
+    }
+}
+
+/// A `/`-separated name (e.g. a series name) as sanitised entity path parts.
+pub fn path_of(name: &str) -> String {
+    name.split('/')
+        .filter(|p| !p.is_empty())
+        .map(path_part)
+        .collect::<Vec<_>>()
+        .join("/")
+}
+
+fn color(rgb: [u8; 3]) -> rerun::Color {
+    rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])
+}
+
+fn color_a(rgb: [u8; 3], a: u8) -> rerun::Color {
+    rerun::Color::from_unmultiplied_rgba(rgb[0], rgb[1], rgb[2], a)
+}
+
+/// The finite-length prefix of equal-length columns (mismatched lengths are truncated).
+fn pose_count(t: &Trajectory) -> usize {
+    t.t_ns.len().min(t.x.len()).min(t.y.len()).min(t.yaw.len())
+}
+
+/// Consecutive runs of finite (x, y) as strips at z = 0.
+fn strips(x: &[f64], y: &[f64], range: std::ops::Range<usize>) -> Vec<Vec<[f32; 3]>> {
+    let mut out = Vec::new();
+    let mut cur: Vec<[f32; 3]> = Vec::new();
+    for i in range {
+        if x[i].is_finite() && y[i].is_finite() {
+            cur.push([x[i] as f32, y[i] as f32, 0.0]);
+        } else if !cur.is_empty() {
+            out.push(std::mem::take(&mut cur));
+        }
+    }
+    if cur.len() > 1 {
+        out.push(cur);
+    }
+    out.retain(|s| s.len() > 1);
+    out
+}
+
+fn log_trajectory(rec: &RecordingStream, t: &Trajectory, rgb: [u8; 3]) -> Result<()> {
+    let n = pose_count(t);
+    if n == 0 {
+        return Ok(());
+    }
+    let base = format!("map/{}", path_part(&t.method));
+    let width = if is_ground_truth(&t.method) { 2.0 } else { 1.5 };
+    let paths = strips(&t.x, &t.y, 0..n);
+    rec.log_static(
+        format!("{base}/path"),
+        &rerun::LineStrips3D::new(paths)
+            .with_colors([color(rgb)])
+            .with_radii([rerun::Radius::new_ui_points(width)])
+            .with_labels([t.method.clone()]),
+    )?;
+    // The current pose: an arrow from the position along the heading, one row per pose.
+    let pose = format!("{base}/pose");
+    rec.log_static(
+        pose.clone(),
+        &rerun::Arrows3D::update_fields()
+            .with_colors([color(rgb)])
+            .with_radii([rerun::Radius::new_ui_points(3.0)]),
+    )?;
+    let keep: Vec<usize> = (0..n)
+        .filter(|&i| t.x[i].is_finite() && t.y[i].is_finite() && t.yaw[i].is_finite())
+        .collect();
+    let origins = keep.iter().map(|&i| [t.x[i] as f32, t.y[i] as f32, 0.0]);
+    let vectors = keep.iter().map(|&i| {
+        let (s, c) = t.yaw[i].sin_cos();
+        [ARROW_M * c as f32, ARROW_M * s as f32, 0.0]
+    });
+    let times =
+        TimeColumn::new_timestamp_nanos_since_epoch(TIMELINE, keep.iter().map(|&i| t.t_ns[i]));
+    rec.send_columns(
+        pose,
+        [times],
+        rerun::Arrows3D::update_fields()
+            .with_origins(origins)
+            .with_vectors(vectors)
+            .columns_of_unit_batches()?,
+    )?;
+    Ok(())
+}
+
+/// Legs of the reference trajectory (ground truth, else the first) as strips coloured by kind.
+fn log_legs(rec: &RecordingStream, scene: &Scene) -> Result<()> {
+    let Some(reference) = scene.ground_truth().or(scene.trajectories.first()) else {
+        return Ok(());
+    };
+    let (mut all, mut colors, mut labels) = (Vec::new(), Vec::new(), Vec::new());
+    for leg in &scene.legs {
+        for s in leg_strips(reference, leg) {
+            all.push(s);
+            colors.push(color_a(leg_rgb(&leg.kind), 150));
+            labels.push(format!("run {} leg {}: {}", leg.run, leg.index, leg.kind));
+        }
+    }
+    if all.is_empty() {
+        return Ok(());
+    }
+    rec.log_static(
+        "map/legs",
+        &rerun::LineStrips3D::new(all)
+            .with_colors(colors)
+            .with_labels(labels)
+            .with_show_labels(false)
+            .with_radii([rerun::Radius::new_ui_points(5.0)]),
+    )?;
+    Ok(())
+}
+
+fn leg_strips(t: &Trajectory, leg: &LegSpan) -> Vec<Vec<[f32; 3]>> {
+    let n = pose_count(t);
+    let lo = t.t_ns[..n].partition_point(|&s| s < leg.start_ns);
+    let hi = t.t_ns[..n].partition_point(|&s| s <= leg.end_ns);
+    if hi <= lo {
+        return Vec::new();
+    }
+    strips(&t.x, &t.y, lo..hi)
+}
+
+fn point(x: f64, y: f64) -> [f32; 3] {
+    [x as f32, y as f32, 0.0]
+}
+
+fn log_run(rec: &RecordingStream, scene: &Scene, run: &RunMarker) -> Result<()> {
+    let base = format!("map/runs/{}", run.id);
+    rec.set_timestamp_nanos_since_epoch(TIMELINE, run.start_ns);
+    rec.log(
+        format!("{base}/start"),
+        &rerun::Points3D::new([point(run.start.x, run.start.y)])
+            .with_labels([run.label.clone()])
+            .with_colors([color([20, 20, 20])])
+            .with_radii([rerun::Radius::new_ui_points(6.0)]),
+    )?;
+    rec.set_timestamp_nanos_since_epoch(TIMELINE, run.end_ns);
+    if !run.ends.is_empty() {
+        let pts = run.ends.iter().map(|e| point(e.end.x, e.end.y));
+        let labels = run.ends.iter().map(|e| match e.error_m {
+            Some(err) => format!("{} {}: {:.1} mm", run.label, e.method, err * 1e3),
+            None => format!("{} {}", run.label, e.method),
+        });
+        let colors = run
+            .ends
+            .iter()
+            .map(|e| color(method_rgb(&e.method, scene.method_index(&e.method))));
+        rec.log(
+            format!("{base}/ends"),
+            &rerun::Points3D::new(pts)
+                .with_labels(labels)
+                .with_colors(colors)
+                .with_radii([rerun::Radius::new_ui_points(5.0)]),
+        )?;
+    }
+    if let Some(e) = run.end_truth {
+        rec.log(
+            format!("{base}/measured_end"),
+            &rerun::Points3D::new([point(e.x, e.y)])
+                .with_labels([format!("{} end (measured)", run.label)])
+                .with_colors([color([20, 20, 20])])
+                .with_radii([rerun::Radius::new_ui_points(6.0)]),
+        )?;
+    }
+    if let Some(ellipse) = run_ellipse(run) {
+        rec.log(
+            format!("{base}/covariance"),
+            &rerun::LineStrips3D::new([ellipse])
+                .with_labels([format!("{}: 2σ (eq. 9)", run.label)])
+                .with_show_labels(false)
+                .with_colors([color([90, 90, 90])])
+                .with_radii([rerun::Radius::new_ui_points(1.0)]),
+        )?;
+    }
+    Ok(())
+}
+
+/// The 2-σ ellipse of the run's eq. 9 covariance as a closed strip at the measured end (or
+/// the first method's end).
+fn run_ellipse(run: &RunMarker) -> Option<Vec<[f32; 3]>> {
+    let cov = run.covariance_xy?;
+    let c = run.end_truth.or_else(|| run.ends.first().map(|e| e.end))?;
+    let (a, b, angle) = super::plots::ellipse_2sigma(&cov);
+    if !(a.is_finite() && b.is_finite() && a > 0.0) {
+        return None;
+    }
+    Some(
+        super::plots::ellipse_points(c.x, c.y, a, b, angle, 72)
+            .into_iter()
+            .map(|(x, y)| point(x, y))
+            .collect(),
+    )
+}
+
+/// One scalar series per method: its final position error (mm) at each run end.
+fn log_final_errors(rec: &RecordingStream, scene: &Scene) -> Result<()> {
+    let mut methods: Vec<&str> = Vec::new();
+    for e in scene.runs.iter().flat_map(|r| &r.ends) {
+        if !methods.contains(&e.method.as_str()) {
+            methods.push(&e.method);
+        }
+    }
+    for m in methods {
+        let (times, values): (Vec<i64>, Vec<f64>) = scene
+            .runs
+            .iter()
+            .filter_map(|r| {
+                let e = r.ends.iter().find(|e| e.method == m)?;
+                Some((r.end_ns, e.error_m? * 1e3))
+            })
+            .unzip();
+        if times.is_empty() {
+            continue;
+        }
+        let path = format!("plots/final_error_mm/{}", path_part(m));
+        rec.log_static(
+            path.clone(),
+            &rerun::SeriesPoints::new()
+                .with_names([format!("final error {m} [mm]")])
+                .with_colors([color(method_rgb(m, scene.method_index(m)))])
+                .with_marker_sizes([4.0]),
+        )?;
+        rec.send_columns(
+            path,
+            [TimeColumn::new_timestamp_nanos_since_epoch(TIMELINE, times)],
+            rerun::Scalars::new(values).columns_of_unit_batches()?,
+        )?;
+    }
+    Ok(())
+}
+
+fn log_series(rec: &RecordingStream, s: &Series) -> Result<()> {
+    let n = s.t_ns.len().min(s.v.len());
+    if n == 0 {
+        return Ok(());
+    }
+    let path = format!("plots/{}", path_of(&s.name));
+    rec.log_static(
+        path.clone(),
+        &rerun::SeriesLines::new().with_names([s.name.clone()]),
+    )?;
+    rec.send_columns(
+        path,
+        [TimeColumn::new_timestamp_nanos_since_epoch(
+            TIMELINE,
+            s.t_ns[..n].iter().copied(),
+        )],
+        rerun::Scalars::new(s.v[..n].iter().copied()).columns_of_unit_batches()?,
+    )?;
+    Ok(())
+}
+
+fn log_warnings(rec: &RecordingStream, warnings: &[(i64, String)]) -> Result<()> {
+    if warnings.is_empty() {
+        return Ok(());
+    }
+    let times = TimeColumn::new_timestamp_nanos_since_epoch(TIMELINE, warnings.iter().map(|w| w.0));
+    rec.send_columns(
+        "log/warnings",
+        [times],
+        rerun::TextLog::update_fields()
+            .with_many_text(warnings.iter().map(|w| w.1.clone()))
+            .with_many_level(warnings.iter().map(|_| rerun::TextLogLevel::WARN))
+            .columns_of_unit_batches()?,
+    )?;
+    Ok(())
+}
+
+/// Top-level groups of the time series (`wheels`, `gyro`, ...), in order of appearance.
+fn series_groups(scene: &Scene) -> Vec<String> {
+    let mut groups: Vec<String> = Vec::new();
+    let names = scene.series.iter().map(|s| path_of(&s.name));
+    let has_errors = scene
+        .runs
+        .iter()
+        .any(|r| r.ends.iter().any(|e| e.error_m.is_some()));
+    for name in names.chain(has_errors.then(|| "final_error_mm".to_string())) {
+        let g = name.split('/').next().unwrap_or("").to_string();
+        if !g.is_empty() && !groups.contains(&g) {
+            groups.push(g);
+        }
+    }
+    groups
+}
+
+/// The default layout: the map beside the time series (one view per group) and the
+/// warnings.
+pub fn blueprint(scene: &Scene) -> Blueprint {
+    let map: ContainerLike = Spatial3DView::new("Map (z up)").with_origin("/map").into();
+    let mut right: Vec<ContainerLike> = series_groups(scene)
+        .into_iter()
+        .map(|g| {
+            TimeSeriesView::new(g.clone())
+                .with_origin(format!("/plots/{g}"))
+                .into()
+        })
+        .collect();
+    if !scene.warnings.is_empty() {
+        right.push(TextLogView::new("Warnings").with_origin("/log").into());
+    }
+    if right.is_empty() {
+        return Blueprint::new(map);
+    }
+    Blueprint::new(
+        Horizontal::new([map, Vertical::new(right).into()]).with_column_shares([0.6, 0.4]),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paths_are_sanitised() {
+        assert_eq!(path_part("heading error (deg)"), "heading_error__deg_");
+        assert_eq!(path_of("/wheels//left speed"), "wheels/left_speed");
+        assert_eq!(path_part(""), "_");
+    }
+
+    #[test]
+    fn strips_split_at_gaps() {
+        let x = [0.0, 1.0, f64::NAN, 2.0, 3.0, 4.0, f64::NAN, 5.0];
+        let y = [0.0; 8];
+        let s = strips(&x, &y, 0..8);
+        assert_eq!(s.len(), 2);
+        assert_eq!(s[0].len(), 2);
+        assert_eq!(s[1].len(), 3);
+    }
+
+    #[test]
+    fn spawn_without_viewer_explains_install() {
+        // Only meaningful when no viewer is installed on this machine.
+        if find_on_path("rerun").is_none() {
+            let e = require_viewer_on_path().unwrap_err().to_string();
+            assert!(e.contains("pip install rerun-sdk==0.36.3"), "{e}");
+            assert!(e.contains("cargo install rerun-cli@0.36.3 --locked"), "{e}");
+        }
+    }
+}

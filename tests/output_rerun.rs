@@ -1,0 +1,184 @@
+//! The Rerun sink: a synthetic scene saved as `.rrd` and read back with the Python
+//! `rerun-sdk` of the same version (`rerun.experimental.RrdReader`).
+#![cfg(feature = "viz")]
+
+mod common;
+
+use odocal::output::demo::synthetic_scene;
+use odocal::output::{log_scene, RerunTarget};
+use serde_json::Value;
+use std::collections::BTreeMap;
+
+/// Summarises every chunk of the first recording: per entity the rows (temporal and
+/// static), timelines, component columns, the number of line-strip points and the
+/// `ros_time` range; plus the store kinds in the file.
+const READER: &str = r#"
+import json, sys
+import pyarrow as pa
+from rerun.experimental import RrdReader
+r = RrdReader(sys.argv[1])
+out = {"recordings": len(r.recordings()), "blueprints": len(r.blueprints()), "entities": {}}
+for c in r.stream().to_chunks():
+    e = out["entities"].setdefault(c.entity_path, {
+        "rows": 0, "static_rows": 0, "timelines": [], "columns": [], "strip_points": 0,
+        "t_min": None, "t_max": None, "labels": []})
+    e["static_rows" if c.is_static else "rows"] += c.num_rows
+    for t in c.timeline_names:
+        if t not in e["timelines"]:
+            e["timelines"].append(t)
+    rb = c.to_record_batch()
+    for name in rb.schema.names:
+        if name not in e["columns"]:
+            e["columns"].append(name)
+        col = rb.column(name)
+        if name == "ros_time":
+            ts = col.cast(pa.int64())
+            lo, hi = pa.compute.min(ts).as_py(), pa.compute.max(ts).as_py()
+            e["t_min"] = lo if e["t_min"] is None else min(lo, e["t_min"])
+            e["t_max"] = hi if e["t_max"] is None else max(hi, e["t_max"])
+        if name.endswith(":strips"):
+            # list<list<fixed_size_list<float>[3]>> per row
+            strips = pa.compute.list_flatten(col)
+            e["strip_points"] += len(pa.compute.list_flatten(strips))
+        if name.endswith(":labels"):
+            e["labels"] += [s for row in col.to_pylist() if row for s in row]
+print(json.dumps(out))
+"#;
+
+fn read(path: &std::path::Path) -> Value {
+    serde_json::from_str(&common::run_python(READER, &[&path])).unwrap()
+}
+
+fn entity<'a>(v: &'a Value, path: &str) -> &'a Value {
+    let e = &v["entities"][path];
+    assert!(
+        !e.is_null(),
+        "missing entity {path}; have {:?}",
+        v["entities"]
+            .as_object()
+            .unwrap()
+            .keys()
+            .collect::<Vec<_>>()
+    );
+    e
+}
+
+fn rows(e: &Value) -> u64 {
+    e["rows"].as_u64().unwrap()
+}
+
+#[test]
+fn rrd_round_trip_has_entities_timeline_and_points() {
+    let scene = synthetic_scene(2, 25);
+    let dir = common::tempdir();
+    let path = dir.path().join("scene.rrd");
+    log_scene(&scene, &RerunTarget::Save(path.clone()), false).unwrap();
+    let v = read(&path);
+    assert_eq!(v["recordings"], 1);
+    assert_eq!(v["blueprints"], 1, "the blueprint is stored in the file");
+
+    let n_poses = scene.trajectories[0].t_ns.len() as u64;
+    for t in &scene.trajectories {
+        let base = format!("/map/{}", t.method);
+        let path_e = entity(&v, &format!("{base}/path"));
+        assert_eq!(path_e["strip_points"].as_u64().unwrap(), n_poses, "{base}");
+        assert_eq!(path_e["static_rows"], 1);
+        let pose = entity(&v, &format!("{base}/pose"));
+        assert_eq!(rows(pose), n_poses, "{base}/pose");
+        assert_eq!(pose["timelines"], serde_json::json!(["ros_time"]));
+        assert_eq!(pose["t_min"].as_i64().unwrap(), t.t_ns[0]);
+        assert_eq!(pose["t_max"].as_i64().unwrap(), *t.t_ns.last().unwrap());
+        let cols = pose["columns"].as_array().unwrap();
+        assert!(cols.iter().any(|c| c == "Arrows3D:origins"), "{cols:?}");
+        assert!(cols.iter().any(|c| c == "Arrows3D:vectors"), "{cols:?}");
+    }
+    // Legs of the ground truth, coloured by kind: every pose inside a leg.
+    let legs = entity(&v, "/map/legs");
+    let in_legs = scene.trajectories[0]
+        .leg
+        .iter()
+        .filter(|&&l| l >= 0)
+        .count() as u64;
+    assert_eq!(legs["strip_points"].as_u64().unwrap(), in_legs);
+
+    for run in &scene.runs {
+        let base = format!("/map/runs/{}", run.id);
+        let start = entity(&v, &format!("{base}/start"));
+        assert_eq!(rows(start), 1);
+        assert_eq!(start["t_min"].as_i64().unwrap(), run.start_ns);
+        assert_eq!(start["labels"][0], run.label.as_str());
+        let ends = entity(&v, &format!("{base}/ends"));
+        assert_eq!(ends["t_min"].as_i64().unwrap(), run.end_ns);
+        let labels: Vec<String> = serde_json::from_value(ends["labels"].clone()).unwrap();
+        assert_eq!(labels.len(), 3);
+        assert!(
+            labels[1].contains("umbmark") && labels[1].ends_with(" mm"),
+            "{labels:?}"
+        );
+        let cov = entity(&v, &format!("{base}/covariance"));
+        assert_eq!(cov["strip_points"], 73, "closed 72-gon");
+        entity(&v, &format!("{base}/measured_end"));
+    }
+    for s in &scene.series {
+        let e = entity(&v, &format!("/plots/{}", s.name));
+        assert_eq!(rows(e), s.t_ns.len() as u64, "{}", s.name);
+        assert!(e["columns"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|c| c == "Scalars:scalars"));
+    }
+    assert_eq!(rows(entity(&v, "/plots/final_error_mm/umbmark")), 2);
+    let w = entity(&v, "/log/warnings");
+    assert_eq!(rows(w), scene.warnings.len() as u64);
+    // Only the recording-time timeline: no wall-clock log_time, no log_tick.
+    for (name, e) in v["entities"].as_object().unwrap() {
+        for t in e["timelines"].as_array().unwrap() {
+            assert_eq!(t, "ros_time", "{name} has timeline {t}");
+        }
+    }
+}
+
+#[test]
+fn save_refuses_to_overwrite_and_leaves_no_temp_file() {
+    let scene = synthetic_scene(1, 5);
+    let dir = common::tempdir();
+    let path = dir.path().join("x.rrd");
+    std::fs::write(&path, b"old").unwrap();
+    let e = log_scene(&scene, &RerunTarget::Save(path.clone()), false).unwrap_err();
+    assert!(format!("{e:#}").contains("exists; pass --force"), "{e:#}");
+    assert_eq!(std::fs::read(&path).unwrap(), b"old");
+    log_scene(&scene, &RerunTarget::Save(path.clone()), true).unwrap();
+    assert!(std::fs::metadata(&path).unwrap().len() > 1000);
+    let names: BTreeMap<String, u64> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                e.metadata().unwrap().len(),
+            )
+        })
+        .collect();
+    assert_eq!(names.keys().collect::<Vec<_>>(), ["x.rrd"]);
+}
+
+/// Size and time for a 100 k-pose scene (4 trajectories, 4 series): run with
+/// `cargo test --release --features viz --test output_rerun -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn measure_large_scene() {
+    let scene = synthetic_scene(10, 1248);
+    let poses: usize = scene.trajectories.iter().map(|t| t.t_ns.len()).sum();
+    let dir = common::tempdir();
+    let path = dir.path().join("big.rrd");
+    let t0 = std::time::Instant::now();
+    log_scene(&scene, &RerunTarget::Save(path.clone()), false).unwrap();
+    let secs = t0.elapsed().as_secs_f64();
+    let size = std::fs::metadata(&path).unwrap().len();
+    println!(
+        "{} poses per trajectory, {poses} poses total: {:.1} MB in {secs:.2} s",
+        scene.trajectories[0].t_ns.len(),
+        size as f64 / 1e6
+    );
+}
