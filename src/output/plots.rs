@@ -19,12 +19,13 @@ use anyhow::{anyhow, Context, Result};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::io::Write;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 /// Figure size, px.
-const SIZE: (u32, u32) = (900, 760);
+const SIZE: (u32, u32) = (1150, 760);
 /// Most vertices drawn per polyline (longer trajectories are decimated for the figure).
 const MAX_LINE_POINTS: usize = 4000;
 const MARGIN: u32 = 12;
@@ -156,10 +157,6 @@ impl Bounds {
         }
     }
 
-    fn is_empty(&self) -> bool {
-        self.x0 > self.x1
-    }
-
     /// Ranges with a `pad` fraction on each side and the same metres per pixel on both axes
     /// for a plotting area of `px` pixels; at least `min_extent` wide and high.
     fn equal_scale(&self, px: (u32, u32), pad: f64, min_extent: f64) -> (Range<f64>, Range<f64>) {
@@ -230,7 +227,7 @@ fn window(traj: &Trajectory, start: i64, end: i64, max: usize) -> Vec<(f64, f64)
         .map(|&i| (traj.x[i], traj.y[i]))
         .collect();
     if let Some(&last) = idx.last() {
-        if idx.len() > 1 && (idx.len() - 1) % step != 0 {
+        if idx.len() > 1 && !(idx.len() - 1).is_multiple_of(step) {
             pts.push((traj.x[last], traj.y[last]));
         }
     }
@@ -239,67 +236,201 @@ fn window(traj: &Trajectory, start: i64, end: i64, max: usize) -> Vec<(f64, f64)
 }
 
 // ---------------------------------------------------------------------------------------
+// Legends drawn beside the chart (never over the data)
+
+/// The symbol of a legend entry.
+#[derive(Clone, Copy, Debug)]
+enum Mark {
+    Line(RGBColor, u32),
+    Dot(RGBColor),
+    Ring(RGBColor),
+    Triangle(RGBColor),
+    Cross(RGBColor),
+}
+
+/// Width of the legend panel beside a chart, px.
+const LEGEND_W: u32 = 250;
+
+/// Draws `items` top-down in `area` (pixel coordinates), wrapping long labels.
+fn draw_side_legend(area: &Area<'_>, items: &[(String, Mark)]) -> Result<()> {
+    let font = ("sans-serif", 15).into_font().color(&RGBColor(30, 30, 30));
+    let mut y = MARGIN as i32 + 14;
+    for (label, mark) in items {
+        let (x0, x1, ym) = (8, 34, y + 8);
+        match *mark {
+            Mark::Line(c, w) => area.draw(&PathElement::new(
+                vec![(x0, ym), (x1, ym)],
+                c.stroke_width(w),
+            )),
+            Mark::Dot(c) => area.draw(&Circle::new((21, ym), 5, c.filled())),
+            Mark::Ring(c) => area.draw(&Circle::new((21, ym), 5, c.stroke_width(2))),
+            Mark::Triangle(c) => area.draw(&TriangleMarker::new((21, ym), 6, c.filled())),
+            Mark::Cross(c) => area.draw(&Cross::new((21, ym), 5, c.stroke_width(2))),
+        }
+        .map_err(plot_err)?;
+        for (k, line) in wrap(label, 30).iter().enumerate() {
+            area.draw(&Text::new(
+                line.clone(),
+                (42, y + 20 * k as i32),
+                font.clone(),
+            ))
+            .map_err(plot_err)?;
+            if k > 0 {
+                y += 20;
+            }
+        }
+        y += 26;
+    }
+    Ok(())
+}
+
+/// Splits `s` at spaces into lines of about `width` characters.
+fn wrap(s: &str, width: usize) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    for word in s.split(' ') {
+        match lines.last_mut() {
+            Some(l) if l.chars().count() + 1 + word.chars().count() <= width => {
+                l.push(' ');
+                l.push_str(word);
+            }
+            _ => lines.push(word.to_string()),
+        }
+    }
+    lines
+}
+
+type Chart2<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A chart with our margins, label areas, fonts and a light grid.
+fn chart<'a, 'b>(
+    area: &'a Area<'b>,
+    xr: Range<f64>,
+    yr: Range<f64>,
+    caption: Option<&str>,
+) -> Result<Chart2<'a, 'b>> {
+    let mut b = ChartBuilder::on(area);
+    b.margin(MARGIN)
+        .x_label_area_size(X_LABEL_AREA)
+        .y_label_area_size(Y_LABEL_AREA);
+    if let Some(c) = caption {
+        b.caption(c, ("sans-serif", 17));
+    }
+    b.build_cartesian_2d(xr, yr).map_err(plot_err)
+}
+
+/// Axis labels with fitting decimals for a range of `extent`.
+fn tick_format(extent: f64) -> impl Fn(&f64) -> String {
+    let decimals = if extent >= 20.0 {
+        0
+    } else if extent >= 2.0 {
+        1
+    } else {
+        2
+    };
+    move |v: &f64| format!("{v:.decimals$}")
+}
+
+fn mesh(
+    chart: &mut Chart2<'_, '_>,
+    x_desc: &str,
+    y_desc: &str,
+    fx: &dyn Fn(&f64) -> String,
+    fy: &dyn Fn(&f64) -> String,
+) -> Result<()> {
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .x_label_formatter(fx)
+        .y_label_formatter(fy)
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 16))
+        .light_line_style(RGBColor(242, 242, 242))
+        .bold_line_style(RGBColor(215, 215, 215))
+        .draw()
+        .map_err(plot_err)
+}
+
+// ---------------------------------------------------------------------------------------
 // (a) Per-run top-down trajectories
 
+/// A trajectory's poses in one run, ready to draw.
+struct Line<'a> {
+    traj: &'a Trajectory,
+    color: RGBColor,
+    pts: Vec<(f64, f64)>,
+}
+
 fn run_figure(scene: &Scene, run: &RunMarker) -> Result<Option<String>> {
-    let lines: Vec<(usize, &Trajectory, Vec<(f64, f64)>)> = scene
+    let lines: Vec<Line<'_>> = scene
         .trajectories
         .iter()
         .enumerate()
-        .map(|(i, t)| (i, t, window(t, run.start_ns, run.end_ns, MAX_LINE_POINTS)))
-        .filter(|(_, _, pts)| pts.len() >= 2)
+        .map(|(i, t)| Line {
+            traj: t,
+            color: method_color(&t.method, i),
+            pts: window(t, run.start_ns, run.end_ns, MAX_LINE_POINTS),
+        })
+        .filter(|l| l.pts.len() >= 2)
         .collect();
     if lines.is_empty() {
         return Ok(None);
     }
     let mut b = Bounds::empty();
-    for (_, _, pts) in &lines {
-        pts.iter().for_each(|p| b.add(p.0, p.1));
-    }
+    lines
+        .iter()
+        .flat_map(|l| &l.pts)
+        .for_each(|p| b.add(p.0, p.1));
     b.add(run.start.x, run.start.y);
     let ellipse = run_ellipse(run);
-    if let Some(e) = &ellipse {
-        e.iter().for_each(|p| b.add(p.0, p.1));
-    }
+    ellipse.iter().flatten().for_each(|p| b.add(p.0, p.1));
     let title = caption(scene, &format!("Run {}: {}", run.id, run.label));
     let svg = render(SIZE, |root| {
         let area = root.titled(&title, title_font()).map_err(plot_err)?;
-        let (xr, yr) = b.equal_scale(plot_pixels(&area), 0.06, 0.2);
-        let mut chart = ChartBuilder::on(&area)
-            .margin(MARGIN)
-            .x_label_area_size(X_LABEL_AREA)
-            .y_label_area_size(Y_LABEL_AREA)
-            .build_cartesian_2d(xr, yr)
-            .map_err(plot_err)?;
-        chart
-            .configure_mesh()
-            .x_desc("x [m]")
-            .y_desc("y [m]")
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(plot_err)?;
-        for (i, traj, pts) in &lines {
-            let color = method_color(&traj.method, *i);
-            let width = if is_truth(&traj.method) { 3 } else { 2 };
+        let (w, _) = area.dim_in_pixel();
+        let (plot, side) = area.split_horizontally(w.saturating_sub(LEGEND_W));
+        let (xr, yr) = b.equal_scale(plot_pixels(&plot), 0.05, 0.2);
+        let (fx, fy) = (
+            tick_format(xr.end - xr.start),
+            tick_format(yr.end - yr.start),
+        );
+        let mut chart = chart(&plot, xr, yr, None)?;
+        mesh(&mut chart, "x [m]", "y [m]", &fx, &fy)?;
+        let mut legend = Vec::new();
+        for l in &lines {
+            let width = if is_truth(&l.traj.method) { 3 } else { 2 };
             chart
-                .draw_series(LineSeries::new(pts.clone(), color.stroke_width(width)))
-                .map_err(plot_err)?
-                .label(traj.method.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(width))
-                });
+                .draw_series(LineSeries::new(l.pts.clone(), l.color.stroke_width(width)))
+                .map_err(plot_err)?;
+            legend.push((
+                method_legend(run, &l.traj.method),
+                Mark::Line(l.color, width),
+            ));
         }
-        draw_run_markers(&mut chart, scene, run)?;
         if let Some(e) = ellipse {
+            let grey = RGBColor(120, 120, 120);
             chart
-                .draw_series(LineSeries::new(e, RGBColor(90, 90, 90).stroke_width(1)))
-                .map_err(plot_err)?
-                .label("2σ end position (eq. 9)")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], RGBColor(90, 90, 90)));
+                .draw_series(LineSeries::new(e, grey.stroke_width(1)))
+                .map_err(plot_err)?;
+            legend.push(("2σ end position (eq. 9)".to_string(), Mark::Line(grey, 1)));
         }
-        draw_legend(&mut chart)
+        legend.extend(draw_run_markers(&mut chart, scene, run)?);
+        draw_side_legend(&side, &legend)
     })?;
     Ok(Some(svg))
+}
+
+/// "umbmark — end error 12.3 mm" when the run has that method's error.
+fn method_legend(run: &RunMarker, method: &str) -> String {
+    match run
+        .ends
+        .iter()
+        .find(|e| e.method == method)
+        .and_then(|e| e.error_m)
+    {
+        Some(err) => format!("{method}: end error {:.1} mm", err * 1e3),
+        None => method.to_string(),
+    }
 }
 
 /// The run's eq. 9 ellipse, centred on the measured end (or the first method's end).
@@ -311,29 +442,30 @@ fn run_ellipse(run: &RunMarker) -> Option<Vec<(f64, f64)>> {
         .then(|| ellipse_points(centre.x, centre.y, a, b, angle, 72))
 }
 
-type Chart2<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
-
-fn draw_run_markers(chart: &mut Chart2<'_, '_>, scene: &Scene, run: &RunMarker) -> Result<()> {
-    let start = (run.start.x, run.start.y);
+/// Start, measured end and each method's end; returns their legend entries.
+fn draw_run_markers(
+    chart: &mut Chart2<'_, '_>,
+    scene: &Scene,
+    run: &RunMarker,
+) -> Result<Vec<(String, Mark)>> {
+    let black = RGBColor(20, 20, 20);
+    let mut legend = vec![("start".to_string(), Mark::Ring(black))];
     chart
         .draw_series(std::iter::once(Circle::new(
-            start,
-            6,
-            RGBColor(20, 20, 20).stroke_width(2),
+            (run.start.x, run.start.y),
+            7,
+            black.stroke_width(2),
         )))
-        .map_err(plot_err)?
-        .label("start")
-        .legend(|(x, y)| Circle::new((x + 11, y), 5, RGBColor(20, 20, 20).stroke_width(2)));
+        .map_err(plot_err)?;
     if let Some(e) = run.end_truth {
         chart
             .draw_series(std::iter::once(TriangleMarker::new(
                 (e.x, e.y),
-                7,
-                RGBColor(20, 20, 20).filled(),
+                6,
+                black.filled(),
             )))
-            .map_err(plot_err)?
-            .label("measured end")
-            .legend(|(x, y)| TriangleMarker::new((x + 11, y), 6, RGBColor(20, 20, 20).filled()));
+            .map_err(plot_err)?;
+        legend.push(("measured end".to_string(), Mark::Triangle(black)));
     }
     for end in &run.ends {
         let color = method_color(&end.method, scene.method_index(&end.method));
@@ -344,28 +476,11 @@ fn draw_run_markers(chart: &mut Chart2<'_, '_>, scene: &Scene, run: &RunMarker) 
                 color.stroke_width(2),
             )))
             .map_err(plot_err)?;
-        if let Some(err) = end.error_m {
-            let text = format!("{}: {:.1} mm", end.method, err * 1e3);
-            chart
-                .draw_series(std::iter::once(
-                    EmptyElement::at((end.end.x, end.end.y))
-                        + Text::new(text, (8, -4), ("sans-serif", 14).into_font().color(&color)),
-                ))
-                .map_err(plot_err)?;
-        }
     }
-    Ok(())
-}
-
-fn draw_legend<'a, 'b: 'a>(chart: &mut Chart2<'a, 'b>) -> Result<()> {
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(160, 160, 160))
-        .label_font(("sans-serif", 15))
-        .draw()
-        .map_err(plot_err)
+    if !run.ends.is_empty() {
+        legend.push(("odometry end".to_string(), Mark::Cross(black)));
+    }
+    Ok(legend)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -406,6 +521,11 @@ pub fn mean_sd(v: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
+/// Horizontal offset of a direction group's points within a method's slot.
+fn group_offset(g: usize) -> f64 {
+    [-0.22, -0.1, -0.16][g.min(2)]
+}
+
 fn final_errors_figure(scene: &Scene) -> Result<Option<String>> {
     let data = final_errors(scene);
     if data.is_empty() {
@@ -423,26 +543,29 @@ fn final_errors_figure(scene: &Scene) -> Result<Option<String>> {
     let n = data.len();
     let names: Vec<String> = data.iter().map(|(m, _)| m.clone()).collect();
     let title = caption(scene, "Final position error per method");
-    let svg = render((900, 620), |root| {
+    let svg = render((1000, 620), |root| {
         let area = root.titled(&title, title_font()).map_err(plot_err)?;
-        let fmt_x = |v: &f64| category_label(&names, *v);
-        let mut chart = ChartBuilder::on(&area)
-            .margin(MARGIN)
-            .x_label_area_size(X_LABEL_AREA)
-            .y_label_area_size(Y_LABEL_AREA)
-            .build_cartesian_2d(-0.5..n as f64 - 0.5, 0.0..(top * 1.15).max(1.0))
-            .map_err(plot_err)?;
+        let (w, _) = area.dim_in_pixel();
+        let (plot, side) = area.split_horizontally(w.saturating_sub(LEGEND_W - 40));
+        let y_max = (top * 1.15).max(1.0);
+        let fx = |v: &f64| category_label(&names, *v);
+        let fy = tick_format(y_max);
+        let mut chart = chart(&plot, -0.5..n as f64 - 0.5, 0.0..y_max, None)?;
         chart
             .configure_mesh()
             .disable_x_mesh()
             .x_labels(n + 1)
-            .x_label_formatter(&fmt_x)
+            .x_label_formatter(&fx)
+            .y_label_formatter(&fy)
             .x_desc("method")
             .y_desc("final position error [mm]")
-            .light_line_style(RGBColor(235, 235, 235))
             .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 16))
+            .light_line_style(RGBColor(242, 242, 242))
+            .bold_line_style(RGBColor(215, 215, 215))
             .draw()
             .map_err(plot_err)?;
+        let mut legend = Vec::new();
         for g in 0..3 {
             let pts: Vec<(f64, f64)> = data
                 .iter()
@@ -450,7 +573,7 @@ fn final_errors_figure(scene: &Scene) -> Result<Option<String>> {
                 .flat_map(|(i, (_, v))| {
                     v.iter()
                         .filter(move |p| p.0 == g)
-                        .map(move |p| (i as f64 + 0.18 * (g as f64 - 1.0), p.1))
+                        .map(move |p| (i as f64 + group_offset(g), p.1))
                 })
                 .collect();
             if pts.is_empty() {
@@ -462,12 +585,15 @@ fn final_errors_figure(scene: &Scene) -> Result<Option<String>> {
                     pts.into_iter()
                         .map(|p| Circle::new(p, 5, color.mix(0.8).filled())),
                 )
-                .map_err(plot_err)?
-                .label(GROUP_NAMES[g])
-                .legend(move |(x, y)| Circle::new((x + 11, y), 5, color.filled()));
+                .map_err(plot_err)?;
+            legend.push((GROUP_NAMES[g].to_string(), Mark::Dot(color)));
         }
         draw_mean_sd(&mut chart, &stats)?;
-        draw_legend(&mut chart)
+        legend.push((
+            "mean ± sd over runs".to_string(),
+            Mark::Line(RGBColor(20, 20, 20), 2),
+        ));
+        draw_side_legend(&side, &legend)
     })?;
     Ok(Some(svg))
 }
@@ -480,16 +606,16 @@ fn category_label(names: &[String], v: f64) -> String {
     names.get(i as usize).cloned().unwrap_or_default()
 }
 
-/// Black mean tick with ± sd whiskers at each category, and the mean written beside it.
+/// Mean tick with ± sd whiskers right of each category's points, the values written above.
 fn draw_mean_sd(chart: &mut Chart2<'_, '_>, stats: &[(f64, f64)]) -> Result<()> {
     let black = RGBColor(20, 20, 20);
     for (i, &(m, s)) in stats.iter().enumerate() {
-        let x = i as f64;
+        let x = i as f64 + 0.12;
         let segs = [
-            vec![(x - 0.3, m), (x + 0.3, m)],
+            vec![(x - 0.1, m), (x + 0.1, m)],
             vec![(x, m - s), (x, m + s)],
-            vec![(x - 0.1, m - s), (x + 0.1, m - s)],
-            vec![(x - 0.1, m + s), (x + 0.1, m + s)],
+            vec![(x - 0.05, m - s), (x + 0.05, m - s)],
+            vec![(x - 0.05, m + s), (x + 0.05, m + s)],
         ];
         chart
             .draw_series(
@@ -497,26 +623,16 @@ fn draw_mean_sd(chart: &mut Chart2<'_, '_>, stats: &[(f64, f64)]) -> Result<()> 
                     .map(|pts| PathElement::new(pts, black.stroke_width(2))),
             )
             .map_err(plot_err)?;
+        let style = ("sans-serif", 14)
+            .into_font()
+            .color(&black)
+            .pos(Pos::new(HPos::Center, VPos::Bottom));
         chart
             .draw_series(std::iter::once(
-                EmptyElement::at((x + 0.3, m))
-                    + Text::new(
-                        format!("{m:.1} ± {s:.1} mm"),
-                        (4, -16),
-                        ("sans-serif", 14).into_font().color(&black),
-                    ),
+                EmptyElement::at((x, m + s))
+                    + Text::new(format!("{m:.1} ± {s:.1} mm"), (0, -6), style),
             ))
             .map_err(plot_err)?;
-    }
-    if !stats.is_empty() {
-        // Legend entry for the mean ± sd marker.
-        chart
-            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-            .map_err(plot_err)?
-            .label("mean ± sd")
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 22, y)], black.stroke_width(2))
-            });
     }
     Ok(())
 }
@@ -525,8 +641,8 @@ fn draw_mean_sd(chart: &mut Chart2<'_, '_>, stats: &[(f64, f64)]) -> Result<()> 
 // (c) Non-systematic spread of the back-and-forth end errors
 
 fn spread_figure(scene: &Scene) -> Result<Option<String>> {
-    let e = &scene.back_and_forth_errors;
-    let e: Vec<Pose2> = e
+    let e: Vec<Pose2> = scene
+        .back_and_forth_errors
         .iter()
         .copied()
         .filter(|p| p.x.is_finite() && p.y.is_finite() && p.theta.is_finite())
@@ -541,11 +657,12 @@ fn spread_figure(scene: &Scene) -> Result<Option<String>> {
             e.len()
         ),
     );
-    let svg = render((1200, 620), |root| {
+    let svg = render((1400, 640), |root| {
         let area = root.titled(&title, title_font()).map_err(plot_err)?;
-        let (left, right) = area.split_horizontally(660);
-        spread_scatter(&left, &e)?;
-        theta_histogram(&right, &e)
+        let (left, right) = area.split_horizontally(620);
+        let (legend, hist) = right.split_horizontally(LEGEND_W);
+        spread_scatter(&left, &legend, &e)?;
+        theta_histogram(&hist, &e)
     })?;
     Ok(Some(svg))
 }
@@ -571,7 +688,7 @@ fn sample_cov_mm(e: &[Pose2]) -> Option<[[f64; 2]; 2]> {
     Some([[xx * k, xy * k], [xy * k, yy * k]])
 }
 
-fn spread_scatter(area: &Area<'_>, e: &[Pose2]) -> Result<()> {
+fn spread_scatter(area: &Area<'_>, legend_area: &Area<'_>, e: &[Pose2]) -> Result<()> {
     let pts: Vec<(f64, f64)> = e.iter().map(|p| (p.x * 1e3, p.y * 1e3)).collect();
     let n = pts.len() as f64;
     let mean = (
@@ -585,47 +702,51 @@ fn spread_scatter(area: &Area<'_>, e: &[Pose2]) -> Result<()> {
     let mut b = Bounds::empty();
     pts.iter().for_each(|p| b.add(p.0, p.1));
     b.add(0.0, 0.0);
-    if let Some(el) = &ellipse {
-        el.iter().for_each(|p| b.add(p.0, p.1));
+    ellipse.iter().flatten().for_each(|p| b.add(p.0, p.1));
+    let (xr, yr) = b.equal_scale(plot_pixels(area), 0.06, 1.0);
+    let (fx, fy) = (
+        tick_format(xr.end - xr.start),
+        tick_format(yr.end - yr.start),
+    );
+    let mut chart = chart(area, xr, yr, Some("position error, equal axes"))?;
+    mesh(&mut chart, "x error [mm]", "y error [mm]", &fx, &fy)?;
+    let (blue, black, red) = (GROUP_COLORS[0], RGBColor(20, 20, 20), RGBColor(214, 39, 40));
+    let mut legend = Vec::new();
+    if let Some(el) = ellipse {
+        chart
+            .draw_series(LineSeries::new(el, red.stroke_width(2)))
+            .map_err(plot_err)?;
+        legend.push(("2σ ellipse of the sample".to_string(), Mark::Line(red, 2)));
     }
-    let (xr, yr) = b.equal_scale(plot_pixels(area), 0.08, 1.0);
-    let mut chart = ChartBuilder::on(area)
-        .margin(MARGIN)
-        .x_label_area_size(X_LABEL_AREA)
-        .y_label_area_size(Y_LABEL_AREA)
-        .build_cartesian_2d(xr, yr)
-        .map_err(plot_err)?;
-    chart
-        .configure_mesh()
-        .x_desc("x error [mm]")
-        .y_desc("y error [mm]")
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()
-        .map_err(plot_err)?;
-    let blue = GROUP_COLORS[0];
     chart
         .draw_series(
             pts.iter()
                 .map(|&p| Circle::new(p, 4, blue.mix(0.75).filled())),
         )
-        .map_err(plot_err)?
-        .label("end error (true − odometry)")
-        .legend(move |(x, y)| Circle::new((x + 11, y), 4, blue.filled()));
-    let black = RGBColor(20, 20, 20);
+        .map_err(plot_err)?;
+    legend.insert(
+        0,
+        ("end error (true − odometry)".to_string(), Mark::Dot(blue)),
+    );
     chart
         .draw_series(std::iter::once(Cross::new(mean, 8, black.stroke_width(2))))
-        .map_err(plot_err)?
-        .label(format!("mean ({:.1}, {:.1}) mm", mean.0, mean.1))
-        .legend(move |(x, y)| Cross::new((x + 11, y), 6, black.stroke_width(2)));
-    if let Some(el) = ellipse {
-        let red = RGBColor(214, 39, 40);
-        chart
-            .draw_series(LineSeries::new(el, red.stroke_width(2)))
-            .map_err(plot_err)?
-            .label("2σ ellipse (sample)")
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], red.stroke_width(2)));
-    }
-    draw_legend(&mut chart)
+        .map_err(plot_err)?;
+    legend.insert(
+        1,
+        (
+            format!("mean ({:.1}, {:.1}) mm", mean.0, mean.1),
+            Mark::Cross(black),
+        ),
+    );
+    chart
+        .draw_series(std::iter::once(Circle::new(
+            (0.0, 0.0),
+            6,
+            black.stroke_width(1),
+        )))
+        .map_err(plot_err)?;
+    legend.push(("zero error".to_string(), Mark::Ring(black)));
+    draw_side_legend(legend_area, &legend)
 }
 
 /// Histogram bin counts of `v` over [lo, hi) with `bins` bins (the maximum lands in the last).
@@ -657,23 +778,27 @@ fn theta_histogram(area: &Area<'_>, e: &[Pose2]) -> Result<()> {
     let width = (xr.end - xr.start) / bins as f64;
     let top = counts.iter().copied().max().unwrap_or(1) as f64;
     let (mean, sd) = mean_sd(&deg);
-    let mut chart = ChartBuilder::on(area)
-        .margin(MARGIN)
-        .x_label_area_size(X_LABEL_AREA)
-        .y_label_area_size(50)
-        .caption(
-            format!("heading error: {mean:.3}° ± {sd:.3}°"),
-            ("sans-serif", 16),
-        )
-        .build_cartesian_2d(xr.clone(), 0.0..top * 1.15)
-        .map_err(plot_err)?;
+    let head = format!("heading error: mean {mean:.3}°, sd {sd:.3}°");
+    let mut chart = chart(area, xr.clone(), 0.0..top * 1.15, Some(&head))?;
+    let fx = tick_format(xr.end - xr.start);
+    let fy = |v: &f64| {
+        if (v - v.round()).abs() < 1e-9 {
+            format!("{v:.0}")
+        } else {
+            String::new()
+        }
+    };
     chart
         .configure_mesh()
         .disable_x_mesh()
         .x_desc("θ error [deg]")
-        .y_desc("runs")
-        .y_label_formatter(&|v| format!("{v:.0}"))
-        .light_line_style(RGBColor(235, 235, 235))
+        .y_desc("number of runs")
+        .x_label_formatter(&fx)
+        .y_label_formatter(&fy)
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 16))
+        .light_line_style(RGBColor(242, 242, 242))
+        .bold_line_style(RGBColor(215, 215, 215))
         .draw()
         .map_err(plot_err)?;
     let blue = GROUP_COLORS[0];
@@ -685,14 +810,18 @@ fn theta_histogram(area: &Area<'_>, e: &[Pose2]) -> Result<()> {
                 .filter(|(_, &c)| c > 0)
                 .map(|(i, &c)| {
                     let x0 = xr.start + i as f64 * width;
-                    Rectangle::new([(x0, 0.0), (x0 + width, c as f64)], blue.mix(0.7).filled())
+                    Rectangle::new(
+                        [(x0, 0.0), (x0 + width * 0.97, c as f64)],
+                        blue.mix(0.55).filled(),
+                    )
                 }),
         )
         .map_err(plot_err)?;
+    // A rug of the individual values.
     chart
         .draw_series(
             deg.iter()
-                .map(|&d| PathElement::new(vec![(d, 0.0), (d, top * 0.04)], RGBColor(20, 20, 20))),
+                .map(|&d| PathElement::new(vec![(d, 0.0), (d, top * 0.06)], RGBColor(20, 20, 20))),
         )
         .map_err(plot_err)?;
     Ok(())
