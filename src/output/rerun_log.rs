@@ -395,7 +395,7 @@ fn log_final_errors(rec: &RecordingStream, scene: &Scene) -> Result<()> {
             &rerun::SeriesPoints::new()
                 .with_names([format!("final error {m} [mm]")])
                 .with_colors([color(method_rgb(m, scene.method_index(m)))])
-                .with_marker_sizes([4.0]),
+                .with_marker_sizes([4.0_f32]),
         )?;
         rec.send_columns(
             path,

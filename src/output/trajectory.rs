@@ -17,7 +17,8 @@
 //! JSON is one object of columns (compact, and `polars.DataFrame(obj["columns"])` or
 //! `pandas.DataFrame(obj["columns"])` reads it directly):
 //! `{"method": "umbmark", "num_poses": N, "columns": {"t_ns": [...], "t_s": [...], ...}}`.
-//! Non-finite numbers are written as `null`.
+//! Non-finite numbers are written as `null` in JSON and as NaN in CSV/Parquet; TUM leaves
+//! such poses out. TUM time is seconds with exactly nine decimals (exact nanoseconds).
 
 use super::atomic::write_atomic;
 use super::Trajectory;
@@ -174,11 +175,15 @@ pub fn yaw_quaternion(yaw: f64) -> [f64; 4] {
     [0.0, 0.0, s, c]
 }
 
-/// TUM: a `#` header, then `t x y z qx qy qz qw` per pose, space separated.
+/// TUM: a `#` header, then `t x y z qx qy qz qw` per pose, space separated. Poses with a
+/// non-finite x, y or yaw are left out (TUM readers cannot parse them).
 fn write_tum(c: &Columns<'_>, w: &mut impl Write) -> Result<()> {
     writeln!(w, "# odocal trajectory: {}", c.method)?;
     writeln!(w, "# timestamp tx ty tz qx qy qz qw")?;
     for i in 0..c.len() {
+        if !(c.x[i].is_finite() && c.y[i].is_finite() && c.yaw[i].is_finite()) {
+            continue;
+        }
         let [qx, qy, qz, qw] = yaw_quaternion(c.yaw[i]);
         writeln!(
             w,
@@ -333,6 +338,11 @@ mod tests {
         assert_eq!(f.len(), 8);
         assert_eq!(f[0], "1700000000.133456789");
         assert_eq!(f[3], "0");
+        let mut t = traj(3);
+        t.x[1] = f64::NAN;
+        write_trajectory(&t, &p, TrajectoryFormat::Tum, true).unwrap();
+        let s = std::fs::read_to_string(&p).unwrap();
+        assert_eq!(s.lines().filter(|l| !l.starts_with('#')).count(), 2);
     }
 
     #[test]

@@ -65,7 +65,9 @@ pub fn run_python(script: &str, args: &[&dyn AsRef<std::ffi::OsStr>]) -> String 
 }
 
 fn run(cmd: &mut Command) {
-    let status = cmd.status().unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    let status = cmd
+        .status()
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
     assert!(status.success(), "{cmd:?} failed");
 }
 
