@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 const READER: &str = r#"
 import json, sys
 import pyarrow as pa
+import pyarrow.compute as pc
 from rerun.experimental import RrdReader
 r = RrdReader(sys.argv[1])
 out = {"recordings": len(r.recordings()), "blueprints": len(r.blueprints()), "entities": {}}
@@ -33,13 +34,13 @@ for c in r.stream().to_chunks():
         col = rb.column(name)
         if name == "ros_time":
             ts = col.cast(pa.int64())
-            lo, hi = pa.compute.min(ts).as_py(), pa.compute.max(ts).as_py()
+            lo, hi = pc.min(ts).as_py(), pc.max(ts).as_py()
             e["t_min"] = lo if e["t_min"] is None else min(lo, e["t_min"])
             e["t_max"] = hi if e["t_max"] is None else max(hi, e["t_max"])
         if name.endswith(":strips"):
             # list<list<fixed_size_list<float>[3]>> per row
-            strips = pa.compute.list_flatten(col)
-            e["strip_points"] += len(pa.compute.list_flatten(strips))
+            strips = pc.list_flatten(col)
+            e["strip_points"] += len(pc.list_flatten(strips))
         if name.endswith(":labels"):
             e["labels"] += [s for row in col.to_pylist() if row for s in row]
 print(json.dumps(out))
