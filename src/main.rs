@@ -13,6 +13,8 @@ struct Cli {
 enum Command {
     /// Find the runs, estimate k_r/k_l and E_b/E_d with 95 % intervals, verify, write parameters.
     Calibrate(Box<cli::calibrate::Args>),
+    /// Replay every run with given parameters (no estimation); stream or save the trajectories.
+    Replay(Box<cli::replay::Args>),
     /// Print the runs and legs found in a recording.
     Segment(Box<cli::segment::Args>),
     /// Simulate a full calibration session and write it as a ROS 2 MCAP recording.
@@ -29,6 +31,7 @@ fn main() {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Calibrate(a) => cli::calibrate::run(a),
+        Command::Replay(a) => cli::replay::run(a),
         Command::Segment(a) => cli::segment::run(a),
         Command::Simulate(a) => cli::simulate::run(a),
         Command::Design(a) => cli::design::run(a),

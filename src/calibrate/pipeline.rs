@@ -35,6 +35,8 @@ pub struct Options {
     pub seed: u64,
     /// Time ranges to ignore, absolute ns.
     pub exclude: Vec<(i64, i64)>,
+    /// Estimate k_r/k_l and E_b/E_d (false: segment and measure only, for `replay`).
+    pub estimate: bool,
 }
 
 impl Options {
@@ -46,6 +48,7 @@ impl Options {
             level: 0.95,
             seed: 1,
             exclude: Vec::new(),
+            estimate: true,
         }
     }
 }
@@ -214,6 +217,21 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         }
     }
     swap_and_sign_checks(&seg, &measures, &mut warnings);
+    if !opt.estimate {
+        return Calibration {
+            segmentation: seg,
+            measures,
+            gyro_bias,
+            nonsystematic: None,
+            umbmark: None,
+            umbmark_detail: None,
+            heading: None,
+            verification: Vec::new(),
+            comparisons: Vec::new(),
+            track: None,
+            warnings,
+        };
+    }
 
     let (umb, umbmark_detail) = estimate_umbmark(&seg, &measures, opt, &mut warnings);
     let bias_se = gyro_bias.as_ref().map(|b| b.std_error).unwrap_or(0.0);

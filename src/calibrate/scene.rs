@@ -93,17 +93,27 @@ pub fn truth_trajectory(c: &Calibration, s: &Signals) -> Option<Trajectory> {
     Some(t)
 }
 
-/// Builds the scene.
+/// Builds the scene with the calibration's own parameter sets (nominal, UMBmark, heading).
 pub fn build(c: &Calibration, s: &Signals, belief: &WheelParams, recording: &str) -> Scene {
+    build_with(c, s, belief, &methods(c, belief), recording)
+}
+
+/// Builds the scene replaying the given parameter sets.
+pub fn build_with(
+    c: &Calibration,
+    s: &Signals,
+    belief: &WheelParams,
+    ms: &[(&'static str, WheelParams)],
+    recording: &str,
+) -> Scene {
     let mut scene = Scene {
         recording: recording.to_string(),
         ..Default::default()
     };
-    let ms = methods(c, belief);
     if let Some(t) = truth_trajectory(c, s) {
         scene.trajectories.push(t);
     }
-    for (name, p) in &ms {
+    for (name, p) in ms {
         scene.trajectories.push(method_trajectory(c, s, name, p));
     }
     let cov_params = c.heading.as_ref().map(|h| h.params).unwrap_or(*belief);

@@ -46,6 +46,8 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub viz: super::viz::VizArgs,
 }
 
 pub fn load_config(path: &Option<PathBuf>) -> Result<Config> {
@@ -102,6 +104,11 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
             }
         }
         let opts = crate::calibrate::session::options(&cfg);
+        if a.viz.wanted() {
+            let scene =
+                crate::calibrate::scene::build(&c, &l.signals, &opts.belief, &l.names.join(", "));
+            a.viz.emit(&scene, a.force)?;
+        }
         if a.json {
             json_out.push(json_report(
                 &c,

@@ -5,8 +5,10 @@ pub mod calibrate;
 pub mod design;
 pub mod export;
 pub mod inspect;
+pub mod replay;
 pub mod segment;
 pub mod simulate;
+pub mod viz;
 
 /// How a command finished, mapped to the process exit code (README "Exit codes").
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
