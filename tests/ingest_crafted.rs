@@ -110,7 +110,7 @@ fn mcap_variants_read_completely_in_order() {
     let want = messages();
     for (name, opts) in mcap_variants() {
         let p = save(dir.path(), &format!("{name}.mcap"), &write_mcap(opts));
-        let rec = ingest::open(&[p.clone()]).unwrap();
+        let rec = ingest::open(std::slice::from_ref(&p)).unwrap();
         assert_eq!(rec.format, Format::Mcap);
         assert_eq!(rec.message_count(), want.len() as u64, "{name}");
         let (got, report) = read_all(&p, &TopicFilter::All).unwrap();
@@ -389,7 +389,7 @@ fn ros1_bags_read_completely() {
         for indexed in [true, false] {
             let name = format!("{compression}-{indexed}.bag");
             let p = save(dir.path(), &name, &write_bag(compression, indexed));
-            let rec = ingest::open(&[p.clone()]).unwrap();
+            let rec = ingest::open(std::slice::from_ref(&p)).unwrap();
             assert_eq!(rec.format, Format::Ros1Bag);
             assert_eq!(rec.message_count(), want.len() as u64, "{name}");
             assert!(

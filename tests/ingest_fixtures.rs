@@ -31,7 +31,7 @@ fn every_fixture_recording_matches_its_listing() {
         let doc: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&listing).unwrap()).unwrap();
         let rec_path = common::fixture("ingest").join(doc["recording"].as_str().unwrap());
-        let rec = ingest::open(&[rec_path.clone()]).unwrap_or_else(|e| panic!("{e}"));
+        let rec = ingest::open(std::slice::from_ref(&rec_path)).unwrap_or_else(|e| panic!("{e}"));
         let mut want: Vec<(String, String, u64, String)> = doc["messages"]
             .as_array()
             .unwrap()

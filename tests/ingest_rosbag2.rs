@@ -54,7 +54,7 @@ fn check(storage: &str, compression: &str, version: u32) {
         })
         .collect();
     theirs.sort_by_key(|m| m.1);
-    let rec = ingest::open(&[bag.clone()]).unwrap();
+    let rec = ingest::open(std::slice::from_ref(&bag)).unwrap();
     let want_format = if storage == "mcap" {
         Format::Rosbag2Mcap
     } else {

@@ -271,13 +271,15 @@ fn finish_output(tmp: tempfile::NamedTempFile, out: &Path, force: bool) -> anyho
     Ok(())
 }
 
+/// Something that hands rows to a row sink (e.g. [`export_messages`] bound to its arguments).
+pub type Producer<'a> =
+    dyn FnMut(&mut dyn FnMut(Row) -> anyhow::Result<()>) -> anyhow::Result<ReadReport> + 'a;
+
 /// Rows of a table format are buffered and written at the end; JSON lines are streamed.
 pub fn write_rows(
     format: TableFormat,
     tmp: &mut tempfile::NamedTempFile,
-    produce: &mut dyn FnMut(
-        &mut dyn FnMut(Row) -> anyhow::Result<()>,
-    ) -> anyhow::Result<ReadReport>,
+    produce: &mut Producer<'_>,
 ) -> anyhow::Result<ReadReport> {
     match format {
         TableFormat::Jsonl => {

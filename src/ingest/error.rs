@@ -63,7 +63,7 @@ pub enum IngestError {
         loc: Location,
         what: String,
         #[source]
-        source: std::io::Error,
+        source: Box<std::io::Error>,
     },
     /// The input is not a recording format odocal knows.
     #[error(
@@ -86,7 +86,7 @@ pub enum IngestError {
     Sqlite {
         loc: Location,
         #[source]
-        source: rusqlite::Error,
+        source: Box<rusqlite::Error>,
     },
     /// `metadata.yaml` of a rosbag2 directory could not be parsed.
     #[error("{loc}: cannot parse metadata.yaml: {source}")]
@@ -119,7 +119,7 @@ impl IngestError {
         IngestError::Io {
             loc,
             what: what.into(),
-            source,
+            source: Box::new(source),
         }
     }
 }

@@ -189,7 +189,7 @@ impl McapFile {
             }
         }
         let indexed = match file.summary() {
-            Ok(Some(s)) => file.from_summary(&s, &mut info),
+            Ok(Some(s)) => file.use_summary(&s, &mut info),
             Ok(None) => false,
             Err(what) => {
                 info.warnings.push(Warning {
@@ -223,7 +223,7 @@ impl McapFile {
     }
 
     /// Uses a summary if it is complete; returns whether the file can be read by index.
-    fn from_summary(&mut self, s: &mcap::Summary, info: &mut SourceInfo) -> bool {
+    fn use_summary(&mut self, s: &mcap::Summary, info: &mut SourceInfo) -> bool {
         let Some(stats) = &s.stats else { return false };
         let known = |id: &u16| s.channels.contains_key(id);
         let complete = !s.channels.is_empty()

@@ -209,7 +209,7 @@ impl SqliteFile {
         let real = tmp.as_ref().map_or(path, |t| t.path());
         let sql = |source| IngestError::Sqlite {
             loc: Location::file(path),
-            source,
+            source: Box::new(source),
         };
         let db = rusqlite::Connection::open_with_flags(
             real,
@@ -280,7 +280,7 @@ impl SqliteFile {
     ) -> Result<ControlFlow<()>, IngestError> {
         let sql = |source| IngestError::Sqlite {
             loc: Location::file(&self.path),
-            source,
+            source: Box::new(source),
         };
         let mut stmt = self
             .db
