@@ -214,3 +214,37 @@ print('ok')
     let res = common::run_python(script, &[&jackal(), &o]);
     assert_eq!(res.trim(), "ok");
 }
+
+#[test]
+fn export_csv_parquet_or_clear_refusal() {
+    let dir = common::tempdir();
+    for fmt in ["csv", "parquet"] {
+        let o = dir.path().join(format!("imu.{fmt}"));
+        let out = common::odocal()
+            .args(["export", "--topic", "/imu/data", "--format", fmt, "--out"])
+            .arg(&o)
+            .arg(jackal())
+            .output()
+            .unwrap();
+        if cfg!(feature = "tables") {
+            assert_eq!(
+                out.status.code(),
+                Some(0),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let script = r#"
+import sys, polars as pl
+df = pl.read_csv(sys.argv[1]) if sys.argv[1].endswith('.csv') else pl.read_parquet(sys.argv[1])
+assert df.height == 3061, df.height
+assert df['stamp_ns'][0] == 47_580_000_000
+print(sorted(df.columns)[:3])
+"#;
+            common::run_python(script, &[&o]);
+        } else {
+            assert_eq!(out.status.code(), Some(1));
+            assert!(String::from_utf8_lossy(&out.stderr).contains("`tables` feature"));
+            assert!(!o.exists());
+        }
+    }
+}

@@ -312,6 +312,7 @@ impl McapFile {
                         }
                         Err(w) => info.warnings.push(w),
                     }
+                    super::release(&file.map, rec.offset, RECORD_PREFIX + rec.body.len());
                 }
                 op::MESSAGE => {
                     if let Some((ch, t)) = message_header(rec.body) {
@@ -607,6 +608,7 @@ impl McapFile {
             });
         }
         merger.push(Window::new(Cow::Owned(buf), entries));
+        super::release(&self.map, rec.offset, RECORD_PREFIX + rec.body.len());
     }
 }
 

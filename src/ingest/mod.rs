@@ -578,3 +578,21 @@ pub(crate) fn map_file(path: &Path) -> Result<memmap2::Mmap, IngestError> {
     unsafe { memmap2::Mmap::map(&f) }
         .map_err(|e| IngestError::io(Location::file(path), "cannot memory-map", e))
 }
+
+/// Tells the kernel that the mapped bytes of a chunk already decompressed (or copied) are no
+/// longer needed, so resident memory stays bounded by the chunks in flight instead of growing
+/// with the file size.
+pub(crate) fn release(map: &memmap2::Mmap, offset: usize, len: usize) {
+    const PAGE: usize = 4096;
+    let start = offset.div_ceil(PAGE) * PAGE;
+    let end = (offset.saturating_add(len)).min(map.len()) / PAGE * PAGE;
+    if end > start {
+        // SAFETY: the map is a read-only, file-backed shared mapping and the range lies inside
+        // it; after MADV_DONTNEED a later access re-reads the same bytes from the file, so no
+        // slice observes changed contents. Only chunk records whose bytes were copied out are
+        // released.
+        let _ = unsafe {
+            map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, start, end - start)
+        };
+    }
+}

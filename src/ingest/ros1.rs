@@ -299,6 +299,7 @@ impl BagFile {
                     if let (Some(w), Ok(())) = (bad.map(|e| self.inner_damage(&rec, &e)), &res) {
                         info.warnings.push(w);
                     }
+                    super::release(&self.map, rec.offset, rec.end - rec.offset);
                 }
                 _ => {}
             }
@@ -508,6 +509,7 @@ impl BagFile {
             }
         }
         let entries = self.entries(&buf, map, sink);
+        super::release(&self.map, rec.offset, rec.end - rec.offset);
         Window::new(Cow::Owned(buf), entries)
     }
 
