@@ -292,11 +292,16 @@ fn main() {
         t.elapsed().as_secs_f64(),
         vm_hwm()
     );
+    // odocal first, so its peak memory is not masked by the baseline touching the whole map.
+    let ours = odocal_read(&path);
+    let (ex, sum) = odocal_extract(&path);
+    println!("peak memory after odocal runs: {}", vm_hwm());
     let raw = raw_mcap(&path);
     raw.print("raw mcap IndexedReader", None);
-    let ours = odocal_read(&path);
     ours.print("odocal ingest read", Some(&raw));
-    let (ex, sum) = odocal_extract(&path);
     ex.print("odocal read + extract (3 fields)", Some(&raw));
-    println!("checksum {sum:.6}; peak memory {}", vm_hwm());
+    println!(
+        "checksum {sum:.6}; peak memory incl. raw baseline {}",
+        vm_hwm()
+    );
 }

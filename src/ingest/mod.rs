@@ -584,8 +584,12 @@ pub(crate) fn map_file(path: &Path) -> Result<memmap2::Mmap, IngestError> {
 /// with the file size.
 pub(crate) fn release(map: &memmap2::Mmap, offset: usize, len: usize) {
     const PAGE: usize = 4096;
-    let start = offset.div_ceil(PAGE) * PAGE;
-    let end = (offset.saturating_add(len)).min(map.len()) / PAGE * PAGE;
+    // Fault-around maps neighbouring pages too (e.g. the message indexes after an MCAP chunk,
+    // never touched otherwise): release some slack past the record as well. Releasing pages
+    // not read yet is harmless, they are faulted in again when needed.
+    const SLACK: usize = 256 << 10;
+    let start = offset / PAGE * PAGE;
+    let end = (offset.saturating_add(len).saturating_add(SLACK)).min(map.len());
     if end > start {
         // SAFETY: the map is a read-only, file-backed shared mapping and the range lies inside
         // it; after MADV_DONTNEED a later access re-reads the same bytes from the file, so no
