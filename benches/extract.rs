@@ -44,7 +44,7 @@ impl Cdr {
         Cdr(vec![0, 1, 0, 0])
     }
     fn align(&mut self, n: usize) {
-        while (self.0.len() - 4) % n != 0 {
+        while !(self.0.len() - 4).is_multiple_of(n) {
             self.0.push(0);
         }
     }
@@ -292,11 +292,16 @@ fn main() {
         t.elapsed().as_secs_f64(),
         vm_hwm()
     );
+    // odocal first, so its peak memory is not masked by the baseline touching the whole map.
+    let ours = odocal_read(&path);
+    let (ex, sum) = odocal_extract(&path);
+    println!("peak memory after odocal runs: {}", vm_hwm());
     let raw = raw_mcap(&path);
     raw.print("raw mcap IndexedReader", None);
-    let ours = odocal_read(&path);
     ours.print("odocal ingest read", Some(&raw));
-    let (ex, sum) = odocal_extract(&path);
     ex.print("odocal read + extract (3 fields)", Some(&raw));
-    println!("checksum {sum:.6}; peak memory {}", vm_hwm());
+    println!(
+        "checksum {sum:.6}; peak memory incl. raw baseline {}",
+        vm_hwm()
+    );
 }
