@@ -14,22 +14,45 @@ use super::Outcome;
 use crate::ingest::{self, ReadReport, Recording, TopicFilter};
 use crate::msg::{flatten, header_stamp_path, Decoder, Extractor, FieldPath, Scalar, Value, Wire};
 
-/// Output file formats.
+/// Output file formats: `csv`, `parquet`, `jsonl` for messages; `tum`, `csv`, `parquet`,
+/// `json` for trajectories.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum TableFormat {
     Csv,
     Parquet,
     Jsonl,
+    Tum,
+    Json,
 }
 
-#[derive(clap::Args, Debug)]
+/// Which trajectory `export --trajectory` writes.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrajectoryKind {
+    GroundTruth,
+    Nominal,
+    Umbmark,
+    Heading,
+}
+
+#[derive(clap::Args, Debug, Clone)]
 pub struct Args {
     /// Recording(s) (see `odocal inspect`).
     #[arg(required = true)]
     pub rec: Vec<PathBuf>,
     /// Topic to export.
-    #[arg(long)]
-    pub topic: String,
+    #[arg(
+        long,
+        required_unless_present = "trajectory",
+        conflicts_with = "trajectory"
+    )]
+    pub topic: Option<String>,
+    /// Export a reconstructed trajectory instead of messages (calibrating first where the
+    /// trajectory needs it): every run replayed from its measured start pose.
+    #[arg(long, value_enum)]
+    pub trajectory: Option<TrajectoryKind>,
+    /// Config file for --trajectory (as for `calibrate`).
+    #[arg(long, requires = "trajectory")]
+    pub config: Option<PathBuf>,
     /// Comma-separated field paths (e.g. `angular_velocity.z,position[name=wheel_left]`);
     /// default: every field, flattened.
     #[arg(long, value_delimiter = ',')]
@@ -297,6 +320,9 @@ pub fn write_rows(
             tables::write(format, tmp.as_file_mut(), &rows)?;
             Ok(report)
         }
+        TableFormat::Tum | TableFormat::Json => {
+            bail!("--format {format:?} is for trajectories (--trajectory)")
+        }
     }
 }
 
@@ -316,14 +342,25 @@ fn progress_bar(rec: &Recording, topic: &str, quiet: bool) -> indicatif::Progres
 }
 
 pub fn run(args: &Args) -> anyhow::Result<Outcome> {
+    if let Some(kind) = args.trajectory {
+        return export_trajectory(args, kind);
+    }
+    let topic = args.topic.clone().unwrap_or_default();
+    let args = &Args {
+        topic: Some(topic.clone()),
+        ..args.clone()
+    };
+    if matches!(args.format, TableFormat::Tum | TableFormat::Json) {
+        bail!("--format {:?} is for trajectories (--trajectory); messages export as csv, parquet or jsonl", args.format);
+    }
     if args.format != TableFormat::Jsonl && !cfg!(feature = "tables") {
         bail!("odocal was built without the `tables` feature: CSV/Parquet export is unavailable; use --format jsonl or rebuild with `--features tables`");
     }
     let mut tmp = temp_beside(&args.out, args.force)?;
     let rec = ingest::open(&args.rec)?;
-    let pb = progress_bar(&rec, &args.topic, args.quiet);
+    let pb = progress_bar(&rec, &topic, args.quiet);
     let report = write_rows(args.format, &mut tmp, &mut |sink| {
-        export_messages(&rec, &args.topic, &args.fields, &pb, sink)
+        export_messages(&rec, &topic, &args.fields, &pb, sink)
     })?;
     pb.finish_and_clear();
     finish_output(tmp, &args.out, args.force)?;
@@ -376,7 +413,9 @@ mod tables {
             TableFormat::Parquet => {
                 ParquetWriter::new(file).finish(&mut df)?;
             }
-            TableFormat::Jsonl => unreachable!("jsonl is streamed"),
+            TableFormat::Jsonl | TableFormat::Tum | TableFormat::Json => {
+                unreachable!("streamed or refused before")
+            }
         }
         Ok(())
     }
@@ -447,4 +486,43 @@ mod tables {
     pub fn write(_: TableFormat, _: &mut std::fs::File, _: &[Row]) -> anyhow::Result<()> {
         anyhow::bail!("odocal was built without the `tables` feature: CSV/Parquet export is unavailable; use --format jsonl")
     }
+}
+
+/// `export --trajectory`: load, calibrate where needed, replay, and write one trajectory.
+fn export_trajectory(args: &Args, kind: TrajectoryKind) -> anyhow::Result<Outcome> {
+    use crate::calibrate::scene::{method_trajectory, truth_trajectory};
+    use crate::output::trajectory::{write_trajectory, TrajectoryFormat};
+    let format = match args.format {
+        TableFormat::Tum => TrajectoryFormat::Tum,
+        TableFormat::Csv => TrajectoryFormat::Csv,
+        TableFormat::Parquet => TrajectoryFormat::Parquet,
+        TableFormat::Json | TableFormat::Jsonl => TrajectoryFormat::Json,
+    };
+    crate::output::atomic::check_target(&args.out, args.force)?;
+    let cfg = super::calibrate::load_config(&args.config)?;
+    let loaded = super::calibrate::load_all(&args.rec, &cfg, false, args.quiet)?;
+    let l = &loaded[0];
+    let mut opt = crate::calibrate::session::options(&cfg);
+    opt.estimate = !matches!(kind, TrajectoryKind::GroundTruth | TrajectoryKind::Nominal);
+    let c = crate::calibrate::pipeline::calibrate(&l.signals, &opt);
+    let traj = match kind {
+        TrajectoryKind::GroundTruth => truth_trajectory(&c, &l.signals).ok_or_else(|| {
+            anyhow::anyhow!("{}: no ground-truth topic found (see `odocal inspect`; set [ground_truth] in a config)", l.names.join(", "))
+        })?,
+        TrajectoryKind::Nominal => method_trajectory(&c, &l.signals, "nominal", &opt.belief),
+        TrajectoryKind::Umbmark | TrajectoryKind::Heading => {
+            let (name, est) = if kind == TrajectoryKind::Umbmark { ("umbmark", &c.umbmark) } else { ("heading", &c.heading) };
+            let est = est.as_ref().ok_or_else(|| {
+                anyhow::anyhow!("no {name} estimate from {}, so no {name} trajectory: {}", l.names.join(", "), c.warnings.join("; "))
+            })?;
+            method_trajectory(&c, &l.signals, name, &est.params)
+        }
+    };
+    write_trajectory(&traj, &args.out, format, args.force)?;
+    eprintln!("wrote {} ({} poses)", args.out.display(), traj.t_ns.len());
+    Ok(if l.data_loss {
+        Outcome::DataLoss
+    } else {
+        Outcome::Clean
+    })
 }
