@@ -40,7 +40,7 @@ pub fn reject_outliers(
     let mut xs = Vec::with_capacity(2 * half_window);
     let mut ys = Vec::with_capacity(2 * half_window);
     let mut ts = Vec::with_capacity(2 * half_window);
-    for i in 0..n {
+    for (i, kept) in keep.iter_mut().enumerate() {
         xs.clear();
         ys.clear();
         ts.clear();
@@ -61,7 +61,7 @@ pub fn reject_outliers(
         let dt = median(&mut ts).unwrap().abs();
         let d = (track.x[i] - mx).hypot(track.y[i] - my);
         if d > max_jump_m + max_speed_mps * dt {
-            keep[i] = false;
+            *kept = false;
         }
     }
     keep
@@ -70,8 +70,8 @@ pub fn reject_outliers(
 /// Keeps only the samples whose mask entry is true.
 pub fn filter(track: &PoseTrack, keep: &[bool]) -> PoseTrack {
     let mut out = PoseTrack::default();
-    for i in 0..track.len() {
-        if keep[i] {
+    for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+        {
             out.t_ns.push(track.t_ns[i]);
             out.x.push(track.x[i]);
             out.y.push(track.y[i]);
