@@ -75,12 +75,16 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
     let sets = load_all(&a.rec, &cfg, a.each, a.quiet)?;
     let g = cfg.robot.geometry();
     let mut data_loss = false;
+    let mut nothing = Vec::new();
     let mut json_out = Vec::new();
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     for l in &sets {
         data_loss |= l.data_loss;
         let c = session::run(l, &cfg, a.seed);
+        if c.heading.is_none() && c.umbmark.is_none() && c.nonsystematic.is_none() {
+            nothing.push(l.names.join(", "));
+        }
         let params = controller_params(&c, a.method, &g);
         if let Some(path) = &a.ros2_control {
             match &params {
@@ -133,6 +137,12 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
             serde_json::Value::Array(json_out)
         };
         writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+    }
+    if !nothing.is_empty() {
+        anyhow::bail!(
+            "nothing could be estimated from {} (see the warnings in the report for what was found and what each method needs)",
+            nothing.join("; ")
+        );
     }
     Ok(if data_loss {
         Outcome::DataLoss

@@ -16,6 +16,9 @@ pub struct Args {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Config file (as for `calibrate`) for the role assignment shown.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 /// Where a topic's message definition comes from.
@@ -187,10 +190,49 @@ fn print_table(r: &Report) {
 pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     let rec = ingest::open(&args.rec)?;
     let r = report(&rec);
+    let cfg = super::calibrate::load_config(&args.config)?;
+    let infos = crate::calibrate::extract::topic_infos(&rec);
+    let roles = crate::calibrate::roles::assign(&infos, &cfg);
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&r)?);
+        let mut v = serde_json::to_value(&r)?;
+        v["roles"] = match &roles {
+            Ok(roles) => serde_json::to_value(roles)?,
+            Err(e) => serde_json::json!({"error": format!("{e:#}")}),
+        };
+        println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         print_table(&r);
+        println!("\nRoles for calibrate:");
+        match &roles {
+            Ok(roles) => {
+                let show = |name: &str, v: Option<(&str, &str)>| match v {
+                    Some((topic, why)) => println!("  {name:<13} {topic}  ({why})"),
+                    None => println!("  {name:<13} none found"),
+                };
+                show(
+                    "wheels",
+                    roles
+                        .encoder
+                        .as_ref()
+                        .map(|e| (e.topic.as_str(), e.reason.as_str())),
+                );
+                show(
+                    "gyro",
+                    roles
+                        .gyro
+                        .as_ref()
+                        .map(|e| (e.topic.as_str(), e.reason.as_str())),
+                );
+                show(
+                    "ground truth",
+                    roles
+                        .ground_truth
+                        .as_ref()
+                        .map(|e| (e.topic.as_str(), e.reason.as_str())),
+                );
+            }
+            Err(e) => println!("  {e:#}"),
+        }
     }
     for w in &r.warnings {
         eprintln!("warning: {w}");

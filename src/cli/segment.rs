@@ -22,6 +22,11 @@ pub struct Args {
     pub each: bool,
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub viz: super::viz::VizArgs,
+    /// Overwrite existing output files (.rrd, plots).
+    #[arg(long)]
+    pub force: bool,
 }
 
 pub fn run(a: &Args) -> Result<Outcome> {
@@ -32,6 +37,14 @@ pub fn run(a: &Args) -> Result<Outcome> {
     for l in load_all(&a.rec, &cfg, a.each, a.quiet)? {
         loss |= l.data_loss;
         let seg = segment(&l.signals.wheels, &opt.belief, &opt.segment);
+        if a.viz.wanted() {
+            let mut o = opt.clone();
+            o.estimate = false;
+            let c = crate::calibrate::pipeline::calibrate(&l.signals, &o);
+            let scene =
+                crate::calibrate::scene::build(&c, &l.signals, &opt.belief, &l.names.join(", "));
+            a.viz.emit(&scene, a.force)?;
+        }
         if a.json {
             all.push(serde_json::json!({"recordings": l.names, "runs": seg.runs, "stops": seg.stops, "warnings": l.warnings}));
             continue;
