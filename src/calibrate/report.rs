@@ -79,46 +79,31 @@ pub fn ros2_control_yaml(p: &ControllerParams, controller: &str, ros1: bool) -> 
         }
     );
     let _ = writeln!(s, "# wheel_separation and wheel_radius below; scale (mean radius) is not observable by closed runs.");
+    let keys = |s: &mut String, indent: &str| {
+        let _ = writeln!(s, "{indent}wheel_separation: {}", p.wheel_separation);
+        let _ = writeln!(s, "{indent}wheel_radius: {}", p.wheel_radius);
+        for (k, v) in [
+            ("wheel_separation_multiplier", p.wheel_separation_multiplier),
+            (
+                "left_wheel_radius_multiplier",
+                p.left_wheel_radius_multiplier,
+            ),
+            (
+                "right_wheel_radius_multiplier",
+                p.right_wheel_radius_multiplier,
+            ),
+        ] {
+            let _ = writeln!(s, "{indent}{k}: {v:.6}");
+        }
+    };
     let _ = writeln!(s, "{controller}:\n  ros__parameters:");
-    let _ = writeln!(s, "    wheel_separation: {}", p.wheel_separation);
-    let _ = writeln!(s, "    wheel_radius: {}", p.wheel_radius);
-    let _ = writeln!(
-        s,
-        "    wheel_separation_multiplier: {:.6}",
-        p.wheel_separation_multiplier
-    );
-    let _ = writeln!(
-        s,
-        "    left_wheel_radius_multiplier: {:.6}",
-        p.left_wheel_radius_multiplier
-    );
-    let _ = writeln!(
-        s,
-        "    right_wheel_radius_multiplier: {:.6}",
-        p.right_wheel_radius_multiplier
-    );
+    keys(&mut s, "    ");
     if ros1 {
         let _ = writeln!(
             s,
             "---\n# ROS 1 diff_drive_controller (ros_controllers)\n{controller}:"
         );
-        let _ = writeln!(s, "  wheel_separation: {}", p.wheel_separation);
-        let _ = writeln!(s, "  wheel_radius: {}", p.wheel_radius);
-        let _ = writeln!(
-            s,
-            "  wheel_separation_multiplier: {:.6}",
-            p.wheel_separation_multiplier
-        );
-        let _ = writeln!(
-            s,
-            "  left_wheel_radius_multiplier: {:.6}",
-            p.left_wheel_radius_multiplier
-        );
-        let _ = writeln!(
-            s,
-            "  right_wheel_radius_multiplier: {:.6}",
-            p.right_wheel_radius_multiplier
-        );
+        keys(&mut s, "  ");
     }
     s
 }

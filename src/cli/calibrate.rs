@@ -2,29 +2,20 @@
 //! heading method) with 95 % intervals, verify by replay, and write parameters.
 
 use super::Outcome;
-use crate::calibrate::config::Config;
 use crate::calibrate::pipeline::Method;
 use crate::calibrate::report::{controller_params, json_report, ros2_control_yaml, text_report};
-use crate::calibrate::session::{self, load_one, pool, Loaded};
+use crate::calibrate::session;
 use anyhow::Result;
 use std::io::Write;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Recordings (MCAP, ROS1 bag, rosbag2 directory or storage file). Several are pooled
-    /// into one calibration unless --each is given.
-    #[arg(required = true)]
-    pub rec: Vec<PathBuf>,
-    /// Config file (TOML): geometry, role topics and field paths, segmentation overrides.
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub input: super::input::InputArgs,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
-    /// One report per recording instead of one pooled calibration.
-    #[arg(long)]
-    pub each: bool,
     /// Which estimate the written parameters come from.
     #[arg(long, value_enum, default_value = "heading")]
     pub method: Method,
@@ -43,36 +34,13 @@ pub struct Args {
     /// Seed for bootstrap intervals.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
     #[command(flatten)]
     pub viz: super::viz::VizArgs,
 }
 
-pub fn load_config(path: &Option<PathBuf>) -> Result<Config> {
-    match path {
-        Some(p) => Config::load(p),
-        None => Ok(Config::default()),
-    }
-}
-
-/// Loads the recordings, pooled unless `each`.
-pub fn load_all(recs: &[PathBuf], cfg: &Config, each: bool, quiet: bool) -> Result<Vec<Loaded>> {
-    let loaded: Vec<Loaded> = recs
-        .iter()
-        .map(|p| load_one(p, cfg, quiet))
-        .collect::<Result<_>>()?;
-    Ok(if each || loaded.len() < 2 {
-        loaded
-    } else {
-        vec![pool(loaded)]
-    })
-}
-
 pub fn run_cmd(a: &Args) -> Result<Outcome> {
-    let cfg = load_config(&a.config)?;
-    let sets = load_all(&a.rec, &cfg, a.each, a.quiet)?;
+    let cfg = a.input.config()?;
+    let sets = a.input.load(&cfg)?;
     let g = cfg.robot.geometry();
     let mut data_loss = false;
     let mut nothing = Vec::new();

@@ -499,8 +499,8 @@ fn export_trajectory(args: &Args, kind: TrajectoryKind) -> anyhow::Result<Outcom
         TableFormat::Json | TableFormat::Jsonl => TrajectoryFormat::Json,
     };
     crate::output::atomic::check_target(&args.out, args.force)?;
-    let cfg = super::calibrate::load_config(&args.config)?;
-    let loaded = super::calibrate::load_all(&args.rec, &cfg, false, args.quiet)?;
+    let cfg = super::input::load_config(&args.config)?;
+    let loaded = super::input::load_all(&args.rec, &cfg, false, args.quiet)?;
     let l = &loaded[0];
     let mut opt = crate::calibrate::session::options(&cfg);
     opt.estimate = !matches!(kind, TrajectoryKind::GroundTruth | TrajectoryKind::Nominal);

@@ -190,7 +190,7 @@ fn print_table(r: &Report) {
 pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     let rec = ingest::open(&args.rec)?;
     let r = report(&rec);
-    let cfg = super::calibrate::load_config(&args.config)?;
+    let cfg = super::input::load_config(&args.config)?;
     let infos = crate::calibrate::extract::topic_infos(&rec);
     let roles = crate::calibrate::roles::assign(&infos, &cfg);
     if args.json {

@@ -4,6 +4,7 @@
 pub mod calibrate;
 pub mod design;
 pub mod export;
+pub mod input;
 pub mod inspect;
 pub mod replay;
 pub mod segment;

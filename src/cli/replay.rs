@@ -2,7 +2,6 @@
 //! parameters (and the nominal ones), report final errors against ground truth, and stream or
 //! save the trajectories — without estimating anything.
 
-use super::calibrate::{load_all, load_config};
 use super::viz::VizArgs;
 use super::Outcome;
 use crate::calibrate::pipeline::calibrate;
@@ -14,10 +13,8 @@ use std::path::{Path, PathBuf};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    #[arg(required = true)]
-    pub rec: Vec<PathBuf>,
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub input: super::input::InputArgs,
     /// Parameters to replay: a diff_drive_controller YAML written by `calibrate
     /// --ros2-control` (or any YAML/JSON with wheel_separation_multiplier,
     /// left_wheel_radius_multiplier, right_wheel_radius_multiplier), relative to [robot].
@@ -25,14 +22,10 @@ pub struct Args {
     pub params: Option<PathBuf>,
     #[arg(long)]
     pub json: bool,
-    #[arg(long)]
-    pub each: bool,
     #[command(flatten)]
     pub viz: VizArgs,
     #[arg(long)]
     pub force: bool,
-    #[arg(long)]
-    pub quiet: bool,
 }
 
 /// Reads multipliers from a parameter file and applies them to the nominal geometry.
@@ -82,14 +75,14 @@ pub fn load_params(path: &Path, g: &Geometry) -> Result<WheelParams> {
 }
 
 pub fn run(a: &Args) -> Result<Outcome> {
-    let cfg = load_config(&a.config)?;
+    let cfg = a.input.config()?;
     let g = cfg.robot.geometry();
     let mut opt = options(&cfg);
     opt.estimate = false;
     let params = a.params.as_ref().map(|p| load_params(p, &g)).transpose()?;
     let mut loss = false;
     let mut json = Vec::new();
-    for l in load_all(&a.rec, &cfg, a.each, a.quiet)? {
+    for l in a.input.load(&cfg)? {
         loss |= l.data_loss;
         let c = calibrate(&l.signals, &opt);
         let mut methods = vec![("nominal", opt.belief)];

@@ -1,27 +1,18 @@
 //! `odocal segment REC...`: the runs and legs found in a recording.
 
-use super::calibrate::{load_all, load_config};
 use super::Outcome;
 use crate::calibrate::pipeline::run_label;
 use crate::calibrate::session::options;
 use crate::segment::segment;
 use anyhow::Result;
-use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    #[arg(required = true)]
-    pub rec: Vec<PathBuf>,
-    #[arg(long)]
-    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub input: super::input::InputArgs,
     /// Print JSON: {runs: [{kind, side_m, legs, start_ns, end_ns}], stops}.
     #[arg(long)]
     pub json: bool,
-    /// One segmentation per recording.
-    #[arg(long)]
-    pub each: bool,
-    #[arg(long)]
-    pub quiet: bool,
     #[command(flatten)]
     pub viz: super::viz::VizArgs,
     /// Overwrite existing output files (.rrd, plots).
@@ -30,11 +21,11 @@ pub struct Args {
 }
 
 pub fn run(a: &Args) -> Result<Outcome> {
-    let cfg = load_config(&a.config)?;
+    let cfg = a.input.config()?;
     let opt = options(&cfg);
     let mut loss = false;
     let mut all = Vec::new();
-    for l in load_all(&a.rec, &cfg, a.each, a.quiet)? {
+    for l in a.input.load(&cfg)? {
         loss |= l.data_loss;
         let seg = segment(&l.signals.wheels, &opt.belief, &opt.segment);
         if a.viz.wanted() {

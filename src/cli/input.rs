@@ -1,0 +1,54 @@
+//! Recording inputs shared by `calibrate`, `segment` and `replay`: paths, config, pooling.
+
+use crate::calibrate::config::Config;
+use crate::calibrate::session::{load_one, pool, Loaded};
+use anyhow::Result;
+use std::path::PathBuf;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct InputArgs {
+    /// Recordings (MCAP, ROS1 bag, rosbag2 directory or storage file). Several are pooled
+    /// into one analysis unless --each is given.
+    #[arg(required = true)]
+    pub rec: Vec<PathBuf>,
+    /// Config file (TOML): geometry, role topics and field paths, segmentation overrides.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// One analysis per recording instead of pooling them.
+    #[arg(long)]
+    pub each: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl InputArgs {
+    pub fn config(&self) -> Result<Config> {
+        load_config(&self.config)
+    }
+
+    /// Loads the recordings, pooled unless `each`.
+    pub fn load(&self, cfg: &Config) -> Result<Vec<Loaded>> {
+        load_all(&self.rec, cfg, self.each, self.quiet)
+    }
+}
+
+pub fn load_config(path: &Option<PathBuf>) -> Result<Config> {
+    match path {
+        Some(p) => Config::load(p),
+        None => Ok(Config::default()),
+    }
+}
+
+/// Loads the recordings, pooled unless `each`.
+pub fn load_all(recs: &[PathBuf], cfg: &Config, each: bool, quiet: bool) -> Result<Vec<Loaded>> {
+    let loaded: Vec<Loaded> = recs
+        .iter()
+        .map(|p| load_one(p, cfg, quiet))
+        .collect::<Result<_>>()?;
+    Ok(if each || loaded.len() < 2 {
+        loaded
+    } else {
+        vec![pool(loaded)]
+    })
+}
