@@ -183,3 +183,18 @@ fn measure_large_scene() {
         size as f64 / 1e6
     );
 }
+
+/// Writes a small scene to `target/tmp/review.rrd` to open in a viewer:
+/// `cargo test --features viz --test output_rerun -- --ignored review_rrd`.
+#[test]
+#[ignore]
+fn review_rrd() {
+    let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("review.rrd");
+    log_scene(
+        &synthetic_scene(4, 200),
+        &RerunTarget::Save(path.clone()),
+        true,
+    )
+    .unwrap();
+    println!("{}", path.display());
+}
