@@ -24,6 +24,9 @@ pub struct Args {
     /// Output MCAP file.
     #[arg(long)]
     pub out: PathBuf,
+    /// Show the simulated session (ground truth, nominal odometry, runs) in Rerun or plots.
+    #[command(flatten)]
+    pub viz: super::viz::VizArgs,
     /// Also write the ground-truth script and true parameters as JSON.
     #[arg(long)]
     pub truth: Option<PathBuf>,
@@ -265,6 +268,20 @@ pub fn run(args: &Args) -> Result<Outcome> {
             Ok(())
         })
         .with_context(|| format!("writing {}", t.display()))?;
+    }
+    if args.viz.wanted() {
+        let signals = crate::calibrate::session::from_simulation(&session);
+        let mut opt = crate::calibrate::pipeline::Options::new(spec.geometry);
+        opt.belief = session.script.belief;
+        opt.estimate = false;
+        let c = crate::calibrate::pipeline::calibrate(&signals, &opt);
+        let scene = crate::calibrate::scene::build(
+            &c,
+            &signals,
+            &opt.belief,
+            &args.out.display().to_string(),
+        );
+        args.viz.emit(&scene, args.force)?;
     }
     let file_bytes = std::fs::metadata(&args.out)
         .with_context(|| format!("reading the size of {}", args.out.display()))?
