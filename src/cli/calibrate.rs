@@ -63,7 +63,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
                         path.clone()
                     };
                     let text = ros2_control_yaml(p, &a.controller, a.ros1_keys);
-                    crate::sim::mcap_out::write_atomically(&path, a.force, |w| {
+                    crate::output::atomic::write_atomic(&path, a.force, |w| {
                         w.write_all(text.as_bytes()).map_err(Into::into)
                     })?;
                     eprintln!("wrote {}", path.display());

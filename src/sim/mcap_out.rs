@@ -5,10 +5,10 @@
 
 use super::ros::{self, Header, Imu, JointState, Pose, PoseStamped, Quaternion, Time, Vector3};
 use super::session::{ImuSample, JointSample, PoseSample, Session, LEFT_JOINT, RIGHT_JOINT};
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Seek, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Topic names and types written by the simulator.
 pub const JOINT_TOPIC: &str = "/joint_states";
@@ -180,45 +180,20 @@ pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts>
     })
 }
 
-/// Temporary path next to `path` for an atomic write.
-fn temp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
-}
-
-/// Writes `path` atomically: `fill` writes into a temporary file in the same directory, which
-/// is renamed over `path` on success and removed on failure. Refuses to replace an existing
-/// file unless `force`.
+/// Writes `path` atomically through [`crate::output::atomic::write_atomic`] (temporary file
+/// in the same directory, renamed on success, removed on failure; no overwrite without
+/// `force`), returning what `fill` returns.
 pub fn write_atomically<T>(
     path: &Path,
     force: bool,
     fill: impl FnOnce(&mut BufWriter<std::fs::File>) -> Result<T>,
 ) -> Result<T> {
-    if path.exists() && !force {
-        bail!(
-            "{} already exists (use --force to overwrite)",
-            path.display()
-        );
-    }
-    let tmp = temp_path(path);
-    let result = (|| {
-        let file = std::fs::File::create(&tmp)
-            .with_context(|| format!("cannot create {}", tmp.display()))?;
-        let mut buf = BufWriter::new(file);
-        let value = fill(&mut buf)?;
-        let file = buf.into_inner().map_err(|e| e.into_error())?;
-        file.sync_all()?;
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))?;
-        Ok(value)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    let mut value = None;
+    crate::output::atomic::write_atomic(path, force, |w| {
+        value = Some(fill(w)?);
+        Ok(())
+    })?;
+    value.ok_or_else(|| anyhow::anyhow!("{}: nothing was written", path.display()))
 }
 
 /// Writes the session to an MCAP file atomically.
