@@ -21,11 +21,15 @@ fn spec(seed: u64, e_b: f64, e_d: f64) -> SessionSpec {
 }
 
 fn run(sess: &Session) -> Calibration {
+    run_with_signals(sess).0
+}
+
+fn run_with_signals(sess: &Session) -> (Calibration, odocal::calibrate::measure::Signals) {
     let sig = from_simulation(sess);
     let mut o = Options::new(sess.script.spec.geometry);
     o.belief = sess.script.belief;
     o.seed = sess.script.spec.seed;
-    calibrate(&sig, &o)
+    (calibrate(&sig, &o), sig)
 }
 
 fn kind_of(k: SimKind) -> Option<RunKind> {
@@ -76,10 +80,11 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
     ];
     let (mut n, mut cover_eb, mut cover_ed, mut cover_k) = (0, 0, 0, 0);
     let mut worst = (0.0f64, 0.0f64);
-    for seed in 0..8u64 {
+    let (mut err_heading, mut err_true) = (0.0, 0.0);
+    for seed in 0..16u64 {
         let (e_b, e_d) = truths[seed as usize % truths.len()];
         let sess = simulate(&spec(100 + seed, e_b, e_d));
-        let c = run(&sess);
+        let (c, sig) = run_with_signals(&sess);
         check_runs_match_script(&sess, &c);
         let h = c.heading.as_ref().expect("heading estimate");
         let truth = sess.script.factors_relative_to_belief;
@@ -102,9 +107,27 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
         assert!(!v.is_empty());
         for r in &v {
             assert!(r.heading_m.unwrap() < r.nominal_m);
+            // Odometry with the true parameters on the same run.
+            let m = &c.measures[r.run];
+            let t = m.truth_relative().unwrap();
+            let e = odocal::calibrate::measure::replay(
+                &sig.wheels,
+                &sess.script.truth,
+                m.i0,
+                m.i1,
+                odocal::model::Pose2::ORIGIN,
+                |_, _| {},
+            );
+            err_true += (t.x - e.x).hypot(t.y - e.y);
+            err_heading += r.heading_m.unwrap();
         }
     }
     eprintln!("worst |ΔE_b| {:.5}, |ΔE_d| {:.6}; coverage E_b {cover_eb}/{n}, E_d {cover_ed}/{n}, k {cover_k}/{n}", worst.0, worst.1);
+    eprintln!("held-out mean error: heading {err_heading:.4} m, true parameters {err_true:.4} m (sums over seeds)");
+    assert!(
+        err_heading <= 1.2 * err_true,
+        "heading {err_heading} vs true {err_true}"
+    );
     assert!(worst.0 < 0.003, "|ΔE_b| = {}", worst.0);
     assert!(worst.1 < 0.0005, "|ΔE_d| = {}", worst.1);
     // ≥ 90 % of 3×8 intervals (at most 2 misses in all).

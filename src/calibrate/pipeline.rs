@@ -490,6 +490,28 @@ fn estimate_umbmark(
     )
 }
 
+/// The calibration track: the CW and CCW squares when both directions were driven (other
+/// polygons then verify), otherwise every closed polygon.
+fn calibration_track(seg: &Segmentation) -> Vec<usize> {
+    let kinds = |pred: &dyn Fn(RunKind) -> bool| -> Vec<usize> {
+        (0..seg.runs.len())
+            .filter(|&i| pred(seg.runs[i].kind))
+            .collect()
+    };
+    let squares = kinds(&|k| matches!(k, RunKind::SquareCw | RunKind::SquareCcw));
+    let both = squares
+        .iter()
+        .any(|&i| seg.runs[i].kind == RunKind::SquareCw)
+        && squares
+            .iter()
+            .any(|&i| seg.runs[i].kind == RunKind::SquareCcw);
+    if both {
+        squares
+    } else {
+        kinds(&|k| k.is_closed_polygon())
+    }
+}
+
 fn estimate_heading(
     seg: &Segmentation,
     m: &[RunMeasure],
@@ -497,26 +519,16 @@ fn estimate_heading(
     gyro_bias_se: f64,
     warnings: &mut Vec<String>,
 ) -> Option<MethodEstimate> {
-    // The calibration track is the CW/CCW square pair when there is one (other polygons then
-    // verify); otherwise every closed polygon.
-    let squares: Vec<usize> = (0..seg.runs.len())
-        .filter(|&i| matches!(seg.runs[i].kind, RunKind::SquareCw | RunKind::SquareCcw))
-        .collect();
-    let both = squares
+    let closed = calibration_track(seg);
+    // Back-and-forth runs are closed runs too (S = 2L, Φ = π or 0): in the least squares
+    // they pin the straight-leg term u and so E_d (math.md §3.4).
+    let fitted: Vec<usize> = closed
         .iter()
-        .any(|&i| seg.runs[i].kind == RunKind::SquareCw)
-        && squares
-            .iter()
-            .any(|&i| seg.runs[i].kind == RunKind::SquareCcw);
-    let closed: Vec<usize> = if both {
-        squares
-    } else {
-        (0..seg.runs.len())
-            .filter(|&i| seg.runs[i].kind.is_closed_polygon())
-            .collect()
-    };
-    let used_gyro = closed.iter().all(|&i| m[i].gyro_turn.is_some());
-    let runs: Vec<HeadingRun> = closed
+        .copied()
+        .chain((0..seg.runs.len()).filter(|&i| seg.runs[i].kind == RunKind::BackAndForth))
+        .collect();
+    let used_gyro = fitted.iter().all(|&i| m[i].gyro_turn.is_some());
+    let runs: Vec<HeadingRun> = fitted
         .iter()
         .filter_map(|&i| {
             let mm = &m[i];
@@ -618,6 +630,7 @@ fn verify(
     umb: Option<&MethodEstimate>,
     head: Option<&MethodEstimate>,
 ) -> (Vec<VerificationRow>, Vec<Comparison>) {
+    let track = calibration_track(seg);
     let mut rows = Vec::new();
     let mut ordinal = std::collections::HashMap::new();
     for (i, (r, mm)) in seg.runs.iter().zip(m).enumerate() {
@@ -633,18 +646,11 @@ fn verify(
             run: i,
             kind: r.kind.label(),
             label: run_label(r.kind, *n, r.side_m),
-            used_for_calibration: false,
+            used_for_calibration: track.contains(&i),
             nominal_m: nominal,
             umbmark_m: umb.and_then(|u| replay_error(s, mm, &u.params)),
             heading_m: head.and_then(|h| replay_error(s, mm, &h.params)),
         });
-    }
-    // Both methods calibrate on the squares when CW and CCW squares exist; other polygons
-    // are then held out for verification.
-    let squares_both =
-        rows.iter().any(|r| r.kind == "square_cw") && rows.iter().any(|r| r.kind == "square_ccw");
-    for r in rows.iter_mut() {
-        r.used_for_calibration = !squares_both || r.kind.starts_with("square");
     }
     let held_out: Vec<&VerificationRow> = rows.iter().filter(|r| !r.used_for_calibration).collect();
     let (set, in_sample): (Vec<&VerificationRow>, bool) = if held_out.len() >= 2 {
