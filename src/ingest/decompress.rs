@@ -1,5 +1,6 @@
 //! Bounded chunk decompression shared by the MCAP and ROS1 readers. A declared uncompressed
-//! size is only trusted up to [`size_cap`]; the output buffer is reused between chunks.
+//! size is only trusted up to [`size_cap`], and never used to allocate ahead of the data;
+//! the output buffer is reused between chunks.
 
 use std::io::Read;
 
@@ -42,7 +43,10 @@ pub fn decompress(
         ));
     }
     out.clear();
-    let declared_usize = declared as usize;
+    // Reserve from the declaration only as far as the input could plausibly expand at once;
+    // beyond that the buffer grows with the bytes really produced, so a header that lies
+    // about its size cannot make us allocate it (fuzz regression, tests/ingest_fuzz_regressions.rs).
+    let initial = (declared as usize).min(input.len().saturating_mul(8).saturating_add(1 << 16));
     match codec {
         Codec::None => {
             if input.len() as u64 != declared {
@@ -55,18 +59,18 @@ pub fn decompress(
             return Ok(());
         }
         Codec::Zstd => {
-            out.reserve(declared_usize);
+            out.reserve(initial);
             let mut d = zstd::stream::read::Decoder::with_buffer(input)
                 .map_err(|e| format!("zstd: {e}"))?;
             read_bounded(&mut d, declared, out).map_err(|e| format!("zstd: {e}"))?;
         }
         Codec::Lz4Frame => {
-            out.reserve(declared_usize);
+            out.reserve(initial);
             let mut d = lz4_flex::frame::FrameDecoder::new(input);
             read_bounded(&mut d, declared, out).map_err(|e| format!("lz4: {e}"))?;
         }
         Codec::Bz2 => {
-            out.reserve(declared_usize);
+            out.reserve(initial);
             let mut d = bzip2::read::BzDecoder::new(input);
             read_bounded(&mut d, declared, out).map_err(|e| format!("bz2: {e}"))?;
         }

@@ -97,6 +97,51 @@ fn codec(name: &str) -> Option<Codec> {
     }
 }
 
+/// `mcap::parse_record` after checking every length prefix of the schema, channel and chunk
+/// layouts against the bytes left: the crate allocates a field's declared length before
+/// reading it, so a corrupt 4-byte length would otherwise cost up to 4 GiB (found by
+/// fuzzing; tests/ingest_fuzz_regressions.rs).
+fn parse_record_checked(op: u8, body: &[u8]) -> Result<Record<'_>, String> {
+    // (fixed bytes, then a u32- or u64-prefixed field), in layout order.
+    enum F {
+        Fixed(usize),
+        Len32,
+        Len64,
+    }
+    let layout: &[F] = match op {
+        op::SCHEMA => &[F::Fixed(2), F::Len32, F::Len32, F::Len32],
+        op::CHANNEL => &[F::Fixed(4), F::Len32, F::Len32, F::Len32],
+        op::CHUNK => &[F::Fixed(28), F::Len32, F::Len64],
+        _ => &[],
+    };
+    let mut pos = 0usize;
+    for f in layout {
+        let left = body.len().saturating_sub(pos);
+        let (width, len) = match f {
+            F::Fixed(n) => (0, *n as u64),
+            F::Len32 if left >= 4 => (
+                4,
+                u64::from(u32::from_le_bytes(
+                    body[pos..pos + 4].try_into().unwrap_or_default(),
+                )),
+            ),
+            F::Len64 if left >= 8 => (
+                8,
+                u64::from_le_bytes(body[pos..pos + 8].try_into().unwrap_or_default()),
+            ),
+            _ => return Err(format!("record ends inside a length field at byte {pos}")),
+        };
+        if len > (left - width) as u64 {
+            return Err(format!(
+                "a field at byte {pos} declares {len} bytes but only {} remain in the record",
+                left - width
+            ));
+        }
+        pos += width + len as usize;
+    }
+    mcap::parse_record(op, body).map_err(|e| e.to_string())
+}
+
 /// Schemas and channels met so far, turned into connections.
 #[derive(Default)]
 struct Catalog {
@@ -110,7 +155,7 @@ impl Catalog {
         match op {
             op::SCHEMA => {
                 if let Record::Schema { header, data } =
-                    mcap::parse_record(op, body).map_err(|e| format!("bad schema record: {e}"))?
+                    parse_record_checked(op, body).map_err(|e| format!("bad schema record: {e}"))?
                 {
                     let text = String::from_utf8_lossy(&data).into_owned();
                     self.schemas
@@ -118,8 +163,8 @@ impl Catalog {
                 }
             }
             op::CHANNEL => {
-                if let Record::Channel(c) =
-                    mcap::parse_record(op, body).map_err(|e| format!("bad channel record: {e}"))?
+                if let Record::Channel(c) = parse_record_checked(op, body)
+                    .map_err(|e| format!("bad channel record: {e}"))?
                 {
                     let (name, enc, def) =
                         self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
@@ -405,7 +450,7 @@ impl McapFile {
             what: format!("chunk skipped, its messages are lost: {what}"),
             data_loss: true,
         };
-        let (header, data) = match mcap::parse_record(op::CHUNK, rec.body) {
+        let (header, data) = match parse_record_checked(op::CHUNK, rec.body) {
             Ok(Record::Chunk { header, data }) => (header, data),
             Ok(_) => return Err(fail("not a chunk".into())),
             Err(e) => return Err(fail(format!("bad chunk header: {e}"))),
@@ -512,7 +557,8 @@ impl McapFile {
                     Cow::Borrowed(&self.map[..]),
                     std::mem::take(&mut loose),
                 ));
-                if let Ok(Record::Chunk { header, .. }) = mcap::parse_record(op::CHUNK, rec.body) {
+                if let Ok(Record::Chunk { header, .. }) = parse_record_checked(op::CHUNK, rec.body)
+                {
                     if merger
                         .drain(header.message_start_time, &mut |e| sink.emit(e))
                         .is_break()

@@ -1,0 +1,41 @@
+//! Inputs found by `cargo fuzz` (fuzz/README.md), kept as regression tests. This binary holds
+//! only these tests so that the peak-memory check sees them alone.
+
+mod common;
+
+/// Peak virtual memory: catches a large allocation even if its pages are never touched.
+fn vm_peak_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines().find(|l| l.starts_with("VmPeak:")).and_then(|l| {
+                l.split_whitespace()
+                    .nth(1)
+                    .and_then(|v| v.parse::<f64>().ok())
+            })
+        })
+        .map(|kb| kb / 1024.0)
+        .unwrap_or(0.0)
+}
+
+/// A 19 KB MCAP whose chunk declares ~1 GB of uncompressed data (found by the `mcap`
+/// target: libFuzzer out-of-memory on malloc(1094929801)). The reader must not size its
+/// buffer from the declaration: it fails or recovers with memory bounded by the real data.
+#[test]
+fn chunk_declaring_a_gigabyte_does_not_allocate_it() {
+    let path = common::fixture("ingest/fuzz/mcap-oom-declared-1gb.mcap");
+    let before = vm_peak_mb();
+    let result = std::panic::catch_unwind(|| {
+        if let Ok(rec) = odocal::ingest::open(&[path.clone()]) {
+            let _ = rec.read(&odocal::ingest::TopicFilter::All, |_| {
+                std::ops::ControlFlow::Continue(())
+            });
+        }
+    });
+    assert!(result.is_ok(), "reader panicked");
+    let peak = vm_peak_mb();
+    assert!(
+        peak < 700.0,
+        "peak virtual memory {peak:.0} MB for a 19 KB file"
+    );
+}
