@@ -18,24 +18,24 @@ fn vm_peak_mb() -> f64 {
         .unwrap_or(0.0)
 }
 
-/// A 19 KB MCAP whose chunk declares ~1 GB of uncompressed data (found by the `mcap`
-/// target: libFuzzer out-of-memory on malloc(1094929801)). The reader must not size its
-/// buffer from the declaration: it fails or recovers with memory bounded by the real data.
+/// A 19 KB MCAP with a record field declaring ~1 GB (found by the `mcap` target: libFuzzer
+/// out-of-memory on malloc(1094929801)). The reader must not allocate from the declaration:
+/// it fails or recovers with memory bounded by the real data.
 #[test]
 fn chunk_declaring_a_gigabyte_does_not_allocate_it() {
     let path = common::fixture("ingest/fuzz/mcap-oom-declared-1gb.mcap");
     let before = vm_peak_mb();
     let result = std::panic::catch_unwind(|| {
-        if let Ok(rec) = odocal::ingest::open(&[path.clone()]) {
+        if let Ok(rec) = odocal::ingest::open(std::slice::from_ref(&path)) {
             let _ = rec.read(&odocal::ingest::TopicFilter::All, |_| {
                 std::ops::ControlFlow::Continue(())
             });
         }
     });
     assert!(result.is_ok(), "reader panicked");
-    let peak = vm_peak_mb();
+    let grown = vm_peak_mb() - before;
     assert!(
-        peak < 700.0,
-        "peak virtual memory {peak:.0} MB for a 19 KB file"
+        grown < 300.0,
+        "peak virtual memory grew by {grown:.0} MB for a 19 KB file"
     );
 }
