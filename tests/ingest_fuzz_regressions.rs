@@ -22,8 +22,19 @@ fn vm_peak_mb() -> f64 {
 /// out-of-memory on malloc(1094929801)). The reader must not allocate from the declaration:
 /// it fails or recovers with memory bounded by the real data.
 #[test]
-fn chunk_declaring_a_gigabyte_does_not_allocate_it() {
-    let path = common::fixture("ingest/fuzz/mcap-oom-declared-1gb.mcap");
+fn record_field_declaring_a_gigabyte_does_not_allocate_it() {
+    assert_bounded("ingest/fuzz/mcap-oom-declared-1gb.mcap");
+}
+
+/// A 17 KB MCAP whose summary section has a record field declaring ~1.9 GB: found by the
+/// `mcap` target after the first fix; `mcap::Summary::read` allocated it.
+#[test]
+fn summary_record_declaring_two_gigabytes_does_not_allocate_it() {
+    assert_bounded("ingest/fuzz/mcap-oom-declared-2gb.mcap");
+}
+
+fn assert_bounded(fixture: &str) {
+    let path = common::fixture(fixture);
     let before = vm_peak_mb();
     let result = std::panic::catch_unwind(|| {
         if let Ok(rec) = odocal::ingest::open(std::slice::from_ref(&path)) {

@@ -97,35 +97,40 @@ fn codec(name: &str) -> Option<Codec> {
     }
 }
 
-/// `mcap::parse_record` after checking every length prefix of the schema, channel and chunk
-/// layouts against the bytes left: the crate allocates a field's declared length before
-/// reading it, so a corrupt 4-byte length would otherwise cost up to 4 GiB (found by
-/// fuzzing; tests/ingest_fuzz_regressions.rs).
-fn parse_record_checked(op: u8, body: &[u8]) -> Result<Record<'_>, String> {
-    // (fixed bytes, then a u32- or u64-prefixed field), in layout order.
+/// Checks every length prefix of a record's layout (schema, channel, chunk and the summary
+/// records) against the bytes left. The `mcap` crate allocates a field's declared length
+/// before reading it, so a corrupt 4-byte length would otherwise cost up to 4 GiB (found by
+/// fuzzing; tests/ingest_fuzz_regressions.rs). Records of other kinds pass unchecked.
+fn check_lengths(op: u8, body: &[u8]) -> Result<(), String> {
+    // Fixed bytes, then u32- or u64-prefixed fields, in layout order (MCAP spec).
     enum F {
         Fixed(usize),
         Len32,
         Len64,
     }
+    use F::*;
     let layout: &[F] = match op {
-        op::SCHEMA => &[F::Fixed(2), F::Len32, F::Len32, F::Len32],
-        op::CHANNEL => &[F::Fixed(4), F::Len32, F::Len32, F::Len32],
-        op::CHUNK => &[F::Fixed(28), F::Len32, F::Len64],
+        op::SCHEMA => &[Fixed(2), Len32, Len32, Len32],
+        op::CHANNEL => &[Fixed(4), Len32, Len32, Len32],
+        op::CHUNK => &[Fixed(28), Len32, Len64],
+        op::CHUNK_INDEX => &[Fixed(32), Len32, Fixed(8), Len32, Fixed(16)],
+        op::STATISTICS => &[Fixed(42), Len32],
+        op::METADATA_INDEX => &[Fixed(16), Len32],
+        op::ATTACHMENT_INDEX => &[Fixed(40), Len32, Len32],
         _ => &[],
     };
     let mut pos = 0usize;
     for f in layout {
         let left = body.len().saturating_sub(pos);
         let (width, len) = match f {
-            F::Fixed(n) => (0, *n as u64),
-            F::Len32 if left >= 4 => (
+            Fixed(n) => (0, *n as u64),
+            Len32 if left >= 4 => (
                 4,
                 u64::from(u32::from_le_bytes(
                     body[pos..pos + 4].try_into().unwrap_or_default(),
                 )),
             ),
-            F::Len64 if left >= 8 => (
+            Len64 if left >= 8 => (
                 8,
                 u64::from_le_bytes(body[pos..pos + 8].try_into().unwrap_or_default()),
             ),
@@ -139,7 +144,51 @@ fn parse_record_checked(op: u8, body: &[u8]) -> Result<Record<'_>, String> {
         }
         pos += width + len as usize;
     }
+    Ok(())
+}
+
+/// `mcap::parse_record` after [`check_lengths`].
+fn parse_record_checked(op: u8, body: &[u8]) -> Result<Record<'_>, String> {
+    check_lengths(op, body)?;
     mcap::parse_record(op, body).map_err(|e| e.to_string())
+}
+
+/// Whether the summary section can be handed to `mcap::Summary::read` safely: the footer is
+/// where it should be and every summary record fits and passes [`check_lengths`].
+fn summary_is_sane(map: &[u8]) -> bool {
+    let n = map.len();
+    if n < MCAP_MAGIC.len() * 2 + 29 {
+        return false;
+    }
+    let f = n - MCAP_MAGIC.len() - 29;
+    let u64_at = |p: usize| u64::from_le_bytes(map[p..p + 8].try_into().unwrap_or_default());
+    if map[f] != op::FOOTER || u64_at(f + 1) != 20 {
+        return false;
+    }
+    let start = u64_at(f + 9);
+    if start == 0 {
+        return true;
+    }
+    let Ok(mut pos) = usize::try_from(start) else {
+        return false;
+    };
+    while pos < f {
+        if pos + 9 > f {
+            return false;
+        }
+        let len = u64_at(pos + 1);
+        let Some(end) = usize::try_from(len)
+            .ok()
+            .and_then(|l| (pos + 9).checked_add(l))
+        else {
+            return false;
+        };
+        if end > f || check_lengths(map[pos], &map[pos + 9..end]).is_err() {
+            return false;
+        }
+        pos = end;
+    }
+    pos == f
 }
 
 /// Schemas and channels met so far, turned into connections.
@@ -260,6 +309,9 @@ impl McapFile {
     /// `Summary::read`, with a panic in the crate turned into an error.
     fn summary(&self) -> Result<Option<mcap::Summary>, String> {
         let map: &[u8] = &self.map;
+        if !summary_is_sane(map) {
+            return Err("the summary section is damaged (a record length does not fit)".into());
+        }
         match std::panic::catch_unwind(|| mcap::Summary::read(map)) {
             Ok(Ok(s)) => Ok(s),
             Ok(Err(e)) => Err(e.to_string()),
@@ -683,5 +735,29 @@ impl FilterReported for Result<String, Warning> {
             Err(w) if !reported => Err(w),
             _ => Ok(()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::summary_is_sane;
+
+    #[test]
+    fn summaries_of_well_formed_files_pass_the_length_check() {
+        let root = env!("CARGO_MANIFEST_DIR");
+        for f in [
+            "fixtures/demo/session.mcap",
+            "fixtures/ingest/recordings/plain_lz4.mcap",
+            "fixtures/ingest/recordings/plain_none.mcap",
+            "fixtures/ingest/recordings/plain_ros1_zstd.mcap",
+        ] {
+            let data = std::fs::read(format!("{root}/{f}")).unwrap();
+            assert!(summary_is_sane(&data), "{f}");
+        }
+        for f in ["mcap-oom-declared-1gb.mcap", "mcap-oom-declared-2gb.mcap"] {
+            let data = std::fs::read(format!("{root}/fixtures/ingest/fuzz/{f}")).unwrap();
+            let _ = summary_is_sane(&data); // must not panic; either answer is fine
+        }
+        assert!(!summary_is_sane(b"\x89MCAP0\r\n"));
     }
 }
