@@ -33,6 +33,13 @@ fn summary_record_declaring_two_gigabytes_does_not_allocate_it() {
     assert_bounded("ingest/fuzz/mcap-oom-declared-2gb.mcap");
 }
 
+/// A 17 KB MCAP whose channel record has a metadata string declaring ~1.3 GB inside a map
+/// whose own length is fine: found by the `mcap` target after the second fix.
+#[test]
+fn channel_metadata_string_declaring_a_gigabyte_does_not_allocate_it() {
+    assert_bounded("ingest/fuzz/mcap-oom-channel-metadata.mcap");
+}
+
 fn assert_bounded(fixture: &str) {
     let path = common::fixture(fixture);
     let before = vm_peak_mb();

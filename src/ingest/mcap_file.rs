@@ -107,11 +107,13 @@ fn check_lengths(op: u8, body: &[u8]) -> Result<(), String> {
         Fixed(usize),
         Len32,
         Len64,
+        /// A u32-byte-length map of u32-length-prefixed key and value strings.
+        StrMap,
     }
     use F::*;
     let layout: &[F] = match op {
         op::SCHEMA => &[Fixed(2), Len32, Len32, Len32],
-        op::CHANNEL => &[Fixed(4), Len32, Len32, Len32],
+        op::CHANNEL => &[Fixed(4), Len32, Len32, StrMap],
         op::CHUNK => &[Fixed(28), Len32, Len64],
         op::CHUNK_INDEX => &[Fixed(32), Len32, Fixed(8), Len32, Fixed(16)],
         op::STATISTICS => &[Fixed(42), Len32],
@@ -134,6 +136,16 @@ fn check_lengths(op: u8, body: &[u8]) -> Result<(), String> {
                 8,
                 u64::from_le_bytes(body[pos..pos + 8].try_into().unwrap_or_default()),
             ),
+            StrMap if left >= 4 => {
+                let len = u64::from(u32::from_le_bytes(
+                    body[pos..pos + 4].try_into().unwrap_or_default(),
+                ));
+                if len <= (left - 4) as u64 {
+                    check_string_map(&body[pos + 4..pos + 4 + len as usize])
+                        .map_err(|e| format!("map at byte {pos}: {e}"))?;
+                }
+                (4, len)
+            }
             _ => return Err(format!("record ends inside a length field at byte {pos}")),
         };
         if len > (left - width) as u64 {
@@ -143,6 +155,26 @@ fn check_lengths(op: u8, body: &[u8]) -> Result<(), String> {
             ));
         }
         pos += width + len as usize;
+    }
+    Ok(())
+}
+
+/// Every key and value of a string map fits in the map's bytes.
+fn check_string_map(mut m: &[u8]) -> Result<(), String> {
+    while !m.is_empty() {
+        for _ in 0..2 {
+            if m.len() < 4 {
+                return Err("entry ends inside a length field".into());
+            }
+            let len = u32::from_le_bytes(m[..4].try_into().unwrap_or_default()) as usize;
+            if len > m.len() - 4 {
+                return Err(format!(
+                    "a string declares {len} bytes but only {} remain",
+                    m.len() - 4
+                ));
+            }
+            m = &m[4 + len..];
+        }
     }
     Ok(())
 }
