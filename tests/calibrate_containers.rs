@@ -5,6 +5,8 @@
 
 mod common;
 
+use common::RunOk;
+
 fn calibrate_json(rec: &std::path::Path, config: Option<&std::path::Path>) -> serde_json::Value {
     let mut cmd = common::odocal();
     cmd.args(["calibrate", "--json", "--quiet"]);
@@ -25,7 +27,7 @@ fn calibrate_json(rec: &std::path::Path, config: Option<&std::path::Path>) -> se
 fn ros1_bag_and_rosbag2_with_custom_types_calibrate_like_the_mcap() {
     let dir = common::tempdir();
     let mcap = dir.path().join("s.mcap");
-    let out = common::odocal()
+    common::odocal()
         .args([
             "simulate",
             "--seed",
@@ -47,26 +49,14 @@ fn ros1_bag_and_rosbag2_with_custom_types_calibrate_like_the_mcap() {
             "--out",
         ])
         .arg(&mcap)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .run_ok();
     let script = common::root().join("tests/data/convert_session.py");
     let conv = dir.path().join("conv");
-    let out = std::process::Command::new(common::python())
+    std::process::Command::new(common::python())
         .arg(&script)
         .arg(&mcap)
         .arg(&conv)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .run_ok();
     let cfg = dir.path().join("custom.toml");
     std::fs::write(
         &cfg,

@@ -5,6 +5,8 @@
 
 mod common;
 
+use common::RunOk;
+
 #[test]
 fn calibrate_saves_an_rrd_with_every_method() {
     let dir = common::tempdir();
@@ -13,13 +15,7 @@ fn calibrate_saves_an_rrd_with_every_method() {
         .args(["calibrate", "--quiet", "--rerun-save"])
         .arg(&rrd)
         .arg(common::fixture("demo/session.mcap"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .run_ok();
     let summary = common::run_python(
         r#"
 import sys, json

@@ -3,6 +3,8 @@
 
 mod common;
 
+use common::RunOk;
+
 use odocal::calibrate::pipeline::{calibrate, Calibration, Options};
 use odocal::calibrate::session::from_simulation;
 use odocal::model::{ErrorFactors, Protocol};
@@ -234,7 +236,7 @@ fn missing_pieces_are_diagnosed_not_guessed() {
 fn calibrate_cli_on_a_simulated_recording() {
     let dir = common::tempdir();
     let rec = dir.path().join("s.mcap");
-    let out = common::odocal()
+    common::odocal()
         .args([
             "simulate",
             "--seed",
@@ -248,25 +250,13 @@ fn calibrate_cli_on_a_simulated_recording() {
             "--out",
         ])
         .arg(&rec)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .run_ok();
     let yaml = dir.path().join("ddc.yaml");
     let out = common::odocal()
         .args(["calibrate", "--json", "--quiet", "--ros2-control"])
         .arg(&yaml)
         .arg(&rec)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .run_ok();
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     for key in [
         "runs",

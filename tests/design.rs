@@ -2,6 +2,8 @@
 
 mod common;
 
+use common::RunOk;
+
 use odocal::design::{leg_error, monte_carlo, McConfig};
 use odocal::model::execute::NoiseConstants;
 use odocal::model::ErrorFactors;
@@ -18,15 +20,7 @@ fn leg_at(v: &Value, side: f64) -> &Value {
 
 #[test]
 fn cli_json_has_the_keys_and_the_paper_values() {
-    let out = common::odocal()
-        .args(["design", "--json"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = common::odocal().args(["design", "--json"]).run_ok();
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     let l4 = leg_at(&v, 4.0);
     let g = |k: &str| l4[k].as_f64().unwrap();
@@ -98,13 +92,7 @@ fn cli_human_output_and_svg_plots() {
             "--plot",
         ])
         .arg(dir.path())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .run_ok();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("Recommended side"));
     assert!(text.contains("3.014"));

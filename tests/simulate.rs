@@ -5,6 +5,8 @@
 
 mod common;
 
+use common::RunOk;
+
 use clap::Parser;
 use odocal::sim::{simulate, Script};
 
@@ -120,13 +122,7 @@ fn simulate_writes_an_mcap_that_rosbags_and_mcap_read_back() {
         .arg(&truth)
         .arg("--json")
         .args(SMALL)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .run_ok();
     let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
 
     // The same session in-process.
