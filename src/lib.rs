@@ -13,3 +13,4 @@ pub mod segment;
 pub mod signals;
 pub mod sim;
 pub mod stats;
+pub mod study;

@@ -1,20 +1,29 @@
-//! Segmentation of a recording into stops, legs and runs from the wheel encoders.
+//! Segmentation of a recording into stops, legs and runs.
 //!
-//! 1. *Motion*: a sample interval is moving when, over a window centred on it, either wheel
-//!    moves faster than `min_speed_mps` (net displacement, so ±1-tick rocking at a stop is
-//!    not motion).
-//! 2. *Legs*: each interval of motion is classed straight / spot turn / other from the
-//!    belief odometry (Δs against the wheel-arc of the heading change Δθ·b/2); runs of one
-//!    class shorter than `min_leg_s` are merged into their neighbours; a leg's kind is then
-//!    decided from its totals.
-//! 3. *Runs*: legs separated by stops shorter than `run_gap_s` form a run; a run is a closed
-//!    polygon (N straight legs of similar length, turns of 2π/N all in one sense), a straight
-//!    back-and-forth (forward, spot turn of π, forward; or forward then reverse), or other.
+//! 1. *Motion* (encoders): a sample interval is moving when, over a window centred on it,
+//!    either wheel moves faster than `min_speed_mps` (net displacement, so ±1-tick rocking at
+//!    a stop is not motion). Everything else is a stop.
+//! 2. *Hand moves* (gyro, ground truth): a stop in which the gyro or the ground truth sees the
+//!    robot turn or move although the wheels are still is a hand repositioning (lifted,
+//!    pushed, turned). Its time span is found so that the poses before and after it can be
+//!    measured apart; it is never integrated into odometry.
+//! 3. *Legs*: each interval of motion is classed straight / spot turn / other from the
+//!    belief odometry; runs of one class shorter than `min_leg_s` are merged into their
+//!    neighbours, a straight that reverses direction is split; a leg's kind is then decided
+//!    from its totals (a straight also turns less than `straight_max_turn_rad`).
+//! 4. *Runs* by pattern, not by pause length: the leg sequence is parsed into closed polygons
+//!    (N straight legs of similar length, turns of 2π/N all in one sense), back-and-forth runs
+//!    (forth, then back in reverse, after a driven spot turn of π, or after a hand turn of π),
+//!    lone straight lines, partial runs (a polygon stopped early, a line cut short) and other
+//!    motion (joystick transits: curved legs). Stops of any length may separate the legs of a
+//!    run; a hand move ends a run unless it is the turn of a back-and-forth.
 //!
 //! Side lengths and turn angles are measured (belief odometry), never assumed.
 
+use crate::model::odometry::wrap_angle;
 use crate::model::{Protocol, WheelParams};
-use crate::signals::{lower_bound, WheelTrack};
+use crate::signals::truth::median;
+use crate::signals::{lower_bound, GyroTrack, PoseTrack, WheelTrack};
 use serde::Serialize;
 use std::f64::consts::{PI, TAU};
 
@@ -27,10 +36,13 @@ pub struct SegmentConfig {
     pub min_speed_mps: f64,
     /// Class runs shorter than this are merged into neighbours, s.
     pub min_leg_s: f64,
-    /// A stop at least this long separates runs, s.
-    pub run_gap_s: f64,
+    /// Optional override: a stop at least this long always separates runs, s. By default
+    /// (None) runs are found by their pattern whatever the pauses.
+    pub run_gap_s: Option<f64>,
     /// |Δθ·b/2| / |Δs| below this: straight; |Δs| / |Δθ·b/2| below this: spot turn.
     pub class_ratio: f64,
+    /// A straight leg turns less than this in all, rad.
+    pub straight_max_turn_rad: f64,
     /// Relative tolerance on equal leg lengths in a polygon or back-and-forth run.
     pub length_tol: f64,
     /// Tolerance on turn angles, rad.
@@ -38,6 +50,16 @@ pub struct SegmentConfig {
     /// Legs shorter than this and turning less than `ignore_turn_rad` are ignored (creep).
     pub ignore_length_m: f64,
     pub ignore_turn_rad: f64,
+    /// Straight legs shorter than this do not start a run, m.
+    pub min_line_m: f64,
+    /// A lone straight shorter than this fraction of the session's typical line is a line cut
+    /// short (partial).
+    pub cut_short_ratio: f64,
+    /// A stop in which the gyro or ground truth turns more than this is a hand move, rad.
+    pub hand_turn_rad: f64,
+    /// A stop in which the ground truth moves more than this (and more than 6 standard errors
+    /// of its noise) is a hand move, m.
+    pub hand_shift_m: f64,
 }
 
 impl Default for SegmentConfig {
@@ -46,12 +68,17 @@ impl Default for SegmentConfig {
             window_s: 0.4,
             min_speed_mps: 0.01,
             min_leg_s: 0.3,
-            run_gap_s: 3.0,
+            run_gap_s: None,
             class_ratio: 0.25,
+            straight_max_turn_rad: 0.2,
             length_tol: 0.15,
             angle_tol_rad: 0.35,
             ignore_length_m: 0.03,
             ignore_turn_rad: 0.05,
+            min_line_m: 0.5,
+            cut_short_ratio: 0.8,
+            hand_turn_rad: 3f64.to_radians(),
+            hand_shift_m: 0.05,
         }
     }
 }
@@ -79,6 +106,10 @@ pub struct Leg {
     pub length_m: f64,
     /// Heading change by belief odometry, rad (CCW positive).
     pub turn_rad: f64,
+    /// The stop right before / after the leg, (start_ns, end_ns); None when the motion goes
+    /// on into another leg without stopping.
+    pub stop_before: Option<(i64, i64)>,
+    pub stop_after: Option<(i64, i64)>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
@@ -89,6 +120,10 @@ pub enum RunKind {
     PolygonCw,
     PolygonCcw,
     BackAndForth,
+    /// A lone straight line (forth only).
+    Straight,
+    /// An aborted or partial run (see `Run::missing`); left out of the estimates.
+    Partial,
     Other,
 }
 
@@ -109,18 +144,35 @@ impl RunKind {
             RunKind::PolygonCw => "polygon_cw",
             RunKind::PolygonCcw => "polygon_ccw",
             RunKind::BackAndForth => "back_and_forth",
+            RunKind::Straight => "straight",
+            RunKind::Partial => "partial",
             RunKind::Other => "other",
         }
     }
 }
 
-/// A run between long stops.
+/// A hand repositioning found in a stop: the wheels were still while the gyro or the ground
+/// truth saw the robot move.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct HandMove {
+    /// Time span of the move itself (inside the stop), ns.
+    pub start_ns: i64,
+    pub end_ns: i64,
+    /// The stop it happened in.
+    pub stop: (i64, i64),
+    /// Heading change (gyro if present, else ground truth), rad.
+    pub turn_rad: f64,
+    /// Ground-truth displacement, m (None without ground truth).
+    pub shift_m: Option<f64>,
+}
+
+/// A run: a sequence of legs recognised as one test (or left over as other motion).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Run {
     pub kind: RunKind,
-    /// Number of sides of a polygon run.
+    /// Number of sides of a polygon run (or of the polygon a partial run started).
     pub sides: Option<usize>,
-    /// Mean measured side (polygon) or line length (back-and-forth), m.
+    /// Mean measured side (polygon) or line length (back-and-forth, straight), m.
     pub side_m: Option<f64>,
     pub protocol: Option<Protocol>,
     pub start_ns: i64,
@@ -129,14 +181,38 @@ pub struct Run {
     pub stop_before: (i64, i64),
     pub stop_after: (i64, i64),
     pub legs: Vec<Leg>,
+    /// Hand moves inside the run (the hand turn of a back-and-forth run).
+    pub hand_moves: Vec<HandMove>,
+    /// For partial runs: what is missing.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub missing: Option<String>,
+    /// For other runs: why the legs are not a calibration run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
 }
 
-/// Stops and runs of a recording.
+impl Run {
+    /// Whether the run feeds the estimates (not partial, not other).
+    pub fn is_calibration_run(&self) -> bool {
+        !matches!(self.kind, RunKind::Partial | RunKind::Other)
+    }
+}
+
+/// Stops, hand moves and runs of a recording.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Segmentation {
     /// Every standstill interval (start_ns, end_ns), in order.
     pub stops: Vec<(i64, i64)>,
+    /// Hand repositionings found in the stops, in order.
+    pub hand_moves: Vec<HandMove>,
     pub runs: Vec<Run>,
+}
+
+impl Segmentation {
+    /// The hand move inside a stop, if any.
+    pub fn hand_move_in(&self, stop: (i64, i64)) -> Option<&HandMove> {
+        self.hand_moves.iter().find(|h| h.stop == stop)
+    }
 }
 
 /// Per-interval motion flags: `moving[i]` is about the interval between samples i and i+1.
@@ -194,13 +270,18 @@ fn class_of(ds: f64, dth: f64, b: f64, ratio: f64) -> LegKind {
     }
 }
 
-/// Splits the recording into stops and runs.
-pub fn segment(w: &WheelTrack, belief: &WheelParams, cfg: &SegmentConfig) -> Segmentation {
-    let moving = motion_flags(w, belief, cfg);
-    if moving.is_empty() {
-        return Segmentation::default();
+/// The kind of a whole leg from its totals: as [`class_of`], and a straight must also turn
+/// less than `straight_max_turn_rad` (a gentle curve is not a straight line).
+fn leg_kind(ds: f64, dth: f64, b: f64, cfg: &SegmentConfig) -> LegKind {
+    match class_of(ds, dth, b, cfg.class_ratio) {
+        LegKind::Straight if dth.abs() > cfg.straight_max_turn_rad => LegKind::Other,
+        k => k,
     }
-    // Motion blocks as interval ranges [a, b) (interval i spans samples i..i+1).
+}
+
+/// Motion blocks as interval ranges [a, b) (interval i spans samples i..i+1) and the stops
+/// between them.
+fn blocks_and_stops(w: &WheelTrack, moving: &[bool]) -> (Vec<(usize, usize)>, Vec<(i64, i64)>) {
     let mut blocks: Vec<(usize, usize)> = Vec::new();
     let mut i = 0;
     while i < moving.len() {
@@ -216,7 +297,7 @@ pub fn segment(w: &WheelTrack, belief: &WheelParams, cfg: &SegmentConfig) -> Seg
     }
     let mut stops = Vec::new();
     let first = w.t_ns[0];
-    let last = *w.t_ns.last().unwrap();
+    let last = *w.t_ns.last().expect("non-empty");
     let mut prev_end = first;
     for &(a, b) in &blocks {
         if w.t_ns[a] > prev_end {
@@ -227,68 +308,77 @@ pub fn segment(w: &WheelTrack, belief: &WheelParams, cfg: &SegmentConfig) -> Seg
     if last > prev_end {
         stops.push((prev_end, last));
     }
+    (blocks, stops)
+}
 
-    // Legs within each motion block.
+/// Auxiliary signals that reveal hand moves (wheels still, robot moving).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Witnesses<'a> {
+    pub gyro: Option<&'a GyroTrack>,
+    pub truth: Option<&'a PoseTrack>,
+}
+
+/// Splits the recording into stops and runs from the encoders alone (no hand-move detection).
+pub fn segment(w: &WheelTrack, belief: &WheelParams, cfg: &SegmentConfig) -> Segmentation {
+    segment_with(w, Witnesses::default(), belief, cfg)
+}
+
+/// Splits the recording into stops, hand moves and runs.
+pub fn segment_with(
+    w: &WheelTrack,
+    wit: Witnesses,
+    belief: &WheelParams,
+    cfg: &SegmentConfig,
+) -> Segmentation {
+    let moving = motion_flags(w, belief, cfg);
+    if moving.is_empty() {
+        return Segmentation::default();
+    }
+    let (blocks, stops) = blocks_and_stops(w, &moving);
+    let hand_moves = find_hand_moves(&stops, wit, cfg);
+
+    // Legs within each motion block, with the block index.
     let mut legs: Vec<Leg> = Vec::new();
-    for &(a, b) in &blocks {
-        for (s, e) in class_spans(w, belief, cfg, a, b) {
+    let mut block_of: Vec<usize> = Vec::new();
+    for (bi, &(a, b)) in blocks.iter().enumerate() {
+        let before = stops.iter().find(|s| s.1 == w.t_ns[a]).copied();
+        let after = stops.iter().find(|s| s.0 == w.t_ns[b]).copied();
+        let spans = class_spans(w, belief, cfg, a, b);
+        let n0 = legs.len();
+        for (s, e) in spans {
             let (ds, dth) = odometry_totals(w, belief, s, e);
             if ds.abs() < cfg.ignore_length_m && dth.abs() < cfg.ignore_turn_rad {
                 continue;
             }
             legs.push(Leg {
-                kind: class_of(ds, dth, belief.wheelbase, cfg.class_ratio),
+                kind: leg_kind(ds, dth, belief.wheelbase, cfg),
                 start_ns: w.t_ns[s],
                 end_ns: w.t_ns[e],
                 i0: s,
                 i1: e,
                 length_m: ds,
                 turn_rad: dth,
+                stop_before: None,
+                stop_after: None,
             });
+            block_of.push(bi);
+        }
+        if legs.len() > n0 {
+            legs[n0].stop_before = before;
+            let last = legs.len() - 1;
+            legs[last].stop_after = after;
         }
     }
-
-    // Runs: legs separated by stops shorter than run_gap_s.
-    let gap = (cfg.run_gap_s * 1e9) as i64;
-    let mut runs = Vec::new();
-    let mut k = 0;
-    while k < legs.len() {
-        let mut j = k + 1;
-        while j < legs.len() && legs[j].start_ns - legs[j - 1].end_ns < gap {
-            j += 1;
-        }
-        let run_legs = legs[k..j].to_vec();
-        let start = run_legs[0].start_ns;
-        let end = run_legs.last().unwrap().end_ns;
-        let before = stops
-            .iter()
-            .rev()
-            .find(|s| s.1 <= start)
-            .copied()
-            .unwrap_or((start, start));
-        let after = stops
-            .iter()
-            .find(|s| s.0 >= end)
-            .copied()
-            .unwrap_or((end, end));
-        let (kind, sides, side_m, protocol) = classify(&run_legs, cfg);
-        runs.push(Run {
-            kind,
-            sides,
-            side_m,
-            protocol,
-            start_ns: start,
-            end_ns: end,
-            stop_before: before,
-            stop_after: after,
-            legs: run_legs,
-        });
-        k = j;
+    let runs = group_runs(&legs, &block_of, &stops, &hand_moves, cfg);
+    Segmentation {
+        stops,
+        hand_moves,
+        runs,
     }
-    Segmentation { stops, runs }
 }
 
-/// Sample spans (s, e) of constant motion class inside motion block [a, b) of intervals.
+/// Sample spans (s, e) of constant motion class inside motion block [a, b) of intervals;
+/// straight motion that changes direction is split where it does.
 fn class_spans(
     w: &WheelTrack,
     belief: &WheelParams,
@@ -296,15 +386,25 @@ fn class_spans(
     a: usize,
     b: usize,
 ) -> Vec<(usize, usize)> {
-    // Per-interval class.
-    let classes: Vec<LegKind> = (a..b)
+    #[derive(Clone, Copy, PartialEq, Eq)]
+    enum C {
+        Fwd,
+        Rev,
+        Turn,
+        Other,
+    }
+    let classes: Vec<C> = (a..b)
         .map(|i| {
             let (ds, dth) = odometry_totals(w, belief, i, i + 1);
-            class_of(ds, dth, belief.wheelbase, cfg.class_ratio)
+            match class_of(ds, dth, belief.wheelbase, cfg.class_ratio) {
+                LegKind::Straight if ds >= 0.0 => C::Fwd,
+                LegKind::Straight => C::Rev,
+                LegKind::SpotTurn => C::Turn,
+                LegKind::Other => C::Other,
+            }
         })
         .collect();
-    // Runs of equal class, as (class, first interval, last interval + 1).
-    let mut spans: Vec<(LegKind, usize, usize)> = Vec::new();
+    let mut spans: Vec<(C, usize, usize)> = Vec::new();
     for (k, &c) in classes.iter().enumerate() {
         let i = a + k;
         match spans.last_mut() {
@@ -314,8 +414,8 @@ fn class_spans(
     }
     // Merge short spans into the previous one (or the next, for the first).
     let min_ns = (cfg.min_leg_s * 1e9) as i64;
-    let dur = |s: &(LegKind, usize, usize)| w.t_ns[s.2] - w.t_ns[s.1];
-    let mut merged: Vec<(LegKind, usize, usize)> = Vec::new();
+    let dur = |s: &(C, usize, usize)| w.t_ns[s.2] - w.t_ns[s.1];
+    let mut merged: Vec<(C, usize, usize)> = Vec::new();
     for s in spans {
         if let Some(last) = merged.last_mut() {
             if dur(&s) < min_ns {
@@ -336,85 +436,507 @@ fn class_spans(
     merged.into_iter().map(|(_, s, e)| (s, e)).collect()
 }
 
+/// Robust location and scale (median, 1.4826·MAD) of a sample.
+fn location_scale(v: &[f64]) -> Option<(f64, f64)> {
+    let m = median(&mut v.to_vec())?;
+    let mut dev: Vec<f64> = v.iter().map(|x| (x - m).abs()).collect();
+    let mad = median(&mut dev)?;
+    Some((m, 1.4826 * mad))
+}
+
+/// Finds hand moves in the stops: the gyro (bias removed: the median rate over all stops)
+/// integrates to more than `hand_turn_rad`, or the ground truth moves between the start and
+/// the end of the stop by more than `hand_shift_m` and 6 standard errors.
+pub fn find_hand_moves(stops: &[(i64, i64)], wit: Witnesses, cfg: &SegmentConfig) -> Vec<HandMove> {
+    // Gyro bias and noise from every stop sample (robust to the moves themselves).
+    let gyro_ref = wit.gyro.and_then(|g| {
+        let mut v = Vec::new();
+        for &(a, b) in stops {
+            let (i, j) = (lower_bound(&g.t_ns, a), lower_bound(&g.t_ns, b));
+            v.extend_from_slice(&g.rate[i..j]);
+        }
+        location_scale(&v)
+    });
+    let mut out = Vec::new();
+    for &stop in stops {
+        let (a, b) = stop;
+        if b - a < 200_000_000 {
+            continue;
+        }
+        let mut span: Option<(i64, i64)> = None;
+        let mut widen = |t0: i64, t1: i64| {
+            span = Some(match span {
+                Some((x, y)) => (x.min(t0), y.max(t1)),
+                None => (t0, t1),
+            });
+        };
+        let mut turn = None;
+        if let (Some(g), Some((bias, sd))) = (wit.gyro, gyro_ref) {
+            let (i, j) = (lower_bound(&g.t_ns, a), lower_bound(&g.t_ns, b));
+            if j > i + 1 {
+                let mut total = 0.0;
+                let thr = (6.0 * sd).max(0.03);
+                let (mut first, mut last) = (None, None);
+                for k in i..j - 1 {
+                    let dt = (g.t_ns[k + 1] - g.t_ns[k]) as f64 * 1e-9;
+                    let r = g.rate[k] - bias;
+                    total += r * dt;
+                    if r.abs() > thr {
+                        first.get_or_insert(g.t_ns[k]);
+                        last = Some(g.t_ns[k + 1]);
+                    }
+                }
+                if total.abs() > cfg.hand_turn_rad {
+                    turn = Some(total);
+                    if let (Some(f), Some(l)) = (first, last) {
+                        widen(f, l);
+                    }
+                }
+            }
+        }
+        let mut shift = None;
+        if let Some(t) = wit.truth {
+            if let Some((t0, t1, d, dth)) = truth_jump(t, stop, cfg) {
+                shift = Some(d);
+                widen(t0, t1);
+                turn.get_or_insert(dth);
+            }
+        }
+        if let Some((s, e)) = span {
+            // Margins: the operator's hands arrive before and leave after the motion.
+            let m = 300_000_000;
+            out.push(HandMove {
+                start_ns: (s - m).max(a),
+                end_ns: (e + m).min(b),
+                stop,
+                turn_rad: turn.unwrap_or(0.0),
+                shift_m: shift.or_else(|| {
+                    wit.truth
+                        .and_then(|t| truth_jump_size(t, stop))
+                        .map(|(d, _)| d)
+                }),
+            });
+        }
+    }
+    out
+}
+
+/// Robust pose of ground truth in [a, b): medians of x, y and of the heading (about the
+/// first sample), with robust scales.
+#[derive(Clone, Copy, Debug)]
+struct Cluster {
+    x: f64,
+    y: f64,
+    theta: f64,
+    pos_sd: f64,
+    theta_sd: f64,
+    n: usize,
+}
+
+fn cluster(t: &PoseTrack, a: i64, b: i64) -> Option<Cluster> {
+    let (i, j) = (lower_bound(&t.t_ns, a), lower_bound(&t.t_ns, b));
+    if j < i + 3 {
+        return None;
+    }
+    let (mx, sx) = location_scale(&t.x[i..j])?;
+    let (my, sy) = location_scale(&t.y[i..j])?;
+    let r = t.yaw[i];
+    let th: Vec<f64> = t.yaw[i..j].iter().map(|y| wrap_angle(y - r)).collect();
+    let (mt, st) = location_scale(&th)?;
+    Some(Cluster {
+        x: mx,
+        y: my,
+        theta: wrap_angle(r + mt),
+        pos_sd: (0.5 * (sx * sx + sy * sy)).sqrt(),
+        theta_sd: st,
+        n: j - i,
+    })
+}
+
+/// Ground-truth displacement between the first and last second of a stop: (m, rad).
+fn truth_jump_size(t: &PoseTrack, stop: (i64, i64)) -> Option<(f64, f64)> {
+    let (a, b) = stop;
+    let w = 1_000_000_000i64.min((b - a) / 3);
+    let p = cluster(t, a, a + w)?;
+    let q = cluster(t, b - w, b)?;
+    Some(((q.x - p.x).hypot(q.y - p.y), wrap_angle(q.theta - p.theta)))
+}
+
+/// A ground-truth jump inside a stop: (move start, move end, shift m, turn rad), when the
+/// pose at the end differs from the pose at the start beyond the noise.
+fn truth_jump(
+    t: &PoseTrack,
+    stop: (i64, i64),
+    cfg: &SegmentConfig,
+) -> Option<(i64, i64, f64, f64)> {
+    let (a, b) = stop;
+    let w = 1_000_000_000i64.min((b - a) / 3);
+    let p = cluster(t, a, a + w)?;
+    let q = cluster(t, b - w, b)?;
+    let d = (q.x - p.x).hypot(q.y - p.y);
+    let dth = wrap_angle(q.theta - p.theta);
+    let inv_n = (1.0 / p.n as f64 + 1.0 / q.n as f64).sqrt();
+    let shifted = d > cfg.hand_shift_m && d > 6.0 * p.pos_sd.max(q.pos_sd) * inv_n;
+    let turned =
+        dth.abs() > 4.0 * cfg.hand_turn_rad && dth.abs() > 6.0 * p.theta_sd.max(q.theta_sd) * inv_n;
+    if !shifted && !turned {
+        return None;
+    }
+    // The move: from the last sample near the start pose before three consecutive samples
+    // away from it, to the first sample after which three are near the end pose.
+    let (i, j) = (lower_bound(&t.t_ns, a), lower_bound(&t.t_ns, b));
+    let near = |k: usize, c: &Cluster| {
+        let pos_ok =
+            !shifted || (t.x[k] - c.x).hypot(t.y[k] - c.y) <= (0.5 * d).max(4.0 * c.pos_sd);
+        let th_ok = !turned
+            || wrap_angle(t.yaw[k] - c.theta).abs() <= (0.5 * dth.abs()).max(4.0 * c.theta_sd);
+        pos_ok && th_ok
+    };
+    let mut s = t.t_ns[i];
+    for k in i..j.saturating_sub(2) {
+        if !near(k, &p) && !near(k + 1, &p) && !near(k + 2, &p) {
+            s = t.t_ns[k.saturating_sub(1).max(i)];
+            break;
+        }
+    }
+    let mut e = t.t_ns[j - 1];
+    for k in (i + 2..j).rev() {
+        if !near(k, &q) && !near(k - 1, &q) && !near(k - 2, &q) {
+            e = t.t_ns[(k + 1).min(j - 1)];
+            break;
+        }
+    }
+    if e < s {
+        std::mem::swap(&mut s, &mut e);
+    }
+    Some((s, e, d, dth))
+}
+
 fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * a.abs().max(b.abs())
 }
 
-/// Classifies a run from its legs.
-pub fn classify(
+/// What a run pattern matched at some leg: kind, number of legs, extra fields.
+struct Match {
+    kind: RunKind,
+    n_legs: usize,
+    sides: Option<usize>,
+    side_m: Option<f64>,
+    protocol: Option<Protocol>,
+    hand: Vec<HandMove>,
+    missing: Option<String>,
+}
+
+/// Groups legs into runs by their sequence and geometry.
+fn group_runs(
     legs: &[Leg],
+    block_of: &[usize],
+    stops: &[(i64, i64)],
+    hands: &[HandMove],
     cfg: &SegmentConfig,
-) -> (RunKind, Option<usize>, Option<f64>, Option<Protocol>) {
+) -> Vec<Run> {
     use LegKind::*;
-    let other = (RunKind::Other, None, None, None);
-    if legs.iter().any(|l| l.kind == Other) {
-        return other;
-    }
-    let kinds: Vec<LegKind> = legs.iter().map(|l| l.kind).collect();
-    // Back-and-forth, turn-around protocol: S T(π) S, both forward.
-    if kinds == [Straight, SpotTurn, Straight] {
-        let (l1, l2) = (legs[0].length_m, legs[2].length_m);
-        if l1 > 0.0
-            && l2 > 0.0
-            && close(l1, l2, cfg.length_tol)
-            && (legs[1].turn_rad.abs() - PI).abs() < cfg.angle_tol_rad
-        {
-            return (
-                RunKind::BackAndForth,
-                None,
-                Some(0.5 * (l1 + l2)),
-                Some(Protocol::TurnAround),
-            );
+    // A motion block with a curved leg is a transit (joystick) as a whole.
+    let mut transit_block = std::collections::HashSet::new();
+    for (l, &b) in legs.iter().zip(block_of) {
+        if l.kind == Other {
+            transit_block.insert(b);
         }
     }
-    // Back-and-forth, reverse protocol: S(+L) S(−L).
-    if kinds == [Straight, Straight] {
-        let (l1, l2) = (legs[0].length_m, legs[1].length_m);
-        if l1 > 0.0 && l2 < 0.0 && close(l1, -l2, cfg.length_tol) {
-            return (
-                RunKind::BackAndForth,
-                None,
-                Some(0.5 * (l1 - l2)),
-                Some(Protocol::Reverse),
-            );
+    let in_transit = |i: usize| transit_block.contains(&block_of[i]);
+    // What separates leg i from leg i + 1: the stop between them and a hand move in it.
+    let stop_between = |i: usize| -> Option<(i64, i64)> {
+        legs[i]
+            .stop_after
+            .filter(|s| Some(*s) == legs[i + 1].stop_before)
+    };
+    let hand_between = |i: usize| -> Option<HandMove> {
+        let s = stop_between(i)?;
+        hands.iter().find(|h| h.stop == s).copied()
+    };
+    // A break: legs i and i + 1 cannot be in one run (other than a back-and-forth hand turn).
+    let gap_forced = |i: usize| -> bool {
+        match (cfg.run_gap_s, stop_between(i)) {
+            (Some(g), Some(s)) => (s.1 - s.0) as f64 * 1e-9 >= g,
+            _ => false,
         }
-    }
-    // Closed polygon: S (T S)* [T], N ≥ 3 straights, turns of 2π/N of one sign.
-    let n = kinds.iter().filter(|k| **k == Straight).count();
-    let alternating = kinds
-        .iter()
-        .enumerate()
-        .all(|(i, k)| (i % 2 == 0) == (*k == Straight));
-    let turns: Vec<f64> = legs
-        .iter()
-        .filter(|l| l.kind == SpotTurn)
-        .map(|l| l.turn_rad)
-        .collect();
-    if n >= 3 && alternating && (turns.len() == n || turns.len() + 1 == n) {
+    };
+    let joined = |i: usize| -> bool {
+        i + 1 < legs.len()
+            && !in_transit(i)
+            && !in_transit(i + 1)
+            && hand_between(i).is_none()
+            && !gap_forced(i)
+    };
+    let is_line = |l: &Leg| l.kind == Straight && l.length_m.abs() >= cfg.min_line_m;
+
+    let try_back_and_forth = |i: usize| -> Option<Match> {
+        let l0 = &legs[i];
+        if !is_line(l0) || l0.length_m <= 0.0 || in_transit(i) {
+            return None;
+        }
+        let bnf = |n_legs, l2: f64, protocol, hand: Vec<HandMove>| {
+            let l1 = l0.length_m;
+            if close(l1, l2, cfg.length_tol) {
+                Some(Match {
+                    kind: RunKind::BackAndForth,
+                    n_legs,
+                    sides: None,
+                    side_m: Some(0.5 * (l1 + l2)),
+                    protocol: Some(protocol),
+                    hand,
+                    missing: None,
+                })
+            } else if l2 < l1 {
+                Some(Match {
+                    kind: RunKind::Partial,
+                    n_legs,
+                    sides: None,
+                    side_m: Some(l1),
+                    protocol: Some(protocol),
+                    hand,
+                    missing: Some(format!("line cut short: back {l2:.2} m of {l1:.2} m forth")),
+                })
+            } else {
+                None
+            }
+        };
+        // Forth, spot turn of π, forth back.
+        if joined(i) && i + 2 < legs.len() && joined(i + 1) {
+            let (t, l2) = (&legs[i + 1], &legs[i + 2]);
+            if t.kind == SpotTurn
+                && (t.turn_rad.abs() - PI).abs() < cfg.angle_tol_rad
+                && l2.kind == Straight
+                && l2.length_m > 0.0
+            {
+                return bnf(3, l2.length_m, Protocol::TurnAround, vec![]);
+            }
+        }
+        if i + 1 < legs.len() && !in_transit(i + 1) && !gap_forced(i) {
+            let l2 = &legs[i + 1];
+            // Forth, back in reverse.
+            if hand_between(i).is_none() && l2.kind == Straight && l2.length_m < 0.0 {
+                return bnf(2, -l2.length_m, Protocol::Reverse, vec![]);
+            }
+            // Forth, turned by hand, forth back.
+            if let Some(h) = hand_between(i) {
+                if l2.kind == Straight
+                    && l2.length_m > 0.0
+                    && (h.turn_rad.abs() - PI).abs() < cfg.angle_tol_rad
+                {
+                    return bnf(2, l2.length_m, Protocol::HandTurn, vec![h]);
+                }
+            }
+        }
+        None
+    };
+
+    let try_polygon = |i: usize| -> Option<Match> {
+        let l0 = &legs[i];
+        if !is_line(l0) || l0.length_m <= 0.0 || in_transit(i) {
+            return None;
+        }
+        if !joined(i) || legs[i + 1].kind != SpotTurn {
+            return None;
+        }
+        let t1 = legs[i + 1].turn_rad;
+        let n = (TAU / t1.abs()).round() as usize;
+        if !(3..=8).contains(&n) {
+            return None;
+        }
         let want = TAU / n as f64;
-        let same_sign = turns.iter().all(|t| t.signum() == turns[0].signum());
-        let angles_ok = turns
-            .iter()
-            .all(|t| (t.abs() - want).abs() < cfg.angle_tol_rad);
-        let lens: Vec<f64> = legs
-            .iter()
-            .filter(|l| l.kind == Straight)
-            .map(|l| l.length_m)
-            .collect();
-        let mean = lens.iter().sum::<f64>() / n as f64;
-        let lens_ok = mean > 0.0 && lens.iter().all(|l| close(*l, mean, cfg.length_tol));
-        if same_sign && angles_ok && lens_ok {
-            let ccw = turns[0] > 0.0;
+        let turn_ok = |l: &Leg| {
+            l.kind == SpotTurn
+                && l.turn_rad.signum() == t1.signum()
+                && (l.turn_rad.abs() - want).abs() < cfg.angle_tol_rad
+        };
+        // Walk S (T S)* as far as the pattern goes (at most n sides).
+        let mut sides = vec![l0.length_m];
+        let mut k = i; // index of the last straight
+        while sides.len() < n
+            && k + 2 < legs.len()
+            && joined(k)
+            && joined(k + 1)
+            && turn_ok(&legs[k + 1])
+            && legs[k + 2].kind == Straight
+            && legs[k + 2].length_m > 0.0
+        {
+            sides.push(legs[k + 2].length_m);
+            k += 2;
+        }
+        let mut end = k; // last leg of the run
+        if k + 1 < legs.len() && joined(k) && turn_ok(&legs[k + 1]) {
+            end = k + 1;
+        }
+        if sides.len() < 2 {
+            return None;
+        }
+        let mean = sides.iter().sum::<f64>() / sides.len() as f64;
+        let lens_ok = sides.iter().all(|l| close(*l, mean, cfg.length_tol));
+        let ccw = t1 > 0.0;
+        if sides.len() == n && lens_ok {
             let kind = match (n, ccw) {
                 (4, true) => RunKind::SquareCcw,
                 (4, false) => RunKind::SquareCw,
                 (_, true) => RunKind::PolygonCcw,
                 (_, false) => RunKind::PolygonCw,
             };
-            return (kind, Some(n), Some(mean), None);
+            return Some(Match {
+                kind,
+                n_legs: end - i + 1,
+                sides: Some(n),
+                side_m: Some(mean),
+                protocol: None,
+                hand: vec![],
+                missing: None,
+            });
+        }
+        let what = if n == 4 { "square" } else { "polygon" };
+        Some(Match {
+            kind: RunKind::Partial,
+            n_legs: end - i + 1,
+            sides: Some(n),
+            side_m: Some(mean),
+            protocol: None,
+            hand: vec![],
+            missing: Some(if lens_ok {
+                format!(
+                    "{} {what} stopped after {} of {n} sides",
+                    if ccw { "CCW" } else { "CW" },
+                    sides.len()
+                )
+            } else {
+                format!(
+                    "{what} sides differ by more than {:.0} %",
+                    cfg.length_tol * 100.0
+                )
+            }),
+        })
+    };
+
+    let try_straight = |i: usize| -> Option<Match> {
+        let l0 = &legs[i];
+        (is_line(l0) && !in_transit(i) && l0.stop_before.is_some() && l0.stop_after.is_some()).then(
+            || Match {
+                kind: RunKind::Straight,
+                n_legs: 1,
+                sides: None,
+                side_m: Some(l0.length_m.abs()),
+                protocol: None,
+                hand: vec![],
+                missing: None,
+            },
+        )
+    };
+
+    let mut runs: Vec<Run> = Vec::new();
+    let mut pending: Vec<usize> = Vec::new();
+    let make = |legs_ix: &[usize], m: Option<&Match>, reason: Option<String>| -> Run {
+        let rl: Vec<Leg> = legs_ix.iter().map(|&k| legs[k].clone()).collect();
+        let start = rl[0].start_ns;
+        let end = rl.last().expect("non-empty").end_ns;
+        let before = stops
+            .iter()
+            .rev()
+            .find(|s| s.1 <= start)
+            .copied()
+            .unwrap_or((start, start));
+        let after = stops
+            .iter()
+            .find(|s| s.0 >= end)
+            .copied()
+            .unwrap_or((end, end));
+        Run {
+            kind: m.map_or(RunKind::Other, |m| m.kind),
+            sides: m.and_then(|m| m.sides),
+            side_m: m.and_then(|m| m.side_m),
+            protocol: m.and_then(|m| m.protocol),
+            start_ns: start,
+            end_ns: end,
+            stop_before: before,
+            stop_after: after,
+            legs: rl,
+            hand_moves: m.map(|m| m.hand.clone()).unwrap_or_default(),
+            missing: m.and_then(|m| m.missing.clone()),
+            reason,
+        }
+    };
+    let flush = |pending: &mut Vec<usize>, runs: &mut Vec<Run>| {
+        if pending.is_empty() {
+            return;
+        }
+        let transit = pending.iter().any(|&k| in_transit(k));
+        let reason = if transit {
+            "curved motion without stops (joystick transit)".to_string()
+        } else {
+            let kinds: Vec<&str> = pending
+                .iter()
+                .map(|&k| match legs[k].kind {
+                    Straight if legs[k].length_m.abs() < cfg.min_line_m => "short straight",
+                    Straight => "straight",
+                    SpotTurn => "spot turn",
+                    Other => "curve",
+                })
+                .collect();
+            format!("legs that form no test pattern: {}", kinds.join(", "))
+        };
+        runs.push(make(pending, None, Some(reason)));
+        pending.clear();
+    };
+    let mut i = 0;
+    while i < legs.len() {
+        if in_transit(i) {
+            // The whole transit block is one piece of other motion.
+            let b = block_of[i];
+            if pending.iter().any(|&k| block_of[k] != b) {
+                flush(&mut pending, &mut runs);
+            }
+            while i < legs.len() && block_of[i] == b {
+                pending.push(i);
+                i += 1;
+            }
+            flush(&mut pending, &mut runs);
+            continue;
+        }
+        let m = try_back_and_forth(i)
+            .or_else(|| try_polygon(i))
+            .or_else(|| try_straight(i));
+        match m {
+            Some(m) => {
+                flush(&mut pending, &mut runs);
+                let ix: Vec<usize> = (i..i + m.n_legs).collect();
+                runs.push(make(&ix, Some(&m), None));
+                i += m.n_legs;
+            }
+            None => {
+                pending.push(i);
+                if !joined(i) {
+                    flush(&mut pending, &mut runs);
+                }
+                i += 1;
+            }
         }
     }
-    other
+    flush(&mut pending, &mut runs);
+
+    // Lone straights much shorter than the session's lines are lines cut short.
+    let mut lines: Vec<f64> = runs
+        .iter()
+        .filter(|r| matches!(r.kind, RunKind::BackAndForth | RunKind::Straight))
+        .filter_map(|r| r.side_m)
+        .collect();
+    if let Some(typical) = median(&mut lines) {
+        for r in runs.iter_mut().filter(|r| r.kind == RunKind::Straight) {
+            let l = r.side_m.unwrap_or(0.0);
+            if l < cfg.cut_short_ratio * typical {
+                r.kind = RunKind::Partial;
+                r.missing = Some(format!(
+                    "line cut short: {l:.2} m against the session's {typical:.2} m lines"
+                ));
+            }
+        }
+    }
+    runs
 }
 
 #[cfg(test)]
@@ -499,9 +1021,14 @@ mod tests {
                 RunKind::SquareCw,
                 RunKind::SquareCcw,
                 RunKind::PolygonCcw,
+                // A 1 m straight among 10 m and 3 m lines is a line cut short; the lone 0.4
+                // rad turn after it is no test.
+                RunKind::Partial,
                 RunKind::Other
             ]
         );
+        assert!(s.runs[5].missing.as_deref().unwrap().contains("cut short"));
+        assert!(s.runs[6].reason.is_some());
         assert_eq!(s.runs[0].protocol, Some(Protocol::TurnAround));
         assert_eq!(s.runs[1].protocol, Some(Protocol::Reverse));
         // Measured sizes (belief odometry with tick quantisation).
@@ -512,7 +1039,7 @@ mod tests {
         assert_eq!(s.runs[4].sides, Some(3));
         assert_eq!(s.runs[2].legs.len(), 8);
         // Every run has a stop before and after it.
-        for r in &s.runs {
+        for r in &s.runs[..5] {
             assert!(r.stop_before.1 <= r.start_ns && r.stop_after.0 >= r.end_ns);
             assert!(r.stop_before.1 - r.stop_before.0 > 3_000_000_000);
         }
@@ -527,6 +1054,68 @@ mod tests {
         assert_eq!(s.runs.len(), 1);
         assert_eq!(s.runs[0].kind, RunKind::SquareCcw);
         assert_eq!(s.runs[0].legs.len(), 8);
+    }
+
+    #[test]
+    fn patterns_not_pauses_group_the_runs() {
+        // Runs with no pause between them and legs with long pauses: the pattern decides.
+        let runs = vec![
+            polygon(4, 2.0, Direction::Cw, true),
+            polygon(4, 2.0, Direction::Ccw, true),
+            back_and_forth(5.0, Protocol::TurnAround),
+        ];
+        let belief = WheelParams::nominal(&Geometry::PAPER);
+        for (leg_stop, run_stop) in [(6.0, 0.5), (0.5, 0.5), (20.0, 2.0)] {
+            let w = record(&runs, leg_stop, run_stop);
+            let s = segment(&w, &belief, &SegmentConfig::default());
+            let kinds: Vec<RunKind> = s.runs.iter().map(|r| r.kind).collect();
+            assert_eq!(
+                kinds,
+                vec![RunKind::SquareCw, RunKind::SquareCcw, RunKind::BackAndForth],
+                "leg stop {leg_stop} s, run stop {run_stop} s"
+            );
+        }
+    }
+
+    #[test]
+    fn reverse_without_a_stop_is_split_and_partial_runs_are_named() {
+        let mut sq = polygon(4, 3.0, Direction::Ccw, true);
+        sq.truncate(3);
+        let runs = vec![back_and_forth(4.0, Protocol::Reverse), sq];
+        let belief = WheelParams::nominal(&Geometry::PAPER);
+        let w = record(&runs, 0.0, 4.0);
+        let s = segment(&w, &belief, &SegmentConfig::default());
+        let kinds: Vec<RunKind> = s.runs.iter().map(|r| r.kind).collect();
+        assert_eq!(kinds, vec![RunKind::BackAndForth, RunKind::Partial]);
+        assert_eq!(s.runs[0].protocol, Some(Protocol::Reverse));
+        assert_eq!(
+            s.runs[1].missing.as_deref(),
+            Some("CCW square stopped after 2 of 4 sides")
+        );
+    }
+
+    #[test]
+    fn curves_are_transits_not_runs() {
+        let runs = vec![
+            vec![
+                Segment::Arc {
+                    length_m: 1.5,
+                    angle_rad: 1.2,
+                },
+                Segment::Straight { length_m: 2.0 },
+                Segment::Arc {
+                    length_m: 1.0,
+                    angle_rad: -1.0,
+                },
+            ],
+            polygon(3, 2.0, Direction::Ccw, false),
+        ];
+        let belief = WheelParams::nominal(&Geometry::PAPER);
+        let w = record(&runs, 0.0, 3.0);
+        let s = segment(&w, &belief, &SegmentConfig::default());
+        let kinds: Vec<RunKind> = s.runs.iter().map(|r| r.kind).collect();
+        assert_eq!(kinds, vec![RunKind::Other, RunKind::PolygonCcw]);
+        assert!(s.runs[0].reason.as_deref().unwrap().contains("transit"));
     }
 
     #[test]

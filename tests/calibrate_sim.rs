@@ -153,7 +153,7 @@ fn reverse_protocol_separates_k_r_and_k_l() {
         check_runs_match_script(&sess, &c);
         let k = c.nonsystematic.as_ref().unwrap();
         assert!(k.separately_identifiable);
-        assert_eq!(k.protocol, Protocol::Reverse);
+        assert_eq!(k.protocol, Some(Protocol::Reverse));
         cover += (k.k_r_ci95[0] <= 2.5e-6 && 2.5e-6 <= k.k_r_ci95[1]) as usize;
         cover += (k.k_l_ci95[0] <= 0.9e-6 && 0.9e-6 <= k.k_l_ci95[1]) as usize;
     }

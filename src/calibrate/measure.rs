@@ -5,9 +5,9 @@
 use crate::model::covariance::{propagate_step, Cov3};
 use crate::model::odometry::odometry_step;
 use crate::model::{Pose2, WheelParams};
-use crate::segment::{LegKind, Run};
+use crate::segment::{HandMove, LegKind, Run, Segmentation};
 use crate::signals::gyro::{self, BiasEstimate};
-use crate::signals::truth::{average_pose, StopPose};
+use crate::signals::truth::{robust_pose, StopPose};
 use crate::signals::{lower_bound, GyroTrack, PoseTrack, WheelTrack};
 
 /// The conditioned signals of one recording.
@@ -19,10 +19,62 @@ pub struct Signals {
     pub truth: Option<PoseTrack>,
 }
 
-/// How long a stop window next to a run is averaged for ground truth, s.
-pub const STOP_AVERAGE_S: f64 = 3.0;
-/// Ground-truth samples farther than this from the stop's median are dropped, m.
-pub const STOP_INLIER_M: f64 = 0.05;
+/// At most this much of a stop next to a run is averaged for ground truth, s.
+pub const STOP_AVERAGE_S: f64 = 10.0;
+/// Ground-truth samples this close to the motion edge of a stop are not averaged, s.
+pub const STOP_EDGE_TRIM_S: f64 = 0.15;
+
+/// Ground truth at both ends of one piece of a run (a piece ends at a hand move or at the
+/// end of the run), and the wheel samples it spans.
+#[derive(Clone, Copy, Debug)]
+pub struct Piece {
+    pub i0: usize,
+    pub i1: usize,
+    pub truth_start: Option<StopPose>,
+    pub truth_end: Option<StopPose>,
+}
+
+impl Piece {
+    /// Ground-truth end pose in the piece's start frame.
+    pub fn truth_relative(&self) -> Option<Pose2> {
+        let (s, e) = (self.truth_start?, self.truth_end?);
+        let mut r = e.pose.relative_to(&s.pose);
+        r.theta = crate::model::odometry::wrap_angle(r.theta);
+        Some(r)
+    }
+
+    /// Covariance of the measurement noise of [`Piece::truth_relative`] (both stop poses'
+    /// averaging noise; the start heading's noise swings the end position about the start).
+    pub fn truth_noise(&self) -> Option<Cov3> {
+        let (s, e) = (self.truth_start?, self.truth_end?);
+        let rel = self.truth_relative()?;
+        let vp = 0.5 * (s.var_mean[0] + s.var_mean[1] + e.var_mean[0] + e.var_mean[1]);
+        let vt0 = s.var_mean[2];
+        let j = [-rel.y, rel.x];
+        let mut r = Cov3::zeros();
+        r[(0, 0)] = vp + vt0 * j[0] * j[0];
+        r[(1, 1)] = vp + vt0 * j[1] * j[1];
+        r[(0, 1)] = vt0 * j[0] * j[1];
+        r[(1, 0)] = r[(0, 1)];
+        r[(2, 2)] = vt0 + e.var_mean[2];
+        for k in 0..2 {
+            r[(k, 2)] = vt0 * j[k];
+            r[(2, k)] = r[(k, 2)];
+        }
+        Some(r)
+    }
+}
+
+/// Measurements of one straight leg with ground truth at both ends.
+#[derive(Clone, Copy, Debug)]
+pub struct LegMeasure {
+    /// Index of the run and of the leg in it.
+    pub run: usize,
+    pub leg: usize,
+    pub piece: Piece,
+    /// Signed length by belief odometry, m.
+    pub length_m: f64,
+}
 
 /// Measurements of one run.
 #[derive(Clone, Debug)]
@@ -32,9 +84,12 @@ pub struct RunMeasure {
     pub i1: usize,
     pub truth_start: Option<StopPose>,
     pub truth_end: Option<StopPose>,
+    /// The run's pieces between hand moves (one piece when there is none).
+    pub pieces: Vec<Piece>,
     /// Belief odometry end pose in the run's start frame.
     pub odo_end: Pose2,
-    /// Integrated gyro heading change over the run, bias removed (unwrapped), rad.
+    /// Integrated gyro heading change over the run, bias removed (unwrapped), hand moves
+    /// inside the run left out, rad.
     pub gyro_turn: Option<f64>,
     /// Total wheel rotations ΣΔφ_R, ΣΔφ_L (rad) and belief wheel travel Σ|Δs| (m).
     pub sum_dphi_r: f64,
@@ -49,18 +104,20 @@ pub struct RunMeasure {
 }
 
 impl RunMeasure {
-    /// Ground-truth end pose in the start frame.
+    /// Ground-truth end pose in the start frame, as the wheels drove it: the pieces' relative
+    /// motions composed, so that a hand move inside the run (the hand turn of a
+    /// back-and-forth) is left out.
     pub fn truth_relative(&self) -> Option<Pose2> {
-        match (&self.truth_start, &self.truth_end) {
-            (Some(s), Some(e)) => {
-                let mut r = e.pose.relative_to(&s.pose);
-                r.theta = crate::model::odometry::wrap_angle(r.theta);
-                Some(r)
-            }
-            _ => None,
+        if self.pieces.is_empty() {
+            return None;
         }
+        let mut p = Pose2::ORIGIN;
+        for piece in &self.pieces {
+            p = p.compose(&piece.truth_relative()?);
+        }
+        p.theta = crate::model::odometry::wrap_angle(p.theta);
+        Some(p)
     }
-
     /// Final error (true − odometry) in the start frame, heading unwrapped against the
     /// odometry's (ground truth heading is absolute and wrapped; the error is small).
     pub fn error(&self) -> Option<Pose2> {
@@ -115,33 +172,134 @@ pub fn sensitivity_along(
     (a_r, a_l)
 }
 
-/// Ground truth averaged over the part of a stop next to a run: the last
-/// [`STOP_AVERAGE_S`] before it (`before = true`) or the first after it. A window is accepted
-/// when at least 80 % of its samples agree with its median (within [`STOP_INLIER_M`]) and
-/// their spread is below 2 cm; otherwise the robot was moved in it (carried, pushed) and a
-/// shorter window next to the run is tried (1 s, then 0.5 s). Outliers and dropouts inside
-/// the window are tolerated by the same rule.
-pub fn stop_pose(truth: &PoseTrack, stop: (i64, i64), edge: i64, before: bool) -> Option<StopPose> {
-    for secs in [STOP_AVERAGE_S, 1.0, 0.5] {
-        let len = (secs * 1e9) as i64;
-        let (a, b) = if before {
-            ((edge - len).max(stop.0), edge)
+/// Ground truth at a stop next to motion: the robust average
+/// ([`crate::signals::truth::robust_pose`]) of the part of the stop on the side of `edge` (the
+/// motion edge: `before = true` when the stop precedes the motion), at most
+/// [`STOP_AVERAGE_S`] long, trimmed by [`STOP_EDGE_TRIM_S`] at the edge, and never across a
+/// hand move in the stop (the pose after the move starts the next motion; the pose before it
+/// ends the previous one).
+pub fn stop_pose(
+    truth: &PoseTrack,
+    stop: (i64, i64),
+    edge: i64,
+    before: bool,
+    hand: Option<&HandMove>,
+) -> Option<StopPose> {
+    let (mut a, mut b) = stop;
+    if let Some(h) = hand {
+        if before {
+            a = a.max(h.end_ns);
         } else {
-            (edge, (edge + len).min(stop.1))
-        };
-        let total = lower_bound(&truth.t_ns, b.saturating_add(1)) - lower_bound(&truth.t_ns, a);
-        if let Some(p) = average_pose(truth, a, b, STOP_INLIER_M, 2) {
-            if p.samples * 5 >= total * 4 && p.position_sd <= 0.02 {
-                return Some(p);
-            }
+            b = b.min(h.start_ns);
         }
     }
-    None
+    let len = (STOP_AVERAGE_S * 1e9) as i64;
+    let trim = ((STOP_EDGE_TRIM_S * 1e9) as i64).min((b - a).max(0) / 3);
+    let (a, b) = if before {
+        (a.max(edge - len), b.min(edge) - trim)
+    } else {
+        (a.max(edge) + trim, b.min(edge + len))
+    };
+    if b <= a {
+        return None;
+    }
+    robust_pose(truth, a, b.saturating_add(1), 3)
+}
+
+/// The hand move inside a stop, if the segmentation found one.
+fn hand_in<'a>(seg: &'a Segmentation, stop: Option<(i64, i64)>) -> Option<&'a HandMove> {
+    stop.and_then(|s| seg.hand_move_in(s))
+}
+
+/// Pieces of a run: legs between hand moves, with ground truth at their ends.
+fn pieces(s: &Signals, seg: &Segmentation, run: &Run) -> Vec<Piece> {
+    let mut out = Vec::new();
+    let Some(first) = run.legs.first() else {
+        return out;
+    };
+    let mut start_leg = 0;
+    for k in 0..run.legs.len() {
+        let last = k + 1 == run.legs.len();
+        let hand_after = !last
+            && run.legs[k]
+                .stop_after
+                .is_some_and(|st| run.hand_moves.iter().any(|h| h.stop == st));
+        if !(last || hand_after) {
+            continue;
+        }
+        let (l0, l1) = (&run.legs[start_leg], &run.legs[k]);
+        let stop_b = if start_leg == 0 {
+            Some(l0.stop_before.unwrap_or(run.stop_before))
+        } else {
+            l0.stop_before
+        };
+        let stop_a = if last {
+            Some(l1.stop_after.unwrap_or(run.stop_after))
+        } else {
+            l1.stop_after
+        };
+        let (ts, te) = match &s.truth {
+            Some(t) => (
+                stop_b.and_then(|st| stop_pose(t, st, l0.start_ns, true, hand_in(seg, Some(st)))),
+                stop_a.and_then(|st| stop_pose(t, st, l1.end_ns, false, hand_in(seg, Some(st)))),
+            ),
+            None => (None, None),
+        };
+        out.push(Piece {
+            i0: l0.i0,
+            i1: l1.i1,
+            truth_start: ts,
+            truth_end: te,
+        });
+        start_leg = k + 1;
+    }
+    let _ = first;
+    out
+}
+
+/// Straight legs of the calibration runs with ground truth at both ends (a stop before and
+/// after the leg), for k_r, k_l and the distance scale.
+pub fn measure_legs(s: &Signals, seg: &Segmentation) -> Vec<LegMeasure> {
+    let Some(t) = &s.truth else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for (ri, run) in seg.runs.iter().enumerate() {
+        if !run.is_calibration_run() {
+            continue;
+        }
+        for (li, leg) in run.legs.iter().enumerate() {
+            if leg.kind != LegKind::Straight {
+                continue;
+            }
+            let (Some(sb), Some(sa)) = (leg.stop_before, leg.stop_after) else {
+                continue;
+            };
+            let ts = stop_pose(t, sb, leg.start_ns, true, hand_in(seg, Some(sb)));
+            let te = stop_pose(t, sa, leg.end_ns, false, hand_in(seg, Some(sa)));
+            if ts.is_none() || te.is_none() {
+                continue;
+            }
+            out.push(LegMeasure {
+                run: ri,
+                leg: li,
+                piece: Piece {
+                    i0: leg.i0,
+                    i1: leg.i1,
+                    truth_start: ts,
+                    truth_end: te,
+                },
+                length_m: leg.length_m,
+            });
+        }
+    }
+    out
 }
 
 /// Measures one run.
 pub fn measure_run(
     s: &Signals,
+    seg: &Segmentation,
     run: &Run,
     belief: &WheelParams,
     bias: Option<&BiasEstimate>,
@@ -158,15 +316,17 @@ pub fn measure_run(
     let (t0, t1) = (w.t_ns[i0], w.t_ns[i1]);
     let gyro_turn = s.gyro.as_ref().and_then(|g| {
         let covered = lower_bound(&g.t_ns, t0) > 0 && lower_bound(&g.t_ns, t1) < g.t_ns.len();
-        covered.then(|| gyro::integrate(g, bias.map(|b| b.bias).unwrap_or(0.0), t0, t1))
+        let b = bias.map(|b| b.bias).unwrap_or(0.0);
+        covered.then(|| {
+            let hands: f64 = run
+                .hand_moves
+                .iter()
+                .map(|h| gyro::integrate(g, b, h.start_ns.max(t0), h.end_ns.min(t1)))
+                .sum();
+            gyro::integrate(g, b, t0, t1) - hands
+        })
     });
-    let (truth_start, truth_end) = match &s.truth {
-        Some(t) => (
-            stop_pose(t, run.stop_before, run.start_ns, true),
-            stop_pose(t, run.stop_after, run.end_ns, false),
-        ),
-        None => (None, None),
-    };
+    let pieces = pieces(s, seg, run);
     let straight_m = run
         .legs
         .iter()
@@ -182,8 +342,9 @@ pub fn measure_run(
     RunMeasure {
         i0,
         i1,
-        truth_start,
-        truth_end,
+        truth_start: pieces.first().and_then(|p| p.truth_start),
+        truth_end: pieces.last().and_then(|p| p.truth_end),
+        pieces,
         odo_end,
         gyro_turn,
         sum_dphi_r: w.right_rad[i1] - w.right_rad[i0],

@@ -3,15 +3,19 @@
 //! method, replay with each parameter set, t-tests between methods, and a track-size
 //! recommendation. Missing pieces give a diagnosis (in `warnings`/`diagnoses`), not a number.
 
-use super::measure::{bias_windows, measure_run, replay, sensitivity_along, RunMeasure, Signals};
+use super::measure::{
+    bias_windows, measure_legs, measure_run, replay, sensitivity_along, LegMeasure, RunMeasure,
+    Signals,
+};
 use crate::design::{design_rule_side, leg_error, LegError};
 use crate::estimate::heading::{heading_uncertainty, least_squares, HeadingRun};
-use crate::estimate::nonsys::{estimate_k, ml, KEstimate, ALL};
+use crate::estimate::legs::{fit_legs, LegFit, LegObs};
+use crate::estimate::nonsys::{estimate_k, ml, Identifiability, KEstimate, ALL};
 use crate::estimate::umbmark::{umbmark, umbmark_bootstrap, Umbmark};
 use crate::estimate::uncertainty::Interval;
 use crate::model::execute::NoiseConstants;
 use crate::model::{ErrorFactors, Geometry, Pose2, Protocol, WheelParams};
-use crate::segment::{segment, RunKind, SegmentConfig, Segmentation};
+use crate::segment::{segment_with, RunKind, SegmentConfig, Segmentation, Witnesses};
 use crate::signals::gyro::{estimate_bias, BiasEstimate};
 use crate::stats::{spss_ttest, SpssTTest};
 use serde::Serialize;
@@ -56,15 +60,36 @@ impl Options {
 /// Estimated non-systematic constants.
 #[derive(Clone, Debug, Serialize)]
 pub struct Nonsystematic {
+    /// What the errors came from: "straight_legs" (every straight leg with ground truth at
+    /// both ends) or "back_and_forth_runs" (whole runs, when their far end has no stop).
+    pub source: &'static str,
     pub runs_used: usize,
-    pub protocol: Protocol,
+    /// Straight legs used (source "straight_legs").
+    pub legs_used: usize,
+    /// Protocol of the back-and-forth runs used (None for legs from mixed runs).
+    pub protocol: Option<Protocol>,
+    /// Mean line (or leg) length, m.
     pub line_m: f64,
     pub k_r: f64,
     pub k_l: f64,
     pub k_r_ci95: [f64; 2],
     pub k_l_ci95: [f64; 2],
     pub separately_identifiable: bool,
+    /// Fisher-information identifiability of k_r, k_l from the data actually used.
+    pub identifiability: Option<Identifiability>,
     pub detail: KEstimate,
+}
+
+/// Distance scale from straight legs with ground truth at both ends.
+#[derive(Clone, Debug, Serialize)]
+pub struct ScaleEstimate {
+    /// E_s = true mean wheel radius / the radius the odometry used (with E_b, E_d applied).
+    pub e_s: f64,
+    pub e_s_ci95: [f64; 2],
+    pub legs_used: usize,
+    /// Residual heading drift on straight legs after the calibration, rad/m (≈ 0 when E_d
+    /// is right).
+    pub residual_drift_rad_per_m: f64,
 }
 
 /// A systematic estimate by one method.
@@ -128,6 +153,8 @@ pub struct Calibration {
     pub verification: Vec<VerificationRow>,
     pub comparisons: Vec<Comparison>,
     pub track: Option<TrackAdvice>,
+    /// Distance scale E_s (None without straight legs measured at both ends).
+    pub scale: Option<ScaleEstimate>,
     pub warnings: Vec<String>,
 }
 
@@ -143,6 +170,8 @@ pub fn run_label(kind: RunKind, ordinal: usize, side: Option<f64>) -> String {
         RunKind::PolygonCw => "CW polygon",
         RunKind::PolygonCcw => "CCW polygon",
         RunKind::BackAndForth => "back-and-forth",
+        RunKind::Straight => "straight",
+        RunKind::Partial => "partial",
         RunKind::Other => "other",
     };
     match side {
@@ -154,7 +183,11 @@ pub fn run_label(kind: RunKind, ordinal: usize, side: Option<f64>) -> String {
 /// Runs the whole analysis on one set of signals.
 pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
     let mut warnings = Vec::new();
-    let mut seg = segment(&s.wheels, &opt.belief, &opt.segment);
+    let wit = Witnesses {
+        gyro: s.gyro.as_ref(),
+        truth: s.truth.as_ref(),
+    };
+    let mut seg = segment_with(&s.wheels, wit, &opt.belief, &opt.segment);
     if !opt.exclude.is_empty() {
         let before = seg.runs.len();
         seg.runs.retain(|r| {
@@ -169,6 +202,20 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
             ));
         }
     }
+    for (i, r) in seg.runs.iter().enumerate() {
+        if r.kind == RunKind::Partial {
+            warnings.push(format!(
+                "run {i} is partial ({}); left out of the estimates",
+                r.missing.as_deref().unwrap_or("incomplete")
+            ));
+        }
+    }
+    if !seg.hand_moves.is_empty() {
+        warnings.push(format!(
+            "{} hand repositioning(s) found at stops (wheels still, robot moved); poses are measured on each side of them",
+            seg.hand_moves.len()
+        ));
+    }
     if seg.runs.is_empty() {
         warnings.push(format!(
             "no runs found: the wheels never moved faster than {} m/s for a leg ({} wheel samples); check the encoder topic and unit",
@@ -179,7 +226,7 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
 
     // Gyro bias pooled over every standstill.
     let gyro_bias = s.gyro.as_ref().and_then(|g| {
-        let b = estimate_bias(g, &bias_windows(&seg.stops), 2f64.to_radians());
+        let b = estimate_bias(g, &bias_windows(&still_parts(&seg)), 2f64.to_radians());
         if b.is_none() {
             warnings.push(
                 "gyro bias not estimated: no standstill of at least 1 s with gyro data".into(),
@@ -205,10 +252,13 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
     let measures: Vec<RunMeasure> = seg
         .runs
         .iter()
-        .map(|r| measure_run(s, r, &opt.belief, gyro_bias.as_ref()))
+        .map(|r| measure_run(s, &seg, r, &opt.belief, gyro_bias.as_ref()))
         .collect();
     for (i, (r, m)) in seg.runs.iter().zip(&measures).enumerate() {
-        if s.truth.is_some() && (m.truth_start.is_none() || m.truth_end.is_none()) {
+        if r.is_calibration_run()
+            && s.truth.is_some()
+            && (m.truth_start.is_none() || m.truth_end.is_none())
+        {
             warnings.push(format!(
                 "run {i} ({}) has no ground truth at its {} stop (dropout?); it is left out of position-based estimates",
                 r.kind.label(),
@@ -229,6 +279,7 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
             verification: Vec::new(),
             comparisons: Vec::new(),
             track: None,
+            scale: None,
             warnings,
         };
     }
@@ -244,7 +295,18 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         .or(umb.as_ref())
         .map(|m| m.params)
         .unwrap_or(opt.belief);
-    let nonsystematic = estimate_nonsys(s, &seg, &measures, opt, &reference, &mut warnings);
+    let legs = measure_legs(s, &seg);
+    let leg_fit = fit_straight_legs(s, &legs, opt, &reference, &mut warnings);
+    let scale = leg_fit.as_ref().map(|f| ScaleEstimate {
+        e_s: f.e_s.estimate,
+        e_s_ci95: ci(&f.e_s),
+        legs_used: f.legs,
+        residual_drift_rad_per_m: f.drift_rad_per_m.estimate,
+    });
+    let nonsystematic = match &leg_fit {
+        Some(f) => Some(nonsys_from_legs(f, &legs, &seg)),
+        None => estimate_nonsys(s, &seg, &measures, opt, &reference, &mut warnings),
+    };
 
     let (verification, comparisons) =
         verify(s, &seg, &measures, opt, umb.as_ref(), heading.as_ref());
@@ -281,7 +343,137 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         verification,
         comparisons,
         track,
+        scale,
         warnings,
+    }
+}
+
+/// Stops with their hand moves cut out: the parts where the robot was really still.
+fn still_parts(seg: &Segmentation) -> Vec<(i64, i64)> {
+    let mut out = Vec::new();
+    for &st in &seg.stops {
+        match seg.hand_move_in(st) {
+            Some(h) => {
+                out.push((st.0, h.start_ns));
+                out.push((h.end_ns, st.1));
+            }
+            None => out.push(st),
+        }
+    }
+    out.retain(|s| s.1 > s.0);
+    out
+}
+
+/// Straight legs with ground truth at both ends → k_r, k_l, E_s (estimate::legs), about the
+/// calibrated odometry. None (with a diagnosis) when too few legs were measured.
+fn fit_straight_legs(
+    s: &Signals,
+    legs: &[LegMeasure],
+    opt: &Options,
+    params: &WheelParams,
+    warnings: &mut Vec<String>,
+) -> Option<LegFit> {
+    if s.truth.is_none() {
+        return None;
+    }
+    const MIN_LEGS: usize = 6;
+    if legs.len() < MIN_LEGS {
+        warnings.push(format!(
+            "distance scale E_s not estimated and k_r, k_l not taken from straight legs: {} straight leg(s) with ground truth at both ends, at least {MIN_LEGS} needed (stop at the far end of each line)",
+            legs.len()
+        ));
+        return None;
+    }
+    let obs: Vec<LegObs> = legs
+        .iter()
+        .filter_map(|l| {
+            let t = l.piece.truth_relative()?;
+            let o = replay(
+                &s.wheels,
+                params,
+                l.piece.i0,
+                l.piece.i1,
+                Pose2::ORIGIN,
+                |_, _| {},
+            );
+            let (a_r, a_l) = sensitivity_along(&s.wheels, params, l.piece.i0, l.piece.i1);
+            Some(LegObs {
+                error: [
+                    t.x - o.x,
+                    t.y - o.y,
+                    crate::model::odometry::wrap_angle(t.theta - o.theta),
+                ],
+                length_m: l.length_m,
+                a_r,
+                a_l,
+                noise: l.piece.truth_noise()?,
+            })
+        })
+        .collect();
+    match fit_legs(&obs, opt.level) {
+        Ok(f) => Some(f),
+        Err(e) => {
+            warnings.push(format!("k_r, k_l and E_s from straight legs failed: {e}"));
+            None
+        }
+    }
+}
+
+fn nonsys_from_legs(f: &LegFit, legs: &[LegMeasure], seg: &Segmentation) -> Nonsystematic {
+    let runs: std::collections::BTreeSet<usize> = legs.iter().map(|l| l.run).collect();
+    // The back-and-forth protocol when all the back-and-forth runs used share one.
+    let protocols: Vec<Protocol> = runs.iter().filter_map(|&r| seg.runs[r].protocol).collect();
+    let protocol = protocols
+        .first()
+        .copied()
+        .filter(|p| protocols.iter().all(|q| q == p));
+    let line_m = legs.iter().map(|l| l.length_m.abs()).sum::<f64>() / legs.len() as f64;
+    let sep = f.identifiability.is_some_and(|i| i.separable()) && !f.at_boundary;
+    let method = format!(
+        "straight legs: restricted maximum likelihood of the (x, y, θ) errors of {} legs with eq. 9 along each recorded leg plus the ground-truth noise of its two stop poses; residual scale and heading drift profiled out; Wald intervals on log k from the Fisher information",
+        f.legs
+    );
+    let detail = if sep {
+        KEstimate::Separate {
+            k_r: f.k_r,
+            k_l: f.k_l,
+            k_s: f.k_s,
+            method,
+        }
+    } else {
+        let half = Interval {
+            estimate: f.k_s.estimate / 2.0,
+            sd: f.k_s.sd / 2.0,
+            lo: f.k_s.lo / 2.0,
+            hi: f.k_s.hi / 2.0,
+            level: f.k_s.level,
+        };
+        KEstimate::NotSeparatelyIdentifiable {
+            k: half,
+            k_s: f.k_s,
+            reason: format!(
+                "{method}. These legs do not separate k_r from k_l (Fisher correlation {:.3}); k = k_s/2 reported",
+                f.identifiability.map_or(f64::NAN, |i| i.corr)
+            ),
+        }
+    };
+    let (k_r, k_l) = match &detail {
+        KEstimate::Separate { k_r, k_l, .. } => (*k_r, *k_l),
+        KEstimate::NotSeparatelyIdentifiable { k, .. } => (*k, *k),
+    };
+    Nonsystematic {
+        source: "straight_legs",
+        runs_used: runs.len(),
+        legs_used: f.legs,
+        protocol,
+        line_m,
+        k_r: k_r.estimate,
+        k_l: k_l.estimate,
+        k_r_ci95: ci(&k_r),
+        k_l_ci95: ci(&k_l),
+        separately_identifiable: sep,
+        identifiability: f.identifiability,
+        detail,
     }
 }
 
@@ -389,7 +581,9 @@ fn estimate_nonsys(
             k_l: f.k_l,
             method: "reverse protocol: Gaussian maximum likelihood of (x, y, θ) end errors with eq. 9 along the recorded path; Wald intervals from the Fisher information".into(),
         }),
-        Protocol::TurnAround => estimate_k(&errors, &a_r, &a_l, protocol, opt.level, opt.seed),
+        Protocol::TurnAround | Protocol::HandTurn => {
+            estimate_k(&errors, &a_r, &a_l, protocol, opt.level, opt.seed)
+        }
     };
     match result {
         Ok(est) => {
@@ -397,15 +591,26 @@ fn estimate_nonsys(
                 KEstimate::Separate { k_r, k_l, .. } => (*k_r, *k_l, true),
                 KEstimate::NotSeparatelyIdentifiable { k, .. } => (*k, *k, false),
             };
+            let identifiability = crate::estimate::nonsys::identifiability(
+                k_r.estimate.max(1e-15),
+                k_l.estimate.max(1e-15),
+                &a_r,
+                &a_l,
+                &ALL,
+                used.len(),
+            );
             Some(Nonsystematic {
+                source: "back_and_forth_runs",
                 runs_used: used.len(),
-                protocol,
+                legs_used: 0,
+                protocol: Some(protocol),
                 line_m,
                 k_r: k_r.estimate,
                 k_l: k_l.estimate,
                 k_r_ci95: ci(&k_r),
                 k_l_ci95: ci(&k_l),
                 separately_identifiable: sep,
+                identifiability,
                 detail: est,
             })
         }
@@ -525,7 +730,10 @@ fn estimate_heading(
     let fitted: Vec<usize> = closed
         .iter()
         .copied()
-        .chain((0..seg.runs.len()).filter(|&i| seg.runs[i].kind == RunKind::BackAndForth))
+        .chain(
+            (0..seg.runs.len())
+                .filter(|&i| matches!(seg.runs[i].kind, RunKind::BackAndForth | RunKind::Straight)),
+        )
         .collect();
     let used_gyro = fitted.iter().all(|&i| m[i].gyro_turn.is_some());
     let runs: Vec<HeadingRun> = fitted

@@ -24,6 +24,13 @@ fn runs_json(c: &Calibration) -> Vec<Value> {
                 "start_ns": r.start_ns,
                 "end_ns": r.end_ns,
                 "legs": r.legs,
+                "hand_moves": r.hand_moves,
+                "missing": r.missing,
+                "reason": r.reason,
+                "stop_poses": m.pieces.iter().map(|p| {
+                    let f = |q: Option<crate::signals::truth::StopPose>| q.map(|q| json!({"x_m": q.pose.x, "y_m": q.pose.y, "theta_rad": q.pose.theta, "samples": q.samples}));
+                    json!({"start": f(p.truth_start), "end": f(p.truth_end)})
+                }).collect::<Vec<_>>(),
                 "final_error": m.error().map(|e| json!({"x_m": e.x, "y_m": e.y, "theta_rad": e.theta})),
                 "gyro_heading_error_rad": m.gyro_heading_error(),
                 "duration_s": m.duration_s,
@@ -57,10 +64,13 @@ pub fn controller_params(
         Method::Umbmark => c.umbmark.as_ref(),
     }?;
     let (ws, l, r) = est.params.multipliers(g);
+    // The distance scale E_s (straight legs against ground truth) corrects the radius; the
+    // wheelbase scales with it, since E_b is measured from headings at the radius used.
+    let e_s = c.scale.as_ref().map_or(1.0, |s| s.e_s);
     Some(ControllerParams {
         method,
-        wheel_separation: g.wheelbase_m,
-        wheel_radius: g.wheel_diameter_m / 2.0,
+        wheel_separation: g.wheelbase_m * e_s,
+        wheel_radius: g.wheel_diameter_m / 2.0 * e_s,
         wheel_separation_multiplier: ws,
         left_wheel_radius_multiplier: l,
         right_wheel_radius_multiplier: r,
@@ -78,7 +88,11 @@ pub fn ros2_control_yaml(p: &ControllerParams, controller: &str, ros1: bool) -> 
             Method::Umbmark => "UMBmark",
         }
     );
-    let _ = writeln!(s, "# wheel_separation and wheel_radius below; scale (mean radius) is not observable by closed runs.");
+    let _ = writeln!(
+        s,
+        "# wheel_separation and wheel_radius below. wheel_radius and wheel_separation carry the"
+    );
+    let _ = writeln!(s, "# distance scale E_s measured on straight legs against ground truth (1 when not measured).");
     let keys = |s: &mut String, indent: &str| {
         let _ = writeln!(s, "{indent}wheel_separation: {}", p.wheel_separation);
         let _ = writeln!(s, "{indent}wheel_radius: {}", p.wheel_radius);
@@ -126,6 +140,7 @@ pub fn json_report(
         "runs": runs_json(c),
         "gyro_bias": c.gyro_bias,
         "nonsystematic": c.nonsystematic,
+        "scale": c.scale,
         "methods": {"umbmark": method_json(&c.umbmark), "heading": method_json(&c.heading)},
         "verification": c.verification,
         "comparisons": c.comparisons,
@@ -160,12 +175,14 @@ pub fn text_report(
     let count = |k: &str| seg.runs.iter().filter(|r| r.kind.label() == k).count();
     let _ = writeln!(
         s,
-        "\nRuns found: {} ({} back-and-forth, {} CW squares, {} CCW squares, {} other polygons, {} other)",
+        "\nRuns found: {} ({} back-and-forth, {} straight, {} CW squares, {} CCW squares, {} other polygons, {} partial, {} other)",
         seg.runs.len(),
         count("back_and_forth"),
+        count("straight"),
         count("square_cw"),
         count("square_ccw"),
         count("polygon_cw") + count("polygon_ccw"),
+        count("partial"),
         count("other")
     );
     let _ = writeln!(
@@ -204,11 +221,21 @@ pub fn text_report(
     );
     match &c.nonsystematic {
         Some(n) => {
-            let _ = writeln!(
-                s,
-                "  from {} back-and-forth runs ({:?}, {:.2} m line)",
-                n.runs_used, n.protocol, n.line_m
-            );
+            if n.source == "straight_legs" {
+                let _ = writeln!(
+                    s,
+                    "  from {} straight legs with ground truth at both ends ({} runs, mean {:.2} m)",
+                    n.legs_used, n.runs_used, n.line_m
+                );
+            } else {
+                let _ = writeln!(
+                    s,
+                    "  from {} back-and-forth runs ({:?}, {:.2} m line)",
+                    n.runs_used,
+                    n.protocol.expect("runs have a protocol"),
+                    n.line_m
+                );
+            }
             let _ = writeln!(
                 s,
                 "  k_r = {:.3e}  95 % CI {}   (√k_r = {:.5} m^½)",
@@ -224,7 +251,14 @@ pub fn text_report(
                 n.k_l.max(0.0).sqrt()
             );
             if !n.separately_identifiable {
-                let _ = writeln!(s, "  k_r and k_l are not separately identifiable from the turn-around protocol: k_r = k_l assumed (drive back in reverse to separate them)");
+                let _ = writeln!(s, "  k_r and k_l are not separately identifiable from these data: k_r = k_l assumed (stop at the far end of each line, or drive back in reverse, to separate them)");
+            }
+            if let Some(id) = &n.identifiability {
+                let _ = writeln!(
+                    s,
+                    "  identifiability of k_r − k_l: sd(k_r)/k_r {:.2}, sd(k_l)/k_l {:.2}, corr(k̂_r, k̂_l) {:.3}",
+                    id.rel_sd_k_r, id.rel_sd_k_l, id.corr
+                );
             }
         }
         None => {
@@ -257,6 +291,24 @@ pub fn text_report(
             None => {
                 let _ = writeln!(s, "  {name:<8} not estimated (see warnings)");
             }
+        }
+    }
+    match &c.scale {
+        Some(sc) => {
+            let _ = writeln!(
+                s,
+                "  {:<8} {:>9.5} {:>22}  (distance scale E_s = true mean wheel radius / used; {} straight legs)",
+                "E_s",
+                sc.e_s,
+                fmt_ci(sc.e_s_ci95, 5),
+                sc.legs_used
+            );
+        }
+        None => {
+            let _ = writeln!(
+                s,
+                "  E_s      not estimated (needs straight legs with ground truth at both ends)"
+            );
         }
     }
     if !c.verification.is_empty() {

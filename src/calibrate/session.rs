@@ -25,7 +25,7 @@ pub fn options(cfg: &Config) -> Options {
     let mut o = Options::new(g);
     o.belief = WheelParams::nominal(&g);
     if let Some(v) = cfg.segment.run_gap_s {
-        o.segment.run_gap_s = v;
+        o.segment.run_gap_s = Some(v);
     }
     if let Some(v) = cfg.segment.min_speed_mps {
         o.segment.min_speed_mps = v;

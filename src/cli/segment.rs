@@ -3,14 +3,14 @@
 use super::Outcome;
 use crate::calibrate::pipeline::run_label;
 use crate::calibrate::session::options;
-use crate::segment::segment;
 use anyhow::Result;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
     #[command(flatten)]
     pub input: super::input::InputArgs,
-    /// Print JSON: {runs: [{kind, side_m, legs, start_ns, end_ns}], stops}.
+    /// Print JSON: {runs: [{kind, protocol, side_m, legs, stop poses, missing, reason}],
+    /// stops, hand_moves}.
     #[arg(long)]
     pub json: bool,
     #[command(flatten)]
@@ -27,47 +27,124 @@ pub fn run(a: &Args) -> Result<Outcome> {
     let mut all = Vec::new();
     for l in a.input.load(&cfg)? {
         loss |= l.data_loss;
-        let seg = segment(&l.signals.wheels, &opt.belief, &opt.segment);
+        let mut o = opt.clone();
+        o.estimate = false;
+        let c = crate::calibrate::pipeline::calibrate(&l.signals, &o);
         if a.viz.wanted() {
-            let mut o = opt.clone();
-            o.estimate = false;
-            let c = crate::calibrate::pipeline::calibrate(&l.signals, &o);
             let scene =
                 crate::calibrate::scene::build(&c, &l.signals, &opt.belief, &l.names.join(", "));
             a.viz.emit(&scene, a.force)?;
         }
+        let seg = &c.segmentation;
+        let pose = |p: Option<crate::signals::truth::StopPose>| {
+            p.map(|p| serde_json::json!({"x_m": p.pose.x, "y_m": p.pose.y, "theta_rad": p.pose.theta, "samples": p.samples}))
+        };
         if a.json {
-            all.push(serde_json::json!({"recordings": l.names, "runs": seg.runs, "stops": seg.stops, "warnings": l.warnings}));
+            let runs: Vec<serde_json::Value> = seg
+                .runs
+                .iter()
+                .zip(&c.measures)
+                .map(|(r, m)| {
+                    let mut v = serde_json::to_value(r).unwrap_or_default();
+                    v["kind"] = serde_json::json!(r.kind.label());
+                    v["pieces"] = m
+                        .pieces
+                        .iter()
+                        .map(|p| serde_json::json!({"start_pose": pose(p.truth_start), "end_pose": pose(p.truth_end)}))
+                        .collect();
+                    v
+                })
+                .collect();
+            all.push(serde_json::json!({"recordings": l.names, "runs": runs, "stops": seg.stops, "hand_moves": seg.hand_moves, "warnings": l.warnings.iter().chain(&c.warnings).collect::<Vec<_>>()}));
             continue;
         }
+        let count = |k: crate::segment::RunKind| seg.runs.iter().filter(|r| r.kind == k).count();
+        use crate::segment::RunKind as K;
         println!(
-            "{}: {} runs, {} stops",
+            "{}: {} runs ({} back-and-forth, {} straight, {} CW + {} CCW squares, {} other polygons, {} partial, {} other), {} stops, {} hand moves",
             l.names.join(", "),
             seg.runs.len(),
-            seg.stops.len()
+            count(K::BackAndForth),
+            count(K::Straight),
+            count(K::SquareCw),
+            count(K::SquareCcw),
+            count(K::PolygonCw) + count(K::PolygonCcw),
+            count(K::Partial),
+            count(K::Other),
+            seg.stops.len(),
+            seg.hand_moves.len()
         );
         let t0 = l.signals.wheels.t_ns.first().copied().unwrap_or(0);
+        let secs = |t: i64| (t - t0) as f64 * 1e-9;
         let mut n = std::collections::HashMap::new();
-        for (i, r) in seg.runs.iter().enumerate() {
+        for (i, (r, m)) in seg.runs.iter().zip(&c.measures).enumerate() {
             let k = n.entry(r.kind).or_insert(0usize);
             *k += 1;
+            let proto = r.protocol.map(|p| format!(" ({p:?})")).unwrap_or_default();
             println!(
-                "  run {i:>3}  {:<28} {:>8.1}–{:>8.1} s  {} legs",
+                "  run {i:>3}  {:<28} {:>8.1}–{:>8.1} s  {} legs{proto}",
                 run_label(r.kind, *k, r.side_m),
-                (r.start_ns - t0) as f64 * 1e-9,
-                (r.end_ns - t0) as f64 * 1e-9,
+                secs(r.start_ns),
+                secs(r.end_ns),
                 r.legs.len()
             );
+            if let Some(why) = r.missing.as_ref().or(r.reason.as_ref()) {
+                println!("           not used: {why}");
+            }
             for (j, leg) in r.legs.iter().enumerate() {
+                let stop = |s: Option<(i64, i64)>| {
+                    s.map(|s| format!("{:.1} s", (s.1 - s.0) as f64 * 1e-9))
+                        .unwrap_or_else(|| "none".into())
+                };
                 println!(
-                    "           leg {j:>2} {:<9} {:>8.3} m {:>8.2}°",
+                    "           leg {j:>2} {:<9} {:>8.3} m {:>8.2}°  stop before {}, after {}",
                     format!("{:?}", leg.kind).to_lowercase(),
                     leg.length_m,
-                    leg.turn_rad.to_degrees()
+                    leg.turn_rad.to_degrees(),
+                    stop(leg.stop_before),
+                    stop(leg.stop_after)
+                );
+            }
+            for h in &r.hand_moves {
+                println!(
+                    "           hand move {:.1}–{:.1} s: turned {:.1}°",
+                    secs(h.start_ns),
+                    secs(h.end_ns),
+                    h.turn_rad.to_degrees()
+                );
+            }
+            for (pi, p) in m.pieces.iter().enumerate() {
+                let f = |p: Option<crate::signals::truth::StopPose>| {
+                    p.map(|p| {
+                        format!(
+                            "({:.3}, {:.3}, {:.2}°; {} samples)",
+                            p.pose.x,
+                            p.pose.y,
+                            p.pose.theta.to_degrees(),
+                            p.samples
+                        )
+                    })
+                    .unwrap_or_else(|| "no ground truth".into())
+                };
+                println!(
+                    "           piece {pi}: start {} end {}",
+                    f(p.truth_start),
+                    f(p.truth_end)
                 );
             }
         }
-        for w in &l.warnings {
+        for h in &seg.hand_moves {
+            println!(
+                "  hand move at {:.1}–{:.1} s: turned {:.1}°{}",
+                secs(h.start_ns),
+                secs(h.end_ns),
+                h.turn_rad.to_degrees(),
+                h.shift_m
+                    .map(|d| format!(", moved {d:.3} m"))
+                    .unwrap_or_default()
+            );
+        }
+        for w in l.warnings.iter().chain(&c.warnings) {
             println!("  warning: {w}");
         }
     }

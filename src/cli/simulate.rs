@@ -17,6 +17,8 @@ pub enum ProtocolArg {
     TurnAround,
     /// Forward, then backward in reverse.
     Reverse,
+    /// Forward, turned 180° by hand (wheels still), forward back.
+    HandTurn,
 }
 
 #[derive(clap::Args, Debug)]
@@ -51,6 +53,9 @@ pub struct Args {
     /// Non-systematic constant of the left wheel, m.
     #[arg(long, default_value_t = 1.69e-6)]
     pub k_l: f64,
+    /// True distance scale E_s = true mean wheel radius / nominal (worn or mis-specified tyres).
+    #[arg(long, default_value_t = 1.0)]
+    pub e_s: f64,
     /// Switch off every random effect (floor and sensor noise, bias, dropouts, outliers, jitter).
     #[arg(long)]
     pub noise_free: bool,
@@ -108,6 +113,15 @@ pub struct MoreArgs {
     /// Stop after each run, s.
     #[arg(long, default_value_t = 5.0)]
     pub run_stop_s: f64,
+    /// Stop at the far end of each back-and-forth line, s (default: the leg stop).
+    #[arg(long)]
+    pub far_end_stop_s: Option<f64>,
+    /// Measurement pause at each polygon corner, s (default: the leg stop).
+    #[arg(long)]
+    pub corner_stop_s: Option<f64>,
+    /// Lone straight lines (forth only, the robot carried back), after the back-and-forth runs.
+    #[arg(long, default_value_t = 0)]
+    pub straight_runs: usize,
     /// Straight-line speed, m/s.
     #[arg(long, default_value_t = 0.2)]
     pub speed: f64,
@@ -164,6 +178,15 @@ pub struct MoreArgs {
     /// Field condition: probability of dropping any message.
     #[arg(long, default_value_t = 0.0)]
     pub drop_prob: f64,
+    /// Field condition: at every stop between runs the robot is pushed and turned by hand.
+    #[arg(long)]
+    pub hand_moves: bool,
+    /// Field condition: joystick transits (curves, no stops) between runs.
+    #[arg(long)]
+    pub transits: bool,
+    /// Field condition: aborted attempts (a square stopped after 2 sides, a line cut short).
+    #[arg(long, default_value_t = 0)]
+    pub aborted_runs: usize,
 }
 
 impl Args {
@@ -179,6 +202,7 @@ impl Args {
             k_l: self.k_l,
         };
         s.seed = self.seed;
+        s.e_s = self.e_s;
         if self.noise_free {
             s = s.noise_free();
         }
@@ -203,6 +227,7 @@ impl MoreArgs {
         p.protocol = match self.protocol {
             ProtocolArg::TurnAround => Protocol::TurnAround,
             ProtocolArg::Reverse => Protocol::Reverse,
+            ProtocolArg::HandTurn => Protocol::HandTurn,
         };
         p.squares = self.squares;
         p.side_m = self.side_m;
@@ -211,6 +236,9 @@ impl MoreArgs {
         p.verification_side_m = self.verification_side_m;
         p.leg_stop_s = self.leg_stop_s;
         p.run_stop_s = self.run_stop_s;
+        p.far_end_stop_s = self.far_end_stop_s;
+        p.corner_stop_s = self.corner_stop_s;
+        p.straight_runs = self.straight_runs;
         s.encoder.rate_hz = self.joint_rate;
         s.encoder.counter_bits = self.counter_bits;
         s.gyro.rate_hz = self.imu_rate;
@@ -229,6 +257,9 @@ impl MoreArgs {
         s.field.rocking = self.rocking;
         s.field.publisher_restart = self.publisher_restart;
         s.field.drop_prob = self.drop_prob;
+        s.field.hand_moves = self.hand_moves;
+        s.field.transits = self.transits;
+        s.field.aborted_runs = self.aborted_runs;
         s
     }
 }

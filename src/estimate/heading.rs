@@ -55,6 +55,11 @@ pub fn wheel_travel(path: &[Segment], belief: &WheelParams) -> (f64, f64) {
         .map(|s| match *s {
             Segment::Straight { length_m } => length_m.abs(),
             Segment::SpotTurn { angle_rad } => angle_rad.abs() * belief.wheelbase / 2.0,
+            Segment::Arc {
+                length_m,
+                angle_rad,
+            } => length_m.abs().max(angle_rad.abs() * belief.wheelbase / 2.0),
+            Segment::Hand { .. } => 0.0,
         })
         .sum();
     (t, t)

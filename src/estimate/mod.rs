@@ -9,6 +9,7 @@
 //! [`crate::model::WheelParams::corrected`].
 
 pub mod heading;
+pub mod legs;
 pub mod nonsys;
 pub mod umbmark;
 pub mod uncertainty;

@@ -473,7 +473,7 @@ pub fn estimate_k(
                     .into(),
             })
         }
-        Protocol::TurnAround => {
+        Protocol::TurnAround | Protocol::HandTurn => {
             let eq = equal_k(errors, &ALL, a_r, a_l, level)?;
             let mut reason = String::from(
                 "turn-around protocol: the along-track/heading correlations that carry \

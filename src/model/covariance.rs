@@ -146,6 +146,11 @@ pub fn closed_form_back_and_forth(
             let tt = 2.0 * ks * l / (b * b);
             Cov3::new(xx, xy, xt, xy, yy, yt, xt, yt, tt)
         }
+        super::Protocol::HandTurn => {
+            // Line, an error-free turn of π, the line back (−l along x of the start frame).
+            let q = closed_form_line(l, k_r, k_l, b);
+            compose(&q, PI, -l, 0.0, &q)
+        }
     }
 }
 

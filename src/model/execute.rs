@@ -35,6 +35,16 @@ impl Motion {
         match *seg {
             Segment::Straight { length_m } => length_m.abs() / self.speed_mps,
             Segment::SpotTurn { angle_rad } => angle_rad.abs() / self.turn_rate_radps,
+            Segment::Arc {
+                length_m,
+                angle_rad,
+            } => (length_m.abs() / self.speed_mps).max(angle_rad.abs() / self.turn_rate_radps),
+            // A person lifts or pushes the robot at about walking pace, turning it at 1 rad/s.
+            Segment::Hand {
+                dx_m,
+                dy_m,
+                dtheta_rad,
+            } => (dx_m.hypot(dy_m) / 0.5).max(dtheta_rad.abs()).max(0.5),
         }
     }
 
@@ -99,6 +109,29 @@ impl Robot {
         let noisy = noise.k_r > 0.0 || noise.k_l > 0.0;
         for seg in path {
             let n = motion.steps(seg);
+            if let Segment::Hand {
+                dx_m,
+                dy_m,
+                dtheta_rad,
+            } = *seg
+            {
+                // Wheels still; the pose follows a straight, evenly turning carry.
+                let from = pose;
+                let dt = motion.duration_s(seg) / n as f64;
+                for k in 1..=n {
+                    let f = k as f64 / n as f64;
+                    pose = from.compose(&Pose2::new(f * dx_m, f * dy_m, f * dtheta_rad));
+                    on_step(&Increment {
+                        dphi_r: 0.0,
+                        dphi_l: 0.0,
+                        ds_r: 0.0,
+                        ds_l: 0.0,
+                        pose,
+                        dt,
+                    });
+                }
+                continue;
+            }
             let (phi_r, phi_l) = wheel_rotations(seg, belief);
             let dphi_r = phi_r / n as f64;
             let dphi_l = phi_l / n as f64;

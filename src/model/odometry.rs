@@ -84,8 +84,12 @@ pub fn sinc(u: f64) -> f64 {
 /// One exact-arc step: exact when both wheel speeds are constant over the increment.
 #[inline]
 pub fn exact_arc_step(p: Pose2, ds_r: f64, ds_l: f64, b: f64) -> Pose2 {
-    let ds = 0.5 * (ds_r + ds_l);
-    let dth = (ds_r - ds_l) / b;
+    exact_arc_step_c(p, 0.5 * (ds_r + ds_l), (ds_r - ds_l) / b)
+}
+
+/// An exact arc of centre travel `ds` and heading change `dth` from `p`.
+#[inline]
+pub fn exact_arc_step_c(p: Pose2, ds: f64, dth: f64) -> Pose2 {
     let chord = ds * sinc(0.5 * dth);
     let (s, c) = (p.theta + 0.5 * dth).sin_cos();
     Pose2 {

@@ -12,6 +12,17 @@ pub enum Segment {
     Straight { length_m: f64 },
     /// Spot turn of signed angle in radians (CCW positive).
     SpotTurn { angle_rad: f64 },
+    /// Driven arc: signed travel of the axle centre (m) while the heading changes by
+    /// `angle_rad` (joystick transits, free driving).
+    Arc { length_m: f64, angle_rad: f64 },
+    /// Moved by hand with the wheels still (lifted, pushed or turned): a displacement in the
+    /// robot's frame at the start of the move. Encoders count nothing; gyro and ground truth
+    /// see the motion. Noise-free.
+    Hand {
+        dx_m: f64,
+        dy_m: f64,
+        dtheta_rad: f64,
+    },
 }
 
 /// Turning direction of a closed polygon run.
@@ -40,6 +51,8 @@ pub enum Protocol {
     TurnAround,
     /// Forward L, then backward L.
     Reverse,
+    /// Forward L, turned by π by hand (wheels still), forward L back.
+    HandTurn,
 }
 
 /// A regular polygon of `sides` sides of length `side_m`, driven CW or CCW, starting along +x.
@@ -71,6 +84,15 @@ pub fn back_and_forth(length_m: f64, protocol: Protocol) -> Vec<Segment> {
                 length_m: -length_m,
             },
         ],
+        Protocol::HandTurn => vec![
+            Segment::Straight { length_m },
+            Segment::Hand {
+                dx_m: 0.0,
+                dy_m: 0.0,
+                dtheta_rad: PI,
+            },
+            Segment::Straight { length_m },
+        ],
     }
 }
 
@@ -79,6 +101,11 @@ pub fn commanded_totals(path: &[Segment]) -> (f64, f64) {
     path.iter().fold((0.0, 0.0), |(s, p), seg| match *seg {
         Segment::Straight { length_m } => (s + length_m, p),
         Segment::SpotTurn { angle_rad } => (s, p + angle_rad),
+        Segment::Arc {
+            length_m,
+            angle_rad,
+        } => (s + length_m, p + angle_rad),
+        Segment::Hand { .. } => (s, p),
     })
 }
 
@@ -90,6 +117,14 @@ pub fn wheel_rotations(seg: &Segment, belief: &WheelParams) -> (f64, f64) {
             angle_rad * belief.wheelbase / (2.0 * belief.r_right),
             -angle_rad * belief.wheelbase / (2.0 * belief.r_left),
         ),
+        Segment::Arc {
+            length_m,
+            angle_rad,
+        } => (
+            (length_m + angle_rad * belief.wheelbase / 2.0) / belief.r_right,
+            (length_m - angle_rad * belief.wheelbase / 2.0) / belief.r_left,
+        ),
+        Segment::Hand { .. } => (0.0, 0.0),
     }
 }
 
@@ -103,6 +138,15 @@ pub fn commanded_end(path: &[Segment]) -> super::Pose2 {
                 p.y += length_m * p.theta.sin();
             }
             Segment::SpotTurn { angle_rad } => p.theta += angle_rad,
+            Segment::Arc {
+                length_m,
+                angle_rad,
+            } => p = super::odometry::exact_arc_step_c(p, length_m, angle_rad),
+            Segment::Hand {
+                dx_m,
+                dy_m,
+                dtheta_rad,
+            } => p = p.compose(&super::Pose2::new(dx_m, dy_m, dtheta_rad)),
         }
     }
     p

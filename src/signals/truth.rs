@@ -88,6 +88,67 @@ pub struct StopPose {
     pub samples: usize,
     /// Sample standard deviation of the position about the mean (m), for the report.
     pub position_sd: f64,
+    /// Variances of the averaged x, y (m²) and heading (rad²): the measurement noise of this
+    /// stop pose (zero when the window had a single sample or no spread).
+    pub var_mean: [f64; 3],
+}
+
+/// Robust average of the poses in [from, to): the centre is the median (heading: median of
+/// the deviations from the first sample, wrapped), the noise scale is 1.4826·MAD measured in
+/// this window, samples beyond 3.5 scales (with a floor of 1 mm / 0.05°) are gross outliers;
+/// the inliers are averaged (heading as a mean of wrapped deviations). The variance of the
+/// mean is the inliers' sample variance / n. `None` with fewer than `min_samples` inliers.
+pub fn robust_pose(track: &PoseTrack, from: i64, to: i64, min_samples: usize) -> Option<StopPose> {
+    let a = lower_bound(&track.t_ns, from);
+    let b = lower_bound(&track.t_ns, to);
+    if b <= a || b - a < min_samples.max(1) {
+        return None;
+    }
+    let scale = |v: &[f64]| -> Option<(f64, f64)> {
+        let m = median(&mut v.to_vec())?;
+        let mut d: Vec<f64> = v.iter().map(|x| (x - m).abs()).collect();
+        Some((m, 1.4826 * median(&mut d)?))
+    };
+    let r = track.yaw[a];
+    let th: Vec<f64> = track.yaw[a..b].iter().map(|y| wrap_angle(y - r)).collect();
+    let (mx, sx) = scale(&track.x[a..b])?;
+    let (my, sy) = scale(&track.y[a..b])?;
+    let (mt, st) = scale(&th)?;
+    let lim_p = 3.5 * sx.max(sy).max(1e-3);
+    let lim_t = 3.5 * st.max(0.05f64.to_radians());
+    let inl: Vec<usize> = (a..b)
+        .filter(|&i| {
+            (track.x[i] - mx).abs() <= lim_p
+                && (track.y[i] - my).abs() <= lim_p
+                && (th[i - a] - mt).abs() <= lim_t
+        })
+        .collect();
+    let n = inl.len();
+    if n < min_samples.max(1) {
+        return None;
+    }
+    let nf = n as f64;
+    let x = inl.iter().map(|&i| track.x[i]).sum::<f64>() / nf;
+    let y = inl.iter().map(|&i| track.y[i]).sum::<f64>() / nf;
+    let t = inl.iter().map(|&i| th[i - a]).sum::<f64>() / nf;
+    let var = |f: &dyn Fn(usize) -> f64, m: f64| {
+        if n > 1 {
+            inl.iter().map(|&i| (f(i) - m).powi(2)).sum::<f64>() / (nf - 1.0)
+        } else {
+            0.0
+        }
+    };
+    let (vx, vy, vt) = (
+        var(&|i| track.x[i], x),
+        var(&|i| track.y[i], y),
+        var(&|i| th[i - a], t),
+    );
+    Some(StopPose {
+        pose: Pose2::new(x, y, wrap_angle(r + t)),
+        samples: n,
+        position_sd: (vx + vy).sqrt(),
+        var_mean: [vx / nf, vy / nf, vt / nf],
+    })
 }
 
 /// Averages the poses in [from, to]: the robust centre is the median, samples farther than
@@ -137,6 +198,10 @@ pub fn average_pose(
         pose: Pose2::new(x, y, wrap_angle(ss.atan2(sc))),
         samples: n,
         position_sd,
+        var_mean: {
+            let v = position_sd.powi(2) / (2.0 * n as f64);
+            [v, v, 0.0]
+        },
     })
 }
 

@@ -16,6 +16,12 @@ pub enum RunKind {
     SquareCcw,
     PolygonCw,
     PolygonCcw,
+    /// A lone straight line (forth only; the robot is carried back).
+    Straight,
+    /// An aborted attempt (a square stopped after 2 sides, a line cut short).
+    Partial,
+    /// A joystick transit between runs (not a calibration run).
+    Transit,
 }
 
 /// One commanded segment of a run and when it was driven (ns since the Unix epoch, the same
@@ -63,6 +69,10 @@ pub enum EventKind {
     Carried,
     /// The JointState publisher restarted (no messages in between; joint order swapped after).
     PublisherRestart,
+    /// The robot was pushed or turned by hand at a stop (wheels still).
+    HandMove,
+    /// A joystick transit between runs (driven, not a calibration run).
+    Transit,
 }
 
 /// An event with its time span (ns since the Unix epoch).
@@ -71,6 +81,10 @@ pub struct Event {
     pub kind: EventKind,
     pub start_ns: u64,
     pub end_ns: u64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// Ground truth of a simulated session.
@@ -84,6 +98,9 @@ pub struct Script {
     pub belief: WheelParams,
     /// True factors relative to the belief (what a calibration should find).
     pub factors_relative_to_belief: ErrorFactors,
+    /// True distance scale relative to the belief: true mean wheel radius / believed.
+    #[serde(default = "one")]
+    pub scale_relative_to_belief: f64,
     /// Joint names used on /joint_states.
     pub left_joint: String,
     pub right_joint: String,

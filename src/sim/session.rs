@@ -97,6 +97,7 @@ enum Stream {
     ImuField = 9,
     PoseField = 10,
     Placement = 11,
+    Operator = 12,
 }
 
 fn rng_for(seed: u64, stream: Stream) -> Pcg64Mcg {
@@ -119,38 +120,86 @@ pub struct PlannedRun {
     pub size_m: f64,
     pub protocol: Option<crate::model::Protocol>,
     pub path: Vec<Segment>,
+    /// After the run the crew carries the robot back to where the run started (lone straight
+    /// lines and aborted attempts).
+    pub carry_back: bool,
 }
 
-/// The driving order of a spec: back-and-forth runs, then CW squares, CCW squares, then the
-/// CCW verification polygons (the initial standstill is not included).
+fn aborted(k: usize, p: &super::spec::Protocols) -> PlannedRun {
+    if k % 2 == 0 {
+        PlannedRun {
+            kind: RunKind::Partial,
+            sides: 0,
+            size_m: 0.4 * p.line_m,
+            protocol: None,
+            path: vec![Segment::Straight {
+                length_m: 0.4 * p.line_m,
+            }],
+            carry_back: true,
+        }
+    } else {
+        let mut path = polygon(4, p.side_m, Direction::Cw, true);
+        path.truncate(3);
+        PlannedRun {
+            kind: RunKind::Partial,
+            sides: 4,
+            size_m: p.side_m,
+            protocol: None,
+            path,
+            carry_back: true,
+        }
+    }
+}
+
+/// The driving order of a spec: back-and-forth runs, lone straight lines, then CW squares,
+/// CCW squares, then the CCW verification polygons (the initial standstill is not included).
+/// Aborted attempts (field condition) come before the first back-and-forth run, before the
+/// first square, and then before every following run group.
 pub fn plan(spec: &SessionSpec) -> Vec<PlannedRun> {
     let p = &spec.protocols;
-    let mut out = Vec::new();
+    let mut groups: Vec<Vec<PlannedRun>> = Vec::new();
+    let mut g = Vec::new();
     for _ in 0..p.back_and_forth {
-        out.push(PlannedRun {
+        g.push(PlannedRun {
             kind: RunKind::BackAndForth,
             sides: 0,
             size_m: p.line_m,
             protocol: Some(p.protocol),
             path: back_and_forth(p.line_m, p.protocol),
+            carry_back: false,
         });
     }
+    for _ in 0..p.straight_runs {
+        g.push(PlannedRun {
+            kind: RunKind::Straight,
+            sides: 0,
+            size_m: p.line_m,
+            protocol: None,
+            path: vec![Segment::Straight { length_m: p.line_m }],
+            carry_back: true,
+        });
+    }
+    groups.push(g);
     for (dir, kind) in [
         (Direction::Cw, RunKind::SquareCw),
         (Direction::Ccw, RunKind::SquareCcw),
     ] {
+        let mut g = Vec::new();
         for _ in 0..p.squares {
-            out.push(PlannedRun {
+            g.push(PlannedRun {
                 kind,
                 sides: 4,
                 size_m: p.side_m,
                 protocol: None,
                 path: polygon(4, p.side_m, dir, true),
+                carry_back: false,
             });
         }
+        groups.push(g);
     }
+    let mut g = Vec::new();
     for _ in 0..p.verification {
-        out.push(PlannedRun {
+        g.push(PlannedRun {
             kind: RunKind::PolygonCcw,
             sides: p.verification_sides,
             size_m: p.verification_side_m,
@@ -161,7 +210,25 @@ pub fn plan(spec: &SessionSpec) -> Vec<PlannedRun> {
                 Direction::Ccw,
                 true,
             ),
+            carry_back: false,
         });
+    }
+    groups.push(g);
+    let mut out = Vec::new();
+    let mut left = spec.field.aborted_runs;
+    let mut k = 0;
+    for g in groups {
+        if left > 0 && !g.is_empty() {
+            out.push(aborted(k, p));
+            k += 1;
+            left -= 1;
+        }
+        out.extend(g);
+    }
+    while left > 0 {
+        out.push(aborted(k, p));
+        k += 1;
+        left -= 1;
     }
     out
 }
@@ -185,6 +252,49 @@ struct Drive {
     events: Vec<Event>,
 }
 
+/// Stop after segment `j` of a run (between `seg` and `next`).
+fn stop_after(spec: &SessionSpec, pr: &PlannedRun, seg: &Segment, next: &Segment) -> f64 {
+    let p = &spec.protocols;
+    let base = match pr.kind {
+        RunKind::BackAndForth => p.far_end_stop_s.unwrap_or(p.leg_stop_s),
+        RunKind::SquareCw | RunKind::SquareCcw | RunKind::PolygonCw | RunKind::PolygonCcw => {
+            p.corner_stop_s.unwrap_or(p.leg_stop_s)
+        }
+        _ => p.leg_stop_s,
+    };
+    if matches!(seg, Segment::Hand { .. }) || matches!(next, Segment::Hand { .. }) {
+        base.max(1.0)
+    } else {
+        base
+    }
+}
+
+/// A joystick transit: two to three arcs driven without stopping.
+fn transit<R: Rng>(rng: &mut R) -> Vec<Segment> {
+    let n = rng.random_range(2..=3);
+    (0..n)
+        .map(|_| {
+            let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
+            Segment::Arc {
+                length_m: rng.random_range(0.8..2.0),
+                angle_rad: sign * rng.random_range(0.8..1.6),
+            }
+        })
+        .collect()
+}
+
+/// A hand repositioning: pushed 0.2–0.5 m in a random direction and turned 10–40°.
+fn hand_move<R: Rng>(rng: &mut R) -> Segment {
+    let d = rng.random_range(0.2..0.5);
+    let dir = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+    let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
+    Segment::Hand {
+        dx_m: d * dir.cos(),
+        dy_m: d * dir.sin(),
+        dtheta_rad: sign * rng.random_range(10f64..40.0).to_radians(),
+    }
+}
+
 fn drive(spec: &SessionSpec) -> Drive {
     let robot = Robot {
         belief: spec.belief,
@@ -194,6 +304,7 @@ fn drive(spec: &SessionSpec) -> Drive {
     };
     let mut rng = rng_for(spec.seed, Stream::Motion);
     let mut placement = rng_for(spec.seed, Stream::Placement);
+    let mut operator = rng_for(spec.seed, Stream::Operator);
     let p = &spec.protocols;
     let home = spec.start_pose;
     let mut knots = vec![Knot {
@@ -213,6 +324,50 @@ fn drive(spec: &SessionSpec) -> Drive {
             knots.push(k);
         }
         stops.push((t0, k.t));
+    };
+    // Drives one segment from the last knot; returns the end time.
+    let go = |knots: &mut Vec<Knot>, seg: &Segment, rng: &mut Pcg64Mcg| -> f64 {
+        let base = *knots.last().expect("non-empty");
+        let (mut t, mut phi_r, mut phi_l) = (base.t, base.phi_r, base.phi_l);
+        robot.drive(std::slice::from_ref(seg), base.pose, rng, |inc| {
+            t += inc.dt;
+            phi_r += inc.dphi_r;
+            phi_l += inc.dphi_l;
+            knots.push(Knot {
+                t,
+                pose: inc.pose,
+                phi_r,
+                phi_l,
+            });
+        });
+        t
+    };
+    // Carries the robot (wheels still) to `target` in the middle 60 % of a stop of `stop` s.
+    let carry = |knots: &mut Vec<Knot>,
+                 stops: &mut Vec<(f64, f64)>,
+                 events: &mut Vec<Event>,
+                 target: Pose2,
+                 stop: f64| {
+        let k0 = *knots.last().expect("non-empty");
+        let (a, b) = (k0.t + 0.2 * stop, k0.t + 0.8 * stop);
+        knots.push(Knot { t: a, ..k0 });
+        knots.push(Knot {
+            t: b,
+            pose: target,
+            ..k0
+        });
+        knots.push(Knot {
+            t: k0.t + stop,
+            pose: target,
+            ..k0
+        });
+        stops.push((k0.t, a));
+        stops.push((b, k0.t + stop));
+        events.push(Event {
+            kind: EventKind::Carried,
+            start_ns: to_ns(spec, a),
+            end_ns: to_ns(spec, b),
+        });
     };
     if p.standstill_s > 0.0 {
         rest(&mut knots, &mut stops, p.standstill_s);
@@ -238,26 +393,22 @@ fn drive(spec: &SessionSpec) -> Drive {
         let mut segments = Vec::with_capacity(pr.path.len());
         for (j, seg) in pr.path.iter().enumerate() {
             let t_seg = knots.last().expect("non-empty").t;
-            let base = *knots.last().expect("non-empty");
-            let (mut t, mut phi_r, mut phi_l) = (base.t, base.phi_r, base.phi_l);
-            robot.drive(std::slice::from_ref(seg), base.pose, &mut rng, |inc| {
-                t += inc.dt;
-                phi_r += inc.dphi_r;
-                phi_l += inc.dphi_l;
-                knots.push(Knot {
-                    t,
-                    pose: inc.pose,
-                    phi_r,
-                    phi_l,
-                });
-            });
+            let t = go(&mut knots, seg, &mut rng);
             segments.push(ScriptSegment {
                 segment: *seg,
                 start_ns: to_ns(spec, t_seg),
                 end_ns: to_ns(spec, t),
             });
+            if matches!(seg, Segment::Hand { .. }) {
+                events.push(Event {
+                    kind: EventKind::HandMove,
+                    start_ns: to_ns(spec, t_seg),
+                    end_ns: to_ns(spec, t),
+                });
+            }
             if j + 1 < pr.path.len() {
-                rest(&mut knots, &mut stops, p.leg_stop_s);
+                let d = stop_after(spec, &pr, seg, &pr.path[j + 1]);
+                rest(&mut knots, &mut stops, d);
             }
         }
         let end = *knots.last().expect("non-empty");
@@ -275,9 +426,19 @@ fn drive(spec: &SessionSpec) -> Drive {
             commanded_end: commanded_end(&pr.path),
             true_relative_end: end.pose.relative_to(&start.pose),
         });
-        // The stop after the run, possibly with a carry back home in its middle 60 %.
+        // The stop after the run, possibly with a carry (back home, or back to this run's
+        // start), a hand repositioning or a joystick transit in it.
         let stop = p.run_stop_s;
-        if spec.field.carried_between_runs && i + 1 < n_planned && stop > 0.0 {
+        let last = i + 1 == n_planned;
+        if pr.carry_back && !last && stop > 0.0 {
+            let target = Pose2 {
+                x: start.pose.x + gauss(&mut operator, spec.placement_sd_m),
+                y: start.pose.y + gauss(&mut operator, spec.placement_sd_m),
+                theta: nearest_equivalent(start.pose.theta, end.pose.theta)
+                    + gauss(&mut operator, spec.placement_sd_rad),
+            };
+            carry(&mut knots, &mut stops, &mut events, target, stop.max(2.0));
+        } else if spec.field.carried_between_runs && !last && stop > 0.0 {
             let k0 = end;
             let target = Pose2 {
                 x: home.x + gauss(&mut placement, spec.placement_sd_m),
@@ -285,25 +446,35 @@ fn drive(spec: &SessionSpec) -> Drive {
                 theta: nearest_equivalent(home.theta, k0.pose.theta)
                     + gauss(&mut placement, spec.placement_sd_rad),
             };
-            let (a, b) = (k0.t + 0.2 * stop, k0.t + 0.8 * stop);
-            knots.push(Knot { t: a, ..k0 });
-            knots.push(Knot {
-                t: b,
-                pose: target,
-                ..k0
-            });
-            knots.push(Knot {
-                t: k0.t + stop,
-                pose: target,
-                ..k0
-            });
-            stops.push((k0.t, a));
-            stops.push((b, k0.t + stop));
-            events.push(Event {
-                kind: EventKind::Carried,
-                start_ns: to_ns(spec, a),
-                end_ns: to_ns(spec, b),
-            });
+            carry(&mut knots, &mut stops, &mut events, target, stop);
+        } else if !last && (spec.field.hand_moves || spec.field.transits) {
+            // Still, (hand move, still,) (transit, still): each still part at least 1 s.
+            let part = (stop / 3.0).max(1.0);
+            rest(&mut knots, &mut stops, part);
+            if spec.field.hand_moves {
+                let seg = hand_move(&mut operator);
+                let t0 = knots.last().expect("non-empty").t;
+                let t1 = go(&mut knots, &seg, &mut rng);
+                events.push(Event {
+                    kind: EventKind::HandMove,
+                    start_ns: to_ns(spec, t0),
+                    end_ns: to_ns(spec, t1),
+                });
+                rest(&mut knots, &mut stops, part);
+            }
+            if spec.field.transits {
+                let t0 = knots.last().expect("non-empty").t;
+                let mut t1 = t0;
+                for seg in transit(&mut operator) {
+                    t1 = go(&mut knots, &seg, &mut rng);
+                }
+                events.push(Event {
+                    kind: EventKind::Transit,
+                    start_ns: to_ns(spec, t0),
+                    end_ns: to_ns(spec, t1),
+                });
+                rest(&mut knots, &mut stops, part);
+            }
         } else {
             rest(&mut knots, &mut stops, stop);
         }
@@ -554,6 +725,7 @@ pub fn simulate(spec: &SessionSpec) -> Session {
         truth,
         belief: spec.belief,
         factors_relative_to_belief: truth.factors_relative_to(&spec.belief),
+        scale_relative_to_belief: truth.mean_radius() / spec.belief.mean_radius(),
         left_joint: LEFT_JOINT.into(),
         right_joint: RIGHT_JOINT.into(),
         runs: d.runs,
@@ -854,6 +1026,7 @@ mod tests {
             rocking: true,
             publisher_restart: true,
             drop_prob: 0.05,
+            ..Default::default()
         };
         let s = simulate(&spec);
         let carried = s

@@ -67,6 +67,18 @@ pub struct FieldConditions {
     pub publisher_restart: bool,
     /// Probability that any message on any topic is dropped.
     pub drop_prob: f64,
+    /// In every stop between runs the robot is pushed and turned by hand (0.2–0.5 m, 10–40°,
+    /// wheels still) instead of staying where the run ended.
+    #[serde(default)]
+    pub hand_moves: bool,
+    /// Between runs the operator drives the robot with a joystick along a curve (arcs
+    /// without stops), then stops.
+    #[serde(default)]
+    pub transits: bool,
+    /// Number of aborted attempts, alternately a square stopped after 2 sides and a line cut
+    /// short at 40 %; each is followed by a carry back to where it started.
+    #[serde(default)]
+    pub aborted_runs: usize,
 }
 
 /// Counts and sizes of the calibration runs, in driving order: standstill, back-and-forth
@@ -90,6 +102,17 @@ pub struct Protocols {
     pub leg_stop_s: f64,
     /// Stop after every run, s.
     pub run_stop_s: f64,
+    /// Stop at the far end of a back-and-forth line (between forth and back), s; the leg
+    /// stop when unset.
+    #[serde(default)]
+    pub far_end_stop_s: Option<f64>,
+    /// Measurement pause at every corner of a polygon, s; the leg stop when unset.
+    #[serde(default)]
+    pub corner_stop_s: Option<f64>,
+    /// Number of lone straight runs (forth only, then the robot is carried back), driven
+    /// after the back-and-forth runs, on the line length.
+    #[serde(default)]
+    pub straight_runs: usize,
 }
 
 /// Everything needed to simulate a calibration session, deterministically for a seed.
@@ -116,6 +139,14 @@ pub struct SessionSpec {
     pub timing: TimingSpec,
     pub field: FieldConditions,
     pub seed: u64,
+    /// True distance scale E_s: true mean wheel radius / nominal (both wheels, and the
+    /// wheelbase kept, so turns scale too). 1 = no scale error.
+    #[serde(default = "one")]
+    pub e_s: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 impl SessionSpec {
@@ -149,6 +180,9 @@ impl SessionSpec {
                 verification_side_m: 5.0,
                 leg_stop_s: 1.5,
                 run_stop_s: 5.0,
+                far_end_stop_s: None,
+                corner_stop_s: None,
+                straight_runs: 0,
             },
             start_pose: Pose2::new(2.0, 1.0, 0.25),
             placement_sd_m: 0.005,
@@ -177,6 +211,7 @@ impl SessionSpec {
             },
             field: FieldConditions::default(),
             seed: 1,
+            e_s: 1.0,
         }
     }
 
@@ -199,7 +234,12 @@ impl SessionSpec {
 
     /// True wheel parameters from the geometry and factors.
     pub fn truth(&self) -> WheelParams {
-        WheelParams::from_factors(&self.geometry, self.factors)
+        let t = WheelParams::from_factors(&self.geometry, self.factors);
+        WheelParams {
+            r_right: t.r_right * self.e_s,
+            r_left: t.r_left * self.e_s,
+            ..t
+        }
     }
 
     /// Checks the values a user can set and says what is wrong.
@@ -228,6 +268,13 @@ impl SessionSpec {
         };
         pos(self.factors.e_b, "E_b")?;
         pos(self.factors.e_d, "E_d")?;
+        pos(self.e_s, "E_s")?;
+        if let Some(v) = self.protocols.far_end_stop_s {
+            nonneg(v, "far-end stop")?;
+        }
+        if let Some(v) = self.protocols.corner_stop_s {
+            nonneg(v, "corner stop")?;
+        }
         nonneg(self.noise.k_r, "k_r")?;
         nonneg(self.noise.k_l, "k_l")?;
         pos(self.motion.speed_mps, "speed")?;

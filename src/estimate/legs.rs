@@ -1,0 +1,315 @@
+//! k_r, k_l and the distance scale E_s from individual straight legs with ground truth at
+//! both ends (math.md §4, generalised from N identical runs to any set of legs).
+//!
+//! Each leg i of signed belief length L_i has a final error e_i ∈ R³ (x, y, θ in the leg's
+//! start frame, true − odometry with the calibrated parameters) modelled as
+//!
+//! e_i ~ N(X_i β, P_i(k)),   P_i(k) = k_r A_r,i + k_l A_l,i + R_i,
+//!
+//! with (A_r,i, A_l,i) of eq. 9 along the leg's recorded increments, R_i the ground-truth
+//! measurement noise of the two stop poses, and a mean X_i β = (β_s L_i, β_θ L_i²/2, β_θ L_i)
+//! that absorbs what the calibration left: β_s = E_s − 1 (every distance wrong by the same
+//! factor) and β_θ, a residual heading drift per metre (a residual E_d error). k is fitted by
+//! restricted maximum likelihood (the mean profiled out by generalised least squares, with
+//! the REML log-det term so that the two mean parameters do not bias k down), over log k by
+//! Nelder–Mead. Intervals: k from the Fisher information, Wald on the log scale; E_s from the
+//! GLS covariance at k̂. Legs of one direction with ground-truth noise R_i ≪ A k carry
+//! k_d = k_r − k_l through corr(x, θ) = k_d L/(2b)/…, which the turn-around protocol's run
+//! errors cancel; the Fisher information says how well the legs at hand separate them.
+
+use super::nonsys::Identifiability;
+use super::uncertainty::{normal_quantile, Interval};
+use super::{EstimateError, Result};
+use crate::model::covariance::Cov3;
+use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector2, Vector3};
+use serde::Serialize;
+
+/// One straight leg.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LegObs {
+    /// Final error (x, y, θ) in the leg's start frame, true − odometry.
+    pub error: [f64; 3],
+    /// Signed belief length, m.
+    pub length_m: f64,
+    /// Eq. 9 sensitivities along the leg for unit k_r and unit k_l.
+    pub a_r: Cov3,
+    pub a_l: Cov3,
+    /// Ground-truth measurement covariance of the error.
+    pub noise: Cov3,
+}
+
+/// Result of [`fit_legs`].
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LegFit {
+    pub k_r: Interval,
+    pub k_l: Interval,
+    /// k_s = k_r + k_l.
+    pub k_s: Interval,
+    /// Distance scale E_s = 1 + β_s (true mean wheel radius / the radius used).
+    pub e_s: Interval,
+    /// Residual heading drift, rad per metre of straight travel.
+    pub drift_rad_per_m: Interval,
+    /// Fisher-information identifiability of k_r and k_l from these legs.
+    pub identifiability: Option<Identifiability>,
+    pub legs: usize,
+    /// A k at the lower search bound (≈ 0): its interval is one-sided in effect.
+    pub at_boundary: bool,
+}
+
+fn design(l: f64) -> Matrix3x2<f64> {
+    Matrix3x2::new(l, 0.0, 0.0, 0.5 * l * l, 0.0, l)
+}
+
+fn cov(k_r: f64, k_l: f64, o: &LegObs) -> Matrix3<f64> {
+    o.a_r * k_r + o.a_l * k_l + o.noise
+}
+
+/// GLS of the mean at given k: (β̂, M = Σ XᵀP⁻¹X, REML objective). None if some P_i is not
+/// positive definite.
+fn profile(k_r: f64, k_l: f64, obs: &[LegObs]) -> Option<(Vector2<f64>, Matrix2<f64>, f64)> {
+    let mut m = Matrix2::zeros();
+    let mut v = Vector2::zeros();
+    let mut logdet = 0.0;
+    let mut chols = Vec::with_capacity(obs.len());
+    for o in obs {
+        let c = cov(k_r, k_l, o).cholesky()?;
+        logdet += 2.0 * c.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
+        let x = design(o.length_m);
+        let pix = c.solve(&x);
+        m += x.transpose() * pix;
+        v += pix.transpose() * Vector3::from(o.error);
+        chols.push(c);
+    }
+    let mc = m.cholesky()?;
+    let beta = mc.solve(&v);
+    let mut quad = 0.0;
+    for (o, c) in obs.iter().zip(&chols) {
+        let r = Vector3::from(o.error) - design(o.length_m) * beta;
+        quad += r.dot(&c.solve(&r));
+    }
+    let reml = 2.0 * mc.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
+    Some((beta, m, logdet + quad + reml))
+}
+
+const LOG_K_MIN: f64 = -32.0; // k ≈ 1.3e-14 m
+const LOG_K_MAX: f64 = -2.0;
+
+/// Minimises `f` over R² by Nelder–Mead from `x0` with initial step `step`.
+pub fn nelder_mead(f: impl Fn([f64; 2]) -> f64, x0: [f64; 2], step: f64, iters: usize) -> [f64; 2] {
+    let mut s = [x0, [x0[0] + step, x0[1]], [x0[0], x0[1] + step]];
+    let mut fs = s.map(&f);
+    for _ in 0..iters {
+        let mut idx = [0usize, 1, 2];
+        idx.sort_by(|&a, &b| fs[a].total_cmp(&fs[b]));
+        s = idx.map(|i| s[i]);
+        fs = idx.map(|i| fs[i]);
+        if (fs[2] - fs[0]).abs() <= 1e-10 * (1.0 + fs[0].abs())
+            && (s[2][0] - s[0][0]).abs().max((s[2][1] - s[0][1]).abs()) < 1e-7
+        {
+            break;
+        }
+        let c = [(s[0][0] + s[1][0]) / 2.0, (s[0][1] + s[1][1]) / 2.0];
+        let at = |t: f64| [c[0] + t * (s[2][0] - c[0]), c[1] + t * (s[2][1] - c[1])];
+        let xr = at(-1.0);
+        let fr = f(xr);
+        if fr < fs[0] {
+            let xe = at(-2.0);
+            let fe = f(xe);
+            if fe < fr {
+                s[2] = xe;
+                fs[2] = fe;
+            } else {
+                s[2] = xr;
+                fs[2] = fr;
+            }
+        } else if fr < fs[1] {
+            s[2] = xr;
+            fs[2] = fr;
+        } else {
+            let xc = if fr < fs[2] { at(-0.5) } else { at(0.5) };
+            let fc = f(xc);
+            if fc < fs[2].min(fr) {
+                s[2] = xc;
+                fs[2] = fc;
+            } else {
+                for i in 1..3 {
+                    s[i] = [(s[i][0] + s[0][0]) / 2.0, (s[i][1] + s[0][1]) / 2.0];
+                    fs[i] = f(s[i]);
+                }
+            }
+        }
+    }
+    let best = (0..3).min_by(|&a, &b| fs[a].total_cmp(&fs[b])).unwrap_or(0);
+    s[best]
+}
+
+/// Expected Fisher information of (k_r, k_l): I_ab = ½ Σ tr(P⁻¹A_a P⁻¹A_b).
+pub fn leg_fisher(k_r: f64, k_l: f64, obs: &[LegObs]) -> Option<Matrix2<f64>> {
+    let mut f = Matrix2::zeros();
+    for o in obs {
+        let pinv = cov(k_r, k_l, o).try_inverse()?;
+        let m = [pinv * o.a_r, pinv * o.a_l];
+        for a in 0..2 {
+            for b in 0..2 {
+                f[(a, b)] += 0.5 * (m[a] * m[b]).trace();
+            }
+        }
+    }
+    Some(f)
+}
+
+/// Wald interval on the log scale: k̂·exp(±z·sd/k̂) (k > 0 always).
+fn log_wald(k: f64, sd: f64, level: f64) -> Interval {
+    let z = normal_quantile(0.5 + level / 2.0);
+    let s = sd / k;
+    Interval {
+        estimate: k,
+        sd,
+        lo: k * (-z * s).exp(),
+        hi: k * (z * s).exp(),
+        level,
+    }
+}
+
+/// Fits k_r, k_l, E_s and the residual drift to straight legs (see the module doc).
+pub fn fit_legs(obs: &[LegObs], level: f64) -> Result<LegFit> {
+    if obs.len() < 4 {
+        return Err(EstimateError::NotEnoughData(format!(
+            "k from straight legs needs at least 4 legs with ground truth at both ends (got {})",
+            obs.len()
+        )));
+    }
+    if obs
+        .iter()
+        .any(|o| o.error.iter().any(|v| !v.is_finite()) || !o.length_m.is_finite())
+    {
+        return Err(EstimateError::InvalidInput(
+            "non-finite leg error or length".into(),
+        ));
+    }
+    let obj = |u: [f64; 2]| -> f64 {
+        let u = u.map(|v| v.clamp(LOG_K_MIN, LOG_K_MAX));
+        profile(u[0].exp(), u[1].exp(), obs).map_or(f64::INFINITY, |p| p.2)
+    };
+    // Start from the heading moment estimate: var θ ≈ k_s |L| / b² with b from A's θθ entry.
+    let ks0: f64 = {
+        let (mut num, mut den) = (0.0, 0.0);
+        for o in obs {
+            num += o.error[2].powi(2);
+            den += o.a_r[(2, 2)] + o.a_l[(2, 2)];
+        }
+        (num / den.max(1e-300)).max(1e-12)
+    };
+    let x0 = [(0.5 * ks0).ln(), (0.5 * ks0).ln()];
+    let mut u = nelder_mead(obj, x0, 1.0, 400);
+    // Polish from the optimum (NM can stall on the first simplex's scale).
+    u = nelder_mead(obj, u, 0.2, 400);
+    let u = u.map(|v| v.clamp(LOG_K_MIN, LOG_K_MAX));
+    let (k_r, k_l) = (u[0].exp(), u[1].exp());
+    let (beta, m, _) = profile(k_r, k_l, obs).ok_or_else(|| {
+        EstimateError::Degenerate("leg covariance not positive definite at the optimum".into())
+    })?;
+    let at_boundary = u.iter().any(|&v| v <= LOG_K_MIN + 1.0);
+    let fisher = leg_fisher(k_r, k_l, obs).and_then(|f| f.try_inverse());
+    let (sd_r, sd_l, c_rl) = match fisher {
+        Some(c) => (c[(0, 0)].sqrt(), c[(1, 1)].sqrt(), c[(0, 1)]),
+        None => (f64::NAN, f64::NAN, f64::NAN),
+    };
+    let sd_s = (sd_r * sd_r + sd_l * sd_l + 2.0 * c_rl).max(0.0).sqrt();
+    let mcov = m.try_inverse().ok_or_else(|| {
+        EstimateError::Degenerate("legs do not determine the scale (all lengths zero?)".into())
+    })?;
+    let identifiability = fisher.map(|c| Identifiability {
+        rel_sd_k_r: sd_r / k_r,
+        rel_sd_k_l: sd_l / k_l,
+        corr: c[(0, 1)] / (c[(0, 0)] * c[(1, 1)]).sqrt(),
+    });
+    Ok(LegFit {
+        k_r: log_wald(k_r, sd_r, level),
+        k_l: log_wald(k_l, sd_l, level),
+        k_s: log_wald(k_r + k_l, sd_s, level),
+        e_s: Interval::wald(1.0 + beta[0], mcov[(0, 0)].sqrt(), level),
+        drift_rad_per_m: Interval::wald(beta[1], mcov[(1, 1)].sqrt(), level),
+        identifiability,
+        legs: obs.len(),
+        at_boundary,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::covariance::closed_form_line;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    const B: f64 = 0.385;
+
+    fn legs(n: usize, k_r: f64, k_l: f64, e_s: f64, noise_sd: f64, seed: u64) -> Vec<LegObs> {
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+        (0..n)
+            .map(|i| {
+                let l = if i % 3 == 0 { 4.0 } else { 10.0 };
+                let a_r = closed_form_line(l, 1.0, 0.0, B);
+                let a_l = closed_form_line(l, 0.0, 1.0, B);
+                let noise = Cov3::from_diagonal(&Vector3::new(
+                    noise_sd * noise_sd,
+                    noise_sd * noise_sd,
+                    (noise_sd / 2.0).powi(2),
+                ));
+                let p = a_r * k_r + a_l * k_l + noise;
+                let ch = p.cholesky().unwrap();
+                let z = Vector3::from_fn(|_, _| StandardNormal.sample(&mut rng));
+                let e = ch.l() * z + Vector3::new((e_s - 1.0) * l, 0.0, 0.0);
+                LegObs {
+                    error: [e[0], e[1], e[2]],
+                    length_m: l,
+                    a_r,
+                    a_l,
+                    noise,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn nelder_mead_finds_a_quadratic_minimum() {
+        let x = nelder_mead(
+            |u| (u[0] - 1.5).powi(2) + 3.0 * (u[1] + 0.5).powi(2) + u[0] * u[1],
+            [0.0, 0.0],
+            1.0,
+            500,
+        );
+        // ∂/∂u0: 2(u0−1.5) + u1 = 0; ∂/∂u1: 6(u1+0.5) + u0 = 0 → u0 = 2.1818, u1 = −0.8636.
+        assert!((x[0] - 24.0 / 11.0).abs() < 1e-5 && (x[1] + 19.0 / 22.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn a_scale_error_appears_as_x_growing_with_length() {
+        // Noise-free errors: x = 0.01·L exactly, k tiny: E_s = 1.01.
+        let obs: Vec<LegObs> = legs(12, 1e-6, 1e-6, 1.0, 0.002, 3)
+            .into_iter()
+            .map(|mut o| {
+                o.error = [0.01 * o.length_m, 0.0, 0.0];
+                o
+            })
+            .collect();
+        let f = fit_legs(&obs, 0.95).unwrap();
+        assert!((f.e_s.estimate - 1.01).abs() < 1e-9, "{:?}", f.e_s);
+        assert!(f.drift_rad_per_m.estimate.abs() < 1e-12);
+    }
+
+    #[test]
+    fn recovers_unequal_k_from_many_legs() {
+        let f = fit_legs(&legs(400, 3e-6, 1e-6, 1.003, 0.001, 9), 0.95).unwrap();
+        assert!(f.k_r.contains(3e-6) && f.k_l.contains(1e-6), "{f:?}");
+        assert!((f.k_r.estimate / 3e-6 - 1.0).abs() < 0.3);
+        assert!(f.e_s.contains(1.003));
+        assert!(f.identifiability.unwrap().separable());
+    }
+
+    #[test]
+    fn too_few_legs_is_an_error() {
+        assert!(fit_legs(&legs(3, 1e-6, 1e-6, 1.0, 0.001, 1), 0.95).is_err());
+    }
+}
