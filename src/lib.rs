@@ -4,6 +4,7 @@
 pub mod calibrate;
 pub mod cli;
 pub mod design;
+pub mod diagnosis;
 pub mod estimate;
 pub mod ingest;
 pub mod model;

@@ -7,6 +7,7 @@ use common::RunOk;
 
 use odocal::calibrate::pipeline::{calibrate, Calibration, Options};
 use odocal::calibrate::session::from_simulation;
+use odocal::diagnosis::{Code, Diagnoses};
 use odocal::model::{ErrorFactors, Protocol};
 use odocal::segment::RunKind;
 use odocal::sim::{simulate, RunKind as SimKind, Session, SessionSpec};
@@ -195,26 +196,27 @@ fn missing_pieces_are_diagnosed_not_guessed() {
     o.belief = sess.script.belief;
     let c = calibrate(&sig, &o);
     assert!(c.umbmark.is_none() && c.nonsystematic.is_none() && c.heading.is_some());
-    assert!(c.warnings.iter().any(|w| w.contains("no ground truth")));
+    assert!(
+        c.warnings.has(Code::NoGroundTruth),
+        "{:?}",
+        c.warnings.codes()
+    );
     // No gyro: heading method from the ground-truth heading; too few back-and-forth runs.
     let mut sig = from_simulation(&sess);
     sig.gyro = None;
     let c = calibrate(&sig, &o);
     assert!(c.heading.is_some());
-    assert!(c.warnings.iter().any(|w| w.contains("no gyro")));
-    assert!(
-        c.warnings.iter().any(|w| w.contains("at least 5")),
-        "{:?}",
-        c.warnings
-    );
+    assert!(c.warnings.has(Code::NoGyro), "{:?}", c.warnings.codes());
+    assert!(c.warnings.has(Code::TooFewRuns), "{:?}", c.warnings.codes());
+    assert!(!c.warnings.has(Code::WheelsSwapped), "{:?}", c.warnings);
     // Swapped wheels: the encoders turn the other way than the gyro.
     let mut sig = from_simulation(&sess);
     std::mem::swap(&mut sig.wheels.left_rad, &mut sig.wheels.right_rad);
     let c = calibrate(&sig, &o);
     assert!(
-        c.warnings.iter().any(|w| w.contains("swapped")),
+        c.warnings.has(Code::WheelsSwapped),
         "{:?}",
-        c.warnings
+        c.warnings.codes()
     );
     // A log too short: nothing but a standstill.
     let mut sig = from_simulation(&sess);
@@ -229,7 +231,7 @@ fn missing_pieces_are_diagnosed_not_guessed() {
     sig.wheels.right_rad.truncate(cut);
     let c = calibrate(&sig, &o);
     assert!(c.segmentation.runs.is_empty() && c.heading.is_none());
-    assert!(c.warnings.iter().any(|w| w.contains("no runs found")));
+    assert!(c.warnings.has(Code::NoRuns), "{:?}", c.warnings.codes());
 }
 
 #[test]

@@ -5,11 +5,14 @@ use odocal::estimate::nonsys::{
     equal_k, estimate_k, heading_only_ks, ml, moments, moments_with_ci, reverse_protocol,
     KEstimate, ALL,
 };
+use odocal::estimate::uncertainty::Interval;
 use odocal::model::covariance::{sensitivity, Cov3};
 use odocal::model::execute::{Motion, NoiseConstants, Robot};
 use odocal::model::path::{back_and_forth, commanded_end, commanded_totals};
 use odocal::model::{Geometry, Pose2, Protocol, WheelParams};
 use rand::SeedableRng;
+
+mod common;
 
 const L: f64 = 5.0;
 const N: usize = 30;
@@ -45,24 +48,39 @@ fn runs(protocol: Protocol, k: NoiseConstants, seed: u64) -> (Vec<[f64; 3]>, Cov
     (e, a_r, a_l)
 }
 
-fn assert_coverage(name: &str, hits: u64) {
-    eprintln!("{name}: coverage {hits}/{REPS}");
-    assert!(hits >= 34, "{name}: coverage {hits}/{REPS} < 85 %");
+/// Coverage and width of one kind of interval over the repetitions.
+#[derive(Default)]
+struct Tally {
+    hits: u64,
+    widths: Vec<f64>,
+    errors: Vec<f64>,
+}
+
+impl Tally {
+    fn add(&mut self, i: &Interval, truth: f64) {
+        self.hits += i.contains(truth) as u64;
+        self.widths.push(i.hi - i.lo);
+        self.errors.push(i.estimate - truth);
+    }
+
+    /// Two-sided binomial coverage check and width bound.
+    fn check(&self, name: &str) {
+        common::assert_coverage(name, self.hits, self.widths.len() as u64, 0.95);
+        common::assert_width(name, &self.widths, &self.errors, 0.95);
+    }
 }
 
 #[test]
 fn heading_only_and_equal_k_cover_the_truth() {
     let k = 1e-6;
-    let (mut hs, mut he) = (0, 0);
+    let (mut hs, mut he) = (Tally::default(), Tally::default());
     for rep in 0..REPS {
         let (e, a_r, a_l) = runs(Protocol::TurnAround, NoiseConstants::equal(k), 100 + rep);
-        let ks = heading_only_ks(&e, &a_r, &a_l, 0.95).unwrap();
-        hs += ks.contains(2.0 * k) as u64;
-        let eq = equal_k(&e, &ALL, &a_r, &a_l, 0.95).unwrap();
-        he += eq.k.contains(k) as u64;
+        hs.add(&heading_only_ks(&e, &a_r, &a_l, 0.95).unwrap(), 2.0 * k);
+        he.add(&equal_k(&e, &ALL, &a_r, &a_l, 0.95).unwrap().k, k);
     }
-    assert_coverage("heading-only k_s", hs);
-    assert_coverage("equal-k", he);
+    hs.check("heading-only k_s");
+    he.check("equal-k");
 }
 
 #[test]
@@ -71,25 +89,28 @@ fn reverse_protocol_separates_k_r_and_k_l() {
         k_r: 1.69e-6,
         k_l: 0.845e-6,
     };
-    let (mut hr, mut hl, mut mr, mut ml_hits, mut mom) = (0, 0, 0, 0, 0);
+    let [mut hr, mut hl, mut mr, mut ml_l, mut mom_r, mut mom_l] =
+        std::array::from_fn(|_| Tally::default());
     let mut mean_kr = 0.0;
     for rep in 0..REPS {
         let (e, a_r, a_l) = runs(Protocol::Reverse, k, 500 + rep);
         let r = reverse_protocol(&e, &a_r, &a_l, 0.95, 400, rep).unwrap();
-        hr += r.k_r.contains(k.k_r) as u64;
-        hl += r.k_l.contains(k.k_l) as u64;
+        hr.add(&r.k_r, k.k_r);
+        hl.add(&r.k_l, k.k_l);
         mean_kr += r.k_r.estimate / REPS as f64;
         let m = ml(&e, &ALL, &a_r, &a_l, 0.95).unwrap();
-        mr += m.k_r.contains(k.k_r) as u64;
+        mr.add(&m.k_r, k.k_r);
+        ml_l.add(&m.k_l, k.k_l);
         let (mmr, mml) = moments_with_ci(&e, &ALL, &a_r, &a_l, 0.95, 300, rep).unwrap();
-        mom += (mmr.contains(k.k_r) && mml.contains(k.k_l)) as u64;
-        ml_hits += m.k_l.contains(k.k_l) as u64;
+        mom_r.add(&mmr, k.k_r);
+        mom_l.add(&mml, k.k_l);
     }
-    assert_coverage("reverse k_r (bootstrap)", hr);
-    assert_coverage("reverse k_l (bootstrap)", hl);
-    assert_coverage("ML k_r (Fisher)", mr);
-    assert_coverage("ML k_l (Fisher)", ml_hits);
-    assert_coverage("moments k_r and k_l (bootstrap)", mom);
+    hr.check("reverse k_r (bootstrap)");
+    hl.check("reverse k_l (bootstrap)");
+    mr.check("ML k_r (Fisher)");
+    ml_l.check("ML k_l (Fisher)");
+    mom_r.check("moments k_r (bootstrap)");
+    mom_l.check("moments k_l (bootstrap)");
     assert!((mean_kr / k.k_r - 1.0).abs() < 0.15, "mean k_r {mean_kr}");
 }
 
@@ -147,4 +168,14 @@ fn moments_are_exact_for_the_model_covariance_and_errors_are_explained() {
     assert!((eq.k.estimate - (k.k_r + k.k_l) / 2.0).abs() < 1e-15);
     assert!(equal_k(&e[..1], &ALL, &a_r, &a_l, 0.95).is_err());
     assert!(ml(&e, &[], &a_r, &a_l, 0.95).is_err());
+}
+
+#[test]
+fn binomial_range_matches_hand_values() {
+    // n = 40, p = 0.95, α = 0.01: P(X ≤ 33) = 0.0034, P(X ≤ 34) = 0.0139 → lo = 34;
+    // P(X > 39) = 0.95^40 = 0.1285 → hi = 40.
+    assert_eq!(common::binomial_range(40, 0.95, 0.01), (34, 40));
+    // n = 200, p = 0.5, α = 0.05: the classic 100 ± 14 (P(X ≤ 85) = 0.0200, P(X ≤ 86) = 0.0280,
+    // so lo = 86; symmetric hi = 114).
+    assert_eq!(common::binomial_range(200, 0.5, 0.05), (86, 114));
 }

@@ -6,6 +6,7 @@ use super::config::{AngleUnit, Config, EncoderUnit, TimeSource};
 use super::measure::Signals;
 use super::roles::{assign, short_type, Roles, TopicInfo};
 use crate::cli::inspect::definitions;
+use crate::diagnosis::{warn, Code, Diagnosis};
 use crate::ingest::{Recording, TopicFilter};
 use crate::model::WheelParams;
 use crate::msg::{header_stamp_path, Decoder, Extractor, FieldPath, MsgDefs, Scalar, Value, Wire};
@@ -21,7 +22,7 @@ pub struct Extracted {
     pub signals: Signals,
     pub roles: Roles,
     pub notes: Vec<String>,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Diagnosis>,
     /// Messages were lost while reading (exit code 3).
     pub data_loss: bool,
 }
@@ -341,22 +342,25 @@ pub fn extract(
     })?;
     bar.finish_and_clear();
     for w in &report.warnings {
-        warnings.push(w.to_string());
+        warnings.push(warn(Code::IngestWarning, w.to_string()));
     }
     if bad > 0 {
-        warnings.push(format!(
-            "{bad} message(s) could not be decoded and were skipped; first: {}",
-            first_error.unwrap_or_default()
+        warnings.push(warn(
+            Code::UndecodableMessages,
+            format!(
+                "{bad} message(s) could not be decoded and were skipped; first: {}",
+                first_error.unwrap_or_default()
+            ),
         ));
     }
     for (role, k) in &missing {
-        warnings.push(format!("{k} {role} message(s) lack the configured fields (e.g. a joint missing after a restart) and were skipped"));
+        warnings.push(warn(Code::MissingFields, format!("{k} {role} message(s) lack the configured fields (e.g. a joint missing after a restart) and were skipped")));
     }
 
     // Encoders → accumulated wheel rotation.
     let (idx, back) = sort_by_time(&enc_t);
     if back > 0 {
-        warnings.push(format!("encoder stamps went backwards {back} time(s) (clock jump or out-of-order delivery); samples were put in time order"));
+        warnings.push(warn(Code::StampsOutOfOrder, format!("encoder stamps went backwards {back} time(s) (clock jump or out-of-order delivery); samples were put in time order")));
     }
     let t_sorted: Vec<i64> = idx.iter().map(|&i| enc_t[i]).collect();
     let wheels = match enc.unit {
@@ -402,8 +406,9 @@ pub fn extract(
     } else {
         let (idx, back) = sort_by_time(&gyro.t_ns);
         if back > 0 {
-            warnings.push(format!(
-                "gyro stamps went backwards {back} time(s); put in time order"
+            warnings.push(warn(
+                Code::StampsOutOfOrder,
+                format!("gyro stamps went backwards {back} time(s); put in time order"),
             ));
         }
         Some(GyroTrack {

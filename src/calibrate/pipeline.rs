@@ -5,6 +5,7 @@
 
 use super::measure::{bias_windows, measure_run, replay, sensitivity_along, RunMeasure, Signals};
 use crate::design::{design_rule_side, leg_error, LegError};
+use crate::diagnosis::{warn, Code, Diagnosis};
 use crate::estimate::heading::{heading_uncertainty, least_squares, HeadingRun};
 use crate::estimate::nonsys::{estimate_k, ml, KEstimate, ALL};
 use crate::estimate::umbmark::{umbmark, umbmark_bootstrap, Umbmark};
@@ -128,7 +129,7 @@ pub struct Calibration {
     pub verification: Vec<VerificationRow>,
     pub comparisons: Vec<Comparison>,
     pub track: Option<TrackAdvice>,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Diagnosis>,
 }
 
 fn ci(i: &Interval) -> [f64; 2] {
@@ -163,43 +164,47 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
                 .any(|&(a, b)| r.start_ns < b && r.end_ns > a)
         });
         if seg.runs.len() < before {
-            warnings.push(format!(
-                "{} run(s) excluded by the config",
-                before - seg.runs.len()
+            warnings.push(warn(
+                Code::RunsExcluded,
+                format!("{} run(s) excluded by the config", before - seg.runs.len()),
             ));
         }
     }
     if seg.runs.is_empty() {
-        warnings.push(format!(
+        warnings.push(warn(Code::NoRuns, format!(
             "no runs found: the wheels never moved faster than {} m/s for a leg ({} wheel samples); check the encoder topic and unit",
             opt.segment.min_speed_mps,
             s.wheels.len()
-        ));
+        )));
     }
 
     // Gyro bias pooled over every standstill.
     let gyro_bias = s.gyro.as_ref().and_then(|g| {
         let b = estimate_bias(g, &bias_windows(&seg.stops), 2f64.to_radians());
         if b.is_none() {
-            warnings.push(
-                "gyro bias not estimated: no standstill of at least 1 s with gyro data".into(),
-            );
+            warnings.push(warn(
+                Code::GyroBiasUnestimated,
+                "gyro bias not estimated: no standstill of at least 1 s with gyro data",
+            ));
         }
         b
     });
     if let Some(b) = &gyro_bias {
         if b.windows_rejected > 0 {
-            warnings.push(format!(
+            warnings.push(warn(Code::GyroBiasWindowsRejected, format!(
                 "{} standstill window(s) left out of the gyro bias: the gyro turned more than 2° while the wheels were still (robot moved by hand?)",
                 b.windows_rejected
-            ));
+            )));
         }
     }
     if s.gyro.is_none() {
-        warnings.push("no gyro: the heading method uses the ground-truth heading instead".into());
+        warnings.push(warn(
+            Code::NoGyro,
+            "no gyro: the heading method uses the ground-truth heading instead",
+        ));
     }
     if s.truth.is_none() {
-        warnings.push("no ground truth: UMBmark, k_r/k_l and verification need an external pose reference (STARGAZER, motion capture); only the gyro heading method can run".into());
+        warnings.push(warn(Code::NoGroundTruth, "no ground truth: UMBmark, k_r/k_l and verification need an external pose reference (STARGAZER, motion capture); only the gyro heading method can run"));
     }
 
     let measures: Vec<RunMeasure> = seg
@@ -209,11 +214,11 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         .collect();
     for (i, (r, m)) in seg.runs.iter().zip(&measures).enumerate() {
         if s.truth.is_some() && (m.truth_start.is_none() || m.truth_end.is_none()) {
-            warnings.push(format!(
+            warnings.push(warn(Code::TruthMissingAtStop, format!(
                 "run {i} ({}) has no ground truth at its {} stop (dropout?); it is left out of position-based estimates",
                 r.kind.label(),
                 if m.truth_start.is_none() { "start" } else { "end" }
-            ));
+            )));
         }
     }
     swap_and_sign_checks(&seg, &measures, &mut warnings);
@@ -287,7 +292,7 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
 
 /// Left/right swap and sign errors: a closed polygon that the wheels say turned one way
 /// while the gyro (or ground truth) says the other way.
-fn swap_and_sign_checks(seg: &Segmentation, m: &[RunMeasure], warnings: &mut Vec<String>) {
+fn swap_and_sign_checks(seg: &Segmentation, m: &[RunMeasure], warnings: &mut Vec<Diagnosis>) {
     for (i, (r, mm)) in seg.runs.iter().zip(m).enumerate() {
         if !r.kind.is_closed_polygon() && r.kind != RunKind::BackAndForth {
             continue;
@@ -295,19 +300,19 @@ fn swap_and_sign_checks(seg: &Segmentation, m: &[RunMeasure], warnings: &mut Vec
         let Some(g) = mm.gyro_turn else { continue };
         let odo = mm.odo_end.theta;
         if odo.abs() > 1.0 && g * odo < 0.0 {
-            warnings.push(format!(
+            warnings.push(warn(Code::WheelsSwapped, format!(
                 "run {i} ({}): the encoders say the robot turned {:.0}° but the gyro says {:.0}°: left and right wheels are swapped or one encoder's sign is inverted; fix [encoder] left/right (or negate) in the config",
                 r.kind.label(),
                 odo.to_degrees(),
                 g.to_degrees()
-            ));
+            )));
         } else if odo.abs() > 1.0 && (g / odo - 1.0).abs() > 0.3 {
-            warnings.push(format!(
+            warnings.push(warn(Code::GeometryMismatch, format!(
                 "run {i} ({}): encoders turned {:.0}°, gyro {:.0}°: wheel diameter, wheelbase or encoder units look wrong",
                 r.kind.label(),
                 odo.to_degrees(),
                 g.to_degrees()
-            ));
+            )));
         }
     }
 }
@@ -318,13 +323,13 @@ fn estimate_nonsys(
     m: &[RunMeasure],
     opt: &Options,
     params: &WheelParams,
-    warnings: &mut Vec<String>,
+    warnings: &mut Vec<Diagnosis>,
 ) -> Option<Nonsystematic> {
     let bnf: Vec<usize> = (0..seg.runs.len())
         .filter(|&i| seg.runs[i].kind == RunKind::BackAndForth && m[i].error().is_some())
         .collect();
     if bnf.is_empty() {
-        warnings.push("k_r, k_l not estimated: no back-and-forth runs with ground truth (the paper drives 30 on a 10 m line)".into());
+        warnings.push(warn(Code::NoBackAndForth, "k_r, k_l not estimated: no back-and-forth runs with ground truth (the paper drives 30 on a 10 m line)"));
         return None;
     }
     let turn = bnf
@@ -341,10 +346,10 @@ fn estimate_nonsys(
         .filter(|&i| seg.runs[i].protocol == Some(protocol))
         .collect();
     if used.len() < 5 {
-        warnings.push(format!(
+        warnings.push(warn(Code::TooFewRuns, format!(
             "k_r, k_l not estimated: {} back-and-forth run(s) found; at least 5 are needed (30 recommended)",
             used.len()
-        ));
+        )));
         return None;
     }
     let errors: Vec<[f64; 3]> = used
@@ -410,7 +415,10 @@ fn estimate_nonsys(
             })
         }
         Err(e) => {
-            warnings.push(format!("k_r, k_l not estimated: {e}"));
+            warnings.push(warn(
+                Code::KEstimationFailed,
+                format!("k_r, k_l not estimated: {e}"),
+            ));
             None
         }
     }
@@ -420,7 +428,7 @@ fn estimate_umbmark(
     seg: &Segmentation,
     m: &[RunMeasure],
     opt: &Options,
-    warnings: &mut Vec<String>,
+    warnings: &mut Vec<Diagnosis>,
 ) -> (Option<MethodEstimate>, Option<Umbmark>) {
     let pick = |k: RunKind| -> Vec<usize> {
         (0..seg.runs.len())
@@ -429,11 +437,11 @@ fn estimate_umbmark(
     };
     let (cw, ccw) = (pick(RunKind::SquareCw), pick(RunKind::SquareCcw));
     if cw.is_empty() || ccw.is_empty() {
-        warnings.push(format!(
+        warnings.push(warn(Code::OneDirectionOnly, format!(
             "UMBmark not estimated: it needs CW and CCW square runs with ground truth (found {} CW, {} CCW)",
             cw.len(),
             ccw.len()
-        ));
+        )));
         return (None, None);
     }
     let xy = |v: &[usize]| -> Vec<[f64; 2]> {
@@ -451,16 +459,17 @@ fn estimate_umbmark(
         .collect();
     let side = sides.iter().sum::<f64>() / sides.len() as f64;
     if sides.iter().any(|s| (s / side - 1.0).abs() > 0.05) {
-        warnings.push(
-            "UMBmark: the squares differ in size by more than 5 %; their mean side is used".into(),
-        );
+        warnings.push(warn(
+            Code::SquareSizesDiffer,
+            "UMBmark: the squares differ in size by more than 5 %; their mean side is used",
+        ));
     }
     let (ecw, eccw) = (xy(&cw), xy(&ccw));
     let b = opt.belief.wheelbase;
     let est = match umbmark(&ecw, &eccw, side, b) {
         Ok(u) => u,
         Err(e) => {
-            warnings.push(format!("UMBmark failed: {e}"));
+            warnings.push(warn(Code::UmbmarkFailed, format!("UMBmark failed: {e}")));
             return (None, None);
         }
     };
@@ -472,7 +481,10 @@ fn estimate_umbmark(
             "bootstrap over runs (2000 resamples), 95 % percentile".to_string(),
         ),
         Err(e) => {
-            warnings.push(format!("UMBmark uncertainty not available: {e}"));
+            warnings.push(warn(
+                Code::IntervalUnavailable,
+                format!("UMBmark uncertainty not available: {e}"),
+            ));
             ([f64::NAN; 2], [f64::NAN; 2], "none".to_string())
         }
     };
@@ -517,7 +529,7 @@ fn estimate_heading(
     m: &[RunMeasure],
     opt: &Options,
     gyro_bias_se: f64,
-    warnings: &mut Vec<String>,
+    warnings: &mut Vec<Diagnosis>,
 ) -> Option<MethodEstimate> {
     let closed = calibration_track(seg);
     // Back-and-forth runs are closed runs too (S = 2L, Φ = π or 0): in the least squares
@@ -552,18 +564,21 @@ fn estimate_heading(
         .filter(|&&i| !seg.runs[i].kind.is_ccw())
         .count();
     if runs.len() < 2 || cw == 0 || cw == closed.len() {
-        warnings.push(format!(
+        warnings.push(warn(Code::OneDirectionOnly, format!(
             "heading method not estimated: it needs closed polygon runs in both directions with a gyro or ground-truth heading (found {} CW, {} CCW)",
             cw,
             closed.len() - cw
-        ));
+        )));
         return None;
     }
     let b = opt.belief.wheelbase;
     let fit = match least_squares(&runs, b, false) {
         Ok(f) => f,
         Err(e) => {
-            warnings.push(format!("heading method failed: {e}"));
+            warnings.push(warn(
+                Code::HeadingFailed,
+                format!("heading method failed: {e}"),
+            ));
             return None;
         }
     };
@@ -600,7 +615,10 @@ fn estimate_heading(
         }
         Ok(u) => (ci(&u.e_b), ci(&u.e_d), u.method.to_string()),
         Err(e) => {
-            warnings.push(format!("heading uncertainty not available: {e}"));
+            warnings.push(warn(
+                Code::IntervalUnavailable,
+                format!("heading uncertainty not available: {e}"),
+            ));
             ([f64::NAN; 2], [f64::NAN; 2], "none".into())
         }
     };

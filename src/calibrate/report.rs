@@ -2,6 +2,7 @@
 //! ros2_control parameter file.
 
 use super::pipeline::{Calibration, Method, MethodEstimate};
+use crate::diagnosis::Diagnosis;
 use crate::model::{Geometry, WheelParams};
 use serde::Serialize;
 use serde_json::{json, Value};
@@ -113,12 +114,11 @@ pub fn json_report(
     c: &Calibration,
     recordings: &[String],
     notes: &[String],
-    extra_warnings: &[String],
+    extra_warnings: &[Diagnosis],
     params: Option<&ControllerParams>,
     belief: &WheelParams,
 ) -> Value {
-    let mut warnings: Vec<String> = extra_warnings.to_vec();
-    warnings.extend(c.warnings.iter().cloned());
+    let warnings: Vec<&Diagnosis> = extra_warnings.iter().chain(&c.warnings).collect();
     json!({
         "recordings": recordings,
         "belief": belief,
@@ -148,7 +148,7 @@ pub fn text_report(
     c: &Calibration,
     recordings: &[String],
     notes: &[String],
-    extra_warnings: &[String],
+    extra_warnings: &[Diagnosis],
     params: Option<&ControllerParams>,
 ) -> String {
     let mut s = String::new();
@@ -323,11 +323,17 @@ pub fn text_report(
             p.method, p.wheel_separation_multiplier, p.left_wheel_radius_multiplier, p.right_wheel_radius_multiplier
         );
     }
-    let warnings: Vec<&String> = extra_warnings.iter().chain(&c.warnings).collect();
+    let warnings: Vec<&Diagnosis> = extra_warnings.iter().chain(&c.warnings).collect();
     if !warnings.is_empty() {
-        let _ = writeln!(s, "\nWarnings");
+        let _ = writeln!(s, "\nWarnings (code: docs/diagnoses.md)");
         for w in warnings {
-            let _ = writeln!(s, "  - {w}");
+            let _ = writeln!(
+                s,
+                "  - {:<7} {}: {}",
+                w.severity.as_str(),
+                w.code,
+                w.message
+            );
         }
     }
     s

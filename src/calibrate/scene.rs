@@ -178,7 +178,7 @@ pub fn build_with(
     }
     scene.series = series(c, s, belief);
     let t0 = s.wheels.t_ns.first().copied().unwrap_or(0);
-    scene.warnings = c.warnings.iter().map(|w| (t0, w.clone())).collect();
+    scene.warnings = c.warnings.iter().map(|w| (t0, w.to_string())).collect();
     scene
 }
 

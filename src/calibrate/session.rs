@@ -5,6 +5,7 @@ use super::config::Config;
 use super::extract::{extract, Extracted};
 use super::measure::Signals;
 use super::pipeline::{calibrate, Calibration, Options};
+use crate::diagnosis::{warn, Code, Diagnosis};
 use crate::ingest;
 use crate::model::WheelParams;
 use anyhow::{Context, Result};
@@ -15,7 +16,7 @@ pub struct Loaded {
     pub names: Vec<String>,
     pub signals: Signals,
     pub notes: Vec<String>,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Diagnosis>,
     pub data_loss: bool,
 }
 
@@ -58,7 +59,39 @@ pub fn load_one(path: &PathBuf, cfg: &Config, quiet: bool) -> Result<Loaded> {
 /// start 60 s after the previous one ends (a long stop, so no run spans two files) and its
 /// wheel angles continue from the previous end. Runs are analysed relative to their own
 /// start, so different map frames do not matter.
+///
+/// A role (gyro, ground truth) that only some recordings have is kept from those that have
+/// it, whatever their order; the runs of the others simply have no such data (the heading
+/// method then falls back to the ground-truth heading, position-based estimates leave those
+/// runs out), and a `role-missing-in-recording` diagnosis says which recording lacks what.
 pub fn pool(mut parts: Vec<Loaded>) -> Loaded {
+    let lacks = |parts: &[Loaded],
+                 role: &str,
+                 has: &dyn Fn(&Signals) -> bool|
+     -> Option<Diagnosis> {
+        let missing: Vec<&str> = parts
+            .iter()
+            .filter(|p| !has(&p.signals))
+            .flat_map(|p| p.names.iter().map(String::as_str))
+            .collect();
+        (!missing.is_empty() && missing.len() < parts.iter().map(|p| p.names.len()).sum::<usize>())
+            .then(|| {
+                warn(
+                    Code::RoleMissingInRecording,
+                    format!(
+                        "no {role} in {}: its runs are analysed without one (the other recordings' {role} data is kept)",
+                        missing.join(", ")
+                    ),
+                )
+            })
+    };
+    let role_notes: Vec<Diagnosis> = [
+        lacks(&parts, "gyro", &|s| s.gyro.is_some()),
+        lacks(&parts, "ground truth", &|s| s.truth.is_some()),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
     let mut out = parts.remove(0);
     for p in parts {
         let end = last_time(&out.signals);
@@ -77,29 +110,34 @@ pub fn pool(mut parts: Vec<Loaded>) -> Loaded {
         w.t_ns.extend(pw.t_ns.iter().map(|t| t + shift));
         w.left_rad.extend(pw.left_rad.iter().map(|v| v - pl + l0));
         w.right_rad.extend(pw.right_rad.iter().map(|v| v - pr + r0));
-        match (&mut out.signals.gyro, p.signals.gyro) {
-            (Some(g), Some(pg)) => {
-                g.t_ns.extend(pg.t_ns.iter().map(|t| t + shift));
-                g.rate.extend(pg.rate);
+        if let Some(mut pg) = p.signals.gyro {
+            pg.t_ns.iter_mut().for_each(|t| *t += shift);
+            match &mut out.signals.gyro {
+                Some(g) => {
+                    g.t_ns.extend(pg.t_ns);
+                    g.rate.extend(pg.rate);
+                }
+                g @ None => *g = Some(pg),
             }
-            (g @ None, Some(_)) => *g = None,
-            _ => {}
         }
-        match (&mut out.signals.truth, p.signals.truth) {
-            (Some(t), Some(pt)) => {
-                t.t_ns.extend(pt.t_ns.iter().map(|v| v + shift));
-                t.x.extend(pt.x);
-                t.y.extend(pt.y);
-                t.yaw.extend(pt.yaw);
+        if let Some(mut pt) = p.signals.truth {
+            pt.t_ns.iter_mut().for_each(|t| *t += shift);
+            match &mut out.signals.truth {
+                Some(t) => {
+                    t.t_ns.extend(pt.t_ns);
+                    t.x.extend(pt.x);
+                    t.y.extend(pt.y);
+                    t.yaw.extend(pt.yaw);
+                }
+                t @ None => *t = Some(pt),
             }
-            (t @ None, Some(_)) => *t = None,
-            _ => {}
         }
         out.names.extend(p.names);
         out.notes.extend(p.notes);
         out.warnings.extend(p.warnings);
         out.data_loss |= p.data_loss;
     }
+    out.warnings.extend(role_notes);
     out
 }
 

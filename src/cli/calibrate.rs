@@ -71,7 +71,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
                 None => anyhow::bail!(
                     "no {:?} estimate, so no parameter file was written: {}",
                     a.method,
-                    c.warnings.join("; ")
+                    crate::diagnosis::Diagnoses::joined(&c.warnings)
                 ),
             }
         }

@@ -513,7 +513,7 @@ fn export_trajectory(args: &Args, kind: TrajectoryKind) -> anyhow::Result<Outcom
         TrajectoryKind::Umbmark | TrajectoryKind::Heading => {
             let (name, est) = if kind == TrajectoryKind::Umbmark { ("umbmark", &c.umbmark) } else { ("heading", &c.heading) };
             let est = est.as_ref().ok_or_else(|| {
-                anyhow::anyhow!("no {name} estimate from {}, so no {name} trajectory: {}", l.names.join(", "), c.warnings.join("; "))
+                anyhow::anyhow!("no {name} estimate from {}, so no {name} trajectory: {}", l.names.join(", "), crate::diagnosis::Diagnoses::joined(&c.warnings))
             })?;
             method_trajectory(&c, &l.signals, name, &est.params)
         }

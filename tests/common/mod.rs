@@ -102,3 +102,72 @@ impl RunOk for Command {
         out
     }
 }
+
+/// Two-sided acceptance range for the number of hits among `n` independent trials that
+/// each hit with probability `p`: the counts `lo..=hi` such that P(X < lo) ≤ α/2 and
+/// P(X > hi) ≤ α/2 under Binomial(n, p). A coverage count outside it rejects "the intervals
+/// have coverage p" at level α (both too few and too many hits).
+pub fn binomial_range(n: u64, p: f64, alpha: f64) -> (u64, u64) {
+    use statrs::distribution::{Binomial, DiscreteCDF};
+    let b = Binomial::new(p, n).unwrap();
+    // Largest lo with P(X ≤ lo − 1) ≤ α/2.
+    let lo = (0..=n)
+        .take_while(|&k| k == 0 || b.cdf(k - 1) <= alpha / 2.0)
+        .last()
+        .unwrap_or(0);
+    // Smallest hi with P(X > hi) = 1 − cdf(hi) ≤ α/2.
+    let hi = (0..=n)
+        .find(|&k| 1.0 - b.cdf(k) <= alpha / 2.0)
+        .unwrap_or(n);
+    (lo, hi)
+}
+
+/// Significance level of the coverage checks in the tests: the seeds are fixed, so a check
+/// either always passes or always fails; 1 % keeps honest intervals from failing by bad luck
+/// of the chosen seeds while 85 %-coverage intervals over 40+ trials still fail.
+pub const COVERAGE_ALPHA: f64 = 0.01;
+
+/// Asserts that `hits` of `n` intervals at nominal `level` is within the two-sided binomial
+/// acceptance range.
+pub fn assert_coverage(name: &str, hits: u64, n: u64, level: f64) {
+    let (lo, hi) = binomial_range(n, level, COVERAGE_ALPHA);
+    eprintln!("{name}: coverage {hits}/{n} (accepted {lo}..={hi} for {level})");
+    assert!(
+        (lo..=hi).contains(&hits),
+        "{name}: coverage {hits}/{n} outside the binomial acceptance range {lo}..={hi} for nominal {level}"
+    );
+}
+
+/// Asserts that intervals are as wide as the scatter of the estimates says they should be:
+/// the median width over repetitions against 2·z·sd of the estimation errors (estimate −
+/// truth) over the same repetitions, within [0.5, 1.6]. An interval [0, ∞) fails this, and so
+/// does one that covers only because it is far too wide.
+pub fn assert_width(name: &str, widths: &[f64], errors: &[f64], level: f64) {
+    use statrs::distribution::{ContinuousCDF, Normal};
+    assert!(
+        widths.len() >= 10 && widths.len() == errors.len(),
+        "{name}: too few repetitions"
+    );
+    assert!(
+        widths.iter().all(|w| w.is_finite() && *w > 0.0),
+        "{name}: non-finite or empty interval"
+    );
+    let z = Normal::new(0.0, 1.0)
+        .unwrap()
+        .inverse_cdf(0.5 + level / 2.0);
+    let n = errors.len() as f64;
+    // RMS about zero (bias counts: an interval should cover the truth, not the mean).
+    let rms = (errors.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+    let mut w = widths.to_vec();
+    w.sort_by(f64::total_cmp);
+    let median = w[w.len() / 2];
+    let ratio = median / (2.0 * z * rms);
+    eprintln!(
+        "{name}: median width {median:.3e}, 2·z·rms error {:.3e}, ratio {ratio:.2}",
+        2.0 * z * rms
+    );
+    assert!(
+        (0.5..=1.6).contains(&ratio),
+        "{name}: median interval width {median:.3e} is {ratio:.2}× what the scatter of the estimates ({rms:.3e} rms) implies"
+    );
+}

@@ -1,0 +1,262 @@
+//! Typed diagnoses: what the analysis found wrong or missing, with a stable machine-readable
+//! code, a severity and a human message. Every warning the pipeline, the signal extraction
+//! and the pooling of recordings emit is a [`Diagnosis`]; the text report prints the message
+//! with its code, the JSON report writes `{code, severity, message}`. The codes are part of
+//! the interface (documented in `docs/diagnoses.md`): never rename one, add new ones.
+//!
+//! ```
+//! use odocal::diagnosis::{warn, Code, Diagnoses};
+//! let mut w = vec![warn(Code::NoGyro, "no gyro: the heading method uses ground truth")];
+//! assert!(w.has(Code::NoGyro));
+//! assert_eq!(Code::NoGyro.as_str(), "no-gyro");
+//! ```
+
+use serde::{Deserialize, Serialize};
+use std::fmt;
+
+/// How much a diagnosis matters for the numbers reported.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Severity {
+    /// Something was done to the data (runs excluded, samples reordered); results are fine.
+    Info,
+    /// A result is missing, less certain, or rests on an assumption.
+    Warning,
+    /// The data or the configuration is wrong in a way that makes results untrustworthy
+    /// (wheels swapped, no runs at all).
+    Error,
+}
+
+impl Severity {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Severity::Info => "info",
+            Severity::Warning => "warning",
+            Severity::Error => "error",
+        }
+    }
+}
+
+macro_rules! codes {
+    ($($(#[$doc:meta])* $v:ident = $s:literal, $sev:ident;)*) => {
+        /// Stable diagnosis codes (kebab-case in JSON and text).
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+        pub enum Code {
+            $($(#[$doc])* #[serde(rename = $s)] $v,)*
+        }
+
+        impl Code {
+            /// Every code, in declaration order.
+            pub const ALL: &'static [Code] = &[$(Code::$v,)*];
+
+            /// The stable kebab-case name.
+            pub fn as_str(self) -> &'static str {
+                match self {
+                    $(Code::$v => $s,)*
+                }
+            }
+
+            /// The severity a diagnosis with this code has unless stated otherwise.
+            pub fn default_severity(self) -> Severity {
+                match self {
+                    $(Code::$v => Severity::$sev,)*
+                }
+            }
+        }
+    };
+}
+
+codes! {
+    // --- reading and extraction
+    /// The container reader reported a problem (damaged chunk, truncated file, ...); the
+    /// message says what was lost.
+    IngestWarning = "ingest-warning", Warning;
+    /// Messages of a role topic could not be decoded and were skipped.
+    UndecodableMessages = "undecodable-messages", Warning;
+    /// Messages of a role topic lacked the configured fields and were skipped.
+    MissingFields = "missing-fields", Warning;
+    /// Stamps of a role topic went backwards; samples were put in time order.
+    StampsOutOfOrder = "stamps-out-of-order", Info;
+    /// Pooled recordings differ in which roles they have (one has a gyro, another not).
+    RoleMissingInRecording = "role-missing-in-recording", Warning;
+    // --- segmentation
+    /// Runs overlapping a configured exclusion were dropped.
+    RunsExcluded = "runs-excluded", Info;
+    /// No runs were found in the wheel data.
+    NoRuns = "no-runs", Error;
+    // --- sensors
+    /// No gyro topic: the heading method uses the ground-truth heading.
+    NoGyro = "no-gyro", Warning;
+    /// No ground-truth topic: UMBmark, k_r/k_l and verification cannot run.
+    NoGroundTruth = "no-ground-truth", Warning;
+    /// The gyro bias could not be estimated (no standstill with gyro data).
+    GyroBiasUnestimated = "gyro-bias-unestimated", Warning;
+    /// Standstill windows were left out of the gyro bias (robot moved by hand?).
+    GyroBiasWindowsRejected = "gyro-bias-windows-rejected", Info;
+    /// A run has no ground truth at its start or end stop; it is left out of
+    /// position-based estimates.
+    TruthMissingAtStop = "truth-missing-at-stop", Warning;
+    /// Encoders and gyro turned in opposite directions: wheels swapped or a sign inverted.
+    WheelsSwapped = "wheels-swapped", Error;
+    /// Encoders and gyro disagree on a run's turn by more than 30 %: geometry or units wrong.
+    GeometryMismatch = "geometry-mismatch", Error;
+    // --- non-systematic constants
+    /// No back-and-forth runs with ground truth: k_r, k_l not estimated.
+    NoBackAndForth = "no-back-and-forth", Warning;
+    /// Fewer runs than an estimate needs.
+    TooFewRuns = "too-few-runs", Warning;
+    /// The k_r, k_l estimator failed on the data.
+    KEstimationFailed = "k-estimation-failed", Warning;
+    // --- systematic errors
+    /// A method needs closed runs in both directions (CW and CCW) and got only one.
+    OneDirectionOnly = "one-direction-only", Warning;
+    /// The UMBmark squares differ in size by more than 5 %.
+    SquareSizesDiffer = "square-sizes-differ", Warning;
+    /// The UMBmark fit failed.
+    UmbmarkFailed = "umbmark-failed", Warning;
+    /// The heading least squares failed.
+    HeadingFailed = "heading-failed", Warning;
+    /// An interval could not be computed from the residuals; a model-based one (from k) is
+    /// given instead, or none when k is unknown too.
+    IntervalModelBased = "interval-model-based", Warning;
+    /// No interval could be computed at all.
+    IntervalUnavailable = "interval-unavailable", Warning;
+}
+
+impl fmt::Display for Code {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for Code {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Code::ALL
+            .iter()
+            .copied()
+            .find(|c| c.as_str() == s)
+            .ok_or_else(|| format!("unknown diagnosis code {s:?}"))
+    }
+}
+
+/// One diagnosis: code, severity, message.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Diagnosis {
+    pub code: Code,
+    pub severity: Severity,
+    pub message: String,
+}
+
+impl Diagnosis {
+    /// A diagnosis with the code's default severity.
+    pub fn new(code: Code, message: impl Into<String>) -> Self {
+        Diagnosis {
+            code,
+            severity: code.default_severity(),
+            message: message.into(),
+        }
+    }
+
+    /// The same diagnosis with another severity.
+    pub fn with_severity(mut self, severity: Severity) -> Self {
+        self.severity = severity;
+        self
+    }
+}
+
+/// Shorthand for [`Diagnosis::new`].
+pub fn warn(code: Code, message: impl Into<String>) -> Diagnosis {
+    Diagnosis::new(code, message)
+}
+
+impl fmt::Display for Diagnosis {
+    /// `message [code]`, as the text report prints it.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} [{}]", self.message, self.code)
+    }
+}
+
+/// Queries on a list of diagnoses.
+pub trait Diagnoses {
+    /// True if any diagnosis has `code`.
+    fn has(&self, code: Code) -> bool;
+    /// The codes, in order.
+    fn codes(&self) -> Vec<Code>;
+    /// The messages joined by "; " (for error messages).
+    fn joined(&self) -> String;
+}
+
+impl Diagnoses for [Diagnosis] {
+    fn has(&self, code: Code) -> bool {
+        self.iter().any(|d| d.code == code)
+    }
+    fn codes(&self) -> Vec<Code> {
+        self.iter().map(|d| d.code).collect()
+    }
+    fn joined(&self) -> String {
+        self.iter()
+            .map(|d| d.to_string())
+            .collect::<Vec<_>>()
+            .join("; ")
+    }
+}
+
+impl Diagnoses for Vec<Diagnosis> {
+    fn has(&self, code: Code) -> bool {
+        self.as_slice().has(code)
+    }
+    fn codes(&self) -> Vec<Code> {
+        self.as_slice().codes()
+    }
+    fn joined(&self) -> String {
+        self.as_slice().joined()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn codes_are_unique_kebab_case_and_round_trip() {
+        let mut seen = std::collections::HashSet::new();
+        for &c in Code::ALL {
+            let s = c.as_str();
+            assert!(seen.insert(s), "duplicate code {s}");
+            assert!(
+                s.chars().all(|ch| ch.is_ascii_lowercase() || ch == '-')
+                    && !s.starts_with('-')
+                    && !s.ends_with('-')
+                    && !s.contains("--"),
+                "{s} is not kebab-case"
+            );
+            assert_eq!(s.parse::<Code>().unwrap(), c);
+            assert_eq!(serde_json::to_value(c).unwrap(), serde_json::json!(s));
+        }
+    }
+
+    #[test]
+    fn json_form_is_code_severity_message() {
+        let d = warn(Code::WheelsSwapped, "left and right swapped");
+        assert_eq!(
+            serde_json::to_value(&d).unwrap(),
+            serde_json::json!({"code": "wheels-swapped", "severity": "error", "message": "left and right swapped"})
+        );
+        assert_eq!(d.to_string(), "left and right swapped [wheels-swapped]");
+        let back: Diagnosis = serde_json::from_value(serde_json::to_value(&d).unwrap()).unwrap();
+        assert_eq!(back, d);
+    }
+
+    #[test]
+    fn every_code_is_documented() {
+        let doc = include_str!("../docs/diagnoses.md");
+        for &c in Code::ALL {
+            let row = format!("| `{}` | {} |", c.as_str(), c.default_severity().as_str());
+            assert!(
+                doc.contains(&row),
+                "docs/diagnoses.md lacks the row starting {row:?}"
+            );
+        }
+    }
+}
