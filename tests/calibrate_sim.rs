@@ -81,7 +81,10 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
         (0.990, 0.996),
         (1.008, 0.994),
     ];
-    let (mut n, mut cover_eb, mut cover_ed, mut cover_k) = (0, 0, 0, 0);
+    let (mut n, mut cover_eb, mut cover_ed, mut cover_k) = (0u64, 0u64, 0u64, 0u64);
+    // Widths and estimation errors, for the width bounds (k relative to its truth).
+    let (mut w_eb, mut w_ed, mut w_k) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut d_eb, mut d_ed, mut d_k) = (Vec::new(), Vec::new(), Vec::new());
     let mut worst = (0.0f64, 0.0f64);
     let (mut err_heading, mut err_true) = (0.0, 0.0);
     for seed in 0..16u64 {
@@ -94,12 +97,18 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
         worst.0 = worst.0.max((h.e_b - truth.e_b).abs());
         worst.1 = worst.1.max((h.e_d - truth.e_d).abs());
         n += 1;
-        cover_eb += (h.e_b_ci95[0] <= truth.e_b && truth.e_b <= h.e_b_ci95[1]) as usize;
-        cover_ed += (h.e_d_ci95[0] <= truth.e_d && truth.e_d <= h.e_d_ci95[1]) as usize;
+        cover_eb += (h.e_b_ci95[0] <= truth.e_b && truth.e_b <= h.e_b_ci95[1]) as u64;
+        cover_ed += (h.e_d_ci95[0] <= truth.e_d && truth.e_d <= h.e_d_ci95[1]) as u64;
+        w_eb.push(h.e_b_ci95[1] - h.e_b_ci95[0]);
+        w_ed.push(h.e_d_ci95[1] - h.e_d_ci95[0]);
+        d_eb.push(h.e_b - truth.e_b);
+        d_ed.push(h.e_d - truth.e_d);
         let k = c.nonsystematic.as_ref().expect("k estimate");
         assert!(!k.separately_identifiable);
         let kt = sess.script.spec.noise.k_r;
-        cover_k += (k.k_r_ci95[0] <= kt && kt <= k.k_r_ci95[1]) as usize;
+        cover_k += (k.k_r_ci95[0] <= kt && kt <= k.k_r_ci95[1]) as u64;
+        w_k.push((k.k_r_ci95[1] - k.k_r_ci95[0]) / kt);
+        d_k.push(k.k_r / kt - 1.0);
         // Verification: the heading parameters are as good as the truth's within 1.2×
         // (held-out triangle), and much better than nominal.
         let v: Vec<_> = c
@@ -133,17 +142,34 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
     );
     assert!(worst.0 < 0.003, "|ΔE_b| = {}", worst.0);
     assert!(worst.1 < 0.0005, "|ΔE_d| = {}", worst.1);
-    // ≥ 90 % of 3×8 intervals (at most 2 misses in all).
-    assert!(
-        cover_eb + cover_ed + cover_k >= 22,
-        "coverage {cover_eb} {cover_ed} {cover_k} of {n} each"
+    // Two-sided binomial checks per parameter and over all 3n intervals, and widths that
+    // match the scatter of the estimates over the seeds.
+    common::assert_coverage("heading E_b", cover_eb, n, 0.95);
+    common::assert_coverage("heading E_d", cover_ed, n, 0.95);
+    common::assert_coverage("k (turn-around, k_r = k_l)", cover_k, n, 0.95);
+    common::assert_coverage(
+        "E_b, E_d and k together",
+        cover_eb + cover_ed + cover_k,
+        3 * n,
+        0.95,
     );
+    // With 16 seeds the rms error itself is uncertain by about ±35 % (95 %), hence the wide
+    // band; the coverage study (docs/coverage.md) measures the widths precisely.
+    for (name, w, d) in [
+        ("heading E_b", &w_eb, &d_eb),
+        ("heading E_d", &w_ed, &d_ed),
+        ("k (relative)", &w_k, &d_k),
+    ] {
+        let r = common::width_ratio(name, w, d, 0.95);
+        common::assert_width(name, r, 0.5..=2.0);
+    }
 }
 
 #[test]
 fn reverse_protocol_separates_k_r_and_k_l() {
-    let mut cover = 0;
-    let n = 6;
+    let (mut cover_r, mut cover_l) = (0u64, 0u64);
+    let (mut widths, mut errors) = (Vec::new(), Vec::new());
+    let n = 10;
     for seed in 0..n {
         let mut s = spec(200 + seed, 0.985, 1.006);
         s.protocols.protocol = Protocol::Reverse;
@@ -155,10 +181,18 @@ fn reverse_protocol_separates_k_r_and_k_l() {
         let k = c.nonsystematic.as_ref().unwrap();
         assert!(k.separately_identifiable);
         assert_eq!(k.protocol, Protocol::Reverse);
-        cover += (k.k_r_ci95[0] <= 2.5e-6 && 2.5e-6 <= k.k_r_ci95[1]) as usize;
-        cover += (k.k_l_ci95[0] <= 0.9e-6 && 0.9e-6 <= k.k_l_ci95[1]) as usize;
+        cover_r += (k.k_r_ci95[0] <= 2.5e-6 && 2.5e-6 <= k.k_r_ci95[1]) as u64;
+        cover_l += (k.k_l_ci95[0] <= 0.9e-6 && 0.9e-6 <= k.k_l_ci95[1]) as u64;
+        for (ci, est, truth) in [(k.k_r_ci95, k.k_r, 2.5e-6), (k.k_l_ci95, k.k_l, 0.9e-6)] {
+            widths.push((ci[1] - ci[0]) / truth);
+            errors.push(est / truth - 1.0);
+        }
     }
-    assert!(cover >= 10, "k_r/k_l CI coverage {cover}/{}", 2 * n);
+    common::assert_coverage("reverse k_r", cover_r, n, 0.95);
+    common::assert_coverage("reverse k_l", cover_l, n, 0.95);
+    common::assert_coverage("reverse k_r and k_l", cover_r + cover_l, 2 * n, 0.95);
+    let r = common::width_ratio("reverse k_r, k_l (relative)", &widths, &errors, 0.95);
+    common::assert_width("reverse k_r, k_l (relative)", r, 0.5..=2.0);
 }
 
 #[test]

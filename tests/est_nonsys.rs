@@ -66,7 +66,8 @@ impl Tally {
     /// Two-sided binomial coverage check and width bound.
     fn check(&self, name: &str) {
         common::assert_coverage(name, self.hits, self.widths.len() as u64, 0.95);
-        common::assert_width(name, &self.widths, &self.errors, 0.95);
+        let r = common::width_ratio(name, &self.widths, &self.errors, 0.95);
+        common::assert_width(name, r, 0.5..=1.6);
     }
 }
 

@@ -138,11 +138,10 @@ pub fn assert_coverage(name: &str, hits: u64, n: u64, level: f64) {
     );
 }
 
-/// Asserts that intervals are as wide as the scatter of the estimates says they should be:
-/// the median width over repetitions against 2·z·sd of the estimation errors (estimate −
-/// truth) over the same repetitions, within [0.5, 1.6]. An interval [0, ∞) fails this, and so
-/// does one that covers only because it is far too wide.
-pub fn assert_width(name: &str, widths: &[f64], errors: &[f64], level: f64) {
+/// Median interval width over repetitions divided by 2·z·rms of the estimation errors
+/// (estimate − truth) over the same repetitions: ≈ 1 for honest normal intervals, whatever
+/// the coverage count says. Printed.
+pub fn width_ratio(name: &str, widths: &[f64], errors: &[f64], level: f64) -> f64 {
     use statrs::distribution::{ContinuousCDF, Normal};
     assert!(
         widths.len() >= 10 && widths.len() == errors.len(),
@@ -163,11 +162,19 @@ pub fn assert_width(name: &str, widths: &[f64], errors: &[f64], level: f64) {
     let median = w[w.len() / 2];
     let ratio = median / (2.0 * z * rms);
     eprintln!(
-        "{name}: median width {median:.3e}, 2·z·rms error {:.3e}, ratio {ratio:.2}",
+        "{name}: median width {median:.3e}, 2·z·rms error {:.3e} (rms {rms:.3e}), ratio {ratio:.2}",
         2.0 * z * rms
     );
+    ratio
+}
+
+/// Asserts that intervals are as wide as the scatter of the estimates says they should be:
+/// [`width_ratio`] within `range` (e.g. 0.5..=1.6: with 16–40 repetitions the rms itself is
+/// uncertain by ±20–35 %). An interval [0, ∞) fails this, and so does one that covers only
+/// because it is far too wide.
+pub fn assert_width(name: &str, ratio: f64, range: std::ops::RangeInclusive<f64>) {
     assert!(
-        (0.5..=1.6).contains(&ratio),
-        "{name}: median interval width {median:.3e} is {ratio:.2}× what the scatter of the estimates ({rms:.3e} rms) implies"
+        range.contains(&ratio),
+        "{name}: median interval width is {ratio:.2}× what the scatter of the estimates implies (accepted {range:?})"
     );
 }
