@@ -272,16 +272,80 @@ fn class_of(ds: f64, dth: f64, b: f64, ratio: f64) -> LegKind {
 
 /// The kind of a whole leg from its totals: as [`class_of`], and a straight must also turn
 /// less than `straight_max_turn_rad` (a gentle curve is not a straight line).
-fn leg_kind(ds: f64, dth: f64, b: f64, cfg: &SegmentConfig) -> LegKind {
+fn leg_kind(ds: f64, dth: f64, excursion: f64, b: f64, cfg: &SegmentConfig) -> LegKind {
     match class_of(ds, dth, b, cfg.class_ratio) {
-        LegKind::Straight if dth.abs() > cfg.straight_max_turn_rad => LegKind::Other,
+        LegKind::Straight
+            if dth.abs() > cfg.straight_max_turn_rad || excursion > cfg.straight_max_turn_rad =>
+        {
+            LegKind::Other
+        }
         k => k,
     }
 }
 
+/// Largest heading excursion |θ(t) − θ(s)| over samples s..=e by belief odometry (an S-curve
+/// ends at its start heading but is no straight line).
+fn heading_excursion(w: &WheelTrack, belief: &WheelParams, s: usize, e: usize) -> f64 {
+    let (r0, l0) = (w.right_rad[s], w.left_rad[s]);
+    (s..=e)
+        .map(|i| {
+            ((belief.r_right * (w.right_rad[i] - r0) - belief.r_left * (w.left_rad[i] - l0))
+                / belief.wheelbase)
+                .abs()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Moves the edges of each motion block in to where the wheels really turn: the windowed test
+/// widens motion by half a window on each side, which would eat short stops. An interval at a
+/// block's edge whose own wheel travel is below `min_speed_mps` is still.
+fn sharpen(
+    w: &WheelTrack,
+    belief: &WheelParams,
+    cfg: &SegmentConfig,
+    mut moving: Vec<bool>,
+) -> Vec<bool> {
+    let still = |i: usize| {
+        let dt = (w.t_ns[i + 1] - w.t_ns[i]) as f64 * 1e-9;
+        let dr = (belief.r_right * (w.right_rad[i + 1] - w.right_rad[i])).abs();
+        let dl = (belief.r_left * (w.left_rad[i + 1] - w.left_rad[i])).abs();
+        dr.max(dl) <= cfg.min_speed_mps * dt
+    };
+    let n = moving.len();
+    let mut i = 0;
+    while i < n {
+        if !moving[i] {
+            i += 1;
+            continue;
+        }
+        let a = i;
+        while i < n && moving[i] {
+            i += 1;
+        }
+        let b = i;
+        let (mut x, mut y) = (a, b);
+        while x < y && still(x) {
+            x += 1;
+        }
+        while y > x && still(y - 1) {
+            y -= 1;
+        }
+        for m in &mut moving[a..x] {
+            *m = false;
+        }
+        for m in &mut moving[y..b] {
+            *m = false;
+        }
+    }
+    moving
+}
+
 /// Motion blocks as interval ranges [a, b) (interval i spans samples i..i+1) and the stops
 /// between them.
-fn blocks_and_stops(w: &WheelTrack, moving: &[bool]) -> (Vec<(usize, usize)>, Vec<(i64, i64)>) {
+/// Interval ranges of motion blocks and (start_ns, end_ns) of stops.
+type BlocksAndStops = (Vec<(usize, usize)>, Vec<(i64, i64)>);
+
+fn blocks_and_stops(w: &WheelTrack, moving: &[bool]) -> BlocksAndStops {
     let mut blocks: Vec<(usize, usize)> = Vec::new();
     let mut i = 0;
     while i < moving.len() {
@@ -334,6 +398,7 @@ pub fn segment_with(
     if moving.is_empty() {
         return Segmentation::default();
     }
+    let moving = sharpen(w, belief, cfg, moving);
     let (blocks, stops) = blocks_and_stops(w, &moving);
     let hand_moves = find_hand_moves(&stops, wit, cfg);
 
@@ -350,8 +415,9 @@ pub fn segment_with(
             if ds.abs() < cfg.ignore_length_m && dth.abs() < cfg.ignore_turn_rad {
                 continue;
             }
+            let exc = heading_excursion(w, belief, s, e);
             legs.push(Leg {
-                kind: leg_kind(ds, dth, belief.wheelbase, cfg),
+                kind: leg_kind(ds, dth, exc, belief.wheelbase, cfg),
                 start_ns: w.t_ns[s],
                 end_ns: w.t_ns[e],
                 i0: s,
@@ -457,6 +523,23 @@ pub fn find_hand_moves(stops: &[(i64, i64)], wit: Witnesses, cfg: &SegmentConfig
         }
         location_scale(&v)
     });
+    // Ground-truth noise of the session (median over stops of at least 1 s): a floor for a
+    // short stop's own noise estimate, which a few samples can make absurdly small.
+    let floor = wit.truth.map(|t| {
+        let (mut ps, mut ts) = (Vec::new(), Vec::new());
+        for &(a, b) in stops {
+            if b - a >= 1_000_000_000 {
+                if let Some(c) = cluster(t, a, b) {
+                    ps.push(c.pos_sd);
+                    ts.push(c.theta_sd);
+                }
+            }
+        }
+        (
+            median(&mut ps).unwrap_or(0.0),
+            median(&mut ts).unwrap_or(0.0),
+        )
+    });
     let mut out = Vec::new();
     for &stop in stops {
         let (a, b) = stop;
@@ -464,12 +547,6 @@ pub fn find_hand_moves(stops: &[(i64, i64)], wit: Witnesses, cfg: &SegmentConfig
             continue;
         }
         let mut span: Option<(i64, i64)> = None;
-        let mut widen = |t0: i64, t1: i64| {
-            span = Some(match span {
-                Some((x, y)) => (x.min(t0), y.max(t1)),
-                None => (t0, t1),
-            });
-        };
         let mut turn = None;
         if let (Some(g), Some((bias, sd))) = (wit.gyro, gyro_ref) {
             let (i, j) = (lower_bound(&g.t_ns, a), lower_bound(&g.t_ns, b));
@@ -489,16 +566,20 @@ pub fn find_hand_moves(stops: &[(i64, i64)], wit: Witnesses, cfg: &SegmentConfig
                 if total.abs() > cfg.hand_turn_rad {
                     turn = Some(total);
                     if let (Some(f), Some(l)) = (first, last) {
-                        widen(f, l);
+                        span = Some((f, l));
                     }
                 }
             }
         }
         let mut shift = None;
         if let Some(t) = wit.truth {
-            if let Some((t0, t1, d, dth)) = truth_jump(t, stop, cfg) {
+            if let Some((t0, t1, d, dth)) = truth_jump(t, stop, floor.unwrap_or((0.0, 0.0)), cfg) {
                 shift = Some(d);
-                widen(t0, t1);
+                // The gyro times a turn better than ground truth at a few Hz: use the ground
+                // truth's span only when the gyro saw nothing.
+                if span.is_none() {
+                    span = Some((t0, t1));
+                }
                 turn.get_or_insert(dth);
             }
         }
@@ -567,12 +648,18 @@ fn truth_jump_size(t: &PoseTrack, stop: (i64, i64)) -> Option<(f64, f64)> {
 fn truth_jump(
     t: &PoseTrack,
     stop: (i64, i64),
+    floor: (f64, f64),
     cfg: &SegmentConfig,
 ) -> Option<(i64, i64, f64, f64)> {
     let (a, b) = stop;
     let w = 1_000_000_000i64.min((b - a) / 3);
-    let p = cluster(t, a, a + w)?;
-    let q = cluster(t, b - w, b)?;
+    let floored = |mut c: Cluster| {
+        c.pos_sd = c.pos_sd.max(floor.0);
+        c.theta_sd = c.theta_sd.max(floor.1);
+        c
+    };
+    let p = floored(cluster(t, a, a + w)?);
+    let q = floored(cluster(t, b - w, b)?);
     let d = (q.x - p.x).hypot(q.y - p.y);
     let dth = wrap_angle(q.theta - p.theta);
     let inv_n = (1.0 / p.n as f64 + 1.0 / q.n as f64).sqrt();

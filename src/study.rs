@@ -252,11 +252,17 @@ pub fn score(sess: &crate::sim::Session, c: &Calibration) -> Outcome {
             )),
         }
     }
-    out.false_runs = found
-        .iter()
-        .zip(&used)
-        .filter(|(f, u)| !**u && f.kind != RunKind::Other)
-        .count();
+    for (f, u) in found.iter().zip(&used) {
+        if !*u && f.kind != RunKind::Other {
+            out.false_runs += 1;
+            out.kind_errors.push(format!(
+                "false {} run at {:.0} s ({} legs)",
+                f.kind.label(),
+                (f.start_ns - script.start_ns as i64) as f64 * 1e-9,
+                f.legs.len()
+            ));
+        }
+    }
     let truth = script.factors_relative_to_belief;
     if let Some(h) = &c.heading {
         out.d_e_b = Some(h.e_b - truth.e_b);

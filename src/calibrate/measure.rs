@@ -207,7 +207,7 @@ pub fn stop_pose(
 }
 
 /// The hand move inside a stop, if the segmentation found one.
-fn hand_in<'a>(seg: &'a Segmentation, stop: Option<(i64, i64)>) -> Option<&'a HandMove> {
+fn hand_in(seg: &Segmentation, stop: Option<(i64, i64)>) -> Option<&HandMove> {
     stop.and_then(|s| seg.hand_move_in(s))
 }
 
@@ -293,7 +293,51 @@ pub fn measure_legs(s: &Signals, seg: &Segmentation) -> Vec<LegMeasure> {
             });
         }
     }
+    pool_noise(&mut out);
     out
+}
+
+/// Prior weight (degrees of freedom) of the session's pooled ground-truth noise against one
+/// stop's own estimate.
+const POOLED_NOISE_DF: f64 = 20.0;
+
+/// Shrinks each stop pose's noise estimate towards the session's pooled one. A stop of a few
+/// samples estimates its own variance badly, and a too-small variance in the denominator of
+/// the leg likelihood would inflate k; stops that really are noisier keep most of theirs.
+fn pool_noise(legs: &mut [LegMeasure]) {
+    let mut num = [0.0; 3];
+    let mut den = 0.0;
+    for l in legs.iter() {
+        for p in [l.piece.truth_start, l.piece.truth_end]
+            .into_iter()
+            .flatten()
+        {
+            let n = p.samples as f64;
+            if p.samples >= 2 {
+                for (acc, v) in num.iter_mut().zip(p.var_mean) {
+                    *acc += v * n * (n - 1.0);
+                }
+                den += n - 1.0;
+            }
+        }
+    }
+    if den <= 0.0 {
+        return;
+    }
+    let pooled = num.map(|v| v / den);
+    for l in legs.iter_mut() {
+        for p in [&mut l.piece.truth_start, &mut l.piece.truth_end]
+            .into_iter()
+            .flatten()
+        {
+            let n = p.samples as f64;
+            let df = (n - 1.0).max(0.0);
+            for (v, pool) in p.var_mean.iter_mut().zip(pooled) {
+                let own = *v * n;
+                *v = (df * own + POOLED_NOISE_DF * pool) / (df + POOLED_NOISE_DF) / n;
+            }
+        }
+    }
 }
 
 /// Measures one run.

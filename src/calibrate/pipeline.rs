@@ -384,9 +384,7 @@ fn fit_straight_legs(
     params: &WheelParams,
     warnings: &mut Vec<Diagnosis>,
 ) -> Option<LegFit> {
-    if s.truth.is_none() {
-        return None;
-    }
+    s.truth.as_ref()?;
     const MIN_LEGS: usize = 6;
     if legs.len() < MIN_LEGS {
         warnings.push(warn(

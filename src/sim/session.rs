@@ -126,7 +126,7 @@ pub struct PlannedRun {
 }
 
 fn aborted(k: usize, p: &super::spec::Protocols) -> PlannedRun {
-    if k % 2 == 0 {
+    if k.is_multiple_of(2) {
         PlannedRun {
             kind: RunKind::Partial,
             sides: 0,
