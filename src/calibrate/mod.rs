@@ -9,3 +9,4 @@ pub mod report;
 pub mod roles;
 pub mod scene;
 pub mod session;
+pub mod tuples;

@@ -10,6 +10,7 @@
 
 pub mod heading;
 pub mod nonsys;
+pub mod trajectory;
 pub mod umbmark;
 pub mod uncertainty;
 
