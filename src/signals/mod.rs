@@ -4,6 +4,7 @@
 //! outlier rejection and standstill averaging.
 
 pub mod gyro;
+pub mod intervals;
 pub mod truth;
 pub mod wheels;
 

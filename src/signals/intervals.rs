@@ -1,0 +1,235 @@
+//! Intervals for the trajectory method from a recording: wheel angles interpolated at the
+//! reference sensor's stamps, the sensor's own displacement between two of its samples, stops
+//! and hand moves left out. Pure.
+//!
+//! Construction: from reference sample i, the interval ends at the first sample j with
+//! t_j − t_i ≥ `length_s`; the next interval starts at sample j + 1, so no sample is shared
+//! and independent per-sample sensor noise gives independent intervals (sharing the end
+//! sample would correlate neighbours by −½). An interval is skipped when a reference or wheel
+//! gap inside it exceeds `max_gap_s`, when the wheels do not cover it, when both wheels turn
+//! less than `still_rad` (a stop; or, if the reference moved more than `hand_move_m` /
+//! `hand_move_rad`, a hand move: the robot was carried or pushed).
+
+use super::{PoseTrack, WheelTrack};
+use crate::estimate::trajectory::Interval;
+use crate::model::odometry::wrap_angle;
+use crate::model::Pose2;
+
+/// How intervals are cut.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IntervalOptions {
+    /// Minimum interval duration, s.
+    pub length_s: f64,
+    /// Largest spacing between reference samples, or between wheel samples, inside an
+    /// interval, s.
+    pub max_gap_s: f64,
+    /// Both wheels turning less than this (rad) make the interval a stop.
+    pub still_rad: f64,
+    /// Reference motion over a still-wheels interval beyond which it counts as a hand move.
+    pub hand_move_m: f64,
+    pub hand_move_rad: f64,
+    /// The reference stamps are this late (the pose describes the robot at stamp − latency), s.
+    pub latency_s: f64,
+}
+
+impl Default for IntervalOptions {
+    fn default() -> Self {
+        IntervalOptions {
+            length_s: 0.5,
+            max_gap_s: 0.5,
+            still_rad: 0.01,
+            hand_move_m: 0.01,
+            hand_move_rad: 0.5f64.to_radians(),
+            latency_s: 0.0,
+        }
+    }
+}
+
+/// Built intervals with their time spans and what was left out.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct IntervalSet {
+    pub intervals: Vec<Interval>,
+    /// (start, end) of each interval on the wheel time base, ns.
+    pub spans_ns: Vec<(i64, i64)>,
+    pub stops: usize,
+    pub hand_moves: usize,
+    /// Skipped for a gap in the reference or the wheels, or for lying outside the wheel data.
+    pub gaps: usize,
+}
+
+/// Linear interpolation of the wheel angles at `t`, None outside the track or over a gap.
+pub fn wheels_at(w: &WheelTrack, t: i64, max_gap_ns: i64) -> Option<(f64, f64)> {
+    let n = w.t_ns.len();
+    if n == 0 || t < w.t_ns[0] || t > w.t_ns[n - 1] {
+        return None;
+    }
+    let k = w.t_ns.partition_point(|&x| x <= t);
+    if k == n {
+        return Some((w.left_rad[n - 1], w.right_rad[n - 1]));
+    }
+    let (a, b) = (k - 1, k);
+    let (ta, tb) = (w.t_ns[a], w.t_ns[b]);
+    if tb - ta > max_gap_ns {
+        return None;
+    }
+    let f = if tb == ta {
+        0.0
+    } else {
+        (t - ta) as f64 / (tb - ta) as f64
+    };
+    Some((
+        w.left_rad[a] + f * (w.left_rad[b] - w.left_rad[a]),
+        w.right_rad[a] + f * (w.right_rad[b] - w.right_rad[a]),
+    ))
+}
+
+fn wheel_gap_between(w: &WheelTrack, a: i64, b: i64, max_gap_ns: i64) -> bool {
+    let i0 = w.t_ns.partition_point(|&x| x < a).saturating_sub(1);
+    let i1 = w.t_ns.partition_point(|&x| x <= b).min(w.t_ns.len());
+    w.t_ns[i0..i1].windows(2).any(|p| p[1] - p[0] > max_gap_ns)
+}
+
+/// Cuts `reference` (sorted by time) into intervals against `wheels`.
+pub fn build(wheels: &WheelTrack, reference: &PoseTrack, o: &IntervalOptions) -> IntervalSet {
+    let mut out = IntervalSet::default();
+    let m = reference.t_ns.len();
+    let lat = (o.latency_s * 1e9).round() as i64;
+    let t = |k: usize| reference.t_ns[k] - lat;
+    let len_ns = (o.length_s * 1e9).round() as i64;
+    let gap_ns = (o.max_gap_s * 1e9).round() as i64;
+    let pose = |k: usize| Pose2::new(reference.x[k], reference.y[k], reference.yaw[k]);
+    let mut i = 0;
+    while i + 1 < m {
+        let mut j = i + 1;
+        let mut gap = false;
+        while j < m && t(j) - t(i) < len_ns {
+            if t(j) - t(j - 1) > gap_ns {
+                gap = true;
+                break;
+            }
+            j += 1;
+        }
+        if j >= m {
+            break;
+        }
+        if gap || t(j) - t(j - 1) > gap_ns {
+            out.gaps += 1;
+            i = j;
+            continue;
+        }
+        let (ta, tb) = (t(i), t(j));
+        let (Some(wa), Some(wb)) = (wheels_at(wheels, ta, gap_ns), wheels_at(wheels, tb, gap_ns))
+        else {
+            out.gaps += 1;
+            i = j + 1;
+            continue;
+        };
+        if wheel_gap_between(wheels, ta, tb, gap_ns) {
+            out.gaps += 1;
+            i = j + 1;
+            continue;
+        }
+        let rel = pose(j).relative_to(&pose(i));
+        let sm = [rel.x, rel.y, wrap_angle(rel.theta)];
+        let (dl, dr) = (wb.0 - wa.0, wb.1 - wa.1);
+        if dl.abs() < o.still_rad && dr.abs() < o.still_rad {
+            if rel.x.hypot(rel.y) > o.hand_move_m || sm[2].abs() > o.hand_move_rad {
+                out.hand_moves += 1;
+            } else {
+                out.stops += 1;
+            }
+            i = j + 1;
+            continue;
+        }
+        let dt = (tb - ta) as f64 * 1e-9;
+        out.intervals.push(Interval {
+            t: dt,
+            phi_l: dl / dt,
+            phi_r: dr / dt,
+            sm,
+        });
+        out.spans_ns.push((ta, tb));
+        i = j + 1;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn track(ts: &[i64], l: &[f64], r: &[f64]) -> WheelTrack {
+        WheelTrack {
+            t_ns: ts.to_vec(),
+            left_rad: l.to_vec(),
+            right_rad: r.to_vec(),
+        }
+    }
+
+    #[test]
+    fn interpolation_by_hand() {
+        let w = track(&[0, 100, 200], &[0.0, 1.0, 3.0], &[0.0, -1.0, -1.0]);
+        assert_eq!(wheels_at(&w, 50, 1000), Some((0.5, -0.5)));
+        assert_eq!(wheels_at(&w, 150, 1000), Some((2.0, -1.0)));
+        assert_eq!(wheels_at(&w, 200, 1000), Some((3.0, -1.0)));
+        assert_eq!(wheels_at(&w, 201, 1000), None);
+        assert_eq!(wheels_at(&w, 150, 50), None);
+    }
+
+    #[test]
+    fn intervals_stops_hand_moves_and_gaps() {
+        // Wheels: 10 ms samples over 10 s; both wheels turn at 1 rad/s for t < 4 s, still
+        // from 4 s on.
+        let ts: Vec<i64> = (0..=1000).map(|k| k * 10_000_000).collect();
+        let ang: Vec<f64> = ts.iter().map(|&t| (t as f64 * 1e-9).min(4.0)).collect();
+        let w = track(&ts, &ang, &ang);
+        // Reference at 10 Hz: moves along x at 0.1 m/s until 4 s; still until 6 s; moved by
+        // hand from 6 s to 7 s (wheels still); a sample gap 8.0–8.9 s.
+        let mut r = PoseTrack::default();
+        for k in 0..=100 {
+            let tk = k as f64 * 0.1;
+            if tk > 8.05 && tk < 8.85 {
+                continue;
+            }
+            let x = 0.1 * tk.min(4.0) + 0.2 * (tk - 6.0).clamp(0.0, 1.0);
+            r.t_ns.push((tk * 1e9).round() as i64);
+            r.x.push(x);
+            r.y.push(0.0);
+            r.yaw.push(0.0);
+        }
+        let o = IntervalOptions::default();
+        let s = build(&w, &r, &o);
+        // Moving: samples 0..=40 → intervals [0,5], [6,11], [12,17], [18,23], [24,29],
+        // [30,35], [36,41] (the last one ends after the stop begins but the wheels moved).
+        let moving: Vec<&Interval> = s.intervals.iter().collect();
+        assert_eq!(moving.len(), 7, "{:?}", s);
+        let i0 = moving[0];
+        assert!((i0.t - 0.5).abs() < 1e-12);
+        assert!((i0.phi_l - 1.0).abs() < 1e-9 && (i0.phi_r - 1.0).abs() < 1e-9);
+        assert!((i0.sm[0] - 0.05).abs() < 1e-12 && i0.sm[1] == 0.0);
+        assert_eq!(s.spans_ns[1], (600_000_000, 1_100_000_000));
+        // 4.2–6.0 s: still (stops); 6.0–7.0: hand move (0.1 m per interval); 8.0–8.9: gap.
+        assert!(s.stops >= 3, "{s:?}");
+        assert!(s.hand_moves >= 1, "{s:?}");
+        assert!(s.gaps >= 1, "{s:?}");
+    }
+
+    #[test]
+    fn rotated_reference_gives_displacement_in_its_own_frame() {
+        let ts: Vec<i64> = (0..=100).map(|k| k * 10_000_000).collect();
+        let ang: Vec<f64> = ts.iter().map(|&t| t as f64 * 1e-9).collect();
+        let w = track(&ts, &ang, &ang);
+        // Sensor facing +y in the world while moving along +x: displacement (0, −d) in its frame.
+        let mut r = PoseTrack::default();
+        for k in 0..=10 {
+            r.t_ns.push(k * 100_000_000);
+            r.x.push(0.1 * k as f64 * 0.1);
+            r.y.push(0.0);
+            r.yaw.push(std::f64::consts::FRAC_PI_2);
+        }
+        let s = build(&w, &r, &IntervalOptions::default());
+        assert!(!s.intervals.is_empty());
+        let sm = s.intervals[0].sm;
+        assert!(sm[0].abs() < 1e-12 && (sm[1] + 0.05).abs() < 1e-12, "{sm:?}");
+    }
+}
