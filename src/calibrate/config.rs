@@ -13,6 +13,9 @@ pub struct Config {
     pub encoder: Option<EncoderConfig>,
     pub gyro: Option<GyroConfig>,
     pub ground_truth: Option<TruthConfig>,
+    /// A moving pose reference (scan matcher, SLAM, VO, motion capture rigid body) for the
+    /// trajectory method; its mounting on the robot is estimated.
+    pub reference: Option<ReferenceConfig>,
     #[serde(default)]
     pub segment: SegmentOverrides,
     #[serde(default)]
@@ -135,6 +138,61 @@ fn one() -> f64 {
     1.0
 }
 
+/// `[reference]`: topic and fields as for `[ground_truth]` (PoseStamped,
+/// PoseWithCovarianceStamped, Odometry, TransformStamped or explicit field paths), plus how
+/// the trajectory method cuts intervals.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceConfig {
+    pub topic: String,
+    pub x: Option<String>,
+    pub y: Option<String>,
+    pub yaw: Option<String>,
+    #[serde(default = "default_angle_unit")]
+    pub yaw_unit: AngleUnit,
+    #[serde(default = "one")]
+    pub position_scale: f64,
+    /// Minimum interval length, s.
+    #[serde(default = "default_interval")]
+    pub interval_s: f64,
+    /// Largest sample spacing inside an interval, s.
+    #[serde(default = "default_max_gap")]
+    pub max_gap_s: f64,
+    /// The reference's stamps are this late, s.
+    #[serde(default)]
+    pub latency_s: f64,
+}
+
+fn default_interval() -> f64 {
+    0.5
+}
+fn default_max_gap() -> f64 {
+    0.5
+}
+
+impl ReferenceConfig {
+    pub fn interval_options(&self) -> crate::signals::intervals::IntervalOptions {
+        crate::signals::intervals::IntervalOptions {
+            length_s: self.interval_s,
+            max_gap_s: self.max_gap_s,
+            latency_s: self.latency_s,
+            ..Default::default()
+        }
+    }
+
+    /// The `[ground_truth]`-shaped part (topic and fields) for role assignment.
+    pub fn as_truth(&self) -> TruthConfig {
+        TruthConfig {
+            topic: self.topic.clone(),
+            x: self.x.clone(),
+            y: self.y.clone(),
+            yaw: self.yaw.clone(),
+            yaw_unit: self.yaw_unit,
+            position_scale: self.position_scale,
+        }
+    }
+}
+
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentOverrides {
@@ -178,6 +236,18 @@ impl Config {
             .geometry()
             .validate()
             .map_err(|e| anyhow::anyhow!("[robot]: {e}"))?;
+        if let Some(r) = &cfg.reference {
+            let ok = |v: f64| v.is_finite() && v > 0.0 && v < 3600.0;
+            if !ok(r.interval_s) || !ok(r.max_gap_s) {
+                anyhow::bail!("[reference] interval_s and max_gap_s must be > 0 s and < 1 h");
+            }
+            if !(r.latency_s.is_finite() && r.latency_s.abs() < 10.0) {
+                anyhow::bail!(
+                    "[reference] latency_s = {}: must be within ±10 s",
+                    r.latency_s
+                );
+            }
+        }
         if let Some(e) = &cfg.encoder {
             if ![8, 16, 32, 64].contains(&e.counter_bits) {
                 anyhow::bail!(

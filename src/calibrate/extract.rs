@@ -96,6 +96,7 @@ enum Role {
     Encoder,
     Gyro,
     Truth,
+    Reference,
 }
 
 struct Plan {
@@ -188,6 +189,9 @@ pub fn extract(
     if let Some(t) = &roles.ground_truth {
         notes.push(format!("ground truth: {} ({})", t.topic, t.reason));
     }
+    if let Some(t) = &roles.reference {
+        notes.push(format!("moving reference: {} ({})", t.topic, t.reason));
+    }
 
     // Plans per connection.
     let time = cfg.time.source;
@@ -212,6 +216,12 @@ pub fn extract(
                 Role::Gyro,
                 vec![roles.gyro.as_ref().unwrap().rate.clone()],
                 None,
+            ))
+        } else if let Some(t) = roles.reference.as_ref().filter(|t| t.topic == c.topic) {
+            Some((
+                Role::Reference,
+                vec![t.x.clone(), t.y.clone()],
+                Some(t.yaw.clone()),
             ))
         } else {
             roles
@@ -254,6 +264,7 @@ pub fn extract(
     let mut tick_raw: Vec<[i64; 2]> = Vec::new();
     let mut gyro = GyroTrack::default();
     let mut truth_raw: Vec<(i64, f64, f64, f64)> = Vec::new();
+    let mut ref_raw: Vec<(i64, f64, f64, f64)> = Vec::new();
     let mut missing = HashMap::<&'static str, u64>::new();
     let mut bad = 0u64;
     let mut first_error: Option<String> = None;
@@ -322,8 +333,13 @@ pub fn extract(
                 }
                 None => *missing.entry("gyro").or_default() += 1,
             },
-            Role::Truth => {
+            Role::Truth | Role::Reference => {
                 let vals: Option<Vec<f64>> = v.iter().map(as_f64).collect();
+                let (sink, what) = if p.role == Role::Truth {
+                    (&mut truth_raw, "ground truth")
+                } else {
+                    (&mut ref_raw, "reference")
+                };
                 match vals {
                     Some(vals) => {
                         let yaw = if p.quaternion {
@@ -331,9 +347,9 @@ pub fn extract(
                         } else {
                             vals[2]
                         };
-                        truth_raw.push((t, vals[0], vals[1], yaw));
+                        sink.push((t, vals[0], vals[1], yaw));
                     }
-                    None => *missing.entry("ground truth").or_default() += 1,
+                    None => *missing.entry(what).or_default() += 1,
                 }
             }
         }
@@ -433,6 +449,33 @@ pub fn extract(
         }
         Some(track)
     });
+    // Moving reference: units and time order only (the trajectory method's χ² test deals
+    // with outliers; its mounting and motion are not those of the axle centre).
+    let reference = roles.reference.as_ref().and_then(|tr| {
+        if ref_raw.is_empty() {
+            warnings.push(format!("reference topic {}: no usable messages", tr.topic));
+            return None;
+        }
+        let t: Vec<i64> = ref_raw.iter().map(|s| s.0).collect();
+        let (idx, back) = sort_by_time(&t);
+        if back > 0 {
+            warnings.push(format!(
+                "reference stamps went backwards {back} time(s); put in time order"
+            ));
+        }
+        let s = tr.position_scale;
+        let yaw_k = if tr.yaw_unit == AngleUnit::Deg {
+            std::f64::consts::PI / 180.0
+        } else {
+            1.0
+        };
+        Some(PoseTrack {
+            t_ns: idx.iter().map(|&i| ref_raw[i].0).collect(),
+            x: idx.iter().map(|&i| ref_raw[i].1 * s).collect(),
+            y: idx.iter().map(|&i| ref_raw[i].2 * s).collect(),
+            yaw: idx.iter().map(|&i| ref_raw[i].3 * yaw_k).collect(),
+        })
+    });
     if wheels.len() < 10 {
         anyhow::bail!(
             "encoder topic {} has {} usable message(s); a calibration needs a log of the robot driving the test runs",
@@ -445,6 +488,7 @@ pub fn extract(
             wheels,
             gyro,
             truth,
+            reference,
         },
         roles,
         notes,

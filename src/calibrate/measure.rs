@@ -17,6 +17,8 @@ pub struct Signals {
     pub gyro: Option<GyroTrack>,
     /// Ground truth after outlier rejection.
     pub truth: Option<PoseTrack>,
+    /// A moving pose reference for the trajectory method (mounting unknown), in time order.
+    pub reference: Option<PoseTrack>,
 }
 
 /// How long a stop window next to a run is averaged for ground truth, s.

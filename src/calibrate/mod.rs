@@ -9,4 +9,5 @@ pub mod report;
 pub mod roles;
 pub mod scene;
 pub mod session;
+pub mod trajectory;
 pub mod tuples;

@@ -22,6 +22,7 @@ use serde::Serialize;
 pub enum Method {
     Heading,
     Umbmark,
+    Trajectory,
 }
 
 #[derive(Clone, Debug)]
@@ -128,7 +129,32 @@ pub struct Calibration {
     pub verification: Vec<VerificationRow>,
     pub comparisons: Vec<Comparison>,
     pub track: Option<TrackAdvice>,
+    /// The trajectory method (moving reference or tuple file).
+    pub trajectory: Option<super::trajectory::TrajectoryEstimate>,
+    /// Pairwise E_b/E_d agreement of the methods that produced estimates.
+    pub agreement: Vec<super::trajectory::Agreement>,
     pub warnings: Vec<String>,
+}
+
+impl Calibration {
+    /// A calibration with nothing estimated (e.g. `--tuples` without a recording).
+    pub fn empty() -> Calibration {
+        Calibration {
+            segmentation: Segmentation::default(),
+            measures: Vec::new(),
+            gyro_bias: None,
+            nonsystematic: None,
+            umbmark: None,
+            umbmark_detail: None,
+            heading: None,
+            verification: Vec::new(),
+            comparisons: Vec::new(),
+            track: None,
+            trajectory: None,
+            agreement: Vec::new(),
+            warnings: Vec::new(),
+        }
+    }
 }
 
 fn ci(i: &Interval) -> [f64; 2] {
@@ -229,6 +255,8 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
             verification: Vec::new(),
             comparisons: Vec::new(),
             track: None,
+            trajectory: None,
+            agreement: Vec::new(),
             warnings,
         };
     }
@@ -281,6 +309,8 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         verification,
         comparisons,
         track,
+        trajectory: None,
+        agreement: Vec::new(),
         warnings,
     }
 }

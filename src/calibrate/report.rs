@@ -52,11 +52,12 @@ pub fn controller_params(
     method: Method,
     g: &Geometry,
 ) -> Option<ControllerParams> {
-    let est = match method {
-        Method::Heading => c.heading.as_ref(),
-        Method::Umbmark => c.umbmark.as_ref(),
-    }?;
-    let (ws, l, r) = est.params.multipliers(g);
+    let params = match method {
+        Method::Heading => c.heading.as_ref()?.params,
+        Method::Umbmark => c.umbmark.as_ref()?.params,
+        Method::Trajectory => c.trajectory.as_ref()?.wheels(),
+    };
+    let (ws, l, r) = params.multipliers(g);
     Some(ControllerParams {
         method,
         wheel_separation: g.wheelbase_m,
@@ -76,9 +77,14 @@ pub fn ros2_control_yaml(p: &ControllerParams, controller: &str, ros1: bool) -> 
         match p.method {
             Method::Heading => "heading",
             Method::Umbmark => "UMBmark",
+            Method::Trajectory => "trajectory",
         }
     );
-    let _ = writeln!(s, "# wheel_separation and wheel_radius below; scale (mean radius) is not observable by closed runs.");
+    if p.method == Method::Trajectory {
+        let _ = writeln!(s, "# wheel_separation and wheel_radius below; absolute radii and wheelbase from driving against a pose reference.");
+    } else {
+        let _ = writeln!(s, "# wheel_separation and wheel_radius below; scale (mean radius) is not observable by closed runs.");
+    }
     let keys = |s: &mut String, indent: &str| {
         let _ = writeln!(s, "{indent}wheel_separation: {}", p.wheel_separation);
         let _ = writeln!(s, "{indent}wheel_radius: {}", p.wheel_radius);
@@ -126,7 +132,12 @@ pub fn json_report(
         "runs": runs_json(c),
         "gyro_bias": c.gyro_bias,
         "nonsystematic": c.nonsystematic,
-        "methods": {"umbmark": method_json(&c.umbmark), "heading": method_json(&c.heading)},
+        "methods": {
+            "umbmark": method_json(&c.umbmark),
+            "heading": method_json(&c.heading),
+            "trajectory": serde_json::to_value(&c.trajectory).unwrap_or(Value::Null),
+        },
+        "agreement": c.agreement,
         "verification": c.verification,
         "comparisons": c.comparisons,
         "track": c.track,
@@ -259,6 +270,7 @@ pub fn text_report(
             }
         }
     }
+    trajectory_text(&mut s, c);
     if !c.verification.is_empty() {
         let _ = writeln!(s, "\nVerification: final position error per run when replayed with each parameter set [m]");
         let _ = writeln!(
@@ -331,6 +343,76 @@ pub fn text_report(
         }
     }
     s
+}
+
+/// The trajectory method's section and the agreement statement.
+fn trajectory_text(s: &mut String, c: &Calibration) {
+    let Some(t) = &c.trajectory else {
+        return;
+    };
+    let _ = writeln!(
+        s,
+        "\nTrajectory method (odometry and sensor pose against a moving reference; {})",
+        t.source
+    );
+    let _ = writeln!(
+        s,
+        "  intervals used {}, rejected as outliers {}",
+        t.intervals_used, t.intervals_rejected
+    );
+    let rows = [
+        ("r_left", t.r_left_m, t.ci95.r_left_m, "m", 1.0, 6),
+        ("r_right", t.r_right_m, t.ci95.r_right_m, "m", 1.0, 6),
+        ("wheelbase", t.wheelbase_m, t.ci95.wheelbase_m, "m", 1.0, 5),
+        ("sensor x", t.sensor_x_m, t.ci95.sensor_x_m, "m", 1.0, 4),
+        ("sensor y", t.sensor_y_m, t.ci95.sensor_y_m, "m", 1.0, 4),
+        (
+            "sensor θ",
+            t.sensor_theta_rad,
+            t.ci95.sensor_theta_rad,
+            "°",
+            180.0 / std::f64::consts::PI,
+            3,
+        ),
+    ];
+    for (name, v, ci, unit, k, d) in rows {
+        let _ = writeln!(
+            s,
+            "  {:<10} {:>10.*} {unit:<2} 95 % CI {}",
+            name,
+            d,
+            v * k,
+            fmt_ci([ci[0] * k, ci[1] * k], d)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "  relative to the nominal geometry: E_b {:.5} {}, E_d {:.5} {}",
+        t.e_b,
+        fmt_ci(t.e_b_ci95, 5),
+        t.e_d,
+        fmt_ci(t.e_d_ci95, 5)
+    );
+    if !c.agreement.is_empty() {
+        let all = c.agreement.iter().all(|a| a.agree);
+        let _ = writeln!(
+            s,
+            "  agreement of the methods (difference within its 95 % limit): {}",
+            if all { "all agree" } else { "DISAGREE" }
+        );
+        for a in &c.agreement {
+            let _ = writeln!(
+                s,
+                "    {} vs {} {}: difference {:+.5}, limit ±{:.5}: {}",
+                a.a,
+                a.b,
+                a.quantity,
+                a.difference,
+                a.limit,
+                if a.agree { "agree" } else { "disagree" }
+            );
+        }
+    }
 }
 
 fn fmt_ci_e(v: [f64; 2]) -> String {

@@ -49,6 +49,8 @@ pub struct Roles {
     pub encoder: Option<EncoderRole>,
     pub gyro: Option<GyroRole>,
     pub ground_truth: Option<TruthRole>,
+    /// Moving pose reference for the trajectory method.
+    pub reference: Option<TruthRole>,
 }
 
 /// `pkg/msg/Type` and `pkg/Type` → `pkg/Type`.
@@ -132,32 +134,12 @@ fn truth_paths(msgtype: &str) -> Option<(&'static str, &'static str, &'static st
 pub fn assign(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Roles> {
     let find = |name: &str| topics.iter().find(|t| t.name == name);
     // Ground truth first: its topics are excluded from the encoder's odometry fallback.
+    let reference = match &cfg.reference {
+        Some(c) => Some(configured_pose("reference", &c.as_truth(), topics)?),
+        None => None,
+    };
     let ground_truth = match &cfg.ground_truth {
-        Some(c) => {
-            let t =
-                find(&c.topic).ok_or_else(|| missing_topic("ground_truth", &c.topic, topics))?;
-            let d = truth_paths(&t.msgtype);
-            let pick = |v: &Option<String>, k: usize| -> anyhow::Result<String> {
-                v.clone()
-                    .or_else(|| d.map(|d| [d.0, d.1, d.2][k].to_string()))
-                    .ok_or_else(|| {
-                        anyhow::anyhow!(
-                            "[ground_truth] topic {} has type {}: give x, y and yaw field paths",
-                            t.name,
-                            t.msgtype
-                        )
-                    })
-            };
-            Some(TruthRole {
-                topic: t.name.clone(),
-                x: pick(&c.x, 0)?,
-                y: pick(&c.y, 1)?,
-                yaw: pick(&c.yaw, 2)?,
-                yaw_unit: c.yaw_unit,
-                position_scale: c.position_scale,
-                reason: "config [ground_truth]".into(),
-            })
-        }
+        Some(c) => Some(configured_pose("ground_truth", c, topics)?),
         None => {
             let cands: Vec<&TopicInfo> = topics
                 .iter()
@@ -261,6 +243,41 @@ pub fn assign(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Roles> {
         encoder,
         gyro,
         ground_truth,
+        reference,
+    })
+}
+
+/// A pose role named in the config (`[ground_truth]` or `[reference]`): the topic must exist;
+/// field paths default from the message type.
+fn configured_pose(
+    section: &str,
+    c: &super::config::TruthConfig,
+    topics: &[TopicInfo],
+) -> anyhow::Result<TruthRole> {
+    let t = topics
+        .iter()
+        .find(|t| t.name == c.topic)
+        .ok_or_else(|| missing_topic(section, &c.topic, topics))?;
+    let d = truth_paths(&t.msgtype);
+    let pick = |v: &Option<String>, k: usize| -> anyhow::Result<String> {
+        v.clone()
+            .or_else(|| d.map(|d| [d.0, d.1, d.2][k].to_string()))
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "[{section}] topic {} has type {}: give x, y and yaw field paths",
+                    t.name,
+                    t.msgtype
+                )
+            })
+    };
+    Ok(TruthRole {
+        topic: t.name.clone(),
+        x: pick(&c.x, 0)?,
+        y: pick(&c.y, 1)?,
+        yaw: pick(&c.yaw, 2)?,
+        yaw_unit: c.yaw_unit,
+        position_scale: c.position_scale,
+        reason: format!("config [{section}]"),
     })
 }
 

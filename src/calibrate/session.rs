@@ -95,6 +95,16 @@ pub fn pool(mut parts: Vec<Loaded>) -> Loaded {
             (t @ None, Some(_)) => *t = None,
             _ => {}
         }
+        match (&mut out.signals.reference, p.signals.reference) {
+            (Some(t), Some(pt)) => {
+                t.t_ns.extend(pt.t_ns.iter().map(|v| v + shift));
+                t.x.extend(pt.x);
+                t.y.extend(pt.y);
+                t.yaw.extend(pt.yaw);
+            }
+            (t @ None, Some(_)) => *t = None,
+            _ => {}
+        }
         out.names.extend(p.names);
         out.notes.extend(p.notes);
         out.warnings.extend(p.warnings);
@@ -137,7 +147,48 @@ pub fn run(l: &Loaded, cfg: &Config, seed: u64) -> Calibration {
         .iter()
         .map(|[a, b]| (t0 + (a * 1e9) as i64, t0 + (b * 1e9) as i64))
         .collect();
-    calibrate(&l.signals, &o)
+    let mut c = calibrate(&l.signals, &o);
+    run_trajectory(&mut c, &l.signals, cfg);
+    c
+}
+
+/// The trajectory method on the recording's moving reference (`[reference]`), or else on its
+/// ground truth when that is a moving track; then the agreement between methods.
+pub fn run_trajectory(c: &mut Calibration, s: &Signals, cfg: &Config) {
+    let g = cfg.robot.geometry();
+    let (track, source, io) = match (&s.reference, &cfg.reference, &s.truth) {
+        (Some(r), Some(rc), _) => (r, "reference", rc.interval_options()),
+        (None, Some(_), _) => {
+            c.warnings.push(
+                "trajectory method not estimated: the [reference] topic gave no poses".into(),
+            );
+            return;
+        }
+        (_, None, Some(t)) => (t, "ground truth", Default::default()),
+        _ => {
+            c.warnings.push("trajectory method not estimated: no moving pose reference (name one in the config: [reference] topic = \"/your/pose\")".into());
+            return;
+        }
+    };
+    let set = crate::signals::intervals::build(&s.wheels, track, &io);
+    match super::trajectory::estimate(&set.intervals, &g, source) {
+        Ok(mut t) => {
+            t.source = format!(
+                "{source}: {} intervals of ≥ {} s ({} stops, {} hand moves, {} gaps left out)",
+                set.intervals.len(),
+                io.length_s,
+                set.stops,
+                set.hand_moves,
+                set.gaps
+            );
+            c.trajectory = Some(t);
+        }
+        Err(e) => c.warnings.push(format!(
+            "trajectory method not estimated from the {source} ({} intervals): {e}",
+            set.intervals.len()
+        )),
+    }
+    c.agreement = super::trajectory::agreement(c);
 }
 
 /// Signals straight from a simulated session (no file in between), conditioned like a
@@ -174,5 +225,6 @@ pub fn from_simulation(sess: &crate::sim::Session) -> Signals {
         wheels,
         gyro,
         truth,
+        reference: None,
     }
 }

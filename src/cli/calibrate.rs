@@ -2,9 +2,10 @@
 //! heading method) with 95 % intervals, verify by replay, and write parameters.
 
 use super::Outcome;
+use crate::calibrate::pipeline::Calibration;
 use crate::calibrate::pipeline::Method;
 use crate::calibrate::report::{controller_params, json_report, ros2_control_yaml, text_report};
-use crate::calibrate::session;
+use crate::calibrate::session::{self, Loaded};
 use anyhow::Result;
 use std::io::Write;
 use std::path::PathBuf;
@@ -13,6 +14,11 @@ use std::path::PathBuf;
 pub struct Args {
     #[command(flatten)]
     pub input: super::input::InputArgs,
+    /// Trajectory-method intervals from a tuple file (stream of JSON objects `{"T", "phi_l",
+    /// "phi_r", "sm": [dx, dy, dθ]}`); REC is optional then. With recordings too, the
+    /// trajectory estimate comes from this file.
+    #[arg(long, value_name = "FILE")]
+    pub tuples: Option<PathBuf>,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -40,25 +46,70 @@ pub struct Args {
 
 pub fn run_cmd(a: &Args) -> Result<Outcome> {
     let cfg = a.input.config()?;
-    let sets = a.input.load(&cfg)?;
     let g = cfg.robot.geometry();
+    let tuples = match &a.tuples {
+        Some(p) => Some((crate::calibrate::tuples::read(p)?, p.display().to_string())),
+        None => None,
+    };
+    let sets = if a.input.rec.is_empty() && tuples.is_some() {
+        Vec::new()
+    } else {
+        a.input.load(&cfg)?
+    };
+    // One analysis per recording set, or one from the tuple file alone.
+    let mut analyses: Vec<(Calibration, Option<&Loaded>)> = Vec::new();
+    for l in &sets {
+        analyses.push((session::run(l, &cfg, a.seed), Some(l)));
+    }
+    if analyses.is_empty() {
+        analyses.push((Calibration::empty(), None));
+    }
+    if let Some((iv, name)) = &tuples {
+        for (c, _) in &mut analyses {
+            c.trajectory = None;
+            c.warnings.retain(|w| !w.starts_with("trajectory method"));
+            match crate::calibrate::trajectory::estimate(iv, &g, name) {
+                Ok(mut t) => {
+                    t.source = format!("tuple file {name}: {} intervals", iv.len());
+                    c.trajectory = Some(t);
+                }
+                Err(e) => c.warnings.push(e),
+            }
+            c.agreement = crate::calibrate::trajectory::agreement(c);
+        }
+    }
     let mut data_loss = false;
     let mut nothing = Vec::new();
     let mut json_out = Vec::new();
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    for l in &sets {
-        data_loss |= l.data_loss;
-        let c = session::run(l, &cfg, a.seed);
-        if c.heading.is_none() && c.umbmark.is_none() && c.nonsystematic.is_none() {
-            nothing.push(l.names.join(", "));
+    for (c, l) in &analyses {
+        let names: Vec<String> = match l {
+            Some(l) => l.names.clone(),
+            None => vec![a
+                .tuples
+                .as_ref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default()],
+        };
+        let (notes, warnings): (&[String], &[String]) = match l {
+            Some(l) => (&l.notes, &l.warnings),
+            None => (&[], &[]),
+        };
+        data_loss |= l.is_some_and(|l| l.data_loss);
+        if c.heading.is_none()
+            && c.umbmark.is_none()
+            && c.nonsystematic.is_none()
+            && c.trajectory.is_none()
+        {
+            nothing.push(names.join(", "));
         }
-        let params = controller_params(&c, a.method, &g);
+        let params = controller_params(c, a.method, &g);
         if let Some(path) = &a.ros2_control {
             match &params {
                 Some(p) => {
-                    let path = if sets.len() > 1 {
-                        suffixed(path, &l.names[0])
+                    let path = if analyses.len() > 1 {
+                        suffixed(path, &names[0])
                     } else {
                         path.clone()
                     };
@@ -77,16 +128,25 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
         }
         let opts = crate::calibrate::session::options(&cfg);
         if a.viz.wanted() {
-            let scene =
-                crate::calibrate::scene::build(&c, &l.signals, &opts.belief, &l.names.join(", "));
-            a.viz.emit(&scene, a.force)?;
+            match l {
+                Some(l) => {
+                    let scene = crate::calibrate::scene::build(
+                        c,
+                        &l.signals,
+                        &opts.belief,
+                        &l.names.join(", "),
+                    );
+                    a.viz.emit(&scene, a.force)?;
+                }
+                None => eprintln!("no recording, so nothing to visualise"),
+            }
         }
         if a.json {
             json_out.push(json_report(
-                &c,
-                &l.names,
-                &l.notes,
-                &l.warnings,
+                c,
+                &names,
+                notes,
+                warnings,
                 params.as_ref(),
                 &opts.belief,
             ));
@@ -94,7 +154,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
             write!(
                 out,
                 "{}",
-                text_report(&c, &l.names, &l.notes, &l.warnings, params.as_ref())
+                text_report(c, &names, notes, warnings, params.as_ref())
             )?;
         }
     }

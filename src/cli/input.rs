@@ -8,8 +8,7 @@ use std::path::PathBuf;
 #[derive(clap::Args, Debug, Clone)]
 pub struct InputArgs {
     /// Recordings (MCAP, ROS1 bag, rosbag2 directory or storage file). Several are pooled
-    /// into one analysis unless --each is given.
-    #[arg(required = true)]
+    /// into one analysis unless --each is given. (`calibrate --tuples FILE` needs none.)
     pub rec: Vec<PathBuf>,
     /// Config file (TOML): geometry, role topics and field paths, segmentation overrides.
     #[arg(long)]
@@ -29,6 +28,9 @@ impl InputArgs {
 
     /// Loads the recordings, pooled unless `each`.
     pub fn load(&self, cfg: &Config) -> Result<Vec<Loaded>> {
+        if self.rec.is_empty() {
+            anyhow::bail!("no recording given (REC...)");
+        }
         load_all(&self.rec, cfg, self.each, self.quiet)
     }
 }

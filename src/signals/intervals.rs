@@ -230,6 +230,9 @@ mod tests {
         let s = build(&w, &r, &IntervalOptions::default());
         assert!(!s.intervals.is_empty());
         let sm = s.intervals[0].sm;
-        assert!(sm[0].abs() < 1e-12 && (sm[1] + 0.05).abs() < 1e-12, "{sm:?}");
+        assert!(
+            sm[0].abs() < 1e-12 && (sm[1] + 0.05).abs() < 1e-12,
+            "{sm:?}"
+        );
     }
 }

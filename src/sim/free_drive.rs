@@ -1,0 +1,498 @@
+//! Free driving for the trajectory method: random smooth paths (mixed speed and turn rate,
+//! spot turns, reversing, stops, optional hand moves) of a robot whose true wheels differ
+//! from the nominal ones, sampled by wheel encoders and by a pose sensor mounted off-centre
+//! (pose ℓ on the robot, white noise per sample, rate, stamp latency). Written as a ROS 2
+//! MCAP (`/joint_states`, `/reference/pose`); its tuple file comes from the same samples
+//! through [`crate::signals::intervals::build`], so both paths see identical data.
+//!
+//! Motion: the commanded (v, ω) jumps to a new random target at exponential intervals (mean
+//! `mean_segment_s`); the wheels follow it through a first-order lag (`smoothing_s`), so
+//! the wheel rates are continuous. Within one integration step the wheel rates are constant
+//! and the true pose moves on the exact arc, with floor noise of variance k·|Δs| on each
+//! wheel's travel (paper eq. 10). The reference pose is (robot ⊕ ℓ) + N(0, σ) per sample,
+//! stamped `latency_s` late.
+
+use super::mcap_out::{joint_state, pose_stamped, write_atomically};
+use super::ros;
+use super::session::{ticks_of, wrap_counter, JointSample, PoseSample};
+use crate::estimate::trajectory::Params;
+use crate::model::execute::NoiseConstants;
+use crate::model::odometry::{exact_arc_step, wrap_angle};
+use crate::model::{ErrorFactors, Geometry, Pose2, WheelParams};
+use crate::signals::intervals::{build, IntervalOptions, IntervalSet};
+use crate::signals::{PoseTrack, WheelTrack};
+use anyhow::{Context, Result};
+use rand::{Rng, SeedableRng};
+use rand_distr::StandardNormal;
+use rand_pcg::Pcg64Mcg;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::f64::consts::TAU;
+use std::io::{Seek, Write};
+use std::path::Path;
+
+/// Topic of the reference sensor.
+pub const REFERENCE_TOPIC: &str = "/reference/pose";
+pub const REFERENCE_FRAME: &str = "odom";
+
+/// What to simulate.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct FreeDriveSpec {
+    pub geometry: Geometry,
+    /// True systematic factors (Borenstein's parameterisation around the nominal geometry).
+    pub factors: ErrorFactors,
+    pub noise: NoiseConstants,
+    pub duration_s: f64,
+    pub max_speed_mps: f64,
+    pub max_turn_radps: f64,
+    /// Mean time between new (v, ω) targets, s.
+    pub mean_segment_s: f64,
+    /// Time constant of the wheels following the target, s.
+    pub smoothing_s: f64,
+    /// Probability that a new target is a stop (v = ω = 0).
+    pub stop_prob: f64,
+    /// Probability that a new target is a spot turn (v = 0).
+    pub spot_turn_prob: f64,
+    /// Number of stops during which the robot is moved by hand (wheels still).
+    pub hand_moves: usize,
+    /// Sensor pose on the robot (x forward, y left, θ CCW).
+    pub sensor: Pose2,
+    pub sensor_rate_hz: f64,
+    pub sensor_pos_sd_m: f64,
+    pub sensor_heading_sd_rad: f64,
+    /// Header stamps of the sensor are this late, s.
+    pub sensor_latency_s: f64,
+    pub encoder_rate_hz: f64,
+    pub counter_bits: u32,
+    /// Integration rate of the true motion, Hz.
+    pub rate_hz: f64,
+    pub start_time_ns: u64,
+    pub seed: u64,
+}
+
+impl Default for FreeDriveSpec {
+    fn default() -> Self {
+        FreeDriveSpec {
+            geometry: Geometry::PAPER,
+            factors: ErrorFactors {
+                e_b: 0.980,
+                e_d: 0.992,
+            },
+            noise: NoiseConstants::equal(1.69e-6),
+            duration_s: 900.0,
+            max_speed_mps: 0.4,
+            max_turn_radps: 0.8,
+            mean_segment_s: 3.0,
+            smoothing_s: 0.6,
+            stop_prob: 0.1,
+            spot_turn_prob: 0.1,
+            hand_moves: 0,
+            sensor: Pose2::new(0.2, -0.1, 20f64.to_radians()),
+            sensor_rate_hz: 20.0,
+            sensor_pos_sd_m: 0.0005,
+            sensor_heading_sd_rad: 0.05f64.to_radians(),
+            sensor_latency_s: 0.0,
+            encoder_rate_hz: 50.0,
+            counter_bits: 32,
+            rate_hz: 200.0,
+            start_time_ns: 1_765_584_000_000_000_000,
+            seed: 1,
+        }
+    }
+}
+
+impl FreeDriveSpec {
+    pub fn truth_wheels(&self) -> WheelParams {
+        WheelParams::from_factors(&self.geometry, self.factors)
+    }
+
+    /// The true parameters the trajectory method estimates.
+    pub fn truth(&self) -> Params {
+        let w = self.truth_wheels();
+        Params {
+            r_left: w.r_left,
+            r_right: w.r_right,
+            wheelbase: w.wheelbase,
+            sensor_x: self.sensor.x,
+            sensor_y: self.sensor.y,
+            sensor_theta: wrap_angle(self.sensor.theta),
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        self.geometry.validate()?;
+        let pos = |v: f64, what: &str| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{what} must be > 0 (got {v})"))
+            }
+        };
+        let nonneg = |v: f64, what: &str| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{what} must be ≥ 0 (got {v})"))
+            }
+        };
+        pos(self.factors.e_b, "E_b")?;
+        pos(self.factors.e_d, "E_d")?;
+        pos(self.duration_s, "duration")?;
+        if self.duration_s > 86_400.0 {
+            return Err("duration must be at most one day".into());
+        }
+        pos(self.max_speed_mps, "speed")?;
+        pos(self.max_turn_radps, "turn rate")?;
+        pos(self.mean_segment_s, "segment time")?;
+        nonneg(self.smoothing_s, "smoothing")?;
+        pos(self.sensor_rate_hz, "sensor rate")?;
+        pos(self.encoder_rate_hz, "encoder rate")?;
+        pos(self.rate_hz, "integration rate")?;
+        if self.sensor_rate_hz > 1000.0 || self.encoder_rate_hz > 1000.0 || self.rate_hz > 5000.0 {
+            return Err("sensor and encoder rates must be ≤ 1 kHz, integration ≤ 5 kHz".into());
+        }
+        nonneg(self.sensor_pos_sd_m, "sensor position sd")?;
+        nonneg(self.sensor_heading_sd_rad, "sensor heading sd")?;
+        nonneg(self.sensor_latency_s, "sensor latency")?;
+        nonneg(self.noise.k_r, "k_r")?;
+        nonneg(self.noise.k_l, "k_l")?;
+        for (v, w) in [(self.stop_prob, "stop"), (self.spot_turn_prob, "spot-turn")] {
+            if !(0.0..1.0).contains(&v) {
+                return Err(format!("{w} probability must be in [0, 1) (got {v})"));
+            }
+        }
+        if ![16, 32, 64].contains(&self.counter_bits) {
+            return Err("encoder counter width must be 16, 32 or 64 bits".into());
+        }
+        if !(self.sensor.x.is_finite()
+            && self.sensor.y.is_finite()
+            && self.sensor.theta.is_finite())
+        {
+            return Err("sensor pose must be finite".into());
+        }
+        Ok(())
+    }
+}
+
+/// A simulated free-driving session.
+#[derive(Clone, Debug)]
+pub struct FreeDrive {
+    pub spec: FreeDriveSpec,
+    pub joints: Vec<JointSample>,
+    /// Reference sensor samples (pose of the sensor in `odom`).
+    pub reference: Vec<PoseSample>,
+    /// True robot pose at every reference sample (for plots and checks).
+    pub true_robot: Vec<Pose2>,
+    /// (start, end) of each hand move, s since the start.
+    pub hand_moves_s: Vec<(f64, f64)>,
+}
+
+fn gauss<R: Rng>(rng: &mut R, sd: f64) -> f64 {
+    if sd == 0.0 {
+        0.0
+    } else {
+        sd * rng.sample::<f64, _>(StandardNormal)
+    }
+}
+
+/// Runs the simulation (deterministic for `spec.seed`).
+pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
+    let mut motion = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x5EED_F00D);
+    let mut floor = Pcg64Mcg::seed_from_u64(spec.seed ^ 0xF100_0001);
+    let mut sensor = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x5E05_0002);
+    let mut enc = Pcg64Mcg::seed_from_u64(spec.seed ^ 0xE1C0_0003);
+    let belief = WheelParams::nominal(&spec.geometry);
+    let truth = spec.truth_wheels();
+    let n_ticks = spec.geometry.ticks_per_rev;
+    let offsets: [f64; 2] = [enc.random(), enc.random()];
+    let tick = TAU / n_ticks as f64;
+    let dt = 1.0 / spec.rate_hz;
+    let steps = (spec.duration_s * spec.rate_hz).ceil() as u64;
+    let to_ns = |t: f64| spec.start_time_ns + (t * 1e9).round() as u64;
+
+    let mut pose = Pose2::new(1.0, -2.0, 0.3);
+    let (mut v, mut w) = (0.0f64, 0.0f64);
+    let (mut tv, mut tw) = (0.0f64, 0.0f64);
+    let mut next_target = 1.0;
+    let (mut phi_l, mut phi_r) = (0.0f64, 0.0f64);
+    // Hand moves: during the first `hand_moves` stops long enough, from 25 % to 75 % of it.
+    let mut hand_left = spec.hand_moves;
+    let mut hand: Option<(f64, f64, Pose2)> = None; // (start, end, world velocity)
+    let mut hand_moves_s = Vec::new();
+
+    let mut joints = Vec::new();
+    let mut reference = Vec::new();
+    let mut true_robot = Vec::new();
+    let mut next_joint = 0u64;
+    let mut next_ref = 0u64;
+    let lag = if spec.smoothing_s > 0.0 {
+        1.0 - (-dt / spec.smoothing_s).exp()
+    } else {
+        1.0
+    };
+
+    // Emits samples whose time falls in (t0, t0 + dt] given the step's start state.
+    for k in 0..steps {
+        let t0 = k as f64 * dt;
+        if t0 >= next_target {
+            let u: f64 = motion.random();
+            let seg = -spec.mean_segment_s * (1.0 - motion.random::<f64>()).ln();
+            let seg = seg.clamp(0.3, 5.0 * spec.mean_segment_s);
+            if u < spec.stop_prob {
+                tv = 0.0;
+                tw = 0.0;
+                let stop = seg.max(if hand_left > 0 { 5.0 } else { 1.0 });
+                if hand_left > 0 {
+                    hand_left -= 1;
+                    let (a, b) = (t0 + 0.5 * stop, t0 + 0.8 * stop);
+                    let d = motion.random_range(0.2..0.5);
+                    let dir: f64 = motion.random_range(0.0..TAU);
+                    let rot = motion.random_range(-1.0..1.0);
+                    let len = b - a;
+                    hand = Some((
+                        a,
+                        b,
+                        Pose2::new(d * dir.cos() / len, d * dir.sin() / len, rot / len),
+                    ));
+                    hand_moves_s.push((a, b));
+                }
+                next_target = t0 + stop;
+            } else if u < spec.stop_prob + spec.spot_turn_prob {
+                tv = 0.0;
+                tw = motion.random_range(-1.0..1.0) * spec.max_turn_radps;
+                next_target = t0 + seg;
+            } else {
+                tv = motion.random_range(-0.3..1.0) * spec.max_speed_mps;
+                tw = motion.random_range(-1.0..1.0) * spec.max_turn_radps;
+                next_target = t0 + seg;
+            }
+        }
+        let hand_vel = hand.filter(|(a, b, _)| t0 >= *a && t0 < *b).map(|h| h.2);
+        v += lag * (tv - v);
+        w += lag * (tw - w);
+        if hand_vel.is_some() {
+            v = 0.0;
+            w = 0.0;
+        }
+        if tv == 0.0 && tw == 0.0 && v.abs() < 1e-4 && w.abs() < 1e-4 {
+            v = 0.0;
+            w = 0.0;
+        }
+        // Commanded wheel rates through the belief (nominal) geometry.
+        let rate_r = (v + 0.5 * w * belief.wheelbase) / belief.r_right;
+        let rate_l = (v - 0.5 * w * belief.wheelbase) / belief.r_left;
+        let (dphi_r, dphi_l) = (rate_r * dt, rate_l * dt);
+        let ds_r = truth.r_right * dphi_r;
+        let ds_l = truth.r_left * dphi_l;
+        let ns_r = gauss(&mut floor, (spec.noise.k_r * ds_r.abs()).sqrt());
+        let ns_l = gauss(&mut floor, (spec.noise.k_l * ds_l.abs()).sqrt());
+        let state_at = |f: f64| -> (Pose2, f64, f64) {
+            let p = match hand_vel {
+                Some(hv) => Pose2::new(
+                    pose.x + hv.x * f * dt,
+                    pose.y + hv.y * f * dt,
+                    pose.theta + hv.theta * f * dt,
+                ),
+                None => exact_arc_step(pose, f * (ds_r + ns_r), f * (ds_l + ns_l), truth.wheelbase),
+            };
+            (p, phi_l + f * dphi_l, phi_r + f * dphi_r)
+        };
+        let t1 = t0 + dt;
+        // Wheels are still during a hand move (the target is a stop then).
+        while (next_joint as f64) / spec.encoder_rate_hz <= t1 + 1e-12 {
+            let ts = next_joint as f64 / spec.encoder_rate_hz;
+            let f = ((ts - t0) / dt).clamp(0.0, 1.0);
+            let (_, pl, pr) = state_at(f);
+            let ticks = [
+                ticks_of(pl, n_ticks, offsets[0]),
+                ticks_of(pr, n_ticks, offsets[1]),
+            ];
+            let stamp = to_ns(ts);
+            joints.push(JointSample {
+                stamp_ns: stamp,
+                log_time_ns: stamp + 1_000_000,
+                right_first: false,
+                ticks,
+                position: ticks.map(|t| wrap_counter(t, spec.counter_bits) as f64 * tick),
+                velocity: [rate_l, rate_r],
+            });
+            next_joint += 1;
+        }
+        while (next_ref as f64) / spec.sensor_rate_hz <= t1 + 1e-12 {
+            let ts = next_ref as f64 / spec.sensor_rate_hz;
+            let f = ((ts - t0) / dt).clamp(0.0, 1.0);
+            let (p, _, _) = state_at(f);
+            let s = p.compose(&spec.sensor);
+            let meas = Pose2::new(
+                s.x + gauss(&mut sensor, spec.sensor_pos_sd_m),
+                s.y + gauss(&mut sensor, spec.sensor_pos_sd_m),
+                wrap_angle(s.theta + gauss(&mut sensor, spec.sensor_heading_sd_rad)),
+            );
+            let stamp = to_ns(ts + spec.sensor_latency_s);
+            reference.push(PoseSample {
+                stamp_ns: stamp,
+                log_time_ns: stamp + 2_000_000,
+                pose: meas,
+                outlier: false,
+            });
+            true_robot.push(p);
+            next_ref += 1;
+        }
+        let (p, pl, pr) = state_at(1.0);
+        pose = p;
+        phi_l = pl;
+        phi_r = pr;
+    }
+    FreeDrive {
+        spec: *spec,
+        joints,
+        reference,
+        true_robot,
+        hand_moves_s,
+    }
+}
+
+impl FreeDrive {
+    /// The wheel and reference tracks as a recording's extraction gives them (positions
+    /// unwrapped back from the wrapped counter; reference yaw as published).
+    pub fn tracks(&self) -> (WheelTrack, PoseTrack) {
+        let tick = TAU / self.spec.geometry.ticks_per_rev as f64;
+        let unwrap = |k: usize| -> Vec<f64> {
+            let raw: Vec<i64> = self.joints.iter().map(|j| j.ticks[k]).collect();
+            raw.iter().map(|&t| t as f64 * tick).collect()
+        };
+        let wheels = WheelTrack {
+            t_ns: self.joints.iter().map(|j| j.stamp_ns as i64).collect(),
+            left_rad: unwrap(0),
+            right_rad: unwrap(1),
+        };
+        let r = PoseTrack {
+            t_ns: self.reference.iter().map(|s| s.stamp_ns as i64).collect(),
+            x: self.reference.iter().map(|s| s.pose.x).collect(),
+            y: self.reference.iter().map(|s| s.pose.y).collect(),
+            yaw: self.reference.iter().map(|s| s.pose.theta).collect(),
+        };
+        (wheels, r)
+    }
+
+    /// Intervals as the recording path builds them (latency taken as known: `o.latency_s`).
+    pub fn intervals(&self, o: &IntervalOptions) -> IntervalSet {
+        let (w, r) = self.tracks();
+        build(&w, &r, o)
+    }
+
+    /// Writes the session as a ROS 2 MCAP into a seekable sink.
+    pub fn write_mcap<W: Write + Seek>(&self, sink: W) -> Result<(usize, usize)> {
+        let mut w = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(concat!("odocal ", env!("CARGO_PKG_VERSION")))
+            .compression(Some(mcap::Compression::Zstd))
+            .create(sink)
+            .context("starting the MCAP writer")?;
+        let meta = BTreeMap::new();
+        let s = w.add_schema(
+            super::mcap_out::JOINT_TYPE,
+            "ros2msg",
+            ros::joint_state_definition().as_bytes(),
+        )?;
+        let ch_joint = w.add_channel(s, super::mcap_out::JOINT_TOPIC, "cdr", &meta)?;
+        let s = w.add_schema(
+            super::mcap_out::POSE_TYPE,
+            "ros2msg",
+            ros::pose_stamped_definition().as_bytes(),
+        )?;
+        let ch_ref = w.add_channel(s, REFERENCE_TOPIC, "cdr", &meta)?;
+        let mut order: Vec<(u64, u8, usize)> = Vec::new();
+        order.extend(
+            self.joints
+                .iter()
+                .enumerate()
+                .map(|(i, s)| (s.log_time_ns, 0, i)),
+        );
+        order.extend(
+            self.reference
+                .iter()
+                .enumerate()
+                .map(|(i, s)| (s.log_time_ns, 1, i)),
+        );
+        order.sort_unstable();
+        let mut seq = [0u32; 2];
+        for (log_time, topic, i) in order {
+            let (channel_id, data) = if topic == 0 {
+                (ch_joint, ros::encode(&joint_state(&self.joints[i])))
+            } else {
+                let mut m = pose_stamped(&self.reference[i]);
+                m.header.frame_id = REFERENCE_FRAME.into();
+                (ch_ref, ros::encode(&m))
+            };
+            let data = data.context("CDR encoding")?;
+            seq[topic as usize] += 1;
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id,
+                    sequence: seq[topic as usize],
+                    log_time,
+                    publish_time: log_time,
+                },
+                &data,
+            )?;
+        }
+        w.finish().context("finishing the MCAP file")?;
+        Ok((self.joints.len(), self.reference.len()))
+    }
+
+    /// Writes the MCAP file atomically.
+    pub fn write_mcap_file(&self, path: &Path, force: bool) -> Result<(usize, usize)> {
+        write_atomically(path, force, |w| self.write_mcap(w))
+            .with_context(|| format!("writing {}", path.display()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn noise_free_reference_is_the_mounted_sensor_and_wheels_are_consistent() {
+        let spec = FreeDriveSpec {
+            duration_s: 60.0,
+            noise: NoiseConstants::ZERO,
+            sensor_pos_sd_m: 0.0,
+            sensor_heading_sd_rad: 0.0,
+            ..FreeDriveSpec::default()
+        };
+        let d = simulate_free_drive(&spec);
+        assert_eq!(d.reference.len(), 1201);
+        assert_eq!(d.joints.len(), 3001);
+        for (s, p) in d.reference.iter().zip(&d.true_robot) {
+            let back = s.pose.relative_to(p);
+            assert!((back.x - spec.sensor.x).abs() < 1e-9);
+            assert!((back.y - spec.sensor.y).abs() < 1e-9);
+            assert!(wrap_angle(back.theta - spec.sensor.theta).abs() < 1e-9);
+        }
+        // Mixed motion: some turning, some straight, some stops.
+        let set = d.intervals(&IntervalOptions::default());
+        assert!(set.intervals.len() > 50, "{}", set.intervals.len());
+        let turning = set
+            .intervals
+            .iter()
+            .filter(|i| i.sm[2].abs() > 0.05)
+            .count();
+        assert!(turning > 10 && turning < set.intervals.len());
+    }
+
+    #[test]
+    fn hand_moves_are_seen_by_the_reference_only() {
+        let spec = FreeDriveSpec {
+            duration_s: 300.0,
+            hand_moves: 3,
+            stop_prob: 0.3,
+            ..FreeDriveSpec::default()
+        };
+        let d = simulate_free_drive(&spec);
+        assert_eq!(d.hand_moves_s.len(), 3);
+        let set = d.intervals(&IntervalOptions::default());
+        assert!(set.hand_moves >= 3, "{:?}", set.hand_moves);
+        assert!(set.stops > 0);
+    }
+}
