@@ -4,6 +4,7 @@
 pub mod calibrate;
 pub mod design;
 pub mod export;
+pub mod free_drive;
 pub mod input;
 pub mod inspect;
 pub mod replay;

@@ -57,6 +57,9 @@ pub struct Args {
     /// Robot, track, sensor and field-condition settings.
     #[command(flatten)]
     pub more: Box<MoreArgs>,
+    /// Free driving with a moving pose reference (trajectory method).
+    #[command(flatten)]
+    pub free_drive: Box<super::free_drive::FreeDriveArgs>,
 }
 
 /// The less common `simulate` settings (boxed to keep [`Args`] small).
@@ -249,6 +252,9 @@ struct Summary {
 }
 
 pub fn run(args: &Args) -> Result<Outcome> {
+    if args.free_drive.free_drive {
+        return super::free_drive::run(args);
+    }
     let t0 = Instant::now();
     let spec = args.spec();
     spec.validate()

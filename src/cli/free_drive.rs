@@ -1,0 +1,165 @@
+//! `odocal simulate --free-drive`: random smooth driving with an off-centre pose sensor
+//! (for the trajectory method), written as MCAP plus, optionally, the tuple file.
+
+use super::simulate::Args;
+use super::Outcome;
+use crate::model::execute::NoiseConstants;
+use crate::model::{ErrorFactors, Pose2};
+use crate::signals::intervals::IntervalOptions;
+use crate::sim::free_drive::{simulate_free_drive, FreeDriveSpec, REFERENCE_TOPIC};
+use anyhow::Result;
+use std::path::PathBuf;
+
+/// Free-driving settings of `simulate` (used with --free-drive).
+#[derive(clap::Args, Debug)]
+pub struct FreeDriveArgs {
+    /// Simulate free driving with a moving pose reference instead of the test-track session.
+    #[arg(long)]
+    pub free_drive: bool,
+    /// Free driving: duration, s.
+    #[arg(long, default_value_t = 900.0)]
+    pub duration_s: f64,
+    /// Free driving: sensor mounting x (forward), m.
+    #[arg(long, default_value_t = 0.2, allow_hyphen_values = true)]
+    pub sensor_x: f64,
+    /// Free driving: sensor mounting y (left), m.
+    #[arg(long, default_value_t = -0.1, allow_hyphen_values = true)]
+    pub sensor_y: f64,
+    /// Free driving: sensor mounting yaw, degrees (CCW).
+    #[arg(long, default_value_t = 20.0, allow_hyphen_values = true)]
+    pub sensor_theta_deg: f64,
+    /// Free driving: sensor position noise (sd per axis and sample), m.
+    #[arg(long, default_value_t = 0.0005)]
+    pub sensor_pos_sd: f64,
+    /// Free driving: sensor heading noise (sd per sample), degrees.
+    #[arg(long, default_value_t = 0.05)]
+    pub sensor_heading_sd_deg: f64,
+    /// Free driving: sensor rate, Hz.
+    #[arg(long, default_value_t = 20.0)]
+    pub sensor_rate: f64,
+    /// Free driving: sensor stamps are this late, ms.
+    #[arg(long, default_value_t = 0.0)]
+    pub sensor_latency_ms: f64,
+    /// Free driving: number of stops during which the robot is moved by hand.
+    #[arg(long, default_value_t = 0)]
+    pub hand_moves: usize,
+    /// Free driving: also write the tuple file (intervals as `calibrate --tuples` reads them).
+    #[arg(long, value_name = "FILE")]
+    pub tuples: Option<PathBuf>,
+    /// Free driving: interval length of the tuple file, s.
+    #[arg(long, default_value_t = 0.5)]
+    pub interval_s: f64,
+}
+
+impl FreeDriveArgs {
+    pub fn spec(&self, a: &Args) -> FreeDriveSpec {
+        let mut s = FreeDriveSpec {
+            factors: ErrorFactors {
+                e_b: a.e_b,
+                e_d: a.e_d,
+            },
+            noise: NoiseConstants {
+                k_r: a.k_r,
+                k_l: a.k_l,
+            },
+            duration_s: self.duration_s,
+            sensor: Pose2::new(
+                self.sensor_x,
+                self.sensor_y,
+                self.sensor_theta_deg.to_radians(),
+            ),
+            sensor_rate_hz: self.sensor_rate,
+            sensor_pos_sd_m: self.sensor_pos_sd,
+            sensor_heading_sd_rad: self.sensor_heading_sd_deg.to_radians(),
+            sensor_latency_s: self.sensor_latency_ms * 1e-3,
+            hand_moves: self.hand_moves,
+            encoder_rate_hz: a.more.joint_rate,
+            counter_bits: a.more.counter_bits,
+            seed: a.seed,
+            ..FreeDriveSpec::default()
+        };
+        s.geometry.wheel_diameter_m = a.more.wheel_diameter;
+        s.geometry.wheelbase_m = a.more.wheelbase;
+        s.geometry.ticks_per_rev = a.more.ticks_per_rev;
+        if a.noise_free {
+            s.noise = NoiseConstants::ZERO;
+            s.sensor_pos_sd_m = 0.0;
+            s.sensor_heading_sd_rad = 0.0;
+        }
+        s
+    }
+}
+
+pub fn run(a: &Args) -> Result<Outcome> {
+    let f = &a.free_drive;
+    let spec = f.spec(a);
+    spec.validate()
+        .map_err(|e| anyhow::anyhow!("invalid simulation settings: {e}"))?;
+    if !(f.interval_s.is_finite() && f.interval_s > 0.0 && f.interval_s < 3600.0) {
+        anyhow::bail!("--interval-s must be > 0 and < 3600");
+    }
+    for p in [Some(&a.out), f.tuples.as_ref(), a.truth.as_ref()]
+        .into_iter()
+        .flatten()
+    {
+        if p.exists() && !a.force {
+            anyhow::bail!("{} already exists (use --force to overwrite)", p.display());
+        }
+    }
+    let d = simulate_free_drive(&spec);
+    let (joints, refs) = d.write_mcap_file(&a.out, a.force)?;
+    let io = IntervalOptions {
+        length_s: f.interval_s,
+        latency_s: spec.sensor_latency_s,
+        ..IntervalOptions::default()
+    };
+    let set = d.intervals(&io);
+    if let Some(p) = &f.tuples {
+        crate::output::atomic::write_atomic(p, a.force, |w| {
+            crate::calibrate::tuples::write(w, &set.intervals)
+        })?;
+    }
+    let truth = spec.truth();
+    let summary = serde_json::json!({
+        "out": a.out,
+        "tuples": f.tuples,
+        "seed": spec.seed,
+        "duration_s": spec.duration_s,
+        "reference_topic": REFERENCE_TOPIC,
+        "messages": {"joint_states": joints, "reference": refs},
+        "intervals": set.intervals.len(),
+        "stops": set.stops,
+        "hand_moves": set.hand_moves,
+        "truth": truth,
+        "spec": spec,
+    });
+    if let Some(p) = &a.truth {
+        crate::output::atomic::write_atomic(p, a.force, |w| {
+            serde_json::to_writer_pretty(&mut *w, &summary)?;
+            Ok(())
+        })?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "wrote {} ({joints} joint states, {refs} reference poses on {REFERENCE_TOPIC}, {:.0} s of free driving)",
+            a.out.display(),
+            spec.duration_s
+        );
+        if let Some(p) = &f.tuples {
+            println!("wrote {} ({} intervals)", p.display(), set.intervals.len());
+        }
+        println!(
+            "truth: r_left {:.6} m, r_right {:.6} m, wheelbase {:.5} m, sensor ({:.3}, {:.3}) m {:.2}°",
+            truth.r_left,
+            truth.r_right,
+            truth.wheelbase,
+            truth.sensor_x,
+            truth.sensor_y,
+            truth.sensor_theta.to_degrees()
+        );
+        println!("calibrate with: odocal calibrate {} --config CONFIG  (CONFIG: [reference] topic = \"{REFERENCE_TOPIC}\")", a.out.display());
+    }
+    Ok(Outcome::Clean)
+}
