@@ -27,6 +27,10 @@ fn main() {
         .and_then(|s| s.parse::<f64>().ok())
         .map(f64::to_radians)
         .unwrap_or(base.sensor_heading_sd_rad);
+    let opts = Options {
+        robust_covariance: args.get(6).map(|s| s != "fisher").unwrap_or(true),
+        ..Options::default()
+    };
     let io = IntervalOptions {
         length_s: args.get(5).and_then(|s| s.parse().ok()).unwrap_or(0.5),
         ..IntervalOptions::default()
@@ -35,6 +39,7 @@ fn main() {
     let mut half = [0.0f64; 6];
     let mut worst = [0.0f64; 3];
     let mut z2 = [0.0f64; 6];
+    let mut zsum = [0.0f64; 6];
     let mut n = 0usize;
     let (mut used, mut rej) = (0usize, 0usize);
     for seed in 1..=seeds {
@@ -53,7 +58,7 @@ fn main() {
         };
         let d = simulate_free_drive(&spec);
         let set = d.intervals(&io);
-        let fit = match calibrate(&set.intervals, &Options::default()) {
+        let fit = match calibrate(&set.intervals, &opts) {
             Ok(f) => f,
             Err(e) => {
                 println!("seed {seed}: {e}");
@@ -72,6 +77,7 @@ fn main() {
             }
             half[k] += 0.5 * (fit.ci[k][1] - fit.ci[k][0]);
             z2[k] += ((e[k] - t[k]) / sd[k]).powi(2);
+            zsum[k] += (e[k] - t[k]) / sd[k];
         }
         for k in 0..3 {
             worst[k] = worst[k].max(((e[k] - t[k]) / t[k]).abs());
@@ -83,17 +89,18 @@ fn main() {
         used as f64 / n as f64,
         rej as f64 / n as f64
     );
-    println!("| parameter | coverage | mean half-width | mean z² |");
-    println!("|---|---|---|---|");
+    println!("| parameter | coverage | mean half-width | mean z² | mean z |");
+    println!("|---|---|---|---|---|");
     for k in 0..6 {
         println!(
-            "| {} | {}/{} = {:.3} | {:.3e} | {:.2} |",
+            "| {} | {}/{} = {:.3} | {:.3e} | {:.2} | {:+.2} |",
             PARAM_NAMES[k],
             cover[k],
             n,
             cover[k] as f64 / n as f64,
             half[k] / n as f64,
-            z2[k] / n as f64
+            z2[k] / n as f64,
+            zsum[k] / n as f64
         );
     }
     println!(

@@ -136,6 +136,9 @@ pub struct Options {
     pub refine_iterations: usize,
     /// Confidence level of the intervals.
     pub level: f64,
+    /// Report the heteroscedasticity-robust (sandwich) covariance H⁻¹(Σ J_kᵀW r_k r_kᵀ W J_k)H⁻¹
+    /// ·n/(n − 6) instead of the inverse Fisher information H⁻¹ (H = Σ J_kᵀ W J_k).
+    pub robust_covariance: bool,
 }
 
 impl Default for Options {
@@ -147,6 +150,7 @@ impl Default for Options {
             min_intervals: 20,
             refine_iterations: 8,
             level: 0.95,
+            robust_covariance: true,
         }
     }
 }
@@ -412,6 +416,16 @@ pub fn fisher(p: &Params, iv: &[Interval], w: &Matrix3<f64>) -> Matrix6<f64> {
     f
 }
 
+/// Σ (J_kᵀ W r_k)(J_kᵀ W r_k)ᵀ: the meat of the sandwich covariance.
+pub fn score_outer(p: &Params, iv: &[Interval], w: &Matrix3<f64>) -> Matrix6<f64> {
+    let mut m = Matrix6::zeros();
+    for i in iv {
+        let g = jacobian(p, i).transpose() * w * Vector3::from(residual(p, i));
+        m += g * g.transpose();
+    }
+    m
+}
+
 fn invert_noise(c: &Matrix3<f64>) -> Result<Matrix3<f64>> {
     // Floor tiny variances (noise-free data) so the weight stays finite.
     let mut c = *c;
@@ -563,6 +577,13 @@ pub fn calibrate(iv: &[Interval], o: &Options) -> Result<Fit> {
                 .into(),
         )
     })?;
+    let cov = if o.robust_covariance {
+        let m = score_outer(&p, &sel, &w);
+        let n = sel.len() as f64;
+        cov * m * cov * (n / (n - 6.0))
+    } else {
+        cov
+    };
     let cov = (cov + cov.transpose()) * 0.5;
     let z = normal_quantile(0.5 + o.level / 2.0);
     let a = p.to_array();
