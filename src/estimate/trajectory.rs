@@ -353,14 +353,32 @@ pub fn residual(p: &Params, i: &Interval) -> [f64; 3] {
 
 /// Jacobian ∂predict/∂p (3×6, [`PARAM_NAMES`] order), analytic.
 pub fn jacobian(p: &Params, i: &Interval) -> SMatrix<f64, 3, 6> {
+    residual_and_jacobian(p, p.sensor_theta.sin_cos(), i).1
+}
+
+/// [`residual`] and [`jacobian`] in one pass sharing the trigonometry; `sc_alpha` =
+/// sin_cos(ℓ_θ), the same for every interval.
+pub fn residual_and_jacobian(
+    p: &Params,
+    sc_alpha: (f64, f64),
+    i: &Interval,
+) -> ([f64; 3], SMatrix<f64, 3, 6>) {
     let b = p.wheelbase;
     let s = 0.5 * i.t * (p.r_left * i.phi_l + p.r_right * i.phi_r);
     let th = i.t * (p.r_right * i.phi_r - p.r_left * i.phi_l) / b;
-    let (f1, f2) = arc_factors(th);
-    let (d1, d2) = arc_factor_derivatives(th);
     let (st, ct) = th.sin_cos();
+    let (f1, f2, d1, d2) = if th.abs() < 1e-3 {
+        let (a, b) = arc_factors(th);
+        let (c, d) = arc_factor_derivatives(th);
+        (a, b, c, d)
+    } else {
+        let inv = 1.0 / th;
+        let f1 = st * inv;
+        let f2 = (1.0 - ct) * inv;
+        (f1, f2, (ct - f1) * inv, (st - f2) * inv)
+    };
     let (lx, ly) = (p.sensor_x, p.sensor_y);
-    let (sa, ca) = p.sensor_theta.sin_cos();
+    let (sa, ca) = sc_alpha;
     // q = o_t + (R(θ) − I)ℓ_t; g_t = R(−α) q.
     let qx = s * f1 + (ct - 1.0) * lx - st * ly;
     let qy = s * f2 + st * lx + (ct - 1.0) * ly;
@@ -390,7 +408,12 @@ pub fn jacobian(p: &Params, i: &Interval) -> SMatrix<f64, 3, 6> {
     // α: d/dα R(−α) q = (−sinα qx + cosα qy, −cosα qx − sinα qy).
     j[(0, 5)] = -sa * qx + ca * qy;
     j[(1, 5)] = -ca * qx - sa * qy;
-    j
+    let r = [
+        i.sm[0] - (ca * qx + sa * qy),
+        i.sm[1] - (-sa * qx + ca * qy),
+        wrap_angle(i.sm[2] - th),
+    ];
+    (r, j)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -409,8 +432,9 @@ pub fn residual_covariance(p: &Params, iv: &[Interval], dof: usize) -> Matrix3<f
 /// Fisher information Σ J_kᵀ W J_k with W the inverse residual covariance.
 pub fn fisher(p: &Params, iv: &[Interval], w: &Matrix3<f64>) -> Matrix6<f64> {
     let mut f = Matrix6::zeros();
+    let sc = p.sensor_theta.sin_cos();
     for i in iv {
-        let j = jacobian(p, i);
+        let j = residual_and_jacobian(p, sc, i).1;
         f += j.transpose() * w * j;
     }
     f
@@ -419,8 +443,10 @@ pub fn fisher(p: &Params, iv: &[Interval], w: &Matrix3<f64>) -> Matrix6<f64> {
 /// Σ (J_kᵀ W r_k)(J_kᵀ W r_k)ᵀ: the meat of the sandwich covariance.
 pub fn score_outer(p: &Params, iv: &[Interval], w: &Matrix3<f64>) -> Matrix6<f64> {
     let mut m = Matrix6::zeros();
+    let sc = p.sensor_theta.sin_cos();
     for i in iv {
-        let g = jacobian(p, i).transpose() * w * Vector3::from(residual(p, i));
+        let (r, j) = residual_and_jacobian(p, sc, i);
+        let g = j.transpose() * w * Vector3::from(r);
         m += g * g.transpose();
     }
     m
@@ -443,9 +469,10 @@ pub fn refine(p0: &Params, iv: &[Interval], w: &Matrix3<f64>, iterations: usize)
     for _ in 0..iterations {
         let mut h = Matrix6::zeros();
         let mut g = Vector6::zeros();
+        let sc = p.sensor_theta.sin_cos();
         for i in iv {
-            let j = jacobian(&p, i);
-            let r = Vector3::from(residual(&p, i));
+            let (r, j) = residual_and_jacobian(&p, sc, i);
+            let r = Vector3::from(r);
             let jw = j.transpose() * w;
             h += jw * j;
             g += jw * r;
@@ -459,7 +486,7 @@ pub fn refine(p0: &Params, iv: &[Interval], w: &Matrix3<f64>, iterations: usize)
         let d = ch.solve(&g);
         let a = p.to_array();
         p = Params::from_array(std::array::from_fn(|k| a[k] + d[k]));
-        let rel = (0..6).all(|k| d[k].abs() <= 1e-12 * (1.0 + a[k].abs()));
+        let rel = (0..6).all(|k| d[k].abs() <= 1e-10 * (1.0 + a[k].abs()));
         if rel {
             break;
         }
@@ -493,7 +520,11 @@ fn mad_sd(mut v: Vec<f64>) -> f64 {
 
 /// One fit on the selected intervals: closed form, then refinement with the residual
 /// covariance re-estimated between Gauss–Newton passes.
-fn fit_once(sel: &[Interval], o: &Options) -> Result<(Params, Params, f64, Matrix3<f64>)> {
+fn fit_once(
+    sel: &[Interval],
+    o: &Options,
+    start: Option<Params>,
+) -> Result<(Params, Params, f64, Matrix3<f64>)> {
     let (cf, cond) = closed_form(sel)?;
     if !(cond <= o.max_condition) {
         return Err(EstimateError::Degenerate(format!(
@@ -501,7 +532,11 @@ fn fit_once(sel: &[Interval], o: &Options) -> Result<(Params, Params, f64, Matri
             o.max_condition
         )));
     }
-    let mut p = cf;
+    // Later outlier rounds start from the previous round's refined estimate.
+    let mut p = match start {
+        Some(s) if o.refine_iterations > 0 => s,
+        _ => cf,
+    };
     let mut c = residual_covariance(&p, sel, 6);
     if o.refine_iterations > 0 {
         for _ in 0..2 {
@@ -529,7 +564,7 @@ pub fn calibrate(iv: &[Interval], o: &Options) -> Result<Fit> {
     let cut = chi2_quantile(1.0 - o.outlier_alpha, 3.0);
     let mut inlier = vec![true; iv.len()];
     let mut sel: Vec<Interval> = iv.to_vec();
-    let (mut p, mut cf, mut cond, mut c) = fit_once(&sel, o)?;
+    let (mut p, mut cf, mut cond, mut c) = fit_once(&sel, o, None)?;
     let mut rounds = 0;
     for round in 0..o.max_rounds {
         // Residual scale: robust (MAD, diagonal) in the first round, then the inliers'
@@ -567,7 +602,7 @@ pub fn calibrate(iv: &[Interval], o: &Options) -> Result<Fit> {
             .filter(|(_, &k)| k)
             .map(|(i, _)| *i)
             .collect();
-        (p, cf, cond, c) = fit_once(&sel, o)?;
+        (p, cf, cond, c) = fit_once(&sel, o, Some(p))?;
     }
     let w = invert_noise(&c)?;
     let f = fisher(&p, &sel, &w);
@@ -737,7 +772,14 @@ mod tests {
     #[test]
     fn jacobian_matches_central_differences() {
         let p = truth();
-        for i in exact_intervals(&p, 20, 3) {
+        for mut i in exact_intervals(&p, 20, 3) {
+            i.sm[0] += 0.01;
+            i.sm[2] -= 0.02;
+            let (r, _) = residual_and_jacobian(&p, p.sensor_theta.sin_cos(), &i);
+            let r0 = residual(&p, &i);
+            for k in 0..3 {
+                assert!((r[k] - r0[k]).abs() < 1e-15);
+            }
             let j = jacobian(&p, &i);
             let a = p.to_array();
             for k in 0..6 {
