@@ -103,10 +103,13 @@ fn sd_of(ci: [f64; 2]) -> f64 {
     (ci[1] - ci[0]) / (2.0 * normal_quantile(0.975))
 }
 
+/// (method, E_b, its 95 % CI, E_d, its 95 % CI).
+type Row = (&'static str, f64, [f64; 2], f64, [f64; 2]);
+
 /// Pairwise agreement of E_b and E_d between the methods that produced an estimate (the
 /// difference within its 95 % limit, independent estimates assumed).
 pub fn agreement(c: &Calibration) -> Vec<Agreement> {
-    let mut list: Vec<(&'static str, f64, [f64; 2], f64, [f64; 2])> = Vec::new();
+    let mut list: Vec<Row> = Vec::new();
     if let Some(t) = &c.trajectory {
         list.push(("trajectory", t.e_b, t.e_b_ci95, t.e_d, t.e_d_ci95));
     }

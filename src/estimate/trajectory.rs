@@ -30,7 +30,7 @@
 //!    numeric Jacobian).
 
 use super::uncertainty::{chi2_quantile, normal_quantile};
-use super::{EstimateError, Result};
+use super::{gt, EstimateError, Result};
 use crate::model::odometry::wrap_angle;
 use crate::model::{ErrorFactors, Geometry, WheelParams};
 use nalgebra::{Matrix2, Matrix3, Matrix6, SMatrix, SVector, Vector2, Vector3, Vector6};
@@ -294,7 +294,7 @@ pub fn solve_constrained(m: &SMatrix<f64, 5, 5>) -> Result<SVector<f64, 5>> {
     let u = -(inv * muv * v);
     let sign = if u[0] < 0.0 { -1.0 } else { 1.0 };
     let x = SVector::<f64, 5>::from([u[0], u[1], u[2], v[0], v[1]]) * sign;
-    if !(x[0] > 0.0) || !x.iter().all(|c| c.is_finite()) {
+    if !gt(x[0], 0.0) || !x.iter().all(|c| c.is_finite()) {
         return Err(EstimateError::Degenerate(
             "the wheelbase came out zero or undefined (no travel in the data?)".into(),
         ));
@@ -491,7 +491,7 @@ pub fn refine(p0: &Params, iv: &[Interval], w: &Matrix3<f64>, iterations: usize)
             break;
         }
     }
-    if !(p.wheelbase > 0.0) || !p.to_array().iter().all(|v| v.is_finite()) {
+    if !gt(p.wheelbase, 0.0) || !p.to_array().iter().all(|v| v.is_finite()) {
         return Err(EstimateError::NoConvergence(
             "Gauss–Newton left the valid region".into(),
         ));
@@ -526,7 +526,7 @@ fn fit_once(
     start: Option<Params>,
 ) -> Result<(Params, Params, f64, Matrix3<f64>)> {
     let (cf, cond) = closed_form(sel)?;
-    if !(cond <= o.max_condition) {
+    if cond.is_nan() || cond > o.max_condition {
         return Err(EstimateError::Degenerate(format!(
             "the wheel rotations barely vary between intervals (condition number {cond:.0} > {:.0}): drive with a mix of turns and straight travel",
             o.max_condition
@@ -672,6 +672,7 @@ pub fn factors(p: &Params, cov: &[[f64; 6]; 6], g: &Geometry) -> (ErrorFactors, 
 }
 
 #[cfg(test)]
+#[allow(clippy::needless_range_loop)]
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
