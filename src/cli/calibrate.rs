@@ -67,13 +67,17 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
     if let Some((iv, name)) = &tuples {
         for (c, _) in &mut analyses {
             c.trajectory = None;
-            c.warnings.retain(|w| !w.starts_with("trajectory method"));
+            c.warnings
+                .retain(|w| w.code != crate::diagnosis::Code::TrajectoryUnestimated);
             match crate::calibrate::trajectory::estimate(iv, &g, name) {
                 Ok(mut t) => {
                     t.source = format!("tuple file {name}: {} intervals", iv.len());
                     c.trajectory = Some(t);
                 }
-                Err(e) => c.warnings.push(e),
+                Err(e) => c.warnings.push(crate::diagnosis::warn(
+                    crate::diagnosis::Code::TrajectoryUnestimated,
+                    e,
+                )),
             }
             c.agreement = crate::calibrate::trajectory::agreement(c);
         }
@@ -92,7 +96,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
                 .map(|p| p.display().to_string())
                 .unwrap_or_default()],
         };
-        let (notes, warnings): (&[String], &[String]) = match l {
+        let (notes, warnings): (&[String], &[crate::diagnosis::Diagnosis]) = match l {
             Some(l) => (&l.notes, &l.warnings),
             None => (&[], &[]),
         };
@@ -122,7 +126,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
                 None => anyhow::bail!(
                     "no {:?} estimate, so no parameter file was written: {}",
                     a.method,
-                    c.warnings.join("; ")
+                    crate::diagnosis::Diagnoses::joined(&c.warnings)
                 ),
             }
         }

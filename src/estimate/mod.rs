@@ -9,6 +9,7 @@
 //! [`crate::model::WheelParams::corrected`].
 
 pub mod heading;
+pub mod legs;
 pub mod nonsys;
 pub mod trajectory;
 pub mod umbmark;
