@@ -132,6 +132,8 @@ codes! {
     TooFewLegs = "too-few-legs", Warning;
     /// The leg-based fit of k_r, k_l and E_s failed.
     LegFitFailed = "leg-fit-failed", Warning;
+    /// The trajectory method (moving pose reference or tuple file) gave no estimate.
+    TrajectoryUnestimated = "trajectory-unestimated", Warning;
 }
 
 impl fmt::Display for Code {
