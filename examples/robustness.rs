@@ -3,7 +3,7 @@
 //! default settings and scored against the simulator's script.
 //!
 //! ```sh
-//! cargo run --release --no-default-features --example robustness -- [SEEDS] [--short] [--only NAME]
+//! cargo run --release --no-default-features --example robustness -- [SEEDS] [--short] [--only NAME] [--verbose]
 //! ```
 //!
 //! Prints per variant: scripted runs found with the right kind, false runs, worst |ΔE_b| and
@@ -49,6 +49,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let seeds: u64 = args.iter().find_map(|a| a.parse().ok()).unwrap_or(10);
     let full = !args.iter().any(|a| a == "--short");
+    let verbose = args.iter().any(|a| a == "--verbose");
     let only = args
         .iter()
         .position(|a| a == "--only")
@@ -67,7 +68,20 @@ fn main() {
             let mut spec = base_spec(1000 + seed, full);
             (variants[v].apply)(&mut spec);
             let (sess, c) = calibrate_spec(&spec);
-            (v, score(&sess, &c))
+            let o = score(&sess, &c);
+            if verbose {
+                eprintln!(
+                    "{} seed {seed}: E_b {:.4} E_d {:.4} dE_b {:?} dE_d {:?} k_s {:?} E_s err {:?}",
+                    variants[v].name,
+                    spec.factors.e_b,
+                    spec.factors.e_d,
+                    o.d_e_b,
+                    o.d_e_d,
+                    o.k_s_ratio,
+                    o.e_s_err
+                );
+            }
+            (v, o)
         })
         .collect();
     println!(

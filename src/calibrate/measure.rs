@@ -21,6 +21,9 @@ pub struct Signals {
     pub reference: Option<PoseTrack>,
 }
 
+/// The gyro is integrated this far into the stops around a run, ns.
+const GYRO_PAD_NS: i64 = 250_000_000;
+
 /// At most this much of a stop next to a run is averaged for ground truth, s.
 pub const STOP_AVERAGE_S: f64 = 10.0;
 /// Ground-truth samples this close to the motion edge of a stop are not averaged, s.
@@ -360,7 +363,18 @@ pub fn measure_run(
         travel_l += (belief.r_left * (w.left_rad[i + 1] - w.left_rad[i])).abs();
     }
     let (t0, t1) = (w.t_ns[i0], w.t_ns[i1]);
+    // The gyro is integrated a little into the stops on both sides (a turn's last rate
+    // samples can lie just past the encoders' motion edge), never into a hand move.
+    let pad = |stop: (i64, i64), before: bool| -> i64 {
+        let mut room = (stop.1 - stop.0) / 2;
+        if let Some(h) = seg.hand_move_in(stop) {
+            room = room.min(if before { stop.1 - h.end_ns } else { h.start_ns - stop.0 });
+        }
+        room.clamp(0, GYRO_PAD_NS)
+    };
+    let (g0, g1) = (t0 - pad(run.stop_before, true), t1 + pad(run.stop_after, false));
     let gyro_turn = s.gyro.as_ref().and_then(|g| {
+        let (t0, t1) = (g0, g1);
         let covered = lower_bound(&g.t_ns, t0) > 0 && lower_bound(&g.t_ns, t1) < g.t_ns.len();
         let b = bias.map(|b| b.bias).unwrap_or(0.0);
         covered.then(|| {

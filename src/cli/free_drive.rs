@@ -41,8 +41,8 @@ pub struct FreeDriveArgs {
     #[arg(long, default_value_t = 0.0)]
     pub sensor_latency_ms: f64,
     /// Free driving: number of stops during which the robot is moved by hand.
-    #[arg(long, default_value_t = 0)]
-    pub hand_moves: usize,
+    #[arg(long = "free-hand-moves", default_value_t = 0)]
+    pub free_hand_moves: usize,
     /// Free driving: also write the tuple file (intervals as `calibrate --tuples` reads them).
     #[arg(long, value_name = "FILE")]
     pub tuples: Option<PathBuf>,
@@ -72,7 +72,7 @@ impl FreeDriveArgs {
             sensor_pos_sd_m: self.sensor_pos_sd,
             sensor_heading_sd_rad: self.sensor_heading_sd_deg.to_radians(),
             sensor_latency_s: self.sensor_latency_ms * 1e-3,
-            hand_moves: self.hand_moves,
+            hand_moves: self.free_hand_moves,
             encoder_rate_hz: a.more.joint_rate,
             counter_bits: a.more.counter_bits,
             seed: a.seed,
