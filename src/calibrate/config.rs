@@ -17,6 +17,19 @@ pub struct Config {
     pub segment: SegmentOverrides,
     #[serde(default)]
     pub time: TimeConfig,
+    #[serde(default)]
+    pub noise: NoiseConfig,
+}
+
+/// Non-systematic constants to assume for model-based intervals when the recording has too
+/// few runs for data-based intervals and no back-and-forth runs to estimate k from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoiseConfig {
+    /// m (variance m² per m of right-wheel travel).
+    pub k_r: Option<f64>,
+    /// m (variance m² per m of left-wheel travel).
+    pub k_l: Option<f64>,
 }
 
 /// Nominal geometry the robot used while recording (its belief).
@@ -184,6 +197,13 @@ impl Config {
                     "[encoder] counter_bits = {}: must be 8, 16, 32 or 64",
                     e.counter_bits
                 );
+            }
+        }
+        for (k, v) in [("k_r", cfg.noise.k_r), ("k_l", cfg.noise.k_l)] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v > 0.0 && v < 1e-2) {
+                    anyhow::bail!("[noise] {k} = {v}: must be a positive variance per metre of wheel travel in m (typically 1e-7 to 1e-4)");
+                }
             }
         }
         Ok(cfg)

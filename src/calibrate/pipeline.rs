@@ -8,7 +8,7 @@ use crate::design::{design_rule_side, leg_error, LegError};
 use crate::diagnosis::{warn, Code, Diagnosis};
 use crate::estimate::heading::{heading_uncertainty, least_squares, HeadingRun};
 use crate::estimate::nonsys::{estimate_k, ml, KEstimate, ALL};
-use crate::estimate::umbmark::{umbmark, umbmark_bootstrap, Umbmark};
+use crate::estimate::umbmark::{umbmark, umbmark_bootstrap, umbmark_parametric, Umbmark};
 use crate::estimate::uncertainty::Interval;
 use crate::model::execute::NoiseConstants;
 use crate::model::{ErrorFactors, Geometry, Pose2, Protocol, WheelParams};
@@ -38,6 +38,29 @@ pub struct Options {
     pub exclude: Vec<(i64, i64)>,
     /// Estimate k_r/k_l and E_b/E_d (false: segment and measure only, for `replay`).
     pub estimate: bool,
+    /// k_r, k_l to use for model-based intervals when the recording has too few runs for
+    /// data-based ones and no back-and-forth runs to estimate k (config `[noise]`); `None`:
+    /// [`DEFAULT_K`] is assumed and said so.
+    pub prior_k: Option<NoiseConstants>,
+}
+
+/// k assumed for model-based intervals when neither the recording nor the config gives one:
+/// the paper's robot (√k = 0.0013 m^½).
+pub const DEFAULT_K: f64 = 1.69e-6;
+
+/// Where an interval comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IntervalBasis {
+    /// From the scatter of the runs about the fit (residual variance, Student t).
+    Residuals,
+    /// Bootstrap over runs.
+    Bootstrap,
+    /// From the noise model (eq. 9/10) with a k that was estimated, configured or assumed
+    /// (see `uncertainty`): used when the runs are too few for the above.
+    Model,
+    /// No interval (reported as null; a diagnosis says why).
+    None,
 }
 
 impl Options {
@@ -50,6 +73,7 @@ impl Options {
             seed: 1,
             exclude: Vec::new(),
             estimate: true,
+            prior_k: None,
         }
     }
 }
@@ -78,7 +102,9 @@ pub struct MethodEstimate {
     pub runs_used: usize,
     /// The corrected wheel parameters (belief with the estimate applied).
     pub params: WheelParams,
+    /// How the intervals were made, in words.
     pub uncertainty: String,
+    pub interval_basis: IntervalBasis,
 }
 
 /// Final position error of every method on one run.
@@ -250,6 +276,18 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         .map(|m| m.params)
         .unwrap_or(opt.belief);
     let nonsystematic = estimate_nonsys(s, &seg, &measures, opt, &reference, &mut warnings);
+    let (mut umb, mut heading) = (umb, heading);
+    model_based_intervals(
+        s,
+        &seg,
+        &measures,
+        opt,
+        nonsystematic.as_ref(),
+        bias_se,
+        umb.as_mut(),
+        heading.as_mut(),
+        &mut warnings,
+    );
 
     let (verification, comparisons) =
         verify(s, &seg, &measures, opt, umb.as_ref(), heading.as_ref());
@@ -474,20 +512,22 @@ fn estimate_umbmark(
         }
     };
     let f = est.xy.factors();
-    let (eb, ed, how) = match umbmark_bootstrap(&ecw, &eccw, side, b, 2000, opt.seed, opt.level) {
-        Ok((eb, ed)) => (
-            ci(&eb),
-            ci(&ed),
-            "bootstrap over runs (2000 resamples), 95 % percentile".to_string(),
-        ),
-        Err(e) => {
-            warnings.push(warn(
-                Code::IntervalUnavailable,
-                format!("UMBmark uncertainty not available: {e}"),
-            ));
-            ([f64::NAN; 2], [f64::NAN; 2], "none".to_string())
-        }
-    };
+    let (eb, ed, how, basis) =
+        match umbmark_bootstrap(&ecw, &eccw, side, b, 2000, opt.seed, opt.level) {
+            Ok((eb, ed)) => (
+                ci(&eb),
+                ci(&ed),
+                "bootstrap over runs (2000 resamples), 95 % percentile".to_string(),
+                IntervalBasis::Bootstrap,
+            ),
+            // Too few runs to resample: a model-based interval is made once k is known.
+            Err(e) => (
+                [f64::NAN; 2],
+                [f64::NAN; 2],
+                format!("none: {e}"),
+                IntervalBasis::None,
+            ),
+        };
     (
         Some(MethodEstimate {
             e_b: f.e_b,
@@ -497,6 +537,7 @@ fn estimate_umbmark(
             runs_used: cw.len() + ccw.len(),
             params: opt.belief.corrected(f),
             uncertainty: how,
+            interval_basis: basis,
         }),
         Some(est),
     )
@@ -534,31 +575,7 @@ fn estimate_heading(
     let closed = calibration_track(seg);
     // Back-and-forth runs are closed runs too (S = 2L, Φ = π or 0): in the least squares
     // they pin the straight-leg term u and so E_d (math.md §3.4).
-    let fitted: Vec<usize> = closed
-        .iter()
-        .copied()
-        .chain((0..seg.runs.len()).filter(|&i| seg.runs[i].kind == RunKind::BackAndForth))
-        .collect();
-    let used_gyro = fitted.iter().all(|&i| m[i].gyro_turn.is_some());
-    let runs: Vec<HeadingRun> = fitted
-        .iter()
-        .filter_map(|&i| {
-            let mm = &m[i];
-            let err = if used_gyro {
-                mm.gyro_heading_error()
-            } else {
-                mm.error().map(|e| e.theta)
-            }?;
-            Some(HeadingRun {
-                straight_m: mm.straight_m,
-                turning_rad: mm.turning_rad,
-                heading_error_rad: err,
-                duration_s: mm.duration_s,
-                travel_r_m: mm.travel_r_m,
-                travel_l_m: mm.travel_l_m,
-            })
-        })
-        .collect();
+    let (runs, used_gyro) = heading_runs(seg, m);
     let cw = closed
         .iter()
         .filter(|&&i| !seg.runs[i].kind.is_ccw())
@@ -583,45 +600,18 @@ fn estimate_heading(
         }
     };
     let bias_se = if used_gyro { gyro_bias_se } else { 0.0 };
-    let (eb, ed, how) = match heading_uncertainty(&runs, b, None, opt.level) {
-        Ok(u) if bias_se > 0.0 => {
-            // The standstill bias estimate is common to every run: its error δb adds δb·T_i
-            // to each heading error, which the residuals cannot show. Propagate it by refitting
-            // with the errors shifted by one standard error and add in quadrature.
-            let shifted: Vec<HeadingRun> = runs
-                .iter()
-                .map(|r| HeadingRun {
-                    heading_error_rad: r.heading_error_rad + bias_se * r.duration_s,
-                    ..*r
-                })
-                .collect();
-            let z = crate::estimate::uncertainty::normal_quantile(0.5 + opt.level / 2.0);
-            let widen = |iv: &Interval, d: f64| -> [f64; 2] {
-                let lo = iv.estimate - ((iv.estimate - iv.lo).powi(2) + (z * d).powi(2)).sqrt();
-                let hi = iv.estimate + ((iv.hi - iv.estimate).powi(2) + (z * d).powi(2)).sqrt();
-                [lo, hi]
-            };
-            match least_squares(&shifted, b, false) {
-                Ok(f2) => (
-                    widen(&u.e_b, (f2.factors.e_b - fit.factors.e_b).abs()),
-                    widen(&u.e_d, (f2.factors.e_d - fit.factors.e_d).abs()),
-                    format!(
-                        "{} combined with the gyro-bias standard error {:.1e} rad/s",
-                        u.method, bias_se
-                    ),
-                ),
-                Err(_) => (ci(&u.e_b), ci(&u.e_d), u.method.to_string()),
-            }
-        }
-        Ok(u) => (ci(&u.e_b), ci(&u.e_d), u.method.to_string()),
-        Err(e) => {
-            warnings.push(warn(
-                Code::IntervalUnavailable,
-                format!("heading uncertainty not available: {e}"),
-            ));
-            ([f64::NAN; 2], [f64::NAN; 2], "none".into())
-        }
-    };
+    let (eb, ed, how, basis) =
+        match heading_interval(&runs, b, None, bias_se, opt.level, &fit.factors) {
+            Ok((eb, ed, how)) => (eb, ed, how, IntervalBasis::Residuals),
+            // Too few runs for the residual variance: a model-based interval is made once k is
+            // known.
+            Err(e) => (
+                [f64::NAN; 2],
+                [f64::NAN; 2],
+                format!("none: {e}"),
+                IntervalBasis::None,
+            ),
+        };
     Some(MethodEstimate {
         e_b: fit.factors.e_b,
         e_d: fit.factors.e_d,
@@ -630,7 +620,212 @@ fn estimate_heading(
         runs_used: runs.len(),
         params: opt.belief.corrected(fit.factors),
         uncertainty: how,
+        interval_basis: basis,
     })
+}
+
+/// The closed runs and back-and-forth runs the heading method fits, as `HeadingRun`s (gyro
+/// heading errors when every run has one, else ground truth), and whether the gyro was used.
+fn heading_runs(seg: &Segmentation, m: &[RunMeasure]) -> (Vec<HeadingRun>, bool) {
+    let closed = calibration_track(seg);
+    let fitted: Vec<usize> = closed
+        .iter()
+        .copied()
+        .chain((0..seg.runs.len()).filter(|&i| seg.runs[i].kind == RunKind::BackAndForth))
+        .collect();
+    let used_gyro = fitted.iter().all(|&i| m[i].gyro_turn.is_some());
+    let runs = fitted
+        .iter()
+        .filter_map(|&i| {
+            let mm = &m[i];
+            let err = if used_gyro {
+                mm.gyro_heading_error()
+            } else {
+                mm.error().map(|e| e.theta)
+            }?;
+            Some(HeadingRun {
+                straight_m: mm.straight_m,
+                turning_rad: mm.turning_rad,
+                heading_error_rad: err,
+                duration_s: mm.duration_s,
+                travel_r_m: mm.travel_r_m,
+                travel_l_m: mm.travel_l_m,
+            })
+        })
+        .collect();
+    (runs, used_gyro)
+}
+
+/// Heading-method intervals: from the residuals (`k = None`) or the noise model (known k),
+/// widened in quadrature by the effect of the gyro-bias standard error `bias_se`.
+fn heading_interval(
+    runs: &[HeadingRun],
+    b: f64,
+    k: Option<(f64, f64)>,
+    bias_se: f64,
+    level: f64,
+    fit: &ErrorFactors,
+) -> Result<([f64; 2], [f64; 2], String), crate::estimate::EstimateError> {
+    let u = heading_uncertainty(runs, b, k, level)?;
+    if bias_se <= 0.0 {
+        return Ok((ci(&u.e_b), ci(&u.e_d), u.method.to_string()));
+    }
+    // The standstill bias estimate is common to every run: its error δb adds δb·T_i to each
+    // heading error, which the residuals cannot show. Propagate it by refitting with the
+    // errors shifted by one standard error and add in quadrature.
+    let shifted: Vec<HeadingRun> = runs
+        .iter()
+        .map(|r| HeadingRun {
+            heading_error_rad: r.heading_error_rad + bias_se * r.duration_s,
+            ..*r
+        })
+        .collect();
+    let z = crate::estimate::uncertainty::normal_quantile(0.5 + level / 2.0);
+    let widen = |iv: &Interval, d: f64| -> [f64; 2] {
+        let lo = iv.estimate - ((iv.estimate - iv.lo).powi(2) + (z * d).powi(2)).sqrt();
+        let hi = iv.estimate + ((iv.hi - iv.estimate).powi(2) + (z * d).powi(2)).sqrt();
+        [lo, hi]
+    };
+    Ok(match least_squares(&shifted, b, false) {
+        Ok(f2) => (
+            widen(&u.e_b, (f2.factors.e_b - fit.e_b).abs()),
+            widen(&u.e_d, (f2.factors.e_d - fit.e_d).abs()),
+            format!(
+                "{} combined with the gyro-bias standard error {:.1e} rad/s",
+                u.method, bias_se
+            ),
+        ),
+        Err(_) => (ci(&u.e_b), ci(&u.e_d), u.method.to_string()),
+    })
+}
+
+/// Fills in model-based intervals where the runs were too few for data-based ones, with k
+/// estimated from the back-and-forth runs, else the configured k, else [`DEFAULT_K`]; each
+/// such interval gets an `interval-model-based` diagnosis, and an interval that cannot be
+/// made at all an `interval-unavailable` one.
+#[allow(clippy::too_many_arguments)]
+fn model_based_intervals(
+    s: &Signals,
+    seg: &Segmentation,
+    m: &[RunMeasure],
+    opt: &Options,
+    nonsys: Option<&Nonsystematic>,
+    gyro_bias_se: f64,
+    umb: Option<&mut MethodEstimate>,
+    heading: Option<&mut MethodEstimate>,
+    warnings: &mut Vec<Diagnosis>,
+) {
+    let (k, source) = match (nonsys, opt.prior_k) {
+        (Some(n), _) => (
+            NoiseConstants {
+                k_r: n.k_r,
+                k_l: n.k_l,
+            },
+            format!("estimated from {} back-and-forth runs", n.runs_used),
+        ),
+        (None, Some(k)) => (k, "from the config [noise]".to_string()),
+        (None, None) => (
+            NoiseConstants::equal(DEFAULT_K),
+            "ASSUMED (the paper's robot; set [noise] k_r, k_l in the config or drive back-and-forth runs)"
+                .to_string(),
+        ),
+    };
+    let label = format!("k_r = {:.2e}, k_l = {:.2e} m {source}", k.k_r, k.k_l);
+    let b = opt.belief.wheelbase;
+    if let Some(h) = heading.filter(|h| h.interval_basis == IntervalBasis::None) {
+        let (runs, used_gyro) = heading_runs(seg, m);
+        let bias_se = if used_gyro { gyro_bias_se } else { 0.0 };
+        let fit = ErrorFactors {
+            e_b: h.e_b,
+            e_d: h.e_d,
+        };
+        match heading_interval(&runs, b, Some((k.k_r, k.k_l)), bias_se, opt.level, &fit) {
+            Ok((eb, ed, how)) => {
+                h.e_b_ci95 = eb;
+                h.e_d_ci95 = ed;
+                h.uncertainty = format!("model-based: {how}, {label}");
+                h.interval_basis = IntervalBasis::Model;
+                warnings.push(warn(
+                    Code::IntervalModelBased,
+                    format!(
+                        "heading method: {} run(s) are too few for an interval from the residuals; the E_b, E_d intervals come from the noise model with {label}",
+                        runs.len()
+                    ),
+                ));
+            }
+            Err(e) => warnings.push(warn(
+                Code::IntervalUnavailable,
+                format!(
+                    "heading method: no interval ({}; model-based: {e})",
+                    h.uncertainty
+                ),
+            )),
+        }
+    }
+    if let Some(u) = umb.filter(|u| u.interval_basis == IntervalBasis::None) {
+        let pick = |k: RunKind| -> Vec<usize> {
+            (0..seg.runs.len())
+                .filter(|&i| seg.runs[i].kind == k && m[i].error().is_some())
+                .collect()
+        };
+        let (cw, ccw) = (pick(RunKind::SquareCw), pick(RunKind::SquareCcw));
+        let side = cw
+            .iter()
+            .chain(&ccw)
+            .filter_map(|&i| seg.runs[i].side_m)
+            .sum::<f64>()
+            / (cw.len() + ccw.len()) as f64;
+        let xy = |v: &[usize]| -> Vec<[f64; 2]> {
+            v.iter()
+                .map(|&i| {
+                    let e = m[i].error().unwrap();
+                    [e.x, e.y]
+                })
+                .collect()
+        };
+        // Eq. 9 along each recorded run with the UMBmark-corrected parameters.
+        let cov = |v: &[usize]| -> Vec<[[f64; 2]; 2]> {
+            v.iter()
+                .map(|&i| {
+                    let (a_r, a_l) = sensitivity_along(&s.wheels, &u.params, m[i].i0, m[i].i1);
+                    let c = a_r * k.k_r + a_l * k.k_l;
+                    [[c[(0, 0)], c[(0, 1)]], [c[(1, 0)], c[(1, 1)]]]
+                })
+                .collect()
+        };
+        match umbmark_parametric(
+            &xy(&cw),
+            &xy(&ccw),
+            &cov(&cw),
+            &cov(&ccw),
+            side,
+            b,
+            2000,
+            opt.seed,
+            opt.level,
+        ) {
+            Ok((eb, ed)) => {
+                u.e_b_ci95 = ci(&eb);
+                u.e_d_ci95 = ci(&ed);
+                u.uncertainty = format!(
+                    "model-based: parametric bootstrap of the end errors with eq. 9 (2000 draws, 95 % percentile), {label}"
+                );
+                u.interval_basis = IntervalBasis::Model;
+                warnings.push(warn(
+                    Code::IntervalModelBased,
+                    format!(
+                        "UMBmark: {} CW and {} CCW run(s) are too few to resample; the E_b, E_d intervals come from the noise model with {label}",
+                        cw.len(),
+                        ccw.len()
+                    ),
+                ));
+            }
+            Err(e) => warnings.push(warn(
+                Code::IntervalUnavailable,
+                format!("UMBmark: no interval ({}; model-based: {e})", u.uncertainty),
+            )),
+        }
+    }
 }
 
 /// Final position error of a replay with `params` against ground truth, in the start frame.

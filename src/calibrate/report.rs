@@ -259,6 +259,11 @@ pub fn text_report(
             }
         }
     }
+    for (name, m) in [("UMBmark", &c.umbmark), ("heading", &c.heading)] {
+        if let Some(m) = m {
+            let _ = writeln!(s, "  {name} intervals: {}", m.uncertainty);
+        }
+    }
     if !c.verification.is_empty() {
         let _ = writeln!(s, "\nVerification: final position error per run when replayed with each parameter set [m]");
         let _ = writeln!(

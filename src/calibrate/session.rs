@@ -31,6 +31,11 @@ pub fn options(cfg: &Config) -> Options {
     if let Some(v) = cfg.segment.min_speed_mps {
         o.segment.min_speed_mps = v;
     }
+    o.prior_k = match (cfg.noise.k_r, cfg.noise.k_l) {
+        (Some(r), Some(l)) => Some(crate::model::execute::NoiseConstants { k_r: r, k_l: l }),
+        (Some(k), None) | (None, Some(k)) => Some(crate::model::execute::NoiseConstants::equal(k)),
+        (None, None) => None,
+    };
     o
 }
 

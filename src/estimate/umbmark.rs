@@ -308,6 +308,70 @@ pub fn umbmark_bootstrap(
     ))
 }
 
+/// Model-based (parametric bootstrap) uncertainty of the averaged UMBmark form, for when
+/// there are too few runs to resample: each run's end error is redrawn as
+/// `e_i + L_i z` with `L_i L_iᵀ = cov_i` (its (x, y) covariance from the noise model, eq. 9
+/// with k) and the estimate recomputed. Percentile intervals. Measurement noise of the
+/// reference is not in `cov_i` (add it there if known).
+#[allow(clippy::too_many_arguments)]
+pub fn umbmark_parametric(
+    cw: &[[f64; 2]],
+    ccw: &[[f64; 2]],
+    cov_cw: &[[[f64; 2]; 2]],
+    cov_ccw: &[[[f64; 2]; 2]],
+    side_m: f64,
+    b: f64,
+    reps: usize,
+    seed: u64,
+    level: f64,
+) -> Result<(Interval, Interval)> {
+    let est = umbmark(cw, ccw, side_m, b)?;
+    if cov_cw.len() != cw.len() || cov_ccw.len() != ccw.len() {
+        return Err(EstimateError::InvalidInput(
+            "one covariance per run is needed".into(),
+        ));
+    }
+    // Cholesky factors of the 2×2 covariances.
+    let chol = |c: &[[f64; 2]; 2]| -> Result<[f64; 3]> {
+        let l00 = c[0][0].max(0.0).sqrt();
+        if !gt(l00, 0.0) || !c[0][1].is_finite() || !c[1][1].is_finite() {
+            return Err(EstimateError::InvalidInput(
+                "run covariance is not positive definite".into(),
+            ));
+        }
+        let l10 = c[1][0] / l00;
+        let l11 = (c[1][1] - l10 * l10).max(0.0).sqrt();
+        Ok([l00, l10, l11])
+    };
+    let lc: Vec<[f64; 3]> = cov_cw.iter().map(chol).collect::<Result<_>>()?;
+    let lw: Vec<[f64; 3]> = cov_ccw.iter().map(chol).collect::<Result<_>>()?;
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(mix_seed(seed, 23, 0));
+    let normal = rand_distr::StandardNormal;
+    let draw = |e: &[f64; 2], l: &[f64; 3], rng: &mut rand_pcg::Pcg64Mcg| -> [f64; 2] {
+        let z0: f64 = rng.sample(normal);
+        let z1: f64 = rng.sample(normal);
+        [e[0] + l[0] * z0, e[1] + l[1] * z0 + l[2] * z1]
+    };
+    let (mut eb, mut ed) = (Vec::with_capacity(reps), Vec::with_capacity(reps));
+    let mut bc = cw.to_vec();
+    let mut bw = ccw.to_vec();
+    for _ in 0..reps {
+        for (v, (e, l)) in bc.iter_mut().zip(cw.iter().zip(&lc)) {
+            *v = draw(e, l, &mut rng);
+        }
+        for (v, (e, l)) in bw.iter_mut().zip(ccw.iter().zip(&lw)) {
+            *v = draw(e, l, &mut rng);
+        }
+        let u = umbmark(&bc, &bw, side_m, b)?;
+        eb.push(u.xy.e_b);
+        ed.push(u.xy.e_d);
+    }
+    Ok((
+        percentile_interval(est.xy.e_b, &mut eb, level),
+        percentile_interval(est.xy.e_d, &mut ed, level),
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

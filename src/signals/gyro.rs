@@ -64,6 +64,9 @@ pub fn interpolate(g: &GyroTrack, t: i64) -> f64 {
     g.rate[i - 1] + f * (g.rate[i] - g.rate[i - 1])
 }
 
+/// Sample gaps longer than this do not count towards a standstill window's turn.
+const MAX_BIAS_GAP_NS: i64 = 1_000_000_000;
+
 /// Pools the gyro rate over standstill windows (where the wheels did not move). A window in
 /// which the integrated rate exceeds `max_turn_rad` (the robot was turned by hand, or lifted)
 /// is rejected. Returns `None` if no samples remain.
@@ -80,7 +83,12 @@ pub fn estimate_bias(
         if j <= i + 1 {
             continue;
         }
-        let turn = integrate(g, 0.0, a, b);
+        // Turn within the window from its own samples; a data gap (e.g. between pooled
+        // recordings) contributes nothing instead of a rate extrapolated across it.
+        let turn: f64 = (i + 1..j)
+            .filter(|&k| g.t_ns[k] - g.t_ns[k - 1] <= MAX_BIAS_GAP_NS)
+            .map(|k| 0.5 * (g.rate[k] + g.rate[k - 1]) * (g.t_ns[k] - g.t_ns[k - 1]) as f64 * 1e-9)
+            .sum();
         if turn.abs() > max_turn_rad {
             rejected += 1;
             continue;
