@@ -121,6 +121,17 @@ codes! {
     IntervalModelBased = "interval-model-based", Warning;
     /// No interval could be computed at all.
     IntervalUnavailable = "interval-unavailable", Warning;
+    // --- run recognition (segment)
+    /// A run was found but is incomplete (a polygon stopped early, a line cut short); it is
+    /// left out of the estimates.
+    PartialRun = "partial-run", Warning;
+    /// The robot was moved by hand at a stop (wheels still); poses are measured on each side.
+    HandMove = "hand-move", Info;
+    /// Fewer straight legs with ground truth at both ends than the leg-based fit needs: no
+    /// distance scale E_s, and k from whole runs if possible.
+    TooFewLegs = "too-few-legs", Warning;
+    /// The leg-based fit of k_r, k_l and E_s failed.
+    LegFitFailed = "leg-fit-failed", Warning;
 }
 
 impl fmt::Display for Code {

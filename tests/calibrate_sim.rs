@@ -103,12 +103,17 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
         w_ed.push(h.e_d_ci95[1] - h.e_d_ci95[0]);
         d_eb.push(h.e_b - truth.e_b);
         d_ed.push(h.e_d - truth.e_d);
+        // k_r and k_l from the straight legs (separately identifiable).
         let k = c.nonsystematic.as_ref().expect("k estimate");
-        assert!(!k.separately_identifiable);
-        let kt = sess.script.spec.noise.k_r;
-        cover_k += (k.k_r_ci95[0] <= kt && kt <= k.k_r_ci95[1]) as u64;
-        w_k.push((k.k_r_ci95[1] - k.k_r_ci95[0]) / kt);
-        d_k.push(k.k_r / kt - 1.0);
+        assert!(k.separately_identifiable);
+        for (ci, est, kt) in [
+            (k.k_r_ci95, k.k_r, sess.script.spec.noise.k_r),
+            (k.k_l_ci95, k.k_l, sess.script.spec.noise.k_l),
+        ] {
+            cover_k += (ci[0] <= kt && kt <= ci[1]) as u64;
+            w_k.push((ci[1] - ci[0]) / kt);
+            d_k.push(est / kt - 1.0);
+        }
         // Verification: the heading parameters are as good as the truth's within 1.2×
         // (held-out triangle), and much better than nominal.
         let v: Vec<_> = c
@@ -134,7 +139,7 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
             err_heading += r.heading_m.unwrap();
         }
     }
-    eprintln!("worst |ΔE_b| {:.5}, |ΔE_d| {:.6}; coverage E_b {cover_eb}/{n}, E_d {cover_ed}/{n}, k {cover_k}/{n}", worst.0, worst.1);
+    eprintln!("worst |ΔE_b| {:.5}, |ΔE_d| {:.6}; coverage E_b {cover_eb}/{n}, E_d {cover_ed}/{n}, k_r+k_l {cover_k}/{}", worst.0, worst.1, 2 * n);
     eprintln!("held-out mean error: heading {err_heading:.4} m, true parameters {err_true:.4} m (sums over seeds)");
     assert!(
         err_heading <= 1.2 * err_true,
@@ -146,11 +151,11 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
     // match the scatter of the estimates over the seeds.
     common::assert_coverage("heading E_b", cover_eb, n, 0.95);
     common::assert_coverage("heading E_d", cover_ed, n, 0.95);
-    common::assert_coverage("k (turn-around, k_r = k_l)", cover_k, n, 0.95);
+    common::assert_coverage("k_r and k_l", cover_k, 2 * n, 0.95);
     common::assert_coverage(
-        "E_b, E_d and k together",
+        "E_b, E_d, k_r and k_l together",
         cover_eb + cover_ed + cover_k,
-        3 * n,
+        4 * n,
         0.95,
     );
     // With 16 seeds the rms error itself is uncertain by about ±35 % (95 %), hence the wide
@@ -158,7 +163,7 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
     for (name, w, d) in [
         ("heading E_b", &w_eb, &d_eb),
         ("heading E_d", &w_ed, &d_ed),
-        ("k (relative)", &w_k, &d_k),
+        ("k_r, k_l (relative)", &w_k, &d_k),
     ] {
         let r = common::width_ratio(name, w, d, 0.95);
         common::assert_width(name, r, 0.5..=2.0);
@@ -180,7 +185,7 @@ fn reverse_protocol_separates_k_r_and_k_l() {
         check_runs_match_script(&sess, &c);
         let k = c.nonsystematic.as_ref().unwrap();
         assert!(k.separately_identifiable);
-        assert_eq!(k.protocol, Protocol::Reverse);
+        assert_eq!(k.protocol, Some(Protocol::Reverse));
         cover_r += (k.k_r_ci95[0] <= 2.5e-6 && 2.5e-6 <= k.k_r_ci95[1]) as u64;
         cover_l += (k.k_l_ci95[0] <= 0.9e-6 && 0.9e-6 <= k.k_l_ci95[1]) as u64;
         for (ci, est, truth) in [(k.k_r_ci95, k.k_r, 2.5e-6), (k.k_l_ci95, k.k_l, 0.9e-6)] {
@@ -235,13 +240,14 @@ fn missing_pieces_are_diagnosed_not_guessed() {
         "{:?}",
         c.warnings.codes()
     );
-    // No gyro: heading method from the ground-truth heading; too few back-and-forth runs.
+    // No gyro: heading method from the ground-truth heading.
     let mut sig = from_simulation(&sess);
     sig.gyro = None;
     let c = calibrate(&sig, &o);
     assert!(c.heading.is_some());
     assert!(c.warnings.has(Code::NoGyro), "{:?}", c.warnings.codes());
-    assert!(c.warnings.has(Code::TooFewRuns), "{:?}", c.warnings.codes());
+    // k_r, k_l come from the straight legs of the 3 back-and-forth runs and the squares.
+    assert!(c.nonsystematic.is_some(), "{:?}", c.warnings.codes());
     assert!(!c.warnings.has(Code::WheelsSwapped), "{:?}", c.warnings);
     // Swapped wheels: the encoders turn the other way than the gyro.
     let mut sig = from_simulation(&sess);

@@ -106,12 +106,13 @@ fn demo_calibrates_to_its_documented_truth_within_the_reported_intervals() {
     assert!((u["e_b"].as_f64().unwrap() - DEMO_E_B).abs() < 0.006, "{u}");
     let ud = pair(&u["e_d_ci95"]);
     assert!(ud[0] <= DEMO_E_D && DEMO_E_D <= ud[1], "{u}");
-    // k from the six turn-around runs.
+    // k_r, k_l (true: equal) from the straight legs.
     let n = &v["nonsystematic"];
-    let ck = pair(&n["k_r_ci95"]);
-    assert!(ck[0] <= DEMO_K && DEMO_K <= ck[1], "{n}");
-    assert_eq!(n["separately_identifiable"], false);
-    assert_eq!(n["runs_used"], 6);
+    for key in ["k_r_ci95", "k_l_ci95"] {
+        let ck = pair(&n[key]);
+        assert!(ck[0] <= DEMO_K && DEMO_K <= ck[1], "{key}: {n}");
+        assert!(ck[1] / ck[0] < 5.0, "{key}: {n}");
+    }
     // The runs of the documented protocol: 6 back-and-forth, 5 + 5 squares, 1 triangle.
     let kinds: Vec<&str> = v["runs"]
         .as_array()
@@ -145,8 +146,16 @@ fn check_yaml(yaml: &str, v: &Value) {
         p[k].as_f64()
             .unwrap_or_else(|| panic!("no numeric {k} under diff_drive_controller.ros__parameters"))
     };
-    assert_eq!(get("wheel_separation"), NOMINAL_B);
-    assert_eq!(get("wheel_radius"), NOMINAL_D / 2.0);
+    // wheel_separation and wheel_radius carry the distance scale E_s (true mean radius / the
+    // one used; the demo's is 1: Borenstein's parameterisation keeps the mean diameter).
+    let e_s = v["scale"]["e_s"]
+        .as_f64()
+        .expect("scale estimated from the straight legs");
+    let ci_s = pair(&v["scale"]["e_s_ci95"]);
+    assert!(ci_s[0] <= 1.0 && 1.0 <= ci_s[1], "E_s {ci_s:?}");
+    assert!((get("wheel_separation") - NOMINAL_B * e_s).abs() < 1e-12);
+    assert!((get("wheel_radius") - NOMINAL_D / 2.0 * e_s).abs() < 1e-12);
+    let hs = (ci_s[1] - ci_s[0]) / 2.0;
     let (ws, ml, mr) = (
         get("wheel_separation_multiplier"),
         get("left_wheel_radius_multiplier"),
@@ -182,18 +191,14 @@ fn check_yaml(yaml: &str, v: &Value) {
         r_l / 0.075,
         r_r / 0.075
     );
+    // What the controller uses: wheel_separation × multiplier, wheel_radius × multiplier.
+    let (sep, rad) = (get("wheel_separation"), get("wheel_radius"));
     assert!(
-        (ws * NOMINAL_B / b - 1.0).abs() <= hb + 1e-6,
+        (ws * sep / b - 1.0).abs() <= hb + hs + 1e-6,
         "separation {ws}"
     );
-    assert!(
-        (ml * NOMINAL_D / 2.0 / r_l - 1.0).abs() <= hd + 1e-6,
-        "left {ml}"
-    );
-    assert!(
-        (mr * NOMINAL_D / 2.0 / r_r - 1.0).abs() <= hd + 1e-6,
-        "right {mr}"
-    );
+    assert!((ml * rad / r_l - 1.0).abs() <= hd + hs + 1e-6, "left {ml}");
+    assert!((mr * rad / r_r - 1.0).abs() <= hd + hs + 1e-6, "right {mr}");
 }
 
 /// Integrates the demo's /joint_states (read and decoded by rosbags) with given wheel
@@ -345,7 +350,7 @@ fn small_spec(seed: u64) -> SessionSpec {
     s.ground_truth.rate_hz = 5.0;
     // Stops long enough that a recording split in the middle of one keeps the full
     // ground-truth averaging window on both sides.
-    s.protocols.run_stop_s = 12.0;
+    s.protocols.run_stop_s = 2.0 * odocal::calibrate::measure::STOP_AVERAGE_S + 2.0;
     s
 }
 
@@ -367,9 +372,9 @@ fn loaded(name: &str, signals: odocal::calibrate::measure::Signals) -> Loaded {
 }
 
 /// Splits signals at `t` (ns): the second part as another recording would have it: its own
-/// clock, wheel angle origin and ground-truth map origin. (A rotated map frame changes the
-/// stop averages by a fraction of a millimetre: their inlier test is around the
-/// coordinate-wise median, which is not rotation-equivariant.)
+/// clock and wheel angle origin. (The same map frame: a pose reference that jumps at the join
+/// is taken for a hand move in the joining stop, which shortens its averaging windows and
+/// changes the stop poses by a fraction of a millimetre.)
 fn split(
     s: &odocal::calibrate::measure::Signals,
     t: i64,
@@ -413,10 +418,10 @@ fn split(
     let b_p = PoseTrack {
         t_ns: p.t_ns[kp..].iter().map(|v| v + shift).collect(),
         x: (kp..p.t_ns.len())
-            .map(|i| c * p.x[i] - sn * p.y[i] + 5.0)
+            .map(|i| c * p.x[i] - sn * p.y[i])
             .collect(),
         y: (kp..p.t_ns.len())
-            .map(|i| sn * p.x[i] + c * p.y[i] - 3.0)
+            .map(|i| sn * p.x[i] + c * p.y[i])
             .collect(),
         yaw: p.yaw[kp..].iter().copied().collect(),
     };
@@ -446,10 +451,11 @@ fn split_time(sess: &Session) -> i64 {
 }
 
 fn close(a: f64, b: f64, what: &str) {
-    assert!(
-        (a - b).abs() <= 1e-9 * (1.0 + a.abs()),
-        "{what}: {a} vs {b}"
-    );
+    close_to(a, b, 1e-9, what)
+}
+
+fn close_to(a: f64, b: f64, tol: f64, what: &str) {
+    assert!((a - b).abs() <= tol * (1.0 + a.abs()), "{what}: {a} vs {b}");
 }
 
 fn assert_same(whole: &Calibration, pooled: &Calibration) {
@@ -472,17 +478,24 @@ fn assert_same(whole: &Calibration, pooled: &Calibration) {
         close(ea.x, eb.x, "final error x");
         close(ea.y, eb.y, "final error y");
         close(ea.theta, eb.theta, "final error θ");
-        close(a.gyro_turn.unwrap(), b.gyro_turn.unwrap(), "gyro turn");
+        // The gyro bias pools every standstill; the long stop at the join is split by the
+        // segmentation slightly differently, which moves the bias by ~1e-8 rad/s.
+        close_to(
+            a.gyro_turn.unwrap(),
+            b.gyro_turn.unwrap(),
+            1e-6,
+            "gyro turn",
+        );
     }
     for (m, a, b) in [
         ("heading", &whole.heading, &pooled.heading),
         ("umbmark", &whole.umbmark, &pooled.umbmark),
     ] {
         let (a, b) = (a.as_ref().unwrap(), b.as_ref().unwrap());
-        close(a.e_b, b.e_b, m);
-        close(a.e_d, b.e_d, m);
-        close(a.e_b_ci95[0], b.e_b_ci95[0], m);
-        close(a.e_d_ci95[1], b.e_d_ci95[1], m);
+        close_to(a.e_b, b.e_b, 1e-6, m);
+        close_to(a.e_d, b.e_d, 1e-6, m);
+        close_to(a.e_b_ci95[0], b.e_b_ci95[0], 1e-6, m);
+        close_to(a.e_d_ci95[1], b.e_d_ci95[1], 1e-6, m);
     }
     let (a, b) = (
         whole.nonsystematic.as_ref().unwrap(),
@@ -490,9 +503,10 @@ fn assert_same(whole: &Calibration, pooled: &Calibration) {
     );
     close(a.k_r, b.k_r, "k_r");
     close(a.k_r_ci95[1], b.k_r_ci95[1], "k_r hi");
-    close(
+    close_to(
         whole.gyro_bias.as_ref().unwrap().bias,
         pooled.gyro_bias.as_ref().unwrap().bias,
+        1e-7,
         "gyro bias",
     );
 }
@@ -630,6 +644,40 @@ fn minimal_session(back_and_forth: usize) -> (Session, Calibration) {
 }
 
 #[test]
+fn without_k_the_model_based_interval_says_which_k_it_assumed() {
+    use odocal::calibrate::pipeline::IntervalBasis;
+    use odocal::model::execute::NoiseConstants;
+    let mut s = SessionSpec::paper();
+    s.seed = 13;
+    s.protocols.back_and_forth = 0;
+    s.protocols.squares = 1;
+    s.encoder.rate_hz = 20.0;
+    s.gyro.rate_hz = 20.0;
+    s.ground_truth.rate_hz = 5.0;
+    let sess = simulate(&s);
+    // No ground truth: no k, no UMBmark; the heading method runs on the gyro.
+    let mut sig = from_simulation(&sess);
+    sig.truth = None;
+    let mut o = opts(&sess);
+    for (prior, want) in [
+        (None, "ASSUMED"),
+        (Some(NoiseConstants::equal(2e-6)), "from the config"),
+    ] {
+        o.prior_k = prior;
+        let c = calibrate(&sig, &o);
+        let h = c.heading.as_ref().expect("heading from the gyro");
+        assert_eq!(h.interval_basis, IntervalBasis::Model);
+        assert!(h.uncertainty.contains(want), "{}", h.uncertainty);
+        assert!(
+            h.e_b_ci95[0] < h.e_b && h.e_b < h.e_b_ci95[1],
+            "{:?}",
+            h.e_b_ci95
+        );
+        assert!(c.warnings.has(Code::IntervalModelBased));
+    }
+}
+
+#[test]
 fn too_few_runs_give_labelled_model_based_intervals() {
     use odocal::calibrate::pipeline::IntervalBasis;
     use odocal::calibrate::report::{json_report, text_report};
@@ -649,12 +697,8 @@ fn too_few_runs_give_labelled_model_based_intervals() {
                 "{}",
                 m.uncertainty
             );
-            let want = if bnf == 0 {
-                "ASSUMED"
-            } else {
-                "estimated from 5 back-and-forth runs"
-            };
-            assert!(m.uncertainty.contains(want), "{}", m.uncertainty);
+            // k from the straight legs of the squares (and back-and-forth runs).
+            assert!(m.uncertainty.contains("straight legs"), "{}", m.uncertainty);
             for ci in [m.e_b_ci95, m.e_d_ci95] {
                 assert!(
                     ci[0].is_finite() && ci[1].is_finite() && ci[0] < ci[1],
