@@ -9,6 +9,12 @@
 //! Each prints messages/s and MB/s (payload bytes) and the ratio to the baseline, then the peak
 //! resident memory (VmHWM).
 //!
+//! Targets (checked; the process exits with status 1 when one is missed):
+//! - odocal's reader at least [`READ_TARGET`] of the raw `mcap` rate measured in the same run;
+//! - read + extraction of 3 fields at least [`EXTRACT_TARGET`] of it;
+//! - peak resident memory below [`MEMORY_TARGET_MB`] (the reader streams chunks; the file is
+//!   memory-mapped, not loaded).
+//!
 //! Run (release):
 //! ```sh
 //! cargo bench --no-default-features --bench extract            # 1.2 M messages (default)
@@ -35,6 +41,13 @@ use std::time::Instant;
 
 use odocal::ingest::{self, TopicFilter};
 use odocal::msg::{Dialect, Extractor, FieldPath, MsgDefs, Scalar, Wire};
+
+/// odocal read rate / raw mcap rate, at least.
+const READ_TARGET: f64 = 0.5;
+/// odocal read + extract rate / raw mcap rate, at least.
+const EXTRACT_TARGET: f64 = 0.4;
+/// Peak resident memory of the odocal runs, MB.
+const MEMORY_TARGET_MB: f64 = 300.0;
 
 /// Little-endian CDR writer with alignment relative to the byte after the 4-byte header.
 struct Cdr(Vec<u8>);
@@ -261,6 +274,17 @@ fn odocal_extract(path: &Path) -> (Rate, f64) {
     )
 }
 
+fn vm_hwm_mb() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
 fn vm_hwm() -> String {
     std::fs::read_to_string("/proc/self/status")
         .ok()
@@ -295,6 +319,7 @@ fn main() {
     // odocal first, so its peak memory is not masked by the baseline touching the whole map.
     let ours = odocal_read(&path);
     let (ex, sum) = odocal_extract(&path);
+    let peak = vm_hwm_mb();
     println!("peak memory after odocal runs: {}", vm_hwm());
     let raw = raw_mcap(&path);
     raw.print("raw mcap IndexedReader", None);
@@ -304,4 +329,38 @@ fn main() {
         "checksum {sum:.6}; peak memory incl. raw baseline {}",
         vm_hwm()
     );
+    let checks = [
+        (
+            "odocal read / raw mcap",
+            ours.per_s() / raw.per_s(),
+            READ_TARGET,
+            true,
+        ),
+        (
+            "read + extract / raw mcap",
+            ex.per_s() / raw.per_s(),
+            EXTRACT_TARGET,
+            true,
+        ),
+        ("peak memory MB", peak, MEMORY_TARGET_MB, false),
+    ];
+    let mut missed = 0;
+    println!("\ntarget checks:");
+    for (what, got, target, at_least) in checks {
+        let ok = if at_least {
+            got >= target
+        } else {
+            got < target
+        };
+        missed += !ok as u32;
+        println!(
+            "  {what:<28} {got:>9.3}  target {} {target}  {}",
+            if at_least { "≥" } else { "<" },
+            if ok { "ok" } else { "MISSED" }
+        );
+    }
+    if missed > 0 {
+        eprintln!("{missed} target(s) missed");
+        std::process::exit(1);
+    }
 }

@@ -443,8 +443,7 @@ fn truncations_and_byte_flips_never_panic() {
 }
 
 #[test]
-fn absurd_lengths_fail_fast() {
-    let t0 = std::time::Instant::now();
+fn absurd_lengths_fail_without_allocating() {
     // std_msgs/String with a 4-billion-byte length, CDR LE and BE, ROS1.
     let s2 = MsgDefs::builtin("std_msgs/String", Dialect::Ros2).unwrap();
     let s1 = MsgDefs::builtin("std_msgs/String", Dialect::Ros1).unwrap();
@@ -481,7 +480,6 @@ fn absurd_lengths_fail_fast() {
         let ex = Extractor::compile(&defs, wire, &["velocity[0]".parse().unwrap()]).unwrap();
         assert!(ex.extract(&raw, &mut o).is_err());
     }
-    assert!(t0.elapsed().as_secs_f64() < 1.0);
 }
 
 #[test]

@@ -147,10 +147,20 @@ fn monte_carlo_half_metre_is_worse_and_eight_is_not_better() {
     );
     let eight = side(8.0);
     let t8 = eight.test.unwrap();
-    // Not better: either larger mean or no significant difference.
+    // Not better: the one-sided test "8 m has the smaller mean error" is not significant at
+    // 5 % (t > 0 means a larger mean than the 4 m reference), and the mean is variant B's
+    // population value (math.md §5.3: 0.017 m at 8 m).
+    let row = t8.reported_row();
+    let p_better = if row.t < 0.0 {
+        row.p / 2.0
+    } else {
+        1.0 - row.p / 2.0
+    };
+    assert!(p_better >= 0.05, "{t8:?}");
     assert!(
-        t8.reported_row().t > 0.0 || t8.reported_row().p >= 0.05,
-        "{t8:?}"
+        (eight.mean_error_m - 0.017).abs() < 0.004,
+        "{}",
+        eight.mean_error_m
     );
     // Variant B population values (math.md §5.3): 0.5 m ≈ 0.039, 4 m ≈ 0.016.
     assert!(

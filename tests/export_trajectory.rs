@@ -54,11 +54,27 @@ fn ground_truth_json_and_bad_combinations() {
     );
     let v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&js).unwrap()).unwrap();
+    // Columns of equal length; the demo robot starts at (2, 1) m, heading 0.25 rad in `map`
+    // (fixtures/README.md), ground truth σ = 5 mm / 0.2°.
+    let n = v["num_poses"].as_u64().unwrap() as usize;
+    assert!(n > 1000, "{n} poses");
+    let col = |k: &str| -> Vec<f64> {
+        v["columns"][k]
+            .as_array()
+            .unwrap_or_else(|| panic!("no column {k}"))
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let (x, y, yaw) = (col("x_m"), col("y_m"), col("yaw_rad"));
+    assert_eq!((x.len(), y.len(), yaw.len()), (n, n, n));
     assert!(
-        v.to_string().contains("x_m") || v.to_string().contains("\"x\""),
-        "{}",
-        &v.to_string()[..200.min(v.to_string().len())]
+        (x[0] - 2.0).abs() < 0.03 && (y[0] - 1.0).abs() < 0.03,
+        "start ({}, {})",
+        x[0],
+        y[0]
     );
+    assert!((yaw[0] - 0.25).abs() < 0.02, "start yaw {}", yaw[0]);
     // A message format for a trajectory-only format is refused, and so is a missing mode.
     let bad = export(
         &["--topic", "/imu", "--format", "tum"],

@@ -164,17 +164,12 @@ fn truncated_mcap_keeps_intact_prefix() {
                     .iter()
                     .any(|w| w.to_string().contains("truncated")));
             }
-            // Every message recovered is one that was written, in order.
-            let mut sorted = got.clone();
-            sorted.sort_by_key(|m| m.1);
-            assert_eq!(got, sorted);
-            for m in &got {
-                assert!(
-                    want.contains(m),
-                    "{name}: unexpected message {:?}",
-                    (&m.0, m.1)
-                );
-            }
+            // What is recovered is exactly the first messages written, intact and in order.
+            assert_eq!(
+                &got[..],
+                &want[..got.len()],
+                "{name} cut at {cut}: not an intact prefix"
+            );
         }
     }
 }
@@ -187,6 +182,18 @@ fn mcap_bad_chunk_crc_loses_only_that_chunk() {
             .compression(None)
             .chunk_size(Some(4096)),
     );
+    // The first chunk's messages, from the intact file's chunk index.
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let first = &summary.chunk_indexes[0];
+    assert!(summary.chunk_indexes.len() > 2);
+    assert!(
+        (first.chunk_start_offset as usize) < 8 + 9 + 60 + 400
+            && 8 + 9 + 60 + 400 < (first.chunk_start_offset + first.chunk_length) as usize
+    );
+    let survivors: Expected = messages()
+        .into_iter()
+        .filter(|m| !(first.message_start_time..=first.message_end_time).contains(&m.1))
+        .collect();
     // Flip a payload byte in the middle of the first chunk (past its header).
     let at = 8 + 9 + 60 + 400;
     bytes[at] ^= 0xff;
@@ -201,7 +208,9 @@ fn mcap_bad_chunk_crc_loses_only_that_chunk() {
         .join("\n");
     assert!(text.contains("CRC"), "{text}");
     assert!(text.contains("crc.mcap"), "{text}");
-    assert!(!got.is_empty() && got.len() < messages().len());
+    // Only that chunk is lost: every other message is read, intact and in order.
+    assert!(survivors.len() < messages().len());
+    assert_eq!(got, survivors);
 }
 
 #[test]
@@ -430,6 +439,10 @@ fn truncated_ros1_bags_keep_intact_messages() {
 }
 
 #[test]
+#[cfg_attr(
+    not(target_os = "linux"),
+    ignore = "the allocation check reads VmPeak from /proc/self/status (Linux only)"
+)]
 fn ros1_absurd_chunk_size_is_refused_without_allocating() {
     let dir = common::tempdir();
     let mut bytes = write_bag("bz2", false);
@@ -437,7 +450,12 @@ fn ros1_absurd_chunk_size_is_refused_without_allocating() {
     let at = bytes.windows(5).position(|w| w == b"size=").unwrap() + 5;
     bytes[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
     let p = save(dir.path(), "absurd.bag", &bytes);
+    let before = common::vm_peak_mb();
     let (got, report) = read_all(&p, &TopicFilter::All).unwrap();
+    // Peak virtual memory of the process (other tests run in parallel threads but allocate
+    // a few MB): a buffer sized from the 4 GiB declaration would show.
+    let grown = common::vm_peak_mb() - before;
+    assert!(grown < 1000.0, "peak virtual memory grew by {grown:.0} MB");
     assert!(report.data_loss);
     assert!(got.len() < messages().len());
 }

@@ -73,10 +73,11 @@ fn check(v: &Value, g: &J) -> bool {
 fn shared_ros1_bags_decode_like_rosbags() {
     for bag in ["jackal_odom_imu.bag", "fake_joint_state.bag"] {
         let path = common::shared_data(bag);
-        if !path.exists() {
-            eprintln!("skipping {bag}: not present");
-            continue;
-        }
+        assert!(
+            path.exists(),
+            "{} is missing: this test needs the third-party bags in ../shared/data (see fixtures/README.md)",
+            path.display()
+        );
         let fixtures = common::root().join("fixtures");
         let out = common::run_python(SCRIPT, &[&path, &fixtures]);
         let conns: Vec<J> = serde_json::from_str(out.trim()).unwrap();

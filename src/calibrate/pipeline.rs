@@ -52,6 +52,9 @@ pub struct Options {
 /// the paper's robot (√k = 0.0013 m^½).
 pub const DEFAULT_K: f64 = 1.69e-6;
 
+/// What the UMBmark interval text says about its coverage (measured in docs/coverage.md).
+pub const UMBMARK_APPROXIMATE: &str = "APPROXIMATE: covers the truth in only 52-77 % of simulated sessions with the run bootstrap (89-92 % model-based), because UMBmark's small-angle formulas bias E_b by about +0.0015 at 1-3 % errors and a bootstrap over 2-5 runs per direction is too narrow (docs/coverage.md); prefer the heading method's interval";
+
 /// Where an interval comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -734,7 +737,9 @@ fn estimate_umbmark(
             Ok((eb, ed)) => (
                 ci(&eb),
                 ci(&ed),
-                "bootstrap over runs (2000 resamples), 95 % percentile".to_string(),
+                format!(
+                    "bootstrap over runs (2000 resamples), 95 % percentile; {UMBMARK_APPROXIMATE}"
+                ),
                 IntervalBasis::Bootstrap,
             ),
             // Too few runs to resample: a model-based interval is made once k is known.
@@ -1032,7 +1037,7 @@ fn model_based_intervals(
                 u.e_b_ci95 = ci(&eb);
                 u.e_d_ci95 = ci(&ed);
                 u.uncertainty = format!(
-                    "model-based: parametric bootstrap of the end errors with eq. 9 (2000 draws, 95 % percentile), {label}"
+                    "model-based: parametric bootstrap of the end errors with eq. 9 (2000 draws, 95 % percentile), {label}; {UMBMARK_APPROXIMATE}"
                 );
                 u.interval_basis = IntervalBasis::Model;
                 warnings.push(warn(

@@ -178,3 +178,18 @@ pub fn assert_width(name: &str, ratio: f64, range: std::ops::RangeInclusive<f64>
         "{name}: median interval width is {ratio:.2}× what the scatter of the estimates implies (accepted {range:?})"
     );
 }
+
+/// Peak virtual memory of this process in MB (VmPeak from /proc/self/status): catches a large
+/// allocation even if its pages are never touched. Linux only; panics elsewhere or if the
+/// field is missing, so that a check built on it cannot pass vacuously.
+pub fn vm_peak_mb() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/status")
+        .expect("/proc/self/status (the allocation checks need Linux)");
+    let kb: f64 = s
+        .lines()
+        .find(|l| l.starts_with("VmPeak:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|v| v.parse().ok())
+        .expect("VmPeak in /proc/self/status");
+    kb / 1024.0
+}

@@ -1,14 +1,37 @@
-//! Extraction speed (ignored by default; a measurement, not a gate):
-//! `cargo test --release --no-default-features --test msg_speed -- --ignored --nocapture`
-
-mod common;
+//! Field extraction speed per message (a benchmark, run on demand):
+//! `cargo bench --no-default-features --bench msg_speed`
+//!
+//! Baseline in the same run: the full decoder (`msg::Decoder`, every field into a `Value`) on
+//! the same payloads. Target (exit status 1 on a miss): the field-path extractor at least
+//! [`TARGET_RATIO`] × as fast as the full decode, for Imu (2 fields) and JointState (2 wheels
+//! by name + stamp), CDR and ROS1.
 
 use std::time::Instant;
 
-use odocal::msg::{Dialect, Extractor, FieldPath, MsgDefs, Scalar, Wire};
+use odocal::msg::{Decoder, Dialect, Extractor, FieldPath, MsgDefs, Scalar, Wire};
+
+/// Extractor rate / full-decode rate, at least.
+const TARGET_RATIO: f64 = 2.0;
+
+fn fixture(rel: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(rel)
+}
+
+/// Full decodes per second (the baseline).
+fn decode_rate(defs: &MsgDefs, wire: Wire, raw: &[u8]) -> f64 {
+    let d = Decoder::new(defs, wire).unwrap();
+    let n = 300_000;
+    let t = Instant::now();
+    for _ in 0..n {
+        std::hint::black_box(d.decode(std::hint::black_box(raw)).unwrap());
+    }
+    n as f64 / t.elapsed().as_secs_f64()
+}
 
 fn golden_payload(file: &str, pick: impl Fn(&serde_json::Value) -> bool) -> Vec<u8> {
-    let p = common::fixture(&format!("ingest/golden/{file}"));
+    let p = fixture(&format!("ingest/golden/{file}"));
     let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
     let m = j["messages"]
         .as_array()
@@ -38,9 +61,8 @@ fn rate(defs: &MsgDefs, wire: Wire, paths: &[&str], raw: &[u8]) -> f64 {
     n as f64 / dt
 }
 
-#[test]
-#[ignore]
-fn extraction_speed() {
+fn main() {
+    let mut missed = 0;
     let imu_raw = golden_payload("sensor_msgs.imu.cdr_le.json", |_| true);
     let js_raw = golden_payload("sensor_msgs.jointstate.cdr_le.json", |m| {
         m["value"].to_string().contains("wheel_left_joint")
@@ -74,12 +96,27 @@ fn extraction_speed() {
             ],
             &js,
         );
-        println!(
-            "{wire:?}: Imu gyro z + stamp: {:.2} M msg/s ({} B); JointState 2 wheels by name + stamp: {:.2} M msg/s ({} B)",
-            r1 / 1e6,
-            imu.len(),
-            r2 / 1e6,
-            js.len()
+        let (b1, b2) = (
+            decode_rate(&imu_defs, wire, &imu),
+            decode_rate(&js_defs, wire, &js),
         );
+        for (what, r, b, len) in [
+            ("Imu gyro z + stamp", r1, b1, imu.len()),
+            ("JointState 2 wheels by name + stamp", r2, b2, js.len()),
+        ] {
+            let ok = r / b >= TARGET_RATIO;
+            missed += !ok as u32;
+            println!(
+                "{wire:?} {what} ({len} B): extract {:.2} M msg/s, full decode {:.2} M msg/s, ratio {:.1}× (target ≥ {TARGET_RATIO}×) {}",
+                r / 1e6,
+                b / 1e6,
+                r / b,
+                if ok { "ok" } else { "MISSED" }
+            );
+        }
+    }
+    if missed > 0 {
+        eprintln!("{missed} target(s) missed");
+        std::process::exit(1);
     }
 }
