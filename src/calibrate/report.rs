@@ -314,7 +314,7 @@ pub fn text_report(
         Some(sc) => {
             let _ = writeln!(
                 s,
-                "  {:<8} {:>9.5} {:>22}  (distance scale E_s = true mean wheel radius / used; {} straight legs)",
+                "  {:<8} {:>9.5} {:>22}  (distance scale E_s = true mean wheel radius / used; {} straight legs; interval approximate: 79-92 % coverage in docs/coverage.md)",
                 "E_s",
                 sc.e_s,
                 fmt_ci(sc.e_s_ci95, 5),
@@ -326,6 +326,11 @@ pub fn text_report(
                 s,
                 "  E_s      not estimated (needs straight legs with ground truth at both ends)"
             );
+        }
+    }
+    for (name, m) in [("UMBmark", &c.umbmark), ("heading", &c.heading)] {
+        if let Some(m) = m {
+            let _ = writeln!(s, "  {name} intervals: {}", m.uncertainty);
         }
     }
     trajectory_text(&mut s, c);
