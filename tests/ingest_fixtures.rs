@@ -9,7 +9,6 @@ mod common;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 
-use odocal::cli::inspect::definitions;
 use odocal::ingest::{self, TopicFilter};
 use odocal::msg::{normalize_type_name, Decoder, Wire};
 
@@ -56,7 +55,7 @@ fn every_fixture_recording_matches_its_listing() {
             .iter()
             .map(|c| {
                 let wire = Wire::from_message_encoding(&c.message_encoding).ok()?;
-                let (defs, _) = definitions(c).ok()?;
+                let (defs, _) = c.definitions().ok()?;
                 Decoder::new(&defs, wire).ok()
             })
             .collect();

@@ -162,6 +162,10 @@ pub enum TimeSource {
 pub struct TimeConfig {
     #[serde(default)]
     pub source: TimeSource,
+    /// Clock offset of the ground truth's recorder against the robot's (its clock minus the
+    /// robot's, s). Without it the offset is estimated from the motion when the ground truth
+    /// comes from another file than the encoders.
+    pub ground_truth_offset_s: Option<f64>,
 }
 
 impl Config {

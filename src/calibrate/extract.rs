@@ -5,7 +5,6 @@
 use super::config::{AngleUnit, Config, EncoderUnit, TimeSource};
 use super::measure::Signals;
 use super::roles::{assign, short_type, Roles, TopicInfo};
-use crate::cli::inspect::definitions;
 use crate::ingest::{Recording, TopicFilter};
 use crate::model::WheelParams;
 use crate::msg::{header_stamp_path, Decoder, Extractor, FieldPath, MsgDefs, Scalar, Value, Wire};
@@ -24,7 +23,28 @@ pub struct Extracted {
     pub warnings: Vec<String>,
     /// Messages were lost while reading (exit code 3).
     pub data_loss: bool,
+    /// Clock offsets of files from other machines (ground truth recorded elsewhere).
+    pub clock_offsets: Vec<ClockOffset>,
 }
+
+/// The clock of a file recorded on another machine against the robot's.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct ClockOffset {
+    /// The file (several joined with " + ").
+    pub file: String,
+    /// That file's clock minus the robot's, s.
+    pub offset_s: f64,
+    /// 95 % interval of the offset, s (`null` when not estimated or too few turns/stops).
+    pub ci95: Option<[f64; 2]>,
+    /// `estimated` from the motion or given in the config (`[time] ground_truth_offset_s`).
+    pub source: &'static str,
+    /// Whether the ground-truth times were corrected by it.
+    pub applied: bool,
+}
+
+/// Smallest estimated offset that is corrected, s: below it the ground truth is used as
+/// recorded (a few ms shift the stop averages by far less than their noise).
+pub const MIN_OFFSET_CORRECTION_S: f64 = 0.003;
 
 /// Topic list with JointState joint names (from the first message of each JointState topic).
 pub fn topic_infos(rec: &Recording) -> Vec<TopicInfo> {
@@ -50,7 +70,7 @@ pub fn topic_infos(rec: &Recording) -> Vec<TopicInfo> {
 fn first_joint_names(rec: &Recording, topic: &str) -> Option<Vec<String>> {
     let mut names = None;
     let _ = rec.read(&TopicFilter::topics([topic]), |m| {
-        let decoded = definitions(m.connection).ok().and_then(|(defs, _)| {
+        let decoded = m.connection.definitions().ok().and_then(|(defs, _)| {
             let wire = Wire::from_message_encoding(&m.connection.message_encoding).ok()?;
             Decoder::new(&defs, wire).ok()?.decode(m.data).ok()
         });
@@ -229,8 +249,9 @@ pub fn extract(
         let Some((role, fields, q)) = role_fields else {
             continue;
         };
-        let (defs, _) =
-            definitions(c).map_err(|e| anyhow!("topic {} ({}): {e}", c.topic, c.msgtype))?;
+        let (defs, _) = c
+            .definitions()
+            .map_err(|e| anyhow!("topic {} ({}): {e}", c.topic, c.msgtype))?;
         let wire = Wire::from_message_encoding(&c.message_encoding)
             .map_err(|e| anyhow!("topic {}: {e}", c.topic))?;
         let plan = plan_for(&defs, wire, role, &fields, q.as_deref(), time)
@@ -413,7 +434,7 @@ pub fn extract(
     };
 
     // Ground truth: units, order, outliers.
-    let truth = roles.ground_truth.as_ref().and_then(|tr| {
+    let mut truth = roles.ground_truth.as_ref().and_then(|tr| {
         if truth_raw.is_empty() {
             return None;
         }
@@ -433,6 +454,20 @@ pub fn extract(
         }
         Some(track)
     });
+    let clock_offsets = match (&roles.ground_truth, truth.as_mut()) {
+        (Some(tr), Some(track)) => clock_offset(
+            rec,
+            &enc.topic,
+            &tr.topic,
+            &wheels,
+            belief,
+            track,
+            cfg.time.ground_truth_offset_s,
+            &mut notes,
+            &mut warnings,
+        ),
+        _ => Vec::new(),
+    };
     if wheels.len() < 10 {
         anyhow::bail!(
             "encoder topic {} has {} usable message(s); a calibration needs a log of the robot driving the test runs",
@@ -450,7 +485,99 @@ pub fn extract(
         notes,
         warnings,
         data_loss: report.data_loss,
+        clock_offsets,
     })
+}
+
+/// Estimates (or takes from the config) the clock offset of the ground truth's file when it
+/// is not a file the encoders are in, and shifts the ground-truth times onto the robot's
+/// clock when the offset is worth correcting.
+#[allow(clippy::too_many_arguments)]
+fn clock_offset(
+    rec: &Recording,
+    enc_topic: &str,
+    truth_topic: &str,
+    wheels: &WheelTrack,
+    belief: &WheelParams,
+    track: &mut PoseTrack,
+    configured: Option<f64>,
+    notes: &mut Vec<String>,
+    warnings: &mut Vec<String>,
+) -> Vec<ClockOffset> {
+    use crate::signals::clock::{dead_reckon, estimate_offset, OffsetOptions};
+    let gt_files = rec.files_with_topic(truth_topic);
+    let enc_files = rec.files_with_topic(enc_topic);
+    let elsewhere = !gt_files.is_empty() && gt_files.iter().all(|i| !enc_files.contains(i));
+    let file = gt_files
+        .iter()
+        .map(|&i| rec.files[i].display().to_string())
+        .collect::<Vec<_>>()
+        .join(" + ");
+    let shift = |track: &mut PoseTrack, s: f64| {
+        let d = (s * 1e9).round() as i64;
+        for t in &mut track.t_ns {
+            *t -= d;
+        }
+    };
+    if let Some(s) = configured {
+        shift(track, s);
+        notes.push(format!(
+            "ground truth clock offset {:+.4} s from the config ([time] ground_truth_offset_s); ground-truth times corrected",
+            s
+        ));
+        return vec![ClockOffset {
+            file,
+            offset_s: s,
+            ci95: None,
+            source: "config",
+            applied: true,
+        }];
+    }
+    if !elsewhere {
+        return Vec::new();
+    }
+    let robot = dead_reckon(wheels, belief.r_left, belief.r_right, belief.wheelbase);
+    match estimate_offset(&robot, track, &OffsetOptions::default()) {
+        Ok(e) => {
+            let ci95 = e.ci95_s.map(|h| [e.offset_s - h, e.offset_s + h]);
+            let applied = !e.at_search_limit && e.offset_s.abs() >= MIN_OFFSET_CORRECTION_S;
+            let ci_text = e
+                .ci95_s
+                .map_or("interval unknown: too few turns and stops".into(), |h| {
+                    format!("95 % ± {:.4} s", h)
+                });
+            notes.push(format!(
+                "ground truth from another file ({file}): its clock is {:+.4} s against the robot's ({ci_text}, from turn rates and starts/stops){}",
+                e.offset_s,
+                if applied {
+                    "; ground-truth times corrected"
+                } else {
+                    "; too small to correct"
+                }
+            ));
+            if e.at_search_limit {
+                warnings.push(format!(
+                    "the clock offset of {file} lies at the edge of the ±{} s search: not corrected; give it as [time] ground_truth_offset_s",
+                    OffsetOptions::default().max_lag_s
+                ));
+            } else if applied {
+                shift(track, e.offset_s);
+            }
+            vec![ClockOffset {
+                file,
+                offset_s: e.offset_s,
+                ci95,
+                source: "estimated",
+                applied: applied && !e.at_search_limit,
+            }]
+        }
+        Err(err) => {
+            warnings.push(format!(
+                "ground truth comes from another file ({file}) but its clock offset against the robot's could not be estimated ({err}); used as recorded (set [time] ground_truth_offset_s if the clocks differ)"
+            ));
+            Vec::new()
+        }
+    }
 }
 
 /// Rejects gross ground-truth outliers (jumps of more than 0.15 m beyond what 1.5 m/s

@@ -2,7 +2,7 @@
 //! calibrate. Shared by `calibrate`, `segment`, `replay` and trajectory export.
 
 use super::config::Config;
-use super::extract::{extract, Extracted};
+use super::extract::{extract, ClockOffset, Extracted};
 use super::measure::Signals;
 use super::pipeline::{calibrate, Calibration, Options};
 use crate::ingest;
@@ -17,6 +17,10 @@ pub struct Loaded {
     pub notes: Vec<String>,
     pub warnings: Vec<String>,
     pub data_loss: bool,
+    /// How the given files were put together into recordings (one entry per recording).
+    pub grouping: Vec<ingest::GroupInfo>,
+    /// Clock offsets of files from other machines, estimated or configured.
+    pub clock_offsets: Vec<ClockOffset>,
 }
 
 /// Options from the config.
@@ -37,20 +41,70 @@ pub fn options(cfg: &Config) -> Options {
 pub fn load_one(path: &PathBuf, cfg: &Config, quiet: bool) -> Result<Loaded> {
     let rec = ingest::open(std::slice::from_ref(path))
         .with_context(|| format!("cannot open {}", path.display()))?;
+    let info = ingest::GroupInfo {
+        paths: vec![path.clone()],
+        joined: ingest::Joined::Single,
+        start_ns: rec.start_ns,
+        end_ns: rec.end_ns,
+    };
+    load_recording(&rec, info, cfg, quiet)
+}
+
+/// Extracts the signals of an opened recording.
+pub fn load_recording(
+    rec: &ingest::Recording,
+    info: ingest::GroupInfo,
+    cfg: &Config,
+    quiet: bool,
+) -> Result<Loaded> {
+    let label = info
+        .paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(" + ");
     let belief = WheelParams::nominal(&cfg.robot.geometry());
     let Extracted {
         signals,
-        notes,
+        mut notes,
         warnings,
         data_loss,
+        clock_offsets,
         ..
-    } = extract(&rec, cfg, &belief, quiet).with_context(|| format!("{}", path.display()))?;
+    } = extract(rec, cfg, &belief, quiet).with_context(|| label.clone())?;
+    if info.paths.len() > 1 {
+        notes.insert(
+            0,
+            format!(
+                "recording {label}: {}",
+                info.joined.describe(info.paths.len())
+            ),
+        );
+    }
     Ok(Loaded {
-        names: vec![path.display().to_string()],
+        names: info.paths.iter().map(|p| p.display().to_string()).collect(),
         signals,
         notes,
         warnings,
         data_loss,
+        grouping: vec![info],
+        clock_offsets,
+    })
+}
+
+/// Opens the given paths, joins those of one recording (overlapping or consecutive in time,
+/// see [`ingest::open_grouped`]) and extracts each recording; recordings far apart in time
+/// are pooled into one analysis ([`pool`]) unless `each`.
+pub fn load_all(paths: &[PathBuf], cfg: &Config, each: bool, quiet: bool) -> Result<Vec<Loaded>> {
+    let groups = ingest::open_grouped(paths).context("cannot open the recordings")?;
+    let loaded: Vec<Loaded> = groups
+        .into_iter()
+        .map(|g| load_recording(&g.recording, g.info, cfg, quiet))
+        .collect::<Result<_>>()?;
+    Ok(if each || loaded.len() < 2 {
+        loaded
+    } else {
+        vec![pool(loaded)]
     })
 }
 
@@ -96,6 +150,8 @@ pub fn pool(mut parts: Vec<Loaded>) -> Loaded {
             _ => {}
         }
         out.names.extend(p.names);
+        out.grouping.extend(p.grouping);
+        out.clock_offsets.extend(p.clock_offsets);
         out.notes.extend(p.notes);
         out.warnings.extend(p.warnings);
         out.data_loss |= p.data_loss;

@@ -82,14 +82,17 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
             a.viz.emit(&scene, a.force)?;
         }
         if a.json {
-            json_out.push(json_report(
+            let mut v = json_report(
                 &c,
                 &l.names,
                 &l.notes,
                 &l.warnings,
                 params.as_ref(),
                 &opts.belief,
-            ));
+            );
+            v["clock_offsets"] = serde_json::to_value(&l.clock_offsets)?;
+            v["grouping"] = serde_json::to_value(&l.grouping)?;
+            json_out.push(v);
         } else {
             write!(
                 out,

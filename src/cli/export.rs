@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
-use super::inspect::definitions;
 use super::Outcome;
 use crate::ingest::{self, ReadReport, Recording, TopicFilter};
 use crate::msg::{flatten, header_stamp_path, Decoder, Extractor, FieldPath, Scalar, Value, Wire};
@@ -140,7 +139,8 @@ impl RowMaker {
         }
         let wire = Wire::from_message_encoding(&c.message_encoding)
             .with_context(|| format!("cannot export topic {topic}"))?;
-        let (defs, _) = definitions(c)
+        let (defs, _) = c
+            .definitions()
             .with_context(|| format!("cannot export topic {topic} ({})", c.msgtype))?;
         let stamp_path = header_stamp_path(&defs);
         let stamp = stamp_path.is_some();

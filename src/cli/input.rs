@@ -1,20 +1,21 @@
 //! Recording inputs shared by `calibrate`, `segment` and `replay`: paths, config, pooling.
 
 use crate::calibrate::config::Config;
-use crate::calibrate::session::{load_one, pool, Loaded};
+use crate::calibrate::session::Loaded;
 use anyhow::Result;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct InputArgs {
-    /// Recordings (MCAP, ROS1 bag, rosbag2 directory or storage file). Several are pooled
-    /// into one analysis unless --each is given.
+    /// Recordings (MCAP, ROS1 bag, rosbag2 directory or storage file). Files whose time
+    /// ranges overlap or follow each other are one recording; recordings far apart in time
+    /// are pooled into one analysis unless --each is given.
     #[arg(required = true)]
     pub rec: Vec<PathBuf>,
     /// Config file (TOML): geometry, role topics and field paths, segmentation overrides.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// One analysis per recording instead of pooling them.
+    /// One analysis per recording (files of one session still joined) instead of pooling.
     #[arg(long)]
     pub each: bool,
     /// No progress bar.
@@ -40,15 +41,7 @@ pub fn load_config(path: &Option<PathBuf>) -> Result<Config> {
     }
 }
 
-/// Loads the recordings, pooled unless `each`.
+/// Loads the recordings: files of one session joined, separate sessions pooled unless `each`.
 pub fn load_all(recs: &[PathBuf], cfg: &Config, each: bool, quiet: bool) -> Result<Vec<Loaded>> {
-    let loaded: Vec<Loaded> = recs
-        .iter()
-        .map(|p| load_one(p, cfg, quiet))
-        .collect::<Result<_>>()?;
-    Ok(if each || loaded.len() < 2 {
-        loaded
-    } else {
-        vec![pool(loaded)]
-    })
+    crate::calibrate::session::load_all(recs, cfg, each, quiet)
 }

@@ -5,12 +5,14 @@ use std::path::PathBuf;
 
 use super::Outcome;
 use crate::ingest::{self, Connection, Recording};
-use crate::msg::{Dialect, MsgDefs, MsgError, Wire};
+pub use crate::msg::DefinitionSource;
+use crate::msg::Wire;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Recording(s): MCAP files, ROS1 bags, rosbag2 directories or storage files. Several
-    /// files (split bags) are read as one recording.
+    /// Recording(s): MCAP files, ROS1 bags, rosbag2 directories or storage files. Files
+    /// whose time ranges overlap or follow each other (split bags) are one recording; files
+    /// far apart in time are shown one recording after the other.
     #[arg(required = true)]
     pub rec: Vec<PathBuf>,
     /// Print JSON instead of a table.
@@ -19,45 +21,6 @@ pub struct Args {
     /// Config file (as for `calibrate`) for the role assignment shown.
     #[arg(long)]
     pub config: Option<PathBuf>,
-}
-
-/// Where a topic's message definition comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DefinitionSource {
-    /// Carried by the file.
-    Embedded,
-    /// From odocal's built-in table (file carries none).
-    BuiltIn,
-    /// Neither: the topic cannot be decoded.
-    Missing,
-}
-
-/// The decoding dialect of a connection (from its schema or message encoding).
-pub fn dialect_of(c: &Connection) -> Result<Dialect, MsgError> {
-    if !c.schema_encoding.is_empty() {
-        return Dialect::from_schema_encoding(&c.schema_encoding);
-    }
-    match Wire::from_message_encoding(&c.message_encoding)? {
-        Wire::Ros1 => Ok(Dialect::Ros1),
-        Wire::Cdr => Ok(Dialect::Ros2),
-    }
-}
-
-/// The parsed definitions of a connection's type and where they came from.
-pub fn definitions(c: &Connection) -> Result<(MsgDefs, DefinitionSource), MsgError> {
-    let dialect = dialect_of(c)?;
-    if c.definition.trim().is_empty() {
-        Ok((
-            MsgDefs::builtin(&c.msgtype, dialect)?,
-            DefinitionSource::BuiltIn,
-        ))
-    } else {
-        Ok((
-            MsgDefs::parse(&c.msgtype, &c.definition, dialect)?,
-            DefinitionSource::Embedded,
-        ))
-    }
 }
 
 /// One line of the per-topic table.
@@ -89,6 +52,8 @@ pub struct Report {
     pub topics: Vec<TopicInfo>,
     pub warnings: Vec<String>,
     pub data_loss: bool,
+    /// How the given files were joined into this recording.
+    pub joined: ingest::Joined,
 }
 
 /// Builds the report of an opened recording.
@@ -110,11 +75,20 @@ pub fn report(rec: &Recording) -> Report {
         topics,
         warnings: rec.open_warnings().iter().map(|w| w.to_string()).collect(),
         data_loss: rec.open_warnings().iter().any(|w| w.data_loss),
+        joined: if rec.files.len() > 1 {
+            if rec.overlapping() {
+                ingest::Joined::Overlapping
+            } else {
+                ingest::Joined::Consecutive
+            }
+        } else {
+            ingest::Joined::Single
+        },
     }
 }
 
 fn topic_info(c: &Connection, duration_s: f64) -> TopicInfo {
-    let (source, problem) = match definitions(c) {
+    let (source, problem) = match c.definitions() {
         Ok((_, s)) => (s, None),
         Err(e) => (
             if c.definition.trim().is_empty() {
@@ -157,6 +131,9 @@ fn print_table(r: &Report) {
     for f in &r.files {
         println!("file:        {}", f.display());
     }
+    if r.files.len() > 1 {
+        println!("joined:      {}", r.joined.describe(r.files.len()));
+    }
     println!("compression: {}", r.compression.join(", "));
     println!("start:       {} s", secs(r.start_ns));
     println!("end:         {} s", secs(r.end_ns));
@@ -188,58 +165,86 @@ fn print_table(r: &Report) {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<Outcome> {
-    let rec = ingest::open(&args.rec)?;
-    let r = report(&rec);
+    let groups = ingest::open_grouped(&args.rec)?;
     let cfg = super::input::load_config(&args.config)?;
-    let infos = crate::calibrate::extract::topic_infos(&rec);
-    let roles = crate::calibrate::roles::assign(&infos, &cfg);
-    if args.json {
-        let mut v = serde_json::to_value(&r)?;
-        v["roles"] = match &roles {
-            Ok(roles) => serde_json::to_value(roles)?,
-            Err(e) => serde_json::json!({"error": format!("{e:#}")}),
-        };
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        print_table(&r);
-        println!("\nRoles for calibrate:");
-        match &roles {
-            Ok(roles) => {
-                let show = |name: &str, v: Option<(&str, &str)>| match v {
-                    Some((topic, why)) => println!("  {name:<13} {topic}  ({why})"),
-                    None => println!("  {name:<13} none found"),
-                };
-                show(
-                    "wheels",
-                    roles
-                        .encoder
-                        .as_ref()
-                        .map(|e| (e.topic.as_str(), e.reason.as_str())),
-                );
-                show(
-                    "gyro",
-                    roles
-                        .gyro
-                        .as_ref()
-                        .map(|e| (e.topic.as_str(), e.reason.as_str())),
-                );
-                show(
-                    "ground truth",
-                    roles
-                        .ground_truth
-                        .as_ref()
-                        .map(|e| (e.topic.as_str(), e.reason.as_str())),
+    let mut data_loss = false;
+    let mut json = Vec::new();
+    let n = groups.len();
+    for (k, g) in groups.iter().enumerate() {
+        let mut r = report(&g.recording);
+        r.joined = g.info.joined;
+        data_loss |= r.data_loss;
+        let infos = crate::calibrate::extract::topic_infos(&g.recording);
+        let roles = crate::calibrate::roles::assign(&infos, &cfg);
+        if args.json {
+            let mut v = serde_json::to_value(&r)?;
+            v["roles"] = match &roles {
+                Ok(roles) => serde_json::to_value(roles)?,
+                Err(e) => serde_json::json!({"error": format!("{e:#}")}),
+            };
+            json.push(v);
+        } else {
+            if n > 1 {
+                if k > 0 {
+                    println!();
+                }
+                println!(
+                    "== recording {} of {n} (separate in time: analysed as separate sessions, pooled unless --each)",
+                    k + 1
                 );
             }
-            Err(e) => println!("  {e:#}"),
+            print_table(&r);
+            print_roles(&roles);
+        }
+        for w in &r.warnings {
+            eprintln!("warning: {w}");
         }
     }
-    for w in &r.warnings {
-        eprintln!("warning: {w}");
+    if args.json {
+        let v = if json.len() == 1 {
+            json.remove(0)
+        } else {
+            serde_json::json!({ "recordings": json })
+        };
+        println!("{}", serde_json::to_string_pretty(&v)?);
     }
-    Ok(if r.data_loss {
+    Ok(if data_loss {
         Outcome::DataLoss
     } else {
         Outcome::Clean
     })
+}
+
+fn print_roles(roles: &anyhow::Result<crate::calibrate::roles::Roles>) {
+    println!("\nRoles for calibrate:");
+    match roles {
+        Ok(roles) => {
+            let show = |name: &str, v: Option<(&str, &str)>| match v {
+                Some((topic, why)) => println!("  {name:<13} {topic}  ({why})"),
+                None => println!("  {name:<13} none found"),
+            };
+            show(
+                "wheels",
+                roles
+                    .encoder
+                    .as_ref()
+                    .map(|e| (e.topic.as_str(), e.reason.as_str())),
+            );
+            show(
+                "gyro",
+                roles
+                    .gyro
+                    .as_ref()
+                    .map(|e| (e.topic.as_str(), e.reason.as_str())),
+            );
+            show(
+                "ground truth",
+                roles
+                    .ground_truth
+                    .as_ref()
+                    .map(|e| (e.topic.as_str(), e.reason.as_str())),
+            );
+        }
+        Err(e) => println!("  {e:#}"),
+    }
 }

@@ -136,3 +136,149 @@ impl<'m> Merger<'m> {
         self.drain(u64::MAX, f)
     }
 }
+
+/// Messages of one file copied out of its chunks, handed from the file's reading thread to the
+/// merging one.
+#[derive(Default)]
+struct Batch {
+    conn: Vec<u32>,
+    time: Vec<u64>,
+    /// End offset of each payload in `data`.
+    end: Vec<usize>,
+    data: Vec<u8>,
+}
+
+impl Batch {
+    const MAX_BYTES: usize = 1 << 20;
+    const MAX_MESSAGES: usize = 4096;
+
+    fn push(&mut self, m: &super::MessageRef<'_>) {
+        self.conn.push(m.connection.id);
+        self.time.push(m.log_time_ns);
+        self.data.extend_from_slice(m.data);
+        self.end.push(self.data.len());
+    }
+
+    fn full(&self) -> bool {
+        self.data.len() >= Self::MAX_BYTES || self.time.len() >= Self::MAX_MESSAGES
+    }
+
+    fn len(&self) -> usize {
+        self.time.len()
+    }
+
+    fn payload(&self, i: usize) -> &[u8] {
+        let start = if i == 0 { 0 } else { self.end[i - 1] };
+        &self.data[start..self.end[i]]
+    }
+}
+
+/// Reads every file of `rec` on its own thread and merges their streams into one log-time
+/// order (k-way merge; ties by the order the files were given, each file's own order kept).
+/// Memory is bounded by two batches of about 1 MiB in flight per file.
+pub(super) fn read_files(
+    rec: &super::Recording,
+    wanted: &[bool],
+    f: &mut dyn FnMut(super::MessageRef<'_>) -> ControlFlow<()>,
+) -> Result<super::ReadReport, super::IngestError> {
+    use std::cmp::Reverse;
+    use std::collections::BinaryHeap;
+    use std::sync::mpsc::sync_channel;
+
+    let conns = &rec.connections;
+    std::thread::scope(|scope| {
+        let mut rxs = Vec::new();
+        let mut handles = Vec::new();
+        for s in &rec.sources {
+            let (tx, rx) = sync_channel::<Batch>(1);
+            let wanted = wanted.to_vec();
+            handles.push(scope.spawn(move || {
+                let mut batch = Batch::default();
+                let mut closed = false;
+                let (res, report) = {
+                    let mut cb = |m: super::MessageRef<'_>| {
+                        batch.push(&m);
+                        if batch.full() && tx.send(std::mem::take(&mut batch)).is_err() {
+                            closed = true;
+                            return ControlFlow::Break(());
+                        }
+                        ControlFlow::Continue(())
+                    };
+                    let mut sink = super::Sink {
+                        conns,
+                        wanted,
+                        f: &mut cb,
+                        report: super::ReadReport::default(),
+                        payload_zstd: false,
+                        scratch: Vec::new(),
+                    };
+                    let res = s.reader.read(&s.map, &mut sink);
+                    (res, sink.report)
+                };
+                if !closed && batch.len() > 0 {
+                    let _ = tx.send(batch);
+                }
+                (res, report)
+            }));
+            rxs.push((s.given, rx));
+        }
+        let mut heads: Vec<Option<(Batch, usize)>> = rxs
+            .iter()
+            .map(|(_, rx)| rx.recv().ok().map(|b| (b, 0)))
+            .collect();
+        let mut heap = BinaryHeap::new();
+        for (i, h) in heads.iter().enumerate() {
+            if let Some((b, _)) = h {
+                heap.push(Reverse((b.time[0], rxs[i].0, i)));
+            }
+        }
+        let mut delivered = 0u64;
+        let mut stopped = false;
+        while let Some(Reverse((_, given, i))) = heap.pop() {
+            let Some((b, pos)) = heads[i].as_mut() else {
+                continue;
+            };
+            delivered += 1;
+            let flow = f(super::MessageRef {
+                connection: &conns[b.conn[*pos] as usize],
+                log_time_ns: b.time[*pos],
+                data: b.payload(*pos),
+            });
+            if flow.is_break() {
+                stopped = true;
+                break;
+            }
+            *pos += 1;
+            if *pos == b.len() {
+                heads[i] = rxs[i].1.recv().ok().map(|b| (b, 0));
+            }
+            if let Some((b, pos)) = &heads[i] {
+                heap.push(Reverse((b.time[*pos], given, i)));
+            }
+        }
+        // Dropping the receivers stops threads still sending after an early stop.
+        drop(heads);
+        drop(rxs);
+        let mut report = super::ReadReport {
+            messages_read: delivered,
+            stopped,
+            ..super::ReadReport::default()
+        };
+        let mut first_err = None;
+        for h in handles {
+            let (res, r) = match h.join() {
+                Ok(v) => v,
+                Err(p) => std::panic::resume_unwind(p),
+            };
+            report.data_loss |= r.data_loss;
+            report.warnings.extend(r.warnings);
+            if let Err(e) = res {
+                first_err.get_or_insert(e);
+            }
+        }
+        match first_err {
+            Some(e) if !stopped => Err(e),
+            _ => Ok(report),
+        }
+    })
+}

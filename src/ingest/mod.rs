@@ -13,6 +13,7 @@
 
 mod decompress;
 mod error;
+mod group;
 mod mcap_file;
 mod merge;
 mod ros1;
@@ -24,6 +25,7 @@ use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 pub use error::{IngestError, Location, Warning};
+pub use group::{group_by_time, open_grouped, GroupInfo, Grouped, Joined, SPLIT_GAP_NS};
 use merge::Emitted;
 
 /// MCAP file magic.
@@ -76,6 +78,26 @@ pub struct Connection {
     pub type_hash: String,
     /// Number of messages (from the summary/index when present, else counted).
     pub message_count: u64,
+}
+
+impl Connection {
+    /// The parsed definitions of this stream's type and where they came from (embedded or
+    /// built-in); see [`crate::msg::resolve_definitions`].
+    pub fn definitions(
+        &self,
+    ) -> Result<(crate::msg::MsgDefs, crate::msg::DefinitionSource), crate::msg::MsgError> {
+        crate::msg::resolve_definitions(
+            &self.msgtype,
+            &self.definition,
+            &self.schema_encoding,
+            &self.message_encoding,
+        )
+    }
+
+    /// The decoding dialect of this stream.
+    pub fn dialect(&self) -> Result<crate::msg::Dialect, crate::msg::MsgError> {
+        crate::msg::dialect_of(&self.schema_encoding, &self.message_encoding)
+    }
 }
 
 /// A message handed to the [`Recording::read`] callback. The payload borrows from the
@@ -266,6 +288,11 @@ struct Source {
     map: LocalMap,
     start_ns: Option<u64>,
     end_ns: Option<u64>,
+    /// The file's own connections (local id, connection with this file's message count), kept
+    /// so that recordings can be joined later ([`join`]).
+    conns: Vec<(u64, Connection)>,
+    /// Position of the file in the order the files were given (ties of the log-time merge).
+    given: usize,
 }
 
 /// An opened recording: one file, a rosbag2 directory, or several files read as one.
@@ -346,6 +373,16 @@ impl Recording {
         for w in &self.open_warnings {
             sink.warn(w.clone());
         }
+        if self.overlapping() {
+            let wanted = std::mem::take(&mut sink.wanted);
+            let mut report = sink.report;
+            let merged = merge::read_files(self, &wanted, &mut f)?;
+            report.messages_read += merged.messages_read;
+            report.data_loss |= merged.data_loss;
+            report.warnings.extend(merged.warnings);
+            report.stopped = merged.stopped;
+            return Ok(report);
+        }
         for s in &self.sources {
             if s.reader.read(&s.map, &mut sink)?.is_break() {
                 sink.report.stopped = true;
@@ -354,11 +391,50 @@ impl Recording {
         }
         Ok(sink.report)
     }
+
+    /// Whether the time ranges of any two files touch or overlap: then their messages are
+    /// merged into one log-time order (ties by the order the files were given) instead of
+    /// read one file after the other.
+    pub fn overlapping(&self) -> bool {
+        let mut end: Option<u64> = None;
+        for s in &self.sources {
+            if let (Some(e), Some(st)) = (end, s.start_ns) {
+                if st <= e {
+                    return true;
+                }
+            }
+            end = max_opt(end, s.end_ns);
+        }
+        false
+    }
+
+    /// Indices into [`Recording::files`] of the files holding messages of `topic`.
+    pub fn files_with_topic(&self, topic: &str) -> Vec<usize> {
+        self.sources
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| {
+                s.conns
+                    .iter()
+                    .any(|(_, c)| c.topic == topic && c.message_count > 0)
+            })
+            .map(|(i, _)| i)
+            .collect()
+    }
+
+    /// Time range (log time) of each file, aligned with [`Recording::files`].
+    pub fn file_ranges(&self) -> Vec<(Option<u64>, Option<u64>)> {
+        self.sources
+            .iter()
+            .map(|s| (s.start_ns, s.end_ns))
+            .collect()
+    }
 }
 
 /// Opens one recording from one or more paths: MCAP files, ROS1 bags, rosbag2 directories or
-/// their storage files. Several paths (split bags) are read as one recording and must share a
-/// format.
+/// their storage files. Several paths are read as one recording: files that follow each other
+/// (split bags) one after the other, files whose time ranges overlap (e.g. recorded on two
+/// machines) merged into one log-time order, ties broken by the order given.
 pub fn open(paths: &[PathBuf]) -> Result<Recording, IngestError> {
     if paths.is_empty() {
         return Err(IngestError::UnknownFormat {
@@ -370,15 +446,9 @@ pub fn open(paths: &[PathBuf]) -> Result<Recording, IngestError> {
     for p in paths {
         files.extend(expand(p)?);
     }
+    // Files of different formats may form one recording (e.g. the robot's ROS1 bag and the
+    // motion-capture host's MCAP); `format` is that of the first.
     let format = files[0].0;
-    if let Some((f, p, _)) = files.iter().find(|(f, _, _)| *f != format) {
-        return Err(IngestError::Unsupported {
-            loc: Location::file(p),
-            what: format!(
-                "is a {f} file but the first input is {format}; give files of one recording"
-            ),
-        });
-    }
     let mut builder = Builder::default();
     for (fmt_, path, meta) in files {
         let (reader, info) = match fmt_ {
@@ -414,8 +484,21 @@ struct Builder {
 
 impl Builder {
     fn add(&mut self, path: PathBuf, reader: Reader, info: SourceInfo) {
+        self.compression.extend(info.compression);
+        self.warnings.extend(info.warnings);
+        self.add_source(path, reader, info.conns, info.start_ns, info.end_ns);
+    }
+
+    fn add_source(
+        &mut self,
+        path: PathBuf,
+        reader: Reader,
+        conns: Vec<(u64, Connection)>,
+        start_ns: Option<u64>,
+        end_ns: Option<u64>,
+    ) {
         let mut map = LocalMap::default();
-        for (local, c) in info.conns {
+        for (local, c) in conns.iter().cloned() {
             let key = (
                 c.topic.clone(),
                 c.msgtype.clone(),
@@ -440,17 +523,18 @@ impl Builder {
             };
             map.insert(local, global);
         }
-        self.compression.extend(info.compression);
-        self.start_ns = min_opt(self.start_ns, info.start_ns);
-        self.end_ns = max_opt(self.end_ns, info.end_ns);
-        self.warnings.extend(info.warnings);
+        self.start_ns = min_opt(self.start_ns, start_ns);
+        self.end_ns = max_opt(self.end_ns, end_ns);
+        let given = self.sources.len();
         self.sources.push((
             path,
             Source {
                 reader,
                 map,
-                start_ns: info.start_ns,
-                end_ns: info.end_ns,
+                start_ns,
+                end_ns,
+                conns,
+                given,
             },
         ));
     }
@@ -458,8 +542,7 @@ impl Builder {
     fn finish(mut self, format: Format, paths: Vec<PathBuf>) -> Recording {
         self.sources
             .sort_by_key(|(_, s)| s.start_ns.unwrap_or(u64::MAX));
-        let mut warnings = self.warnings;
-        warn_overlapping(&self.sources, &mut warnings);
+        let warnings = self.warnings;
         Recording {
             format,
             paths,
@@ -474,24 +557,25 @@ impl Builder {
     }
 }
 
-/// Split files are read one after another: say so if their time ranges overlap.
-fn warn_overlapping(sources: &[(PathBuf, Source)], warnings: &mut Vec<Warning>) {
-    for pair in sources.windows(2) {
-        let (a, b) = (&pair[0], &pair[1]);
-        if let (Some(end), Some(start)) = (a.1.end_ns, b.1.start_ns) {
-            if end > start {
-                warnings.push(Warning {
-                    loc: Location::file(&b.0),
-                    what: format!(
-                        "overlaps {} in time; files are read one after the other, so messages are in \
-                         log-time order within each file only",
-                        a.0.display()
-                    ),
-                    data_loss: false,
-                });
-            }
-        }
+/// Joins recordings opened separately into one (their files in the order given), as if
+/// their paths had been given to [`open`] together.
+pub fn join(recs: Vec<Recording>) -> Recording {
+    let format = recs.first().map_or(Format::Mcap, |r| r.format);
+    let mut paths = Vec::new();
+    let mut parts = Vec::new();
+    let mut builder = Builder::default();
+    for r in recs {
+        paths.extend(r.paths);
+        builder.compression.extend(r.compression);
+        builder.warnings.extend(r.open_warnings);
+        let mut sources: Vec<(PathBuf, Source)> = r.files.into_iter().zip(r.sources).collect();
+        sources.sort_by_key(|(_, s)| s.given);
+        parts.extend(sources);
     }
+    for (path, s) in parts {
+        builder.add_source(path, s.reader, s.conns, s.start_ns, s.end_ns);
+    }
+    builder.finish(format, paths)
 }
 
 fn min_opt(a: Option<u64>, b: Option<u64>) -> Option<u64> {

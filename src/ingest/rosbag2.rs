@@ -196,7 +196,9 @@ pub fn decompressed_copy(path: &Path) -> Result<Option<tempfile::NamedTempFile>,
 /// An open `.db3` storage file.
 pub struct SqliteFile {
     path: PathBuf,
-    db: rusqlite::Connection,
+    /// Behind a mutex so that a recording can be read from several threads (files whose
+    /// time ranges overlap are read in parallel and merged); only one read uses it at a time.
+    db: std::sync::Mutex<rusqlite::Connection>,
     per_message_zstd: bool,
     /// Keeps a decompressed copy alive.
     _tmp: Option<tempfile::NamedTempFile>,
@@ -264,7 +266,7 @@ impl SqliteFile {
         Ok((
             SqliteFile {
                 path: path.to_path_buf(),
-                db,
+                db: std::sync::Mutex::new(db),
                 per_message_zstd,
                 _tmp: tmp,
             },
@@ -282,8 +284,8 @@ impl SqliteFile {
             loc: Location::file(&self.path),
             source: Box::new(source),
         };
-        let mut stmt = self
-            .db
+        let db = self.db.lock().unwrap_or_else(|p| p.into_inner());
+        let mut stmt = db
             .prepare("SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp, id")
             .map_err(sql)?;
         let mut rows = stmt.query([]).map_err(sql)?;

@@ -2,7 +2,8 @@
 //!
 //! # API
 //! - [`MsgDefs::parse`]`(msgtype, text, Dialect) -> Result<MsgDefs>`: parse a (concatenated)
-//!   `.msg` definition; [`MsgDefs::builtin`]`(msgtype, Dialect)` for files without one;
+//!   `.msg` definition; [`resolve_definitions`] picks the embedded text or the built-in one
+//!   and says which ([`DefinitionSource`]); [`MsgDefs::builtin`]`(msgtype, Dialect)` for files without one;
 //!   [`builtin`]`(msgtype, Dialect) -> Option<&'static str>` gives a built-in type's own text.
 //! - [`Dialect::from_schema_encoding`] (`ros1msg`, `ros2msg`; `ros2idl` refused) and
 //!   [`Wire::from_message_encoding`] (`cdr`, `ros1`).
@@ -41,6 +42,7 @@ mod decode;
 mod extract;
 mod parse;
 mod plan;
+mod resolve;
 
 pub use builtin::{builtin, BUILTIN_TYPES};
 pub use decode::{flatten, Decoder, Value};
@@ -50,6 +52,7 @@ pub use parse::{
     MsgDefs, Prim, TypeRef,
 };
 pub use plan::Wire;
+pub use resolve::{dialect_of, resolve_definitions, DefinitionSource};
 
 /// A payload that does not match its definition.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

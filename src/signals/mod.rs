@@ -3,6 +3,7 @@
 //! tick unwrapping, wheel motion from odometry, gyro bias and integration, ground-truth
 //! outlier rejection and standstill averaging.
 
+pub mod clock;
 pub mod gyro;
 pub mod truth;
 pub mod wheels;
