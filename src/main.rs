@@ -29,6 +29,9 @@ enum Command {
 
 fn main() {
     let cli = Cli::parse();
+    if let Err(e) = odocal::output::atomic::install_interrupt_cleanup() {
+        eprintln!("warning: {e:#}; an interrupted command may leave a temporary file behind");
+    }
     let result = match &cli.command {
         Command::Calibrate(a) => cli::calibrate::run(a),
         Command::Replay(a) => cli::replay::run(a),

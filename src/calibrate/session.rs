@@ -96,10 +96,38 @@ pub fn load_recording(
 /// see [`ingest::open_grouped`]) and extracts each recording; recordings far apart in time
 /// are pooled into one analysis ([`pool`]) unless `each`.
 pub fn load_all(paths: &[PathBuf], cfg: &Config, each: bool, quiet: bool) -> Result<Vec<Loaded>> {
+    load_all_in(paths, cfg, each, quiet, &ingest::WindowSpec::default())
+}
+
+/// [`load_all`] restricted to a time window (relative times from each recording's start).
+pub fn load_all_in(
+    paths: &[PathBuf],
+    cfg: &Config,
+    each: bool,
+    quiet: bool,
+    window: &ingest::WindowSpec,
+) -> Result<Vec<Loaded>> {
     let groups = ingest::open_grouped(paths).context("cannot open the recordings")?;
     let loaded: Vec<Loaded> = groups
         .into_iter()
-        .map(|g| load_recording(&g.recording, g.info, cfg, quiet))
+        .map(|mut g| {
+            let w = window
+                .resolve(g.recording.start_ns)
+                .map_err(anyhow::Error::msg)?;
+            g.recording.set_window(w);
+            let mut l = load_recording(&g.recording, g.info, cfg, quiet)?;
+            if !w.is_all() {
+                l.notes.insert(
+                    0,
+                    format!(
+                        "time window {} .. {} ns (log time)",
+                        w.start_ns.map_or("start".into(), |t| t.to_string()),
+                        w.end_ns.map_or("end".into(), |t| t.to_string())
+                    ),
+                );
+            }
+            Ok(l)
+        })
         .collect::<Result<_>>()?;
     Ok(if each || loaded.len() < 2 {
         loaded

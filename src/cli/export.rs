@@ -5,7 +5,7 @@
 
 use std::io::Write;
 use std::ops::ControlFlow;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 
@@ -68,6 +68,8 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub window: super::input::WindowArgs,
 }
 
 /// One cell of a row.
@@ -269,55 +271,29 @@ fn write_jsonl_row(w: &mut impl Write, row: &Row) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A temporary file beside `out`, renamed onto it by [`finish_output`].
-fn temp_beside(out: &Path, force: bool) -> anyhow::Result<tempfile::NamedTempFile> {
-    if out.exists() && !force {
-        bail!("{} exists; pass --force to overwrite it", out.display());
-    }
-    let dir = out
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    tempfile::Builder::new()
-        .prefix(".odocal-export-")
-        .tempfile_in(dir)
-        .with_context(|| format!("cannot create a temporary file in {}", dir.display()))
-}
-
-fn finish_output(tmp: tempfile::NamedTempFile, out: &Path, force: bool) -> anyhow::Result<()> {
-    let res = if force {
-        tmp.persist(out)
-    } else {
-        tmp.persist_noclobber(out)
-    };
-    res.map_err(|e| anyhow::anyhow!("cannot write {}: {}", out.display(), e.error))?;
-    Ok(())
-}
-
 /// Something that hands rows to a row sink (e.g. [`export_messages`] bound to its arguments).
 pub type Producer<'a> =
     dyn FnMut(&mut dyn FnMut(Row) -> anyhow::Result<()>) -> anyhow::Result<ReadReport> + 'a;
 
-/// Rows of a table format are buffered and written at the end; JSON lines are streamed.
+/// Writes the rows as they come: JSON lines one by one, CSV and Parquet in batches of
+/// 8192 rows (memory flat in the number of rows; the columns and their
+/// types are those of the first batch).
 pub fn write_rows(
     format: TableFormat,
-    tmp: &mut tempfile::NamedTempFile,
+    file: &mut std::fs::File,
     produce: &mut Producer<'_>,
 ) -> anyhow::Result<ReadReport> {
     match format {
         TableFormat::Jsonl => {
-            let mut w = std::io::BufWriter::new(tmp.as_file_mut());
+            let mut w = std::io::BufWriter::new(&mut *file);
             let report = produce(&mut |row| write_jsonl_row(&mut w, &row))?;
             w.flush()?;
             Ok(report)
         }
         TableFormat::Csv | TableFormat::Parquet => {
-            let mut rows = Vec::new();
-            let report = produce(&mut |row| {
-                rows.push(row);
-                Ok(())
-            })?;
-            tables::write(format, tmp.as_file_mut(), &rows)?;
+            let mut w = tables::TableWriter::new(format, file);
+            let report = produce(&mut |row| w.push(row))?;
+            w.finish()?;
             Ok(report)
         }
         TableFormat::Tum | TableFormat::Json => {
@@ -356,14 +332,20 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     if args.format != TableFormat::Jsonl && !cfg!(feature = "tables") {
         bail!("odocal was built without the `tables` feature: CSV/Parquet export is unavailable; use --format jsonl or rebuild with `--features tables`");
     }
-    let mut tmp = temp_beside(&args.out, args.force)?;
-    let rec = ingest::open(&args.rec)?;
+    let tmp = crate::output::atomic::TempTarget::new(&args.out, args.force)?;
+    let mut file = tmp.create_file()?;
+    let mut rec = ingest::open(&args.rec)?;
+    args.window.apply(&mut rec)?;
     let pb = progress_bar(&rec, &topic, args.quiet);
-    let report = write_rows(args.format, &mut tmp, &mut |sink| {
+    let report = write_rows(args.format, &mut file, &mut |sink| {
         export_messages(&rec, &topic, &args.fields, &pb, sink)
     })?;
     pb.finish_and_clear();
-    finish_output(tmp, &args.out, args.force)?;
+    file.sync_all()
+        .with_context(|| format!("cannot write {}", tmp.path().display()))?;
+    drop(file);
+    crate::output::atomic::test_stall_point();
+    tmp.commit()?;
     for w in &report.warnings {
         eprintln!("warning: {w}");
     }
@@ -377,114 +359,267 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
 #[cfg(feature = "tables")]
 mod tables {
     use super::{Cell, Row, TableFormat};
+    use anyhow::bail;
     use polars::prelude::*;
     use std::collections::HashMap;
 
-    /// Union of the rows' columns in first-seen order, typed by their cells.
-    pub fn write(
-        format: TableFormat,
-        file: &mut std::fs::File,
-        rows: &[Row],
-    ) -> anyhow::Result<()> {
-        let mut order: Vec<String> = Vec::new();
-        let mut index: HashMap<String, usize> = HashMap::new();
-        for row in rows {
-            for (k, _) in row {
-                if !index.contains_key(k) {
-                    index.insert(k.clone(), order.len());
-                    order.push(k.clone());
-                }
-            }
-        }
-        let mut cols: Vec<Vec<Option<&Cell>>> = vec![vec![None; rows.len()]; order.len()];
-        for (i, row) in rows.iter().enumerate() {
-            for (k, c) in row {
-                cols[index[k]][i] = Some(c);
-            }
-        }
-        let columns: Vec<Column> = order
-            .iter()
-            .zip(&cols)
-            .map(|(name, cells)| column(name, cells))
-            .collect();
-        let mut df = DataFrame::new_infer_height(columns)?;
-        match format {
-            TableFormat::Csv => CsvWriter::new(file).finish(&mut df)?,
-            TableFormat::Parquet => {
-                ParquetWriter::new(file).finish(&mut df)?;
-            }
-            TableFormat::Jsonl | TableFormat::Tum | TableFormat::Json => {
-                unreachable!("streamed or refused before")
-            }
-        }
-        Ok(())
+    /// Rows per batch written.
+    pub const BATCH_ROWS: usize = 8192;
+
+    enum Sink<'f> {
+        Csv(polars::io::csv::write::BatchedWriter<&'f mut std::fs::File>),
+        Parquet(polars::io::parquet::write::BatchedWriter<&'f mut std::fs::File>),
     }
 
-    fn column(name: &str, cells: &[Option<&Cell>]) -> Column {
-        let name = PlSmallStr::from_str(name);
-        let all = |f: fn(&Cell) -> bool| cells.iter().flatten().all(|c| f(c));
+    /// The columns fixed by the first batch.
+    struct Layout {
+        order: Vec<String>,
+        index: HashMap<String, usize>,
+        kinds: Vec<Kind>,
+    }
+
+    /// Streams rows into a CSV or Parquet file in batches.
+    pub struct TableWriter<'f> {
+        format: TableFormat,
+        file: Option<&'f mut std::fs::File>,
+        rows: Vec<Row>,
+        layout: Option<Layout>,
+        sink: Option<Sink<'f>>,
+        written: u64,
+    }
+
+    impl<'f> TableWriter<'f> {
+        pub fn new(format: TableFormat, file: &'f mut std::fs::File) -> Self {
+            TableWriter {
+                format,
+                file: Some(file),
+                rows: Vec::with_capacity(BATCH_ROWS),
+                layout: None,
+                sink: None,
+                written: 0,
+            }
+        }
+
+        pub fn push(&mut self, row: Row) -> anyhow::Result<()> {
+            self.rows.push(row);
+            if self.rows.len() >= BATCH_ROWS {
+                self.flush()?;
+            }
+            Ok(())
+        }
+
+        fn flush(&mut self) -> anyhow::Result<()> {
+            if self.rows.is_empty() && self.sink.is_some() {
+                return Ok(());
+            }
+            let layout = self.layout.get_or_insert_with(|| Layout::of(&self.rows));
+            let mut df = layout.frame(&self.rows, self.written)?;
+            self.written += self.rows.len() as u64;
+            self.rows.clear();
+            if self.sink.is_none() {
+                let file = self.file.take().expect("file until the first batch");
+                let schema = df.schema().as_ref().clone();
+                self.sink = Some(match self.format {
+                    TableFormat::Csv => Sink::Csv(CsvWriter::new(file).batched(&schema)?),
+                    _ => Sink::Parquet(ParquetWriter::new(file).batched(&schema)?),
+                });
+            }
+            if df.height() > 0 {
+                df.rechunk_mut();
+                match self.sink.as_mut().expect("opened above") {
+                    Sink::Csv(w) => w.write_batch(&df)?,
+                    Sink::Parquet(w) => w.write_batch(&df)?,
+                }
+            }
+            Ok(())
+        }
+
+        pub fn finish(mut self) -> anyhow::Result<()> {
+            self.flush()?;
+            match self.sink.as_mut() {
+                Some(Sink::Csv(w)) => w.finish()?,
+                Some(Sink::Parquet(w)) => {
+                    w.finish()?;
+                }
+                None => {}
+            }
+            Ok(())
+        }
+    }
+
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    enum Kind {
+        Bool,
+        I64,
+        U64,
+        F64,
+        Str,
+    }
+
+    impl Layout {
+        /// Union of the rows' columns in first-seen order, typed by their cells.
+        fn of(rows: &[Row]) -> Layout {
+            let mut order: Vec<String> = Vec::new();
+            let mut index: HashMap<String, usize> = HashMap::new();
+            let mut seen: Vec<Vec<&Cell>> = Vec::new();
+            for row in rows {
+                for (k, c) in row {
+                    let i = *index.entry(k.clone()).or_insert_with(|| {
+                        order.push(k.clone());
+                        seen.push(Vec::new());
+                        order.len() - 1
+                    });
+                    seen[i].push(c);
+                }
+            }
+            let kinds = seen.iter().map(|cells| kind_of(cells)).collect();
+            Layout {
+                order,
+                index,
+                kinds,
+            }
+        }
+
+        /// The rows as a data frame with this layout; rows are numbered from `first` in errors.
+        fn frame(&self, rows: &[Row], first: u64) -> anyhow::Result<DataFrame> {
+            let mut cols: Vec<Vec<Option<&Cell>>> = vec![vec![None; rows.len()]; self.order.len()];
+            for (i, row) in rows.iter().enumerate() {
+                for (k, c) in row {
+                    let Some(&j) = self.index.get(k) else {
+                        bail!(
+                            "message {} has a field `{k}` that none of the first {} messages had, so it has no column in this table; export with --format jsonl, or choose columns with --fields",
+                            first + i as u64 + 1,
+                            BATCH_ROWS
+                        );
+                    };
+                    if !fits(self.kinds[j], c) {
+                        bail!(
+                            "message {}: field `{k}` changed type ({c:?}) from the first {} messages; export with --format jsonl",
+                            first + i as u64 + 1,
+                            BATCH_ROWS
+                        );
+                    }
+                    cols[j][i] = Some(c);
+                }
+            }
+            let columns: Vec<Column> = self
+                .order
+                .iter()
+                .zip(&cols)
+                .zip(&self.kinds)
+                .map(|((name, cells), &kind)| column(name, cells, kind))
+                .collect();
+            Ok(DataFrame::new(rows.len(), columns)?)
+        }
+    }
+
+    fn kind_of(cells: &[&Cell]) -> Kind {
+        let all = |f: fn(&Cell) -> bool| cells.iter().all(|c| f(c));
         if all(|c| matches!(c, Cell::Bool(_))) {
-            let v: Vec<Option<bool>> = cells
-                .iter()
-                .map(|c| match c {
-                    Some(Cell::Bool(b)) => Some(*b),
-                    _ => None,
-                })
-                .collect();
-            Column::new(name, v)
+            Kind::Bool
         } else if all(|c| matches!(c, Cell::I64(_))) {
-            let v: Vec<Option<i64>> = cells
-                .iter()
-                .map(|c| match c {
-                    Some(Cell::I64(x)) => Some(*x),
-                    _ => None,
-                })
-                .collect();
-            Column::new(name, v)
+            Kind::I64
         } else if all(|c| matches!(c, Cell::U64(_))) {
-            let v: Vec<Option<u64>> = cells
-                .iter()
-                .map(|c| match c {
-                    Some(Cell::U64(x)) => Some(*x),
-                    _ => None,
-                })
-                .collect();
-            Column::new(name, v)
+            Kind::U64
         } else if all(|c| matches!(c, Cell::F64(_) | Cell::I64(_) | Cell::U64(_))) {
-            let v: Vec<Option<f64>> = cells
-                .iter()
-                .map(|c| match c {
-                    Some(Cell::F64(x)) => Some(*x),
-                    Some(Cell::I64(x)) => Some(*x as f64),
-                    Some(Cell::U64(x)) => Some(*x as f64),
-                    _ => None,
-                })
-                .collect();
-            Column::new(name, v)
+            Kind::F64
         } else {
-            let v: Vec<Option<String>> = cells
-                .iter()
-                .map(|c| {
-                    c.map(|c| match c {
-                        Cell::Str(s) => s.clone(),
-                        Cell::Bool(b) => b.to_string(),
-                        Cell::I64(x) => x.to_string(),
-                        Cell::U64(x) => x.to_string(),
-                        Cell::F64(x) => x.to_string(),
+            Kind::Str
+        }
+    }
+
+    fn fits(kind: Kind, c: &Cell) -> bool {
+        match kind {
+            Kind::Bool => matches!(c, Cell::Bool(_)),
+            Kind::I64 => matches!(c, Cell::I64(_)),
+            Kind::U64 => matches!(c, Cell::U64(_)),
+            Kind::F64 => matches!(c, Cell::F64(_) | Cell::I64(_) | Cell::U64(_)),
+            Kind::Str => true,
+        }
+    }
+
+    fn column(name: &str, cells: &[Option<&Cell>], kind: Kind) -> Column {
+        let name = PlSmallStr::from_str(name);
+        match kind {
+            Kind::Bool => {
+                let v: Vec<Option<bool>> = cells
+                    .iter()
+                    .map(|c| match c {
+                        Some(Cell::Bool(b)) => Some(*b),
+                        _ => None,
                     })
-                })
-                .collect();
-            Column::new(name, v)
+                    .collect();
+                Column::new(name, v)
+            }
+            Kind::I64 => {
+                let v: Vec<Option<i64>> = cells
+                    .iter()
+                    .map(|c| match c {
+                        Some(Cell::I64(x)) => Some(*x),
+                        _ => None,
+                    })
+                    .collect();
+                Column::new(name, v)
+            }
+            Kind::U64 => {
+                let v: Vec<Option<u64>> = cells
+                    .iter()
+                    .map(|c| match c {
+                        Some(Cell::U64(x)) => Some(*x),
+                        _ => None,
+                    })
+                    .collect();
+                Column::new(name, v)
+            }
+            Kind::F64 => {
+                let v: Vec<Option<f64>> = cells
+                    .iter()
+                    .map(|c| match c {
+                        Some(Cell::F64(x)) => Some(*x),
+                        Some(Cell::I64(x)) => Some(*x as f64),
+                        Some(Cell::U64(x)) => Some(*x as f64),
+                        _ => None,
+                    })
+                    .collect();
+                Column::new(name, v)
+            }
+            Kind::Str => {
+                let v: Vec<Option<String>> = cells
+                    .iter()
+                    .map(|c| {
+                        c.map(|c| match c {
+                            Cell::Str(s) => s.clone(),
+                            Cell::Bool(b) => b.to_string(),
+                            Cell::I64(x) => x.to_string(),
+                            Cell::U64(x) => x.to_string(),
+                            Cell::F64(x) => x.to_string(),
+                        })
+                    })
+                    .collect();
+                Column::new(name, v)
+            }
         }
     }
 }
-
 #[cfg(not(feature = "tables"))]
 mod tables {
     use super::{Row, TableFormat};
 
-    pub fn write(_: TableFormat, _: &mut std::fs::File, _: &[Row]) -> anyhow::Result<()> {
-        anyhow::bail!("odocal was built without the `tables` feature: CSV/Parquet export is unavailable; use --format jsonl")
+    /// Refuses: CSV/Parquet need the `tables` feature.
+    pub struct TableWriter;
+
+    impl TableWriter {
+        pub fn new(_: TableFormat, _: &mut std::fs::File) -> Self {
+            TableWriter
+        }
+
+        pub fn push(&mut self, _: Row) -> anyhow::Result<()> {
+            anyhow::bail!("odocal was built without the `tables` feature: CSV/Parquet export is unavailable; use --format jsonl")
+        }
+
+        pub fn finish(self) -> anyhow::Result<()> {
+            anyhow::bail!("odocal was built without the `tables` feature: CSV/Parquet export is unavailable; use --format jsonl")
+        }
     }
 }
 
@@ -500,7 +635,13 @@ fn export_trajectory(args: &Args, kind: TrajectoryKind) -> anyhow::Result<Outcom
     };
     crate::output::atomic::check_target(&args.out, args.force)?;
     let cfg = super::input::load_config(&args.config)?;
-    let loaded = super::input::load_all(&args.rec, &cfg, false, args.quiet)?;
+    let loaded = crate::calibrate::session::load_all_in(
+        &args.rec,
+        &cfg,
+        false,
+        args.quiet,
+        &args.window.spec(),
+    )?;
     let l = &loaded[0];
     let mut opt = crate::calibrate::session::options(&cfg);
     opt.estimate = !matches!(kind, TrajectoryKind::GroundTruth | TrajectoryKind::Nominal);

@@ -21,6 +21,40 @@ pub struct InputArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub window: WindowArgs,
+}
+
+/// `--start S --end S`: a time window of the recording.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct WindowArgs {
+    /// Read only from this time: seconds from the recording's first message (e.g. 120.5),
+    /// or an absolute log time in ns since the epoch (13 digits or more). Chunks before it
+    /// are not read.
+    #[arg(long, value_name = "S")]
+    pub start: Option<crate::ingest::TimePoint>,
+    /// Read only up to this time (same forms as --start).
+    #[arg(long, value_name = "S")]
+    pub end: Option<crate::ingest::TimePoint>,
+}
+
+impl WindowArgs {
+    pub fn spec(&self) -> crate::ingest::WindowSpec {
+        crate::ingest::WindowSpec {
+            start: self.start,
+            end: self.end,
+        }
+    }
+
+    /// Restricts a recording to the window (relative times from its own start).
+    pub fn apply(&self, rec: &mut crate::ingest::Recording) -> Result<()> {
+        let w = self
+            .spec()
+            .resolve(rec.start_ns)
+            .map_err(anyhow::Error::msg)?;
+        rec.set_window(w);
+        Ok(())
+    }
 }
 
 impl InputArgs {
@@ -30,7 +64,13 @@ impl InputArgs {
 
     /// Loads the recordings, pooled unless `each`.
     pub fn load(&self, cfg: &Config) -> Result<Vec<Loaded>> {
-        load_all(&self.rec, cfg, self.each, self.quiet)
+        crate::calibrate::session::load_all_in(
+            &self.rec,
+            cfg,
+            self.each,
+            self.quiet,
+            &self.window.spec(),
+        )
     }
 }
 

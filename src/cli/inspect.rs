@@ -21,6 +21,10 @@ pub struct Args {
     /// Config file (as for `calibrate`) for the role assignment shown.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// With --start/--end the messages in the window are counted (reading only the chunks
+    /// that overlap it); without, counts come from the summary.
+    #[command(flatten)]
+    pub window: super::input::WindowArgs,
 }
 
 /// One line of the per-topic table.
@@ -170,9 +174,13 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     let mut data_loss = false;
     let mut json = Vec::new();
     let n = groups.len();
-    for (k, g) in groups.iter().enumerate() {
+    for (k, mut g) in groups.into_iter().enumerate() {
+        args.window.apply(&mut g.recording)?;
         let mut r = report(&g.recording);
         r.joined = g.info.joined;
+        if !g.recording.window().is_all() {
+            count_in_window(&g.recording, &mut r)?;
+        }
         data_loss |= r.data_loss;
         let infos = crate::calibrate::extract::topic_infos(&g.recording);
         let roles = crate::calibrate::roles::assign(&infos, &cfg);
@@ -213,6 +221,41 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     } else {
         Outcome::Clean
     })
+}
+
+/// Replaces the summary's counts and time range by those of the messages in the window.
+fn count_in_window(rec: &Recording, r: &mut Report) -> anyhow::Result<()> {
+    let mut counts = vec![0u64; rec.connections().len()];
+    let (mut first, mut last) = (None::<u64>, None::<u64>);
+    let read = rec.read(&ingest::TopicFilter::All, |m| {
+        counts[m.connection.id as usize] += 1;
+        first = Some(first.map_or(m.log_time_ns, |f| f.min(m.log_time_ns)));
+        last = Some(last.map_or(m.log_time_ns, |l| l.max(m.log_time_ns)));
+        std::ops::ControlFlow::Continue(())
+    })?;
+    r.start_ns = first;
+    r.end_ns = last;
+    r.duration_s = match (first, last) {
+        (Some(a), Some(b)) => (b - a) as f64 * 1e-9,
+        _ => 0.0,
+    };
+    r.message_count = counts.iter().sum();
+    r.topics = rec
+        .connections()
+        .iter()
+        .map(|c| {
+            let c = Connection {
+                message_count: counts[c.id as usize],
+                ..c.clone()
+            };
+            topic_info(&c, r.duration_s)
+        })
+        .collect();
+    for w in &read.warnings {
+        r.warnings.push(w.to_string());
+    }
+    r.data_loss |= read.data_loss;
+    Ok(())
 }
 
 fn print_roles(roles: &anyhow::Result<crate::calibrate::roles::Roles>) {

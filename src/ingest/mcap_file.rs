@@ -24,6 +24,7 @@ const MESSAGE_HEADER: usize = 22;
 #[derive(Clone, Debug)]
 struct ChunkRef {
     start_time: u64,
+    end_time: u64,
     /// File offset of the chunk record (its opcode byte).
     offset: u64,
     /// Channels with messages in the chunk; empty when the file has no message indexes.
@@ -407,6 +408,7 @@ impl McapFile {
                 info.compression.insert(compression_name(&c.compression));
                 ChunkRef {
                     start_time: c.message_start_time,
+                    end_time: c.message_end_time,
                     offset: c.chunk_start_offset,
                     channels: c.message_index_offsets.keys().copied().collect(),
                 }
@@ -603,6 +605,9 @@ impl McapFile {
         merger: &mut Merger<'m>,
     ) -> ControlFlow<()> {
         for c in chunks {
+            if !sink.window.overlaps(c.start_time, c.end_time) {
+                continue;
+            }
             let wanted = c.channels.is_empty()
                 || c.channels
                     .iter()

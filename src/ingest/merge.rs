@@ -211,6 +211,7 @@ pub(super) fn read_files(
                         report: super::ReadReport::default(),
                         payload_zstd: false,
                         scratch: Vec::new(),
+                        window: rec.window,
                     };
                     let res = s.reader.read(&s.map, &mut sink);
                     (res, sink.report)

@@ -134,6 +134,96 @@ impl TopicFilter {
     }
 }
 
+/// A log-time window: only messages with `start_ns <= t <= end_ns` are delivered, and chunks
+/// whose time range (from the index) lies outside are not read at all.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct TimeWindow {
+    pub start_ns: Option<u64>,
+    pub end_ns: Option<u64>,
+}
+
+impl TimeWindow {
+    /// Whether a message time lies in the window.
+    pub fn contains(&self, t: u64) -> bool {
+        self.start_ns.is_none_or(|s| t >= s) && self.end_ns.is_none_or(|e| t <= e)
+    }
+
+    /// Whether a time range [a, b] meets the window.
+    pub fn overlaps(&self, a: u64, b: u64) -> bool {
+        self.start_ns.is_none_or(|s| b >= s) && self.end_ns.is_none_or(|e| a <= e)
+    }
+
+    /// Whether the window restricts anything.
+    pub fn is_all(&self) -> bool {
+        self.start_ns.is_none() && self.end_ns.is_none()
+    }
+}
+
+/// A time given on the command line: seconds from the recording's first message, or an
+/// absolute log time in ns since the Unix epoch (an integer of 13 digits or more).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TimePoint {
+    FromStart(f64),
+    Absolute(u64),
+}
+
+impl std::str::FromStr for TimePoint {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let s = s.trim();
+        if s.len() >= 13 && s.bytes().all(|b| b.is_ascii_digit()) {
+            return s
+                .parse()
+                .map(TimePoint::Absolute)
+                .map_err(|e| format!("`{s}`: {e}"));
+        }
+        match s.parse::<f64>() {
+            Ok(v) if v.is_finite() && v >= 0.0 => Ok(TimePoint::FromStart(v)),
+            _ => Err(format!(
+                "`{s}` is neither seconds from the recording start (e.g. 90.5) nor an absolute time in ns (e.g. 1765584000000000000)"
+            )),
+        }
+    }
+}
+
+impl TimePoint {
+    /// The log time it means for a recording starting at `start_ns`.
+    pub fn resolve(self, start_ns: Option<u64>) -> u64 {
+        match self {
+            TimePoint::Absolute(t) => t,
+            TimePoint::FromStart(s) => start_ns
+                .unwrap_or(0)
+                .saturating_add((s * 1e9).round() as u64),
+        }
+    }
+}
+
+/// `--start`/`--end` as given, resolved per recording by [`WindowSpec::resolve`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WindowSpec {
+    pub start: Option<TimePoint>,
+    pub end: Option<TimePoint>,
+}
+
+impl WindowSpec {
+    /// The window for a recording starting at `start_ns`; an error if it is empty.
+    pub fn resolve(&self, start_ns: Option<u64>) -> Result<TimeWindow, String> {
+        let w = TimeWindow {
+            start_ns: self.start.map(|t| t.resolve(start_ns)),
+            end_ns: self.end.map(|t| t.resolve(start_ns)),
+        };
+        if let (Some(a), Some(b)) = (w.start_ns, w.end_ns) {
+            if b < a {
+                return Err(format!(
+                    "the time window ends ({b} ns) before it starts ({a} ns)"
+                ));
+            }
+        }
+        Ok(w)
+    }
+}
+
 /// What [`Recording::read`] did.
 #[derive(Clone, Debug, Default)]
 pub struct ReadReport {
@@ -219,11 +309,16 @@ pub(crate) struct Sink<'c, 'f> {
     /// Payloads are zstd frames (rosbag2 per-message compression of MCAP storage).
     pub payload_zstd: bool,
     scratch: Vec<u8>,
+    /// Only messages in this window are delivered.
+    pub window: TimeWindow,
 }
 
 impl Sink<'_, '_> {
     /// Delivers one message.
     pub fn emit(&mut self, e: Emitted<'_>) -> ControlFlow<()> {
+        if !self.window.contains(e.log_time) {
+            return ControlFlow::Continue(());
+        }
         let connection = &self.conns[e.conn as usize];
         let data = if self.payload_zstd {
             if let Err(what) = rosbag2::unzstd(e.data, &mut self.scratch) {
@@ -309,6 +404,7 @@ pub struct Recording {
     connections: Vec<Connection>,
     sources: Vec<Source>,
     open_warnings: Vec<Warning>,
+    window: TimeWindow,
 }
 
 impl fmt::Debug for Recording {
@@ -322,6 +418,17 @@ impl fmt::Debug for Recording {
 }
 
 impl Recording {
+    /// Restricts every later [`Recording::read`] to a log-time window (chunks outside it are
+    /// skipped by the index).
+    pub fn set_window(&mut self, w: TimeWindow) {
+        self.window = w;
+    }
+
+    /// The window reads are restricted to.
+    pub fn window(&self) -> TimeWindow {
+        self.window
+    }
+
     /// All connections, indexed by [`Connection::id`].
     pub fn connections(&self) -> &[Connection] {
         &self.connections
@@ -369,6 +476,7 @@ impl Recording {
             report: ReadReport::default(),
             payload_zstd: false,
             scratch: Vec::new(),
+            window: self.window,
         };
         for w in &self.open_warnings {
             sink.warn(w.clone());
@@ -553,6 +661,7 @@ impl Builder {
             connections: self.connections,
             sources: self.sources.into_iter().map(|(_, s)| s).collect(),
             open_warnings: warnings,
+            window: TimeWindow::default(),
         }
     }
 }

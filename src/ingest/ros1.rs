@@ -114,6 +114,7 @@ fn record_at(buf: &[u8], pos: usize) -> Result<Option<Rec<'_>>, String> {
 #[derive(Clone, Debug)]
 struct ChunkRef {
     start_time: u64,
+    end_time: u64,
     pos: u64,
     conns: Vec<u32>,
 }
@@ -407,6 +408,9 @@ impl BagFile {
         merger: &mut Merger<'m>,
     ) -> ControlFlow<()> {
         for c in chunks {
+            if !sink.window.overlaps(c.start_time, c.end_time) {
+                continue;
+            }
             let wanted = c
                 .conns
                 .iter()
@@ -620,6 +624,7 @@ fn chunk_info(rec: &Rec<'_>) -> Option<(ChunkRef, Vec<(u32, u32)>)> {
     Some((
         ChunkRef {
             start_time,
+            end_time: rec.time(b"end_time").unwrap_or(u64::MAX).max(start_time),
             pos,
             conns,
         },

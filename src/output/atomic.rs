@@ -2,12 +2,83 @@
 //! directory, is flushed and fsynced, and is then renamed into place. A reader never sees a
 //! half-written file, a failed write leaves no debris, and an existing file is only replaced
 //! when the caller passes `force` (the CLI's `--force`).
+//!
+//! Every temporary file in flight is listed in a process-wide registry; after
+//! [`install_interrupt_cleanup`] a Ctrl-C (SIGINT) or SIGTERM removes them all and exits with
+//! 130 or 143, so an interrupted command leaves neither target nor temporary file behind.
 
 use anyhow::{bail, Context, Result};
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, ErrorKind, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, MutexGuard};
+
+/// Temporary files being written (removed by the interrupt handler).
+static IN_FLIGHT: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+fn in_flight() -> MutexGuard<'static, Vec<PathBuf>> {
+    IN_FLIGHT.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn register(p: &Path) {
+    in_flight().push(p.to_path_buf());
+}
+
+fn unregister(list: &mut Vec<PathBuf>, p: &Path) {
+    if let Some(i) = list.iter().position(|q| q == p) {
+        list.swap_remove(i);
+    }
+}
+
+/// Exit code after SIGINT (128 + 2).
+pub const EXIT_SIGINT: i32 = 130;
+/// Exit code after SIGTERM (128 + 15).
+pub const EXIT_SIGTERM: i32 = 143;
+
+/// On SIGINT or SIGTERM: removes every temporary file in flight and exits with 130 or 143.
+/// A commit that already began finishes first (the registry lock is held across it), so a
+/// target is either complete or absent. Call once at program start.
+pub fn install_interrupt_cleanup() -> Result<()> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])
+        .context("cannot install the signal handler")?;
+    std::thread::Builder::new()
+        .name("odocal-signals".into())
+        .spawn(move || {
+            if let Some(sig) = signals.forever().next() {
+                let list = in_flight();
+                for p in list.iter() {
+                    let _ = std::fs::remove_file(p);
+                }
+                eprintln!(
+                    "interrupted ({}); {} unfinished output file(s) removed",
+                    if sig == SIGINT { "SIGINT" } else { "SIGTERM" },
+                    list.len()
+                );
+                std::process::exit(if sig == SIGINT {
+                    EXIT_SIGINT
+                } else {
+                    EXIT_SIGTERM
+                });
+            }
+        })
+        .context("cannot start the signal thread")?;
+    Ok(())
+}
+
+/// Test hook (debug builds only): with `ODOCAL_TEST_STALL_WRITE` set, a writer that has put
+/// data into its temporary file stops here until the process is signalled, so tests can
+/// interrupt a write deterministically.
+pub fn test_stall_point() {
+    #[cfg(debug_assertions)]
+    if std::env::var_os("ODOCAL_TEST_STALL_WRITE").is_some() {
+        eprintln!("stalling for the test (ODOCAL_TEST_STALL_WRITE)");
+        loop {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    }
+}
 
 /// Writes `path` atomically: `write` fills a buffered temporary file next to `path`, which is
 /// then fsynced and renamed over `path`.
@@ -25,6 +96,7 @@ pub fn write_atomic(
     write(&mut out).with_context(|| format!("cannot write {}", path.display()))?;
     out.flush()
         .with_context(|| format!("cannot write {}", tmp.path().display()))?;
+    test_stall_point();
     let file = out
         .into_inner()
         .map_err(|e| e.into_error())
@@ -70,8 +142,10 @@ impl TempTarget {
     /// same directory (so the final rename never crosses file systems).
     pub fn new(target: &Path, force: bool) -> Result<Self> {
         check_target(target, force)?;
+        let tmp = temp_name(target);
+        register(&tmp);
         Ok(TempTarget {
-            tmp: temp_name(target),
+            tmp,
             target: target.to_path_buf(),
             force,
             done: false,
@@ -100,6 +174,8 @@ impl TempTarget {
     /// Moves the temporary file into place. Without `force` this never replaces a file that
     /// appeared meanwhile (a hard link is used where the file system supports it).
     pub fn commit(mut self) -> Result<()> {
+        let mut list = in_flight();
+        unregister(&mut list, &self.tmp);
         if !self.tmp.exists() {
             bail!(
                 "cannot write {}: the temporary file {} was not created",
@@ -114,6 +190,7 @@ impl TempTarget {
         }
         sync_dir(parent_dir(&self.target));
         self.done = true;
+        drop(list);
         Ok(())
     }
 
@@ -156,7 +233,9 @@ impl TempTarget {
 impl Drop for TempTarget {
     fn drop(&mut self) {
         if !self.done {
+            let mut list = in_flight();
             let _ = std::fs::remove_file(&self.tmp);
+            unregister(&mut list, &self.tmp);
         }
     }
 }
@@ -255,6 +334,23 @@ mod tests {
         assert!(format!("{err:#}").contains("does not exist"));
         let err = write_atomic(d.path(), true, |_| Ok(())).unwrap_err();
         assert!(format!("{err:#}").contains("is a directory"));
+    }
+
+    #[test]
+    fn temp_files_in_flight_are_registered_until_committed_or_dropped() {
+        let d = dir();
+        let p = d.path().join("r.txt");
+        let listed = |t: &Path| in_flight().iter().any(|q| q == t);
+        let t = TempTarget::new(&p, false).unwrap();
+        let tmp = t.path().to_path_buf();
+        assert!(listed(&tmp));
+        drop(t);
+        assert!(!listed(&tmp));
+        let t = TempTarget::new(&p, false).unwrap();
+        let tmp = t.path().to_path_buf();
+        t.create_file().unwrap();
+        t.commit().unwrap();
+        assert!(!listed(&tmp) && p.exists());
     }
 
     #[test]
