@@ -1,7 +1,8 @@
 //! `--start/--end`: exactly the messages in the window are exported and counted, relative
 //! times count from the recording's first message, absolute ones are ns, and chunks outside
 //! the window are not read at all (a damaged chunk before the window goes unnoticed, while a
-//! read of the whole file reports the loss).
+//! read of the whole file reports the loss); `inspect --check` finds that damage, which the
+//! summary-only `inspect` cannot.
 
 mod common;
 
@@ -129,6 +130,43 @@ fn window_exports_counts_and_skips_chunks_outside() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+
+    // inspect reads only the summary: the damage passes it; --check reads every chunk and
+    // reports the lost time range and topics (exit 3); the intact file checks clean.
+    let out = common::odocal().arg("inspect").arg(&bad).output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let out = common::odocal()
+        .args(["inspect", "--check", "--json"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let check = &v["check"];
+    assert_eq!(check["ok"], false);
+    let lost = check["lost"].as_array().unwrap();
+    assert_eq!(lost.len(), 1, "{check}");
+    assert_eq!(lost[0]["start_ns"].as_u64(), Some(c.message_start_time));
+    assert_eq!(lost[0]["end_ns"].as_u64(), Some(c.message_end_time));
+    let mut topics: Vec<String> = summary
+        .channels
+        .values()
+        .filter(|ch| c.message_index_offsets.contains_key(&ch.id))
+        .map(|ch| ch.topic.clone())
+        .collect();
+    topics.sort();
+    assert_eq!(lost[0]["topics"], serde_json::json!(topics));
+    assert!(!check["count_mismatches"].as_array().unwrap().is_empty());
+    let out = common::odocal()
+        .args(["inspect", "--check"])
+        .arg(&rec)
+        .run_ok();
+    assert!(String::from_utf8_lossy(&out.stdout).contains("result: intact"));
 
     // Errors: an empty window and a malformed time.
     let out = common::odocal()

@@ -25,6 +25,94 @@ pub struct Args {
     /// that overlap it); without, counts come from the summary.
     #[command(flatten)]
     pub window: super::input::WindowArgs,
+    /// Read every chunk and record of every file (like `mcap doctor`): decompression, CRCs,
+    /// record lengths, message counts against the index; report what is damaged and which
+    /// time ranges and topics are lost; exit 3 when anything is.
+    #[arg(long)]
+    pub check: bool,
+}
+
+/// What `--check` found.
+#[derive(Debug, Default, serde::Serialize)]
+pub struct CheckReport {
+    pub messages_read: u64,
+    /// Every problem met while reading.
+    pub problems: Vec<String>,
+    /// Damaged chunks: file, time range and topics lost.
+    pub lost: Vec<ingest::LostRange>,
+    /// Topics whose messages read differ from the count in the file's index/summary.
+    pub count_mismatches: Vec<CountMismatch>,
+    /// Nothing lost.
+    pub ok: bool,
+}
+
+/// A topic whose read count differs from the index.
+#[derive(Debug, serde::Serialize)]
+pub struct CountMismatch {
+    pub topic: String,
+    pub indexed: u64,
+    pub read: u64,
+}
+
+/// Reads everything and compares with the index.
+pub fn check(rec: &Recording) -> anyhow::Result<CheckReport> {
+    let mut counts = vec![0u64; rec.connections().len()];
+    let read = rec.read(&ingest::TopicFilter::All, |m| {
+        counts[m.connection.id as usize] += 1;
+        std::ops::ControlFlow::Continue(())
+    })?;
+    let mut out = CheckReport {
+        messages_read: read.messages_read,
+        problems: read.warnings.iter().map(|w| w.to_string()).collect(),
+        lost: read.lost.clone(),
+        ..CheckReport::default()
+    };
+    if rec.window().is_all() {
+        for c in rec.connections() {
+            let n = counts[c.id as usize];
+            if n != c.message_count {
+                out.count_mismatches.push(CountMismatch {
+                    topic: c.topic.clone(),
+                    indexed: c.message_count,
+                    read: n,
+                });
+            }
+        }
+    }
+    out.ok = !read.data_loss && out.count_mismatches.is_empty();
+    Ok(out)
+}
+
+fn print_check(c: &CheckReport) {
+    println!("\nCheck (every chunk and record read):");
+    println!("  messages read: {}", c.messages_read);
+    for p in &c.problems {
+        println!("  problem: {p}");
+    }
+    for l in &c.lost {
+        println!(
+            "  lost: {} from {} to {} s ({:.3} s) on {}",
+            l.file.display(),
+            secs(Some(l.start_ns)),
+            secs(Some(l.end_ns)),
+            l.end_ns.saturating_sub(l.start_ns) as f64 * 1e-9,
+            if l.topics.is_empty() {
+                "unknown topics".to_string()
+            } else {
+                l.topics.join(", ")
+            }
+        );
+    }
+    for m in &c.count_mismatches {
+        println!(
+            "  {}: the index lists {} messages, {} were read",
+            m.topic, m.indexed, m.read
+        );
+    }
+    println!(
+        "  result: {}",
+        if c.ok { "intact" } else { "DAMAGED (exit 3)" }
+    );
 }
 
 /// One line of the per-topic table.
@@ -181,6 +269,13 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
         if !g.recording.window().is_all() {
             count_in_window(&g.recording, &mut r)?;
         }
+        let checked = if args.check {
+            let c = check(&g.recording)?;
+            data_loss |= !c.ok;
+            Some(c)
+        } else {
+            None
+        };
         data_loss |= r.data_loss;
         let infos = crate::calibrate::extract::topic_infos(&g.recording);
         let roles = crate::calibrate::roles::assign(&infos, &cfg);
@@ -190,6 +285,9 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
                 Ok(roles) => serde_json::to_value(roles)?,
                 Err(e) => serde_json::json!({"error": format!("{e:#}")}),
             };
+            if let Some(c) = &checked {
+                v["check"] = serde_json::to_value(c)?;
+            }
             json.push(v);
         } else {
             if n > 1 {
@@ -203,6 +301,9 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
             }
             print_table(&r);
             print_roles(&roles);
+            if let Some(c) = &checked {
+                print_check(c);
+            }
         }
         for w in &r.warnings {
             eprintln!("warning: {w}");

@@ -616,6 +616,7 @@ impl McapFile {
                 continue;
             }
             merger.drain(c.start_time, &mut |e| sink.emit(e))?;
+            let before = sink.report.warnings.len();
             match record_at(&self.map, c.offset as usize) {
                 Ok(Some(rec)) if rec.op == op::CHUNK => self.load_chunk(&rec, map, sink, merger),
                 Ok(_) => sink.warn(Warning {
@@ -626,6 +627,13 @@ impl McapFile {
                 }),
                 Err(what) => sink.warn(self.truncated(c.offset as usize, &what)),
             }
+            sink.note_lost(
+                before,
+                &self.path,
+                (c.start_time, c.end_time),
+                c.channels.iter().map(|&ch| u64::from(ch)),
+                map,
+            );
         }
         ControlFlow::Continue(())
     }

@@ -273,6 +273,7 @@ pub(super) fn read_files(
             };
             report.data_loss |= r.data_loss;
             report.warnings.extend(r.warnings);
+            report.lost.extend(r.lost);
             if let Err(e) = res {
                 first_err.get_or_insert(e);
             }

@@ -235,6 +235,17 @@ pub struct ReadReport {
     pub data_loss: bool,
     /// Whether the callback stopped the read early.
     pub stopped: bool,
+    /// Time ranges and topics of indexed chunks that could not be read.
+    pub lost: Vec<LostRange>,
+}
+
+/// Messages lost with one damaged chunk: its file, time range (from the index) and topics.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct LostRange {
+    pub file: PathBuf,
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub topics: Vec<String>,
 }
 
 impl ReadReport {
@@ -354,6 +365,36 @@ impl Sink<'_, '_> {
     /// Records a warning.
     pub fn warn(&mut self, w: Warning) {
         self.report.warn(w);
+    }
+
+    /// Records the loss of an indexed chunk when reading it added a data-loss warning since
+    /// `warnings_before`; `locals` are its connections' local ids.
+    pub fn note_lost(
+        &mut self,
+        warnings_before: usize,
+        file: &Path,
+        (start_ns, end_ns): (u64, u64),
+        locals: impl Iterator<Item = u64>,
+        map: &LocalMap,
+    ) {
+        if !self.report.warnings[warnings_before.min(self.report.warnings.len())..]
+            .iter()
+            .any(|w| w.data_loss)
+        {
+            return;
+        }
+        let mut topics: Vec<String> = locals
+            .filter_map(|l| map.get(l))
+            .map(|g| self.topic(g).to_string())
+            .collect();
+        topics.sort();
+        topics.dedup();
+        self.report.lost.push(LostRange {
+            file: file.to_path_buf(),
+            start_ns,
+            end_ns,
+            topics,
+        });
     }
 }
 
@@ -488,6 +529,7 @@ impl Recording {
             report.messages_read += merged.messages_read;
             report.data_loss |= merged.data_loss;
             report.warnings.extend(merged.warnings);
+            report.lost.extend(merged.lost);
             report.stopped = merged.stopped;
             return Ok(report);
         }

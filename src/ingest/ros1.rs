@@ -419,6 +419,7 @@ impl BagFile {
                 continue;
             }
             merger.drain(c.start_time, &mut |e| sink.emit(e))?;
+            let before = sink.report.warnings.len();
             match record_at(&self.map, c.pos as usize) {
                 Ok(Some(rec)) if rec.op() == Some(OP_CHUNK) => {
                     let w = self.load_chunk(&rec, map, sink, merger);
@@ -432,6 +433,13 @@ impl BagFile {
                 }),
                 Err(what) => sink.warn(self.truncated(c.pos as usize, &what)),
             }
+            sink.note_lost(
+                before,
+                &self.path,
+                (c.start_time, c.end_time),
+                c.conns.iter().map(|&id| u64::from(id)),
+                map,
+            );
         }
         ControlFlow::Continue(())
     }
