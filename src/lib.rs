@@ -4,6 +4,7 @@
 pub mod calibrate;
 pub mod cli;
 pub mod design;
+pub mod diagnosis;
 pub mod estimate;
 pub mod ingest;
 pub mod model;
@@ -13,3 +14,4 @@ pub mod segment;
 pub mod signals;
 pub mod sim;
 pub mod stats;
+pub mod study;

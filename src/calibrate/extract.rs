@@ -5,6 +5,7 @@
 use super::config::{AngleUnit, Config, EncoderUnit, TimeSource};
 use super::measure::Signals;
 use super::roles::{assign, short_type, Roles, TopicInfo};
+use crate::diagnosis::{warn, Code, Diagnosis};
 use crate::ingest::{Recording, TopicFilter};
 use crate::model::WheelParams;
 use crate::msg::{header_stamp_path, Decoder, Extractor, FieldPath, MsgDefs, Scalar, Value, Wire};
@@ -20,7 +21,7 @@ pub struct Extracted {
     pub signals: Signals,
     pub roles: Roles,
     pub notes: Vec<String>,
-    pub warnings: Vec<String>,
+    pub warnings: Vec<Diagnosis>,
     /// Messages were lost while reading (exit code 3).
     pub data_loss: bool,
     /// Clock offsets of files from other machines (ground truth recorded elsewhere).
@@ -362,22 +363,25 @@ pub fn extract(
     })?;
     bar.finish_and_clear();
     for w in &report.warnings {
-        warnings.push(w.to_string());
+        warnings.push(warn(Code::IngestWarning, w.to_string()));
     }
     if bad > 0 {
-        warnings.push(format!(
-            "{bad} message(s) could not be decoded and were skipped; first: {}",
-            first_error.unwrap_or_default()
+        warnings.push(warn(
+            Code::UndecodableMessages,
+            format!(
+                "{bad} message(s) could not be decoded and were skipped; first: {}",
+                first_error.unwrap_or_default()
+            ),
         ));
     }
     for (role, k) in &missing {
-        warnings.push(format!("{k} {role} message(s) lack the configured fields (e.g. a joint missing after a restart) and were skipped"));
+        warnings.push(warn(Code::MissingFields, format!("{k} {role} message(s) lack the configured fields (e.g. a joint missing after a restart) and were skipped")));
     }
 
     // Encoders → accumulated wheel rotation.
     let (idx, back) = sort_by_time(&enc_t);
     if back > 0 {
-        warnings.push(format!("encoder stamps went backwards {back} time(s) (clock jump or out-of-order delivery); samples were put in time order"));
+        warnings.push(warn(Code::StampsOutOfOrder, format!("encoder stamps went backwards {back} time(s) (clock jump or out-of-order delivery); samples were put in time order")));
     }
     let t_sorted: Vec<i64> = idx.iter().map(|&i| enc_t[i]).collect();
     let wheels = match enc.unit {
@@ -423,8 +427,9 @@ pub fn extract(
     } else {
         let (idx, back) = sort_by_time(&gyro.t_ns);
         if back > 0 {
-            warnings.push(format!(
-                "gyro stamps went backwards {back} time(s); put in time order"
+            warnings.push(warn(
+                Code::StampsOutOfOrder,
+                format!("gyro stamps went backwards {back} time(s); put in time order"),
             ));
         }
         Some(GyroTrack {
@@ -502,7 +507,7 @@ fn clock_offset(
     track: &mut PoseTrack,
     configured: Option<f64>,
     notes: &mut Vec<String>,
-    warnings: &mut Vec<String>,
+    warnings: &mut Vec<Diagnosis>,
 ) -> Vec<ClockOffset> {
     use crate::signals::clock::{dead_reckon, estimate_offset, OffsetOptions};
     let gt_files = rec.files_with_topic(truth_topic);
@@ -556,10 +561,10 @@ fn clock_offset(
                 }
             ));
             if e.at_search_limit {
-                warnings.push(format!(
+                warnings.push(warn(Code::ClockOffsetAtLimit, format!(
                     "the clock offset of {file} lies at the edge of the ±{} s search: not corrected; give it as [time] ground_truth_offset_s",
                     OffsetOptions::default().max_lag_s
-                ));
+                )));
             } else if applied {
                 shift(track, e.offset_s);
             }
@@ -572,9 +577,9 @@ fn clock_offset(
             }]
         }
         Err(err) => {
-            warnings.push(format!(
+            warnings.push(warn(Code::ClockOffsetUnestimated, format!(
                 "ground truth comes from another file ({file}) but its clock offset against the robot's could not be estimated ({err}); used as recorded (set [time] ground_truth_offset_s if the clocks differ)"
-            ));
+            )));
             Vec::new()
         }
     }
