@@ -27,6 +27,7 @@ use serde::Serialize;
 pub enum Method {
     Heading,
     Umbmark,
+    Trajectory,
 }
 
 #[derive(Clone, Debug)]
@@ -154,9 +155,35 @@ pub struct Calibration {
     pub verification: Vec<VerificationRow>,
     pub comparisons: Vec<Comparison>,
     pub track: Option<TrackAdvice>,
+    /// The trajectory method (moving reference or tuple file).
+    pub trajectory: Option<super::trajectory::TrajectoryEstimate>,
+    /// Pairwise E_b/E_d agreement of the methods that produced estimates.
+    pub agreement: Vec<super::trajectory::Agreement>,
     /// Distance scale E_s (None without straight legs measured at both ends).
     pub scale: Option<ScaleEstimate>,
     pub warnings: Vec<Diagnosis>,
+}
+
+impl Calibration {
+    /// A calibration with nothing estimated (e.g. `--tuples` without a recording).
+    pub fn empty() -> Calibration {
+        Calibration {
+            segmentation: Segmentation::default(),
+            measures: Vec::new(),
+            gyro_bias: None,
+            nonsystematic: None,
+            umbmark: None,
+            umbmark_detail: None,
+            heading: None,
+            verification: Vec::new(),
+            comparisons: Vec::new(),
+            track: None,
+            trajectory: None,
+            agreement: Vec::new(),
+            scale: None,
+            warnings: Vec::new(),
+        }
+    }
 }
 
 fn ci(i: &Interval) -> [f64; 2] {
@@ -290,6 +317,8 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
             verification: Vec::new(),
             comparisons: Vec::new(),
             track: None,
+            trajectory: None,
+            agreement: Vec::new(),
             scale: None,
             warnings,
         };
@@ -354,6 +383,8 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         verification,
         comparisons,
         track,
+        trajectory: None,
+        agreement: Vec::new(),
         scale,
         warnings,
     }
@@ -384,9 +415,7 @@ fn fit_straight_legs(
     params: &WheelParams,
     warnings: &mut Vec<Diagnosis>,
 ) -> Option<LegFit> {
-    if s.truth.is_none() {
-        return None;
-    }
+    s.truth.as_ref()?;
     const MIN_LEGS: usize = 6;
     if legs.len() < MIN_LEGS {
         warnings.push(warn(

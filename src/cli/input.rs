@@ -9,8 +9,8 @@ use std::path::PathBuf;
 pub struct InputArgs {
     /// Recordings (MCAP, ROS1 bag, rosbag2 directory or storage file). Files whose time
     /// ranges overlap or follow each other are one recording; recordings far apart in time
-    /// are pooled into one analysis unless --each is given.
-    #[arg(required = true)]
+    /// are pooled into one analysis unless --each is given. (`calibrate --tuples FILE`
+    /// needs none.)
     pub rec: Vec<PathBuf>,
     /// Config file (TOML): geometry, role topics and field paths, segmentation overrides.
     #[arg(long)]
@@ -64,6 +64,9 @@ impl InputArgs {
 
     /// Loads the recordings, pooled unless `each`.
     pub fn load(&self, cfg: &Config) -> Result<Vec<Loaded>> {
+        if self.rec.is_empty() {
+            anyhow::bail!("no recording given (REC...)");
+        }
         crate::calibrate::session::load_all_in(
             &self.rec,
             cfg,

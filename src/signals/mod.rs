@@ -5,6 +5,7 @@
 
 pub mod clock;
 pub mod gyro;
+pub mod intervals;
 pub mod truth;
 pub mod wheels;
 
