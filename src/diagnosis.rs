@@ -79,6 +79,12 @@ codes! {
     StampsOutOfOrder = "stamps-out-of-order", Info;
     /// Pooled recordings differ in which roles they have (one has a gyro, another not).
     RoleMissingInRecording = "role-missing-in-recording", Warning;
+    /// The ground truth comes from another file (another machine) and its clock offset
+    /// against the robot's could not be estimated from the motion; used as recorded.
+    ClockOffsetUnestimated = "clock-offset-unestimated", Warning;
+    /// The estimated clock offset of the ground truth's file lies at the edge of the search
+    /// range; not corrected.
+    ClockOffsetAtLimit = "clock-offset-at-limit", Warning;
     // --- segmentation
     /// Runs overlapping a configured exclusion were dropped.
     RunsExcluded = "runs-excluded", Info;

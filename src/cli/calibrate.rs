@@ -146,14 +146,12 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
             }
         }
         if a.json {
-            json_out.push(json_report(
-                c,
-                &names,
-                notes,
-                warnings,
-                params.as_ref(),
-                &opts.belief,
-            ));
+            let mut v = json_report(c, &names, notes, warnings, params.as_ref(), &opts.belief);
+            if let Some(l) = l {
+                v["clock_offsets"] = serde_json::to_value(&l.clock_offsets)?;
+                v["grouping"] = serde_json::to_value(&l.grouping)?;
+            }
+            json_out.push(v);
         } else {
             write!(
                 out,

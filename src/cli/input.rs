@@ -1,24 +1,60 @@
 //! Recording inputs shared by `calibrate`, `segment` and `replay`: paths, config, pooling.
 
 use crate::calibrate::config::Config;
-use crate::calibrate::session::{load_one, pool, Loaded};
+use crate::calibrate::session::Loaded;
 use anyhow::Result;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct InputArgs {
-    /// Recordings (MCAP, ROS1 bag, rosbag2 directory or storage file). Several are pooled
-    /// into one analysis unless --each is given. (`calibrate --tuples FILE` needs none.)
+    /// Recordings (MCAP, ROS1 bag, rosbag2 directory or storage file). Files whose time
+    /// ranges overlap or follow each other are one recording; recordings far apart in time
+    /// are pooled into one analysis unless --each is given. (`calibrate --tuples FILE`
+    /// needs none.)
     pub rec: Vec<PathBuf>,
     /// Config file (TOML): geometry, role topics and field paths, segmentation overrides.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// One analysis per recording instead of pooling them.
+    /// One analysis per recording (files of one session still joined) instead of pooling.
     #[arg(long)]
     pub each: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    #[command(flatten)]
+    pub window: WindowArgs,
+}
+
+/// `--start S --end S`: a time window of the recording.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct WindowArgs {
+    /// Read only from this time: seconds from the recording's first message (e.g. 120.5),
+    /// or an absolute log time in ns since the epoch (13 digits or more). Chunks before it
+    /// are not read.
+    #[arg(long, value_name = "S")]
+    pub start: Option<crate::ingest::TimePoint>,
+    /// Read only up to this time (same forms as --start).
+    #[arg(long, value_name = "S")]
+    pub end: Option<crate::ingest::TimePoint>,
+}
+
+impl WindowArgs {
+    pub fn spec(&self) -> crate::ingest::WindowSpec {
+        crate::ingest::WindowSpec {
+            start: self.start,
+            end: self.end,
+        }
+    }
+
+    /// Restricts a recording to the window (relative times from its own start).
+    pub fn apply(&self, rec: &mut crate::ingest::Recording) -> Result<()> {
+        let w = self
+            .spec()
+            .resolve(rec.start_ns)
+            .map_err(anyhow::Error::msg)?;
+        rec.set_window(w);
+        Ok(())
+    }
 }
 
 impl InputArgs {
@@ -31,7 +67,13 @@ impl InputArgs {
         if self.rec.is_empty() {
             anyhow::bail!("no recording given (REC...)");
         }
-        load_all(&self.rec, cfg, self.each, self.quiet)
+        crate::calibrate::session::load_all_in(
+            &self.rec,
+            cfg,
+            self.each,
+            self.quiet,
+            &self.window.spec(),
+        )
     }
 }
 
@@ -42,15 +84,7 @@ pub fn load_config(path: &Option<PathBuf>) -> Result<Config> {
     }
 }
 
-/// Loads the recordings, pooled unless `each`.
+/// Loads the recordings: files of one session joined, separate sessions pooled unless `each`.
 pub fn load_all(recs: &[PathBuf], cfg: &Config, each: bool, quiet: bool) -> Result<Vec<Loaded>> {
-    let loaded: Vec<Loaded> = recs
-        .iter()
-        .map(|p| load_one(p, cfg, quiet))
-        .collect::<Result<_>>()?;
-    Ok(if each || loaded.len() < 2 {
-        loaded
-    } else {
-        vec![pool(loaded)]
-    })
+    crate::calibrate::session::load_all(recs, cfg, each, quiet)
 }
