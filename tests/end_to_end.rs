@@ -423,7 +423,7 @@ fn split(
         y: (kp..p.t_ns.len())
             .map(|i| sn * p.x[i] + c * p.y[i])
             .collect(),
-        yaw: p.yaw[kp..].iter().copied().collect(),
+        yaw: p.yaw[kp..].to_vec(),
     };
     use odocal::calibrate::measure::Signals;
     (
