@@ -79,6 +79,12 @@ codes! {
     StampsOutOfOrder = "stamps-out-of-order", Info;
     /// Pooled recordings differ in which roles they have (one has a gyro, another not).
     RoleMissingInRecording = "role-missing-in-recording", Warning;
+    /// The ground truth comes from another file (another machine) and its clock offset
+    /// against the robot's could not be estimated from the motion; used as recorded.
+    ClockOffsetUnestimated = "clock-offset-unestimated", Warning;
+    /// The estimated clock offset of the ground truth's file lies at the edge of the search
+    /// range; not corrected.
+    ClockOffsetAtLimit = "clock-offset-at-limit", Warning;
     // --- segmentation
     /// Runs overlapping a configured exclusion were dropped.
     RunsExcluded = "runs-excluded", Info;
@@ -132,6 +138,8 @@ codes! {
     TooFewLegs = "too-few-legs", Warning;
     /// The leg-based fit of k_r, k_l and E_s failed.
     LegFitFailed = "leg-fit-failed", Warning;
+    /// The trajectory method (moving pose reference or tuple file) gave no estimate.
+    TrajectoryUnestimated = "trajectory-unestimated", Warning;
 }
 
 impl fmt::Display for Code {

@@ -2,7 +2,7 @@
 //! calibrate. Shared by `calibrate`, `segment`, `replay` and trajectory export.
 
 use super::config::Config;
-use super::extract::{extract, Extracted};
+use super::extract::{extract, ClockOffset, Extracted};
 use super::measure::Signals;
 use super::pipeline::{calibrate, Calibration, Options};
 use crate::diagnosis::{warn, Code, Diagnosis};
@@ -18,6 +18,10 @@ pub struct Loaded {
     pub notes: Vec<String>,
     pub warnings: Vec<Diagnosis>,
     pub data_loss: bool,
+    /// How the given files were put together into recordings (one entry per recording).
+    pub grouping: Vec<ingest::GroupInfo>,
+    /// Clock offsets of files from other machines, estimated or configured.
+    pub clock_offsets: Vec<ClockOffset>,
 }
 
 /// Options from the config.
@@ -43,20 +47,98 @@ pub fn options(cfg: &Config) -> Options {
 pub fn load_one(path: &PathBuf, cfg: &Config, quiet: bool) -> Result<Loaded> {
     let rec = ingest::open(std::slice::from_ref(path))
         .with_context(|| format!("cannot open {}", path.display()))?;
+    let info = ingest::GroupInfo {
+        paths: vec![path.clone()],
+        joined: ingest::Joined::Single,
+        start_ns: rec.start_ns,
+        end_ns: rec.end_ns,
+    };
+    load_recording(&rec, info, cfg, quiet)
+}
+
+/// Extracts the signals of an opened recording.
+pub fn load_recording(
+    rec: &ingest::Recording,
+    info: ingest::GroupInfo,
+    cfg: &Config,
+    quiet: bool,
+) -> Result<Loaded> {
+    let label = info
+        .paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(" + ");
     let belief = WheelParams::nominal(&cfg.robot.geometry());
     let Extracted {
         signals,
-        notes,
+        mut notes,
         warnings,
         data_loss,
+        clock_offsets,
         ..
-    } = extract(&rec, cfg, &belief, quiet).with_context(|| format!("{}", path.display()))?;
+    } = extract(rec, cfg, &belief, quiet).with_context(|| label.clone())?;
+    if info.paths.len() > 1 {
+        notes.insert(
+            0,
+            format!(
+                "recording {label}: {}",
+                info.joined.describe(info.paths.len())
+            ),
+        );
+    }
     Ok(Loaded {
-        names: vec![path.display().to_string()],
+        names: info.paths.iter().map(|p| p.display().to_string()).collect(),
         signals,
         notes,
         warnings,
         data_loss,
+        grouping: vec![info],
+        clock_offsets,
+    })
+}
+
+/// Opens the given paths, joins those of one recording (overlapping or consecutive in time,
+/// see [`ingest::open_grouped`]) and extracts each recording; recordings far apart in time
+/// are pooled into one analysis ([`pool`]) unless `each`.
+pub fn load_all(paths: &[PathBuf], cfg: &Config, each: bool, quiet: bool) -> Result<Vec<Loaded>> {
+    load_all_in(paths, cfg, each, quiet, &ingest::WindowSpec::default())
+}
+
+/// [`load_all`] restricted to a time window (relative times from each recording's start).
+pub fn load_all_in(
+    paths: &[PathBuf],
+    cfg: &Config,
+    each: bool,
+    quiet: bool,
+    window: &ingest::WindowSpec,
+) -> Result<Vec<Loaded>> {
+    let groups = ingest::open_grouped(paths).context("cannot open the recordings")?;
+    let loaded: Vec<Loaded> = groups
+        .into_iter()
+        .map(|mut g| {
+            let w = window
+                .resolve(g.recording.start_ns)
+                .map_err(anyhow::Error::msg)?;
+            g.recording.set_window(w);
+            let mut l = load_recording(&g.recording, g.info, cfg, quiet)?;
+            if !w.is_all() {
+                l.notes.insert(
+                    0,
+                    format!(
+                        "time window {} .. {} ns (log time)",
+                        w.start_ns.map_or("start".into(), |t| t.to_string()),
+                        w.end_ns.map_or("end".into(), |t| t.to_string())
+                    ),
+                );
+            }
+            Ok(l)
+        })
+        .collect::<Result<_>>()?;
+    Ok(if each || loaded.len() < 2 {
+        loaded
+    } else {
+        vec![pool(loaded)]
     })
 }
 
@@ -137,7 +219,19 @@ pub fn pool(mut parts: Vec<Loaded>) -> Loaded {
                 t @ None => *t = Some(pt),
             }
         }
+        match (&mut out.signals.reference, p.signals.reference) {
+            (Some(t), Some(pt)) => {
+                t.t_ns.extend(pt.t_ns.iter().map(|v| v + shift));
+                t.x.extend(pt.x);
+                t.y.extend(pt.y);
+                t.yaw.extend(pt.yaw);
+            }
+            (t @ None, Some(_)) => *t = None,
+            _ => {}
+        }
         out.names.extend(p.names);
+        out.grouping.extend(p.grouping);
+        out.clock_offsets.extend(p.clock_offsets);
         out.notes.extend(p.notes);
         out.warnings.extend(p.warnings);
         out.data_loss |= p.data_loss;
@@ -180,7 +274,53 @@ pub fn run(l: &Loaded, cfg: &Config, seed: u64) -> Calibration {
         .iter()
         .map(|[a, b]| (t0 + (a * 1e9) as i64, t0 + (b * 1e9) as i64))
         .collect();
-    calibrate(&l.signals, &o)
+    let mut c = calibrate(&l.signals, &o);
+    run_trajectory(&mut c, &l.signals, cfg);
+    c
+}
+
+/// The trajectory method on the recording's moving reference (`[reference]`), or else on its
+/// ground truth when that is a moving track; then the agreement between methods.
+pub fn run_trajectory(c: &mut Calibration, s: &Signals, cfg: &Config) {
+    use crate::diagnosis::{warn, Code};
+    let g = cfg.robot.geometry();
+    let (track, source, io) = match (&s.reference, &cfg.reference, &s.truth) {
+        (Some(r), Some(rc), _) => (r, "reference", rc.interval_options()),
+        (None, Some(_), _) => {
+            c.warnings.push(warn(
+                Code::TrajectoryUnestimated,
+                "trajectory method not estimated: the [reference] topic gave no poses",
+            ));
+            return;
+        }
+        (_, None, Some(t)) => (t, "ground truth", Default::default()),
+        _ => {
+            c.warnings.push(warn(Code::TrajectoryUnestimated, "trajectory method not estimated: no moving pose reference (name one in the config: [reference] topic = \"/your/pose\")"));
+            return;
+        }
+    };
+    let set = crate::signals::intervals::build(&s.wheels, track, &io);
+    match super::trajectory::estimate(&set.intervals, &g, source) {
+        Ok(mut t) => {
+            t.source = format!(
+                "{source}: {} intervals of ≥ {} s ({} stops, {} hand moves, {} gaps left out)",
+                set.intervals.len(),
+                io.length_s,
+                set.stops,
+                set.hand_moves,
+                set.gaps
+            );
+            c.trajectory = Some(t);
+        }
+        Err(e) => c.warnings.push(warn(
+            Code::TrajectoryUnestimated,
+            format!(
+                "trajectory method not estimated from the {source} ({} intervals): {e}",
+                set.intervals.len()
+            ),
+        )),
+    }
+    c.agreement = super::trajectory::agreement(c);
 }
 
 /// Signals straight from a simulated session (no file in between), conditioned like a
@@ -217,5 +357,6 @@ pub fn from_simulation(sess: &crate::sim::Session) -> Signals {
         wheels,
         gyro,
         truth,
+        reference: None,
     }
 }

@@ -5,12 +5,14 @@ use std::path::PathBuf;
 
 use super::Outcome;
 use crate::ingest::{self, Connection, Recording};
-use crate::msg::{Dialect, MsgDefs, MsgError, Wire};
+pub use crate::msg::DefinitionSource;
+use crate::msg::Wire;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Recording(s): MCAP files, ROS1 bags, rosbag2 directories or storage files. Several
-    /// files (split bags) are read as one recording.
+    /// Recording(s): MCAP files, ROS1 bags, rosbag2 directories or storage files. Files
+    /// whose time ranges overlap or follow each other (split bags) are one recording; files
+    /// far apart in time are shown one recording after the other.
     #[arg(required = true)]
     pub rec: Vec<PathBuf>,
     /// Print JSON instead of a table.
@@ -19,45 +21,98 @@ pub struct Args {
     /// Config file (as for `calibrate`) for the role assignment shown.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// With --start/--end the messages in the window are counted (reading only the chunks
+    /// that overlap it); without, counts come from the summary.
+    #[command(flatten)]
+    pub window: super::input::WindowArgs,
+    /// Read every chunk and record of every file (like `mcap doctor`): decompression, CRCs,
+    /// record lengths, message counts against the index; report what is damaged and which
+    /// time ranges and topics are lost; exit 3 when anything is.
+    #[arg(long)]
+    pub check: bool,
 }
 
-/// Where a topic's message definition comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DefinitionSource {
-    /// Carried by the file.
-    Embedded,
-    /// From odocal's built-in table (file carries none).
-    BuiltIn,
-    /// Neither: the topic cannot be decoded.
-    Missing,
+/// What `--check` found.
+#[derive(Debug, Default, serde::Serialize)]
+pub struct CheckReport {
+    pub messages_read: u64,
+    /// Every problem met while reading.
+    pub problems: Vec<String>,
+    /// Damaged chunks: file, time range and topics lost.
+    pub lost: Vec<ingest::LostRange>,
+    /// Topics whose messages read differ from the count in the file's index/summary.
+    pub count_mismatches: Vec<CountMismatch>,
+    /// Nothing lost.
+    pub ok: bool,
 }
 
-/// The decoding dialect of a connection (from its schema or message encoding).
-pub fn dialect_of(c: &Connection) -> Result<Dialect, MsgError> {
-    if !c.schema_encoding.is_empty() {
-        return Dialect::from_schema_encoding(&c.schema_encoding);
-    }
-    match Wire::from_message_encoding(&c.message_encoding)? {
-        Wire::Ros1 => Ok(Dialect::Ros1),
-        Wire::Cdr => Ok(Dialect::Ros2),
-    }
+/// A topic whose read count differs from the index.
+#[derive(Debug, serde::Serialize)]
+pub struct CountMismatch {
+    pub topic: String,
+    pub indexed: u64,
+    pub read: u64,
 }
 
-/// The parsed definitions of a connection's type and where they came from.
-pub fn definitions(c: &Connection) -> Result<(MsgDefs, DefinitionSource), MsgError> {
-    let dialect = dialect_of(c)?;
-    if c.definition.trim().is_empty() {
-        Ok((
-            MsgDefs::builtin(&c.msgtype, dialect)?,
-            DefinitionSource::BuiltIn,
-        ))
-    } else {
-        Ok((
-            MsgDefs::parse(&c.msgtype, &c.definition, dialect)?,
-            DefinitionSource::Embedded,
-        ))
+/// Reads everything and compares with the index.
+pub fn check(rec: &Recording) -> anyhow::Result<CheckReport> {
+    let mut counts = vec![0u64; rec.connections().len()];
+    let read = rec.read(&ingest::TopicFilter::All, |m| {
+        counts[m.connection.id as usize] += 1;
+        std::ops::ControlFlow::Continue(())
+    })?;
+    let mut out = CheckReport {
+        messages_read: read.messages_read,
+        problems: read.warnings.iter().map(|w| w.to_string()).collect(),
+        lost: read.lost.clone(),
+        ..CheckReport::default()
+    };
+    if rec.window().is_all() {
+        for c in rec.connections() {
+            let n = counts[c.id as usize];
+            if n != c.message_count {
+                out.count_mismatches.push(CountMismatch {
+                    topic: c.topic.clone(),
+                    indexed: c.message_count,
+                    read: n,
+                });
+            }
+        }
     }
+    out.ok = !read.data_loss && out.count_mismatches.is_empty();
+    Ok(out)
+}
+
+fn print_check(c: &CheckReport) {
+    println!("\nCheck (every chunk and record read):");
+    println!("  messages read: {}", c.messages_read);
+    for p in &c.problems {
+        println!("  problem: {p}");
+    }
+    for l in &c.lost {
+        println!(
+            "  lost: {} from {} to {} s ({:.3} s) on {}",
+            l.file.display(),
+            secs(Some(l.start_ns)),
+            secs(Some(l.end_ns)),
+            l.end_ns.saturating_sub(l.start_ns) as f64 * 1e-9,
+            if l.topics.is_empty() {
+                "unknown topics".to_string()
+            } else {
+                l.topics.join(", ")
+            }
+        );
+    }
+    for m in &c.count_mismatches {
+        println!(
+            "  {}: the index lists {} messages, {} were read",
+            m.topic, m.indexed, m.read
+        );
+    }
+    println!(
+        "  result: {}",
+        if c.ok { "intact" } else { "DAMAGED (exit 3)" }
+    );
 }
 
 /// One line of the per-topic table.
@@ -89,6 +144,8 @@ pub struct Report {
     pub topics: Vec<TopicInfo>,
     pub warnings: Vec<String>,
     pub data_loss: bool,
+    /// How the given files were joined into this recording.
+    pub joined: ingest::Joined,
 }
 
 /// Builds the report of an opened recording.
@@ -110,11 +167,20 @@ pub fn report(rec: &Recording) -> Report {
         topics,
         warnings: rec.open_warnings().iter().map(|w| w.to_string()).collect(),
         data_loss: rec.open_warnings().iter().any(|w| w.data_loss),
+        joined: if rec.files.len() > 1 {
+            if rec.overlapping() {
+                ingest::Joined::Overlapping
+            } else {
+                ingest::Joined::Consecutive
+            }
+        } else {
+            ingest::Joined::Single
+        },
     }
 }
 
 fn topic_info(c: &Connection, duration_s: f64) -> TopicInfo {
-    let (source, problem) = match definitions(c) {
+    let (source, problem) = match c.definitions() {
         Ok((_, s)) => (s, None),
         Err(e) => (
             if c.definition.trim().is_empty() {
@@ -157,6 +223,9 @@ fn print_table(r: &Report) {
     for f in &r.files {
         println!("file:        {}", f.display());
     }
+    if r.files.len() > 1 {
+        println!("joined:      {}", r.joined.describe(r.files.len()));
+    }
     println!("compression: {}", r.compression.join(", "));
     println!("start:       {} s", secs(r.start_ns));
     println!("end:         {} s", secs(r.end_ns));
@@ -188,58 +257,138 @@ fn print_table(r: &Report) {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<Outcome> {
-    let rec = ingest::open(&args.rec)?;
-    let r = report(&rec);
+    let groups = ingest::open_grouped(&args.rec)?;
     let cfg = super::input::load_config(&args.config)?;
-    let infos = crate::calibrate::extract::topic_infos(&rec);
-    let roles = crate::calibrate::roles::assign(&infos, &cfg);
-    if args.json {
-        let mut v = serde_json::to_value(&r)?;
-        v["roles"] = match &roles {
-            Ok(roles) => serde_json::to_value(roles)?,
-            Err(e) => serde_json::json!({"error": format!("{e:#}")}),
+    let mut data_loss = false;
+    let mut json = Vec::new();
+    let n = groups.len();
+    for (k, mut g) in groups.into_iter().enumerate() {
+        args.window.apply(&mut g.recording)?;
+        let mut r = report(&g.recording);
+        r.joined = g.info.joined;
+        if !g.recording.window().is_all() {
+            count_in_window(&g.recording, &mut r)?;
+        }
+        let checked = if args.check {
+            let c = check(&g.recording)?;
+            data_loss |= !c.ok;
+            Some(c)
+        } else {
+            None
         };
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        print_table(&r);
-        println!("\nRoles for calibrate:");
-        match &roles {
-            Ok(roles) => {
-                let show = |name: &str, v: Option<(&str, &str)>| match v {
-                    Some((topic, why)) => println!("  {name:<13} {topic}  ({why})"),
-                    None => println!("  {name:<13} none found"),
-                };
-                show(
-                    "wheels",
-                    roles
-                        .encoder
-                        .as_ref()
-                        .map(|e| (e.topic.as_str(), e.reason.as_str())),
-                );
-                show(
-                    "gyro",
-                    roles
-                        .gyro
-                        .as_ref()
-                        .map(|e| (e.topic.as_str(), e.reason.as_str())),
-                );
-                show(
-                    "ground truth",
-                    roles
-                        .ground_truth
-                        .as_ref()
-                        .map(|e| (e.topic.as_str(), e.reason.as_str())),
+        data_loss |= r.data_loss;
+        let infos = crate::calibrate::extract::topic_infos(&g.recording);
+        let roles = crate::calibrate::roles::assign(&infos, &cfg);
+        if args.json {
+            let mut v = serde_json::to_value(&r)?;
+            v["roles"] = match &roles {
+                Ok(roles) => serde_json::to_value(roles)?,
+                Err(e) => serde_json::json!({"error": format!("{e:#}")}),
+            };
+            if let Some(c) = &checked {
+                v["check"] = serde_json::to_value(c)?;
+            }
+            json.push(v);
+        } else {
+            if n > 1 {
+                if k > 0 {
+                    println!();
+                }
+                println!(
+                    "== recording {} of {n} (separate in time: analysed as separate sessions, pooled unless --each)",
+                    k + 1
                 );
             }
-            Err(e) => println!("  {e:#}"),
+            print_table(&r);
+            print_roles(&roles);
+            if let Some(c) = &checked {
+                print_check(c);
+            }
+        }
+        for w in &r.warnings {
+            eprintln!("warning: {w}");
         }
     }
-    for w in &r.warnings {
-        eprintln!("warning: {w}");
+    if args.json {
+        let v = if json.len() == 1 {
+            json.remove(0)
+        } else {
+            serde_json::json!({ "recordings": json })
+        };
+        println!("{}", serde_json::to_string_pretty(&v)?);
     }
-    Ok(if r.data_loss {
+    Ok(if data_loss {
         Outcome::DataLoss
     } else {
         Outcome::Clean
     })
+}
+
+/// Replaces the summary's counts and time range by those of the messages in the window.
+fn count_in_window(rec: &Recording, r: &mut Report) -> anyhow::Result<()> {
+    let mut counts = vec![0u64; rec.connections().len()];
+    let (mut first, mut last) = (None::<u64>, None::<u64>);
+    let read = rec.read(&ingest::TopicFilter::All, |m| {
+        counts[m.connection.id as usize] += 1;
+        first = Some(first.map_or(m.log_time_ns, |f| f.min(m.log_time_ns)));
+        last = Some(last.map_or(m.log_time_ns, |l| l.max(m.log_time_ns)));
+        std::ops::ControlFlow::Continue(())
+    })?;
+    r.start_ns = first;
+    r.end_ns = last;
+    r.duration_s = match (first, last) {
+        (Some(a), Some(b)) => (b - a) as f64 * 1e-9,
+        _ => 0.0,
+    };
+    r.message_count = counts.iter().sum();
+    r.topics = rec
+        .connections()
+        .iter()
+        .map(|c| {
+            let c = Connection {
+                message_count: counts[c.id as usize],
+                ..c.clone()
+            };
+            topic_info(&c, r.duration_s)
+        })
+        .collect();
+    for w in &read.warnings {
+        r.warnings.push(w.to_string());
+    }
+    r.data_loss |= read.data_loss;
+    Ok(())
+}
+
+fn print_roles(roles: &anyhow::Result<crate::calibrate::roles::Roles>) {
+    println!("\nRoles for calibrate:");
+    match roles {
+        Ok(roles) => {
+            let show = |name: &str, v: Option<(&str, &str)>| match v {
+                Some((topic, why)) => println!("  {name:<13} {topic}  ({why})"),
+                None => println!("  {name:<13} none found"),
+            };
+            show(
+                "wheels",
+                roles
+                    .encoder
+                    .as_ref()
+                    .map(|e| (e.topic.as_str(), e.reason.as_str())),
+            );
+            show(
+                "gyro",
+                roles
+                    .gyro
+                    .as_ref()
+                    .map(|e| (e.topic.as_str(), e.reason.as_str())),
+            );
+            show(
+                "ground truth",
+                roles
+                    .ground_truth
+                    .as_ref()
+                    .map(|e| (e.topic.as_str(), e.reason.as_str())),
+            );
+        }
+        Err(e) => println!("  {e:#}"),
+    }
 }

@@ -11,6 +11,7 @@
 pub mod heading;
 pub mod legs;
 pub mod nonsys;
+pub mod trajectory;
 pub mod umbmark;
 pub mod uncertainty;
 

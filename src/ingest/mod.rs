@@ -13,6 +13,7 @@
 
 mod decompress;
 mod error;
+mod group;
 mod mcap_file;
 mod merge;
 mod ros1;
@@ -24,6 +25,7 @@ use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 pub use error::{IngestError, Location, Warning};
+pub use group::{group_by_time, open_grouped, GroupInfo, Grouped, Joined, SPLIT_GAP_NS};
 use merge::Emitted;
 
 /// MCAP file magic.
@@ -78,6 +80,26 @@ pub struct Connection {
     pub message_count: u64,
 }
 
+impl Connection {
+    /// The parsed definitions of this stream's type and where they came from (embedded or
+    /// built-in); see [`crate::msg::resolve_definitions`].
+    pub fn definitions(
+        &self,
+    ) -> Result<(crate::msg::MsgDefs, crate::msg::DefinitionSource), crate::msg::MsgError> {
+        crate::msg::resolve_definitions(
+            &self.msgtype,
+            &self.definition,
+            &self.schema_encoding,
+            &self.message_encoding,
+        )
+    }
+
+    /// The decoding dialect of this stream.
+    pub fn dialect(&self) -> Result<crate::msg::Dialect, crate::msg::MsgError> {
+        crate::msg::dialect_of(&self.schema_encoding, &self.message_encoding)
+    }
+}
+
 /// A message handed to the [`Recording::read`] callback. The payload borrows from the
 /// decompressed chunk and is only valid during the call.
 #[derive(Clone, Copy, Debug)]
@@ -112,6 +134,96 @@ impl TopicFilter {
     }
 }
 
+/// A log-time window: only messages with `start_ns <= t <= end_ns` are delivered, and chunks
+/// whose time range (from the index) lies outside are not read at all.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct TimeWindow {
+    pub start_ns: Option<u64>,
+    pub end_ns: Option<u64>,
+}
+
+impl TimeWindow {
+    /// Whether a message time lies in the window.
+    pub fn contains(&self, t: u64) -> bool {
+        self.start_ns.is_none_or(|s| t >= s) && self.end_ns.is_none_or(|e| t <= e)
+    }
+
+    /// Whether a time range [a, b] meets the window.
+    pub fn overlaps(&self, a: u64, b: u64) -> bool {
+        self.start_ns.is_none_or(|s| b >= s) && self.end_ns.is_none_or(|e| a <= e)
+    }
+
+    /// Whether the window restricts anything.
+    pub fn is_all(&self) -> bool {
+        self.start_ns.is_none() && self.end_ns.is_none()
+    }
+}
+
+/// A time given on the command line: seconds from the recording's first message, or an
+/// absolute log time in ns since the Unix epoch (an integer of 13 digits or more).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TimePoint {
+    FromStart(f64),
+    Absolute(u64),
+}
+
+impl std::str::FromStr for TimePoint {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let s = s.trim();
+        if s.len() >= 13 && s.bytes().all(|b| b.is_ascii_digit()) {
+            return s
+                .parse()
+                .map(TimePoint::Absolute)
+                .map_err(|e| format!("`{s}`: {e}"));
+        }
+        match s.parse::<f64>() {
+            Ok(v) if v.is_finite() && v >= 0.0 => Ok(TimePoint::FromStart(v)),
+            _ => Err(format!(
+                "`{s}` is neither seconds from the recording start (e.g. 90.5) nor an absolute time in ns (e.g. 1765584000000000000)"
+            )),
+        }
+    }
+}
+
+impl TimePoint {
+    /// The log time it means for a recording starting at `start_ns`.
+    pub fn resolve(self, start_ns: Option<u64>) -> u64 {
+        match self {
+            TimePoint::Absolute(t) => t,
+            TimePoint::FromStart(s) => start_ns
+                .unwrap_or(0)
+                .saturating_add((s * 1e9).round() as u64),
+        }
+    }
+}
+
+/// `--start`/`--end` as given, resolved per recording by [`WindowSpec::resolve`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WindowSpec {
+    pub start: Option<TimePoint>,
+    pub end: Option<TimePoint>,
+}
+
+impl WindowSpec {
+    /// The window for a recording starting at `start_ns`; an error if it is empty.
+    pub fn resolve(&self, start_ns: Option<u64>) -> Result<TimeWindow, String> {
+        let w = TimeWindow {
+            start_ns: self.start.map(|t| t.resolve(start_ns)),
+            end_ns: self.end.map(|t| t.resolve(start_ns)),
+        };
+        if let (Some(a), Some(b)) = (w.start_ns, w.end_ns) {
+            if b < a {
+                return Err(format!(
+                    "the time window ends ({b} ns) before it starts ({a} ns)"
+                ));
+            }
+        }
+        Ok(w)
+    }
+}
+
 /// What [`Recording::read`] did.
 #[derive(Clone, Debug, Default)]
 pub struct ReadReport {
@@ -123,6 +235,17 @@ pub struct ReadReport {
     pub data_loss: bool,
     /// Whether the callback stopped the read early.
     pub stopped: bool,
+    /// Time ranges and topics of indexed chunks that could not be read.
+    pub lost: Vec<LostRange>,
+}
+
+/// Messages lost with one damaged chunk: its file, time range (from the index) and topics.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct LostRange {
+    pub file: PathBuf,
+    pub start_ns: u64,
+    pub end_ns: u64,
+    pub topics: Vec<String>,
 }
 
 impl ReadReport {
@@ -197,11 +320,16 @@ pub(crate) struct Sink<'c, 'f> {
     /// Payloads are zstd frames (rosbag2 per-message compression of MCAP storage).
     pub payload_zstd: bool,
     scratch: Vec<u8>,
+    /// Only messages in this window are delivered.
+    pub window: TimeWindow,
 }
 
 impl Sink<'_, '_> {
     /// Delivers one message.
     pub fn emit(&mut self, e: Emitted<'_>) -> ControlFlow<()> {
+        if !self.window.contains(e.log_time) {
+            return ControlFlow::Continue(());
+        }
         let connection = &self.conns[e.conn as usize];
         let data = if self.payload_zstd {
             if let Err(what) = rosbag2::unzstd(e.data, &mut self.scratch) {
@@ -238,6 +366,36 @@ impl Sink<'_, '_> {
     pub fn warn(&mut self, w: Warning) {
         self.report.warn(w);
     }
+
+    /// Records the loss of an indexed chunk when reading it added a data-loss warning since
+    /// `warnings_before`; `locals` are its connections' local ids.
+    pub fn note_lost(
+        &mut self,
+        warnings_before: usize,
+        file: &Path,
+        (start_ns, end_ns): (u64, u64),
+        locals: impl Iterator<Item = u64>,
+        map: &LocalMap,
+    ) {
+        if !self.report.warnings[warnings_before.min(self.report.warnings.len())..]
+            .iter()
+            .any(|w| w.data_loss)
+        {
+            return;
+        }
+        let mut topics: Vec<String> = locals
+            .filter_map(|l| map.get(l))
+            .map(|g| self.topic(g).to_string())
+            .collect();
+        topics.sort();
+        topics.dedup();
+        self.report.lost.push(LostRange {
+            file: file.to_path_buf(),
+            start_ns,
+            end_ns,
+            topics,
+        });
+    }
 }
 
 /// One file of a recording with its reader.
@@ -266,6 +424,11 @@ struct Source {
     map: LocalMap,
     start_ns: Option<u64>,
     end_ns: Option<u64>,
+    /// The file's own connections (local id, connection with this file's message count), kept
+    /// so that recordings can be joined later ([`join`]).
+    conns: Vec<(u64, Connection)>,
+    /// Position of the file in the order the files were given (ties of the log-time merge).
+    given: usize,
 }
 
 /// An opened recording: one file, a rosbag2 directory, or several files read as one.
@@ -282,6 +445,7 @@ pub struct Recording {
     connections: Vec<Connection>,
     sources: Vec<Source>,
     open_warnings: Vec<Warning>,
+    window: TimeWindow,
 }
 
 impl fmt::Debug for Recording {
@@ -295,6 +459,17 @@ impl fmt::Debug for Recording {
 }
 
 impl Recording {
+    /// Restricts every later [`Recording::read`] to a log-time window (chunks outside it are
+    /// skipped by the index).
+    pub fn set_window(&mut self, w: TimeWindow) {
+        self.window = w;
+    }
+
+    /// The window reads are restricted to.
+    pub fn window(&self) -> TimeWindow {
+        self.window
+    }
+
     /// All connections, indexed by [`Connection::id`].
     pub fn connections(&self) -> &[Connection] {
         &self.connections
@@ -342,9 +517,21 @@ impl Recording {
             report: ReadReport::default(),
             payload_zstd: false,
             scratch: Vec::new(),
+            window: self.window,
         };
         for w in &self.open_warnings {
             sink.warn(w.clone());
+        }
+        if self.overlapping() {
+            let wanted = std::mem::take(&mut sink.wanted);
+            let mut report = sink.report;
+            let merged = merge::read_files(self, &wanted, &mut f)?;
+            report.messages_read += merged.messages_read;
+            report.data_loss |= merged.data_loss;
+            report.warnings.extend(merged.warnings);
+            report.lost.extend(merged.lost);
+            report.stopped = merged.stopped;
+            return Ok(report);
         }
         for s in &self.sources {
             if s.reader.read(&s.map, &mut sink)?.is_break() {
@@ -354,11 +541,50 @@ impl Recording {
         }
         Ok(sink.report)
     }
+
+    /// Whether the time ranges of any two files touch or overlap: then their messages are
+    /// merged into one log-time order (ties by the order the files were given) instead of
+    /// read one file after the other.
+    pub fn overlapping(&self) -> bool {
+        let mut end: Option<u64> = None;
+        for s in &self.sources {
+            if let (Some(e), Some(st)) = (end, s.start_ns) {
+                if st <= e {
+                    return true;
+                }
+            }
+            end = max_opt(end, s.end_ns);
+        }
+        false
+    }
+
+    /// Indices into [`Recording::files`] of the files holding messages of `topic`.
+    pub fn files_with_topic(&self, topic: &str) -> Vec<usize> {
+        self.sources
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| {
+                s.conns
+                    .iter()
+                    .any(|(_, c)| c.topic == topic && c.message_count > 0)
+            })
+            .map(|(i, _)| i)
+            .collect()
+    }
+
+    /// Time range (log time) of each file, aligned with [`Recording::files`].
+    pub fn file_ranges(&self) -> Vec<(Option<u64>, Option<u64>)> {
+        self.sources
+            .iter()
+            .map(|s| (s.start_ns, s.end_ns))
+            .collect()
+    }
 }
 
 /// Opens one recording from one or more paths: MCAP files, ROS1 bags, rosbag2 directories or
-/// their storage files. Several paths (split bags) are read as one recording and must share a
-/// format.
+/// their storage files. Several paths are read as one recording: files that follow each other
+/// (split bags) one after the other, files whose time ranges overlap (e.g. recorded on two
+/// machines) merged into one log-time order, ties broken by the order given.
 pub fn open(paths: &[PathBuf]) -> Result<Recording, IngestError> {
     if paths.is_empty() {
         return Err(IngestError::UnknownFormat {
@@ -370,15 +596,9 @@ pub fn open(paths: &[PathBuf]) -> Result<Recording, IngestError> {
     for p in paths {
         files.extend(expand(p)?);
     }
+    // Files of different formats may form one recording (e.g. the robot's ROS1 bag and the
+    // motion-capture host's MCAP); `format` is that of the first.
     let format = files[0].0;
-    if let Some((f, p, _)) = files.iter().find(|(f, _, _)| *f != format) {
-        return Err(IngestError::Unsupported {
-            loc: Location::file(p),
-            what: format!(
-                "is a {f} file but the first input is {format}; give files of one recording"
-            ),
-        });
-    }
     let mut builder = Builder::default();
     for (fmt_, path, meta) in files {
         let (reader, info) = match fmt_ {
@@ -414,8 +634,21 @@ struct Builder {
 
 impl Builder {
     fn add(&mut self, path: PathBuf, reader: Reader, info: SourceInfo) {
+        self.compression.extend(info.compression);
+        self.warnings.extend(info.warnings);
+        self.add_source(path, reader, info.conns, info.start_ns, info.end_ns);
+    }
+
+    fn add_source(
+        &mut self,
+        path: PathBuf,
+        reader: Reader,
+        conns: Vec<(u64, Connection)>,
+        start_ns: Option<u64>,
+        end_ns: Option<u64>,
+    ) {
         let mut map = LocalMap::default();
-        for (local, c) in info.conns {
+        for (local, c) in conns.iter().cloned() {
             let key = (
                 c.topic.clone(),
                 c.msgtype.clone(),
@@ -440,17 +673,18 @@ impl Builder {
             };
             map.insert(local, global);
         }
-        self.compression.extend(info.compression);
-        self.start_ns = min_opt(self.start_ns, info.start_ns);
-        self.end_ns = max_opt(self.end_ns, info.end_ns);
-        self.warnings.extend(info.warnings);
+        self.start_ns = min_opt(self.start_ns, start_ns);
+        self.end_ns = max_opt(self.end_ns, end_ns);
+        let given = self.sources.len();
         self.sources.push((
             path,
             Source {
                 reader,
                 map,
-                start_ns: info.start_ns,
-                end_ns: info.end_ns,
+                start_ns,
+                end_ns,
+                conns,
+                given,
             },
         ));
     }
@@ -458,8 +692,7 @@ impl Builder {
     fn finish(mut self, format: Format, paths: Vec<PathBuf>) -> Recording {
         self.sources
             .sort_by_key(|(_, s)| s.start_ns.unwrap_or(u64::MAX));
-        let mut warnings = self.warnings;
-        warn_overlapping(&self.sources, &mut warnings);
+        let warnings = self.warnings;
         Recording {
             format,
             paths,
@@ -470,28 +703,30 @@ impl Builder {
             connections: self.connections,
             sources: self.sources.into_iter().map(|(_, s)| s).collect(),
             open_warnings: warnings,
+            window: TimeWindow::default(),
         }
     }
 }
 
-/// Split files are read one after another: say so if their time ranges overlap.
-fn warn_overlapping(sources: &[(PathBuf, Source)], warnings: &mut Vec<Warning>) {
-    for pair in sources.windows(2) {
-        let (a, b) = (&pair[0], &pair[1]);
-        if let (Some(end), Some(start)) = (a.1.end_ns, b.1.start_ns) {
-            if end > start {
-                warnings.push(Warning {
-                    loc: Location::file(&b.0),
-                    what: format!(
-                        "overlaps {} in time; files are read one after the other, so messages are in \
-                         log-time order within each file only",
-                        a.0.display()
-                    ),
-                    data_loss: false,
-                });
-            }
-        }
+/// Joins recordings opened separately into one (their files in the order given), as if
+/// their paths had been given to [`open`] together.
+pub fn join(recs: Vec<Recording>) -> Recording {
+    let format = recs.first().map_or(Format::Mcap, |r| r.format);
+    let mut paths = Vec::new();
+    let mut parts = Vec::new();
+    let mut builder = Builder::default();
+    for r in recs {
+        paths.extend(r.paths);
+        builder.compression.extend(r.compression);
+        builder.warnings.extend(r.open_warnings);
+        let mut sources: Vec<(PathBuf, Source)> = r.files.into_iter().zip(r.sources).collect();
+        sources.sort_by_key(|(_, s)| s.given);
+        parts.extend(sources);
     }
+    for (path, s) in parts {
+        builder.add_source(path, s.reader, s.conns, s.start_ns, s.end_ns);
+    }
+    builder.finish(format, paths)
 }
 
 fn min_opt(a: Option<u64>, b: Option<u64>) -> Option<u64> {
