@@ -368,6 +368,8 @@ fn loaded(name: &str, signals: odocal::calibrate::measure::Signals) -> Loaded {
         notes: Vec::new(),
         warnings: Vec::new(),
         data_loss: false,
+        grouping: Vec::new(),
+        clock_offsets: Vec::new(),
     }
 }
 
@@ -431,11 +433,13 @@ fn split(
             wheels: a_w,
             gyro: Some(a_g),
             truth: Some(a_p),
+            reference: None,
         },
         Signals {
             wheels: b_w,
             gyro: Some(b_g),
             truth: Some(b_p),
+            reference: None,
         },
     )
 }

@@ -368,11 +368,18 @@ pub fn measure_run(
     let pad = |stop: (i64, i64), before: bool| -> i64 {
         let mut room = (stop.1 - stop.0) / 2;
         if let Some(h) = seg.hand_move_in(stop) {
-            room = room.min(if before { stop.1 - h.end_ns } else { h.start_ns - stop.0 });
+            room = room.min(if before {
+                stop.1 - h.end_ns
+            } else {
+                h.start_ns - stop.0
+            });
         }
         room.clamp(0, GYRO_PAD_NS)
     };
-    let (g0, g1) = (t0 - pad(run.stop_before, true), t1 + pad(run.stop_after, false));
+    let (g0, g1) = (
+        t0 - pad(run.stop_before, true),
+        t1 + pad(run.stop_after, false),
+    );
     let gyro_turn = s.gyro.as_ref().and_then(|g| {
         let (t0, t1) = (g0, g1);
         let covered = lower_bound(&g.t_ns, t0) > 0 && lower_bound(&g.t_ns, t1) < g.t_ns.len();
