@@ -368,6 +368,8 @@ fn loaded(name: &str, signals: odocal::calibrate::measure::Signals) -> Loaded {
         notes: Vec::new(),
         warnings: Vec::new(),
         data_loss: false,
+        grouping: Vec::new(),
+        clock_offsets: Vec::new(),
     }
 }
 
@@ -423,7 +425,7 @@ fn split(
         y: (kp..p.t_ns.len())
             .map(|i| sn * p.x[i] + c * p.y[i])
             .collect(),
-        yaw: p.yaw[kp..].iter().copied().collect(),
+        yaw: p.yaw[kp..].to_vec(),
     };
     use odocal::calibrate::measure::Signals;
     (
@@ -431,11 +433,13 @@ fn split(
             wheels: a_w,
             gyro: Some(a_g),
             truth: Some(a_p),
+            reference: None,
         },
         Signals {
             wheels: b_w,
             gyro: Some(b_g),
             truth: Some(b_p),
+            reference: None,
         },
     )
 }
