@@ -18,7 +18,6 @@ use odocal::model::{ErrorFactors, Protocol};
 use odocal::sim::{simulate, Session, SessionSpec};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
-use statrs::distribution::{Beta, ContinuousCDF};
 use std::collections::BTreeMap;
 
 /// A protocol of the study: name and how it changes the paper's session.
@@ -135,21 +134,7 @@ fn observe(design: &str, sess: &Session, c: &Calibration) -> Vec<Obs> {
 }
 
 fn clopper_pearson(k: usize, n: usize) -> (f64, f64) {
-    let lo = if k == 0 {
-        0.0
-    } else {
-        Beta::new(k as f64, (n - k + 1) as f64)
-            .unwrap()
-            .inverse_cdf(0.025)
-    };
-    let hi = if k == n {
-        1.0
-    } else {
-        Beta::new((k + 1) as f64, (n - k) as f64)
-            .unwrap()
-            .inverse_cdf(0.975)
-    };
-    (lo, hi)
+    odocal::stats::clopper_pearson(k, n, 0.95)
 }
 
 fn main() {

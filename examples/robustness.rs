@@ -12,27 +12,9 @@
 
 use odocal::study::{base_spec, calibrate_spec, score, Outcome, VARIANTS};
 use rayon::prelude::*;
-use statrs::distribution::{Beta, ContinuousCDF};
 
 fn clopper_pearson(k: usize, n: usize) -> (f64, f64) {
-    if n == 0 {
-        return (f64::NAN, f64::NAN);
-    }
-    let lo = if k == 0 {
-        0.0
-    } else {
-        Beta::new(k as f64, (n - k + 1) as f64)
-            .unwrap()
-            .inverse_cdf(0.025)
-    };
-    let hi = if k == n {
-        1.0
-    } else {
-        Beta::new((k + 1) as f64, (n - k) as f64)
-            .unwrap()
-            .inverse_cdf(0.975)
-    };
-    (lo, hi)
+    odocal::stats::clopper_pearson(k, n, 0.95)
 }
 
 fn cover(v: &[Outcome], f: impl Fn(&Outcome) -> Option<bool>) -> String {

@@ -219,9 +219,43 @@ pub fn spss_ttest(a: &[f64], b: &[f64], alpha: f64) -> Result<SpssTTest, StatsEr
     })
 }
 
+/// Clopper–Pearson (exact binomial) two-sided interval of a proportion from k successes in
+/// n trials at `level` (e.g. 0.95). `(NaN, NaN)` for n = 0.
+pub fn clopper_pearson(k: usize, n: usize, level: f64) -> (f64, f64) {
+    use statrs::distribution::Beta;
+    if n == 0 || k > n {
+        return (f64::NAN, f64::NAN);
+    }
+    let a = 0.5 * (1.0 - level);
+    let beta = |x: usize, y: usize, p: f64| {
+        Beta::new(x as f64, y as f64).map_or(f64::NAN, |b| b.inverse_cdf(p))
+    };
+    let lo = if k == 0 { 0.0 } else { beta(k, n - k + 1, a) };
+    let hi = if k == n {
+        1.0
+    } else {
+        beta(k + 1, n - k, 1.0 - a)
+    };
+    (lo, hi)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn clopper_pearson_by_hand() {
+        // k = 0: upper bound 1 − (α/2)^(1/n); k = n: lower bound (α/2)^(1/n).
+        let (lo, hi) = clopper_pearson(0, 10, 0.95);
+        assert_eq!(lo, 0.0);
+        assert!((hi - (1.0 - 0.025f64.powf(0.1))).abs() < 1e-9, "{hi}");
+        let (lo, hi) = clopper_pearson(10, 10, 0.95);
+        assert!((lo - 0.025f64.powf(0.1)).abs() < 1e-9 && hi == 1.0);
+        // scipy.stats.binomtest(5, 10).proportion_ci(): (0.187086, 0.812914).
+        let (lo, hi) = clopper_pearson(5, 10, 0.95);
+        assert!((lo - 0.187086).abs() < 1e-5 && (hi - 0.812914).abs() < 1e-5);
+        assert!(clopper_pearson(1, 0, 0.95).0.is_nan());
+    }
 
     const A: [f64; 6] = [0.021, 0.035, 0.012, 0.05, 0.041, 0.018];
     const B: [f64; 7] = [0.01, 0.012, 0.008, 0.015, 0.011, 0.009, 0.013];

@@ -339,17 +339,8 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
             segmentation: seg,
             measures,
             gyro_bias,
-            nonsystematic: None,
-            umbmark: None,
-            umbmark_detail: None,
-            heading: None,
-            verification: Vec::new(),
-            comparisons: Vec::new(),
-            track: None,
-            trajectory: None,
-            agreement: Vec::new(),
-            scale: None,
             warnings,
+            ..Calibration::empty()
         };
     }
 
