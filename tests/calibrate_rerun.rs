@@ -11,7 +11,7 @@ use common::RunOk;
 fn calibrate_saves_an_rrd_with_every_method() {
     let dir = common::tempdir();
     let rrd = dir.path().join("demo.rrd");
-    let out = common::odocal()
+    common::odocal()
         .args(["calibrate", "--quiet", "--rerun-save"])
         .arg(&rrd)
         .arg(common::fixture("demo/session.mcap"))
