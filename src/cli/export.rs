@@ -368,7 +368,8 @@ mod tables {
 
     enum Sink<'f> {
         Csv(polars::io::csv::write::BatchedWriter<&'f mut std::fs::File>),
-        Parquet(polars::io::parquet::write::BatchedWriter<&'f mut std::fs::File>),
+        // Boxed: the Parquet writer is several times the size of the CSV one.
+        Parquet(Box<polars::io::parquet::write::BatchedWriter<&'f mut std::fs::File>>),
     }
 
     /// The columns fixed by the first batch.
@@ -421,7 +422,7 @@ mod tables {
                 let schema = df.schema().as_ref().clone();
                 self.sink = Some(match self.format {
                     TableFormat::Csv => Sink::Csv(CsvWriter::new(file).batched(&schema)?),
-                    _ => Sink::Parquet(ParquetWriter::new(file).batched(&schema)?),
+                    _ => Sink::Parquet(Box::new(ParquetWriter::new(file).batched(&schema)?)),
                 });
             }
             if df.height() > 0 {
