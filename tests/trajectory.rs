@@ -164,3 +164,35 @@ fn tuple_path_and_recording_path_agree_exactly() {
         assert!((e[k] - t[k]).abs() < 4.0 * sd[k], "{}", PARAM_NAMES[k]);
     }
 }
+
+#[test]
+fn the_scene_replays_every_run_with_the_trajectory_parameters() {
+    let mut spec = odocal::study::base_spec(3, false);
+    spec.protocols.back_and_forth = 4;
+    spec.protocols.squares = 2;
+    let sess = odocal::sim::simulate(&spec);
+    let sig = odocal::calibrate::session::from_simulation(&sess);
+    let mut o = odocal::calibrate::pipeline::Options::new(spec.geometry);
+    o.belief = sess.script.belief;
+    let mut c = odocal::calibrate::pipeline::calibrate(&sig, &o);
+    // Without [reference], the ground truth is the moving reference (as `calibrate` does).
+    odocal::calibrate::session::run_trajectory(&mut c, &sig, &Default::default());
+    let t = c
+        .trajectory
+        .as_ref()
+        .unwrap_or_else(|| panic!("no trajectory method: {:?}", c.warnings));
+    let scene = odocal::calibrate::scene::build(&c, &sig, &sess.script.belief, "sim");
+    let traj = scene
+        .trajectories
+        .iter()
+        .find(|t| t.method == "trajectory")
+        .expect("a trajectory-method track");
+    assert!(!traj.t_ns.is_empty());
+    for r in &scene.runs {
+        let e = r.ends.iter().find(|e| e.method == "trajectory");
+        assert!(e.is_some(), "run {} has no trajectory-method end", r.id);
+    }
+    // The reference is the ground truth here, so no separate reference track is drawn.
+    assert!(!scene.trajectories.iter().any(|t| t.method == "reference"));
+    assert!(t.wheelbase_m > 0.3);
+}

@@ -18,7 +18,38 @@ pub fn methods(c: &Calibration, belief: &WheelParams) -> Vec<(&'static str, Whee
     if let Some(h) = &c.heading {
         m.push(("heading", h.params));
     }
+    if let Some(t) = &c.trajectory {
+        m.push((
+            "trajectory",
+            WheelParams {
+                r_right: t.r_right_m,
+                r_left: t.r_left_m,
+                wheelbase: t.wheelbase_m,
+            },
+        ));
+    }
     m
+}
+
+/// The moving pose reference of the trajectory method, as recorded (sensor frame, mounting
+/// unknown), when it is not the ground truth itself.
+fn reference_trajectory(s: &Signals) -> Option<Trajectory> {
+    let r = s.reference.as_ref()?;
+    if s.truth
+        .as_ref()
+        .is_some_and(|t| t.t_ns == r.t_ns && t.x == r.x)
+    {
+        return None;
+    }
+    Some(Trajectory {
+        method: "reference".into(),
+        t_ns: r.t_ns.clone(),
+        x: r.x.clone(),
+        y: r.y.clone(),
+        yaw: r.yaw.clone(),
+        run: vec![-1; r.len()],
+        leg: vec![-1; r.len()],
+    })
 }
 
 /// Run and leg index of every wheel sample (−1 outside).
@@ -111,6 +142,9 @@ pub fn build_with(
         ..Default::default()
     };
     if let Some(t) = truth_trajectory(c, s) {
+        scene.trajectories.push(t);
+    }
+    if let Some(t) = reference_trajectory(s) {
         scene.trajectories.push(t);
     }
     for (name, p) in ms {
