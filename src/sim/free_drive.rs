@@ -121,20 +121,7 @@ impl FreeDriveSpec {
 
     pub fn validate(&self) -> Result<(), String> {
         self.geometry.validate()?;
-        let pos = |v: f64, what: &str| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(format!("{what} must be > 0 (got {v})"))
-            }
-        };
-        let nonneg = |v: f64, what: &str| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(format!("{what} must be ≥ 0 (got {v})"))
-            }
-        };
+        use super::spec::{non_negative as nonneg, positive as pos};
         pos(self.factors.e_b, "E_b")?;
         pos(self.factors.e_d, "E_d")?;
         pos(self.duration_s, "duration")?;

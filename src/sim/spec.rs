@@ -245,27 +245,7 @@ impl SessionSpec {
     /// Checks the values a user can set and says what is wrong.
     pub fn validate(&self) -> Result<(), String> {
         self.geometry.validate()?;
-        let pos = |v: f64, what: &str| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(format!("{what} must be > 0 (got {v})"))
-            }
-        };
-        let nonneg = |v: f64, what: &str| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                Err(format!("{what} must be ≥ 0 (got {v})"))
-            }
-        };
-        let prob = |v: f64, what: &str| {
-            if (0.0..1.0).contains(&v) {
-                Ok(())
-            } else {
-                Err(format!("{what} must be in [0, 1) (got {v})"))
-            }
-        };
+        let (pos, nonneg, prob) = (positive, non_negative, probability);
         pos(self.factors.e_b, "E_b")?;
         pos(self.factors.e_d, "E_d")?;
         pos(self.e_s, "E_s")?;
@@ -320,6 +300,33 @@ impl SessionSpec {
         nonneg(self.timing.stamp_jitter_s, "stamp jitter")?;
         nonneg(self.timing.latency_s, "latency")?;
         Ok(())
+    }
+}
+
+/// `v` is finite and > 0, else an error naming `what`.
+pub(crate) fn positive(v: f64, what: &str) -> Result<(), String> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(format!("{what} must be > 0 (got {v})"))
+    }
+}
+
+/// `v` is finite and ≥ 0, else an error naming `what`.
+pub(crate) fn non_negative(v: f64, what: &str) -> Result<(), String> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(format!("{what} must be ≥ 0 (got {v})"))
+    }
+}
+
+/// `v` is a probability in [0, 1), else an error naming `what`.
+pub(crate) fn probability(v: f64, what: &str) -> Result<(), String> {
+    if (0.0..1.0).contains(&v) {
+        Ok(())
+    } else {
+        Err(format!("{what} must be in [0, 1) (got {v})"))
     }
 }
 
