@@ -219,9 +219,6 @@ fn hand_in(seg: &Segmentation, stop: Option<(i64, i64)>) -> Option<&HandMove> {
 /// Pieces of a run: legs between hand moves, with ground truth at their ends.
 fn pieces(s: &Signals, seg: &Segmentation, run: &Run) -> Vec<Piece> {
     let mut out = Vec::new();
-    let Some(first) = run.legs.first() else {
-        return out;
-    };
     let mut start_leg = 0;
     for k in 0..run.legs.len() {
         let last = k + 1 == run.legs.len();
@@ -258,7 +255,6 @@ fn pieces(s: &Signals, seg: &Segmentation, run: &Run) -> Vec<Piece> {
         });
         start_leg = k + 1;
     }
-    let _ = first;
     out
 }
 
