@@ -502,6 +502,9 @@ fn class_spans(
     merged.into_iter().map(|(_, s, e)| (s, e)).collect()
 }
 
+/// Edge zone of a stop that belongs to the motion before or after it (gyro vibration), ns.
+const EDGE_NS: i64 = 250_000_000;
+
 /// Robust location and scale (median, 1.4826·MAD) of a sample.
 fn location_scale(v: &[f64]) -> Option<(f64, f64)> {
     let m = median(&mut v.to_vec())?;
@@ -553,12 +556,15 @@ pub fn find_hand_moves(stops: &[(i64, i64)], wit: Witnesses, cfg: &SegmentConfig
             if j > i + 1 {
                 let mut total = 0.0;
                 let thr = (6.0 * sd).max(0.03);
+                // The first and last 0.25 s of a stop carry the vibration of the motion that
+                // ends or starts there: they count for the turn, not for the move's span.
+                let (ea, eb) = (a + EDGE_NS, b - EDGE_NS);
                 let (mut first, mut last) = (None, None);
                 for k in i..j - 1 {
                     let dt = (g.t_ns[k + 1] - g.t_ns[k]) as f64 * 1e-9;
                     let r = g.rate[k] - bias;
                     total += r * dt;
-                    if r.abs() > thr {
+                    if r.abs() > thr && g.t_ns[k] >= ea && g.t_ns[k] <= eb {
                         first.get_or_insert(g.t_ns[k]);
                         last = Some(g.t_ns[k + 1]);
                     }
@@ -575,17 +581,18 @@ pub fn find_hand_moves(stops: &[(i64, i64)], wit: Witnesses, cfg: &SegmentConfig
         if let Some(t) = wit.truth {
             if let Some((t0, t1, d, dth)) = truth_jump(t, stop, floor.unwrap_or((0.0, 0.0)), cfg) {
                 shift = Some(d);
-                // The gyro times a turn better than ground truth at a few Hz: use the ground
-                // truth's span only when the gyro saw nothing.
-                if span.is_none() {
-                    span = Some((t0, t1));
-                }
+                // The gyro times a turn well but does not see a shift without a turn (a
+                // robot carried straight): the move spans whatever either witness saw.
+                span = Some(match span {
+                    Some((s0, s1)) => (s0.min(t0), s1.max(t1)),
+                    None => (t0, t1),
+                });
                 turn.get_or_insert(dth);
             }
         }
         if let Some((s, e)) = span {
             // Margins: the operator's hands arrive before and leave after the motion.
-            let m = 300_000_000;
+            let m = 200_000_000;
             out.push(HandMove {
                 start_ns: (s - m).max(a),
                 end_ns: (e + m).min(b),
@@ -670,33 +677,50 @@ fn truth_jump(
         return None;
     }
     // The move: from the last sample near the start pose before three consecutive samples
-    // away from it, to the first sample after which three are near the end pose.
+    // away from it, to the first sample after which three are near the end pose. "Near" is
+    // 4 noise sd (not less than 2.5 sd, not more than half the move): a slow move (a robot
+    // carried at walking pace over a few seconds) leaves the noise band early.
     let (i, j) = (lower_bound(&t.t_ns, a), lower_bound(&t.t_ns, b));
+    let pos_thr = |c: &Cluster| (4.0 * c.pos_sd).min(0.5 * d).max(2.5 * c.pos_sd);
+    let th_thr = |c: &Cluster| (4.0 * c.theta_sd).min(0.5 * dth.abs()).max(2.5 * c.theta_sd);
     let near = |k: usize, c: &Cluster| {
-        let pos_ok =
-            !shifted || (t.x[k] - c.x).hypot(t.y[k] - c.y) <= (0.5 * d).max(4.0 * c.pos_sd);
-        let th_ok = !turned
-            || wrap_angle(t.yaw[k] - c.theta).abs() <= (0.5 * dth.abs()).max(4.0 * c.theta_sd);
+        let pos_ok = !shifted || (t.x[k] - c.x).hypot(t.y[k] - c.y) <= pos_thr(c);
+        let th_ok = !turned || wrap_angle(t.yaw[k] - c.theta).abs() <= th_thr(c);
         pos_ok && th_ok
     };
     let mut s = t.t_ns[i];
     for k in i..j.saturating_sub(2) {
         if !near(k, &p) && !near(k + 1, &p) && !near(k + 2, &p) {
-            s = t.t_ns[k.saturating_sub(1).max(i)];
+            s = t.t_ns[k];
             break;
         }
     }
     let mut e = t.t_ns[j - 1];
     for k in (i + 2..j).rev() {
         if !near(k, &q) && !near(k - 1, &q) && !near(k - 2, &q) {
-            e = t.t_ns[(k + 1).min(j - 1)];
+            e = t.t_ns[k];
             break;
         }
     }
     if e < s {
         std::mem::swap(&mut s, &mut e);
     }
-    Some((s, e, d, dth))
+    // The samples left the band a threshold's worth of motion after the move began: extend
+    // the span by the time the mean speed of the move takes to cover it.
+    let dur = (e - s) as f64 * 1e-9;
+    let mut ext: f64 = 0.0;
+    if dur > 0.0 {
+        let thr = pos_thr(&p).max(pos_thr(&q));
+        if shifted && d > 2.0 * thr {
+            ext = ext.max(thr * dur / (d - 2.0 * thr));
+        }
+        let thr = th_thr(&p).max(th_thr(&q));
+        if turned && dth.abs() > 2.0 * thr {
+            ext = ext.max(thr * dur / (dth.abs() - 2.0 * thr));
+        }
+    }
+    let ext_ns = (ext.min(dur.max(1.0)) * 1e9) as i64;
+    Some(((s - ext_ns).max(a), (e + ext_ns).min(b), d, dth))
 }
 
 fn close(a: f64, b: f64, rel: f64) -> bool {
