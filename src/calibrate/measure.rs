@@ -2,6 +2,7 @@
 //! belief odometry says, how far the gyro turned, and the encoder sums — everything the
 //! estimators need, taken from the segmented signals.
 
+use crate::estimate::heading::TurnLeg;
 use crate::model::covariance::{propagate_step, Cov3};
 use crate::model::odometry::odometry_step;
 use crate::model::{Pose2, WheelParams};
@@ -96,6 +97,8 @@ pub struct RunMeasure {
     /// Integrated gyro heading change over the run, bias removed (unwrapped), hand moves
     /// inside the run left out, rad.
     pub gyro_turn: Option<f64>,
+    /// The spot-turn legs with their gyro heading errors (empty without a gyro or its bias).
+    pub turn_legs: Vec<TurnLeg>,
     /// Total wheel rotations ΣΔφ_R, ΣΔφ_L (rad) and belief wheel travel Σ|Δs| (m).
     pub sum_dphi_r: f64,
     pub sum_dphi_l: f64,
@@ -359,19 +362,7 @@ pub fn measure_run(
         travel_l += (belief.r_left * (w.left_rad[i + 1] - w.left_rad[i])).abs();
     }
     let (t0, t1) = (w.t_ns[i0], w.t_ns[i1]);
-    // The gyro is integrated a little into the stops on both sides (a turn's last rate
-    // samples can lie just past the encoders' motion edge), never into a hand move.
-    let pad = |stop: (i64, i64), before: bool| -> i64 {
-        let mut room = (stop.1 - stop.0) / 2;
-        if let Some(h) = seg.hand_move_in(stop) {
-            room = room.min(if before {
-                stop.1 - h.end_ns
-            } else {
-                h.start_ns - stop.0
-            });
-        }
-        room.clamp(0, GYRO_PAD_NS)
-    };
+    let pad = |stop: (i64, i64), before: bool| gyro_pad(seg, stop, before);
     let (g0, g1) = (
         t0 - pad(run.stop_before, true),
         t1 + pad(run.stop_after, false),
@@ -389,6 +380,10 @@ pub fn measure_run(
             gyro::integrate(g, b, t0, t1) - hands
         })
     });
+    let turn_legs = match (&s.gyro, bias) {
+        (Some(g), Some(b)) => turn_legs(g, b.bias, seg, run),
+        _ => Vec::new(),
+    };
     let pieces = pieces(s, seg, run);
     let straight_m = run
         .legs
@@ -410,6 +405,7 @@ pub fn measure_run(
         pieces,
         odo_end,
         gyro_turn,
+        turn_legs,
         sum_dphi_r: w.right_rad[i1] - w.right_rad[i0],
         sum_dphi_l: w.left_rad[i1] - w.left_rad[i0],
         travel_r_m: travel_r,
@@ -418,6 +414,41 @@ pub fn measure_run(
         turning_rad,
         duration_s: (t1 - t0) as f64 * 1e-9,
     }
+}
+
+/// How far the gyro is integrated into a stop next to motion: [`GYRO_PAD_NS`] (a turn's last
+/// rate samples can lie just past the encoders' motion edge), at most half the stop, never
+/// into a hand move in it.
+fn gyro_pad(seg: &Segmentation, stop: (i64, i64), before: bool) -> i64 {
+    let mut room = (stop.1 - stop.0) / 2;
+    if let Some(h) = seg.hand_move_in(stop) {
+        room = room.min(if before {
+            stop.1 - h.end_ns
+        } else {
+            h.start_ns - stop.0
+        });
+    }
+    room.clamp(0, GYRO_PAD_NS)
+}
+
+/// The gyro heading change error of each spot-turn leg of a run (bias removed): integrated
+/// into the stop on either side of the leg as for whole runs, and exactly over the leg where
+/// the motion goes on into the next leg without a stop.
+fn turn_legs(g: &GyroTrack, bias: f64, seg: &Segmentation, run: &Run) -> Vec<TurnLeg> {
+    let covers = |t: i64| lower_bound(&g.t_ns, t) > 0 && lower_bound(&g.t_ns, t) < g.t_ns.len();
+    run.legs
+        .iter()
+        .filter(|l| l.kind == LegKind::SpotTurn)
+        .filter_map(|l| {
+            let a = l.start_ns - l.stop_before.map_or(0, |st| gyro_pad(seg, st, true));
+            let b = l.end_ns + l.stop_after.map_or(0, |st| gyro_pad(seg, st, false));
+            (covers(a) && covers(b)).then(|| TurnLeg {
+                turning_rad: l.turn_rad,
+                heading_error_rad: gyro::integrate(g, bias, a, b) - l.turn_rad,
+                duration_s: (b - a) as f64 * 1e-9,
+            })
+        })
+        .collect()
 }
 
 /// Standstill windows for the gyro bias: every stop of at least 1 s, trimmed by 0.3 s at

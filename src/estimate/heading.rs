@@ -137,6 +137,96 @@ pub fn alpha_beta(f: ErrorFactors, side_m: f64, b_belief: f64, turn_rad: f64) ->
     )
 }
 
+/// One spot-turn leg, for the turn-leg estimate of E_b: the commanded turning Φ (belief
+/// odometry) and the error e = Δθ_measured − Φ of the heading change over the leg alone, rad.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TurnLeg {
+    pub turning_rad: f64,
+    pub heading_error_rad: f64,
+    /// Span the heading change was integrated over, s (for the gyro-bias propagation).
+    pub duration_s: f64,
+}
+
+/// The turning coefficient w of eq. H (w = 1/E_b* − 1) from spot-turn legs alone.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TurnFit {
+    pub w: f64,
+    /// Standard error of w (residual variance, weights 1/|Φ|).
+    pub w_se: f64,
+    /// Residual degrees of freedom (legs − 1).
+    pub dof: usize,
+}
+
+/// Fits e_j = Φ_j w + ε_j over spot-turn legs by weighted least squares with Var ε_j ∝ |Φ_j|
+/// (a spot turn's slip grows with its wheel travel |Φ|b/2): w = Σ sgn(Φ_j) e_j / Σ|Φ_j|.
+/// A leg is free of the straight-leg term S·u, so w is not blurred by the heading random
+/// walk of the straights that dominates whole-run heading errors (about 5× tighter on the
+/// paper's protocol).
+pub fn turn_legs_fit(legs: &[TurnLeg]) -> Result<TurnFit> {
+    if legs.len() < 2 {
+        return Err(EstimateError::NotEnoughData(format!(
+            "the turn-leg fit needs at least 2 spot turns (got {})",
+            legs.len()
+        )));
+    }
+    let mut sum_abs = 0.0;
+    let mut num = 0.0;
+    for l in legs {
+        require_finite("turn leg", &[l.turning_rad, l.heading_error_rad])?;
+        if !gt(l.turning_rad.abs(), 1e-3) {
+            return Err(EstimateError::InvalidInput(format!(
+                "spot-turn leg with no turning ({} rad)",
+                l.turning_rad
+            )));
+        }
+        sum_abs += l.turning_rad.abs();
+        num += l.turning_rad.signum() * l.heading_error_rad;
+    }
+    let w = num / sum_abs;
+    let dof = legs.len() - 1;
+    let ss: f64 = legs
+        .iter()
+        .map(|l| (l.heading_error_rad - l.turning_rad * w).powi(2) / l.turning_rad.abs())
+        .sum();
+    let w_se = (ss / dof as f64 / sum_abs).sqrt();
+    Ok(TurnFit { w, w_se, dof })
+}
+
+/// The straight-leg coefficient u of eq. H from whole runs with the turning coefficient w
+/// fixed: e_i − Φ_i w = S_i u + ε_i, ordinary least squares. Returns (u, standard error, dof);
+/// the standard error includes the uncertainty of w (`w_se`) propagated through the fit.
+pub fn straight_coefficient(runs: &[HeadingRun], w: f64, w_se: f64) -> Result<(f64, f64, usize)> {
+    if runs.len() < 2 {
+        return Err(EstimateError::NotEnoughData(format!(
+            "the straight-leg coefficient needs at least 2 runs (got {})",
+            runs.len()
+        )));
+    }
+    let (mut ss, mut sy, mut sp) = (0.0, 0.0, 0.0);
+    for r in runs {
+        require_finite(
+            "heading run",
+            &[r.straight_m, r.turning_rad, r.heading_error_rad],
+        )?;
+        ss += r.straight_m * r.straight_m;
+        sy += r.straight_m * (r.heading_error_rad - r.turning_rad * w);
+        sp += r.straight_m * r.turning_rad;
+    }
+    if !gt(ss, 0.0) {
+        return Err(EstimateError::Degenerate(
+            "no run has straight legs: E_d is not observable".into(),
+        ));
+    }
+    let u = sy / ss;
+    let dof = runs.len() - 1;
+    let rss: f64 = runs
+        .iter()
+        .map(|r| (r.heading_error_rad - r.turning_rad * w - r.straight_m * u).powi(2))
+        .sum();
+    let var = rss / dof as f64 / ss + (sp / ss).powi(2) * w_se * w_se;
+    Ok((u, var.sqrt(), dof))
+}
+
 /// Least-squares heading fit.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct HeadingFit {
@@ -431,6 +521,64 @@ pub fn heading_uncertainty(
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn turn_legs_fit_by_hand() {
+        // Φ = +π/2, −π/2, +π; e = 0.01, −0.012, 0.021.
+        let h = std::f64::consts::FRAC_PI_2;
+        let legs = [
+            TurnLeg { turning_rad: h, heading_error_rad: 0.01, duration_s: 3.0 },
+            TurnLeg { turning_rad: -h, heading_error_rad: -0.012, duration_s: 3.0 },
+            TurnLeg { turning_rad: 2.0 * h, heading_error_rad: 0.021, duration_s: 5.0 },
+        ];
+        let f = turn_legs_fit(&legs).unwrap();
+        // w = (0.01 + 0.012 + 0.021) / (2π) = 0.043 / 6.283185307
+        let w = 0.043 / 6.283_185_307_179_586;
+        assert!((f.w - w).abs() < 1e-15, "{}", f.w);
+        // residuals 0.01 − h w, −0.012 + h w, 0.021 − 2h w; weights 1/h, 1/h, 1/(2h)
+        let r = [0.01 - h * w, -0.012 + h * w, 0.021 - 2.0 * h * w];
+        let ss = r[0] * r[0] / h + r[1] * r[1] / h + r[2] * r[2] / (2.0 * h);
+        let se = (ss / 2.0 / (4.0 * h)).sqrt();
+        assert!((f.w_se - se).abs() < 1e-15, "{} vs {se}", f.w_se);
+        assert_eq!(f.dof, 2);
+        assert!(turn_legs_fit(&legs[..1]).is_err());
+        let flat = [legs[0], TurnLeg { turning_rad: 0.0, ..legs[1] }];
+        assert!(turn_legs_fit(&flat).is_err());
+    }
+
+    #[test]
+    fn straight_coefficient_by_hand() {
+        let run = |s: f64, phi: f64, e: f64| HeadingRun {
+            straight_m: s,
+            turning_rad: phi,
+            heading_error_rad: e,
+            duration_s: 100.0,
+            travel_r_m: s.abs(),
+            travel_l_m: s.abs(),
+        };
+        // w = 0.002: e − Φw = 0.0100 − 0.002π, 0.0110 + 0.004π, 0.0205 − 0.004π with S = 10, 10, 20.
+        let pi = std::f64::consts::PI;
+        let runs = [
+            run(10.0, pi, 0.0100),
+            run(10.0, -2.0 * pi, 0.0110),
+            run(20.0, 2.0 * pi, 0.0205),
+        ];
+        let (u, se, dof) = straight_coefficient(&runs, 0.002, 0.0).unwrap();
+        let y = [0.0100 - 0.002 * pi, 0.0110 + 0.004 * pi, 0.0205 - 0.004 * pi];
+        let want = (10.0 * y[0] + 10.0 * y[1] + 20.0 * y[2]) / 600.0;
+        assert!((u - want).abs() < 1e-15);
+        let rss: f64 = [10.0, 10.0, 20.0]
+            .iter()
+            .zip(&y)
+            .map(|(s, y)| (y - s * want).powi(2))
+            .sum();
+        assert!((se - (rss / 2.0 / 600.0).sqrt()).abs() < 1e-15);
+        assert_eq!(dof, 2);
+        // The uncertainty of w adds (ΣSΦ/ΣS²)² var(w): ΣSΦ = 10π − 20π + 40π = 30π.
+        let (_, se2, _) = straight_coefficient(&runs, 0.002, 1e-3).unwrap();
+        let extra = (30.0 * pi / 600.0 * 1e-3).powi(2);
+        assert!((se2 * se2 - se * se - extra).abs() < 1e-15);
+    }
     use super::*;
     use std::f64::consts::{PI, TAU};
 
