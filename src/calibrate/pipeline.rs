@@ -119,6 +119,8 @@ pub struct ScaleEstimate {
     /// Residual heading drift on straight legs after the calibration, rad/m (≈ 0 when E_d
     /// is right).
     pub residual_drift_rad_per_m: f64,
+    /// How the interval was made, and whether it is approximate.
+    pub uncertainty: String,
 }
 
 /// A systematic estimate by one method.
@@ -357,11 +359,17 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         .unwrap_or(opt.belief);
     let legs = measure_legs(s, &seg);
     let leg_fit = fit_straight_legs(s, &legs, opt, &reference, &mut warnings);
+    let reverse_legs = legs.iter().filter(|l| l.length_m < 0.0).count();
     let scale = leg_fit.as_ref().map(|f| ScaleEstimate {
         e_s: f.e_s.estimate,
         e_s_ci95: ci(&f.e_s),
         legs_used: f.legs,
         residual_drift_rad_per_m: f.drift_rad_per_m.estimate,
+        uncertainty: if reverse_legs > 0 {
+            format!("generalised least squares at the REML k, Wald; APPROXIMATE: with reverse-driven legs ({reverse_legs} here) the interval covers about 82 % (docs/coverage.md)")
+        } else {
+            "generalised least squares at the REML k, Wald (coverage 0.91-0.95 in docs/coverage.md)".to_string()
+        },
     });
     let nonsystematic = match &leg_fit {
         Some(f) => Some(nonsys_from_legs(f, &legs, &seg)),

@@ -314,12 +314,13 @@ pub fn text_report(
         Some(sc) => {
             let _ = writeln!(
                 s,
-                "  {:<8} {:>9.5} {:>22}  (distance scale E_s = true mean wheel radius / used; {} straight legs; interval approximate: 79-92 % coverage in docs/coverage.md)",
+                "  {:<8} {:>9.5} {:>22}  (distance scale E_s = true mean wheel radius / used; {} straight legs)",
                 "E_s",
                 sc.e_s,
                 fmt_ci(sc.e_s_ci95, 5),
                 sc.legs_used
             );
+            let _ = writeln!(s, "  E_s interval: {}", sc.uncertainty);
         }
         None => {
             let _ = writeln!(

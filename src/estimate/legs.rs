@@ -64,6 +64,27 @@ fn cov(k_r: f64, k_l: f64, o: &LegObs) -> Matrix3<f64> {
     o.a_r * k_r + o.a_l * k_l + o.noise
 }
 
+/// Expected shortfall of the true along-track travel of a straight leg below the odometry's,
+/// m (see [`centred_error`]).
+fn wiggle_shortfall(k_r: f64, k_l: f64, o: &LegObs) -> f64 {
+    (k_r * o.a_r[(2, 2)] + k_l * o.a_l[(2, 2)]) * o.length_m.abs() / 4.0
+}
+
+/// The leg's error less its second-order mean in k: the heading random walk the slip drives
+/// makes the true path wiggle about the straight odometry, so the true along-track travel is
+/// shorter by E ∫₀ᴸ δθ(s)²/2 ds = (k_r A_r,θθ + k_l A_l,θθ)·|L|/4 (var δθ(s) grows linearly
+/// with s to A_θθ at the end). At the paper's k ≈ 2·10⁻⁶ m and b = 0.385 m this is 0.3 mm on
+/// a 10 m leg, a bias of −3·10⁻⁵ in E_s if left in the scale.
+fn centred_error(k_r: f64, k_l: f64, o: &LegObs) -> Vector3<f64> {
+    let wiggle = wiggle_shortfall(k_r, k_l, o);
+    // Along the direction of travel: a reverse leg's shortfall is in +x.
+    Vector3::new(
+        o.error[0] + wiggle * o.length_m.signum(),
+        o.error[1],
+        o.error[2],
+    )
+}
+
 /// GLS of the mean at given k: (β̂, M = Σ XᵀP⁻¹X, REML objective). None if some P_i is not
 /// positive definite.
 fn profile(k_r: f64, k_l: f64, obs: &[LegObs]) -> Option<(Vector2<f64>, Matrix2<f64>, f64)> {
@@ -77,14 +98,14 @@ fn profile(k_r: f64, k_l: f64, obs: &[LegObs]) -> Option<(Vector2<f64>, Matrix2<
         let x = design(o.length_m);
         let pix = c.solve(&x);
         m += x.transpose() * pix;
-        v += pix.transpose() * Vector3::from(o.error);
+        v += pix.transpose() * centred_error(k_r, k_l, o);
         chols.push(c);
     }
     let mc = m.cholesky()?;
     let beta = mc.solve(&v);
     let mut quad = 0.0;
     for (o, c) in obs.iter().zip(&chols) {
-        let r = Vector3::from(o.error) - design(o.length_m) * beta;
+        let r = centred_error(k_r, k_l, o) - design(o.length_m) * beta;
         quad += r.dot(&c.solve(&r));
     }
     let reml = 2.0 * mc.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
@@ -260,16 +281,65 @@ mod tests {
                 let p = a_r * k_r + a_l * k_l + noise;
                 let ch = p.cholesky().unwrap();
                 let z = Vector3::from_fn(|_, _| StandardNormal.sample(&mut rng));
-                let e = ch.l() * z + Vector3::new((e_s - 1.0) * l, 0.0, 0.0);
-                LegObs {
-                    error: [e[0], e[1], e[2]],
+                let mut o = LegObs {
+                    error: [0.0; 3],
                     length_m: l,
                     a_r,
                     a_l,
                     noise,
-                }
+                };
+                let short = wiggle_shortfall(k_r, k_l, &o);
+                let e = ch.l() * z + Vector3::new((e_s - 1.0) * l - short, 0.0, 0.0);
+                o.error = [e[0], e[1], e[2]];
+                o
             })
             .collect()
+    }
+
+    #[test]
+    fn wiggle_shortfall_matches_a_monte_carlo_of_slipping_wheels() {
+        // Independent kinematics: 10 m straight legs in 2000 steps, each wheel's ground
+        // travel ds + √(k ds)·z, exact-enough midpoint integration of the heading. The mean
+        // along-track shortfall must be (k_r + k_l) L²/(4 b²) (second order in the heading).
+        let (l, b, k_r, k_l) = (10.0, B, 3e-5, 1e-5);
+        let (n_legs, steps) = (3000, 2000);
+        let ds = l / steps as f64;
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(42);
+        let (mut sum, mut sum2) = (0.0, 0.0);
+        for _ in 0..n_legs {
+            let (mut x, mut th) = (0.0f64, 0.0f64);
+            for _ in 0..steps {
+                let zr: f64 = StandardNormal.sample(&mut rng);
+                let zl: f64 = StandardNormal.sample(&mut rng);
+                let (sr, sl) = (ds + (k_r * ds).sqrt() * zr, ds + (k_l * ds).sqrt() * zl);
+                let dth = (sr - sl) / b;
+                x += 0.5 * (sr + sl) * (th + 0.5 * dth).cos();
+                th += dth;
+            }
+            let short = l - x;
+            sum += short;
+            sum2 += short * short;
+        }
+        let mean = sum / n_legs as f64;
+        let se = ((sum2 / n_legs as f64 - mean * mean) / n_legs as f64).sqrt();
+        let o = LegObs {
+            error: [0.0; 3],
+            length_m: l,
+            a_r: closed_form_line(l, 1.0, 0.0, b),
+            a_l: closed_form_line(l, 0.0, 1.0, b),
+            noise: Cov3::zeros(),
+        };
+        let want = wiggle_shortfall(k_r, k_l, &o);
+        assert!(
+            ((k_r + k_l) * l * l / (4.0 * b * b) - want).abs() < 1e-12 * want.max(1.0),
+            "closed form {want}"
+        );
+        // 4·10⁻⁵·100/(4·0.148) ≈ 6.7 mm against a standard error of ≈ 0.2 mm.
+        assert!(mean > 10.0 * se, "mean {mean} se {se}");
+        assert!(
+            (mean - want).abs() < 4.0 * se,
+            "mean {mean} vs {want} (se {se})"
+        );
     }
 
     #[test]
