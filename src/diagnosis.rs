@@ -99,6 +99,9 @@ codes! {
     GyroBiasUnestimated = "gyro-bias-unestimated", Warning;
     /// Standstill windows were left out of the gyro bias (robot moved by hand?).
     GyroBiasWindowsRejected = "gyro-bias-windows-rejected", Info;
+    /// The gyro's scale-factor error, measured against the ground truth's turns, was
+    /// significant and was corrected before the heading method.
+    GyroScaleCorrected = "gyro-scale-corrected", Warning;
     /// A run has no ground truth at its start or end stop; it is left out of
     /// position-based estimates.
     TruthMissingAtStop = "truth-missing-at-stop", Warning;

@@ -76,6 +76,9 @@ fn dropouts(s: &mut SessionSpec) {
 fn scale(s: &mut SessionSpec) {
     s.e_s = 1.012;
 }
+fn gyro_scale(s: &mut SessionSpec) {
+    s.gyro.scale_error = 0.006;
+}
 fn all(s: &mut SessionSpec) {
     leg_stop_4(s);
     run_stop_2(s);
@@ -88,6 +91,7 @@ fn all(s: &mut SessionSpec) {
     straight_runs(s);
     dropouts(s);
     scale(s);
+    gyro_scale(s);
 }
 
 /// The variants of the matrix: each field condition alone, then all together.
@@ -163,6 +167,10 @@ pub const VARIANTS: &[Variant] = &[
     Variant {
         name: "scale 1.012",
         apply: scale,
+    },
+    Variant {
+        name: "gyro scale +0.6 %",
+        apply: gyro_scale,
     },
     Variant {
         name: "all together",

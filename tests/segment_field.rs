@@ -147,3 +147,42 @@ fn a_scale_error_is_measured_and_reaches_the_controller_parameters() {
         truth.wheelbase
     );
 }
+
+#[test]
+fn a_gyro_scale_error_is_measured_against_the_ground_truth_and_corrected() {
+    // A MEMS gyro reading 0.6 % high: uncorrected, every gyro turn is 0.6 % long and the
+    // heading method's E_b comes out ≈ 0.6 % low. With ground truth the scale is measured
+    // from the runs' turns, corrected, and E_b is back within its interval.
+    let s_true = 0.006;
+    let mut spec = short(91);
+    spec.gyro.scale_error = s_true;
+    let (sess, c) = calibrate_spec(&spec);
+    let g = c.gyro_scale.as_ref().expect("gyro scale measured");
+    assert!(g.applied, "{g:?}");
+    assert!(
+        g.ci95[0] <= s_true && s_true <= g.ci95[1] && g.ci95[1] - g.ci95[0] < 0.002,
+        "{g:?}"
+    );
+    assert!(c
+        .warnings
+        .iter()
+        .any(|w| w.code == odocal::diagnosis::Code::GyroScaleCorrected));
+    let truth = sess.script.factors_relative_to_belief;
+    let h = c.heading.as_ref().expect("heading method");
+    assert!(
+        (h.e_b - truth.e_b).abs() < 0.0015
+            && h.e_b_ci95[0] <= truth.e_b
+            && truth.e_b <= h.e_b_ci95[1],
+        "E_b {} {:?} truth {}",
+        h.e_b,
+        h.e_b_ci95,
+        truth.e_b
+    );
+    // Without a scale error nothing is corrected.
+    let (_, c0) = calibrate_spec(&short(91));
+    let g0 = c0.gyro_scale.as_ref().expect("gyro scale measured");
+    assert!(
+        !g0.applied && g0.ci95[0] <= 0.0 && 0.0 <= g0.ci95[1],
+        "{g0:?}"
+    );
+}

@@ -98,7 +98,7 @@ pub struct RunMeasure {
     /// inside the run left out, rad.
     pub gyro_turn: Option<f64>,
     /// The spot-turn legs with their gyro heading errors (empty without a gyro or its bias).
-    pub turn_legs: Vec<TurnLeg>,
+    pub turn_legs: Vec<TurnLegMeasure>,
     /// Total wheel rotations ΣΔφ_R, ΣΔφ_L (rad) and belief wheel travel Σ|Δs| (m).
     pub sum_dphi_r: f64,
     pub sum_dphi_l: f64,
@@ -381,7 +381,7 @@ pub fn measure_run(
         })
     });
     let turn_legs = match (&s.gyro, bias) {
-        (Some(g), Some(b)) => turn_legs(g, b.bias, seg, run),
+        (Some(g), Some(b)) => turn_legs(g, s.truth.as_ref(), b.bias, seg, run),
         _ => Vec::new(),
     };
     let pieces = pieces(s, seg, run);
@@ -431,10 +431,24 @@ fn gyro_pad(seg: &Segmentation, stop: (i64, i64), before: bool) -> i64 {
     room.clamp(0, GYRO_PAD_NS)
 }
 
+/// A spot-turn leg as measured: its gyro heading change error, and the ground truth's heading
+/// change across it when both its stops have ground truth.
+#[derive(Clone, Copy, Debug)]
+pub struct TurnLegMeasure {
+    pub leg: TurnLeg,
+    pub truth_turn_rad: Option<f64>,
+}
+
 /// The gyro heading change error of each spot-turn leg of a run (bias removed): integrated
 /// into the stop on either side of the leg as for whole runs, and exactly over the leg where
 /// the motion goes on into the next leg without a stop.
-fn turn_legs(g: &GyroTrack, bias: f64, seg: &Segmentation, run: &Run) -> Vec<TurnLeg> {
+fn turn_legs(
+    g: &GyroTrack,
+    truth: Option<&PoseTrack>,
+    bias: f64,
+    seg: &Segmentation,
+    run: &Run,
+) -> Vec<TurnLegMeasure> {
     let covers = |t: i64| lower_bound(&g.t_ns, t) > 0 && lower_bound(&g.t_ns, t) < g.t_ns.len();
     run.legs
         .iter()
@@ -442,10 +456,25 @@ fn turn_legs(g: &GyroTrack, bias: f64, seg: &Segmentation, run: &Run) -> Vec<Tur
         .filter_map(|l| {
             let a = l.start_ns - l.stop_before.map_or(0, |st| gyro_pad(seg, st, true));
             let b = l.end_ns + l.stop_after.map_or(0, |st| gyro_pad(seg, st, false));
-            (covers(a) && covers(b)).then(|| TurnLeg {
-                turning_rad: l.turn_rad,
-                heading_error_rad: gyro::integrate(g, bias, a, b) - l.turn_rad,
-                duration_s: (b - a) as f64 * 1e-9,
+            let gyro_turn = gyro::integrate(g, bias, a, b);
+            let truth_turn_rad = match (truth, l.stop_before, l.stop_after) {
+                (Some(t), Some(sb), Some(sa)) => {
+                    let p0 = stop_pose(t, sb, l.start_ns, true, seg.hand_move_in(sb));
+                    let p1 = stop_pose(t, sa, l.end_ns, false, seg.hand_move_in(sa));
+                    p0.zip(p1).map(|(p0, p1)| {
+                        let d = crate::model::odometry::wrap_angle(p1.pose.theta - p0.pose.theta);
+                        gyro_turn + crate::model::odometry::wrap_angle(d - gyro_turn)
+                    })
+                }
+                _ => None,
+            };
+            (covers(a) && covers(b)).then_some(TurnLegMeasure {
+                leg: TurnLeg {
+                    turning_rad: l.turn_rad,
+                    heading_error_rad: gyro_turn - l.turn_rad,
+                    duration_s: (b - a) as f64 * 1e-9,
+                },
+                truth_turn_rad,
             })
         })
         .collect()

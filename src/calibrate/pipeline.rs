@@ -123,6 +123,22 @@ pub struct ScaleEstimate {
     pub uncertainty: String,
 }
 
+/// The gyro's scale-factor error s (it reports (1 + s) × the true rate), measured from the
+/// heading change of every calibration run seen by both the gyro and the ground truth.
+#[derive(Clone, Debug, Serialize)]
+pub struct GyroScale {
+    pub scale_error: f64,
+    /// Standard error of `scale_error`.
+    pub sd: f64,
+    pub ci95: [f64; 2],
+    /// Spot-turn legs (or whole runs, when fewer than 6 legs have ground truth on both sides)
+    /// the scale was measured from.
+    pub turns_used: usize,
+    /// Whether the gyro turns were divided by 1 + s before the heading method (when s is
+    /// beyond 3 standard errors and 3·10⁻⁴).
+    pub applied: bool,
+}
+
 /// A systematic estimate by one method.
 #[derive(Clone, Debug, Serialize)]
 pub struct MethodEstimate {
@@ -178,6 +194,8 @@ pub struct Calibration {
     #[serde(skip)]
     pub measures: Vec<RunMeasure>,
     pub gyro_bias: Option<BiasEstimate>,
+    /// The gyro's scale-factor error measured against the ground truth (None without both).
+    pub gyro_scale: Option<GyroScale>,
     pub nonsystematic: Option<Nonsystematic>,
     pub umbmark: Option<MethodEstimate>,
     #[serde(skip)]
@@ -202,6 +220,7 @@ impl Calibration {
             segmentation: Segmentation::default(),
             measures: Vec::new(),
             gyro_bias: None,
+            gyro_scale: None,
             nonsystematic: None,
             umbmark: None,
             umbmark_detail: None,
@@ -318,11 +337,12 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         warnings.push(warn(Code::NoGroundTruth, "no ground truth: UMBmark, k_r/k_l and verification need an external pose reference (STARGAZER, motion capture); only the gyro heading method can run"));
     }
 
-    let measures: Vec<RunMeasure> = seg
+    let mut measures: Vec<RunMeasure> = seg
         .runs
         .iter()
         .map(|r| measure_run(s, &seg, r, &opt.belief, gyro_bias.as_ref()))
         .collect();
+    let gyro_scale = gyro_scale_check(&seg, &mut measures, opt.level, &mut warnings);
     for (i, (r, m)) in seg.runs.iter().zip(&measures).enumerate() {
         if r.is_calibration_run()
             && s.truth.is_some()
@@ -341,6 +361,7 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
             segmentation: seg,
             measures,
             gyro_bias,
+            gyro_scale,
             warnings,
             ..Calibration::empty()
         };
@@ -348,7 +369,21 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
 
     let (umb, umbmark_detail) = estimate_umbmark(&seg, &measures, opt, &mut warnings);
     let bias_se = gyro_bias.as_ref().map(|b| b.std_error).unwrap_or(0.0);
-    let heading = estimate_heading(&seg, &measures, opt, bias_se, &mut warnings);
+    let mut heading = estimate_heading(&seg, &measures, opt, bias_se, &mut warnings);
+    if let (Some(h), Some(g)) = (heading.as_mut(), gyro_scale.as_ref().filter(|g| g.applied)) {
+        // The corrected gyro still carries the scale estimate's error δs, which moves every
+        // measured turn by δs·Φ and so w by δs: E_b = 1/(1+w) moves by E_b²·δs.
+        let z = crate::estimate::uncertainty::normal_quantile(0.5 + opt.level / 2.0);
+        let d = z * g.sd * h.e_b * h.e_b;
+        h.e_b_ci95 = [
+            h.e_b - (h.e_b - h.e_b_ci95[0]).hypot(d),
+            h.e_b + (h.e_b_ci95[1] - h.e_b).hypot(d),
+        ];
+        h.uncertainty = format!(
+            "{}, combined with the gyro scale's standard error {:.1e}",
+            h.uncertainty, g.sd
+        );
+    }
     // Non-systematic errors are measured about the calibrated odometry: with large
     // systematic errors the true path leaves the believed one and eq. 9 linearised along the
     // belief would mix heading noise into the along-track error.
@@ -416,6 +451,7 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         segmentation: seg,
         measures,
         gyro_bias,
+        gyro_scale,
         nonsystematic,
         umbmark: umb,
         umbmark_detail,
@@ -865,7 +901,7 @@ fn estimate_heading(
     if used_gyro && basis == IntervalBasis::Residuals {
         let turns: Vec<TurnLeg> = heading_run_indices(seg)
             .into_iter()
-            .flat_map(|i| m[i].turn_legs.iter().copied())
+            .flat_map(|i| m[i].turn_legs.iter().map(|t| t.leg))
             .collect();
         if turns.len() >= MIN_TURN_LEGS && runs.len() >= 3 {
             match turn_leg_estimate(&turns, &runs, b, bias_se, opt.level) {
@@ -897,6 +933,83 @@ fn estimate_heading(
         params: opt.belief.corrected(fit.factors),
         uncertainty: how,
         interval_basis: basis,
+    })
+}
+
+/// Measures the gyro's scale-factor error against the ground truth over the calibration runs
+/// and, when it is significant, divides every gyro turn (runs and spot-turn legs) by 1 + s:
+/// the heading method takes E_b from gyro turns, so an uncorrected scale error of s would
+/// bias E_b by about −s.
+fn gyro_scale_check(
+    seg: &Segmentation,
+    m: &mut [RunMeasure],
+    level: f64,
+    warnings: &mut Vec<Diagnosis>,
+) -> Option<GyroScale> {
+    use crate::estimate::heading::{gyro_scale_error, TurnPair};
+    use crate::model::odometry::wrap_angle;
+    let calib = || {
+        seg.runs
+            .iter()
+            .zip(m.iter())
+            .filter(|(r, _)| r.is_calibration_run())
+            .map(|(_, mm)| mm)
+    };
+    // The spot-turn legs with ground truth on both sides (their stops lie inside the runs,
+    // away from the hand moves between runs), else whole runs.
+    let legs: Vec<TurnPair> = calib()
+        .flat_map(|mm| mm.turn_legs.iter())
+        .filter_map(|t| {
+            Some(TurnPair {
+                gyro_rad: t.leg.heading_error_rad + t.leg.turning_rad,
+                truth_rad: t.truth_turn_rad?,
+            })
+        })
+        .collect();
+    let runs: Vec<TurnPair> = calib()
+        .filter_map(|mm| {
+            let g = mm.gyro_turn?;
+            let t = mm.truth_relative()?;
+            Some(TurnPair {
+                gyro_rad: g,
+                truth_rad: g + wrap_angle(t.theta - g),
+            })
+        })
+        .collect();
+    let (pairs, what) = if legs.len() >= MIN_TURN_LEGS {
+        (legs, "spot turns")
+    } else {
+        (runs, "runs")
+    };
+    let iv = gyro_scale_error(&pairs, level).ok()?;
+    let applied = iv.estimate.abs() > 3.0 * iv.sd && iv.estimate.abs() > 3e-4;
+    if applied {
+        let f = 1.0 + iv.estimate;
+        for mm in m.iter_mut() {
+            mm.gyro_turn = mm.gyro_turn.map(|g| g / f);
+            for t in &mut mm.turn_legs {
+                let l = &mut t.leg;
+                l.heading_error_rad = (l.heading_error_rad + l.turning_rad) / f - l.turning_rad;
+            }
+        }
+        warnings.push(warn(
+            Code::GyroScaleCorrected,
+            format!(
+                "the gyro reads {:+.2} % off the ground truth's turns over {} {what} (95 % CI [{:+.2}, {:+.2}] %); gyro turns were divided by {:.5} before the heading method",
+                100.0 * iv.estimate,
+                pairs.len(),
+                100.0 * iv.lo,
+                100.0 * iv.hi,
+                f
+            ),
+        ));
+    }
+    Some(GyroScale {
+        scale_error: iv.estimate,
+        sd: iv.sd,
+        ci95: [iv.lo, iv.hi],
+        turns_used: pairs.len(),
+        applied,
     })
 }
 

@@ -151,6 +151,7 @@ pub fn json_report(
         "notes": notes,
         "runs": runs_json(c),
         "gyro_bias": c.gyro_bias,
+        "gyro_scale": c.gyro_scale,
         "nonsystematic": c.nonsystematic,
         "scale": c.scale,
         "methods": {
@@ -230,6 +231,17 @@ pub fn text_report(
             s,
             "\nGyro bias: {:.3e} rad/s ± {:.1e} (pooled over {} standstill windows, {} samples; removed)",
             b.bias, b.std_error, b.windows_used, b.samples
+        );
+    }
+    if let Some(g) = &c.gyro_scale {
+        let _ = writeln!(
+            s,
+            "Gyro scale error: {:+.3} % (95 % CI [{:+.3}, {:+.3}] %, {} turns against the ground truth; {})",
+            100.0 * g.scale_error,
+            100.0 * g.ci95[0],
+            100.0 * g.ci95[1],
+            g.turns_used,
+            if g.applied { "corrected" } else { "not significant, not corrected" }
         );
     }
     let _ = writeln!(

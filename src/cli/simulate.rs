@@ -144,6 +144,9 @@ pub struct MoreArgs {
     /// Gyro bias, rad/s.
     #[arg(long, default_value_t = 1e-4)]
     pub gyro_bias: f64,
+    /// Gyro scale-factor error: the gyro reports (1 + this) × the true rate.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub gyro_scale_error: f64,
     /// Ground-truth rate, Hz.
     #[arg(long, default_value_t = 10.0)]
     pub gt_rate: f64,
@@ -247,6 +250,7 @@ impl MoreArgs {
         s.gyro.rate_hz = self.imu_rate;
         s.gyro.noise_density = self.gyro_noise;
         s.gyro.bias_radps = self.gyro_bias;
+        s.gyro.scale_error = self.gyro_scale_error;
         let g = &mut s.ground_truth;
         g.rate_hz = self.gt_rate;
         g.position_sd_m = self.gt_pos_sd;

@@ -227,6 +227,51 @@ pub fn straight_coefficient(runs: &[HeadingRun], w: f64, w_se: f64) -> Result<(f
     Ok((u, var.sqrt(), dof))
 }
 
+/// A run's heading change seen by the gyro (bias removed) and by the ground truth, rad.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TurnPair {
+    pub gyro_rad: f64,
+    pub truth_rad: f64,
+}
+
+/// The gyro's scale-factor error s (the gyro reports (1 + s) × the true rate) from runs seen
+/// by both: gyro − truth = s·truth + ε, least squares through the origin, Student-t interval
+/// from the residuals. Needs 3 runs and at least a quarter turn of total rotation.
+pub fn gyro_scale_error(pairs: &[TurnPair], level: f64) -> Result<Interval> {
+    if pairs.len() < 3 {
+        return Err(EstimateError::NotEnoughData(format!(
+            "the gyro scale needs at least 3 runs with gyro and ground truth (got {})",
+            pairs.len()
+        )));
+    }
+    let (mut tt, mut td) = (0.0, 0.0);
+    for p in pairs {
+        require_finite("turn pair", &[p.gyro_rad, p.truth_rad])?;
+        tt += p.truth_rad * p.truth_rad;
+        td += p.truth_rad * (p.gyro_rad - p.truth_rad);
+    }
+    if !gt(tt, std::f64::consts::FRAC_PI_2.powi(2)) {
+        return Err(EstimateError::Degenerate(
+            "the runs turn too little to measure the gyro scale".into(),
+        ));
+    }
+    let s = td / tt;
+    let dof = pairs.len() - 1;
+    let rss: f64 = pairs
+        .iter()
+        .map(|p| (p.gyro_rad - p.truth_rad - s * p.truth_rad).powi(2))
+        .sum();
+    let sd = (rss / dof as f64 / tt).sqrt();
+    let h = super::uncertainty::student_quantile(0.5 + level / 2.0, dof as f64) * sd;
+    Ok(Interval {
+        estimate: s,
+        sd,
+        lo: s - h,
+        hi: s + h,
+        level,
+    })
+}
+
 /// Least-squares heading fit.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct HeadingFit {
@@ -521,6 +566,44 @@ pub fn heading_uncertainty(
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn gyro_scale_error_by_hand() {
+        // truth 2π, −2π, π; gyro reads 1.004×truth plus 0.001, −0.002, 0.0005.
+        let tau = std::f64::consts::TAU;
+        let t = [tau, -tau, 0.5 * tau];
+        let noise = [0.001, -0.002, 0.0005];
+        let pairs: Vec<TurnPair> = t
+            .iter()
+            .zip(&noise)
+            .map(|(&t, &n)| TurnPair {
+                gyro_rad: 1.004 * t + n,
+                truth_rad: t,
+            })
+            .collect();
+        let iv = gyro_scale_error(&pairs, 0.95).unwrap();
+        let tt = 2.25 * tau * tau;
+        let s = 0.004 + (tau * 0.001 + tau * 0.002 + 0.5 * tau * 0.0005) / tt;
+        assert!((iv.estimate - s).abs() < 1e-15, "{}", iv.estimate);
+        let rss: f64 = t
+            .iter()
+            .zip(&noise)
+            .map(|(t, n)| (0.004 * t + n - s * t).powi(2))
+            .sum();
+        let sd = (rss / 2.0 / tt).sqrt();
+        assert!((iv.sd - sd).abs() < 1e-15);
+        // Student t, 2 dof, 97.5 %: 4.302653.
+        assert!(((iv.hi - iv.estimate) / sd - 4.302653).abs() < 1e-5);
+        assert!(gyro_scale_error(&pairs[..2], 0.95).is_err());
+        let small: Vec<TurnPair> = pairs
+            .iter()
+            .map(|p| TurnPair {
+                gyro_rad: p.gyro_rad * 0.1,
+                truth_rad: p.truth_rad * 0.1,
+            })
+            .collect();
+        assert!(gyro_scale_error(&small, 0.95).is_err());
+    }
 
     #[test]
     fn turn_legs_fit_by_hand() {

@@ -654,7 +654,7 @@ fn sample_imu(spec: &SessionSpec, d: &Drive) -> Vec<ImuSample> {
         out.push(ImuSample {
             stamp_ns,
             log_time_ns,
-            yaw_rate: rate + g.bias_radps + noise,
+            yaw_rate: (1.0 + g.scale_error) * rate + g.bias_radps + noise,
             true_yaw_rate: rate,
             noise_sd: sd,
         });

@@ -24,6 +24,10 @@ pub struct GyroSpec {
     pub noise_density: f64,
     /// Constant bias in rad/s.
     pub bias_radps: f64,
+    /// Scale-factor error: the gyro reports (1 + scale_error) × the true rate (MEMS gyros:
+    /// 10⁻³ to 10⁻²). 0 by default.
+    #[serde(default)]
+    pub scale_error: f64,
 }
 
 /// External ground truth (STARGAZER-like), published as `geometry_msgs/PoseStamped` in `map`.
@@ -195,6 +199,7 @@ impl SessionSpec {
                 rate_hz: 100.0,
                 noise_density: 0.0003,
                 bias_radps: 1e-4,
+                scale_error: 0.0,
             },
             ground_truth: GroundTruthSpec {
                 rate_hz: 10.0,
@@ -286,6 +291,12 @@ impl SessionSpec {
             ));
         }
         nonneg(self.gyro.noise_density, "gyro noise density")?;
+        if !(self.gyro.scale_error.abs() < 0.5) {
+            return Err(format!(
+                "gyro scale error must be finite and within ±0.5 (got {})",
+                self.gyro.scale_error
+            ));
+        }
         nonneg(self.ground_truth.position_sd_m, "ground-truth position sd")?;
         nonneg(self.ground_truth.heading_sd_rad, "ground-truth heading sd")?;
         prob(
