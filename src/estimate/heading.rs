@@ -628,7 +628,7 @@ mod tests {
         ];
         let f = turn_legs_fit(&legs).unwrap();
         // w = (0.01 + 0.012 + 0.021) / (2π) = 0.043 / 6.283185307
-        let w = 0.043 / 6.283_185_307_179_586;
+        let w = 0.043 / std::f64::consts::TAU;
         assert!((f.w - w).abs() < 1e-15, "{}", f.w);
         // residuals 0.01 − h w, −0.012 + h w, 0.021 − 2h w; weights 1/h, 1/h, 1/(2h)
         let r = [0.01 - h * w, -0.012 + h * w, 0.021 - 2.0 * h * w];

@@ -291,7 +291,7 @@ impl SessionSpec {
             ));
         }
         nonneg(self.gyro.noise_density, "gyro noise density")?;
-        if !(self.gyro.scale_error.abs() < 0.5) {
+        if self.gyro.scale_error.is_nan() || self.gyro.scale_error.abs() >= 0.5 {
             return Err(format!(
                 "gyro scale error must be finite and within ±0.5 (got {})",
                 self.gyro.scale_error
