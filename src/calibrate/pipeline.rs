@@ -541,6 +541,9 @@ fn fit_straight_legs(
     }
 }
 
+/// Below this many straight legs the k intervals are marked approximate.
+const FEW_LEGS: usize = 16;
+
 fn nonsys_from_legs(f: &LegFit, legs: &[LegMeasure], seg: &Segmentation) -> Nonsystematic {
     let runs: std::collections::BTreeSet<usize> = legs.iter().map(|l| l.run).collect();
     // The back-and-forth protocol when all the back-and-forth runs used share one.
@@ -551,10 +554,13 @@ fn nonsys_from_legs(f: &LegFit, legs: &[LegMeasure], seg: &Segmentation) -> Nons
         .filter(|p| protocols.iter().all(|q| q == p));
     let line_m = legs.iter().map(|l| l.length_m.abs()).sum::<f64>() / legs.len() as f64;
     let sep = f.identifiability.is_some_and(|i| i.separable()) && !f.at_boundary;
-    let method = format!(
+    let mut method = format!(
         "straight legs: restricted maximum likelihood of the (x, y, θ) errors of {} legs with eq. 9 along each recorded leg plus the ground-truth noise of its two stop poses; residual scale and heading drift profiled out; Wald intervals on log k from the Fisher information",
         f.legs
     );
+    if f.legs < FEW_LEGS {
+        method.push_str(&format!("; APPROXIMATE: with fewer than {FEW_LEGS} legs the Wald intervals cover about 86-89 % (docs/coverage.md, 11 legs)"));
+    }
     let detail = if sep {
         KEstimate::Separate {
             k_r: f.k_r,

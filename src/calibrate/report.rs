@@ -279,6 +279,16 @@ pub fn text_report(
                 fmt_ci_e(n.k_l_ci95),
                 n.k_l.max(0.0).sqrt()
             );
+            let how = match &n.detail {
+                crate::estimate::nonsys::KEstimate::Separate { method, .. } => method,
+                crate::estimate::nonsys::KEstimate::NotSeparatelyIdentifiable {
+                    reason, ..
+                } => reason,
+            };
+            if let Some(i) = how.find("APPROXIMATE") {
+                let end = how[i..].find(". ").map_or(how.len(), |e| i + e);
+                let _ = writeln!(s, "  k intervals {}", &how[i..end]);
+            }
             if !n.separately_identifiable {
                 let _ = writeln!(s, "  k_r and k_l are not separately identifiable from these data: k_r = k_l assumed (stop at the far end of each line, or drive back in reverse, to separate them)");
             }
