@@ -297,3 +297,139 @@ fn demo_fixture_matches_the_simulator() {
         .len();
     assert!(size < 5_000_000, "demo fixture grew to {size} bytes");
 }
+
+/// The simulator's physics against an oracle written from the definitions (math.md §1.3),
+/// not from the simulator: on a noise-free session, Python integrates the recorded wheel
+/// angles with the true geometry the truth file states (E_d = D_R/D_L about the nominal mean
+/// diameter, b = E_b·b_n, both radii × E_s; exact arcs between samples), integrates the
+/// recorded gyro, and reads the recorded ground truth; every run's motion by each of the
+/// three must equal the run's `true_relative_end` in the truth file.
+const PHYSICS: &str = r#"
+import json, math, sys
+from mcap.reader import make_reader
+from rosbags.typesys import get_typestore, Stores
+
+ts = get_typestore(Stores.ROS2_HUMBLE)
+script = json.load(open(sys.argv[2]))
+spec = script["spec"]
+g, f, es = spec["geometry"], spec["factors"], spec["e_s"]
+d = g["wheel_diameter_m"]
+r_r = es * 2 * f["e_d"] / (f["e_d"] + 1) * d / 2
+r_l = es * 2 / (f["e_d"] + 1) * d / 2
+b = f["e_b"] * g["wheelbase_m"]
+joints, imu, gt = [], [], []
+with open(sys.argv[1], "rb") as fh:
+    for schema, channel, msg in make_reader(fh).iter_messages():
+        m = ts.deserialize_cdr(msg.data, schema.name)
+        st = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        if channel.topic == "/joint_states":
+            pos = dict(zip(m.name, m.position))
+            joints.append((st, pos["left_wheel_joint"], pos["right_wheel_joint"]))
+        elif channel.topic == "/imu":
+            imu.append((st, m.angular_velocity.z))
+        else:
+            q = m.pose.orientation
+            gt.append((st, m.pose.position.x, m.pose.position.y, 2 * math.atan2(q.z, q.w)))
+joints.sort(); imu.sort(); gt.sort()
+
+def rel(a, c):
+    dx, dy = c[0] - a[0], c[1] - a[1]
+    ca, sa = math.cos(a[2]), math.sin(a[2])
+    return (ca * dx + sa * dy, -sa * dx + ca * dy, c[2] - a[2])
+
+out = []
+for run in script["runs"]:
+    if run["kind"] == "standstill":
+        continue
+    t0, t1 = run["start_ns"], run["end_ns"]
+    js = [j for j in joints if t0 - 50_000_000 <= j[0] <= t1 + 50_000_000]
+    x = y = th = 0.0
+    for (_, l0, r0), (_, l1, r1) in zip(js, js[1:]):
+        sr, sl = r_r * (r1 - r0), r_l * (l1 - l0)
+        ds, dth = 0.5 * (sr + sl), (sr - sl) / b
+        if abs(dth) > 1e-12:
+            rad = ds / dth
+            x += rad * (math.sin(th + dth) - math.sin(th))
+            y -= rad * (math.cos(th + dth) - math.cos(th))
+        else:
+            x += ds * math.cos(th)
+            y += ds * math.sin(th)
+        th += dth
+    gyro = 0.0
+    ims = [s for s in imu if t0 - 50_000_000 <= s[0] <= t1 + 50_000_000]
+    for (a, za), (c, zc) in zip(ims, ims[1:]):
+        gyro += 0.5 * (za + zc) * (c - a) * 1e-9
+    before = [p for p in gt if p[0] <= t0][-1]
+    after = [p for p in gt if p[0] >= t1][0]
+    gr = rel(before[1:], after[1:])
+    out.append({"kind": run["kind"], "truth": run["true_relative_end"], "wheels": [x, y, th],
+                "gyro": gyro, "gt": list(gr)})
+print(json.dumps(out))
+"#;
+
+#[test]
+fn noise_free_recording_agrees_with_its_truth_under_the_stated_geometry() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mcap, truth) = (dir.path().join("s.mcap"), dir.path().join("s.json"));
+    common::odocal()
+        .args([
+            "simulate",
+            "--noise-free",
+            "--back-and-forth",
+            "2",
+            "--line-m",
+            "3",
+        ])
+        .args([
+            "--squares",
+            "1",
+            "--side-m",
+            "2",
+            "--seed",
+            "3",
+            "--e-b",
+            "0.98",
+        ])
+        .args(["--e-d", "0.992", "--e-s", "1.004", "--out"])
+        .arg(&mcap)
+        .arg("--truth")
+        .arg(&truth)
+        .run_ok();
+    let py = common::run_python(PHYSICS, &[&mcap, &truth]);
+    let runs: Vec<serde_json::Value> = serde_json::from_str(&py).unwrap();
+    assert!(runs.len() >= 5, "{runs:?}");
+    let wrap = |a: f64| {
+        (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+    };
+    for r in &runs {
+        let t = &r["truth"];
+        let (tx, ty, tth) = (
+            t["x"].as_f64().unwrap(),
+            t["y"].as_f64().unwrap(),
+            t["theta"].as_f64().unwrap(),
+        );
+        let w: Vec<f64> = serde_json::from_value(r["wheels"].clone()).unwrap();
+        let gt: Vec<f64> = serde_json::from_value(r["gt"].clone()).unwrap();
+        let gyro = r["gyro"].as_f64().unwrap();
+        // Wheels: exact arcs on 4096-tick encoders (quantisation ≈ 0.1 mm, 0.2 mrad).
+        assert!(
+            (w[0] - tx).abs() < 2e-3 && (w[1] - ty).abs() < 2e-3 && (w[2] - tth).abs() < 1e-3,
+            "{}: wheels {w:?} vs truth ({tx}, {ty}, {tth})",
+            r["kind"]
+        );
+        // Gyro: trapezoid over 100 Hz samples of piecewise-constant rates.
+        assert!(
+            wrap(gyro - tth).abs() < 2e-3,
+            "{}: gyro {gyro} vs {tth}",
+            r["kind"]
+        );
+        // Ground truth: noise-free poses at the stops.
+        assert!(
+            (gt[0] - tx).abs() < 1e-6
+                && (gt[1] - ty).abs() < 1e-6
+                && wrap(gt[2] - tth).abs() < 1e-6,
+            "{}: ground truth {gt:?} vs ({tx}, {ty}, {tth})",
+            r["kind"]
+        );
+    }
+}

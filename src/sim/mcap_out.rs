@@ -241,8 +241,40 @@ mod tests {
         }
         assert_eq!(n, [counts.joint_states, counts.imu, counts.stargazer_pose]);
         assert_eq!(n[0], s.joints.len());
-        let want = ros::encode(&joint_state(&s.joints[0])).unwrap();
-        assert_eq!(first_joint.unwrap(), want);
+        // Decoded by the dynamic decoder from the schema text written into the file (tested
+        // byte for byte against rosbags), not by re-encoding: the encoder is checked, not
+        // compared with itself.
+        let first = first_joint.unwrap();
+        let schema = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .find(|m| m.channel.topic == JOINT_TOPIC)
+            .and_then(|m| m.channel.schema.clone())
+            .unwrap();
+        let defs = crate::msg::MsgDefs::parse(
+            &schema.name,
+            std::str::from_utf8(&schema.data).unwrap(),
+            crate::msg::Dialect::from_schema_encoding(&schema.encoding).unwrap(),
+        )
+        .unwrap();
+        let v = crate::msg::Decoder::new(&defs, crate::msg::Wire::Cdr)
+            .unwrap()
+            .decode(&first)
+            .unwrap();
+        let j = &s.joints[0];
+        let stamp = v.get("header").and_then(|h| h.get("stamp")).unwrap();
+        let int = |f: &str| stamp.get(f).and_then(|x| x.as_f64()).unwrap() as u64;
+        assert_eq!(int("sec") * 1_000_000_000 + int("nanosec"), j.stamp_ns);
+        let nums = |f: &str| -> Vec<f64> {
+            match v.get(f) {
+                Some(crate::msg::Value::Array(a)) => {
+                    a.iter().map(|x| x.as_f64().unwrap()).collect()
+                }
+                other => panic!("{f}: {other:?}"),
+            }
+        };
+        assert_eq!(nums("position"), j.position.to_vec());
+        assert_eq!(nums("velocity"), j.velocity.to_vec());
         let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
         assert_eq!(
             summary.stats.unwrap().message_count as usize,
