@@ -260,45 +260,11 @@ print(json.dumps(out))
 /// Writes the figures of a synthetic scene into `target/tmp/plots-review` to look at:
 /// `cargo test --test output_files -- --ignored review_plots`.
 #[test]
-#[ignore]
+#[ignore = "writes files for a person to look at, checks nothing"]
 fn review_plots() {
     let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("plots-review");
     let files = write_plots(&synthetic_scene(4, 400), &dir, true).unwrap();
     for f in files {
         println!("{}", f.display());
     }
-}
-
-/// Sizes and times for a 100 k-pose scene:
-/// `cargo test --test output_files -- --ignored measure_large --nocapture`.
-#[test]
-#[ignore]
-fn measure_large_files() {
-    let scene = synthetic_scene(10, 1248);
-    let traj = &scene.trajectories[1];
-    let dir = common::tempdir();
-    let mut formats = vec![TrajectoryFormat::Tum, TrajectoryFormat::Json];
-    if cfg!(feature = "tables") {
-        formats.extend([TrajectoryFormat::Csv, TrajectoryFormat::Parquet]);
-    }
-    for f in formats {
-        let path = dir.path().join(format!("big.{f}"));
-        let t0 = std::time::Instant::now();
-        write_trajectory(traj, &path, f, false).unwrap();
-        let secs = t0.elapsed().as_secs_f64();
-        let mb = std::fs::metadata(&path).unwrap().len() as f64 / 1e6;
-        println!("{f}: {} poses, {mb:.2} MB in {secs:.3} s", traj.t_ns.len());
-    }
-    let t0 = std::time::Instant::now();
-    let files = write_plots(&scene, &dir.path().join("plots"), false).unwrap();
-    let bytes: u64 = files
-        .iter()
-        .map(|f| std::fs::metadata(f).unwrap().len())
-        .sum();
-    println!(
-        "plots: {} SVGs, {:.2} MB in {:.3} s",
-        files.len(),
-        bytes as f64 / 1e6,
-        t0.elapsed().as_secs_f64()
-    );
 }

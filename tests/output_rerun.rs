@@ -164,30 +164,10 @@ fn save_refuses_to_overwrite_and_leaves_no_temp_file() {
     assert_eq!(names.keys().collect::<Vec<_>>(), ["x.rrd"]);
 }
 
-/// Size and time for a 100 k-pose scene (4 trajectories, 4 series): run with
-/// `cargo test --release --features viz --test output_rerun -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn measure_large_scene() {
-    let scene = synthetic_scene(10, 1248);
-    let poses: usize = scene.trajectories.iter().map(|t| t.t_ns.len()).sum();
-    let dir = common::tempdir();
-    let path = dir.path().join("big.rrd");
-    let t0 = std::time::Instant::now();
-    log_scene(&scene, &RerunTarget::Save(path.clone()), false).unwrap();
-    let secs = t0.elapsed().as_secs_f64();
-    let size = std::fs::metadata(&path).unwrap().len();
-    println!(
-        "{} poses per trajectory, {poses} poses total: {:.1} MB in {secs:.2} s",
-        scene.trajectories[0].t_ns.len(),
-        size as f64 / 1e6
-    );
-}
-
 /// Writes a small scene to `target/tmp/review.rrd` to open in a viewer:
 /// `cargo test --features viz --test output_rerun -- --ignored review_rrd`.
 #[test]
-#[ignore]
+#[ignore = "writes files for a person to look at, checks nothing"]
 fn review_rrd() {
     let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("review.rrd");
     log_scene(
