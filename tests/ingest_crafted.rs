@@ -38,6 +38,11 @@ fn payload(tag: u8, i: u64, len: usize) -> Vec<u8> {
 
 /// An MCAP file from `opts` holding [`messages`].
 fn write_mcap(opts: mcap::WriteOptions) -> Vec<u8> {
+    write_mcap_msgs(opts, &messages())
+}
+
+/// An MCAP file from `opts` holding `msgs` (topics `/imu` and `/joints`), in the order given.
+fn write_mcap_msgs(opts: mcap::WriteOptions, msgs: &Expected) -> Vec<u8> {
     let mut w = opts.create(Cursor::new(Vec::new())).unwrap();
     let s1 = w
         .add_schema("sensor_msgs/msg/Imu", "ros2msg", b"float64 x")
@@ -53,7 +58,7 @@ fn write_mcap(opts: mcap::WriteOptions) -> Vec<u8> {
     let c2 = w
         .add_channel(s2, "/joints", "cdr", &BTreeMap::new())
         .unwrap();
-    for (seq, (topic, t, data)) in messages().iter().enumerate() {
+    for (seq, (topic, t, data)) in msgs.iter().enumerate() {
         let channel_id = if topic == "/imu" { c1 } else { c2 };
         let h = mcap::records::MessageHeader {
             channel_id,
@@ -301,7 +306,12 @@ fn bag_header(index_pos: u64, chunk_count: u32) -> Vec<u8> {
 
 /// A bag with [`messages`] in chunks of 50 messages.
 fn write_bag(compression: &str, indexed: bool) -> Vec<u8> {
-    let msgs = messages();
+    write_bag_msgs(compression, indexed, &messages(), 50)
+}
+
+/// A bag with `msgs` (topics `/imu` and `/joints`) in the order given, `per_chunk` messages
+/// to a chunk.
+fn write_bag_msgs(compression: &str, indexed: bool, msgs: &Expected, per_chunk: usize) -> Vec<u8> {
     let conn_of = |topic: &str| if topic == "/imu" { 0u32 } else { 1 };
     let conns = [
         connection_record(0, "/imu", "sensor_msgs/Imu"),
@@ -310,7 +320,7 @@ fn write_bag(compression: &str, indexed: bool) -> Vec<u8> {
     let mut body = Vec::new(); // everything after the bag header
     let header_len = 13 + bag_header(0, 0).len();
     let mut infos = Vec::new();
-    for (ci, group) in msgs.chunks(50).enumerate() {
+    for (ci, group) in msgs.chunks(per_chunk).enumerate() {
         let mut plain = Vec::new();
         if ci == 0 {
             plain.extend(conns.concat());
@@ -501,5 +511,154 @@ fn damaged_files_never_panic() {
             }));
             assert!(res.is_ok(), "{name} round {round}: panicked");
         }
+    }
+}
+
+/// Messages written out of log-time order: `/joints` lags `/imu` by 0.6 s in the file (a
+/// recorder buffering one topic), so consecutive chunks overlap in time and the reader must
+/// merge them.
+fn lagged_messages() -> Expected {
+    let mut imu = Vec::new();
+    let mut joints = Vec::new();
+    for (topic, t, data) in messages() {
+        if topic == "/imu" {
+            imu.push((topic, t, data));
+        } else {
+            joints.push((topic, t, data));
+        }
+    }
+    let lag = 60; // /imu messages (10 ms apart) written before the /joints message of a time
+    let mut out = Vec::new();
+    let mut j = joints.into_iter().peekable();
+    for (k, m) in imu.into_iter().enumerate() {
+        out.push(m);
+        if k >= lag {
+            let t = out[out.len() - 1 - lag].1;
+            while j.peek().is_some_and(|x| x.1 <= t + 1) {
+                out.push(j.next().unwrap());
+            }
+        }
+    }
+    out.extend(j);
+    out
+}
+
+/// Reads `path` with `threads` decompression threads.
+fn read_threads(path: &Path, threads: usize, filter: &TopicFilter) -> (Expected, ReadReport) {
+    let mut rec = ingest::open(&[path.to_path_buf()]).unwrap();
+    rec.set_threads(threads);
+    let mut got = Vec::new();
+    let report = rec
+        .read(filter, |m| {
+            got.push((m.connection.topic.clone(), m.log_time_ns, m.data.to_vec()));
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+    (got, report)
+}
+
+/// Whether some two chunks of the listed (start, end) ranges overlap in time.
+fn some_overlap(mut ranges: Vec<(u64, u64)>) -> bool {
+    ranges.sort();
+    ranges.windows(2).any(|w| w[1].0 <= w[0].1)
+}
+
+#[test]
+fn parallel_decompression_delivers_exactly_the_sequential_sequence() {
+    let dir = common::tempdir();
+    let msgs = lagged_messages();
+    let mut sorted = msgs.clone();
+    sorted.sort_by_key(|m| m.1); // stable: ties keep file order
+    let mut files = Vec::new();
+    for c in [mcap::Compression::Zstd, mcap::Compression::Lz4] {
+        let opts = mcap::WriteOptions::new()
+            .profile("ros2")
+            .chunk_size(Some(2048))
+            .compression(Some(c));
+        let bytes = write_mcap_msgs(opts, &msgs);
+        let s = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert!(s.chunk_indexes.len() >= 10, "{}", s.chunk_indexes.len());
+        let ranges = s
+            .chunk_indexes
+            .iter()
+            .map(|c| (c.message_start_time, c.message_end_time))
+            .collect();
+        assert!(some_overlap(ranges), "the MCAP chunks do not overlap");
+        files.push(save(dir.path(), &format!("lagged-{c:?}.mcap"), &bytes));
+    }
+    for compression in ["bz2", "lz4", "none"] {
+        let bytes = write_bag_msgs(compression, true, &msgs, 25);
+        files.push(save(
+            dir.path(),
+            &format!("lagged-{compression}.bag"),
+            &bytes,
+        ));
+    }
+    // Real recordings too: the simulated session and the bags of the fixtures.
+    files.push(common::fixture("demo/session.mcap"));
+    files.push(common::fixture("ingest/recordings/ros1_bz2.bag"));
+    files.push(common::fixture("ingest/recordings/ros1_lz4.bag"));
+    files.push(common::shared_data("jackal_odom_imu.bag"));
+    for p in &files {
+        let name = p.display();
+        let (one, r1) = read_threads(p, 1, &TopicFilter::All);
+        assert!(!r1.data_loss, "{name}: {:?}", r1.warnings);
+        assert!(!one.is_empty(), "{name}");
+        assert!(
+            one.windows(2).all(|w| w[0].1 <= w[1].1),
+            "{name}: not in log-time order"
+        );
+        if p.starts_with(dir.path()) {
+            assert_eq!(one, sorted, "{name}: not the messages merged by log time");
+        }
+        for threads in [2, 3, 8] {
+            let (many, r) = read_threads(p, threads, &TopicFilter::All);
+            assert_eq!(many, one, "{name}: {threads} threads");
+            assert_eq!(r.warnings, r1.warnings, "{name}: {threads} threads");
+        }
+        // A topic filter and an early stop behave the same on many threads.
+        let (imu1, _) = read_threads(p, 1, &TopicFilter::topics(["/imu", "/imu/data"]));
+        let (imu4, _) = read_threads(p, 4, &TopicFilter::topics(["/imu", "/imu/data"]));
+        assert_eq!(imu1, imu4, "{name}: filtered");
+        let mut rec = ingest::open(std::slice::from_ref(p)).unwrap();
+        rec.set_threads(4);
+        let mut n = 0;
+        let report = rec
+            .read(&TopicFilter::All, |_| {
+                n += 1;
+                if n == 7 {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                }
+            })
+            .unwrap();
+        assert!(report.stopped && n == 7, "{name}");
+    }
+}
+
+/// Damage is reported the same way whatever the thread count: a chunk with a bad CRC in the
+/// middle of a many-chunk file loses that chunk only, with the same warning and lost range.
+#[test]
+fn parallel_decompression_reports_damage_like_the_sequential_read() {
+    let dir = common::tempdir();
+    let mut bytes = write_mcap(
+        mcap::WriteOptions::new()
+            .compression(None)
+            .chunk_size(Some(2048)),
+    );
+    let s = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let mid = &s.chunk_indexes[s.chunk_indexes.len() / 2];
+    let at = (mid.chunk_start_offset + mid.chunk_length / 2) as usize;
+    bytes[at] ^= 0x55;
+    let p = save(dir.path(), "mid-crc.mcap", &bytes);
+    let (one, r1) = read_threads(&p, 1, &TopicFilter::All);
+    assert!(r1.data_loss && r1.lost.len() == 1, "{:?}", r1.warnings);
+    assert_eq!(r1.warnings[0].kind, ingest::WarningKind::ChunkLost);
+    for threads in [2, 4] {
+        let (many, r) = read_threads(&p, threads, &TopicFilter::All);
+        assert_eq!(many, one);
+        assert_eq!(r.warnings, r1.warnings);
+        assert_eq!(r.lost, r1.lost);
     }
 }

@@ -28,7 +28,8 @@ pub enum Codec {
 }
 
 /// Decompresses `input` into `out` (cleared first), expecting exactly `declared` bytes.
-/// Returns a description of the problem on failure (the caller adds file and offset).
+/// Returns a description of the problem on failure (the caller adds file and offset); `out`
+/// then holds what could be decompressed before the problem.
 pub fn decompress(
     codec: Codec,
     input: &[u8],
@@ -50,6 +51,8 @@ pub fn decompress(
     match codec {
         Codec::None => {
             if input.len() as u64 != declared {
+                // Keep what is there (up to the declared size) for the caller to salvage.
+                out.extend_from_slice(&input[..input.len().min(declared as usize)]);
                 return Err(format!(
                     "uncompressed chunk holds {} bytes but declares {declared}",
                     input.len()

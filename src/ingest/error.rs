@@ -124,14 +124,59 @@ impl IngestError {
     }
 }
 
+/// What kind of problem a [`Warning`] reports: one policy for every container (see
+/// `ingest::chunked`). Whether messages were lost follows from the kind.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WarningKind {
+    /// The file ends early or a top-level record is damaged: nothing after it is read.
+    Truncated,
+    /// A chunk could not be used at all (bad header, unsupported compression, CRC mismatch,
+    /// the index points at something else): all its messages are lost.
+    ChunkLost,
+    /// A chunk was read up to damage inside it (decompression error, wrong size, a damaged
+    /// record): the messages before the damage were kept, those after it are lost.
+    ChunkPartlyLost,
+    /// Messages on a connection (channel) the file never defines: skipped.
+    UnknownConnection,
+    /// One message could not be read (its payload does not decompress, no blob): skipped.
+    MessageLost,
+    /// The storage backend stopped delivering messages (SQLite error): the rest is lost.
+    StorageError,
+    /// The index or summary is unusable: the file was scanned instead (nothing lost).
+    IndexUnusable,
+    /// A record that loses no message (e.g. a schema) could not be parsed.
+    BadRecord,
+}
+
+impl WarningKind {
+    /// Whether messages are lost with a problem of this kind (exit code 3).
+    pub fn data_loss(self) -> bool {
+        !matches!(self, WarningKind::IndexUnusable | WarningKind::BadRecord)
+    }
+}
+
 /// A non-fatal problem: reading went on, but (usually) some data was lost.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Warning {
+    pub kind: WarningKind,
     pub loc: Location,
     /// What happened and what was lost.
     pub what: String,
-    /// Whether messages were lost (drives exit code 3).
+    /// Whether messages were lost (drives exit code 3); `kind.data_loss()`.
     pub data_loss: bool,
+}
+
+impl Warning {
+    /// A warning of `kind` at `loc`.
+    pub fn new(kind: WarningKind, loc: Location, what: impl Into<String>) -> Self {
+        Warning {
+            kind,
+            loc,
+            what: what.into(),
+            data_loss: kind.data_loss(),
+        }
+    }
 }
 
 impl fmt::Display for Warning {

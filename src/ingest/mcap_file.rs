@@ -1,35 +1,24 @@
-//! MCAP reader. With an intact summary that lists every channel and has chunk indexes, only the
-//! chunks holding wanted channels are decompressed, visited in start-time order; otherwise the
-//! file is scanned linearly (tolerating a missing end, a damaged summary and missing
-//! message-index records). Chunk CRCs are checked whenever the writer stored one.
+//! MCAP record layer for the chunked-container engine (`chunked.rs`): the summary (chunk
+//! indexes, channels, statistics) when it is intact, lists every channel and has chunk
+//! indexes; else a linear scan at open for channels, counts and damage (tolerating a missing
+//! end, a damaged summary and missing message-index records). Chunk CRCs are checked by the
+//! engine whenever the writer stored one.
 
-use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 use mcap::records::{op, Record};
 
-use super::decompress::{decompress, Codec};
-use super::error::{IngestError, Location, Warning, HINT_TRUNCATED};
-use super::merge::{Entry, Merger, Window};
+use super::chunked::{self, ChunkFault, ChunkFormat, ChunkRef, MsgAt, RawChunk, Top};
+use super::decompress::Codec;
+use super::error::{IngestError, Location, Warning, WarningKind};
 use super::{map_file, rosbag2, Connection, LocalMap, Sink, SourceInfo, MCAP_MAGIC};
 
 /// Size of an MCAP record's opcode + length prefix.
 const RECORD_PREFIX: usize = 9;
 /// Size of a message record's fixed header (channel, sequence, log and publish time).
 const MESSAGE_HEADER: usize = 22;
-
-/// One chunk to visit, from the summary's chunk index.
-#[derive(Clone, Debug)]
-struct ChunkRef {
-    start_time: u64,
-    end_time: u64,
-    /// File offset of the chunk record (its opcode byte).
-    offset: u64,
-    /// Channels with messages in the chunk; empty when the file has no message indexes.
-    channels: Vec<u16>,
-}
 
 /// An open MCAP file (plain or rosbag2 storage).
 pub struct McapFile {
@@ -319,11 +308,11 @@ impl McapFile {
             Ok(Some(s)) => file.use_summary(&s, &mut info),
             Ok(None) => false,
             Err(what) => {
-                info.warnings.push(Warning {
-                    loc: Location::file(path),
-                    what: format!("summary unreadable ({what}); scanning the whole file"),
-                    data_loss: false,
-                });
+                info.warnings.push(Warning::new(
+                    WarningKind::IndexUnusable,
+                    Location::file(path),
+                    format!("summary unreadable ({what}); scanning the whole file"),
+                ));
                 false
             }
         };
@@ -405,12 +394,13 @@ impl McapFile {
             .chunk_indexes
             .iter()
             .map(|c| {
-                info.compression.insert(compression_name(&c.compression));
+                info.compression
+                    .insert(chunked::compression_name(&c.compression));
                 ChunkRef {
                     start_time: c.message_start_time,
                     end_time: c.message_end_time,
                     offset: c.chunk_start_offset,
-                    channels: c.message_index_offsets.keys().copied().collect(),
+                    locals: c.message_index_offsets.keys().map(|&k| k.into()).collect(),
                 }
             })
             .collect();
@@ -424,10 +414,12 @@ impl McapFile {
         let mut cat = Catalog::default();
         let mut buf = Vec::new();
         let mut times: (Option<u64>, Option<u64>) = (None, None);
-        let end = self.walk(|file, rec| {
+        let end = self.walk_records(|rec| {
             match rec.op {
                 op::CHUNK => {
-                    let res = file.chunk_records(rec, &mut buf, |inner| {
+                    let (name, damage) = chunked::decompress_chunk(self, rec.offset, &mut buf);
+                    info.compression.extend(name);
+                    let inner = walk_chunk(&buf, |inner| {
                         if inner.op == op::MESSAGE {
                             if let Some((ch, t)) = message_header(inner.body) {
                                 *cat.counts.entry(ch).or_default() += 1;
@@ -437,13 +429,13 @@ impl McapFile {
                             let _ = cat.add_record(inner.op, inner.body);
                         }
                     });
-                    match res {
-                        Ok(name) => {
-                            info.compression.insert(name);
-                        }
-                        Err(w) => info.warnings.push(w),
+                    match (damage, inner) {
+                        (Some(w), _) => info.warnings.push(w),
+                        (None, Err(what)) => info
+                            .warnings
+                            .push(chunked::inner_damage(&self.path, rec.offset, &what)),
+                        (None, Ok(())) => {}
                     }
-                    super::release(&file.map, rec.offset, RECORD_PREFIX + rec.body.len());
                 }
                 op::MESSAGE => {
                     if let Some((ch, t)) = message_header(rec.body) {
@@ -454,11 +446,11 @@ impl McapFile {
                 }
                 _ => {
                     if let Err(what) = cat.add_record(rec.op, rec.body) {
-                        info.warnings.push(Warning {
-                            loc: Location::at(&file.path, rec.offset as u64),
+                        info.warnings.push(Warning::new(
+                            WarningKind::BadRecord,
+                            Location::at(&self.path, rec.offset as u64),
                             what,
-                            data_loss: false,
-                        });
+                        ));
                     }
                 }
             }
@@ -473,14 +465,14 @@ impl McapFile {
         }
         for id in cat.counts.keys() {
             if !cat.channels.contains_key(id) {
-                info.warnings.push(Warning {
-                    loc: Location::file(&self.path),
-                    what: format!(
+                info.warnings.push(Warning::new(
+                    WarningKind::UnknownConnection,
+                    Location::file(&self.path),
+                    format!(
                         "{} messages on channel {id} which has no Channel record; they are skipped",
                         cat.counts[id]
                     ),
-                    data_loss: true,
-                });
+                ));
             }
         }
         info.conns = cat.into_conns();
@@ -488,7 +480,7 @@ impl McapFile {
 
     /// Walks the top-level records of the data section until the data end/footer; returns a
     /// warning if the file ends early or a record is damaged.
-    fn walk(&self, mut f: impl FnMut(&Self, &Rec<'_>) -> ControlFlow<()>) -> Option<Warning> {
+    fn walk_records(&self, mut f: impl FnMut(&Rec<'_>) -> ControlFlow<()>) -> Option<Warning> {
         let buf: &[u8] = &self.map;
         let mut pos = MCAP_MAGIC.len();
         loop {
@@ -498,81 +490,24 @@ impl McapFile {
                         return None;
                     }
                     let next = pos + RECORD_PREFIX + rec.body.len();
-                    if f(self, &rec).is_break() {
+                    if f(&rec).is_break() {
                         return None;
                     }
                     pos = next;
                 }
                 Ok(None) => {
-                    return Some(self.truncated(pos, "the file ends without a data-end record"))
+                    return Some(chunked::truncated(
+                        &self.path,
+                        self.map.len(),
+                        pos,
+                        "the file ends without a data-end record",
+                    ))
                 }
-                Err(what) => return Some(self.truncated(pos, &what)),
-            }
-        }
-    }
-
-    fn truncated(&self, pos: usize, what: &str) -> Warning {
-        Warning {
-            loc: Location::at(&self.path, pos as u64),
-            what: format!(
-                "truncated or damaged: {what}; the {} bytes from here on were not read ({HINT_TRUNCATED})",
-                self.map.len().saturating_sub(pos)
-            ),
-            data_loss: true,
-        }
-    }
-
-    /// Decompresses a chunk record into `buf` (checking its CRC) and calls `f` on every record
-    /// inside it. Returns the chunk's compression name, or a data-loss warning.
-    fn chunk_records(
-        &self,
-        rec: &Rec<'_>,
-        buf: &mut Vec<u8>,
-        mut f: impl FnMut(&Rec<'_>),
-    ) -> Result<String, Warning> {
-        let loc = Location::at(&self.path, rec.offset as u64);
-        let fail = |what: String| Warning {
-            loc: loc.clone(),
-            what: format!("chunk skipped, its messages are lost: {what}"),
-            data_loss: true,
-        };
-        let (header, data) = match parse_record_checked(op::CHUNK, rec.body) {
-            Ok(Record::Chunk { header, data }) => (header, data),
-            Ok(_) => return Err(fail("not a chunk".into())),
-            Err(e) => return Err(fail(format!("bad chunk header: {e}"))),
-        };
-        let codec = codec(&header.compression)
-            .ok_or_else(|| fail(format!("unsupported compression `{}`", header.compression)))?;
-        decompress(codec, &data, header.uncompressed_size, buf).map_err(fail)?;
-        if header.uncompressed_crc != 0 {
-            let crc = crc32fast::hash(buf);
-            if crc != header.uncompressed_crc {
-                return Err(fail(format!(
-                    "CRC mismatch (stored {:08x}, computed {crc:08x})",
-                    header.uncompressed_crc
-                )));
-            }
-        }
-        let mut pos = 0;
-        loop {
-            match record_at(buf, pos) {
-                Ok(Some(r)) => {
-                    pos += RECORD_PREFIX + r.body.len();
-                    f(&r);
-                }
-                Ok(None) => break,
                 Err(what) => {
-                    return Err(Warning {
-                        loc,
-                        what: format!(
-                            "inside the chunk at byte {pos} of its decompressed data: {what}; the rest of the chunk is lost"
-                        ),
-                        data_loss: true,
-                    })
+                    return Some(chunked::truncated(&self.path, self.map.len(), pos, &what))
                 }
             }
         }
-        Ok(compression_name(&header.compression))
     }
 
     /// Streams the wanted messages in log-time order.
@@ -582,205 +517,107 @@ impl McapFile {
         sink: &mut Sink<'_, '_>,
     ) -> Result<ControlFlow<()>, IngestError> {
         sink.payload_zstd = self.per_message_zstd;
-        let mut merger = Merger::default();
-        let flow = match &self.chunks {
-            Some(chunks) => self.read_indexed(chunks, map, sink, &mut merger),
-            None => self.read_linear(map, sink, &mut merger),
-        };
-        let flow = if flow.is_break() {
-            flow
-        } else {
-            merger.finish(&mut |e| sink.emit(e))
-        };
+        let flow = chunked::read(self, self.chunks.as_deref(), map, sink);
         sink.payload_zstd = false;
         Ok(flow)
     }
+}
 
-    /// Visits the chunks of the index that may hold wanted channels.
-    fn read_indexed<'m>(
-        &'m self,
-        chunks: &[ChunkRef],
-        map: &LocalMap,
-        sink: &mut Sink<'_, '_>,
-        merger: &mut Merger<'m>,
-    ) -> ControlFlow<()> {
-        for c in chunks {
-            if !sink.window.overlaps(c.start_time, c.end_time) {
-                continue;
-            }
-            let wanted = c.channels.is_empty()
-                || c.channels
-                    .iter()
-                    .any(|&ch| map.get(u64::from(ch)).is_some_and(|g| sink.wants(g)));
-            if !wanted {
-                continue;
-            }
-            merger.drain(c.start_time, &mut |e| sink.emit(e))?;
-            let before = sink.report.warnings.len();
-            match record_at(&self.map, c.offset as usize) {
-                Ok(Some(rec)) if rec.op == op::CHUNK => self.load_chunk(&rec, map, sink, merger),
-                Ok(_) => sink.warn(Warning {
-                    loc: Location::at(&self.path, c.offset),
-                    what: "chunk index points at something that is not a chunk; chunk skipped"
-                        .into(),
-                    data_loss: true,
-                }),
-                Err(what) => sink.warn(self.truncated(c.offset as usize, &what)),
-            }
-            sink.note_lost(
-                before,
-                &self.path,
-                (c.start_time, c.end_time),
-                c.channels.iter().map(|&ch| u64::from(ch)),
-                map,
-            );
-        }
-        ControlFlow::Continue(())
+impl ChunkFormat for McapFile {
+    fn path(&self) -> &Path {
+        &self.path
     }
 
-    /// Reads the whole data section in file order.
-    fn read_linear<'m>(
-        &'m self,
-        map: &LocalMap,
-        sink: &mut Sink<'_, '_>,
-        merger: &mut Merger<'m>,
-    ) -> ControlFlow<()> {
-        let base = self.map.as_ptr() as usize;
-        let mut loose: Vec<Entry> = Vec::new();
-        let mut stop = false;
-        let end = self.walk(|_, rec| match rec.op {
-            op::CHUNK => {
-                merger.push(Window::new(
-                    Cow::Borrowed(&self.map[..]),
-                    std::mem::take(&mut loose),
-                ));
-                if let Ok(Record::Chunk { header, .. }) = parse_record_checked(op::CHUNK, rec.body)
-                {
-                    if merger
-                        .drain(header.message_start_time, &mut |e| sink.emit(e))
-                        .is_break()
-                    {
-                        stop = true;
-                        return ControlFlow::Break(());
-                    }
-                }
-                self.load_chunk(rec, map, sink, merger);
-                ControlFlow::Continue(())
-            }
-            op::MESSAGE => {
-                if let Some((ch, t)) = message_header(rec.body) {
-                    if let Some(g) = map.get(u64::from(ch)).filter(|&g| sink.wants(g)) {
-                        if loose.is_empty() && merger.drain(t, &mut |e| sink.emit(e)).is_break() {
-                            stop = true;
-                            return ControlFlow::Break(());
-                        }
-                        let start = rec.body.as_ptr() as usize - base + MESSAGE_HEADER;
-                        loose.push(Entry {
-                            log_time: t,
-                            conn: g,
-                            start,
-                            len: rec.body.len() - MESSAGE_HEADER,
-                        });
-                    }
-                }
-                ControlFlow::Continue(())
-            }
-            _ => ControlFlow::Continue(()),
-        });
-        merger.push(Window::new(Cow::Borrowed(&self.map[..]), loose));
-        if stop {
-            return ControlFlow::Break(());
-        }
-        if let Some(w) = end {
-            // The scan at open time already reported it when the file had no usable summary.
-            if !sink.report.warnings.contains(&w) {
-                sink.warn(w);
-            }
-        }
-        ControlFlow::Continue(())
+    fn bytes(&self) -> &memmap2::Mmap {
+        &self.map
     }
 
-    /// Decompresses one chunk and adds its wanted messages to the merger.
-    fn load_chunk<'m>(
-        &'m self,
-        rec: &Rec<'_>,
-        map: &LocalMap,
-        sink: &mut Sink<'_, '_>,
-        merger: &mut Merger<'m>,
-    ) {
-        let mut buf = merger.take_buffer();
-        let mut entries = Vec::new();
-        let mut unknown = 0u64;
-        let res = {
-            let entries = &mut entries;
-            let wanted = &sink.wanted;
-            self.chunk_records(rec, &mut buf, |inner| {
-                if inner.op != op::MESSAGE {
-                    return;
-                }
-                let Some((ch, t)) = message_header(inner.body) else {
-                    return;
-                };
-                match map.get(u64::from(ch)) {
-                    Some(g) if wanted.get(g as usize).copied().unwrap_or(false) => {
-                        entries.push(Entry {
-                            log_time: t,
-                            conn: g,
-                            start: inner.offset + RECORD_PREFIX + MESSAGE_HEADER,
-                            len: inner.body.len() - MESSAGE_HEADER,
-                        })
-                    }
-                    Some(_) => {}
-                    None => unknown += 1,
-                }
-            })
+    fn chunk_at(&self, offset: usize) -> Result<RawChunk<'_>, ChunkFault> {
+        let rec = match record_at(&self.map, offset) {
+            Ok(Some(r)) => r,
+            Ok(None) => {
+                return Err(ChunkFault::Damaged(
+                    "offset beyond the end of the file".into(),
+                ))
+            }
+            Err(what) => return Err(ChunkFault::Damaged(what)),
         };
-        // Without an index the scan at open time already reported chunk damage.
-        let reported = self.chunks.is_none();
-        if let Err(mut w) = res.filter_reported(reported) {
-            if let Some(e) = entries.first() {
-                w.loc.topic = Some(sink.topic(e.conn).to_string());
+        if rec.op != op::CHUNK {
+            return Err(ChunkFault::NotAChunk);
+        }
+        let b = rec.body;
+        check_lengths(op::CHUNK, b).map_err(ChunkFault::BadHeader)?;
+        // Layout (checked above): start u64, end u64, uncompressed size u64, CRC u32,
+        // compression (u32 length + bytes), records (u64 length + bytes).
+        let u64_at = |p: usize| u64::from_le_bytes(b[p..p + 8].try_into().unwrap_or_default());
+        let crc = u32::from_le_bytes(b[24..28].try_into().unwrap_or_default());
+        let clen = u32::from_le_bytes(b[28..32].try_into().unwrap_or_default()) as usize;
+        let name = String::from_utf8_lossy(&b[32..32 + clen]).into_owned();
+        let rlen = u64_at(32 + clen) as usize;
+        let data = &b[40 + clen..40 + clen + rlen];
+        Ok(RawChunk {
+            codec: codec(&name),
+            compression: name,
+            data,
+            declared: u64_at(16),
+            crc: (crc != 0).then_some(crc),
+            start_time: Some(u64_at(0)),
+            record_len: RECORD_PREFIX + b.len(),
+            cut_short: false,
+        })
+    }
+
+    fn chunk_messages(&self, buf: &[u8], f: &mut dyn FnMut(MsgAt)) -> Result<(), String> {
+        walk_chunk(buf, |r| {
+            if r.op != op::MESSAGE {
+                return;
             }
-            sink.warn(w);
+            if let Some((ch, t)) = message_header(r.body) {
+                f(MsgAt {
+                    local: u64::from(ch),
+                    log_time: t,
+                    start: r.offset + RECORD_PREFIX + MESSAGE_HEADER,
+                    len: r.body.len() - MESSAGE_HEADER,
+                });
+            }
+        })
+    }
+
+    fn walk(&self, f: &mut dyn FnMut(Top) -> ControlFlow<()>) -> Option<Warning> {
+        self.walk_records(|rec| match rec.op {
+            op::CHUNK => f(Top::Chunk(rec.offset)),
+            op::MESSAGE => match message_header(rec.body) {
+                Some((ch, t)) => f(Top::Message(MsgAt {
+                    local: u64::from(ch),
+                    log_time: t,
+                    start: rec.offset + RECORD_PREFIX + MESSAGE_HEADER,
+                    len: rec.body.len() - MESSAGE_HEADER,
+                })),
+                None => ControlFlow::Continue(()),
+            },
+            _ => ControlFlow::Continue(()),
+        })
+    }
+}
+
+/// Calls `f` on every intact record of a decompressed chunk; what stopped it early.
+fn walk_chunk(buf: &[u8], mut f: impl FnMut(&Rec<'_>)) -> Result<(), String> {
+    let mut pos = 0;
+    loop {
+        match record_at(buf, pos) {
+            Ok(Some(r)) => {
+                pos += RECORD_PREFIX + r.body.len();
+                f(&r);
+            }
+            Ok(None) => return Ok(()),
+            Err(what) => return Err(format!("at byte {pos} of the decompressed chunk: {what}")),
         }
-        if unknown > 0 && !reported {
-            sink.warn(Warning {
-                loc: Location::at(&self.path, rec.offset as u64),
-                what: format!("{unknown} messages in this chunk are on channels without a Channel record; skipped"),
-                data_loss: true,
-            });
-        }
-        merger.push(Window::new(Cow::Owned(buf), entries));
-        super::release(&self.map, rec.offset, RECORD_PREFIX + rec.body.len());
     }
 }
 
 fn see(times: &mut (Option<u64>, Option<u64>), t: u64) {
     times.0 = Some(times.0.map_or(t, |s| s.min(t)));
     times.1 = Some(times.1.map_or(t, |e| e.max(t)));
-}
-
-/// Display name of an MCAP compression string.
-fn compression_name(c: &str) -> String {
-    if c.is_empty() {
-        "none".into()
-    } else {
-        c.to_string()
-    }
-}
-
-/// Drops a chunk warning that the open-time scan already reported.
-trait FilterReported {
-    fn filter_reported(self, reported: bool) -> Result<(), Warning>;
-}
-
-impl FilterReported for Result<String, Warning> {
-    fn filter_reported(self, reported: bool) -> Result<(), Warning> {
-        match self {
-            Err(w) if !reported => Err(w),
-            _ => Ok(()),
-        }
-    }
 }
 
 #[cfg(test)]

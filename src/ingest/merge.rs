@@ -62,6 +62,11 @@ impl<'m> Merger<'m> {
         self.spare.pop().unwrap_or_default()
     }
 
+    /// A spare buffer, if the pool holds one.
+    pub fn pop_spare(&mut self) -> Option<Vec<u8>> {
+        self.spare.pop()
+    }
+
     /// Returns an unused buffer to the pool.
     pub fn give_back(&mut self, buf: Vec<u8>) {
         if self.spare.len() < 4 {
@@ -186,6 +191,8 @@ pub(super) fn read_files(
     use std::sync::mpsc::sync_channel;
 
     let conns = &rec.connections;
+    // The files are read at the same time: share the decompression threads among them.
+    let threads = (rec.threads() / rec.sources.len().max(1)).max(1);
     std::thread::scope(|scope| {
         let mut rxs = Vec::new();
         let mut handles = Vec::new();
@@ -212,6 +219,7 @@ pub(super) fn read_files(
                         payload_zstd: false,
                         scratch: Vec::new(),
                         window: rec.window,
+                        threads,
                     };
                     let res = s.reader.read(&s.map, &mut sink);
                     (res, sink.report)

@@ -11,6 +11,7 @@
 //!
 //! Container code does not decode payloads; see `crate::msg` for that.
 
+mod chunked;
 mod decompress;
 mod error;
 mod group;
@@ -24,7 +25,8 @@ use std::fmt;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
-pub use error::{IngestError, Location, Warning};
+pub use chunked::IN_FLIGHT_PER_THREAD;
+pub use error::{IngestError, Location, Warning, WarningKind};
 pub use group::{group_by_time, open_grouped, GroupInfo, Grouped, Joined, SPLIT_GAP_NS};
 use merge::Emitted;
 
@@ -322,6 +324,8 @@ pub(crate) struct Sink<'c, 'f> {
     scratch: Vec<u8>,
     /// Only messages in this window are delivered.
     pub window: TimeWindow,
+    /// Threads decompressing chunks (1: on the reading thread).
+    pub threads: usize,
 }
 
 impl Sink<'_, '_> {
@@ -333,11 +337,11 @@ impl Sink<'_, '_> {
         let connection = &self.conns[e.conn as usize];
         let data = if self.payload_zstd {
             if let Err(what) = rosbag2::unzstd(e.data, &mut self.scratch) {
-                self.report.warn(Warning {
-                    loc: Location::default().with_topic(connection.topic.clone()),
-                    what: format!("message at {} ns: {what}; skipped", e.log_time),
-                    data_loss: true,
-                });
+                self.report.warn(Warning::new(
+                    WarningKind::MessageLost,
+                    Location::default().with_topic(connection.topic.clone()),
+                    format!("message at {} ns: {what}; skipped", e.log_time),
+                ));
                 return ControlFlow::Continue(());
             }
             &self.scratch[..]
@@ -446,6 +450,26 @@ pub struct Recording {
     sources: Vec<Source>,
     open_warnings: Vec<Warning>,
     window: TimeWindow,
+    threads: Option<usize>,
+}
+
+/// Process-wide number of chunk-decompression threads (0: all cores); see
+/// [`set_default_threads`].
+static DEFAULT_THREADS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// Sets how many threads every later read decompresses chunks on, unless the recording
+/// says otherwise ([`Recording::set_threads`]); 0 means all cores (the default). The
+/// delivered messages and their order do not depend on it.
+pub fn set_default_threads(n: usize) {
+    DEFAULT_THREADS.store(n, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// The number of decompression threads a read uses by default.
+pub fn default_threads() -> usize {
+    match DEFAULT_THREADS.load(std::sync::atomic::Ordering::Relaxed) {
+        0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        n => n,
+    }
 }
 
 impl fmt::Debug for Recording {
@@ -468,6 +492,17 @@ impl Recording {
     /// The window reads are restricted to.
     pub fn window(&self) -> TimeWindow {
         self.window
+    }
+
+    /// Decompresses chunks on `n` threads in later reads (at least 1; 1 reads on the calling
+    /// thread only). Without it, [`default_threads`].
+    pub fn set_threads(&mut self, n: usize) {
+        self.threads = Some(n.max(1));
+    }
+
+    /// The number of threads reads decompress chunks on.
+    pub fn threads(&self) -> usize {
+        self.threads.unwrap_or_else(default_threads).max(1)
     }
 
     /// All connections, indexed by [`Connection::id`].
@@ -518,6 +553,7 @@ impl Recording {
             payload_zstd: false,
             scratch: Vec::new(),
             window: self.window,
+            threads: self.threads(),
         };
         for w in &self.open_warnings {
             sink.warn(w.clone());
@@ -704,6 +740,7 @@ impl Builder {
             sources: self.sources.into_iter().map(|(_, s)| s).collect(),
             open_warnings: warnings,
             window: TimeWindow::default(),
+            threads: None,
         }
     }
 }

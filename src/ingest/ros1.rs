@@ -1,16 +1,15 @@
-//! ROS1 bag v2.0 reader over a memory map. Uses the index section (connection and chunk-info
-//! records) when the bag header points at one, a linear scan otherwise (unindexed
-//! `.bag.active` files). Chunks may be uncompressed, bz2 or lz4 (LZ4 frames). A truncated
-//! bag yields every intact message and a data-loss warning.
+//! ROS1 bag v2.0 record layer for the chunked-container engine (`chunked.rs`). Uses the index
+//! section (connection and chunk-info records) when the bag header points at one, a linear
+//! scan otherwise (unindexed `.bag.active` files). Chunks may be uncompressed, bz2 or lz4 (LZ4
+//! frames). A truncated bag yields every intact message and a data-loss warning.
 
-use std::borrow::Cow;
 use std::collections::{BTreeMap, BTreeSet};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
-use super::decompress::{decompress, Codec};
-use super::error::{IngestError, Location, Warning, HINT_TRUNCATED};
-use super::merge::{Entry, Merger, Window};
+use super::chunked::{self, ChunkFault, ChunkFormat, ChunkRef, MsgAt, RawChunk, Top};
+use super::decompress::Codec;
+use super::error::{IngestError, Location, Warning, WarningKind};
 use super::{map_file, Connection, LocalMap, Sink, SourceInfo, ROS1_MAGIC};
 
 const OP_MSG_DATA: u8 = 0x02;
@@ -110,15 +109,6 @@ fn record_at(buf: &[u8], pos: usize) -> Result<Option<Rec<'_>>, String> {
     }))
 }
 
-/// A chunk to visit, from its chunk-info record.
-#[derive(Clone, Debug)]
-struct ChunkRef {
-    start_time: u64,
-    end_time: u64,
-    pos: u64,
-    conns: Vec<u32>,
-}
-
 /// An open ROS1 bag.
 pub struct BagFile {
     path: PathBuf,
@@ -169,11 +159,11 @@ impl BagFile {
             && bag.read_index(index_pos as usize, chunk_count, &mut info);
         if !indexed {
             if index_pos != 0 {
-                info.warnings.push(Warning {
-                    loc: Location::at(path, index_pos),
-                    what: "the bag index is missing or damaged; scanning the whole bag".into(),
-                    data_loss: false,
-                });
+                info.warnings.push(Warning::new(
+                    WarningKind::IndexUnusable,
+                    Location::at(path, index_pos),
+                    "the bag index is missing or damaged; scanning the whole bag",
+                ));
             }
             info = SourceInfo {
                 warnings: std::mem::take(&mut info.warnings),
@@ -212,7 +202,7 @@ impl BagFile {
                         for (conn, n) in per_conn {
                             *counts.entry(conn).or_default() += u64::from(n);
                         }
-                        if c.pos as usize >= self.map.len() {
+                        if c.offset >= self.map.len() as u64 {
                             return false;
                         }
                         chunks.push(c);
@@ -227,7 +217,7 @@ impl BagFile {
         }
         for c in &chunks {
             info.compression
-                .insert(self.chunk_compression(c.pos as usize));
+                .insert(self.chunk_compression(c.offset as usize));
         }
         for (id, mut c) in conns {
             c.message_count = counts.get(&id).copied().unwrap_or(0);
@@ -236,7 +226,7 @@ impl BagFile {
         for c in &chunks {
             info.see_time(c.start_time);
         }
-        chunks.sort_by_key(|c| (c.start_time, c.pos));
+        chunks.sort_by_key(|c| (c.start_time, c.offset));
         self.chunks = Some(chunks);
         true
     }
@@ -253,7 +243,7 @@ impl BagFile {
             .unwrap_or_else(|| "?".into())
     }
 
-    /// Linear scan for connections, counts and times.
+    /// Linear scan for connections, counts, times and damage.
     fn scan(&self, info: &mut SourceInfo) {
         let mut conns: BTreeMap<u32, Connection> = BTreeMap::new();
         let mut counts: BTreeMap<u32, u64> = BTreeMap::new();
@@ -264,123 +254,78 @@ impl BagFile {
                 info.see_time(t);
             }
         };
-        let mut pos = self.data_start;
-        loop {
-            let rec = match record_at(&self.map, pos) {
-                Ok(Some(r)) => r,
-                Ok(None) => break,
-                Err(what) => {
-                    let partial = self.partial_chunk(pos, &mut buf);
-                    if let Some(data) = partial {
-                        walk_inner(data, |r| match r.op() {
-                            Some(OP_MSG_DATA) => see_msg(r, info),
-                            Some(OP_CONNECTION) => add_conn(&mut conns, r),
-                            _ => {}
-                        });
-                    }
-                    info.warnings.push(self.truncated(pos, &what));
-                    break;
-                }
-            };
-            pos = rec.end;
-            match rec.op() {
-                Some(OP_CONNECTION) => add_conn(&mut conns, &rec),
-                Some(OP_MSG_DATA) => see_msg(&rec, info),
-                Some(OP_CHUNK) => {
-                    let (name, res) = self.decompress_chunk(&rec, &mut buf);
-                    info.compression.insert(name);
-                    if let Err(w) = &res {
-                        info.warnings.push(w.clone());
-                    }
-                    let bad = walk_inner(&buf, |r| match r.op() {
+        let end = self.walk_records(|top| {
+            match top {
+                Walked::Record(rec) => match rec.op() {
+                    Some(OP_CONNECTION) => add_conn(&mut conns, &rec),
+                    Some(OP_MSG_DATA) => see_msg(&rec, info),
+                    _ => {}
+                },
+                Walked::Chunk(offset, cut_short) => {
+                    let (name, damage) = chunked::decompress_chunk(self, offset, &mut buf);
+                    info.compression.extend(name);
+                    let inner = walk_inner(&buf, |r| match r.op() {
                         Some(OP_MSG_DATA) => see_msg(r, info),
                         Some(OP_CONNECTION) => add_conn(&mut conns, r),
                         _ => {}
                     });
-                    if let (Some(w), Ok(())) = (bad.map(|e| self.inner_damage(&rec, &e)), &res) {
-                        info.warnings.push(w);
+                    // A chunk cut short by the end of the file: the truncation warning of
+                    // the walk covers it.
+                    if !cut_short {
+                        match (damage, inner) {
+                            (Some(w), _) => info.warnings.push(w),
+                            (None, Some(what)) => info
+                                .warnings
+                                .push(chunked::inner_damage(&self.path, offset, &what)),
+                            (None, None) => {}
+                        }
                     }
-                    super::release(&self.map, rec.offset, rec.end - rec.offset);
                 }
-                _ => {}
             }
-        }
+            ControlFlow::Continue(())
+        });
+        info.warnings.extend(end);
         for (id, mut c) in conns {
             c.message_count = counts.get(&id).copied().unwrap_or(0);
             info.conns.push((u64::from(id), c));
         }
     }
 
-    /// A warning for damage inside a chunk's records.
-    fn inner_damage(&self, rec: &Rec<'_>, what: &str) -> Warning {
-        Warning {
-            loc: Location::at(&self.path, rec.offset as u64),
-            what: format!(
-                "damaged record inside the chunk ({what}); the rest of the chunk is lost"
-            ),
-            data_loss: true,
+    /// Walks the top-level records from the first after the bag header to the end of the
+    /// file; a chunk record cut short by the end of the file is handed on before the
+    /// truncation warning is returned.
+    fn walk_records(&self, mut f: impl FnMut(Walked<'_>) -> ControlFlow<()>) -> Option<Warning> {
+        let mut pos = self.data_start;
+        loop {
+            match record_at(&self.map, pos) {
+                Ok(Some(rec)) => {
+                    pos = rec.end;
+                    let flow = if rec.op() == Some(OP_CHUNK) {
+                        f(Walked::Chunk(rec.offset, false))
+                    } else {
+                        f(Walked::Record(rec))
+                    };
+                    if flow.is_break() {
+                        return None;
+                    }
+                }
+                Ok(None) => return None,
+                Err(what) => {
+                    if self.chunk_header_at(pos).is_some() {
+                        let _ = f(Walked::Chunk(pos, true));
+                    }
+                    return Some(chunked::truncated(&self.path, self.map.len(), pos, &what));
+                }
+            }
         }
     }
 
-    fn truncated(&self, pos: usize, what: &str) -> Warning {
-        Warning {
-            loc: Location::at(&self.path, pos as u64),
-            what: format!(
-                "truncated or damaged: {what}; the {} bytes from here on were not read ({HINT_TRUNCATED})",
-                self.map.len().saturating_sub(pos)
-            ),
-            data_loss: true,
-        }
-    }
-
-    /// For a chunk record cut short by the end of the file, decompresses what is there.
-    fn partial_chunk<'b>(&self, pos: usize, buf: &'b mut Vec<u8>) -> Option<&'b [u8]> {
+    /// The header fields of a chunk record at `pos` whose header is intact (its data may be
+    /// cut short).
+    fn chunk_header_at(&self, pos: usize) -> Option<&[u8]> {
         let hl = u32::from_le_bytes(self.map.get(pos..pos + 4)?.try_into().ok()?) as usize;
-        let header = self.map.get(pos + 4..pos + 4 + hl)?;
-        if field(header, b"op") != Some(&[OP_CHUNK][..]) {
-            return None;
-        }
-        let ds = pos + 4 + hl + 4;
-        let data = self.map.get(ds.min(self.map.len())..)?;
-        let codec = chunk_codec(field(header, b"compression")?)?;
-        let declared = field(header, b"size")
-            .and_then(|v| v.try_into().ok())
-            .map(u32::from_le_bytes)?;
-        let _ = decompress(codec, data, u64::from(declared), buf);
-        if codec == Codec::None {
-            buf.clear();
-            buf.extend_from_slice(data);
-        }
-        Some(&buf[..])
-    }
-
-    /// Decompresses a chunk record into `buf`; on failure `buf` keeps what could be decoded.
-    fn decompress_chunk(&self, rec: &Rec<'_>, buf: &mut Vec<u8>) -> (String, Result<(), Warning>) {
-        let name = rec
-            .field(b"compression")
-            .map(|v| String::from_utf8_lossy(v).into_owned())
-            .unwrap_or_default();
-        let loc = Location::at(&self.path, rec.offset as u64);
-        let fail = |what: String| Warning {
-            loc: loc.clone(),
-            what: format!(
-                "chunk damaged ({what}); the messages after the damage in this chunk are lost"
-            ),
-            data_loss: true,
-        };
-        let Some(codec) = rec.field(b"compression").and_then(chunk_codec) else {
-            buf.clear();
-            return (
-                name.clone(),
-                Err(fail(format!("unsupported compression `{name}`"))),
-            );
-        };
-        let Some(size) = rec.u32(b"size") else {
-            buf.clear();
-            return (name, Err(fail("chunk header has no size".into())));
-        };
-        let res = decompress(codec, rec.data, u64::from(size), buf).map_err(fail);
-        (name, res)
+        let header = self.map.get(pos + 4..(pos + 4).checked_add(hl)?)?;
+        (field(header, b"op") == Some(&[OP_CHUNK][..])).then_some(header)
     }
 
     /// Streams the wanted messages in log-time order.
@@ -389,162 +334,105 @@ impl BagFile {
         map: &LocalMap,
         sink: &mut Sink<'_, '_>,
     ) -> Result<ControlFlow<()>, IngestError> {
-        let mut merger = Merger::default();
-        let flow = match &self.chunks {
-            Some(chunks) => self.read_indexed(chunks, map, sink, &mut merger),
-            None => self.read_linear(map, sink, &mut merger),
+        Ok(chunked::read(self, self.chunks.as_deref(), map, sink))
+    }
+}
+
+/// A top-level record met by [`BagFile::walk_records`].
+enum Walked<'a> {
+    Record(Rec<'a>),
+    /// A chunk record at this offset; whether it is cut short by the end of the file.
+    Chunk(usize, bool),
+}
+
+impl ChunkFormat for BagFile {
+    fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn bytes(&self) -> &memmap2::Mmap {
+        &self.map
+    }
+
+    fn chunk_at(&self, offset: usize) -> Result<RawChunk<'_>, ChunkFault> {
+        let (header, data, record_len, cut_short) = match record_at(&self.map, offset) {
+            Ok(Some(r)) => {
+                if r.op() != Some(OP_CHUNK) {
+                    return Err(ChunkFault::NotAChunk);
+                }
+                (r.header, r.data, r.end - offset, false)
+            }
+            Ok(None) => {
+                return Err(ChunkFault::Damaged(
+                    "offset beyond the end of the file".into(),
+                ))
+            }
+            Err(what) => {
+                // A chunk cut short by the end of the file: what is there may be salvaged.
+                let Some(header) = self.chunk_header_at(offset) else {
+                    return Err(ChunkFault::Damaged(what));
+                };
+                let ds = (offset + 4 + header.len() + 4).min(self.map.len());
+                (header, &self.map[ds..], self.map.len() - offset, true)
+            }
         };
-        if flow.is_break() {
-            return Ok(flow);
-        }
-        Ok(merger.finish(&mut |e| sink.emit(e)))
+        let name = field(header, b"compression")
+            .map(|v| String::from_utf8_lossy(v).into_owned())
+            .unwrap_or_default();
+        let Some(size) = field(header, b"size")
+            .and_then(|v| v.try_into().ok())
+            .map(u32::from_le_bytes)
+        else {
+            return Err(ChunkFault::BadHeader("the chunk header has no size".into()));
+        };
+        Ok(RawChunk {
+            codec: chunk_codec(name.as_bytes()),
+            compression: name,
+            data,
+            declared: u64::from(size),
+            crc: None,
+            start_time: None,
+            record_len,
+            cut_short,
+        })
     }
 
-    fn read_indexed<'m>(
-        &'m self,
-        chunks: &[ChunkRef],
-        map: &LocalMap,
-        sink: &mut Sink<'_, '_>,
-        merger: &mut Merger<'m>,
-    ) -> ControlFlow<()> {
-        for c in chunks {
-            if !sink.window.overlaps(c.start_time, c.end_time) {
-                continue;
-            }
-            let wanted = c
-                .conns
-                .iter()
-                .any(|&id| map.get(u64::from(id)).is_some_and(|g| sink.wants(g)));
-            if !wanted {
-                continue;
-            }
-            merger.drain(c.start_time, &mut |e| sink.emit(e))?;
-            let before = sink.report.warnings.len();
-            match record_at(&self.map, c.pos as usize) {
-                Ok(Some(rec)) if rec.op() == Some(OP_CHUNK) => {
-                    let w = self.load_chunk(&rec, map, sink, merger);
-                    merger.push(w);
-                }
-                Ok(_) => sink.warn(Warning {
-                    loc: Location::at(&self.path, c.pos),
-                    what: "chunk info points at something that is not a chunk; chunk skipped"
-                        .into(),
-                    data_loss: true,
-                }),
-                Err(what) => sink.warn(self.truncated(c.pos as usize, &what)),
-            }
-            sink.note_lost(
-                before,
-                &self.path,
-                (c.start_time, c.end_time),
-                c.conns.iter().map(|&id| u64::from(id)),
-                map,
-            );
-        }
-        ControlFlow::Continue(())
-    }
-
-    fn read_linear<'m>(
-        &'m self,
-        map: &LocalMap,
-        sink: &mut Sink<'_, '_>,
-        merger: &mut Merger<'m>,
-    ) -> ControlFlow<()> {
-        let mut pos = self.data_start;
-        loop {
-            let rec = match record_at(&self.map, pos) {
-                Ok(Some(r)) => r,
-                Ok(None) => break,
-                Err(_) => {
-                    // Salvage the intact records of a chunk cut short; the scan at open
-                    // already reported the truncation.
-                    let mut buf = merger.take_buffer();
-                    if self.partial_chunk(pos, &mut buf).is_some() {
-                        let entries = self.entries(&buf, map, sink);
-                        let w = Window::new(Cow::Owned(buf), entries);
-                        merger.push(w);
-                    }
-                    break;
-                }
-            };
-            pos = rec.end;
-            match rec.op() {
-                Some(OP_CHUNK) => {
-                    let w = self.load_chunk(&rec, map, sink, merger);
-                    let first = w.entries.iter().map(|e| e.log_time).min();
-                    if let Some(t) = first {
-                        merger.drain(t, &mut |e| sink.emit(e))?;
-                    }
-                    merger.push(w);
-                }
-                Some(OP_MSG_DATA) => {
-                    let (Some(c), Some(t)) = (rec.u32(b"conn"), rec.time(b"time")) else {
-                        continue;
-                    };
-                    let Some(g) = map.get(u64::from(c)).filter(|&g| sink.wants(g)) else {
-                        continue;
-                    };
-                    merger.drain(t, &mut |e| sink.emit(e))?;
-                    let start = rec.end - rec.data.len();
-                    let e = Entry {
-                        log_time: t,
-                        conn: g,
-                        start,
-                        len: rec.data.len(),
-                    };
-                    merger.push(Window::new(Cow::Borrowed(&self.map[..]), vec![e]));
-                }
-                _ => {}
-            }
-        }
-        ControlFlow::Continue(())
-    }
-
-    /// Decompresses a chunk and collects its wanted messages into a window.
-    fn load_chunk<'m>(
-        &'m self,
-        rec: &Rec<'_>,
-        map: &LocalMap,
-        sink: &mut Sink<'_, '_>,
-        merger: &mut Merger<'m>,
-    ) -> Window<'m> {
-        let mut buf = merger.take_buffer();
-        let (_, res) = self.decompress_chunk(rec, &mut buf);
-        let reported = self.chunks.is_none();
-        if let Err(w) = res {
-            if !reported {
-                sink.warn(w);
-            }
-        } else if let Some(what) = walk_inner(&buf, |_| {}) {
-            if !reported {
-                sink.warn(self.inner_damage(rec, &what));
-            }
-        }
-        let entries = self.entries(&buf, map, sink);
-        super::release(&self.map, rec.offset, rec.end - rec.offset);
-        Window::new(Cow::Owned(buf), entries)
-    }
-
-    /// The wanted message-data records of a decompressed chunk.
-    fn entries(&self, buf: &[u8], map: &LocalMap, sink: &Sink<'_, '_>) -> Vec<Entry> {
-        let mut entries = Vec::new();
-        walk_inner(buf, |r| {
+    fn chunk_messages(&self, buf: &[u8], f: &mut dyn FnMut(MsgAt)) -> Result<(), String> {
+        match walk_inner(buf, |r| {
             if r.op() != Some(OP_MSG_DATA) {
                 return;
             }
-            let (Some(c), Some(t)) = (r.u32(b"conn"), r.time(b"time")) else {
-                return;
-            };
-            if let Some(g) = map.get(u64::from(c)).filter(|&g| sink.wants(g)) {
-                entries.push(Entry {
+            if let (Some(c), Some(t)) = (r.u32(b"conn"), r.time(b"time")) {
+                f(MsgAt {
+                    local: u64::from(c),
                     log_time: t,
-                    conn: g,
                     start: r.end - r.data.len(),
                     len: r.data.len(),
                 });
             }
-        });
-        entries
+        }) {
+            None => Ok(()),
+            Some(what) => Err(what),
+        }
+    }
+
+    fn walk(&self, f: &mut dyn FnMut(Top) -> ControlFlow<()>) -> Option<Warning> {
+        self.walk_records(|w| match w {
+            Walked::Chunk(offset, false) => f(Top::Chunk(offset)),
+            Walked::Chunk(offset, true) => f(Top::CutChunk(offset)),
+            Walked::Record(rec) if rec.op() == Some(OP_MSG_DATA) => {
+                match (rec.u32(b"conn"), rec.time(b"time")) {
+                    (Some(c), Some(t)) => f(Top::Message(MsgAt {
+                        local: u64::from(c),
+                        log_time: t,
+                        start: rec.end - rec.data.len(),
+                        len: rec.data.len(),
+                    })),
+                    _ => ControlFlow::Continue(()),
+                }
+            }
+            Walked::Record(_) => ControlFlow::Continue(()),
+        })
     }
 }
 
@@ -625,7 +513,7 @@ fn chunk_info(rec: &Rec<'_>) -> Option<(ChunkRef, Vec<(u32, u32)>)> {
         .collect();
     let conns = per_conn
         .iter()
-        .map(|p| p.0)
+        .map(|p| u64::from(p.0))
         .collect::<BTreeSet<_>>()
         .into_iter()
         .collect();
@@ -633,8 +521,8 @@ fn chunk_info(rec: &Rec<'_>) -> Option<(ChunkRef, Vec<(u32, u32)>)> {
         ChunkRef {
             start_time,
             end_time: rec.time(b"end_time").unwrap_or(u64::MAX).max(start_time),
-            pos,
-            conns,
+            offset: pos,
+            locals: conns,
         },
         per_conn,
     ))

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use rusqlite::OpenFlags;
 
-use super::error::{IngestError, Location, Warning};
+use super::error::{IngestError, Location, Warning, WarningKind};
 use super::merge::Emitted;
 use super::{Connection, Format, LocalMap, Sink, SourceInfo};
 
@@ -296,11 +296,11 @@ impl SqliteFile {
                 Ok(Some(r)) => r,
                 Ok(None) => break,
                 Err(e) => {
-                    sink.warn(Warning {
-                        loc: Location::file(&self.path),
-                        what: format!("reading stopped after {n} messages: {e}; the rest of this file is lost"),
-                        data_loss: true,
-                    });
+                    sink.warn(Warning::new(
+                        WarningKind::StorageError,
+                        Location::file(&self.path),
+                        format!("reading stopped after {n} messages: {e}; the rest of this file is lost"),
+                    ));
                     break;
                 }
             };
@@ -312,22 +312,22 @@ impl SqliteFile {
                 continue;
             };
             let Ok(data) = row.get_ref(2).and_then(|v| Ok(v.as_blob()?)) else {
-                sink.warn(Warning {
-                    loc: Location::file(&self.path).with_topic(sink.topic(g)),
-                    what: format!("message {n} has no blob payload; skipped"),
-                    data_loss: true,
-                });
+                sink.warn(Warning::new(
+                    WarningKind::MessageLost,
+                    Location::file(&self.path).with_topic(sink.topic(g)),
+                    format!("message {n} has no blob payload; skipped"),
+                ));
                 continue;
             };
             let data = if self.per_message_zstd {
                 match unzstd(data, &mut scratch) {
                     Ok(()) => &scratch[..],
                     Err(what) => {
-                        sink.warn(Warning {
-                            loc: Location::file(&self.path).with_topic(sink.topic(g)),
-                            what: format!("message at {ts} ns: {what}; skipped"),
-                            data_loss: true,
-                        });
+                        sink.warn(Warning::new(
+                            WarningKind::MessageLost,
+                            Location::file(&self.path).with_topic(sink.topic(g)),
+                            format!("message at {ts} ns: {what}; skipped"),
+                        ));
                         continue;
                     }
                 }
