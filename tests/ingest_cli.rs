@@ -248,3 +248,44 @@ print(sorted(df.columns)[:3])
         }
     }
 }
+
+/// `--threads N` changes nothing in what is exported; 0 is a usage error.
+#[test]
+fn threads_option_gives_the_same_export() {
+    let dir = common::tempdir();
+    for (i, (rec, topic)) in [
+        (jackal(), "/imu/data"),
+        (common::fixture("ingest/recordings/ros1_bz2.bag"), "/imu"),
+        (common::fixture("demo/session.mcap"), "/imu"),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let mut texts = Vec::new();
+        for n in ["1", "3"] {
+            let out = dir.path().join(format!("{i}-{n}.jsonl"));
+            let st = common::odocal()
+                .args(["export", "--quiet", "--threads", n, "--topic", topic])
+                .args(["--format", "jsonl", "--out"])
+                .arg(&out)
+                .arg(rec)
+                .output()
+                .unwrap();
+            assert_eq!(
+                st.status.code(),
+                Some(0),
+                "{}",
+                String::from_utf8_lossy(&st.stderr)
+            );
+            texts.push(std::fs::read_to_string(&out).unwrap());
+        }
+        assert!(texts[0].lines().count() > 2, "{}", rec.display());
+        assert_eq!(texts[0], texts[1], "{}", rec.display());
+    }
+    let out = common::odocal()
+        .args(["inspect", "--threads", "0"])
+        .arg(jackal())
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}

@@ -636,6 +636,7 @@ fn export_trajectory(args: &Args, kind: TrajectoryKind) -> anyhow::Result<Outcom
     };
     crate::output::atomic::check_target(&args.out, args.force)?;
     let cfg = super::input::load_config(&args.config)?;
+    args.window.set_threads();
     let loaded = crate::calibrate::session::load_all_in(
         &args.rec,
         &cfg,

@@ -25,7 +25,7 @@ pub struct InputArgs {
     pub window: WindowArgs,
 }
 
-/// `--start S --end S`: a time window of the recording.
+/// How recordings are read: `--start S --end S` (a time window) and `--threads N`.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct WindowArgs {
     /// Read only from this time: seconds from the recording's first message (e.g. 120.5),
@@ -36,9 +36,15 @@ pub struct WindowArgs {
     /// Read only up to this time (same forms as --start).
     #[arg(long, value_name = "S")]
     pub end: Option<crate::ingest::TimePoint>,
+    /// Threads decompressing chunks (default: all cores). Memory stays bounded (at most
+    /// two decompressed chunks waiting per thread) and the messages are delivered in the
+    /// same order whatever N.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=1024))]
+    pub threads: Option<u32>,
 }
 
 impl WindowArgs {
+    /// The time window as given.
     pub fn spec(&self) -> crate::ingest::WindowSpec {
         crate::ingest::WindowSpec {
             start: self.start,
@@ -46,8 +52,15 @@ impl WindowArgs {
         }
     }
 
-    /// Restricts a recording to the window (relative times from its own start).
+    /// Sets the decompression threads of every later read (`--threads`; all cores without).
+    pub fn set_threads(&self) {
+        crate::ingest::set_default_threads(self.threads.map_or(0, |n| n as usize));
+    }
+
+    /// Restricts a recording to the window (relative times from its own start) and sets
+    /// its decompression threads.
     pub fn apply(&self, rec: &mut crate::ingest::Recording) -> Result<()> {
+        self.set_threads();
         let w = self
             .spec()
             .resolve(rec.start_ns)
@@ -67,6 +80,7 @@ impl InputArgs {
         if self.rec.is_empty() {
             anyhow::bail!("no recording given (REC...)");
         }
+        self.window.set_threads();
         crate::calibrate::session::load_all_in(
             &self.rec,
             cfg,
