@@ -682,7 +682,11 @@ fn truth_jump(
     // carried at walking pace over a few seconds) leaves the noise band early.
     let (i, j) = (lower_bound(&t.t_ns, a), lower_bound(&t.t_ns, b));
     let pos_thr = |c: &Cluster| (4.0 * c.pos_sd).min(0.5 * d).max(2.5 * c.pos_sd);
-    let th_thr = |c: &Cluster| (4.0 * c.theta_sd).min(0.5 * dth.abs()).max(2.5 * c.theta_sd);
+    let th_thr = |c: &Cluster| {
+        (4.0 * c.theta_sd)
+            .min(0.5 * dth.abs())
+            .max(2.5 * c.theta_sd)
+    };
     let near = |k: usize, c: &Cluster| {
         let pos_ok = !shifted || (t.x[k] - c.x).hypot(t.y[k] - c.y) <= pos_thr(c);
         let th_ok = !turned || wrap_angle(t.yaw[k] - c.theta).abs() <= th_thr(c);

@@ -1,7 +1,15 @@
-//! Writes the input to a temporary file and reads it completely as a recording.
+//! The bodies of the fuzz targets, as plain functions: the cargo-fuzz binaries call them,
+//! and so does the stable mutation smoke of the CI (`tests/fuzz_smoke.rs`, which includes
+//! this file), so both drive exactly the same entry points.
+
+#![allow(dead_code)]
 
 use std::ops::ControlFlow;
 
+use odocal::msg::{Decoder, Dialect, Extractor, FieldPath, MsgDefs, Scalar, Wire};
+
+/// Writes the input to a temporary file named `name` and reads it completely as a
+/// recording (all topics, then one topic).
 pub fn read_container(name: &str, data: &[u8]) {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join(name);
@@ -11,5 +19,65 @@ pub fn read_container(name: &str, data: &[u8]) {
             std::hint::black_box(m.data);
             ControlFlow::Continue(())
         });
+        let _ = rec.read(&odocal::ingest::TopicFilter::topics(["/imu"]), |m| {
+            std::hint::black_box(m.data);
+            ControlFlow::Continue(())
+        });
     }
+}
+
+/// Target `mcap`.
+pub fn mcap(data: &[u8]) {
+    read_container("x.mcap", data)
+}
+
+/// Target `ros1_bag`.
+pub fn ros1_bag(data: &[u8]) {
+    read_container("x.bag", data)
+}
+
+/// Target `rosbag2_sqlite`.
+pub fn rosbag2_sqlite(data: &[u8]) {
+    read_container("x.db3", data)
+}
+
+/// Full decode and field extraction of a few standard types; how many of them decoded
+/// (for the smoke's check that valid seeds do decode).
+fn decode(data: &[u8], dialect: Dialect, wire: Wire) -> usize {
+    let mut decoded = 0;
+    let types = match dialect {
+        Dialect::Ros1 => [
+            "sensor_msgs/Imu",
+            "sensor_msgs/JointState",
+            "nav_msgs/Odometry",
+        ],
+        _ => [
+            "sensor_msgs/msg/Imu",
+            "sensor_msgs/msg/JointState",
+            "nav_msgs/msg/Odometry",
+        ],
+    };
+    for ty in types {
+        let defs = MsgDefs::builtin(ty, dialect).expect("built-in definition");
+        let dec = Decoder::new(&defs, wire).expect("decoder of a built-in definition");
+        decoded += usize::from(std::hint::black_box(dec.decode(data)).is_ok());
+        let paths = [
+            FieldPath::parse("header.stamp").unwrap(),
+            FieldPath::parse("header.frame_id").unwrap(),
+        ];
+        let ex = Extractor::compile(&defs, wire, &paths).expect("extractor of header fields");
+        let mut out = [Scalar::Missing; 2];
+        let _ = std::hint::black_box(ex.extract(data, &mut out));
+    }
+    decoded
+}
+
+/// Target `cdr_decode`.
+pub fn cdr_decode(data: &[u8]) -> usize {
+    decode(data, Dialect::Ros2, Wire::Cdr)
+}
+
+/// Target `ros1_decode`.
+pub fn ros1_decode(data: &[u8]) -> usize {
+    decode(data, Dialect::Ros1, Wire::Ros1)
 }

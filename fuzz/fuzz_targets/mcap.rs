@@ -1,4 +1,4 @@
 #![no_main]
-//! Container reader fuzz target: mcap.
+//! Fuzz target `mcap` (body in common.rs, shared with the CI mutation smoke).
 mod common;
-libfuzzer_sys::fuzz_target!(|data: &[u8]| common::read_container("x.mcap", data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| common::mcap(data));

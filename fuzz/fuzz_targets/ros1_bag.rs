@@ -1,4 +1,4 @@
 #![no_main]
-//! Container reader fuzz target: ros1_bag.
+//! Fuzz target `ros1_bag` (body in common.rs, shared with the CI mutation smoke).
 mod common;
-libfuzzer_sys::fuzz_target!(|data: &[u8]| common::read_container("x.bag", data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| common::ros1_bag(data));

@@ -1,4 +1,4 @@
 #![no_main]
-//! Container reader fuzz target: rosbag2_sqlite.
+//! Fuzz target `rosbag2_sqlite` (body in common.rs, shared with the CI mutation smoke).
 mod common;
-libfuzzer_sys::fuzz_target!(|data: &[u8]| common::read_container("x.db3", data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| common::rosbag2_sqlite(data));
