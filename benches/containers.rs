@@ -244,7 +244,7 @@ fn main() {
     let bz2 = dir.join("session_bz2.bag");
     if !mcap.exists() {
         let mut c = odocal();
-        c.args(["simulate", "--quiet", "--seed", "9", "--back-and-forth"])
+        c.args(["simulate", "--seed", "9", "--back-and-forth"])
             .arg(&back_and_forth)
             .arg("--out")
             .arg(&mcap);
