@@ -527,9 +527,21 @@ mod tests {
         // Φ = +π/2, −π/2, +π; e = 0.01, −0.012, 0.021.
         let h = std::f64::consts::FRAC_PI_2;
         let legs = [
-            TurnLeg { turning_rad: h, heading_error_rad: 0.01, duration_s: 3.0 },
-            TurnLeg { turning_rad: -h, heading_error_rad: -0.012, duration_s: 3.0 },
-            TurnLeg { turning_rad: 2.0 * h, heading_error_rad: 0.021, duration_s: 5.0 },
+            TurnLeg {
+                turning_rad: h,
+                heading_error_rad: 0.01,
+                duration_s: 3.0,
+            },
+            TurnLeg {
+                turning_rad: -h,
+                heading_error_rad: -0.012,
+                duration_s: 3.0,
+            },
+            TurnLeg {
+                turning_rad: 2.0 * h,
+                heading_error_rad: 0.021,
+                duration_s: 5.0,
+            },
         ];
         let f = turn_legs_fit(&legs).unwrap();
         // w = (0.01 + 0.012 + 0.021) / (2π) = 0.043 / 6.283185307
@@ -542,7 +554,13 @@ mod tests {
         assert!((f.w_se - se).abs() < 1e-15, "{} vs {se}", f.w_se);
         assert_eq!(f.dof, 2);
         assert!(turn_legs_fit(&legs[..1]).is_err());
-        let flat = [legs[0], TurnLeg { turning_rad: 0.0, ..legs[1] }];
+        let flat = [
+            legs[0],
+            TurnLeg {
+                turning_rad: 0.0,
+                ..legs[1]
+            },
+        ];
         assert!(turn_legs_fit(&flat).is_err());
     }
 
@@ -564,7 +582,11 @@ mod tests {
             run(20.0, 2.0 * pi, 0.0205),
         ];
         let (u, se, dof) = straight_coefficient(&runs, 0.002, 0.0).unwrap();
-        let y = [0.0100 - 0.002 * pi, 0.0110 + 0.004 * pi, 0.0205 - 0.004 * pi];
+        let y = [
+            0.0100 - 0.002 * pi,
+            0.0110 + 0.004 * pi,
+            0.0205 - 0.004 * pi,
+        ];
         let want = (10.0 * y[0] + 10.0 * y[1] + 20.0 * y[2]) / 600.0;
         assert!((u - want).abs() < 1e-15);
         let rss: f64 = [10.0, 10.0, 20.0]
