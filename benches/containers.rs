@@ -24,7 +24,8 @@
 //! Times are the best of [`RUNS`] runs (page cache warm). The peak RSS of a child is its
 //! VmHWM polled from /proc every 2 ms until it exits (Linux only).
 //!
-//! Run (the release binary needs the `tables` feature for CSV/Parquet):
+//! Run (the release binary needs the `tables` feature for CSV/Parquet; without it only
+//! jsonl is measured and the CSV targets count as missed):
 //! ```sh
 //! nice cargo bench --no-default-features --features tables --bench containers
 //! ODOCAL_BENCH_KEEP=/tmp/odocal-bench ODOCAL_BENCH_BACK_AND_FORTH=14 \
@@ -212,9 +213,11 @@ struct Row {
     size_mb: f64,
     chunks: usize,
     floor: Duration,
-    csv: Duration,
-    csv_1thread: Duration,
+    /// `None` when the binary was built without the `tables` feature.
+    csv: Option<Duration>,
+    csv_1thread: Option<Duration>,
     jsonl: Duration,
+    jsonl_1thread: Duration,
     rosbags: Duration,
     rss: Vec<(&'static str, f64)>,
     rosbags_target: Option<f64>,
@@ -222,6 +225,10 @@ struct Row {
 
 fn secs(d: Duration) -> f64 {
     d.as_secs_f64()
+}
+
+fn opt(d: Option<Duration>) -> String {
+    d.map_or("n/a".into(), |d| format!("{:.3}", secs(d)))
 }
 
 fn main() {
@@ -302,19 +309,26 @@ fn main() {
             }
             run(c)
         };
+        let tables = cfg!(feature = "tables");
         let mut rss = Vec::new();
-        let (csv, r) = best(RUNS, || export("csv", None));
-        rss.push(("csv", r.iter().copied().fold(0.0, f64::max)));
-        let (csv_1thread, _) = best(RUNS, || export("csv", Some("1")));
+        let (mut csv, mut csv_1thread) = (None, None);
+        if tables {
+            let (t, r) = best(RUNS, || export("csv", None));
+            csv = Some(t);
+            rss.push(("csv", r.iter().copied().fold(0.0, f64::max)));
+            csv_1thread = Some(best(RUNS, || export("csv", Some("1"))).0);
+        }
         let (jsonl, r) = best(RUNS, || export("jsonl", None));
         rss.push(("jsonl", r.iter().copied().fold(0.0, f64::max)));
-        let (_, r) = best(1, || export("parquet", None));
-        rss.push(("parquet", r[0]));
-        let odocal_rows = std::fs::read_to_string(dir.join("out.csv"))
+        let (jsonl_1thread, _) = best(RUNS, || export("jsonl", Some("1")));
+        if tables {
+            let (_, r) = best(1, || export("parquet", None));
+            rss.push(("parquet", r[0]));
+        }
+        let odocal_rows = std::fs::read_to_string(dir.join("out.jsonl"))
             .unwrap()
             .lines()
-            .count()
-            - 1;
+            .count();
         let rosbags_csv = dir.join("rosbags.csv");
         let mut c = Command::new(&py);
         c.arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/rosbags_export.py"))
@@ -331,8 +345,13 @@ fn main() {
             "{name}: odocal and rosbags export different numbers of rows"
         );
         println!(
-            "{name}: {size_mb:.1} MB, {chunks} chunks, {odocal_rows} rows; floor {:.3} s, csv {:.3} s ({:.3} s on 1 thread), jsonl {:.3} s, rosbags {:.2} s",
-            secs(floor), secs(csv), secs(csv_1thread), secs(jsonl), secs(rosbags)
+            "{name}: {size_mb:.1} MB, {chunks} chunks, {odocal_rows} rows; floor {:.3} s, csv {} s ({} s on 1 thread), jsonl {:.3} s ({:.3} s on 1 thread), rosbags {:.2} s",
+            secs(floor),
+            opt(csv),
+            opt(csv_1thread),
+            secs(jsonl),
+            secs(jsonl_1thread),
+            secs(rosbags)
         );
         rows.push(Row {
             name,
@@ -342,6 +361,7 @@ fn main() {
             csv,
             csv_1thread,
             jsonl,
+            jsonl_1thread,
             rosbags,
             rss,
             rosbags_target: target,
@@ -350,44 +370,53 @@ fn main() {
 
     println!();
     println!(
-        "| container | MB | chunks | floor 1 thread s | odocal csv s | floor/odocal | csv 1 thread s | jsonl s | rosbags s | rosbags/odocal (target) | peak RSS MB csv / jsonl / parquet |"
+        "| container | MB | chunks | floor 1 thread s | odocal csv s | floor/csv | csv 1 thread s | jsonl s | floor/jsonl | jsonl 1 thread s | rosbags s | rosbags/csv (target) | rosbags/jsonl | peak RSS MB |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut missed = Vec::new();
     for r in &rows {
-        let floor_ratio = secs(r.floor) / secs(r.csv);
-        let rb_ratio = secs(r.rosbags) / secs(r.csv);
+        let ratio = |a: Duration, b: Option<Duration>| b.map(|b| secs(a) / secs(b));
+        let floor_csv = ratio(r.floor, r.csv);
+        let rb_csv = ratio(r.rosbags, r.csv);
         println!(
-            "| {} | {:.1} | {} | {:.3} | {:.3} | {:.2} | {:.3} | {:.3} | {:.2} | {:.1}{} | {} |",
+            "| {} | {:.1} | {} | {:.3} | {} | {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {}{} | {:.1} | {} |",
             r.name,
             r.size_mb,
             r.chunks,
             secs(r.floor),
-            secs(r.csv),
-            floor_ratio,
-            secs(r.csv_1thread),
+            opt(r.csv),
+            floor_csv.map_or("n/a".into(), |x| format!("{x:.2}")),
+            opt(r.csv_1thread),
             secs(r.jsonl),
+            secs(r.floor) / secs(r.jsonl),
+            secs(r.jsonl_1thread),
             secs(r.rosbags),
-            rb_ratio,
+            rb_csv.map_or("n/a".into(), |x| format!("{x:.1}")),
             r.rosbags_target
                 .map_or(String::new(), |t| format!(" (≥ {t})")),
+            secs(r.rosbags) / secs(r.jsonl),
             r.rss
                 .iter()
-                .map(|(_, m)| format!("{m:.0}"))
+                .map(|(f, m)| format!("{f} {m:.0}"))
                 .collect::<Vec<_>>()
-                .join(" / ")
+                .join(", ")
         );
-        if floor_ratio <= 1.0 {
-            missed.push(format!(
-                "{}: odocal's csv export ({:.3} s) is not faster than the single-thread decompression floor ({:.3} s)",
+        match floor_csv {
+            None => missed.push(format!(
+                "{}: csv/parquet not measured (built without the `tables` feature)",
+                r.name
+            )),
+            Some(x) if x <= 1.0 => missed.push(format!(
+                "{}: odocal's csv export ({} s) is not faster than the single-thread decompression floor ({:.3} s)",
                 r.name,
-                secs(r.csv),
+                opt(r.csv),
                 secs(r.floor)
-            ));
+            )),
+            Some(_) => {}
         }
-        if let Some(t) = r.rosbags_target {
-            if rb_ratio < t {
-                missed.push(format!("{}: {rb_ratio:.1}× rosbags, target {t}×", r.name));
+        if let (Some(t), Some(x)) = (r.rosbags_target, rb_csv) {
+            if x < t {
+                missed.push(format!("{}: {x:.1}× rosbags, target {t}×", r.name));
             }
         }
         for (f, m) in &r.rss {
