@@ -196,3 +196,164 @@ fn the_scene_replays_every_run_with_the_trajectory_parameters() {
     assert!(!scene.trajectories.iter().any(|t| t.method == "reference"));
     assert!(t.wheelbase_m > 0.3);
 }
+
+/// RMS distance (m) between a trajectory and a reference track at the trajectory's stamps
+/// (nearest reference sample at or after each stamp), over finite poses.
+fn rms_to(t: &odocal::output::Trajectory, r: &odocal::signals::PoseTrack) -> f64 {
+    let (mut s, mut n) = (0.0, 0usize);
+    for i in 0..t.t_ns.len() {
+        if !t.x[i].is_finite() {
+            continue;
+        }
+        let k = r.t_ns.partition_point(|&x| x < t.t_ns[i]).min(r.len() - 1);
+        s += (t.x[i] - r.x[k]).powi(2) + (t.y[i] - r.y[k]).powi(2);
+        n += 1;
+    }
+    (s / n as f64).sqrt()
+}
+
+#[test]
+fn scene_and_plots_show_reference_odometry_and_residuals() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = FreeDriveSpec {
+        hand_moves: 3,
+        // The true wheels are off by more than the noise shows over a chain.
+        factors: odocal::model::ErrorFactors {
+            e_b: 0.96,
+            e_d: 0.985,
+        },
+        ..spec(5, 150.0)
+    };
+    let d = simulate_free_drive(&s);
+    let mcap = dir.path().join("fd.mcap");
+    d.write_mcap_file(&mcap, false).unwrap();
+    let cfg = Config::parse(&format!("[reference]\ntopic = \"{REFERENCE_TOPIC}\"\n")).unwrap();
+    let l = session::load_one(&mcap, &cfg, true).unwrap();
+    let c = session::run(&l, &cfg, 1);
+    let t = c.trajectory.as_ref().expect("trajectory estimate");
+    let belief = session::options(&cfg).belief;
+    let scene = odocal::calibrate::scene::build(&c, &l.signals, &belief, "fd.mcap");
+
+    // Residuals: one per interval, the rejected ones flagged as the fit says.
+    let r = scene.trajectory_residuals.as_ref().expect("residuals");
+    assert_eq!(r.len(), t.intervals_used + t.intervals_rejected);
+    assert_eq!(r.rejected(), t.intervals_rejected);
+    assert!(r.t_ns.windows(2).all(|w| w[0] < w[1]), "time order");
+    let sd_x = (t.fit.noise_covariance[0][0]).sqrt();
+    let used_x: Vec<f64> = (0..r.len())
+        .filter(|&k| r.inlier[k])
+        .map(|k| r.x_m[k])
+        .collect();
+    let rms = (used_x.iter().map(|v| v * v).sum::<f64>() / used_x.len() as f64).sqrt();
+    assert!(
+        (rms / sd_x - 1.0).abs() < 0.2,
+        "inlier x residuals rms {rms} vs the fit's noise sd {sd_x}"
+    );
+
+    // The reference path and the odometry before and after calibration, which restart on
+    // the reference after each hand move (chains separated by a NaN pose).
+    let reference = l.signals.reference.as_ref().unwrap();
+    let get = |m: &str| {
+        scene
+            .trajectories
+            .iter()
+            .find(|t| t.method == m)
+            .unwrap_or_else(|| panic!("no {m} trajectory"))
+    };
+    assert_eq!(get("reference").t_ns, reference.t_ns);
+    let (before, after) = (get("odometry_before"), get("odometry_after"));
+    let breaks = after.x.iter().filter(|x| x.is_nan()).count();
+    let scripted = d.hand_moves_s.len();
+    assert!(scripted >= 1);
+    assert!(
+        breaks >= scripted,
+        "{breaks} chain breaks for {scripted} hand moves"
+    );
+    assert_eq!(t.chain_starts_ns.len(), breaks + 1);
+    let (e_before, e_after) = (rms_to(before, reference), rms_to(after, reference));
+    assert!(
+        e_after < 0.5 * e_before,
+        "after calibration the odometry should follow the reference: rms {e_after} m vs {e_before} m before"
+    );
+
+    // The figures: the whole-recording view and the residuals, with one dot per used
+    // interval in each of the three panels and the counts in the legend.
+    let files = odocal::output::write_plots(&scene, dir.path(), false).unwrap();
+    let names: Vec<String> = files
+        .iter()
+        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        names.contains(&"trajectory_method.svg".to_string()),
+        "{names:?}"
+    );
+    let svg = std::fs::read_to_string(dir.path().join("trajectory_residuals.svg")).unwrap();
+    let used = t.intervals_used;
+    assert_eq!(
+        svg.matches("<circle").count(),
+        3 * used + 1,
+        "dots: 3 panels + legend"
+    );
+    assert!(svg.contains(&format!("used ({used})")), "legend count");
+    assert!(svg.contains(&format!("rejected ({})", t.intervals_rejected)));
+    for label in ["x residual [mm]", "y residual [mm]", "θ residual [deg]"] {
+        assert!(svg.contains(label), "{label}");
+    }
+    let map = std::fs::read_to_string(dir.path().join("trajectory_method.svg")).unwrap();
+    for label in [
+        "odometry before (nominal)",
+        "odometry after (fitted)",
+        "reference (pose reference)",
+    ] {
+        assert!(map.contains(label), "{label}");
+    }
+}
+
+/// Issue 11: on a reference with a few cm of noise every stop used to count as a hand move.
+/// At 2 cm / 1° (sd) over several seeds, the still stretches classified as hand moves are
+/// exactly the scripted ones: each scripted move overlaps one detected span, none is missed,
+/// none is detected where there was none.
+#[test]
+fn hand_moves_on_a_noisy_reference_are_counted_exactly() {
+    let (mut scripted_total, mut stops_total) = (0, 0);
+    for seed in 1..=5u64 {
+        let s = FreeDriveSpec {
+            hand_moves: 3,
+            sensor_pos_sd_m: 0.02,
+            sensor_heading_sd_rad: 1f64.to_radians(),
+            stop_prob: 0.2,
+            ..spec(seed, 300.0)
+        };
+        let d = simulate_free_drive(&s);
+        let set = d.intervals(&IntervalOptions::default());
+        let t0 = s.start_time_ns as i64;
+        let scripted: Vec<(i64, i64)> = d
+            .hand_moves_s
+            .iter()
+            .map(|&(a, b)| (t0 + (a * 1e9) as i64, t0 + (b * 1e9) as i64))
+            .collect();
+        let found = set.hand_move_spans_ns();
+        assert_eq!(
+            found.len(),
+            scripted.len(),
+            "seed {seed}: {} hand moves found for {} scripted ({} stops): {found:?} vs {scripted:?}",
+            found.len(),
+            scripted.len(),
+            set.stops
+        );
+        // One to one: every scripted move overlaps exactly one detected span (the wheels
+        // may still creep at the start of the stop, so a span can start inside the move).
+        for (a, b) in &scripted {
+            let n = found.iter().filter(|(fa, fb)| fa < b && a < fb).count();
+            assert_eq!(
+                n, 1,
+                "seed {seed}: scripted move {a}–{b} vs detected {found:?}"
+            );
+        }
+        scripted_total += scripted.len();
+        stops_total += set.stops;
+    }
+    // The test means something only if there were many stops to mistake for hand moves.
+    assert_eq!(scripted_total, 15);
+    assert!(stops_total >= 20, "{stops_total} stops");
+}

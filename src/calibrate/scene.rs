@@ -5,9 +5,13 @@
 
 use super::measure::{replay, sensitivity_along, Signals};
 use super::pipeline::{run_label, Calibration};
+use super::trajectory::TrajectoryEstimate;
 use crate::model::{Pose2, WheelParams};
-use crate::output::{LegSpan, MethodEnd, RunMarker, Scene, Series, Trajectory};
-use crate::signals::lower_bound;
+use crate::output::{
+    LegSpan, MethodEnd, Residuals, RunMarker, Scene, Series, Trajectory, ODOMETRY_AFTER,
+    ODOMETRY_BEFORE,
+};
+use crate::signals::{lower_bound, PoseTrack};
 
 /// Parameter sets to replay: (method name, wheel parameters).
 pub fn methods(c: &Calibration, belief: &WheelParams) -> Vec<(&'static str, WheelParams)> {
@@ -50,6 +54,108 @@ fn reference_trajectory(s: &Signals) -> Option<Trajectory> {
         run: vec![-1; r.len()],
         leg: vec![-1; r.len()],
     })
+}
+
+/// The trajectory method's residuals at the midpoints of its intervals.
+pub fn trajectory_residuals(t: &TrajectoryEstimate) -> Residuals {
+    let n = t.residuals.len().min(t.spans_ns.len());
+    let mut r = Residuals::default();
+    for k in 0..n {
+        let (a, b) = t.spans_ns[k];
+        r.t_ns.push(a + (b - a) / 2);
+        r.x_m.push(t.residuals[k][0]);
+        r.y_m.push(t.residuals[k][1]);
+        r.theta_rad.push(t.residuals[k][2]);
+        r.inlier.push(t.fit.inlier.get(k).copied().unwrap_or(true));
+    }
+    r
+}
+
+/// The pose of `track` at `t` (linear, the heading by the shorter way), None outside.
+fn pose_at(track: &PoseTrack, t: i64) -> Option<Pose2> {
+    let n = track.t_ns.len();
+    if n == 0 || t < track.t_ns[0] || t > track.t_ns[n - 1] {
+        return None;
+    }
+    let b = lower_bound(&track.t_ns, t).min(n - 1);
+    if track.t_ns[b] == t || b == 0 {
+        return Some(Pose2::new(track.x[b], track.y[b], track.yaw[b]));
+    }
+    let a = b - 1;
+    let f = (t - track.t_ns[a]) as f64 / (track.t_ns[b] - track.t_ns[a]) as f64;
+    let dyaw = crate::model::odometry::wrap_angle(track.yaw[b] - track.yaw[a]);
+    Some(Pose2::new(
+        track.x[a] + f * (track.x[b] - track.x[a]),
+        track.y[a] + f * (track.y[b] - track.y[a]),
+        track.yaw[a] + f * dyaw,
+    ))
+}
+
+/// The inverse of a rigid transform: `p.compose(&inverse(p))` is the identity.
+fn inverse(p: &Pose2) -> Pose2 {
+    let (s, c) = p.theta.sin_cos();
+    Pose2::new(-(c * p.x + s * p.y), s * p.x - c * p.y, -p.theta)
+}
+
+/// The reference sensor's path as the wheel odometry with `params` predicts it, the sensor
+/// mounted where the trajectory method found it: each chain of intervals (see
+/// [`TrajectoryEstimate::chain_starts_ns`]) starts on the reference's pose and is integrated
+/// over the wheel samples to the chain's last interval; chains are separated by a NaN pose.
+pub fn odometry_on_reference(
+    s: &Signals,
+    t: &TrajectoryEstimate,
+    name: &str,
+    params: &WheelParams,
+) -> Option<Trajectory> {
+    let track = if t.on_ground_truth {
+        s.truth.as_ref()?
+    } else {
+        s.reference.as_ref()?
+    };
+    let w = &s.wheels;
+    if w.len() < 2 || t.spans_ns.is_empty() {
+        return None;
+    }
+    let f = &t.fit.params;
+    let mount = Pose2::new(f.sensor_x, f.sensor_y, f.sensor_theta);
+    let unmount = inverse(&mount);
+    let mut out = Trajectory {
+        method: name.to_string(),
+        ..Default::default()
+    };
+    let push = |out: &mut Trajectory, t_ns: i64, p: Pose2| {
+        out.t_ns.push(t_ns);
+        out.x.push(p.x);
+        out.y.push(p.y);
+        out.yaw.push(p.theta);
+        out.run.push(-1);
+        out.leg.push(-1);
+    };
+    for (k, &a) in t.chain_starts_ns.iter().enumerate() {
+        let next = t.chain_starts_ns.get(k + 1).copied().unwrap_or(i64::MAX);
+        let end = t
+            .spans_ns
+            .iter()
+            .filter(|sp| sp.0 >= a && sp.0 < next)
+            .map(|sp| sp.1)
+            .max();
+        let (Some(end), Some(sensor0)) = (end, pose_at(track, a)) else {
+            continue;
+        };
+        let i0 = lower_bound(&w.t_ns, a).min(w.len() - 1);
+        let i1 = lower_bound(&w.t_ns, end).min(w.len() - 1);
+        if i1 <= i0 {
+            continue;
+        }
+        if let Some(&last) = out.t_ns.last() {
+            push(&mut out, last, Pose2::new(f64::NAN, f64::NAN, f64::NAN));
+        }
+        let robot0 = sensor0.compose(&unmount);
+        replay(w, params, i0, i1, robot0, |i, p| {
+            push(&mut out, w.t_ns[i], p.compose(&mount));
+        });
+    }
+    (!out.t_ns.is_empty()).then_some(out)
 }
 
 /// Run and leg index of every wheel sample (−1 outside).
@@ -124,6 +230,17 @@ pub fn truth_trajectory(c: &Calibration, s: &Signals) -> Option<Trajectory> {
     Some(t)
 }
 
+/// The scene of an analysis without a recording (a tuple file): the trajectory method's
+/// residuals on a time base that starts at 0 and adds up the intervals' durations.
+pub fn tuples_only(c: &Calibration, name: &str) -> Scene {
+    Scene {
+        recording: name.to_string(),
+        trajectory_residuals: c.trajectory.as_ref().map(trajectory_residuals),
+        warnings: c.warnings.iter().map(|w| (0, w.to_string())).collect(),
+        ..Default::default()
+    }
+}
+
 /// Builds the scene with the calibration's own parameter sets (nominal, UMBmark, heading).
 pub fn build(c: &Calibration, s: &Signals, belief: &WheelParams, recording: &str) -> Scene {
     build_with(c, s, belief, &methods(c, belief), recording)
@@ -149,6 +266,14 @@ pub fn build_with(
     }
     for (name, p) in ms {
         scene.trajectories.push(method_trajectory(c, s, name, p));
+    }
+    if let Some(t) = &c.trajectory {
+        for (name, p) in [(ODOMETRY_BEFORE, *belief), (ODOMETRY_AFTER, t.wheels())] {
+            if let Some(tr) = odometry_on_reference(s, t, name, &p) {
+                scene.trajectories.push(tr);
+            }
+        }
+        scene.trajectory_residuals = Some(trajectory_residuals(t));
     }
     let cov_params = c.heading.as_ref().map(|h| h.params).unwrap_or(*belief);
     let mut ordinal = std::collections::HashMap::new();

@@ -310,6 +310,9 @@ pub fn run_trajectory(c: &mut Calibration, s: &Signals, cfg: &Config) {
                 set.hand_moves,
                 set.gaps
             );
+            t.spans_ns = set.spans_ns.clone();
+            t.chain_starts_ns = set.chain_starts_ns();
+            t.on_ground_truth = source == "ground truth";
             c.trajectory = Some(t);
         }
         Err(e) => c.warnings.push(warn(

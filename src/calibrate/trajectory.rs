@@ -3,7 +3,7 @@
 //! `methods.trajectory`, plus the agreement check against the heading method and UMBmark.
 
 use super::pipeline::{Calibration, MethodEstimate};
-use crate::estimate::trajectory::{calibrate, factors, Fit, Interval, Options};
+use crate::estimate::trajectory::{calibrate, factors, residual, Fit, Interval, Options};
 use crate::estimate::uncertainty::normal_quantile;
 use crate::model::{Geometry, WheelParams};
 use serde::Serialize;
@@ -45,6 +45,21 @@ pub struct TrajectoryEstimate {
     /// Where the intervals came from (a topic or a tuple file).
     #[serde(skip)]
     pub source: String,
+    /// Residual (x, y, θ) of every input interval at the final parameters (sensor frame, m,
+    /// m, rad), inliers and rejected alike; [`Fit::inlier`] says which.
+    #[serde(skip)]
+    pub residuals: Vec<[f64; 3]>,
+    /// (start, end) of every input interval, ns: recording time, or from 0 by the
+    /// intervals' durations for a tuple file.
+    #[serde(skip)]
+    pub spans_ns: Vec<(i64, i64)>,
+    /// Starts (ns) of the chains of intervals the wheel odometry can be integrated over
+    /// without a break (the first, and after each hand move or gap).
+    #[serde(skip)]
+    pub chain_starts_ns: Vec<i64>,
+    /// The intervals came from the ground truth track (not a separate `[reference]`).
+    #[serde(skip)]
+    pub on_ground_truth: bool,
 }
 
 impl TrajectoryEstimate {
@@ -60,6 +75,16 @@ pub fn estimate(iv: &[Interval], g: &Geometry, source: &str) -> Result<Trajector
     let (f, sd) = factors(&fit.params, &fit.covariance, g);
     let z = normal_quantile(0.5 + o.level / 2.0);
     let p = fit.params;
+    let residuals = iv.iter().map(|i| residual(&p, i)).collect();
+    let mut t_ns = 0i64;
+    let spans_ns = iv
+        .iter()
+        .map(|i| {
+            let a = t_ns;
+            t_ns += (i.t * 1e9).round() as i64;
+            (a, t_ns)
+        })
+        .collect();
     Ok(TrajectoryEstimate {
         r_left_m: p.r_left,
         r_right_m: p.r_right,
@@ -84,6 +109,10 @@ pub fn estimate(iv: &[Interval], g: &Geometry, source: &str) -> Result<Trajector
         e_d_ci95: [f.e_d - z * sd[1], f.e_d + z * sd[1]],
         fit,
         source: source.to_string(),
+        residuals,
+        spans_ns,
+        chain_starts_ns: vec![0],
+        on_ground_truth: false,
     })
 }
 

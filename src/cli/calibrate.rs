@@ -142,7 +142,11 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
                     );
                     a.viz.emit(&scene, a.force)?;
                 }
-                None => eprintln!("no recording, so nothing to visualise"),
+                None => {
+                    // A tuple file alone: only the trajectory method's residuals to show.
+                    let scene = crate::calibrate::scene::tuples_only(c, &names.join(", "));
+                    a.viz.emit(&scene, a.force)?;
+                }
             }
         }
         if a.json {

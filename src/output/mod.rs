@@ -83,6 +83,32 @@ pub struct Series {
     pub v: Vec<f64>,
 }
 
+/// Residuals of the trajectory method: per interval the reference sensor's displacement
+/// minus the one the fitted parameters predict (sensor frame), at the interval's midpoint.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Residuals {
+    pub t_ns: Vec<i64>,
+    pub x_m: Vec<f64>,
+    pub y_m: Vec<f64>,
+    pub theta_rad: Vec<f64>,
+    /// Kept by the outlier test (false: rejected).
+    pub inlier: Vec<bool>,
+}
+
+impl Residuals {
+    pub fn len(&self) -> usize {
+        self.t_ns.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.t_ns.is_empty()
+    }
+
+    pub fn rejected(&self) -> usize {
+        self.inlier.iter().filter(|&&k| !k).count()
+    }
+}
+
 /// Everything an analysis shows.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Scene {
@@ -97,6 +123,22 @@ pub struct Scene {
     pub back_and_forth_errors: Vec<Pose2>,
     /// (time ns, message).
     pub warnings: Vec<(i64, String)>,
+    /// The trajectory method's residuals, when it was estimated.
+    pub trajectory_residuals: Option<Residuals>,
+}
+
+/// Trajectory names of the trajectory method's view: the reference sensor's path as the
+/// wheel odometry predicts it with the nominal (before) and the fitted (after) parameters,
+/// started on the reference and restarted after every hand move or gap.
+pub const ODOMETRY_BEFORE: &str = "odometry_before";
+pub const ODOMETRY_AFTER: &str = "odometry_after";
+/// The moving reference (when it is not the ground truth).
+pub const REFERENCE: &str = "reference";
+
+/// Whether `method` is one of the whole-recording trajectories of the trajectory method
+/// (not a per-run replay).
+pub fn is_trajectory_view(method: &str) -> bool {
+    matches!(method, ODOMETRY_BEFORE | ODOMETRY_AFTER)
 }
 
 /// Whether `method` names the ground-truth trajectory.
@@ -119,6 +161,9 @@ pub fn method_rgb(method: &str, index: usize) -> [u8; 3] {
         "nominal" => [214, 39, 40],
         "umbmark" => [31, 119, 180],
         "heading" => [44, 160, 44],
+        ODOMETRY_BEFORE => [214, 39, 40],
+        ODOMETRY_AFTER => [148, 103, 189],
+        REFERENCE => [90, 90, 90],
         _ => PALETTE[index % PALETTE.len()],
     }
 }

@@ -9,6 +9,14 @@
 //!   back-and-forth end errors with their sample 2-σ ellipse (equal axes), and a histogram of
 //!   the heading errors.
 //!
+//! * `trajectory_method.svg` — the trajectory method top-down over the whole recording: the
+//!   moving reference (or ground truth) it was fitted to and the sensor's path predicted by
+//!   the wheel odometry before (nominal) and after calibration, restarted on the reference
+//!   after each hand move or gap.
+//! * `trajectory_residuals.svg` — the trajectory method's residuals per interval against
+//!   time, x, y (mm) and θ (deg) in three panels; intervals rejected by the outlier test are
+//!   red crosses, the ones used blue dots.
+//!
 //! [`write_plots`] writes the figures that the scene has data for and returns their paths.
 
 use super::atomic::write_atomic;
@@ -51,6 +59,12 @@ pub fn write_plots(scene: &Scene, dir: &Path, force: bool) -> Result<Vec<PathBuf
     }
     if let Some(svg) = spread_figure(scene)? {
         written.push(save(dir, "back_and_forth_spread.svg", &svg, force)?);
+    }
+    if let Some(svg) = trajectory_method_figure(scene)? {
+        written.push(save(dir, "trajectory_method.svg", &svg, force)?);
+    }
+    if let Some(svg) = residuals_figure(scene)? {
+        written.push(save(dir, "trajectory_residuals.svg", &svg, force)?);
     }
     Ok(written)
 }
@@ -366,6 +380,7 @@ fn run_figure(scene: &Scene, run: &RunMarker) -> Result<Option<String>> {
         .trajectories
         .iter()
         .enumerate()
+        .filter(|(_, t)| !super::is_trajectory_view(&t.method))
         .map(|(i, t)| Line {
             traj: t,
             color: method_color(&t.method, i),
@@ -481,6 +496,198 @@ fn draw_run_markers(
         legend.push(("odometry end".to_string(), Mark::Cross(black)));
     }
     Ok(legend)
+}
+
+// ---------------------------------------------------------------------------------------
+// (a′) The trajectory method over the whole recording
+
+/// Finite stretches of a trajectory (split at non-finite poses), each decimated to at most
+/// `max` vertices.
+fn pieces(t: &Trajectory, max: usize) -> Vec<Vec<(f64, f64)>> {
+    let n = t.x.len().min(t.y.len());
+    let mut out: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+    for i in 0..n {
+        if t.x[i].is_finite() && t.y[i].is_finite() {
+            if let Some(last) = out.last_mut() {
+                last.push((t.x[i], t.y[i]));
+            }
+        } else if out.last().is_some_and(|l| !l.is_empty()) {
+            out.push(Vec::new());
+        }
+    }
+    out.retain(|p| p.len() >= 2);
+    let total: usize = out.iter().map(Vec::len).sum();
+    let step = total.div_ceil(max.max(2)).max(1);
+    for p in &mut out {
+        let last = *p.last().unwrap_or(&(0.0, 0.0));
+        let mut d: Vec<(f64, f64)> = p.iter().copied().step_by(step).collect();
+        if d.last() != Some(&last) {
+            d.push(last);
+        }
+        *p = d;
+    }
+    out
+}
+
+/// (legend label, colour, stroke width, finite stretches).
+type PathLine = (String, RGBColor, u32, Vec<Vec<(f64, f64)>>);
+
+fn trajectory_method_figure(scene: &Scene) -> Result<Option<String>> {
+    let before = scene
+        .trajectories
+        .iter()
+        .position(|t| t.method == super::ODOMETRY_BEFORE);
+    let after = scene
+        .trajectories
+        .iter()
+        .position(|t| t.method == super::ODOMETRY_AFTER);
+    if before.is_none() && after.is_none() {
+        return Ok(None);
+    }
+    let reference = scene
+        .trajectories
+        .iter()
+        .position(|t| t.method == super::REFERENCE)
+        .or_else(|| scene.trajectories.iter().position(|t| is_truth(&t.method)));
+    let lines: Vec<PathLine> = [reference, before, after]
+        .into_iter()
+        .flatten()
+        .map(|i| {
+            let t = &scene.trajectories[i];
+            let label = match t.method.as_str() {
+                super::ODOMETRY_BEFORE => "odometry before (nominal)".to_string(),
+                super::ODOMETRY_AFTER => "odometry after (fitted)".to_string(),
+                m => format!("{m} (pose reference)"),
+            };
+            let width = if i == reference.unwrap_or(usize::MAX) {
+                3
+            } else {
+                2
+            };
+            (
+                label,
+                method_color(&t.method, i),
+                width,
+                pieces(t, MAX_LINE_POINTS),
+            )
+        })
+        .collect();
+    let mut b = Bounds::empty();
+    lines
+        .iter()
+        .flat_map(|l| l.3.iter().flatten())
+        .for_each(|p| b.add(p.0, p.1));
+    let title = caption(
+        scene,
+        "Trajectory method: sensor path, odometry before and after (restarted after hand moves and gaps)",
+    );
+    let svg = render(SIZE, |root| {
+        let area = root.titled(&title, title_font()).map_err(plot_err)?;
+        let (w, _) = area.dim_in_pixel();
+        let (plot, side) = area.split_horizontally(w.saturating_sub(LEGEND_W));
+        let (xr, yr) = b.equal_scale(plot_pixels(&plot), 0.05, 0.2);
+        let (fx, fy) = (
+            tick_format(xr.end - xr.start),
+            tick_format(yr.end - yr.start),
+        );
+        let mut chart = chart(&plot, xr, yr, None)?;
+        mesh(&mut chart, "x [m]", "y [m]", &fx, &fy)?;
+        let mut legend = Vec::new();
+        for (label, color, width, ps) in &lines {
+            for p in ps {
+                chart
+                    .draw_series(LineSeries::new(p.clone(), color.stroke_width(*width)))
+                    .map_err(plot_err)?;
+            }
+            legend.push((label.clone(), Mark::Line(*color, *width)));
+        }
+        draw_side_legend(&side, &legend)
+    })?;
+    Ok(Some(svg))
+}
+
+/// The residual panels: (axis label, values in display units).
+fn residual_panels(r: &super::Residuals) -> [(&'static str, Vec<f64>); 3] {
+    [
+        ("x residual [mm]", r.x_m.iter().map(|v| v * 1e3).collect()),
+        ("y residual [mm]", r.y_m.iter().map(|v| v * 1e3).collect()),
+        (
+            "θ residual [deg]",
+            r.theta_rad.iter().map(|v| v.to_degrees()).collect(),
+        ),
+    ]
+}
+
+fn residuals_figure(scene: &Scene) -> Result<Option<String>> {
+    let Some(r) = scene
+        .trajectory_residuals
+        .as_ref()
+        .filter(|r| !r.is_empty())
+    else {
+        return Ok(None);
+    };
+    let n = r.len().min(r.inlier.len());
+    let t0 = r.t_ns[0];
+    let ts: Vec<f64> = r.t_ns[..n]
+        .iter()
+        .map(|&t| (t - t0) as f64 * 1e-9)
+        .collect();
+    let t_end = ts.iter().copied().fold(0.0_f64, f64::max).max(1e-3);
+    let rejected = r.inlier[..n].iter().filter(|&&k| !k).count();
+    let title = caption(
+        scene,
+        &format!(
+            "Trajectory method residuals: {} intervals, {} used, {rejected} rejected",
+            n,
+            n - rejected
+        ),
+    );
+    let panels = residual_panels(r);
+    let (blue, red) = (GROUP_COLORS[0], RGBColor(214, 39, 40));
+    let svg = render((1150, 900), |root| {
+        let area = root.titled(&title, title_font()).map_err(plot_err)?;
+        let (w, _) = area.dim_in_pixel();
+        let (plots, side) = area.split_horizontally(w.saturating_sub(LEGEND_W));
+        let rows = plots.split_evenly((3, 1));
+        for (row, (label, v)) in rows.iter().zip(&panels) {
+            let mut b = Bounds::empty();
+            v[..n].iter().for_each(|&y| b.add(0.0, y));
+            b.add(0.0, 0.0);
+            let (_, yr) = b.padded(0.08, 1e-3);
+            let fy = tick_format(yr.end - yr.start);
+            let fx = tick_format(t_end);
+            let mut chart = chart(row, 0.0..t_end * 1.01, yr, None)?;
+            mesh(
+                &mut chart,
+                "time since the first interval [s]",
+                label,
+                &fx,
+                &fy,
+            )?;
+            chart
+                .draw_series(
+                    (0..n)
+                        .filter(|&k| r.inlier[k] && v[k].is_finite())
+                        .map(|k| Circle::new((ts[k], v[k]), 2, blue.mix(0.7).filled())),
+                )
+                .map_err(plot_err)?;
+            chart
+                .draw_series(
+                    (0..n)
+                        .filter(|&k| !r.inlier[k] && v[k].is_finite())
+                        .map(|k| Cross::new((ts[k], v[k]), 4, red.stroke_width(2))),
+                )
+                .map_err(plot_err)?;
+        }
+        draw_side_legend(
+            &side,
+            &[
+                (format!("used ({})", n - rejected), Mark::Dot(blue)),
+                (format!("rejected ({rejected})"), Mark::Cross(red)),
+            ],
+        )
+    })?;
+    Ok(Some(svg))
 }
 
 // ---------------------------------------------------------------------------------------
@@ -881,6 +1088,44 @@ mod tests {
         assert!(w.len() <= 1001, "{}", w.len());
         assert_eq!(w.first().unwrap().0, 100.0);
         assert_eq!(w.last().unwrap().0, 9_999.0);
+    }
+
+    #[test]
+    fn residuals_figure_marks_rejected_intervals_distinctly() {
+        let n = 40;
+        let mut r = super::super::Residuals {
+            t_ns: (0..n).map(|k| k * 500_000_000).collect(),
+            x_m: (0..n).map(|k| 1e-3 * (k as f64 * 0.7).sin()).collect(),
+            y_m: (0..n).map(|k| 1e-3 * (k as f64 * 1.3).cos()).collect(),
+            theta_rad: (0..n).map(|k| 1e-3 * (k as f64 * 0.4).sin()).collect(),
+            inlier: vec![true; n as usize],
+        };
+        let count = |r: &super::super::Residuals| {
+            let scene = Scene {
+                trajectory_residuals: Some(r.clone()),
+                ..Default::default()
+            };
+            let svg = residuals_figure(&scene).unwrap().unwrap();
+            (
+                svg.matches("<circle").count(),
+                svg.matches("<line").count(),
+                svg,
+            )
+        };
+        let (c0, l0, _) = count(&r);
+        assert_eq!(
+            c0,
+            3 * 40 + 1,
+            "one dot per interval per panel, one in the legend"
+        );
+        r.inlier[3] = false;
+        r.inlier[17] = false;
+        let (c2, l2, svg) = count(&r);
+        assert_eq!(c2, 3 * 38 + 1);
+        // Each rejected interval is a cross (two strokes) in each of the three panels.
+        assert_eq!(l2 - l0, 2 * 2 * 3, "crosses");
+        assert!(svg.contains("used (38)") && svg.contains("rejected (2)"));
+        assert!(svg.contains("40 intervals, 38 used, 2 rejected"));
     }
 
     #[test]

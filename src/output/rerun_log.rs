@@ -19,7 +19,13 @@
 //! | `map/runs/<id>/covariance`           | closed LineStrips3D: 2-σ ellipse of eq. 9 | run end |
 //! | `plots/<series name>`                | Scalars (`send_columns`), SeriesLines (static) | per sample |
 //! | `plots/final_error_mm/<method>`      | Scalars at each run end, SeriesPoints (static) | run end |
+//! | `plots/trajectory_residuals/<c>/used` | Scalars per interval kept by the outlier test (`c`: `x_mm`, `y_mm`, `theta_deg`), SeriesPoints (static, circles) | interval midpoint |
+//! | `plots/trajectory_residuals/<c>/rejected` | Scalars per rejected interval, SeriesPoints (static, red crosses) | interval midpoint |
 //! | `log/warnings`                       | TextLog (level WARN) | per warning |
+//!
+//! The trajectory method's whole-recording tracks (`reference`, `odometry_before`,
+//! `odometry_after`: the sensor path the wheel odometry predicts with the nominal and the
+//! fitted parameters) are trajectories like the others (`map/<name>/path`, `.../pose`).
 //!
 //! A blueprint (sent first) arranges a 3-D map view of `/map` beside one time-series view per
 //! top-level group of `/plots` and a text-log view of `/log`. The Rust blueprint API of
@@ -151,6 +157,9 @@ pub fn log_to(rec: &RecordingStream, scene: &Scene) -> Result<()> {
     log_final_errors(rec, scene)?;
     for s in &scene.series {
         log_series(rec, s).with_context(|| format!("cannot log series {:?}", s.name))?;
+    }
+    if let Some(r) = &scene.trajectory_residuals {
+        log_residuals(rec, r).context("cannot log the trajectory residuals")?;
     }
     log_warnings(rec, &scene.warnings)?;
     rec.reset_time();
@@ -427,6 +436,65 @@ fn log_series(rec: &RecordingStream, s: &Series) -> Result<()> {
     Ok(())
 }
 
+/// Entity names and display values of the three residual components.
+pub fn residual_components(r: &super::Residuals) -> [(&'static str, Vec<f64>); 3] {
+    [
+        ("x_mm", r.x_m.iter().map(|v| v * 1e3).collect()),
+        ("y_mm", r.y_m.iter().map(|v| v * 1e3).collect()),
+        (
+            "theta_deg",
+            r.theta_rad.iter().map(|v| v.to_degrees()).collect(),
+        ),
+    ]
+}
+
+fn log_residuals(rec: &RecordingStream, r: &super::Residuals) -> Result<()> {
+    let n = r.t_ns.len().min(r.inlier.len());
+    for (name, v) in residual_components(r) {
+        for (part, keep, rgb, marker, size) in [
+            (
+                "used",
+                true,
+                [31, 119, 180],
+                rerun::components::MarkerShape::Circle,
+                2.0_f32,
+            ),
+            (
+                "rejected",
+                false,
+                [214, 39, 40],
+                rerun::components::MarkerShape::Cross,
+                5.0,
+            ),
+        ] {
+            let idx: Vec<usize> = (0..n)
+                .filter(|&k| r.inlier[k] == keep && v[k].is_finite())
+                .collect();
+            if idx.is_empty() {
+                continue;
+            }
+            let path = format!("plots/trajectory_residuals/{name}/{part}");
+            rec.log_static(
+                path.clone(),
+                &rerun::SeriesPoints::new()
+                    .with_names([format!("{name} residual, {part}")])
+                    .with_colors([color(rgb)])
+                    .with_markers([marker])
+                    .with_marker_sizes([size]),
+            )?;
+            rec.send_columns(
+                path,
+                [TimeColumn::new_timestamp_nanos_since_epoch(
+                    TIMELINE,
+                    idx.iter().map(|&k| r.t_ns[k]),
+                )],
+                rerun::Scalars::new(idx.iter().map(|&k| v[k])).columns_of_unit_batches()?,
+            )?;
+        }
+    }
+    Ok(())
+}
+
 fn log_warnings(rec: &RecordingStream, warnings: &[(i64, String)]) -> Result<()> {
     if warnings.is_empty() {
         return Ok(());
@@ -472,6 +540,19 @@ pub fn blueprint(scene: &Scene) -> Blueprint {
                 .into()
         })
         .collect();
+    if scene
+        .trajectory_residuals
+        .as_ref()
+        .is_some_and(|r| !r.is_empty())
+    {
+        for c in ["x_mm", "y_mm", "theta_deg"] {
+            right.push(
+                TimeSeriesView::new(format!("trajectory residual {c}"))
+                    .with_origin(format!("/plots/trajectory_residuals/{c}"))
+                    .into(),
+            );
+        }
+    }
     if !scene.warnings.is_empty() {
         right.push(TextLogView::new("Warnings").with_origin("/log").into());
     }

@@ -6,9 +6,19 @@
 //! t_j − t_i ≥ `length_s`; the next interval starts at sample j + 1, so no sample is shared
 //! and independent per-sample sensor noise gives independent intervals (sharing the end
 //! sample would correlate neighbours by −½). An interval is skipped when a reference or wheel
-//! gap inside it exceeds `max_gap_s`, when the wheels do not cover it, when both wheels turn
-//! less than `still_rad` (a stop; or, if the reference moved more than `hand_move_m` /
-//! `hand_move_rad`, a hand move: the robot was carried or pushed).
+//! gap inside it exceeds `max_gap_s`, when the wheels do not cover it, or when both wheels
+//! turn less than `still_rad`.
+//!
+//! Still intervals in a row (not separated by a kept interval or a gap) form one *still
+//! stretch*: a stop, or a hand move when the reference moved while the wheels did not (the
+//! robot was carried, pushed or turned). The test is noise-aware, as the segmentation's
+//! (`segment::find_hand_moves`): the robust reference poses
+//! ([`super::truth::robust_pose`]) over the first and the last second of the stretch must
+//! differ by more than `hand_move_m` (`hand_move_rad`) *and* by more than 6 standard errors
+//! of that difference, the noise being the larger of the stretch's own robust scale and the
+//! recording's noise floor (the median scale over its still stretches of at least 1 s). A
+//! per-interval threshold alone calls every stop of a reference with a few cm of noise a hand
+//! move.
 
 use super::{PoseTrack, WheelTrack};
 use crate::estimate::trajectory::Interval;
@@ -45,16 +55,59 @@ impl Default for IntervalOptions {
     }
 }
 
+/// Why a stretch of the reference was left out.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LeftOut {
+    Stop,
+    HandMove,
+    Gap,
+}
+
 /// Built intervals with their time spans and what was left out.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct IntervalSet {
     pub intervals: Vec<Interval>,
     /// (start, end) of each interval on the wheel time base, ns.
     pub spans_ns: Vec<(i64, i64)>,
+    /// Still stretches without (`stops`) and with (`hand_moves`) a move of the reference.
     pub stops: usize,
     pub hand_moves: usize,
     /// Skipped for a gap in the reference or the wheels, or for lying outside the wheel data.
     pub gaps: usize,
+    /// (start, end, why) of every stretch left out, on the wheel time base, ns, in time order:
+    /// one entry per still stretch (a stop or a hand move) and per gap.
+    pub left_out: Vec<(i64, i64, LeftOut)>,
+}
+
+impl IntervalSet {
+    /// Starts (ns) of the chains of kept intervals that the wheel odometry cannot bridge:
+    /// the first interval and the first one after every hand move or gap (stops do not
+    /// break a chain: the wheels are still).
+    pub fn chain_starts_ns(&self) -> Vec<i64> {
+        let mut out = Vec::new();
+        let mut k = 0;
+        let mut broken = true;
+        for &(a, _) in &self.spans_ns {
+            while k < self.left_out.len() && self.left_out[k].0 < a {
+                broken |= self.left_out[k].2 != LeftOut::Stop;
+                k += 1;
+            }
+            if broken {
+                out.push(a);
+                broken = false;
+            }
+        }
+        out
+    }
+
+    /// (start, end) of every still stretch classified as a hand move, ns.
+    pub fn hand_move_spans_ns(&self) -> Vec<(i64, i64)> {
+        self.left_out
+            .iter()
+            .filter(|l| l.2 == LeftOut::HandMove)
+            .map(|l| (l.0, l.1))
+            .collect()
+    }
 }
 
 /// Linear interpolation of the wheel angles at `t`, None outside the track or over a gap.
@@ -98,6 +151,13 @@ pub fn build(wheels: &WheelTrack, reference: &PoseTrack, o: &IntervalOptions) ->
     let len_ns = (o.length_s * 1e9).round() as i64;
     let gap_ns = (o.max_gap_s * 1e9).round() as i64;
     let pose = |k: usize| Pose2::new(reference.x[k], reference.y[k], reference.yaw[k]);
+    // Still stretches, classified once all are known (the noise floor needs them all).
+    let mut still: Vec<Still> = Vec::new();
+    let close = |v: &mut Vec<Still>| {
+        if let Some(st) = v.last_mut() {
+            st.open = false;
+        }
+    };
     let mut i = 0;
     while i + 1 < m {
         let mut j = i + 1;
@@ -113,19 +173,25 @@ pub fn build(wheels: &WheelTrack, reference: &PoseTrack, o: &IntervalOptions) ->
             break;
         }
         if gap || t(j) - t(j - 1) > gap_ns {
+            close(&mut still);
             out.gaps += 1;
+            out.left_out.push((t(i), t(j), LeftOut::Gap));
             i = j;
             continue;
         }
         let (ta, tb) = (t(i), t(j));
         let (Some(wa), Some(wb)) = (wheels_at(wheels, ta, gap_ns), wheels_at(wheels, tb, gap_ns))
         else {
+            close(&mut still);
             out.gaps += 1;
+            out.left_out.push((ta, tb, LeftOut::Gap));
             i = j + 1;
             continue;
         };
         if wheel_gap_between(wheels, ta, tb, gap_ns) {
+            close(&mut still);
             out.gaps += 1;
+            out.left_out.push((ta, tb, LeftOut::Gap));
             i = j + 1;
             continue;
         }
@@ -133,14 +199,19 @@ pub fn build(wheels: &WheelTrack, reference: &PoseTrack, o: &IntervalOptions) ->
         let sm = [rel.x, rel.y, wrap_angle(rel.theta)];
         let (dl, dr) = (wb.0 - wa.0, wb.1 - wa.1);
         if dl.abs() < o.still_rad && dr.abs() < o.still_rad {
-            if rel.x.hypot(rel.y) > o.hand_move_m || sm[2].abs() > o.hand_move_rad {
-                out.hand_moves += 1;
-            } else {
-                out.stops += 1;
+            match still.last_mut() {
+                Some(st) if st.open => st.end = tb,
+                _ => still.push(Still {
+                    start: ta,
+                    end: tb,
+                    open: true,
+                    at: out.left_out.len(),
+                }),
             }
             i = j + 1;
             continue;
         }
+        close(&mut still);
         let dt = (tb - ta) as f64 * 1e-9;
         out.intervals.push(Interval {
             t: dt,
@@ -151,7 +222,91 @@ pub fn build(wheels: &WheelTrack, reference: &PoseTrack, o: &IntervalOptions) ->
         out.spans_ns.push((ta, tb));
         i = j + 1;
     }
+    classify_still(&mut out, &still, reference, lat, o);
     out
+}
+
+/// A run of still intervals, [start, end] on the wheel time base; `at`: where its entry goes
+/// in `left_out` (gaps are pushed as they come).
+#[derive(Clone, Copy, Debug)]
+struct Still {
+    start: i64,
+    end: i64,
+    open: bool,
+    at: usize,
+}
+
+/// Robust scale of the reference in [a, b) (wheel time base): (per-axis position sd m,
+/// heading sd rad, samples), from [`super::truth::robust_pose`].
+fn still_noise(reference: &PoseTrack, lat: i64, a: i64, b: i64) -> Option<(f64, f64, usize)> {
+    let p = super::truth::robust_pose(reference, a + lat, b + lat, 2)?;
+    let n = p.samples as f64;
+    Some((
+        (0.5 * n * (p.var_mean[0] + p.var_mean[1])).sqrt(),
+        (n * p.var_mean[2]).sqrt(),
+        p.samples,
+    ))
+}
+
+/// Classifies the still stretches as stops or hand moves (see the module notes) and inserts
+/// them into `out.left_out` in time order.
+fn classify_still(
+    out: &mut IntervalSet,
+    still: &[Still],
+    reference: &PoseTrack,
+    lat: i64,
+    o: &IntervalOptions,
+) {
+    const SECOND: i64 = 1_000_000_000;
+    // The recording's noise floor: the median robust scale over still stretches ≥ 1 s.
+    let (mut ps, mut ts) = (Vec::new(), Vec::new());
+    for st in still.iter().filter(|st| st.end - st.start >= SECOND) {
+        if let Some((p, t, _)) = still_noise(reference, lat, st.start, st.end) {
+            ps.push(p);
+            ts.push(t);
+        }
+    }
+    let floor_p = super::truth::median(&mut ps).unwrap_or(0.0);
+    let floor_t = super::truth::median(&mut ts).unwrap_or(0.0);
+    let mut entries: Vec<(usize, (i64, i64, LeftOut))> = Vec::new();
+    for st in still {
+        let w = SECOND.min((st.end - st.start) / 3).max(1);
+        let ends = (
+            super::truth::robust_pose(reference, st.start + lat, st.start + w + lat, 1),
+            super::truth::robust_pose(reference, st.end - w + lat, st.end + lat + 1, 1),
+        );
+        let moved = match ends {
+            (Some(p), Some(q)) => {
+                let (np, nq) = (p.samples as f64, q.samples as f64);
+                let sd_p = |v: &super::truth::StopPose, n: f64| {
+                    (0.5 * n * (v.var_mean[0] + v.var_mean[1])).sqrt()
+                };
+                let sp = sd_p(&p, np).max(sd_p(&q, nq)).max(floor_p);
+                let sth = (np * p.var_mean[2])
+                    .sqrt()
+                    .max((nq * q.var_mean[2]).sqrt())
+                    .max(floor_t);
+                let inv_n = (1.0 / np + 1.0 / nq).sqrt();
+                let d = (q.pose.x - p.pose.x).hypot(q.pose.y - p.pose.y);
+                let dth = wrap_angle(q.pose.theta - p.pose.theta).abs();
+                (d > o.hand_move_m && d > 6.0 * sp * inv_n)
+                    || (dth > o.hand_move_rad && dth > 6.0 * sth * inv_n)
+            }
+            _ => false,
+        };
+        let why = if moved {
+            out.hand_moves += 1;
+            LeftOut::HandMove
+        } else {
+            out.stops += 1;
+            LeftOut::Stop
+        };
+        entries.push((st.at, (st.start, st.end, why)));
+    }
+    // Insert in time order among the gaps (`at` counts the gaps pushed before the stretch).
+    for (k, (at, e)) in entries.into_iter().enumerate() {
+        out.left_out.insert(at + k, e);
+    }
 }
 
 #[cfg(test)]
@@ -208,10 +363,21 @@ mod tests {
         assert!((i0.phi_l - 1.0).abs() < 1e-9 && (i0.phi_r - 1.0).abs() < 1e-9);
         assert!((i0.sm[0] - 0.05).abs() < 1e-12 && i0.sm[1] == 0.0);
         assert_eq!(s.spans_ns[1], (600_000_000, 1_100_000_000));
-        // 4.2–6.0 s: still (stops); 6.0–7.0: hand move (0.1 m per interval); 8.0–8.9: gap.
-        assert!(s.stops >= 3, "{s:?}");
-        assert!(s.hand_moves >= 1, "{s:?}");
-        assert!(s.gaps >= 1, "{s:?}");
+        // 4.2–7.7 s: one still stretch in which the reference moves 0.2 m (a hand move);
+        // 7.8–8.9: the gap; 8.9–10.0: a still stretch without motion (a stop).
+        assert_eq!((s.stops, s.hand_moves, s.gaps), (1, 1, 1), "{s:?}");
+        let ms = 1_000_000;
+        assert_eq!(
+            s.left_out,
+            vec![
+                (4200 * ms, 7700 * ms, LeftOut::HandMove),
+                (7800 * ms, 8900 * ms, LeftOut::Gap),
+                (8900 * ms, 10_000 * ms, LeftOut::Stop),
+            ]
+        );
+        assert_eq!(s.hand_move_spans_ns(), vec![(4200 * ms, 7700 * ms)]);
+        // The odometry restarts after the hand move only (nothing is kept after it here).
+        assert_eq!(s.chain_starts_ns(), vec![0]);
     }
 
     #[test]

@@ -479,7 +479,7 @@ mod tests {
         let d = simulate_free_drive(&spec);
         assert_eq!(d.hand_moves_s.len(), 3);
         let set = d.intervals(&IntervalOptions::default());
-        assert!(set.hand_moves >= 3, "{:?}", set.hand_moves);
+        assert_eq!(set.hand_moves, 3, "{:?}", set.left_out);
         assert!(set.stops > 0);
     }
 }
