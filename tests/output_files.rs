@@ -203,6 +203,7 @@ fn plots_are_valid_svg_figures() {
             "run_01_square_cw.svg",
             "run_02_square_ccw.svg",
             "run_03_square_cw.svg",
+            "segmentation.svg",
             "final_errors.svg",
             "back_and_forth_spread.svg"
         ]

@@ -198,3 +198,122 @@ fn review_rrd() {
     .unwrap();
     println!("{}", path.display());
 }
+
+/// The trajectory method's residuals, the stops and hand moves, and the top-down blueprint:
+/// entity row counts and labels as logged, and the blueprint store laid out as the Python
+/// SDK lays out `Spatial3DView(eye_controls=EyeControls3D(...))` (`view/<id>/EyeControls3D`).
+#[test]
+fn rrd_has_residuals_stops_hand_moves_and_a_top_down_eye() {
+    use odocal::model::Pose2;
+    use odocal::output::{HandMoveMarker, Residuals, StopMarker};
+    let mut scene = synthetic_scene(2, 25);
+    let t0 = scene.trajectories[0].t_ns[0];
+    let n = 30usize;
+    let inlier: Vec<bool> = (0..n).map(|k| k % 7 != 3).collect();
+    scene.trajectory_residuals = Some(Residuals {
+        t_ns: (0..n as i64).map(|k| t0 + k * 500_000_000).collect(),
+        x_m: (0..n).map(|k| 1e-3 * k as f64).collect(),
+        y_m: vec![0.0; n],
+        theta_rad: vec![0.001; n],
+        inlier: inlier.clone(),
+    });
+    scene.stops = (0..4)
+        .map(|k| StopMarker {
+            start_ns: t0 + k,
+            end_ns: t0 + k + 1,
+            pose: Some(Pose2::new(k as f64, 0.0, 0.0)),
+            label: format!("stop {k}"),
+        })
+        .collect();
+    scene.hand_moves = vec![HandMoveMarker {
+        start_ns: t0,
+        end_ns: t0 + 1,
+        from: Some(Pose2::new(0.0, 0.0, 0.0)),
+        to: Some(Pose2::new(0.3, 0.1, 3.0)),
+        turn_rad: 3.0,
+        shift_m: Some(0.316),
+        label: "hand move 0.0–1.0 s: 0.32 m, 172°".into(),
+    }];
+    let dir = common::tempdir();
+    let path = dir.path().join("scene.rrd");
+    log_scene(&scene, &RerunTarget::Save(path.clone()), false).unwrap();
+    let v = read(&path);
+    let rejected = inlier.iter().filter(|&&k| !k).count() as u64;
+    for c in ["x_mm", "y_mm", "theta_deg"] {
+        let base = format!("/plots/trajectory_residuals/{c}");
+        assert_eq!(
+            rows(entity(&v, &format!("{base}/used"))),
+            n as u64 - rejected
+        );
+        assert_eq!(rows(entity(&v, &format!("{base}/rejected"))), rejected);
+    }
+    let labels = |p: &str| -> Vec<String> {
+        serde_json::from_value(entity(&v, p)["labels"].clone()).unwrap()
+    };
+    assert_eq!(
+        labels("/map/stops"),
+        ["stop 0", "stop 1", "stop 2", "stop 3"]
+    );
+    assert_eq!(labels("/map/hand_moves/points").len(), 1);
+    entity(&v, "/map/hand_moves/arrows");
+    assert_eq!(labels("/map/legs/labels").len(), scene.legs.len());
+    for r in &scene.runs {
+        entity(&v, &format!("/map/runs/{}/path", r.id));
+    }
+
+    // The blueprint store.
+    let bp = common::run_python(
+        r#"
+import json, sys
+from rerun.experimental import RrdReader
+r = RrdReader(sys.argv[1])
+out = {}
+for c in r.stream(store=r.blueprints()[0]).to_chunks():
+    rb = c.to_record_batch()
+    e = out.setdefault(c.entity_path, {})
+    for n in rb.schema.names:
+        if ":" in n:
+            e[n] = rb.column(n).to_pylist()[-1]
+print(json.dumps(out))
+"#,
+        &[&path],
+    );
+    let bp: serde_json::Value = serde_json::from_str(&bp).unwrap();
+    let bp = bp.as_object().unwrap();
+    let eye = odocal::output::rerun_log::top_down_eye(&scene).unwrap();
+    let maps: Vec<&String> = bp
+        .iter()
+        .filter(|(_, e)| e["ViewBlueprint:class_identifier"] == "3D")
+        .map(|(k, _)| k)
+        .collect();
+    assert_eq!(maps.len(), 1, "one 3-D view: {bp:?}");
+    assert_eq!(bp[maps[0]]["ViewBlueprint:space_origin"], "/map");
+    let e = &bp[&format!("{}/EyeControls3D", maps[0])];
+    assert_eq!(
+        e["EyeControls3D:kind"],
+        serde_json::json!([2]),
+        "orbital: {e}"
+    );
+    let f = |k: &str| -> Vec<f32> { serde_json::from_value(e[k][0].clone()).unwrap() };
+    assert_eq!(f("EyeControls3D:position"), eye.position);
+    assert_eq!(f("EyeControls3D:look_target"), eye.look_target);
+    assert_eq!(f("EyeControls3D:eye_up"), vec![0.0, 1.0, 0.0]);
+    // Looking straight down from above the centre.
+    assert_eq!(eye.position[..2], eye.look_target[..2]);
+    assert!(eye.position[2] > 1.0 && eye.look_target[2] == 0.0);
+    // The viewport's root container and everything it contains are in the store.
+    let root = &bp["/viewport"]["ViewportBlueprint:root_container"];
+    assert!(!root.is_null(), "{bp:?}");
+    let mut views = 0;
+    for (k, e) in bp {
+        if let Some(items) = e["ContainerBlueprint:contents"].as_array() {
+            for p in items {
+                let p = format!("/{}", p.as_str().unwrap().trim_start_matches('/'));
+                assert!(bp.contains_key(&p), "{k} contains missing {p}");
+                views += p.starts_with("/view/") as usize;
+            }
+        }
+    }
+    // Map, one view per plot group, three residual views, warnings.
+    assert!(views >= 5, "{views} views");
+}

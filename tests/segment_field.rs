@@ -147,3 +147,169 @@ fn a_scale_error_is_measured_and_reaches_the_controller_parameters() {
         truth.wheelbase
     );
 }
+
+/// The scene replays a hand-turn back-and-forth piece by piece: the second leg starts on the
+/// ground truth after the hand turn, so the drawn odometry does not run on across the turn.
+#[test]
+fn scene_replays_hand_turn_runs_piece_by_piece() {
+    let mut spec = short(7);
+    spec.protocols.protocol = odocal::model::Protocol::HandTurn;
+    let (sess, c) = calibrate_spec(&spec);
+    let sig = odocal::calibrate::session::from_simulation(&sess);
+    let belief = sess.script.belief;
+    let scene = odocal::calibrate::scene::build(&c, &sig, &belief, "sim");
+    let nominal = scene
+        .trajectories
+        .iter()
+        .find(|t| t.method == "nominal")
+        .unwrap();
+    let mut checked = 0;
+    for (ri, (r, m)) in c.segmentation.runs.iter().zip(&c.measures).enumerate() {
+        if r.kind != RunKind::BackAndForth {
+            continue;
+        }
+        assert_eq!(m.pieces.len(), 2, "run {ri}");
+        let idx: Vec<usize> = (0..nominal.run.len())
+            .filter(|&i| nominal.run[i] == ri as i64)
+            .collect();
+        // One break between the two pieces; the second piece starts on its measured pose.
+        let breaks: Vec<usize> = idx
+            .iter()
+            .copied()
+            .filter(|&i| nominal.x[i].is_nan())
+            .collect();
+        assert_eq!(breaks.len(), 1, "run {ri}");
+        let first_after = breaks[0] + 1;
+        let p2 = m.pieces[1]
+            .truth_start
+            .expect("pose after the hand turn")
+            .pose;
+        assert_eq!(
+            (
+                nominal.x[first_after],
+                nominal.y[first_after],
+                nominal.yaw[first_after]
+            ),
+            (p2.x, p2.y, p2.theta),
+            "run {ri}"
+        );
+        assert_eq!(nominal.t_ns[first_after], sig.wheels.t_ns[m.pieces[1].i0]);
+        // The run's end marker is near the measured end (the legs' own drift only), where a
+        // replay in one piece misses the 180° turn and ends about two line lengths off.
+        let end_truth = m.truth_end.unwrap().pose;
+        let marker = scene.runs[ri]
+            .ends
+            .iter()
+            .find(|e| e.method == "nominal")
+            .unwrap();
+        let err = (marker.end.x - end_truth.x).hypot(marker.end.y - end_truth.y);
+        let start = m.truth_start.unwrap().pose;
+        let one_piece =
+            odocal::calibrate::measure::replay(&sig.wheels, &belief, m.i0, m.i1, start, |_, _| {});
+        let err_one = (one_piece.x - end_truth.x).hypot(one_piece.y - end_truth.y);
+        let line = r.legs[0].length_m.abs();
+        assert!(err < 0.05 * line, "run {ri}: end error {err} m");
+        assert!(
+            err_one > 1.5 * line,
+            "run {ri}: one-piece error {err_one} m"
+        );
+        checked += 1;
+    }
+    assert_eq!(checked, 6);
+}
+
+/// What `segment --plot` and `--rerun-*` show: every stop and hand move of the segmentation
+/// as a marker at its measured pose, legs labelled, and the map figure that draws them.
+#[test]
+fn scene_marks_stops_and_hand_moves_and_the_map_figure_draws_them() {
+    let mut spec = short(11);
+    spec.field.hand_moves = true;
+    spec.protocols.protocol = odocal::model::Protocol::HandTurn;
+    let (sess, c) = calibrate_spec(&spec);
+    let sig = odocal::calibrate::session::from_simulation(&sess);
+    let scene = odocal::calibrate::scene::build(&c, &sig, &sess.script.belief, "sim");
+    let seg = &c.segmentation;
+    assert!(
+        seg.hand_moves.len() > 6,
+        "hand turns and moves between runs: {}",
+        seg.hand_moves.len()
+    );
+    assert_eq!(scene.stops.len(), seg.stops.len());
+    assert_eq!(scene.hand_moves.len(), seg.hand_moves.len());
+    let truth = sig.truth.as_ref().unwrap();
+    let near_truth = |p: odocal::model::Pose2, t: i64| {
+        let k = truth.t_ns.partition_point(|&x| x < t).min(truth.len() - 1);
+        (p.x - truth.x[k]).hypot(p.y - truth.y[k]) < 0.05
+    };
+    for (m, h) in scene.hand_moves.iter().zip(&seg.hand_moves) {
+        let (from, to) = (m.from.unwrap(), m.to.unwrap());
+        // The marker's poses are the ground truth before and after the move.
+        assert!(
+            near_truth(from, h.start_ns) && near_truth(to, h.end_ns),
+            "{m:?}"
+        );
+        let turn = odocal::model::odometry::wrap_angle(to.theta - from.theta);
+        assert!(
+            (odocal::model::odometry::wrap_angle(turn - h.turn_rad)).abs() < 0.1,
+            "{m:?}"
+        );
+        assert!(m.label.starts_with("hand move "), "{}", m.label);
+    }
+    for s in &scene.stops {
+        assert!(near_truth(s.pose.unwrap(), s.start_ns), "{s:?}");
+    }
+    let n_legs: usize = seg.runs.iter().map(|r| r.legs.len()).sum();
+    assert_eq!(scene.legs.len(), n_legs);
+    assert!(scene.legs.iter().all(|l| l
+        .label
+        .starts_with(&format!("run {} leg {}: ", l.run, l.index))));
+
+    let dir = tempfile::tempdir().unwrap();
+    let files = odocal::output::write_plots(&scene, dir.path(), false).unwrap();
+    assert!(files.iter().any(|f| f.ends_with("segmentation.svg")));
+    let svg = std::fs::read_to_string(dir.path().join("segmentation.svg")).unwrap();
+    assert!(svg.contains(&format!(
+        "{} runs, {} stops, {} hand moves",
+        seg.runs.len(),
+        seg.stops.len(),
+        seg.hand_moves.len()
+    )));
+    assert!(svg.contains(&format!("hand move ({})", seg.hand_moves.len())));
+    assert!(svg.contains(&format!("stop ({})", seg.stops.len())));
+    // One "#r.l" label per leg, one "hand …" label per hand move.
+    let texts: Vec<&str> = svg
+        .split("<text")
+        .skip(1)
+        .filter_map(|t| Some(t.split('>').nth(1)?.split('<').next()?.trim()))
+        .collect();
+    for l in &scene.legs {
+        let want = format!("#{}.{}", l.run, l.index);
+        assert!(
+            texts.contains(&want.as_str()),
+            "no label {want} in {texts:?}"
+        );
+    }
+    let hand_labels = texts
+        .iter()
+        .filter(|t| t.starts_with("hand ") && t.contains('°'))
+        .count();
+    assert_eq!(hand_labels, seg.hand_moves.len());
+    for kind in ["back_and_forth", "square_cw", "square_ccw"] {
+        assert!(svg.contains(&format!("run: {kind}")), "{kind}");
+    }
+}
+
+/// Writes the figures of a hand-move session into `target/tmp/segment-review` to look at:
+/// `cargo test --no-default-features --test segment_field -- --ignored review_segmentation`.
+#[test]
+#[ignore]
+fn review_segmentation() {
+    let mut spec = short(11);
+    spec.field.hand_moves = true;
+    spec.protocols.protocol = odocal::model::Protocol::HandTurn;
+    let (sess, c) = calibrate_spec(&spec);
+    let sig = odocal::calibrate::session::from_simulation(&sess);
+    let scene = odocal::calibrate::scene::build(&c, &sig, &sess.script.belief, "sim");
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/tmp/segment-review");
+    odocal::output::write_plots(&scene, &dir, true).unwrap();
+}

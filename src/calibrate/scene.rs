@@ -192,17 +192,49 @@ pub fn method_trajectory(
     };
     let (_, legs) = run_leg_ids(c, w.len());
     for (ri, m) in c.measures.iter().enumerate() {
-        let start = m.truth_start.map(|p| p.pose).unwrap_or(Pose2::ORIGIN);
-        replay(w, params, m.i0, m.i1, start, |i, p| {
+        replay_run(w, params, m, |i, p| {
             t.t_ns.push(w.t_ns[i]);
             t.x.push(p.x);
             t.y.push(p.y);
             t.yaw.push(p.theta);
             t.run.push(ri as i64);
-            t.leg.push(legs[i]);
+            t.leg.push(if p.x.is_finite() { legs[i] } else { -1 });
         });
     }
     t
+}
+
+/// Replays one run: a run without hand moves from its measured start pose; a run with hand
+/// moves inside (the hand turn of a back-and-forth, a repositioning between legs) piece by
+/// piece ([`RunMeasure::pieces`](super::measure::RunMeasure)), each piece from its own
+/// measured start pose, the ground truth after the hand move (or, without one, where the
+/// previous piece ended), so the odometry never integrates across the hand move. Between two
+/// pieces `visit` gets one NaN pose (at the previous piece's last sample) to break the line.
+/// Returns the end pose of the last piece.
+pub fn replay_run(
+    w: &crate::signals::WheelTrack,
+    params: &WheelParams,
+    m: &super::measure::RunMeasure,
+    mut visit: impl FnMut(usize, Pose2),
+) -> Pose2 {
+    let start = m.truth_start.map(|p| p.pose).unwrap_or(Pose2::ORIGIN);
+    if m.pieces.len() <= 1 {
+        return replay(w, params, m.i0, m.i1, start, visit);
+    }
+    let mut end = start;
+    for (k, pc) in m.pieces.iter().enumerate() {
+        let from = match (k, pc.truth_start) {
+            (_, Some(t)) => t.pose,
+            (0, None) => start,
+            (_, None) => end,
+        };
+        if k > 0 {
+            let prev = m.pieces[k - 1].i1;
+            visit(prev, Pose2::new(f64::NAN, f64::NAN, f64::NAN));
+        }
+        end = replay(w, params, pc.i0, pc.i1, from, &mut visit);
+    }
+    end
 }
 
 /// The ground-truth trajectory, with run/leg ids from the wheel samples' time spans.
@@ -285,7 +317,7 @@ pub fn build_with(
         let ends = ms
             .iter()
             .map(|(name, p)| {
-                let end = replay(&s.wheels, p, m.i0, m.i1, start, |_, _| {});
+                let end = replay_run(&s.wheels, p, m, |_, _| {});
                 MethodEnd {
                     method: name.to_string(),
                     end,
@@ -316,17 +348,30 @@ pub fn build_with(
             covariance_xy,
         });
         for (li, l) in r.legs.iter().enumerate() {
+            use crate::segment::LegKind;
+            let label = match l.kind {
+                LegKind::Straight => format!("run {ri} leg {li}: straight {:.2} m", l.length_m),
+                LegKind::SpotTurn => {
+                    format!("run {ri} leg {li}: turn {:.0}°", l.turn_rad.to_degrees())
+                }
+                LegKind::Other => format!(
+                    "run {ri} leg {li}: other {:.2} m, {:.0}°",
+                    l.length_m,
+                    l.turn_rad.to_degrees()
+                ),
+            };
             scene.legs.push(LegSpan {
                 run: ri,
                 index: li,
                 kind: match l.kind {
-                    crate::segment::LegKind::Straight => "straight",
-                    crate::segment::LegKind::SpotTurn => "spot_turn",
-                    crate::segment::LegKind::Other => "other",
+                    LegKind::Straight => "straight",
+                    LegKind::SpotTurn => "spot_turn",
+                    LegKind::Other => "other",
                 }
                 .into(),
                 start_ns: l.start_ns,
                 end_ns: l.end_ns,
+                label,
             });
         }
         if r.kind == crate::segment::RunKind::BackAndForth {
@@ -335,10 +380,82 @@ pub fn build_with(
             }
         }
     }
+    stops_and_hand_moves(&mut scene, c, s);
     scene.series = series(c, s, belief);
     let t0 = s.wheels.t_ns.first().copied().unwrap_or(0);
     scene.warnings = c.warnings.iter().map(|w| (t0, w.to_string())).collect();
     scene
+}
+
+/// The pose of the map's trajectory (ground truth, else the first) nearest to `t`.
+fn map_pose_at(scene: &Scene, t: i64) -> Option<Pose2> {
+    let tr = scene.ground_truth().or(scene.trajectories.first())?;
+    let n = tr.t_ns.len();
+    let k = lower_bound(&tr.t_ns, t);
+    [k.checked_sub(1), (k < n).then_some(k)]
+        .into_iter()
+        .flatten()
+        .filter(|&i| tr.x[i].is_finite() && tr.y[i].is_finite())
+        .min_by_key(|&i| (tr.t_ns[i] - t).abs())
+        .map(|i| Pose2::new(tr.x[i], tr.y[i], tr.yaw[i]))
+}
+
+/// Stop and hand-move markers: poses from robust ground-truth averages over the stop (for a
+/// hand move, over the stop before and after the move), else from the map trajectory.
+fn stops_and_hand_moves(scene: &mut Scene, c: &Calibration, s: &Signals) {
+    use crate::output::{HandMoveMarker, StopMarker};
+    use crate::signals::truth::robust_pose;
+    let robust = |a: i64, b: i64| {
+        s.truth
+            .as_ref()
+            .and_then(|t| robust_pose(t, a, b, 1))
+            .map(|p| p.pose)
+    };
+    let seg = &c.segmentation;
+    let t0 = s.wheels.t_ns.first().copied().unwrap_or(0);
+    let secs = |t: i64| (t - t0) as f64 * 1e-9;
+    let mut stops = Vec::new();
+    for &(a, b) in &seg.stops {
+        // A stop with a hand move: the pose before the move.
+        let b_still = seg.hand_move_in((a, b)).map(|h| h.start_ns).unwrap_or(b);
+        let pose = robust(a, b_still).or_else(|| map_pose_at(scene, a));
+        stops.push(StopMarker {
+            start_ns: a,
+            end_ns: b,
+            pose,
+            label: format!("stop {:.1} s at {:.1} s", (b - a) as f64 * 1e-9, secs(a)),
+        });
+    }
+    let mut hands = Vec::new();
+    for h in &seg.hand_moves {
+        let from = robust(h.stop.0, h.start_ns).or_else(|| map_pose_at(scene, h.start_ns));
+        let to = robust(h.end_ns, h.stop.1).or_else(|| map_pose_at(scene, h.end_ns));
+        let what = match h.shift_m {
+            Some(d) => format!(
+                "hand move {:.1}–{:.1} s: {d:.2} m, {:.0}°",
+                secs(h.start_ns),
+                secs(h.end_ns),
+                h.turn_rad.to_degrees()
+            ),
+            None => format!(
+                "hand move {:.1}–{:.1} s: turned {:.0}°",
+                secs(h.start_ns),
+                secs(h.end_ns),
+                h.turn_rad.to_degrees()
+            ),
+        };
+        hands.push(HandMoveMarker {
+            start_ns: h.start_ns,
+            end_ns: h.end_ns,
+            from,
+            to,
+            turn_rad: h.turn_rad,
+            shift_m: h.shift_m,
+            label: what,
+        });
+    }
+    scene.stops = stops;
+    scene.hand_moves = hands;
 }
 
 /// Wheel speeds, gyro rate and the heading error (gyro − nominal odometry) within runs.

@@ -181,6 +181,10 @@ pub fn synthetic_scene(runs: usize, samples_per_leg: usize) -> Scene {
                 kind: if straight { "straight" } else { "spot_turn" }.into(),
                 start_ns: leg_start,
                 end_ns: t - DT_NS,
+                label: format!(
+                    "run {r} leg {leg}: {}",
+                    if straight { "straight" } else { "spot turn" }
+                ),
             });
         }
         let ends = METHODS

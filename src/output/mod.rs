@@ -72,6 +72,31 @@ pub struct LegSpan {
     pub kind: String,
     pub start_ns: i64,
     pub end_ns: i64,
+    /// Short label for the map, e.g. "run 3 leg 1: straight 4.00 m".
+    pub label: String,
+}
+
+/// A stop (wheels still) as shown on the map.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StopMarker {
+    pub start_ns: i64,
+    pub end_ns: i64,
+    /// Where the robot stood (robust ground-truth average, else the map trajectory's pose).
+    pub pose: Option<Pose2>,
+    pub label: String,
+}
+
+/// A hand repositioning (the robot lifted, pushed or turned while its wheels were still).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HandMoveMarker {
+    pub start_ns: i64,
+    pub end_ns: i64,
+    /// Pose before and after the move (ground truth, else the map trajectory's).
+    pub from: Option<Pose2>,
+    pub to: Option<Pose2>,
+    pub turn_rad: f64,
+    pub shift_m: Option<f64>,
+    pub label: String,
 }
 
 /// A scalar time series (e.g. `wheels/left_speed_mps`, `gyro/rate_radps`,
@@ -125,6 +150,9 @@ pub struct Scene {
     pub warnings: Vec<(i64, String)>,
     /// The trajectory method's residuals, when it was estimated.
     pub trajectory_residuals: Option<Residuals>,
+    /// Every stop and hand move the segmentation found.
+    pub stops: Vec<StopMarker>,
+    pub hand_moves: Vec<HandMoveMarker>,
 }
 
 /// Trajectory names of the trajectory method's view: the reference sensor's path as the
@@ -167,6 +195,22 @@ pub fn method_rgb(method: &str, index: usize) -> [u8; 3] {
         _ => PALETTE[index % PALETTE.len()],
     }
 }
+
+/// The colour of a run kind (see [`crate::segment::RunKind::label`]): squares and polygons
+/// blue (CW) / orange (CCW), back-and-forth green, straight teal, partial red, other grey.
+pub fn run_rgb(kind: &str) -> [u8; 3] {
+    match kind {
+        k if k.ends_with("_ccw") => [255, 127, 14],
+        k if k.ends_with("_cw") => [31, 119, 180],
+        "back_and_forth" => [44, 160, 44],
+        "straight" => [0, 150, 136],
+        "partial" => [214, 39, 40],
+        _ => [150, 150, 150],
+    }
+}
+
+/// The colour of the hand-move markers.
+pub const HAND_MOVE_RGB: [u8; 3] = [204, 0, 204];
 
 /// The colour of a leg kind (`straight`, `spot_turn`, other).
 pub fn leg_rgb(kind: &str) -> [u8; 3] {

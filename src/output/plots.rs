@@ -9,6 +9,11 @@
 //!   back-and-forth end errors with their sample 2-σ ellipse (equal axes), and a histogram of
 //!   the heading errors.
 //!
+//! * `segmentation.svg` — the whole recording top-down as the segmentation found it: the
+//!   ground truth (or first trajectory) in grey, each run on it coloured by kind, every leg
+//!   labelled "#r.l" at its middle (run and leg index), every stop a black dot, every hand
+//!   repositioning a magenta arrow from the pose before to the pose after (a ring for a turn
+//!   in place), labelled with its shift and turn; equal axes.
 //! * `trajectory_method.svg` — the trajectory method top-down over the whole recording: the
 //!   moving reference (or ground truth) it was fitted to and the sensor's path predicted by
 //!   the wheel odometry before (nominal) and after calibration, restarted on the reference
@@ -53,6 +58,9 @@ pub fn write_plots(scene: &Scene, dir: &Path, force: bool) -> Result<Vec<PathBuf
             let name = format!("run_{:02}_{}.svg", run.id, file_safe(&run.kind));
             written.push(save(dir, &name, &svg, force)?);
         }
+    }
+    if let Some(svg) = segmentation_figure(scene)? {
+        written.push(save(dir, "segmentation.svg", &svg, force)?);
     }
     if let Some(svg) = final_errors_figure(scene)? {
         written.push(save(dir, "final_errors.svg", &svg, force)?);
@@ -496,6 +504,173 @@ fn draw_run_markers(
         legend.push(("odometry end".to_string(), Mark::Cross(black)));
     }
     Ok(legend)
+}
+
+// ---------------------------------------------------------------------------------------
+// (a″) The segmentation over the whole recording
+
+fn segmentation_figure(scene: &Scene) -> Result<Option<String>> {
+    let Some(map) = scene.ground_truth().or_else(|| {
+        scene
+            .trajectories
+            .iter()
+            .find(|t| !super::is_trajectory_view(&t.method))
+    }) else {
+        return Ok(None);
+    };
+    if scene.runs.is_empty() && scene.stops.is_empty() {
+        return Ok(None);
+    }
+    let all = pieces(map, MAX_LINE_POINTS);
+    let runs: Vec<(&RunMarker, Vec<(f64, f64)>)> = scene
+        .runs
+        .iter()
+        .map(|r| (r, window(map, r.start_ns, r.end_ns, MAX_LINE_POINTS)))
+        .collect();
+    let mut b = Bounds::empty();
+    all.iter().flatten().for_each(|p| b.add(p.0, p.1));
+    for st in &scene.stops {
+        if let Some(p) = st.pose {
+            b.add(p.x, p.y);
+        }
+    }
+    for h in &scene.hand_moves {
+        for p in [h.from, h.to].into_iter().flatten() {
+            b.add(p.x, p.y);
+        }
+    }
+    let title = caption(
+        scene,
+        &format!(
+            "Segmentation: {} runs, {} stops, {} hand moves",
+            scene.runs.len(),
+            scene.stops.len(),
+            scene.hand_moves.len()
+        ),
+    );
+    let rgb = |c: [u8; 3]| RGBColor(c[0], c[1], c[2]);
+    let magenta = rgb(super::HAND_MOVE_RGB);
+    let black = RGBColor(20, 20, 20);
+    let svg = render((1300, 900), |root| {
+        let area = root.titled(&title, title_font()).map_err(plot_err)?;
+        let (w, _) = area.dim_in_pixel();
+        let (plot, side) = area.split_horizontally(w.saturating_sub(LEGEND_W + 30));
+        let (xr, yr) = b.equal_scale(plot_pixels(&plot), 0.05, 0.5);
+        let (fx, fy) = (
+            tick_format(xr.end - xr.start),
+            tick_format(yr.end - yr.start),
+        );
+        let mut chart = chart(&plot, xr, yr, None)?;
+        mesh(&mut chart, "x [m]", "y [m]", &fx, &fy)?;
+        let grey = RGBColor(200, 200, 200);
+        for p in &all {
+            chart
+                .draw_series(LineSeries::new(p.clone(), grey.stroke_width(1)))
+                .map_err(plot_err)?;
+        }
+        let mut legend: Vec<(String, Mark)> =
+            vec![("not in a run".to_string(), Mark::Line(grey, 1))];
+        let mut kinds: Vec<&str> = Vec::new();
+        for (r, pts) in &runs {
+            if pts.len() < 2 {
+                continue;
+            }
+            let c = rgb(super::run_rgb(&r.kind));
+            chart
+                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(3)))
+                .map_err(plot_err)?;
+            if !kinds.contains(&r.kind.as_str()) {
+                kinds.push(&r.kind);
+                legend.push((format!("run: {}", r.kind), Mark::Line(c, 3)));
+            }
+        }
+        // Leg labels "run.leg" at the leg's middle.
+        let font = ("sans-serif", 12).into_font().color(&black);
+        for l in &scene.legs {
+            let pts = window(map, l.start_ns, l.end_ns, usize::MAX);
+            if let Some(&(x, y)) = pts.get(pts.len() / 2) {
+                chart
+                    .draw_series(std::iter::once(
+                        EmptyElement::at((x, y))
+                            + Text::new(format!("#{}.{}", l.run, l.index), (3, -14), font.clone()),
+                    ))
+                    .map_err(plot_err)?;
+            }
+        }
+        if !scene.legs.is_empty() {
+            legend.push((
+                "#r.l: run r, leg l (as in `odocal segment`)".to_string(),
+                Mark::Line(RGBColor(255, 255, 255), 1),
+            ));
+        }
+        let stops: Vec<(f64, f64)> = scene
+            .stops
+            .iter()
+            .filter_map(|s| s.pose.map(|p| (p.x, p.y)))
+            .collect();
+        chart
+            .draw_series(stops.iter().map(|&p| Circle::new(p, 3, black.filled())))
+            .map_err(plot_err)?;
+        if !stops.is_empty() {
+            legend.push((format!("stop ({})", stops.len()), Mark::Dot(black)));
+        }
+        let mut hands = 0;
+        for h in &scene.hand_moves {
+            let (Some(a), to) = (h.from, h.to) else {
+                continue;
+            };
+            let bpt = to.unwrap_or(a);
+            hands += 1;
+            chart
+                .draw_series(std::iter::once(Circle::new(
+                    (a.x, a.y),
+                    8,
+                    magenta.stroke_width(2),
+                )))
+                .map_err(plot_err)?;
+            if (bpt.x - a.x).hypot(bpt.y - a.y) > 1e-3 {
+                chart
+                    .draw_series(arrow((a.x, a.y), (bpt.x, bpt.y), magenta))
+                    .map_err(plot_err)?;
+            }
+            let label = match h.shift_m {
+                Some(d) => format!("hand {d:.2} m, {:.0}°", h.turn_rad.to_degrees()),
+                None => format!("hand {:.0}°", h.turn_rad.to_degrees()),
+            };
+            chart
+                .draw_series(std::iter::once(
+                    EmptyElement::at((a.x, a.y))
+                        + Text::new(
+                            label,
+                            (10, 4),
+                            ("sans-serif", 13).into_font().color(&magenta),
+                        ),
+                ))
+                .map_err(plot_err)?;
+        }
+        if hands > 0 {
+            legend.push((format!("hand move ({hands})"), Mark::Ring(magenta)));
+        }
+        draw_side_legend(&side, &legend)
+    })?;
+    Ok(Some(svg))
+}
+
+/// An arrow from `a` to `b` (shaft and a two-stroke head) as path elements, in data
+/// coordinates.
+fn arrow(a: (f64, f64), b: (f64, f64), c: RGBColor) -> Vec<PathElement<(f64, f64)>> {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let len = dx.hypot(dy);
+    let head = 0.25 * len.clamp(0.05, 1.0);
+    let ang = dy.atan2(dx);
+    let wing = |s: f64| {
+        let t = ang + std::f64::consts::PI + s * 0.45;
+        (b.0 + head * t.cos(), b.1 + head * t.sin())
+    };
+    vec![
+        PathElement::new(vec![a, b], c.stroke_width(2)),
+        PathElement::new(vec![wing(-1.0), b, wing(1.0)], c.stroke_width(2)),
+    ]
 }
 
 // ---------------------------------------------------------------------------------------

@@ -13,6 +13,11 @@
 //! | `map/<method>/path`                  | LineStrips3D (z = 0), whole trajectory | static |
 //! | `map/<method>/pose`                  | Arrows3D: current position and heading | one row per pose (`send_columns`) |
 //! | `map/legs`                           | LineStrips3D, one strip per leg of the ground truth (or first) trajectory, coloured by leg kind | static |
+//! | `map/legs/labels`                    | Points3D at each leg's middle, labelled "run 3 leg 1: straight 4.00 m" | static |
+//! | `map/runs/<id>/path`                 | LineStrips3D of the run on the ground truth (or first) trajectory, coloured by run kind, labelled | static |
+//! | `map/stops`                          | Points3D, one per stop at its robust ground-truth pose, labelled "stop 4.2 s at 31.0 s" | static |
+//! | `map/hand_moves/arrows`              | Arrows3D from the pose before to the pose after each hand move (magenta) | static |
+//! | `map/hand_moves/points`              | Points3D at the pose before each hand move, labelled "hand move …: 0.35 m, 178°" | static |
 //! | `map/runs/<id>/start`                | Points3D labelled with the run label, e.g. "CCW #3, 4.00 m" | run start |
 //! | `map/runs/<id>/ends`                 | Points3D, one per method, labelled "<method>: 12.3 mm" | run end |
 //! | `map/runs/<id>/measured_end`         | Points3D (ground-truth end)  | run end |
@@ -28,16 +33,21 @@
 //! fitted parameters) are trajectories like the others (`map/<name>/path`, `.../pose`).
 //!
 //! A blueprint (sent first) arranges a 3-D map view of `/map` beside one time-series view per
-//! top-level group of `/plots` and a text-log view of `/log`. The Rust blueprint API of
-//! 0.36.3 cannot set the 3-D view's eye, so the map opens in the viewer's default 3-D camera
-//! (z up) rather than looking straight down.
+//! top-level group of `/plots` and a text-log view of `/log`; the map view opens looking
+//! straight down on the x-y plane with y up (its `EyeControls3D`: an orbital eye above the
+//! centre of the map, looking at it, eye-up +y). The SDK's high-level blueprint builder
+//! (`rerun::blueprint::Spatial3DView`) cannot set view properties in 0.36.3 (its
+//! `add_property` is crate-private and the view ids are private), so [`blueprint_messages`]
+//! writes the same blueprint entities the builder writes (`viewport`, `container/<id>`,
+//! `view/<id>`, `view/<id>/ViewContents`) plus `view/<id>/EyeControls3D`, into a blueprint
+//! store of its own, sent with an activation command.
 
 use super::atomic::TempTarget;
 use super::{is_ground_truth, leg_rgb, method_rgb, LegSpan, RunMarker, Scene, Series, Trajectory};
 use anyhow::{anyhow, bail, Context, Result};
-use rerun::blueprint::{
-    Blueprint, ContainerLike, Horizontal, Spatial3DView, TextLogView, TimeSeriesView, Vertical,
-};
+use rerun::blueprint::components as bpc;
+use rerun::external::re_log_types::{BlueprintActivationCommand, LogMsg, RecordingId};
+use rerun::external::re_sdk_types::blueprint::archetypes as bpa;
 use rerun::{RecordingStream, RecordingStreamBuilder, TimeColumn};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -73,6 +83,7 @@ pub fn log_scene(scene: &Scene, target: &RerunTarget, force: bool) -> Result<()>
             let rec = builder(scene)
                 .spawn()
                 .context("cannot start the Rerun viewer")?;
+            send_blueprint(&rec, scene)?;
             stream(&rec, scene, "the spawned Rerun viewer")
         }
         RerunTarget::Connect(url) => {
@@ -85,13 +96,14 @@ pub fn log_scene(scene: &Scene, target: &RerunTarget, force: bool) -> Result<()>
             let rec = builder(scene)
                 .connect_grpc_opts(url.clone())
                 .with_context(|| format!("cannot connect to a Rerun viewer at {url}"))?;
+            send_blueprint(&rec, scene)?;
             stream(&rec, scene, &format!("the Rerun viewer at {url}"))
         }
     }
 }
 
 fn builder(scene: &Scene) -> RecordingStreamBuilder {
-    let mut b = RecordingStreamBuilder::new(APP_ID).with_blueprint(blueprint(scene));
+    let mut b = RecordingStreamBuilder::new(APP_ID);
     if !scene.recording.is_empty() {
         b = b.recording_name(scene.recording.clone());
     }
@@ -110,6 +122,7 @@ fn save(scene: &Scene, path: &Path, force: bool) -> Result<()> {
         let rec = builder(scene)
             .save(tmp.path())
             .with_context(|| format!("cannot create {}", tmp.path().display()))?;
+        send_blueprint(&rec, scene)?;
         log_to(&rec, scene)?;
         rec.flush_blocking()
             .map_err(|e| anyhow!("cannot write {}: {e}", path.display()))?;
@@ -151,6 +164,8 @@ pub fn log_to(rec: &RecordingStream, scene: &Scene) -> Result<()> {
             .with_context(|| format!("cannot log trajectory {:?}", traj.method))?;
     }
     log_legs(rec, scene)?;
+    log_run_paths(rec, scene)?;
+    log_stops_and_hand_moves(rec, scene)?;
     for run in &scene.runs {
         log_run(rec, scene, run).with_context(|| format!("cannot log run {}", run.id))?;
     }
@@ -293,6 +308,119 @@ fn log_legs(rec: &RecordingStream, scene: &Scene) -> Result<()> {
             .with_show_labels(false)
             .with_radii([rerun::Radius::new_ui_points(5.0)]),
     )?;
+    Ok(())
+}
+
+/// Each run's stretch of the map trajectory (ground truth, else the first), coloured by kind.
+fn log_run_paths(rec: &RecordingStream, scene: &Scene) -> Result<()> {
+    let Some(reference) = scene.ground_truth().or(scene.trajectories.first()) else {
+        return Ok(());
+    };
+    for run in &scene.runs {
+        let span = LegSpan {
+            run: run.id,
+            index: 0,
+            kind: run.kind.clone(),
+            start_ns: run.start_ns,
+            end_ns: run.end_ns,
+            label: String::new(),
+        };
+        let strips = leg_strips(reference, &span);
+        if strips.is_empty() {
+            continue;
+        }
+        let n = strips.len();
+        rec.log_static(
+            format!("map/runs/{}/path", run.id),
+            &rerun::LineStrips3D::new(strips)
+                .with_colors(vec![color_a(super::run_rgb(&run.kind), 170); n])
+                .with_labels(vec![format!("{} ({})", run.label, run.kind); n])
+                .with_show_labels(false)
+                .with_radii([rerun::Radius::new_ui_points(3.0)]),
+        )?;
+    }
+    Ok(())
+}
+
+/// The middle pose of `t` in [start, end] (by sample count), if any.
+fn middle(t: &Trajectory, start: i64, end: i64) -> Option<[f32; 3]> {
+    let n = pose_count(t);
+    let lo = t.t_ns[..n].partition_point(|&s| s < start);
+    let hi = t.t_ns[..n].partition_point(|&s| s <= end);
+    (lo..hi)
+        .filter(|&i| t.x[i].is_finite() && t.y[i].is_finite())
+        .nth((hi - lo) / 2)
+        .or_else(|| (lo..hi).find(|&i| t.x[i].is_finite() && t.y[i].is_finite()))
+        .map(|i| point(t.x[i], t.y[i]))
+}
+
+/// Leg labels, stops and hand moves on the map.
+fn log_stops_and_hand_moves(rec: &RecordingStream, scene: &Scene) -> Result<()> {
+    if let Some(reference) = scene.ground_truth().or(scene.trajectories.first()) {
+        let (pts, labels, colors): (Vec<_>, Vec<_>, Vec<_>) = scene
+            .legs
+            .iter()
+            .filter_map(|l| {
+                let p = middle(reference, l.start_ns, l.end_ns)?;
+                Some((p, l.label.clone(), color(leg_rgb(&l.kind))))
+            })
+            .fold((vec![], vec![], vec![]), |mut acc, (p, l, c)| {
+                acc.0.push(p);
+                acc.1.push(l);
+                acc.2.push(c);
+                acc
+            });
+        if !pts.is_empty() {
+            rec.log_static(
+                "map/legs/labels",
+                &rerun::Points3D::new(pts)
+                    .with_labels(labels)
+                    .with_colors(colors)
+                    .with_radii([rerun::Radius::new_ui_points(2.5)]),
+            )?;
+        }
+    }
+    let stops: Vec<_> = scene
+        .stops
+        .iter()
+        .filter_map(|s| s.pose.map(|p| (point(p.x, p.y), s.label.clone())))
+        .collect();
+    if !stops.is_empty() {
+        rec.log_static(
+            "map/stops",
+            &rerun::Points3D::new(stops.iter().map(|s| s.0))
+                .with_labels(stops.iter().map(|s| s.1.clone()))
+                .with_show_labels(false)
+                .with_colors([color([20, 20, 20])])
+                .with_radii([rerun::Radius::new_ui_points(4.0)]),
+        )?;
+    }
+    let hands: Vec<_> = scene
+        .hand_moves
+        .iter()
+        .filter_map(|h| Some((h.from?, h.to.or(h.from)?, h.label.clone())))
+        .collect();
+    if !hands.is_empty() {
+        let magenta = color(super::HAND_MOVE_RGB);
+        rec.log_static(
+            "map/hand_moves/arrows",
+            &rerun::Arrows3D::from_vectors(
+                hands
+                    .iter()
+                    .map(|(a, b, _)| [(b.x - a.x) as f32, (b.y - a.y) as f32, 0.0]),
+            )
+            .with_origins(hands.iter().map(|(a, _, _)| point(a.x, a.y)))
+            .with_colors([magenta])
+            .with_radii([rerun::Radius::new_ui_points(2.5)]),
+        )?;
+        rec.log_static(
+            "map/hand_moves/points",
+            &rerun::Points3D::new(hands.iter().map(|(a, _, _)| point(a.x, a.y)))
+                .with_labels(hands.iter().map(|h| h.2.clone()))
+                .with_colors([magenta])
+                .with_radii([rerun::Radius::new_ui_points(7.0)]),
+        )?;
+    }
     Ok(())
 }
 
@@ -528,17 +656,76 @@ fn series_groups(scene: &Scene) -> Vec<String> {
     groups
 }
 
-/// The default layout: the map beside the time series (one view per group) and the
-/// warnings.
-pub fn blueprint(scene: &Scene) -> Blueprint {
-    let map: ContainerLike = Spatial3DView::new("Map (z up)").with_origin("/map").into();
-    let mut right: Vec<ContainerLike> = series_groups(scene)
+/// Where the map view's eye looks from: straight down on the centre of everything drawn on
+/// the map, from a height that shows it all, eye-up +y.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TopDownEye {
+    pub position: [f32; 3],
+    pub look_target: [f32; 3],
+    pub eye_up: [f32; 3],
+}
+
+/// The top-down eye over the scene's trajectories (None when nothing has a position).
+pub fn top_down_eye(scene: &Scene) -> Option<TopDownEye> {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for t in &scene.trajectories {
+        for i in 0..pose_count(t) {
+            if t.x[i].is_finite() && t.y[i].is_finite() {
+                x0 = x0.min(t.x[i]);
+                x1 = x1.max(t.x[i]);
+                y0 = y0.min(t.y[i]);
+                y1 = y1.max(t.y[i]);
+            }
+        }
+    }
+    if x0 > x1 {
+        return None;
+    }
+    let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    // The viewer's vertical field of view is about 55°: 1.2 × the larger extent shows all.
+    let h = 1.2 * (x1 - x0).max(y1 - y0).max(1.0);
+    Some(TopDownEye {
+        position: [cx as f32, cy as f32, h as f32],
+        look_target: [cx as f32, cy as f32, 0.0],
+        eye_up: [0.0, 1.0, 0.0],
+    })
+}
+
+/// A node of the layout: a view or a container of nodes.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Layout {
+    View {
+        /// Rerun view class: `3D`, `TimeSeries`, `TextLog`.
+        class: &'static str,
+        name: String,
+        origin: String,
+        eye: Option<TopDownEye>,
+    },
+    Container {
+        kind: bpc::ContainerKind,
+        children: Vec<Layout>,
+        col_shares: Option<Vec<f32>>,
+    },
+}
+
+/// The default layout: the map (top-down) beside the time series (one view per group, three
+/// for the trajectory method's residuals) and the warnings.
+pub fn layout(scene: &Scene) -> Layout {
+    let view = |class, name: String, origin: String| Layout::View {
+        class,
+        name,
+        origin,
+        eye: None,
+    };
+    let map = Layout::View {
+        class: "3D",
+        name: "Map (top-down, y up)".into(),
+        origin: "/map".into(),
+        eye: top_down_eye(scene),
+    };
+    let mut right: Vec<Layout> = series_groups(scene)
         .into_iter()
-        .map(|g| {
-            TimeSeriesView::new(g.clone())
-                .with_origin(format!("/plots/{g}"))
-                .into()
-        })
+        .map(|g| view("TimeSeries", g.clone(), format!("/plots/{g}")))
         .collect();
     if scene
         .trajectory_residuals
@@ -546,22 +733,147 @@ pub fn blueprint(scene: &Scene) -> Blueprint {
         .is_some_and(|r| !r.is_empty())
     {
         for c in ["x_mm", "y_mm", "theta_deg"] {
-            right.push(
-                TimeSeriesView::new(format!("trajectory residual {c}"))
-                    .with_origin(format!("/plots/trajectory_residuals/{c}"))
-                    .into(),
-            );
+            right.push(view(
+                "TimeSeries",
+                format!("trajectory residual {c}"),
+                format!("/plots/trajectory_residuals/{c}"),
+            ));
         }
     }
     if !scene.warnings.is_empty() {
-        right.push(TextLogView::new("Warnings").with_origin("/log").into());
+        right.push(view("TextLog", "Warnings".into(), "/log".into()));
     }
     if right.is_empty() {
-        return Blueprint::new(map);
+        return Layout::Container {
+            kind: bpc::ContainerKind::Tabs,
+            children: vec![map],
+            col_shares: None,
+        };
     }
-    Blueprint::new(
-        Horizontal::new([map, Vertical::new(right).into()]).with_column_shares([0.6, 0.4]),
-    )
+    Layout::Container {
+        kind: bpc::ContainerKind::Horizontal,
+        children: vec![
+            map,
+            Layout::Container {
+                kind: bpc::ContainerKind::Vertical,
+                children: right,
+                col_shares: None,
+            },
+        ],
+        col_shares: Some(vec![0.6, 0.4]),
+    }
+}
+
+/// A random version-4 UUID and its hyphenated text (the form the viewer's blueprint paths
+/// use).
+fn new_uuid() -> ([u8; 16], String) {
+    let mut b: [u8; 16] = rand::random();
+    b[6] = (b[6] & 0x0f) | 0x40;
+    b[8] = (b[8] & 0x3f) | 0x80;
+    let h: String = b.iter().map(|x| format!("{x:02x}")).collect();
+    let text = format!(
+        "{}-{}-{}-{}-{}",
+        &h[0..8],
+        &h[8..12],
+        &h[12..16],
+        &h[16..20],
+        &h[20..32]
+    );
+    (b, text)
+}
+
+/// Logs `node` (children first) into the blueprint stream; returns its id and entity path.
+fn log_layout(bp: &RecordingStream, node: &Layout) -> Result<([u8; 16], String)> {
+    let (id, text) = new_uuid();
+    match node {
+        Layout::View {
+            class,
+            name,
+            origin,
+            eye,
+        } => {
+            let path = format!("view/{text}");
+            bp.log(
+                format!("{path}/ViewContents"),
+                &bpa::ViewContents::new([bpc::QueryExpression("$origin/**".into())]),
+            )?;
+            bp.log(
+                path.clone(),
+                &bpa::ViewBlueprint::new(bpc::ViewClass((*class).into()))
+                    .with_display_name(name.clone())
+                    .with_space_origin(origin.clone()),
+            )?;
+            if let Some(e) = eye {
+                bp.log(
+                    format!("{path}/EyeControls3D"),
+                    &bpa::EyeControls3D::new()
+                        .with_kind(bpc::Eye3DKind::Orbital)
+                        .with_position(e.position)
+                        .with_look_target(e.look_target)
+                        .with_eye_up(e.eye_up),
+                )?;
+            }
+            Ok((id, path))
+        }
+        Layout::Container {
+            kind,
+            children,
+            col_shares,
+        } => {
+            let mut paths = Vec::new();
+            for c in children {
+                paths.push(log_layout(bp, c)?.1);
+            }
+            let path = format!("container/{text}");
+            let mut arch = bpa::ContainerBlueprint::new(*kind)
+                .with_contents(paths.into_iter().map(|p| bpc::IncludedContent(p.into())));
+            if let Some(sh) = col_shares {
+                arch = arch.with_col_shares(sh.iter().map(|&v| bpc::ColumnShare(v.into())));
+            }
+            bp.log(path.clone(), &arch)?;
+            Ok((id, path))
+        }
+    }
+}
+
+/// The blueprint of `scene` as messages of a blueprint store of its own, and the command
+/// that activates it (and makes it the application's default).
+pub fn blueprint_messages(scene: &Scene) -> Result<(Vec<LogMsg>, BlueprintActivationCommand)> {
+    let (bp, storage) = RecordingStreamBuilder::new(APP_ID)
+        .recording_id(RecordingId::random())
+        .blueprint()
+        .memory()?;
+    bp.set_time_sequence("blueprint", 0);
+    let (root, _) = log_layout(&bp, &layout(scene))?;
+    bp.log(
+        "viewport",
+        &bpa::ViewportBlueprint::new()
+            .with_root_container(bpc::RootContainer(root.into()))
+            .with_auto_layout(false)
+            .with_auto_views(false),
+    )?;
+    let msgs = storage.take();
+    let blueprint_id = msgs
+        .iter()
+        .find_map(|m| match m {
+            LogMsg::SetStoreInfo(info) => Some(info.info.store_id.clone()),
+            _ => None,
+        })
+        .ok_or_else(|| anyhow!("the blueprint stream wrote no store info"))?;
+    Ok((
+        msgs,
+        BlueprintActivationCommand {
+            blueprint_id,
+            make_active: true,
+            make_default: true,
+        },
+    ))
+}
+
+fn send_blueprint(rec: &RecordingStream, scene: &Scene) -> Result<()> {
+    let (msgs, cmd) = blueprint_messages(scene)?;
+    rec.send_blueprint(msgs, cmd);
+    Ok(())
 }
 
 #[cfg(test)]
