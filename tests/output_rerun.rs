@@ -283,11 +283,11 @@ print(json.dumps(out))
     let eye = odocal::output::rerun_log::top_down_eye(&scene).unwrap();
     let maps: Vec<&String> = bp
         .iter()
-        .filter(|(_, e)| e["ViewBlueprint:class_identifier"] == "3D")
+        .filter(|(_, e)| e["ViewBlueprint:class_identifier"][0] == "3D")
         .map(|(k, _)| k)
         .collect();
     assert_eq!(maps.len(), 1, "one 3-D view: {bp:?}");
-    assert_eq!(bp[maps[0]]["ViewBlueprint:space_origin"], "/map");
+    assert_eq!(bp[maps[0]]["ViewBlueprint:space_origin"][0], "/map");
     let e = &bp[&format!("{}/EyeControls3D", maps[0])];
     assert_eq!(
         e["EyeControls3D:kind"],

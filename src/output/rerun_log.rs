@@ -349,7 +349,7 @@ fn middle(t: &Trajectory, start: i64, end: i64) -> Option<[f32; 3]> {
     let hi = t.t_ns[..n].partition_point(|&s| s <= end);
     (lo..hi)
         .filter(|&i| t.x[i].is_finite() && t.y[i].is_finite())
-        .nth((hi - lo) / 2)
+        .nth(hi.saturating_sub(lo) / 2)
         .or_else(|| (lo..hi).find(|&i| t.x[i].is_finite() && t.y[i].is_finite()))
         .map(|i| point(t.x[i], t.y[i]))
 }
