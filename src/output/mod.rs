@@ -72,6 +72,31 @@ pub struct LegSpan {
     pub kind: String,
     pub start_ns: i64,
     pub end_ns: i64,
+    /// Short label for the map, e.g. "run 3 leg 1: straight 4.00 m".
+    pub label: String,
+}
+
+/// A stop (wheels still) as shown on the map.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StopMarker {
+    pub start_ns: i64,
+    pub end_ns: i64,
+    /// Where the robot stood (robust ground-truth average, else the map trajectory's pose).
+    pub pose: Option<Pose2>,
+    pub label: String,
+}
+
+/// A hand repositioning (the robot lifted, pushed or turned while its wheels were still).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HandMoveMarker {
+    pub start_ns: i64,
+    pub end_ns: i64,
+    /// Pose before and after the move (ground truth, else the map trajectory's).
+    pub from: Option<Pose2>,
+    pub to: Option<Pose2>,
+    pub turn_rad: f64,
+    pub shift_m: Option<f64>,
+    pub label: String,
 }
 
 /// A scalar time series (e.g. `wheels/left_speed_mps`, `gyro/rate_radps`,
@@ -81,6 +106,32 @@ pub struct Series {
     pub name: String,
     pub t_ns: Vec<i64>,
     pub v: Vec<f64>,
+}
+
+/// Residuals of the trajectory method: per interval the reference sensor's displacement
+/// minus the one the fitted parameters predict (sensor frame), at the interval's midpoint.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Residuals {
+    pub t_ns: Vec<i64>,
+    pub x_m: Vec<f64>,
+    pub y_m: Vec<f64>,
+    pub theta_rad: Vec<f64>,
+    /// Kept by the outlier test (false: rejected).
+    pub inlier: Vec<bool>,
+}
+
+impl Residuals {
+    pub fn len(&self) -> usize {
+        self.t_ns.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.t_ns.is_empty()
+    }
+
+    pub fn rejected(&self) -> usize {
+        self.inlier.iter().filter(|&&k| !k).count()
+    }
 }
 
 /// Everything an analysis shows.
@@ -97,6 +148,25 @@ pub struct Scene {
     pub back_and_forth_errors: Vec<Pose2>,
     /// (time ns, message).
     pub warnings: Vec<(i64, String)>,
+    /// The trajectory method's residuals, when it was estimated.
+    pub trajectory_residuals: Option<Residuals>,
+    /// Every stop and hand move the segmentation found.
+    pub stops: Vec<StopMarker>,
+    pub hand_moves: Vec<HandMoveMarker>,
+}
+
+/// Trajectory names of the trajectory method's view: the reference sensor's path as the
+/// wheel odometry predicts it with the nominal (before) and the fitted (after) parameters,
+/// started on the reference and restarted after every hand move or gap.
+pub const ODOMETRY_BEFORE: &str = "odometry_before";
+pub const ODOMETRY_AFTER: &str = "odometry_after";
+/// The moving reference (when it is not the ground truth).
+pub const REFERENCE: &str = "reference";
+
+/// Whether `method` is one of the whole-recording trajectories of the trajectory method
+/// (not a per-run replay).
+pub fn is_trajectory_view(method: &str) -> bool {
+    matches!(method, ODOMETRY_BEFORE | ODOMETRY_AFTER)
 }
 
 /// Whether `method` names the ground-truth trajectory.
@@ -119,9 +189,28 @@ pub fn method_rgb(method: &str, index: usize) -> [u8; 3] {
         "nominal" => [214, 39, 40],
         "umbmark" => [31, 119, 180],
         "heading" => [44, 160, 44],
+        ODOMETRY_BEFORE => [214, 39, 40],
+        ODOMETRY_AFTER => [148, 103, 189],
+        REFERENCE => [90, 90, 90],
         _ => PALETTE[index % PALETTE.len()],
     }
 }
+
+/// The colour of a run kind (see [`crate::segment::RunKind::label`]): squares and polygons
+/// blue (CW) / orange (CCW), back-and-forth green, straight teal, partial red, other grey.
+pub fn run_rgb(kind: &str) -> [u8; 3] {
+    match kind {
+        k if k.ends_with("_ccw") => [255, 127, 14],
+        k if k.ends_with("_cw") => [31, 119, 180],
+        "back_and_forth" => [44, 160, 44],
+        "straight" => [0, 150, 136],
+        "partial" => [214, 39, 40],
+        _ => [150, 150, 150],
+    }
+}
+
+/// The colour of the hand-move markers.
+pub const HAND_MOVE_RGB: [u8; 3] = [204, 0, 204];
 
 /// The colour of a leg kind (`straight`, `spot_turn`, other).
 pub fn leg_rgb(kind: &str) -> [u8; 3] {
