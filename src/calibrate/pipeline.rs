@@ -910,7 +910,8 @@ fn estimate_heading(
             .flat_map(|i| m[i].turn_legs.iter().map(|t| t.leg))
             .collect();
         if turns.len() >= MIN_TURN_LEGS && runs.len() >= 3 {
-            match turn_leg_estimate(&turns, &runs, b, bias_se, opt.level) {
+            match crate::estimate::heading::turn_leg_estimate(&turns, &runs, b, bias_se, opt.level)
+            {
                 Ok(est) => {
                     return Some(MethodEstimate {
                         runs_used: runs.len(),
@@ -1022,77 +1023,6 @@ fn gyro_scale_check(
 /// Spot-turn legs the heading method needs before it takes E_b from the legs.
 const MIN_TURN_LEGS: usize = 6;
 
-/// The heading method from legs and runs: E_b from the spot-turn legs' gyro heading changes
-/// (w of eq. H, free of the straights' heading random walk), E_d from the whole runs with w
-/// fixed (u of eq. H). Student-t intervals from each fit's residuals, the uncertainty of w
-/// carried into u, both widened by the gyro-bias standard error.
-struct TurnLegEstimate {
-    factors: ErrorFactors,
-    e_b_ci95: [f64; 2],
-    e_d_ci95: [f64; 2],
-    how: String,
-}
-
-fn turn_leg_estimate(
-    turns: &[TurnLeg],
-    runs: &[HeadingRun],
-    b: f64,
-    bias_se: f64,
-    level: f64,
-) -> Result<TurnLegEstimate, crate::estimate::EstimateError> {
-    use crate::estimate::heading::{factors_from_uw, straight_coefficient, turn_legs_fit};
-    use crate::estimate::uncertainty::{normal_quantile, student_quantile};
-    let tf = turn_legs_fit(turns)?;
-    let (u, u_se, u_dof) = straight_coefficient(runs, tf.w, tf.w_se)?;
-    let factors = factors_from_uw(u, tf.w, b)?;
-    // The bias estimate's error δb adds δb·T to every heading change: refit with the errors
-    // shifted by one standard error, add the change in quadrature.
-    let (dw, du) = if bias_se > 0.0 {
-        let st: Vec<TurnLeg> = turns
-            .iter()
-            .map(|l| TurnLeg {
-                heading_error_rad: l.heading_error_rad + bias_se * l.duration_s,
-                ..*l
-            })
-            .collect();
-        let sr: Vec<HeadingRun> = runs
-            .iter()
-            .map(|r| HeadingRun {
-                heading_error_rad: r.heading_error_rad + bias_se * r.duration_s,
-                ..*r
-            })
-            .collect();
-        let w2 = turn_legs_fit(&st)?.w;
-        let (u2, _, _) = straight_coefficient(&sr, w2, tf.w_se)?;
-        ((w2 - tf.w).abs(), (u2 - u).abs())
-    } else {
-        (0.0, 0.0)
-    };
-    let p = 0.5 + level / 2.0;
-    let hw = (student_quantile(p, tf.dof as f64) * tf.w_se).hypot(normal_quantile(p) * dw);
-    let hu = (student_quantile(p, u_dof as f64) * u_se).hypot(normal_quantile(p) * du);
-    let e_b_at = |w: f64| 1.0 / (1.0 + w);
-    let e_d_at = |u: f64| factors_from_uw(u, tf.w, b).map(|f| f.e_d);
-    let (d_lo, d_hi) = (e_d_at(u - hu)?, e_d_at(u + hu)?);
-    Ok(TurnLegEstimate {
-        factors,
-        e_b_ci95: [e_b_at(tf.w + hw), e_b_at(tf.w - hw)],
-        e_d_ci95: [d_lo.min(d_hi), d_lo.max(d_hi)],
-        how: format!(
-            "E_b from {} spot-turn legs (gyro, weighted least squares, Student t with {} dof), E_d from {} runs with E_b fixed (Student t with {} dof){}",
-            turns.len(),
-            tf.dof,
-            runs.len(),
-            u_dof,
-            if bias_se > 0.0 {
-                format!(", both combined with the gyro-bias standard error {bias_se:.1e} rad/s")
-            } else {
-                String::new()
-            }
-        ),
-    })
-}
-
 /// The closed runs and back-and-forth runs the heading method fits, as `HeadingRun`s (gyro
 /// heading errors when every run has one, else ground truth), and whether the gyro was used.
 fn heading_runs(seg: &Segmentation, m: &[RunMeasure]) -> (Vec<HeadingRun>, bool) {
@@ -1149,13 +1079,7 @@ fn heading_interval(
     // The standstill bias estimate is common to every run: its error δb adds δb·T_i to each
     // heading error, which the residuals cannot show. Propagate it by refitting with the
     // errors shifted by one standard error and add in quadrature.
-    let shifted: Vec<HeadingRun> = runs
-        .iter()
-        .map(|r| HeadingRun {
-            heading_error_rad: r.heading_error_rad + bias_se * r.duration_s,
-            ..*r
-        })
-        .collect();
+    let shifted = crate::estimate::heading::bias_shifted(runs, bias_se);
     let z = crate::estimate::uncertainty::normal_quantile(0.5 + level / 2.0);
     let widen = |iv: &Interval, d: f64| -> [f64; 2] {
         let lo = iv.estimate - ((iv.estimate - iv.lo).powi(2) + (z * d).powi(2)).sqrt();

@@ -272,6 +272,85 @@ pub fn gyro_scale_error(pairs: &[TurnPair], level: f64) -> Result<Interval> {
     })
 }
 
+/// The heading method from legs and runs: E_b from the spot-turn legs' gyro heading changes
+/// (w of eq. H, free of the straights' heading random walk), E_d from the whole runs with w
+/// fixed (u of eq. H). Student-t intervals from each fit's residuals, the uncertainty of w
+/// carried into u, both widened by the gyro-bias standard error.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TurnLegEstimate {
+    pub factors: ErrorFactors,
+    pub e_b_ci95: [f64; 2],
+    pub e_d_ci95: [f64; 2],
+    /// How the intervals were made (for the report).
+    pub how: String,
+}
+
+pub fn turn_leg_estimate(
+    turns: &[TurnLeg],
+    runs: &[HeadingRun],
+    b: f64,
+    bias_se: f64,
+    level: f64,
+) -> Result<TurnLegEstimate> {
+    use super::uncertainty::student_quantile;
+    let tf = turn_legs_fit(turns)?;
+    let (u, u_se, u_dof) = straight_coefficient(runs, tf.w, tf.w_se)?;
+    let factors = factors_from_uw(u, tf.w, b)?;
+    // The bias estimate's error δb adds δb·T to every heading change: refit with the errors
+    // shifted by one standard error, add the change in quadrature.
+    let (dw, du) = if bias_se > 0.0 {
+        let st: Vec<TurnLeg> = turns
+            .iter()
+            .map(|l| TurnLeg {
+                heading_error_rad: l.heading_error_rad + bias_se * l.duration_s,
+                ..*l
+            })
+            .collect();
+        let sr = bias_shifted(runs, bias_se);
+        let w2 = turn_legs_fit(&st)?.w;
+        let (u2, _, _) = straight_coefficient(&sr, w2, tf.w_se)?;
+        ((w2 - tf.w).abs(), (u2 - u).abs())
+    } else {
+        (0.0, 0.0)
+    };
+    let p = 0.5 + level / 2.0;
+    let hw = (student_quantile(p, tf.dof as f64) * tf.w_se).hypot(normal_quantile(p) * dw);
+    let hu = (student_quantile(p, u_dof as f64) * u_se).hypot(normal_quantile(p) * du);
+    let e_b_at = |w: f64| 1.0 / (1.0 + w);
+    let e_d_at = |u: f64| factors_from_uw(u, tf.w, b).map(|f| f.e_d);
+    let (d_lo, d_hi) = (e_d_at(u - hu)?, e_d_at(u + hu)?);
+    Ok(TurnLegEstimate {
+        factors,
+        e_b_ci95: [e_b_at(tf.w + hw), e_b_at(tf.w - hw)],
+        e_d_ci95: [d_lo.min(d_hi), d_lo.max(d_hi)],
+        how: format!(
+            "E_b from {} spot-turn legs (gyro, weighted least squares, Student t with {} dof), E_d from {} runs with E_b fixed (Student t with {} dof){}",
+            turns.len(),
+            tf.dof,
+            runs.len(),
+            u_dof,
+            if bias_se > 0.0 {
+                format!(", both combined with the gyro-bias standard error {bias_se:.1e} rad/s")
+            } else {
+                String::new()
+            }
+        ),
+    })
+}
+
+/// The runs with every heading error shifted by `bias_se`·T: how a gyro-bias error of one
+/// standard error moves them (the bias estimate is common to every run, so the residuals
+/// cannot show it; the fits are redone on the shifted errors and the change added in
+/// quadrature).
+pub fn bias_shifted(runs: &[HeadingRun], bias_se: f64) -> Vec<HeadingRun> {
+    runs.iter()
+        .map(|r| HeadingRun {
+            heading_error_rad: r.heading_error_rad + bias_se * r.duration_s,
+            ..*r
+        })
+        .collect()
+}
+
 /// Least-squares heading fit.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct HeadingFit {
