@@ -6,8 +6,8 @@
 mod common;
 
 use odocal::msg::{
-    flatten, header_stamp_path, Decoder, Dialect, Extractor, FieldPath, MsgDefs, Scalar, Value,
-    Wire,
+    flatten, header_stamp_path, Decoder, Dialect, Extractor, FieldPath, Leaves, MsgDefs, Scalar,
+    Value, Wire,
 };
 use serde_json::Value as J;
 
@@ -303,6 +303,60 @@ fn extraction_of_every_leaf_agrees_with_full_decode() {
             }
         }
     }
+}
+
+/// `Decoder::leaves` must be `flatten(decode)` without the tree: the same values bit for bit,
+/// names from the shape, and the same verdict (and error) on damaged payloads.
+fn leaves_agree(dec: &Decoder, raw: &[u8], what: &str) {
+    let mut lv = Leaves::default();
+    match (dec.decode(raw), dec.leaves(raw, &mut lv)) {
+        (Ok(v), Ok(())) => {
+            let flat = flatten(&v);
+            assert_eq!(lv.values.len(), flat.len(), "{what}: leaf count");
+            for ((name, leaf), got) in flat.iter().zip(&lv.values) {
+                let want = scalar_of(leaf);
+                assert!(same(got, &want), "{what} {name}: {got:?}, decoded {want:?}");
+            }
+            let names = dec.leaf_names(&lv.shape).expect("the shape fits its type");
+            let want: Vec<&str> = flat.iter().map(|(n, _)| n.as_str()).collect();
+            assert_eq!(names, want, "{what}: names");
+        }
+        (Err(a), Err(b)) => assert_eq!(a, b, "{what}: the same error"),
+        (a, b) => panic!("{what}: decode {a:?} but leaves {b:?}"),
+    }
+}
+
+#[test]
+fn leaves_are_the_flattened_full_decode() {
+    let mut rng = Rng(0x2545_f491_4f6c_dd1d);
+    let mut n = 0;
+    for g in goldens() {
+        let defs = defs_of(&g);
+        let dec = Decoder::new(&defs, g.wire).unwrap();
+        for (i, (raw, _)) in g.messages.iter().enumerate() {
+            leaves_agree(&dec, raw, &format!("{} message {i}", g.file));
+            n += 1;
+            for len in (0..raw.len()).step_by(3) {
+                leaves_agree(&dec, &raw[..len], &format!("{} cut to {len}", g.file));
+            }
+            for _ in 0..50 {
+                let mut bad = raw.clone();
+                let k = (rng.next() as usize) % bad.len();
+                bad[k] ^= 1 << (rng.next() % 8);
+                leaves_agree(&dec, &bad, &format!("{} flipped at {k}", g.file));
+            }
+        }
+        // A shape that does not fit the type has no names.
+        let mut lv = Leaves::default();
+        dec.leaves(&g.messages[0].0, &mut lv).unwrap();
+        let mut longer = lv.shape.clone();
+        longer.push(1);
+        assert_eq!(dec.leaf_names(&longer), None, "{}", g.file);
+        if let Some((_, rest)) = lv.shape.split_last() {
+            assert_eq!(dec.leaf_names(rest), None, "{}", g.file);
+        }
+    }
+    assert!(n >= 20, "only {n} golden messages");
 }
 
 #[test]

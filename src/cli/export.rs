@@ -3,15 +3,19 @@
 //! [`export_messages`] turns a topic into rows and is independent of the output format, so other
 //! export modes (e.g. a reconstructed trajectory) can sit beside it and share [`write_rows`].
 
-use std::io::Write;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 
+use std::collections::HashMap;
+use std::sync::Arc;
+
 use super::Outcome;
 use crate::ingest::{self, ReadReport, Recording, TopicFilter};
-use crate::msg::{flatten, header_stamp_path, Decoder, Extractor, FieldPath, Scalar, Value, Wire};
+use crate::msg::{header_stamp_path, Decoder, Extractor, FieldPath, Leaves, Scalar, Wire};
+
+mod batch;
 
 /// Output file formats: `csv`, `parquet`, `jsonl` for messages; `tum`, `csv`, `parquet`,
 /// `json` for trajectories.
@@ -72,56 +76,57 @@ pub struct Args {
     pub window: super::input::WindowArgs,
 }
 
-/// One cell of a row.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Cell {
-    Bool(bool),
-    I64(i64),
-    U64(u64),
-    F64(f64),
-    Str(String),
+/// The columns of the rows of one payload shape: names in order. Rows of one shape share
+/// one `Columns` (compared by [`Columns::id`]).
+#[derive(Debug)]
+pub struct Columns {
+    id: u64,
+    /// Column names, in row order.
+    pub names: Vec<String>,
 }
 
-/// A row: named cells in column order.
-pub type Row = Vec<(String, Cell)>;
-
-fn cell_of_value(v: &Value) -> Option<Cell> {
-    Some(match v {
-        Value::Bool(b) => Cell::Bool(*b),
-        Value::I8(x) => Cell::I64(i64::from(*x)),
-        Value::I16(x) => Cell::I64(i64::from(*x)),
-        Value::I32(x) => Cell::I64(i64::from(*x)),
-        Value::I64(x) => Cell::I64(*x),
-        Value::U8(x) => Cell::U64(u64::from(*x)),
-        Value::U16(x) => Cell::U64(u64::from(*x)),
-        Value::U32(x) => Cell::U64(u64::from(*x)),
-        Value::U64(x) => Cell::U64(*x),
-        Value::F32(x) => Cell::F64(f64::from(*x)),
-        Value::F64(x) => Cell::F64(*x),
-        Value::String(s) => Cell::Str(s.clone()),
-        Value::Bytes(_) | Value::Array(_) | Value::Struct(_) => return None,
-    })
+impl Columns {
+    /// Identity: equal for rows of one shape within one export.
+    pub fn id(&self) -> u64 {
+        self.id
+    }
 }
 
-fn cell_of_scalar(s: &Scalar<'_>) -> Option<Cell> {
-    Some(match *s {
-        Scalar::Missing => return None,
-        Scalar::Bool(b) => Cell::Bool(b),
-        Scalar::I64(v) => Cell::I64(v),
-        Scalar::U64(v) => Cell::U64(v),
-        Scalar::F64(v) => Cell::F64(v),
-        Scalar::Str(v) => Cell::Str(v.to_string()),
-    })
+/// One row handed to a sink: `values[i]` is the cell of column `cols.names[i]`;
+/// [`Scalar::Missing`] is an absent cell.
+#[derive(Clone, Copy)]
+pub struct RowRef<'r, 'a> {
+    pub cols: &'r Arc<Columns>,
+    pub values: &'r [Scalar<'a>],
+}
+
+/// Where rows go.
+pub type RowSink<'s> = dyn FnMut(RowRef<'_, '_>) -> anyhow::Result<()> + 's;
+
+/// Distinct payload shapes kept before the cache starts over (bounds memory on a topic whose
+/// every message has another shape).
+const MAX_SHAPES: usize = 256;
+
+/// What a payload shape gives: its columns and where `header.stamp`'s two leaves are.
+struct ShapeInfo {
+    cols: Arc<Columns>,
+    stamp_at: Option<(usize, usize)>,
 }
 
 /// Turns one message into a row.
 enum RowMaker {
-    /// Every field, flattened.
-    Full { dec: Decoder, stamp: bool },
-    /// Selected fields (plus `header.stamp` last when the type has a header).
+    /// Every field, flattened: `log_time_ns`, `stamp_ns` (types with a header), the leaves.
+    Full {
+        dec: Decoder,
+        stamp: bool,
+        shapes: HashMap<Vec<u32>, Arc<ShapeInfo>>,
+        last: Option<(Vec<u32>, Arc<ShapeInfo>)>,
+        next_id: u64,
+    },
+    /// Selected fields: `log_time_ns`, `stamp_ns` (types with a header), the fields.
     Fields {
         ex: Extractor,
-        names: Vec<String>,
+        cols: Arc<Columns>,
         stamp: bool,
     },
 }
@@ -150,6 +155,9 @@ impl RowMaker {
             return Ok(RowMaker::Full {
                 dec: Decoder::new(&defs, wire)?,
                 stamp,
+                shapes: HashMap::new(),
+                last: None,
+                next_id: 0,
             });
         }
         let mut paths = fields
@@ -159,57 +167,112 @@ impl RowMaker {
         paths.extend(stamp_path);
         let ex = Extractor::compile(&defs, wire, &paths)
             .with_context(|| format!("topic {topic} ({})", c.msgtype))?;
-        let names = fields.iter().map(|f| f.trim().to_string()).collect();
-        Ok(RowMaker::Fields { ex, names, stamp })
+        let mut names = vec!["log_time_ns".to_string()];
+        if stamp {
+            names.push("stamp_ns".into());
+        }
+        names.extend(fields.iter().map(|f| f.trim().to_string()));
+        Ok(RowMaker::Fields {
+            ex,
+            cols: Arc::new(Columns { id: 0, names }),
+            stamp,
+        })
     }
 
-    fn row(&self, log_time: u64, data: &[u8]) -> anyhow::Result<Row> {
-        let mut row: Row = vec![("log_time_ns".into(), Cell::U64(log_time))];
+    /// The row of one payload in `row` (buffers reused), and its columns.
+    fn row<'a>(
+        &mut self,
+        log_time: u64,
+        data: &'a [u8],
+        leaves: &mut Leaves<'a>,
+        row: &mut Vec<Scalar<'a>>,
+    ) -> anyhow::Result<Arc<Columns>> {
+        row.clear();
+        row.push(Scalar::U64(log_time));
         match self {
-            RowMaker::Full { dec, stamp } => {
-                let v = dec.decode(data)?;
+            RowMaker::Full {
+                dec,
+                stamp,
+                shapes,
+                last,
+                next_id,
+            } => {
+                dec.leaves(data, leaves)?;
+                let info = match last {
+                    Some((shape, info)) if *shape == leaves.shape => info.clone(),
+                    _ => {
+                        let info = match shapes.get(&leaves.shape) {
+                            Some(i) => i.clone(),
+                            None => {
+                                let leaf_names =
+                                    dec.leaf_names(&leaves.shape).ok_or_else(|| {
+                                        anyhow::anyhow!("internal: a payload shape without names")
+                                    })?;
+                                let at = |n: &str| leaf_names.iter().position(|x| x == n);
+                                let stamp_at =
+                                    match (at("header.stamp.sec"), at("header.stamp.nanosec")) {
+                                        (Some(a), Some(b)) if *stamp => Some((a, b)),
+                                        _ => None,
+                                    };
+                                let mut names = vec!["log_time_ns".to_string()];
+                                if *stamp {
+                                    names.push("stamp_ns".into());
+                                }
+                                names.extend(leaf_names);
+                                *next_id += 1;
+                                let info = Arc::new(ShapeInfo {
+                                    cols: Arc::new(Columns {
+                                        id: *next_id,
+                                        names,
+                                    }),
+                                    stamp_at,
+                                });
+                                if shapes.len() >= MAX_SHAPES {
+                                    shapes.clear();
+                                }
+                                shapes.insert(leaves.shape.clone(), info.clone());
+                                info
+                            }
+                        };
+                        *last = Some((leaves.shape.clone(), info.clone()));
+                        info
+                    }
+                };
                 if *stamp {
-                    let sec = v
-                        .get("header")
-                        .and_then(|h| h.get("stamp"))
-                        .and_then(|s| s.get("sec"));
-                    let ns = v
-                        .get("header")
-                        .and_then(|h| h.get("stamp"))
-                        .and_then(|s| s.get("nanosec"));
-                    if let (Some(s), Some(n)) =
-                        (sec.and_then(Value::as_f64), ns.and_then(Value::as_f64))
-                    {
-                        row.push((
-                            "stamp_ns".into(),
-                            Cell::I64(s as i64 * 1_000_000_000 + n as i64),
-                        ));
-                    }
+                    let int = |i: usize| match leaves.values[i] {
+                        Scalar::I64(v) => Some(v),
+                        Scalar::U64(v) => Some(v as i64),
+                        _ => None,
+                    };
+                    let ns = info
+                        .stamp_at
+                        .and_then(|(a, b)| Some((int(a)?, int(b)?)))
+                        .map_or(Scalar::Missing, |(s, n)| {
+                            Scalar::I64(s.wrapping_mul(1_000_000_000).wrapping_add(n))
+                        });
+                    row.push(ns);
                 }
-                for (name, val) in flatten(&v) {
-                    if let Some(c) = cell_of_value(&val) {
-                        row.push((name, c));
-                    }
-                }
+                row.extend_from_slice(&leaves.values);
+                Ok(info.cols.clone())
             }
-            RowMaker::Fields { ex, names, stamp } => {
-                let mut out = vec![Scalar::Missing; ex.paths().len()];
-                ex.extract(data, &mut out)?;
+            RowMaker::Fields { ex, cols, stamp } => {
+                let n = ex.paths().len();
+                let base = row.len();
+                row.resize(base + n, Scalar::Missing);
+                ex.extract(data, &mut row[base..])?;
                 if *stamp {
-                    if let Some(c) = out.last().and_then(cell_of_scalar) {
-                        row.push(("stamp_ns".into(), c));
-                    }
+                    // The stamp is compiled last; its column comes first.
+                    row[base..].rotate_right(1);
                 }
-                for (name, s) in names.iter().zip(&out) {
-                    if let Some(c) = cell_of_scalar(s) {
-                        row.push((name.clone(), c));
-                    }
-                }
+                Ok(cols.clone())
             }
         }
-        Ok(row)
     }
 }
+
+/// Progress is counted in steps of this many messages (reading the clock per message costs
+/// more than decoding some of them).
+const PROGRESS_STEP: u64 = 4096;
 
 /// Reads `topic` and hands one row per message to `sink`. Decoding errors stop the export with
 /// the topic, log time and reason.
@@ -218,16 +281,31 @@ pub fn export_messages(
     topic: &str,
     fields: &[String],
     progress: &indicatif::ProgressBar,
-    sink: &mut dyn FnMut(Row) -> anyhow::Result<()>,
+    sink: &mut RowSink<'_>,
 ) -> anyhow::Result<ReadReport> {
-    let maker = RowMaker::new(rec, topic, fields)?;
+    let mut maker = RowMaker::new(rec, topic, fields)?;
     let mut failure: Option<anyhow::Error> = None;
+    let mut leaves = Leaves::<'static>::default();
+    let mut row: Vec<Scalar<'static>> = Vec::new();
+    let mut count = 0u64;
     let report = rec.read(&TopicFilter::topics([topic]), |m| {
-        progress.inc(1);
+        count += 1;
+        if count.is_multiple_of(PROGRESS_STEP) {
+            progress.inc(PROGRESS_STEP);
+        }
+        let mut lv = std::mem::take(&mut leaves).recycle();
+        let mut r = recycle(std::mem::take(&mut row));
         let res = maker
-            .row(m.log_time_ns, m.data)
+            .row(m.log_time_ns, m.data, &mut lv, &mut r)
             .with_context(|| format!("topic {topic}, message at log time {} ns", m.log_time_ns))
-            .and_then(&mut *sink);
+            .and_then(|cols| {
+                sink(RowRef {
+                    cols: &cols,
+                    values: &r,
+                })
+            });
+        leaves = lv.recycle();
+        row = recycle(r);
         match res {
             Ok(()) => ControlFlow::Continue(()),
             Err(e) => {
@@ -236,72 +314,76 @@ pub fn export_messages(
             }
         }
     })?;
+    progress.inc(count % PROGRESS_STEP);
     match failure {
         Some(e) => Err(e),
         None => Ok(report),
     }
 }
 
-/// Writes a JSON value for a cell (numbers exact; non-finite floats as null).
-fn json_cell(c: &Cell) -> serde_json::Value {
-    match c {
-        Cell::Bool(b) => (*b).into(),
-        Cell::I64(v) => (*v).into(),
-        Cell::U64(v) => (*v).into(),
-        Cell::F64(v) => {
-            serde_json::Number::from_f64(*v).map_or(serde_json::Value::Null, Into::into)
-        }
-        Cell::Str(s) => s.clone().into(),
-    }
-}
-
-/// Writes one JSON object per row.
-/// Writes one JSON object per row, keys in column order.
-fn write_jsonl_row(w: &mut impl Write, row: &Row) -> anyhow::Result<()> {
-    w.write_all(b"{")?;
-    for (i, (k, c)) in row.iter().enumerate() {
-        if i > 0 {
-            w.write_all(b",")?;
-        }
-        serde_json::to_writer(&mut *w, k)?;
-        w.write_all(b":")?;
-        serde_json::to_writer(&mut *w, &json_cell(c))?;
-    }
-    w.write_all(b"}\n")?;
-    Ok(())
+/// An emptied buffer of values for payloads of another lifetime (same allocation).
+fn recycle<'b>(mut v: Vec<Scalar<'_>>) -> Vec<Scalar<'b>> {
+    v.clear();
+    v.into_iter().map(|_| Scalar::Missing).collect()
 }
 
 /// Something that hands rows to a row sink (e.g. [`export_messages`] bound to its arguments).
-pub type Producer<'a> =
-    dyn FnMut(&mut dyn FnMut(Row) -> anyhow::Result<()>) -> anyhow::Result<ReadReport> + 'a;
+pub type Producer<'a> = dyn FnMut(&mut RowSink<'_>) -> anyhow::Result<ReadReport> + 'a;
 
-/// Writes the rows as they come: JSON lines one by one, CSV and Parquet in batches of
-/// 8192 rows (memory flat in the number of rows; the columns and their
-/// types are those of the first batch).
+/// Writes the rows as they come, in batches handed to a writer thread (so decoding and
+/// formatting run side by side): JSON lines, CSV and Parquet, memory flat in the number of
+/// rows. CSV and Parquet columns and their types are those of the first batch.
+/// `threads` formats CSV (0: all cores).
 pub fn write_rows(
     format: TableFormat,
     file: &mut std::fs::File,
+    threads: usize,
     produce: &mut Producer<'_>,
 ) -> anyhow::Result<ReadReport> {
-    match format {
-        TableFormat::Jsonl => {
-            let mut w = std::io::BufWriter::new(&mut *file);
-            let report = produce(&mut |row| write_jsonl_row(&mut w, &row))?;
-            w.flush()?;
-            Ok(report)
-        }
-        TableFormat::Csv | TableFormat::Parquet => {
-            let mut w = tables::TableWriter::new(format, file);
-            let report = produce(&mut |row| w.push(row))?;
-            w.finish()?;
-            Ok(report)
-        }
-        TableFormat::Tum | TableFormat::Json => {
-            bail!("--format {format:?} is for trajectories (--trajectory)")
-        }
+    if matches!(format, TableFormat::Tum | TableFormat::Json) {
+        bail!("--format {format:?} is for trajectories (--trajectory)");
     }
+    let (to_writer, batches) = std::sync::mpsc::sync_channel::<batch::Batch>(1);
+    let (give_back, spare) = std::sync::mpsc::channel::<batch::Batch>();
+    std::thread::scope(|scope| {
+        let writer = scope.spawn(move || -> anyhow::Result<()> {
+            let mut w = batch::Writer::new(format, file, threads)?;
+            for b in batches {
+                w.write(&b)?;
+                let _ = give_back.send(b);
+            }
+            w.finish()
+        });
+        let mut current = batch::Batch::default();
+        let mut sent_ok = true;
+        let res = produce(&mut |row| {
+            current.push(row);
+            if current.full() {
+                let next = spare
+                    .try_recv()
+                    .map(batch::Batch::reset)
+                    .unwrap_or_default();
+                let end = current.end();
+                let full = std::mem::replace(&mut current, next.starting_at(end));
+                if to_writer.send(full).is_err() {
+                    sent_ok = false;
+                    bail!("the output writer stopped");
+                }
+            }
+            Ok(())
+        });
+        if sent_ok && !current.is_empty() {
+            let _ = to_writer.send(current);
+        }
+        drop(to_writer);
+        let written = writer
+            .join()
+            .map_err(|_| anyhow::anyhow!("the output writer panicked"))?;
+        // A writer error explains a stopped producer; otherwise the producer's own error.
+        written?;
+        res
+    })
 }
-
 fn progress_bar(rec: &Recording, topic: &str, quiet: bool) -> indicatif::ProgressBar {
     use std::io::IsTerminal;
     if quiet || !std::io::stderr().is_terminal() {
@@ -337,7 +419,8 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     let mut rec = ingest::open(&args.rec)?;
     args.window.apply(&mut rec)?;
     let pb = progress_bar(&rec, &topic, args.quiet);
-    let report = write_rows(args.format, &mut file, &mut |sink| {
+    let threads = args.window.threads.map_or(0, |n| n as usize);
+    let report = write_rows(args.format, &mut file, threads, &mut |sink| {
         export_messages(&rec, &topic, &args.fields, &pb, sink)
     })?;
     pb.finish_and_clear();
@@ -354,274 +437,6 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     } else {
         Outcome::Clean
     })
-}
-
-#[cfg(feature = "tables")]
-mod tables {
-    use super::{Cell, Row, TableFormat};
-    use anyhow::bail;
-    use polars::prelude::*;
-    use std::collections::HashMap;
-
-    /// Rows per batch written.
-    pub const BATCH_ROWS: usize = 8192;
-
-    enum Sink<'f> {
-        Csv(polars::io::csv::write::BatchedWriter<&'f mut std::fs::File>),
-        // Boxed: the Parquet writer is several times the size of the CSV one.
-        Parquet(Box<polars::io::parquet::write::BatchedWriter<&'f mut std::fs::File>>),
-    }
-
-    /// The columns fixed by the first batch.
-    struct Layout {
-        order: Vec<String>,
-        index: HashMap<String, usize>,
-        kinds: Vec<Kind>,
-    }
-
-    /// Streams rows into a CSV or Parquet file in batches.
-    pub struct TableWriter<'f> {
-        format: TableFormat,
-        file: Option<&'f mut std::fs::File>,
-        rows: Vec<Row>,
-        layout: Option<Layout>,
-        sink: Option<Sink<'f>>,
-        written: u64,
-    }
-
-    impl<'f> TableWriter<'f> {
-        pub fn new(format: TableFormat, file: &'f mut std::fs::File) -> Self {
-            TableWriter {
-                format,
-                file: Some(file),
-                rows: Vec::with_capacity(BATCH_ROWS),
-                layout: None,
-                sink: None,
-                written: 0,
-            }
-        }
-
-        pub fn push(&mut self, row: Row) -> anyhow::Result<()> {
-            self.rows.push(row);
-            if self.rows.len() >= BATCH_ROWS {
-                self.flush()?;
-            }
-            Ok(())
-        }
-
-        fn flush(&mut self) -> anyhow::Result<()> {
-            if self.rows.is_empty() && self.sink.is_some() {
-                return Ok(());
-            }
-            let layout = self.layout.get_or_insert_with(|| Layout::of(&self.rows));
-            let mut df = layout.frame(&self.rows, self.written)?;
-            self.written += self.rows.len() as u64;
-            self.rows.clear();
-            if self.sink.is_none() {
-                let file = self.file.take().expect("file until the first batch");
-                let schema = df.schema().as_ref().clone();
-                self.sink = Some(match self.format {
-                    TableFormat::Csv => Sink::Csv(CsvWriter::new(file).batched(&schema)?),
-                    _ => Sink::Parquet(Box::new(ParquetWriter::new(file).batched(&schema)?)),
-                });
-            }
-            if df.height() > 0 {
-                df.rechunk_mut();
-                match self.sink.as_mut().expect("opened above") {
-                    Sink::Csv(w) => w.write_batch(&df)?,
-                    Sink::Parquet(w) => w.write_batch(&df)?,
-                }
-            }
-            Ok(())
-        }
-
-        pub fn finish(mut self) -> anyhow::Result<()> {
-            self.flush()?;
-            match self.sink.as_mut() {
-                Some(Sink::Csv(w)) => w.finish()?,
-                Some(Sink::Parquet(w)) => {
-                    w.finish()?;
-                }
-                None => {}
-            }
-            Ok(())
-        }
-    }
-
-    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-    enum Kind {
-        Bool,
-        I64,
-        U64,
-        F64,
-        Str,
-    }
-
-    impl Layout {
-        /// Union of the rows' columns in first-seen order, typed by their cells.
-        fn of(rows: &[Row]) -> Layout {
-            let mut order: Vec<String> = Vec::new();
-            let mut index: HashMap<String, usize> = HashMap::new();
-            let mut seen: Vec<Vec<&Cell>> = Vec::new();
-            for row in rows {
-                for (k, c) in row {
-                    let i = *index.entry(k.clone()).or_insert_with(|| {
-                        order.push(k.clone());
-                        seen.push(Vec::new());
-                        order.len() - 1
-                    });
-                    seen[i].push(c);
-                }
-            }
-            let kinds = seen.iter().map(|cells| kind_of(cells)).collect();
-            Layout {
-                order,
-                index,
-                kinds,
-            }
-        }
-
-        /// The rows as a data frame with this layout; rows are numbered from `first` in errors.
-        fn frame(&self, rows: &[Row], first: u64) -> anyhow::Result<DataFrame> {
-            let mut cols: Vec<Vec<Option<&Cell>>> = vec![vec![None; rows.len()]; self.order.len()];
-            for (i, row) in rows.iter().enumerate() {
-                for (k, c) in row {
-                    let Some(&j) = self.index.get(k) else {
-                        bail!(
-                            "message {} has a field `{k}` that none of the first {} messages had, so it has no column in this table; export with --format jsonl, or choose columns with --fields",
-                            first + i as u64 + 1,
-                            BATCH_ROWS
-                        );
-                    };
-                    if !fits(self.kinds[j], c) {
-                        bail!(
-                            "message {}: field `{k}` changed type ({c:?}) from the first {} messages; export with --format jsonl",
-                            first + i as u64 + 1,
-                            BATCH_ROWS
-                        );
-                    }
-                    cols[j][i] = Some(c);
-                }
-            }
-            let columns: Vec<Column> = self
-                .order
-                .iter()
-                .zip(&cols)
-                .zip(&self.kinds)
-                .map(|((name, cells), &kind)| column(name, cells, kind))
-                .collect();
-            Ok(DataFrame::new(rows.len(), columns)?)
-        }
-    }
-
-    fn kind_of(cells: &[&Cell]) -> Kind {
-        let all = |f: fn(&Cell) -> bool| cells.iter().all(|c| f(c));
-        if all(|c| matches!(c, Cell::Bool(_))) {
-            Kind::Bool
-        } else if all(|c| matches!(c, Cell::I64(_))) {
-            Kind::I64
-        } else if all(|c| matches!(c, Cell::U64(_))) {
-            Kind::U64
-        } else if all(|c| matches!(c, Cell::F64(_) | Cell::I64(_) | Cell::U64(_))) {
-            Kind::F64
-        } else {
-            Kind::Str
-        }
-    }
-
-    fn fits(kind: Kind, c: &Cell) -> bool {
-        match kind {
-            Kind::Bool => matches!(c, Cell::Bool(_)),
-            Kind::I64 => matches!(c, Cell::I64(_)),
-            Kind::U64 => matches!(c, Cell::U64(_)),
-            Kind::F64 => matches!(c, Cell::F64(_) | Cell::I64(_) | Cell::U64(_)),
-            Kind::Str => true,
-        }
-    }
-
-    fn column(name: &str, cells: &[Option<&Cell>], kind: Kind) -> Column {
-        let name = PlSmallStr::from_str(name);
-        match kind {
-            Kind::Bool => {
-                let v: Vec<Option<bool>> = cells
-                    .iter()
-                    .map(|c| match c {
-                        Some(Cell::Bool(b)) => Some(*b),
-                        _ => None,
-                    })
-                    .collect();
-                Column::new(name, v)
-            }
-            Kind::I64 => {
-                let v: Vec<Option<i64>> = cells
-                    .iter()
-                    .map(|c| match c {
-                        Some(Cell::I64(x)) => Some(*x),
-                        _ => None,
-                    })
-                    .collect();
-                Column::new(name, v)
-            }
-            Kind::U64 => {
-                let v: Vec<Option<u64>> = cells
-                    .iter()
-                    .map(|c| match c {
-                        Some(Cell::U64(x)) => Some(*x),
-                        _ => None,
-                    })
-                    .collect();
-                Column::new(name, v)
-            }
-            Kind::F64 => {
-                let v: Vec<Option<f64>> = cells
-                    .iter()
-                    .map(|c| match c {
-                        Some(Cell::F64(x)) => Some(*x),
-                        Some(Cell::I64(x)) => Some(*x as f64),
-                        Some(Cell::U64(x)) => Some(*x as f64),
-                        _ => None,
-                    })
-                    .collect();
-                Column::new(name, v)
-            }
-            Kind::Str => {
-                let v: Vec<Option<String>> = cells
-                    .iter()
-                    .map(|c| {
-                        c.map(|c| match c {
-                            Cell::Str(s) => s.clone(),
-                            Cell::Bool(b) => b.to_string(),
-                            Cell::I64(x) => x.to_string(),
-                            Cell::U64(x) => x.to_string(),
-                            Cell::F64(x) => x.to_string(),
-                        })
-                    })
-                    .collect();
-                Column::new(name, v)
-            }
-        }
-    }
-}
-#[cfg(not(feature = "tables"))]
-mod tables {
-    use super::{Row, TableFormat};
-
-    /// Refuses: CSV/Parquet need the `tables` feature.
-    pub struct TableWriter;
-
-    impl TableWriter {
-        pub fn new(_: TableFormat, _: &mut std::fs::File) -> Self {
-            TableWriter
-        }
-
-        pub fn push(&mut self, _: Row) -> anyhow::Result<()> {
-            anyhow::bail!("odocal was built without the `tables` feature: CSV/Parquet export is unavailable; use --format jsonl")
-        }
-
-        pub fn finish(self) -> anyhow::Result<()> {
-            anyhow::bail!("odocal was built without the `tables` feature: CSV/Parquet export is unavailable; use --format jsonl")
-        }
-    }
 }
 
 /// `export --trajectory`: load, calibrate where needed, replay, and write one trajectory.

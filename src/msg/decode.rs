@@ -5,6 +5,7 @@ use std::sync::Arc;
 use serde::ser::{SerializeMap, SerializeSeq};
 use serde::{Serialize, Serializer};
 
+use super::extract::{read_scalar, Scalar};
 use super::parse::{Card, MsgDefs, Prim};
 use super::plan::{min_elem, Cursor, Elem, Plan, RawErr, Wire};
 use super::{DecodeError, MsgError};
@@ -270,6 +271,174 @@ impl Decoder {
             Elem::Str => Ok(Value::String(raw(cur.str())?.to_string())),
             Elem::Struct(id) => self.read_struct(cur, id),
         }
+    }
+}
+
+/// A payload's leaves in [`flatten`] order, and its shape (see [`Decoder::leaves`]).
+#[derive(Debug, Default, Clone)]
+pub struct Leaves<'a> {
+    /// Leaf values: integers widened (`I64`, `U64`), `float32` exactly as `F64`, strings
+    /// borrowed from the payload; one `U64` per byte of a byte array.
+    pub values: Vec<Scalar<'a>>,
+    /// The element count of every sequence met, in traversal order.
+    pub shape: Vec<u32>,
+}
+
+impl<'a> Leaves<'a> {
+    /// Empties both buffers, keeping their memory, for a payload of another lifetime.
+    pub fn recycle<'b>(mut self) -> Leaves<'b> {
+        self.values.clear();
+        self.shape.clear();
+        // Same layout, no element alive: reuse the allocations.
+        Leaves {
+            values: self.values.into_iter().map(|_| Scalar::Missing).collect(),
+            shape: self.shape,
+        }
+    }
+}
+
+impl Decoder {
+    /// Decodes a payload into its leaves, in the order and with the values of [`flatten`] of
+    /// [`Decoder::decode`] (as [`Scalar`]s), without building the tree: no allocation beyond
+    /// the growth of `out`'s buffers, which are cleared first. `out.shape` receives every
+    /// sequence's element count; payloads of one type with the same shape have the same leaf
+    /// names, [`Decoder::leaf_names`]. A payload [`Decoder::decode`] refuses is refused with
+    /// the same error.
+    pub fn leaves<'a>(&self, data: &'a [u8], out: &mut Leaves<'a>) -> Result<(), DecodeError> {
+        out.values.clear();
+        out.shape.clear();
+        let ok = Cursor::open(data, self.plan.wire).ok().and_then(|mut cur| {
+            self.leaves_struct(&mut cur, self.plan.root, out).ok()?;
+            let allowed = if self.plan.wire == Wire::Cdr { 3 } else { 0 };
+            (cur.remaining() <= allowed).then_some(())
+        });
+        match ok {
+            Some(()) => Ok(()),
+            // Rare: the full decoder finds the same fault and names its field path.
+            None => Err(self.decode(data).err().unwrap_or_else(|| DecodeError {
+                msgtype: self.plan.root_name.to_string(),
+                path: String::new(),
+                offset: 0,
+                what: "a payload both decoders accept (internal inconsistency)".into(),
+                remaining: data.len(),
+            })),
+        }
+    }
+
+    fn leaves_struct<'a>(
+        &self,
+        cur: &mut Cursor<'a>,
+        id: usize,
+        out: &mut Leaves<'a>,
+    ) -> Result<(), RawErr> {
+        for f in &self.plan.structs[id].fields {
+            let n = match f.card {
+                Card::Scalar => {
+                    self.leaves_elem(cur, f.elem, out)?;
+                    continue;
+                }
+                Card::Fixed(n) => cur.fixed_count(n, min_elem(&self.plan, f.elem))?,
+                Card::Seq(_) => {
+                    let n = cur.count(min_elem(&self.plan, f.elem))?;
+                    out.shape.push(n as u32);
+                    n
+                }
+            };
+            if let Elem::Prim(p) = f.elem {
+                if n > 0 {
+                    cur.align(p.size());
+                }
+                if n * p.size() > cur.remaining() {
+                    return Err(cur.err("array elements"));
+                }
+                out.values.reserve(n);
+                for _ in 0..n {
+                    out.values.push(read_scalar(cur, p)?);
+                }
+            } else {
+                for _ in 0..n {
+                    self.leaves_elem(cur, f.elem, out)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    #[inline]
+    fn leaves_elem<'a>(
+        &self,
+        cur: &mut Cursor<'a>,
+        elem: Elem,
+        out: &mut Leaves<'a>,
+    ) -> Result<(), RawErr> {
+        match elem {
+            Elem::Prim(p) => out.values.push(read_scalar(cur, p)?),
+            Elem::Str => out.values.push(Scalar::Str(cur.str()?)),
+            Elem::Struct(id) => self.leaves_struct(cur, id, out)?,
+        }
+        Ok(())
+    }
+
+    /// The leaf names ([`flatten`]'s column names) of payloads with `shape`; `None` when the
+    /// shape does not fit the type (too few or too many counts).
+    pub fn leaf_names(&self, shape: &[u32]) -> Option<Vec<String>> {
+        let mut names = Vec::new();
+        let mut rest = shape;
+        self.names_struct(self.plan.root, &mut String::new(), &mut rest, &mut names)?;
+        rest.is_empty().then_some(names)
+    }
+
+    fn names_struct(
+        &self,
+        id: usize,
+        prefix: &mut String,
+        shape: &mut &[u32],
+        out: &mut Vec<String>,
+    ) -> Option<()> {
+        for f in &self.plan.structs[id].fields {
+            let len = prefix.len();
+            if !prefix.is_empty() {
+                prefix.push('.');
+            }
+            prefix.push_str(&f.name);
+            match f.card {
+                Card::Scalar => self.names_elem(f.elem, prefix, shape, out)?,
+                card => {
+                    let n = match card {
+                        Card::Fixed(n) => n,
+                        _ => {
+                            let (&n, tail) = shape.split_first()?;
+                            *shape = tail;
+                            n
+                        }
+                    };
+                    for i in 0..n {
+                        let l = prefix.len();
+                        prefix.push('[');
+                        prefix.push_str(&i.to_string());
+                        prefix.push(']');
+                        self.names_elem(f.elem, prefix, shape, out)?;
+                        prefix.truncate(l);
+                    }
+                }
+            }
+            prefix.truncate(len);
+        }
+        Some(())
+    }
+
+    fn names_elem(
+        &self,
+        elem: Elem,
+        prefix: &mut String,
+        shape: &mut &[u32],
+        out: &mut Vec<String>,
+    ) -> Option<()> {
+        match elem {
+            Elem::Prim(_) | Elem::Str => out.push(prefix.clone()),
+            Elem::Struct(id) => self.names_struct(id, prefix, shape, out)?,
+        }
+        Some(())
     }
 }
 

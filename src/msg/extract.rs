@@ -465,6 +465,21 @@ fn read_int(cur: &mut Cursor<'_>, p: Prim) -> Result<i64, RawErr> {
 
 #[inline]
 fn read_leaf<'a>(cur: &mut Cursor<'a>, leaf: Leaf) -> Result<Scalar<'a>, RawErr> {
+    Ok(match leaf {
+        Leaf::Prim(p) => read_scalar(cur, p)?,
+        Leaf::Str => Scalar::Str(cur.str()?),
+        Leaf::Time(a, b) => {
+            let sec = read_int(cur, a)?;
+            let nsec = read_int(cur, b)?;
+            Scalar::I64(sec.wrapping_mul(1_000_000_000).wrapping_add(nsec))
+        }
+    })
+}
+
+/// One primitive as a [`Scalar`]: signed integers widened to `I64`, unsigned to `U64`,
+/// `float32` exactly to `F64`.
+#[inline]
+pub(crate) fn read_scalar<'a>(cur: &mut Cursor<'a>, p: Prim) -> Result<Scalar<'a>, RawErr> {
     macro_rules! num {
         ($t:ty, $n:literal) => {{
             let a = cur.arr::<$n>()?;
@@ -475,26 +490,18 @@ fn read_leaf<'a>(cur: &mut Cursor<'a>, leaf: Leaf) -> Result<Scalar<'a>, RawErr>
             }
         }};
     }
-    Ok(match leaf {
-        Leaf::Prim(p) => match p {
-            Prim::Bool => Scalar::Bool(cur.arr::<1>()?[0] != 0),
-            Prim::I8 => Scalar::I64(cur.arr::<1>()?[0] as i8 as i64),
-            Prim::U8 => Scalar::U64(cur.arr::<1>()?[0] as u64),
-            Prim::I16 => Scalar::I64(num!(i16, 2) as i64),
-            Prim::U16 => Scalar::U64(num!(u16, 2) as u64),
-            Prim::I32 => Scalar::I64(num!(i32, 4) as i64),
-            Prim::U32 => Scalar::U64(num!(u32, 4) as u64),
-            Prim::I64 => Scalar::I64(num!(i64, 8)),
-            Prim::U64 => Scalar::U64(num!(u64, 8)),
-            Prim::F32 => Scalar::F64(num!(f32, 4) as f64),
-            Prim::F64 => Scalar::F64(num!(f64, 8)),
-        },
-        Leaf::Str => Scalar::Str(cur.str()?),
-        Leaf::Time(a, b) => {
-            let sec = read_int(cur, a)?;
-            let nsec = read_int(cur, b)?;
-            Scalar::I64(sec.wrapping_mul(1_000_000_000).wrapping_add(nsec))
-        }
+    Ok(match p {
+        Prim::Bool => Scalar::Bool(cur.arr::<1>()?[0] != 0),
+        Prim::I8 => Scalar::I64(cur.arr::<1>()?[0] as i8 as i64),
+        Prim::U8 => Scalar::U64(cur.arr::<1>()?[0] as u64),
+        Prim::I16 => Scalar::I64(num!(i16, 2) as i64),
+        Prim::U16 => Scalar::U64(num!(u16, 2) as u64),
+        Prim::I32 => Scalar::I64(num!(i32, 4) as i64),
+        Prim::U32 => Scalar::U64(num!(u32, 4) as u64),
+        Prim::I64 => Scalar::I64(num!(i64, 8)),
+        Prim::U64 => Scalar::U64(num!(u64, 8)),
+        Prim::F32 => Scalar::F64(num!(f32, 4) as f64),
+        Prim::F64 => Scalar::F64(num!(f64, 8)),
     })
 }
 

@@ -9,6 +9,8 @@
 //!   [`Wire::from_message_encoding`] (`cdr`, `ros1`).
 //! - [`Decoder::new`]`(&MsgDefs, Wire)` then [`Decoder::decode`]`(&[u8]) -> Result<Value>`:
 //!   full decode to a typed [`Value`] tree; [`flatten`] gives export columns.
+//!   [`Decoder::leaves`]`(&[u8], &mut Leaves)` gives the same leaves without the tree (no
+//!   allocation per payload), [`Decoder::leaf_names`] their names for a payload shape.
 //! - [`FieldPath::parse`] and [`Extractor::compile`]`(&MsgDefs, Wire, &[FieldPath])`, then
 //!   [`Extractor::extract`]`(&[u8], &mut [Scalar])`: decodes only the requested paths,
 //!   skipping the rest, without heap allocation. [`header_stamp_path`] gives `header.stamp`
@@ -45,7 +47,7 @@ mod plan;
 mod resolve;
 
 pub use builtin::{builtin, BUILTIN_TYPES};
-pub use decode::{flatten, Decoder, Value};
+pub use decode::{flatten, Decoder, Leaves, Value};
 pub use extract::{header_stamp_path, Extractor, FieldPath, Index, Scalar, Segment};
 pub use parse::{
     normalize_type_name, short_type_name, Card, ConstDef, DefSource, Dialect, FieldDef, MsgDef,
