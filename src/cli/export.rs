@@ -179,14 +179,14 @@ impl RowMaker {
         })
     }
 
-    /// The row of one payload in `row` (buffers reused), and its columns.
+    /// The row of one payload in `leaves.values` (buffers reused), and its columns.
     fn row<'a>(
         &mut self,
         log_time: u64,
         data: &'a [u8],
         leaves: &mut Leaves<'a>,
-        row: &mut Vec<Scalar<'a>>,
     ) -> anyhow::Result<Arc<Columns>> {
+        let row = &mut leaves.values;
         row.clear();
         row.push(Scalar::U64(log_time));
         match self {
@@ -197,7 +197,11 @@ impl RowMaker {
                 last,
                 next_id,
             } => {
-                dec.leaves(data, leaves)?;
+                if *stamp {
+                    row.push(Scalar::Missing);
+                }
+                let base = row.len();
+                dec.leaves_after(data, leaves, base)?;
                 let info = match last {
                     Some((shape, info)) if *shape == leaves.shape => info.clone(),
                     _ => {
@@ -239,7 +243,8 @@ impl RowMaker {
                     }
                 };
                 if *stamp {
-                    let int = |i: usize| match leaves.values[i] {
+                    let v = &leaves.values;
+                    let int = |i: usize| match v[base + i] {
                         Scalar::I64(v) => Some(v),
                         Scalar::U64(v) => Some(v as i64),
                         _ => None,
@@ -250,9 +255,8 @@ impl RowMaker {
                         .map_or(Scalar::Missing, |(s, n)| {
                             Scalar::I64(s.wrapping_mul(1_000_000_000).wrapping_add(n))
                         });
-                    row.push(ns);
+                    leaves.values[1] = ns;
                 }
-                row.extend_from_slice(&leaves.values);
                 Ok(info.cols.clone())
             }
             RowMaker::Fields { ex, cols, stamp } => {
@@ -286,7 +290,6 @@ pub fn export_messages(
     let mut maker = RowMaker::new(rec, topic, fields)?;
     let mut failure: Option<anyhow::Error> = None;
     let mut leaves = Leaves::<'static>::default();
-    let mut row: Vec<Scalar<'static>> = Vec::new();
     let mut count = 0u64;
     let report = rec.read(&TopicFilter::topics([topic]), |m| {
         count += 1;
@@ -294,18 +297,16 @@ pub fn export_messages(
             progress.inc(PROGRESS_STEP);
         }
         let mut lv = std::mem::take(&mut leaves).recycle();
-        let mut r = recycle(std::mem::take(&mut row));
         let res = maker
-            .row(m.log_time_ns, m.data, &mut lv, &mut r)
+            .row(m.log_time_ns, m.data, &mut lv)
             .with_context(|| format!("topic {topic}, message at log time {} ns", m.log_time_ns))
             .and_then(|cols| {
                 sink(RowRef {
                     cols: &cols,
-                    values: &r,
+                    values: &lv.values,
                 })
             });
         leaves = lv.recycle();
-        row = recycle(r);
         match res {
             Ok(()) => ControlFlow::Continue(()),
             Err(e) => {
@@ -319,12 +320,6 @@ pub fn export_messages(
         Some(e) => Err(e),
         None => Ok(report),
     }
-}
-
-/// An emptied buffer of values for payloads of another lifetime (same allocation).
-fn recycle<'b>(mut v: Vec<Scalar<'_>>) -> Vec<Scalar<'b>> {
-    v.clear();
-    v.into_iter().map(|_| Scalar::Missing).collect()
 }
 
 /// Something that hands rows to a row sink (e.g. [`export_messages`] bound to its arguments).

@@ -305,7 +305,18 @@ impl Decoder {
     /// names, [`Decoder::leaf_names`]. A payload [`Decoder::decode`] refuses is refused with
     /// the same error.
     pub fn leaves<'a>(&self, data: &'a [u8], out: &mut Leaves<'a>) -> Result<(), DecodeError> {
-        out.values.clear();
+        self.leaves_after(data, out, 0)
+    }
+
+    /// [`Decoder::leaves`] appended after the first `keep` values of `out.values` (which stay;
+    /// the rest is cleared, and so is `out.shape`).
+    pub fn leaves_after<'a>(
+        &self,
+        data: &'a [u8],
+        out: &mut Leaves<'a>,
+        keep: usize,
+    ) -> Result<(), DecodeError> {
+        out.values.truncate(keep);
         out.shape.clear();
         let ok = Cursor::open(data, self.plan.wire).ok().and_then(|mut cur| {
             self.leaves_struct(&mut cur, self.plan.root, out).ok()?;
@@ -348,13 +359,8 @@ impl Decoder {
                 if n > 0 {
                     cur.align(p.size());
                 }
-                if n * p.size() > cur.remaining() {
-                    return Err(cur.err("array elements"));
-                }
-                out.values.reserve(n);
-                for _ in 0..n {
-                    out.values.push(read_scalar(cur, p)?);
-                }
+                let bytes = cur.take(n * p.size())?;
+                push_prims(bytes, p, cur.le, &mut out.values);
             } else {
                 for _ in 0..n {
                     self.leaves_elem(cur, f.elem, out)?;
@@ -439,6 +445,36 @@ impl Decoder {
             Elem::Struct(id) => self.names_struct(id, prefix, shape, out)?,
         }
         Some(())
+    }
+}
+
+/// The elements of a primitive array (`bytes` is exactly their run) as scalars.
+fn push_prims<'a>(bytes: &[u8], p: Prim, le: bool, out: &mut Vec<Scalar<'a>>) {
+    macro_rules! each {
+        ($t:ty, $n:literal, $v:expr) => {
+            out.extend(bytes.chunks_exact($n).map(|c| {
+                let a: [u8; $n] = c.try_into().expect("chunks_exact");
+                let x = if le {
+                    <$t>::from_le_bytes(a)
+                } else {
+                    <$t>::from_be_bytes(a)
+                };
+                $v(x)
+            }))
+        };
+    }
+    match p {
+        Prim::Bool => out.extend(bytes.iter().map(|&b| Scalar::Bool(b != 0))),
+        Prim::I8 => out.extend(bytes.iter().map(|&b| Scalar::I64(b as i8 as i64))),
+        Prim::U8 => out.extend(bytes.iter().map(|&b| Scalar::U64(b as u64))),
+        Prim::I16 => each!(i16, 2, |x| Scalar::I64(x as i64)),
+        Prim::U16 => each!(u16, 2, |x| Scalar::U64(x as u64)),
+        Prim::I32 => each!(i32, 4, |x| Scalar::I64(x as i64)),
+        Prim::U32 => each!(u32, 4, |x| Scalar::U64(x as u64)),
+        Prim::I64 => each!(i64, 8, Scalar::I64),
+        Prim::U64 => each!(u64, 8, Scalar::U64),
+        Prim::F32 => each!(f32, 4, |x| Scalar::F64(x as f64)),
+        Prim::F64 => each!(f64, 8, Scalar::F64),
     }
 }
 

@@ -382,13 +382,30 @@ mod tables {
         }
     }
 
-    /// Column builders, one per layout column.
+    /// Column builders, one per layout column: values, and which rows have one.
     enum Builder<'b> {
-        Bool(Vec<Option<bool>>),
-        I64(Vec<Option<i64>>),
-        U64(Vec<Option<u64>>),
-        F64(Vec<Option<f64>>),
+        Bool(Vec<bool>, Vec<bool>),
+        I64(Vec<i64>, Vec<bool>),
+        U64(Vec<u64>, Vec<bool>),
+        F64(Vec<f64>, Vec<bool>),
         Str(Vec<Option<std::borrow::Cow<'b, str>>>),
+    }
+
+    /// A column from values and validity (no copy when every row has a value).
+    macro_rules! column_of {
+        ($name:expr, $v:expr, $valid:expr) => {{
+            let (v, valid) = ($v, $valid);
+            if valid.iter().all(|&b| b) {
+                Column::new($name, v)
+            } else {
+                let o: Vec<Option<_>> = v
+                    .into_iter()
+                    .zip(valid)
+                    .map(|(x, ok)| ok.then_some(x))
+                    .collect();
+                Column::new($name, o)
+            }
+        }};
     }
 
     /// The batch as a data frame with the layout; rows are numbered from the batch's first in
@@ -403,10 +420,10 @@ mod tables {
             .kinds
             .iter()
             .map(|k| match k {
-                Kind::Bool => Builder::Bool(vec![None; n]),
-                Kind::I64 => Builder::I64(vec![None; n]),
-                Kind::U64 => Builder::U64(vec![None; n]),
-                Kind::F64 => Builder::F64(vec![None; n]),
+                Kind::Bool => Builder::Bool(vec![false; n], vec![false; n]),
+                Kind::I64 => Builder::I64(vec![0; n], vec![false; n]),
+                Kind::U64 => Builder::U64(vec![0; n], vec![false; n]),
+                Kind::F64 => Builder::F64(vec![0.0; n], vec![false; n]),
                 Kind::Str => Builder::Str(vec![None; n]),
             })
             .collect();
@@ -442,12 +459,12 @@ mod tables {
                 }
                 match (&mut cols[j], *cell) {
                     (_, Stored::Missing) => {}
-                    (Builder::Bool(v), Stored::Bool(x)) => v[i] = Some(x),
-                    (Builder::I64(v), Stored::I64(x)) => v[i] = Some(x),
-                    (Builder::U64(v), Stored::U64(x)) => v[i] = Some(x),
-                    (Builder::F64(v), Stored::F64(x)) => v[i] = Some(x),
-                    (Builder::F64(v), Stored::I64(x)) => v[i] = Some(x as f64),
-                    (Builder::F64(v), Stored::U64(x)) => v[i] = Some(x as f64),
+                    (Builder::Bool(v, ok), Stored::Bool(x)) => (v[i], ok[i]) = (x, true),
+                    (Builder::I64(v, ok), Stored::I64(x)) => (v[i], ok[i]) = (x, true),
+                    (Builder::U64(v, ok), Stored::U64(x)) => (v[i], ok[i]) = (x, true),
+                    (Builder::F64(v, ok), Stored::F64(x)) => (v[i], ok[i]) = (x, true),
+                    (Builder::F64(v, ok), Stored::I64(x)) => (v[i], ok[i]) = (x as f64, true),
+                    (Builder::F64(v, ok), Stored::U64(x)) => (v[i], ok[i]) = (x as f64, true),
                     (Builder::Str(v), c) => {
                         v[i] = Some(match c {
                             Stored::Str(a, e) => b.str(a, e).into(),
@@ -469,10 +486,10 @@ mod tables {
             .map(|(name, b)| {
                 let name = PlSmallStr::from_str(name);
                 match b {
-                    Builder::Bool(v) => Column::new(name, v),
-                    Builder::I64(v) => Column::new(name, v),
-                    Builder::U64(v) => Column::new(name, v),
-                    Builder::F64(v) => Column::new(name, v),
+                    Builder::Bool(v, ok) => column_of!(name, v, ok),
+                    Builder::I64(v, ok) => column_of!(name, v, ok),
+                    Builder::U64(v, ok) => column_of!(name, v, ok),
+                    Builder::F64(v, ok) => column_of!(name, v, ok),
                     Builder::Str(v) => {
                         let v: Vec<Option<&str>> = v.iter().map(|s| s.as_deref()).collect();
                         Column::new(name, v)

@@ -1,0 +1,147 @@
+//! `export` of messages as CSV, Parquet and JSON lines, checked cell by cell against rosbags'
+//! deserialization of the same messages (flattened in Python with the naming `export`
+//! documents), for a real ROS1 bag (IMU, odometry: fixed-size arrays, strings) and the demo
+//! MCAP (JointState: sequences of strings and floats; more rows than one batch).
+//!
+//! CSV and Parquet need the `tables` feature; without it the same rows are checked in JSON
+//! lines only, and CSV/Parquet are checked to be refused.
+
+mod common;
+
+/// Python: every message of `topic` deserialized by rosbags and flattened; then the exported
+/// file (csv, parquet or jsonl) read back and compared with it exactly (floats bit for bit,
+/// through their text for CSV).
+const ORACLE: &str = r#"
+import sys, json, math
+from pathlib import Path
+import numpy as np
+from rosbags.highlevel import AnyReader
+
+rec, topic, out = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
+
+def flat(prefix, v, row):
+    if hasattr(v, '__dataclass_fields__'):
+        for f in v.__dataclass_fields__:
+            if f == '__msgtype__':
+                continue
+            flat(f'{prefix}.{f}' if prefix else f, getattr(v, f), row)
+    elif isinstance(v, np.ndarray):
+        for i, x in enumerate(v.tolist()):
+            row[f'{prefix}[{i}]'] = x
+    elif isinstance(v, (list, tuple)):
+        for i, x in enumerate(v):
+            flat(f'{prefix}[{i}]', x, row)
+    else:
+        row[prefix] = v
+
+want = []
+with AnyReader([rec]) as r:
+    conns = [c for c in r.connections if c.topic == topic]
+    for c, t, raw in r.messages(connections=conns):
+        m = r.deserialize(raw, c.msgtype)
+        row = {'log_time_ns': t}
+        h = getattr(m, 'header', None)
+        if h is not None:
+            row['stamp_ns'] = h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
+        flat('', m, row)
+        want.append(row)
+assert want, 'no messages'
+
+if out.endswith('.jsonl'):
+    got = [json.loads(l) for l in open(out)]
+else:
+    import polars as pl
+    if out.endswith('.csv'):
+        # Every column as text, so floats are compared through the digits written.
+        df = pl.read_csv(out, infer_schema=False)
+    else:
+        df = pl.read_parquet(out)
+    got = df.to_dicts()
+
+assert len(got) == len(want), (len(got), len(want))
+cols = list(want[0].keys())
+if not out.endswith('.jsonl'):
+    import polars as pl
+    names = pl.read_parquet(out).columns if out.endswith('.parquet') else pl.read_csv(out, n_rows=1).columns
+    assert names == cols, (names[:8], cols[:8])
+
+def same(g, w):
+    if isinstance(g, str) and not isinstance(w, str):
+        # CSV text
+        if isinstance(w, bool):
+            return g == ('true' if w else 'false')
+        if isinstance(w, int):
+            return int(g) == w
+        return float(g) == w or (math.isnan(w) and g.lower() == 'nan')
+    if isinstance(w, float) and math.isnan(w):
+        return g is None or (isinstance(g, float) and math.isnan(g))
+    if isinstance(w, float) and math.isinf(w) and out.endswith('.jsonl'):
+        return g is None
+    return g == w and type(g) == type(w) or (isinstance(w, float) and g == w)
+
+bad = 0
+for i, (g, w) in enumerate(zip(got, want)):
+    if set(g) != set(w):
+        raise SystemExit(f'row {i}: columns differ: {sorted(set(g) ^ set(w))[:5]}')
+    for k, wv in w.items():
+        if not same(g[k], wv):
+            bad += 1
+            if bad < 5:
+                print(f'row {i} {k}: got {g[k]!r}, want {wv!r}')
+assert bad == 0, f'{bad} cells differ'
+print(f'ok {len(got)} rows {len(cols)} columns')
+"#;
+
+fn export(rec: &std::path::Path, topic: &str, out: &std::path::Path, fmt: &str) -> (i32, String) {
+    let o = common::odocal()
+        .args([
+            "export", "--quiet", "--topic", topic, "--format", fmt, "--out",
+        ])
+        .arg(out)
+        .arg(rec)
+        .output()
+        .unwrap();
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn every_cell_agrees_with_rosbags_in_every_format() {
+    let dir = common::tempdir();
+    let cases = [
+        (
+            common::shared_data("jackal_odom_imu.bag"),
+            "/imu/data",
+            3061,
+        ),
+        (
+            common::shared_data("jackal_odom_imu.bag"),
+            "/jackal_velocity_controller/odom",
+            0,
+        ),
+        (common::fixture("demo/session.mcap"), "/joint_states", 8193),
+    ];
+    for (rec, topic, at_least) in &cases {
+        for fmt in ["jsonl", "csv", "parquet"] {
+            let out = dir
+                .path()
+                .join(format!("{}.{fmt}", topic.replace('/', "_")));
+            let (code, err) = export(rec, topic, &out, fmt);
+            if fmt != "jsonl" && !cfg!(feature = "tables") {
+                assert_eq!(code, 1, "{err}");
+                assert!(err.contains("`tables` feature"), "{err}");
+                continue;
+            }
+            assert_eq!(code, 0, "{topic} {fmt}: {err}");
+            let res = common::run_python(ORACLE, &[rec, topic, &out]);
+            let rows: usize = res
+                .split_whitespace()
+                .nth(1)
+                .and_then(|n| n.parse().ok())
+                .unwrap_or_else(|| panic!("{topic} {fmt}: {res}"));
+            assert!(rows >= *at_least, "{topic} {fmt}: {rows} rows");
+        }
+    }
+}
