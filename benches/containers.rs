@@ -9,6 +9,9 @@
 //!    `/imu` message deserialized and written as one CSV row of all its fields;
 //!
 //! and the peak resident memory of `odocal export` for every `--format` (csv, parquet, jsonl).
+//! Two more measurements: a narrow extraction (`--fields angular_velocity.z` to CSV) against
+//! the floor, and the peak memory on the zstd MCAP's messages repeated `ODOCAL_BENCH_REPEAT`
+//! times (default 8; memory must stay below the target however long the file).
 //!
 //! The recordings are made at bench time: `odocal simulate` writes the MCAP (zstd chunks),
 //! rosbags' `rosbags-convert` turns it into the two ROS1 bags (rosbag's 1 MB chunks, lz4 and
@@ -208,6 +211,57 @@ fn floor_bag(path: &Path) -> (Duration, usize) {
     (t.elapsed(), chunks.len())
 }
 
+/// Writes `src`'s messages `times` times, each copy shifted by the recording's span, into a
+/// zstd MCAP (the memory-flatness file: the same content, `times` × longer).
+fn repeat_mcap(src: &Path, dst: &Path, times: u64) {
+    use std::collections::BTreeMap;
+    let bytes = std::fs::read(src).unwrap();
+    let msgs: Vec<_> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .collect();
+    let t0 = msgs.iter().map(|m| m.log_time).min().unwrap();
+    let span = msgs.iter().map(|m| m.log_time).max().unwrap() - t0 + 1_000_000_000;
+    let tmp = dst.with_extension("partial");
+    let out = std::io::BufWriter::new(std::fs::File::create(&tmp).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .create(out)
+        .unwrap();
+    let mut ids: BTreeMap<u16, u16> = BTreeMap::new();
+    for m in &msgs {
+        if let std::collections::btree_map::Entry::Vacant(e) = ids.entry(m.channel.id) {
+            let schema = m.channel.schema.as_ref().unwrap();
+            let sid = w
+                .add_schema(&schema.name, &schema.encoding, &schema.data)
+                .unwrap();
+            let cid = w
+                .add_channel(
+                    sid,
+                    &m.channel.topic,
+                    &m.channel.message_encoding,
+                    &m.channel.metadata,
+                )
+                .unwrap();
+            e.insert(cid);
+        }
+    }
+    for k in 0..times {
+        for m in &msgs {
+            let h = mcap::records::MessageHeader {
+                channel_id: ids[&m.channel.id],
+                sequence: m.sequence,
+                log_time: m.log_time + k * span,
+                publish_time: m.publish_time + k * span,
+            };
+            w.write_to_known_channel(&h, &m.data).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    drop(w);
+    std::fs::rename(&tmp, dst).unwrap();
+}
+
 struct Row {
     name: &'static str,
     size_mb: f64,
@@ -218,9 +272,42 @@ struct Row {
     csv_1thread: Option<Duration>,
     jsonl: Duration,
     jsonl_1thread: Duration,
+    /// `--fields angular_velocity.z` to CSV (`None` without `tables`).
+    narrow: Option<Duration>,
     rosbags: Duration,
     rss: Vec<(&'static str, f64)>,
     rosbags_target: Option<f64>,
+}
+
+/// The narrow extraction: one field (plus the two time columns).
+const NARROW: &str = "angular_velocity.z";
+
+/// `odocal export REC --topic /imu --format F` (all fields, or `fields`); time and peak RSS.
+fn export(
+    dir: &Path,
+    rec: &Path,
+    format: &str,
+    threads: Option<&str>,
+    fields: Option<&str>,
+) -> (Duration, f64) {
+    let out = dir.join(format!("out.{format}"));
+    let mut c = odocal();
+    c.args(["export", "--quiet", "--force", "--topic", TOPIC, "--format"])
+        .arg(format)
+        .arg("--out")
+        .arg(&out)
+        .arg(rec);
+    if let Some(t) = threads {
+        c.args(["--threads", t]);
+    }
+    if let Some(f) = fields {
+        c.args(["--fields", f]);
+    }
+    run(c)
+}
+
+fn export_fields(dir: &Path, rec: &Path, format: &str, fields: &str) -> (Duration, f64) {
+    export(dir, rec, format, None, Some(fields))
 }
 
 fn secs(d: Duration) -> f64 {
@@ -296,19 +383,8 @@ fn main() {
             }
         });
         let chunks = chunks[0];
-        let export = |format: &str, threads: Option<&str>| {
-            let out = dir.join(format!("out.{format}"));
-            let mut c = odocal();
-            c.args(["export", "--quiet", "--force", "--topic", TOPIC, "--format"])
-                .arg(format)
-                .arg("--out")
-                .arg(&out)
-                .arg(path);
-            if let Some(t) = threads {
-                c.args(["--threads", t]);
-            }
-            run(c)
-        };
+        let export =
+            |format: &str, threads: Option<&str>| export(&dir, path, format, threads, None);
         let tables = cfg!(feature = "tables");
         let mut rss = Vec::new();
         let (mut csv, mut csv_1thread) = (None, None);
@@ -321,6 +397,7 @@ fn main() {
         let (jsonl, r) = best(RUNS, || export("jsonl", None));
         rss.push(("jsonl", r.iter().copied().fold(0.0, f64::max)));
         let (jsonl_1thread, _) = best(RUNS, || export("jsonl", Some("1")));
+        let narrow = tables.then(|| best(RUNS, || export_fields(&dir, path, "csv", NARROW)).0);
         if tables {
             let (_, r) = best(1, || export("parquet", None));
             rss.push(("parquet", r[0]));
@@ -362,6 +439,7 @@ fn main() {
             csv_1thread,
             jsonl,
             jsonl_1thread,
+            narrow,
             rosbags,
             rss,
             rosbags_target: target,
@@ -428,6 +506,71 @@ fn main() {
             }
         }
     }
+    println!();
+    println!("narrow extraction (`--fields {NARROW}`, csv):");
+    println!("| container | floor 1 thread s | odocal s | floor/odocal |");
+    println!("|---|---|---|---|");
+    for r in &rows {
+        if let Some(n) = r.narrow {
+            println!(
+                "| {} | {:.3} | {:.3} | {:.2} |",
+                r.name,
+                secs(r.floor),
+                secs(n),
+                secs(r.floor) / secs(n)
+            );
+        }
+    }
+
+    // Memory flat in the file size: the zstd MCAP's messages REPEAT times over.
+    let repeat: u64 = std::env::var("ODOCAL_BENCH_REPEAT")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(8);
+    if repeat > 1 && cfg!(feature = "tables") {
+        let big = dir.join(format!("session_x{repeat}.mcap"));
+        if !big.exists() {
+            repeat_mcap(&mcap, &big, repeat);
+        }
+        let big_mb = std::fs::metadata(&big).unwrap().len() as f64 / 1e6;
+        let small = &rows[0].rss;
+        println!();
+        println!(
+            "memory: the zstd MCAP repeated {repeat} times ({big_mb:.0} MB) against the original ({:.0} MB):",
+            rows[0].size_mb
+        );
+        println!(
+            "| --format | peak RSS MB, original | peak RSS MB, ×{repeat} | time s, ×{repeat} |"
+        );
+        println!("|---|---|---|---|");
+        for (f, fields) in [
+            ("csv", None),
+            ("parquet", None),
+            ("jsonl", None),
+            ("csv", Some(NARROW)),
+        ] {
+            let (t, mb) = export(&dir, &big, f, None, fields);
+            let name = if fields.is_some() {
+                format!("{f} --fields {NARROW}")
+            } else {
+                f.to_string()
+            };
+            let orig = small
+                .iter()
+                .find(|(g, _)| *g == f && fields.is_none())
+                .map_or("-".into(), |(_, m)| format!("{m:.0}"));
+            println!("| {name} | {orig} | {mb:.0} | {:.2} |", secs(t));
+            if mb >= RSS_TARGET_MB {
+                missed.push(format!(
+                    "×{repeat} file: peak RSS of --format {name} is {mb:.0} MB, target < {RSS_TARGET_MB} MB"
+                ));
+            }
+        }
+        let _ = std::fs::remove_file(dir.join("out.csv"));
+        let _ = std::fs::remove_file(dir.join("out.parquet"));
+        let _ = std::fs::remove_file(dir.join("out.jsonl"));
+    }
+
     if let Some(k) = keep {
         println!("recordings kept in {}", k.display());
     }

@@ -3,8 +3,7 @@
 //! documents), for a real ROS1 bag (IMU, odometry: fixed-size arrays, strings) and the demo
 //! MCAP (JointState: sequences of strings and floats; more rows than one batch).
 //!
-//! CSV and Parquet need the `tables` feature; without it the same rows are checked in JSON
-//! lines only, and CSV/Parquet are checked to be refused.
+//! Parquet needs the `tables` feature; without it Parquet is checked to be refused.
 
 mod common;
 
@@ -129,7 +128,7 @@ fn every_cell_agrees_with_rosbags_in_every_format() {
                 .path()
                 .join(format!("{}.{fmt}", topic.replace('/', "_")));
             let (code, err) = export(rec, topic, &out, fmt);
-            if fmt != "jsonl" && !cfg!(feature = "tables") {
+            if fmt == "parquet" && !cfg!(feature = "tables") {
                 assert_eq!(code, 1, "{err}");
                 assert!(err.contains("`tables` feature"), "{err}");
                 continue;

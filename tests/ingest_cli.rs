@@ -226,7 +226,7 @@ fn export_csv_parquet_or_clear_refusal() {
             .arg(jackal())
             .output()
             .unwrap();
-        if cfg!(feature = "tables") {
+        if fmt == "csv" || cfg!(feature = "tables") {
             assert_eq!(
                 out.status.code(),
                 Some(0),

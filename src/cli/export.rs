@@ -203,7 +203,14 @@ impl RowMaker {
                 let base = row.len();
                 dec.leaves_after(data, leaves, base)?;
                 let info = match last {
-                    Some((shape, info)) if *shape == leaves.shape => info.clone(),
+                    // (Length first: most types have no sequence, and slice equality of two
+                    // empty vectors still calls memcmp.)
+                    Some((shape, info))
+                        if shape.len() == leaves.shape.len()
+                            && (shape.is_empty() || *shape == leaves.shape) =>
+                    {
+                        info.clone()
+                    }
                     _ => {
                         let info = match shapes.get(&leaves.shape) {
                             Some(i) => i.clone(),
@@ -328,11 +335,9 @@ pub type Producer<'a> = dyn FnMut(&mut RowSink<'_>) -> anyhow::Result<ReadReport
 /// Writes the rows as they come, in batches handed to a writer thread (so decoding and
 /// formatting run side by side): JSON lines, CSV and Parquet, memory flat in the number of
 /// rows. CSV and Parquet columns and their types are those of the first batch.
-/// `threads` formats CSV (0: all cores).
 pub fn write_rows(
     format: TableFormat,
     file: &mut std::fs::File,
-    threads: usize,
     produce: &mut Producer<'_>,
 ) -> anyhow::Result<ReadReport> {
     if matches!(format, TableFormat::Tum | TableFormat::Json) {
@@ -342,7 +347,7 @@ pub fn write_rows(
     let (give_back, spare) = std::sync::mpsc::channel::<batch::Batch>();
     std::thread::scope(|scope| {
         let writer = scope.spawn(move || -> anyhow::Result<()> {
-            let mut w = batch::Writer::new(format, file, threads)?;
+            let mut w = batch::Writer::new(format, file)?;
             for b in batches {
                 w.write(&b)?;
                 let _ = give_back.send(b);
@@ -350,14 +355,26 @@ pub fn write_rows(
             w.finish()
         });
         let mut current = batch::Batch::default();
+        let mut made = 1;
         let mut sent_ok = true;
         let res = produce(&mut |row| {
             current.push(row);
             if current.full() {
-                let next = spare
-                    .try_recv()
-                    .map(batch::Batch::reset)
-                    .unwrap_or_default();
+                // Two batches in all: this one, and the one being written (returned when
+                // written), so memory does not grow with the number of rows.
+                let next = if made < 2 {
+                    made += 1;
+                    spare.try_recv().unwrap_or_default()
+                } else {
+                    match spare.recv() {
+                        Ok(b) => b,
+                        Err(_) => {
+                            sent_ok = false;
+                            bail!("the output writer stopped");
+                        }
+                    }
+                }
+                .reset();
                 let end = current.end();
                 let full = std::mem::replace(&mut current, next.starting_at(end));
                 if to_writer.send(full).is_err() {
@@ -406,16 +423,15 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     if matches!(args.format, TableFormat::Tum | TableFormat::Json) {
         bail!("--format {:?} is for trajectories (--trajectory); messages export as csv, parquet or jsonl", args.format);
     }
-    if args.format != TableFormat::Jsonl && !cfg!(feature = "tables") {
-        bail!("odocal was built without the `tables` feature: CSV/Parquet export is unavailable; use --format jsonl or rebuild with `--features tables`");
+    if args.format == TableFormat::Parquet && !cfg!(feature = "tables") {
+        bail!("odocal was built without the `tables` feature: Parquet export is unavailable; use --format csv or jsonl, or rebuild with `--features tables`");
     }
     let tmp = crate::output::atomic::TempTarget::new(&args.out, args.force)?;
     let mut file = tmp.create_file()?;
     let mut rec = ingest::open(&args.rec)?;
     args.window.apply(&mut rec)?;
     let pb = progress_bar(&rec, &topic, args.quiet);
-    let threads = args.window.threads.map_or(0, |n| n as usize);
-    let report = write_rows(args.format, &mut file, threads, &mut |sink| {
+    let report = write_rows(args.format, &mut file, &mut |sink| {
         export_messages(&rec, &topic, &args.fields, &pb, sink)
     })?;
     pb.finish_and_clear();

@@ -860,7 +860,10 @@ pub(crate) fn release(map: &memmap2::Mmap, offset: usize, len: usize) {
     // never touched otherwise): release some slack past the record as well. Releasing pages
     // not read yet is harmless, they are faulted in again when needed.
     const SLACK: usize = 256 << 10;
-    let start = offset / PAGE * PAGE;
+    // Fault-around works in aligned windows (64 KiB by default), so the pages just before the
+    // record are mapped by its first access, after the record before it was released.
+    const BEFORE: usize = 64 << 10;
+    let start = offset.saturating_sub(BEFORE) / PAGE * PAGE;
     let end = (offset.saturating_add(len).saturating_add(SLACK)).min(map.len());
     if end > start {
         // SAFETY: the map is a read-only, file-backed shared mapping and the range lies inside

@@ -104,11 +104,22 @@ impl Batch {
         self.rows.len()
     }
 
-    /// Row `i`: its columns and cells.
-    fn row(&self, i: usize) -> (&Arc<Columns>, &[Stored]) {
+    /// Row `i`: the slot of its columns in [`Batch::shapes`], and its cells.
+    fn row(&self, i: usize) -> (usize, &[Stored]) {
         let (slot, a) = self.rows[i];
         let b = self.rows.get(i + 1).map_or(self.cells.len(), |r| r.1);
-        (&self.shapes[slot], &self.cells[a..b])
+        (slot, &self.cells[a..b])
+    }
+
+    /// The columns of the batch's rows, by slot.
+    fn shapes(&self) -> &[Arc<Columns>] {
+        &self.shapes
+    }
+
+    /// Number (from 1, counted over the export) of the first row with columns `slot`.
+    fn first_row_of(&self, slot: usize) -> u64 {
+        let i = self.rows.iter().position(|r| r.0 == slot).unwrap_or(0);
+        self.first + i as u64 + 1
     }
 
     fn str(&self, a: usize, b: usize) -> &str {
@@ -119,30 +130,26 @@ impl Batch {
 /// The writer thread's end: one output format.
 pub enum Writer<'f> {
     Jsonl(JsonlWriter<'f>),
+    Csv(Box<CsvWriter<'f>>),
     #[cfg(feature = "tables")]
-    Table(Box<tables::TableWriter<'f>>),
+    Parquet(Box<parquet::ParquetWriter<'f>>),
 }
 
 impl<'f> Writer<'f> {
-    /// `threads` formats CSV (0: all cores).
-    pub fn new(
-        format: TableFormat,
-        file: &'f mut std::fs::File,
-        threads: usize,
-    ) -> anyhow::Result<Writer<'f>> {
+    pub fn new(format: TableFormat, file: &'f mut std::fs::File) -> anyhow::Result<Writer<'f>> {
         Ok(match format {
             TableFormat::Jsonl => Writer::Jsonl(JsonlWriter {
                 w: std::io::BufWriter::with_capacity(1 << 20, file),
-                keys: HashMap::new(),
             }),
+            TableFormat::Csv => Writer::Csv(Box::new(CsvWriter {
+                w: std::io::BufWriter::with_capacity(1 << 20, file),
+                layout: None,
+            })),
             #[cfg(feature = "tables")]
-            TableFormat::Csv | TableFormat::Parquet => {
-                Writer::Table(Box::new(tables::TableWriter::new(format, file, threads)))
-            }
+            TableFormat::Parquet => Writer::Parquet(Box::new(parquet::ParquetWriter::new(file))),
             #[cfg(not(feature = "tables"))]
-            TableFormat::Csv | TableFormat::Parquet => {
-                let _ = threads;
-                anyhow::bail!("odocal was built without the `tables` feature: CSV/Parquet export is unavailable; use --format jsonl")
+            TableFormat::Parquet => {
+                anyhow::bail!("odocal was built without the `tables` feature: Parquet export is unavailable; use --format csv or jsonl, or rebuild with `--features tables`")
             }
             TableFormat::Tum | TableFormat::Json => {
                 anyhow::bail!("--format {format:?} is for trajectories (--trajectory)")
@@ -153,16 +160,24 @@ impl<'f> Writer<'f> {
     pub fn write(&mut self, b: &Batch) -> anyhow::Result<()> {
         match self {
             Writer::Jsonl(w) => w.write(b),
+            Writer::Csv(w) => w.write(b),
             #[cfg(feature = "tables")]
-            Writer::Table(w) => w.write(b),
+            Writer::Parquet(w) => w.write(b),
         }
     }
 
     pub fn finish(self) -> anyhow::Result<()> {
         match self {
             Writer::Jsonl(mut w) => Ok(w.w.flush()?),
+            Writer::Csv(mut w) => {
+                if w.layout.is_none() {
+                    // No rows: an empty file, as for an empty table.
+                    w.write(&Batch::default())?;
+                }
+                Ok(w.w.flush()?)
+            }
             #[cfg(feature = "tables")]
-            Writer::Table(w) => w.finish(),
+            Writer::Parquet(w) => w.finish(),
         }
     }
 }
@@ -171,30 +186,28 @@ impl<'f> Writer<'f> {
 /// (non-finite floats, which JSON cannot hold, as `null`).
 pub struct JsonlWriter<'f> {
     w: std::io::BufWriter<&'f mut std::fs::File>,
-    /// `"name":` of every column, JSON-escaped, per columns id.
-    keys: HashMap<u64, Vec<Vec<u8>>>,
 }
 
 impl JsonlWriter<'_> {
     fn write(&mut self, b: &Batch) -> anyhow::Result<()> {
-        for i in 0..b.len() {
-            let (cols, cells) = b.row(i);
-            if !self.keys.contains_key(&cols.id()) {
-                if self.keys.len() >= MAX_SHAPES {
-                    self.keys.clear();
-                }
-                let keys = cols
-                    .names
+        // `"name":` of every column, JSON-escaped, per slot.
+        let keys = b
+            .shapes()
+            .iter()
+            .map(|cols| {
+                cols.names
                     .iter()
                     .map(|n| {
                         let mut k = serde_json::to_vec(n)?;
                         k.push(b':');
                         Ok(k)
                     })
-                    .collect::<serde_json::Result<Vec<_>>>()?;
-                self.keys.insert(cols.id(), keys);
-            }
-            let keys = &self.keys[&cols.id()];
+                    .collect::<serde_json::Result<Vec<_>>>()
+            })
+            .collect::<serde_json::Result<Vec<_>>>()?;
+        for i in 0..b.len() {
+            let (slot, cells) = b.row(i);
+            let keys = &keys[slot];
             let w = &mut self.w;
             w.write_all(b"{")?;
             let mut first = true;
@@ -210,8 +223,8 @@ impl JsonlWriter<'_> {
                 match *c {
                     Stored::Missing => {}
                     Stored::Bool(x) => w.write_all(if x { b"true" } else { b"false" })?,
-                    Stored::I64(x) => serde_json::to_writer(&mut *w, &x)?,
-                    Stored::U64(x) => serde_json::to_writer(&mut *w, &x)?,
+                    Stored::I64(x) => w.write_all(itoa::Buffer::new().format(x).as_bytes())?,
+                    Stored::U64(x) => w.write_all(itoa::Buffer::new().format(x).as_bytes())?,
                     Stored::F64(x) if x.is_finite() => serde_json::to_writer(&mut *w, &x)?,
                     Stored::F64(_) => w.write_all(b"null")?,
                     Stored::Str(a, e) => serde_json::to_writer(&mut *w, b.str(a, e))?,
@@ -223,160 +236,288 @@ impl JsonlWriter<'_> {
     }
 }
 
-#[cfg(feature = "tables")]
-mod tables {
-    use super::{Batch, Stored, TableFormat, BATCH_ROWS, MAX_SHAPES};
-    use anyhow::bail;
-    use polars::prelude::*;
-    use std::collections::HashMap;
+/// Kind of a table column.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kind {
+    Bool,
+    I64,
+    U64,
+    F64,
+    Str,
+}
 
-    enum Sink<'f> {
-        Csv(polars::io::csv::write::BatchedWriter<&'f mut std::fs::File>),
-        // Boxed: the Parquet writer is several times the size of the CSV one.
-        Parquet(Box<polars::io::parquet::write::BatchedWriter<&'f mut std::fs::File>>),
+/// The narrowest kind holding both (`None`: no cell seen yet).
+fn unify(k: Option<Kind>, c: &Stored) -> Option<Kind> {
+    let of = match c {
+        Stored::Missing => return k,
+        Stored::Bool(_) => Kind::Bool,
+        Stored::I64(_) => Kind::I64,
+        Stored::U64(_) => Kind::U64,
+        Stored::F64(_) => Kind::F64,
+        Stored::Str(..) => Kind::Str,
+    };
+    let numeric = |k: Kind| matches!(k, Kind::I64 | Kind::U64 | Kind::F64);
+    Some(match k {
+        None => of,
+        Some(k) if k == of => k,
+        Some(k) if numeric(k) && numeric(of) => Kind::F64,
+        Some(_) => Kind::Str,
+    })
+}
+
+#[inline]
+fn fits(kind: Kind, c: &Stored) -> bool {
+    match kind {
+        Kind::Bool => matches!(c, Stored::Bool(_) | Stored::Missing),
+        Kind::I64 => matches!(c, Stored::I64(_) | Stored::Missing),
+        Kind::U64 => matches!(c, Stored::U64(_) | Stored::Missing),
+        Kind::F64 => matches!(
+            c,
+            Stored::F64(_) | Stored::I64(_) | Stored::U64(_) | Stored::Missing
+        ),
+        Kind::Str => true,
     }
+}
 
-    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-    enum Kind {
-        Bool,
-        I64,
-        U64,
-        F64,
-        Str,
-    }
+/// The columns of a table, fixed by its first batch: the union of the rows' columns in
+/// first-seen order, typed by their cells (a column without any cell there holds strings).
+struct Layout {
+    order: Vec<String>,
+    index: HashMap<String, usize>,
+    kinds: Vec<Kind>,
+}
 
-    /// The narrowest kind holding both (`None`: no cell seen yet).
-    fn unify(k: Option<Kind>, c: &Stored) -> Option<Kind> {
-        let of = match c {
-            Stored::Missing => return k,
-            Stored::Bool(_) => Kind::Bool,
-            Stored::I64(_) => Kind::I64,
-            Stored::U64(_) => Kind::U64,
-            Stored::F64(_) => Kind::F64,
-            Stored::Str(..) => Kind::Str,
-        };
-        let numeric = |k: Kind| matches!(k, Kind::I64 | Kind::U64 | Kind::F64);
-        Some(match k {
-            None => of,
-            Some(k) if k == of => k,
-            Some(k) if numeric(k) && numeric(of) => Kind::F64,
-            Some(_) => Kind::Str,
-        })
-    }
-
-    fn fits(kind: Kind, c: &Stored) -> bool {
-        match kind {
-            Kind::Bool => matches!(c, Stored::Bool(_) | Stored::Missing),
-            Kind::I64 => matches!(c, Stored::I64(_) | Stored::Missing),
-            Kind::U64 => matches!(c, Stored::U64(_) | Stored::Missing),
-            Kind::F64 => matches!(
-                c,
-                Stored::F64(_) | Stored::I64(_) | Stored::U64(_) | Stored::Missing
-            ),
-            Kind::Str => true,
-        }
-    }
-
-    /// The columns fixed by the first batch: the union of its rows' columns in first-seen
-    /// order, typed by their cells (a column without any cell there holds strings).
-    struct Layout {
-        order: Vec<String>,
-        index: HashMap<String, usize>,
-        kinds: Vec<Kind>,
-    }
-
-    impl Layout {
-        fn of(b: &Batch) -> Layout {
-            let mut order: Vec<String> = Vec::new();
-            let mut index: HashMap<String, usize> = HashMap::new();
-            let mut kinds: Vec<Option<Kind>> = Vec::new();
-            let mut maps: HashMap<u64, Vec<usize>> = HashMap::new();
-            for i in 0..b.len() {
-                let (cols, cells) = b.row(i);
-                let map = maps.entry(cols.id()).or_insert_with(|| {
-                    cols.names
-                        .iter()
-                        .map(|n| {
-                            *index.entry(n.clone()).or_insert_with(|| {
-                                order.push(n.clone());
-                                kinds.push(None);
-                                order.len() - 1
-                            })
+impl Layout {
+    fn of(b: &Batch) -> Layout {
+        let mut order: Vec<String> = Vec::new();
+        let mut index: HashMap<String, usize> = HashMap::new();
+        let mut kinds: Vec<Option<Kind>> = Vec::new();
+        let mut maps: Vec<Option<Vec<usize>>> = vec![None; b.shapes().len()];
+        for i in 0..b.len() {
+            let (slot, cells) = b.row(i);
+            let map = maps[slot].get_or_insert_with(|| {
+                b.shapes()[slot]
+                    .names
+                    .iter()
+                    .map(|n| {
+                        *index.entry(n.clone()).or_insert_with(|| {
+                            order.push(n.clone());
+                            kinds.push(None);
+                            order.len() - 1
                         })
-                        .collect()
-                });
-                for (&j, c) in map.iter().zip(cells) {
-                    kinds[j] = unify(kinds[j], c);
-                }
+                    })
+                    .collect()
+            });
+            for (&j, c) in map.iter().zip(cells) {
+                kinds[j] = unify(kinds[j], c);
             }
-            Layout {
-                order,
-                index,
-                kinds: kinds.into_iter().map(|k| k.unwrap_or(Kind::Str)).collect(),
-            }
+        }
+        Layout {
+            order,
+            index,
+            kinds: kinds.into_iter().map(|k| k.unwrap_or(Kind::Str)).collect(),
         }
     }
 
-    /// Streams batches into a CSV or Parquet file.
-    pub struct TableWriter<'f> {
-        format: TableFormat,
-        threads: usize,
+    /// The column of every leaf, per slot of `b`; an error names the first message with a
+    /// column the layout does not have.
+    fn maps(&self, b: &Batch) -> anyhow::Result<Vec<Vec<usize>>> {
+        b.shapes()
+            .iter()
+            .enumerate()
+            .map(|(slot, c)| {
+                c.names
+                    .iter()
+                    .map(|k| {
+                        self.index.get(k).copied().ok_or_else(|| {
+                            anyhow::anyhow!(
+                                "message {} has a field `{k}` that none of the first {} messages had, so it has no column in this table; export with --format jsonl, or choose columns with --fields",
+                                b.first_row_of(slot),
+                                BATCH_ROWS
+                            )
+                        })
+                    })
+                    .collect::<anyhow::Result<Vec<_>>>()
+            })
+            .collect()
+    }
+
+    /// Checks that a cell fits its column.
+    #[inline]
+    fn check(&self, j: usize, cell: &Stored, row_no: u64) -> anyhow::Result<()> {
+        if fits(self.kinds[j], cell) {
+            Ok(())
+        } else {
+            Err(self.misfit(j, cell, row_no))
+        }
+    }
+
+    #[cold]
+    fn misfit(&self, j: usize, cell: &Stored, row_no: u64) -> anyhow::Error {
+        anyhow::anyhow!(
+            "message {row_no}: field `{}` changed type ({cell:?}) from the first {} messages; export with --format jsonl",
+            self.order[j],
+            BATCH_ROWS
+        )
+    }
+}
+
+/// CSV (RFC 4180; a field is quoted only when it holds a comma, a quote, a line break, or
+/// leading/trailing spaces, with quotes doubled): a header of the layout's columns, one line
+/// per row, absent cells empty. Floats in their shortest round-trip form (`zmij`, as polars
+/// writes them; `NaN`, `inf`, `-inf`), integers exact, booleans `true`/`false`.
+pub struct CsvWriter<'f> {
+    w: std::io::BufWriter<&'f mut std::fs::File>,
+    layout: Option<Layout>,
+}
+
+/// Appends one CSV field.
+pub fn csv_field(out: &mut Vec<u8>, s: &str) {
+    let b = s.as_bytes();
+    let quote = b.iter().any(|&c| matches!(c, b',' | b'"' | b'\n' | b'\r'))
+        || b.first() == Some(&b' ')
+        || b.last() == Some(&b' ');
+    if !quote {
+        out.extend_from_slice(b);
+        return;
+    }
+    out.push(b'"');
+    for &c in b {
+        if c == b'"' {
+            out.push(b'"');
+        }
+        out.push(c);
+    }
+    out.push(b'"');
+}
+
+impl CsvWriter<'_> {
+    fn write(&mut self, b: &Batch) -> anyhow::Result<()> {
+        let first = self.layout.is_none();
+        let layout = self.layout.get_or_insert_with(|| Layout::of(b));
+        if first {
+            let mut head = Vec::new();
+            for (j, n) in layout.order.iter().enumerate() {
+                if j > 0 {
+                    head.push(b',');
+                }
+                csv_field(&mut head, n);
+            }
+            head.push(b'\n');
+            self.w.write_all(&head)?;
+        }
+        let maps = layout.maps(b)?;
+        // Formatting is most of the work: the two halves of a large batch side by side.
+        let n = b.len();
+        let (one, two) = if n >= 2048 {
+            rayon::join(
+                || csv_lines(layout, &maps, b, 0..n / 2),
+                || csv_lines(layout, &maps, b, n / 2..n),
+            )
+        } else {
+            (csv_lines(layout, &maps, b, 0..n), Ok(Vec::new()))
+        };
+        self.w.write_all(&one?)?;
+        self.w.write_all(&two?)?;
+        Ok(())
+    }
+}
+
+/// The CSV lines of rows `rows` of a batch.
+fn csv_lines(
+    layout: &Layout,
+    maps: &[Vec<usize>],
+    b: &Batch,
+    rows: std::ops::Range<usize>,
+) -> anyhow::Result<Vec<u8>> {
+    let ncols = layout.order.len();
+    // Rows whose leaves are the layout's columns in order are written straight.
+    let identity: Vec<bool> = maps
+        .iter()
+        .map(|m| m.len() == ncols && m.iter().enumerate().all(|(k, &j)| k == j))
+        .collect();
+    let mut placed = vec![Stored::Missing; ncols];
+    let mut ints = itoa::Buffer::new();
+    let mut floats = zmij::Buffer::new();
+    let mut out = Vec::with_capacity(rows.len() * ncols * 12);
+    for i in rows {
+        let (slot, cells) = b.row(i);
+        let row_no = b.first + i as u64 + 1;
+        let cells = if identity[slot] {
+            for (j, cell) in cells.iter().enumerate() {
+                layout.check(j, cell, row_no)?;
+            }
+            cells
+        } else {
+            placed.fill(Stored::Missing);
+            for (&j, cell) in maps[slot].iter().zip(cells) {
+                layout.check(j, cell, row_no)?;
+                placed[j] = *cell;
+            }
+            &placed[..]
+        };
+        for (j, c) in cells.iter().enumerate() {
+            if j > 0 {
+                out.push(b',');
+            }
+            match *c {
+                Stored::Missing => {}
+                Stored::Bool(x) => out.extend_from_slice(if x { b"true" } else { b"false" }),
+                Stored::I64(x) => out.extend_from_slice(ints.format(x).as_bytes()),
+                Stored::U64(x) => out.extend_from_slice(ints.format(x).as_bytes()),
+                Stored::F64(x) => out.extend_from_slice(floats.format(x).as_bytes()),
+                Stored::Str(a, e) => csv_field(&mut out, b.str(a, e)),
+            }
+        }
+        out.push(b'\n');
+    }
+    Ok(out)
+}
+
+#[cfg(feature = "tables")]
+mod parquet {
+    use super::{Batch, Kind, Layout, Stored};
+    use polars::prelude::*;
+
+    /// Streams batches into a Parquet file, one row group per batch.
+    pub struct ParquetWriter<'f> {
         file: Option<&'f mut std::fs::File>,
         layout: Option<Layout>,
-        /// Column of every leaf, per columns id.
-        maps: HashMap<u64, Vec<usize>>,
-        sink: Option<Sink<'f>>,
+        sink: Option<Box<polars::io::parquet::write::BatchedWriter<&'f mut std::fs::File>>>,
     }
 
-    impl<'f> TableWriter<'f> {
-        pub fn new(format: TableFormat, file: &'f mut std::fs::File, threads: usize) -> Self {
-            TableWriter {
-                format,
-                threads,
+    impl<'f> ParquetWriter<'f> {
+        pub fn new(file: &'f mut std::fs::File) -> Self {
+            ParquetWriter {
                 file: Some(file),
                 layout: None,
-                maps: HashMap::new(),
                 sink: None,
             }
         }
 
         pub fn write(&mut self, b: &Batch) -> anyhow::Result<()> {
             let layout = self.layout.get_or_insert_with(|| Layout::of(b));
-            let df = frame(layout, &mut self.maps, b)?;
+            let df = frame(layout, b)?;
             if self.sink.is_none() {
                 let file = self.file.take().expect("file until the first batch");
                 let schema = df.schema().as_ref().clone();
-                self.sink = Some(match self.format {
-                    TableFormat::Csv => {
-                        let threads = match self.threads {
-                            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
-                            n => n,
-                        };
-                        Sink::Csv(CsvWriter::new(file).n_threads(threads).batched(&schema)?)
-                    }
-                    _ => Sink::Parquet(Box::new(ParquetWriter::new(file).batched(&schema)?)),
-                });
+                self.sink = Some(Box::new(
+                    polars::prelude::ParquetWriter::new(file).batched(&schema)?,
+                ));
             }
             if df.height() > 0 {
-                match self.sink.as_mut().expect("opened above") {
-                    Sink::Csv(w) => w.write_batch(&df)?,
-                    Sink::Parquet(w) => w.write_batch(&df)?,
-                }
+                self.sink.as_mut().expect("opened above").write_batch(&df)?;
             }
             Ok(())
         }
 
         pub fn finish(mut self) -> anyhow::Result<()> {
             if self.sink.is_none() {
-                // No rows: the header (CSV) or an empty file with no columns (Parquet).
+                // No rows: a file with no columns.
                 self.write(&Batch::default())?;
             }
-            match self.sink.as_mut() {
-                Some(Sink::Csv(w)) => w.finish()?,
-                Some(Sink::Parquet(w)) => {
-                    w.finish()?;
-                }
-                None => {}
+            if let Some(w) = self.sink.as_mut() {
+                w.finish()?;
             }
             Ok(())
         }
@@ -408,13 +549,8 @@ mod tables {
         }};
     }
 
-    /// The batch as a data frame with the layout; rows are numbered from the batch's first in
-    /// errors.
-    fn frame(
-        layout: &Layout,
-        maps: &mut HashMap<u64, Vec<usize>>,
-        b: &Batch,
-    ) -> anyhow::Result<DataFrame> {
+    /// The batch as a data frame with the layout.
+    fn frame(layout: &Layout, b: &Batch) -> anyhow::Result<DataFrame> {
         let n = b.len();
         let mut cols: Vec<Builder<'_>> = layout
             .kinds
@@ -427,36 +563,12 @@ mod tables {
                 Kind::Str => Builder::Str(vec![None; n]),
             })
             .collect();
+        let maps = layout.maps(b)?;
         for i in 0..n {
-            let (c, cells) = b.row(i);
+            let (slot, cells) = b.row(i);
             let row_no = b.first + i as u64 + 1;
-            if !maps.contains_key(&c.id()) {
-                if maps.len() >= MAX_SHAPES {
-                    maps.clear();
-                }
-                let map = c
-                    .names
-                    .iter()
-                    .map(|k| {
-                        layout.index.get(k).copied().ok_or_else(|| {
-                            anyhow::anyhow!(
-                                "message {row_no} has a field `{k}` that none of the first {} messages had, so it has no column in this table; export with --format jsonl, or choose columns with --fields",
-                                BATCH_ROWS
-                            )
-                        })
-                    })
-                    .collect::<anyhow::Result<Vec<_>>>()?;
-                maps.insert(c.id(), map);
-            }
-            let map = &maps[&c.id()];
-            for (&j, cell) in map.iter().zip(cells) {
-                if !fits(layout.kinds[j], cell) {
-                    bail!(
-                        "message {row_no}: field `{}` changed type ({cell:?}) from the first {} messages; export with --format jsonl",
-                        layout.order[j],
-                        BATCH_ROWS
-                    );
-                }
+            for (&j, cell) in maps[slot].iter().zip(cells) {
+                layout.check(j, cell, row_no)?;
                 match (&mut cols[j], *cell) {
                     (_, Stored::Missing) => {}
                     (Builder::Bool(v, ok), Stored::Bool(x)) => (v[i], ok[i]) = (x, true),
@@ -475,7 +587,7 @@ mod tables {
                             Stored::Missing => unreachable!("skipped above"),
                         })
                     }
-                    _ => unreachable!("fits() checked the kind"),
+                    _ => unreachable!("Layout::check() checked the kind"),
                 }
             }
         }
@@ -498,5 +610,28 @@ mod tables {
             })
             .collect();
         Ok(DataFrame::new(n, columns)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::csv_field;
+
+    fn field(s: &str) -> String {
+        let mut out = Vec::new();
+        csv_field(&mut out, s);
+        String::from_utf8(out).unwrap()
+    }
+
+    #[test]
+    fn csv_fields_are_quoted_only_where_rfc_4180_needs_it() {
+        assert_eq!(field("base_link"), "base_link");
+        assert_eq!(field(""), "");
+        assert_eq!(field("a,b"), "\"a,b\"");
+        assert_eq!(field("say \"hi\""), "\"say \"\"hi\"\"\"");
+        assert_eq!(field("two\nlines"), "\"two\nlines\"");
+        assert_eq!(field("cr\r"), "\"cr\r\"");
+        assert_eq!(field(" padded"), "\" padded\"");
+        assert_eq!(field("ünïcode"), "ünïcode");
     }
 }
