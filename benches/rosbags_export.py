@@ -14,18 +14,18 @@ import numpy as np
 from rosbags.highlevel import AnyReader
 
 
-def flatten(prefix, v, out):
+def flatten(v, out):
+    """Appends the leaves of a message in definition order (no names: the header row is
+    not part of the timed work, as for odocal)."""
     if hasattr(v, "__dataclass_fields__"):
         for name in v.__dataclass_fields__:
-            if name == "__msgtype__":
-                continue
-            flatten(f"{prefix}.{name}" if prefix else name, getattr(v, name), out)
+            if name != "__msgtype__":
+                flatten(getattr(v, name), out)
     elif isinstance(v, np.ndarray):
-        for i, x in enumerate(v.tolist()):
-            out.append(x)
+        out.extend(v.tolist())
     elif isinstance(v, (list, tuple)):
-        for i, x in enumerate(v):
-            flatten(f"{prefix}[{i}]", x, out)
+        for x in v:
+            flatten(x, out)
     else:
         out.append(v)
 
@@ -39,7 +39,7 @@ def main():
         for conn, t, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
             row = [t]
-            flatten("", msg, row)
+            flatten(msg, row)
             w.writerow(row)
             n += 1
     print(n)

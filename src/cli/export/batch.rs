@@ -205,35 +205,61 @@ impl JsonlWriter<'_> {
                     .collect::<serde_json::Result<Vec<_>>>()
             })
             .collect::<serde_json::Result<Vec<_>>>()?;
-        for i in 0..b.len() {
-            let (slot, cells) = b.row(i);
-            let keys = &keys[slot];
-            let w = &mut self.w;
-            w.write_all(b"{")?;
-            let mut first = true;
-            for (k, c) in keys.iter().zip(cells) {
-                if *c == Stored::Missing {
-                    continue;
-                }
-                if !first {
-                    w.write_all(b",")?;
-                }
-                first = false;
-                w.write_all(k)?;
-                match *c {
-                    Stored::Missing => {}
-                    Stored::Bool(x) => w.write_all(if x { b"true" } else { b"false" })?,
-                    Stored::I64(x) => w.write_all(itoa::Buffer::new().format(x).as_bytes())?,
-                    Stored::U64(x) => w.write_all(itoa::Buffer::new().format(x).as_bytes())?,
-                    Stored::F64(x) if x.is_finite() => serde_json::to_writer(&mut *w, &x)?,
-                    Stored::F64(_) => w.write_all(b"null")?,
-                    Stored::Str(a, e) => serde_json::to_writer(&mut *w, b.str(a, e))?,
-                }
-            }
-            w.write_all(b"}\n")?;
-        }
+        let (one, two) = halves(b.len(), |rows| jsonl_lines(&keys, b, rows));
+        self.w.write_all(&one?)?;
+        self.w.write_all(&two?)?;
         Ok(())
     }
+}
+
+/// `f` over the first and the second half of `0..n`, side by side when `n` is large enough
+/// for it to pay (formatting is most of an export's work).
+fn halves<T: Send>(
+    n: usize,
+    f: impl Fn(std::ops::Range<usize>) -> anyhow::Result<T> + Sync,
+) -> (anyhow::Result<T>, anyhow::Result<T>) {
+    if n >= 2048 {
+        rayon::join(|| f(0..n / 2), || f(n / 2..n))
+    } else {
+        (f(0..n), f(n..n))
+    }
+}
+
+/// The JSON lines of rows `rows` of a batch.
+fn jsonl_lines(
+    keys: &[Vec<Vec<u8>>],
+    b: &Batch,
+    rows: std::ops::Range<usize>,
+) -> anyhow::Result<Vec<u8>> {
+    let mut w: Vec<u8> = Vec::with_capacity(rows.len() * 512);
+    let mut ints = itoa::Buffer::new();
+    for i in rows {
+        let (slot, cells) = b.row(i);
+        let keys = &keys[slot];
+        w.push(b'{');
+        let mut first = true;
+        for (k, c) in keys.iter().zip(cells) {
+            if *c == Stored::Missing {
+                continue;
+            }
+            if !first {
+                w.push(b',');
+            }
+            first = false;
+            w.extend_from_slice(k);
+            match *c {
+                Stored::Missing => {}
+                Stored::Bool(x) => w.extend_from_slice(if x { b"true" } else { b"false" }),
+                Stored::I64(x) => w.extend_from_slice(ints.format(x).as_bytes()),
+                Stored::U64(x) => w.extend_from_slice(ints.format(x).as_bytes()),
+                Stored::F64(x) if x.is_finite() => serde_json::to_writer(&mut w, &x)?,
+                Stored::F64(_) => w.extend_from_slice(b"null"),
+                Stored::Str(a, e) => serde_json::to_writer(&mut w, b.str(a, e))?,
+            }
+        }
+        w.extend_from_slice(b"}\n");
+    }
+    Ok(w)
 }
 
 /// Kind of a table column.
@@ -407,16 +433,8 @@ impl CsvWriter<'_> {
             self.w.write_all(&head)?;
         }
         let maps = layout.maps(b)?;
-        // Formatting is most of the work: the two halves of a large batch side by side.
-        let n = b.len();
-        let (one, two) = if n >= 2048 {
-            rayon::join(
-                || csv_lines(layout, &maps, b, 0..n / 2),
-                || csv_lines(layout, &maps, b, n / 2..n),
-            )
-        } else {
-            (csv_lines(layout, &maps, b, 0..n), Ok(Vec::new()))
-        };
+        let layout = &*layout;
+        let (one, two) = halves(b.len(), |rows| csv_lines(layout, &maps, b, rows));
         self.w.write_all(&one?)?;
         self.w.write_all(&two?)?;
         Ok(())
