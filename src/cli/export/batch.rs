@@ -497,11 +497,19 @@ mod parquet {
     use super::{Batch, Kind, Layout, Stored};
     use polars::prelude::*;
 
-    /// Streams batches into a Parquet file, one row group per batch.
+    /// Rows per row group. polars keeps every row group's page headers and column metadata
+    /// (about 3 KB per column) until the file's page index is written at the end, so memory
+    /// grows with the number of row groups: large row groups keep that growth small (about
+    /// 2 MB per million rows of 43 columns) at the cost of one row group of data in memory.
+    pub const ROW_GROUP_ROWS: usize = 65536;
+
+    /// Streams batches into a Parquet file, [`ROW_GROUP_ROWS`] rows per row group.
     pub struct ParquetWriter<'f> {
         file: Option<&'f mut std::fs::File>,
         layout: Option<Layout>,
         sink: Option<Box<polars::io::parquet::write::BatchedWriter<&'f mut std::fs::File>>>,
+        /// Rows of the row group being gathered.
+        pending: Option<DataFrame>,
     }
 
     impl<'f> ParquetWriter<'f> {
@@ -510,6 +518,7 @@ mod parquet {
                 file: Some(file),
                 layout: None,
                 sink: None,
+                pending: None,
             }
         }
 
@@ -523,8 +532,28 @@ mod parquet {
                     polars::prelude::ParquetWriter::new(file).batched(&schema)?,
                 ));
             }
-            if df.height() > 0 {
-                self.sink.as_mut().expect("opened above").write_batch(&df)?;
+            match self.pending.as_mut() {
+                Some(p) => {
+                    p.vstack_mut(&df)?;
+                }
+                None => self.pending = Some(df),
+            }
+            if self
+                .pending
+                .as_ref()
+                .is_some_and(|p| p.height() >= ROW_GROUP_ROWS)
+            {
+                self.flush()?;
+            }
+            Ok(())
+        }
+
+        fn flush(&mut self) -> anyhow::Result<()> {
+            if let Some(mut p) = self.pending.take() {
+                if p.height() > 0 {
+                    p.rechunk_mut();
+                    self.sink.as_mut().expect("opened").write_batch(&p)?;
+                }
             }
             Ok(())
         }
@@ -534,6 +563,7 @@ mod parquet {
                 // No rows: a file with no columns.
                 self.write(&Batch::default())?;
             }
+            self.flush()?;
             if let Some(w) = self.sink.as_mut() {
                 w.finish()?;
             }
