@@ -36,9 +36,9 @@ pub struct WindowArgs {
     /// Read only up to this time (same forms as --start).
     #[arg(long, value_name = "S")]
     pub end: Option<crate::ingest::TimePoint>,
-    /// Threads decompressing chunks (default: all cores). Memory stays bounded (at most
-    /// two decompressed chunks waiting per thread) and the messages are delivered in the
-    /// same order whatever N.
+    /// Threads decompressing chunks, and formatting rows in `export` (default: all cores).
+    /// Memory stays bounded (at most two decompressed chunks waiting per thread) and the
+    /// messages are delivered in the same order whatever N.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=1024))]
     pub threads: Option<u32>,
 }
@@ -52,9 +52,16 @@ impl WindowArgs {
         }
     }
 
-    /// Sets the decompression threads of every later read (`--threads`; all cores without).
+    /// Sets the decompression threads of every later read (`--threads`; all cores without),
+    /// and sizes the process's compute pool (export formatting) to the same number.
     pub fn set_threads(&self) {
         crate::ingest::set_default_threads(self.threads.map_or(0, |n| n as usize));
+        if let Some(n) = self.threads {
+            // Fails only when the pool already exists (a second call): then it keeps its size.
+            let _ = rayon::ThreadPoolBuilder::new()
+                .num_threads(n as usize)
+                .build_global();
+        }
     }
 
     /// Restricts a recording to the window (relative times from its own start) and sets
