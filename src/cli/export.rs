@@ -1,7 +1,10 @@
 //! `odocal export`: messages of one topic as rows (CSV, Parquet, JSON lines).
 //!
-//! [`export_messages`] turns a topic into rows and is independent of the output format, so other
-//! export modes (e.g. a reconstructed trajectory) can sit beside it and share [`write_rows`].
+//! [`export_messages`] reads a topic and writes its messages as rows: each payload is decoded
+//! straight into a batch of rows ([`crate::msg::Decoder::leaves_into`], or a compiled
+//! [`crate::msg::Extractor`] for `--fields`), and a writer thread formats full batches, two
+//! halves side by side (`export/batch.rs`). `--trajectory` exports a reconstructed trajectory
+//! instead.
 
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -100,9 +103,6 @@ pub struct RowRef<'r, 'a> {
     pub values: &'r [Scalar<'a>],
 }
 
-/// Where rows go.
-pub type RowSink<'s> = dyn FnMut(RowRef<'_, '_>) -> anyhow::Result<()> + 's;
-
 /// Distinct payload shapes kept before the cache starts over (bounds memory on a topic whose
 /// every message has another shape).
 const MAX_SHAPES: usize = 256;
@@ -179,16 +179,16 @@ impl RowMaker {
         })
     }
 
-    /// The row of one payload in `leaves.values` (buffers reused), and its columns.
-    fn row<'a>(
+    /// Decodes one payload into the next row of `batch`. `scratch` and `shape` are reused
+    /// buffers. On error the batch is as before.
+    fn row_into<'a>(
         &mut self,
         log_time: u64,
         data: &'a [u8],
-        leaves: &mut Leaves<'a>,
-    ) -> anyhow::Result<Arc<Columns>> {
-        let row = &mut leaves.values;
-        row.clear();
-        row.push(Scalar::U64(log_time));
+        batch: &mut batch::Batch,
+        scratch: &mut Leaves<'a>,
+        shape: &mut Vec<u32>,
+    ) -> anyhow::Result<()> {
         match self {
             RowMaker::Full {
                 dec,
@@ -197,76 +197,46 @@ impl RowMaker {
                 last,
                 next_id,
             } => {
+                let start = batch.begin_row();
+                batch.cell(Scalar::U64(log_time));
                 if *stamp {
-                    row.push(Scalar::Missing);
+                    batch.cell(Scalar::Missing);
                 }
-                let base = row.len();
-                dec.leaves_after(data, leaves, base)?;
-                let info = match last {
-                    // (Length first: most types have no sequence, and slice equality of two
-                    // empty vectors still calls memcmp.)
-                    Some((shape, info))
-                        if shape.len() == leaves.shape.len()
-                            && (shape.is_empty() || *shape == leaves.shape) =>
-                    {
-                        info.clone()
-                    }
-                    _ => {
-                        let info = match shapes.get(&leaves.shape) {
-                            Some(i) => i.clone(),
-                            None => {
-                                let leaf_names =
-                                    dec.leaf_names(&leaves.shape).ok_or_else(|| {
-                                        anyhow::anyhow!("internal: a payload shape without names")
-                                    })?;
-                                let at = |n: &str| leaf_names.iter().position(|x| x == n);
-                                let stamp_at =
-                                    match (at("header.stamp.sec"), at("header.stamp.nanosec")) {
-                                        (Some(a), Some(b)) if *stamp => Some((a, b)),
-                                        _ => None,
-                                    };
-                                let mut names = vec!["log_time_ns".to_string()];
-                                if *stamp {
-                                    names.push("stamp_ns".into());
-                                }
-                                names.extend(leaf_names);
-                                *next_id += 1;
-                                let info = Arc::new(ShapeInfo {
-                                    cols: Arc::new(Columns {
-                                        id: *next_id,
-                                        names,
-                                    }),
-                                    stamp_at,
-                                });
-                                if shapes.len() >= MAX_SHAPES {
-                                    shapes.clear();
-                                }
-                                shapes.insert(leaves.shape.clone(), info.clone());
-                                info
-                            }
-                        };
-                        *last = Some((leaves.shape.clone(), info.clone()));
-                        info
+                let base = if *stamp { 2 } else { 1 };
+                shape.clear();
+                let decoded = dec.leaves_into(data, &mut batch::RowCells { batch, shape });
+                if let Err(e) = decoded {
+                    batch.abort_row(start);
+                    return Err(e.into());
+                }
+                let info = match shape_info(dec, *stamp, shapes, last, next_id, shape) {
+                    Ok(i) => i,
+                    Err(e) => {
+                        batch.abort_row(start);
+                        return Err(e);
                     }
                 };
                 if *stamp {
-                    let v = &leaves.values;
-                    let int = |i: usize| match v[base + i] {
-                        Scalar::I64(v) => Some(v),
-                        Scalar::U64(v) => Some(v as i64),
+                    let cells = batch.row_cells(start);
+                    let int = |i: usize| match cells[base + i] {
+                        batch::Stored::I64(v) => Some(v),
+                        batch::Stored::U64(v) => Some(v as i64),
                         _ => None,
                     };
-                    let ns = info
+                    cells[1] = info
                         .stamp_at
                         .and_then(|(a, b)| Some((int(a)?, int(b)?)))
-                        .map_or(Scalar::Missing, |(s, n)| {
-                            Scalar::I64(s.wrapping_mul(1_000_000_000).wrapping_add(n))
+                        .map_or(batch::Stored::Missing, |(s, n)| {
+                            batch::Stored::I64(s.wrapping_mul(1_000_000_000).wrapping_add(n))
                         });
-                    leaves.values[1] = ns;
                 }
-                Ok(info.cols.clone())
+                batch.end_row(start, &info.cols);
+                Ok(())
             }
             RowMaker::Fields { ex, cols, stamp } => {
+                let row = &mut scratch.values;
+                row.clear();
+                row.push(Scalar::U64(log_time));
                 let n = ex.paths().len();
                 let base = row.len();
                 row.resize(base + n, Scalar::Missing);
@@ -275,74 +245,84 @@ impl RowMaker {
                     // The stamp is compiled last; its column comes first.
                     row[base..].rotate_right(1);
                 }
-                Ok(cols.clone())
+                batch.push(RowRef { cols, values: row });
+                Ok(())
             }
         }
     }
+}
+
+/// The columns of payloads with `shape` (cached; the last shape first).
+fn shape_info(
+    dec: &Decoder,
+    stamp: bool,
+    shapes: &mut HashMap<Vec<u32>, Arc<ShapeInfo>>,
+    last: &mut Option<(Vec<u32>, Arc<ShapeInfo>)>,
+    next_id: &mut u64,
+    shape: &[u32],
+) -> anyhow::Result<Arc<ShapeInfo>> {
+    // (Length first: most types have no sequence, and slice equality of two empty vectors
+    // still calls memcmp.)
+    if let Some((s, info)) = last.as_ref() {
+        if s.len() == shape.len() && (s.is_empty() || s == shape) {
+            return Ok(info.clone());
+        }
+    }
+    let info = match shapes.get(shape) {
+        Some(i) => i.clone(),
+        None => {
+            let leaf_names = dec
+                .leaf_names(shape)
+                .ok_or_else(|| anyhow::anyhow!("internal: a payload shape without names"))?;
+            let at = |n: &str| leaf_names.iter().position(|x| x == n);
+            let stamp_at = match (at("header.stamp.sec"), at("header.stamp.nanosec")) {
+                (Some(a), Some(b)) if stamp => Some((a, b)),
+                _ => None,
+            };
+            let mut names = vec!["log_time_ns".to_string()];
+            if stamp {
+                names.push("stamp_ns".into());
+            }
+            names.extend(leaf_names);
+            *next_id += 1;
+            let info = Arc::new(ShapeInfo {
+                cols: Arc::new(Columns {
+                    id: *next_id,
+                    names,
+                }),
+                stamp_at,
+            });
+            if shapes.len() >= MAX_SHAPES {
+                shapes.clear();
+            }
+            shapes.insert(shape.to_vec(), info.clone());
+            info
+        }
+    };
+    *last = Some((shape.to_vec(), info.clone()));
+    Ok(info)
 }
 
 /// Progress is counted in steps of this many messages (reading the clock per message costs
 /// more than decoding some of them).
 const PROGRESS_STEP: u64 = 4096;
 
-/// Reads `topic` and hands one row per message to `sink`. Decoding errors stop the export with
-/// the topic, log time and reason.
+/// Exports `topic` of `rec` to `file`: the reading thread decodes each payload straight
+/// into a batch of rows; full batches go to a writer thread that formats them (two halves
+/// side by side) and writes them. At most two batches exist, so memory is flat in the number
+/// of messages. Decoding errors stop the export with the topic, log time and reason.
 pub fn export_messages(
     rec: &Recording,
     topic: &str,
     fields: &[String],
-    progress: &indicatif::ProgressBar,
-    sink: &mut RowSink<'_>,
-) -> anyhow::Result<ReadReport> {
-    let mut maker = RowMaker::new(rec, topic, fields)?;
-    let mut failure: Option<anyhow::Error> = None;
-    let mut leaves = Leaves::<'static>::default();
-    let mut count = 0u64;
-    let report = rec.read(&TopicFilter::topics([topic]), |m| {
-        count += 1;
-        if count.is_multiple_of(PROGRESS_STEP) {
-            progress.inc(PROGRESS_STEP);
-        }
-        let mut lv = std::mem::take(&mut leaves).recycle();
-        let res = maker
-            .row(m.log_time_ns, m.data, &mut lv)
-            .with_context(|| format!("topic {topic}, message at log time {} ns", m.log_time_ns))
-            .and_then(|cols| {
-                sink(RowRef {
-                    cols: &cols,
-                    values: &lv.values,
-                })
-            });
-        leaves = lv.recycle();
-        match res {
-            Ok(()) => ControlFlow::Continue(()),
-            Err(e) => {
-                failure = Some(e);
-                ControlFlow::Break(())
-            }
-        }
-    })?;
-    progress.inc(count % PROGRESS_STEP);
-    match failure {
-        Some(e) => Err(e),
-        None => Ok(report),
-    }
-}
-
-/// Something that hands rows to a row sink (e.g. [`export_messages`] bound to its arguments).
-pub type Producer<'a> = dyn FnMut(&mut RowSink<'_>) -> anyhow::Result<ReadReport> + 'a;
-
-/// Writes the rows as they come, in batches handed to a writer thread (so decoding and
-/// formatting run side by side): JSON lines, CSV and Parquet, memory flat in the number of
-/// rows. CSV and Parquet columns and their types are those of the first batch.
-pub fn write_rows(
     format: TableFormat,
     file: &mut std::fs::File,
-    produce: &mut Producer<'_>,
+    progress: &indicatif::ProgressBar,
 ) -> anyhow::Result<ReadReport> {
     if matches!(format, TableFormat::Tum | TableFormat::Json) {
         bail!("--format {format:?} is for trajectories (--trajectory)");
     }
+    let mut maker = RowMaker::new(rec, topic, fields)?;
     let (to_writer, batches) = std::sync::mpsc::sync_channel::<batch::Batch>(1);
     let (give_back, spare) = std::sync::mpsc::channel::<batch::Batch>();
     std::thread::scope(|scope| {
@@ -356,46 +336,73 @@ pub fn write_rows(
         });
         let mut current = batch::Batch::default();
         let mut made = 1;
-        let mut sent_ok = true;
-        let res = produce(&mut |row| {
-            current.push(row);
-            if current.full() {
-                // Two batches in all: this one, and the one being written (returned when
-                // written), so memory does not grow with the number of rows.
-                let next = if made < 2 {
-                    made += 1;
-                    spare.try_recv().unwrap_or_default()
-                } else {
-                    match spare.recv() {
-                        Ok(b) => b,
-                        Err(_) => {
-                            sent_ok = false;
-                            bail!("the output writer stopped");
-                        }
+        let mut failure: Option<anyhow::Error> = None;
+        let mut stopped = false;
+        let mut scratch = Leaves::<'static>::default();
+        let mut shape: Vec<u32> = Vec::new();
+        let mut count = 0u64;
+        let report = rec.read(&TopicFilter::topics([topic]), |m| {
+            count += 1;
+            if count.is_multiple_of(PROGRESS_STEP) {
+                progress.inc(PROGRESS_STEP);
+            }
+            let mut lv = std::mem::take(&mut scratch).recycle();
+            let res = maker
+                .row_into(m.log_time_ns, m.data, &mut current, &mut lv, &mut shape)
+                .with_context(|| {
+                    format!("topic {topic}, message at log time {} ns", m.log_time_ns)
+                });
+            scratch = lv.recycle();
+            if let Err(e) = res {
+                failure = Some(e);
+                return ControlFlow::Break(());
+            }
+            if !current.full() {
+                return ControlFlow::Continue(());
+            }
+            // Two batches in all: this one, and the one being written (returned when
+            // written), so memory does not grow with the number of rows.
+            let next = if made < 2 {
+                made += 1;
+                spare.try_recv().unwrap_or_default()
+            } else {
+                match spare.recv() {
+                    Ok(b) => b,
+                    Err(_) => {
+                        stopped = true;
+                        return ControlFlow::Break(());
                     }
                 }
-                .reset();
-                let end = current.end();
-                let full = std::mem::replace(&mut current, next.starting_at(end));
-                if to_writer.send(full).is_err() {
-                    sent_ok = false;
-                    bail!("the output writer stopped");
-                }
             }
-            Ok(())
+            .reset();
+            let end = current.end();
+            let full = std::mem::replace(&mut current, next.starting_at(end));
+            if to_writer.send(full).is_err() {
+                stopped = true;
+                return ControlFlow::Break(());
+            }
+            ControlFlow::Continue(())
         });
-        if sent_ok && !current.is_empty() {
+        progress.inc(count % PROGRESS_STEP);
+        if failure.is_none() && !stopped && !current.is_empty() {
             let _ = to_writer.send(current);
         }
         drop(to_writer);
         let written = writer
             .join()
             .map_err(|_| anyhow::anyhow!("the output writer panicked"))?;
-        // A writer error explains a stopped producer; otherwise the producer's own error.
+        // A writer error explains a stopped read; then a decoding error; then the read's own.
         written?;
-        res
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        if stopped {
+            bail!("the output writer stopped");
+        }
+        Ok(report?)
     })
 }
+
 fn progress_bar(rec: &Recording, topic: &str, quiet: bool) -> indicatif::ProgressBar {
     use std::io::IsTerminal;
     if quiet || !std::io::stderr().is_terminal() {
@@ -431,9 +438,7 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     let mut rec = ingest::open(&args.rec)?;
     args.window.apply(&mut rec)?;
     let pb = progress_bar(&rec, &topic, args.quiet);
-    let report = write_rows(args.format, &mut file, &mut |sink| {
-        export_messages(&rec, &topic, &args.fields, &pb, sink)
-    })?;
+    let report = export_messages(&rec, &topic, &args.fields, args.format, &mut file, &pb)?;
     pb.finish_and_clear();
     file.sync_all()
         .with_context(|| format!("cannot write {}", tmp.path().display()))?;

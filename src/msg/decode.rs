@@ -297,6 +297,34 @@ impl<'a> Leaves<'a> {
     }
 }
 
+/// Where [`Decoder::leaves_into`] puts a payload's leaves, in order.
+pub trait LeafSink<'a> {
+    /// The next leaf.
+    fn leaf(&mut self, v: Scalar<'a>);
+    /// The elements of a primitive array: `bytes` is exactly their run, in the payload's
+    /// byte order (`le`).
+    fn prims(&mut self, bytes: &[u8], p: Prim, le: bool) {
+        for_each_prim(bytes, p, le, |x| self.leaf(x));
+    }
+    /// A sequence of `n` elements begins (the shape).
+    fn sequence(&mut self, n: u32);
+}
+
+impl<'a> LeafSink<'a> for Leaves<'a> {
+    #[inline]
+    fn leaf(&mut self, v: Scalar<'a>) {
+        self.values.push(v);
+    }
+    #[inline]
+    fn prims(&mut self, bytes: &[u8], p: Prim, le: bool) {
+        push_prims(bytes, p, le, &mut self.values);
+    }
+    #[inline]
+    fn sequence(&mut self, n: u32) {
+        self.shape.push(n);
+    }
+}
+
 impl Decoder {
     /// Decodes a payload into its leaves, in the order and with the values of [`flatten`] of
     /// [`Decoder::decode`] (as [`Scalar`]s), without building the tree: no allocation beyond
@@ -318,6 +346,16 @@ impl Decoder {
     ) -> Result<(), DecodeError> {
         out.values.truncate(keep);
         out.shape.clear();
+        self.leaves_into(data, out)
+    }
+
+    /// [`Decoder::leaves`] into any [`LeafSink`] (which holds a partial payload when this
+    /// fails).
+    pub fn leaves_into<'a, S: LeafSink<'a>>(
+        &self,
+        data: &'a [u8],
+        out: &mut S,
+    ) -> Result<(), DecodeError> {
         let ok = Cursor::open(data, self.plan.wire).ok().and_then(|mut cur| {
             self.leaves_struct(&mut cur, self.plan.root, out).ok()?;
             let allowed = if self.plan.wire == Wire::Cdr { 3 } else { 0 };
@@ -336,11 +374,11 @@ impl Decoder {
         }
     }
 
-    fn leaves_struct<'a>(
+    fn leaves_struct<'a, S: LeafSink<'a>>(
         &self,
         cur: &mut Cursor<'a>,
         id: usize,
-        out: &mut Leaves<'a>,
+        out: &mut S,
     ) -> Result<(), RawErr> {
         for f in &self.plan.structs[id].fields {
             let n = match f.card {
@@ -351,7 +389,7 @@ impl Decoder {
                 Card::Fixed(n) => cur.fixed_count(n, min_elem(&self.plan, f.elem))?,
                 Card::Seq(_) => {
                     let n = cur.count(min_elem(&self.plan, f.elem))?;
-                    out.shape.push(n as u32);
+                    out.sequence(n as u32);
                     n
                 }
             };
@@ -360,7 +398,7 @@ impl Decoder {
                     cur.align(p.size());
                 }
                 let bytes = cur.take(n * p.size())?;
-                push_prims(bytes, p, cur.le, &mut out.values);
+                out.prims(bytes, p, cur.le);
             } else {
                 for _ in 0..n {
                     self.leaves_elem(cur, f.elem, out)?;
@@ -371,15 +409,15 @@ impl Decoder {
     }
 
     #[inline]
-    fn leaves_elem<'a>(
+    fn leaves_elem<'a, S: LeafSink<'a>>(
         &self,
         cur: &mut Cursor<'a>,
         elem: Elem,
-        out: &mut Leaves<'a>,
+        out: &mut S,
     ) -> Result<(), RawErr> {
         match elem {
-            Elem::Prim(p) => out.values.push(read_scalar(cur, p)?),
-            Elem::Str => out.values.push(Scalar::Str(cur.str()?)),
+            Elem::Prim(p) => out.leaf(read_scalar(cur, p)?),
+            Elem::Str => out.leaf(Scalar::Str(cur.str()?)),
             Elem::Struct(id) => self.leaves_struct(cur, id, out)?,
         }
         Ok(())
@@ -448,8 +486,39 @@ impl Decoder {
     }
 }
 
+/// Calls `f` with every element of a primitive array (`bytes` is exactly their run).
+#[inline]
+pub fn for_each_prim<'a>(bytes: &[u8], p: Prim, le: bool, mut f: impl FnMut(Scalar<'a>)) {
+    macro_rules! each {
+        ($t:ty, $n:literal, $v:expr) => {
+            bytes.chunks_exact($n).for_each(|c| {
+                let a: [u8; $n] = c.try_into().expect("chunks_exact");
+                let x = if le {
+                    <$t>::from_le_bytes(a)
+                } else {
+                    <$t>::from_be_bytes(a)
+                };
+                f($v(x))
+            })
+        };
+    }
+    match p {
+        Prim::Bool => bytes.iter().for_each(|&b| f(Scalar::Bool(b != 0))),
+        Prim::I8 => bytes.iter().for_each(|&b| f(Scalar::I64(b as i8 as i64))),
+        Prim::U8 => bytes.iter().for_each(|&b| f(Scalar::U64(b as u64))),
+        Prim::I16 => each!(i16, 2, |x| Scalar::I64(x as i64)),
+        Prim::U16 => each!(u16, 2, |x| Scalar::U64(x as u64)),
+        Prim::I32 => each!(i32, 4, |x| Scalar::I64(x as i64)),
+        Prim::U32 => each!(u32, 4, |x| Scalar::U64(x as u64)),
+        Prim::I64 => each!(i64, 8, Scalar::I64),
+        Prim::U64 => each!(u64, 8, Scalar::U64),
+        Prim::F32 => each!(f32, 4, |x| Scalar::F64(x as f64)),
+        Prim::F64 => each!(f64, 8, Scalar::F64),
+    }
+}
+
 /// The elements of a primitive array (`bytes` is exactly their run) as scalars.
-fn push_prims<'a>(bytes: &[u8], p: Prim, le: bool, out: &mut Vec<Scalar<'a>>) {
+pub(crate) fn push_prims<'a>(bytes: &[u8], p: Prim, le: bool, out: &mut Vec<Scalar<'a>>) {
     macro_rules! each {
         ($t:ty, $n:literal, $v:expr) => {
             out.extend(bytes.chunks_exact($n).map(|c| {

@@ -47,7 +47,7 @@ mod plan;
 mod resolve;
 
 pub use builtin::{builtin, BUILTIN_TYPES};
-pub use decode::{flatten, Decoder, Leaves, Value};
+pub use decode::{flatten, for_each_prim, Decoder, LeafSink, Leaves, Value};
 pub use extract::{header_stamp_path, Extractor, FieldPath, Index, Scalar, Segment};
 pub use parse::{
     normalize_type_name, short_type_name, Card, ConstDef, DefSource, Dialect, FieldDef, MsgDef,

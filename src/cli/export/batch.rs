@@ -11,7 +11,7 @@ use std::io::Write;
 use std::sync::Arc;
 
 use super::{Columns, RowRef, TableFormat, MAX_SHAPES};
-use crate::msg::Scalar;
+use crate::msg::{for_each_prim, LeafSink, Prim, Scalar};
 
 /// Rows per batch.
 pub const BATCH_ROWS: usize = 8192;
@@ -45,29 +45,57 @@ pub struct Batch {
 
 impl Batch {
     pub fn push(&mut self, row: RowRef<'_, '_>) {
-        let id = row.cols.id();
+        let start = self.begin_row();
+        for v in row.values {
+            self.cell(*v);
+        }
+        self.end_row(start, row.cols);
+    }
+
+    /// Starts a row; its cells follow ([`Batch::cell`], or a [`RowCells`] sink), then
+    /// [`Batch::end_row`] or [`Batch::abort_row`] with the returned start.
+    pub fn begin_row(&mut self) -> usize {
+        self.cells.len()
+    }
+
+    #[inline]
+    pub fn cell(&mut self, v: Scalar<'_>) {
+        let c = match v {
+            Scalar::Missing => Stored::Missing,
+            Scalar::Bool(b) => Stored::Bool(b),
+            Scalar::I64(x) => Stored::I64(x),
+            Scalar::U64(x) => Stored::U64(x),
+            Scalar::F64(x) => Stored::F64(x),
+            Scalar::Str(s) => {
+                let a = self.strs.len();
+                self.strs.push_str(s);
+                Stored::Str(a, self.strs.len())
+            }
+        };
+        self.cells.push(c);
+    }
+
+    /// The cells of the row begun at `start`, so far.
+    pub fn row_cells(&mut self, start: usize) -> &mut [Stored] {
+        &mut self.cells[start..]
+    }
+
+    /// Ends the row begun at `start`: its columns are `cols`.
+    pub fn end_row(&mut self, start: usize, cols: &Arc<Columns>) {
+        let id = cols.id();
         let slot = match self.shapes.iter().rposition(|c| c.id() == id) {
             Some(s) => s,
             None => {
-                self.shapes.push(row.cols.clone());
+                self.shapes.push(cols.clone());
                 self.shapes.len() - 1
             }
         };
-        self.rows.push((slot, self.cells.len()));
-        for v in row.values {
-            self.cells.push(match *v {
-                Scalar::Missing => Stored::Missing,
-                Scalar::Bool(b) => Stored::Bool(b),
-                Scalar::I64(x) => Stored::I64(x),
-                Scalar::U64(x) => Stored::U64(x),
-                Scalar::F64(x) => Stored::F64(x),
-                Scalar::Str(s) => {
-                    let a = self.strs.len();
-                    self.strs.push_str(s);
-                    Stored::Str(a, self.strs.len())
-                }
-            });
-        }
+        self.rows.push((slot, start));
+    }
+
+    /// Drops the row begun at `start` (its strings stay in the buffer, unreferenced).
+    pub fn abort_row(&mut self, start: usize) {
+        self.cells.truncate(start);
     }
 
     pub fn full(&self) -> bool {
@@ -124,6 +152,39 @@ impl Batch {
 
     fn str(&self, a: usize, b: usize) -> &str {
         &self.strs[a..b]
+    }
+}
+
+/// A [`LeafSink`] that decodes a payload straight into a batch row, recording its shape.
+pub struct RowCells<'b> {
+    pub batch: &'b mut Batch,
+    pub shape: &'b mut Vec<u32>,
+}
+
+impl<'a> LeafSink<'a> for RowCells<'_> {
+    #[inline]
+    fn leaf(&mut self, v: Scalar<'a>) {
+        self.batch.cell(v);
+    }
+
+    #[inline]
+    fn prims(&mut self, bytes: &[u8], p: Prim, le: bool) {
+        let cells = &mut self.batch.cells;
+        cells.reserve(bytes.len() / p.size());
+        for_each_prim(bytes, p, le, |x| {
+            cells.push(match x {
+                Scalar::Bool(b) => Stored::Bool(b),
+                Scalar::I64(v) => Stored::I64(v),
+                Scalar::U64(v) => Stored::U64(v),
+                Scalar::F64(v) => Stored::F64(v),
+                Scalar::Missing | Scalar::Str(_) => Stored::Missing,
+            })
+        });
+    }
+
+    #[inline]
+    fn sequence(&mut self, n: u32) {
+        self.shape.push(n);
     }
 }
 
