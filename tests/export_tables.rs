@@ -144,3 +144,58 @@ fn every_cell_agrees_with_rosbags_in_every_format() {
         }
     }
 }
+
+/// A payload that does not match its definition stops the export with the topic and the
+/// message's log time, for every format, and leaves no output file behind.
+#[test]
+fn a_damaged_payload_stops_the_export_with_topic_and_log_time() {
+    let dir = common::tempdir();
+    let rec = dir.path().join("bad.mcap");
+    let script = r#"
+import sys, struct
+from mcap.writer import Writer
+with open(sys.argv[1], 'wb') as f:
+    w = Writer(f)
+    w.start()
+    sid = w.register_schema(name='test_msgs/msg/Pair', encoding='ros2msg',
+                            data=b'float64 a\nstring s\n')
+    cid = w.register_channel(topic='/pair', message_encoding='cdr', schema_id=sid)
+    def good(a, s):
+        b = s.encode() + b'\0'
+        return b'\x00\x01\x00\x00' + struct.pack('<d', a) + struct.pack('<I', len(b)) + b
+    for i in range(20000):
+        data = good(i * 0.5, 'frame' + str(i % 3))
+        if i == 12345:
+            data = data[:9]
+        w.add_message(channel_id=cid, log_time=1_000_000_000 + i, publish_time=0, data=data)
+    w.finish()
+print('ok')
+"#;
+    assert_eq!(common::run_python(script, &[&rec]).trim(), "ok");
+    for fmt in ["jsonl", "csv", "parquet"] {
+        if fmt == "parquet" && !cfg!(feature = "tables") {
+            continue;
+        }
+        let out = dir.path().join(format!("pair.{fmt}"));
+        let (code, err) = export(&rec, "/pair", &out, fmt);
+        assert_eq!(code, 1, "{fmt}: {err}");
+        assert!(
+            err.contains("topic /pair, message at log time 1000012345 ns"),
+            "{fmt}: {err}"
+        );
+        assert!(
+            err.contains("cannot decode test_msgs/msg/Pair"),
+            "{fmt}: {err}"
+        );
+        assert!(!out.exists(), "{fmt}: a partial output was left");
+        let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().contains("odocal"))
+            .collect();
+        assert!(
+            leftovers.is_empty(),
+            "{fmt}: temporary files left: {leftovers:?}"
+        );
+    }
+}
