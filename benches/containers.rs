@@ -543,12 +543,18 @@ fn main() {
             "| --format | peak RSS MB, original | peak RSS MB, ×{repeat} | time s, ×{repeat} |"
         );
         println!("|---|---|---|---|");
-        for (f, fields) in [
-            ("csv", None),
-            ("parquet", None),
-            ("jsonl", None),
-            ("csv", Some(NARROW)),
-        ] {
+        // JSON lines are 20× the file; beyond ×8 they would fill the disk of a small machine.
+        let formats: Vec<(&str, Option<&str>)> = if repeat <= 8 {
+            vec![
+                ("csv", None),
+                ("parquet", None),
+                ("jsonl", None),
+                ("csv", Some(NARROW)),
+            ]
+        } else {
+            vec![("csv", None), ("parquet", None), ("csv", Some(NARROW))]
+        };
+        for (f, fields) in formats {
             let (t, mb) = export(&dir, &big, f, None, fields);
             let name = if fields.is_some() {
                 format!("{f} --fields {NARROW}")
