@@ -564,13 +564,15 @@ mod parquet {
     /// 2 MB per million rows of 43 columns) at the cost of one row group of data in memory.
     pub const ROW_GROUP_ROWS: usize = 65536;
 
-    /// Streams batches into a Parquet file, [`ROW_GROUP_ROWS`] rows per row group.
+    /// Streams batches into a Parquet file, [`ROW_GROUP_ROWS`] rows per row group, gathered
+    /// in column builders (no intermediate frames, no copy when the group is written).
     pub struct ParquetWriter<'f> {
         file: Option<&'f mut std::fs::File>,
         layout: Option<Layout>,
         sink: Option<Box<polars::io::parquet::write::BatchedWriter<&'f mut std::fs::File>>>,
-        /// Rows of the row group being gathered.
-        pending: Option<DataFrame>,
+        /// The row group being gathered, and its number of rows.
+        group: Vec<Builder>,
+        rows: usize,
     }
 
     impl<'f> ParquetWriter<'f> {
@@ -579,52 +581,56 @@ mod parquet {
                 file: Some(file),
                 layout: None,
                 sink: None,
-                pending: None,
+                group: Vec::new(),
+                rows: 0,
             }
         }
 
         pub fn write(&mut self, b: &Batch) -> anyhow::Result<()> {
             let layout = self.layout.get_or_insert_with(|| Layout::of(b));
-            let df = frame(layout, b)?;
-            if self.sink.is_none() {
-                let file = self.file.take().expect("file until the first batch");
-                let schema = df.schema().as_ref().clone();
-                self.sink = Some(Box::new(
-                    polars::prelude::ParquetWriter::new(file).batched(&schema)?,
-                ));
+            if self.group.is_empty() {
+                self.group = builders(layout);
             }
-            match self.pending.as_mut() {
-                Some(p) => {
-                    p.vstack_mut(&df)?;
-                }
-                None => self.pending = Some(df),
-            }
-            if self
-                .pending
-                .as_ref()
-                .is_some_and(|p| p.height() >= ROW_GROUP_ROWS)
-            {
+            append(layout, b, &mut self.group, self.rows)?;
+            self.rows += b.len();
+            if self.rows >= ROW_GROUP_ROWS {
                 self.flush()?;
             }
             Ok(())
         }
 
+        /// Writes the gathered row group (or, before any, opens the file with the columns).
         fn flush(&mut self) -> anyhow::Result<()> {
-            if let Some(mut p) = self.pending.take() {
-                if p.height() > 0 {
-                    p.rechunk_mut();
-                    self.sink.as_mut().expect("opened").write_batch(&p)?;
-                }
+            let layout = self.layout.as_ref().expect("a batch was written");
+            let group = std::mem::take(&mut self.group);
+            let group = if group.is_empty() {
+                builders(layout)
+            } else {
+                group
+            };
+            let df = frame(layout, group, self.rows)?;
+            self.rows = 0;
+            if self.sink.is_none() {
+                let file = self.file.take().expect("file until the first row group");
+                let schema = df.schema().as_ref().clone();
+                self.sink = Some(Box::new(
+                    polars::prelude::ParquetWriter::new(file).batched(&schema)?,
+                ));
+            }
+            if df.height() > 0 {
+                self.sink.as_mut().expect("opened above").write_batch(&df)?;
             }
             Ok(())
         }
 
         pub fn finish(mut self) -> anyhow::Result<()> {
-            if self.sink.is_none() {
+            if self.layout.is_none() {
                 // No rows: a file with no columns.
-                self.write(&Batch::default())?;
+                self.layout = Some(Layout::of(&Batch::default()));
             }
-            self.flush()?;
+            if self.rows > 0 || self.sink.is_none() {
+                self.flush()?;
+            }
             if let Some(w) = self.sink.as_mut() {
                 w.finish()?;
             }
@@ -633,12 +639,28 @@ mod parquet {
     }
 
     /// Column builders, one per layout column: values, and which rows have one.
-    enum Builder<'b> {
+    enum Builder {
         Bool(Vec<bool>, Vec<bool>),
         I64(Vec<i64>, Vec<bool>),
         U64(Vec<u64>, Vec<bool>),
         F64(Vec<f64>, Vec<bool>),
-        Str(Vec<Option<std::borrow::Cow<'b, str>>>),
+        Str(Vec<Option<String>>),
+    }
+
+    /// Empty builders for a row group of the layout.
+    fn builders(layout: &Layout) -> Vec<Builder> {
+        let n = ROW_GROUP_ROWS + super::BATCH_ROWS;
+        layout
+            .kinds
+            .iter()
+            .map(|k| match k {
+                Kind::Bool => Builder::Bool(Vec::with_capacity(n), Vec::with_capacity(n)),
+                Kind::I64 => Builder::I64(Vec::with_capacity(n), Vec::with_capacity(n)),
+                Kind::U64 => Builder::U64(Vec::with_capacity(n), Vec::with_capacity(n)),
+                Kind::F64 => Builder::F64(Vec::with_capacity(n), Vec::with_capacity(n)),
+                Kind::Str => Builder::Str(Vec::with_capacity(n)),
+            })
+            .collect()
     }
 
     /// A column from values and validity (no copy when every row has a value).
@@ -658,41 +680,40 @@ mod parquet {
         }};
     }
 
-    /// The batch as a data frame with the layout.
-    fn frame(layout: &Layout, b: &Batch) -> anyhow::Result<DataFrame> {
-        let n = b.len();
-        let mut cols: Vec<Builder<'_>> = layout
-            .kinds
-            .iter()
-            .map(|k| match k {
-                Kind::Bool => Builder::Bool(vec![false; n], vec![false; n]),
-                Kind::I64 => Builder::I64(vec![0; n], vec![false; n]),
-                Kind::U64 => Builder::U64(vec![0; n], vec![false; n]),
-                Kind::F64 => Builder::F64(vec![0.0; n], vec![false; n]),
-                Kind::Str => Builder::Str(vec![None; n]),
-            })
-            .collect();
+    /// Appends the batch's rows to the builders, which hold `base` rows.
+    fn append(layout: &Layout, b: &Batch, cols: &mut [Builder], base: usize) -> anyhow::Result<()> {
+        let n = base + b.len();
+        for c in cols.iter_mut() {
+            match c {
+                Builder::Bool(v, ok) => (v.resize(n, false), ok.resize(n, false)),
+                Builder::I64(v, ok) => (v.resize(n, 0), ok.resize(n, false)),
+                Builder::U64(v, ok) => (v.resize(n, 0), ok.resize(n, false)),
+                Builder::F64(v, ok) => (v.resize(n, 0.0), ok.resize(n, false)),
+                Builder::Str(v) => (v.resize(n, None), ()),
+            };
+        }
         let maps = layout.maps(b)?;
-        for i in 0..n {
+        for i in 0..b.len() {
             let (slot, cells) = b.row(i);
             let row_no = b.first + i as u64 + 1;
+            let r = base + i;
             for (&j, cell) in maps[slot].iter().zip(cells) {
                 layout.check(j, cell, row_no)?;
                 match (&mut cols[j], *cell) {
                     (_, Stored::Missing) => {}
-                    (Builder::Bool(v, ok), Stored::Bool(x)) => (v[i], ok[i]) = (x, true),
-                    (Builder::I64(v, ok), Stored::I64(x)) => (v[i], ok[i]) = (x, true),
-                    (Builder::U64(v, ok), Stored::U64(x)) => (v[i], ok[i]) = (x, true),
-                    (Builder::F64(v, ok), Stored::F64(x)) => (v[i], ok[i]) = (x, true),
-                    (Builder::F64(v, ok), Stored::I64(x)) => (v[i], ok[i]) = (x as f64, true),
-                    (Builder::F64(v, ok), Stored::U64(x)) => (v[i], ok[i]) = (x as f64, true),
+                    (Builder::Bool(v, ok), Stored::Bool(x)) => (v[r], ok[r]) = (x, true),
+                    (Builder::I64(v, ok), Stored::I64(x)) => (v[r], ok[r]) = (x, true),
+                    (Builder::U64(v, ok), Stored::U64(x)) => (v[r], ok[r]) = (x, true),
+                    (Builder::F64(v, ok), Stored::F64(x)) => (v[r], ok[r]) = (x, true),
+                    (Builder::F64(v, ok), Stored::I64(x)) => (v[r], ok[r]) = (x as f64, true),
+                    (Builder::F64(v, ok), Stored::U64(x)) => (v[r], ok[r]) = (x as f64, true),
                     (Builder::Str(v), c) => {
-                        v[i] = Some(match c {
-                            Stored::Str(a, e) => b.str(a, e).into(),
-                            Stored::Bool(x) => x.to_string().into(),
-                            Stored::I64(x) => x.to_string().into(),
-                            Stored::U64(x) => x.to_string().into(),
-                            Stored::F64(x) => x.to_string().into(),
+                        v[r] = Some(match c {
+                            Stored::Str(a, e) => b.str(a, e).to_string(),
+                            Stored::Bool(x) => x.to_string(),
+                            Stored::I64(x) => x.to_string(),
+                            Stored::U64(x) => x.to_string(),
+                            Stored::F64(x) => x.to_string(),
                             Stored::Missing => unreachable!("skipped above"),
                         })
                     }
@@ -700,6 +721,11 @@ mod parquet {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// The gathered rows as a data frame (the builders' vectors move into it).
+    fn frame(layout: &Layout, cols: Vec<Builder>, n: usize) -> anyhow::Result<DataFrame> {
         let columns: Vec<Column> = layout
             .order
             .iter()
@@ -711,10 +737,7 @@ mod parquet {
                     Builder::I64(v, ok) => column_of!(name, v, ok),
                     Builder::U64(v, ok) => column_of!(name, v, ok),
                     Builder::F64(v, ok) => column_of!(name, v, ok),
-                    Builder::Str(v) => {
-                        let v: Vec<Option<&str>> = v.iter().map(|s| s.as_deref()).collect();
-                        Column::new(name, v)
-                    }
+                    Builder::Str(v) => Column::new(name, v),
                 }
             })
             .collect();
