@@ -519,32 +519,8 @@ pub fn for_each_prim<'a>(bytes: &[u8], p: Prim, le: bool, mut f: impl FnMut(Scal
 
 /// The elements of a primitive array (`bytes` is exactly their run) as scalars.
 pub(crate) fn push_prims<'a>(bytes: &[u8], p: Prim, le: bool, out: &mut Vec<Scalar<'a>>) {
-    macro_rules! each {
-        ($t:ty, $n:literal, $v:expr) => {
-            out.extend(bytes.chunks_exact($n).map(|c| {
-                let a: [u8; $n] = c.try_into().expect("chunks_exact");
-                let x = if le {
-                    <$t>::from_le_bytes(a)
-                } else {
-                    <$t>::from_be_bytes(a)
-                };
-                $v(x)
-            }))
-        };
-    }
-    match p {
-        Prim::Bool => out.extend(bytes.iter().map(|&b| Scalar::Bool(b != 0))),
-        Prim::I8 => out.extend(bytes.iter().map(|&b| Scalar::I64(b as i8 as i64))),
-        Prim::U8 => out.extend(bytes.iter().map(|&b| Scalar::U64(b as u64))),
-        Prim::I16 => each!(i16, 2, |x| Scalar::I64(x as i64)),
-        Prim::U16 => each!(u16, 2, |x| Scalar::U64(x as u64)),
-        Prim::I32 => each!(i32, 4, |x| Scalar::I64(x as i64)),
-        Prim::U32 => each!(u32, 4, |x| Scalar::U64(x as u64)),
-        Prim::I64 => each!(i64, 8, Scalar::I64),
-        Prim::U64 => each!(u64, 8, Scalar::U64),
-        Prim::F32 => each!(f32, 4, |x| Scalar::F64(x as f64)),
-        Prim::F64 => each!(f64, 8, Scalar::F64),
-    }
+    out.reserve(bytes.len() / p.size());
+    for_each_prim(bytes, p, le, |x| out.push(x));
 }
 
 pub(crate) fn read_prim(cur: &mut Cursor<'_>, p: Prim) -> Result<Value, RawErr> {
