@@ -199,3 +199,44 @@ print('ok')
         );
     }
 }
+
+/// CSV columns are fixed by the first batch: a later message with a new leaf (a sequence that
+/// grew) stops a CSV export with its number and the field, while JSON lines take it.
+#[test]
+fn a_column_the_first_batch_did_not_have_is_named() {
+    let dir = common::tempdir();
+    let rec = dir.path().join("grow.mcap");
+    let script = r#"
+import sys, struct
+from mcap.writer import Writer
+with open(sys.argv[1], 'wb') as f:
+    w = Writer(f)
+    w.start()
+    sid = w.register_schema(name='test_msgs/msg/Seq', encoding='ros2msg', data=b'float64[] v\n')
+    cid = w.register_channel(topic='/seq', message_encoding='cdr', schema_id=sid)
+    for i in range(9000):
+        n = 2 if i == 8999 else 1
+        data = b'\x00\x01\x00\x00' + struct.pack('<I', n) + b'\0' * 4 + struct.pack('<' + 'd' * n, *([0.5] * n))
+        w.add_message(channel_id=cid, log_time=1_000_000_000 + i, publish_time=0, data=data)
+    w.finish()
+print('ok')
+"#;
+    assert_eq!(common::run_python(script, &[&rec]).trim(), "ok");
+    let out = dir.path().join("seq.csv");
+    let (code, err) = export(&rec, "/seq", &out, "csv");
+    assert_eq!(code, 1, "{err}");
+    assert!(
+        err.contains("message 9000 has a field `v[1]` that none of the first 8192 messages had"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    let out = dir.path().join("seq.jsonl");
+    let (code, err) = export(&rec, "/seq", &out, "jsonl");
+    assert_eq!(code, 0, "{err}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert_eq!(text.lines().count(), 9000);
+    assert!(
+        text.lines().last().unwrap().contains("\"v[1]\":0.5"),
+        "{text:.200}"
+    );
+}

@@ -372,6 +372,8 @@ struct Layout {
     order: Vec<String>,
     index: HashMap<String, usize>,
     kinds: Vec<Kind>,
+    /// Messages in the first batch (named in errors).
+    seen: usize,
 }
 
 impl Layout {
@@ -403,6 +405,7 @@ impl Layout {
             order,
             index,
             kinds: kinds.into_iter().map(|k| k.unwrap_or(Kind::Str)).collect(),
+            seen: b.len(),
         }
     }
 
@@ -420,7 +423,7 @@ impl Layout {
                             anyhow::anyhow!(
                                 "message {} has a field `{k}` that none of the first {} messages had, so it has no column in this table; export with --format jsonl, or choose columns with --fields",
                                 b.first_row_of(slot),
-                                BATCH_ROWS
+                                self.seen
                             )
                         })
                     })
@@ -444,7 +447,7 @@ impl Layout {
         anyhow::anyhow!(
             "message {row_no}: field `{}` changed type ({cell:?}) from the first {} messages; export with --format jsonl",
             self.order[j],
-            BATCH_ROWS
+            self.seen
         )
     }
 }
