@@ -333,18 +333,7 @@ impl Decoder {
     /// names, [`Decoder::leaf_names`]. A payload [`Decoder::decode`] refuses is refused with
     /// the same error.
     pub fn leaves<'a>(&self, data: &'a [u8], out: &mut Leaves<'a>) -> Result<(), DecodeError> {
-        self.leaves_after(data, out, 0)
-    }
-
-    /// [`Decoder::leaves`] appended after the first `keep` values of `out.values` (which stay;
-    /// the rest is cleared, and so is `out.shape`).
-    pub fn leaves_after<'a>(
-        &self,
-        data: &'a [u8],
-        out: &mut Leaves<'a>,
-        keep: usize,
-    ) -> Result<(), DecodeError> {
-        out.values.truncate(keep);
+        out.values.clear();
         out.shape.clear();
         self.leaves_into(data, out)
     }

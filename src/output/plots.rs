@@ -340,6 +340,19 @@ fn chart<'a, 'b>(
     b.build_cartesian_2d(xr, yr).map_err(plot_err)
 }
 
+/// A top-down map of `b` on `plot`: equal metres per pixel on both axes (at least
+/// `min_extent` m), labelled axes and grid.
+fn map_chart<'a, 'b>(plot: &'a Area<'b>, b: &Bounds, min_extent: f64) -> Result<Chart2<'a, 'b>> {
+    let (xr, yr) = b.equal_scale(plot_pixels(plot), 0.05, min_extent);
+    let (fx, fy) = (
+        tick_format(xr.end - xr.start),
+        tick_format(yr.end - yr.start),
+    );
+    let mut chart = chart(plot, xr, yr, None)?;
+    mesh(&mut chart, "x [m]", "y [m]", &fx, &fy)?;
+    Ok(chart)
+}
+
 /// Axis labels with fitting decimals for a range of `extent`.
 fn tick_format(extent: f64) -> impl Fn(&f64) -> String {
     let decimals = if extent >= 20.0 {
@@ -412,13 +425,7 @@ fn run_figure(scene: &Scene, run: &RunMarker) -> Result<Option<String>> {
         let area = root.titled(&title, title_font()).map_err(plot_err)?;
         let (w, _) = area.dim_in_pixel();
         let (plot, side) = area.split_horizontally(w.saturating_sub(LEGEND_W));
-        let (xr, yr) = b.equal_scale(plot_pixels(&plot), 0.05, 0.2);
-        let (fx, fy) = (
-            tick_format(xr.end - xr.start),
-            tick_format(yr.end - yr.start),
-        );
-        let mut chart = chart(&plot, xr, yr, None)?;
-        mesh(&mut chart, "x [m]", "y [m]", &fx, &fy)?;
+        let mut chart = map_chart(&plot, &b, 0.2)?;
         let mut legend = Vec::new();
         for l in &lines {
             let width = if is_truth(&l.traj.method) { 3 } else { 2 };
@@ -555,13 +562,7 @@ fn segmentation_figure(scene: &Scene) -> Result<Option<String>> {
         let area = root.titled(&title, title_font()).map_err(plot_err)?;
         let (w, _) = area.dim_in_pixel();
         let (plot, side) = area.split_horizontally(w.saturating_sub(LEGEND_W + 30));
-        let (xr, yr) = b.equal_scale(plot_pixels(&plot), 0.05, 0.5);
-        let (fx, fy) = (
-            tick_format(xr.end - xr.start),
-            tick_format(yr.end - yr.start),
-        );
-        let mut chart = chart(&plot, xr, yr, None)?;
-        mesh(&mut chart, "x [m]", "y [m]", &fx, &fy)?;
+        let mut chart = map_chart(&plot, &b, 0.5)?;
         let grey = RGBColor(200, 200, 200);
         for p in &all {
             chart
@@ -760,13 +761,7 @@ fn trajectory_method_figure(scene: &Scene) -> Result<Option<String>> {
         let area = root.titled(&title, title_font()).map_err(plot_err)?;
         let (w, _) = area.dim_in_pixel();
         let (plot, side) = area.split_horizontally(w.saturating_sub(LEGEND_W));
-        let (xr, yr) = b.equal_scale(plot_pixels(&plot), 0.05, 0.2);
-        let (fx, fy) = (
-            tick_format(xr.end - xr.start),
-            tick_format(yr.end - yr.start),
-        );
-        let mut chart = chart(&plot, xr, yr, None)?;
-        mesh(&mut chart, "x [m]", "y [m]", &fx, &fy)?;
+        let mut chart = map_chart(&plot, &b, 0.2)?;
         let mut legend = Vec::new();
         for (label, color, width, ps) in &lines {
             for p in ps {
