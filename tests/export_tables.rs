@@ -58,7 +58,8 @@ else:
     got = df.to_dicts()
 
 assert len(got) == len(want), (len(got), len(want))
-cols = list(want[0].keys())
+# Table columns: every field of any message, in first-seen order.
+cols = list(dict.fromkeys(k for w in want for k in w))
 if not out.endswith('.jsonl'):
     import polars as pl
     names = pl.read_parquet(out).columns if out.endswith('.parquet') else pl.read_csv(out, n_rows=1).columns
@@ -80,7 +81,10 @@ def same(g, w):
 
 bad = 0
 for i, (g, w) in enumerate(zip(got, want)):
-    if set(g) != set(w):
+    # A table row has every column, empty (null) where the message has no such field; a
+    # JSON line has the message's fields only.
+    absent = set(g) - set(w) if not out.endswith('.jsonl') else set()
+    if set(g) - absent != set(w) or any(g[k] is not None for k in absent):
         raise SystemExit(f'row {i}: columns differ: {sorted(set(g) ^ set(w))[:5]}')
     for k, wv in w.items():
         if not same(g[k], wv):
@@ -239,4 +243,48 @@ print('ok')
         text.lines().last().unwrap().contains("\"v[1]\":0.5"),
         "{text:.200}"
     );
+}
+
+/// Messages whose sequences vary in length leave cells empty: null in Parquet, an empty field
+/// in CSV, no key in JSON lines. 70 000 messages: more than one Parquet row group, every
+/// pattern of present and absent cells over the validity words.
+#[test]
+fn absent_cells_are_empty_in_every_format() {
+    let dir = common::tempdir();
+    let rec = dir.path().join("ragged.mcap");
+    let script = r#"
+import sys
+import numpy as np
+from mcap.writer import Writer
+from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+text = 'float64[] v\nint32[] a\nbool[] b\nstring[] s\nuint8 n\n'
+ts = get_typestore(Stores.ROS2_HUMBLE)
+ts.register(get_types_from_msg(text, 'test_msgs/msg/Ragged'))
+Msg = ts.types['test_msgs/msg/Ragged']
+with open(sys.argv[1], 'wb') as f:
+    w = Writer(f)
+    w.start(profile='ros2')
+    sid = w.register_schema(name='test_msgs/msg/Ragged', encoding='ros2msg', data=text.encode())
+    cid = w.register_channel(topic='/ragged', message_encoding='cdr', schema_id=sid)
+    for i in range(70000):
+        n, k = i % 4, (i // 4) % 3
+        m = Msg(v=np.arange(n, dtype=np.float64) + i / 7, a=np.arange(k, dtype=np.int32) - i,
+                b=np.array([i % 2 == 0] * (n % 2), dtype=bool), s=['x,"y"'] * (k % 2), n=i % 256)
+        w.add_message(channel_id=cid, log_time=1_000_000_000 + i, publish_time=0,
+                      data=ts.serialize_cdr(m, 'test_msgs/msg/Ragged'))
+    w.finish()
+print('ok')
+"#;
+    assert_eq!(common::run_python(script, &[&rec]).trim(), "ok");
+    for fmt in ["jsonl", "csv", "parquet"] {
+        let out = dir.path().join(format!("ragged.{fmt}"));
+        let (code, err) = export(&rec, "/ragged", &out, fmt);
+        if fmt == "parquet" && !cfg!(feature = "tables") {
+            assert_eq!(code, 1, "{err}");
+            continue;
+        }
+        assert_eq!(code, 0, "{fmt}: {err}");
+        let res = common::run_python(ORACLE, &[&rec, &"/ragged", &out]);
+        assert!(res.starts_with("ok 70000 rows 9 columns"), "{fmt}: {res}");
+    }
 }

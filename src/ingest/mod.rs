@@ -855,16 +855,19 @@ pub(crate) fn map_file(path: &Path) -> Result<memmap2::Mmap, IngestError> {
 /// longer needed, so resident memory stays bounded by the chunks in flight instead of growing
 /// with the file size.
 pub(crate) fn release(map: &memmap2::Mmap, offset: usize, len: usize) {
-    const PAGE: usize = 4096;
-    // Fault-around maps neighbouring pages too (e.g. the message indexes after an MCAP chunk,
-    // never touched otherwise): release some slack past the record as well. Releasing pages
-    // not read yet is harmless, they are faulted in again when needed.
-    const SLACK: usize = 256 << 10;
-    // Fault-around works in aligned windows (64 KiB by default), so the pages just before the
-    // record are mapped by its first access, after the record before it was released.
-    const BEFORE: usize = 64 << 10;
-    let start = offset.saturating_sub(BEFORE) / PAGE * PAGE;
-    let end = (offset.saturating_add(len).saturating_add(SLACK)).min(map.len());
+    // A fault maps more than the page touched: fault-around maps its aligned neighbourhood
+    // (64 KiB by default), and with large page-cache folios (ext4 since Linux 6.16, XFS) the
+    // whole folio, up to 2 MiB, e.g. the end of the record before this one, released already,
+    // or the message indexes after it, never touched. So the release covers the 2 MiB-aligned
+    // windows around the record. Releasing pages that another thread is still reading, or
+    // has not read yet, is harmless: they are faulted in again from the page cache.
+    const WINDOW: usize = 2 << 20;
+    let start = offset / WINDOW * WINDOW;
+    let end = offset
+        .saturating_add(len)
+        .div_ceil(WINDOW)
+        .saturating_mul(WINDOW)
+        .min(map.len());
     if end > start {
         // SAFETY: the map is a read-only, file-backed shared mapping and the range lies inside
         // it; after MADV_DONTNEED a later access re-reads the same bytes from the file, so no

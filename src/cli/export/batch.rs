@@ -20,7 +20,8 @@ pub const MAX_CELLS: usize = 1 << 22;
 /// String bytes per batch.
 pub const MAX_STR_BYTES: usize = 64 << 20;
 
-/// A cell as stored in a batch: strings are ranges of the batch's string buffer.
+/// A cell as stored in a batch (16 bytes): strings are ranges of the batch's string buffer,
+/// which a batch keeps below 4 GiB (see [`Batch::cell`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Stored {
     Missing,
@@ -28,8 +29,10 @@ pub enum Stored {
     I64(i64),
     U64(u64),
     F64(f64),
-    Str(usize, usize),
+    Str(u32, u32),
 }
+
+const _: () = assert!(std::mem::size_of::<Stored>() == 16);
 
 /// Rows of any shapes, row-major.
 #[derive(Default)]
@@ -41,6 +44,9 @@ pub struct Batch {
     cells: Vec<Stored>,
     strs: String,
     shapes: Vec<Arc<Columns>>,
+    /// The first row whose strings did not fit the batch's 4 GiB string buffer (one message
+    /// with gigabytes of text); the writer refuses the batch.
+    strs_overflow: Option<u64>,
 }
 
 impl Batch {
@@ -68,8 +74,17 @@ impl Batch {
             Scalar::F64(x) => Stored::F64(x),
             Scalar::Str(s) => {
                 let a = self.strs.len();
-                self.strs.push_str(s);
-                Stored::Str(a, self.strs.len())
+                match u32::try_from(a + s.len()) {
+                    Ok(e) => {
+                        self.strs.push_str(s);
+                        Stored::Str(a as u32, e)
+                    }
+                    Err(_) => {
+                        self.strs_overflow
+                            .get_or_insert(self.first + self.rows.len() as u64 + 1);
+                        Stored::Missing
+                    }
+                }
             }
         };
         self.cells.push(c);
@@ -120,6 +135,7 @@ impl Batch {
         self.cells.clear();
         self.strs.clear();
         self.shapes.clear();
+        self.strs_overflow = None;
         self
     }
 
@@ -150,8 +166,8 @@ impl Batch {
         self.first + i as u64 + 1
     }
 
-    fn str(&self, a: usize, b: usize) -> &str {
-        &self.strs[a..b]
+    fn str(&self, a: u32, b: u32) -> &str {
+        &self.strs[a as usize..b as usize]
     }
 }
 
@@ -219,6 +235,9 @@ impl<'f> Writer<'f> {
     }
 
     pub fn write(&mut self, b: &Batch) -> anyhow::Result<()> {
+        if let Some(row) = b.strs_overflow {
+            anyhow::bail!("message {row} holds more than 4 GiB of strings, more than a table row can; leave its string fields out with --fields");
+        }
         match self {
             Writer::Jsonl(w) => w.write(b),
             Writer::Csv(w) => w.write(b),
@@ -556,15 +575,30 @@ fn csv_lines(
     Ok(out)
 }
 
+/// Gives the allocator's free pages back to the system. Writing a Parquet row group frees
+/// tens of megabytes of buffers between the long-lived page metadata polars keeps, and glibc
+/// keeps such holes resident: without this, a 1 GB export peaked at 106-113 MB resident for
+/// 84 MB allocated; with it, at 96-98 MB, for about 10 ms per row group (each group's
+/// buffers are faulted in again).
+#[cfg(feature = "tables")]
+fn return_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only releases free memory; it has no preconditions.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}
+
 #[cfg(feature = "tables")]
 mod parquet {
     use super::{Batch, Kind, Layout, Stored};
     use polars::prelude::*;
 
-    /// Rows per row group. polars keeps every row group's page headers and column metadata
-    /// (about 3 KB per column) until the file's page index is written at the end, so memory
-    /// grows with the number of row groups: large row groups keep that growth small (about
-    /// 2 MB per million rows of 43 columns) at the cost of one row group of data in memory.
+    /// Rows per row group. polars keeps every column chunk's page specs (about 2.4 KB each,
+    /// measured with heaptrack) until the file's offset index is written at the end, so
+    /// memory grows with the number of row groups: large row groups keep that growth small
+    /// (about 1.6 MB per million rows of 43 columns) at the cost of one row group of values
+    /// in memory (22 MB for 43 float columns).
     pub const ROW_GROUP_ROWS: usize = 65536;
 
     /// Streams batches into a Parquet file, [`ROW_GROUP_ROWS`] rows per row group, gathered
@@ -590,7 +624,13 @@ mod parquet {
         }
 
         pub fn write(&mut self, b: &Batch) -> anyhow::Result<()> {
-            let layout = self.layout.get_or_insert_with(|| Layout::of(b));
+            self.layout.get_or_insert_with(|| Layout::of(b));
+            // A row group never outgrows its builders' capacity: it is written before a
+            // batch that would not fit (with full batches, groups are exactly this size).
+            if self.rows > 0 && self.rows + b.len() > ROW_GROUP_ROWS {
+                self.flush()?;
+            }
+            let layout = self.layout.as_ref().expect("set above");
             if self.group.is_empty() {
                 self.group = builders(layout);
             }
@@ -622,6 +662,8 @@ mod parquet {
             }
             if df.height() > 0 {
                 self.sink.as_mut().expect("opened above").write_batch(&df)?;
+                drop(df);
+                super::return_free_memory();
             }
             Ok(())
         }
@@ -643,24 +685,56 @@ mod parquet {
 
     /// Column builders, one per layout column: values, and which rows have one.
     enum Builder {
-        Bool(Vec<bool>, Vec<bool>),
-        I64(Vec<i64>, Vec<bool>),
-        U64(Vec<u64>, Vec<bool>),
-        F64(Vec<f64>, Vec<bool>),
+        Bool(Vec<bool>, Valid),
+        I64(Vec<i64>, Valid),
+        U64(Vec<u64>, Valid),
+        F64(Vec<f64>, Valid),
         Str(Vec<Option<String>>),
+    }
+
+    /// Which rows of a column have a value, a bit per row.
+    #[derive(Default)]
+    struct Valid(Vec<u64>);
+
+    impl Valid {
+        fn with_capacity(rows: usize) -> Valid {
+            Valid(Vec::with_capacity(rows.div_ceil(64)))
+        }
+
+        /// Room for `rows` rows; new rows have no value.
+        fn resize(&mut self, rows: usize) {
+            self.0.resize(rows.div_ceil(64), 0);
+        }
+
+        /// Row `r` of `values` is `x`.
+        fn put<T>(&mut self, values: &mut [T], r: usize, x: T) {
+            values[r] = x;
+            self.0[r / 64] |= 1 << (r % 64);
+        }
+
+        fn get(&self, r: usize) -> bool {
+            self.0[r / 64] >> (r % 64) & 1 == 1
+        }
+
+        /// Whether each of the first `rows` rows has a value.
+        fn all(&self, rows: usize) -> bool {
+            let (full, rest) = (rows / 64, rows % 64);
+            self.0[..full].iter().all(|&w| w == u64::MAX)
+                && (rest == 0 || self.0[full] == (1 << rest) - 1)
+        }
     }
 
     /// Empty builders for a row group of the layout.
     fn builders(layout: &Layout) -> Vec<Builder> {
-        let n = ROW_GROUP_ROWS + super::BATCH_ROWS;
+        let n = ROW_GROUP_ROWS;
         layout
             .kinds
             .iter()
             .map(|k| match k {
-                Kind::Bool => Builder::Bool(Vec::with_capacity(n), Vec::with_capacity(n)),
-                Kind::I64 => Builder::I64(Vec::with_capacity(n), Vec::with_capacity(n)),
-                Kind::U64 => Builder::U64(Vec::with_capacity(n), Vec::with_capacity(n)),
-                Kind::F64 => Builder::F64(Vec::with_capacity(n), Vec::with_capacity(n)),
+                Kind::Bool => Builder::Bool(Vec::with_capacity(n), Valid::with_capacity(n)),
+                Kind::I64 => Builder::I64(Vec::with_capacity(n), Valid::with_capacity(n)),
+                Kind::U64 => Builder::U64(Vec::with_capacity(n), Valid::with_capacity(n)),
+                Kind::F64 => Builder::F64(Vec::with_capacity(n), Valid::with_capacity(n)),
                 Kind::Str => Builder::Str(Vec::with_capacity(n)),
             })
             .collect()
@@ -669,14 +743,14 @@ mod parquet {
     /// A column from values and validity (no copy when every row has a value).
     macro_rules! column_of {
         ($name:expr, $v:expr, $valid:expr) => {{
-            let (v, valid) = ($v, $valid);
-            if valid.iter().all(|&b| b) {
+            let (v, valid): (Vec<_>, Valid) = ($v, $valid);
+            if valid.all(v.len()) {
                 Column::new($name, v)
             } else {
                 let o: Vec<Option<_>> = v
                     .into_iter()
-                    .zip(valid)
-                    .map(|(x, ok)| ok.then_some(x))
+                    .enumerate()
+                    .map(|(r, x)| valid.get(r).then_some(x))
                     .collect();
                 Column::new($name, o)
             }
@@ -688,10 +762,10 @@ mod parquet {
         let n = base + b.len();
         for c in cols.iter_mut() {
             match c {
-                Builder::Bool(v, ok) => (v.resize(n, false), ok.resize(n, false)),
-                Builder::I64(v, ok) => (v.resize(n, 0), ok.resize(n, false)),
-                Builder::U64(v, ok) => (v.resize(n, 0), ok.resize(n, false)),
-                Builder::F64(v, ok) => (v.resize(n, 0.0), ok.resize(n, false)),
+                Builder::Bool(v, ok) => (v.resize(n, false), ok.resize(n)),
+                Builder::I64(v, ok) => (v.resize(n, 0), ok.resize(n)),
+                Builder::U64(v, ok) => (v.resize(n, 0), ok.resize(n)),
+                Builder::F64(v, ok) => (v.resize(n, 0.0), ok.resize(n)),
                 Builder::Str(v) => (v.resize(n, None), ()),
             };
         }
@@ -704,12 +778,12 @@ mod parquet {
                 layout.check(j, cell, row_no)?;
                 match (&mut cols[j], *cell) {
                     (_, Stored::Missing) => {}
-                    (Builder::Bool(v, ok), Stored::Bool(x)) => (v[r], ok[r]) = (x, true),
-                    (Builder::I64(v, ok), Stored::I64(x)) => (v[r], ok[r]) = (x, true),
-                    (Builder::U64(v, ok), Stored::U64(x)) => (v[r], ok[r]) = (x, true),
-                    (Builder::F64(v, ok), Stored::F64(x)) => (v[r], ok[r]) = (x, true),
-                    (Builder::F64(v, ok), Stored::I64(x)) => (v[r], ok[r]) = (x as f64, true),
-                    (Builder::F64(v, ok), Stored::U64(x)) => (v[r], ok[r]) = (x as f64, true),
+                    (Builder::Bool(v, ok), Stored::Bool(x)) => ok.put(v, r, x),
+                    (Builder::I64(v, ok), Stored::I64(x)) => ok.put(v, r, x),
+                    (Builder::U64(v, ok), Stored::U64(x)) => ok.put(v, r, x),
+                    (Builder::F64(v, ok), Stored::F64(x)) => ok.put(v, r, x),
+                    (Builder::F64(v, ok), Stored::I64(x)) => ok.put(v, r, x as f64),
+                    (Builder::F64(v, ok), Stored::U64(x)) => ok.put(v, r, x as f64),
                     (Builder::Str(v), c) => {
                         v[r] = Some(match c {
                             Stored::Str(a, e) => b.str(a, e).to_string(),
