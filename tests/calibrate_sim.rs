@@ -200,6 +200,41 @@ fn reverse_protocol_separates_k_r_and_k_l() {
     common::assert_width("reverse k_r, k_l (relative)", r, 0.5..=2.0);
 }
 
+/// A robot whose wheel diameters differ drives its "straight" lines as arcs, and the
+/// calibrated odometry replays those arcs. The straight-leg fit must then take its residual
+/// heading drift along the recorded arc: on a straight-line design a drift error of the
+/// calibrated E_d turns into an along-track error (−κ β_θ L³/3 for curvature κ), which went
+/// into the distance scale (rms error 2.1e-5 over these 8 sessions before, 2.9e-6 now).
+/// Nearly noise-free sessions, reverse protocol (10 m lines), E_d up to 1 % off.
+#[test]
+fn the_distance_scale_is_exact_on_curved_lines() {
+    let mut sq = 0.0;
+    let n = 8;
+    for seed in 0..n {
+        let e_d = [0.99, 0.994, 1.006, 1.01][seed as usize % 4];
+        let mut s = spec(300 + seed, 0.99 + 0.003 * seed as f64, e_d);
+        s.protocols.protocol = Protocol::Reverse;
+        s.protocols.back_and_forth = 10;
+        s.protocols.squares = 3;
+        s.e_s = 1.004;
+        s.noise.k_r = 1e-12;
+        s.noise.k_l = 1e-12;
+        s.ground_truth.position_sd_m = 1e-6;
+        s.ground_truth.heading_sd_rad = 1e-7;
+        let sess = simulate(&s);
+        let c = run(&sess);
+        let got = c.scale.as_ref().expect("E_s from the straight legs").e_s;
+        let err = got - sess.script.scale_relative_to_belief;
+        eprintln!("seed {seed}: E_d {e_d}, E_s error {err:+.2e}");
+        sq += err * err;
+    }
+    let rms = (sq / n as f64).sqrt();
+    assert!(
+        rms < 8e-6,
+        "E_s rms error {rms:.2e} on noise-free curved lines"
+    );
+}
+
 #[test]
 fn field_conditions_are_survived() {
     let mut s = spec(7, 0.98, 0.992);

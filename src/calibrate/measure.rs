@@ -4,7 +4,7 @@
 
 use crate::estimate::heading::TurnLeg;
 use crate::model::covariance::{propagate_step, Cov3};
-use crate::model::odometry::odometry_step;
+use crate::model::odometry::{odometry_step, odometry_step_tangent};
 use crate::model::{Pose2, WheelParams};
 use crate::segment::{HandMove, LegKind, Run, Segmentation};
 use crate::signals::gyro::{self, BiasEstimate};
@@ -180,6 +180,33 @@ pub fn sensitivity_along(
     (a_r, a_l)
 }
 
+/// Sensitivity of the end pose of samples i0..=i1 (odometry with `params`, from the origin)
+/// to the two residual errors the straight-leg fit allows for: columns (β_s, β_θ), a scale
+/// error of every increment (Δs and Δθ by 1 + β_s) and a heading drift per metre (Δθ by
+/// β_θ·Δs, a residual E_d error). On a perfectly straight leg of signed length L this is
+/// ((L, 0), (0, L²/2), (0, L)); a leg that curves (the robot drives an arc when its wheels'
+/// true diameters differ) also turns a drift error into an along-track one, −κ β_θ L³/3
+/// for curvature κ, which a straight-line design would put into the scale.
+pub fn mean_design_along(
+    w: &WheelTrack,
+    params: &WheelParams,
+    i0: usize,
+    i1: usize,
+) -> [[f64; 2]; 3] {
+    let (mut d_s, mut d_th) = ([0.0; 3], [0.0; 3]);
+    let mut p = Pose2::ORIGIN;
+    for i in i0..i1 {
+        let ds_r = params.r_right * (w.right_rad[i + 1] - w.right_rad[i]);
+        let ds_l = params.r_left * (w.left_rad[i + 1] - w.left_rad[i]);
+        let ds = 0.5 * (ds_r + ds_l);
+        let dth = (ds_r - ds_l) / params.wheelbase;
+        d_s = odometry_step_tangent(p, ds, dth, d_s, ds, dth);
+        d_th = odometry_step_tangent(p, ds, dth, d_th, 0.0, ds);
+        p = odometry_step(p, ds_r, ds_l, params.wheelbase);
+    }
+    [[d_s[0], d_th[0]], [d_s[1], d_th[1]], [d_s[2], d_th[2]]]
+}
+
 /// Ground truth at a stop next to motion: the robust average
 /// ([`crate::signals::truth::robust_pose`]) of the part of the stop on the side of `edge` (the
 /// motion edge: `before = true` when the stop precedes the motion), at most
@@ -267,35 +294,50 @@ pub fn measure_legs(s: &Signals, seg: &Segmentation) -> Vec<LegMeasure> {
     let Some(t) = &s.truth else {
         return Vec::new();
     };
+    let straight = || {
+        seg.runs
+            .iter()
+            .enumerate()
+            .filter(|(_, run)| run.is_calibration_run())
+            .flat_map(|(ri, run)| run.legs.iter().enumerate().map(move |(li, l)| (ri, li, l)))
+            .filter(|(_, _, l)| l.kind == LegKind::Straight)
+    };
+    // A stop that ends one straight leg and starts another (the far end of a reverse run, the
+    // start of the next run) is split at its middle between the two: the same ground-truth
+    // samples in both legs would correlate their errors (in opposite directions along a
+    // reverse run, so that they add up in the distance scale), which the fit takes as
+    // independent. Two independent half averages carry the same information.
+    let ends: std::collections::HashSet<(i64, i64)> =
+        straight().filter_map(|(_, _, l)| l.stop_after).collect();
+    let starts: std::collections::HashSet<(i64, i64)> =
+        straight().filter_map(|(_, _, l)| l.stop_before).collect();
+    let shared = |st: (i64, i64)| {
+        ends.contains(&st) && starts.contains(&st) && hand_in(seg, Some(st)).is_none()
+    };
+    let mid = |st: (i64, i64)| st.0 + (st.1 - st.0) / 2;
     let mut out = Vec::new();
-    for (ri, run) in seg.runs.iter().enumerate() {
-        if !run.is_calibration_run() {
+    for (ri, li, leg) in straight() {
+        let (Some(sb), Some(sa)) = (leg.stop_before, leg.stop_after) else {
+            continue;
+        };
+        let sb_own = if shared(sb) { (mid(sb), sb.1) } else { sb };
+        let sa_own = if shared(sa) { (sa.0, mid(sa)) } else { sa };
+        let ts = stop_pose(t, sb_own, leg.start_ns, true, hand_in(seg, Some(sb)));
+        let te = stop_pose(t, sa_own, leg.end_ns, false, hand_in(seg, Some(sa)));
+        if ts.is_none() || te.is_none() {
             continue;
         }
-        for (li, leg) in run.legs.iter().enumerate() {
-            if leg.kind != LegKind::Straight {
-                continue;
-            }
-            let (Some(sb), Some(sa)) = (leg.stop_before, leg.stop_after) else {
-                continue;
-            };
-            let ts = stop_pose(t, sb, leg.start_ns, true, hand_in(seg, Some(sb)));
-            let te = stop_pose(t, sa, leg.end_ns, false, hand_in(seg, Some(sa)));
-            if ts.is_none() || te.is_none() {
-                continue;
-            }
-            out.push(LegMeasure {
-                run: ri,
-                leg: li,
-                piece: Piece {
-                    i0: leg.i0,
-                    i1: leg.i1,
-                    truth_start: ts,
-                    truth_end: te,
-                },
-                length_m: leg.length_m,
-            });
-        }
+        out.push(LegMeasure {
+            run: ri,
+            leg: li,
+            piece: Piece {
+                i0: leg.i0,
+                i1: leg.i1,
+                truth_start: ts,
+                truth_end: te,
+            },
+            length_m: leg.length_m,
+        });
     }
     pool_noise(&mut out);
     out
@@ -489,4 +531,82 @@ pub fn bias_windows(stops: &[(i64, i64)]) -> Vec<(i64, i64)> {
         .filter(|s| s.1 - s.0 >= 1_000_000_000)
         .map(|s| (s.0 + trim, s.1 - trim))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Wheel angles of a leg driven with wheel rates (ω_r, ω_l) rad per sample, 500 samples.
+    fn track(w_r: f64, w_l: f64) -> WheelTrack {
+        let n = 500;
+        WheelTrack {
+            t_ns: (0..=n).map(|i| i * 40_000_000).collect(),
+            right_rad: (0..=n).map(|i| w_r * i as f64).collect(),
+            left_rad: (0..=n).map(|i| w_l * i as f64).collect(),
+        }
+    }
+
+    /// End pose with every increment's Δs scaled by 1 + s and Δθ by 1 + s plus t·Δs:
+    /// a replay of its own, for the derivative by central differences.
+    fn perturbed_end(w: &WheelTrack, p: &WheelParams, s: f64, t: f64) -> Pose2 {
+        let mut pose = Pose2::ORIGIN;
+        for i in 0..w.t_ns.len() - 1 {
+            let dr = p.r_right * (w.right_rad[i + 1] - w.right_rad[i]);
+            let dl = p.r_left * (w.left_rad[i + 1] - w.left_rad[i]);
+            let ds = 0.5 * (dr + dl) * (1.0 + s);
+            let dth = (dr - dl) / p.wheelbase * (1.0 + s) + t * 0.5 * (dr + dl);
+            let half = 0.5 * p.wheelbase * dth;
+            pose = odometry_step(pose, ds + half, ds - half, p.wheelbase);
+        }
+        pose
+    }
+
+    #[test]
+    fn mean_design_is_the_derivative_of_the_replay() {
+        let p = WheelParams {
+            r_right: 0.0991,
+            r_left: 0.1003,
+            wheelbase: 0.385,
+        };
+        // A straight leg forward and backward: the closed form.
+        for sign in [1.0, -1.0] {
+            let w = track(sign * 0.2, sign * 0.2 * p.r_right / p.r_left);
+            let d = mean_design_along(&w, &p, 0, 500);
+            let l = sign * 0.2 * p.r_right * 500.0;
+            let want = crate::estimate::legs::LegObs::straight_design(l);
+            for (a, b) in d.iter().flatten().zip(want.iter().flatten()) {
+                assert!((a - b).abs() < 1e-9 * l * l, "{d:?} vs {want:?}");
+            }
+        }
+        // Arcs (the wheels' true diameters differ) and a tight curve, both directions: central
+        // differences of an independent replay.
+        for (w_r, w_l) in [(0.2, 0.19), (-0.2, -0.19), (0.2, 0.1), (0.1, -0.05)] {
+            let w = track(w_r, w_l);
+            let d = mean_design_along(&w, &p, 0, 500);
+            let h = 1e-6;
+            for (col, (ds, dt)) in [(h, 0.0), (0.0, h)].into_iter().enumerate() {
+                let a = perturbed_end(&w, &p, ds, dt);
+                let b = perturbed_end(&w, &p, -ds, -dt);
+                let num = [
+                    (a.x - b.x) / (2.0 * h),
+                    (a.y - b.y) / (2.0 * h),
+                    (a.theta - b.theta) / (2.0 * h),
+                ];
+                for r in 0..3 {
+                    let tol = 1e-6 * (1.0 + num[r].abs());
+                    assert!(
+                        (d[r][col] - num[r]).abs() < tol,
+                        "wheels ({w_r}, {w_l}), row {r} col {col}: {} vs {}",
+                        d[r][col],
+                        num[r]
+                    );
+                }
+            }
+            // On an arc a heading drift also moves the end along the chord.
+            if w_r * w_l > 0.0 && w_r != w_l {
+                assert!(d[0][1].abs() > 1e-3, "{d:?}");
+            }
+        }
+    }
 }

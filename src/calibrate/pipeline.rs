@@ -4,8 +4,8 @@
 //! recommendation. Missing pieces give a diagnosis (in `warnings`/`diagnoses`), not a number.
 
 use super::measure::{
-    bias_windows, measure_legs, measure_run, replay, sensitivity_along, LegMeasure, RunMeasure,
-    Signals,
+    bias_windows, mean_design_along, measure_legs, measure_run, replay, sensitivity_along,
+    LegMeasure, RunMeasure, Signals,
 };
 use crate::design::{design_rule_side, leg_error, LegError};
 use crate::diagnosis::{warn, Code, Diagnosis};
@@ -394,17 +394,12 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         .unwrap_or(opt.belief);
     let legs = measure_legs(s, &seg);
     let leg_fit = fit_straight_legs(s, &legs, opt, &reference, &mut warnings);
-    let reverse_legs = legs.iter().filter(|l| l.length_m < 0.0).count();
     let scale = leg_fit.as_ref().map(|f| ScaleEstimate {
         e_s: f.e_s.estimate,
         e_s_ci95: ci(&f.e_s),
         legs_used: f.legs,
         residual_drift_rad_per_m: f.drift_rad_per_m.estimate,
-        uncertainty: if reverse_legs > 0 {
-            format!("generalised least squares at the REML k, Wald; APPROXIMATE: with reverse-driven legs ({reverse_legs} here) the interval covers about 82 % (docs/coverage.md)")
-        } else {
-            "generalised least squares at the REML k, Wald (coverage 0.91-0.95 in docs/coverage.md)".to_string()
-        },
+        uncertainty: "generalised least squares at the REML k, Wald, with the mean's design taken along each recorded leg (coverage 0.92-0.94 in docs/coverage.md)".to_string(),
     });
     let nonsystematic = match &leg_fit {
         Some(f) => Some(nonsys_from_legs(f, &legs, &seg)),
@@ -523,6 +518,7 @@ fn fit_straight_legs(
                     crate::model::odometry::wrap_angle(t.theta - o.theta),
                 ],
                 length_m: l.length_m,
+                design: mean_design_along(&s.wheels, params, l.piece.i0, l.piece.i1),
                 a_r,
                 a_l,
                 noise: l.piece.truth_noise()?,

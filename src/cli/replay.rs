@@ -17,7 +17,7 @@ pub struct Args {
     pub input: super::input::InputArgs,
     /// Parameters to replay: a diff_drive_controller YAML written by `calibrate
     /// --ros2-control` (or any YAML/JSON with wheel_separation_multiplier,
-    /// left_wheel_radius_multiplier, right_wheel_radius_multiplier), relative to [robot].
+    /// left_wheel_radius_multiplier, right_wheel_radius_multiplier), relative to the config's `[robot]`.
     #[arg(long)]
     pub params: Option<PathBuf>,
     #[arg(long)]

@@ -7,9 +7,11 @@
 //! e_i ~ N(X_i β, P_i(k)),   P_i(k) = k_r A_r,i + k_l A_l,i + R_i,
 //!
 //! with (A_r,i, A_l,i) of eq. 9 along the leg's recorded increments, R_i the ground-truth
-//! measurement noise of the two stop poses, and a mean X_i β = (β_s L_i, β_θ L_i²/2, β_θ L_i)
-//! that absorbs what the calibration left: β_s = E_s − 1 (every distance wrong by the same
-//! factor) and β_θ, a residual heading drift per metre (a residual E_d error). k is fitted by
+//! measurement noise of the two stop poses, and a mean X_i β that absorbs what the
+//! calibration left: β_s = E_s − 1 (every distance wrong by the same factor) and β_θ, a
+//! residual heading drift per metre (a residual E_d error). X_i is the end pose's sensitivity
+//! to (β_s, β_θ) along the recorded leg ([`LegObs::design`]; (β_s L_i, β_θ L_i²/2, β_θ L_i)
+//! on a straight leg, and on an arc also an along-track effect of β_θ). k is fitted by
 //! restricted maximum likelihood (the mean profiled out by generalised least squares, with
 //! the REML log-det term so that the two mean parameters do not bias k down), over log k by
 //! Nelder–Mead. Intervals: k from the Fisher information, Wald on the log scale; E_s from the
@@ -31,6 +33,9 @@ pub struct LegObs {
     pub error: [f64; 3],
     /// Signed belief length, m.
     pub length_m: f64,
+    /// Sensitivity of the error's mean to (β_s, β_θ) along the recorded leg
+    /// ([`LegObs::straight_design`] for a leg that does not curve).
+    pub design: [[f64; 2]; 3],
     /// Eq. 9 sensitivities along the leg for unit k_r and unit k_l.
     pub a_r: Cov3,
     pub a_l: Cov3,
@@ -56,8 +61,16 @@ pub struct LegFit {
     pub at_boundary: bool,
 }
 
-fn design(l: f64) -> Matrix3x2<f64> {
-    Matrix3x2::new(l, 0.0, 0.0, 0.5 * l * l, 0.0, l)
+impl LegObs {
+    /// The mean's design for a straight leg of signed length `l`: (β_s L, β_θ L²/2, β_θ L).
+    pub fn straight_design(l: f64) -> [[f64; 2]; 3] {
+        [[l, 0.0], [0.0, 0.5 * l * l], [0.0, l]]
+    }
+
+    fn x(&self) -> Matrix3x2<f64> {
+        let d = &self.design;
+        Matrix3x2::new(d[0][0], d[0][1], d[1][0], d[1][1], d[2][0], d[2][1])
+    }
 }
 
 fn cov(k_r: f64, k_l: f64, o: &LegObs) -> Matrix3<f64> {
@@ -95,7 +108,7 @@ fn profile(k_r: f64, k_l: f64, obs: &[LegObs]) -> Option<(Vector2<f64>, Matrix2<
     for o in obs {
         let c = cov(k_r, k_l, o).cholesky()?;
         logdet += 2.0 * c.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
-        let x = design(o.length_m);
+        let x = o.x();
         let pix = c.solve(&x);
         m += x.transpose() * pix;
         v += pix.transpose() * centred_error(k_r, k_l, o);
@@ -105,7 +118,7 @@ fn profile(k_r: f64, k_l: f64, obs: &[LegObs]) -> Option<(Vector2<f64>, Matrix2<
     let beta = mc.solve(&v);
     let mut quad = 0.0;
     for (o, c) in obs.iter().zip(&chols) {
-        let r = centred_error(k_r, k_l, o) - design(o.length_m) * beta;
+        let r = centred_error(k_r, k_l, o) - o.x() * beta;
         quad += r.dot(&c.solve(&r));
     }
     let reml = 2.0 * mc.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
@@ -284,6 +297,7 @@ mod tests {
                 let mut o = LegObs {
                     error: [0.0; 3],
                     length_m: l,
+                    design: LegObs::straight_design(l),
                     a_r,
                     a_l,
                     noise,
@@ -325,6 +339,7 @@ mod tests {
         let o = LegObs {
             error: [0.0; 3],
             length_m: l,
+            design: LegObs::straight_design(l),
             a_r: closed_form_line(l, 1.0, 0.0, b),
             a_l: closed_form_line(l, 0.0, 1.0, b),
             noise: Cov3::zeros(),

@@ -70,6 +70,28 @@ pub fn odometry_step(p: Pose2, ds_r: f64, ds_l: f64, b: f64) -> Pose2 {
     }
 }
 
+/// First-order change of the pose after [`odometry_step`], `d = (δx, δy, δθ)`, when the pose
+/// before it changed by `d` and the step's own Δs, Δθ by `d_ds`, `d_dth` (its tangent map):
+/// δθ' = δθ + δΔθ, δp' = δp + δΔs·u(φ) + Δs·u(φ)^⊥·(δθ + δΔθ/2) with φ = θ + Δθ/2 the
+/// midpoint heading and u(φ) = (cos φ, sin φ).
+#[inline]
+pub fn odometry_step_tangent(
+    p: Pose2,
+    ds: f64,
+    dth: f64,
+    d: [f64; 3],
+    d_ds: f64,
+    d_dth: f64,
+) -> [f64; 3] {
+    let (s, c) = (p.theta + 0.5 * dth).sin_cos();
+    let turn = ds * (d[2] + 0.5 * d_dth);
+    [
+        d[0] + d_ds * c - turn * s,
+        d[1] + d_ds * s + turn * c,
+        d[2] + d_dth,
+    ]
+}
+
 /// sin(u)/u, accurate near 0.
 #[inline]
 pub fn sinc(u: f64) -> f64 {
