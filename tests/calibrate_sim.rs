@@ -324,7 +324,7 @@ fn calibrate_cli_on_a_simulated_recording() {
             "0.995",
             "--back-and-forth",
             "8",
-            "--out",
+            "-o",
         ])
         .arg(&rec)
         .run_ok();

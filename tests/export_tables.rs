@@ -97,9 +97,8 @@ print(f'ok {len(got)} rows {len(cols)} columns')
 
 fn export(rec: &std::path::Path, topic: &str, out: &std::path::Path, fmt: &str) -> (i32, String) {
     let o = common::odocal()
-        .args([
-            "export", "--quiet", "--topic", topic, "--format", fmt, "--out",
-        ])
+        // `-o`, the short form of `--out` (the other tests spell it out).
+        .args(["export", "--quiet", "--topic", topic, "--format", fmt, "-o"])
         .arg(out)
         .arg(rec)
         .output()

@@ -67,7 +67,7 @@ pub struct Args {
     #[arg(long, value_enum)]
     pub format: TableFormat,
     /// Output file.
-    #[arg(long)]
+    #[arg(short, long)]
     pub out: PathBuf,
     /// Overwrite an existing output file.
     #[arg(long)]

@@ -24,7 +24,7 @@ pub enum ProtocolArg {
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Output MCAP file.
-    #[arg(long)]
+    #[arg(short, long)]
     pub out: PathBuf,
     /// Show the simulated session (ground truth, nominal odometry, runs) in Rerun or plots.
     #[command(flatten)]
