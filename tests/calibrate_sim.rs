@@ -235,6 +235,29 @@ fn the_distance_scale_is_exact_on_curved_lines() {
     );
 }
 
+/// A spot turn is short in wheel travel, so the creep at its edges that the motion threshold
+/// leaves out of the leg matters: the turn's encoder heading must span the gyro's window (the
+/// leg and 0.25 s of each stop). Taken from the leg alone it biased E_b by −1.0·10⁻⁴ on the
+/// paper's protocol (half its sd; docs/coverage.md). Noise-free sessions.
+#[test]
+fn spot_turns_give_e_b_without_bias() {
+    let mut worst: f64 = 0.0;
+    for seed in 0..4u64 {
+        let e_b = [0.97, 0.99, 1.01, 1.03][seed as usize];
+        let s = spec(400 + seed, e_b, 1.004).noise_free();
+        let sess = simulate(&s);
+        let c = run(&sess);
+        let h = c.heading.as_ref().expect("heading method");
+        let err = h.e_b - sess.script.factors_relative_to_belief.e_b;
+        eprintln!("E_b {e_b}: error {err:+.2e}");
+        worst = worst.max(err.abs());
+    }
+    assert!(
+        worst < 2e-5,
+        "E_b error up to {worst:.2e} on noise-free sessions"
+    );
+}
+
 #[test]
 fn field_conditions_are_survived() {
     let mut s = spec(7, 0.98, 0.992);

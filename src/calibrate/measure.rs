@@ -423,7 +423,7 @@ pub fn measure_run(
         })
     });
     let turn_legs = match (&s.gyro, bias) {
-        (Some(g), Some(b)) => turn_legs(g, s.truth.as_ref(), b.bias, seg, run),
+        (Some(g), Some(b)) => turn_legs(g, &s.wheels, belief, s.truth.as_ref(), b.bias, seg, run),
         _ => Vec::new(),
     };
     let pieces = pieces(s, seg, run);
@@ -486,6 +486,8 @@ pub struct TurnLegMeasure {
 /// the motion goes on into the next leg without a stop.
 fn turn_legs(
     g: &GyroTrack,
+    w: &WheelTrack,
+    belief: &WheelParams,
     truth: Option<&PoseTrack>,
     bias: f64,
     seg: &Segmentation,
@@ -499,6 +501,14 @@ fn turn_legs(
             let a = l.start_ns - l.stop_before.map_or(0, |st| gyro_pad(seg, st, true));
             let b = l.end_ns + l.stop_after.map_or(0, |st| gyro_pad(seg, st, false));
             let gyro_turn = gyro::integrate(g, bias, a, b);
+            // The encoders over the same window as the gyro: the leg itself leaves out the
+            // creep at its edges below the motion threshold, which the gyro sees; on the short
+            // wheel travel of a spot turn that biased E_b by about −5·10⁻⁵ (docs/coverage.md).
+            let ia = lower_bound(&w.t_ns, a.saturating_add(1))
+                .saturating_sub(1)
+                .min(l.i0);
+            let ib = lower_bound(&w.t_ns, b).min(w.t_ns.len() - 1).max(l.i1);
+            let turning_rad = crate::segment::odometry_totals(w, belief, ia, ib).1;
             let truth_turn_rad = match (truth, l.stop_before, l.stop_after) {
                 (Some(t), Some(sb), Some(sa)) => {
                     let p0 = stop_pose(t, sb, l.start_ns, true, seg.hand_move_in(sb));
@@ -512,8 +522,8 @@ fn turn_legs(
             };
             (covers(a) && covers(b)).then_some(TurnLegMeasure {
                 leg: TurnLeg {
-                    turning_rad: l.turn_rad,
-                    heading_error_rad: gyro_turn - l.turn_rad,
+                    turning_rad,
+                    heading_error_rad: gyro_turn - turning_rad,
                     duration_s: (b - a) as f64 * 1e-9,
                 },
                 truth_turn_rad,
