@@ -84,3 +84,21 @@ fn ground_truth_json_and_bad_combinations() {
     let usage = export(&["--format", "jsonl"], &dir.path().join("x.jsonl"));
     assert_eq!(usage.status.code(), Some(2));
 }
+
+/// The trajectory as CSV (written by odocal itself, no `tables` feature needed) holds the
+/// same numbers as its JSON columns, read back by polars in Python.
+#[test]
+fn trajectory_csv_matches_its_json() {
+    let dir = common::tempdir();
+    let csv = dir.path().join("nominal.csv");
+    let json = dir.path().join("nominal.json");
+    for (fmt, out) in [("csv", &csv), ("json", &json)] {
+        let o = export(&["--trajectory", "nominal", "--format", fmt], out);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let res = common::run_python(
+        "import sys, json\nimport polars as pl\ndf = pl.read_csv(sys.argv[1])\ncols = json.load(open(sys.argv[2]))['columns']\nassert df.columns == ['t_ns', 't_s', 'x_m', 'y_m', 'yaw_rad', 'run', 'leg'], df.columns\nfor k in df.columns:\n    assert df[k].to_list() == cols[k], k\nprint(df.height)",
+        &[&csv, &json],
+    );
+    assert!(res.trim().parse::<usize>().unwrap() > 10_000, "{res}");
+}

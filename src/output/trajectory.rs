@@ -1,5 +1,5 @@
 //! Trajectory files for other tools: TUM (evo, rpg tools), CSV and Parquet (pandas, polars,
-//! spreadsheets; through polars, feature `tables`) and JSON. All are written atomically and
+//! spreadsheets; Parquet through polars, feature `tables`) and JSON. All are written atomically and
 //! refuse to overwrite without `force` (see [`super::atomic`]).
 //!
 //! Columns of the table formats (CSV, Parquet, JSON):
@@ -104,9 +104,8 @@ pub fn write_trajectory(
     match format {
         TrajectoryFormat::Tum => write_atomic(path, force, |w| write_tum(&cols, w)),
         TrajectoryFormat::Json => write_atomic(path, force, |w| write_json(&cols, w)),
-        TrajectoryFormat::Csv | TrajectoryFormat::Parquet => {
-            write_table(&cols, path, format, force)
-        }
+        TrajectoryFormat::Csv => write_atomic(path, force, |w| write_csv(&cols, w)),
+        TrajectoryFormat::Parquet => write_table(&cols, path, format, force),
     }
 }
 
@@ -233,6 +232,29 @@ fn write_json(c: &Columns<'_>, w: &mut impl Write) -> Result<()> {
     Ok(())
 }
 
+/// CSV with a header, floats in their shortest round-trip form (`zmij`, as polars writes
+/// them: the same bytes as polars' `CsvWriter`), integers exact.
+fn write_csv(c: &Columns<'_>, w: &mut impl Write) -> Result<()> {
+    let mut w = std::io::BufWriter::new(w);
+    writeln!(w, "t_ns,t_s,x_m,y_m,yaw_rad,run,leg")?;
+    let mut ints = itoa::Buffer::new();
+    let mut floats = zmij::Buffer::new();
+    for (i, t_s) in c.t_s().into_iter().enumerate() {
+        w.write_all(ints.format(c.t_ns[i]).as_bytes())?;
+        for v in [t_s, c.x[i], c.y[i], c.yaw[i]] {
+            w.write_all(b",")?;
+            w.write_all(floats.format(v).as_bytes())?;
+        }
+        for id in [c.run[i], c.leg[i]] {
+            w.write_all(b",")?;
+            w.write_all(ints.format(id).as_bytes())?;
+        }
+        w.write_all(b"\n")?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
 #[cfg(feature = "tables")]
 fn write_table(c: &Columns<'_>, path: &Path, format: TrajectoryFormat, force: bool) -> Result<()> {
     use polars::prelude::*;
@@ -245,13 +267,9 @@ fn write_table(c: &Columns<'_>, path: &Path, format: TrajectoryFormat, force: bo
         "run" => &c.run,
         "leg" => &c.leg,
     )?;
+    debug_assert_eq!(format, TrajectoryFormat::Parquet);
     write_atomic(path, force, |w| {
-        match format {
-            TrajectoryFormat::Parquet => {
-                ParquetWriter::new(w).finish(&mut df)?;
-            }
-            _ => CsvWriter::new(w).finish(&mut df)?,
-        }
+        ParquetWriter::new(w).finish(&mut df)?;
         Ok(())
     })
 }
@@ -370,6 +388,64 @@ mod tests {
         t.yaw.push(0.0);
         t.run = vec![1];
         assert!(write_trajectory(&t, &p, TrajectoryFormat::Json, false).is_err());
+    }
+
+    #[test]
+    fn csv_lines() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("t.csv");
+        let mut t = traj(2);
+        t.x[1] = 0.1 + 0.2;
+        t.yaw[0] = f64::NAN;
+        write_trajectory(&t, &p, TrajectoryFormat::Csv, false).unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some("t_ns,t_s,x_m,y_m,yaw_rad,run,leg"));
+        let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(rows[1][2], "0.30000000000000004");
+        assert_eq!(rows[0][4], "NaN");
+        for (r, i) in rows.iter().zip(0..) {
+            assert_eq!(r[0], t.t_ns[i].to_string());
+            assert_eq!(r[1].parse::<f64>().unwrap(), t.t_ns[i] as f64 * 1e-9);
+            assert_eq!(r[3].parse::<f64>().unwrap(), t.y[i]);
+            // No run/leg ids in this trajectory: −1.
+            assert_eq!((r[5], r[6]), ("-1", "-1"));
+        }
+    }
+
+    /// The CSV odocal writes is polars' own, byte for byte (an independent writer).
+    #[cfg(feature = "tables")]
+    #[test]
+    fn csv_is_what_polars_writes() {
+        use polars::prelude::*;
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("t.csv");
+        let mut t = traj(50);
+        for (i, x) in t.x.iter_mut().enumerate() {
+            *x = (i as f64 * 0.37).sin() * 1e3 / 7.0;
+        }
+        t.yaw[3] = f64::NAN;
+        t.y[4] = f64::INFINITY;
+        t.y[5] = -1e-300;
+        write_trajectory(&t, &p, TrajectoryFormat::Csv, false).unwrap();
+        let c = Columns::new(&t).unwrap();
+        let mut df = df!(
+            "t_ns" => c.t_ns,
+            "t_s" => c.t_s(),
+            "x_m" => c.x,
+            "y_m" => c.y,
+            "yaw_rad" => c.yaw,
+            "run" => &c.run,
+            "leg" => &c.leg,
+        )
+        .unwrap();
+        let mut want = Vec::new();
+        CsvWriter::new(&mut want).finish(&mut df).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&p).unwrap(),
+            String::from_utf8(want).unwrap()
+        );
     }
 
     #[cfg(not(feature = "tables"))]
