@@ -255,10 +255,11 @@ fn write_csv(c: &Columns<'_>, w: &mut impl Write) -> Result<()> {
     Ok(())
 }
 
+/// The columns as a polars frame.
 #[cfg(feature = "tables")]
-fn write_table(c: &Columns<'_>, path: &Path, format: TrajectoryFormat, force: bool) -> Result<()> {
+fn frame(c: &Columns<'_>) -> polars::prelude::PolarsResult<polars::prelude::DataFrame> {
     use polars::prelude::*;
-    let mut df = df!(
+    df!(
         "t_ns" => c.t_ns,
         "t_s" => c.t_s(),
         "x_m" => c.x,
@@ -266,10 +267,15 @@ fn write_table(c: &Columns<'_>, path: &Path, format: TrajectoryFormat, force: bo
         "yaw_rad" => c.yaw,
         "run" => &c.run,
         "leg" => &c.leg,
-    )?;
+    )
+}
+
+#[cfg(feature = "tables")]
+fn write_table(c: &Columns<'_>, path: &Path, format: TrajectoryFormat, force: bool) -> Result<()> {
     debug_assert_eq!(format, TrajectoryFormat::Parquet);
+    let mut df = frame(c)?;
     write_atomic(path, force, |w| {
-        ParquetWriter::new(w).finish(&mut df)?;
+        polars::prelude::ParquetWriter::new(w).finish(&mut df)?;
         Ok(())
     })
 }
@@ -429,17 +435,7 @@ mod tests {
         t.y[4] = f64::INFINITY;
         t.y[5] = -1e-300;
         write_trajectory(&t, &p, TrajectoryFormat::Csv, false).unwrap();
-        let c = Columns::new(&t).unwrap();
-        let mut df = df!(
-            "t_ns" => c.t_ns,
-            "t_s" => c.t_s(),
-            "x_m" => c.x,
-            "y_m" => c.y,
-            "yaw_rad" => c.yaw,
-            "run" => &c.run,
-            "leg" => &c.leg,
-        )
-        .unwrap();
+        let mut df = frame(&Columns::new(&t).unwrap()).unwrap();
         let mut want = Vec::new();
         CsvWriter::new(&mut want).finish(&mut df).unwrap();
         assert_eq!(
