@@ -115,3 +115,25 @@ position_scale = 0.01
     assert!((v["methods"]["heading"]["e_b"].as_f64().unwrap() - 1.01).abs() < 0.004);
     assert!((v["methods"]["heading"]["e_d"].as_f64().unwrap() - 1.004).abs() < 0.001);
 }
+
+/// A real bag whose JointState joints have no wheel names: the error names the file, lists
+/// the joints and gives an `[encoder]` section built from them (exit 1, nothing written).
+#[test]
+fn unnamed_wheel_joints_get_a_config_to_start_from() {
+    let o = common::odocal()
+        .args(["calibrate", "--quiet"])
+        .arg(common::shared_data("fake_joint_state.bag"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("fake_joint_state.bag: no wheel encoder topic found"),
+        "{err}"
+    );
+    assert!(
+        err.contains("/fake_joints_state (sensor_msgs/JointState; joints joint_0, joint_1"),
+        "{err}"
+    );
+    assert!(err.contains("left = \"position[name=joint_0]\""), "{err}");
+}

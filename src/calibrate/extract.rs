@@ -196,13 +196,10 @@ pub fn extract(
     let roles = assign(&infos, cfg)?;
     let mut notes = Vec::new();
     let mut warnings = Vec::new();
-    let enc = roles.encoder.clone().ok_or_else(|| {
-        let list: Vec<String> = infos.iter().map(|t| format!("  {} ({})", t.name, t.msgtype)).collect();
-        anyhow!(
-            "no wheel encoder topic found. odocal needs a sensor_msgs/JointState with left/right wheel joints, a tick-counter message or nav_msgs/Odometry from the wheels. Topics present:\n{}\nname one in a config file:\n  [encoder]\n  topic = \"/your/topic\"\n  left = \"left_ticks\"\n  right = \"right_ticks\"\n  unit = \"ticks\"",
-            list.join("\n")
-        )
-    })?;
+    let enc = roles
+        .encoder
+        .clone()
+        .ok_or_else(|| anyhow!("{}", super::roles::no_encoder_message(&infos)))?;
     notes.push(format!("wheel encoders: {} ({})", enc.topic, enc.reason));
     if let Some(g) = &roles.gyro {
         notes.push(format!("gyro: {} {} ({})", g.topic, g.rate, g.reason));

@@ -82,6 +82,44 @@ fn is_truth_name(topic: &str) -> bool {
         .any(|tok| tok == "gt")
 }
 
+/// What to say when no topic can be the wheel encoders: the topics present (with the joint
+/// names of JointState topics) and an `[encoder]` section to start from, filled in from the
+/// first JointState topic when there is one (its wheel joints did not have recognisable names).
+pub fn no_encoder_message(infos: &[TopicInfo]) -> String {
+    const SHOWN_JOINTS: usize = 8;
+    let list: Vec<String> = infos
+        .iter()
+        .map(|t| match &t.joint_names {
+            Some(j) if !j.is_empty() => {
+                let more = j.len().saturating_sub(SHOWN_JOINTS);
+                let mut names = j[..j.len().min(SHOWN_JOINTS)].join(", ");
+                if more > 0 {
+                    names.push_str(&format!(" and {more} more"));
+                }
+                format!("  {} ({}; joints {names})", t.name, t.msgtype)
+            }
+            _ => format!("  {} ({})", t.name, t.msgtype),
+        })
+        .collect();
+    let joint_topic = infos
+        .iter()
+        .find(|t| t.joint_names.as_ref().is_some_and(|j| j.len() >= 2));
+    let section = match joint_topic {
+        Some(t) => {
+            let j = t.joint_names.as_ref().expect("found above");
+            format!(
+                "  [encoder]\n  topic = \"{}\"\n  left = \"position[name={}]\"    # the left wheel's joint\n  right = \"position[name={}]\"   # the right wheel's joint\n  unit = \"rad\"",
+                t.name, j[0], j[1]
+            )
+        }
+        None => "  [encoder]\n  topic = \"/your/topic\"\n  left = \"left_ticks\"\n  right = \"right_ticks\"\n  unit = \"ticks\"".to_string(),
+    };
+    format!(
+        "no wheel encoder topic found. odocal needs a sensor_msgs/JointState with left/right wheel joints (names containing left and right, or ending in _l and _r), a tick-counter message or nav_msgs/Odometry from the wheels. Topics present:\n{}\nname the encoders in a config file (--config), e.g.:\n{section}",
+        list.join("\n")
+    )
+}
+
 /// Finds the left and right wheel joints among JointState names (names containing
 /// "left"/"right", or ending in `_l`/`_r`).
 pub fn wheel_joints(names: &[String]) -> Option<(String, String)> {
@@ -420,6 +458,39 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("/imu_a"));
+    }
+
+    #[test]
+    fn no_encoder_message_names_the_joints_to_choose_from() {
+        let info = |name: &str, msgtype: &str, joints: Option<Vec<&str>>| TopicInfo {
+            name: name.into(),
+            msgtype: msgtype.into(),
+            count: 10,
+            joint_names: joints.map(|j| j.into_iter().map(String::from).collect()),
+        };
+        let m = no_encoder_message(&[
+            info("/imu", "sensor_msgs/Imu", None),
+            info(
+                "/joints",
+                "sensor_msgs/JointState",
+                Some(vec!["joint_0", "joint_1", "joint_2"]),
+            ),
+        ]);
+        assert!(
+            m.contains("  /joints (sensor_msgs/JointState; joints joint_0, joint_1, joint_2)"),
+            "{m}"
+        );
+        assert!(m.contains("topic = \"/joints\""), "{m}");
+        assert!(m.contains("left = \"position[name=joint_0]\""), "{m}");
+        assert!(m.contains("unit = \"rad\""), "{m}");
+        let m = no_encoder_message(&[info("/imu", "sensor_msgs/Imu", None)]);
+        assert!(m.contains("left = \"left_ticks\""), "{m}");
+        let many: Vec<String> = (0..12).map(|i| format!("j{i}")).collect();
+        let m = no_encoder_message(&[TopicInfo {
+            joint_names: Some(many),
+            ..info("/arm", "sensor_msgs/JointState", None)
+        }]);
+        assert!(m.contains("j7 and 4 more"), "{m}");
     }
 
     #[test]
