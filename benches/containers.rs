@@ -268,12 +268,12 @@ struct Row {
     size_mb: f64,
     chunks: usize,
     floor: Duration,
-    csv: Option<Duration>,
-    csv_1thread: Option<Duration>,
+    csv: Duration,
+    csv_1thread: Duration,
     jsonl: Duration,
     jsonl_1thread: Duration,
     /// `--fields angular_velocity.z` to CSV.
-    narrow: Option<Duration>,
+    narrow: Duration,
     rosbags: Duration,
     rss: Vec<(&'static str, f64)>,
     rosbags_target: Option<f64>,
@@ -312,10 +312,6 @@ fn export_fields(dir: &Path, rec: &Path, format: &str, fields: &str) -> (Duratio
 
 fn secs(d: Duration) -> f64 {
     d.as_secs_f64()
-}
-
-fn opt(d: Option<Duration>) -> String {
-    d.map_or("n/a".into(), |d| format!("{:.3}", secs(d)))
 }
 
 fn main() {
@@ -388,13 +384,13 @@ fn main() {
         let tables = cfg!(feature = "tables");
         let mut rss = Vec::new();
         let (t, r) = best(RUNS, || export("csv", None));
-        let mut csv = Some(t);
+        let mut csv = t;
         rss.push(("csv", r.iter().copied().fold(0.0, f64::max)));
-        let csv_1thread = Some(best(RUNS, || export("csv", Some("1"))).0);
+        let csv_1thread = best(RUNS, || export("csv", Some("1"))).0;
         let (jsonl, r) = best(RUNS, || export("jsonl", None));
         rss.push(("jsonl", r.iter().copied().fold(0.0, f64::max)));
         let (jsonl_1thread, _) = best(RUNS, || export("jsonl", Some("1")));
-        let narrow = Some(best(RUNS, || export_fields(&dir, path, "csv", NARROW)).0);
+        let narrow = best(RUNS, || export_fields(&dir, path, "csv", NARROW)).0;
         if tables {
             let (_, r) = best(1, || export("parquet", None));
             rss.push(("parquet", r[0]));
@@ -414,7 +410,7 @@ fn main() {
         // again after it, and the best of both sets counts, so the ratio does not hinge on
         // when the odocal runs happened to fall.
         let (t, _) = best(RUNS, || export("csv", None));
-        csv = csv.map(|c| c.min(t));
+        csv = csv.min(t);
         let rosbags_rows = std::fs::read_to_string(&rosbags_csv)
             .unwrap()
             .lines()
@@ -424,10 +420,10 @@ fn main() {
             "{name}: odocal and rosbags export different numbers of rows"
         );
         println!(
-            "{name}: {size_mb:.1} MB, {chunks} chunks, {odocal_rows} rows; floor {:.3} s, csv {} s ({} s on 1 thread), jsonl {:.3} s ({:.3} s on 1 thread), rosbags {:.2} s",
+            "{name}: {size_mb:.1} MB, {chunks} chunks, {odocal_rows} rows; floor {:.3} s, csv {:.3} s ({:.3} s on 1 thread), jsonl {:.3} s ({:.3} s on 1 thread), rosbags {:.2} s",
             secs(floor),
-            opt(csv),
-            opt(csv_1thread),
+            secs(csv),
+            secs(csv_1thread),
             secs(jsonl),
             secs(jsonl_1thread),
             secs(rosbags)
@@ -455,23 +451,22 @@ fn main() {
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut missed = Vec::new();
     for r in &rows {
-        let ratio = |a: Duration, b: Option<Duration>| b.map(|b| secs(a) / secs(b));
-        let floor_csv = ratio(r.floor, r.csv);
-        let rb_csv = ratio(r.rosbags, r.csv);
+        let floor_csv = secs(r.floor) / secs(r.csv);
+        let rb_csv = secs(r.rosbags) / secs(r.csv);
         println!(
-            "| {} | {:.1} | {} | {:.3} | {} | {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {}{} | {:.1} | {} |",
+            "| {} | {:.1} | {} | {:.3} | {:.3} | {:.2} | {:.3} | {:.3} | {:.2} | {:.3} | {:.2} | {:.1}{} | {:.1} | {} |",
             r.name,
             r.size_mb,
             r.chunks,
             secs(r.floor),
-            opt(r.csv),
-            floor_csv.map_or("n/a".into(), |x| format!("{x:.2}")),
-            opt(r.csv_1thread),
+            secs(r.csv),
+            floor_csv,
+            secs(r.csv_1thread),
             secs(r.jsonl),
             secs(r.floor) / secs(r.jsonl),
             secs(r.jsonl_1thread),
             secs(r.rosbags),
-            rb_csv.map_or("n/a".into(), |x| format!("{x:.1}")),
+            rb_csv,
             r.rosbags_target
                 .map_or(String::new(), |t| format!(" (≥ {t})")),
             secs(r.rosbags) / secs(r.jsonl),
@@ -481,23 +476,16 @@ fn main() {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
-        match floor_csv {
-            None => missed.push(format!(
-                "{}: csv not measured",
-                r.name
-            )),
-            Some(x) if x <= 1.0 => missed.push(format!(
-                "{}: odocal's csv export ({} s) is not faster than the single-thread decompression floor ({:.3} s)",
+        if floor_csv <= 1.0 {
+            missed.push(format!(
+                "{}: odocal's csv export ({:.3} s) is not faster than the single-thread decompression floor ({:.3} s)",
                 r.name,
-                opt(r.csv),
+                secs(r.csv),
                 secs(r.floor)
-            )),
-            Some(_) => {}
+            ));
         }
-        if let (Some(t), Some(x)) = (r.rosbags_target, rb_csv) {
-            if x < t {
-                missed.push(format!("{}: {x:.1}× rosbags, target {t}×", r.name));
-            }
+        if let Some(t) = r.rosbags_target.filter(|&t| rb_csv < t) {
+            missed.push(format!("{}: {rb_csv:.1}× rosbags, target {t}×", r.name));
         }
         for (f, m) in &r.rss {
             if *m >= RSS_TARGET_MB {
@@ -513,15 +501,13 @@ fn main() {
     println!("| container | floor 1 thread s | odocal s | floor/odocal |");
     println!("|---|---|---|---|");
     for r in &rows {
-        if let Some(n) = r.narrow {
-            println!(
-                "| {} | {:.3} | {:.3} | {:.2} |",
-                r.name,
-                secs(r.floor),
-                secs(n),
-                secs(r.floor) / secs(n)
-            );
-        }
+        println!(
+            "| {} | {:.3} | {:.3} | {:.2} |",
+            r.name,
+            secs(r.floor),
+            secs(r.narrow),
+            secs(r.floor) / secs(r.narrow)
+        );
     }
 
     // Memory flat in the file size: the zstd MCAP's messages REPEAT times over.
