@@ -105,7 +105,7 @@ pub fn write_trajectory(
         TrajectoryFormat::Tum => write_atomic(path, force, |w| write_tum(&cols, w)),
         TrajectoryFormat::Json => write_atomic(path, force, |w| write_json(&cols, w)),
         TrajectoryFormat::Csv => write_atomic(path, force, |w| write_csv(&cols, w)),
-        TrajectoryFormat::Parquet => write_table(&cols, path, format, force),
+        TrajectoryFormat::Parquet => write_parquet(&cols, path, force),
     }
 }
 
@@ -271,8 +271,7 @@ fn frame(c: &Columns<'_>) -> polars::prelude::PolarsResult<polars::prelude::Data
 }
 
 #[cfg(feature = "tables")]
-fn write_table(c: &Columns<'_>, path: &Path, format: TrajectoryFormat, force: bool) -> Result<()> {
-    debug_assert_eq!(format, TrajectoryFormat::Parquet);
+fn write_parquet(c: &Columns<'_>, path: &Path, force: bool) -> Result<()> {
     let mut df = frame(c)?;
     write_atomic(path, force, |w| {
         polars::prelude::ParquetWriter::new(w).finish(&mut df)?;
@@ -281,15 +280,10 @@ fn write_table(c: &Columns<'_>, path: &Path, format: TrajectoryFormat, force: bo
 }
 
 #[cfg(not(feature = "tables"))]
-fn write_table(
-    _c: &Columns<'_>,
-    path: &Path,
-    format: TrajectoryFormat,
-    _force: bool,
-) -> Result<()> {
+fn write_parquet(_c: &Columns<'_>, path: &Path, _force: bool) -> Result<()> {
     bail!(
-        "cannot write {}: {format} output needs the `tables` feature, and this odocal binary \
-         was built without it; rebuild with `--features tables` or use --format tum|json",
+        "cannot write {}: parquet output needs the `tables` feature, and this odocal binary \
+         was built without it; rebuild with `--features tables` or use --format csv|tum|json",
         path.display()
     )
 }

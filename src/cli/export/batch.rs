@@ -575,20 +575,6 @@ fn csv_lines(
     Ok(out)
 }
 
-/// Gives the allocator's free pages back to the system. Writing a Parquet row group frees
-/// tens of megabytes of buffers between the long-lived page metadata polars keeps, and glibc
-/// keeps such holes resident: without this, a 1 GB export peaked at 106-113 MB resident for
-/// 84 MB allocated; with it, at 96-98 MB, for about 10 ms per row group (each group's
-/// buffers are faulted in again).
-#[cfg(feature = "tables")]
-fn return_free_memory() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: malloc_trim only releases free memory; it has no preconditions.
-    unsafe {
-        libc::malloc_trim(0);
-    }
-}
-
 #[cfg(feature = "tables")]
 mod parquet {
     use super::{Batch, Kind, Layout, Stored};
@@ -600,6 +586,19 @@ mod parquet {
     /// (about 1.6 MB per million rows of 43 columns) at the cost of one row group of values
     /// in memory (22 MB for 43 float columns).
     pub const ROW_GROUP_ROWS: usize = 65536;
+
+    /// Gives the allocator's free pages back to the system. Writing a Parquet row group frees
+    /// tens of megabytes of buffers between the long-lived page metadata polars keeps, and glibc
+    /// keeps such holes resident: without this, a 1 GB export peaked at 106-113 MB resident for
+    /// 84 MB allocated; with it, at 96-98 MB, for about 10 ms per row group (each group's
+    /// buffers are faulted in again).
+    fn return_free_memory() {
+        #[cfg(all(target_os = "linux", target_env = "gnu"))]
+        // SAFETY: malloc_trim only releases free memory; it has no preconditions.
+        unsafe {
+            libc::malloc_trim(0);
+        }
+    }
 
     /// Streams batches into a Parquet file, [`ROW_GROUP_ROWS`] rows per row group, gathered
     /// in column builders (no intermediate frames, no copy when the group is written).
@@ -663,7 +662,7 @@ mod parquet {
             if df.height() > 0 {
                 self.sink.as_mut().expect("opened above").write_batch(&df)?;
                 drop(df);
-                super::return_free_memory();
+                return_free_memory();
             }
             Ok(())
         }
