@@ -122,7 +122,7 @@ position_scale = 0.01
 fn unnamed_wheel_joints_get_a_config_to_start_from() {
     let o = common::odocal()
         .args(["calibrate", "--quiet"])
-        .arg(common::shared_data("fake_joint_state.bag"))
+        .arg(common::third_party("fake_joint_state.bag"))
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(1));

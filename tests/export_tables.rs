@@ -114,12 +114,12 @@ fn every_cell_agrees_with_rosbags_in_every_format() {
     let dir = common::tempdir();
     let cases = [
         (
-            common::shared_data("jackal_odom_imu.bag"),
+            common::third_party("jackal_odom_imu.bag"),
             "/imu/data",
             3061,
         ),
         (
-            common::shared_data("jackal_odom_imu.bag"),
+            common::third_party("jackal_odom_imu.bag"),
             "/jackal_velocity_controller/odom",
             0,
         ),

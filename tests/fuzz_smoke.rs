@@ -159,7 +159,7 @@ fn files(dir: &Path, exts: &[&str], out: &mut Vec<PathBuf>) {
 fn corpus_of(exts: &[&str], shared: &[&str]) -> Vec<Vec<u8>> {
     let mut paths = Vec::new();
     files(&common::fixture(""), exts, &mut paths);
-    paths.extend(shared.iter().map(|n| common::shared_data(n)));
+    paths.extend(shared.iter().map(|n| common::third_party(n)));
     let corpus: Vec<Vec<u8>> = paths.iter().map(|p| std::fs::read(p).unwrap()).collect();
     assert!(!corpus.is_empty(), "no seed for {exts:?}");
     corpus
@@ -173,7 +173,7 @@ fn payloads(encoding: &str) -> Vec<Vec<u8>> {
         &["mcap", "bag"],
         &mut paths,
     );
-    paths.push(common::shared_data("jackal_odom_imu.bag"));
+    paths.push(common::third_party("jackal_odom_imu.bag"));
     let mut out = Vec::new();
     for p in paths {
         let rec = odocal::ingest::open(&[p]).unwrap();
@@ -189,6 +189,48 @@ fn payloads(encoding: &str) -> Vec<Vec<u8>> {
         .unwrap();
     }
     assert!(out.len() >= 10, "{encoding}: {} payloads", out.len());
+    out
+}
+
+/// Seeds of `msg_definition`: every connection's embedded definition in the fixture and
+/// third-party recordings (`type\nencoding\ntext`, NUL, one payload).
+fn definitions() -> Vec<Vec<u8>> {
+    let mut paths = Vec::new();
+    files(
+        &common::fixture("ingest/recordings"),
+        &["mcap", "bag"],
+        &mut paths,
+    );
+    paths.push(common::third_party("jackal_odom_imu.bag"));
+    let mut out = Vec::new();
+    for p in paths {
+        let rec = odocal::ingest::open(&[p]).unwrap();
+        let mut first: Vec<Option<Vec<u8>>> = vec![None; rec.connections().len()];
+        rec.read(&odocal::ingest::TopicFilter::All, |m| {
+            first[m.connection.id as usize].get_or_insert_with(|| m.data.to_vec());
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+        for (c, payload) in rec.connections().iter().zip(first) {
+            if c.definition.trim().is_empty() {
+                continue;
+            }
+            let encoding = if c.schema_encoding.is_empty() {
+                if c.message_encoding == "ros1" {
+                    "ros1msg"
+                } else {
+                    "ros2msg"
+                }
+            } else {
+                c.schema_encoding.as_str()
+            };
+            let mut seed = format!("{}\n{encoding}\n{}", c.msgtype, c.definition).into_bytes();
+            seed.push(0);
+            seed.extend(payload.unwrap_or_default());
+            out.push(seed);
+        }
+    }
+    assert!(out.len() >= 5, "{} definitions", out.len());
     out
 }
 
@@ -266,6 +308,11 @@ fn every_fuzz_target_survives_the_mutation_smoke() {
     });
     smoke("ros1_decode", &ros1, |d| {
         targets::ros1_decode(d);
+    });
+    let defs = definitions();
+    assert!(defs.iter().filter(|d| targets::msg_definition(d)).count() >= 5);
+    smoke("msg_definition", &defs, |d| {
+        targets::msg_definition(d);
     });
     let grown = common::vm_peak_mb() - before;
     assert!(

@@ -484,7 +484,7 @@ fn damaged_files_never_panic() {
     }
     seeds.push((
         "jackal.bag".into(),
-        std::fs::read(common::shared_data("jackal_odom_imu.bag")).unwrap(),
+        std::fs::read(common::third_party("jackal_odom_imu.bag")).unwrap(),
     ));
     let mut rng = 0x9e3779b97f4a7c15u64;
     let mut next = move || {
@@ -598,7 +598,7 @@ fn parallel_decompression_delivers_exactly_the_sequential_sequence() {
     files.push(common::fixture("demo/session.mcap"));
     files.push(common::fixture("ingest/recordings/ros1_bz2.bag"));
     files.push(common::fixture("ingest/recordings/ros1_lz4.bag"));
-    files.push(common::shared_data("jackal_odom_imu.bag"));
+    files.push(common::third_party("jackal_odom_imu.bag"));
     for p in &files {
         let name = p.display();
         let (one, r1) = read_threads(p, 1, &TopicFilter::All);

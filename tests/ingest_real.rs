@@ -1,4 +1,4 @@
-//! The third-party ROS1 bags in `shared/data` read with the same topics, counts, log times and
+//! The third-party ROS1 bags in `fixtures/third_party` read with the same topics, counts, log times and
 //! raw payloads as the Python `rosbags` library.
 
 mod common;
@@ -34,7 +34,7 @@ fn odocal_dump(path: &std::path::Path) -> Vec<(String, u64, String)> {
 }
 
 fn compare_with_rosbags(name: &str) {
-    let path = common::shared_data(name);
+    let path = common::third_party(name);
     let py = common::run_python(ROSBAGS_DUMP, &[&path]);
     let theirs: Vec<(String, u64, String)> = py
         .lines()
@@ -72,7 +72,7 @@ fn joint_state_bag_equals_rosbags() {
 
 #[test]
 fn topic_filter_reads_only_that_topic() {
-    let rec = ingest::open(&[common::shared_data("jackal_odom_imu.bag")]).unwrap();
+    let rec = ingest::open(&[common::third_party("jackal_odom_imu.bag")]).unwrap();
     let mut n = 0;
     let report = rec
         .read(&TopicFilter::topics(["/imu/data"]), |m| {

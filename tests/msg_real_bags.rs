@@ -1,4 +1,4 @@
-//! Real third-party ROS1 recordings (../shared/data): the connection-header definitions parse
+//! Real third-party ROS1 recordings (fixtures/third_party): the connection-header definitions parse
 //! and the first messages of every connection decode to exactly what rosbags gives. The bag
 //! container is read by rosbags here (container reading is not part of `msg`).
 
@@ -70,12 +70,12 @@ fn check(v: &Value, g: &J) -> bool {
 }
 
 #[test]
-fn shared_ros1_bags_decode_like_rosbags() {
+fn third_party_ros1_bags_decode_like_rosbags() {
     for bag in ["jackal_odom_imu.bag", "fake_joint_state.bag"] {
-        let path = common::shared_data(bag);
+        let path = common::third_party(bag);
         assert!(
             path.exists(),
-            "{} is missing: this test needs the third-party bags in ../shared/data (see fixtures/README.md)",
+            "{} is missing: the third-party bags belong in fixtures/third_party (see fixtures/README.md)",
             path.display()
         );
         let fixtures = common::root().join("fixtures");

@@ -6,7 +6,9 @@
 
 use std::ops::ControlFlow;
 
-use odocal::msg::{Decoder, Dialect, Extractor, FieldPath, MsgDefs, Scalar, Wire};
+use odocal::msg::{
+    resolve_definitions, Decoder, Dialect, Extractor, FieldPath, Leaves, MsgDefs, Scalar, Wire,
+};
 
 /// Writes the input to a temporary file named `name` and reads it completely as a
 /// recording (all topics, then one topic).
@@ -80,4 +82,47 @@ pub fn cdr_decode(data: &[u8]) -> usize {
 /// Target `ros1_decode`.
 pub fn ros1_decode(data: &[u8]) -> usize {
     decode(data, Dialect::Ros1, Wire::Ros1)
+}
+
+/// Target `msg_definition`: a hostile embedded definition, as a recording's schema or
+/// connection header carries it. Input: `type\nencoding\n` + definition text, a NUL, then a
+/// payload. The text is parsed as ingest parses it; when it parses, the decoder, the field
+/// extractor and the leaf walk are built from it and run on the payload. Returns whether the
+/// definition parsed (for the smoke's check that valid seeds do).
+pub fn msg_definition(data: &[u8]) -> bool {
+    let split = data.iter().position(|&b| b == 0).unwrap_or(data.len());
+    let (text, payload) = (&data[..split], data.get(split + 1..).unwrap_or(&[]));
+    let Ok(text) = std::str::from_utf8(text) else {
+        return false;
+    };
+    let mut lines = text.splitn(3, '\n');
+    let (Some(msgtype), Some(encoding)) = (lines.next(), lines.next()) else {
+        return false;
+    };
+    let definition = lines.next().unwrap_or("");
+    let message_encoding = if encoding == "ros1msg" { "ros1" } else { "cdr" };
+    let Ok((defs, _)) = resolve_definitions(msgtype, definition, encoding, message_encoding) else {
+        return false;
+    };
+    let wire = match defs.dialect() {
+        Dialect::Ros1 => Wire::Ros1,
+        _ => Wire::Cdr,
+    };
+    if let Ok(dec) = Decoder::new(&defs, wire) {
+        let _ = std::hint::black_box(dec.decode(payload));
+        let mut leaves = Leaves {
+            values: Vec::new(),
+            shape: Vec::new(),
+        };
+        let _ = std::hint::black_box(dec.leaves(payload, &mut leaves));
+    }
+    let paths = [
+        FieldPath::parse("header.stamp").unwrap(),
+        FieldPath::parse("data").unwrap(),
+    ];
+    if let Ok(ex) = Extractor::compile(&defs, wire, &paths) {
+        let mut out = [Scalar::Missing; 2];
+        let _ = std::hint::black_box(ex.extract(payload, &mut out));
+    }
+    true
 }

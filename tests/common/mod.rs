@@ -14,9 +14,10 @@ pub fn fixture(rel: &str) -> PathBuf {
     root().join("fixtures").join(rel)
 }
 
-/// The third-party recordings in `../shared/data` (next to the checkout).
-pub fn shared_data(name: &str) -> PathBuf {
-    root().join("..").join("shared").join("data").join(name)
+/// The third-party recordings in `fixtures/third_party` (origin and licence in
+/// `fixtures/README.md`).
+pub fn third_party(name: &str) -> PathBuf {
+    root().join("fixtures").join("third_party").join(name)
 }
 
 /// Path of a Python interpreter that has the packages of `tests/requirements.txt`.
