@@ -29,6 +29,7 @@ enum Command {
 
 fn main() {
     let cli = Cli::parse();
+    cli::install_sigbus_message();
     if let Err(e) = odocal::output::atomic::install_interrupt_cleanup() {
         eprintln!("warning: {e:#}; an interrupted command may leave a temporary file behind");
     }

@@ -4,7 +4,7 @@
 mod common;
 
 fn jackal() -> std::path::PathBuf {
-    common::shared_data("jackal_odom_imu.bag")
+    common::third_party("jackal_odom_imu.bag")
 }
 
 #[test]
@@ -288,4 +288,63 @@ fn threads_option_gives_the_same_export() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
+}
+
+/// A reader that quits early (`odocal segment --json REC | head -c 10`) is ordinary use: the
+/// command must finish quietly with its own exit code, not panic on the broken pipe. The read
+/// end is closed before the command writes anything, so every write it makes fails with EPIPE
+/// whatever the output's size (a pipe buffers 64 KiB).
+#[test]
+fn closed_stdout_is_not_an_error() {
+    use std::process::Stdio;
+    let demo = common::fixture("demo/session.mcap");
+    let cases: [&[&str]; 5] = [
+        &["segment", "--json"],
+        &["segment"],
+        &["replay", "--json"],
+        &["inspect", "--check", "--json"],
+        &["calibrate", "--json", "--quiet"],
+    ];
+    for args in cases {
+        let mut child = common::odocal()
+            .args(args)
+            .arg(&demo)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !err.contains("panicked") && !err.contains("Broken pipe"),
+            "{args:?}: {err}"
+        );
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {err}");
+    }
+}
+
+/// A recording truncated by another process while odocal has it mapped: the access past the
+/// new end raises SIGBUS, which must end in a message and exit 1, not "Bus error". The
+/// debug-build hook truncates the copy right after it is mapped.
+#[cfg(unix)]
+#[test]
+fn truncated_while_mapped_says_so() {
+    let dir = common::tempdir();
+    let copy = dir.path().join("growing.mcap");
+    std::fs::copy(common::fixture("demo/session.mcap"), &copy).unwrap();
+    let out = common::odocal()
+        .arg("inspect")
+        .arg(&copy)
+        .env("ODOCAL_TEST_TRUNCATE_AFTER_MAP", "1")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("truncated by another process"), "{err}");
+    assert_eq!(
+        std::fs::metadata(&copy).unwrap().len(),
+        0,
+        "the hook did not run"
+    );
 }

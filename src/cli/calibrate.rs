@@ -85,8 +85,6 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
     let mut data_loss = false;
     let mut nothing = Vec::new();
     let mut json_out = Vec::new();
-    let stdout = std::io::stdout();
-    let mut out = stdout.lock();
     for (c, l) in &analyses {
         let names: Vec<String> = match l {
             Some(l) => l.names.clone(),
@@ -157,11 +155,10 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
             }
             json_out.push(v);
         } else {
-            write!(
-                out,
+            out!(
                 "{}",
                 text_report(c, &names, notes, warnings, params.as_ref())
-            )?;
+            );
         }
     }
     if a.json {
@@ -170,7 +167,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
         } else {
             serde_json::Value::Array(json_out)
         };
-        writeln!(out, "{}", serde_json::to_string_pretty(&v)?)?;
+        outln!("{}", serde_json::to_string_pretty(&v)?);
     }
     if !nothing.is_empty() {
         anyhow::bail!(

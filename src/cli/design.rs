@@ -257,11 +257,11 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
             .with_context(|| format!("writing plots to {}", dir.display()))?;
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print!("{}", human(&report));
+        out!("{}", human(&report));
         if let Some(dir) = &args.plot {
-            println!("\nFigures written to {}", dir.display());
+            outln!("\nFigures written to {}", dir.display());
         }
     }
     Ok(Outcome::Clean)

@@ -140,17 +140,17 @@ pub fn run(a: &Args) -> Result<Outcome> {
         })?;
     }
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        println!(
+        outln!(
             "wrote {} ({joints} joint states, {refs} reference poses on {REFERENCE_TOPIC}, {:.0} s of free driving)",
             a.out.display(),
             spec.duration_s
         );
         if let Some(p) = &f.tuples {
-            println!("wrote {} ({} intervals)", p.display(), set.intervals.len());
+            outln!("wrote {} ({} intervals)", p.display(), set.intervals.len());
         }
-        println!(
+        outln!(
             "truth: r_left {:.6} m, r_right {:.6} m, wheelbase {:.5} m, sensor ({:.3}, {:.3}) m {:.2}°",
             truth.r_left,
             truth.r_right,
@@ -159,7 +159,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
             truth.sensor_y,
             truth.sensor_theta.to_degrees()
         );
-        println!("calibrate with: odocal calibrate {} --config CONFIG  (CONFIG: [reference] topic = \"{REFERENCE_TOPIC}\")", a.out.display());
+        outln!("calibrate with: odocal calibrate {} --config CONFIG  (CONFIG: [reference] topic = \"{REFERENCE_TOPIC}\")", a.out.display());
     }
     Ok(Outcome::Clean)
 }

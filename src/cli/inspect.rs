@@ -84,13 +84,13 @@ pub fn check(rec: &Recording) -> anyhow::Result<CheckReport> {
 }
 
 fn print_check(c: &CheckReport) {
-    println!("\nCheck (every chunk and record read):");
-    println!("  messages read: {}", c.messages_read);
+    outln!("\nCheck (every chunk and record read):");
+    outln!("  messages read: {}", c.messages_read);
     for p in &c.problems {
-        println!("  problem: {p}");
+        outln!("  problem: {p}");
     }
     for l in &c.lost {
-        println!(
+        outln!(
             "  lost: {} from {} to {} s ({:.3} s) on {}",
             l.file.display(),
             secs(Some(l.start_ns)),
@@ -104,12 +104,14 @@ fn print_check(c: &CheckReport) {
         );
     }
     for m in &c.count_mismatches {
-        println!(
+        outln!(
             "  {}: the index lists {} messages, {} were read",
-            m.topic, m.indexed, m.read
+            m.topic,
+            m.indexed,
+            m.read
         );
     }
-    println!(
+    outln!(
         "  result: {}",
         if c.ok { "intact" } else { "DAMAGED (exit 3)" }
     );
@@ -219,22 +221,27 @@ fn secs(t: Option<u64>) -> String {
 }
 
 fn print_table(r: &Report) {
-    println!("format:      {}", r.format);
+    outln!("format:      {}", r.format);
     for f in &r.files {
-        println!("file:        {}", f.display());
+        outln!("file:        {}", f.display());
     }
     if r.files.len() > 1 {
-        println!("joined:      {}", r.joined.describe(r.files.len()));
+        outln!("joined:      {}", r.joined.describe(r.files.len()));
     }
-    println!("compression: {}", r.compression.join(", "));
-    println!("start:       {} s", secs(r.start_ns));
-    println!("end:         {} s", secs(r.end_ns));
-    println!("duration:    {:.3} s", r.duration_s);
-    println!("messages:    {}", r.message_count);
-    println!();
-    println!(
+    outln!("compression: {}", r.compression.join(", "));
+    outln!("start:       {} s", secs(r.start_ns));
+    outln!("end:         {} s", secs(r.end_ns));
+    outln!("duration:    {:.3} s", r.duration_s);
+    outln!("messages:    {}", r.message_count);
+    outln!();
+    outln!(
         "{:<32} {:<36} {:>9} {:>9}  {:<9} {:<8}",
-        "topic", "type", "count", "rate Hz", "def", "encoding"
+        "topic",
+        "type",
+        "count",
+        "rate Hz",
+        "def",
+        "encoding"
     );
     for t in &r.topics {
         let def = match t.definition_source {
@@ -242,16 +249,21 @@ fn print_table(r: &Report) {
             DefinitionSource::BuiltIn => "built-in",
             DefinitionSource::Missing => "missing",
         };
-        println!(
+        outln!(
             "{:<32} {:<36} {:>9} {:>9.2}  {:<9} {:<8}",
-            t.name, t.msgtype, t.count, t.rate_hz, def, t.message_encoding
+            t.name,
+            t.msgtype,
+            t.count,
+            t.rate_hz,
+            def,
+            t.message_encoding
         );
     }
     let problems: Vec<&TopicInfo> = r.topics.iter().filter(|t| t.problem.is_some()).collect();
     if !problems.is_empty() {
-        println!("\ncannot be decoded:");
+        outln!("\ncannot be decoded:");
         for t in problems {
-            println!("  {}: {}", t.name, t.problem.as_deref().unwrap_or_default());
+            outln!("  {}: {}", t.name, t.problem.as_deref().unwrap_or_default());
         }
     }
 }
@@ -292,9 +304,9 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
         } else {
             if n > 1 {
                 if k > 0 {
-                    println!();
+                    outln!();
                 }
-                println!(
+                outln!(
                     "== recording {} of {n} (separate in time: analysed as separate sessions, pooled unless --each)",
                     k + 1
                 );
@@ -315,7 +327,7 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
         } else {
             serde_json::json!({ "recordings": json })
         };
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?);
     }
     Ok(if data_loss {
         Outcome::DataLoss
@@ -360,12 +372,12 @@ fn count_in_window(rec: &Recording, r: &mut Report) -> anyhow::Result<()> {
 }
 
 fn print_roles(roles: &anyhow::Result<crate::calibrate::roles::Roles>) {
-    println!("\nRoles for calibrate:");
+    outln!("\nRoles for calibrate:");
     match roles {
         Ok(roles) => {
             let show = |name: &str, v: Option<(&str, &str)>| match v {
-                Some((topic, why)) => println!("  {name:<13} {topic}  ({why})"),
-                None => println!("  {name:<13} none found"),
+                Some((topic, why)) => outln!("  {name:<13} {topic}  ({why})"),
+                None => outln!("  {name:<13} none found"),
             };
             show(
                 "wheels",
@@ -389,6 +401,6 @@ fn print_roles(roles: &anyhow::Result<crate::calibrate::roles::Roles>) {
                     .map(|e| (e.topic.as_str(), e.reason.as_str())),
             );
         }
-        Err(e) => println!("  {e:#}"),
+        Err(e) => outln!("  {e:#}"),
     }
 }

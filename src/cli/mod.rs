@@ -1,6 +1,23 @@
 //! Command-line front end: one module per subcommand, each with its clap `Args` and a `run`.
 //! `main.rs` only parses and dispatches; exit codes are defined here.
 
+/// `println!` for command output: see [`write_stdout`].
+macro_rules! outln {
+    () => {
+        $crate::cli::write_stdout(format_args!("\n"))
+    };
+    ($($arg:tt)*) => {
+        $crate::cli::write_stdout(format_args!("{}\n", format_args!($($arg)*)))
+    };
+}
+
+/// `print!` for command output: see [`write_stdout`].
+macro_rules! out {
+    ($($arg:tt)*) => {
+        $crate::cli::write_stdout(format_args!($($arg)*))
+    };
+}
+
 pub mod calibrate;
 pub mod design;
 pub mod export;
@@ -33,6 +50,54 @@ impl Outcome {
         match self {
             Outcome::Clean => 0,
             Outcome::DataLoss => EXIT_DATA_LOSS,
+        }
+    }
+}
+
+static STDOUT_CLOSED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Writes command output to stdout. When the reader has gone (`| head`, a pager or `jq` that
+/// quit: a broken pipe), the rest of the output is dropped without a word and the command
+/// finishes normally, so files it was asked to write are still written and its exit code
+/// still says how the analysis went. Any other write error is reported once on stderr.
+pub fn write_stdout(args: std::fmt::Arguments<'_>) {
+    use std::io::Write;
+    use std::sync::atomic::Ordering;
+    if STDOUT_CLOSED.load(Ordering::Relaxed) {
+        return;
+    }
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = out.write_fmt(args).and_then(|()| out.flush()) {
+        STDOUT_CLOSED.store(true, Ordering::Relaxed);
+        if e.kind() != std::io::ErrorKind::BrokenPipe {
+            eprintln!("error: cannot write to stdout ({e}); the rest of the output is lost");
+        }
+    }
+}
+
+/// A memory-mapped recording truncated by another process while odocal reads it raises
+/// SIGBUS at the next access past its new end. Without a handler the process dies with "Bus
+/// error"; with this one it says why and exits with [`EXIT_ERROR`]. (Temporary output files
+/// of that moment may be left behind: the handler may only call async-signal-safe functions.)
+pub fn install_sigbus_message() {
+    #[cfg(unix)]
+    {
+        extern "C" fn on_sigbus(_: libc::c_int) {
+            const MSG: &[u8] =
+                b"error: a recording was truncated by another process while odocal read it \
+(SIGBUS); copy a recording that is still being written, then analyse the copy\n";
+            // SAFETY: write(2) and _exit(2) are async-signal-safe.
+            unsafe {
+                libc::write(2, MSG.as_ptr().cast(), MSG.len());
+                libc::_exit(EXIT_ERROR);
+            }
+        }
+        // SAFETY: installs a handler that only calls async-signal-safe functions.
+        unsafe {
+            let mut sa: libc::sigaction = std::mem::zeroed();
+            sa.sa_sigaction = on_sigbus as extern "C" fn(libc::c_int) as usize;
+            libc::sigemptyset(&mut sa.sa_mask);
+            libc::sigaction(libc::SIGBUS, &sa, std::ptr::null_mut());
         }
     }
 }

@@ -17,7 +17,9 @@ pub struct Args {
     pub input: super::input::InputArgs,
     /// Parameters to replay: a diff_drive_controller YAML written by `calibrate
     /// --ros2-control` (or any YAML/JSON with wheel_separation_multiplier,
-    /// left_wheel_radius_multiplier, right_wheel_radius_multiplier), relative to the config's `[robot]`.
+    /// left_wheel_radius_multiplier, right_wheel_radius_multiplier). The replay drives what the
+    /// controller would: the file's wheel_radius and wheel_separation times its multipliers
+    /// (the config's `[robot]` geometry for a key the file lacks).
     #[arg(long)]
     pub params: Option<PathBuf>,
     #[arg(long)]
@@ -28,8 +30,39 @@ pub struct Args {
     pub force: bool,
 }
 
-/// Reads multipliers from a parameter file and applies them to the nominal geometry.
-pub fn load_params(path: &Path, g: &Geometry) -> Result<WheelParams> {
+/// What a parameter file makes `diff_drive_controller` drive: its `wheel_radius` and
+/// `wheel_separation` (the config's `[robot]` geometry for a key the file lacks) times its
+/// three multipliers.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct ReplayParams {
+    pub file: PathBuf,
+    pub wheel_radius_m: f64,
+    pub wheel_separation_m: f64,
+    /// Where `wheel_radius_m` and `wheel_separation_m` came from: `"file"` or `"config"`.
+    pub geometry_from: [&'static str; 2],
+    pub wheel_separation_multiplier: f64,
+    pub left_wheel_radius_multiplier: f64,
+    pub right_wheel_radius_multiplier: f64,
+    /// The resulting wheels: radii and separation the replay integrates with.
+    pub r_left_m: f64,
+    pub r_right_m: f64,
+    pub wheelbase_m: f64,
+}
+
+impl ReplayParams {
+    pub fn wheels(&self) -> WheelParams {
+        WheelParams {
+            r_right: self.r_right_m,
+            r_left: self.r_left_m,
+            wheelbase: self.wheelbase_m,
+        }
+    }
+}
+
+/// Reads a diff_drive_controller parameter file (ROS 2 or ROS 1 keys, YAML or JSON) and
+/// gives the wheels the controller would drive with it. `g` (the config's `[robot]`) stands
+/// in for `wheel_radius` / `wheel_separation` when the file has only the multipliers.
+pub fn load_params(path: &Path, g: &Geometry) -> Result<ReplayParams> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     // A YAML stream may hold several documents (ROS 2 and ROS 1 keys): use the first.
@@ -66,11 +99,33 @@ pub fn load_params(path: &Path, g: &Geometry) -> Result<WheelParams> {
             );
         }
     }
-    let rad = g.wheel_diameter_m / 2.0;
-    Ok(WheelParams {
-        r_right: r * rad,
-        r_left: l * rad,
-        wheelbase: ws * g.wheelbase_m,
+    // The absolute geometry: the file's, checked against the config's robot.
+    let absolute = |key: &str, config: f64| -> Result<(f64, &'static str)> {
+        let Some(x) = find(&v, key) else {
+            return Ok((config, "config"));
+        };
+        if !(x.is_finite() && x > 0.0 && (0.5..=1.5).contains(&(x / config))) {
+            anyhow::bail!(
+                "{}: {key} = {x} m is not within 0.5–1.5× the config's [robot] value {config} m; \
+                 is this file for this robot (or is the config's [robot] section missing)?",
+                path.display()
+            );
+        }
+        Ok((x, "file"))
+    };
+    let (radius, radius_from) = absolute("wheel_radius", g.wheel_diameter_m / 2.0)?;
+    let (separation, separation_from) = absolute("wheel_separation", g.wheelbase_m)?;
+    Ok(ReplayParams {
+        file: path.to_path_buf(),
+        wheel_radius_m: radius,
+        wheel_separation_m: separation,
+        geometry_from: [radius_from, separation_from],
+        wheel_separation_multiplier: ws,
+        left_wheel_radius_multiplier: l,
+        right_wheel_radius_multiplier: r,
+        r_left_m: l * radius,
+        r_right_m: r * radius,
+        wheelbase_m: ws * separation,
     })
 }
 
@@ -86,19 +141,35 @@ pub fn run(a: &Args) -> Result<Outcome> {
         loss |= l.data_loss;
         let c = calibrate(&l.signals, &opt);
         let mut methods = vec![("nominal", opt.belief)];
-        if let Some(p) = params {
-            methods.push(("params", p));
+        if let Some(p) = &params {
+            methods.push(("params", p.wheels()));
         }
         let scene = build_with(&c, &l.signals, &opt.belief, &methods, &l.names.join(", "));
         if a.json {
-            json.push(serde_json::json!({"recordings": l.names, "runs": scene.runs, "warnings": c.warnings}));
+            json.push(serde_json::json!({"recordings": l.names, "params": params, "runs": scene.runs, "warnings": c.warnings}));
         } else {
-            println!(
+            outln!(
                 "{}: {} runs replayed with {}",
                 l.names.join(", "),
                 scene.runs.len(),
                 methods.iter().map(|m| m.0).collect::<Vec<_>>().join(", ")
             );
+            if let Some(p) = &params {
+                outln!(
+                    "  params: {} — wheel_radius {} m ({}), wheel_separation {} m ({}), multipliers {}/{}/{} (separation/left/right): r_left {:.6} m, r_right {:.6} m, wheelbase {:.6} m",
+                    p.file.display(),
+                    p.wheel_radius_m,
+                    p.geometry_from[0],
+                    p.wheel_separation_m,
+                    p.geometry_from[1],
+                    p.wheel_separation_multiplier,
+                    p.left_wheel_radius_multiplier,
+                    p.right_wheel_radius_multiplier,
+                    p.r_left_m,
+                    p.r_right_m,
+                    p.wheelbase_m
+                );
+            }
             for r in &scene.runs {
                 let errs: Vec<String> = r
                     .ends
@@ -113,7 +184,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
                         )
                     })
                     .collect();
-                println!("  {:<28} {}", r.label, errs.join("   "));
+                outln!("  {:<28} {}", r.label, errs.join("   "));
             }
         }
         a.viz.emit(&scene, a.force)?;
@@ -124,7 +195,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
         } else {
             serde_json::Value::Array(json)
         };
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?);
     }
     Ok(if loss {
         Outcome::DataLoss

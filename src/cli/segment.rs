@@ -60,7 +60,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
         }
         let count = |k: crate::segment::RunKind| seg.runs.iter().filter(|r| r.kind == k).count();
         use crate::segment::RunKind as K;
-        println!(
+        outln!(
             "{}: {} runs ({} back-and-forth, {} straight, {} CW + {} CCW squares, {} other polygons, {} partial, {} other), {} stops, {} hand moves",
             l.names.join(", "),
             seg.runs.len(),
@@ -81,7 +81,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
             let k = n.entry(r.kind).or_insert(0usize);
             *k += 1;
             let proto = r.protocol.map(|p| format!(" ({p:?})")).unwrap_or_default();
-            println!(
+            outln!(
                 "  run {i:>3}  {:<28} {:>8.1}–{:>8.1} s  {} legs{proto}",
                 run_label(r.kind, *k, r.side_m),
                 secs(r.start_ns),
@@ -89,14 +89,14 @@ pub fn run(a: &Args) -> Result<Outcome> {
                 r.legs.len()
             );
             if let Some(why) = r.missing.as_ref().or(r.reason.as_ref()) {
-                println!("           not used: {why}");
+                outln!("           not used: {why}");
             }
             for (j, leg) in r.legs.iter().enumerate() {
                 let stop = |s: Option<(i64, i64)>| {
                     s.map(|s| format!("{:.1} s", (s.1 - s.0) as f64 * 1e-9))
                         .unwrap_or_else(|| "none".into())
                 };
-                println!(
+                outln!(
                     "           leg {j:>2} {:<9} {:>8.3} m {:>8.2}°  stop before {}, after {}",
                     format!("{:?}", leg.kind).to_lowercase(),
                     leg.length_m,
@@ -106,7 +106,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
                 );
             }
             for h in &r.hand_moves {
-                println!(
+                outln!(
                     "           hand move {:.1}–{:.1} s: turned {:.1}°",
                     secs(h.start_ns),
                     secs(h.end_ns),
@@ -126,7 +126,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
                     })
                     .unwrap_or_else(|| "no ground truth".into())
                 };
-                println!(
+                outln!(
                     "           piece {pi}: start {} end {}",
                     f(p.truth_start),
                     f(p.truth_end)
@@ -134,7 +134,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
             }
         }
         for h in &seg.hand_moves {
-            println!(
+            outln!(
                 "  hand move at {:.1}–{:.1} s: turned {:.1}°{}",
                 secs(h.start_ns),
                 secs(h.end_ns),
@@ -145,7 +145,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
             );
         }
         for w in l.warnings.iter().chain(&c.warnings) {
-            println!("  warning: {w}");
+            outln!("  warning: {w}");
         }
     }
     if a.json {
@@ -154,7 +154,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
         } else {
             serde_json::Value::Array(all)
         };
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&v)?);
     }
     Ok(if loss {
         Outcome::DataLoss

@@ -340,9 +340,9 @@ pub fn run(args: &Args) -> Result<Outcome> {
         elapsed_s: t0.elapsed().as_secs_f64(),
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        println!(
+        outln!(
             "wrote {} ({:.1} MB): {:.1} s, {} runs, /joint_states {}, /imu {}, /stargazer/pose {} messages ({:.1} s)",
             args.out.display(),
             file_bytes as f64 / 1e6,
@@ -354,7 +354,7 @@ pub fn run(args: &Args) -> Result<Outcome> {
             summary.elapsed_s
         );
         if let Some(t) = &args.truth {
-            println!("wrote {}", t.display());
+            outln!("wrote {}", t.display());
         }
     }
     Ok(Outcome::Clean)
