@@ -58,7 +58,9 @@ impl fmt::Display for Location {
 #[derive(Debug, thiserror::Error)]
 pub enum IngestError {
     /// The file could not be opened, mapped or read.
-    #[error("{loc}: {what}: {source}")]
+    // The cause is not part of the message: it is the error's `source()`, printed after it
+    // by whoever prints the chain (the command line prints `{:#}`), so it appears once.
+    #[error("{loc}: {what}")]
     Io {
         loc: Location,
         what: String,
@@ -82,14 +84,14 @@ pub enum IngestError {
     #[error("{loc}: {what}")]
     Unsupported { loc: Location, what: String },
     /// An SQLite error in a rosbag2 `.db3` storage file.
-    #[error("{loc}: SQLite: {source}; the .db3 file may be damaged or not a rosbag2 storage file")]
+    #[error("{loc}: SQLite (the .db3 file may be damaged or not a rosbag2 storage file)")]
     Sqlite {
         loc: Location,
         #[source]
         source: Box<rusqlite::Error>,
     },
     /// `metadata.yaml` of a rosbag2 directory could not be parsed.
-    #[error("{loc}: cannot parse metadata.yaml: {source}")]
+    #[error("{loc}: cannot parse metadata.yaml")]
     Metadata {
         loc: Location,
         #[source]

@@ -845,10 +845,23 @@ fn show_bytes(b: &[u8]) -> String {
 pub(crate) fn map_file(path: &Path) -> Result<memmap2::Mmap, IngestError> {
     let f = std::fs::File::open(path)
         .map_err(|e| IngestError::io(Location::file(path), "cannot open", e))?;
-    // SAFETY: the map is read-only; a recording being modified while we read it can give
-    // wrong bytes (caught as corrupt input), not unsoundness in our safe slice handling.
-    unsafe { memmap2::Mmap::map(&f) }
-        .map_err(|e| IngestError::io(Location::file(path), "cannot memory-map", e))
+    // SAFETY: the map is read-only. A recording that another process modifies while we read
+    // it can give wrong bytes (caught as corrupt input), not unsoundness in our safe slice
+    // handling. One that another process truncates makes the next access past the new end
+    // raise SIGBUS, which no safe code can catch: the command line installs a handler
+    // (`cli::install_sigbus_message`) that names the cause and exits with 1, and
+    // docs/ingest.md ("Limits") tells users to copy a recording that is still being written.
+    let map = unsafe { memmap2::Mmap::map(&f) }
+        .map_err(|e| IngestError::io(Location::file(path), "cannot memory-map", e))?;
+    #[cfg(debug_assertions)]
+    if std::env::var_os("ODOCAL_TEST_TRUNCATE_AFTER_MAP").is_some() {
+        // Test hook: another process truncating the file while odocal reads it.
+        let _ = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .and_then(|w| w.set_len(0));
+    }
+    Ok(map)
 }
 
 /// Tells the kernel that the mapped bytes of a chunk already decompressed (or copied) are no

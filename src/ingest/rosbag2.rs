@@ -162,35 +162,116 @@ pub fn expand_compressed_file(
     }
 }
 
-/// If `path` is a zstd-compressed storage file, decompresses it to a temporary file (deleted
-/// when dropped; the open map/handle keeps the data).
-pub fn decompressed_copy(path: &Path) -> Result<Option<tempfile::NamedTempFile>, IngestError> {
+/// Most bytes a zstd-compressed storage file of `compressed` bytes may decompress to:
+/// 1000× plus 64 MiB (recordings compress 3–20×; a file that claims more is refused rather
+/// than allowed to fill the disk).
+pub fn file_decompression_cap(compressed: u64) -> u64 {
+    compressed.saturating_mul(1000).saturating_add(64 << 20)
+}
+
+/// A decompressed copy of a storage file in the temporary directory (`TMPDIR`), removed when
+/// dropped and, if the process is interrupted (SIGINT/SIGTERM), by the interrupt handler.
+pub struct TempCopy(tempfile::NamedTempFile);
+
+impl TempCopy {
+    pub fn path(&self) -> &Path {
+        self.0.path()
+    }
+}
+
+impl Drop for TempCopy {
+    fn drop(&mut self) {
+        crate::output::atomic::untrack_temp(self.0.path());
+    }
+}
+
+/// If `path` is a zstd-compressed storage file, decompresses it to a temporary file in the
+/// system's temporary directory (`TMPDIR`), at most [`file_decompression_cap`] bytes, and
+/// never more than that directory has room for.
+pub fn decompressed_copy(path: &Path) -> Result<Option<TempCopy>, IngestError> {
     use std::io::Read;
-    let mut f = std::fs::File::open(path)
-        .map_err(|e| IngestError::io(Location::file(path), "cannot open", e))?;
-    let mut magic = [0u8; 4];
-    if f.read_exact(&mut magic).is_err() || magic != ZSTD_MAGIC {
+    let loc = || Location::file(path);
+    let mut f = std::fs::File::open(path).map_err(|e| IngestError::io(loc(), "cannot open", e))?;
+    let mut head = [0u8; 18];
+    let n = f
+        .read(&mut head)
+        .map_err(|e| IngestError::io(loc(), "cannot read", e))?;
+    if n < 4 || head[..4] != ZSTD_MAGIC {
         return Ok(None);
     }
-    let f = std::fs::File::open(path)
-        .map_err(|e| IngestError::io(Location::file(path), "cannot open", e))?;
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
-    let mut tmp = match dir.map(tempfile::NamedTempFile::new_in) {
-        Some(Ok(t)) => t,
-        _ => tempfile::NamedTempFile::new().map_err(|e| {
-            IngestError::io(Location::file(path), "cannot create a temporary file", e)
-        })?,
+    let compressed = f
+        .metadata()
+        .map_err(|e| IngestError::io(loc(), "cannot read the size of", e))?
+        .len();
+    let cap = file_decompression_cap(compressed);
+    let dir = std::env::temp_dir();
+    let too_big = |what: String| IngestError::Unsupported {
+        loc: loc(),
+        what: format!(
+            "{what}; decompress it yourself (`zstd -d`) where there is room and give odocal the \
+             uncompressed storage file, or set TMPDIR to a directory with more space"
+        ),
     };
-    let mut dec = zstd::stream::read::Decoder::new(f)
-        .map_err(|e| IngestError::io(Location::file(path), "zstd", e))?;
-    std::io::copy(&mut dec, tmp.as_file_mut()).map_err(|e| {
-        IngestError::io(
-            Location::file(path),
-            "cannot decompress the zstd storage file",
-            e,
-        )
-    })?;
-    Ok(Some(tmp))
+    let declared = zstd::zstd_safe::get_frame_content_size(&head[..n])
+        .ok()
+        .flatten();
+    if let Some(d) = declared.filter(|&d| d > cap) {
+        return Err(too_big(format!(
+            "the zstd storage file declares {d} bytes uncompressed, more than odocal decompresses \
+             from {compressed} bytes ({cap})"
+        )));
+    }
+    if let (Some(d), Some(free)) = (declared, free_bytes(&dir)) {
+        if d > free {
+            return Err(too_big(format!(
+                "the zstd storage file decompresses to {d} bytes, but {} has {free} bytes free",
+                dir.display()
+            )));
+        }
+    }
+    let tmp = tempfile::Builder::new()
+        .prefix("odocal-storage-")
+        .tempfile_in(&dir)
+        .map_err(|e| {
+            IngestError::io(
+                loc(),
+                format!("cannot create a temporary file in {}", dir.display()),
+                e,
+            )
+        })?;
+    crate::output::atomic::track_temp(tmp.path());
+    let mut copy = TempCopy(tmp);
+    let f = std::fs::File::open(path).map_err(|e| IngestError::io(loc(), "cannot open", e))?;
+    let dec = zstd::stream::read::Decoder::new(f).map_err(|e| IngestError::io(loc(), "zstd", e))?;
+    let written = std::io::copy(&mut dec.take(cap + 1), copy.0.as_file_mut())
+        .map_err(|e| IngestError::io(loc(), "cannot decompress the zstd storage file", e))?;
+    if written > cap {
+        return Err(too_big(format!(
+            "the zstd storage file decompresses to more than {cap} bytes (1000× its {compressed} \
+             bytes and 64 MiB)"
+        )));
+    }
+    Ok(Some(copy))
+}
+
+/// Free bytes for an unprivileged writer in the file system holding `dir` (None if unknown).
+fn free_bytes(dir: &Path) -> Option<u64> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::ffi::OsStrExt;
+        let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+        let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+        // SAFETY: `c` is a valid NUL-terminated path and `st` a writable statvfs.
+        if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+            return None;
+        }
+        Some((st.f_bavail as u64).saturating_mul(st.f_frsize as u64))
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = dir;
+        None
+    }
 }
 
 /// An open `.db3` storage file.
@@ -201,7 +282,7 @@ pub struct SqliteFile {
     db: std::sync::Mutex<rusqlite::Connection>,
     per_message_zstd: bool,
     /// Keeps a decompressed copy alive.
-    _tmp: Option<tempfile::NamedTempFile>,
+    _tmp: Option<TempCopy>,
 }
 
 impl SqliteFile {
@@ -305,10 +386,34 @@ impl SqliteFile {
                 }
             };
             n += 1;
-            let (Ok(tid), Ok(ts)) = (row.get::<_, i64>(0), row.get::<_, i64>(1)) else {
+            let (tid, ts) = match (row.get::<_, i64>(0), row.get::<_, i64>(1)) {
+                (Ok(tid), Ok(ts)) => (tid, ts),
+                (Err(e), _) | (_, Err(e)) => {
+                    sink.warn(Warning::new(
+                        WarningKind::MessageLost,
+                        Location::file(&self.path),
+                        format!("message row {n}: unreadable topic id or timestamp ({e}); skipped"),
+                    ));
+                    continue;
+                }
+            };
+            let Some(g) = u64::try_from(tid).ok().and_then(|t| map.get(t)) else {
+                sink.warn(Warning::new(
+                    WarningKind::MessageLost,
+                    Location::file(&self.path),
+                    format!("message row {n} at {ts} ns: topic id {tid} is not in the topics table; skipped"),
+                ));
                 continue;
             };
-            let Some(g) = map.get(tid as u64).filter(|&g| sink.wants(g)) else {
+            if !sink.wants(g) {
+                continue;
+            }
+            let Ok(log_time) = u64::try_from(ts) else {
+                sink.warn(Warning::new(
+                    WarningKind::MessageLost,
+                    Location::file(&self.path).with_topic(sink.topic(g)),
+                    format!("message row {n}: negative timestamp {ts} ns (before 1970); skipped"),
+                ));
                 continue;
             };
             let Ok(data) = row.get_ref(2).and_then(|v| Ok(v.as_blob()?)) else {
@@ -337,7 +442,7 @@ impl SqliteFile {
             if sink
                 .emit(Emitted {
                     conn: g,
-                    log_time: ts.max(0) as u64,
+                    log_time,
                     data,
                 })
                 .is_break()
@@ -355,9 +460,16 @@ pub fn unzstd(data: &[u8], out: &mut Vec<u8>) -> Result<(), String> {
     out.clear();
     let cap = super::decompress::size_cap(data.len());
     let d = zstd::stream::read::Decoder::with_buffer(data).map_err(|e| format!("zstd: {e}"))?;
-    d.take(cap)
+    d.take(cap + 1)
         .read_to_end(out)
         .map_err(|e| format!("zstd: {e}"))?;
+    if out.len() as u64 > cap {
+        out.clear();
+        return Err(format!(
+            "zstd: decompresses to more than {cap} bytes from {} (beyond any real message)",
+            data.len()
+        ));
+    }
     Ok(())
 }
 
@@ -395,7 +507,9 @@ fn definitions(
 /// Per topic id: count, first and last timestamp.
 fn counts(db: &rusqlite::Connection) -> rusqlite::Result<HashMap<i64, (u64, u64, u64)>> {
     let mut stmt = db.prepare(
-        "SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages GROUP BY topic_id",
+        "SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages \
+         WHERE typeof(timestamp) = 'integer' AND timestamp >= 0 AND typeof(topic_id) = 'integer' \
+         GROUP BY topic_id",
     )?;
     let rows = stmt.query_map([], |r| {
         Ok((

@@ -31,6 +31,17 @@ fn unregister(list: &mut Vec<PathBuf>, p: &Path) {
     }
 }
 
+/// Lists a temporary file that is not an output (a decompressed copy of an input) so that an
+/// interrupt removes it too; [`untrack_temp`] when it is gone.
+pub fn track_temp(p: &Path) {
+    register(p);
+}
+
+/// Takes a file listed by [`track_temp`] off the list.
+pub fn untrack_temp(p: &Path) {
+    unregister(&mut in_flight(), p);
+}
+
 /// Exit code after SIGINT (128 + 2).
 pub const EXIT_SIGINT: i32 = 130;
 /// Exit code after SIGTERM (128 + 15).
