@@ -431,3 +431,105 @@ fn absurd_geometry_in_config_is_an_error() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("mm") && err.contains("c.toml"), "{err}");
 }
+
+/// `replay --params` drives what diff_drive_controller drives with the file: its
+/// wheel_radius and wheel_separation (which carry E_s) times its multipliers, and calibrate's
+/// verification does the same. On a session with E_s = 1.01, the lone straight lines (where
+/// the distance scale shows) end nearer the truth with the file's geometry than with its
+/// multipliers applied to the nominal geometry (what replay did before).
+#[test]
+fn replay_drives_the_parameter_files_geometry() {
+    let dir = common::tempdir();
+    let rec = dir.path().join("s.mcap");
+    common::odocal()
+        .args([
+            "simulate",
+            "--seed",
+            "7",
+            "--e-s",
+            "1.01",
+            "--e-b",
+            "1.01",
+            "--e-d",
+            "0.996",
+            "--back-and-forth",
+            "6",
+            "--straight-runs",
+            "4",
+            "-o",
+        ])
+        .arg(&rec)
+        .run_ok();
+    let yaml = dir.path().join("ddc.yaml");
+    let out = common::odocal()
+        .args(["calibrate", "--json", "--quiet", "--ros2-control"])
+        .arg(&yaml)
+        .arg(&rec)
+        .run_ok();
+    let c: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let e_s = c["scale"]["e_s"].as_f64().unwrap();
+    assert!((e_s - 1.01).abs() < 0.002, "{e_s}");
+    let w = &c["verification_wheels"];
+    assert_eq!(w["e_s_applied"].as_f64(), Some(e_s));
+    // The heading column replays the corrected wheels times E_s.
+    let h = &c["methods"]["heading"]["params"];
+    for k in ["r_left", "r_right", "wheelbase"] {
+        let (want, got) = (
+            h[k].as_f64().unwrap() * e_s,
+            w["heading"][k].as_f64().unwrap(),
+        );
+        assert!((want - got).abs() < 1e-12, "{k}: {want} {got}");
+    }
+    // The same multipliers without the file's geometry.
+    let text = std::fs::read_to_string(&yaml).unwrap();
+    let only_multipliers: String = text
+        .lines()
+        .filter(|l| !l.contains("wheel_radius:") && !l.contains("wheel_separation:"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let yaml_m = dir.path().join("multipliers.yaml");
+    std::fs::write(&yaml_m, only_multipliers).unwrap();
+    let straight_errors = |params: &std::path::Path| -> (serde_json::Value, Vec<f64>) {
+        let out = common::odocal()
+            .args(["replay", "--json", "--params"])
+            .arg(params)
+            .arg(&rec)
+            .run_ok();
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let errs = v["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|r| r["kind"] == "straight")
+            .map(|r| {
+                r["ends"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|e| e["method"] == "params")
+                    .and_then(|e| e["error_m"].as_f64())
+                    .unwrap()
+            })
+            .collect();
+        (v["params"].clone(), errs)
+    };
+    let (p, file) = straight_errors(&yaml);
+    assert_eq!(p["geometry_from"], serde_json::json!(["file", "file"]));
+    let radius = p["wheel_radius_m"].as_f64().unwrap();
+    assert!((radius - 0.075 * e_s).abs() < 1e-9, "{radius}");
+    let r_left = p["r_left_m"].as_f64().unwrap();
+    let l = p["left_wheel_radius_multiplier"].as_f64().unwrap();
+    assert!((r_left - l * radius).abs() < 1e-12);
+    let (p_m, nominal_geometry) = straight_errors(&yaml_m);
+    assert_eq!(
+        p_m["geometry_from"],
+        serde_json::json!(["config", "config"])
+    );
+    assert_eq!(file.len(), 4);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    // E_s = 1.01 over 10 m is 0.10 m along the line; heading noise adds a few cm either way.
+    assert!(
+        mean(&file) < 0.75 * mean(&nominal_geometry),
+        "file geometry {file:?}, multipliers on the nominal geometry {nominal_geometry:?}"
+    );
+}

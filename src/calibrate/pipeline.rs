@@ -167,6 +167,17 @@ pub struct VerificationRow {
     pub heading_m: Option<f64>,
 }
 
+/// The wheels each verification column replays with: the belief, and each method's corrected
+/// wheels times the distance scale E_s (1 when E_s was not measured), i.e. what
+/// diff_drive_controller drives with the `--ros2-control` file.
+#[derive(Clone, Debug, Serialize)]
+pub struct VerificationWheels {
+    pub nominal: WheelParams,
+    pub umbmark: Option<WheelParams>,
+    pub heading: Option<WheelParams>,
+    pub e_s_applied: f64,
+}
+
 /// A t-test between two methods' verification errors.
 #[derive(Clone, Debug, Serialize)]
 pub struct Comparison {
@@ -202,6 +213,8 @@ pub struct Calibration {
     pub umbmark_detail: Option<Umbmark>,
     pub heading: Option<MethodEstimate>,
     pub verification: Vec<VerificationRow>,
+    /// The wheels each verification column replays with (None when nothing was verified).
+    pub verification_wheels: Option<VerificationWheels>,
     pub comparisons: Vec<Comparison>,
     pub track: Option<TrackAdvice>,
     /// The trajectory method (moving reference or tuple file).
@@ -226,6 +239,7 @@ impl Calibration {
             umbmark_detail: None,
             heading: None,
             verification: Vec::new(),
+            verification_wheels: None,
             comparisons: Vec::new(),
             track: None,
             trajectory: None,
@@ -418,8 +432,16 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         &mut warnings,
     );
 
-    let (verification, comparisons) =
-        verify(s, &seg, &measures, opt, umb.as_ref(), heading.as_ref());
+    // Verify what the controller will drive: the corrected wheels times E_s, as
+    // `--ros2-control` writes them (wheel_radius and wheel_separation carry E_s).
+    let e_s = scale.as_ref().map_or(1.0, |s| s.e_s);
+    let verification_wheels = VerificationWheels {
+        nominal: opt.belief,
+        umbmark: umb.as_ref().map(|u| u.params.scaled(e_s)),
+        heading: heading.as_ref().map(|h| h.params.scaled(e_s)),
+        e_s_applied: e_s,
+    };
+    let (verification, comparisons) = verify(s, &seg, &measures, &verification_wheels);
 
     let track = match (&heading, &nonsystematic) {
         (Some(h), Some(n)) => {
@@ -452,6 +474,7 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         umbmark_detail,
         heading,
         verification,
+        verification_wheels: Some(verification_wheels),
         comparisons,
         track,
         trajectory: None,
@@ -1239,9 +1262,7 @@ fn verify(
     s: &Signals,
     seg: &Segmentation,
     m: &[RunMeasure],
-    opt: &Options,
-    umb: Option<&MethodEstimate>,
-    head: Option<&MethodEstimate>,
+    wheels: &VerificationWheels,
 ) -> (Vec<VerificationRow>, Vec<Comparison>) {
     let track = calibration_track(seg);
     let mut rows = Vec::new();
@@ -1252,7 +1273,7 @@ fn verify(
         if !r.kind.is_closed_polygon() {
             continue;
         }
-        let Some(nominal) = replay_error(s, mm, &opt.belief) else {
+        let Some(nominal) = replay_error(s, mm, &wheels.nominal) else {
             continue;
         };
         rows.push(VerificationRow {
@@ -1261,8 +1282,8 @@ fn verify(
             label: run_label(r.kind, *n, r.side_m),
             used_for_calibration: track.contains(&i),
             nominal_m: nominal,
-            umbmark_m: umb.and_then(|u| replay_error(s, mm, &u.params)),
-            heading_m: head.and_then(|h| replay_error(s, mm, &h.params)),
+            umbmark_m: wheels.umbmark.and_then(|p| replay_error(s, mm, &p)),
+            heading_m: wheels.heading.and_then(|p| replay_error(s, mm, &p)),
         });
     }
     let held_out: Vec<&VerificationRow> = rows.iter().filter(|r| !r.used_for_calibration).collect();

@@ -161,6 +161,7 @@ pub fn json_report(
         },
         "agreement": c.agreement,
         "verification": c.verification,
+        "verification_wheels": c.verification_wheels,
         "comparisons": c.comparisons,
         "track": c.track,
         "parameters": params,
@@ -359,6 +360,13 @@ pub fn text_report(
     trajectory_text(&mut s, c);
     if !c.verification.is_empty() {
         let _ = writeln!(s, "\nVerification: final position error per run when replayed with each parameter set [m]");
+        if let Some(w) = &c.verification_wheels {
+            let _ = writeln!(
+                s,
+                "  (nominal: the belief; UMBmark, heading: the corrected wheels times E_s = {:.6}, as diff_drive_controller drives the --ros2-control file)",
+                w.e_s_applied
+            );
+        }
         let _ = writeln!(
             s,
             "  {:<26} {:>9} {:>9} {:>9} {:>10}",

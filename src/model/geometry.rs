@@ -127,6 +127,17 @@ impl WheelParams {
         }
     }
 
+    /// Both radii and the wheelbase times `e_s`: what diff_drive_controller drives when its
+    /// `wheel_radius` and `wheel_separation` carry the distance scale E_s (the heading, which
+    /// depends on the ratio of radius to wheelbase, is unchanged).
+    pub fn scaled(&self, e_s: f64) -> WheelParams {
+        WheelParams {
+            r_right: self.r_right * e_s,
+            r_left: self.r_left * e_s,
+            wheelbase: self.wheelbase * e_s,
+        }
+    }
+
     /// ros2_control diff_drive_controller multipliers relative to a nominal geometry:
     /// (wheel_separation_multiplier, left_wheel_radius_multiplier, right_wheel_radius_multiplier).
     pub fn multipliers(&self, g: &Geometry) -> (f64, f64, f64) {
