@@ -37,6 +37,10 @@
 //! ```
 //! The Python oracle is `.venv/bin/python` (created by `.ci/run`); `ODOCAL_PYTHON` overrides.
 
+#[path = "doc_section.rs"]
+#[macro_use]
+mod doc_section;
+
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -353,7 +357,7 @@ fn main() {
     let out = c.output().unwrap();
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let duration = v["duration_s"].as_f64().unwrap();
-    println!(
+    out!(
         "recording: {:.1} min simulated ({} back-and-forth runs + squares), topic {TOPIC}, {} threads",
         duration / 60.0,
         back_and_forth,
@@ -419,7 +423,7 @@ fn main() {
             odocal_rows, rosbags_rows,
             "{name}: odocal and rosbags export different numbers of rows"
         );
-        println!(
+        out!(
             "{name}: {size_mb:.1} MB, {chunks} chunks, {odocal_rows} rows; floor {:.3} s, csv {:.3} s ({:.3} s on 1 thread), jsonl {:.3} s ({:.3} s on 1 thread), rosbags {:.2} s",
             secs(floor),
             secs(csv),
@@ -444,16 +448,16 @@ fn main() {
         });
     }
 
-    println!();
-    println!(
+    out!();
+    out!(
         "| container | MB | chunks | floor 1 thread s | odocal csv s | floor/csv | csv 1 thread s | jsonl s | floor/jsonl | jsonl 1 thread s | rosbags s | rosbags/csv (target) | rosbags/jsonl | peak RSS MB |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    out!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let mut missed = Vec::new();
     for r in &rows {
         let floor_csv = secs(r.floor) / secs(r.csv);
         let rb_csv = secs(r.rosbags) / secs(r.csv);
-        println!(
+        out!(
             "| {} | {:.1} | {} | {:.3} | {:.3} | {:.2} | {:.3} | {:.3} | {:.2} | {:.3} | {:.2} | {:.1}{} | {:.1} | {} |",
             r.name,
             r.size_mb,
@@ -496,12 +500,12 @@ fn main() {
             }
         }
     }
-    println!();
-    println!("narrow extraction (`--fields {NARROW}`, csv):");
-    println!("| container | floor 1 thread s | odocal s | floor/odocal |");
-    println!("|---|---|---|---|");
+    out!();
+    out!("narrow extraction (`--fields {NARROW}`, csv):");
+    out!("| container | floor 1 thread s | odocal s | floor/odocal |");
+    out!("|---|---|---|---|");
     for r in &rows {
-        println!(
+        out!(
             "| {} | {:.3} | {:.3} | {:.2} |",
             r.name,
             secs(r.floor),
@@ -525,15 +529,13 @@ fn main() {
         }
         let big_mb = std::fs::metadata(&big).unwrap().len() as f64 / 1e6;
         let small = &rows[0].rss;
-        println!();
-        println!(
+        out!();
+        out!(
             "memory: the zstd MCAP repeated {repeat} times ({big_mb:.0} MB) against the original ({:.0} MB):",
             rows[0].size_mb
         );
-        println!(
-            "| --format | peak RSS MB, original | peak RSS MB, ×{repeat} | time s, ×{repeat} |"
-        );
-        println!("|---|---|---|---|");
+        out!("| --format | peak RSS MB, original | peak RSS MB, ×{repeat} | time s, ×{repeat} |");
+        out!("|---|---|---|---|");
         // JSON lines are 20× the file; beyond ×8 they would fill the disk of a small machine.
         let mut formats: Vec<(&str, Option<&str>)> = vec![("csv", None)];
         if cfg!(feature = "tables") {
@@ -554,7 +556,7 @@ fn main() {
                 .iter()
                 .find(|(g, _)| *g == f && fields.is_none())
                 .map_or("-".into(), |(_, m)| format!("{m:.0}"));
-            println!("| {name} | {orig} | {mb:.0} | {:.2} |", secs(t));
+            out!("| {name} | {orig} | {mb:.0} | {:.2} |", secs(t));
             if mb >= RSS_TARGET_MB {
                 missed.push(format!(
                     "×{repeat} file: peak RSS of --format {name} is {mb:.0} MB, target < {RSS_TARGET_MB} MB"
@@ -570,12 +572,18 @@ fn main() {
         println!("recordings kept in {}", k.display());
     }
     if missed.is_empty() {
-        println!("\nall targets met");
+        out!("\nall targets met");
     } else {
-        println!("\nMISSED:");
+        out!("\nMISSED:");
         for m in &missed {
-            println!("  {m}");
+            out!("  {m}");
         }
+    }
+    doc_section::write_section(
+        "containers",
+        "nice cargo bench --no-default-features --features tables --bench containers",
+    );
+    if !missed.is_empty() {
         std::process::exit(1);
     }
 }

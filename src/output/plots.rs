@@ -144,7 +144,78 @@ fn caption(scene: &Scene, what: &str) -> String {
     if scene.recording.is_empty() {
         what.to_string()
     } else {
-        format!("{what} — {}", scene.recording)
+        format!("{what} — {}", short_recording(&scene.recording))
+    }
+}
+
+/// A recording's name for a title: file names without their directories, the first two and
+/// how many more ("a.mcap, b.bag + 3 more").
+fn short_recording(names: &str) -> String {
+    let files: Vec<&str> = names
+        .split(", ")
+        .map(|p| p.rsplit(['/', '\\']).next().unwrap_or(p))
+        .collect();
+    match files.len() {
+        0..=2 => files.join(", "),
+        n => format!("{}, {} + {} more", files[0], files[1], n - 2),
+    }
+}
+
+/// Pixel radius within which leg middles count as one place on the segmentation map.
+const LABEL_PLACE_PX: i32 = 40;
+
+/// Groups points (pixels) into places: each point joins the first place whose first point
+/// lies within `radius`, else starts a new one. Returns (first point, members) in order.
+fn label_places(pixels: &[(i32, i32)], radius: i32) -> Vec<(usize, Vec<usize>)> {
+    let mut places: Vec<(usize, Vec<usize>)> = Vec::new();
+    for (i, &(x, y)) in pixels.iter().enumerate() {
+        let near = places.iter_mut().find(|(f, _)| {
+            let (fx, fy) = pixels[*f];
+            let (dx, dy) = (i64::from(x - fx), i64::from(y - fy));
+            dx * dx + dy * dy <= i64::from(radius) * i64::from(radius)
+        });
+        match near {
+            Some((_, members)) => members.push(i),
+            None => places.push((i, vec![i])),
+        }
+    }
+    places
+}
+
+/// "#r.l" labels of (run, leg) pairs, compacted: runs with the same leg index in a row as a
+/// range ("#1–6.1"), at most `max_parts` parts and then "+N more".
+fn compact_legs(legs: &[(usize, usize)], max_parts: usize) -> String {
+    let mut by_leg: Vec<(usize, Vec<usize>)> = Vec::new();
+    for &(run, leg) in legs {
+        match by_leg.iter_mut().find(|(l, _)| *l == leg) {
+            Some((_, runs)) => runs.push(run),
+            None => by_leg.push((leg, vec![run])),
+        }
+    }
+    let mut parts = Vec::new();
+    for (leg, mut runs) in by_leg {
+        runs.sort_unstable();
+        runs.dedup();
+        let mut i = 0;
+        while i < runs.len() {
+            let mut j = i;
+            while j + 1 < runs.len() && runs[j + 1] == runs[j] + 1 {
+                j += 1;
+            }
+            parts.push(if j > i {
+                format!("#{}–{}.{leg}", runs[i], runs[j])
+            } else {
+                format!("#{}.{leg}", runs[i])
+            });
+            i = j + 1;
+        }
+    }
+    if parts.len() > max_parts {
+        let more = parts.len() - max_parts;
+        parts.truncate(max_parts);
+        format!("{} +{more} more", parts.join(", "))
+    } else {
+        parts.join(", ")
     }
 }
 
@@ -585,15 +656,26 @@ fn segmentation_figure(scene: &Scene) -> Result<Option<String>> {
                 legend.push((format!("run: {}", r.kind), Mark::Line(c, 3)));
             }
         }
-        // Leg labels "run.leg" at the leg's middle.
+        // Leg labels "#run.leg" at the legs' middles, one per place: legs that pass the
+        // same place (twelve back-and-forth runs on one line, the same corner of nine
+        // squares) share one label listing them compactly.
         let font = ("sans-serif", 12).into_font().color(&black);
-        for l in &scene.legs {
-            let pts = window(map, l.start_ns, l.end_ns, usize::MAX);
-            if let Some(&(x, y)) = pts.get(pts.len() / 2) {
+        let mids: Vec<((f64, f64), (usize, usize))> = scene
+            .legs
+            .iter()
+            .filter_map(|l| {
+                let pts = window(map, l.start_ns, l.end_ns, usize::MAX);
+                pts.get(pts.len() / 2).map(|&p| (p, (l.run, l.index)))
+            })
+            .collect();
+        let pixels: Vec<(i32, i32)> = mids.iter().map(|(p, _)| chart.backend_coord(p)).collect();
+        for (first, legs) in label_places(&pixels, LABEL_PLACE_PX) {
+            let listed: Vec<(usize, usize)> = legs.iter().map(|&i| mids[i].1).collect();
+            for (k, line) in wrap(&compact_legs(&listed, 6), 28).iter().enumerate() {
                 chart
                     .draw_series(std::iter::once(
-                        EmptyElement::at((x, y))
-                            + Text::new(format!("#{}.{}", l.run, l.index), (3, -14), font.clone()),
+                        EmptyElement::at(mids[first].0)
+                            + Text::new(line.clone(), (3, -14 + 13 * k as i32), font.clone()),
                     ))
                     .map_err(plot_err)?;
             }
@@ -1296,6 +1378,25 @@ mod tests {
         assert_eq!(l2 - l0, 2 * 2 * 3, "crosses");
         assert!(svg.contains("used (38)") && svg.contains("rejected (2)"));
         assert!(svg.contains("40 intervals, 38 used, 2 rejected"));
+    }
+
+    #[test]
+    fn leg_labels_compact_by_place() {
+        // Six back-and-forth runs (leg 1 out, leg 3 back) on one line, and a square's corner.
+        let legs = [(1, 1), (2, 1), (3, 1), (4, 1), (6, 1), (1, 3), (2, 3)];
+        assert_eq!(compact_legs(&legs, 6), "#1–4.1, #6.1, #1–2.3");
+        assert_eq!(compact_legs(&legs, 2), "#1–4.1, #6.1 +1 more");
+        assert_eq!(compact_legs(&[(7, 2)], 6), "#7.2");
+        let px = [(0, 0), (10, 10), (100, 0), (30, 25), (100, 39)];
+        assert_eq!(
+            label_places(&px, 40),
+            vec![(0, vec![0, 1, 3]), (2, vec![2, 4])]
+        );
+        assert_eq!(
+            short_recording("/data/robot/a.mcap, /data/b.bag, c.db3"),
+            "a.mcap, b.bag + 1 more"
+        );
+        assert_eq!(short_recording("/x/y/session.mcap"), "session.mcap");
     }
 
     #[test]
