@@ -161,6 +161,9 @@ fn short_recording(names: &str) -> String {
     }
 }
 
+/// Where a label belongs: its pixel on the chart and its data coordinates.
+type HandLabelAt = ((i32, i32), (f64, f64));
+
 /// Pixel radius within which leg middles count as one place on the segmentation map.
 const LABEL_PLACE_PX: i32 = 40;
 
@@ -698,6 +701,8 @@ fn segmentation_figure(scene: &Scene) -> Result<Option<String>> {
             legend.push((format!("stop ({})", stops.len()), Mark::Dot(black)));
         }
         let mut hands = 0;
+        // Every drawn hand move's start (pixel, data) and label; labelled once per place.
+        let mut hand_labels: Vec<(HandLabelAt, String)> = Vec::new();
         for h in &scene.hand_moves {
             let (Some(a), to) = (h.from, h.to) else {
                 continue;
@@ -720,9 +725,17 @@ fn segmentation_figure(scene: &Scene) -> Result<Option<String>> {
                 Some(d) => format!("hand {d:.2} m, {:.0}°", h.turn_rad.to_degrees()),
                 None => format!("hand {:.0}°", h.turn_rad.to_degrees()),
             };
+            hand_labels.push(((chart.backend_coord(&(a.x, a.y)), (a.x, a.y)), label));
+        }
+        let pixels: Vec<(i32, i32)> = hand_labels.iter().map(|h| h.0 .0).collect();
+        for (first, members) in label_places(&pixels, LABEL_PLACE_PX) {
+            let label = match members.len() {
+                1 => hand_labels[first].1.clone(),
+                n => format!("{} (+{} more here)", hand_labels[first].1, n - 1),
+            };
             chart
                 .draw_series(std::iter::once(
-                    EmptyElement::at((a.x, a.y))
+                    EmptyElement::at(hand_labels[first].0 .1)
                         + Text::new(
                             label,
                             (10, 4),

@@ -253,7 +253,11 @@ fn log_trajectory(rec: &RecordingStream, t: &Trajectory, rgb: [u8; 3]) -> Result
         &rerun::LineStrips3D::new(paths)
             .with_colors([color(rgb)])
             .with_radii([rerun::Radius::new_ui_points(width)])
-            .with_labels([t.method.clone()]),
+            .with_labels([t.method.clone()])
+            // Every path's label would sit at its strip's middle, and the paths of one
+            // session share a middle: the names pile up there (the streams panel and the
+            // hover name them).
+            .with_show_labels(false),
     )?;
     // The current pose: an arrow from the position along the heading, one row per pose.
     let pose = format!("{base}/pose");
@@ -306,7 +310,8 @@ fn log_legs(rec: &RecordingStream, scene: &Scene) -> Result<()> {
             .with_colors(colors)
             .with_labels(labels)
             .with_show_labels(false)
-            .with_radii([rerun::Radius::new_ui_points(5.0)]),
+            // Thin enough that the paths along the legs stay visible beside them.
+            .with_radii([rerun::Radius::new_ui_points(2.5)]),
     )?;
     Ok(())
 }
