@@ -180,3 +180,19 @@ fn binomial_range_matches_hand_values() {
     // so lo = 86; symmetric hi = 114).
     assert_eq!(common::binomial_range(200, 0.5, 0.05), (86, 114));
 }
+
+/// The coverage checks must be able to fail: a count far below nominal from too few
+/// intervals (7 of 10, 12 of 16: what an 80 % interval gives), and a count above the range
+/// (every interval covering: too wide). Refusing too small an n is what makes the first fail.
+#[test]
+fn coverage_checks_have_power() {
+    let fails = |hits: u64, n: u64| {
+        std::panic::catch_unwind(|| common::assert_coverage("probe", hits, n, 0.95)).is_err()
+    };
+    assert!(fails(7, 10), "7/10 accepted as 95 % coverage");
+    assert!(fails(12, 16), "12/16 accepted as 95 % coverage");
+    assert!(fails(10, 10), "10/10 accepted from 10 intervals");
+    assert!(fails(200, 200), "200/200 accepted: over-coverage never fails");
+    assert!(fails(180, 200), "180/200 accepted");
+    assert!(!fails(190, 200), "190/200 rejected");
+}
