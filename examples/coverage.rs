@@ -1,23 +1,27 @@
-//! Coverage study of every interval `calibrate` reports (issue 10): simulated sessions over a
-//! spread of E_b, E_d, E_s, k_r, k_l and protocols, from the fewest runs that give an estimate
-//! (one CW and one CCW square) up to the paper's full protocol, calibrated with the default
-//! settings; for each reported 95 % interval (heading and UMBmark E_b, E_d; k_r, k_l; E_s)
-//! the coverage with its Clopper–Pearson 95 % range, the median width, the bias and the
-//! rms error, per protocol and interval basis.
+//! Coverage study of every interval `calibrate` reports, over the parameter space users meet:
+//! simulated sessions on a grid of protocols × (√k_r, √k_l) cells, with E_b, E_d and E_s drawn
+//! per session, calibrated with the default settings. For each reported 95 % interval
+//! (heading and UMBmark E_b, E_d; k_r, k_l; E_s): the coverage, its Clopper–Pearson 95 %
+//! range, whether the count lies in the central 99 % range of Binomial(n, 0.95) (the tests'
+//! two-sided check), whether odocal marks the interval APPROXIMATE, the width ratio (1 / rms
+//! of the errors over the sd each interval implies: 1 for honest widths), the median width,
+//! the bias and the rms error; per protocol, and for k_r, k_l also per (√k_r, √k_l) cell.
 //!
 //! ```sh
-//! cargo run --release --no-default-features --example coverage -- [SESSIONS_PER_PROTOCOL] [--markdown]
+//! RAYON_NUM_THREADS=2 cargo run --no-default-features --example coverage -- [SESSIONS_PER_CELL] [--markdown]
 //! ```
 //!
-//! Default 60 sessions per protocol (4 protocols: 240 sessions). `--markdown` prints the table
-//! as in docs/coverage.md. Uses rayon (set RAYON_NUM_THREADS on a shared machine).
+//! Default 4 sessions per cell (6 protocols × 9 cells: 216 sessions). `--markdown` prints the
+//! tables as in docs/coverage.md. Uses rayon (set RAYON_NUM_THREADS on a shared machine).
 
 use odocal::calibrate::pipeline::{calibrate, Calibration, IntervalBasis, Options};
 use odocal::calibrate::session::from_simulation;
+use odocal::estimate::nonsys::KEstimate;
 use odocal::model::{ErrorFactors, Protocol};
 use odocal::sim::{simulate, Session, SessionSpec};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
+use statrs::distribution::{Binomial, DiscreteCDF};
 use std::collections::BTreeMap;
 
 /// A protocol of the study: name and how it changes the paper's session.
@@ -35,7 +39,7 @@ const DESIGNS: &[Design] = &[
         },
     },
     Design {
-        name: "2+2 squares, 3 turn-around",
+        name: "2+2 squares, 3 turn-around 5 m",
         apply: |s| {
             s.protocols.back_and_forth = 3;
             s.protocols.line_m = 5.0;
@@ -51,12 +55,28 @@ const DESIGNS: &[Design] = &[
         },
     },
     Design {
+        name: "5+5 squares, 12 turn-around",
+        apply: |s| {
+            s.protocols.back_and_forth = 12;
+        },
+    },
+    Design {
+        name: "5+5 squares, 12 reverse",
+        apply: |s| {
+            s.protocols.back_and_forth = 12;
+            s.protocols.protocol = Protocol::Reverse;
+        },
+    },
+    Design {
         name: "paper: 5+5 squares, 30 turn-around",
         apply: |_| {},
     },
 ];
 
-fn spec(design: &Design, seed: u64) -> SessionSpec {
+/// √k values of the grid, m^½ (each of k_r, k_l; 3 × 3 cells).
+const SQRT_K: [f64; 3] = [0.6e-3, 1.2e-3, 1.8e-3];
+
+fn spec(design: &Design, cell: usize, seed: u64) -> SessionSpec {
     let mut s = SessionSpec::paper();
     s.seed = seed;
     // Lighter sensor rates keep the study quick; the protocol is what varies.
@@ -69,17 +89,17 @@ fn spec(design: &Design, seed: u64) -> SessionSpec {
         e_d: rng.random_range(0.99..1.01),
     };
     s.e_s = rng.random_range(0.99..1.01);
-    // k_r, k_l log-uniform over 0.5e-6 … 4e-6 m, independently.
-    let mut k = || (rng.random_range(0.5e-6f64.ln()..4e-6f64.ln())).exp();
-    s.noise.k_r = k();
-    s.noise.k_l = k();
+    s.noise.k_r = SQRT_K[cell / 3].powi(2);
+    s.noise.k_l = SQRT_K[cell % 3].powi(2);
     (design.apply)(&mut s);
     s
 }
 
 /// One reported interval against its truth.
 struct Obs {
-    key: (String, &'static str, String),
+    what: &'static str,
+    basis: String,
+    approximate: bool,
     covered: bool,
     width: f64,
     error: f64,
@@ -94,135 +114,240 @@ fn basis(b: IntervalBasis) -> &'static str {
     }
 }
 
-fn observe(design: &str, sess: &Session, c: &Calibration) -> Vec<Obs> {
+fn observe(sess: &Session, c: &Calibration) -> Vec<Obs> {
     let mut out = Vec::new();
-    let mut add =
-        |what: &'static str, how: String, ci: [f64; 2], est: f64, truth: f64, rel: bool| {
-            if !(ci[0].is_finite() && ci[1].is_finite()) {
-                return;
-            }
-            let scale = if rel { truth } else { 1.0 };
-            out.push(Obs {
-                key: (design.to_string(), what, how),
-                covered: ci[0] <= truth && truth <= ci[1],
-                width: (ci[1] - ci[0]) / scale,
-                error: (est - truth) / scale,
-            });
-        };
+    let mut add = |what: &'static str,
+                   basis: String,
+                   text: &str,
+                   ci: [f64; 2],
+                   est: f64,
+                   truth: f64,
+                   rel: bool| {
+        if !(ci[0].is_finite() && ci[1].is_finite()) {
+            return;
+        }
+        let scale = if rel { truth } else { 1.0 };
+        out.push(Obs {
+            what,
+            basis,
+            approximate: text.contains("APPROXIMATE"),
+            covered: ci[0] <= truth && truth <= ci[1],
+            width: (ci[1] - ci[0]) / scale,
+            error: (est - truth) / scale,
+        });
+    };
     let t = sess.script.factors_relative_to_belief;
     if let Some(h) = &c.heading {
         let b = basis(h.interval_basis).to_string();
-        add("heading E_b", b.clone(), h.e_b_ci95, h.e_b, t.e_b, false);
-        add("heading E_d", b, h.e_d_ci95, h.e_d, t.e_d, false);
+        let u = &h.uncertainty;
+        add("heading E_b", b.clone(), u, h.e_b_ci95, h.e_b, t.e_b, false);
+        add("heading E_d", b, u, h.e_d_ci95, h.e_d, t.e_d, false);
     }
-    if let Some(u) = &c.umbmark {
-        let b = basis(u.interval_basis).to_string();
-        add("UMBmark E_b", b.clone(), u.e_b_ci95, u.e_b, t.e_b, false);
-        add("UMBmark E_d", b, u.e_d_ci95, u.e_d, t.e_d, false);
+    if let Some(m) = &c.umbmark {
+        let b = basis(m.interval_basis).to_string();
+        let u = &m.uncertainty;
+        add("UMBmark E_b", b.clone(), u, m.e_b_ci95, m.e_b, t.e_b, false);
+        add("UMBmark E_d", b, u, m.e_d_ci95, m.e_d, t.e_d, false);
     }
     if let Some(n) = &c.nonsystematic {
         let k = sess.script.spec.noise;
-        let b = n.source.to_string();
-        add("k_r (rel.)", b.clone(), n.k_r_ci95, n.k_r, k.k_r, true);
-        add("k_l (rel.)", b, n.k_l_ci95, n.k_l, k.k_l, true);
+        let (b, text) = match &n.detail {
+            KEstimate::Separate { method, .. } => (n.source.to_string(), method.as_str()),
+            KEstimate::NotSeparatelyIdentifiable { reason, .. } => {
+                (format!("{}, not separable", n.source), reason.as_str())
+            }
+        };
+        add(
+            "k_r (rel.)",
+            b.clone(),
+            text,
+            n.k_r_ci95,
+            n.k_r,
+            k.k_r,
+            true,
+        );
+        add("k_l (rel.)", b, text, n.k_l_ci95, n.k_l, k.k_l, true);
     }
     if let Some(s) = &c.scale {
         let t = sess.script.scale_relative_to_belief;
-        add("E_s", "straight legs".into(), s.e_s_ci95, s.e_s, t, false);
+        let u = &s.uncertainty;
+        add(
+            "E_s",
+            "straight legs".into(),
+            u,
+            s.e_s_ci95,
+            s.e_s,
+            t,
+            false,
+        );
     }
     out
 }
 
-fn clopper_pearson(k: usize, n: usize) -> (f64, f64) {
-    odocal::stats::clopper_pearson(k, n, 0.95)
+/// Central 1 − α range of Binomial(n, p) (as tests/common `binomial_range`).
+fn binomial_range(n: u64, p: f64, alpha: f64) -> (u64, u64) {
+    let b = Binomial::new(p, n).unwrap();
+    let lo = (0..=n)
+        .take_while(|&k| k == 0 || b.cdf(k - 1) <= alpha / 2.0)
+        .last()
+        .unwrap_or(0);
+    let hi = (0..=n)
+        .find(|&k| 1.0 - b.cdf(k) <= alpha / 2.0)
+        .unwrap_or(n);
+    (lo, hi)
 }
 
-fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let per: u64 = args.iter().find_map(|a| a.parse().ok()).unwrap_or(60);
-    let markdown = args.iter().any(|a| a == "--markdown");
-    let jobs: Vec<(usize, u64)> = (0..DESIGNS.len())
-        .flat_map(|d| (0..per).map(move |i| (d, 1000 * d as u64 + i)))
-        .collect();
-    let t0 = std::time::Instant::now();
-    let results: Vec<(usize, Vec<Obs>, usize)> = jobs
-        .par_iter()
-        .map(|&(d, seed)| {
-            let sess = simulate(&spec(&DESIGNS[d], seed));
-            let sig = from_simulation(&sess);
-            let mut o = Options::new(sess.script.spec.geometry);
-            o.belief = sess.script.belief;
-            o.seed = seed;
-            let c = calibrate(&sig, &o);
-            let missing = c.heading.is_none() as usize + c.umbmark.is_none() as usize;
-            (d, observe(DESIGNS[d].name, &sess, &c), missing)
-        })
-        .collect();
-    let mut groups: BTreeMap<(usize, &'static str, String), Vec<&Obs>> = BTreeMap::new();
-    let mut missing = vec![0usize; DESIGNS.len()];
-    for (d, obs, m) in &results {
-        missing[*d] += m;
-        for o in obs {
-            groups
-                .entry((*d, o.key.1, o.key.2.clone()))
-                .or_default()
-                .push(o);
-        }
+/// Summary of one group of intervals.
+struct Row {
+    n: usize,
+    hits: usize,
+    cp: (f64, f64),
+    ok: bool,
+    approximate: bool,
+    width_ratio: f64,
+    median_width: f64,
+    bias: f64,
+    rms: f64,
+}
+
+fn summarise(v: &[&Obs]) -> Row {
+    let n = v.len();
+    let hits = v.iter().filter(|o| o.covered).count();
+    let (lo, hi) = binomial_range(n as u64, 0.95, 0.01);
+    let mut w: Vec<f64> = v.iter().map(|o| o.width).collect();
+    w.sort_by(f64::total_cmp);
+    let z = 1.959_963_984_540_054;
+    let ms = v
+        .iter()
+        .map(|o| (o.error * 2.0 * z / o.width).powi(2))
+        .sum::<f64>()
+        / n as f64;
+    Row {
+        n,
+        hits,
+        cp: odocal::stats::clopper_pearson(hits, n, 0.95),
+        ok: (lo as usize..=hi as usize).contains(&hits),
+        approximate: v.iter().any(|o| o.approximate),
+        width_ratio: 1.0 / ms.sqrt(),
+        median_width: w[n / 2],
+        bias: v.iter().map(|o| o.error).sum::<f64>() / n as f64,
+        rms: (v.iter().map(|o| o.error * o.error).sum::<f64>() / n as f64).sqrt(),
     }
-    let sessions = jobs.len();
+}
+
+fn print_row(markdown: bool, label: &[&str], r: &Row) {
+    let cov = r.hits as f64 / r.n as f64;
+    let ok = if r.ok { "yes" } else { "NO" };
+    let apx = if r.approximate { "APPROXIMATE" } else { "" };
+    let cp = format!("[{:.3}, {:.3}]", r.cp.0, r.cp.1);
     if markdown {
-        println!("| protocol | interval | basis | n | coverage | 95 % range | ok | median width | bias | rms error |");
-        println!("|---|---|---|---:|---:|---|:-:|---:|---:|---:|");
+        println!(
+            "| {} | {} | {cov:.3} | {cp} | {ok} | {apx} | {:.2} | {:.2e} | {:+.2e} | {:.2e} |",
+            label.join(" | "),
+            r.n,
+            r.width_ratio,
+            r.median_width,
+            r.bias,
+            r.rms
+        );
     } else {
         println!(
-            "{:<36} {:<12} {:<14} {:>4} {:>7} {:>15} {:>3} {:>11} {:>11} {:>11}",
-            "protocol",
-            "interval",
-            "basis",
+            "{:<70} {:>5} {cov:>6.3} {cp:>15} {ok:>3} {apx:>11} {:>5.2} {:>10.2e} {:>+10.2e} {:>10.2e}",
+            label.join(" / "),
+            r.n,
+            r.width_ratio,
+            r.median_width,
+            r.bias,
+            r.rms
+        );
+    }
+}
+
+fn header(markdown: bool, cols: &[&str]) {
+    if markdown {
+        println!(
+            "| {} | n | coverage | CP 95 % range | in 99 % range | marked | width ratio | median width | bias | rms error |",
+            cols.join(" | ")
+        );
+        println!(
+            "|{}---:|---:|---|:-:|:-:|---:|---:|---:|---:|",
+            "---|".repeat(cols.len())
+        );
+    } else {
+        println!(
+            "{:<70} {:>5} {:>6} {:>15} {:>3} {:>11} {:>5} {:>10} {:>10} {:>10}",
+            cols.join(" / "),
             "n",
             "cover",
-            "95 % range",
+            "CP 95 %",
             "ok",
+            "marked",
+            "w/sd",
             "med width",
             "bias",
             "rms err"
         );
     }
-    for ((d, what, how), v) in &groups {
-        let n = v.len();
-        let k = v.iter().filter(|o| o.covered).count();
-        let (lo, hi) = clopper_pearson(k, n);
-        let mut w: Vec<f64> = v.iter().map(|o| o.width).collect();
-        w.sort_by(f64::total_cmp);
-        let med = w[n / 2];
-        let bias = v.iter().map(|o| o.error).sum::<f64>() / n as f64;
-        let rms = (v.iter().map(|o| o.error * o.error).sum::<f64>() / n as f64).sqrt();
-        let ok = if lo <= 0.95 && 0.95 <= hi {
-            "yes"
-        } else {
-            "NO"
-        };
-        let name = DESIGNS[*d].name;
-        if markdown {
-            println!(
-                "| {name} | {what} | {how} | {n} | {:.3} | [{lo:.3}, {hi:.3}] | {ok} | {med:.2e} | {bias:+.2e} | {rms:.2e} |",
-                k as f64 / n as f64
-            );
-        } else {
-            println!(
-                "{name:<36} {what:<12} {how:<14} {n:>4} {:>7.3} {:>15} {ok:>3} {med:>11.3e} {bias:>+11.3e} {rms:>11.3e}",
-                k as f64 / n as f64,
-                format!("[{lo:.3}, {hi:.3}]")
-            );
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let per: u64 = args.iter().find_map(|a| a.parse().ok()).unwrap_or(4);
+    let markdown = args.iter().any(|a| a == "--markdown");
+    let cells = SQRT_K.len() * SQRT_K.len();
+    let jobs: Vec<(usize, usize, u64)> = (0..DESIGNS.len())
+        .flat_map(|d| {
+            (0..cells).flat_map(move |c| {
+                (0..per).map(move |i| (d, c, 100_000 * d as u64 + 1000 * c as u64 + i))
+            })
+        })
+        .collect();
+    let t0 = std::time::Instant::now();
+    let results: Vec<(usize, usize, Vec<Obs>)> = jobs
+        .par_iter()
+        .map(|&(d, cell, seed)| {
+            let sess = simulate(&spec(&DESIGNS[d], cell, seed));
+            let sig = from_simulation(&sess);
+            let mut o = Options::new(sess.script.spec.geometry);
+            o.belief = sess.script.belief;
+            o.seed = seed;
+            let c = calibrate(&sig, &o);
+            (d, cell, observe(&sess, &c))
+        })
+        .collect();
+    let secs = t0.elapsed().as_secs_f64();
+    let mut by_design: BTreeMap<(usize, &'static str, String), Vec<&Obs>> = BTreeMap::new();
+    let mut by_cell: BTreeMap<(usize, &'static str, usize), Vec<&Obs>> = BTreeMap::new();
+    for (d, cell, obs) in &results {
+        for o in obs {
+            by_design
+                .entry((*d, o.what, o.basis.clone()))
+                .or_default()
+                .push(o);
+            if o.what.starts_with("k_") {
+                by_cell.entry((*d, o.what, *cell)).or_default().push(o);
+            }
         }
     }
-    eprintln!(
-        "{sessions} sessions in {:.1} s; methods not estimated per protocol: {:?}",
-        t0.elapsed().as_secs_f64(),
-        DESIGNS
-            .iter()
-            .zip(&missing)
-            .map(|(d, m)| format!("{}: {m}", d.name))
-            .collect::<Vec<_>>()
+    println!("Per protocol (all cells pooled):\n");
+    header(markdown, &["protocol", "interval", "basis"]);
+    for ((d, what, how), v) in &by_design {
+        print_row(markdown, &[DESIGNS[*d].name, what, how], &summarise(v));
+    }
+    println!("\nk_r, k_l per (√k_r, √k_l) cell (√k in 10⁻³ m^½):\n");
+    header(markdown, &["protocol", "interval", "√k_r, √k_l ·10³"]);
+    for ((d, what, cell), v) in &by_cell {
+        let c = format!(
+            "{:.1}, {:.1}",
+            SQRT_K[cell / 3] * 1e3,
+            SQRT_K[cell % 3] * 1e3
+        );
+        print_row(markdown, &[DESIGNS[*d].name, what, &c], &summarise(v));
+    }
+    println!(
+        "\n{} sessions ({per} per cell, {cells} cells, {} protocols) in {secs:.0} s on {} threads.",
+        jobs.len(),
+        DESIGNS.len(),
+        rayon::current_num_threads()
     );
 }

@@ -8,6 +8,7 @@ use common::RunOk;
 use odocal::calibrate::pipeline::{calibrate, Calibration, Options};
 use odocal::calibrate::session::from_simulation;
 use odocal::diagnosis::{Code, Diagnoses};
+use odocal::estimate::nonsys::KEstimate;
 use odocal::model::{ErrorFactors, Protocol};
 use odocal::segment::RunKind;
 use odocal::sim::{simulate, RunKind as SimKind, Session, SessionSpec};
@@ -72,8 +73,11 @@ fn check_runs_match_script(sess: &Session, c: &Calibration) {
     }
 }
 
+/// Accuracy on the paper's protocol: runs found match the script, E_b and E_d close to the
+/// truth, and the calibrated parameters as good as the truth's on the held-out triangle.
+/// (Interval coverage is checked over the swept space below.)
 #[test]
-fn paper_protocol_accuracy_and_coverage_over_seeds() {
+fn paper_protocol_accuracy_over_seeds() {
     // E_b above and below 1, E_d above and below 1.
     let truths = [
         (0.980, 0.992),
@@ -81,13 +85,9 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
         (0.990, 0.996),
         (1.008, 0.994),
     ];
-    let (mut n, mut cover_eb, mut cover_ed, mut cover_k) = (0u64, 0u64, 0u64, 0u64);
-    // Widths and estimation errors, for the width bounds (k relative to its truth).
-    let (mut w_eb, mut w_ed, mut w_k) = (Vec::new(), Vec::new(), Vec::new());
-    let (mut d_eb, mut d_ed, mut d_k) = (Vec::new(), Vec::new(), Vec::new());
     let mut worst = (0.0f64, 0.0f64);
     let (mut err_heading, mut err_true) = (0.0, 0.0);
-    for seed in 0..16u64 {
+    for seed in 0..8u64 {
         let (e_b, e_d) = truths[seed as usize % truths.len()];
         let sess = simulate(&spec(100 + seed, e_b, e_d));
         let (c, sig) = run_with_signals(&sess);
@@ -96,24 +96,8 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
         let truth = sess.script.factors_relative_to_belief;
         worst.0 = worst.0.max((h.e_b - truth.e_b).abs());
         worst.1 = worst.1.max((h.e_d - truth.e_d).abs());
-        n += 1;
-        cover_eb += (h.e_b_ci95[0] <= truth.e_b && truth.e_b <= h.e_b_ci95[1]) as u64;
-        cover_ed += (h.e_d_ci95[0] <= truth.e_d && truth.e_d <= h.e_d_ci95[1]) as u64;
-        w_eb.push(h.e_b_ci95[1] - h.e_b_ci95[0]);
-        w_ed.push(h.e_d_ci95[1] - h.e_d_ci95[0]);
-        d_eb.push(h.e_b - truth.e_b);
-        d_ed.push(h.e_d - truth.e_d);
-        // k_r and k_l from the straight legs (separately identifiable).
         let k = c.nonsystematic.as_ref().expect("k estimate");
         assert!(k.separately_identifiable);
-        for (ci, est, kt) in [
-            (k.k_r_ci95, k.k_r, sess.script.spec.noise.k_r),
-            (k.k_l_ci95, k.k_l, sess.script.spec.noise.k_l),
-        ] {
-            cover_k += (ci[0] <= kt && kt <= ci[1]) as u64;
-            w_k.push((ci[1] - ci[0]) / kt);
-            d_k.push(est / kt - 1.0);
-        }
         // Verification: the heading parameters are as good as the truth's within 1.2×
         // (held-out triangle), and much better than nominal.
         let v: Vec<_> = c
@@ -139,7 +123,7 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
             err_heading += r.heading_m.unwrap();
         }
     }
-    eprintln!("worst |ΔE_b| {:.5}, |ΔE_d| {:.6}; coverage E_b {cover_eb}/{n}, E_d {cover_ed}/{n}, k_r+k_l {cover_k}/{}", worst.0, worst.1, 2 * n);
+    eprintln!("worst |ΔE_b| {:.5}, |ΔE_d| {:.6}", worst.0, worst.1);
     eprintln!("held-out mean error: heading {err_heading:.4} m, true parameters {err_true:.4} m (sums over seeds)");
     assert!(
         err_heading <= 1.2 * err_true,
@@ -147,57 +131,306 @@ fn paper_protocol_accuracy_and_coverage_over_seeds() {
     );
     assert!(worst.0 < 0.003, "|ΔE_b| = {}", worst.0);
     assert!(worst.1 < 0.0005, "|ΔE_d| = {}", worst.1);
-    // Two-sided binomial checks per parameter and over all 3n intervals, and widths that
-    // match the scatter of the estimates over the seeds.
-    common::assert_coverage("heading E_b", cover_eb, n, 0.95);
-    common::assert_coverage("heading E_d", cover_ed, n, 0.95);
-    common::assert_coverage("k_r and k_l", cover_k, 2 * n, 0.95);
-    common::assert_coverage(
-        "E_b, E_d, k_r and k_l together",
-        cover_eb + cover_ed + cover_k,
-        4 * n,
-        0.95,
+}
+
+/// √k values of the swept grid (each of k_r and k_l), m^½: the range users meet.
+const SQRT_K: [f64; 3] = [0.6e-3, 1.2e-3, 1.8e-3];
+
+/// A session of the swept space: `cell` picks (√k_r, √k_l) on the 3 × 3 grid; E_b within
+/// ±3 %, E_d within ±1 %, E_s within ±1 %, drawn from the seed.
+fn swept_spec(seed: u64, cell: usize) -> SessionSpec {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ 0x5eed_c0de);
+    let mut s = spec(
+        seed,
+        rng.random_range(0.97..1.03),
+        rng.random_range(0.99..1.01),
     );
-    // With 16 seeds the rms error itself is uncertain by about ±35 % (95 %), hence the wide
-    // band; the coverage study (docs/coverage.md) measures the widths precisely.
-    for (name, w, d) in [
-        ("heading E_b", &w_eb, &d_eb),
-        ("heading E_d", &w_ed, &d_ed),
-        ("k_r, k_l (relative)", &w_k, &d_k),
-    ] {
-        let r = common::width_ratio(name, w, d, 0.95);
-        common::assert_width(name, r, 0.5..=2.0);
+    s.e_s = rng.random_range(0.99..1.01);
+    s.noise.k_r = SQRT_K[cell / 3].powi(2);
+    s.noise.k_l = SQRT_K[cell % 3].powi(2);
+    s
+}
+
+/// Hits, widths and errors of one kind of interval over sessions.
+#[derive(Default)]
+struct Tally {
+    hits: u64,
+    widths: Vec<f64>,
+    errors: Vec<f64>,
+    /// Whether odocal marked any of these intervals APPROXIMATE.
+    approximate: bool,
+}
+
+impl Tally {
+    /// An interval `ci` with estimate `est` against `truth`; `scale` divides width and error
+    /// (k relative to its truth).
+    fn add(&mut self, ci: [f64; 2], est: f64, truth: f64, scale: f64, text: &str) {
+        self.hits += (ci[0] <= truth && truth <= ci[1]) as u64;
+        self.widths.push((ci[1] - ci[0]) / scale);
+        self.errors.push((est - truth) / scale);
+        self.approximate |= text.contains("APPROXIMATE");
+    }
+
+    /// A k interval: width and error on the log scale (k is a scale; its intervals are
+    /// about symmetric in log k and its relative errors skewed). A lower end at 0 is an
+    /// infinite width.
+    fn add_log(&mut self, ci: [f64; 2], est: f64, truth: f64, text: &str) {
+        self.hits += (ci[0] <= truth && truth <= ci[1]) as u64;
+        self.widths.push((ci[1] / ci[0]).ln());
+        self.errors.push((est / truth).ln());
+        self.approximate |= text.contains("APPROXIMATE");
+    }
+
+    fn n(&self) -> u64 {
+        self.widths.len() as u64
+    }
+
+    /// A nominal 95 % interval (not marked approximate): two-sided binomial range at an n with
+    /// power against 85 %, and widths within ±25 % of the scatter.
+    fn check_nominal(&self, name: &str) {
+        assert!(!self.approximate, "{name}: marked APPROXIMATE");
+        common::assert_coverage(name, self.hits, self.n(), 0.95);
+        let r = common::width_ratio(name, &self.widths, &self.errors, 0.95);
+        common::assert_width(name, r, common::WIDTH_RANGE);
+    }
+
+    /// An interval marked APPROXIMATE with a documented coverage range (the `which`-th
+    /// "NN-MM %" in `text`, the report's description): the measured coverage must be what
+    /// the text says.
+    fn check_claim(&self, name: &str, text: &str, which: usize) {
+        assert!(self.approximate, "{name}: not marked APPROXIMATE");
+        let claim = claimed_coverage(text, which);
+        common::assert_claimed_coverage(name, self.hits, self.n(), claim);
     }
 }
 
-#[test]
-fn reverse_protocol_separates_k_r_and_k_l() {
-    let (mut cover_r, mut cover_l) = (0u64, 0u64);
-    let (mut widths, mut errors) = (Vec::new(), Vec::new());
-    let n = 10;
-    for seed in 0..n {
-        let mut s = spec(200 + seed, 0.985, 1.006);
-        s.protocols.protocol = Protocol::Reverse;
-        s.noise.k_r = 2.5e-6;
-        s.noise.k_l = 0.9e-6;
-        let sess = simulate(&s);
-        let c = run(&sess);
-        check_runs_match_script(&sess, &c);
-        let k = c.nonsystematic.as_ref().unwrap();
-        assert!(k.separately_identifiable);
-        assert_eq!(k.protocol, Some(Protocol::Reverse));
-        cover_r += (k.k_r_ci95[0] <= 2.5e-6 && 2.5e-6 <= k.k_r_ci95[1]) as u64;
-        cover_l += (k.k_l_ci95[0] <= 0.9e-6 && 0.9e-6 <= k.k_l_ci95[1]) as u64;
-        for (ci, est, truth) in [(k.k_r_ci95, k.k_r, 2.5e-6), (k.k_l_ci95, k.k_l, 0.9e-6)] {
-            widths.push((ci[1] - ci[0]) / truth);
-            errors.push(est / truth - 1.0);
+/// The `which`-th coverage range "NN-MM %" in an interval's description, as fractions.
+fn claimed_coverage(text: &str, which: usize) -> (f64, f64) {
+    let b = text.as_bytes();
+    let digits_end = |j: usize| {
+        (j..b.len())
+            .find(|&k| !b[k].is_ascii_digit())
+            .unwrap_or(b.len())
+    };
+    let mut found = Vec::new();
+    let mut i = 0;
+    while i < b.len() {
+        let e = digits_end(i);
+        if e == i {
+            i += 1;
+            continue;
+        }
+        if b.get(e) == Some(&b'-') {
+            let e2 = digits_end(e + 1);
+            if e2 > e + 1 && text[e2..].starts_with(" %") {
+                let a: f64 = text[i..e].parse().unwrap();
+                let c: f64 = text[e + 1..e2].parse().unwrap();
+                found.push((a / 100.0, c / 100.0));
+            }
+            i = e2.max(e + 1);
+        } else {
+            i = e;
         }
     }
-    common::assert_coverage("reverse k_r", cover_r, n, 0.95);
-    common::assert_coverage("reverse k_l", cover_l, n, 0.95);
-    common::assert_coverage("reverse k_r and k_l", cover_r + cover_l, 2 * n, 0.95);
-    let r = common::width_ratio("reverse k_r, k_l (relative)", &widths, &errors, 0.95);
-    common::assert_width("reverse k_r, k_l (relative)", r, 0.5..=2.0);
+    *found
+        .get(which)
+        .unwrap_or_else(|| panic!("no coverage range #{which} in {text:?}"))
+}
+
+/// The coverage tallies of a set of calibrations.
+#[derive(Default)]
+struct Study {
+    heading_eb: Tally,
+    heading_ed: Tally,
+    umb_eb: Tally,
+    umb_ed: Tally,
+    k: Tally,
+    e_s: Tally,
+    umb_text: String,
+}
+
+impl Study {
+    fn add(&mut self, sess: &Session, c: &Calibration) {
+        let t = sess.script.factors_relative_to_belief;
+        let h = c.heading.as_ref().expect("heading estimate");
+        let hu = &h.uncertainty;
+        self.heading_eb.add(h.e_b_ci95, h.e_b, t.e_b, 1.0, hu);
+        self.heading_ed.add(h.e_d_ci95, h.e_d, t.e_d, 1.0, hu);
+        let u = c.umbmark.as_ref().expect("UMBmark estimate");
+        let uu = &u.uncertainty;
+        self.umb_eb.add(u.e_b_ci95, u.e_b, t.e_b, 1.0, uu);
+        self.umb_ed.add(u.e_d_ci95, u.e_d, t.e_d, 1.0, uu);
+        self.umb_text.clone_from(uu);
+        let n = c.nonsystematic.as_ref().expect("k estimate");
+        let text = match &n.detail {
+            KEstimate::Separate { method, .. } => method.clone(),
+            KEstimate::NotSeparatelyIdentifiable { reason, .. } => reason.clone(),
+        };
+        let k = sess.script.spec.noise;
+        self.k.add_log(n.k_r_ci95, n.k_r, k.k_r, &text);
+        self.k.add_log(n.k_l_ci95, n.k_l, k.k_l, &text);
+        let s = c.scale.as_ref().expect("E_s estimate");
+        let ts = sess.script.scale_relative_to_belief;
+        self.e_s.add(s.e_s_ci95, s.e_s, ts, 1.0, &s.uncertainty);
+    }
+}
+
+impl Study {
+    /// Both studies as one.
+    fn pooled(a: &Study, b: &Study) -> Study {
+        Study {
+            heading_eb: Tally::pooled(&a.heading_eb, &b.heading_eb),
+            heading_ed: Tally::pooled(&a.heading_ed, &b.heading_ed),
+            umb_eb: Tally::pooled(&a.umb_eb, &b.umb_eb),
+            umb_ed: Tally::pooled(&a.umb_ed, &b.umb_ed),
+            k: Tally::pooled(&a.k, &b.k),
+            e_s: Tally::pooled(&a.e_s, &b.e_s),
+            umb_text: b.umb_text.clone(),
+        }
+    }
+}
+
+impl Tally {
+    /// Both tallies as one.
+    fn pooled(a: &Tally, b: &Tally) -> Tally {
+        Tally {
+            hits: a.hits + b.hits,
+            widths: [a.widths.as_slice(), &b.widths].concat(),
+            errors: [a.errors.as_slice(), &b.errors].concat(),
+            approximate: a.approximate || b.approximate,
+        }
+    }
+}
+
+/// Sessions of the swept space for one return protocol: `runs` back-and-forth runs (10 m
+/// lines from 10 runs up, 5 m below) and `squares` + `squares` squares, (√k_r, √k_l) over the 3 × 3 grid of 0.6–1.8·10⁻³ m^½ (cycled), E_b ±3 %, E_d
+/// ±1 %, E_s ±1 %.
+fn swept_study(protocol: Protocol, seed0: u64, n: u64, runs: usize, squares: usize) -> Study {
+    let mut st = Study::default();
+    for i in 0..n {
+        let mut s = swept_spec(seed0 + i, (i % 9) as usize);
+        s.protocols.back_and_forth = runs;
+        s.protocols.protocol = protocol;
+        s.protocols.squares = squares;
+        if runs < 10 {
+            s.protocols.line_m = 5.0;
+        }
+        let sess = simulate(&s);
+        let c = run(&sess);
+        st.add(&sess, &c);
+    }
+    st
+}
+
+/// The swept space, 100 sessions per return protocol (turn-around, reverse), computed once
+/// for the tests below on two threads.
+fn swept() -> &'static [Study; 2] {
+    static S: std::sync::OnceLock<[Study; 2]> = std::sync::OnceLock::new();
+    S.get_or_init(|| {
+        std::thread::scope(|sc| {
+            let turn = sc.spawn(|| swept_study(Protocol::TurnAround, 10_000, 100, 12, 5));
+            let reverse = swept_study(Protocol::Reverse, 20_000, 100, 12, 5);
+            [turn.join().unwrap(), reverse]
+        })
+    })
+}
+
+/// Few runs: 2 + 2 squares and 3 turn-around runs on a 5 m line (23 straight legs), where
+/// about one session in five cannot separate k_r from k_l. 100 sessions over the swept grid.
+fn few_runs() -> &'static Study {
+    static S: std::sync::OnceLock<Study> = std::sync::OnceLock::new();
+    S.get_or_init(|| {
+        std::thread::scope(|sc| {
+            let a = sc.spawn(|| swept_study(Protocol::TurnAround, 40_000, 50, 3, 2));
+            let b = swept_study(Protocol::TurnAround, 40_050, 50, 3, 2);
+            Study::pooled(&a.join().unwrap(), &b)
+        })
+    })
+}
+
+/// k_r and k_l (profile likelihood) cover at the nominal rate over the swept space, per
+/// return protocol (200 intervals each) and pooled: the space where the Wald intervals
+/// covered 38 of 48 (issue 20).
+#[test]
+fn k_intervals_cover_over_the_swept_space() {
+    let [turn, reverse] = swept();
+    turn.k.check_nominal("turn-around: k_r, k_l (log)");
+    reverse.k.check_nominal("reverse: k_r, k_l (log)");
+    Tally::pooled(&turn.k, &reverse.k).check_nominal("both protocols: k_r, k_l (log)");
+}
+
+/// With few runs some sessions cannot separate k_r from k_l (k = k_s/2 is then reported as
+/// both): the k_r, k_l intervals are still the profile likelihood's and cover (they were
+/// k_s/2's before and covered about 25 % in those sessions).
+#[test]
+fn k_intervals_cover_when_the_split_is_weakly_identified() {
+    let st = few_runs();
+    st.k.check_nominal("2+2 squares, 3 turn-around: k_r, k_l (log)");
+}
+
+/// The heading method's E_b, E_d (Student t from the residuals) and the straight legs' E_s
+/// cover at the nominal rate over the swept space (both protocols, 200 sessions).
+#[test]
+fn heading_and_scale_intervals_cover_over_the_swept_space() {
+    let [turn, reverse] = swept();
+    Tally::pooled(&turn.heading_eb, &reverse.heading_eb).check_nominal("heading E_b");
+    Tally::pooled(&turn.heading_ed, &reverse.heading_ed).check_nominal("heading E_d");
+    Tally::pooled(&turn.e_s, &reverse.e_s).check_nominal("E_s");
+}
+
+/// UMBmark's run-bootstrap intervals are marked APPROXIMATE with a coverage range in their
+/// text: over the swept space they cover what the text says (two-sided, 200 sessions).
+#[test]
+fn umbmark_bootstrap_intervals_cover_what_the_report_says() {
+    let [turn, reverse] = swept();
+    let text = &turn.umb_text;
+    assert!(text.contains("bootstrap"), "{text}");
+    Tally::pooled(&turn.umb_eb, &reverse.umb_eb).check_claim("UMBmark E_b (bootstrap)", text, 0);
+    Tally::pooled(&turn.umb_ed, &reverse.umb_ed).check_claim("UMBmark E_d (bootstrap)", text, 0);
+}
+
+/// The fewest runs that give an estimate: one CW and one CCW square and the triangle, no
+/// back-and-forth runs. Both methods give model-based intervals with k from the 11 straight
+/// legs (UMBmark's marked APPROXIMATE, with the coverage it states).
+/// 200 sessions over the swept space, computed once on two threads.
+fn minimal() -> &'static Study {
+    static S: std::sync::OnceLock<Study> = std::sync::OnceLock::new();
+    S.get_or_init(|| {
+        let half = |seed0: u64| {
+            let mut st = Study::default();
+            for i in 0..100 {
+                let mut s = swept_spec(seed0 + i, (i % 9) as usize);
+                s.protocols.back_and_forth = 0;
+                s.protocols.squares = 1;
+                let sess = simulate(&s);
+                let c = run(&sess);
+                st.add(&sess, &c);
+            }
+            st
+        };
+        std::thread::scope(|sc| {
+            let a = sc.spawn(|| half(30_000));
+            let b = half(30_100);
+            Study::pooled(&a.join().unwrap(), &b)
+        })
+    })
+}
+
+/// Model-based intervals (too few runs for data-based ones): the heading method's E_b, E_d
+/// (known k from the straight legs, exact Gaussian), E_s and k_r, k_l from 11 legs cover at
+/// the nominal rate; UMBmark's (parametric bootstrap, APPROXIMATE) covers what it says.
+#[test]
+fn model_based_intervals_cover_over_the_swept_space() {
+    let st = minimal();
+    st.heading_eb.check_nominal("model-based heading E_b");
+    st.heading_ed.check_nominal("model-based heading E_d");
+    st.e_s.check_nominal("E_s from 11 legs");
+    let text = &st.umb_text;
+    assert!(text.starts_with("model-based"), "{text}");
+    st.umb_eb.check_claim("UMBmark E_b (model-based)", text, 1);
+    st.umb_ed.check_claim("UMBmark E_d (model-based)", text, 1);
+    st.k.check_nominal("k_r, k_l from 11 legs (log)");
 }
 
 /// A robot whose wheel diameters differ drives its "straight" lines as arcs, and the

@@ -1,5 +1,5 @@
 //! k estimators on simulated back-and-forth runs (Robot::drive with noise, seeded): coverage of
-//! the stated 95 % intervals over 40 repetitions, and the identifiability verdicts.
+//! the stated 95 % intervals over 200 repetitions, and the identifiability verdicts.
 
 use odocal::estimate::nonsys::{
     equal_k, estimate_k, heading_only_ks, ml, moments, moments_with_ci, reverse_protocol,
@@ -16,7 +16,9 @@ mod common;
 
 const L: f64 = 5.0;
 const N: usize = 30;
-const REPS: u64 = 40;
+/// Repetitions per interval: 200, where the two-sided check fails an 85 % interval with
+/// probability 0.985 (tests/common).
+const REPS: u64 = 200;
 
 fn motion() -> Motion {
     Motion {
@@ -67,7 +69,7 @@ impl Tally {
     fn check(&self, name: &str) {
         common::assert_coverage(name, self.hits, self.widths.len() as u64, 0.95);
         let r = common::width_ratio(name, &self.widths, &self.errors, 0.95);
-        common::assert_width(name, r, 0.5..=1.6);
+        common::assert_width(name, r, common::WIDTH_RANGE);
     }
 }
 
@@ -179,6 +181,18 @@ fn binomial_range_matches_hand_values() {
     // n = 200, p = 0.5, α = 0.05: the classic 100 ± 14 (P(X ≤ 85) = 0.0200, P(X ≤ 86) = 0.0280,
     // so lo = 86; symmetric hi = 114).
     assert_eq!(common::binomial_range(200, 0.5, 0.05), (86, 114));
+    // n = 200, p = 0.95, α = 0.01 (exact sums of the pmf): P(X ≤ 180) = 0.00266,
+    // P(X ≥ 198) = 0.00234, P(X ≥ 197) = 0.00905 → 181..=197; the check passes intervals of
+    // coverage 0.85 with probability 0.01488, 0.90 with 0.4655, 0.99 with 0.3233.
+    let r = common::binomial_range(200, 0.95, 0.01);
+    assert_eq!(r, (181, 197));
+    for (p, want) in [(0.85, 0.014880), (0.90, 0.465538), (0.99, 0.323321)] {
+        let got = common::pass_probability(200, r, p);
+        assert!(
+            (got - want).abs() < 1e-5,
+            "P(pass | {p}) = {got}, want {want}"
+        );
+    }
 }
 
 /// The coverage checks must be able to fail: a count far below nominal from too few
@@ -192,7 +206,10 @@ fn coverage_checks_have_power() {
     assert!(fails(7, 10), "7/10 accepted as 95 % coverage");
     assert!(fails(12, 16), "12/16 accepted as 95 % coverage");
     assert!(fails(10, 10), "10/10 accepted from 10 intervals");
-    assert!(fails(200, 200), "200/200 accepted: over-coverage never fails");
+    assert!(
+        fails(200, 200),
+        "200/200 accepted: over-coverage never fails"
+    );
     assert!(fails(180, 200), "180/200 accepted");
     assert!(!fails(190, 200), "190/200 rejected");
 }

@@ -560,9 +560,6 @@ fn fit_straight_legs(
     }
 }
 
-/// Below this many straight legs the k intervals are marked approximate.
-const FEW_LEGS: usize = 16;
-
 fn nonsys_from_legs(f: &LegFit, legs: &[LegMeasure], seg: &Segmentation) -> Nonsystematic {
     let runs: std::collections::BTreeSet<usize> = legs.iter().map(|l| l.run).collect();
     // The back-and-forth protocol when all the back-and-forth runs used share one.
@@ -573,13 +570,10 @@ fn nonsys_from_legs(f: &LegFit, legs: &[LegMeasure], seg: &Segmentation) -> Nons
         .filter(|p| protocols.iter().all(|q| q == p));
     let line_m = legs.iter().map(|l| l.length_m.abs()).sum::<f64>() / legs.len() as f64;
     let sep = f.identifiability.is_some_and(|i| i.separable()) && !f.at_boundary;
-    let mut method = format!(
-        "straight legs: restricted maximum likelihood of the (x, y, θ) errors of {} legs with eq. 9 along each recorded leg plus the ground-truth noise of its two stop poses; residual scale and heading drift profiled out; Wald intervals on log k from the Fisher information",
+    let method = format!(
+        "straight legs: restricted maximum likelihood of the (x, y, θ) errors of {} legs with eq. 9 along each recorded leg plus the ground-truth noise of its two stop poses; residual scale and heading drift profiled out; k_r, k_l intervals by profile likelihood (REML deviance within χ²₁ of its minimum, the other k minimised out), k_s Wald on log k from the Fisher information",
         f.legs
     );
-    if f.legs < FEW_LEGS {
-        method.push_str(&format!("; APPROXIMATE: with fewer than {FEW_LEGS} legs the Wald intervals cover about 86-89 % (docs/coverage.md, 11 legs)"));
-    }
     let detail = if sep {
         KEstimate::Separate {
             k_r: f.k_r,
@@ -599,14 +593,22 @@ fn nonsys_from_legs(f: &LegFit, legs: &[LegMeasure], seg: &Segmentation) -> Nons
             k: half,
             k_s: f.k_s,
             reason: format!(
-                "{method}. These legs do not separate k_r from k_l (Fisher correlation {:.3}); k = k_s/2 reported",
+                "{method}. These legs do not separate k_r from k_l (Fisher correlation {:.3}); k = k_s/2 reported as both, with the profile-likelihood interval of each",
                 f.identifiability.map_or(f64::NAN, |i| i.corr)
             ),
         }
     };
+    // Not separable: k = k_s/2 as the estimate of both, but each interval is still the
+    // profile-likelihood one over every split of k_s (and holds the estimate), not k_s/2's.
+    let split = |p: &Interval, k: &Interval| Interval {
+        estimate: k.estimate,
+        lo: p.lo.min(k.estimate),
+        hi: p.hi.max(k.estimate),
+        ..*p
+    };
     let (k_r, k_l) = match &detail {
         KEstimate::Separate { k_r, k_l, .. } => (*k_r, *k_l),
-        KEstimate::NotSeparatelyIdentifiable { k, .. } => (*k, *k),
+        KEstimate::NotSeparatelyIdentifiable { k, .. } => (split(&f.k_r, k), split(&f.k_l, k)),
     };
     Nonsystematic {
         source: "straight_legs",

@@ -291,7 +291,7 @@ pub fn text_report(
                 let _ = writeln!(s, "  k intervals {}", &how[i..end]);
             }
             if !n.separately_identifiable {
-                let _ = writeln!(s, "  k_r and k_l are not separately identifiable from these data: k_r = k_l assumed (stop at the far end of each line, or drive back in reverse, to separate them)");
+                let _ = writeln!(s, "  k_r and k_l are not separately identifiable from these data: k_r = k_l assumed for the estimates, each interval is the profile likelihood's over every split (stop at the far end of each line, or drive back in reverse, to separate them)");
             }
             if let Some(id) = &n.identifiability {
                 let _ = writeln!(

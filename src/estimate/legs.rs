@@ -14,13 +14,14 @@
 //! on a straight leg, and on an arc also an along-track effect of β_θ). k is fitted by
 //! restricted maximum likelihood (the mean profiled out by generalised least squares, with
 //! the REML log-det term so that the two mean parameters do not bias k down), over log k by
-//! Nelder–Mead. Intervals: k from the Fisher information, Wald on the log scale; E_s from the
-//! GLS covariance at k̂. Legs of one direction with ground-truth noise R_i ≪ A k carry
+//! Nelder–Mead. Intervals: k_r and k_l by profile likelihood (the REML deviance minimised
+//! over the other k, cut at χ²₁(level)), k_s from the Fisher information, Wald on the log
+//! scale; E_s from the GLS covariance at k̂. Legs of one direction with ground-truth noise R_i ≪ A k carry
 //! k_d = k_r − k_l through corr(x, θ) = k_d L/(2b)/…, which the turn-around protocol's run
 //! errors cancel; the Fisher information says how well the legs at hand separate them.
 
 use super::nonsys::Identifiability;
-use super::uncertainty::{normal_quantile, Interval};
+use super::uncertainty::{chi2_quantile, normal_quantile, Interval};
 use super::{EstimateError, Result};
 use crate::model::covariance::Cov3;
 use nalgebra::{Matrix2, Matrix3, Matrix3x2, Vector2, Vector3};
@@ -192,6 +193,138 @@ pub fn leg_fisher(k_r: f64, k_l: f64, obs: &[LegObs]) -> Option<Matrix2<f64>> {
     Some(f)
 }
 
+/// Minimises `f` over [lo, hi] from `x0`: bracketing downhill in steps that double from
+/// `step`, then golden-section search to `tol`. Returns (argmin, min).
+fn min_1d(f: impl Fn(f64) -> f64, x0: f64, step: f64, lo: f64, hi: f64, tol: f64) -> (f64, f64) {
+    let x0 = x0.clamp(lo, hi);
+    let f0 = f(x0);
+    // Downhill direction.
+    let (mut dir, mut x1) = (1.0, (x0 + step).min(hi));
+    let mut f1 = f(x1);
+    if f1 > f0 {
+        dir = -1.0;
+        x1 = (x0 - step).max(lo);
+        f1 = f(x1);
+        if f1 > f0 {
+            return golden(&f, x0 - step, x0 + step, lo, hi, tol);
+        }
+    }
+    // Walk downhill until the function rises again or the bound is reached.
+    let (mut a, mut b, mut fb) = (x0, x1, f1);
+    let mut h = step;
+    loop {
+        h *= 2.0;
+        let c = (b + dir * h).clamp(lo, hi);
+        let fc = f(c);
+        if fc > fb || c == b {
+            return golden(&f, a.min(c), a.max(c), lo, hi, tol);
+        }
+        (a, b, fb) = (b, c, fc);
+    }
+}
+
+/// Golden-section search on [a, b] ∩ [lo, hi].
+fn golden(f: &impl Fn(f64) -> f64, a: f64, b: f64, lo: f64, hi: f64, tol: f64) -> (f64, f64) {
+    const R: f64 = 0.618_033_988_749_894_8;
+    let (mut a, mut b) = (a.max(lo), b.min(hi));
+    let mut c = b - R * (b - a);
+    let mut d = a + R * (b - a);
+    let (mut fc, mut fd) = (f(c), f(d));
+    while b - a > tol {
+        if fc < fd {
+            b = d;
+            (d, fd) = (c, fc);
+            c = b - R * (b - a);
+            fc = f(c);
+        } else {
+            a = c;
+            (c, fc) = (d, fd);
+            d = a + R * (b - a);
+            fd = f(d);
+        }
+    }
+    if fc < fd {
+        (c, fc)
+    } else {
+        (d, fd)
+    }
+}
+
+/// Profile-likelihood interval of coordinate `which` of a deviance `dev` over (log k_r,
+/// log k_l) with minimum at `u_hat`: the values u with min over the other coordinate of
+/// dev − min dev ≤ χ²₁(level). Returns (lo, hi) on the log scale, `LOG_K_MIN` for a lower
+/// end that reaches k ≈ 0, and the lowest deviance seen (≤ dev(u_hat)).
+fn profile_interval(
+    dev: &impl Fn([f64; 2]) -> f64,
+    u_hat: [f64; 2],
+    which: usize,
+    scale: f64,
+    level: f64,
+) -> (f64, f64, f64) {
+    let other = 1 - which;
+    let at = |u: f64, v: f64| {
+        let mut x = [0.0; 2];
+        x[which] = u;
+        x[other] = v;
+        x
+    };
+    let prof = |u: f64, v0: f64| min_1d(|v| dev(at(u, v)), v0, 0.25, LOG_K_MIN, LOG_K_MAX, 1e-4);
+    let (_, p_hat) = prof(u_hat[which], u_hat[other]);
+    let f_min = p_hat.min(dev(u_hat));
+    let q = chi2_quantile(level, 1.0);
+    let step = if scale.is_finite() && scale > 0.0 {
+        scale.clamp(0.05, 3.0)
+    } else {
+        0.5
+    };
+    let mut seen = f_min;
+    let mut end = |sign: f64| -> f64 {
+        // Outward until the profile deviance exceeds the threshold (or a bound is reached).
+        let (mut inside, mut v) = (u_hat[which], u_hat[other]);
+        let mut h = step;
+        let mut outside = loop {
+            let u = (inside + sign * h).clamp(LOG_K_MIN, LOG_K_MAX);
+            let (vv, p) = prof(u, v);
+            seen = seen.min(p);
+            if p - f_min > q {
+                break u;
+            }
+            if u == LOG_K_MIN || u == LOG_K_MAX {
+                return u;
+            }
+            (inside, v) = (u, vv);
+            h *= 1.6;
+        };
+        // Bisection on the log scale to 10⁻³ (0.1 % of k).
+        while (outside - inside).abs() > 1e-3 {
+            let mid = 0.5 * (inside + outside);
+            let (vv, p) = prof(mid, v);
+            seen = seen.min(p);
+            if p - f_min > q {
+                outside = mid;
+            } else {
+                (inside, v) = (mid, vv);
+            }
+        }
+        0.5 * (inside + outside)
+    };
+    let lo = end(-1.0);
+    let hi = end(1.0);
+    (lo, hi, seen)
+}
+
+/// Profile-likelihood interval for k (log scale `lo`, `hi` from [`profile_interval`]); a
+/// lower end at the search bound is reported as 0.
+fn profile_k(k: f64, sd: f64, lo: f64, hi: f64, level: f64) -> Interval {
+    Interval {
+        estimate: k,
+        sd,
+        lo: if lo <= LOG_K_MIN { 0.0 } else { lo.exp() },
+        hi: hi.exp(),
+        level,
+    }
+}
+
 /// Wald interval on the log scale: k̂·exp(±z·sd/k̂) (k > 0 always).
 fn log_wald(k: f64, sd: f64, level: f64) -> Interval {
     let z = normal_quantile(0.5 + level / 2.0);
@@ -258,9 +391,14 @@ pub fn fit_legs(obs: &[LegObs], level: f64) -> Result<LegFit> {
         rel_sd_k_l: sd_l / k_l,
         corr: c[(0, 1)] / (c[(0, 0)] * c[(1, 1)]).sqrt(),
     });
+    // k_r and k_l by profile likelihood: their difference is weakly identified by few legs
+    // of one direction, and the Wald intervals on log k (symmetric about k̂ at the Fisher
+    // information of k̂) under-covered the smaller k when k_r and k_l differ (docs/coverage.md).
+    let (r_lo, r_hi, _) = profile_interval(&obj, u, 0, sd_r / k_r, level);
+    let (l_lo, l_hi, _) = profile_interval(&obj, u, 1, sd_l / k_l, level);
     Ok(LegFit {
-        k_r: log_wald(k_r, sd_r, level),
-        k_l: log_wald(k_l, sd_l, level),
+        k_r: profile_k(k_r, sd_r, r_lo, r_hi, level),
+        k_l: profile_k(k_l, sd_l, l_lo, l_hi, level),
         k_s: log_wald(k_r + k_l, sd_s, level),
         e_s: Interval::wald(1.0 + beta[0], mcov[(0, 0)].sqrt(), level),
         drift_rad_per_m: Interval::wald(beta[1], mcov[(1, 1)].sqrt(), level),

@@ -123,25 +123,79 @@ pub fn binomial_range(n: u64, p: f64, alpha: f64) -> (u64, u64) {
     (lo, hi)
 }
 
-/// Significance level of the coverage checks in the tests: the seeds are fixed, so a check
-/// either always passes or always fails; 1 % keeps honest intervals from failing by bad luck
-/// of the chosen seeds while 85 %-coverage intervals over 40+ trials still fail.
+/// P(lo ≤ X ≤ hi) for X ~ Binomial(n, p): how often a check with acceptance range
+/// `lo..=hi` passes intervals whose true coverage is `p`.
+pub fn pass_probability(n: u64, (lo, hi): (u64, u64), p: f64) -> f64 {
+    use statrs::distribution::{Binomial, DiscreteCDF};
+    let b = Binomial::new(p, n).unwrap();
+    let below = if lo == 0 { 0.0 } else { b.cdf(lo - 1) };
+    (b.cdf(hi) - below).clamp(0.0, 1.0)
+}
+
+/// Significance level of the coverage checks: the central 99 % range of Binomial(n, level).
+/// The seeds are fixed, so a check either always passes or always fails; 1 % keeps honest
+/// intervals from failing by bad luck of the chosen seeds.
 pub const COVERAGE_ALPHA: f64 = 0.01;
 
+/// Power every coverage check must have: intervals whose coverage is [`POWER_GAP`] below the
+/// nominal level (85 % for a 95 % interval) pass with probability at most
+/// [`MAX_PASS_BELOW`]. At α = 0.01 this needs n ≥ 150 intervals; the tests use n = 200,
+/// where the range for 0.95 is 181..=197 and P(pass | 0.85) = 0.015 (power 98.5 %),
+/// P(pass | 0.90) = 0.47, P(pass | 0.99) = 0.32 (`coverage_checks_have_power` in
+/// tests/est_nonsys.rs checks these numbers).
+pub const POWER_GAP: f64 = 0.10;
+pub const MAX_PASS_BELOW: f64 = 0.05;
+
 /// Asserts that `hits` of `n` intervals at nominal `level` is within the two-sided binomial
-/// acceptance range.
+/// acceptance range, and that `n` is large enough for the check to fail an interval
+/// [`POWER_GAP`] below nominal (panics otherwise, whatever the hits).
 pub fn assert_coverage(name: &str, hits: u64, n: u64, level: f64) {
-    let (lo, hi) = binomial_range(n, level, COVERAGE_ALPHA);
-    eprintln!("{name}: coverage {hits}/{n} (accepted {lo}..={hi} for {level})");
+    let range = binomial_range(n, level, COVERAGE_ALPHA);
+    let weak = pass_probability(n, range, level - POWER_GAP);
+    assert!(
+        weak <= MAX_PASS_BELOW,
+        "{name}: {n} intervals are too few for a coverage check: one with coverage {:.2} would pass with probability {weak:.2}",
+        level - POWER_GAP
+    );
+    let (lo, hi) = range;
+    eprintln!(
+        "{name}: coverage {hits}/{n} = {:.3} (accepted {lo}..={hi} for {level}; P(pass | {:.2}) = {weak:.3})",
+        hits as f64 / n as f64,
+        level - POWER_GAP
+    );
     assert!(
         (lo..=hi).contains(&hits),
         "{name}: coverage {hits}/{n} outside the binomial acceptance range {lo}..={hi} for nominal {level}"
     );
 }
 
-/// Median interval width over repetitions divided by 2·z·rms of the estimation errors
-/// (estimate − truth) over the same repetitions: ≈ 1 for honest normal intervals, whatever
-/// the coverage count says. Printed.
+/// Asserts a coverage *claim* for an interval marked APPROXIMATE whose documented coverage is
+/// the range `claim` (e.g. 0.52..0.77): the hits must lie between the lower end of the
+/// acceptance range of `claim.0` and the upper end of that of `claim.1` (two-sided: an
+/// interval better than claimed fails too, so the documented figure stays true).
+pub fn assert_claimed_coverage(name: &str, hits: u64, n: u64, claim: (f64, f64)) {
+    let lo = binomial_range(n, claim.0, COVERAGE_ALPHA).0;
+    let hi = binomial_range(n, claim.1, COVERAGE_ALPHA).1;
+    eprintln!(
+        "{name}: coverage {hits}/{n} = {:.3} (claimed {:.2}-{:.2}: accepted {lo}..={hi})",
+        hits as f64 / n as f64,
+        claim.0,
+        claim.1
+    );
+    assert!(
+        (lo..=hi).contains(&hits),
+        "{name}: coverage {hits}/{n} contradicts the documented {:.2}-{:.2} (accepted {lo}..={hi})",
+        claim.0,
+        claim.1
+    );
+}
+
+/// How wide intervals are against the scatter of their estimates: 1 / rms of the errors
+/// (estimate − truth) each divided by the standard deviation its interval implies,
+/// width/(2·z). About 1 for honest intervals (for repetitions of one setting it is the
+/// interval width over 2·z·rms error); above 1 for intervals too wide, below for too narrow.
+/// Works across a swept grid, where widths differ from session to session. An infinite width
+/// (a k interval from 0) counts as an error of 0 standard deviations. Printed.
 pub fn width_ratio(name: &str, widths: &[f64], errors: &[f64], level: f64) -> f64 {
     use statrs::distribution::{ContinuousCDF, Normal};
     assert!(
@@ -149,34 +203,42 @@ pub fn width_ratio(name: &str, widths: &[f64], errors: &[f64], level: f64) -> f6
         "{name}: too few repetitions"
     );
     assert!(
-        widths.iter().all(|w| w.is_finite() && *w > 0.0),
-        "{name}: non-finite or empty interval"
+        widths.iter().all(|w| *w > 0.0) && errors.iter().all(|e| e.is_finite()),
+        "{name}: empty interval or non-finite error"
     );
     let z = Normal::new(0.0, 1.0)
         .unwrap()
         .inverse_cdf(0.5 + level / 2.0);
     let n = errors.len() as f64;
     // RMS about zero (bias counts: an interval should cover the truth, not the mean).
-    let rms = (errors.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+    let ms = widths
+        .iter()
+        .zip(errors)
+        .map(|(w, e)| (e * 2.0 * z / w).powi(2))
+        .sum::<f64>()
+        / n;
+    let ratio = 1.0 / ms.sqrt();
     let mut w = widths.to_vec();
     w.sort_by(f64::total_cmp);
-    let median = w[w.len() / 2];
-    let ratio = median / (2.0 * z * rms);
     eprintln!(
-        "{name}: median width {median:.3e}, 2·z·rms error {:.3e} (rms {rms:.3e}), ratio {ratio:.2}",
-        2.0 * z * rms
+        "{name}: median width {:.3e}, rms error / implied sd {:.3}: width ratio {ratio:.3}",
+        w[w.len() / 2],
+        ms.sqrt()
     );
     ratio
 }
 
+/// Width bound of the coverage tests: [`width_ratio`] within ±25 % of 1 (at n = 200 the rms of
+/// standard normal errors is itself uncertain by about ±10 %, 95 %).
+pub const WIDTH_RANGE: std::ops::RangeInclusive<f64> = 0.75..=1.3;
+
 /// Asserts that intervals are as wide as the scatter of the estimates says they should be:
-/// [`width_ratio`] within `range` (e.g. 0.5..=1.6: with 16–40 repetitions the rms itself is
-/// uncertain by ±20–35 %). An interval [0, ∞) fails this, and so does one that covers only
-/// because it is far too wide.
+/// [`width_ratio`] within `range` ([`WIDTH_RANGE`]). An interval [0, ∞) fails this, and so
+/// does one that covers only because it is far too wide.
 pub fn assert_width(name: &str, ratio: f64, range: std::ops::RangeInclusive<f64>) {
     assert!(
         range.contains(&ratio),
-        "{name}: median interval width is {ratio:.2}× what the scatter of the estimates implies (accepted {range:?})"
+        "{name}: intervals are {ratio:.2}× as wide as the scatter of the estimates implies (accepted {range:?})"
     );
 }
 
