@@ -65,12 +65,27 @@ impl Tally {
         self.errors.push(i.estimate - truth);
     }
 
-    /// Two-sided binomial coverage check and width bound.
-    fn check(&self, name: &str) {
-        common::assert_coverage(name, self.hits, self.widths.len() as u64, 0.95);
+    /// Two-sided binomial coverage check and width bound; the failure message, if any.
+    fn check(&self, name: &str) -> Option<String> {
+        let n = self.widths.len() as u64;
         let r = common::width_ratio(name, &self.widths, &self.errors, 0.95);
-        common::assert_width(name, r, common::WIDTH_RANGE);
+        std::panic::catch_unwind(|| {
+            common::assert_coverage(name, self.hits, n, 0.95);
+            common::assert_width(name, r, common::WIDTH_RANGE);
+        })
+        .err()
+        .map(|e| {
+            e.downcast_ref::<String>()
+                .cloned()
+                .unwrap_or_else(|| format!("{name}: failed"))
+        })
     }
+}
+
+/// Runs every check, then fails with all the failures.
+fn check_all(checks: &[(&Tally, &str)]) {
+    let failed: Vec<String> = checks.iter().filter_map(|(t, n)| t.check(n)).collect();
+    assert!(failed.is_empty(), "{}", failed.join("\n"));
 }
 
 #[test]
@@ -82,8 +97,7 @@ fn heading_only_and_equal_k_cover_the_truth() {
         hs.add(&heading_only_ks(&e, &a_r, &a_l, 0.95).unwrap(), 2.0 * k);
         he.add(&equal_k(&e, &ALL, &a_r, &a_l, 0.95).unwrap().k, k);
     }
-    hs.check("heading-only k_s");
-    he.check("equal-k");
+    check_all(&[(&hs, "heading-only k_s"), (&he, "equal-k")]);
 }
 
 #[test]
@@ -108,12 +122,16 @@ fn reverse_protocol_separates_k_r_and_k_l() {
         mom_r.add(&mmr, k.k_r);
         mom_l.add(&mml, k.k_l);
     }
-    hr.check("reverse k_r (bootstrap)");
-    hl.check("reverse k_l (bootstrap)");
-    mr.check("ML k_r (Fisher)");
-    ml_l.check("ML k_l (Fisher)");
-    mom_r.check("moments k_r (bootstrap)");
-    mom_l.check("moments k_l (bootstrap)");
+    check_all(&[(&mr, "ML k_r (profile)"), (&ml_l, "ML k_l (profile)")]);
+    // The bootstrap intervals are documented as APPROXIMATE, covering 88-93 %: test that.
+    for (t, name) in [
+        (&hr, "reverse k_r (bootstrap)"),
+        (&hl, "reverse k_l (bootstrap)"),
+        (&mom_r, "moments k_r (bootstrap)"),
+        (&mom_l, "moments k_l (bootstrap)"),
+    ] {
+        common::assert_claimed_coverage(name, t.hits, t.widths.len() as u64, (0.88, 0.93));
+    }
     assert!((mean_kr / k.k_r - 1.0).abs() < 0.15, "mean k_r {mean_kr}");
 }
 

@@ -728,7 +728,7 @@ fn estimate_nonsys(
             ),
             k_r: f.k_r,
             k_l: f.k_l,
-            method: "reverse protocol: Gaussian maximum likelihood of (x, y, θ) end errors with eq. 9 along the recorded path; Wald intervals from the Fisher information".into(),
+            method: "reverse protocol: Gaussian maximum likelihood of (x, y, θ) end errors with eq. 9 along the recorded path; profile-likelihood intervals".into(),
         }),
         Protocol::TurnAround | Protocol::HandTurn => {
             estimate_k(&errors, &a_r, &a_l, protocol, opt.level, opt.seed)

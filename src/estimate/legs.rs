@@ -126,8 +126,8 @@ fn profile(k_r: f64, k_l: f64, obs: &[LegObs]) -> Option<(Vector2<f64>, Matrix2<
     Some((beta, m, logdet + quad + reml))
 }
 
-const LOG_K_MIN: f64 = -32.0; // k ≈ 1.3e-14 m
-const LOG_K_MAX: f64 = -2.0;
+pub(super) const LOG_K_MIN: f64 = -32.0; // k ≈ 1.3e-14 m
+pub(super) const LOG_K_MAX: f64 = -2.0;
 
 /// Minimises `f` over R² by Nelder–Mead from `x0` with initial step `step`.
 pub fn nelder_mead(f: impl Fn([f64; 2]) -> f64, x0: [f64; 2], step: f64, iters: usize) -> [f64; 2] {
@@ -254,7 +254,7 @@ fn golden(f: &impl Fn(f64) -> f64, a: f64, b: f64, lo: f64, hi: f64, tol: f64) -
 /// log k_l) with minimum at `u_hat`: the values u with min over the other coordinate of
 /// dev − min dev ≤ χ²₁(level). Returns (lo, hi) on the log scale, `LOG_K_MIN` for a lower
 /// end that reaches k ≈ 0, and the lowest deviance seen (≤ dev(u_hat)).
-fn profile_interval(
+pub(super) fn profile_interval(
     dev: &impl Fn([f64; 2]) -> f64,
     u_hat: [f64; 2],
     which: usize,
@@ -315,7 +315,7 @@ fn profile_interval(
 
 /// Profile-likelihood interval for k (log scale `lo`, `hi` from [`profile_interval`]); a
 /// lower end at the search bound is reported as 0.
-fn profile_k(k: f64, sd: f64, lo: f64, hi: f64, level: f64) -> Interval {
+pub(super) fn profile_k(k: f64, sd: f64, lo: f64, hi: f64, level: f64) -> Interval {
     Interval {
         estimate: k,
         sd,

@@ -153,7 +153,8 @@ pub fn moments(errors: &[[f64; 3]], comps: &[usize], a_r: &Cov3, a_l: &Cov3) -> 
 
 /// Method of moments with parametric-bootstrap intervals: `boot_reps` samples of N Gaussian
 /// errors with covariance P(k̂) (negative k̂ clamped to a tiny positive value for sampling),
-/// re-estimated by [`moments`]; percentile intervals (approximate).
+/// re-estimated by [`moments`]; percentile intervals, APPROXIMATE: they cover about 90 %
+/// (88–93 %) at N = 30 reverse runs (tests/est_nonsys.rs); [`ml`]'s cover 95 %.
 pub fn moments_with_ci(
     errors: &[[f64; 3]],
     comps: &[usize],
@@ -275,8 +276,9 @@ pub fn identifiability(
 /// Gaussian ML result.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct MlFit {
-    /// Intervals are Wald intervals from the observed Fisher information (approximate; NaN sd
-    /// when the estimate sits on the k ≥ 0 boundary or the information is singular).
+    /// Intervals by profile likelihood over log k (lower end 0 when it reaches k ≈ 0); `sd`
+    /// from the Fisher information (NaN when the estimate sits on the k ≥ 0 boundary or the
+    /// information is singular).
     pub k_r: Interval,
     pub k_l: Interval,
     pub corr: f64,
@@ -354,9 +356,20 @@ pub fn ml(
         ),
         None => (f64::NAN, f64::NAN, f64::NAN),
     };
+    // Profile-likelihood intervals over log k (the Wald ones at the Fisher information of k̂
+    // covered k_l 0.89 on 30 reverse runs, tests/est_nonsys.rs): deviance ν·(log det P +
+    // tr(P⁻¹S)), the other k minimised out.
+    use super::legs::{profile_interval, profile_k, LOG_K_MAX, LOG_K_MIN};
+    let dev = |u: [f64; 2]| {
+        let u = u.map(|v| v.clamp(LOG_K_MIN, LOG_K_MAX));
+        nu * objective(u[0].exp(), u[1].exp(), &s, &ar, &al)
+    };
+    let u_hat = k.map(|v| v.max(f64::MIN_POSITIVE).ln().clamp(LOG_K_MIN, LOG_K_MAX));
+    let (r_lo, r_hi, _) = profile_interval(&dev, u_hat, 0, sd_r / k[0], level);
+    let (l_lo, l_hi, _) = profile_interval(&dev, u_hat, 1, sd_l / k[1], level);
     Ok(MlFit {
-        k_r: Interval::wald(k[0], sd_r, level),
-        k_l: Interval::wald(k[1], sd_l, level),
+        k_r: profile_k(k[0], sd_r, r_lo, r_hi, level),
+        k_l: profile_k(k[1], sd_l, l_lo, l_hi, level),
         corr,
         at_boundary,
         iterations,
@@ -366,7 +379,8 @@ pub fn ml(
 /// Reverse-protocol estimate (math.md §4.3): k_s from the heading only (exact chi-square
 /// interval), ρ̂ = corr(x, θ) = k_d/k_s, k̂_d = k̂_s ρ̂, k_r = (k_s + k_d)/2, k_l = (k_s − k_d)/2.
 /// The k_d, k_r, k_l intervals are from a parametric bootstrap (Gaussian errors with
-/// covariance P(k̂_r, k̂_l), `boot_reps` replicates, seeded).
+/// covariance P(k̂_r, k̂_l), `boot_reps` replicates, seeded), APPROXIMATE: they cover about
+/// 90 % (88–93 %) at N = 30 runs (tests/est_nonsys.rs); [`ml`]'s cover 95 %.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ReverseFit {
     pub k_s: Interval,
