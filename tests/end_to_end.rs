@@ -2,8 +2,10 @@
 //! did not make: the demo recording's documented parameters (fixtures/README.md), the
 //! ros2_control YAML parsed and compared with the true geometry, replayed trajectories
 //! against an independent integration of the encoder data read by `rosbags`, the text report
-//! as a snapshot, the JSON report against the schema in docs/, and pooling of recordings
-//! against one recording.
+//! as a snapshot (a regression guard only: its numbers are checked against the documented
+//! truth and closed forms in `demo_report_numbers_against_independent_values` and the tests
+//! above), the JSON report against the schema in docs/, and pooling of recordings against one
+//! recording.
 
 mod common;
 
@@ -739,6 +741,161 @@ fn too_few_runs_give_labelled_model_based_intervals() {
             // The report layout with warnings and model-based intervals.
             let text = text_report(&c, &["minimal.mcap".into()], &[], &[], None);
             insta::assert_snapshot!("minimal_protocol_text_report", text);
+        }
+    }
+}
+
+/// Numbers of the demo report that the snapshot alone would only guard against change,
+/// checked against values the code under test did not make: the documented truth
+/// (fixtures/README.md: gyro bias 1e-4 rad/s, no gyro scale error, the true geometry, the pose
+/// sensor at the axle centre), the closed forms of math.md §5.1 (track design), §6 (Welch and
+/// Student t) and the definition of the agreement limit, computed here from the JSON's own
+/// inputs.
+#[test]
+fn demo_report_numbers_against_independent_values() {
+    let (v, _) = demo_json();
+    // Gyro bias (truth 1e-4 rad/s) within 3 standard errors; the scale error's interval
+    // covers the simulator's 0.
+    let g = &v["gyro_bias"];
+    let (bias, se) = (
+        g["bias"].as_f64().unwrap(),
+        g["std_error"].as_f64().unwrap(),
+    );
+    assert!((bias - 1e-4).abs() < 3.0 * se && se < 5e-5, "{g}");
+    let s = pair(&v["gyro_scale"]["ci95"]);
+    assert!(s[0] < 0.0 && 0.0 < s[1], "gyro scale {s:?}");
+    // The trajectory method's wheel geometry and sensor pose against the truth.
+    let (b, r_l, r_r) = demo_true_geometry();
+    let t = &v["methods"]["trajectory"];
+    for (key, truth) in [
+        ("r_left_m", r_l),
+        ("r_right_m", r_r),
+        ("wheelbase_m", b),
+        ("sensor_x_m", 0.0),
+        ("sensor_y_m", 0.0),
+        ("sensor_theta_rad", 0.0),
+    ] {
+        let ci = pair(&t["ci95"][key]);
+        assert!(
+            ci[0] <= truth && truth <= ci[1],
+            "trajectory {key} {ci:?} vs {truth}"
+        );
+    }
+    // (Its E_b, E_d intervals reach the JSON with issue 20 item 3; checked once they do.)
+    for (key, truth) in [("e_b_ci95", DEMO_E_B), ("e_d_ci95", DEMO_E_D)] {
+        if t.get(key).is_some_and(|c| c.is_array()) {
+            let ci = pair(&t[key]);
+            assert!(ci[0] <= truth && truth <= ci[1], "trajectory {key} {ci:?}");
+        }
+    }
+    // Track design (math.md §5.1) from the reported heading E_b, E_d and k:
+    // |θ_sys| = 2|γ|L/(E_b b_n), γ = (E_d − 1)/(E_d + 1); σ_θ = √((k_r + k_l)L)/b_n;
+    // ρ = |θ_sys|/(|θ_sys| + σ_θ).
+    let h = &v["methods"]["heading"];
+    let (e_b, e_d) = (h["e_b"].as_f64().unwrap(), h["e_d"].as_f64().unwrap());
+    let n = &v["nonsystematic"];
+    let k_s = n["k_r"].as_f64().unwrap() + n["k_l"].as_f64().unwrap();
+    let gamma = (e_d - 1.0) / (e_d + 1.0);
+    let legs = v["track"]["legs"].as_array().unwrap();
+    assert_eq!(legs.len(), 6);
+    for l in legs {
+        let side = l["side_m"].as_f64().unwrap();
+        let sys = (2.0 * gamma.abs() * side / (e_b * NOMINAL_B)).to_degrees();
+        let sd = ((k_s * side).sqrt() / NOMINAL_B).to_degrees();
+        for (key, want) in [
+            ("systematic_deg", sys),
+            ("nonsystematic_sd_deg", sd),
+            ("total_deg", sys + sd),
+            ("relative_size", sys / (sys + sd)),
+        ] {
+            let got = l[key].as_f64().unwrap();
+            assert!(
+                (got - want).abs() < 1e-9 * want.max(1.0),
+                "{key} at {side} m: {got} vs {want}"
+            );
+        }
+    }
+    // The t-tests between the methods' verification errors (math.md §6, both rows), from the
+    // verification table of the same report.
+    let rows = v["verification"].as_array().unwrap();
+    // Every verified run (in- and out-of-sample, as the report says).
+    let column = |m: &str| -> Vec<f64> {
+        rows.iter()
+            .map(|r| r[format!("{m}_m")].as_f64().unwrap())
+            .collect()
+    };
+    let moments = |x: &[f64]| {
+        let n = x.len() as f64;
+        let m = x.iter().sum::<f64>() / n;
+        (
+            n,
+            m,
+            x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1.0),
+        )
+    };
+    let comparisons = v["comparisons"].as_array().unwrap();
+    assert_eq!(comparisons.len(), 3);
+    for c in comparisons {
+        let (a, bb) = (
+            column(c["a"].as_str().unwrap()),
+            column(c["b"].as_str().unwrap()),
+        );
+        assert_eq!(a.len() as u64, c["runs"].as_u64().unwrap(), "{c}");
+        let ((n1, m1, v1), (n2, m2, v2)) = (moments(&a), moments(&bb));
+        let welch_t = (m1 - m2) / (v1 / n1 + v2 / n2).sqrt();
+        let welch_df = (v1 / n1 + v2 / n2).powi(2)
+            / ((v1 / n1).powi(2) / (n1 - 1.0) + (v2 / n2).powi(2) / (n2 - 1.0));
+        let sp2 = ((n1 - 1.0) * v1 + (n2 - 1.0) * v2) / (n1 + n2 - 2.0);
+        let student_t = (m1 - m2) / (sp2 * (1.0 / n1 + 1.0 / n2)).sqrt();
+        let test = &c["test"];
+        for (row, t_want, df_want) in [
+            ("welch", welch_t, welch_df),
+            ("student", student_t, n1 + n2 - 2.0),
+        ] {
+            let t_got = test[row]["t"].as_f64().unwrap();
+            let df_got = test[row]["df"].as_f64().unwrap();
+            assert!(
+                (t_got - t_want).abs() < 1e-9 * t_want.abs().max(1.0),
+                "{row} t {t_got} vs {t_want}: {c}"
+            );
+            assert!(
+                (df_got - df_want).abs() < 1e-9 * df_want,
+                "{row} df {df_got} vs {df_want}"
+            );
+        }
+        assert!((c["mean_a_m"].as_f64().unwrap() - m1).abs() < 1e-12, "{c}");
+        assert!((c["mean_b_m"].as_f64().unwrap() - m2).abs() < 1e-12, "{c}");
+    }
+    // Agreement of the methods: difference a − b, limit 1.96·√(sd_a² + sd_b²) with each sd
+    // from its 95 % interval's half-width / 1.96.
+    let method = |m: &str| -> &Value {
+        if m == "trajectory" {
+            t
+        } else {
+            &v["methods"][m]
+        }
+    };
+    for a in v["agreement"].as_array().unwrap() {
+        let q = a["quantity"].as_str().unwrap();
+        let (ma, mb) = (
+            method(a["a"].as_str().unwrap()),
+            method(a["b"].as_str().unwrap()),
+        );
+        let diff = ma[q].as_f64().unwrap() - mb[q].as_f64().unwrap();
+        assert!(
+            (a["difference"].as_f64().unwrap() - diff).abs() < 1e-12,
+            "{a}"
+        );
+        let limit = a["limit"].as_f64().unwrap();
+        assert_eq!(a["agree"].as_bool().unwrap(), diff.abs() <= limit, "{a}");
+        let ci = |m: &Value| {
+            m.get(format!("{q}_ci95"))
+                .filter(|c| c.is_array())
+                .map(pair)
+        };
+        if let (Some(ca), Some(cb)) = (ci(ma), ci(mb)) {
+            let want = (((ca[1] - ca[0]) / 2.0).powi(2) + ((cb[1] - cb[0]) / 2.0).powi(2)).sqrt();
+            assert!((limit - want).abs() < 1e-9, "{a} vs {want}");
         }
     }
 }
