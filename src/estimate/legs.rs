@@ -496,6 +496,38 @@ mod tests {
     }
 
     #[test]
+    fn profile_interval_of_a_correlated_quadratic_is_its_marginal_wald_interval() {
+        // Deviance dᵀC⁻¹d with C = [[0.09, −0.06], [−0.06, 0.16]] about (−14, −13): minimising
+        // over the other coordinate leaves (u_i − û_i)²/C_ii, so the 95 % profile interval is
+        // û_i ± 1.959964·√C_ii exactly (0.588, 0.784).
+        let (c00, c01, c11) = (0.09, -0.06, 0.16);
+        let det = c00 * c11 - c01 * c01;
+        let u_hat = [-14.0, -13.0];
+        let dev = |u: [f64; 2]| {
+            let (a, b) = (u[0] - u_hat[0], u[1] - u_hat[1]);
+            (c11 * a * a - 2.0 * c01 * a * b + c00 * b * b) / det
+        };
+        for (i, c) in [(0, c00), (1, c11)] {
+            let (lo, hi, min) = profile_interval(&dev, u_hat, i, 0.3, 0.95);
+            let half = 1.959_963_985 * f64::sqrt(c);
+            assert!((lo - (u_hat[i] - half)).abs() < 1e-3, "{i}: lo {lo}");
+            assert!((hi - (u_hat[i] + half)).abs() < 1e-3, "{i}: hi {hi}");
+            assert!(min.abs() < 1e-8);
+        }
+        // A lower end that reaches the search bound is k = 0.
+        let flat = |u: [f64; 2]| {
+            (u[1] + 13.0).powi(2)
+                + if u[0] > -20.0 {
+                    (u[0] + 20.0).powi(2)
+                } else {
+                    0.0
+                }
+        };
+        let (lo, _, _) = profile_interval(&flat, [-25.0, -13.0], 0, 1.0, 0.95);
+        assert_eq!(profile_k(1e-11, 1e-11, lo, -18.0, 0.95).lo, 0.0);
+    }
+
+    #[test]
     fn nelder_mead_finds_a_quadratic_minimum() {
         let x = nelder_mead(
             |u| (u[0] - 1.5).powi(2) + 3.0 * (u[1] + 0.5).powi(2) + u[0] * u[1],
