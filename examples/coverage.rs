@@ -4,7 +4,8 @@
 //! (heading and UMBmark E_b, E_d; k_r, k_l; E_s): the coverage, its Clopper–Pearson 95 %
 //! range, whether the count lies in the central 99 % range of Binomial(n, 0.95) (the tests'
 //! two-sided check), whether odocal marks the interval APPROXIMATE, the width ratio (1 / rms
-//! of the errors over the sd each interval implies: 1 for honest widths), the median width,
+//! of the errors over the sd each interval implies: 1 for honest widths; for k on the log
+//! scale, as in the tests), the median width,
 //! the bias and the rms error; per protocol, and for k_r, k_l also per (√k_r, √k_l) cell.
 //!
 //! ```sh
@@ -103,6 +104,10 @@ struct Obs {
     covered: bool,
     width: f64,
     error: f64,
+    /// Width and error on the scale of the width ratio: log k for k (a scale parameter whose
+    /// relative errors are skewed), as reported otherwise.
+    ratio_width: f64,
+    ratio_error: f64,
 }
 
 fn basis(b: IntervalBasis) -> &'static str {
@@ -127,6 +132,11 @@ fn observe(sess: &Session, c: &Calibration) -> Vec<Obs> {
             return;
         }
         let scale = if rel { truth } else { 1.0 };
+        let (ratio_width, ratio_error) = if rel {
+            ((ci[1] / ci[0]).ln(), (est / truth).ln())
+        } else {
+            (ci[1] - ci[0], est - truth)
+        };
         out.push(Obs {
             what,
             basis,
@@ -134,6 +144,8 @@ fn observe(sess: &Session, c: &Calibration) -> Vec<Obs> {
             covered: ci[0] <= truth && truth <= ci[1],
             width: (ci[1] - ci[0]) / scale,
             error: (est - truth) / scale,
+            ratio_width,
+            ratio_error,
         });
     };
     let t = sess.script.factors_relative_to_belief;
@@ -219,7 +231,7 @@ fn summarise(v: &[&Obs]) -> Row {
     let z = 1.959_963_984_540_054;
     let ms = v
         .iter()
-        .map(|o| (o.error * 2.0 * z / o.width).powi(2))
+        .map(|o| (o.ratio_error * 2.0 * z / o.ratio_width).powi(2))
         .sum::<f64>()
         / n as f64;
     Row {

@@ -54,7 +54,7 @@ pub struct Options {
 pub const DEFAULT_K: f64 = 1.69e-6;
 
 /// What the UMBmark interval text says about its coverage (measured in docs/coverage.md).
-pub const UMBMARK_APPROXIMATE: &str = "APPROXIMATE: covers the truth in only 52-77 % of simulated sessions with the run bootstrap (89-92 % model-based), because UMBmark's small-angle formulas bias E_b by about +0.0015 at 1-3 % errors and a bootstrap over 2-5 runs per direction is too narrow (docs/coverage.md); prefer the heading method's interval";
+pub const UMBMARK_APPROXIMATE: &str = "APPROXIMATE: covers the truth in only 55-79 % of simulated sessions with the run bootstrap (86-91 % model-based), because UMBmark's small-angle formulas bias E_b by about +0.0015 at 1-3 % errors and a bootstrap over 2-5 runs per direction is too narrow (docs/coverage.md); prefer the heading method's interval";
 
 /// Where an interval comes from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
