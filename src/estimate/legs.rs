@@ -392,8 +392,8 @@ pub fn fit_legs(obs: &[LegObs], level: f64) -> Result<LegFit> {
         corr: c[(0, 1)] / (c[(0, 0)] * c[(1, 1)]).sqrt(),
     });
     // k_r and k_l by profile likelihood: their difference is weakly identified by few legs
-    // of one direction, and the Wald intervals on log k (symmetric about k̂ at the Fisher
-    // information of k̂) under-covered the smaller k when k_r and k_l differ (docs/coverage.md).
+    // of one direction, and a profile interval is as wide and as lopsided as that leaves it
+    // (down to k = 0), where a Wald interval at k̂'s Fisher information is not (docs/coverage.md).
     let (r_lo, r_hi, _) = profile_interval(&obj, u, 0, sd_r / k_r, level);
     let (l_lo, l_hi, _) = profile_interval(&obj, u, 1, sd_l / k_l, level);
     Ok(LegFit {
