@@ -143,6 +143,14 @@ codes! {
     LegFitFailed = "leg-fit-failed", Warning;
     /// The trajectory method (moving pose reference or tuple file) gave no estimate.
     TrajectoryUnestimated = "trajectory-unestimated", Warning;
+    // --- fleet results (one row per recording)
+    /// The recording could not be read or its signals not extracted; its row in the results
+    /// table says why.
+    RecordingUnreadable = "recording-unreadable", Error;
+    /// No method estimated anything from the recording.
+    NothingEstimated = "nothing-estimated", Error;
+    /// The recording's path does not match `--robot-id-from`.
+    RobotIdUnmatched = "robot-id-unmatched", Error;
 }
 
 impl fmt::Display for Code {

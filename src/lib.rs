@@ -6,6 +6,7 @@ pub mod cli;
 pub mod design;
 pub mod diagnosis;
 pub mod estimate;
+pub mod fleet;
 pub mod ingest;
 pub mod model;
 pub mod msg;

@@ -25,6 +25,8 @@ enum Command {
     Inspect(Box<cli::inspect::Args>),
     /// Export messages of a topic (or a reconstructed trajectory) to CSV, Parquet, JSON lines or TUM.
     Export(Box<cli::export::Args>),
+    /// A fleet over time: per robot, E_b, E_d, E_s, k from results tables, and their changes.
+    History(Box<cli::history::Args>),
 }
 
 fn main() {
@@ -41,6 +43,7 @@ fn main() {
         Command::Design(a) => cli::design::run(a),
         Command::Inspect(a) => cli::inspect::run(a),
         Command::Export(a) => cli::export::run(a),
+        Command::History(a) => cli::history::run(a),
     };
     match result {
         Ok(outcome) => std::process::exit(outcome.exit_code()),

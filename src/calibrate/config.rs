@@ -35,10 +35,13 @@ pub struct NoiseConfig {
     pub k_l: Option<f64>,
 }
 
-/// Nominal geometry the robot used while recording (its belief).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// Nominal geometry the robot used while recording (its belief), and which robot it is.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotConfig {
+    /// The robot's id in a fleet's results table (`calibrate --results`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub id: Option<String>,
     #[serde(default = "default_diameter")]
     pub wheel_diameter_m: f64,
     #[serde(default = "default_wheelbase")]
@@ -60,6 +63,7 @@ fn default_ticks() -> u32 {
 impl Default for RobotConfig {
     fn default() -> Self {
         RobotConfig {
+            id: None,
             wheel_diameter_m: default_diameter(),
             wheelbase_m: default_wheelbase(),
             ticks_per_rev: default_ticks(),

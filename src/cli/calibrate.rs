@@ -42,9 +42,14 @@ pub struct Args {
     pub seed: u64,
     #[command(flatten)]
     pub viz: super::viz::VizArgs,
+    #[command(flatten)]
+    pub fleet: super::results::ResultsArgs,
 }
 
 pub fn run_cmd(a: &Args) -> Result<Outcome> {
+    if a.fleet.results.is_some() {
+        return super::results::run(a);
+    }
     let cfg = a.input.config()?;
     let g = cfg.robot.geometry();
     let tuples = match &a.tuples {

@@ -8,6 +8,7 @@ use serde::Serialize;
 
 pub mod atomic;
 pub mod demo;
+pub mod history_plot;
 pub mod plots;
 #[cfg(feature = "viz")]
 pub mod rerun_log;

@@ -1,0 +1,421 @@
+//! A fleet's history: per robot, E_b, E_d, E_s and k over time from a results table, and the
+//! changes beyond what the recordings' intervals explain ([`super::changepoint`]).
+//!
+//! Which rows count: rows with status `ok` and a start time; a parameter's point needs a
+//! finite estimate and a 95 % interval of positive width. k is the mean of k_r and k_l (its
+//! interval the mean of their ends). Failed rows are listed per robot with their codes.
+
+use super::changepoint::{self, Point, Test};
+use super::results::{Row, STATUS_OK};
+use super::time;
+use serde_json::{json, Value};
+
+/// Which method's E_b and E_d the history follows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum MethodChoice {
+    #[default]
+    Heading,
+    Umbmark,
+    Trajectory,
+}
+
+impl MethodChoice {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            MethodChoice::Heading => "heading",
+            MethodChoice::Umbmark => "umbmark",
+            MethodChoice::Trajectory => "trajectory",
+        }
+    }
+}
+
+/// History settings.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Options {
+    pub method: MethodChoice,
+    pub test: Test,
+}
+
+/// The parameters followed, in report order.
+pub const PARAMETERS: [&str; 4] = ["E_b", "E_d", "E_s", "k"];
+
+/// One point of a parameter's series.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Estimate {
+    pub t_ns: i64,
+    pub value: f64,
+    pub ci95: [f64; 2],
+    pub path: String,
+}
+
+/// A detected change of one parameter.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Change {
+    pub parameter: &'static str,
+    pub before: f64,
+    pub after: f64,
+    /// The last recording before the change and the first after.
+    pub t_from_ns: i64,
+    pub t_to_ns: i64,
+    /// z of the split (signed: after − before).
+    pub statistic: f64,
+    pub p: f64,
+}
+
+/// One robot's history.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Robot {
+    pub id: String,
+    pub recordings: usize,
+    /// (parameter, its series in time order).
+    pub parameters: Vec<(&'static str, Vec<Estimate>)>,
+    pub changes: Vec<Change>,
+    /// Rows that are not `ok`: (path, status, codes, error).
+    pub failures: Vec<Row>,
+}
+
+/// The whole fleet.
+#[derive(Clone, Debug, PartialEq)]
+pub struct History {
+    pub options_method: MethodChoice,
+    pub alpha: f64,
+    pub draws: usize,
+    pub robots: Vec<Robot>,
+}
+
+fn point(v: Option<f64>, lo: Option<f64>, hi: Option<f64>) -> Option<(f64, [f64; 2])> {
+    let (v, lo, hi) = (v?, lo?, hi?);
+    (v.is_finite() && lo.is_finite() && hi.is_finite() && hi > lo).then_some((v, [lo, hi]))
+}
+
+/// A row's value of a parameter, with its interval.
+pub fn value_of(r: &Row, parameter: &str, method: MethodChoice) -> Option<(f64, [f64; 2])> {
+    use MethodChoice::*;
+    match (parameter, method) {
+        ("E_b", Heading) => point(r.heading_e_b, r.heading_e_b_lo, r.heading_e_b_hi),
+        ("E_b", Umbmark) => point(r.umbmark_e_b, r.umbmark_e_b_lo, r.umbmark_e_b_hi),
+        ("E_b", Trajectory) => point(r.trajectory_e_b, r.trajectory_e_b_lo, r.trajectory_e_b_hi),
+        ("E_d", Heading) => point(r.heading_e_d, r.heading_e_d_lo, r.heading_e_d_hi),
+        ("E_d", Umbmark) => point(r.umbmark_e_d, r.umbmark_e_d_lo, r.umbmark_e_d_hi),
+        ("E_d", Trajectory) => point(r.trajectory_e_d, r.trajectory_e_d_lo, r.trajectory_e_d_hi),
+        ("E_s", _) => point(r.e_s, r.e_s_lo, r.e_s_hi),
+        ("k", _) => {
+            let (r_, rc) = point(r.k_r, r.k_r_lo, r.k_r_hi)?;
+            let (l, lc) = point(r.k_l, r.k_l_lo, r.k_l_hi)?;
+            Some((
+                (r_ + l) / 2.0,
+                [(rc[0] + lc[0]) / 2.0, (rc[1] + lc[1]) / 2.0],
+            ))
+        }
+        _ => None,
+    }
+}
+
+/// The 95 % interval's standard error (half-width / 1.96).
+pub fn sd_of(ci95: [f64; 2]) -> f64 {
+    (ci95[1] - ci95[0]) / (2.0 * 1.959_963_984_540_054)
+}
+
+/// The history of the rows (of one or several tables; rows of one key counted once).
+pub fn build(rows: &[Row], o: &Options) -> History {
+    let mut by_key: std::collections::BTreeMap<&str, &Row> = std::collections::BTreeMap::new();
+    for r in rows {
+        by_key.insert(r.key.as_str(), r);
+    }
+    let mut by_robot: std::collections::BTreeMap<&str, Vec<&Row>> = Default::default();
+    for r in by_key.values() {
+        by_robot.entry(r.robot_id.as_str()).or_default().push(r);
+    }
+    let robots = by_robot
+        .into_iter()
+        .map(|(id, mut rs)| {
+            rs.sort_by_key(|r| (r.start_ns.unwrap_or(i64::MAX), r.key.clone()));
+            robot(id, &rs, o)
+        })
+        .collect();
+    History {
+        options_method: o.method,
+        alpha: o.test.alpha,
+        draws: o.test.draws,
+        robots,
+    }
+}
+
+fn robot(id: &str, rows: &[&Row], o: &Options) -> Robot {
+    let ok: Vec<&&Row> = rows
+        .iter()
+        .filter(|r| r.status == STATUS_OK && r.start_ns.is_some())
+        .collect();
+    let mut parameters = Vec::new();
+    let mut changes = Vec::new();
+    for (i, &p) in PARAMETERS.iter().enumerate() {
+        let series: Vec<Estimate> = ok
+            .iter()
+            .filter_map(|r| {
+                value_of(r, p, o.method).map(|(value, ci95)| Estimate {
+                    t_ns: r.start_ns.unwrap_or_default(),
+                    value,
+                    ci95,
+                    path: r.path.clone(),
+                })
+            })
+            .collect();
+        let points: Vec<Point> = series
+            .iter()
+            .map(|e| Point {
+                t_ns: e.t_ns,
+                value: e.value,
+                sd: sd_of(e.ci95),
+            })
+            .collect();
+        // A different stream of draws per robot and parameter, reproducible.
+        let seed = o.test.seed ^ hash(id).wrapping_add(i as u64);
+        let test = Test { seed, ..o.test };
+        for c in changepoint::detect(&points, &test) {
+            changes.push(Change {
+                parameter: p,
+                before: c.split.before,
+                after: c.split.after,
+                t_from_ns: points[c.split.index - 1].t_ns,
+                t_to_ns: points[c.split.index].t_ns,
+                statistic: c.split.z,
+                p: c.p,
+            });
+        }
+        parameters.push((p, series));
+    }
+    Robot {
+        id: id.to_string(),
+        recordings: rows.len(),
+        parameters,
+        changes,
+        failures: rows
+            .iter()
+            .filter(|r| r.status != STATUS_OK)
+            .map(|r| (*r).clone())
+            .collect(),
+    }
+}
+
+fn hash(s: &str) -> u64 {
+    // FNV-1a: stable across runs and platforms (unlike std's hasher).
+    s.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3)
+    })
+}
+
+/// A value as the report prints it.
+pub fn fmt_value(parameter: &str, v: f64) -> String {
+    if parameter == "k" {
+        format!("{v:.3e}")
+    } else {
+        format!("{v:.4}")
+    }
+}
+
+impl Change {
+    /// "E_d 0.9962 → 1.0031 between 2026-11-02 and 2026-11-09 (z = 9.1, p = 0.0002)".
+    pub fn describe(&self) -> String {
+        format!(
+            "{} {} → {} between {} and {} (z = {:.1}, p = {})",
+            self.parameter,
+            fmt_value(self.parameter, self.before),
+            fmt_value(self.parameter, self.after),
+            time::date(self.t_from_ns),
+            time::date(self.t_to_ns),
+            self.statistic,
+            fmt_p(self.p)
+        )
+    }
+}
+
+fn fmt_p(p: f64) -> String {
+    if p < 1e-3 {
+        "< 0.001".to_string()
+    } else {
+        format!("{p:.3}")
+    }
+}
+
+impl History {
+    /// The `history --json` document.
+    pub fn json(&self) -> Value {
+        let robots: Vec<Value> = self
+            .robots
+            .iter()
+            .map(|r| {
+                let mut params = serde_json::Map::new();
+                for (p, series) in &r.parameters {
+                    let s: Vec<Value> = series
+                        .iter()
+                        .map(|e| {
+                            json!({
+                                "t": time::timestamp(e.t_ns),
+                                "t_ns": e.t_ns,
+                                "value": e.value,
+                                "ci95": e.ci95,
+                                "path": e.path,
+                            })
+                        })
+                        .collect();
+                    params.insert(p.to_string(), Value::Array(s));
+                }
+                let changes: Vec<Value> = r
+                    .changes
+                    .iter()
+                    .map(|c| {
+                        json!({
+                            "parameter": c.parameter,
+                            "before": c.before,
+                            "after": c.after,
+                            "t_from": time::timestamp(c.t_from_ns),
+                            "t_to": time::timestamp(c.t_to_ns),
+                            "statistic": c.statistic,
+                            "p": c.p,
+                        })
+                    })
+                    .collect();
+                let failures: Vec<Value> = r
+                    .failures
+                    .iter()
+                    .map(|f| {
+                        json!({
+                            "path": f.path,
+                            "status": f.status,
+                            "diagnoses": f.codes(),
+                            "error": f.error,
+                        })
+                    })
+                    .collect();
+                json!({
+                    "id": r.id,
+                    "recordings": r.recordings,
+                    "parameters": params,
+                    "changes": changes,
+                    "failures": failures,
+                })
+            })
+            .collect();
+        json!({
+            "method": self.options_method.as_str(),
+            "test": {
+                "statistic": "max over split points of |z|, z = standardized difference of the inverse-variance-weighted means after and before",
+                "null": "Monte Carlo from the recordings' intervals (normal errors, sd = half-width / 1.96)",
+                "alpha": self.alpha,
+                "draws": self.draws,
+                "false_alarm_rate": format!("at most {} per robot and parameter", self.alpha),
+            },
+            "robots": robots,
+        })
+    }
+
+    /// The text report.
+    pub fn text(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "fleet history: {} robot(s), E_b/E_d by the {} method; changes flagged at p ≤ {} per robot and parameter (max-|z| split test, null from the intervals by {} draws)",
+            self.robots.len(),
+            self.options_method.as_str(),
+            self.alpha,
+            self.draws
+        );
+        let mut any = false;
+        for r in &self.robots {
+            let id = if r.id.is_empty() { "(no id)" } else { &r.id };
+            let _ = writeln!(
+                s,
+                "\nrobot {id}: {} recording(s), {} not estimated",
+                r.recordings,
+                r.failures.len()
+            );
+            for (p, series) in &r.parameters {
+                if let (Some(first), Some(last)) = (series.first(), series.last()) {
+                    let _ = writeln!(
+                        s,
+                        "  {p:<4} {} points, {} ({}) … {} ({})",
+                        series.len(),
+                        fmt_value(p, first.value),
+                        time::date(first.t_ns),
+                        fmt_value(p, last.value),
+                        time::date(last.t_ns)
+                    );
+                } else {
+                    let _ = writeln!(s, "  {p:<4} no estimates");
+                }
+            }
+            for f in &r.failures {
+                let _ = writeln!(
+                    s,
+                    "  {} {}: {} [{}]",
+                    f.status,
+                    f.path,
+                    f.error.lines().next().unwrap_or(""),
+                    f.diagnoses
+                );
+            }
+        }
+        let _ = writeln!(s, "\nchanges:");
+        for r in &self.robots {
+            for c in &r.changes {
+                any = true;
+                let _ = writeln!(s, "robot {}: {}", r.id, c.describe());
+            }
+        }
+        if !any {
+            let _ = writeln!(s, "none beyond what the intervals explain");
+        }
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(robot: &str, day: i64, e_d: f64) -> Row {
+        let t = time::parse_date("2026-11-01").unwrap() + day * time::DAY_NS;
+        Row {
+            key: format!("{robot}{day}"),
+            robot_id: robot.into(),
+            status: STATUS_OK.into(),
+            start_ns: Some(t),
+            heading_e_d: Some(e_d),
+            heading_e_d_lo: Some(e_d - 0.0004),
+            heading_e_d_hi: Some(e_d + 0.0004),
+            ..Row::default()
+        }
+    }
+
+    #[test]
+    fn a_step_is_reported_between_the_right_days() {
+        let mut rows: Vec<Row> = (0..8).map(|d| row("r1", d, 0.9962)).collect();
+        rows.extend((8..16).map(|d| row("r1", d, 1.0031)));
+        rows.extend((0..16).map(|d| row("r0", d, 0.999)));
+        let h = build(&rows, &Options::default());
+        assert_eq!(h.robots.len(), 2);
+        assert!(h.robots[0].changes.is_empty());
+        let c = &h.robots[1].changes;
+        assert_eq!(c.len(), 1, "{:?}", c);
+        assert_eq!(
+            c[0].describe(),
+            format!(
+                "E_d 0.9962 → 1.0031 between 2026-11-08 and 2026-11-09 (z = {:.1}, p = < 0.001)",
+                0.0069 / (2.0 * (0.0004f64 / 1.959_963_984_540_054).powi(2) / 8.0).sqrt()
+            )
+        );
+        let j = h.json();
+        assert_eq!(j["robots"][1]["changes"][0]["parameter"], "E_d");
+        assert_eq!(
+            j["robots"][1]["parameters"]["E_d"]
+                .as_array()
+                .unwrap()
+                .len(),
+            16
+        );
+        assert!(h
+            .text()
+            .contains("robot r1: E_d 0.9962 → 1.0031 between 2026-11-08"));
+    }
+}

@@ -1,0 +1,792 @@
+//! The results table: one row per recording (`calibrate --each --results FILE`, and the
+//! Python `odocal.fleet.calibrate`), keyed by the recording's content hash and path.
+//!
+//! The columns are declared once, in [`COLUMNS`] and [`Row`] (one macro, so they cannot
+//! disagree), and documented in docs/fleet.md (a test compares the two). A row is a function
+//! of the recording's bytes, its path, the config and the seed: the same recording gives the
+//! same row, so writing it again replaces it ([`merge`]). Failures are rows too: a recording
+//! that cannot be read, or from which nothing could be estimated, keeps its diagnosis codes
+//! and error message, and never stops the run.
+//!
+//! CSV is written and read here (RFC 4180: fields quoted when they hold `,` `"` or line
+//! breaks; floats in Rust's shortest round-trip form, empty when absent).
+
+use super::pattern::Pattern;
+use crate::calibrate::config::Config;
+use crate::calibrate::pipeline::{Calibration, MethodEstimate};
+use crate::calibrate::session::{self, Loaded};
+use crate::diagnosis::Code;
+use sha2::{Digest, Sha256};
+use std::path::Path;
+
+/// The type of a column.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    /// UTF-8 text (empty when unknown).
+    Str,
+    /// 64-bit integer, empty when absent.
+    Int,
+    /// 64-bit float, empty when absent.
+    Float,
+    /// `true` / `false`.
+    Bool,
+}
+
+impl Kind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Kind::Str => "string",
+            Kind::Int => "int64",
+            Kind::Float => "float64",
+            Kind::Bool => "bool",
+        }
+    }
+}
+
+/// One column of the table.
+#[derive(Clone, Copy, Debug)]
+pub struct Column {
+    pub name: &'static str,
+    pub kind: Kind,
+    pub doc: &'static str,
+}
+
+/// A cell's text form and back.
+trait Cell: Sized {
+    fn to_text(&self) -> String;
+    fn from_text(s: &str) -> Result<Self, String>;
+}
+
+impl Cell for String {
+    fn to_text(&self) -> String {
+        self.clone()
+    }
+    fn from_text(s: &str) -> Result<Self, String> {
+        Ok(s.to_string())
+    }
+}
+
+impl Cell for Option<f64> {
+    fn to_text(&self) -> String {
+        self.map_or(String::new(), |v| v.to_string())
+    }
+    fn from_text(s: &str) -> Result<Self, String> {
+        if s.is_empty() {
+            return Ok(None);
+        }
+        s.parse()
+            .map(Some)
+            .map_err(|_| format!("'{s}' is not a number"))
+    }
+}
+
+impl Cell for Option<i64> {
+    fn to_text(&self) -> String {
+        self.map_or(String::new(), |v| v.to_string())
+    }
+    fn from_text(s: &str) -> Result<Self, String> {
+        if s.is_empty() {
+            return Ok(None);
+        }
+        s.parse()
+            .map(Some)
+            .map_err(|_| format!("'{s}' is not an integer"))
+    }
+}
+
+impl Cell for bool {
+    fn to_text(&self) -> String {
+        self.to_string()
+    }
+    fn from_text(s: &str) -> Result<Self, String> {
+        match s {
+            "true" => Ok(true),
+            "false" => Ok(false),
+            _ => Err(format!("'{s}' is not true or false")),
+        }
+    }
+}
+
+macro_rules! table {
+    ($($field:ident : $kind:ident => $doc:literal,)*) => {
+        /// One recording's results (see [`COLUMNS`] for what each field means).
+        #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+        pub struct Row {
+            $(#[doc = $doc] pub $field: table!(@ty $kind),)*
+        }
+
+        /// Every column, in table order.
+        pub const COLUMNS: &[Column] = &[
+            $(Column { name: stringify!($field), kind: Kind::$kind, doc: $doc },)*
+        ];
+
+        impl Row {
+            /// The cells as text, in column order.
+            pub fn cells(&self) -> Vec<String> {
+                vec![$(self.$field.to_text(),)*]
+            }
+
+            /// Sets a column from its text form.
+            fn set(&mut self, column: &str, text: &str) -> Result<(), String> {
+                match column {
+                    $(stringify!($field) => self.$field = Cell::from_text(text)?,)*
+                    _ => return Err(format!("unknown column {column}")),
+                }
+                Ok(())
+            }
+        }
+    };
+    (@ty Str) => { String };
+    (@ty Int) => { Option<i64> };
+    (@ty Float) => { Option<f64> };
+    (@ty Bool) => { bool };
+}
+
+table! {
+    key: Str => "the row's identity: the first 16 hex digits of content_sha256, ':', the path",
+    path: Str => "the recording as given (file, rosbag2 directory, or URI in the Python package)",
+    content_sha256: Str => "SHA-256 of the recording's bytes (of a directory: its files' names and bytes in name order)",
+    robot_id: Str => "--robot-id, else {robot} of --robot-id-from, else [robot] id of the config; empty if none",
+    date: Str => "YYYY-MM-DD: {date} of --robot-id-from, else the UTC date of start_ns",
+    start_ns: Int => "first message's log time, ns since the epoch",
+    end_ns: Int => "last message's log time, ns since the epoch",
+    start_time: Str => "start_ns as RFC 3339 UTC",
+    duration_s: Float => "end_ns - start_ns in seconds",
+    status: Str => "ok (something was estimated), nothing-estimated, or failed (not readable)",
+    error: Str => "why the row failed or has no estimate (empty when ok)",
+    diagnoses: Str => "the diagnosis codes of the analysis (docs/diagnoses.md), sorted, separated by ';'",
+    data_loss: Bool => "whether the reader lost data (damaged or truncated file)",
+    heading_e_b: Float => "E_b by the heading method",
+    heading_e_b_lo: Float => "its 95 % interval, lower end",
+    heading_e_b_hi: Float => "its 95 % interval, upper end",
+    heading_e_d: Float => "E_d by the heading method",
+    heading_e_d_lo: Float => "its 95 % interval, lower end",
+    heading_e_d_hi: Float => "its 95 % interval, upper end",
+    heading_runs: Int => "runs the heading method used",
+    umbmark_e_b: Float => "E_b by UMBmark",
+    umbmark_e_b_lo: Float => "its 95 % interval, lower end",
+    umbmark_e_b_hi: Float => "its 95 % interval, upper end",
+    umbmark_e_d: Float => "E_d by UMBmark",
+    umbmark_e_d_lo: Float => "its 95 % interval, lower end",
+    umbmark_e_d_hi: Float => "its 95 % interval, upper end",
+    umbmark_runs: Int => "runs UMBmark used",
+    trajectory_e_b: Float => "E_b by the trajectory method",
+    trajectory_e_b_lo: Float => "its 95 % interval, lower end",
+    trajectory_e_b_hi: Float => "its 95 % interval, upper end",
+    trajectory_e_d: Float => "E_d by the trajectory method",
+    trajectory_e_d_lo: Float => "its 95 % interval, lower end",
+    trajectory_e_d_hi: Float => "its 95 % interval, upper end",
+    trajectory_intervals: Int => "intervals the trajectory method used",
+    e_s: Float => "distance scale E_s from the straight legs",
+    e_s_lo: Float => "its 95 % interval, lower end",
+    e_s_hi: Float => "its 95 % interval, upper end",
+    k_r: Float => "non-systematic constant of the right wheel, m",
+    k_r_lo: Float => "its 95 % interval, lower end",
+    k_r_hi: Float => "its 95 % interval, upper end",
+    k_l: Float => "non-systematic constant of the left wheel, m",
+    k_l_lo: Float => "its 95 % interval, lower end",
+    k_l_hi: Float => "its 95 % interval, upper end",
+    gyro_scale_error: Float => "the gyro's scale-factor error s (it reports (1 + s) x the true rate)",
+    gyro_scale_error_lo: Float => "its 95 % interval, lower end",
+    gyro_scale_error_hi: Float => "its 95 % interval, upper end",
+    odocal_version: Str => "the odocal version that made the row",
+    config_sha256: Str => "SHA-256 of the resolved config (canonical JSON, without [robot] id)",
+}
+
+/// Row status values.
+pub const STATUS_OK: &str = "ok";
+pub const STATUS_NOTHING: &str = "nothing-estimated";
+pub const STATUS_FAILED: &str = "failed";
+
+impl Row {
+    /// The diagnosis codes of the row.
+    pub fn codes(&self) -> Vec<&str> {
+        self.diagnoses
+            .split(';')
+            .filter(|s| !s.is_empty())
+            .collect()
+    }
+}
+
+/// How rows are made: robot ids, the bootstrap seed, the time window.
+#[derive(Clone, Debug, Default)]
+pub struct RowOptions {
+    /// `--robot-id`: the same id for every recording.
+    pub robot_id: Option<String>,
+    /// `--robot-id-from`: ids (and dates) from the paths.
+    pub robot_id_from: Option<Pattern>,
+    pub seed: u64,
+    pub window: crate::ingest::WindowSpec,
+}
+
+/// The robot id and date (from the path) of a recording, or why there is none.
+pub fn robot_of(
+    path: &str,
+    cfg: &Config,
+    o: &RowOptions,
+) -> Result<(String, Option<String>), String> {
+    let caps = match &o.robot_id_from {
+        Some(p) => Some(p.captures_path(Path::new(path))?),
+        None => None,
+    };
+    let date = caps.as_ref().and_then(|c| c.date.clone());
+    let id = o
+        .robot_id
+        .clone()
+        .or_else(|| caps.and_then(|c| c.robot))
+        .or_else(|| cfg.robot.id.clone())
+        .unwrap_or_default();
+    Ok((id, date))
+}
+
+/// SHA-256 of the config as it is used (canonical JSON without `[robot] id`), hex.
+pub fn config_sha256(cfg: &Config) -> String {
+    let mut c = cfg.clone();
+    c.robot.id = None;
+    let text = serde_json::to_string(&c).unwrap_or_default();
+    hex(&Sha256::digest(text.as_bytes()))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    use std::fmt::Write;
+    bytes.iter().fold(String::new(), |mut s, b| {
+        let _ = write!(s, "{b:02x}");
+        s
+    })
+}
+
+/// SHA-256 of a recording: a file's bytes, or a directory's files (relative names and
+/// bytes, in name order).
+pub fn content_sha256(path: &Path) -> std::io::Result<String> {
+    let mut h = Sha256::new();
+    if path.is_dir() {
+        let mut files = Vec::new();
+        collect_files(path, path, &mut files)?;
+        files.sort();
+        for rel in files {
+            h.update(rel.as_bytes());
+            h.update([0]);
+            hash_file(&path.join(&rel), &mut h)?;
+        }
+    } else {
+        hash_file(path, &mut h)?;
+    }
+    Ok(hex(&h.finalize()))
+}
+
+/// SHA-256 of bytes in memory (a recording given as bytes), hex.
+pub fn bytes_sha256(data: &[u8]) -> String {
+    hex(&Sha256::digest(data))
+}
+
+fn hash_file(p: &Path, h: &mut Sha256) -> std::io::Result<()> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(p)?;
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = f.read(&mut buf)?;
+        if n == 0 {
+            return Ok(());
+        }
+        h.update(&buf[..n]);
+    }
+}
+
+fn collect_files(root: &Path, dir: &Path, out: &mut Vec<String>) -> std::io::Result<()> {
+    for e in std::fs::read_dir(dir)? {
+        let p = e?.path();
+        if p.is_dir() {
+            collect_files(root, &p, out)?;
+        } else {
+            let rel = p.strip_prefix(root).unwrap_or(&p);
+            out.push(rel.to_string_lossy().replace('\\', "/"));
+        }
+    }
+    Ok(())
+}
+
+/// A recording's row and, when it was read, its analysis (for reports and plots).
+pub struct Recorded {
+    pub row: Row,
+    pub analysis: Option<(Calibration, Loaded)>,
+}
+
+/// Calibrates one recording into its row. Never fails and never panics out: an unreadable
+/// recording, an unmatched robot id or an internal error becomes a `failed` row with its
+/// code and message. `file` is what is read; `name` is the path the row records (the same,
+/// or the URI of bytes copied to `file`); `sha256` the content hash when the caller has it.
+pub fn calibrate_recording(
+    file: &Path,
+    name: &str,
+    sha256: Option<String>,
+    cfg: &Config,
+    o: &RowOptions,
+) -> Recorded {
+    let name = name.strip_prefix("./").unwrap_or(name);
+    let mut row = Row {
+        path: name.to_string(),
+        odocal_version: env!("CARGO_PKG_VERSION").to_string(),
+        config_sha256: config_sha256(cfg),
+        ..Row::default()
+    };
+    let fail = |mut row: Row, code: Code, msg: String| {
+        row.status = STATUS_FAILED.into();
+        row.diagnoses = code.as_str().into();
+        row.error = msg;
+        Recorded {
+            row,
+            analysis: None,
+        }
+    };
+    let sha = match sha256.map_or_else(|| content_sha256(file), Ok) {
+        Ok(s) => s,
+        Err(e) => {
+            row.key = format!(":{name}");
+            return fail(
+                row,
+                Code::RecordingUnreadable,
+                format!("cannot read {name}: {e}"),
+            );
+        }
+    };
+    row.key = format!("{}:{name}", &sha[..16.min(sha.len())]);
+    row.content_sha256 = sha;
+    let date_from_path = match robot_of(name, cfg, o) {
+        Ok((id, date)) => {
+            row.robot_id = id;
+            date
+        }
+        Err(e) => return fail(row, Code::RobotIdUnmatched, e),
+    };
+    row.date = date_from_path.clone().unwrap_or_default();
+    let work = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        load(file, cfg, o).map(|l| {
+            let c = session::run(&l, cfg, o.seed);
+            (c, l)
+        })
+    }));
+    let (c, l) = match work {
+        Ok(Ok(x)) => x,
+        Ok(Err(e)) => {
+            let msg = format!("{e:#}").replace(&file.display().to_string(), name);
+            return fail(row, Code::RecordingUnreadable, msg);
+        }
+        Err(panic) => {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_default();
+            return fail(
+                row,
+                Code::RecordingUnreadable,
+                format!("internal error while calibrating {name} ({what}); please report it with the recording"),
+            );
+        }
+    };
+    fill(&mut row, &c, &l);
+    if date_from_path.is_none() {
+        row.date = row.start_ns.map(super::time::date).unwrap_or_default();
+    }
+    Recorded {
+        row,
+        analysis: Some((c, l)),
+    }
+}
+
+fn load(file: &Path, cfg: &Config, o: &RowOptions) -> anyhow::Result<Loaded> {
+    use anyhow::Context;
+    let mut rec = crate::ingest::open(&[file.to_path_buf()])
+        .with_context(|| format!("cannot open {}", file.display()))?;
+    let w = o.window.resolve(rec.start_ns).map_err(anyhow::Error::msg)?;
+    rec.set_window(w);
+    let info = crate::ingest::GroupInfo {
+        paths: vec![file.to_path_buf()],
+        joined: crate::ingest::Joined::Single,
+        start_ns: rec.start_ns,
+        end_ns: rec.end_ns,
+    };
+    session::load_recording(&rec, info, cfg, true)
+}
+
+/// The estimates, times and codes of an analysis into its row.
+fn fill(row: &mut Row, c: &Calibration, l: &Loaded) {
+    let info = l.grouping.first();
+    row.start_ns = info.and_then(|i| i.start_ns).map(|t| t as i64);
+    row.end_ns = info.and_then(|i| i.end_ns).map(|t| t as i64);
+    row.start_time = row.start_ns.map(super::time::timestamp).unwrap_or_default();
+    row.duration_s = match (row.start_ns, row.end_ns) {
+        (Some(a), Some(b)) => Some((b - a) as f64 * 1e-9),
+        _ => None,
+    };
+    row.data_loss = l.data_loss;
+    let mut codes: Vec<&str> = l
+        .warnings
+        .iter()
+        .chain(&c.warnings)
+        .map(|w| w.code.as_str())
+        .collect();
+    let method = |m: &Option<MethodEstimate>| {
+        m.as_ref().map(|m| {
+            (
+                [m.e_b, m.e_b_ci95[0], m.e_b_ci95[1]],
+                [m.e_d, m.e_d_ci95[0], m.e_d_ci95[1]],
+                m.runs_used as i64,
+            )
+        })
+    };
+    if let Some((b, d, n)) = method(&c.heading) {
+        [row.heading_e_b, row.heading_e_b_lo, row.heading_e_b_hi] = b.map(Some);
+        [row.heading_e_d, row.heading_e_d_lo, row.heading_e_d_hi] = d.map(Some);
+        row.heading_runs = Some(n);
+    }
+    if let Some((b, d, n)) = method(&c.umbmark) {
+        [row.umbmark_e_b, row.umbmark_e_b_lo, row.umbmark_e_b_hi] = b.map(Some);
+        [row.umbmark_e_d, row.umbmark_e_d_lo, row.umbmark_e_d_hi] = d.map(Some);
+        row.umbmark_runs = Some(n);
+    }
+    if let Some(t) = &c.trajectory {
+        [
+            row.trajectory_e_b,
+            row.trajectory_e_b_lo,
+            row.trajectory_e_b_hi,
+        ] = [t.e_b, t.e_b_ci95[0], t.e_b_ci95[1]].map(Some);
+        [
+            row.trajectory_e_d,
+            row.trajectory_e_d_lo,
+            row.trajectory_e_d_hi,
+        ] = [t.e_d, t.e_d_ci95[0], t.e_d_ci95[1]].map(Some);
+        row.trajectory_intervals = Some(t.intervals_used as i64);
+    }
+    if let Some(s) = &c.scale {
+        [row.e_s, row.e_s_lo, row.e_s_hi] = [s.e_s, s.e_s_ci95[0], s.e_s_ci95[1]].map(Some);
+    }
+    if let Some(n) = &c.nonsystematic {
+        [row.k_r, row.k_r_lo, row.k_r_hi] = [n.k_r, n.k_r_ci95[0], n.k_r_ci95[1]].map(Some);
+        [row.k_l, row.k_l_lo, row.k_l_hi] = [n.k_l, n.k_l_ci95[0], n.k_l_ci95[1]].map(Some);
+    }
+    if let Some(g) = &c.gyro_scale {
+        [
+            row.gyro_scale_error,
+            row.gyro_scale_error_lo,
+            row.gyro_scale_error_hi,
+        ] = [g.scale_error, g.ci95[0], g.ci95[1]].map(Some);
+    }
+    let nothing = c.heading.is_none()
+        && c.umbmark.is_none()
+        && c.nonsystematic.is_none()
+        && c.trajectory.is_none();
+    if nothing {
+        row.status = STATUS_NOTHING.into();
+        codes.push(Code::NothingEstimated.as_str());
+        row.error = format!(
+            "nothing could be estimated: {}",
+            crate::diagnosis::Diagnoses::joined(&c.warnings)
+        );
+    } else {
+        row.status = STATUS_OK.into();
+    }
+    codes.sort_unstable();
+    codes.dedup();
+    row.diagnoses = codes.join(";");
+}
+
+// --- CSV
+
+/// Quotes a field when it needs it.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// The table as CSV text: header, then the rows.
+pub fn to_csv(rows: &[Row]) -> String {
+    let mut s = COLUMNS.iter().map(|c| c.name).collect::<Vec<_>>().join(",");
+    s.push('\n');
+    for r in rows {
+        let cells: Vec<String> = r.cells().iter().map(|c| csv_field(c)).collect();
+        s.push_str(&cells.join(","));
+        s.push('\n');
+    }
+    s
+}
+
+/// Splits CSV text into records of fields (RFC 4180), with the line each record starts on.
+fn csv_records(text: &str) -> Result<Vec<(usize, Vec<String>)>, String> {
+    let mut out = Vec::new();
+    let mut fields = Vec::new();
+    let mut field = String::new();
+    let mut quoted = false;
+    let mut line = 1;
+    let mut start_line = 1;
+    let mut chars = text.chars().peekable();
+    let mut any = false;
+    while let Some(ch) = chars.next() {
+        any = true;
+        if quoted {
+            match ch {
+                '"' if chars.peek() == Some(&'"') => {
+                    chars.next();
+                    field.push('"');
+                }
+                '"' => quoted = false,
+                _ => {
+                    if ch == '\n' {
+                        line += 1;
+                    }
+                    field.push(ch);
+                }
+            }
+            continue;
+        }
+        match ch {
+            '"' if field.is_empty() => quoted = true,
+            ',' => fields.push(std::mem::take(&mut field)),
+            '\r' if chars.peek() == Some(&'\n') => {}
+            '\n' => {
+                fields.push(std::mem::take(&mut field));
+                out.push((start_line, std::mem::take(&mut fields)));
+                line += 1;
+                start_line = line;
+                any = false;
+            }
+            _ => field.push(ch),
+        }
+    }
+    if quoted {
+        return Err(format!("line {start_line}: a quoted field is not closed"));
+    }
+    if any {
+        fields.push(field);
+        out.push((start_line, fields));
+    }
+    Ok(out)
+}
+
+/// Reads a results table written by [`to_csv`]. The header must be this version's columns:
+/// a table of other columns is refused rather than guessed at.
+pub fn from_csv(text: &str) -> Result<Vec<Row>, String> {
+    let records = csv_records(text)?;
+    let Some(((_, header), body)) = records.split_first() else {
+        return Err("empty file (no header)".into());
+    };
+    let expected: Vec<&str> = COLUMNS.iter().map(|c| c.name).collect();
+    if header
+        .iter()
+        .map(String::as_str)
+        .ne(expected.iter().copied())
+    {
+        let missing: Vec<&str> = expected
+            .iter()
+            .copied()
+            .filter(|c| !header.iter().any(|h| h == c))
+            .collect();
+        let extra: Vec<&str> = header
+            .iter()
+            .map(String::as_str)
+            .filter(|h| !expected.contains(h))
+            .collect();
+        return Err(format!(
+            "not an odocal results table of this version (columns missing: [{}], unknown: [{}]; see docs/fleet.md)",
+            missing.join(", "),
+            extra.join(", ")
+        ));
+    }
+    let mut rows = Vec::with_capacity(body.len());
+    for (line, rec) in body {
+        if rec.len() != COLUMNS.len() {
+            return Err(format!(
+                "line {line}: {} fields, the header has {}",
+                rec.len(),
+                COLUMNS.len()
+            ));
+        }
+        let mut r = Row::default();
+        for (c, v) in COLUMNS.iter().zip(rec) {
+            r.set(c.name, v)
+                .map_err(|e| format!("line {line}, column {}: {e}", c.name))?;
+        }
+        rows.push(r);
+    }
+    Ok(rows)
+}
+
+/// What [`merge`] did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MergeCount {
+    pub added: usize,
+    pub replaced: usize,
+    pub kept: usize,
+}
+
+/// The rows already in a table with the new ones: a new row replaces the old row of its key,
+/// rows of other keys are kept. Sorted by robot, start time and key, so the table's order
+/// does not depend on the order recordings were given or finished in.
+pub fn merge(old: Vec<Row>, new: Vec<Row>) -> (Vec<Row>, MergeCount) {
+    let mut by_key: std::collections::BTreeMap<String, Row> = std::collections::BTreeMap::new();
+    for r in old {
+        by_key.insert(r.key.clone(), r);
+    }
+    let before = by_key.len();
+    let mut count = MergeCount::default();
+    for r in new {
+        if by_key.insert(r.key.clone(), r).is_some() {
+            count.replaced += 1;
+        } else {
+            count.added += 1;
+        }
+    }
+    count.kept = before - count.replaced;
+    let mut rows: Vec<Row> = by_key.into_values().collect();
+    sort_rows(&mut rows);
+    (rows, count)
+}
+
+/// Orders rows by robot, start time, key.
+pub fn sort_rows(rows: &mut [Row]) {
+    rows.sort_by(|a, b| {
+        (
+            a.robot_id.as_str(),
+            a.start_ns.unwrap_or(i64::MAX),
+            a.key.as_str(),
+        )
+            .cmp(&(
+                b.robot_id.as_str(),
+                b.start_ns.unwrap_or(i64::MAX),
+                b.key.as_str(),
+            ))
+    });
+}
+
+/// The table format, by the file's extension.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    Csv,
+    Parquet,
+}
+
+impl Format {
+    pub fn of(path: &Path) -> Result<Format, String> {
+        match path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase)
+            .as_deref()
+        {
+            Some("csv") => Ok(Format::Csv),
+            Some("parquet") => Ok(Format::Parquet),
+            _ => Err(format!(
+                "{}: results tables are .csv or .parquet files (by extension)",
+                path.display()
+            )),
+        }
+    }
+}
+
+/// Reads a results table (CSV; Parquet needs the Parquet feature).
+pub fn read(path: &Path) -> anyhow::Result<Vec<Row>> {
+    match Format::of(path).map_err(anyhow::Error::msg)? {
+        Format::Csv => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+            from_csv(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+        }
+        Format::Parquet => super::parquet::read(path),
+    }
+}
+
+/// Writes the rows into the table at `path` (atomically: a temporary file renamed into
+/// place), merged with the rows already there ([`merge`]). A file that is not a results
+/// table of this version is never replaced.
+pub fn update(path: &Path, rows: Vec<Row>) -> anyhow::Result<MergeCount> {
+    let format = Format::of(path).map_err(anyhow::Error::msg)?;
+    let old = if path.exists() {
+        read(path).map_err(|e| {
+            anyhow::anyhow!(
+                "{e:#}; {} was left as it is (give a new results file, or move this one away)",
+                path.display()
+            )
+        })?
+    } else {
+        Vec::new()
+    };
+    let (all, count) = merge(old, rows);
+    match format {
+        Format::Csv => {
+            let text = to_csv(&all);
+            crate::output::atomic::write_atomic(path, true, |w| {
+                use std::io::Write;
+                w.write_all(text.as_bytes()).map_err(Into::into)
+            })?;
+        }
+        Format::Parquet => super::parquet::write(path, &all)?,
+    }
+    Ok(count)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(key: &str, robot: &str, t: i64) -> Row {
+        Row {
+            key: key.into(),
+            robot_id: robot.into(),
+            start_ns: Some(t),
+            heading_e_d: Some(0.991_898_848_517_681),
+            error: "a, \"quoted\"\nmessage".into(),
+            data_loss: true,
+            ..Row::default()
+        }
+    }
+
+    #[test]
+    fn csv_round_trips_every_column() {
+        let rows = vec![row("a:1", "r0", 5), row("b:2", "r1", -3)];
+        let text = to_csv(&rows);
+        assert_eq!(from_csv(&text).unwrap(), rows);
+        // Columns and header agree, names unique.
+        let mut names: Vec<&str> = COLUMNS.iter().map(|c| c.name).collect();
+        assert_eq!(text.lines().next().unwrap(), names.join(","));
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), COLUMNS.len());
+    }
+
+    #[test]
+    fn merging_replaces_rows_by_key_and_keeps_the_others() {
+        let old = vec![row("a:1", "r0", 5), row("b:2", "r1", 3)];
+        let mut newer = row("a:1", "r0", 5);
+        newer.heading_e_d = Some(1.0);
+        let (all, n) = merge(old, vec![newer.clone(), row("c:3", "r0", 1)]);
+        assert_eq!(
+            n,
+            MergeCount {
+                added: 1,
+                replaced: 1,
+                kept: 1
+            }
+        );
+        let keys: Vec<&str> = all.iter().map(|r| r.key.as_str()).collect();
+        assert_eq!(keys, ["c:3", "a:1", "b:2"]);
+        assert_eq!(all[1], newer);
+    }
+
+    #[test]
+    fn foreign_tables_are_refused_with_what_differs() {
+        let e = from_csv("key,path,colour\n1,2,3\n").unwrap_err();
+        assert!(
+            e.contains("unknown: [colour]") && e.contains("content_sha256"),
+            "{e}"
+        );
+        let mut text = to_csv(&[row("a:1", "r0", 5)]);
+        text.push_str("x,y\n");
+        let e = from_csv(&text).unwrap_err();
+        assert!(e.starts_with("line 4:"), "{e}");
+        let bad = to_csv(&[row("a:1", "r0", 5)]).replace("true", "yes");
+        assert!(from_csv(&bad).unwrap_err().contains("column data_loss"));
+    }
+}

@@ -1,0 +1,129 @@
+//! `history --plot DIR`: one SVG per robot, `history_<robot>.svg`, with E_b, E_d, E_s and k
+//! over time in four panels: every recording's estimate as a dot with its 95 % interval as a
+//! bar, each detected change as a red vertical line between the last recording before it
+//! and the first after, labelled with the levels before and after.
+
+use super::atomic::write_atomic;
+use crate::fleet::history::{fmt_value, Robot};
+use crate::fleet::time;
+use anyhow::{anyhow, Result};
+use plotters::prelude::*;
+use std::io::Write;
+use std::path::Path;
+
+const SIZE: (u32, u32) = (1150, 860);
+const DOT: RGBColor = RGBColor(31, 119, 180);
+const CHANGE: RGBColor = RGBColor(214, 39, 40);
+
+fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow!("drawing failed: {e:?}")
+}
+
+/// The robot's figure as SVG text.
+pub fn svg(robot: &Robot) -> Result<String> {
+    let t0 = robot
+        .parameters
+        .iter()
+        .flat_map(|(_, s)| s.iter().map(|e| e.t_ns))
+        .min()
+        .unwrap_or(0);
+    let day0 = t0.div_euclid(time::DAY_NS) * time::DAY_NS;
+    let days = |t: i64| (t - day0) as f64 / time::DAY_NS as f64;
+    let t_max = robot
+        .parameters
+        .iter()
+        .flat_map(|(_, s)| s.iter().map(|e| days(e.t_ns)))
+        .fold(1.0f64, f64::max);
+    let mut out = String::new();
+    {
+        let root = SVGBackend::with_string(&mut out, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let id = if robot.id.is_empty() {
+            "(no id)"
+        } else {
+            &robot.id
+        };
+        let root = root
+            .titled(
+                &format!(
+                    "robot {id}: {} recordings, estimates ± 95 %, {} change(s)",
+                    robot.recordings,
+                    robot.changes.len()
+                ),
+                ("sans-serif", 22),
+            )
+            .map_err(plot_err)?;
+        let panels = root.split_evenly((2, 2));
+        for ((p, series), area) in robot.parameters.iter().zip(panels.iter()) {
+            let (mut lo, mut hi) = series
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| {
+                    (a.min(e.ci95[0]), b.max(e.ci95[1]))
+                });
+            if !lo.is_finite() {
+                (lo, hi) = (0.0, 1.0);
+            }
+            let pad = ((hi - lo) * 0.08).max(hi.abs() * 1e-6).max(1e-12);
+            let mut chart = ChartBuilder::on(area)
+                .margin(12)
+                .caption(*p, ("sans-serif", 17))
+                .x_label_area_size(40)
+                .y_label_area_size(80)
+                .build_cartesian_2d(-0.5..t_max + 0.5, (lo - pad)..(hi + pad))
+                .map_err(plot_err)?;
+            let param = *p;
+            chart
+                .configure_mesh()
+                .x_desc(format!("days since {}", time::date(day0)))
+                .y_label_formatter(&|v: &f64| fmt_value(param, *v))
+                .label_style(("sans-serif", 13))
+                .axis_desc_style(("sans-serif", 14))
+                .light_line_style(RGBColor(242, 242, 242))
+                .bold_line_style(RGBColor(215, 215, 215))
+                .draw()
+                .map_err(plot_err)?;
+            chart
+                .draw_series(series.iter().map(|e| {
+                    let x = days(e.t_ns);
+                    PathElement::new(vec![(x, e.ci95[0]), (x, e.ci95[1])], DOT.stroke_width(2))
+                }))
+                .map_err(plot_err)?;
+            chart
+                .draw_series(
+                    series
+                        .iter()
+                        .map(|e| Circle::new((days(e.t_ns), e.value), 3, DOT.filled())),
+                )
+                .map_err(plot_err)?;
+            for c in robot.changes.iter().filter(|c| c.parameter == param) {
+                let x = (days(c.t_from_ns) + days(c.t_to_ns)) / 2.0;
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(x, lo - pad), (x, hi + pad)],
+                        CHANGE.stroke_width(2),
+                    )))
+                    .map_err(plot_err)?;
+                chart
+                    .draw_series(std::iter::once(Text::new(
+                        format!(
+                            "{} → {} (z = {:.1})",
+                            fmt_value(param, c.before),
+                            fmt_value(param, c.after),
+                            c.statistic
+                        ),
+                        (x, hi + pad * 0.5),
+                        ("sans-serif", 13).into_font().color(&CHANGE),
+                    )))
+                    .map_err(plot_err)?;
+            }
+        }
+        root.present().map_err(plot_err)?;
+    }
+    Ok(out)
+}
+
+/// Writes the robot's figure (atomically; an existing file only with `force`).
+pub fn write(path: &Path, robot: &Robot, force: bool) -> Result<()> {
+    let s = svg(robot)?;
+    write_atomic(path, force, |w| Ok(w.write_all(s.as_bytes())?))
+}
