@@ -21,6 +21,7 @@ macro_rules! out {
 pub mod calibrate;
 pub mod design;
 pub mod export;
+pub mod fleet_sim;
 pub mod free_drive;
 pub mod history;
 pub mod input;

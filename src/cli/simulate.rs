@@ -23,7 +23,7 @@ pub enum ProtocolArg {
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Output MCAP file.
+    /// Output MCAP file (with --fleet: the fleet's directory).
     #[arg(short, long)]
     pub out: PathBuf,
     /// Show the simulated session (ground truth, nominal odometry, runs) in Rerun or plots.
@@ -65,6 +65,9 @@ pub struct Args {
     /// Free driving with a moving pose reference (trajectory method).
     #[command(flatten)]
     pub free_drive: Box<super::free_drive::FreeDriveArgs>,
+    /// A fleet of robots over days (OUT is then a directory).
+    #[command(flatten)]
+    pub fleet: super::fleet_sim::FleetArgs,
 }
 
 /// The less common `simulate` settings (boxed to keep [`Args`] small).
@@ -287,6 +290,9 @@ struct Summary {
 }
 
 pub fn run(args: &Args) -> Result<Outcome> {
+    if let Some(robots) = args.fleet.fleet {
+        return super::fleet_sim::run(args, robots);
+    }
     if args.free_drive.free_drive {
         return super::free_drive::run(args);
     }

@@ -23,6 +23,7 @@
 //! - **Time.** Samples at k/rate s after `timing.start_time_ns`; header stamps jitter around
 //!   that, log time = stamp + latency + |jitter|; messages are written in log-time order.
 
+pub mod fleet;
 pub mod free_drive;
 pub mod mcap_out;
 pub mod ros;

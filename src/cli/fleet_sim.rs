@@ -1,0 +1,105 @@
+//! `odocal simulate --fleet ROBOTS --days D --out DIR [--change ROBOT:DAY:PARAM:VALUE ...]`:
+//! a simulated fleet, `DIR/{robot}/{date}.mcap` and `DIR/fleet_truth.json` (sim::fleet).
+
+use super::Outcome;
+use crate::sim::fleet::{short_session, Change, FleetSpec};
+use anyhow::{Context, Result};
+use rayon::prelude::*;
+
+/// The fleet options of `simulate`.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct FleetArgs {
+    /// Simulate a fleet of this many robots (r0, r1, …): one short session per robot and day
+    /// into OUT/{robot}/{date}.mcap, with OUT/fleet_truth.json. The robots' parameters are
+    /// drawn around --e-b, --e-d, --e-s and --k-r.
+    #[arg(long, value_name = "ROBOTS", value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub fleet: Option<u32>,
+    /// Days of the fleet (one session per robot and day).
+    #[arg(long, value_name = "D", default_value_t = 7, value_parser = clap::value_parser!(u32).range(1..=3650))]
+    pub days: u32,
+    /// Date of day 1 (YYYY-MM-DD, UTC); sessions start at 08:00 plus 20 min per robot.
+    #[arg(long, value_name = "DATE", default_value = "2026-11-01")]
+    pub start_date: String,
+    /// A change from a day on: r1:3:E_d:+0.004 steps r1's E_d by +0.004 from day 3 (days
+    /// count from 1); an unsigned VALUE sets it; PARAM E_b, E_d, E_s, E_s_per_day (wear:
+    /// E_s drifts by VALUE per day) or k. Repeatable.
+    #[arg(long, value_name = "ROBOT:DAY:PARAM:VALUE", allow_hyphen_values = true)]
+    pub change: Vec<String>,
+}
+
+pub fn run(args: &super::simulate::Args, robots: u32) -> Result<Outcome> {
+    let f = &args.fleet;
+    let (robots, days) = (robots as usize, f.days as usize);
+    let first_day_ns = crate::fleet::time::parse_date(&f.start_date).ok_or_else(|| {
+        anyhow::anyhow!("--start-date '{}' is not a YYYY-MM-DD date", f.start_date)
+    })?;
+    let changes = f
+        .change
+        .iter()
+        .map(|c| Change::parse(c, robots, days))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(anyhow::Error::msg)?;
+    let mut session = short_session();
+    let centre = args.spec();
+    session.factors = centre.factors;
+    session.e_s = centre.e_s;
+    session.noise = centre.noise;
+    if args.noise_free {
+        session = session.noise_free();
+    }
+    let spec = FleetSpec {
+        robots,
+        days,
+        first_day_ns,
+        seed: args.seed,
+        session,
+        changes,
+    };
+    let dir = &args.out;
+    let truth_path = dir.join("fleet_truth.json");
+    if truth_path.exists() && !args.force {
+        anyhow::bail!(
+            "{} already exists (use --force to overwrite the fleet)",
+            truth_path.display()
+        );
+    }
+    for r in 0..robots {
+        let d = dir.join(format!("r{r}"));
+        std::fs::create_dir_all(&d).with_context(|| format!("cannot create {}", d.display()))?;
+    }
+    let jobs: Vec<(usize, usize)> = (0..robots)
+        .flat_map(|r| (1..=days).map(move |d| (r, d)))
+        .collect();
+    let t0 = std::time::Instant::now();
+    let bytes: u64 = jobs
+        .par_iter()
+        .map(|&(r, d)| -> Result<u64> {
+            let s = spec.session(r, d);
+            s.validate().map_err(|e| {
+                anyhow::anyhow!("invalid simulation settings for r{r} day {d}: {e}")
+            })?;
+            let session = crate::sim::simulate(&s);
+            let path = dir.join(spec.relative_path(r, d));
+            crate::sim::mcap_out::write_mcap_file(&session, &path, args.force)?;
+            Ok(std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0))
+        })
+        .collect::<Result<Vec<u64>>>()?
+        .into_iter()
+        .sum();
+    crate::sim::mcap_out::write_atomically(&truth_path, args.force, |w| {
+        serde_json::to_writer_pretty(&mut *w, &spec.truth_json())?;
+        use std::io::Write;
+        writeln!(w)?;
+        Ok(())
+    })
+    .with_context(|| format!("writing {}", truth_path.display()))?;
+    outln!(
+        "wrote {} recordings of {robots} robot(s) over {days} day(s) into {} ({:.1} MB, {:.1} s) and {}",
+        jobs.len(),
+        dir.display(),
+        bytes as f64 / 1e6,
+        t0.elapsed().as_secs_f64(),
+        truth_path.display()
+    );
+    Ok(Outcome::Clean)
+}
