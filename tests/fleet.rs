@@ -133,6 +133,22 @@ fn a_fleet_with_one_e_d_step_flags_that_change_and_nothing_else() {
         assert_eq!(time::date(r.start_ns.unwrap()), r.date);
         assert!(r.key.ends_with(&r.path) && r.key.starts_with(&r.content_sha256[..16]));
     }
+    // The same recording given as bytes (what a Ray task gets) gives the same row.
+    let one = rows
+        .iter()
+        .find(|r| r.path.ends_with("r1/2026-11-02.mcap"))
+        .unwrap();
+    let opts = results::RowOptions {
+        robot_id_from: Some(odocal::fleet::pattern::Pattern::parse("{robot}/{date}.mcap").unwrap()),
+        seed: 1,
+        ..Default::default()
+    };
+    let cfg = odocal::calibrate::config::Config::default();
+    let data = std::fs::read(&one.path).unwrap();
+    assert_eq!(
+        &results::calibrate_bytes(&data, &one.path, &cfg, &opts),
+        one
+    );
     // Idempotent: r0 again replaces its rows, byte for byte the same table.
     let before = std::fs::read(&table).unwrap();
     let r0: Vec<_> = recs

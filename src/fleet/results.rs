@@ -111,6 +111,7 @@ macro_rules! table {
     ($($field:ident : $kind:ident => $doc:literal,)*) => {
         /// One recording's results (see [`COLUMNS`] for what each field means).
         #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+        #[serde(default)]
         pub struct Row {
             $(#[doc = $doc] pub $field: table!(@ty $kind),)*
         }
@@ -329,14 +330,9 @@ pub fn calibrate_recording(
         config_sha256: config_sha256(cfg),
         ..Row::default()
     };
-    let fail = |mut row: Row, code: Code, msg: String| {
-        row.status = STATUS_FAILED.into();
-        row.diagnoses = code.as_str().into();
-        row.error = msg;
-        Recorded {
-            row,
-            analysis: None,
-        }
+    let fail = |row: Row, code: Code, msg: String| Recorded {
+        row: failed(row, code, msg),
+        analysis: None,
     };
     let sha = match sha256.map_or_else(|| content_sha256(file), Ok) {
         Ok(s) => s,
@@ -391,6 +387,51 @@ pub fn calibrate_recording(
     Recorded {
         row,
         analysis: Some((c, l)),
+    }
+}
+
+fn failed(mut row: Row, code: Code, msg: String) -> Row {
+    row.status = STATUS_FAILED.into();
+    row.diagnoses = code.as_str().into();
+    row.error = msg;
+    row
+}
+
+/// The row of a recording that could not even be fetched (a missing object, a refused
+/// read): status `failed`, code `recording-unreadable`, key `:` + the name.
+pub fn unreadable_row(name: &str, cfg: &Config, message: &str) -> Row {
+    let name = name.strip_prefix("./").unwrap_or(name);
+    failed(
+        Row {
+            key: format!(":{name}"),
+            path: name.to_string(),
+            odocal_version: env!("CARGO_PKG_VERSION").to_string(),
+            config_sha256: config_sha256(cfg),
+            ..Row::default()
+        },
+        Code::RecordingUnreadable,
+        message.to_string(),
+    )
+}
+
+/// [`calibrate_recording`] of a recording given as its bytes (what a task reads from object
+/// storage): the bytes go to a private temporary file for the call; the row names `name`.
+pub fn calibrate_bytes(data: &[u8], name: &str, cfg: &Config, o: &RowOptions) -> Row {
+    let sha = bytes_sha256(data);
+    let tmp = tempfile::Builder::new()
+        .prefix("odocal-row-")
+        .tempdir()
+        .and_then(|d| {
+            let p = d.path().join("recording");
+            std::fs::write(&p, data).map(|()| (d, p))
+        });
+    match tmp {
+        Ok((_dir, p)) => calibrate_recording(&p, name, Some(sha), cfg, o).row,
+        Err(e) => unreadable_row(
+            name,
+            cfg,
+            &format!("cannot write {name} to a temporary file (TMPDIR full?): {e}"),
+        ),
     }
 }
 
