@@ -214,10 +214,10 @@ pub fn fmt_value(parameter: &str, v: f64) -> String {
 }
 
 impl Change {
-    /// "E_d 0.9962 → 1.0031 between 2026-11-02 and 2026-11-09 (z = 9.1, p = 0.0002)".
+    /// "E_d 0.9962 → 1.0031 between 2026-11-02 and 2026-11-09 (z = 9.1, p < 0.001)".
     pub fn describe(&self) -> String {
         format!(
-            "{} {} → {} between {} and {} (z = {:.1}, p = {})",
+            "{} {} → {} between {} and {} (z = {:.1}, {})",
             self.parameter,
             fmt_value(self.parameter, self.before),
             fmt_value(self.parameter, self.after),
@@ -231,9 +231,9 @@ impl Change {
 
 fn fmt_p(p: f64) -> String {
     if p < 1e-3 {
-        "< 0.001".to_string()
+        "p < 0.001".to_string()
     } else {
-        format!("{p:.3}")
+        format!("p = {p:.3}")
     }
 }
 
@@ -401,7 +401,7 @@ mod tests {
         assert_eq!(
             c[0].describe(),
             format!(
-                "E_d 0.9962 → 1.0031 between 2026-11-08 and 2026-11-09 (z = {:.1}, p = < 0.001)",
+                "E_d 0.9962 → 1.0031 between 2026-11-08 and 2026-11-09 (z = {:.1}, p < 0.001)",
                 0.0069 / (2.0 * (0.0004f64 / 1.959_963_984_540_054).powi(2) / 8.0).sqrt()
             )
         );
