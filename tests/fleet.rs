@@ -350,3 +350,57 @@ fn a_0_3_percent_e_d_step_is_detected_between_the_right_days() {
         }
     }
 }
+
+/// What the user had is never replaced: a file that is not a results table, and a Parquet
+/// FILE (not supported), stop the command before anything is calibrated; --results needs
+/// --each.
+#[test]
+fn results_refuse_foreign_files_parquet_and_pooling_before_any_work() {
+    let dir = tempdir();
+    let rec = dir.path().join("r0.mcap");
+    std::fs::write(&rec, b"never read\n").unwrap();
+    let mine = dir.path().join("mine.csv");
+    std::fs::write(&mine, "name,score\nada,3\n").unwrap();
+    let run = |args: &[&std::ffi::OsStr]| {
+        let out = odocal()
+            .arg("calibrate")
+            .args(args)
+            .arg(&rec)
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).to_string(),
+        )
+    };
+    let (code, err) = run(&["--each".as_ref(), "--results".as_ref(), mine.as_os_str()]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("not an odocal results table") && err.contains("left as it is"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&mine).unwrap(),
+        "name,score\nada,3\n"
+    );
+    let pq = dir.path().join("t.parquet");
+    let (code, err) = run(&["--each".as_ref(), "--results".as_ref(), pq.as_os_str()]);
+    assert_eq!(code, Some(1));
+    assert!(err.contains("give a .csv file") && !pq.exists(), "{err}");
+    let csv = dir.path().join("t.csv");
+    let (code, err) = run(&["--results".as_ref(), csv.as_os_str()]);
+    assert_eq!(code, Some(1));
+    assert!(err.contains("add --each") && !csv.exists(), "{err}");
+    let (code, err) = run(&[
+        "--each".as_ref(),
+        "--results".as_ref(),
+        csv.as_os_str(),
+        "--robot-id-from".as_ref(),
+        "{robot}/{date}.mcap".as_ref(),
+    ]);
+    assert_eq!(code, Some(1));
+    assert!(
+        err.contains("does not match --robot-id-from") && !csv.exists(),
+        "{err}"
+    );
+}

@@ -8,7 +8,7 @@ pub const SUPPORTED: bool = false;
 
 fn unsupported(path: &Path) -> anyhow::Error {
     anyhow::anyhow!(
-        "{}: this odocal writes and reads results tables as CSV only; give a .csv file (the Python package's odocal.fleet.calibrate writes Parquet datasets)",
+        "{}: results tables are CSV files in this version of odocal (Parquet is not supported yet); give a .csv file",
         path.display()
     )
 }

@@ -145,7 +145,7 @@ macro_rules! table {
 
 table! {
     key: Str => "the row's identity: the first 16 hex digits of content_sha256, ':', the path",
-    path: Str => "the recording as given (file, rosbag2 directory, or URI in the Python package)",
+    path: Str => "the recording as given (a file or a rosbag2 directory)",
     content_sha256: Str => "SHA-256 of the recording's bytes (of a directory: its files' names and bytes in name order)",
     robot_id: Str => "--robot-id, else {robot} of --robot-id-from, else [robot] id of the config; empty if none",
     date: Str => "YYYY-MM-DD: {date} of --robot-id-from, else the UTC date of start_ns",
