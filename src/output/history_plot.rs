@@ -43,6 +43,7 @@ pub fn svg(robot: &Robot) -> Result<String> {
         } else {
             &robot.id
         };
+        let root = root.margin(8, 0, 0, 0);
         let root = root
             .titled(
                 &format!(
@@ -67,7 +68,7 @@ pub fn svg(robot: &Robot) -> Result<String> {
             let mut chart = ChartBuilder::on(area)
                 .margin(12)
                 .caption(*p, ("sans-serif", 17))
-                .x_label_area_size(40)
+                .x_label_area_size(52)
                 .y_label_area_size(80)
                 .build_cartesian_2d(-0.5..t_max + 0.5, (lo - pad)..(hi + pad))
                 .map_err(plot_err)?;
