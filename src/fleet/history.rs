@@ -360,7 +360,8 @@ impl History {
         for r in &self.robots {
             for c in &r.changes {
                 any = true;
-                let _ = writeln!(s, "robot {}: {}", r.id, c.describe());
+                let id = if r.id.is_empty() { "(no id)" } else { &r.id };
+                let _ = writeln!(s, "robot {id}: {}", c.describe());
             }
         }
         if !any {
