@@ -750,213 +750,302 @@ fn group_runs(
     hands: &[HandMove],
     cfg: &SegmentConfig,
 ) -> Vec<Run> {
-    use LegKind::*;
-    // A motion block with a curved leg is a transit (joystick) as a whole.
-    let mut transit_block = std::collections::HashSet::new();
-    for (l, &b) in legs.iter().zip(block_of) {
-        if l.kind == Other {
-            transit_block.insert(b);
+    let g = Grouper::new(legs, block_of, stops, hands, cfg);
+    let mut runs: Vec<Run> = Vec::new();
+    let mut pending: Vec<usize> = Vec::new();
+    let mut i = 0;
+    while i < legs.len() {
+        if g.in_transit(i) {
+            // The whole transit block is one piece of other motion.
+            let b = block_of[i];
+            if pending.iter().any(|&k| block_of[k] != b) {
+                g.flush(&mut pending, &mut runs);
+            }
+            while i < legs.len() && block_of[i] == b {
+                pending.push(i);
+                i += 1;
+            }
+            g.flush(&mut pending, &mut runs);
+            continue;
+        }
+        let m = g
+            .try_back_and_forth(i)
+            .or_else(|| g.try_polygon(i))
+            .or_else(|| g.try_straight(i));
+        match m {
+            Some(m) => {
+                g.flush(&mut pending, &mut runs);
+                let ix: Vec<usize> = (i..i + m.n_legs).collect();
+                runs.push(g.make(&ix, Some(&m), None));
+                i += m.n_legs;
+            }
+            None => {
+                pending.push(i);
+                if !g.joined(i) {
+                    g.flush(&mut pending, &mut runs);
+                }
+                i += 1;
+            }
         }
     }
-    let in_transit = |i: usize| transit_block.contains(&block_of[i]);
-    // What separates leg i from leg i + 1: the stop between them and a hand move in it.
-    let stop_between = |i: usize| -> Option<(i64, i64)> {
-        legs[i]
+    g.flush(&mut pending, &mut runs);
+    mark_cut_short(&mut runs, cfg);
+    runs
+}
+
+/// Lone straights much shorter than the session's lines are lines cut short.
+fn mark_cut_short(runs: &mut [Run], cfg: &SegmentConfig) {
+    let mut lines: Vec<f64> = runs
+        .iter()
+        .filter(|r| matches!(r.kind, RunKind::BackAndForth | RunKind::Straight))
+        .filter_map(|r| r.side_m)
+        .collect();
+    if let Some(typical) = median(&mut lines) {
+        for r in runs.iter_mut().filter(|r| r.kind == RunKind::Straight) {
+            let l = r.side_m.unwrap_or(0.0);
+            if l < cfg.cut_short_ratio * typical {
+                r.kind = RunKind::Partial;
+                r.missing = Some(format!(
+                    "line cut short: {l:.2} m against the session's {typical:.2} m lines"
+                ));
+            }
+        }
+    }
+}
+
+/// The legs being grouped and what separates them: [`group_runs`]'s pattern matchers.
+struct Grouper<'a> {
+    legs: &'a [Leg],
+    block_of: &'a [usize],
+    stops: &'a [(i64, i64)],
+    hands: &'a [HandMove],
+    cfg: &'a SegmentConfig,
+    /// Motion blocks with a curved leg: transits (joystick) as a whole.
+    transit_block: std::collections::HashSet<usize>,
+}
+
+impl<'a> Grouper<'a> {
+    fn new(
+        legs: &'a [Leg],
+        block_of: &'a [usize],
+        stops: &'a [(i64, i64)],
+        hands: &'a [HandMove],
+        cfg: &'a SegmentConfig,
+    ) -> Self {
+        let transit_block = legs
+            .iter()
+            .zip(block_of)
+            .filter(|(l, _)| l.kind == LegKind::Other)
+            .map(|(_, &b)| b)
+            .collect();
+        Grouper {
+            legs,
+            block_of,
+            stops,
+            hands,
+            cfg,
+            transit_block,
+        }
+    }
+
+    fn in_transit(&self, i: usize) -> bool {
+        self.transit_block.contains(&self.block_of[i])
+    }
+
+    /// The stop between leg i and leg i + 1.
+    fn stop_between(&self, i: usize) -> Option<(i64, i64)> {
+        self.legs[i]
             .stop_after
-            .filter(|s| Some(*s) == legs[i + 1].stop_before)
-    };
-    let hand_between = |i: usize| -> Option<HandMove> {
-        let s = stop_between(i)?;
-        hands.iter().find(|h| h.stop == s).copied()
-    };
-    // A break: legs i and i + 1 cannot be in one run (other than a back-and-forth hand turn).
-    let gap_forced = |i: usize| -> bool {
-        match (cfg.run_gap_s, stop_between(i)) {
+            .filter(|s| Some(*s) == self.legs[i + 1].stop_before)
+    }
+
+    /// A hand move in the stop between leg i and leg i + 1.
+    fn hand_between(&self, i: usize) -> Option<HandMove> {
+        let s = self.stop_between(i)?;
+        self.hands.iter().find(|h| h.stop == s).copied()
+    }
+
+    /// A break: legs i and i + 1 cannot be in one run (other than a back-and-forth hand turn).
+    fn gap_forced(&self, i: usize) -> bool {
+        match (self.cfg.run_gap_s, self.stop_between(i)) {
             (Some(g), Some(s)) => (s.1 - s.0) as f64 * 1e-9 >= g,
             _ => false,
         }
-    };
-    let joined = |i: usize| -> bool {
-        i + 1 < legs.len()
-            && !in_transit(i)
-            && !in_transit(i + 1)
-            && hand_between(i).is_none()
-            && !gap_forced(i)
-    };
-    let is_line = |l: &Leg| l.kind == Straight && l.length_m.abs() >= cfg.min_line_m;
+    }
 
-    let try_back_and_forth = |i: usize| -> Option<Match> {
-        let l0 = &legs[i];
-        if !is_line(l0) || l0.length_m <= 0.0 || in_transit(i) {
+    fn joined(&self, i: usize) -> bool {
+        i + 1 < self.legs.len()
+            && !self.in_transit(i)
+            && !self.in_transit(i + 1)
+            && self.hand_between(i).is_none()
+            && !self.gap_forced(i)
+    }
+
+    fn is_line(&self, l: &Leg) -> bool {
+        l.kind == LegKind::Straight && l.length_m.abs() >= self.cfg.min_line_m
+    }
+
+    /// Leg i starts a run: a line driven forward, outside a transit.
+    fn starts_forward_line(&self, i: usize) -> bool {
+        let l0 = &self.legs[i];
+        self.is_line(l0) && l0.length_m > 0.0 && !self.in_transit(i)
+    }
+
+    /// A back-and-forth run (or one cut short) starting at leg i.
+    fn try_back_and_forth(&self, i: usize) -> Option<Match> {
+        if !self.starts_forward_line(i) {
             return None;
         }
-        let bnf = |n_legs, l2: f64, protocol, hand: Vec<HandMove>| {
-            let l1 = l0.length_m;
-            if close(l1, l2, cfg.length_tol) {
-                Some(Match {
-                    kind: RunKind::BackAndForth,
-                    n_legs,
-                    sides: None,
-                    side_m: Some(0.5 * (l1 + l2)),
-                    protocol: Some(protocol),
-                    hand,
-                    missing: None,
-                })
-            } else if l2 < l1 {
-                Some(Match {
-                    kind: RunKind::Partial,
-                    n_legs,
-                    sides: None,
-                    side_m: Some(l1),
-                    protocol: Some(protocol),
-                    hand,
-                    missing: Some(format!("line cut short: back {l2:.2} m of {l1:.2} m forth")),
-                })
-            } else {
-                None
-            }
-        };
+        let legs = self.legs;
+        let tol = self.cfg.angle_tol_rad;
         // Forth, spot turn of π, forth back.
-        if joined(i) && i + 2 < legs.len() && joined(i + 1) {
+        if self.joined(i) && i + 2 < legs.len() && self.joined(i + 1) {
             let (t, l2) = (&legs[i + 1], &legs[i + 2]);
-            if t.kind == SpotTurn
-                && (t.turn_rad.abs() - PI).abs() < cfg.angle_tol_rad
-                && l2.kind == Straight
+            if t.kind == LegKind::SpotTurn
+                && (t.turn_rad.abs() - PI).abs() < tol
+                && l2.kind == LegKind::Straight
                 && l2.length_m > 0.0
             {
-                return bnf(3, l2.length_m, Protocol::TurnAround, vec![]);
+                return self.back_and_forth(i, 3, l2.length_m, Protocol::TurnAround, vec![]);
             }
         }
-        if i + 1 < legs.len() && !in_transit(i + 1) && !gap_forced(i) {
+        if i + 1 < legs.len() && !self.in_transit(i + 1) && !self.gap_forced(i) {
             let l2 = &legs[i + 1];
             // Forth, back in reverse.
-            if hand_between(i).is_none() && l2.kind == Straight && l2.length_m < 0.0 {
-                return bnf(2, -l2.length_m, Protocol::Reverse, vec![]);
+            if self.hand_between(i).is_none() && l2.kind == LegKind::Straight && l2.length_m < 0.0 {
+                return self.back_and_forth(i, 2, -l2.length_m, Protocol::Reverse, vec![]);
             }
             // Forth, turned by hand, forth back.
-            if let Some(h) = hand_between(i) {
-                if l2.kind == Straight
+            if let Some(h) = self.hand_between(i) {
+                if l2.kind == LegKind::Straight
                     && l2.length_m > 0.0
-                    && (h.turn_rad.abs() - PI).abs() < cfg.angle_tol_rad
+                    && (h.turn_rad.abs() - PI).abs() < tol
                 {
-                    return bnf(2, l2.length_m, Protocol::HandTurn, vec![h]);
+                    return self.back_and_forth(i, 2, l2.length_m, Protocol::HandTurn, vec![h]);
                 }
             }
         }
         None
-    };
+    }
 
-    let try_polygon = |i: usize| -> Option<Match> {
-        let l0 = &legs[i];
-        if !is_line(l0) || l0.length_m <= 0.0 || in_transit(i) {
+    /// The match of a back-and-forth run of `n_legs` from leg i, `l2` m back: complete when
+    /// the lengths agree, partial when it came back short.
+    fn back_and_forth(
+        &self,
+        i: usize,
+        n_legs: usize,
+        l2: f64,
+        protocol: Protocol,
+        hand: Vec<HandMove>,
+    ) -> Option<Match> {
+        let l1 = self.legs[i].length_m;
+        if close(l1, l2, self.cfg.length_tol) {
+            Some(Match {
+                kind: RunKind::BackAndForth,
+                n_legs,
+                sides: None,
+                side_m: Some(0.5 * (l1 + l2)),
+                protocol: Some(protocol),
+                hand,
+                missing: None,
+            })
+        } else if l2 < l1 {
+            Some(Match {
+                kind: RunKind::Partial,
+                n_legs,
+                sides: None,
+                side_m: Some(l1),
+                protocol: Some(protocol),
+                hand,
+                missing: Some(format!("line cut short: back {l2:.2} m of {l1:.2} m forth")),
+            })
+        } else {
+            None
+        }
+    }
+
+    /// A polygon (or an aborted one) starting at leg i.
+    fn try_polygon(&self, i: usize) -> Option<Match> {
+        if !self.starts_forward_line(i) {
             return None;
         }
-        if !joined(i) || legs[i + 1].kind != SpotTurn {
+        if !self.joined(i) || self.legs[i + 1].kind != LegKind::SpotTurn {
             return None;
         }
-        let t1 = legs[i + 1].turn_rad;
+        let t1 = self.legs[i + 1].turn_rad;
         let n = (TAU / t1.abs()).round() as usize;
         if !(3..=8).contains(&n) {
             return None;
         }
+        let (sides, end) = self.walk_polygon(i, n, t1);
+        if sides.len() < 2 {
+            return None;
+        }
+        Some(polygon_match(&sides, n, t1 > 0.0, end - i + 1, self.cfg))
+    }
+
+    /// Walks S (T S)* from leg i as far as the pattern of an n-gon turning like `t1` goes (at
+    /// most n sides): the side lengths and the index of the run's last leg.
+    fn walk_polygon(&self, i: usize, n: usize, t1: f64) -> (Vec<f64>, usize) {
+        let legs = self.legs;
         let want = TAU / n as f64;
         let turn_ok = |l: &Leg| {
-            l.kind == SpotTurn
+            l.kind == LegKind::SpotTurn
                 && l.turn_rad.signum() == t1.signum()
-                && (l.turn_rad.abs() - want).abs() < cfg.angle_tol_rad
+                && (l.turn_rad.abs() - want).abs() < self.cfg.angle_tol_rad
         };
-        // Walk S (T S)* as far as the pattern goes (at most n sides).
-        let mut sides = vec![l0.length_m];
+        let mut sides = vec![legs[i].length_m];
         let mut k = i; // index of the last straight
         while sides.len() < n
             && k + 2 < legs.len()
-            && joined(k)
-            && joined(k + 1)
+            && self.joined(k)
+            && self.joined(k + 1)
             && turn_ok(&legs[k + 1])
-            && legs[k + 2].kind == Straight
+            && legs[k + 2].kind == LegKind::Straight
             && legs[k + 2].length_m > 0.0
         {
             sides.push(legs[k + 2].length_m);
             k += 2;
         }
         let mut end = k; // last leg of the run
-        if k + 1 < legs.len() && joined(k) && turn_ok(&legs[k + 1]) {
+        if k + 1 < legs.len() && self.joined(k) && turn_ok(&legs[k + 1]) {
             end = k + 1;
         }
-        if sides.len() < 2 {
-            return None;
-        }
-        let mean = sides.iter().sum::<f64>() / sides.len() as f64;
-        let lens_ok = sides.iter().all(|l| close(*l, mean, cfg.length_tol));
-        let ccw = t1 > 0.0;
-        if sides.len() == n && lens_ok {
-            let kind = match (n, ccw) {
-                (4, true) => RunKind::SquareCcw,
-                (4, false) => RunKind::SquareCw,
-                (_, true) => RunKind::PolygonCcw,
-                (_, false) => RunKind::PolygonCw,
-            };
-            return Some(Match {
-                kind,
-                n_legs: end - i + 1,
-                sides: Some(n),
-                side_m: Some(mean),
-                protocol: None,
-                hand: vec![],
-                missing: None,
-            });
-        }
-        let what = if n == 4 { "square" } else { "polygon" };
-        Some(Match {
-            kind: RunKind::Partial,
-            n_legs: end - i + 1,
-            sides: Some(n),
-            side_m: Some(mean),
+        (sides, end)
+    }
+
+    /// A lone straight line with a stop at both ends, from leg i.
+    fn try_straight(&self, i: usize) -> Option<Match> {
+        let l0 = &self.legs[i];
+        (self.is_line(l0)
+            && !self.in_transit(i)
+            && l0.stop_before.is_some()
+            && l0.stop_after.is_some())
+        .then(|| Match {
+            kind: RunKind::Straight,
+            n_legs: 1,
+            sides: None,
+            side_m: Some(l0.length_m.abs()),
             protocol: None,
             hand: vec![],
-            missing: Some(if lens_ok {
-                format!(
-                    "{} {what} stopped after {} of {n} sides",
-                    if ccw { "CCW" } else { "CW" },
-                    sides.len()
-                )
-            } else {
-                format!(
-                    "{what} sides differ by more than {:.0} %",
-                    cfg.length_tol * 100.0
-                )
-            }),
+            missing: None,
         })
-    };
+    }
 
-    let try_straight = |i: usize| -> Option<Match> {
-        let l0 = &legs[i];
-        (is_line(l0) && !in_transit(i) && l0.stop_before.is_some() && l0.stop_after.is_some()).then(
-            || Match {
-                kind: RunKind::Straight,
-                n_legs: 1,
-                sides: None,
-                side_m: Some(l0.length_m.abs()),
-                protocol: None,
-                hand: vec![],
-                missing: None,
-            },
-        )
-    };
-
-    let mut runs: Vec<Run> = Vec::new();
-    let mut pending: Vec<usize> = Vec::new();
-    let make = |legs_ix: &[usize], m: Option<&Match>, reason: Option<String>| -> Run {
-        let rl: Vec<Leg> = legs_ix.iter().map(|&k| legs[k].clone()).collect();
+    /// The run of legs `legs_ix`, as matched (or other motion, with the reason).
+    fn make(&self, legs_ix: &[usize], m: Option<&Match>, reason: Option<String>) -> Run {
+        let rl: Vec<Leg> = legs_ix.iter().map(|&k| self.legs[k].clone()).collect();
         let start = rl[0].start_ns;
         let end = rl.last().expect("non-empty").end_ns;
-        let before = stops
+        let before = self
+            .stops
             .iter()
             .rev()
             .find(|s| s.1 <= start)
             .copied()
             .unwrap_or((start, start));
-        let after = stops
+        let after = self
+            .stops
             .iter()
             .find(|s| s.0 >= end)
             .copied()
@@ -975,83 +1064,78 @@ fn group_runs(
             missing: m.and_then(|m| m.missing.clone()),
             reason,
         }
-    };
-    let flush = |pending: &mut Vec<usize>, runs: &mut Vec<Run>| {
+    }
+
+    /// The pending legs (no pattern) as one run of other motion.
+    fn flush(&self, pending: &mut Vec<usize>, runs: &mut Vec<Run>) {
         if pending.is_empty() {
             return;
         }
-        let transit = pending.iter().any(|&k| in_transit(k));
+        let transit = pending.iter().any(|&k| self.in_transit(k));
         let reason = if transit {
             "curved motion without stops (joystick transit)".to_string()
         } else {
             let kinds: Vec<&str> = pending
                 .iter()
-                .map(|&k| match legs[k].kind {
-                    Straight if legs[k].length_m.abs() < cfg.min_line_m => "short straight",
-                    Straight => "straight",
-                    SpotTurn => "spot turn",
-                    Other => "curve",
+                .map(|&k| match self.legs[k].kind {
+                    LegKind::Straight if self.legs[k].length_m.abs() < self.cfg.min_line_m => {
+                        "short straight"
+                    }
+                    LegKind::Straight => "straight",
+                    LegKind::SpotTurn => "spot turn",
+                    LegKind::Other => "curve",
                 })
                 .collect();
             format!("legs that form no test pattern: {}", kinds.join(", "))
         };
-        runs.push(make(pending, None, Some(reason)));
+        runs.push(self.make(pending, None, Some(reason)));
         pending.clear();
-    };
-    let mut i = 0;
-    while i < legs.len() {
-        if in_transit(i) {
-            // The whole transit block is one piece of other motion.
-            let b = block_of[i];
-            if pending.iter().any(|&k| block_of[k] != b) {
-                flush(&mut pending, &mut runs);
-            }
-            while i < legs.len() && block_of[i] == b {
-                pending.push(i);
-                i += 1;
-            }
-            flush(&mut pending, &mut runs);
-            continue;
-        }
-        let m = try_back_and_forth(i)
-            .or_else(|| try_polygon(i))
-            .or_else(|| try_straight(i));
-        match m {
-            Some(m) => {
-                flush(&mut pending, &mut runs);
-                let ix: Vec<usize> = (i..i + m.n_legs).collect();
-                runs.push(make(&ix, Some(&m), None));
-                i += m.n_legs;
-            }
-            None => {
-                pending.push(i);
-                if !joined(i) {
-                    flush(&mut pending, &mut runs);
-                }
-                i += 1;
-            }
-        }
     }
-    flush(&mut pending, &mut runs);
+}
 
-    // Lone straights much shorter than the session's lines are lines cut short.
-    let mut lines: Vec<f64> = runs
-        .iter()
-        .filter(|r| matches!(r.kind, RunKind::BackAndForth | RunKind::Straight))
-        .filter_map(|r| r.side_m)
-        .collect();
-    if let Some(typical) = median(&mut lines) {
-        for r in runs.iter_mut().filter(|r| r.kind == RunKind::Straight) {
-            let l = r.side_m.unwrap_or(0.0);
-            if l < cfg.cut_short_ratio * typical {
-                r.kind = RunKind::Partial;
-                r.missing = Some(format!(
-                    "line cut short: {l:.2} m against the session's {typical:.2} m lines"
-                ));
-            }
-        }
+/// The match of a polygon walked to `sides` of an n-gon (`ccw` or not), `n_legs` long:
+/// a square or polygon when every side was driven at one length, else partial.
+fn polygon_match(sides: &[f64], n: usize, ccw: bool, n_legs: usize, cfg: &SegmentConfig) -> Match {
+    let mean = sides.iter().sum::<f64>() / sides.len() as f64;
+    let lens_ok = sides.iter().all(|l| close(*l, mean, cfg.length_tol));
+    if sides.len() == n && lens_ok {
+        let kind = match (n, ccw) {
+            (4, true) => RunKind::SquareCcw,
+            (4, false) => RunKind::SquareCw,
+            (_, true) => RunKind::PolygonCcw,
+            (_, false) => RunKind::PolygonCw,
+        };
+        return Match {
+            kind,
+            n_legs,
+            sides: Some(n),
+            side_m: Some(mean),
+            protocol: None,
+            hand: vec![],
+            missing: None,
+        };
     }
-    runs
+    let what = if n == 4 { "square" } else { "polygon" };
+    Match {
+        kind: RunKind::Partial,
+        n_legs,
+        sides: Some(n),
+        side_m: Some(mean),
+        protocol: None,
+        hand: vec![],
+        missing: Some(if lens_ok {
+            format!(
+                "{} {what} stopped after {} of {n} sides",
+                if ccw { "CCW" } else { "CW" },
+                sides.len()
+            )
+        } else {
+            format!(
+                "{what} sides differ by more than {:.0} %",
+                cfg.length_tol * 100.0
+            )
+        }),
+    }
 }
 
 #[cfg(test)]
