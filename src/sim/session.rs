@@ -296,60 +296,122 @@ fn hand_move<R: Rng>(rng: &mut R) -> Segment {
 }
 
 fn drive(spec: &SessionSpec) -> Drive {
-    let robot = Robot {
-        belief: spec.belief,
-        truth: spec.truth(),
-        noise: spec.noise,
-        motion: spec.motion,
-    };
-    let mut rng = rng_for(spec.seed, Stream::Motion);
-    let mut placement = rng_for(spec.seed, Stream::Placement);
-    let mut operator = rng_for(spec.seed, Stream::Operator);
+    let mut d = Driver::new(spec);
     let p = &spec.protocols;
-    let home = spec.start_pose;
-    let mut knots = vec![Knot {
-        t: 0.0,
-        pose: home,
-        phi_r: 0.0,
-        phi_l: 0.0,
-    }];
-    let mut runs = Vec::new();
-    let mut stops = Vec::new();
-    let mut events = Vec::new();
-    let rest = |knots: &mut Vec<Knot>, stops: &mut Vec<(f64, f64)>, dur: f64| {
-        let mut k = *knots.last().expect("knots start non-empty");
+    if p.standstill_s > 0.0 {
+        d.rest(p.standstill_s);
+        d.out.runs.push(Run {
+            index: 0,
+            kind: RunKind::Standstill,
+            sides: 0,
+            size_m: 0.0,
+            protocol: None,
+            start_ns: to_ns(spec, 0.0),
+            end_ns: to_ns(spec, p.standstill_s),
+            segments: vec![],
+            true_start: spec.start_pose,
+            true_end: spec.start_pose,
+            commanded_end: Pose2::ORIGIN,
+            true_relative_end: Pose2::ORIGIN,
+        });
+    }
+    let planned = plan(spec);
+    let n_planned = planned.len();
+    for (i, pr) in planned.into_iter().enumerate() {
+        let (start, end) = d.run(&pr);
+        d.after_run(&pr, start, end, i + 1 == n_planned);
+    }
+    d.out
+}
+
+/// The state of [`drive`]: the robot, the random streams, and what was driven so far.
+struct Driver<'a> {
+    spec: &'a SessionSpec,
+    robot: Robot,
+    /// Motion noise.
+    rng: Pcg64Mcg,
+    /// Where the robot is put down when carried home between runs.
+    placement: Pcg64Mcg,
+    /// The operator's hand moves, transits and carries back.
+    operator: Pcg64Mcg,
+    out: Drive,
+}
+
+impl<'a> Driver<'a> {
+    fn new(spec: &'a SessionSpec) -> Self {
+        Driver {
+            spec,
+            robot: Robot {
+                belief: spec.belief,
+                truth: spec.truth(),
+                noise: spec.noise,
+                motion: spec.motion,
+            },
+            rng: rng_for(spec.seed, Stream::Motion),
+            placement: rng_for(spec.seed, Stream::Placement),
+            operator: rng_for(spec.seed, Stream::Operator),
+            out: Drive {
+                knots: vec![Knot {
+                    t: 0.0,
+                    pose: spec.start_pose,
+                    phi_r: 0.0,
+                    phi_l: 0.0,
+                }],
+                runs: Vec::new(),
+                stops: Vec::new(),
+                events: Vec::new(),
+            },
+        }
+    }
+
+    fn last(&self) -> Knot {
+        *self.out.knots.last().expect("knots start non-empty")
+    }
+
+    /// Stands still for `dur` s.
+    fn rest(&mut self, dur: f64) {
+        let mut k = self.last();
         let t0 = k.t;
         k.t += dur;
         if dur > 0.0 {
-            knots.push(k);
+            self.out.knots.push(k);
         }
-        stops.push((t0, k.t));
-    };
-    // Drives one segment from the last knot; returns the end time.
-    let go = |knots: &mut Vec<Knot>, seg: &Segment, rng: &mut Pcg64Mcg| -> f64 {
-        let base = *knots.last().expect("non-empty");
+        self.out.stops.push((t0, k.t));
+    }
+
+    /// Drives one segment from the last knot; returns the end time.
+    fn go(&mut self, seg: &Segment) -> f64 {
+        let base = self.last();
         let (mut t, mut phi_r, mut phi_l) = (base.t, base.phi_r, base.phi_l);
-        robot.drive(std::slice::from_ref(seg), base.pose, rng, |inc| {
-            t += inc.dt;
-            phi_r += inc.dphi_r;
-            phi_l += inc.dphi_l;
-            knots.push(Knot {
-                t,
-                pose: inc.pose,
-                phi_r,
-                phi_l,
+        let knots = &mut self.out.knots;
+        self.robot
+            .drive(std::slice::from_ref(seg), base.pose, &mut self.rng, |inc| {
+                t += inc.dt;
+                phi_r += inc.dphi_r;
+                phi_l += inc.dphi_l;
+                knots.push(Knot {
+                    t,
+                    pose: inc.pose,
+                    phi_r,
+                    phi_l,
+                });
             });
-        });
         t
-    };
-    // Carries the robot (wheels still) to `target` in the middle 60 % of a stop of `stop` s.
-    let carry = |knots: &mut Vec<Knot>,
-                 stops: &mut Vec<(f64, f64)>,
-                 events: &mut Vec<Event>,
-                 target: Pose2,
-                 stop: f64| {
-        let k0 = *knots.last().expect("non-empty");
+    }
+
+    fn event(&mut self, kind: EventKind, t0: f64, t1: f64) {
+        self.out.events.push(Event {
+            kind,
+            start_ns: to_ns(self.spec, t0),
+            end_ns: to_ns(self.spec, t1),
+        });
+    }
+
+    /// Carries the robot (wheels still) to `target` in the middle 60 % of a stop of `stop` s.
+    fn carry(&mut self, target: Pose2, stop: f64) {
+        let k0 = self.last();
         let (a, b) = (k0.t + 0.2 * stop, k0.t + 0.8 * stop);
+        let knots = &mut self.out.knots;
         knots.push(Knot { t: a, ..k0 });
         knots.push(Knot {
             t: b,
@@ -361,59 +423,35 @@ fn drive(spec: &SessionSpec) -> Drive {
             pose: target,
             ..k0
         });
-        stops.push((k0.t, a));
-        stops.push((b, k0.t + stop));
-        events.push(Event {
-            kind: EventKind::Carried,
-            start_ns: to_ns(spec, a),
-            end_ns: to_ns(spec, b),
-        });
-    };
-    if p.standstill_s > 0.0 {
-        rest(&mut knots, &mut stops, p.standstill_s);
-        runs.push(Run {
-            index: 0,
-            kind: RunKind::Standstill,
-            sides: 0,
-            size_m: 0.0,
-            protocol: None,
-            start_ns: to_ns(spec, 0.0),
-            end_ns: to_ns(spec, p.standstill_s),
-            segments: vec![],
-            true_start: home,
-            true_end: home,
-            commanded_end: Pose2::ORIGIN,
-            true_relative_end: Pose2::ORIGIN,
-        });
+        self.out.stops.push((k0.t, a));
+        self.out.stops.push((b, k0.t + stop));
+        self.event(EventKind::Carried, a, b);
     }
-    let planned = plan(spec);
-    let n_planned = planned.len();
-    for (i, pr) in planned.into_iter().enumerate() {
-        let start = *knots.last().expect("non-empty");
+
+    /// Drives one planned run with its stops between segments and records it in the
+    /// script; returns the knots it started and ended at.
+    fn run(&mut self, pr: &PlannedRun) -> (Knot, Knot) {
+        let spec = self.spec;
+        let start = self.last();
         let mut segments = Vec::with_capacity(pr.path.len());
         for (j, seg) in pr.path.iter().enumerate() {
-            let t_seg = knots.last().expect("non-empty").t;
-            let t = go(&mut knots, seg, &mut rng);
+            let t_seg = self.last().t;
+            let t = self.go(seg);
             segments.push(ScriptSegment {
                 segment: *seg,
                 start_ns: to_ns(spec, t_seg),
                 end_ns: to_ns(spec, t),
             });
             if matches!(seg, Segment::Hand { .. }) {
-                events.push(Event {
-                    kind: EventKind::HandMove,
-                    start_ns: to_ns(spec, t_seg),
-                    end_ns: to_ns(spec, t),
-                });
+                self.event(EventKind::HandMove, t_seg, t);
             }
             if j + 1 < pr.path.len() {
-                let d = stop_after(spec, &pr, seg, &pr.path[j + 1]);
-                rest(&mut knots, &mut stops, d);
+                self.rest(stop_after(spec, pr, seg, &pr.path[j + 1]));
             }
         }
-        let end = *knots.last().expect("non-empty");
-        runs.push(Run {
-            index: runs.len(),
+        let end = self.last();
+        self.out.runs.push(Run {
+            index: self.out.runs.len(),
             kind: pr.kind,
             sides: pr.sides,
             size_m: pr.size_m,
@@ -426,64 +464,62 @@ fn drive(spec: &SessionSpec) -> Drive {
             commanded_end: commanded_end(&pr.path),
             true_relative_end: end.pose.relative_to(&start.pose),
         });
-        // The stop after the run, possibly with a carry (back home, or back to this run's
-        // start), a hand repositioning or a joystick transit in it.
-        let stop = p.run_stop_s;
-        let last = i + 1 == n_planned;
+        (start, end)
+    }
+
+    /// The stop after a run, possibly with a carry (back home, or back to this run's
+    /// start), a hand repositioning or a joystick transit in it.
+    fn after_run(&mut self, pr: &PlannedRun, start: Knot, end: Knot, last: bool) {
+        let spec = self.spec;
+        let stop = spec.protocols.run_stop_s;
         if pr.carry_back && !last && stop > 0.0 {
+            let op = &mut self.operator;
             let target = Pose2 {
-                x: start.pose.x + gauss(&mut operator, spec.placement_sd_m),
-                y: start.pose.y + gauss(&mut operator, spec.placement_sd_m),
+                x: start.pose.x + gauss(op, spec.placement_sd_m),
+                y: start.pose.y + gauss(op, spec.placement_sd_m),
                 theta: nearest_equivalent(start.pose.theta, end.pose.theta)
-                    + gauss(&mut operator, spec.placement_sd_rad),
+                    + gauss(op, spec.placement_sd_rad),
             };
-            carry(&mut knots, &mut stops, &mut events, target, stop.max(2.0));
+            self.carry(target, stop.max(2.0));
         } else if spec.field.carried_between_runs && !last && stop > 0.0 {
-            let k0 = end;
+            let (home, pl) = (spec.start_pose, &mut self.placement);
             let target = Pose2 {
-                x: home.x + gauss(&mut placement, spec.placement_sd_m),
-                y: home.y + gauss(&mut placement, spec.placement_sd_m),
-                theta: nearest_equivalent(home.theta, k0.pose.theta)
-                    + gauss(&mut placement, spec.placement_sd_rad),
+                x: home.x + gauss(pl, spec.placement_sd_m),
+                y: home.y + gauss(pl, spec.placement_sd_m),
+                theta: nearest_equivalent(home.theta, end.pose.theta)
+                    + gauss(pl, spec.placement_sd_rad),
             };
-            carry(&mut knots, &mut stops, &mut events, target, stop);
+            self.carry(target, stop);
         } else if !last && (spec.field.hand_moves || spec.field.transits) {
-            // Still, (hand move, still,) (transit, still): each still part at least 1 s.
-            let part = (stop / 3.0).max(1.0);
-            rest(&mut knots, &mut stops, part);
-            if spec.field.hand_moves {
-                let seg = hand_move(&mut operator);
-                let t0 = knots.last().expect("non-empty").t;
-                let t1 = go(&mut knots, &seg, &mut rng);
-                events.push(Event {
-                    kind: EventKind::HandMove,
-                    start_ns: to_ns(spec, t0),
-                    end_ns: to_ns(spec, t1),
-                });
-                rest(&mut knots, &mut stops, part);
-            }
-            if spec.field.transits {
-                let t0 = knots.last().expect("non-empty").t;
-                let mut t1 = t0;
-                for seg in transit(&mut operator) {
-                    t1 = go(&mut knots, &seg, &mut rng);
-                }
-                events.push(Event {
-                    kind: EventKind::Transit,
-                    start_ns: to_ns(spec, t0),
-                    end_ns: to_ns(spec, t1),
-                });
-                rest(&mut knots, &mut stops, part);
-            }
+            self.operator_between_runs(stop);
         } else {
-            rest(&mut knots, &mut stops, stop);
+            self.rest(stop);
         }
     }
-    Drive {
-        knots,
-        runs,
-        stops,
-        events,
+
+    /// Still, (hand move, still,) (transit, still) in a stop of `stop` s: each still part at
+    /// least 1 s.
+    fn operator_between_runs(&mut self, stop: f64) {
+        let field = &self.spec.field;
+        let (hand_moves, transits) = (field.hand_moves, field.transits);
+        let part = (stop / 3.0).max(1.0);
+        self.rest(part);
+        if hand_moves {
+            let seg = hand_move(&mut self.operator);
+            let t0 = self.last().t;
+            let t1 = self.go(&seg);
+            self.event(EventKind::HandMove, t0, t1);
+            self.rest(part);
+        }
+        if transits {
+            let t0 = self.last().t;
+            let mut t1 = t0;
+            for seg in transit(&mut self.operator) {
+                t1 = self.go(&seg);
+            }
+            self.event(EventKind::Transit, t0, t1);
+            self.rest(part);
+        }
     }
 }
 
