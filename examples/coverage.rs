@@ -15,7 +15,8 @@
 //! Default 4 sessions per cell (6 protocols × 9 cells: 216 sessions). `--markdown` prints the
 //! tables as in docs/coverage.md. Uses rayon (set RAYON_NUM_THREADS on a shared machine).
 
-use odocal::calibrate::pipeline::{calibrate, Calibration, IntervalBasis, Options};
+use odocal::calibrate::methods::IntervalBasis;
+use odocal::calibrate::pipeline::{calibrate, Calibration, Options};
 use odocal::calibrate::session::from_simulation;
 use odocal::estimate::nonsys::KEstimate;
 use odocal::model::{ErrorFactors, Protocol};

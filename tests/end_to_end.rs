@@ -651,7 +651,7 @@ fn minimal_session(back_and_forth: usize) -> (Session, Calibration) {
 
 #[test]
 fn without_k_the_model_based_interval_says_which_k_it_assumed() {
-    use odocal::calibrate::pipeline::IntervalBasis;
+    use odocal::calibrate::methods::IntervalBasis;
     use odocal::model::execute::NoiseConstants;
     let mut s = SessionSpec::paper();
     s.seed = 13;
@@ -685,7 +685,7 @@ fn without_k_the_model_based_interval_says_which_k_it_assumed() {
 
 #[test]
 fn too_few_runs_give_labelled_model_based_intervals() {
-    use odocal::calibrate::pipeline::IntervalBasis;
+    use odocal::calibrate::methods::IntervalBasis;
     use odocal::calibrate::report::{json_report, text_report};
     for bnf in [0, 5] {
         let (sess, c) = minimal_session(bnf);

@@ -140,7 +140,7 @@ fn tuple_path_and_recording_path_agree_exactly() {
     let from_file = tuples::read(&tfile).unwrap();
     assert_eq!(from_file, set.intervals);
     let g = odocal::model::Geometry::PAPER;
-    let a = odocal::calibrate::trajectory::estimate(&from_file, &g, "tuples").unwrap();
+    let a = odocal::calibrate::methods::trajectory::estimate(&from_file, &g, "tuples").unwrap();
 
     let cfg = Config::parse(&format!(
         "[reference]\ntopic = \"{REFERENCE_TOPIC}\"\nlatency_s = 0.02\n"
@@ -174,9 +174,9 @@ fn the_scene_replays_every_run_with_the_trajectory_parameters() {
     let sig = odocal::calibrate::session::from_simulation(&sess);
     let mut o = odocal::calibrate::pipeline::Options::new(spec.geometry);
     o.belief = sess.script.belief;
-    let mut c = odocal::calibrate::pipeline::calibrate(&sig, &o);
     // Without [reference], the ground truth is the moving reference (as `calibrate` does).
-    odocal::calibrate::session::run_trajectory(&mut c, &sig, &Default::default());
+    o.trajectory = Some(odocal::calibrate::pipeline::TrajectoryReference::GroundTruth);
+    let c = odocal::calibrate::pipeline::calibrate(&sig, &o);
     let t = c
         .trajectory
         .as_ref()

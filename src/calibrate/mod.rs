@@ -1,13 +1,16 @@
-//! `calibrate`: roles → signals → segmentation → per-run measurements → estimation →
-//! verification → report.
+//! `calibrate`: roles → signals (`extract`) → measure (`measurements`: segmentation,
+//! per-run and per-leg measurements) → estimate (`methods`, one module per method) → verify
+//! → report and scene.
 
 pub mod config;
 pub mod extract;
 pub mod measure;
+pub mod measurements;
+pub mod methods;
 pub mod pipeline;
 pub mod report;
 pub mod roles;
 pub mod scene;
 pub mod session;
-pub mod trajectory;
 pub mod tuples;
+pub mod verify;

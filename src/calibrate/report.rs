@@ -1,7 +1,8 @@
 //! The calibrate report: JSON (machine-readable) and the human text on stdout, plus the
 //! ros2_control parameter file.
 
-use super::pipeline::{Calibration, Method, MethodEstimate};
+use super::methods::MethodEstimate;
+use super::pipeline::{Calibration, Method};
 use crate::diagnosis::Diagnosis;
 use crate::model::{Geometry, WheelParams};
 use serde::Serialize;

@@ -4,8 +4,8 @@
 //! series (wheel speeds, gyro rate, heading error).
 
 use super::measure::{replay, sensitivity_along, Signals};
+use super::methods::trajectory::TrajectoryEstimate;
 use super::pipeline::{run_label, Calibration};
-use super::trajectory::TrajectoryEstimate;
 use crate::model::{Pose2, WheelParams};
 use crate::output::{
     LegSpan, MethodEnd, Residuals, RunMarker, Scene, Series, Trajectory, ODOMETRY_AFTER,

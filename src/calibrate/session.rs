@@ -4,7 +4,7 @@
 use super::config::Config;
 use super::extract::{extract, ClockOffset, Extracted};
 use super::measure::Signals;
-use super::pipeline::{calibrate, Calibration, Options};
+use super::pipeline::{calibrate, Calibration, Options, TrajectoryReference};
 use crate::diagnosis::{warn, Code, Diagnosis};
 use crate::ingest;
 use crate::model::WheelParams;
@@ -274,56 +274,11 @@ pub fn run(l: &Loaded, cfg: &Config, seed: u64) -> Calibration {
         .iter()
         .map(|[a, b]| (t0 + (a * 1e9) as i64, t0 + (b * 1e9) as i64))
         .collect();
-    let mut c = calibrate(&l.signals, &o);
-    run_trajectory(&mut c, &l.signals, cfg);
-    c
-}
-
-/// The trajectory method on the recording's moving reference (`[reference]`), or else on its
-/// ground truth when that is a moving track; then the agreement between methods.
-pub fn run_trajectory(c: &mut Calibration, s: &Signals, cfg: &Config) {
-    use crate::diagnosis::{warn, Code};
-    let g = cfg.robot.geometry();
-    let (track, source, io) = match (&s.reference, &cfg.reference, &s.truth) {
-        (Some(r), Some(rc), _) => (r, "reference", rc.interval_options()),
-        (None, Some(_), _) => {
-            c.warnings.push(warn(
-                Code::TrajectoryUnestimated,
-                "trajectory method not estimated: the [reference] topic gave no poses",
-            ));
-            return;
-        }
-        (_, None, Some(t)) => (t, "ground truth", Default::default()),
-        _ => {
-            c.warnings.push(warn(Code::TrajectoryUnestimated, "trajectory method not estimated: no moving pose reference (name one in the config: [reference] topic = \"/your/pose\")"));
-            return;
-        }
-    };
-    let set = crate::signals::intervals::build(&s.wheels, track, &io);
-    match super::trajectory::estimate(&set.intervals, &g, source) {
-        Ok(mut t) => {
-            t.source = format!(
-                "{source}: {} intervals of ≥ {} s ({} stops, {} hand moves, {} gaps left out)",
-                set.intervals.len(),
-                io.length_s,
-                set.stops,
-                set.hand_moves,
-                set.gaps
-            );
-            t.spans_ns = set.spans_ns.clone();
-            t.chain_starts_ns = set.chain_starts_ns();
-            t.on_ground_truth = source == "ground truth";
-            c.trajectory = Some(t);
-        }
-        Err(e) => c.warnings.push(warn(
-            Code::TrajectoryUnestimated,
-            format!(
-                "trajectory method not estimated from the {source} ({} intervals): {e}",
-                set.intervals.len()
-            ),
-        )),
-    }
-    c.agreement = super::trajectory::agreement(c);
+    o.trajectory = Some(match &cfg.reference {
+        Some(rc) => TrajectoryReference::Reference(rc.interval_options()),
+        None => TrajectoryReference::GroundTruth,
+    });
+    calibrate(&l.signals, &o)
 }
 
 /// Signals straight from a simulated session (no file in between), conditioned like a

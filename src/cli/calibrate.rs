@@ -2,10 +2,11 @@
 //! heading method) with 95 % intervals, verify by replay, and write parameters.
 
 use super::Outcome;
-use crate::calibrate::pipeline::Calibration;
-use crate::calibrate::pipeline::Method;
+use crate::calibrate::methods::trajectory::estimate;
+use crate::calibrate::pipeline::{Calibration, Method};
 use crate::calibrate::report::{controller_params, json_report, ros2_control_yaml, text_report};
 use crate::calibrate::session::{self, Loaded};
+use crate::calibrate::verify::agreement;
 use anyhow::Result;
 use std::io::Write;
 use std::path::PathBuf;
@@ -24,7 +25,7 @@ pub struct Args {
     pub json: bool,
     /// Which estimate the written parameters come from.
     #[arg(long, value_enum, default_value = "heading")]
-    pub method: Method,
+    pub method: MethodArg,
     /// Write a diff_drive_controller parameter file (YAML) for ros2_control.
     #[arg(long, value_name = "FILE.yaml")]
     pub ros2_control: Option<PathBuf>,
@@ -44,6 +45,24 @@ pub struct Args {
     pub viz: super::viz::VizArgs,
     #[command(flatten)]
     pub fleet: super::results::ResultsArgs,
+}
+
+/// `--method`: the command line's names for [`Method`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum MethodArg {
+    Heading,
+    Umbmark,
+    Trajectory,
+}
+
+impl From<MethodArg> for Method {
+    fn from(m: MethodArg) -> Method {
+        match m {
+            MethodArg::Heading => Method::Heading,
+            MethodArg::Umbmark => Method::Umbmark,
+            MethodArg::Trajectory => Method::Trajectory,
+        }
+    }
 }
 
 pub fn run_cmd(a: &Args) -> Result<Outcome> {
@@ -74,7 +93,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
             c.trajectory = None;
             c.warnings
                 .retain(|w| w.code != crate::diagnosis::Code::TrajectoryUnestimated);
-            match crate::calibrate::trajectory::estimate(iv, &g, name) {
+            match estimate(iv, &g, name) {
                 Ok(mut t) => {
                     t.source = format!("tuple file {name}: {} intervals", iv.len());
                     c.trajectory = Some(t);
@@ -84,7 +103,11 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
                     e,
                 )),
             }
-            c.agreement = crate::calibrate::trajectory::agreement(c);
+            c.agreement = agreement(
+                c.trajectory.as_ref(),
+                c.heading.as_ref(),
+                c.umbmark.as_ref(),
+            );
         }
     }
     let mut data_loss = false;
@@ -111,7 +134,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
         {
             nothing.push(names.join(", "));
         }
-        let params = controller_params(c, a.method, &g);
+        let params = controller_params(c, a.method.into(), &g);
         if let Some(path) = &a.ros2_control {
             match &params {
                 Some(p) => {
