@@ -191,6 +191,20 @@ pub fn text_report(
     for n in notes {
         let _ = writeln!(s, "  {n}");
     }
+    runs_text(&mut s, c);
+    gyro_text(&mut s, c);
+    nonsystematic_text(&mut s, c);
+    systematic_text(&mut s, c);
+    trajectory_text(&mut s, c);
+    verification_text(&mut s, c);
+    track_text(&mut s, c);
+    params_text(&mut s, params);
+    warnings_text(&mut s, extra_warnings.iter().chain(&c.warnings).collect());
+    s
+}
+
+/// The runs found and their final errors.
+fn runs_text(s: &mut String, c: &Calibration) {
     let seg = &c.segmentation;
     let count = |k: &str| seg.runs.iter().filter(|r| r.kind.label() == k).count();
     let _ = writeln!(
@@ -228,6 +242,10 @@ pub fn text_report(
                 .unwrap_or_else(|| "-".into()),
         );
     }
+}
+
+/// The gyro's bias and scale error.
+fn gyro_text(s: &mut String, c: &Calibration) {
     if let Some(b) = &c.gyro_bias {
         let _ = writeln!(
             s,
@@ -246,6 +264,10 @@ pub fn text_report(
             if g.applied { "corrected" } else { "not significant, not corrected" }
         );
     }
+}
+
+/// k_r, k_l with their intervals and identifiability.
+fn nonsystematic_text(s: &mut String, c: &Calibration) {
     let _ = writeln!(
         s,
         "\nNon-systematic constants (k in m: variance m² per m of wheel travel)"
@@ -306,6 +328,10 @@ pub fn text_report(
             let _ = writeln!(s, "  not estimated (see warnings)");
         }
     }
+}
+
+/// E_b, E_d of UMBmark and the heading method, and E_s.
+fn systematic_text(s: &mut String, c: &Calibration) {
     let _ = writeln!(
         s,
         "\nSystematic errors (relative to the geometry used while recording)"
@@ -358,7 +384,10 @@ pub fn text_report(
             let _ = writeln!(s, "  {name} intervals: {}", m.uncertainty);
         }
     }
-    trajectory_text(&mut s, c);
+}
+
+/// The replays and the t-tests between methods.
+fn verification_text(s: &mut String, c: &Calibration) {
     if !c.verification.is_empty() {
         let _ = writeln!(s, "\nVerification: final position error per run when replayed with each parameter set [m]");
         if let Some(w) = &c.verification_wheels {
@@ -402,6 +431,10 @@ pub fn text_report(
             );
         }
     }
+}
+
+/// Track advice.
+fn track_text(s: &mut String, c: &Calibration) {
     if let Some(t) = &c.track {
         let _ = writeln!(
             s,
@@ -423,6 +456,10 @@ pub fn text_report(
             let _ = writeln!(s, "  relative size ≥ 0.9 from a side of {l:.2} m (run `odocal design` for the Monte Carlo)");
         }
     }
+}
+
+/// The diff_drive_controller multipliers written.
+fn params_text(s: &mut String, params: Option<&ControllerParams>) {
     if let Some(p) = params {
         let _ = writeln!(
             s,
@@ -430,7 +467,10 @@ pub fn text_report(
             p.method, p.wheel_separation_multiplier, p.left_wheel_radius_multiplier, p.right_wheel_radius_multiplier
         );
     }
-    let warnings: Vec<&Diagnosis> = extra_warnings.iter().chain(&c.warnings).collect();
+}
+
+/// The diagnoses, the recording's first.
+fn warnings_text(s: &mut String, warnings: Vec<&Diagnosis>) {
     if !warnings.is_empty() {
         let _ = writeln!(s, "\nWarnings (code: docs/diagnoses.md)");
         for w in warnings {
@@ -443,7 +483,6 @@ pub fn text_report(
             );
         }
     }
-    s
 }
 
 /// The trajectory method's section and the agreement statement.
