@@ -612,6 +612,81 @@ fn json_report_matches_the_documented_schema() {
     assert!(!assert_valid(&bad, "silent null").is_empty());
 }
 
+/// Every method reports E_b, E_d and their 95 % intervals under the same keys (issue 20,
+/// item 3). The trajectory method's intervals are checked against its own JSON covariance by
+/// an independent delta method: numerical gradients of E_b = 2 r_n b / (b_n (r_l + r_r)) and
+/// E_d = r_r / r_l (relative to the belief, here the nominal geometry).
+#[test]
+fn every_method_reports_e_b_e_d_with_intervals_under_the_same_keys() {
+    let (v, _) = demo_json();
+    let methods = v["methods"].as_object().unwrap();
+    assert_eq!(methods.len(), 3, "{methods:?}");
+    for (name, m) in methods {
+        for key in ["e_b", "e_d"] {
+            assert!(m[key].is_f64(), "{name}.{key}: {m}");
+        }
+        for key in ["e_b_ci95", "e_d_ci95"] {
+            let [lo, hi] = pair(&m[key]);
+            let est = m[&key[..3]].as_f64().unwrap();
+            assert!(
+                lo < est && est < hi,
+                "{name}.{key} = [{lo}, {hi}] around {est}"
+            );
+        }
+    }
+    let t = &v["methods"]["trajectory"];
+    let b = &v["belief"];
+    let (r_n, b_n) = (
+        b["r_left"].as_f64().unwrap(),
+        b["wheelbase"].as_f64().unwrap(),
+    );
+    assert_eq!(r_n, b["r_right"].as_f64().unwrap());
+    let p = [
+        t["r_left_m"].as_f64().unwrap(),
+        t["r_right_m"].as_f64().unwrap(),
+        t["wheelbase_m"].as_f64().unwrap(),
+    ];
+    let e_b = |q: [f64; 3]| 2.0 * r_n * q[2] / (b_n * (q[0] + q[1]));
+    let e_d = |q: [f64; 3]| q[1] / q[0];
+    let cov: Vec<Vec<f64>> = (0..3)
+        .map(|i| {
+            (0..3)
+                .map(|j| t["covariance"][i][j].as_f64().unwrap())
+                .collect()
+        })
+        .collect();
+    for (key, f) in [("e_b", &e_b as &dyn Fn([f64; 3]) -> f64), ("e_d", &e_d)] {
+        let grad: Vec<f64> = (0..3)
+            .map(|i| {
+                let h = 1e-7 * p[i];
+                let (mut up, mut down) = (p, p);
+                up[i] += h;
+                down[i] -= h;
+                (f(up) - f(down)) / (2.0 * h)
+            })
+            .collect();
+        let var: f64 = (0..3)
+            .flat_map(|i| (0..3).map(move |j| (i, j)))
+            .map(|(i, j)| grad[i] * cov[i][j] * grad[j])
+            .sum();
+        let half = 1.959964 * var.sqrt();
+        let est = t[key].as_f64().unwrap();
+        assert!((est - f(p)).abs() < 1e-9, "{key}: {est} vs {}", f(p));
+        let [lo, hi] = pair(&t[&format!("{key}_ci95")]);
+        assert!(half > 0.0);
+        for (got, want) in [(lo, est - half), (hi, est + half)] {
+            assert!((got - want).abs() < 1e-3 * half, "{key}: {got} vs {want}");
+        }
+    }
+    // The schema requires them: a trajectory estimate without its E_b interval fails.
+    let mut bad = v.clone();
+    bad["methods"]["trajectory"]
+        .as_object_mut()
+        .unwrap()
+        .remove("e_b_ci95");
+    assert!(!assert_valid(&bad, "no trajectory e_b_ci95").is_empty());
+}
+
 #[test]
 fn schema_lists_every_diagnosis_code() {
     let schema: Value = serde_json::from_str(

@@ -20,8 +20,9 @@ pub struct Ci95 {
     pub sensor_theta_rad: [f64; 2],
 }
 
-/// `methods.trajectory` in the JSON report (exactly these keys); the rest is for the text
-/// report and the agreement check.
+/// `methods.trajectory` in the JSON report (the serialised keys: `e_b`, `e_d`, `e_b_ci95`,
+/// `e_d_ci95` as every method has, and the physical parameters); the rest is for the text
+/// report, the scene and the agreement check.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TrajectoryEstimate {
     pub r_left_m: f64,
@@ -32,15 +33,14 @@ pub struct TrajectoryEstimate {
     pub sensor_theta_rad: f64,
     pub e_b: f64,
     pub e_d: f64,
+    /// E_b, E_d intervals from the covariance (delta method, normal quantile).
+    pub e_b_ci95: [f64; 2],
+    pub e_d_ci95: [f64; 2],
     pub ci95: Ci95,
     /// Order r_left, r_right, wheelbase, sensor_x, sensor_y, sensor_theta.
     pub covariance: [[f64; 6]; 6],
     pub intervals_used: usize,
     pub intervals_rejected: usize,
-    #[serde(skip)]
-    pub e_b_ci95: [f64; 2],
-    #[serde(skip)]
-    pub e_d_ci95: [f64; 2],
     #[serde(skip)]
     pub fit: Fit,
     /// Where the intervals came from (a topic or a tuple file).
