@@ -12,7 +12,9 @@
 //! cargo bench --bench outputs            # with CSV, Parquet and the .rrd (slow to build)
 //! ```
 
-use odocal::output::demo::synthetic_scene;
+#[path = "../tests/support/demo.rs"]
+mod demo;
+use demo::synthetic_scene;
 use odocal::output::{write_plots, write_trajectory, Trajectory, TrajectoryFormat};
 use std::io::Write;
 use std::time::Instant;

@@ -17,7 +17,6 @@
 
 use odocal::calibrate::methods::IntervalBasis;
 use odocal::calibrate::pipeline::{calibrate, Calibration, Options};
-use odocal::calibrate::session::from_simulation;
 use odocal::estimate::nonsys::KEstimate;
 use odocal::model::{ErrorFactors, Protocol};
 use odocal::sim::{simulate, Session, SessionSpec};
@@ -320,7 +319,7 @@ fn main() {
         .par_iter()
         .map(|&(d, cell, seed)| {
             let sess = simulate(&spec(&DESIGNS[d], cell, seed));
-            let sig = from_simulation(&sess);
+            let sig = sess.signals();
             let mut o = Options::new(sess.script.spec.geometry);
             o.belief = sess.script.belief;
             o.seed = seed;

@@ -1,5 +1,5 @@
 //! The robustness matrix of run recognition and calibration (issue 8): every field variant
-//! of `odocal::study::VARIANTS` × N seeds of the paper's full protocol, calibrated with the
+//! of `study::VARIANTS` (tests/support/study.rs) × N seeds of the paper's full protocol, calibrated with the
 //! default settings and scored against the simulator's script.
 //!
 //! ```sh
@@ -10,8 +10,10 @@
 //! |ΔE_d| (heading method), the median (k_r + k_l) ratio to truth, and the 95 % interval
 //! coverage of E_b, E_d, k_r + k_l and E_s with its Clopper–Pearson 95 % range.
 
-use odocal::study::{base_spec, calibrate_spec, score, Outcome, VARIANTS};
+#[path = "../tests/support/study.rs"]
+mod study;
 use rayon::prelude::*;
+use study::{base_spec, calibrate_spec, score, Outcome, VARIANTS};
 
 fn clopper_pearson(k: usize, n: usize) -> (f64, f64) {
     odocal::stats::clopper_pearson(k, n, 0.95)

@@ -15,4 +15,3 @@ pub mod segment;
 pub mod signals;
 pub mod sim;
 pub mod stats;
-pub mod study;

@@ -112,44 +112,7 @@ pub struct Leg {
     pub stop_after: Option<(i64, i64)>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RunKind {
-    SquareCw,
-    SquareCcw,
-    PolygonCw,
-    PolygonCcw,
-    BackAndForth,
-    /// A lone straight line (forth only).
-    Straight,
-    /// An aborted or partial run (see `Run::missing`); left out of the estimates.
-    Partial,
-    Other,
-}
-
-impl RunKind {
-    pub fn is_closed_polygon(self) -> bool {
-        matches!(
-            self,
-            RunKind::SquareCw | RunKind::SquareCcw | RunKind::PolygonCw | RunKind::PolygonCcw
-        )
-    }
-    pub fn is_ccw(self) -> bool {
-        matches!(self, RunKind::SquareCcw | RunKind::PolygonCcw)
-    }
-    pub fn label(self) -> &'static str {
-        match self {
-            RunKind::SquareCw => "square_cw",
-            RunKind::SquareCcw => "square_ccw",
-            RunKind::PolygonCw => "polygon_cw",
-            RunKind::PolygonCcw => "polygon_ccw",
-            RunKind::BackAndForth => "back_and_forth",
-            RunKind::Straight => "straight",
-            RunKind::Partial => "partial",
-            RunKind::Other => "other",
-        }
-    }
-}
+pub use crate::model::RunKind;
 
 /// A hand repositioning found in a stop: the wheels were still while the gyro or the ground
 /// truth saw the robot move.

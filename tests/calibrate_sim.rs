@@ -6,12 +6,11 @@ mod common;
 use common::RunOk;
 
 use odocal::calibrate::pipeline::{calibrate, Calibration, Options};
-use odocal::calibrate::session::from_simulation;
 use odocal::diagnosis::{Code, Diagnoses};
 use odocal::estimate::nonsys::KEstimate;
 use odocal::model::{ErrorFactors, Protocol};
 use odocal::segment::RunKind;
-use odocal::sim::{simulate, RunKind as SimKind, Session, SessionSpec};
+use odocal::sim::{simulate, Session, SessionSpec};
 
 fn spec(seed: u64, e_b: f64, e_d: f64) -> SessionSpec {
     let mut s = SessionSpec::paper();
@@ -29,22 +28,17 @@ fn run(sess: &Session) -> Calibration {
 }
 
 fn run_with_signals(sess: &Session) -> (Calibration, odocal::calibrate::measure::Signals) {
-    let sig = from_simulation(sess);
+    let sig = sess.signals();
     let mut o = Options::new(sess.script.spec.geometry);
     o.belief = sess.script.belief;
     o.seed = sess.script.spec.seed;
     (calibrate(&sig, &o), sig)
 }
 
-fn kind_of(k: SimKind) -> Option<RunKind> {
-    Some(match k {
-        SimKind::BackAndForth => RunKind::BackAndForth,
-        SimKind::SquareCw => RunKind::SquareCw,
-        SimKind::SquareCcw => RunKind::SquareCcw,
-        SimKind::PolygonCw => RunKind::PolygonCw,
-        SimKind::PolygonCcw => RunKind::PolygonCcw,
-        _ => return None,
-    })
+/// The scripted runs these sessions drive for the calibration (no standstill, straights,
+/// partial runs or transits).
+fn scripted(k: RunKind) -> bool {
+    k.is_closed_polygon() || k == RunKind::BackAndForth
 }
 
 fn check_runs_match_script(sess: &Session, c: &Calibration) {
@@ -52,7 +46,8 @@ fn check_runs_match_script(sess: &Session, c: &Calibration) {
         .script
         .runs
         .iter()
-        .filter_map(|r| kind_of(r.kind))
+        .map(|r| r.kind)
+        .filter(|&k| scripted(k))
         .collect();
     let got: Vec<RunKind> = c.segmentation.runs.iter().map(|r| r.kind).collect();
     assert_eq!(got, want, "runs found differ from the script");
@@ -60,7 +55,7 @@ fn check_runs_match_script(sess: &Session, c: &Calibration) {
         .script
         .runs
         .iter()
-        .filter(|r| kind_of(r.kind).is_some())
+        .filter(|r| scripted(r.kind))
         .collect();
     for (r, s) in c.segmentation.runs.iter().zip(scripted) {
         assert!(
@@ -520,7 +515,7 @@ fn missing_pieces_are_diagnosed_not_guessed() {
     s.protocols.back_and_forth = 3;
     let sess = simulate(&s);
     // No ground truth: no UMBmark, no k, heading from the gyro.
-    let mut sig = from_simulation(&sess);
+    let mut sig = sess.signals();
     sig.truth = None;
     let mut o = Options::new(sess.script.spec.geometry);
     o.belief = sess.script.belief;
@@ -532,7 +527,7 @@ fn missing_pieces_are_diagnosed_not_guessed() {
         c.warnings.codes()
     );
     // No gyro: heading method from the ground-truth heading.
-    let mut sig = from_simulation(&sess);
+    let mut sig = sess.signals();
     sig.gyro = None;
     let c = calibrate(&sig, &o);
     assert!(c.heading.is_some());
@@ -541,7 +536,7 @@ fn missing_pieces_are_diagnosed_not_guessed() {
     assert!(c.nonsystematic.is_some(), "{:?}", c.warnings.codes());
     assert!(!c.warnings.has(Code::WheelsSwapped), "{:?}", c.warnings);
     // Swapped wheels: the encoders turn the other way than the gyro.
-    let mut sig = from_simulation(&sess);
+    let mut sig = sess.signals();
     std::mem::swap(&mut sig.wheels.left_rad, &mut sig.wheels.right_rad);
     let c = calibrate(&sig, &o);
     assert!(
@@ -550,7 +545,7 @@ fn missing_pieces_are_diagnosed_not_guessed() {
         c.warnings.codes()
     );
     // A log too short: nothing but a standstill.
-    let mut sig = from_simulation(&sess);
+    let mut sig = sess.signals();
     let cut = sig
         .wheels
         .t_ns

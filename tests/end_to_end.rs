@@ -11,7 +11,7 @@ mod common;
 
 use common::RunOk;
 use odocal::calibrate::pipeline::{calibrate, Calibration, Options};
-use odocal::calibrate::session::{from_simulation, pool, Loaded};
+use odocal::calibrate::session::{pool, Loaded};
 use odocal::diagnosis::{Code, Diagnoses};
 use odocal::model::ErrorFactors;
 use odocal::sim::{simulate, Session, SessionSpec};
@@ -520,7 +520,7 @@ fn assert_same(whole: &Calibration, pooled: &Calibration) {
 #[test]
 fn pooling_two_recordings_equals_one_recording_of_both_sessions() {
     let sess = simulate(&small_spec(41));
-    let whole_sig = from_simulation(&sess);
+    let whole_sig = sess.signals();
     let o = opts(&sess);
     let whole = calibrate(&whole_sig, &o);
     let (a, b) = split(&whole_sig, split_time(&sess));
@@ -534,7 +534,7 @@ fn pooling_two_recordings_equals_one_recording_of_both_sessions() {
 #[test]
 fn pooling_keeps_a_role_only_some_recordings_have_in_either_order() {
     let sess = simulate(&small_spec(43));
-    let sig = from_simulation(&sess);
+    let sig = sess.signals();
     let o = opts(&sess);
     let t = split_time(&sess);
     for gyro_in_first in [true, false] {
@@ -720,7 +720,7 @@ fn minimal_session(back_and_forth: usize) -> (Session, Calibration) {
     s.gyro.rate_hz = 20.0;
     s.ground_truth.rate_hz = 5.0;
     let sess = simulate(&s);
-    let c = calibrate(&from_simulation(&sess), &opts(&sess));
+    let c = calibrate(&sess.signals(), &opts(&sess));
     (sess, c)
 }
 
@@ -737,7 +737,7 @@ fn without_k_the_model_based_interval_says_which_k_it_assumed() {
     s.ground_truth.rate_hz = 5.0;
     let sess = simulate(&s);
     // No ground truth: no k, no UMBmark; the heading method runs on the gyro.
-    let mut sig = from_simulation(&sess);
+    let mut sig = sess.signals();
     sig.truth = None;
     let mut o = opts(&sess);
     for (prior, want) in [

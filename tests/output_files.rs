@@ -3,7 +3,9 @@
 
 mod common;
 
-use odocal::output::demo::synthetic_scene;
+#[path = "support/demo.rs"]
+mod demo;
+use demo::synthetic_scene;
 use odocal::output::{write_plots, write_trajectory, Trajectory, TrajectoryFormat};
 
 fn nominal() -> Trajectory {
@@ -268,4 +270,23 @@ fn review_plots() {
     for f in files {
         println!("{}", f.display());
     }
+}
+
+#[test]
+fn demo_scene_sizes_and_consistency() {
+    let s = synthetic_scene(2, 10);
+    assert_eq!(s.trajectories.len(), 4);
+    for t in &s.trajectories {
+        assert_eq!(t.t_ns.len(), 2 * (8 * 10 + demo::STOP_SAMPLES));
+        assert_eq!(t.x.len(), t.t_ns.len());
+        assert!(t.t_ns.windows(2).all(|w| w[0] < w[1]));
+    }
+    assert_eq!(s.runs.len(), 2);
+    assert_eq!(s.legs.len(), 16);
+    let truth_end = s.runs[0].end_truth.unwrap();
+    // A closed square returns to its start.
+    assert!(truth_end.x.hypot(truth_end.y) < 1e-9);
+    let nominal = s.runs[0].ends[0].error_m.unwrap();
+    let umbmark = s.runs[0].ends[1].error_m.unwrap();
+    assert!(nominal > umbmark && umbmark > 0.0, "{nominal} {umbmark}");
 }

@@ -4,7 +4,9 @@
 
 mod common;
 
-use odocal::output::demo::synthetic_scene;
+#[path = "support/demo.rs"]
+mod demo;
+use demo::synthetic_scene;
 use odocal::output::{log_scene, RerunTarget};
 use serde_json::Value;
 use std::collections::BTreeMap;

@@ -4,8 +4,10 @@
 //! estimates the session carries are there and close to the truth.
 
 use odocal::segment::RunKind;
-use odocal::study::{base_spec, calibrate_spec, score, VARIANTS};
+#[path = "support/study.rs"]
+mod study;
 use rayon::prelude::*;
+use study::{base_spec, calibrate_spec, score, VARIANTS};
 
 fn short(seed: u64) -> odocal::sim::SessionSpec {
     let mut s = base_spec(seed, false);
@@ -194,7 +196,7 @@ fn scene_replays_hand_turn_runs_piece_by_piece() {
     let mut spec = short(7);
     spec.protocols.protocol = odocal::model::Protocol::HandTurn;
     let (sess, c) = calibrate_spec(&spec);
-    let sig = odocal::calibrate::session::from_simulation(&sess);
+    let sig = sess.signals();
     let belief = sess.script.belief;
     let scene = odocal::calibrate::scene::build(&c, &sig, &belief, "sim");
     let nominal = scene
@@ -265,7 +267,7 @@ fn scene_marks_stops_and_hand_moves_and_the_map_figure_draws_them() {
     spec.field.hand_moves = true;
     spec.protocols.protocol = odocal::model::Protocol::HandTurn;
     let (sess, c) = calibrate_spec(&spec);
-    let sig = odocal::calibrate::session::from_simulation(&sess);
+    let sig = sess.signals();
     let scene = odocal::calibrate::scene::build(&c, &sig, &sess.script.belief, "sim");
     let seg = &c.segmentation;
     assert!(
@@ -347,7 +349,7 @@ fn review_segmentation() {
     spec.field.hand_moves = true;
     spec.protocols.protocol = odocal::model::Protocol::HandTurn;
     let (sess, c) = calibrate_spec(&spec);
-    let sig = odocal::calibrate::session::from_simulation(&sess);
+    let sig = sess.signals();
     let scene = odocal::calibrate::scene::build(&c, &sig, &sess.script.belief, "sim");
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/tmp/segment-review");
     odocal::output::write_plots(&scene, &dir, true).unwrap();

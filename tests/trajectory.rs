@@ -2,6 +2,10 @@
 //! (two-sided binomial bounds, χ² bounds on Σz², width limits), accuracy at the default
 //! noise, and the tuple path against the recording path.
 
+#[path = "support/study.rs"]
+#[allow(dead_code)] // only base_spec is used here
+mod study;
+
 use odocal::calibrate::config::Config;
 use odocal::calibrate::session;
 use odocal::calibrate::tuples;
@@ -167,11 +171,11 @@ fn tuple_path_and_recording_path_agree_exactly() {
 
 #[test]
 fn the_scene_replays_every_run_with_the_trajectory_parameters() {
-    let mut spec = odocal::study::base_spec(3, false);
+    let mut spec = study::base_spec(3, false);
     spec.protocols.back_and_forth = 4;
     spec.protocols.squares = 2;
     let sess = odocal::sim::simulate(&spec);
-    let sig = odocal::calibrate::session::from_simulation(&sess);
+    let sig = sess.signals();
     let mut o = odocal::calibrate::pipeline::Options::new(spec.geometry);
     o.belief = sess.script.belief;
     // Without [reference], the ground truth is the moving reference (as `calibrate` does).

@@ -141,6 +141,7 @@ pub fn run_label(kind: RunKind, ordinal: usize, side: Option<f64>) -> String {
         RunKind::Straight => "straight",
         RunKind::Partial => "partial",
         RunKind::Other => "other",
+        RunKind::Standstill => "standstill",
     };
     match side {
         Some(s) => format!("{name} #{ordinal}, {s:.2} m"),

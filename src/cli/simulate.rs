@@ -317,7 +317,7 @@ pub fn run(args: &Args) -> Result<Outcome> {
         .with_context(|| format!("writing {}", t.display()))?;
     }
     if args.viz.wanted() {
-        let signals = crate::calibrate::session::from_simulation(&session);
+        let signals = session.signals();
         let mut opt = crate::calibrate::pipeline::Options::new(spec.geometry);
         opt.belief = session.script.belief;
         opt.estimate = false;

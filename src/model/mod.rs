@@ -12,4 +12,4 @@ pub mod path;
 
 pub use geometry::{ErrorFactors, Geometry, WheelParams};
 pub use odometry::Pose2;
-pub use path::{Direction, Protocol, Segment};
+pub use path::{Direction, Protocol, RunKind, Segment};

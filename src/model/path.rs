@@ -55,6 +55,55 @@ pub enum Protocol {
     HandTurn,
 }
 
+/// What kind of run a run is: what the simulator's script says it drove and what the
+/// segmentation recognised (one type for both, so a script and a segmentation compare
+/// directly).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RunKind {
+    /// The standstill at the start of a simulated session (a script entry only; the
+    /// segmentation keeps stops apart from runs).
+    Standstill,
+    SquareCw,
+    SquareCcw,
+    PolygonCw,
+    PolygonCcw,
+    BackAndForth,
+    /// A lone straight line (forth only; the robot is carried back).
+    Straight,
+    /// An aborted or partial run (a square stopped after 2 sides, a line cut short); left
+    /// out of the estimates.
+    Partial,
+    /// Other motion, not a calibration run (joystick transits; `transit` in older scripts).
+    #[serde(alias = "transit")]
+    Other,
+}
+
+impl RunKind {
+    pub fn is_closed_polygon(self) -> bool {
+        matches!(
+            self,
+            RunKind::SquareCw | RunKind::SquareCcw | RunKind::PolygonCw | RunKind::PolygonCcw
+        )
+    }
+    pub fn is_ccw(self) -> bool {
+        matches!(self, RunKind::SquareCcw | RunKind::PolygonCcw)
+    }
+    pub fn label(self) -> &'static str {
+        match self {
+            RunKind::Standstill => "standstill",
+            RunKind::SquareCw => "square_cw",
+            RunKind::SquareCcw => "square_ccw",
+            RunKind::PolygonCw => "polygon_cw",
+            RunKind::PolygonCcw => "polygon_ccw",
+            RunKind::BackAndForth => "back_and_forth",
+            RunKind::Straight => "straight",
+            RunKind::Partial => "partial",
+            RunKind::Other => "other",
+        }
+    }
+}
+
 /// A regular polygon of `sides` sides of length `side_m`, driven CW or CCW, starting along +x.
 /// Each side is followed by a spot turn of 2π/N; with `final_turn` the robot ends facing its
 /// start direction (the UMBmark protocol has 4 legs and 4 turns).

@@ -7,7 +7,6 @@ use crate::model::Pose2;
 use serde::Serialize;
 
 pub mod atomic;
-pub mod demo;
 pub mod history_plot;
 pub mod plots;
 #[cfg(feature = "viz")]

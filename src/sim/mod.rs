@@ -29,6 +29,7 @@ pub mod mcap_out;
 pub mod ros;
 pub mod script;
 pub mod session;
+pub mod signals;
 pub mod spec;
 
 pub use script::{Event, EventKind, Run, RunKind, Script, ScriptSegment};

@@ -6,23 +6,7 @@ use super::spec::SessionSpec;
 use crate::model::{ErrorFactors, Pose2, Protocol, Segment, WheelParams};
 use serde::{Deserialize, Serialize};
 
-/// What kind of run a [`Run`] is.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RunKind {
-    Standstill,
-    BackAndForth,
-    SquareCw,
-    SquareCcw,
-    PolygonCw,
-    PolygonCcw,
-    /// A lone straight line (forth only; the robot is carried back).
-    Straight,
-    /// An aborted attempt (a square stopped after 2 sides, a line cut short).
-    Partial,
-    /// A joystick transit between runs (not a calibration run).
-    Transit,
-}
+pub use crate::model::RunKind;
 
 /// One commanded segment of a run and when it was driven (ns since the Unix epoch, the same
 /// clock as the recording's true sample times; header stamps jitter around it).

@@ -1,13 +1,14 @@
 //! Robustness study of run recognition and calibration: simulated sessions varied the way
 //! field sessions vary (pauses, noise, rates, protocols, hand moves, transits, aborted runs,
 //! dropouts, scale), calibrated, and scored against the simulator's script. Used by
-//! `examples/robustness.rs` (the full matrix) and by a small subset in `cargo test`.
+//! `examples/robustness.rs` (the full matrix) and by a small subset in `cargo test`
+//! (`tests/segment_field.rs`), which include this file; it is test support, not part of the
+//! library.
 
-use crate::calibrate::pipeline::{calibrate, Calibration, Options};
-use crate::calibrate::session::from_simulation;
-use crate::model::Protocol;
-use crate::segment::RunKind;
-use crate::sim::{simulate, RunKind as SimKind, SessionSpec};
+use odocal::calibrate::pipeline::{calibrate, Calibration, Options};
+use odocal::model::Protocol;
+use odocal::segment::RunKind;
+use odocal::sim::{simulate, SessionSpec};
 
 /// One field variant of the session.
 #[derive(Clone, Copy, Debug)]
@@ -199,23 +200,15 @@ pub struct Outcome {
     pub e_s_covered: Option<bool>,
 }
 
-fn expected(k: SimKind) -> Option<RunKind> {
-    Some(match k {
-        SimKind::BackAndForth => RunKind::BackAndForth,
-        SimKind::SquareCw => RunKind::SquareCw,
-        SimKind::SquareCcw => RunKind::SquareCcw,
-        SimKind::PolygonCw => RunKind::PolygonCw,
-        SimKind::PolygonCcw => RunKind::PolygonCcw,
-        SimKind::Straight => RunKind::Straight,
-        SimKind::Partial => RunKind::Partial,
-        SimKind::Standstill | SimKind::Transit => return None,
-    })
+/// The kind the segmentation should find for a scripted run (None: not a run it reports).
+fn expected(k: RunKind) -> Option<RunKind> {
+    (!matches!(k, RunKind::Standstill | RunKind::Other)).then_some(k)
 }
 
 /// Calibrates a simulated session with the default settings.
-pub fn calibrate_spec(spec: &SessionSpec) -> (crate::sim::Session, Calibration) {
+pub fn calibrate_spec(spec: &SessionSpec) -> (odocal::sim::Session, Calibration) {
     let sess = simulate(spec);
-    let sig = from_simulation(&sess);
+    let sig = sess.signals();
     let mut o = Options::new(spec.geometry);
     o.belief = sess.script.belief;
     o.seed = spec.seed;
@@ -224,7 +217,7 @@ pub fn calibrate_spec(spec: &SessionSpec) -> (crate::sim::Session, Calibration) 
 }
 
 /// Scores a calibration against its script.
-pub fn score(sess: &crate::sim::Session, c: &Calibration) -> Outcome {
+pub fn score(sess: &odocal::sim::Session, c: &Calibration) -> Outcome {
     let script = &sess.script;
     let mut out = Outcome::default();
     let found = &c.segmentation.runs;
@@ -281,8 +274,8 @@ pub fn score(sess: &crate::sim::Session, c: &Calibration) -> Outcome {
     if let Some(n) = &c.nonsystematic {
         let ks = script.spec.noise.k_r + script.spec.noise.k_l;
         let (est, lo, hi) = match &n.detail {
-            crate::estimate::nonsys::KEstimate::Separate { k_s, .. }
-            | crate::estimate::nonsys::KEstimate::NotSeparatelyIdentifiable { k_s, .. } => {
+            odocal::estimate::nonsys::KEstimate::Separate { k_s, .. }
+            | odocal::estimate::nonsys::KEstimate::NotSeparatelyIdentifiable { k_s, .. } => {
                 (k_s.estimate, k_s.lo, k_s.hi)
             }
         };

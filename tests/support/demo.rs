@@ -1,10 +1,12 @@
 //! A synthetic [`Scene`] for tests, benchmarks and demos of the sinks: alternating CCW/CW
 //! 4 m squares driven with ground truth and three odometry variants (nominal, UMBmark,
 //! heading) that carry different systematic errors, legs, wheel/gyro/heading-error series,
-//! back-and-forth end errors and a few warnings. Deterministic for a given size.
+//! back-and-forth end errors and a few warnings. Deterministic for a given size. Test and
+//! bench support (`tests/output_*.rs` and `benches/outputs.rs` include this file), not part
+//! of the library.
 
-use super::{LegSpan, MethodEnd, RunMarker, Scene, Series, Trajectory};
-use crate::model::Pose2;
+use odocal::model::Pose2;
+use odocal::output::{LegSpan, MethodEnd, RunMarker, Scene, Series, Trajectory};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
@@ -15,7 +17,7 @@ const DT_NS: i64 = 10_000_000;
 /// Recording start: 2023-11-14T22:13:20Z.
 const T0_NS: i64 = 1_700_000_000_000_000_000;
 /// Stationary samples between runs.
-const STOP_SAMPLES: usize = 20;
+pub const STOP_SAMPLES: usize = 20;
 
 /// Systematic error of one odometry variant: distance scale, turn scale, heading drift per m.
 #[derive(Clone, Copy)]
@@ -245,28 +247,4 @@ fn back_and_forth(n: usize) -> Vec<Pose2> {
             )
         })
         .collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn sizes_and_consistency() {
-        let s = synthetic_scene(2, 10);
-        assert_eq!(s.trajectories.len(), 4);
-        for t in &s.trajectories {
-            assert_eq!(t.t_ns.len(), 2 * (8 * 10 + STOP_SAMPLES));
-            assert_eq!(t.x.len(), t.t_ns.len());
-            assert!(t.t_ns.windows(2).all(|w| w[0] < w[1]));
-        }
-        assert_eq!(s.runs.len(), 2);
-        assert_eq!(s.legs.len(), 16);
-        let truth_end = s.runs[0].end_truth.unwrap();
-        // A closed square returns to its start.
-        assert!(truth_end.x.hypot(truth_end.y) < 1e-9);
-        let nominal = s.runs[0].ends[0].error_m.unwrap();
-        let umbmark = s.runs[0].ends[1].error_m.unwrap();
-        assert!(nominal > umbmark && umbmark > 0.0, "{nominal} {umbmark}");
-    }
 }
