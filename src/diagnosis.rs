@@ -159,14 +159,19 @@ impl fmt::Display for Code {
     }
 }
 
+/// A string that is no diagnosis code.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown diagnosis code {0:?} (the codes are listed in docs/diagnoses.md)")]
+pub struct UnknownCode(pub String);
+
 impl std::str::FromStr for Code {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = UnknownCode;
+    fn from_str(s: &str) -> Result<Self, UnknownCode> {
         Code::ALL
             .iter()
             .copied()
             .find(|c| c.as_str() == s)
-            .ok_or_else(|| format!("unknown diagnosis code {s:?}"))
+            .ok_or_else(|| UnknownCode(s.to_string()))
     }
 }
 

@@ -100,7 +100,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
                 }
                 Err(e) => c.warnings.push(crate::diagnosis::warn(
                     crate::diagnosis::Code::TrajectoryUnestimated,
-                    e,
+                    e.to_string(),
                 )),
             }
             c.agreement = agreement(

@@ -52,18 +52,27 @@ pub struct Interval {
 
 impl Interval {
     /// Checks that the numbers can be used: finite, T > 0.
-    pub fn validate(&self) -> std::result::Result<(), String> {
+    pub fn validate(&self) -> std::result::Result<(), IntervalError> {
         let all = [
             self.t, self.phi_l, self.phi_r, self.sm[0], self.sm[1], self.sm[2],
         ];
         if !all.iter().all(|v| v.is_finite()) {
-            return Err("non-finite value".into());
+            return Err(IntervalError::NonFinite);
         }
         if self.t <= 0.0 {
-            return Err(format!("T must be > 0 (got {})", self.t));
+            return Err(IntervalError::Duration(self.t));
         }
         Ok(())
     }
+}
+
+/// An interval whose numbers cannot be used.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum IntervalError {
+    #[error("non-finite value")]
+    NonFinite,
+    #[error("T must be > 0 (got {0})")]
+    Duration(f64),
 }
 
 /// Odometry and sensor parameters, in the order of the covariance.

@@ -169,22 +169,37 @@ pub enum TimePoint {
     Absolute(u64),
 }
 
-impl std::str::FromStr for TimePoint {
-    type Err = String;
+/// A `--start`/`--end` value that is no time, or a window that ends before it starts.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum TimeError {
+    #[error("`{text}`: {err}")]
+    Absolute {
+        text: String,
+        err: std::num::ParseIntError,
+    },
+    #[error("`{0}` is neither seconds from the recording start (e.g. 90.5) nor an absolute time in ns (e.g. 1765584000000000000)")]
+    NotATime(String),
+    #[error("the time window ends ({end_ns} ns) before it starts ({start_ns} ns)")]
+    Empty { start_ns: u64, end_ns: u64 },
+}
 
-    fn from_str(s: &str) -> Result<Self, String> {
+impl std::str::FromStr for TimePoint {
+    type Err = TimeError;
+
+    fn from_str(s: &str) -> Result<Self, TimeError> {
         let s = s.trim();
         if s.len() >= 13 && s.bytes().all(|b| b.is_ascii_digit()) {
             return s
                 .parse()
                 .map(TimePoint::Absolute)
-                .map_err(|e| format!("`{s}`: {e}"));
+                .map_err(|err| TimeError::Absolute {
+                    text: s.to_string(),
+                    err,
+                });
         }
         match s.parse::<f64>() {
             Ok(v) if v.is_finite() && v >= 0.0 => Ok(TimePoint::FromStart(v)),
-            _ => Err(format!(
-                "`{s}` is neither seconds from the recording start (e.g. 90.5) nor an absolute time in ns (e.g. 1765584000000000000)"
-            )),
+            _ => Err(TimeError::NotATime(s.to_string())),
         }
     }
 }
@@ -210,16 +225,17 @@ pub struct WindowSpec {
 
 impl WindowSpec {
     /// The window for a recording starting at `start_ns`; an error if it is empty.
-    pub fn resolve(&self, start_ns: Option<u64>) -> Result<TimeWindow, String> {
+    pub fn resolve(&self, start_ns: Option<u64>) -> Result<TimeWindow, TimeError> {
         let w = TimeWindow {
             start_ns: self.start.map(|t| t.resolve(start_ns)),
             end_ns: self.end.map(|t| t.resolve(start_ns)),
         };
         if let (Some(a), Some(b)) = (w.start_ns, w.end_ns) {
             if b < a {
-                return Err(format!(
-                    "the time window ends ({b} ns) before it starts ({a} ns)"
-                ));
+                return Err(TimeError::Empty {
+                    start_ns: a,
+                    end_ns: b,
+                });
             }
         }
         Ok(w)

@@ -23,24 +23,33 @@ impl Geometry {
 
     /// Checks that the geometry is physically plausible for a wheeled robot and says what is
     /// wrong otherwise (wrong units are the usual cause).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), GeometryError> {
         let d = self.wheel_diameter_m;
         let b = self.wheelbase_m;
         if !(d.is_finite() && d > 0.005 && d < 3.0) {
-            return Err(format!(
-                "wheel diameter {d} m is not plausible (expected 0.005..3 m; is it in mm or a radius?)"
-            ));
+            return Err(GeometryError::WheelDiameter(d));
         }
         if !(b.is_finite() && b > 0.02 && b < 10.0) {
-            return Err(format!(
-                "wheelbase {b} m is not plausible (expected 0.02..10 m; is it in mm?)"
-            ));
+            return Err(GeometryError::Wheelbase(b));
         }
         if self.ticks_per_rev == 0 {
-            return Err("ticks_per_rev must be > 0".into());
+            return Err(GeometryError::TicksPerRev);
         }
         Ok(())
     }
+}
+
+/// An implausible [`Geometry`].
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum GeometryError {
+    #[error(
+        "wheel diameter {0} m is not plausible (expected 0.005..3 m; is it in mm or a radius?)"
+    )]
+    WheelDiameter(f64),
+    #[error("wheelbase {0} m is not plausible (expected 0.02..10 m; is it in mm?)")]
+    Wheelbase(f64),
+    #[error("ticks_per_rev must be > 0")]
+    TicksPerRev,
 }
 
 /// Borenstein's systematic error factors: E_b = b_actual / b_nominal, E_d = D_R / D_L
@@ -224,7 +233,8 @@ mod tests {
             wheel_diameter_m: 150.0,
             ..Geometry::PAPER
         };
-        assert!(g.validate().unwrap_err().contains("mm"));
+        assert_eq!(g.validate(), Err(GeometryError::WheelDiameter(150.0)));
+        assert!(g.validate().unwrap_err().to_string().contains("mm"));
         assert!(Geometry::PAPER.validate().is_ok());
     }
 }

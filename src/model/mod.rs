@@ -10,6 +10,6 @@ pub mod geometry;
 pub mod odometry;
 pub mod path;
 
-pub use geometry::{ErrorFactors, Geometry, WheelParams};
+pub use geometry::{ErrorFactors, Geometry, GeometryError, WheelParams};
 pub use odometry::Pose2;
 pub use path::{Direction, Protocol, RunKind, Segment};

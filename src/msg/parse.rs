@@ -315,29 +315,45 @@ fn parse_prim(base: &str) -> Option<Prim> {
     })
 }
 
+/// A type token that does not parse; the message quotes it.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+enum TypeError {
+    #[error("unterminated array brackets in {0:?}")]
+    Unterminated(String),
+    #[error("bad array bound {bound:?} in {tok:?}")]
+    ArrayBound { bound: String, tok: String },
+    #[error("bad array size {size:?} in {tok:?}")]
+    ArraySize { size: String, tok: String },
+    #[error("bad string bound {bound:?} in {tok:?}")]
+    StringBound { bound: String, tok: String },
+    #[error("wstring is not supported")]
+    Wstring,
+    #[error("unknown or malformed type {0:?}")]
+    Unknown(String),
+}
+
 /// Parses one type token (`float64[<=3]`, `string<=5[]`, `Header`, `geometry_msgs/Point[2]`).
-fn parse_type(tok: &str, pkg: &str) -> Result<(TypeRef, Card), String> {
+fn parse_type(tok: &str, pkg: &str) -> Result<(TypeRef, Card), TypeError> {
     let (base, card) = match tok.find('[') {
         None => (tok, Card::Scalar),
         Some(b) => {
             let inner = tok[b + 1..]
                 .strip_suffix(']')
-                .ok_or_else(|| format!("unterminated array brackets in {tok:?}"))?;
+                .ok_or_else(|| TypeError::Unterminated(tok.to_string()))?;
             let card = if inner.is_empty() {
                 Card::Seq(None)
             } else if let Some(n) = inner.strip_prefix("<=") {
-                Card::Seq(Some(
-                    n.trim()
-                        .parse()
-                        .map_err(|_| format!("bad array bound {n:?} in {tok:?}"))?,
-                ))
+                Card::Seq(Some(n.trim().parse().map_err(|_| {
+                    TypeError::ArrayBound {
+                        bound: n.to_string(),
+                        tok: tok.to_string(),
+                    }
+                })?))
             } else {
-                Card::Fixed(
-                    inner
-                        .trim()
-                        .parse()
-                        .map_err(|_| format!("bad array size {inner:?} in {tok:?}"))?,
-                )
+                Card::Fixed(inner.trim().parse().map_err(|_| TypeError::ArraySize {
+                    size: inner.to_string(),
+                    tok: tok.to_string(),
+                })?)
             };
             (&tok[..b], card)
         }
@@ -349,19 +365,20 @@ fn parse_type(tok: &str, pkg: &str) -> Result<(TypeRef, Card), String> {
         return Ok((TypeRef::String(None), card));
     }
     if let Some(n) = base.strip_prefix("string<=") {
-        let n = n
-            .parse()
-            .map_err(|_| format!("bad string bound {n:?} in {tok:?}"))?;
+        let n = n.parse().map_err(|_| TypeError::StringBound {
+            bound: n.to_string(),
+            tok: tok.to_string(),
+        })?;
         return Ok((TypeRef::String(Some(n)), card));
     }
     if base == "wstring" || base.starts_with("wstring<=") {
-        return Err("wstring is not supported".into());
+        return Err(TypeError::Wstring);
     }
     let name = match base {
         "time" => "builtin_interfaces/msg/Time".to_string(),
         "duration" => "builtin_interfaces/msg/Duration".to_string(),
         "Header" => "std_msgs/msg/Header".to_string(),
-        _ if !is_type_name(base) => return Err(format!("unknown or malformed type {base:?}")),
+        _ if !is_type_name(base) => return Err(TypeError::Unknown(base.to_string())),
         _ if !base.contains('/') => format!("{pkg}/msg/{base}"),
         _ => normalize_type_name(base),
     };
@@ -399,7 +416,7 @@ fn parse_body(sec: &Section<'_>) -> Result<MsgDef, MsgError> {
             return Err(err(format!("bad field name {name:?}")));
         }
         if let Some(value) = after.strip_prefix('=') {
-            let (ty, card) = parse_type(tok, &pkg).map_err(&err)?;
+            let (ty, card) = parse_type(tok, &pkg).map_err(|e| err(e.to_string()))?;
             if card != Card::Scalar || matches!(ty, TypeRef::Msg(_)) {
                 return Err(err(format!(
                     "constant {name} must have a primitive or string type, not {tok:?}"
@@ -418,7 +435,7 @@ fn parse_body(sec: &Section<'_>) -> Result<MsgDef, MsgError> {
             });
             continue;
         }
-        let (ty, card) = parse_type(tok, &pkg).map_err(&err)?;
+        let (ty, card) = parse_type(tok, &pkg).map_err(|e| err(e.to_string()))?;
         let default = strip_comment(after).trim();
         fields.push(FieldDef {
             name: name.to_string(),

@@ -15,6 +15,7 @@
 use super::mcap_out::{joint_state, pose_stamped, write_atomically};
 use super::ros;
 use super::session::{ticks_of, wrap_counter, JointSample, PoseSample};
+use super::spec::SpecError;
 use crate::estimate::trajectory::Params;
 use crate::model::execute::NoiseConstants;
 use crate::model::odometry::{exact_arc_step, wrap_angle};
@@ -119,14 +120,14 @@ impl FreeDriveSpec {
         }
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SpecError> {
         self.geometry.validate()?;
-        use super::spec::{non_negative as nonneg, positive as pos};
+        use super::spec::{non_negative as nonneg, positive as pos, probability};
         pos(self.factors.e_b, "E_b")?;
         pos(self.factors.e_d, "E_d")?;
         pos(self.duration_s, "duration")?;
         if self.duration_s > 86_400.0 {
-            return Err("duration must be at most one day".into());
+            return Err(SpecError::Duration(self.duration_s));
         }
         pos(self.max_speed_mps, "speed")?;
         pos(self.max_turn_radps, "turn rate")?;
@@ -136,26 +137,23 @@ impl FreeDriveSpec {
         pos(self.encoder_rate_hz, "encoder rate")?;
         pos(self.rate_hz, "integration rate")?;
         if self.sensor_rate_hz > 1000.0 || self.encoder_rate_hz > 1000.0 || self.rate_hz > 5000.0 {
-            return Err("sensor and encoder rates must be ≤ 1 kHz, integration ≤ 5 kHz".into());
+            return Err(SpecError::Rates);
         }
         nonneg(self.sensor_pos_sd_m, "sensor position sd")?;
         nonneg(self.sensor_heading_sd_rad, "sensor heading sd")?;
         nonneg(self.sensor_latency_s, "sensor latency")?;
         nonneg(self.noise.k_r, "k_r")?;
         nonneg(self.noise.k_l, "k_l")?;
-        for (v, w) in [(self.stop_prob, "stop"), (self.spot_turn_prob, "spot-turn")] {
-            if !(0.0..1.0).contains(&v) {
-                return Err(format!("{w} probability must be in [0, 1) (got {v})"));
-            }
-        }
+        probability(self.stop_prob, "stop probability")?;
+        probability(self.spot_turn_prob, "spot-turn probability")?;
         if ![16, 32, 64].contains(&self.counter_bits) {
-            return Err("encoder counter width must be 16, 32 or 64 bits".into());
+            return Err(SpecError::CounterBits(self.counter_bits));
         }
         if !(self.sensor.x.is_finite()
             && self.sensor.y.is_finite()
             && self.sensor.theta.is_finite())
         {
-            return Err("sensor pose must be finite".into());
+            return Err(SpecError::SensorPose);
         }
         Ok(())
     }

@@ -248,7 +248,7 @@ impl SessionSpec {
     }
 
     /// Checks the values a user can set and says what is wrong.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), SpecError> {
         self.geometry.validate()?;
         let (pos, nonneg, prob) = (positive, non_negative, probability);
         pos(self.factors.e_b, "E_b")?;
@@ -281,21 +281,15 @@ impl SessionSpec {
         if p.verification > 0 {
             pos(p.verification_side_m, "verification side")?;
             if p.verification_sides < 3 {
-                return Err("a verification polygon needs at least 3 sides".into());
+                return Err(SpecError::VerificationSides(p.verification_sides));
             }
         }
         if ![16, 32, 64].contains(&self.encoder.counter_bits) {
-            return Err(format!(
-                "encoder counter width must be 16, 32 or 64 bits (got {})",
-                self.encoder.counter_bits
-            ));
+            return Err(SpecError::CounterBits(self.encoder.counter_bits));
         }
         nonneg(self.gyro.noise_density, "gyro noise density")?;
         if self.gyro.scale_error.is_nan() || self.gyro.scale_error.abs() >= 0.5 {
-            return Err(format!(
-                "gyro scale error must be finite and within ±0.5 (got {})",
-                self.gyro.scale_error
-            ));
+            return Err(SpecError::GyroScale(self.gyro.scale_error));
         }
         nonneg(self.ground_truth.position_sd_m, "ground-truth position sd")?;
         nonneg(self.ground_truth.heading_sd_rad, "ground-truth heading sd")?;
@@ -314,30 +308,55 @@ impl SessionSpec {
     }
 }
 
+/// A simulation setting out of range; the message names the setting and the value.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SpecError {
+    #[error(transparent)]
+    Geometry(#[from] crate::model::GeometryError),
+    #[error("{what} must be > 0 (got {value})")]
+    NotPositive { what: &'static str, value: f64 },
+    #[error("{what} must be ≥ 0 (got {value})")]
+    Negative { what: &'static str, value: f64 },
+    #[error("{what} must be in [0, 1) (got {value})")]
+    NotProbability { what: &'static str, value: f64 },
+    #[error("a verification polygon needs at least 3 sides (got {0})")]
+    VerificationSides(usize),
+    #[error("encoder counter width must be 16, 32 or 64 bits (got {0})")]
+    CounterBits(u32),
+    #[error("gyro scale error must be finite and within ±0.5 (got {0})")]
+    GyroScale(f64),
+    #[error("duration must be at most one day (got {0} s)")]
+    Duration(f64),
+    #[error("sensor and encoder rates must be ≤ 1 kHz, integration ≤ 5 kHz")]
+    Rates,
+    #[error("sensor pose must be finite")]
+    SensorPose,
+}
+
 /// `v` is finite and > 0, else an error naming `what`.
-pub(crate) fn positive(v: f64, what: &str) -> Result<(), String> {
+pub(crate) fn positive(v: f64, what: &'static str) -> Result<(), SpecError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(format!("{what} must be > 0 (got {v})"))
+        Err(SpecError::NotPositive { what, value: v })
     }
 }
 
 /// `v` is finite and ≥ 0, else an error naming `what`.
-pub(crate) fn non_negative(v: f64, what: &str) -> Result<(), String> {
+pub(crate) fn non_negative(v: f64, what: &'static str) -> Result<(), SpecError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(format!("{what} must be ≥ 0 (got {v})"))
+        Err(SpecError::Negative { what, value: v })
     }
 }
 
 /// `v` is a probability in [0, 1), else an error naming `what`.
-pub(crate) fn probability(v: f64, what: &str) -> Result<(), String> {
+pub(crate) fn probability(v: f64, what: &'static str) -> Result<(), SpecError> {
     if (0.0..1.0).contains(&v) {
         Ok(())
     } else {
-        Err(format!("{what} must be in [0, 1) (got {v})"))
+        Err(SpecError::NotProbability { what, value: v })
     }
 }
 

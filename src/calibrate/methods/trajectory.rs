@@ -69,10 +69,26 @@ impl TrajectoryEstimate {
     }
 }
 
+/// Why the trajectory method gave no estimate from the intervals of `input` (a topic or a
+/// tuple file).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("trajectory method ({input}): {err}")]
+pub struct TrajectoryError {
+    pub input: String,
+    pub err: crate::estimate::EstimateError,
+}
+
 /// Calibrates from intervals; the error says why not.
-pub fn estimate(iv: &[Interval], g: &Geometry, source: &str) -> Result<TrajectoryEstimate, String> {
+pub fn estimate(
+    iv: &[Interval],
+    g: &Geometry,
+    source: &str,
+) -> Result<TrajectoryEstimate, TrajectoryError> {
     let o = Options::default();
-    let fit = calibrate(iv, &o).map_err(|e| format!("trajectory method ({source}): {e}"))?;
+    let fit = calibrate(iv, &o).map_err(|err| TrajectoryError {
+        input: source.to_string(),
+        err,
+    })?;
     let (f, sd) = factors(&fit.params, &fit.covariance, g);
     let z = normal_quantile(0.5 + o.level / 2.0);
     let p = fit.params;
