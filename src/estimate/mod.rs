@@ -2,12 +2,15 @@
 //! - [`umbmark`]: Borenstein's UMBmark (x, y and averaged forms) and the exact position-based
 //!   Gauss–Newton alternative;
 //! - [`heading`]: the exact heading method (closed form, least squares over runs, encoder sums);
+//! - [`gyro`]: wheels against the gyro over intervals of ordinary driving (E_d, E_b/E_s) and
+//!   the effective wheelbase by turn rate;
 //! - [`nonsys`]: the non-systematic constants k_r, k_l from repeated back-and-forth runs;
 //! - [`uncertainty`]: confidence intervals and the run bootstrap.
 //!
 //! All factor estimates are **belief-relative** (math.md §3.2): apply them with
 //! [`crate::model::WheelParams::corrected`].
 
+pub mod gyro;
 pub mod heading;
 pub mod legs;
 pub mod nonsys;
