@@ -151,6 +151,23 @@ codes! {
     NothingEstimated = "nothing-estimated", Error;
     /// The recording's path does not match `--robot-id-from`.
     RobotIdUnmatched = "robot-id-unmatched", Error;
+    // --- the gyro method (ordinary driving, wheels + gyro)
+    /// The gyro method gave no estimate (no driving between standstills, no standstill for
+    /// the bias, or driving that does not separate the wheels); the message says which.
+    GyroMethodUnestimated = "gyro-method-unestimated", Warning;
+    /// The gyro's heading changes do not follow the wheels' (wrong axis, unrelated sensor).
+    GyroUnmatched = "gyro-unmatched", Error;
+    /// The gyro turns opposite to the wheels (IMU upside down, or wheels swapped).
+    GyroOpposite = "gyro-opposite", Error;
+    /// No ground-truth turns measured the gyro's scale factor, which enters the gyro
+    /// method's E_b one to one and is not in its interval.
+    GyroScaleUnmeasured = "gyro-scale-unmeasured", Info;
+    /// The gyro method's residuals do not follow their noise model; its intervals may be too
+    /// narrow.
+    GyroResidualsUnexplained = "gyro-residuals-unexplained", Warning;
+    /// The wheels' and the gyro's yaw rates disagree by far more than a geometry error, or
+    /// their ratio depends on the turn rate: the wheelbase multiplier absorbs slip.
+    MultiplierAbsorbsSlip = "multiplier-absorbs-slip", Warning;
 }
 
 impl fmt::Display for Code {

@@ -3,6 +3,7 @@
 
 pub mod config;
 pub mod extract;
+pub mod gyro_method;
 pub mod measure;
 pub mod pipeline;
 pub mod report;

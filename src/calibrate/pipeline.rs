@@ -28,6 +28,8 @@ pub enum Method {
     Heading,
     Umbmark,
     Trajectory,
+    /// Wheels against the gyro over ordinary driving (`methods.gyro`).
+    Gyro,
 }
 
 #[derive(Clone, Debug)]
@@ -223,6 +225,8 @@ pub struct Calibration {
     pub agreement: Vec<super::trajectory::Agreement>,
     /// Distance scale E_s (None without straight legs measured at both ends).
     pub scale: Option<ScaleEstimate>,
+    /// The gyro method: wheels against the gyro over any driving (None without a gyro).
+    pub gyro: Option<super::gyro_method::GyroEstimate>,
     pub warnings: Vec<Diagnosis>,
 }
 
@@ -245,6 +249,7 @@ impl Calibration {
             trajectory: None,
             agreement: Vec::new(),
             scale: None,
+            gyro: None,
             warnings: Vec::new(),
         }
     }
@@ -419,6 +424,17 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         Some(f) => Some(nonsys_from_legs(f, &legs, &seg)),
         None => estimate_nonsys(s, &seg, &measures, opt, &reference, &mut warnings),
     };
+    let gyro = super::gyro_method::estimate(
+        &super::gyro_method::Inputs {
+            signals: s,
+            segmentation: &seg,
+            bias: gyro_bias.as_ref(),
+            gyro_scale: gyro_scale.as_ref(),
+            scale: scale.as_ref(),
+        },
+        opt,
+        &mut warnings,
+    );
     let (mut umb, mut heading) = (umb, heading);
     model_based_intervals(
         s,
@@ -480,6 +496,7 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         trajectory: None,
         agreement: Vec::new(),
         scale,
+        gyro,
         warnings,
     }
 }

@@ -53,6 +53,83 @@ pub struct ControllerParams {
     pub wheel_separation_multiplier: f64,
     pub left_wheel_radius_multiplier: f64,
     pub right_wheel_radius_multiplier: f64,
+    /// diff_drive_controller's covariance diagonals from k_r, k_l (None without k or
+    /// without driving to take the typical speed from).
+    pub covariance: Option<ControllerCovariance>,
+}
+
+/// `pose_covariance_diagonal` and `twist_covariance_diagonal` for diff_drive_controller from
+/// the floor noise k_r, k_l (paper eq. 10) at the robot's typical speed and turn rate.
+#[derive(Clone, Debug, Serialize)]
+pub struct ControllerCovariance {
+    /// x, y, z, roll, pitch, yaw: the pose's growth over `horizon_s` of driving.
+    pub pose_covariance_diagonal: [f64; 6],
+    /// vx, vy, vz, wx, wy, wz: velocities from one `publish_period_s` of wheel increments.
+    pub twist_covariance_diagonal: [f64; 6],
+    pub k_r: f64,
+    pub k_l: f64,
+    /// Where k came from: "straight_legs", "back_and_forth_runs" or "gyro_residuals".
+    pub k_source: &'static str,
+    /// Typical (median) speed and turn rate while driving, from the recording.
+    pub speed_mps: f64,
+    pub turn_rate_radps: f64,
+    pub wheelbase_m: f64,
+    pub publish_period_s: f64,
+    pub horizon_s: f64,
+    pub assumptions: String,
+}
+
+/// The controller's default publish rate (ROS 1 diff_drive_controller `publish_rate`), Hz.
+pub const PUBLISH_RATE_HZ: f64 = 50.0;
+/// Horizon of the pose covariance, s.
+pub const POSE_HORIZON_S: f64 = 1.0;
+/// Variance given to what wheel odometry does not measure (z, roll, pitch and their rates),
+/// as robot vendors' controller configs do.
+pub const UNMEASURED_VARIANCE: f64 = 1e6;
+
+/// The covariances from k_r, k_l at speed v and turn rate ω over the wheelbase b: the wheels
+/// travel |v ± ωb/2| per second with variance k per metre (eq. 10). Over one publish period
+/// dt the velocity estimates have var(vx) = (k_r|v_R| + k_l|v_L|)/(4 dt) and
+/// var(wz) = (k_r|v_R| + k_l|v_L|)/(b² dt); over the horizon H the pose has the straight-line
+/// closed forms (math.md §4.2) var(x) = K H/4, var(yaw) = K H/b², var(y) = K H·(vH)²/(3b²)
+/// with K = k_r|v_R| + k_l|v_L|.
+pub fn controller_covariance(
+    k_r: f64,
+    k_l: f64,
+    k_source: &'static str,
+    speed_mps: f64,
+    turn_rate_radps: f64,
+    wheelbase_m: f64,
+) -> Option<ControllerCovariance> {
+    let ok = |v: f64| v.is_finite() && v >= 0.0;
+    if !(ok(k_r) && ok(k_l) && ok(speed_mps) && ok(turn_rate_radps) && wheelbase_m > 0.0) {
+        return None;
+    }
+    let (dt, h, b) = (1.0 / PUBLISH_RATE_HZ, POSE_HORIZON_S, wheelbase_m);
+    let v_r = (speed_mps + 0.5 * turn_rate_radps * b).abs();
+    let v_l = (speed_mps - 0.5 * turn_rate_radps * b).abs();
+    let rate = k_r * v_r + k_l * v_l;
+    let vx = rate / (4.0 * dt);
+    let wz = rate / (b * b * dt);
+    let x = rate * h / 4.0;
+    let yaw = rate * h / (b * b);
+    let y = rate * h * (speed_mps * h).powi(2) / (3.0 * b * b);
+    let u = UNMEASURED_VARIANCE;
+    Some(ControllerCovariance {
+        pose_covariance_diagonal: [x, y, u, u, u, yaw],
+        twist_covariance_diagonal: [vx, vx, u, u, u, wz],
+        k_r,
+        k_l,
+        k_source,
+        speed_mps,
+        turn_rate_radps,
+        wheelbase_m,
+        publish_period_s: dt,
+        horizon_s: h,
+        assumptions: format!(
+            "floor noise only (eq. 10: wheel travel variance k per metre, k_r = {k_r:.2e}, k_l = {k_l:.2e} m from {k_source}); typical driving {speed_mps:.2} m/s and {turn_rate_radps:.2} rad/s (medians of the recording); twist from one publish period of {dt} s of wheel increments ({PUBLISH_RATE_HZ} Hz, the controller's default publish_rate; scale by 50/your rate); pose: growth over {h} s of such driving (the odometry's covariance grows without bound, so a constant can only describe a horizon: robot_localization in differential mode uses it over its own update period); vy given the vx variance (the no-sideslip constraint makes it 0, but slip is not); z, roll, pitch and their rates are not measured by wheel odometry ({u:e}); systematic errors (E_b, E_d, E_s) are assumed calibrated away"
+        ),
+    })
 }
 
 pub fn controller_params(
@@ -71,7 +148,28 @@ pub fn controller_params(
         ),
         // Absolute radii and wheelbase: no separate distance scale.
         Method::Trajectory => (c.trajectory.as_ref()?.wheels(), 1.0),
+        Method::Gyro => {
+            let gy = c.gyro.as_ref()?;
+            (gy.params, gy.e_s_assumed)
+        }
     };
+    let covariance = c.gyro.as_ref().and_then(|gy| {
+        let (k_r, k_l, src) = match &c.nonsystematic {
+            Some(n) => (n.k_r, n.k_l, n.source),
+            None => {
+                let k = gy.residual_check.k_equal_m;
+                (k, k, "gyro_residuals")
+            }
+        };
+        controller_covariance(
+            k_r,
+            k_l,
+            src,
+            gy.driving.speed_mps,
+            gy.driving.turn_rate_radps,
+            params.wheelbase * e_s,
+        )
+    });
     let (ws, l, r) = params.multipliers(g);
     // The distance scale E_s (straight legs against ground truth) corrects the radius; the
     // wheelbase scales with it, since E_b is measured from headings at the radius used.
@@ -82,6 +180,7 @@ pub fn controller_params(
         wheel_separation_multiplier: ws,
         left_wheel_radius_multiplier: l,
         right_wheel_radius_multiplier: r,
+        covariance,
     })
 }
 
@@ -95,10 +194,15 @@ pub fn ros2_control_yaml(p: &ControllerParams, controller: &str, ros1: bool) -> 
             Method::Heading => "heading",
             Method::Umbmark => "UMBmark",
             Method::Trajectory => "trajectory",
+            Method::Gyro => "gyro",
         }
     );
     if p.method == Method::Trajectory {
         let _ = writeln!(s, "# wheel_separation and wheel_radius below; absolute radii and wheelbase from driving against a pose reference.");
+    } else if p.method == Method::Gyro {
+        let _ = writeln!(s, "# wheel_separation and wheel_radius below, from the gyro against the wheels over ordinary driving.");
+        let _ = writeln!(s, "# The gyro sees E_b/E_s: wheel_radius and wheel_separation carry E_s from straight legs against");
+        let _ = writeln!(s, "# ground truth when measured (else 1), and a gyro scale-factor error enters the separation one to one.");
     } else {
         let _ = writeln!(
             s,
@@ -121,6 +225,34 @@ pub fn ros2_control_yaml(p: &ControllerParams, controller: &str, ros1: bool) -> 
             ),
         ] {
             let _ = writeln!(s, "{indent}{k}: {v:.6}");
+        }
+    };
+    if let Some(c) = &p.covariance {
+        let _ = writeln!(
+            s,
+            "# pose_covariance_diagonal / twist_covariance_diagonal: {}",
+            c.assumptions
+        );
+    }
+    let keys = |s: &mut String, indent: &str| {
+        keys(s, indent);
+        if let Some(c) = &p.covariance {
+            let list = |v: &[f64; 6]| {
+                v.iter()
+                    .map(|x| format!("{x:e}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            let _ = writeln!(
+                s,
+                "{indent}pose_covariance_diagonal: [{}]",
+                list(&c.pose_covariance_diagonal)
+            );
+            let _ = writeln!(
+                s,
+                "{indent}twist_covariance_diagonal: [{}]",
+                list(&c.twist_covariance_diagonal)
+            );
         }
     };
     let _ = writeln!(s, "{controller}:\n  ros__parameters:");
@@ -158,7 +290,9 @@ pub fn json_report(
             "umbmark": method_json(&c.umbmark),
             "heading": method_json(&c.heading),
             "trajectory": serde_json::to_value(&c.trajectory).unwrap_or(Value::Null),
+            "gyro": serde_json::to_value(&c.gyro).unwrap_or(Value::Null),
         },
+        "slip": c.gyro.as_ref().and_then(|g| g.slip.as_ref()),
         "agreement": c.agreement,
         "verification": c.verification,
         "verification_wheels": c.verification_wheels,
@@ -333,6 +467,18 @@ pub fn text_report(
             }
         }
     }
+    if let Some(g) = &c.gyro {
+        let _ = writeln!(
+            s,
+            "  {:<8} {:>9.5} {:>22} {:>9.5} {:>22} {:>5}  (E_b/E_s; intervals of driving, not runs)",
+            "gyro",
+            g.e_b,
+            fmt_ci(g.e_b_ci95, 5),
+            g.e_d,
+            fmt_ci(g.e_d_ci95, 5),
+            g.intervals_used
+        );
+    }
     match &c.scale {
         Some(sc) => {
             let _ = writeln!(
@@ -358,6 +504,7 @@ pub fn text_report(
         }
     }
     trajectory_text(&mut s, c);
+    gyro_text(&mut s, c);
     if !c.verification.is_empty() {
         let _ = writeln!(s, "\nVerification: final position error per run when replayed with each parameter set [m]");
         if let Some(w) = &c.verification_wheels {
@@ -428,6 +575,21 @@ pub fn text_report(
             "\ndiff_drive_controller ({:?}): wheel_separation_multiplier {:.6}, left_wheel_radius_multiplier {:.6}, right_wheel_radius_multiplier {:.6}",
             p.method, p.wheel_separation_multiplier, p.left_wheel_radius_multiplier, p.right_wheel_radius_multiplier
         );
+        if let Some(cv) = &p.covariance {
+            let list = |v: &[f64; 6]| {
+                v.iter()
+                    .map(|x| format!("{x:.2e}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            let _ = writeln!(
+                s,
+                "  pose_covariance_diagonal [{}]\n  twist_covariance_diagonal [{}]\n  ({})",
+                list(&cv.pose_covariance_diagonal),
+                list(&cv.twist_covariance_diagonal),
+                cv.assumptions
+            );
+        }
     }
     let warnings: Vec<&Diagnosis> = extra_warnings.iter().chain(&c.warnings).collect();
     if !warnings.is_empty() {
@@ -520,5 +682,68 @@ fn fmt_ci_e(v: [f64; 2]) -> String {
         format!("[{:.3e}, {:.3e}]", v[0], v[1])
     } else {
         "(n/a)".into()
+    }
+}
+
+/// The gyro method's section: estimate, residual check and, when it applies, the effective
+/// wheelbase by turn rate.
+fn gyro_text(s: &mut String, c: &Calibration) {
+    let Some(g) = &c.gyro else {
+        return;
+    };
+    let _ = writeln!(
+        s,
+        "\nGyro method (wheels against the gyro over {} intervals of driving, {} left out; no runs or ground truth needed)",
+        g.intervals_used, g.intervals_rejected
+    );
+    let _ = writeln!(
+        s,
+        "  E_b {:.5} {}   E_d {:.5} {}   (E_b at E_s = {:.5})",
+        g.e_b,
+        fmt_ci(g.e_b_ci95, 5),
+        g.e_d,
+        fmt_ci(g.e_d_ci95, 5),
+        g.e_s_assumed
+    );
+    let _ = writeln!(s, "  intervals: {}", g.uncertainty);
+    let r = &g.residual_check;
+    let _ = writeln!(
+        s,
+        "  residuals: {:.1} % beyond 1.96 sd (5 % expected), mean z² {:.2} (gyro-dominated) / {:.2} (floor-dominated); k = {:.2e} m (k_r = k_l) from the floor part; correlation gyro vs wheels {:.4}",
+        100.0 * r.beyond_1_96,
+        r.z2_gyro_dominated,
+        r.z2_travel_dominated,
+        r.k_equal_m,
+        r.correlation
+    );
+    if let Some(sl) = &g.slip {
+        let _ = writeln!(
+            s,
+            "  effective wheelbase by turn rate (the multiplier absorbs slip: {}):",
+            sl.reasons.join(", ")
+        );
+        let _ = writeln!(
+            s,
+            "    {:>12} {:>12} {:>22} {:>9}",
+            "rate rad/s", "wheelbase m", "95 % CI", "intervals"
+        );
+        for p in &sl.effective_wheelbase_by_turn_rate {
+            let _ = writeln!(
+                s,
+                "    {:>12.3} {:>12.4} {:>22} {:>9}",
+                p.turn_rate_radps,
+                p.wheelbase_m,
+                fmt_ci(p.ci95, 4),
+                p.intervals
+            );
+        }
+        let _ = writeln!(
+            s,
+            "    slope {:+.4} m per rad/s {}, p = {:.1e}; best single wheel_separation_multiplier {:.5}",
+            sl.slope_m_per_radps,
+            fmt_ci(sl.slope_ci95, 4),
+            sl.p_value,
+            sl.best_multiplier
+        );
     }
 }

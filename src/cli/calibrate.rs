@@ -108,6 +108,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
             && c.umbmark.is_none()
             && c.nonsystematic.is_none()
             && c.trajectory.is_none()
+            && c.gyro.is_none()
         {
             nothing.push(names.join(", "));
         }

@@ -516,8 +516,9 @@ pub struct RateCurve {
 
 /// Effective wheelbase by turn rate: the intervals (typically short, ~1 s, so each has one
 /// turn rate) are binned by |Δθ_gyro|/T into `edges` (rad/s, increasing); in each bin the
-/// one-parameter fit Δθ_gyro = s·(c_R Δφ_R − c_L Δφ_L) with the weights of `fit`'s residual
-/// model gives b_eff = b_fit / s, its interval inflated by the bin's own scatter when that
+/// one-parameter fit of the turning part, Δθ_gyro − ½(c_R − c_L)(Δφ_R + Δφ_L) =
+/// s·½(c_R + c_L)(Δφ_R − Δφ_L), with the weights of `fit`'s residual model gives
+/// b_eff = b_fit / s, its interval inflated by the bin's own scatter when that
 /// exceeds the model. Bins with fewer than `min_per_bin` intervals are left out.
 pub fn by_turn_rate(
     iv: &[GyroInterval],
@@ -539,10 +540,13 @@ pub fn by_turn_rate(
             if rate < lo || rate >= hi {
                 continue;
             }
-            let x = row(i);
-            let pred = c[0] * x[0] + c[1] * x[1];
+            // c_R Δφ_R − c_L Δφ_L = ½(c_R + c_L)(Δφ_R − Δφ_L) + ½(c_R − c_L)(Δφ_R + Δφ_L):
+            // the first part turns with the wheelbase, the second is the straight-line
+            // curvature of unequal wheels, kept at the fit's value.
+            let turning = 0.5 * (c[0] + c[1]) * (i.right_rad - i.left_rad);
+            let curvature = 0.5 * (c[0] - c[1]) * (i.right_rad + i.left_rad);
             let v = variance(i, belief, model, fit.slip_var_per_m, c);
-            rows.push((pred, i.gyro_rad, v, rate));
+            rows.push((turning, i.gyro_rad - curvature, v, rate));
         }
         if rows.len() < min_per_bin.max(3) {
             continue;

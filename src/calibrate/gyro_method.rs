@@ -1,0 +1,582 @@
+//! The gyro method in the pipeline: calibration from ordinary driving with wheels and a gyro,
+//! no runs and no ground truth needed. The driving between standstills is cut into intervals
+//! (at the standstills, and long stretches at their calmest instants), each interval's wheel
+//! rotations and bias-free gyro heading change go to [`crate::estimate::gyro::fit`], and the
+//! result becomes `methods.gyro` in the report (with `slip` when the wheels' yaw rate and the
+//! gyro's disagree by far more than a geometry error, or depend on the turn rate).
+//!
+//! The gyro is the scale: a gyro scale-factor error s enters E_b one to one (E_b comes out as
+//! E_b·(1 + s)). Where ground-truth turns measured it (the pipeline's gyro scale check), the
+//! gyro is corrected by it and its standard error goes into the E_b interval; without ground
+//! truth the report says that the interval does not contain it.
+
+use super::measure::Signals;
+use super::pipeline::{GyroScale, Options, ScaleEstimate};
+use crate::diagnosis::{warn, Code, Diagnosis};
+use crate::estimate::gyro::{self, GyroError, GyroFit, GyroInterval, RateCurve, ResidualModel};
+use crate::model::WheelParams;
+use crate::segment::Segmentation;
+use crate::signals::gyro::{integrate, BiasEstimate};
+use crate::signals::{largest_gap_s, lower_bound, GyroTrack, WheelTrack};
+use serde::Serialize;
+
+/// Target length of the intervals the calibration is fitted on, s: stretches of driving
+/// between standstills longer than 1.5× this are split.
+pub const INTERVAL_S: f64 = 10.0;
+
+/// Length of the short intervals the turn-rate curve is made from, s.
+pub const RATE_INTERVAL_S: f64 = 1.0;
+
+/// An interval is left out when the gyro (or the wheels) has a gap longer than this inside it.
+const MAX_GAP_S: f64 = 0.25;
+
+/// Intervals turning slower than this (rad/s) carry little on the wheelbase and are left out
+/// of the turn-rate curve.
+const MIN_TURN_RATE: f64 = 0.05;
+
+/// A wheelbase factor this far from 1 is no geometry error: the wheels slip (skid-steer).
+const SLIP_FACTOR: f64 = 0.25;
+
+/// `methods.gyro` in the JSON report.
+#[derive(Clone, Debug, Serialize)]
+pub struct GyroEstimate {
+    /// Wheelbase factor relative to the belief at the distance scale `e_s_assumed` (what the
+    /// gyro sees is E_b/E_s).
+    pub e_b: f64,
+    pub e_d: f64,
+    pub e_b_ci95: [f64; 2],
+    pub e_d_ci95: [f64; 2],
+    /// Distance scale the parameters use: 1, or E_s from straight legs against ground truth.
+    pub e_s_assumed: f64,
+    pub intervals_used: usize,
+    /// Intervals left out: outliers of the fit and intervals with a data gap.
+    pub intervals_rejected: usize,
+    /// How the intervals were made, in words (including what they do not contain).
+    pub uncertainty: String,
+    /// The residuals against their model.
+    pub residual_check: ResidualCheck,
+    /// The corrected wheel parameters (belief with the estimate applied).
+    #[serde(skip)]
+    pub params: WheelParams,
+    #[serde(skip)]
+    pub fit: GyroFit,
+    /// (start, end) ns of every interval given to the fit, in order (`fit.inlier` says which
+    /// were used).
+    #[serde(skip)]
+    pub spans_ns: Vec<(i64, i64)>,
+    /// The effective wheelbase by turn rate, when it applies (top-level `slip` in the JSON).
+    #[serde(skip)]
+    pub slip: Option<Slip>,
+    /// Median speed and turn rate while moving (for the controller's covariances).
+    #[serde(skip)]
+    pub driving: DrivingStats,
+}
+
+/// The residuals against the model they were weighted by.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct ResidualCheck {
+    /// Gyro white-noise density from the standstills, rad/s/√Hz.
+    pub gyro_noise_density: f64,
+    /// Standard error of the standstill bias, rad/s.
+    pub gyro_bias_se: f64,
+    /// Heading variance per metre of wheel travel beyond the gyro's noise (floor slip), rad²/m.
+    pub slip_var_per_m: f64,
+    /// k = κ·b², m (eq. 10 with k_r = k_l).
+    pub k_equal_m: f64,
+    /// Share of used intervals beyond 1.96 model sd (≈ 0.05 when the model holds).
+    pub beyond_1_96: f64,
+    /// Mean squared normalised residual where the gyro's noise dominates and where the floor's
+    /// does (both ≈ 1 when the split is right).
+    pub z2_gyro_dominated: f64,
+    pub z2_travel_dominated: f64,
+    /// Correlation between the gyro's and the wheels' heading changes.
+    pub correlation: f64,
+}
+
+/// Top-level `slip` in the JSON: the effective wheelbase by turn rate.
+#[derive(Clone, Debug, Serialize)]
+pub struct Slip {
+    pub effective_wheelbase_by_turn_rate: Vec<RatePoint>,
+    /// The best single wheel_separation_multiplier for the driven mix (the gyro method's).
+    pub best_multiplier: f64,
+    /// Slope of the effective wheelbase against the turn rate, m per rad/s, with its 95 % CI.
+    pub slope_m_per_radps: f64,
+    pub slope_ci95: [f64; 2],
+    /// Probability of the bins' spread if the wheelbase did not depend on the turn rate.
+    pub p_value: f64,
+    /// Why it is reported: "far-from-geometry", "turn-rate-dependent" or both.
+    pub reasons: Vec<&'static str>,
+}
+
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct RatePoint {
+    pub turn_rate_radps: f64,
+    pub wheelbase_m: f64,
+    pub ci95: [f64; 2],
+    pub intervals: usize,
+}
+
+/// Typical motion while driving.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct DrivingStats {
+    /// Median |v| over the moving intervals, m/s.
+    pub speed_mps: f64,
+    /// Median |ω| over the moving intervals, rad/s.
+    pub turn_rate_radps: f64,
+    /// Median wheel sample period, s.
+    pub wheel_period_s: f64,
+}
+
+/// The still parts (hand moves cut out), in order.
+fn still_parts(seg: &Segmentation) -> Vec<(i64, i64)> {
+    let mut out = Vec::new();
+    for &st in &seg.stops {
+        match seg.hand_move_in(st) {
+            Some(h) => {
+                out.push((st.0, h.start_ns));
+                out.push((h.end_ns, st.1));
+            }
+            None => out.push(st),
+        }
+    }
+    out.retain(|s| s.1 > s.0);
+    out
+}
+
+/// Wheel angles at `t` (linear interpolation, clamped).
+fn wheels_at(w: &WheelTrack, t: i64) -> (f64, f64) {
+    let i = lower_bound(&w.t_ns, t);
+    if i == 0 {
+        return (w.right_rad[0], w.left_rad[0]);
+    }
+    if i >= w.t_ns.len() {
+        let k = w.t_ns.len() - 1;
+        return (w.right_rad[k], w.left_rad[k]);
+    }
+    let (t0, t1) = (w.t_ns[i - 1], w.t_ns[i]);
+    let f = if t1 > t0 {
+        (t - t0) as f64 / (t1 - t0) as f64
+    } else {
+        0.0
+    };
+    (
+        w.right_rad[i - 1] + f * (w.right_rad[i] - w.right_rad[i - 1]),
+        w.left_rad[i - 1] + f * (w.left_rad[i] - w.left_rad[i - 1]),
+    )
+}
+
+/// Each interval reaches this far into the standstills on either side, ns (at most half of
+/// the standstill): a stop's detected edge can lie in the last few centimetres of motion,
+/// where a clock offset between the gyro and the wheels would cost heading.
+const STOP_PAD_NS: i64 = 300_000_000;
+
+/// The stretches of driving between standstills, (start, end) ns, reaching into the
+/// standstills by [`STOP_PAD_NS`].
+fn moving_stretches(w: &WheelTrack, seg: &Segmentation) -> Vec<(i64, i64)> {
+    let (Some(&first), Some(&last)) = (w.t_ns.first(), w.t_ns.last()) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    let mut from = first;
+    for (a, b) in still_parts(seg) {
+        let pad = STOP_PAD_NS.min((b - a) / 2);
+        if a > from {
+            out.push((from, (a + pad).min(last)));
+        }
+        from = from.max(b - pad);
+    }
+    if last > from {
+        out.push((from, last));
+    }
+    out.retain(|s| s.1 - s.0 >= 200_000_000);
+    out
+}
+
+/// Cuts a stretch into pieces of about `len_s`, each cut at the wheel sample with the
+/// smallest believed yaw rate within a quarter piece of the even cut (so that a clock offset
+/// between gyro and wheels costs little).
+fn split(w: &WheelTrack, belief: &WheelParams, (a, b): (i64, i64), len_s: f64) -> Vec<(i64, i64)> {
+    let dur = (b - a) as f64 * 1e-9;
+    let m = (dur / len_s).round().max(1.0) as usize;
+    if m == 1 || dur < 1.5 * len_s {
+        return vec![(a, b)];
+    }
+    let piece = (b - a) / m as i64;
+    let yaw_rate = |k: usize| -> f64 {
+        if k == 0 || k >= w.t_ns.len() {
+            return f64::INFINITY;
+        }
+        let dt = (w.t_ns[k] - w.t_ns[k - 1]) as f64 * 1e-9;
+        if dt <= 0.0 {
+            return f64::INFINITY;
+        }
+        ((belief.r_right * (w.right_rad[k] - w.right_rad[k - 1])
+            - belief.r_left * (w.left_rad[k] - w.left_rad[k - 1]))
+            / belief.wheelbase
+            / dt)
+            .abs()
+    };
+    let mut cuts = vec![a];
+    for j in 1..m {
+        let even = a + j as i64 * piece;
+        let lo = lower_bound(&w.t_ns, even - piece / 4);
+        let hi = lower_bound(&w.t_ns, even + piece / 4);
+        let best = (lo..hi)
+            .filter(|&k| w.t_ns[k] > *cuts.last().unwrap_or(&a))
+            .min_by(|&x, &y| yaw_rate(x).total_cmp(&yaw_rate(y)))
+            .map_or(even, |k| w.t_ns[k]);
+        cuts.push(best);
+    }
+    cuts.push(b);
+    cuts.windows(2)
+        .filter(|c| c[1] > c[0])
+        .map(|c| (c[0], c[1]))
+        .collect()
+}
+
+/// Intervals of driving: (spans, intervals, left out for data gaps).
+pub fn intervals(
+    w: &WheelTrack,
+    g: &GyroTrack,
+    seg: &Segmentation,
+    belief: &WheelParams,
+    bias: f64,
+    gyro_scale: f64,
+    len_s: f64,
+) -> (Vec<(i64, i64)>, Vec<GyroInterval>, usize) {
+    let (mut spans, mut out, mut gaps) = (Vec::new(), Vec::new(), 0);
+    let (Some(&g0), Some(&g1)) = (g.t_ns.first(), g.t_ns.last()) else {
+        return (spans, out, 0);
+    };
+    for st in moving_stretches(w, seg) {
+        for (a, b) in split(w, belief, st, len_s) {
+            if a < g0 || b > g1 {
+                gaps += 1;
+                continue;
+            }
+            if largest_gap_s(&g.t_ns, a, b) > MAX_GAP_S
+                || largest_gap_s(&w.t_ns, a, b) > 2.0 * MAX_GAP_S
+            {
+                gaps += 1;
+                continue;
+            }
+            let (r0, l0) = wheels_at(w, a);
+            let (r1, l1) = wheels_at(w, b);
+            spans.push((a, b));
+            out.push(GyroInterval {
+                right_rad: r1 - r0,
+                left_rad: l1 - l0,
+                gyro_rad: integrate(g, bias, a, b) / (1.0 + gyro_scale),
+                duration_s: (b - a) as f64 * 1e-9,
+            });
+        }
+    }
+    (spans, out, gaps)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Everything the pipeline knows that the gyro method uses.
+pub struct Inputs<'a> {
+    pub signals: &'a Signals,
+    pub segmentation: &'a Segmentation,
+    pub bias: Option<&'a BiasEstimate>,
+    pub gyro_scale: Option<&'a GyroScale>,
+    pub scale: Option<&'a ScaleEstimate>,
+}
+
+/// The gyro method; `None` (with a diagnosis saying why) when it cannot be made.
+pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Option<GyroEstimate> {
+    let g = x.signals.gyro.as_ref()?;
+    let w = &x.signals.wheels;
+    if w.len() < 2 {
+        return None;
+    }
+    let Some(bias) = x.bias else {
+        warnings.push(warn(
+            Code::GyroMethodUnestimated,
+            "gyro method not estimated: it needs the gyro bias from standstills (stop for a few seconds now and then while recording)",
+        ));
+        return None;
+    };
+    let belief = &opt.belief;
+    let applied = x.gyro_scale.filter(|s| s.applied);
+    let s_corr = applied.map_or(0.0, |s| s.scale_error);
+    let (spans, iv, gaps) = intervals(w, g, x.segmentation, belief, bias.bias, s_corr, INTERVAL_S);
+    let period = median(
+        g.t_ns
+            .windows(2)
+            .map(|p| (p[1] - p[0]) as f64 * 1e-9)
+            .collect(),
+    );
+    let model = ResidualModel {
+        gyro_density: bias.noise_sd * period.max(0.0).sqrt(),
+        bias_se: bias.std_error,
+        tick_rad: std::f64::consts::TAU / opt.geometry.ticks_per_rev.max(1) as f64,
+        scale_sd: x.gyro_scale.map_or(0.0, |s| s.sd),
+    };
+    if iv.is_empty() {
+        warnings.push(warn(
+            Code::GyroMethodUnestimated,
+            format!(
+                "gyro method not estimated: no driving with gyro data between the standstills ({} wheel samples, {} stretch(es) left out for gaps)",
+                w.len(),
+                gaps
+            ),
+        ));
+        return None;
+    }
+    let o = gyro::Options {
+        level: opt.level,
+        ..gyro::Options::default()
+    };
+    let fit = match gyro::fit(&iv, belief, &model, &o) {
+        Ok(f) => f,
+        Err(e) => {
+            let (code, what) = match &e {
+                GyroError::Unmatched { .. } => (
+                    Code::GyroUnmatched,
+                    "check [gyro] topic and rate (the yaw axis may be x or y, or the IMU is not on this robot)",
+                ),
+                GyroError::Opposite { .. } => (
+                    Code::GyroOpposite,
+                    "the IMU is upside down (negate the rate) or the wheels are swapped or one encoder's sign is inverted",
+                ),
+                _ => (Code::GyroMethodUnestimated, "drive curves, straight lines and turns both ways, with standstills now and then"),
+            };
+            warnings.push(warn(
+                code,
+                format!(
+                    "gyro method not estimated from {} intervals of driving: {e}; {what}",
+                    iv.len()
+                ),
+            ));
+            return None;
+        }
+    };
+    let e_s = x.scale.map_or(1.0, |s| s.e_s);
+    let params = belief.corrected(fit.factors);
+    let ci = |i: &crate::estimate::Interval| [i.lo, i.hi];
+    let mut how = format!(
+        "Wald from the weighted least squares over {} intervals of about {INTERVAL_S:.0} s (residual model: gyro noise {:.1e} rad/s/√Hz × √T, floor slip {:.2e} rad²/m of wheel travel, ±½ tick quantisation at both ends) combined with the standstill bias's standard error {:.1e} rad/s",
+        fit.intervals_used, model.gyro_density, fit.slip_var_per_m, model.bias_se
+    );
+    match x.gyro_scale {
+        Some(s) => how.push_str(&format!(
+            " and the gyro scale's standard error {:.1e} (measured against {} ground-truth turns{})",
+            s.sd,
+            s.turns_used,
+            if s.applied { ", corrected" } else { ", not significant" }
+        )),
+        None => {
+            how.push_str("; a gyro scale-factor error s enters E_b one to one (E_b comes out as E_b·(1 + s)) and is NOT in the interval: no ground truth measured it");
+            warnings.push(warn(
+                Code::GyroScaleUnmeasured,
+                "gyro method: a gyro scale-factor error enters E_b one to one (MEMS gyros: 0.1-1 %) and no ground-truth turns measured it; the E_b interval does not contain it",
+            ));
+        }
+    }
+    if e_s == 1.0 {
+        how.push_str("; E_s = 1 assumed (the gyro sees E_b/E_s)");
+    }
+    let check = ResidualCheck {
+        gyro_noise_density: model.gyro_density,
+        gyro_bias_se: model.bias_se,
+        slip_var_per_m: fit.slip_var_per_m,
+        k_equal_m: fit.slip_var_per_m * (fit.factors.e_b * belief.wheelbase).powi(2),
+        beyond_1_96: fit.beyond_1_96,
+        z2_gyro_dominated: fit.z2_gyro_dominated,
+        z2_travel_dominated: fit.z2_travel_dominated,
+        correlation: fit.correlation,
+    };
+    residual_warnings(&fit, warnings);
+    let driving = driving_stats(&iv, &fit, belief, w);
+    let mut est = GyroEstimate {
+        e_b: fit.factors.e_b,
+        e_d: fit.factors.e_d,
+        e_b_ci95: ci(&fit.e_b),
+        e_d_ci95: ci(&fit.e_d),
+        e_s_assumed: e_s,
+        intervals_used: fit.intervals_used,
+        intervals_rejected: fit.intervals_rejected + gaps,
+        uncertainty: how,
+        residual_check: check,
+        params,
+        fit,
+        spans_ns: spans,
+        slip: None,
+        driving,
+    };
+    let (_, short, _) = intervals(
+        w,
+        g,
+        x.segmentation,
+        belief,
+        bias.bias,
+        s_corr,
+        RATE_INTERVAL_S,
+    );
+    est.slip = slip(&short, &est, belief, &model, opt, warnings);
+    Some(est)
+}
+
+fn driving_stats(
+    iv: &[GyroInterval],
+    fit: &GyroFit,
+    belief: &WheelParams,
+    w: &WheelTrack,
+) -> DrivingStats {
+    let used = || {
+        iv.iter()
+            .zip(&fit.inlier)
+            .filter(|(_, &u)| u)
+            .map(|(i, _)| i)
+    };
+    DrivingStats {
+        speed_mps: median(
+            used()
+                .map(|i| {
+                    (belief.r_right * i.right_rad + belief.r_left * i.left_rad).abs()
+                        / (2.0 * i.duration_s)
+                })
+                .collect(),
+        ),
+        turn_rate_radps: median(used().map(|i| i.gyro_rad.abs() / i.duration_s).collect()),
+        wheel_period_s: median(
+            w.t_ns
+                .windows(2)
+                .map(|p| (p[1] - p[0]) as f64 * 1e-9)
+                .collect(),
+        ),
+    }
+}
+
+/// A warning when the residuals do not look like the model they were weighted by.
+fn residual_warnings(fit: &GyroFit, warnings: &mut Vec<Diagnosis>) {
+    let n = fit.intervals_used as f64;
+    // Under the model the share beyond 1.96 sd is Binomial(n, 0.05)/n: allow 4 sd of it.
+    let limit = 0.05 + 4.0 * (0.05 * 0.95 / n).sqrt();
+    let split = fit.z2_gyro_dominated.max(fit.z2_travel_dominated)
+        / fit
+            .z2_gyro_dominated
+            .min(fit.z2_travel_dominated)
+            .max(1e-12);
+    if fit.beyond_1_96 > limit || split > 2.5 {
+        warnings.push(warn(
+            Code::GyroResidualsUnexplained,
+            format!(
+                "gyro method: the residuals do not follow their model ({:.1} % beyond 1.96 sd, at most {:.1} % expected; mean squared normalised residual {:.2} where the gyro's noise dominates, {:.2} where the floor's does): its intervals may be too narrow (heavy-tailed slip, a gyro that drifts, or a clock offset between gyro and wheels)",
+                100.0 * fit.beyond_1_96,
+                100.0 * limit,
+                fit.z2_gyro_dominated,
+                fit.z2_travel_dominated
+            ),
+        ));
+    }
+}
+
+/// The effective wheelbase by turn rate from short intervals, reported (with a
+/// `multiplier-absorbs-slip` diagnosis) when E_b is far from any geometry error or the
+/// wheelbase depends on the turn rate.
+fn slip(
+    short: &[GyroInterval],
+    est: &GyroEstimate,
+    belief: &WheelParams,
+    model: &ResidualModel,
+    opt: &Options,
+    warnings: &mut Vec<Diagnosis>,
+) -> Option<Slip> {
+    // Equal-count bins over the intervals that turned at all.
+    let mut rates: Vec<f64> = short
+        .iter()
+        .map(|i| i.gyro_rad.abs() / i.duration_s)
+        .filter(|r| *r >= MIN_TURN_RATE)
+        .collect();
+    rates.sort_by(f64::total_cmp);
+    const BINS: usize = 6;
+    const MIN_PER_BIN: usize = 10;
+    if rates.len() < BINS * MIN_PER_BIN {
+        return None;
+    }
+    let mut edges = vec![MIN_TURN_RATE];
+    for k in 1..BINS {
+        edges.push(rates[k * rates.len() / BINS]);
+    }
+    edges.push(f64::INFINITY);
+    edges.dedup();
+    let curve: RateCurve = gyro::by_turn_rate(
+        short,
+        &est.fit,
+        belief,
+        model,
+        &edges,
+        MIN_PER_BIN,
+        opt.level,
+    )?;
+    let mut reasons = Vec::new();
+    if (est.e_b - 1.0).abs() > SLIP_FACTOR {
+        reasons.push("far-from-geometry");
+    }
+    let sl = curve.slope_m_per_radps;
+    if curve.p_value < 1e-3 && (sl.lo > 0.0 || sl.hi < 0.0) {
+        reasons.push("turn-rate-dependent");
+    }
+    if reasons.is_empty() {
+        return None;
+    }
+    let (best, _, _) = est.params.multipliers(&opt.geometry);
+    let points: Vec<RatePoint> = curve
+        .bins
+        .iter()
+        .map(|b| RatePoint {
+            turn_rate_radps: b.turn_rate_radps,
+            wheelbase_m: b.wheelbase_m.estimate * est.e_s_assumed,
+            ci95: [
+                b.wheelbase_m.lo * est.e_s_assumed,
+                b.wheelbase_m.hi * est.e_s_assumed,
+            ],
+            intervals: b.intervals,
+        })
+        .collect();
+    let range = |f: fn(&RatePoint) -> f64| {
+        points
+            .iter()
+            .map(f)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v), b.max(v))
+            })
+    };
+    let (w_lo, w_hi) = range(|p| p.wheelbase_m);
+    let (r_lo, r_hi) = range(|p| p.turn_rate_radps);
+    warnings.push(warn(
+        Code::MultiplierAbsorbsSlip,
+        format!(
+            "the wheels' yaw rate and the gyro's {}: the effective wheelbase is {:.3}-{:.3} m between {:.2} and {:.2} rad/s (nominal {:.3} m; table `slip`); the wheel_separation_multiplier {:.4} is the best single value for the driving recorded and absorbs wheel slip (skid-steer?), so it holds only for a similar mix of turn rates",
+            match reasons.as_slice() {
+                ["far-from-geometry"] => format!("disagree by far more than a geometry error (E_b {:.3})", est.e_b),
+                ["turn-rate-dependent"] => format!("differ by a ratio that depends on the turn rate (slope {:+.3} m per rad/s, p = {:.1e})", sl.estimate, curve.p_value),
+                _ => format!("disagree by far more than a geometry error (E_b {:.3}) and by a ratio that depends on the turn rate (slope {:+.3} m per rad/s, p = {:.1e})", est.e_b, sl.estimate, curve.p_value),
+            },
+            w_lo,
+            w_hi,
+            r_lo,
+            r_hi,
+            opt.geometry.wheelbase_m,
+            best
+        ),
+    ));
+    Some(Slip {
+        effective_wheelbase_by_turn_rate: points,
+        best_multiplier: best,
+        slope_m_per_radps: sl.estimate * est.e_s_assumed,
+        slope_ci95: [sl.lo * est.e_s_assumed, sl.hi * est.e_s_assumed],
+        p_value: curve.p_value,
+        reasons,
+    })
+}
