@@ -77,8 +77,13 @@ pub struct GyroEstimate {
 pub struct ResidualCheck {
     /// Gyro white-noise density from the standstills, rad/s/√Hz.
     pub gyro_noise_density: f64,
-    /// Standard error of the standstill bias, rad/s.
+    /// The standstill bias removed (robust pooling, [`robust_bias`]), rad/s.
+    pub gyro_bias: f64,
+    /// Its standard error, rad/s (with the windows' extra scatter when the bias wanders).
     pub gyro_bias_se: f64,
+    /// Standstill windows used and left out (not still).
+    pub bias_windows_used: usize,
+    pub bias_windows_rejected: usize,
     /// Heading variance per metre of wheel travel beyond the gyro's noise (floor slip), rad²/m.
     pub slip_var_per_m: f64,
     /// k = κ·b², m (eq. 10 with k_r = k_l).
@@ -274,6 +279,88 @@ pub fn intervals(
     (spans, out, gaps)
 }
 
+/// The gyro bias from standstill windows for the gyro method, robust to windows that are not
+/// still (a slow creep or a push the 2° test lets through): each window's mean rate against
+/// the pooled mean, windows beyond the Bonferroni 1 % limit of their own standard error left
+/// out until none is; the noise from the scatter within windows; and when the windows still
+/// scatter more than their noise allows (a bias that wanders), that extra variance goes into
+/// the standard error.
+pub fn robust_bias(g: &GyroTrack, windows: &[(i64, i64)]) -> Option<BiasEstimate> {
+    struct W {
+        n: f64,
+        mean: f64,
+        ss: f64,
+    }
+    let mut ws: Vec<W> = windows
+        .iter()
+        .filter_map(|&(a, b)| {
+            let (i, j) = (lower_bound(&g.t_ns, a), lower_bound(&g.t_ns, b));
+            if j < i + 3 {
+                return None;
+            }
+            let v = &g.rate[i..j];
+            let n = v.len() as f64;
+            let mean = v.iter().sum::<f64>() / n;
+            Some(W {
+                n,
+                mean,
+                ss: v.iter().map(|x| (x - mean).powi(2)).sum(),
+            })
+        })
+        .collect();
+    let total = ws.len();
+    if total == 0 {
+        return None;
+    }
+    let within = |ws: &[W]| -> f64 {
+        let dof: f64 = ws.iter().map(|w| w.n - 1.0).sum();
+        (ws.iter().map(|w| w.ss).sum::<f64>() / dof.max(1.0)).sqrt()
+    };
+    let pooled = |ws: &[W]| -> f64 {
+        ws.iter().map(|w| w.n * w.mean).sum::<f64>() / ws.iter().map(|w| w.n).sum::<f64>()
+    };
+    let sd = within(&ws);
+    loop {
+        let mu = pooled(&ws);
+        let zcut = crate::estimate::uncertainty::normal_quantile(1.0 - 0.005 / ws.len() as f64).max(3.0);
+        let before = ws.len();
+        // The worst window first, one at a time.
+        let worst = ws
+            .iter()
+            .enumerate()
+            .map(|(k, w)| (k, ((w.mean - mu) / (sd / w.n.sqrt())).abs()))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((k, z)) = worst {
+            if z > zcut && ws.len() > 1 {
+                ws.remove(k);
+            }
+        }
+        if ws.len() == before {
+            break;
+        }
+    }
+    let sd = within(&ws);
+    let mu = pooled(&ws);
+    let n: f64 = ws.iter().map(|w| w.n).sum();
+    let j = ws.len() as f64;
+    // Between-window variance beyond the noise (method of moments), 0 when none.
+    let chi2: f64 = ws.iter().map(|w| w.n * (w.mean - mu).powi(2)).sum::<f64>() / (sd * sd).max(1e-300);
+    let tau2 = if j > 1.0 && chi2 > j - 1.0 {
+        let sum_n2: f64 = ws.iter().map(|w| w.n * w.n).sum();
+        (chi2 - (j - 1.0)) * sd * sd / (n - sum_n2 / n)
+    } else {
+        0.0
+    };
+    Some(BiasEstimate {
+        bias: mu,
+        std_error: (sd * sd / n + tau2 / j).sqrt(),
+        noise_sd: sd,
+        samples: n as usize,
+        windows_used: ws.len(),
+        windows_rejected: total - ws.len(),
+    })
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -298,13 +385,15 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
     if w.len() < 2 {
         return None;
     }
-    let Some(bias) = x.bias else {
+    let Some(pipeline_bias) = x.bias else {
         warnings.push(warn(
             Code::GyroMethodUnestimated,
             "gyro method not estimated: it needs the gyro bias from standstills (stop for a few seconds now and then while recording)",
         ));
         return None;
     };
+    let windows = super::measure::bias_windows(&still_parts(x.segmentation));
+    let bias = &robust_bias(g, &windows).unwrap_or_else(|| pipeline_bias.clone());
     let belief = &opt.belief;
     let applied = x.gyro_scale.filter(|s| s.applied);
     let s_corr = applied.map_or(0.0, |s| s.scale_error);
@@ -387,7 +476,10 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
     }
     let check = ResidualCheck {
         gyro_noise_density: model.gyro_density,
+        gyro_bias: bias.bias,
         gyro_bias_se: model.bias_se,
+        bias_windows_used: bias.windows_used,
+        bias_windows_rejected: bias.windows_rejected,
         slip_var_per_m: fit.slip_var_per_m,
         k_equal_m: fit.slip_var_per_m * (fit.factors.e_b * belief.wheelbase).powi(2),
         beyond_1_96: fit.beyond_1_96,

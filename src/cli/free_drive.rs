@@ -1,12 +1,15 @@
 //! `odocal simulate --free-drive`: random smooth driving with an off-centre pose sensor
-//! (for the trajectory method), written as MCAP plus, optionally, the tuple file.
+//! (for the trajectory method) and optionally an IMU (for the gyro method; `--imu
+//! --no-reference` gives ordinary driving with wheels and IMU only), written as MCAP plus,
+//! optionally, the tuple file.
 
 use super::simulate::Args;
 use super::Outcome;
 use crate::model::execute::NoiseConstants;
 use crate::model::{ErrorFactors, Pose2};
 use crate::signals::intervals::IntervalOptions;
-use crate::sim::free_drive::{simulate_free_drive, FreeDriveSpec, REFERENCE_TOPIC};
+use crate::sim::free_drive::{simulate_free_drive, FreeDriveSpec, SkidSlip, REFERENCE_TOPIC};
+use crate::sim::spec::GyroSpec;
 use anyhow::Result;
 use std::path::PathBuf;
 
@@ -49,6 +52,22 @@ pub struct FreeDriveArgs {
     /// Free driving: interval length of the tuple file, s.
     #[arg(long, default_value_t = 0.5)]
     pub interval_s: f64,
+    /// Free driving: also an IMU on /imu (--imu-rate, --gyro-noise, --gyro-bias,
+    /// --gyro-scale-error), and a controller deadband so that stops are standstills.
+    #[arg(long)]
+    pub imu: bool,
+    /// Free driving: no pose reference (wheels, and the IMU with --imu, only).
+    #[arg(long)]
+    pub no_reference: bool,
+    /// Free driving: standstill at the start, s.
+    #[arg(long, default_value_t = 1.0)]
+    pub free_standstill_s: f64,
+    /// Free driving: skid-steer slip, effective wheelbase b·(BASE + PER·|ω|) (this is BASE).
+    #[arg(long)]
+    pub skid_base: Option<f64>,
+    /// Free driving: skid-steer slip, the rise of b_eff/b per rad/s of turn rate (PER).
+    #[arg(long, default_value_t = 0.0)]
+    pub skid_per_radps: f64,
 }
 
 impl FreeDriveArgs {
@@ -76,6 +95,19 @@ impl FreeDriveArgs {
             encoder_rate_hz: a.more.joint_rate,
             counter_bits: a.more.counter_bits,
             seed: a.seed,
+            gyro: self.imu.then_some(GyroSpec {
+                rate_hz: a.more.imu_rate,
+                noise_density: a.more.gyro_noise,
+                bias_radps: a.more.gyro_bias,
+                scale_error: a.more.gyro_scale_error,
+            }),
+            reference: !self.no_reference,
+            deadband: self.imu,
+            initial_standstill_s: self.free_standstill_s,
+            skid: self.skid_base.map(|base| SkidSlip {
+                base,
+                per_radps: self.skid_per_radps,
+            }),
             ..FreeDriveSpec::default()
         };
         s.geometry.wheel_diameter_m = a.more.wheel_diameter;
@@ -85,6 +117,10 @@ impl FreeDriveArgs {
             s.noise = NoiseConstants::ZERO;
             s.sensor_pos_sd_m = 0.0;
             s.sensor_heading_sd_rad = 0.0;
+            if let Some(g) = &mut s.gyro {
+                g.noise_density = 0.0;
+                g.bias_radps = 0.0;
+            }
         }
         s
     }
@@ -126,7 +162,8 @@ pub fn run(a: &Args) -> Result<Outcome> {
         "seed": spec.seed,
         "duration_s": spec.duration_s,
         "reference_topic": REFERENCE_TOPIC,
-        "messages": {"joint_states": joints, "reference": refs},
+        "messages": {"joint_states": joints, "reference": refs, "imu": d.imu.len()},
+        "factors": spec.factors,
         "intervals": set.intervals.len(),
         "stops": set.stops,
         "hand_moves": set.hand_moves,
@@ -143,8 +180,9 @@ pub fn run(a: &Args) -> Result<Outcome> {
         outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         outln!(
-            "wrote {} ({joints} joint states, {refs} reference poses on {REFERENCE_TOPIC}, {:.0} s of free driving)",
+            "wrote {} ({joints} joint states, {refs} reference poses on {REFERENCE_TOPIC}, {} IMU samples, {:.0} s of free driving)",
             a.out.display(),
+            d.imu.len(),
             spec.duration_s
         );
         if let Some(p) = &f.tuples {
@@ -159,7 +197,16 @@ pub fn run(a: &Args) -> Result<Outcome> {
             truth.sensor_y,
             truth.sensor_theta.to_degrees()
         );
-        outln!("calibrate with: odocal calibrate {} --config CONFIG  (CONFIG: [reference] topic = \"{REFERENCE_TOPIC}\")", a.out.display());
+        if spec.reference {
+            outln!("calibrate with: odocal calibrate {} --config CONFIG  (CONFIG: [reference] topic = \"{REFERENCE_TOPIC}\")", a.out.display());
+        } else {
+            outln!(
+                "truth: E_b {:.5}, E_d {:.5}; calibrate with: odocal calibrate {} --method gyro",
+                spec.factors.e_b,
+                spec.factors.e_d,
+                a.out.display()
+            );
+        }
     }
     Ok(Outcome::Clean)
 }

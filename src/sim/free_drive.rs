@@ -1,9 +1,15 @@
-//! Free driving for the trajectory method: random smooth paths (mixed speed and turn rate,
-//! spot turns, reversing, stops, optional hand moves) of a robot whose true wheels differ
-//! from the nominal ones, sampled by wheel encoders and by a pose sensor mounted off-centre
-//! (pose ℓ on the robot, white noise per sample, rate, stamp latency). Written as a ROS 2
-//! MCAP (`/joint_states`, `/reference/pose`); its tuple file comes from the same samples
-//! through [`crate::signals::intervals::build`], so both paths see identical data.
+//! Free driving for the trajectory method and the gyro method: random smooth paths (mixed
+//! speed and turn rate, spot turns, reversing, stops, optional hand moves) of a robot whose
+//! true wheels differ from the nominal ones, sampled by wheel encoders, by a pose sensor
+//! mounted off-centre (pose ℓ on the robot, white noise per sample, rate, stamp latency; can
+//! be left out) and optionally by a gyro (rate, white noise density, bias, scale error).
+//! Written as a ROS 2 MCAP (`/joint_states`, `/reference/pose`, `/imu`); its tuple file comes
+//! from the same samples through [`crate::signals::intervals::build`], so both paths see
+//! identical data.
+//!
+//! Skid-steer slip (optional): the robot turns as if its wheelbase were
+//! b_eff = b·(base + per_radps·|ω|), ω the turn rate the wheels command, so a skid-steer's
+//! effective track width rises with the turn rate; the along-track motion is unchanged.
 //!
 //! Motion: the commanded (v, ω) jumps to a new random target at exponential intervals (mean
 //! `mean_segment_s`); the wheels follow it through a first-order lag (`smoothing_s`), so
@@ -14,7 +20,8 @@
 
 use super::mcap_out::{joint_state, pose_stamped, write_atomically};
 use super::ros;
-use super::session::{ticks_of, wrap_counter, JointSample, PoseSample};
+use super::session::{ticks_of, wrap_counter, ImuSample, JointSample, PoseSample};
+use super::spec::GyroSpec;
 use crate::estimate::trajectory::Params;
 use crate::model::execute::NoiseConstants;
 use crate::model::odometry::{exact_arc_step, wrap_angle};
@@ -68,6 +75,31 @@ pub struct FreeDriveSpec {
     pub rate_hz: f64,
     pub start_time_ns: u64,
     pub seed: u64,
+    /// A gyro on `/imu` (None: no IMU).
+    pub gyro: Option<GyroSpec>,
+    /// Write the pose reference (false: wheels and IMU only).
+    pub reference: bool,
+    /// Standstill at the start, s.
+    pub initial_standstill_s: f64,
+    /// Skid-steer slip (None: the wheels roll without lateral slip).
+    pub skid: Option<SkidSlip>,
+    /// A controller deadband: when stopping, the wheels come to rest once both are slower
+    /// than 1 cm/s (false: the first-order lag decays until 1e-4, a creep of seconds).
+    pub deadband: bool,
+}
+
+/// Effective wheelbase of a skid-steer robot: b_eff = b·(base + per_radps·|ω|).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct SkidSlip {
+    pub base: f64,
+    pub per_radps: f64,
+}
+
+impl SkidSlip {
+    /// b_eff / b at the commanded turn rate ω.
+    pub fn factor(&self, turn_rate_radps: f64) -> f64 {
+        self.base + self.per_radps * turn_rate_radps.abs()
+    }
 }
 
 impl Default for FreeDriveSpec {
@@ -97,6 +129,11 @@ impl Default for FreeDriveSpec {
             rate_hz: 200.0,
             start_time_ns: 1_765_584_000_000_000_000,
             seed: 1,
+            gyro: None,
+            reference: true,
+            initial_standstill_s: 1.0,
+            skid: None,
+            deadband: false,
         }
     }
 }
@@ -148,6 +185,24 @@ impl FreeDriveSpec {
                 return Err(format!("{w} probability must be in [0, 1) (got {v})"));
             }
         }
+        nonneg(self.initial_standstill_s, "initial standstill")?;
+        if self.initial_standstill_s >= self.duration_s {
+            return Err("the initial standstill must be shorter than the duration".into());
+        }
+        if let Some(g) = &self.gyro {
+            pos(g.rate_hz, "IMU rate")?;
+            if g.rate_hz > 2000.0 {
+                return Err("IMU rate must be ≤ 2 kHz".into());
+            }
+            nonneg(g.noise_density, "gyro noise density")?;
+            if !g.bias_radps.is_finite() || !g.scale_error.is_finite() || g.scale_error <= -1.0 {
+                return Err("gyro bias must be finite and the scale error above -1".into());
+            }
+        }
+        if let Some(k) = &self.skid {
+            pos(k.base, "skid base factor")?;
+            nonneg(k.per_radps, "skid factor per rad/s")?;
+        }
         if ![16, 32, 64].contains(&self.counter_bits) {
             return Err("encoder counter width must be 16, 32 or 64 bits".into());
         }
@@ -170,6 +225,8 @@ pub struct FreeDrive {
     pub reference: Vec<PoseSample>,
     /// True robot pose at every reference sample (for plots and checks).
     pub true_robot: Vec<Pose2>,
+    /// Gyro samples (empty without `spec.gyro`).
+    pub imu: Vec<ImuSample>,
     /// (start, end) of each hand move, s since the start.
     pub hand_moves_s: Vec<(f64, f64)>,
 }
@@ -188,6 +245,7 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
     let mut floor = Pcg64Mcg::seed_from_u64(spec.seed ^ 0xF100_0001);
     let mut sensor = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x5E05_0002);
     let mut enc = Pcg64Mcg::seed_from_u64(spec.seed ^ 0xE1C0_0003);
+    let mut gyro_rng = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x6170_0004);
     let belief = WheelParams::nominal(&spec.geometry);
     let truth = spec.truth_wheels();
     let n_ticks = spec.geometry.ticks_per_rev;
@@ -200,7 +258,7 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
     let mut pose = Pose2::new(1.0, -2.0, 0.3);
     let (mut v, mut w) = (0.0f64, 0.0f64);
     let (mut tv, mut tw) = (0.0f64, 0.0f64);
-    let mut next_target = 1.0;
+    let mut next_target = spec.initial_standstill_s.max(1.0);
     let (mut phi_l, mut phi_r) = (0.0f64, 0.0f64);
     // Hand moves: during the first `hand_moves` stops long enough, from 25 % to 75 % of it.
     let mut hand_left = spec.hand_moves;
@@ -210,8 +268,11 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
     let mut joints = Vec::new();
     let mut reference = Vec::new();
     let mut true_robot = Vec::new();
+    let mut imu = Vec::new();
     let mut next_joint = 0u64;
     let mut next_ref = 0u64;
+    let mut next_imu = 0u64;
+    let mut imu_theta = pose.theta;
     let lag = if spec.smoothing_s > 0.0 {
         1.0 - (-dt / spec.smoothing_s).exp()
     } else {
@@ -261,7 +322,12 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
             v = 0.0;
             w = 0.0;
         }
-        if tv == 0.0 && tw == 0.0 && v.abs() < 1e-4 && w.abs() < 1e-4 {
+        let resting = if spec.deadband {
+            v.abs() + 0.5 * w.abs() * belief.wheelbase < 0.01
+        } else {
+            v.abs() < 1e-4 && w.abs() < 1e-4
+        };
+        if tv == 0.0 && tw == 0.0 && resting {
             v = 0.0;
             w = 0.0;
         }
@@ -273,6 +339,11 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
         let ds_l = truth.r_left * dphi_l;
         let ns_r = gauss(&mut floor, (spec.noise.k_r * ds_r.abs()).sqrt());
         let ns_l = gauss(&mut floor, (spec.noise.k_l * ds_l.abs()).sqrt());
+        // Skid-steer: the robot turns as if on the wider effective wheelbase.
+        let b_eff = match &spec.skid {
+            Some(k) => truth.wheelbase * k.factor((ds_r - ds_l) / truth.wheelbase / dt),
+            None => truth.wheelbase,
+        };
         let state_at = |f: f64| -> (Pose2, f64, f64) {
             let p = match hand_vel {
                 Some(hv) => Pose2::new(
@@ -280,7 +351,7 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
                     pose.y + hv.y * f * dt,
                     pose.theta + hv.theta * f * dt,
                 ),
-                None => exact_arc_step(pose, f * (ds_r + ns_r), f * (ds_l + ns_l), truth.wheelbase),
+                None => exact_arc_step(pose, f * (ds_r + ns_r), f * (ds_l + ns_l), b_eff),
             };
             (p, phi_l + f * dphi_l, phi_r + f * dphi_r)
         };
@@ -305,7 +376,7 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
             });
             next_joint += 1;
         }
-        while (next_ref as f64) / spec.sensor_rate_hz <= t1 + 1e-12 {
+        while spec.reference && (next_ref as f64) / spec.sensor_rate_hz <= t1 + 1e-12 {
             let ts = next_ref as f64 / spec.sensor_rate_hz;
             let f = ((ts - t0) / dt).clamp(0.0, 1.0);
             let (p, _, _) = state_at(f);
@@ -325,6 +396,27 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
             true_robot.push(p);
             next_ref += 1;
         }
+        if let Some(g) = &spec.gyro {
+            // The rate averaged over the sample period ending at the sample (an IMU's
+            // anti-aliased output), so Σ z / rate telescopes to the true heading change.
+            let sd = g.noise_density * g.rate_hz.sqrt();
+            while (next_imu as f64) / g.rate_hz <= t1 + 1e-12 {
+                let ts = next_imu as f64 / g.rate_hz;
+                let f = ((ts - t0) / dt).clamp(0.0, 1.0);
+                let (p, _, _) = state_at(f);
+                let rate = (p.theta - imu_theta) * g.rate_hz;
+                imu_theta = p.theta;
+                let stamp = to_ns(ts);
+                imu.push(ImuSample {
+                    stamp_ns: stamp,
+                    log_time_ns: stamp + 1_500_000,
+                    yaw_rate: (1.0 + g.scale_error) * rate + g.bias_radps + gauss(&mut gyro_rng, sd),
+                    true_yaw_rate: rate,
+                    noise_sd: sd,
+                });
+                next_imu += 1;
+            }
+        }
         let (p, pl, pr) = state_at(1.0);
         pose = p;
         phi_l = pl;
@@ -335,6 +427,7 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
         joints,
         reference,
         true_robot,
+        imu,
         hand_moves_s,
     }
 }
@@ -362,13 +455,30 @@ impl FreeDrive {
         (wheels, r)
     }
 
+    /// The signals a recording of this session gives (wheels, the gyro if any; the reference
+    /// as the trajectory method's moving reference if written; no ground truth).
+    pub fn signals(&self) -> crate::calibrate::measure::Signals {
+        let (wheels, reference) = self.tracks();
+        let gyro = (!self.imu.is_empty()).then(|| crate::signals::GyroTrack {
+            t_ns: self.imu.iter().map(|s| s.stamp_ns as i64).collect(),
+            rate: self.imu.iter().map(|s| s.yaw_rate).collect(),
+        });
+        crate::calibrate::measure::Signals {
+            wheels,
+            gyro,
+            truth: None,
+            reference: (!reference.is_empty()).then_some(reference),
+        }
+    }
+
     /// Intervals as the recording path builds them (latency taken as known: `o.latency_s`).
     pub fn intervals(&self, o: &IntervalOptions) -> IntervalSet {
         let (w, r) = self.tracks();
         build(&w, &r, o)
     }
 
-    /// Writes the session as a ROS 2 MCAP into a seekable sink.
+    /// Writes the session as a ROS 2 MCAP into a seekable sink: (joint states, reference
+    /// poses) written (and the IMU samples, `self.imu.len()`).
     pub fn write_mcap<W: Write + Seek>(&self, sink: W) -> Result<(usize, usize)> {
         let mut w = mcap::WriteOptions::new()
             .profile("ros2")
@@ -383,12 +493,26 @@ impl FreeDrive {
             ros::joint_state_definition().as_bytes(),
         )?;
         let ch_joint = w.add_channel(s, super::mcap_out::JOINT_TOPIC, "cdr", &meta)?;
-        let s = w.add_schema(
-            super::mcap_out::POSE_TYPE,
-            "ros2msg",
-            ros::pose_stamped_definition().as_bytes(),
-        )?;
-        let ch_ref = w.add_channel(s, REFERENCE_TOPIC, "cdr", &meta)?;
+        let ch_ref = if self.spec.reference {
+            let s = w.add_schema(
+                super::mcap_out::POSE_TYPE,
+                "ros2msg",
+                ros::pose_stamped_definition().as_bytes(),
+            )?;
+            Some(w.add_channel(s, REFERENCE_TOPIC, "cdr", &meta)?)
+        } else {
+            None
+        };
+        let ch_imu = if self.imu.is_empty() {
+            None
+        } else {
+            let s = w.add_schema(
+                super::mcap_out::IMU_TYPE,
+                "ros2msg",
+                ros::imu_definition().as_bytes(),
+            )?;
+            Some(w.add_channel(s, super::mcap_out::IMU_TOPIC, "cdr", &meta)?)
+        };
         let mut order: Vec<(u64, u8, usize)> = Vec::new();
         order.extend(
             self.joints
@@ -402,15 +526,24 @@ impl FreeDrive {
                 .enumerate()
                 .map(|(i, s)| (s.log_time_ns, 1, i)),
         );
+        order.extend(
+            self.imu
+                .iter()
+                .enumerate()
+                .map(|(i, s)| (s.log_time_ns, 2, i)),
+        );
         order.sort_unstable();
-        let mut seq = [0u32; 2];
+        let mut seq = [0u32; 3];
         for (log_time, topic, i) in order {
-            let (channel_id, data) = if topic == 0 {
-                (ch_joint, ros::encode(&joint_state(&self.joints[i])))
-            } else {
-                let mut m = pose_stamped(&self.reference[i]);
-                m.header.frame_id = REFERENCE_FRAME.into();
-                (ch_ref, ros::encode(&m))
+            let (channel_id, data) = match (topic, ch_ref, ch_imu) {
+                (0, _, _) => (ch_joint, ros::encode(&joint_state(&self.joints[i]))),
+                (1, Some(ch), _) => {
+                    let mut m = pose_stamped(&self.reference[i]);
+                    m.header.frame_id = REFERENCE_FRAME.into();
+                    (ch, ros::encode(&m))
+                }
+                (2, _, Some(ch)) => (ch, ros::encode(&super::mcap_out::imu(&self.imu[i]))),
+                _ => continue,
             };
             let data = data.context("CDR encoding")?;
             seq[topic as usize] += 1;

@@ -1,0 +1,110 @@
+//! Coverage study of the gyro method on simulated ordinary driving (wheels and an IMU only,
+//! no runs, no ground truth): per seed a robot and a gyro drawn from the range users meet, a
+//! free-driving session, the full pipeline, and the estimate scored against the truth. Used
+//! by `examples/gyro_coverage.rs` (the matrix) and by a reduced set in `tests/gyro_method.rs`.
+
+use crate::calibrate::pipeline::{calibrate, Calibration, Options};
+use crate::model::execute::NoiseConstants;
+use crate::model::ErrorFactors;
+use crate::sim::free_drive::{simulate_free_drive, FreeDriveSpec, SkidSlip};
+use crate::sim::spec::GyroSpec;
+use rand::{Rng, SeedableRng};
+
+/// The default gyro of the simulator (a calibration-grade MEMS gyro, math.md §10).
+pub const DEFAULT_GYRO: GyroSpec = GyroSpec {
+    rate_hz: 100.0,
+    noise_density: 3e-4,
+    bias_radps: 1e-4,
+    scale_error: 0.0,
+};
+
+/// Ordinary driving with wheels and an IMU at the default noise (E_b 0.98, E_d 0.992,
+/// √k 0.0013 m^½), `duration_s` long.
+pub fn default_spec(seed: u64, duration_s: f64) -> FreeDriveSpec {
+    FreeDriveSpec {
+        duration_s,
+        seed,
+        gyro: Some(DEFAULT_GYRO),
+        reference: false,
+        deadband: true,
+        initial_standstill_s: 5.0,
+        ..FreeDriveSpec::default()
+    }
+}
+
+/// Ordinary driving with the robot and gyro drawn from the range users meet: E_b in
+/// [0.96, 1.04], E_d in [0.99, 1.01], k log-uniform over ¼–4× the paper's robot, gyro noise
+/// log-uniform 1e-4–1e-3 rad/s/√Hz, bias ±3e-3 rad/s, IMU rate 50–200 Hz, stops 5–20 % of
+/// the segments.
+pub fn random_spec(seed: u64, duration_s: f64) -> FreeDriveSpec {
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed.wrapping_mul(0x9E37_79B9) ^ 0x6A7E);
+    let log_u = |rng: &mut rand_pcg::Pcg64Mcg, lo: f64, hi: f64| -> f64 {
+        (rng.random_range(lo.ln()..hi.ln())).exp()
+    };
+    let k = 1.69e-6 * log_u(&mut rng, 0.25, 4.0);
+    FreeDriveSpec {
+        factors: ErrorFactors {
+            e_b: rng.random_range(0.96..1.04),
+            e_d: rng.random_range(0.99..1.01),
+        },
+        noise: NoiseConstants::equal(k),
+        gyro: Some(GyroSpec {
+            rate_hz: [50.0, 100.0, 200.0][rng.random_range(0..3)],
+            noise_density: log_u(&mut rng, 1e-4, 1e-3),
+            bias_radps: rng.random_range(-3e-3..3e-3),
+            scale_error: 0.0,
+        }),
+        stop_prob: rng.random_range(0.05..0.2),
+        ..default_spec(seed, duration_s)
+    }
+}
+
+/// A skid-steer robot in ordinary driving: effective wheelbase b·(1.3 + 0.4·|ω|).
+pub fn skid_spec(seed: u64, duration_s: f64) -> FreeDriveSpec {
+    FreeDriveSpec {
+        skid: Some(SkidSlip {
+            base: 1.3,
+            per_radps: 0.4,
+        }),
+        ..default_spec(seed, duration_s)
+    }
+}
+
+/// One trial: the estimate against the truth.
+#[derive(Clone, Copy, Debug)]
+pub struct Trial {
+    pub truth: ErrorFactors,
+    pub e_b: f64,
+    pub e_d: f64,
+    pub e_b_ci95: [f64; 2],
+    pub e_d_ci95: [f64; 2],
+    pub intervals_used: usize,
+    pub intervals_rejected: usize,
+}
+
+impl Trial {
+    pub fn covers_e_b(&self) -> bool {
+        self.e_b_ci95[0] <= self.truth.e_b && self.truth.e_b <= self.e_b_ci95[1]
+    }
+    pub fn covers_e_d(&self) -> bool {
+        self.e_d_ci95[0] <= self.truth.e_d && self.truth.e_d <= self.e_d_ci95[1]
+    }
+}
+
+/// Simulates and calibrates one session (in memory, as a recording's extraction gives it).
+pub fn run(spec: &FreeDriveSpec) -> (Calibration, Option<Trial>) {
+    let d = simulate_free_drive(spec);
+    let signals = d.signals();
+    let opt = Options::new(spec.geometry);
+    let c = calibrate(&signals, &opt);
+    let trial = c.gyro.as_ref().map(|g| Trial {
+        truth: spec.factors,
+        e_b: g.e_b,
+        e_d: g.e_d,
+        e_b_ci95: g.e_b_ci95,
+        e_d_ci95: g.e_d_ci95,
+        intervals_used: g.intervals_used,
+        intervals_rejected: g.intervals_rejected,
+    });
+    (c, trial)
+}
