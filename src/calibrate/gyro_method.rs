@@ -322,7 +322,8 @@ pub fn robust_bias(g: &GyroTrack, windows: &[(i64, i64)]) -> Option<BiasEstimate
     let sd = within(&ws);
     loop {
         let mu = pooled(&ws);
-        let zcut = crate::estimate::uncertainty::normal_quantile(1.0 - 0.005 / ws.len() as f64).max(3.0);
+        let zcut =
+            crate::estimate::uncertainty::normal_quantile(1.0 - 0.005 / ws.len() as f64).max(3.0);
         let before = ws.len();
         // The worst window first, one at a time.
         let worst = ws
@@ -344,7 +345,8 @@ pub fn robust_bias(g: &GyroTrack, windows: &[(i64, i64)]) -> Option<BiasEstimate
     let n: f64 = ws.iter().map(|w| w.n).sum();
     let j = ws.len() as f64;
     // Between-window variance beyond the noise (method of moments), 0 when none.
-    let chi2: f64 = ws.iter().map(|w| w.n * (w.mean - mu).powi(2)).sum::<f64>() / (sd * sd).max(1e-300);
+    let chi2: f64 =
+        ws.iter().map(|w| w.n * (w.mean - mu).powi(2)).sum::<f64>() / (sd * sd).max(1e-300);
     let tau2 = if j > 1.0 && chi2 > j - 1.0 {
         let sum_n2: f64 = ws.iter().map(|w| w.n * w.n).sum();
         (chi2 - (j - 1.0)) * sd * sd / (n - sum_n2 / n)

@@ -410,7 +410,9 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
                 imu.push(ImuSample {
                     stamp_ns: stamp,
                     log_time_ns: stamp + 1_500_000,
-                    yaw_rate: (1.0 + g.scale_error) * rate + g.bias_radps + gauss(&mut gyro_rng, sd),
+                    yaw_rate: (1.0 + g.scale_error) * rate
+                        + g.bias_radps
+                        + gauss(&mut gyro_rng, sd),
                     true_yaw_rate: rate,
                     noise_sd: sd,
                 });

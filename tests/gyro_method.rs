@@ -1,0 +1,386 @@
+//! The gyro method (issue 17, item 3 and 5): calibration from ordinary driving with wheels and
+//! an IMU only, checked against the simulator's truth. Coverage of the E_b, E_d intervals over
+//! robots and gyros drawn from the range users meet, accuracy at the default noise, the whole
+//! CLI path on a wheels + IMU recording (which used to give "nothing could be estimated"),
+//! bad input (no motion, a gyro axis that sees nothing, an inverted gyro), and skid-steer slip
+//! reported as a curve.
+
+mod common;
+
+use common::{assert_coverage, assert_width, width_ratio, RunOk};
+use odocal::calibrate::pipeline::{calibrate, Options};
+use odocal::diagnosis::{Code, Diagnoses};
+use odocal::gyro_study::{default_spec, random_spec, run, skid_spec, Trial};
+use odocal::sim::free_drive::simulate_free_drive;
+use serde_json::Value;
+
+/// Trials over seeds on two threads (the simulations dominate).
+fn trials(
+    seeds: std::ops::RangeInclusive<u64>,
+    make: fn(u64) -> odocal::sim::free_drive::FreeDriveSpec,
+) -> Vec<Trial> {
+    let seeds: Vec<u64> = seeds.collect();
+    let (a, b) = seeds.split_at(seeds.len() / 2);
+    let go = |s: &[u64]| -> Vec<Trial> {
+        s.iter()
+            .map(|&seed| {
+                run(&make(seed))
+                    .1
+                    .unwrap_or_else(|| panic!("seed {seed}: no gyro estimate"))
+            })
+            .collect()
+    };
+    std::thread::scope(|sc| {
+        let h = sc.spawn(|| go(a));
+        let mut out = go(b);
+        out.extend(h.join().unwrap());
+        out
+    })
+}
+
+#[test]
+fn intervals_cover_e_b_and_e_d_over_robots_and_gyros_users_meet() {
+    // 60 seeds of 10 min: the two-sided 99 % acceptance range for 95 % is about 52..60, which
+    // intervals with 85 % coverage (51 expected) miss more often than not; the width check
+    // catches intervals that cover only by being too wide.
+    let t = trials(1..=60, |s| random_spec(s, 600.0));
+    let n = t.len() as u64;
+    assert_coverage(
+        "E_b",
+        t.iter().filter(|t| t.covers_e_b()).count() as u64,
+        n,
+        0.95,
+    );
+    assert_coverage(
+        "E_d",
+        t.iter().filter(|t| t.covers_e_d()).count() as u64,
+        n,
+        0.95,
+    );
+    let rb = width_ratio(
+        "E_b",
+        &t.iter()
+            .map(|t| t.e_b_ci95[1] - t.e_b_ci95[0])
+            .collect::<Vec<_>>(),
+        &t.iter().map(|t| t.e_b - t.truth.e_b).collect::<Vec<_>>(),
+        0.95,
+    );
+    assert_width("E_b", rb, 0.6..=1.6);
+    let rd = width_ratio(
+        "E_d",
+        &t.iter()
+            .map(|t| t.e_d_ci95[1] - t.e_d_ci95[0])
+            .collect::<Vec<_>>(),
+        &t.iter().map(|t| t.e_d - t.truth.e_d).collect::<Vec<_>>(),
+        0.95,
+    );
+    assert_width("E_d", rd, 0.6..=1.6);
+}
+
+#[test]
+fn twenty_minutes_at_default_noise_give_e_d_within_5e_4() {
+    let t = trials(101..=120, |s| default_spec(s, 1200.0));
+    for (k, t) in t.iter().enumerate() {
+        let de = t.e_d - t.truth.e_d;
+        assert!(
+            de.abs() < 5e-4,
+            "trial {k}: E_d {} vs {} ({de:+.2e})",
+            t.e_d,
+            t.truth.e_d
+        );
+        assert!(
+            (t.e_b - t.truth.e_b).abs() < 1e-3,
+            "trial {k}: E_b {}",
+            t.e_b
+        );
+        assert!(
+            t.intervals_used >= 60,
+            "trial {k}: {} intervals",
+            t.intervals_used
+        );
+    }
+    // Ordinary driving at the default noise is no skid-steer: no slip report.
+    let (c, _) = run(&default_spec(101, 1200.0));
+    assert!(c.gyro.as_ref().unwrap().slip.is_none());
+    assert!(
+        !c.warnings.has(Code::MultiplierAbsorbsSlip),
+        "{:?}",
+        c.warnings.codes()
+    );
+}
+
+fn json(out: &std::process::Output) -> Value {
+    serde_json::from_slice(&out.stdout).expect("JSON on stdout")
+}
+
+#[test]
+fn a_wheels_and_imu_recording_gives_a_gyro_calibration_through_the_cli() {
+    let dir = common::tempdir();
+    let rec = dir.path().join("drive.mcap");
+    common::odocal()
+        .args([
+            "simulate",
+            "--free-drive",
+            "--imu",
+            "--no-reference",
+            "--duration-s",
+            "600",
+        ])
+        .args(["--e-b", "1.02", "--e-d", "0.995", "--seed", "7", "-o"])
+        .arg(&rec)
+        .run_ok();
+    let yaml = dir.path().join("ddc.yaml");
+    let out = common::odocal()
+        .args(["calibrate", "--json", "--method", "gyro", "--ros2-control"])
+        .arg(&yaml)
+        .arg(&rec)
+        .run_ok();
+    let v = json(&out);
+    let g = &v["methods"]["gyro"];
+    let (e_b, e_d) = (g["e_b"].as_f64().unwrap(), g["e_d"].as_f64().unwrap());
+    let ci = |k: &str| -> [f64; 2] { [g[k][0].as_f64().unwrap(), g[k][1].as_f64().unwrap()] };
+    assert!(
+        (e_b - 1.02).abs() < 2e-3 && (e_d - 0.995).abs() < 1e-3,
+        "{g}"
+    );
+    assert!(ci("e_b_ci95")[0] < e_b && e_b < ci("e_b_ci95")[1]);
+    assert_eq!(g["e_s_assumed"].as_f64(), Some(1.0));
+    assert!(g["intervals_used"].as_u64().unwrap() >= 30);
+    let codes: Vec<&str> = v["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w["code"].as_str().unwrap())
+        .collect();
+    assert!(codes.contains(&"gyro-scale-unmeasured"), "{codes:?}");
+    assert!(g["uncertainty"].as_str().unwrap().contains("one to one"));
+    // The JSON follows the documented schema.
+    let schema: Value = serde_json::from_str(
+        &std::fs::read_to_string(common::root().join("docs/report.schema.json")).unwrap(),
+    )
+    .unwrap();
+    let val = jsonschema::validator_for(&schema).unwrap();
+    let errs: Vec<String> = val
+        .iter_errors(&v)
+        .map(|e| format!("{e} at {}", e.instance_path))
+        .collect();
+    assert!(errs.is_empty(), "{errs:#?}");
+    // The parameter file: the separation multiplier is E_b, the radius multipliers keep the
+    // mean radius and have the ratio E_d (hand formulas, math.md §1.3); the covariances are
+    // there with their assumptions.
+    let text = std::fs::read_to_string(&yaml).unwrap();
+    let y: serde_yaml::Value = serde_yaml::from_str(&text).unwrap();
+    let p = &y["diff_drive_controller"]["ros__parameters"];
+    let f = |k: &str| p[k].as_f64().unwrap_or_else(|| panic!("{k} in {text}"));
+    assert!((f("wheel_separation_multiplier") - e_b).abs() < 1e-5);
+    let (l, r) = (
+        f("left_wheel_radius_multiplier"),
+        f("right_wheel_radius_multiplier"),
+    );
+    assert!((r / l - e_d).abs() < 1e-5 && ((l + r) / 2.0 - 1.0).abs() < 1e-5);
+    let pose: Vec<f64> = p["pose_covariance_diagonal"]
+        .as_sequence()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let twist: Vec<f64> = p["twist_covariance_diagonal"]
+        .as_sequence()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert_eq!((pose.len(), twist.len()), (6, 6));
+    assert!(pose.iter().chain(&twist).all(|v| *v > 0.0));
+    assert!(
+        text.contains("# pose_covariance_diagonal / twist_covariance_diagonal: floor noise only")
+    );
+    // The text report names the method.
+    let out = common::odocal()
+        .args(["calibrate", "--method", "gyro"])
+        .arg(&rec)
+        .run_ok();
+    let s = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        s.contains("Gyro method (wheels against the gyro over"),
+        "{s}"
+    );
+}
+
+#[test]
+fn covariance_diagonals_follow_the_floor_noise_by_hand() {
+    // k_r = k_l = 1e-6 m, v = 0.5 m/s, ω = 0, b = 0.4 m: each wheel 0.5 m/s, K = 1e-6 m/s.
+    // twist over dt = 0.02 s: var(vx) = K/(4 dt) = 1.25e-5, var(wz) = K/(b² dt) = 3.125e-4;
+    // pose over 1 s: var(x) = K/4 = 2.5e-7, var(yaw) = K/b² = 6.25e-6,
+    // var(y) = K·(0.5)²/(3 b²) = 5.208e-7.
+    let c = odocal::calibrate::report::controller_covariance(
+        1e-6,
+        1e-6,
+        "straight_legs",
+        0.5,
+        0.0,
+        0.4,
+    )
+    .unwrap();
+    let near = |a: f64, b: f64| (a - b).abs() < 1e-9 * b.abs().max(1e-12);
+    assert!(near(c.twist_covariance_diagonal[0], 1.25e-5));
+    assert!(near(c.twist_covariance_diagonal[5], 3.125e-4));
+    assert!(near(c.pose_covariance_diagonal[0], 2.5e-7));
+    assert!(near(c.pose_covariance_diagonal[5], 6.25e-6));
+    assert!(near(
+        c.pose_covariance_diagonal[1],
+        1e-6 * 0.25 / (3.0 * 0.16)
+    ));
+    assert!(
+        odocal::calibrate::report::controller_covariance(f64::NAN, 1e-6, "x", 0.5, 0.0, 0.4)
+            .is_none()
+    );
+}
+
+#[test]
+fn no_motion_gives_a_typed_diagnosis_and_no_number() {
+    // The first 100 s of a session that stands still for 110 s: wheels and gyro, no motion.
+    let mut spec = default_spec(3, 120.0);
+    spec.initial_standstill_s = 110.0;
+    let d = simulate_free_drive(&spec);
+    let mut s = d.signals();
+    let end = s.wheels.t_ns[0] + 100_000_000_000;
+    let keep = s.wheels.t_ns.partition_point(|&t| t < end);
+    s.wheels.t_ns.truncate(keep);
+    s.wheels.left_rad.truncate(keep);
+    s.wheels.right_rad.truncate(keep);
+    let g = s.gyro.as_mut().unwrap();
+    let keep = g.t_ns.partition_point(|&t| t < end);
+    g.t_ns.truncate(keep);
+    g.rate.truncate(keep);
+    let c = calibrate(&s, &Options::new(spec.geometry));
+    assert!(c.gyro.is_none());
+    assert!(c.warnings.has(Code::NoRuns), "{:?}", c.warnings.codes());
+    assert!(
+        c.warnings.has(Code::GyroMethodUnestimated),
+        "{:?}",
+        c.warnings.codes()
+    );
+}
+
+#[test]
+fn a_gyro_that_matches_nothing_or_turns_the_other_way_gives_no_number() {
+    let spec = default_spec(5, 300.0);
+    let d = simulate_free_drive(&spec);
+    let opt = Options::new(spec.geometry);
+    // A gyro axis that only sees noise (the IMU's x axis of a flat robot).
+    let mut s = d.signals();
+    let g = s.gyro.as_mut().unwrap();
+    for (k, r) in g.rate.iter_mut().enumerate() {
+        *r = 3e-3 * ((k * 7919) % 101) as f64 / 101.0 - 1.5e-3;
+    }
+    let c = calibrate(&s, &opt);
+    assert!(c.gyro.is_none());
+    assert!(
+        c.warnings.has(Code::GyroUnmatched),
+        "{:?}",
+        c.warnings.codes()
+    );
+    // Upside down.
+    let mut s = d.signals();
+    s.gyro
+        .as_mut()
+        .unwrap()
+        .rate
+        .iter_mut()
+        .for_each(|r| *r = -*r);
+    let c = calibrate(&s, &opt);
+    assert!(c.gyro.is_none());
+    assert!(
+        c.warnings.has(Code::GyroOpposite),
+        "{:?}",
+        c.warnings.codes()
+    );
+}
+
+#[test]
+fn a_gyro_axis_that_sees_nothing_is_refused_through_the_cli() {
+    let dir = common::tempdir();
+    let rec = dir.path().join("drive.mcap");
+    common::odocal()
+        .args([
+            "simulate",
+            "--free-drive",
+            "--imu",
+            "--no-reference",
+            "--duration-s",
+            "300",
+            "-o",
+        ])
+        .arg(&rec)
+        .run_ok();
+    let cfg = dir.path().join("odocal.toml");
+    std::fs::write(
+        &cfg,
+        "[gyro]\ntopic = \"/imu\"\nrate = \"angular_velocity.x\"\n",
+    )
+    .unwrap();
+    let out = common::odocal()
+        .args(["calibrate", "--json", "--config"])
+        .arg(&cfg)
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nothing could be estimated"));
+    let v = json(&out);
+    assert!(v["methods"]["gyro"].is_null());
+    let w = v["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|w| w["code"] == "gyro-unmatched")
+        .unwrap_or_else(|| panic!("{}", v["warnings"]));
+    assert_eq!(w["severity"], "error");
+    assert!(w["message"].as_str().unwrap().contains("correlation"));
+}
+
+#[test]
+fn skid_steer_slip_is_reported_as_a_curve_with_the_best_single_multiplier() {
+    // b_eff = b·(1.3 + 0.4·|ω|) with ω the wheels' turn rate on the true wheelbase.
+    let spec = skid_spec(11, 1200.0);
+    let (c, _) = run(&spec);
+    let g = c.gyro.as_ref().expect("gyro estimate");
+    let slip = g.slip.as_ref().expect("slip reported");
+    assert!(c.warnings.has(Code::MultiplierAbsorbsSlip));
+    assert!(
+        slip.reasons.contains(&"far-from-geometry")
+            && slip.reasons.contains(&"turn-rate-dependent"),
+        "{:?}",
+        slip.reasons
+    );
+    assert!(slip.slope_ci95[0] > 0.0);
+    let pts = &slip.effective_wheelbase_by_turn_rate;
+    assert!(pts.len() >= 4);
+    let b = spec.truth_wheels().wheelbase;
+    for p in pts {
+        // The gyro's rate ω_g = ω_w / (1.3 + 0.4 ω_w): the wheels' rate is
+        // ω_w = 1.3 ω_g / (1 − 0.4 ω_g), and the truth there b·(1.3 + 0.4 ω_w). The bin's
+        // rate is a mean over a spread of rates, so allow 3 %.
+        let w_g = p.turn_rate_radps;
+        let w_w = 1.3 * w_g / (1.0 - 0.4 * w_g);
+        let truth = b * (1.3 + 0.4 * w_w);
+        assert!(
+            (p.wheelbase_m / truth - 1.0).abs() < 0.03,
+            "{p:?} vs {truth}"
+        );
+    }
+    // The best single multiplier lies within the curve's range.
+    let lo = pts
+        .iter()
+        .map(|p| p.wheelbase_m)
+        .fold(f64::INFINITY, f64::min);
+    let hi = pts.iter().map(|p| p.wheelbase_m).fold(0.0, f64::max);
+    let best = slip.best_multiplier * spec.geometry.wheelbase_m;
+    assert!(lo <= best && best <= hi, "{best} not in {lo}..{hi}");
+}
