@@ -18,7 +18,9 @@ fn binomial_range(n: u64, p: f64, alpha: f64) -> (u64, u64) {
         .take_while(|&k| k == 0 || b.cdf(k - 1) <= alpha / 2.0)
         .last()
         .unwrap_or(0);
-    let hi = (0..=n).find(|&k| 1.0 - b.cdf(k) <= alpha / 2.0).unwrap_or(n);
+    let hi = (0..=n)
+        .find(|&k| 1.0 - b.cdf(k) <= alpha / 2.0)
+        .unwrap_or(n);
     (lo, hi)
 }
 
@@ -38,7 +40,17 @@ fn main() {
     println!("gyro method, {mode} robots and gyros, {seeds} seeds per duration");
     println!(
         "{:>7} {:>4} {:>5} {:>9} {:>9} {:>9} {:>10} {:>10} {:>10} {:>8} {:>8}",
-        "min", "n", "none", "cov E_b", "cov E_d", "accept", "med|dE_b|", "med|dE_d|", "max|dE_d|", "w/rms b", "w/rms d"
+        "min",
+        "n",
+        "none",
+        "cov E_b",
+        "cov E_d",
+        "accept",
+        "med|dE_b|",
+        "med|dE_d|",
+        "max|dE_d|",
+        "w/rms b",
+        "w/rms d"
     );
     for &dur in &durations {
         let mut trials: Vec<Trial> = Vec::new();
@@ -63,8 +75,14 @@ fn main() {
             let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
             median(w) / (2.0 * 1.96 * rms)
         };
-        let wb: Vec<f64> = trials.iter().map(|t| t.e_b_ci95[1] - t.e_b_ci95[0]).collect();
-        let wd: Vec<f64> = trials.iter().map(|t| t.e_d_ci95[1] - t.e_d_ci95[0]).collect();
+        let wb: Vec<f64> = trials
+            .iter()
+            .map(|t| t.e_b_ci95[1] - t.e_b_ci95[0])
+            .collect();
+        let wd: Vec<f64> = trials
+            .iter()
+            .map(|t| t.e_d_ci95[1] - t.e_d_ci95[0])
+            .collect();
         println!(
             "{:>7.0} {:>4} {:>5} {:>9} {:>9} {:>9} {:>10.1e} {:>10.1e} {:>10.1e} {:>8.2} {:>8.2}",
             dur / 60.0,

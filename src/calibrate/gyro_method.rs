@@ -21,8 +21,11 @@ use crate::signals::{largest_gap_s, lower_bound, GyroTrack, WheelTrack};
 use serde::Serialize;
 
 /// Target length of the intervals the calibration is fitted on, s: stretches of driving
-/// between standstills longer than 1.5× this are split.
+/// between standstills longer than 1.5× this are split. Shorter recordings get shorter
+/// intervals (down to [`MIN_INTERVAL_S`]) so that there are about [`TARGET_INTERVALS`].
 pub const INTERVAL_S: f64 = 10.0;
+pub const MIN_INTERVAL_S: f64 = 2.0;
+pub const TARGET_INTERVALS: f64 = 40.0;
 
 /// Length of the short intervals the turn-rate curve is made from, s.
 pub const RATE_INTERVAL_S: f64 = 1.0;
@@ -399,7 +402,12 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
     let belief = &opt.belief;
     let applied = x.gyro_scale.filter(|s| s.applied);
     let s_corr = applied.map_or(0.0, |s| s.scale_error);
-    let (spans, iv, gaps) = intervals(w, g, x.segmentation, belief, bias.bias, s_corr, INTERVAL_S);
+    let moving_s: f64 = moving_stretches(w, x.segmentation)
+        .iter()
+        .map(|s| (s.1 - s.0) as f64 * 1e-9)
+        .sum();
+    let len_s = (moving_s / TARGET_INTERVALS).clamp(MIN_INTERVAL_S, INTERVAL_S);
+    let (spans, iv, gaps) = intervals(w, g, x.segmentation, belief, bias.bias, s_corr, len_s);
     let period = median(
         g.t_ns
             .windows(2)
@@ -455,7 +463,7 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
     let params = belief.corrected(fit.factors);
     let ci = |i: &crate::estimate::Interval| [i.lo, i.hi];
     let mut how = format!(
-        "Wald from the weighted least squares over {} intervals of about {INTERVAL_S:.0} s (residual model: gyro noise {:.1e} rad/s/√Hz × √T, floor slip {:.2e} rad²/m of wheel travel, ±½ tick quantisation at both ends) combined with the standstill bias's standard error {:.1e} rad/s",
+        "Wald from the weighted least squares over {} intervals of about {len_s:.0} s (residual model: gyro noise {:.1e} rad/s/√Hz × √T, floor slip {:.2e} rad²/m of wheel travel, ±½ tick quantisation at both ends) combined with the standstill bias's standard error {:.1e} rad/s",
         fit.intervals_used, model.gyro_density, fit.slip_var_per_m, model.bias_se
     );
     match x.gyro_scale {

@@ -288,6 +288,16 @@ pub fn build_with(
 ) -> Scene {
     let mut scene = Scene {
         recording: recording.to_string(),
+        slip: c.gyro.as_ref().and_then(|g| g.slip.as_ref()).map(|sl| {
+            let pts = &sl.effective_wheelbase_by_turn_rate;
+            crate::output::SlipCurve {
+                turn_rate_radps: pts.iter().map(|p| p.turn_rate_radps).collect(),
+                wheelbase_m: pts.iter().map(|p| p.wheelbase_m).collect(),
+                ci95: pts.iter().map(|p| p.ci95).collect(),
+                nominal_m: belief.wheelbase,
+                best_m: g_best(c, belief),
+            }
+        }),
         ..Default::default()
     };
     if let Some(t) = truth_trajectory(c, s) {
@@ -508,4 +518,11 @@ fn series(c: &Calibration, s: &Signals, belief: &WheelParams) -> Vec<Series> {
         out.push(he);
     }
     out
+}
+
+/// The gyro method's wheelbase (the best single value for the driving recorded), m.
+fn g_best(c: &Calibration, belief: &WheelParams) -> f64 {
+    c.gyro
+        .as_ref()
+        .map_or(belief.wheelbase, |g| g.params.wheelbase * g.e_s_assumed)
 }

@@ -65,9 +65,12 @@ pub struct Options {
     pub min_intervals: usize,
     /// Most outlier rounds.
     pub max_rounds: usize,
-    /// Below this correlation between the gyro's and the wheels' heading changes the gyro is
-    /// said to match nothing.
+    /// Below this correlation between the gyro's and the wheels' heading changes, and with
+    /// residuals beyond `max_k_m`, the gyro is said to match nothing.
     pub min_correlation: f64,
+    /// Floor noise k (m, eq. 10) beyond any real floor: residuals this large (about 60× the
+    /// paper's robot) are no noise but a gyro that does not see the wheels' turns.
+    pub max_k_m: f64,
 }
 
 impl Default for Options {
@@ -77,6 +80,7 @@ impl Default for Options {
             min_intervals: 10,
             max_rounds: 10,
             min_correlation: 0.9,
+            max_k_m: 1e-4,
         }
     }
 }
@@ -93,12 +97,18 @@ pub enum GyroError {
     #[error("{0}")]
     Degenerate(String),
     /// The gyro's heading changes do not follow the wheels' (wrong axis, a dead or
-    /// unrelated sensor): correlation over the intervals.
-    #[error("the gyro's heading changes do not follow the wheels' (correlation {correlation:.2} over {intervals} intervals, at least {min:.2} needed)")]
+    /// unrelated sensor): correlation below the minimum over the intervals, and either a
+    /// ratio of gyro to wheel turning outside 0.25–4 or a scatter about it beyond any floor
+    /// noise (`Options::max_k_m`).
+    #[error("the gyro's heading changes do not follow the wheels' (correlation {correlation:.2} over {intervals} intervals, at least {min:.2} needed; the gyro turns {slope:.3}× what the wheels say, with a scatter about that of k ≈ {k_m:.1e} m; no wheelbase, slip or floor noise explains a ratio outside 0.25-4 or a scatter beyond 1e-4 m)")]
     Unmatched {
         correlation: f64,
         intervals: usize,
         min: f64,
+        /// Least-squares slope of the gyro's heading changes on the wheels' (believed).
+        slope: f64,
+        /// The scatter about the slope as a floor-noise constant, m.
+        k_m: f64,
     },
     /// The gyro turns the other way from the wheels (gyro mounted upside down, or the wheels
     /// swapped or one encoder's sign inverted).
@@ -324,11 +334,40 @@ pub fn fit(
         });
     }
     if corr.is_nan() || corr < o.min_correlation {
-        return Err(GyroError::Unmatched {
-            correlation: corr,
-            intervals: n,
-            min: o.min_correlation,
-        });
+        // Little turning makes the correlation small even for a good gyro; what matters is
+        // whether the scatter about the best line is noise a floor can make.
+        let pairs: Vec<(f64, f64, f64)> = iv
+            .iter()
+            .map(|i| {
+                let wheels =
+                    (belief.r_right * i.right_rad - belief.r_left * i.left_rad) / belief.wheelbase;
+                (wheels, i.gyro_rad, travel_m(i, belief))
+            })
+            .collect();
+        let sxx: f64 = pairs.iter().map(|p| p.0 * p.0).sum();
+        let slope = if sxx > 0.0 {
+            pairs.iter().map(|p| p.0 * p.1).sum::<f64>() / sxx
+        } else {
+            0.0
+        };
+        let ss: f64 = pairs.iter().map(|p| (p.1 - slope * p.0).powi(2)).sum();
+        let gyro: f64 = iv
+            .iter()
+            .map(|i| model.gyro_density.powi(2) * i.duration_s)
+            .sum();
+        let travel: f64 = pairs.iter().map(|p| p.2).sum();
+        let k_m = ((ss - gyro).max(0.0) / travel.max(1e-9)) * belief.wheelbase.powi(2);
+        // Nor can a geometry error or slip make the gyro see less than a quarter (or more than
+        // four times) of the wheels' turning.
+        if corr.is_nan() || k_m > o.max_k_m || !(0.25..=4.0).contains(&slope) {
+            return Err(GyroError::Unmatched {
+                correlation: corr,
+                intervals: n,
+                min: o.min_correlation,
+                slope,
+                k_m,
+            });
+        }
     }
     // Identifiability: straight travel (Δφ_R + Δφ_L) and turning (Δφ_R − Δφ_L) must both be
     // present; the normalised Gram matrix of the two regressors must not be singular.

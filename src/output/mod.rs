@@ -154,6 +154,20 @@ pub struct Scene {
     /// Every stop and hand move the segmentation found.
     pub stops: Vec<StopMarker>,
     pub hand_moves: Vec<HandMoveMarker>,
+    /// The effective wheelbase by turn rate (skid-steer slip), when the gyro method reported
+    /// it.
+    pub slip: Option<SlipCurve>,
+}
+
+/// Effective wheelbase by turn rate with 95 % intervals, the nominal wheelbase and the best
+/// single wheelbase for the driving recorded.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct SlipCurve {
+    pub turn_rate_radps: Vec<f64>,
+    pub wheelbase_m: Vec<f64>,
+    pub ci95: Vec<[f64; 2]>,
+    pub nominal_m: f64,
+    pub best_m: f64,
 }
 
 /// Trajectory names of the trajectory method's view: the reference sensor's path as the

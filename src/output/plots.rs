@@ -74,6 +74,9 @@ pub fn write_plots(scene: &Scene, dir: &Path, force: bool) -> Result<Vec<PathBuf
     if let Some(svg) = residuals_figure(scene)? {
         written.push(save(dir, "trajectory_residuals.svg", &svg, force)?);
     }
+    if let Some(svg) = slip_figure(scene)? {
+        written.push(save(dir, "effective_wheelbase.svg", &svg, force)?);
+    }
     Ok(written)
 }
 
@@ -883,6 +886,91 @@ fn residual_panels(r: &super::Residuals) -> [(&'static str, Vec<f64>); 3] {
     ]
 }
 
+/// The effective wheelbase against the turn rate (the gyro method's skid-steer curve): one
+/// dot with its 95 % bar per bin, the nominal wheelbase dashed, the best single one solid.
+fn slip_figure(scene: &Scene) -> Result<Option<String>> {
+    let Some(c) = scene
+        .slip
+        .as_ref()
+        .filter(|c| !c.turn_rate_radps.is_empty())
+    else {
+        return Ok(None);
+    };
+    let mut b = Bounds::empty();
+    for (k, &w) in c.turn_rate_radps.iter().enumerate() {
+        b.add(w, c.ci95[k][0]);
+        b.add(w, c.ci95[k][1]);
+    }
+    b.add(0.0, c.nominal_m);
+    b.add(0.0, c.best_m);
+    let (xr, yr) = b.padded(0.08, 1e-3);
+    let x_end = xr.end;
+    let title = caption(
+        scene,
+        "Effective wheelbase by turn rate (gyro against wheels)",
+    );
+    let blue = GROUP_COLORS[0];
+    let svg =
+        render(SIZE, |root| {
+            let area = root.titled(&title, title_font()).map_err(plot_err)?;
+            let (fx, fy) = (
+                tick_format(xr.end - xr.start),
+                tick_format(yr.end - yr.start),
+            );
+            let mut chart = chart(&area, 0.0..x_end, yr, None)?;
+            mesh(
+                &mut chart,
+                "turn rate (gyro) [rad/s]",
+                "effective wheelbase [m]",
+                &fx,
+                &fy,
+            )?;
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(0.0, c.nominal_m), (x_end, c.nominal_m)],
+                    8,
+                    5,
+                    BLACK.stroke_width(1),
+                ))
+                .map_err(plot_err)?
+                .label(format!("nominal {:.4} m", c.nominal_m))
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK));
+            chart
+                .draw_series(LineSeries::new(
+                    [(0.0, c.best_m), (x_end, c.best_m)],
+                    RGBColor(214, 39, 40).stroke_width(2),
+                ))
+                .map_err(plot_err)?
+                .label(format!("best single value {:.4} m", c.best_m))
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RGBColor(214, 39, 40)));
+            chart
+                .draw_series(c.turn_rate_radps.iter().zip(&c.ci95).map(|(&w, ci)| {
+                    PathElement::new([(w, ci[0]), (w, ci[1])], blue.stroke_width(2))
+                }))
+                .map_err(plot_err)?;
+            chart
+                .draw_series(
+                    c.turn_rate_radps
+                        .iter()
+                        .zip(&c.wheelbase_m)
+                        .map(|(&w, &m)| Circle::new((w, m), 4, blue.filled())),
+                )
+                .map_err(plot_err)?
+                .label("bin estimate, 95 % interval")
+                .legend(move |(x, y)| Circle::new((x + 10, y), 4, blue.filled()));
+            chart
+                .configure_series_labels()
+                .border_style(BLACK)
+                .background_style(WHITE.mix(0.9))
+                .label_font(("sans-serif", 15))
+                .position(SeriesLabelPosition::UpperLeft)
+                .draw()
+                .map_err(plot_err)?;
+            Ok(())
+        })?;
+    Ok(Some(svg))
+}
+
 fn residuals_figure(scene: &Scene) -> Result<Option<String>> {
     let Some(r) = scene
         .trajectory_residuals
@@ -1353,6 +1441,28 @@ mod tests {
         assert!(w.len() <= 1001, "{}", w.len());
         assert_eq!(w.first().unwrap().0, 100.0);
         assert_eq!(w.last().unwrap().0, 9_999.0);
+    }
+
+    #[test]
+    fn slip_figure_draws_one_dot_and_bar_per_bin() {
+        let scene = Scene {
+            slip: Some(super::super::SlipCurve {
+                turn_rate_radps: vec![0.2, 0.5, 0.9],
+                wheelbase_m: vec![0.50, 0.55, 0.62],
+                ci95: vec![[0.49, 0.51], [0.54, 0.56], [0.60, 0.64]],
+                nominal_m: 0.385,
+                best_m: 0.55,
+            }),
+            ..Default::default()
+        };
+        let svg = slip_figure(&scene).unwrap().unwrap();
+        assert_eq!(
+            svg.matches("<circle").count(),
+            3 + 1,
+            "3 bins and the legend"
+        );
+        assert!(svg.contains("best single value 0.5500 m"));
+        assert!(slip_figure(&Scene::default()).unwrap().is_none());
     }
 
     #[test]
