@@ -384,3 +384,46 @@ fn skid_steer_slip_is_reported_as_a_curve_with_the_best_single_multiplier() {
     let best = slip.best_multiplier * spec.geometry.wheelbase_m;
     assert!(lo <= best && best <= hi, "{best} not in {lo}..{hi}");
 }
+
+/// The public Jackal bag (skid-steer, wheels as the controller's Odometry, an IMU; 61 s,
+/// 84 m): the wheel odometry says the robot turned 35.6 rad, the IMU (its rate and its own
+/// orientation alike) 4.8 rad; heading changes over 2 s correlate 0.73 and the gyro sees
+/// about 0.15× the wheels' turning. No wheelbase, slip or floor noise explains that, so no
+/// number is given: a typed error diagnosis with the correlation and the ratio.
+#[test]
+fn the_public_jackal_bag_is_refused_as_a_gyro_that_does_not_follow_the_wheels() {
+    let out = common::odocal()
+        .args(["calibrate", "--json", "--method", "gyro"])
+        .arg(common::fixture("third_party/jackal_odom_imu.bag"))
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = json(&out);
+    assert!(v["methods"]["gyro"].is_null());
+    let w = v["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|w| w["code"] == "gyro-unmatched")
+        .unwrap_or_else(|| panic!("{}", v["warnings"]));
+    let m = w["message"].as_str().unwrap();
+    let num_after = |key: &str| -> f64 {
+        let i = m.find(key).unwrap_or_else(|| panic!("{key} in {m}")) + key.len();
+        m[i..]
+            .trim_start()
+            .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-'))
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let corr = num_after("correlation");
+    let ratio = num_after("the gyro turns");
+    assert!((0.5..0.9).contains(&corr), "{m}");
+    assert!((0.05..0.25).contains(&ratio), "{m}");
+}
