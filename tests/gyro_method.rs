@@ -427,3 +427,27 @@ fn the_public_jackal_bag_is_refused_as_a_gyro_that_does_not_follow_the_wheels() 
     assert!((0.5..0.9).contains(&corr), "{m}");
     assert!((0.05..0.25).contains(&ratio), "{m}");
 }
+
+/// Where ground-truth turns exist, the gyro method uses the measured gyro scale: a gyro that
+/// reads 0.6 % high would put E_b 0.6 % low (one to one, ≈ 6e-3, many interval widths), but
+/// the pipeline's gyro scale check corrects it and the E_b interval carries its error.
+#[test]
+fn a_gyro_scale_error_measured_against_ground_truth_is_taken_out_of_e_b() {
+    let mut spec = odocal::sim::SessionSpec::paper();
+    spec.seed = 21;
+    spec.gyro.scale_error = 0.006;
+    let (_, c) = odocal::study::calibrate_spec(&spec);
+    let s = c.gyro_scale.as_ref().expect("gyro scale measured");
+    assert!(s.applied && (s.scale_error - 0.006).abs() < 1e-3, "{s:?}");
+    let g = c.gyro.as_ref().expect("gyro method");
+    let truth = spec.factors.e_b;
+    assert!(
+        g.e_b_ci95[0] <= truth && truth <= g.e_b_ci95[1],
+        "E_b {} {:?} vs {truth}",
+        g.e_b,
+        g.e_b_ci95
+    );
+    assert!((g.e_b - truth).abs() < 1e-3, "E_b {} vs {truth}", g.e_b);
+    assert!(g.uncertainty.contains("corrected"), "{}", g.uncertainty);
+    assert!(!c.warnings.has(Code::GyroScaleUnmeasured));
+}
