@@ -7,9 +7,12 @@
 //! and the gyro per seed from the range users meet (`odocal::gyro_study::random_spec`);
 //! `default` uses the simulator's default noise. Prints per duration the 95 % interval
 //! coverage of E_b and E_d with the two-sided 99 % binomial acceptance range, the median and
-//! largest |error|, and the median interval width over 2·1.96·rms error (≈ 1 when honest).
+//! largest |error|, the median interval width over 2·1.96·rms error (≈ 1 when honest), and
+//! how many sessions got a slip report (`multiplier-absorbs-slip`: false alarms here, since
+//! these robots do not slip; `skid` mode drives a skid-steer robot instead).
 
 use odocal::gyro_study::{default_spec, random_spec, run, Trial};
+
 use statrs::distribution::{Binomial, DiscreteCDF};
 
 fn binomial_range(n: u64, p: f64, alpha: f64) -> (u64, u64) {
@@ -39,7 +42,7 @@ fn main() {
     let mode = args.get(3).map(String::as_str).unwrap_or("random");
     println!("gyro method, {mode} robots and gyros, {seeds} seeds per duration");
     println!(
-        "{:>7} {:>4} {:>5} {:>9} {:>9} {:>9} {:>10} {:>10} {:>10} {:>8} {:>8}",
+        "{:>7} {:>4} {:>5} {:>9} {:>9} {:>9} {:>10} {:>10} {:>10} {:>8} {:>8} {:>5}",
         "min",
         "n",
         "none",
@@ -50,7 +53,8 @@ fn main() {
         "med|dE_d|",
         "max|dE_d|",
         "w/rms b",
-        "w/rms d"
+        "w/rms d",
+        "slip"
     );
     for &dur in &durations {
         let mut trials: Vec<Trial> = Vec::new();
@@ -58,6 +62,7 @@ fn main() {
         for seed in 1..=seeds {
             let spec = match mode {
                 "default" => default_spec(seed, dur),
+                "skid" => odocal::gyro_study::skid_spec(seed, dur),
                 _ => random_spec(seed, dur),
             };
             match run(&spec).1 {
@@ -84,7 +89,7 @@ fn main() {
             .map(|t| t.e_d_ci95[1] - t.e_d_ci95[0])
             .collect();
         println!(
-            "{:>7.0} {:>4} {:>5} {:>9} {:>9} {:>9} {:>10.1e} {:>10.1e} {:>10.1e} {:>8.2} {:>8.2}",
+            "{:>7.0} {:>4} {:>5} {:>9} {:>9} {:>9} {:>10.1e} {:>10.1e} {:>10.1e} {:>8.2} {:>8.2} {:>5}",
             dur / 60.0,
             n,
             none,
@@ -96,6 +101,7 @@ fn main() {
             dd.iter().fold(0.0f64, |m, x| m.max(x.abs())),
             ratio(&db, wb),
             ratio(&dd, wd),
+            trials.iter().filter(|t| t.slip).count(),
         );
     }
 }

@@ -80,6 +80,8 @@ pub struct Trial {
     pub e_d_ci95: [f64; 2],
     pub intervals_used: usize,
     pub intervals_rejected: usize,
+    /// A slip report (`multiplier-absorbs-slip`) was given.
+    pub slip: bool,
 }
 
 impl Trial {
@@ -105,6 +107,7 @@ pub fn run(spec: &FreeDriveSpec) -> (Calibration, Option<Trial>) {
         e_d_ci95: g.e_d_ci95,
         intervals_used: g.intervals_used,
         intervals_rejected: g.intervals_rejected,
+        slip: g.slip.is_some(),
     });
     (c, trial)
 }
