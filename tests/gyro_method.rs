@@ -451,3 +451,36 @@ fn a_gyro_scale_error_measured_against_ground_truth_is_taken_out_of_e_b() {
     assert!(g.uncertainty.contains("corrected"), "{}", g.uncertainty);
     assert!(!c.warnings.has(Code::GyroScaleUnmeasured));
 }
+
+/// An IMU whose stamps run 30 ms late against the encoders' (common on real robots): the
+/// intervals reach into the standstills and split long stretches at their calmest instants,
+/// so E_b and E_d move by much less than their interval.
+#[test]
+fn a_clock_offset_between_imu_and_encoders_costs_little() {
+    let spec = default_spec(31, 900.0);
+    let d = simulate_free_drive(&spec);
+    let opt = Options::new(spec.geometry);
+    let c0 = calibrate(&d.signals(), &opt);
+    let mut s = d.signals();
+    s.gyro
+        .as_mut()
+        .unwrap()
+        .t_ns
+        .iter_mut()
+        .for_each(|t| *t += 30_000_000);
+    let c1 = calibrate(&s, &opt);
+    let (g0, g1) = (c0.gyro.unwrap(), c1.gyro.unwrap());
+    let half = |ci: [f64; 2]| 0.5 * (ci[1] - ci[0]);
+    assert!(
+        (g1.e_b - g0.e_b).abs() < 0.25 * half(g0.e_b_ci95),
+        "E_b {} vs {}",
+        g1.e_b,
+        g0.e_b
+    );
+    assert!(
+        (g1.e_d - g0.e_d).abs() < 0.25 * half(g0.e_d_ci95),
+        "E_d {} vs {}",
+        g1.e_d,
+        g0.e_d
+    );
+}

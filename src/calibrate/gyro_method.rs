@@ -37,6 +37,10 @@ const MAX_GAP_S: f64 = 0.25;
 /// of the turn-rate curve.
 const MIN_TURN_RATE: f64 = 0.05;
 
+/// A turn-rate dependence of the effective wheelbase is reported when it changes by more
+/// than this fraction over the rates driven.
+const MIN_SLIP_CHANGE: f64 = 0.02;
+
 /// A wheelbase factor this far from 1 is no geometry error: the wheels slip (skid-steer).
 const SLIP_FACTOR: f64 = 0.25;
 
@@ -99,6 +103,9 @@ pub struct ResidualCheck {
     pub z2_travel_dominated: f64,
     /// Correlation between the gyro's and the wheels' heading changes.
     pub correlation: f64,
+    /// The IMU's clock minus the encoders' from the yaw rates, s (applied beyond 1 ms; null
+    /// when it could not be estimated).
+    pub gyro_clock_offset_s: Option<f64>,
 }
 
 /// Top-level `slip` in the JSON: the effective wheelbase by turn rate.
@@ -366,6 +373,46 @@ pub fn robust_bias(g: &GyroTrack, windows: &[(i64, i64)]) -> Option<BiasEstimate
     })
 }
 
+/// The gyro's clock offset against the encoders (s, gyro minus encoders) from the yaw rates:
+/// the gyro's integrated heading against the believed wheels' dead reckoning through
+/// [`crate::signals::clock::estimate_offset`], searched over ±0.3 s. `None` when it cannot
+/// be estimated or lies at the edge of the search.
+fn gyro_clock_offset(
+    w: &WheelTrack,
+    g: &GyroTrack,
+    bias: f64,
+    belief: &WheelParams,
+) -> Option<f64> {
+    use crate::signals::clock::{dead_reckon, estimate_offset, OffsetOptions};
+    use crate::signals::PoseTrack;
+    if g.t_ns.len() < 3 {
+        return None;
+    }
+    let mut yaw = Vec::with_capacity(g.t_ns.len());
+    let mut acc = 0.0;
+    yaw.push(0.0);
+    for k in 1..g.t_ns.len() {
+        let dt = (g.t_ns[k] - g.t_ns[k - 1]) as f64 * 1e-9;
+        acc += 0.5 * (g.rate[k] + g.rate[k - 1] - 2.0 * bias) * dt;
+        yaw.push(acc);
+    }
+    let other = PoseTrack {
+        t_ns: g.t_ns.clone(),
+        x: vec![0.0; g.t_ns.len()],
+        y: vec![0.0; g.t_ns.len()],
+        yaw,
+    };
+    let reference = dead_reckon(w, belief.r_left, belief.r_right, belief.wheelbase);
+    // The interval is not used: few blocks keep the search cheap.
+    let o = OffsetOptions {
+        max_lag_s: 0.3,
+        blocks: 3,
+        ..OffsetOptions::default()
+    };
+    let e = estimate_offset(&reference, &other, &o).ok()?;
+    (!e.at_search_limit && e.offset_s.is_finite()).then_some(e.offset_s)
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -400,6 +447,25 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
     let windows = super::measure::bias_windows(&still_parts(x.segmentation));
     let bias = &robust_bias(g, &windows).unwrap_or_else(|| pipeline_bias.clone());
     let belief = &opt.belief;
+    // The IMU's clock against the encoders' (stamps, filter delay), from the yaw rates both
+    // saw; the gyro's stamps are moved onto the encoders' clock when it is off by more than
+    // 1 ms, since a turn that starts or ends inside an interval would otherwise cost heading.
+    let clock = gyro_clock_offset(w, g, bias.bias, belief);
+    let shifted;
+    let g = match clock {
+        Some(tau) if tau.abs() > 1e-3 => {
+            shifted = GyroTrack {
+                t_ns: g
+                    .t_ns
+                    .iter()
+                    .map(|t| t - (tau * 1e9).round() as i64)
+                    .collect(),
+                rate: g.rate.clone(),
+            };
+            &shifted
+        }
+        _ => g,
+    };
     let applied = x.gyro_scale.filter(|s| s.applied);
     let s_corr = applied.map_or(0.0, |s| s.scale_error);
     let moving_s: f64 = moving_stretches(w, x.segmentation)
@@ -484,6 +550,14 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
     if e_s == 1.0 {
         how.push_str("; E_s = 1 assumed (the gyro sees E_b/E_s)");
     }
+    match clock {
+        Some(tau) if tau.abs() > 1e-3 => how.push_str(&format!(
+            "; the IMU's stamps were {:+.1} ms off the encoders' (from the yaw rates) and were moved onto their clock",
+            tau * 1e3
+        )),
+        Some(_) => {}
+        None => how.push_str("; the IMU's clock offset against the encoders could not be estimated (used as stamped)"),
+    }
     let check = ResidualCheck {
         gyro_noise_density: model.gyro_density,
         gyro_bias: bias.bias,
@@ -496,6 +570,7 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         z2_gyro_dominated: fit.z2_gyro_dominated,
         z2_travel_dominated: fit.z2_travel_dominated,
         correlation: fit.correlation,
+        gyro_clock_offset_s: clock,
     };
     residual_warnings(&fit, warnings);
     let driving = driving_stats(&iv, &fit, belief, w);
@@ -626,7 +701,16 @@ fn slip(
         reasons.push("far-from-geometry");
     }
     let sl = curve.slope_m_per_radps;
-    if curve.p_value < 1e-3 && (sl.lo > 0.0 || sl.hi < 0.0) {
+    // Significant, and large enough to matter: over the rates driven the effective wheelbase
+    // changes by more than 2 % (a skid-steer's changes by tens of per cent).
+    let rates = curve.bins.iter().map(|b| b.turn_rate_radps);
+    let spread =
+        rates.clone().fold(f64::NEG_INFINITY, f64::max) - rates.fold(f64::INFINITY, f64::min);
+    let b_fit = est.fit.factors.e_b * belief.wheelbase;
+    if curve.p_value < 1e-3
+        && (sl.lo > 0.0 || sl.hi < 0.0)
+        && sl.estimate.abs() * spread > MIN_SLIP_CHANGE * b_fit
+    {
         reasons.push("turn-rate-dependent");
     }
     if reasons.is_empty() {
