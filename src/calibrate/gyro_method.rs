@@ -373,7 +373,11 @@ pub fn robust_bias(g: &GyroTrack, windows: &[(i64, i64)]) -> Option<BiasEstimate
     })
 }
 
-/// The gyro's clock offset against the encoders (s, gyro minus encoders) from the yaw rates:
+/// The clock offset is estimated from the first this many ns of the recording.
+const OFFSET_SPAN_NS: i64 = 300_000_000_000;
+
+/// The gyro's clock offset against the encoders (s, gyro minus encoders) from the yaw rates
+/// over the first 5 minutes:
 /// the gyro's integrated heading against the believed wheels' dead reckoning through
 /// [`crate::signals::clock::estimate_offset`], searched over ±0.3 s. `None` when it cannot
 /// be estimated or lies at the edge of the search.
@@ -402,7 +406,26 @@ fn gyro_clock_offset(
         y: vec![0.0; g.t_ns.len()],
         yaw,
     };
-    let reference = dead_reckon(w, belief.r_left, belief.r_right, belief.wheelbase);
+    let mut reference = dead_reckon(w, belief.r_left, belief.r_right, belief.wheelbase);
+    // A few minutes of driving fix the offset to a fraction of a millisecond; searching the
+    // whole of a long recording only costs time.
+    let (reference, other) = {
+        let end = reference
+            .t_ns
+            .first()
+            .map_or(i64::MAX, |t| t + OFFSET_SPAN_NS);
+        let cut = |p: &mut PoseTrack| {
+            let k = p.t_ns.partition_point(|&t| t < end);
+            p.t_ns.truncate(k);
+            p.x.truncate(k);
+            p.y.truncate(k);
+            p.yaw.truncate(k);
+        };
+        let mut other = other;
+        cut(&mut reference);
+        cut(&mut other);
+        (reference, other)
+    };
     // The interval is not used: few blocks keep the search cheap.
     let o = OffsetOptions {
         max_lag_s: 0.3,
