@@ -40,10 +40,10 @@ fn trials(
 
 #[test]
 fn intervals_cover_e_b_and_e_d_over_robots_and_gyros_users_meet() {
-    // 60 seeds of 10 min: the two-sided 99 % acceptance range for 95 % is about 52..60, which
-    // intervals with 85 % coverage (51 expected) miss more often than not; the width check
-    // catches intervals that cover only by being too wide.
-    let t = trials(1..=60, |s| random_spec(s, 600.0));
+    // 200 seeds of 10 min: the central 99 % range for 95 % is 181..=197, which intervals with
+    // 85 % coverage pass with probability 0.015 (tests/common); the width check catches
+    // intervals that cover only by being too wide.
+    let t = trials(1..=200, |s| random_spec(s, 600.0));
     let n = t.len() as u64;
     assert_coverage(
         "E_b",
@@ -65,7 +65,7 @@ fn intervals_cover_e_b_and_e_d_over_robots_and_gyros_users_meet() {
         &t.iter().map(|t| t.e_b - t.truth.e_b).collect::<Vec<_>>(),
         0.95,
     );
-    assert_width("E_b", rb, 0.6..=1.6);
+    assert_width("E_b", rb, common::WIDTH_RANGE);
     let rd = width_ratio(
         "E_d",
         &t.iter()
@@ -74,7 +74,7 @@ fn intervals_cover_e_b_and_e_d_over_robots_and_gyros_users_meet() {
         &t.iter().map(|t| t.e_d - t.truth.e_d).collect::<Vec<_>>(),
         0.95,
     );
-    assert_width("E_d", rd, 0.6..=1.6);
+    assert_width("E_d", rd, common::WIDTH_RANGE);
 }
 
 #[test]
