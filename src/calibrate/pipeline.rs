@@ -29,6 +29,8 @@ pub enum Method {
     Heading,
     Umbmark,
     Trajectory,
+    /// Wheels against the gyro over ordinary driving (`methods.gyro`).
+    Gyro,
 }
 
 /// Where the trajectory method's intervals come from.
@@ -103,6 +105,8 @@ pub struct Calibration {
     pub agreement: Vec<Agreement>,
     /// Distance scale E_s (None without straight legs measured at both ends).
     pub scale: Option<ScaleEstimate>,
+    /// The gyro method: wheels against the gyro over any driving (None without a gyro).
+    pub gyro: Option<super::gyro_method::GyroEstimate>,
     pub warnings: Vec<Diagnosis>,
 }
 
@@ -125,6 +129,7 @@ impl Calibration {
             trajectory: None,
             agreement: Vec::new(),
             scale: None,
+            gyro: None,
             warnings: Vec::new(),
         }
     }
@@ -155,7 +160,20 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
     if !opt.estimate {
         return Calibration::assemble(m, Estimates::default(), Verification::default());
     }
-    let e = estimate(&m, opt);
+    let mut e = estimate(&m, opt);
+    // The gyro method reads the gyro and wheel tracks over all driving (not only the runs),
+    // with the bias and gyro scale the measure step found.
+    e.gyro = super::gyro_method::estimate(
+        &super::gyro_method::Inputs {
+            signals: s,
+            segmentation: &m.segmentation,
+            bias: m.gyro_bias.as_ref(),
+            gyro_scale: m.gyro_scale.as_ref(),
+            scale: e.scale.as_ref(),
+        },
+        opt,
+        &mut e.warnings,
+    );
     let v = verify(&m, &e, opt);
     Calibration::assemble(m, e, v)
 }
@@ -181,6 +199,7 @@ impl Calibration {
             trajectory: e.trajectory,
             agreement: v.agreement,
             scale: e.scale,
+            gyro: e.gyro,
             warnings,
         }
     }

@@ -331,6 +331,9 @@ pub enum SpecError {
     Rates,
     #[error("sensor pose must be finite")]
     SensorPose,
+    /// A setting that breaks a rule of its own, said in the message.
+    #[error("{0}")]
+    Invalid(&'static str),
 }
 
 /// `v` is finite and > 0, else an error naming `what`.

@@ -70,6 +70,8 @@ pub struct Estimates {
     pub nonsystematic: Option<Nonsystematic>,
     pub scale: Option<ScaleEstimate>,
     pub trajectory: Option<TrajectoryEstimate>,
+    /// The gyro method (run by `pipeline::calibrate` on the tracks).
+    pub gyro: Option<super::gyro_method::GyroEstimate>,
     /// Diagnoses of the methods, in the order they ran.
     pub warnings: Vec<Diagnosis>,
 }
@@ -103,6 +105,7 @@ pub fn estimate(m: &Measurements, opt: &Options) -> Estimates {
         nonsystematic,
         scale,
         trajectory,
+        gyro: None,
         warnings,
     }
 }
