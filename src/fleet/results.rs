@@ -13,7 +13,8 @@
 
 use super::pattern::Pattern;
 use crate::calibrate::config::Config;
-use crate::calibrate::pipeline::{Calibration, MethodEstimate};
+use crate::calibrate::methods::MethodEstimate;
+use crate::calibrate::pipeline::Calibration;
 use crate::calibrate::session::{self, Loaded};
 use crate::diagnosis::Code;
 use sha2::{Digest, Sha256};
