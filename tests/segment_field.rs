@@ -317,23 +317,53 @@ fn scene_marks_stops_and_hand_moves_and_the_map_figure_draws_them() {
     )));
     assert!(svg.contains(&format!("hand move ({})", seg.hand_moves.len())));
     assert!(svg.contains(&format!("stop ({})", seg.stops.len())));
-    // One "#r.l" label per leg, one "hand …" label per hand move.
+    // Leg labels, one per place: "#r.l" or a range of runs "#a–b.l", comma-separated, at
+    // most six parts and then "+N more". Every leg is listed unless its place's label was cut
+    // short; every listed leg exists.
     let texts: Vec<&str> = svg
         .split("<text")
         .skip(1)
         .filter_map(|t| Some(t.split('>').nth(1)?.split('<').next()?.trim()))
         .collect();
-    for l in &scene.legs {
-        let want = format!("#{}.{}", l.run, l.index);
-        assert!(
-            texts.contains(&want.as_str()),
-            "no label {want} in {texts:?}"
-        );
+    let mut listed = std::collections::BTreeSet::new();
+    let mut cut_short = false;
+    // A long label is wrapped over several text lines: read it token by token.
+    for t in texts.iter().filter(|t| !t.starts_with("#r.l")) {
+        for tok in t.split_whitespace() {
+            let tok = tok.trim_end_matches(',');
+            if tok.starts_with('+') && tok[1..].parse::<usize>().is_ok() {
+                cut_short = true;
+                continue;
+            }
+            let Some(part) = tok.strip_prefix('#') else {
+                continue;
+            };
+            let (runs, leg) = part.rsplit_once('.').unwrap_or_else(|| panic!("{t}"));
+            let leg: usize = leg.parse().unwrap_or_else(|_| panic!("{t}"));
+            let (a, b) = match runs.split_once('–') {
+                Some((a, b)) => (a.parse::<usize>().unwrap(), b.parse::<usize>().unwrap()),
+                None => (runs.parse().unwrap(), runs.parse().unwrap()),
+            };
+            assert!(a <= b, "{t}");
+            listed.extend((a..=b).map(|r| (r, leg)));
+        }
     }
-    let hand_labels = texts
+    let legs: std::collections::BTreeSet<(usize, usize)> =
+        scene.legs.iter().map(|l| (l.run, l.index)).collect();
+    assert!(listed.is_subset(&legs), "{listed:?} not all in {legs:?}");
+    if !cut_short {
+        assert_eq!(listed, legs);
+    }
+    // Hand moves: one label per place, "(+N more here)" for the others there.
+    let hand_labels: usize = texts
         .iter()
         .filter(|t| t.starts_with("hand ") && t.contains('°'))
-        .count();
+        .map(|t| {
+            t.split_once("(+").map_or(1, |(_, n)| {
+                1 + n.split(' ').next().unwrap().parse::<usize>().unwrap()
+            })
+        })
+        .sum();
     assert_eq!(hand_labels, seg.hand_moves.len());
     for kind in ["back_and_forth", "square_cw", "square_ccw"] {
         assert!(svg.contains(&format!("run: {kind}")), "{kind}");
