@@ -620,7 +620,7 @@ fn json_report_matches_the_documented_schema() {
 fn every_method_reports_e_b_e_d_with_intervals_under_the_same_keys() {
     let (v, _) = demo_json();
     let methods = v["methods"].as_object().unwrap();
-    assert_eq!(methods.len(), 3, "{methods:?}");
+    assert_eq!(methods.len(), 4, "{methods:?}"); // umbmark, heading, trajectory, gyro
     for (name, m) in methods {
         for key in ["e_b", "e_d"] {
             assert!(m[key].is_f64(), "{name}.{key}: {m}");
