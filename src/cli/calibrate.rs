@@ -53,6 +53,8 @@ pub enum MethodArg {
     Heading,
     Umbmark,
     Trajectory,
+    /// Wheels against the gyro over ordinary driving (no runs, no ground truth).
+    Gyro,
 }
 
 impl From<MethodArg> for Method {
@@ -61,6 +63,7 @@ impl From<MethodArg> for Method {
             MethodArg::Heading => Method::Heading,
             MethodArg::Umbmark => Method::Umbmark,
             MethodArg::Trajectory => Method::Trajectory,
+            MethodArg::Gyro => Method::Gyro,
         }
     }
 }
