@@ -176,6 +176,23 @@ impl Segmentation {
     pub fn hand_move_in(&self, stop: (i64, i64)) -> Option<&HandMove> {
         self.hand_moves.iter().find(|h| h.stop == stop)
     }
+
+    /// The stops with their hand moves cut out: the parts where the robot was really still,
+    /// in order.
+    pub fn still_parts(&self) -> Vec<(i64, i64)> {
+        let mut out = Vec::new();
+        for &st in &self.stops {
+            match self.hand_move_in(st) {
+                Some(h) => {
+                    out.push((st.0, h.start_ns));
+                    out.push((h.end_ns, st.1));
+                }
+                None => out.push(st),
+            }
+        }
+        out.retain(|s| s.1 > s.0);
+        out
+    }
 }
 
 /// Per-interval motion flags: `moving[i]` is about the interval between samples i and i+1.

@@ -165,8 +165,8 @@ fn corpus_of(exts: &[&str], shared: &[&str]) -> Vec<Vec<u8>> {
     corpus
 }
 
-/// Message payloads of the fixture recordings in one encoding (seeds of the decoders).
-fn payloads(encoding: &str) -> Vec<Vec<u8>> {
+/// The fixture and third-party recordings whose messages seed the decoder targets.
+fn message_recordings() -> Vec<PathBuf> {
     let mut paths = Vec::new();
     files(
         &common::fixture("ingest/recordings"),
@@ -174,8 +174,13 @@ fn payloads(encoding: &str) -> Vec<Vec<u8>> {
         &mut paths,
     );
     paths.push(common::third_party("jackal_odom_imu.bag"));
+    paths
+}
+
+/// Message payloads of the fixture recordings in one encoding (seeds of the decoders).
+fn payloads(encoding: &str) -> Vec<Vec<u8>> {
     let mut out = Vec::new();
-    for p in paths {
+    for p in message_recordings() {
         let rec = odocal::ingest::open(&[p]).unwrap();
         let mut per_conn = vec![0usize; rec.connections().len()];
         rec.read(&odocal::ingest::TopicFilter::All, |m| {
@@ -195,15 +200,8 @@ fn payloads(encoding: &str) -> Vec<Vec<u8>> {
 /// Seeds of `msg_definition`: every connection's embedded definition in the fixture and
 /// third-party recordings (`type\nencoding\ntext`, NUL, one payload).
 fn definitions() -> Vec<Vec<u8>> {
-    let mut paths = Vec::new();
-    files(
-        &common::fixture("ingest/recordings"),
-        &["mcap", "bag"],
-        &mut paths,
-    );
-    paths.push(common::third_party("jackal_odom_imu.bag"));
     let mut out = Vec::new();
-    for p in paths {
+    for p in message_recordings() {
         let rec = odocal::ingest::open(&[p]).unwrap();
         let mut first: Vec<Option<Vec<u8>>> = vec![None; rec.connections().len()];
         rec.read(&odocal::ingest::TopicFilter::All, |m| {

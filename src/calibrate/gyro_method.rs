@@ -144,22 +144,6 @@ pub struct DrivingStats {
     pub wheel_period_s: f64,
 }
 
-/// The still parts (hand moves cut out), in order.
-fn still_parts(seg: &Segmentation) -> Vec<(i64, i64)> {
-    let mut out = Vec::new();
-    for &st in &seg.stops {
-        match seg.hand_move_in(st) {
-            Some(h) => {
-                out.push((st.0, h.start_ns));
-                out.push((h.end_ns, st.1));
-            }
-            None => out.push(st),
-        }
-    }
-    out.retain(|s| s.1 > s.0);
-    out
-}
-
 /// Wheel angles at `t` (linear interpolation, clamped).
 fn wheels_at(w: &WheelTrack, t: i64) -> (f64, f64) {
     let i = lower_bound(&w.t_ns, t);
@@ -195,7 +179,7 @@ fn moving_stretches(w: &WheelTrack, seg: &Segmentation) -> Vec<(i64, i64)> {
     };
     let mut out = Vec::new();
     let mut from = first;
-    for (a, b) in still_parts(seg) {
+    for (a, b) in seg.still_parts() {
         let pad = STOP_PAD_NS.min((b - a) / 2);
         if a > from {
             out.push((from, (a + pad).min(last)));
@@ -469,7 +453,7 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         ));
         return None;
     };
-    let windows = super::measure::bias_windows(&still_parts(x.segmentation));
+    let windows = super::measure::bias_windows(&x.segmentation.still_parts());
     let bias = &robust_bias(g, &windows).unwrap_or_else(|| pipeline_bias.clone());
     let belief = &opt.belief;
     // The IMU's clock against the encoders' (stamps, filter delay), from the yaw rates both

@@ -190,7 +190,7 @@ fn gyro_bias(
     warnings: &mut Vec<Diagnosis>,
 ) -> Option<BiasEstimate> {
     let gyro_bias = s.gyro.as_ref().and_then(|g| {
-        let b = estimate_bias(g, &bias_windows(&still_parts(seg)), 2f64.to_radians());
+        let b = estimate_bias(g, &bias_windows(&seg.still_parts()), 2f64.to_radians());
         if b.is_none() {
             warnings.push(warn(
                 Code::GyroBiasUnestimated,
@@ -242,22 +242,6 @@ fn truth_at_stops(
             )));
         }
     }
-}
-
-/// Stops with their hand moves cut out: the parts where the robot was really still.
-fn still_parts(seg: &Segmentation) -> Vec<(i64, i64)> {
-    let mut out = Vec::new();
-    for &st in &seg.stops {
-        match seg.hand_move_in(st) {
-            Some(h) => {
-                out.push((st.0, h.start_ns));
-                out.push((h.end_ns, st.1));
-            }
-            None => out.push(st),
-        }
-    }
-    out.retain(|s| s.1 > s.0);
-    out
 }
 
 /// Measures the gyro's scale-factor error against the ground truth over the calibration runs
