@@ -1,11 +1,15 @@
 //! odocal: offline odometry calibration of two-wheel differential-drive robots from ROS
 //! recordings (MCAP, ROS1 bag, rosbag2). See ARCHITECTURE.md for the pipeline and code map.
 
+pub mod api;
 pub mod calibrate;
 pub mod cli;
 pub mod design;
 pub mod diagnosis;
+pub mod error;
 pub mod estimate;
+pub mod export;
+pub mod features;
 pub mod fleet;
 pub mod gyro_study;
 pub mod ingest;
@@ -16,3 +20,5 @@ pub mod segment;
 pub mod signals;
 pub mod sim;
 pub mod stats;
+
+pub use error::{Error, ErrorKind};

@@ -133,7 +133,7 @@ fn every_cell_agrees_with_rosbags_in_every_format() {
             let (code, err) = export(rec, topic, &out, fmt);
             if fmt == "parquet" && !cfg!(feature = "tables") {
                 assert_eq!(code, 1, "{err}");
-                assert!(err.contains("`tables` feature"), "{err}");
+                assert!(err.contains("--features full"), "{err}");
                 continue;
             }
             assert_eq!(code, 0, "{topic} {fmt}: {err}");

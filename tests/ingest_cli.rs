@@ -243,7 +243,7 @@ print(sorted(df.columns)[:3])
             common::run_python(script, &[&o]);
         } else {
             assert_eq!(out.status.code(), Some(1));
-            assert!(String::from_utf8_lossy(&out.stderr).contains("`tables` feature"));
+            assert!(String::from_utf8_lossy(&out.stderr).contains("--features full"));
             assert!(!o.exists());
         }
     }

@@ -158,7 +158,7 @@ fn parquet_without_tables_feature_is_a_clear_error() {
     let dir = common::tempdir();
     let path = dir.path().join("n.parquet");
     let e = write_trajectory(&nominal(), &path, TrajectoryFormat::Parquet, false).unwrap_err();
-    assert!(e.to_string().contains("`tables` feature"), "{e}");
+    assert!(e.to_string().contains("--features full"), "{e}");
     assert!(!path.exists());
 }
 

@@ -2,11 +2,8 @@
 //! heading method) with 95 % intervals, verify by replay, and write parameters.
 
 use super::Outcome;
-use crate::calibrate::methods::trajectory::estimate;
-use crate::calibrate::pipeline::{Calibration, Method};
-use crate::calibrate::report::{controller_params, json_report, ros2_control_yaml, text_report};
-use crate::calibrate::session::{self, Loaded};
-use crate::calibrate::verify::agreement;
+use crate::calibrate::pipeline::Method;
+use crate::calibrate::report::{controller_params, ros2_control_yaml, text_report};
 use anyhow::Result;
 use std::io::Write;
 use std::path::PathBuf;
@@ -78,71 +75,27 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
         Some(p) => Some((crate::calibrate::tuples::read(p)?, p.display().to_string())),
         None => None,
     };
-    let sets = if a.input.rec.is_empty() && tuples.is_some() {
-        Vec::new()
-    } else {
-        a.input.load(&cfg)?
+    a.input.window.set_threads();
+    let opts = crate::api::CalibrateOptions {
+        config: cfg.clone(),
+        method: a.method.into(),
+        each: a.input.each,
+        seed: a.seed,
+        window: a.input.window.spec(),
+        quiet: a.input.quiet,
+        tuples,
     };
     // One analysis per recording set, or one from the tuple file alone.
-    let mut analyses: Vec<(Calibration, Option<&Loaded>)> = Vec::new();
-    for l in &sets {
-        analyses.push((session::run(l, &cfg, a.seed), Some(l)));
-    }
-    if analyses.is_empty() {
-        analyses.push((Calibration::empty(), None));
-    }
-    if let Some((iv, name)) = &tuples {
-        for (c, _) in &mut analyses {
-            c.trajectory = None;
-            c.warnings
-                .retain(|w| w.code != crate::diagnosis::Code::TrajectoryUnestimated);
-            match estimate(iv, &g, name) {
-                Ok(mut t) => {
-                    t.source = format!("tuple file {name}: {} intervals", iv.len());
-                    c.trajectory = Some(t);
-                }
-                Err(e) => c.warnings.push(crate::diagnosis::warn(
-                    crate::diagnosis::Code::TrajectoryUnestimated,
-                    e.to_string(),
-                )),
-            }
-            c.agreement = agreement(
-                c.trajectory.as_ref(),
-                c.heading.as_ref(),
-                c.umbmark.as_ref(),
-            );
-        }
-    }
-    let mut data_loss = false;
-    let mut nothing = Vec::new();
-    let mut json_out = Vec::new();
-    for (c, l) in &analyses {
-        let names: Vec<String> = match l {
-            Some(l) => l.names.clone(),
-            None => vec![a
-                .tuples
-                .as_ref()
-                .map(|p| p.display().to_string())
-                .unwrap_or_default()],
-        };
-        let (notes, warnings): (&[String], &[crate::diagnosis::Diagnosis]) = match l {
-            Some(l) => (&l.notes, &l.warnings),
-            None => (&[], &[]),
-        };
-        data_loss |= l.is_some_and(|l| l.data_loss);
-        if c.heading.is_none()
-            && c.umbmark.is_none()
-            && c.nonsystematic.is_none()
-            && c.trajectory.is_none()
-            && c.gyro.is_none()
-        {
-            nothing.push(names.join(", "));
-        }
+    let out = crate::api::calibrate(&a.input.rec, &opts)?;
+    let belief = crate::calibrate::session::options(&cfg).belief;
+    for an in &out.analyses {
+        let c = &an.calibration;
+        let names = &an.names;
         let params = controller_params(c, a.method.into(), &g);
         if let Some(path) = &a.ros2_control {
             match &params {
                 Some(p) => {
-                    let path = if analyses.len() > 1 {
+                    let path = if out.analyses.len() > 1 {
                         suffixed(path, &names[0])
                     } else {
                         path.clone()
@@ -160,54 +113,35 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
                 ),
             }
         }
-        let opts = crate::calibrate::session::options(&cfg);
         if a.viz.wanted() {
-            match l {
+            let scene = match &an.loaded {
                 Some(l) => {
-                    let scene = crate::calibrate::scene::build(
-                        c,
-                        &l.signals,
-                        &opts.belief,
-                        &l.names.join(", "),
-                    );
-                    a.viz.emit(&scene, a.force)?;
+                    crate::calibrate::scene::build(c, &l.signals, &belief, &l.names.join(", "))
                 }
-                None => {
-                    // A tuple file alone: only the trajectory method's residuals to show.
-                    let scene = crate::calibrate::scene::tuples_only(c, &names.join(", "));
-                    a.viz.emit(&scene, a.force)?;
-                }
-            }
+                // A tuple file alone: only the trajectory method's residuals to show.
+                None => crate::calibrate::scene::tuples_only(c, &names.join(", ")),
+            };
+            a.viz.emit(&scene, a.force)?;
         }
-        if a.json {
-            let mut v = json_report(c, &names, notes, warnings, params.as_ref(), &opts.belief);
-            if let Some(l) = l {
-                v["clock_offsets"] = serde_json::to_value(&l.clock_offsets)?;
-                v["grouping"] = serde_json::to_value(&l.grouping)?;
-            }
-            json_out.push(v);
-        } else {
+        if !a.json {
+            let (notes, warnings): (&[String], &[crate::diagnosis::Diagnosis]) = match &an.loaded {
+                Some(l) => (&l.notes, &l.warnings),
+                None => (&[], &[]),
+            };
             out!(
                 "{}",
-                text_report(c, &names, notes, warnings, params.as_ref())
+                text_report(c, names, notes, warnings, params.as_ref())
             );
         }
     }
+    let doc = out.json()?;
     if a.json {
-        let v = if json_out.len() == 1 {
-            json_out.remove(0)
-        } else {
-            serde_json::Value::Array(json_out)
-        };
-        outln!("{}", serde_json::to_string_pretty(&v)?);
+        outln!("{}", serde_json::to_string_pretty(&doc)?);
     }
-    if !nothing.is_empty() {
-        anyhow::bail!(
-            "nothing could be estimated from {} (see the warnings in the report for what was found and what each method needs)",
-            nothing.join("; ")
-        );
+    if let Some(e) = out.nothing_estimated(&doc) {
+        return Err(e.into());
     }
-    Ok(if data_loss {
+    Ok(if out.data_loss() {
         Outcome::DataLoss
     } else {
         Outcome::Clean

@@ -1,5 +1,8 @@
-//! Command-line front end: one module per subcommand, each with its clap `Args` and a `run`.
-//! `main.rs` only parses and dispatches; exit codes are defined here.
+//! Command-line front end: one module per subcommand, each with its clap `Args` and a `run`;
+//! [`main`] parses and dispatches (the `odocal` binary and the Python package's `odocal`
+//! command both call it); exit codes are defined here.
+
+use clap::{Parser, Subcommand};
 
 /// `println!` for command output: see [`write_stdout`].
 macro_rules! outln {
@@ -101,6 +104,72 @@ pub fn install_sigbus_message() {
             sa.sa_sigaction = on_sigbus as extern "C" fn(libc::c_int) as usize;
             libc::sigemptyset(&mut sa.sa_mask);
             libc::sigaction(libc::SIGBUS, &sa, std::ptr::null_mut());
+        }
+    }
+}
+
+/// Odometry calibration of two-wheel differential-drive robots from ROS recordings.
+#[derive(Parser, Debug)]
+#[command(name = "odocal", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Find the runs, estimate k_r/k_l and E_b/E_d with 95 % intervals, verify, write parameters.
+    Calibrate(Box<calibrate::Args>),
+    /// Replay every run with given parameters (no estimation); stream or save the trajectories.
+    Replay(Box<replay::Args>),
+    /// Print the runs and legs found in a recording.
+    Segment(Box<segment::Args>),
+    /// Simulate a full calibration session and write it as a ROS 2 MCAP recording.
+    Simulate(Box<simulate::Args>),
+    /// Track design (paper §3.4, §4): error budget per side length, Monte Carlo, recommendation.
+    Design(Box<design::Args>),
+    /// Show what a recording holds: format, duration, topics, types, counts, rates.
+    Inspect(Box<inspect::Args>),
+    /// Export messages of a topic (or a reconstructed trajectory) to CSV, Parquet, JSON lines or TUM.
+    Export(Box<export::Args>),
+    /// A fleet over time: per robot, E_b, E_d, E_s, k from results tables, and their changes.
+    History(Box<history::Args>),
+}
+
+/// Runs the command line `args` (the program name first) and returns the exit code: parses,
+/// installs the interrupt cleanup of unfinished output files, dispatches, and prints errors.
+pub fn main<I, T>(args: I) -> i32
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let cli = match Cli::try_parse_from(args) {
+        Ok(c) => c,
+        Err(e) => {
+            // --help and --version are "errors" that print to stdout and exit 0.
+            let _ = e.print();
+            return if e.use_stderr() { EXIT_USAGE } else { 0 };
+        }
+    };
+    install_sigbus_message();
+    if let Err(e) = crate::output::atomic::install_interrupt_cleanup() {
+        eprintln!("warning: {e:#}; an interrupted command may leave a temporary file behind");
+    }
+    let result = match &cli.command {
+        Command::Calibrate(a) => calibrate::run(a),
+        Command::Replay(a) => replay::run(a),
+        Command::Segment(a) => segment::run(a),
+        Command::Simulate(a) => simulate::run(a),
+        Command::Design(a) => design::run(a),
+        Command::Inspect(a) => inspect::run(a),
+        Command::Export(a) => export::run(a),
+        Command::History(a) => history::run(a),
+    };
+    match result {
+        Ok(outcome) => outcome.exit_code(),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            EXIT_ERROR
         }
     }
 }

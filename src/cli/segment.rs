@@ -25,37 +25,24 @@ pub fn run(a: &Args) -> Result<Outcome> {
     let opt = options(&cfg);
     let mut loss = false;
     let mut all = Vec::new();
-    for l in a.input.load(&cfg)? {
+    a.input.window.set_threads();
+    let sets = crate::api::segment(
+        &a.input.rec,
+        &cfg,
+        a.input.each,
+        a.input.quiet,
+        &a.input.window.spec(),
+    )?;
+    for (l, c) in &sets {
         loss |= l.data_loss;
-        let mut o = opt.clone();
-        o.estimate = false;
-        let c = crate::calibrate::pipeline::calibrate(&l.signals, &o);
         if a.viz.wanted() {
             let scene =
-                crate::calibrate::scene::build(&c, &l.signals, &opt.belief, &l.names.join(", "));
+                crate::calibrate::scene::build(c, &l.signals, &opt.belief, &l.names.join(", "));
             a.viz.emit(&scene, a.force)?;
         }
         let seg = &c.segmentation;
-        let pose = |p: Option<crate::signals::truth::StopPose>| {
-            p.map(|p| serde_json::json!({"x_m": p.pose.x, "y_m": p.pose.y, "theta_rad": p.pose.theta, "samples": p.samples}))
-        };
         if a.json {
-            let runs: Vec<serde_json::Value> = seg
-                .runs
-                .iter()
-                .zip(&c.measures)
-                .map(|(r, m)| {
-                    let mut v = serde_json::to_value(r).unwrap_or_default();
-                    v["kind"] = serde_json::json!(r.kind.label());
-                    v["pieces"] = m
-                        .pieces
-                        .iter()
-                        .map(|p| serde_json::json!({"start_pose": pose(p.truth_start), "end_pose": pose(p.truth_end)}))
-                        .collect();
-                    v
-                })
-                .collect();
-            all.push(serde_json::json!({"recordings": l.names, "runs": runs, "stops": seg.stops, "hand_moves": seg.hand_moves, "warnings": l.warnings.iter().chain(&c.warnings).collect::<Vec<_>>()}));
+            all.push(crate::api::segment_json(l, c));
             continue;
         }
         let count = |k: crate::segment::RunKind| seg.runs.iter().filter(|r| r.kind == k).count();

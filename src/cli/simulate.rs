@@ -4,11 +4,9 @@
 use super::Outcome;
 use crate::model::execute::NoiseConstants;
 use crate::model::{ErrorFactors, Protocol};
-use crate::sim::mcap_out::{write_atomically, write_mcap_file, Counts};
-use crate::sim::{simulate, SessionSpec};
-use anyhow::{Context, Result};
+use crate::sim::SessionSpec;
+use anyhow::Result;
 use std::path::PathBuf;
-use std::time::Instant;
 
 /// Return protocol of the back-and-forth runs.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -274,21 +272,6 @@ impl MoreArgs {
     }
 }
 
-/// What `simulate` reports.
-#[derive(Debug, serde::Serialize)]
-struct Summary {
-    out: PathBuf,
-    truth: Option<PathBuf>,
-    seed: u64,
-    duration_s: f64,
-    start_ns: u64,
-    end_ns: u64,
-    runs: usize,
-    messages: Counts,
-    file_bytes: u64,
-    elapsed_s: f64,
-}
-
 pub fn run(args: &Args) -> Result<Outcome> {
     if let Some(robots) = args.fleet.fleet {
         return super::fleet_sim::run(args, robots);
@@ -296,26 +279,15 @@ pub fn run(args: &Args) -> Result<Outcome> {
     if args.free_drive.free_drive {
         return super::free_drive::run(args);
     }
-    let t0 = Instant::now();
     let spec = args.spec();
-    spec.validate()
-        .map_err(|e| anyhow::anyhow!("invalid simulation settings: {e}"))?;
-    if let Some(t) = &args.truth {
-        if t.exists() && !args.force {
-            anyhow::bail!("{} already exists (use --force to overwrite)", t.display());
-        }
-    }
-    let session = simulate(&spec);
-    let counts = write_mcap_file(&session, &args.out, args.force)?;
-    if let Some(t) = &args.truth {
-        write_atomically(t, args.force, |w| {
-            serde_json::to_writer_pretty(&mut *w, &session.script)?;
-            use std::io::Write;
-            writeln!(w)?;
-            Ok(())
-        })
-        .with_context(|| format!("writing {}", t.display()))?;
-    }
+    let (summary, session) = crate::sim::files::simulate_to_files_with_session(
+        &spec,
+        &args.out,
+        args.truth.as_deref(),
+        args.force,
+    )?;
+    let counts = summary.messages;
+    let file_bytes = summary.file_bytes;
     if args.viz.wanted() {
         let signals = session.signals();
         let mut opt = crate::calibrate::pipeline::Options::new(spec.geometry);
@@ -330,21 +302,6 @@ pub fn run(args: &Args) -> Result<Outcome> {
         );
         args.viz.emit(&scene, args.force)?;
     }
-    let file_bytes = std::fs::metadata(&args.out)
-        .with_context(|| format!("reading the size of {}", args.out.display()))?
-        .len();
-    let summary = Summary {
-        out: args.out.clone(),
-        truth: args.truth.clone(),
-        seed: spec.seed,
-        duration_s: session.duration_s(),
-        start_ns: session.script.start_ns,
-        end_ns: session.script.end_ns,
-        runs: session.script.runs.len(),
-        messages: counts,
-        file_bytes,
-        elapsed_s: t0.elapsed().as_secs_f64(),
-    };
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

@@ -57,7 +57,13 @@ impl VizArgs {
         }
         #[cfg(not(feature = "viz"))]
         {
-            anyhow::bail!("odocal was built without the `viz` feature, so it cannot log to Rerun; rebuild with default features (`cargo build --release`)")
+            anyhow::bail!(
+                "{} (the viewer itself: `pip install rerun-sdk==0.36.3`)",
+                crate::features::missing(
+                    "Rerun logging (--rerun-spawn, --rerun-connect, --rerun-save)",
+                    "viz"
+                )
+            )
         }
     }
 }

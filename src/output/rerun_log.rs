@@ -45,10 +45,20 @@
 use super::atomic::TempTarget;
 use super::{is_ground_truth, leg_rgb, method_rgb, LegSpan, RunMarker, Scene, Series, Trajectory};
 use anyhow::{anyhow, bail, Context, Result};
+use re_sdk::external::re_log_types::{BlueprintActivationCommand, LogMsg, RecordingId};
+use re_sdk_types::blueprint::archetypes as bpa;
 use rerun::blueprint::components as bpc;
-use rerun::external::re_log_types::{BlueprintActivationCommand, LogMsg, RecordingId};
-use rerun::external::re_sdk_types::blueprint::archetypes as bpa;
 use rerun::{RecordingStream, RecordingStreamBuilder, TimeColumn};
+
+/// The part of the Rerun API odocal logs with, from `re_sdk` and `re_sdk_types` (the crates
+/// the `rerun` facade re-exports): the facade would also build the viewer-side stores, a
+/// redap/auth client with TLS and video decoding (ARCHITECTURE.md, "Build cost").
+mod rerun {
+    pub use re_sdk::log::TimeColumn;
+    pub use re_sdk::*;
+    pub use re_sdk_types::archetypes::*;
+    pub use re_sdk_types::components::{self, Color, Radius, TextLogLevel};
+}
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 

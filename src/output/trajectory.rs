@@ -255,26 +255,33 @@ fn write_csv(c: &Columns<'_>, w: &mut impl Write) -> Result<()> {
     Ok(())
 }
 
-/// The columns as a polars frame.
+/// The columns as an Arrow record batch: t_ns int64, t_s/x_m/y_m/yaw_rad float64, run/leg
+/// int64.
 #[cfg(feature = "tables")]
-fn frame(c: &Columns<'_>) -> polars::prelude::PolarsResult<polars::prelude::DataFrame> {
-    use polars::prelude::*;
-    df!(
-        "t_ns" => c.t_ns,
-        "t_s" => c.t_s(),
-        "x_m" => c.x,
-        "y_m" => c.y,
-        "yaw_rad" => c.yaw,
-        "run" => &c.run,
-        "leg" => &c.leg,
-    )
+fn record_batch(c: &Columns<'_>) -> Result<arrow_array::RecordBatch> {
+    use arrow_array::{ArrayRef, Float64Array, Int64Array};
+    use std::sync::Arc;
+    let f = |v: Vec<f64>| Arc::new(Float64Array::from(v)) as ArrayRef;
+    let i = |v: Vec<i64>| Arc::new(Int64Array::from(v)) as ArrayRef;
+    Ok(arrow_array::RecordBatch::try_from_iter([
+        ("t_ns", i(c.t_ns.to_vec())),
+        ("t_s", f(c.t_s())),
+        ("x_m", f(c.x.to_vec())),
+        ("y_m", f(c.y.to_vec())),
+        ("yaw_rad", f(c.yaw.to_vec())),
+        ("run", i(c.run.to_vec())),
+        ("leg", i(c.leg.to_vec())),
+    ])?)
 }
 
 #[cfg(feature = "tables")]
 fn write_parquet(c: &Columns<'_>, path: &Path, force: bool) -> Result<()> {
-    let mut df = frame(c)?;
+    let rb = record_batch(c)?;
     write_atomic(path, force, |w| {
-        polars::prelude::ParquetWriter::new(w).finish(&mut df)?;
+        let props = crate::export::batch::parquet_properties();
+        let mut pw = parquet::arrow::ArrowWriter::try_new(w, rb.schema(), Some(props))?;
+        pw.write(&rb)?;
+        pw.close()?;
         Ok(())
     })
 }
@@ -282,9 +289,9 @@ fn write_parquet(c: &Columns<'_>, path: &Path, force: bool) -> Result<()> {
 #[cfg(not(feature = "tables"))]
 fn write_parquet(_c: &Columns<'_>, path: &Path, _force: bool) -> Result<()> {
     bail!(
-        "cannot write {}: parquet output needs the `tables` feature, and this odocal binary \
-         was built without it; rebuild with `--features tables` or use --format csv|tum|json",
-        path.display()
+        "cannot write {}: {}; or use --format csv|tum|json",
+        path.display(),
+        crate::features::missing("Parquet output", "tables")
     )
 }
 
@@ -414,36 +421,12 @@ mod tests {
         }
     }
 
-    /// The CSV odocal writes is polars' own, byte for byte (an independent writer).
-    #[cfg(feature = "tables")]
-    #[test]
-    fn csv_is_what_polars_writes() {
-        use polars::prelude::*;
-        let d = tempfile::tempdir().unwrap();
-        let p = d.path().join("t.csv");
-        let mut t = traj(50);
-        for (i, x) in t.x.iter_mut().enumerate() {
-            *x = (i as f64 * 0.37).sin() * 1e3 / 7.0;
-        }
-        t.yaw[3] = f64::NAN;
-        t.y[4] = f64::INFINITY;
-        t.y[5] = -1e-300;
-        write_trajectory(&t, &p, TrajectoryFormat::Csv, false).unwrap();
-        let mut df = frame(&Columns::new(&t).unwrap()).unwrap();
-        let mut want = Vec::new();
-        CsvWriter::new(&mut want).finish(&mut df).unwrap();
-        assert_eq!(
-            std::fs::read_to_string(&p).unwrap(),
-            String::from_utf8(want).unwrap()
-        );
-    }
-
     #[cfg(not(feature = "tables"))]
     #[test]
     fn tables_need_feature() {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("t.parquet");
         let e = write_trajectory(&traj(2), &p, TrajectoryFormat::Parquet, false).unwrap_err();
-        assert!(e.to_string().contains("built without it"), "{e}");
+        assert!(e.to_string().contains("--features full"), "{e}");
     }
 }

@@ -23,6 +23,7 @@
 //! - **Time.** Samples at k/rate s after `timing.start_time_ns`; header stamps jitter around
 //!   that, log time = stamp + latency + |jitter|; messages are written in log-time order.
 
+pub mod files;
 pub mod fleet;
 pub mod free_drive;
 pub mod mcap_out;
@@ -32,6 +33,7 @@ pub mod session;
 pub mod signals;
 pub mod spec;
 
+pub use files::{simulate_to_files, Summary};
 pub use script::{Event, EventKind, Run, RunKind, Script, ScriptSegment};
 pub use session::{simulate, Session};
 pub use spec::SessionSpec;

@@ -148,6 +148,14 @@ impl Batch {
         self.rows.len()
     }
 
+    /// Refuses a batch one of whose messages had more strings than a batch can hold.
+    fn check_strings(&self) -> anyhow::Result<()> {
+        if let Some(row) = self.strs_overflow {
+            anyhow::bail!("message {row} holds more than 4 GiB of strings, more than a table row can; leave its string fields out with --fields");
+        }
+        Ok(())
+    }
+
     /// Row `i`: the slot of its columns in [`Batch::shapes`], and its cells.
     fn row(&self, i: usize) -> (usize, &[Stored]) {
         let (slot, a) = self.rows[i];
@@ -226,7 +234,10 @@ impl<'f> Writer<'f> {
             TableFormat::Parquet => Writer::Parquet(Box::new(parquet::ParquetWriter::new(file))),
             #[cfg(not(feature = "tables"))]
             TableFormat::Parquet => {
-                anyhow::bail!("odocal was built without the `tables` feature: Parquet export is unavailable; use --format csv or jsonl, or rebuild with `--features tables`")
+                anyhow::bail!(
+                    "{}; or use --format csv or jsonl",
+                    crate::features::missing("Parquet export", "tables")
+                )
             }
             TableFormat::Tum | TableFormat::Json => {
                 anyhow::bail!("--format {format:?} is for trajectories (--trajectory)")
@@ -235,9 +246,7 @@ impl<'f> Writer<'f> {
     }
 
     pub fn write(&mut self, b: &Batch) -> anyhow::Result<()> {
-        if let Some(row) = b.strs_overflow {
-            anyhow::bail!("message {row} holds more than 4 GiB of strings, more than a table row can; leave its string fields out with --fields");
-        }
+        b.check_strings()?;
         match self {
             Writer::Jsonl(w) => w.write(b),
             Writer::Csv(w) => w.write(b),
@@ -575,59 +584,63 @@ fn csv_lines(
     Ok(out)
 }
 
-#[cfg(feature = "tables")]
-mod parquet {
-    use super::{Batch, Kind, Layout, Stored};
-    use polars::prelude::*;
+/// The end of the export's writer thread: takes full batches, in order, and gives an output
+/// when the export ends ([`Writer`]: a file; [`arrow::ArrowBatches`]: record batches).
+pub trait Sink: Send {
+    type Output: Send;
+    fn write(&mut self, b: &Batch) -> anyhow::Result<()>;
+    fn finish(self) -> anyhow::Result<Self::Output>;
+}
 
-    /// Rows per row group. polars keeps every column chunk's page specs (about 2.4 KB each,
-    /// measured with heaptrack) until the file's offset index is written at the end, so
-    /// memory grows with the number of row groups: large row groups keep that growth small
-    /// (about 1.6 MB per million rows of 43 columns) at the cost of one row group of values
-    /// in memory (22 MB for 43 float columns).
-    pub const ROW_GROUP_ROWS: usize = 65536;
-
-    /// Gives the allocator's free pages back to the system. Writing a Parquet row group frees
-    /// tens of megabytes of buffers between the long-lived page metadata polars keeps, and glibc
-    /// keeps such holes resident: without this, a 1 GB export peaked at 106-113 MB resident for
-    /// 84 MB allocated; with it, at 96-98 MB, for about 10 ms per row group (each group's
-    /// buffers are faulted in again).
-    fn return_free_memory() {
-        #[cfg(all(target_os = "linux", target_env = "gnu"))]
-        // SAFETY: malloc_trim only releases free memory; it has no preconditions.
-        unsafe {
-            libc::malloc_trim(0);
-        }
+impl Sink for Writer<'_> {
+    type Output = ();
+    fn write(&mut self, b: &Batch) -> anyhow::Result<()> {
+        Writer::write(self, b)
     }
+    fn finish(self) -> anyhow::Result<()> {
+        Writer::finish(self)
+    }
+}
 
-    /// Streams batches into a Parquet file, [`ROW_GROUP_ROWS`] rows per row group, gathered
-    /// in column builders (no intermediate frames, no copy when the group is written).
-    pub struct ParquetWriter<'f> {
-        file: Option<&'f mut std::fs::File>,
+/// Rows gathered into Arrow record batches: one column per layout column (types of
+/// [`Kind`]: boolean, int64, uint64, float64, utf8), null where a row has no value.
+#[cfg(feature = "arrow")]
+pub mod arrow {
+    use super::{Batch, Kind, Layout, Stored};
+    use arrow_array::{
+        ArrayRef, BooleanArray, Float64Array, Int64Array, RecordBatch, StringArray, UInt64Array,
+    };
+    use arrow_buffer::{BooleanBuffer, Buffer, NullBuffer};
+    use arrow_schema::{DataType, Field, Schema, SchemaRef};
+    use std::sync::Arc;
+
+    /// Rows per record batch (and per Parquet row group). A row group's column chunks stay in
+    /// memory until it is written: 65 536 rows of 43 float columns are 22 MB.
+    pub const GROUP_ROWS: usize = 65536;
+
+    /// Gathers batches into record batches of [`GROUP_ROWS`] rows, in column builders (no
+    /// intermediate rows; the builders' vectors become the arrays without a copy).
+    #[derive(Default)]
+    pub struct Gather {
         layout: Option<Layout>,
-        sink: Option<Box<polars::io::parquet::write::BatchedWriter<&'f mut std::fs::File>>>,
-        /// The row group being gathered, and its number of rows.
+        schema: Option<SchemaRef>,
         group: Vec<Builder>,
         rows: usize,
     }
 
-    impl<'f> ParquetWriter<'f> {
-        pub fn new(file: &'f mut std::fs::File) -> Self {
-            ParquetWriter {
-                file: Some(file),
-                layout: None,
-                sink: None,
-                group: Vec::new(),
-                rows: 0,
-            }
-        }
-
-        pub fn write(&mut self, b: &Batch) -> anyhow::Result<()> {
+    impl Gather {
+        /// Adds a batch's rows; `ready` gets each record batch that fills up.
+        pub fn write(
+            &mut self,
+            b: &Batch,
+            ready: &mut dyn FnMut(RecordBatch) -> anyhow::Result<()>,
+        ) -> anyhow::Result<()> {
             self.layout.get_or_insert_with(|| Layout::of(b));
-            // A row group never outgrows its builders' capacity: it is written before a
-            // batch that would not fit (with full batches, groups are exactly this size).
-            if self.rows > 0 && self.rows + b.len() > ROW_GROUP_ROWS {
-                self.flush()?;
+            // A group never outgrows its builders' capacity: it is handed on before a batch
+            // that would not fit (with full batches, groups are exactly this size).
+            if self.rows > 0 && self.rows + b.len() > GROUP_ROWS {
+                let rb = self.take()?;
+                ready(rb)?;
             }
             let layout = self.layout.as_ref().expect("set above");
             if self.group.is_empty() {
@@ -635,50 +648,81 @@ mod parquet {
             }
             append(layout, b, &mut self.group, self.rows)?;
             self.rows += b.len();
-            if self.rows >= ROW_GROUP_ROWS {
-                self.flush()?;
+            if self.rows >= GROUP_ROWS {
+                let rb = self.take()?;
+                ready(rb)?;
             }
             Ok(())
         }
 
-        /// Writes the gathered row group (or, before any, opens the file with the columns).
-        fn flush(&mut self) -> anyhow::Result<()> {
-            let layout = self.layout.as_ref().expect("a batch was written");
-            let group = std::mem::take(&mut self.group);
-            let group = if group.is_empty() {
-                builders(layout)
+        /// The schema: the layout's columns (none before any row).
+        pub fn schema(&mut self) -> SchemaRef {
+            let layout = self
+                .layout
+                .get_or_insert_with(|| Layout::of(&Batch::default()));
+            self.schema
+                .get_or_insert_with(|| {
+                    let fields: Vec<Field> = layout
+                        .order
+                        .iter()
+                        .zip(&layout.kinds)
+                        .map(|(name, k)| Field::new(name, data_type(*k), true))
+                        .collect();
+                    Arc::new(Schema::new(fields))
+                })
+                .clone()
+        }
+
+        /// The rows gathered since the last record batch, if any.
+        pub fn rest(&mut self) -> anyhow::Result<Option<RecordBatch>> {
+            Ok(if self.rows > 0 {
+                Some(self.take()?)
             } else {
-                group
-            };
-            let df = frame(layout, group, self.rows)?;
-            self.rows = 0;
-            if self.sink.is_none() {
-                let file = self.file.take().expect("file until the first row group");
-                let schema = df.schema().as_ref().clone();
-                self.sink = Some(Box::new(
-                    polars::prelude::ParquetWriter::new(file).batched(&schema)?,
-                ));
-            }
-            if df.height() > 0 {
-                self.sink.as_mut().expect("opened above").write_batch(&df)?;
-                drop(df);
-                return_free_memory();
-            }
-            Ok(())
+                None
+            })
         }
 
-        pub fn finish(mut self) -> anyhow::Result<()> {
-            if self.layout.is_none() {
-                // No rows: a file with no columns.
-                self.layout = Some(Layout::of(&Batch::default()));
+        fn take(&mut self) -> anyhow::Result<RecordBatch> {
+            let schema = self.schema();
+            let group = std::mem::take(&mut self.group);
+            let n = std::mem::take(&mut self.rows);
+            let columns: Vec<ArrayRef> = group.into_iter().map(|b| array(b, n)).collect();
+            Ok(RecordBatch::try_new(schema, columns)?)
+        }
+    }
+
+    fn data_type(k: Kind) -> DataType {
+        match k {
+            Kind::Bool => DataType::Boolean,
+            Kind::I64 => DataType::Int64,
+            Kind::U64 => DataType::UInt64,
+            Kind::F64 => DataType::Float64,
+            Kind::Str => DataType::Utf8,
+        }
+    }
+
+    /// Every exported row as record batches of [`GROUP_ROWS`] rows, with their schema.
+    #[derive(Default)]
+    pub struct ArrowBatches {
+        gather: Gather,
+        out: Vec<RecordBatch>,
+    }
+
+    impl super::Sink for ArrowBatches {
+        type Output = (SchemaRef, Vec<RecordBatch>);
+        fn write(&mut self, b: &Batch) -> anyhow::Result<()> {
+            b.check_strings()?;
+            let out = &mut self.out;
+            self.gather.write(b, &mut |rb| {
+                out.push(rb);
+                Ok(())
+            })
+        }
+        fn finish(mut self) -> anyhow::Result<Self::Output> {
+            if let Some(rb) = self.gather.rest()? {
+                self.out.push(rb);
             }
-            if self.rows > 0 || self.sink.is_none() {
-                self.flush()?;
-            }
-            if let Some(w) = self.sink.as_mut() {
-                w.finish()?;
-            }
-            Ok(())
+            Ok((self.gather.schema(), self.out))
         }
     }
 
@@ -691,7 +735,8 @@ mod parquet {
         Str(Vec<Option<String>>),
     }
 
-    /// Which rows of a column have a value, a bit per row.
+    /// Which rows of a column have a value, a bit per row (least significant bit first, as
+    /// Arrow's validity bitmaps).
     #[derive(Default)]
     struct Valid(Vec<u64>);
 
@@ -711,21 +756,26 @@ mod parquet {
             self.0[r / 64] |= 1 << (r % 64);
         }
 
-        fn get(&self, r: usize) -> bool {
-            self.0[r / 64] >> (r % 64) & 1 == 1
-        }
-
         /// Whether each of the first `rows` rows has a value.
         fn all(&self, rows: usize) -> bool {
             let (full, rest) = (rows / 64, rows % 64);
             self.0[..full].iter().all(|&w| w == u64::MAX)
                 && (rest == 0 || self.0[full] == (1 << rest) - 1)
         }
+
+        /// The validity bitmap of `rows` rows (none when every row has a value).
+        fn nulls(self, rows: usize) -> Option<NullBuffer> {
+            if self.all(rows) {
+                return None;
+            }
+            let bits = BooleanBuffer::new(Buffer::from_vec(self.0), 0, rows);
+            Some(NullBuffer::new(bits))
+        }
     }
 
-    /// Empty builders for a row group of the layout.
+    /// Empty builders for a group of the layout.
     fn builders(layout: &Layout) -> Vec<Builder> {
-        let n = ROW_GROUP_ROWS;
+        let n = GROUP_ROWS;
         layout
             .kinds
             .iter()
@@ -739,21 +789,15 @@ mod parquet {
             .collect()
     }
 
-    /// A column from values and validity (no copy when every row has a value).
-    macro_rules! column_of {
-        ($name:expr, $v:expr, $valid:expr) => {{
-            let (v, valid): (Vec<_>, Valid) = ($v, $valid);
-            if valid.all(v.len()) {
-                Column::new($name, v)
-            } else {
-                let o: Vec<Option<_>> = v
-                    .into_iter()
-                    .enumerate()
-                    .map(|(r, x)| valid.get(r).then_some(x))
-                    .collect();
-                Column::new($name, o)
-            }
-        }};
+    /// The builder's `n` rows as an array (values and bitmap move into it).
+    fn array(b: Builder, n: usize) -> ArrayRef {
+        match b {
+            Builder::Bool(v, ok) => Arc::new(BooleanArray::new(v.into(), ok.nulls(n))),
+            Builder::I64(v, ok) => Arc::new(Int64Array::new(v.into(), ok.nulls(n))),
+            Builder::U64(v, ok) => Arc::new(UInt64Array::new(v.into(), ok.nulls(n))),
+            Builder::F64(v, ok) => Arc::new(Float64Array::new(v.into(), ok.nulls(n))),
+            Builder::Str(v) => Arc::new(StringArray::from(v)),
+        }
     }
 
     /// Appends the batch's rows to the builders, which hold `base` rows.
@@ -799,25 +843,104 @@ mod parquet {
         }
         Ok(())
     }
+}
 
-    /// The gathered rows as a data frame (the builders' vectors move into it).
-    fn frame(layout: &Layout, cols: Vec<Builder>, n: usize) -> anyhow::Result<DataFrame> {
-        let columns: Vec<Column> = layout
-            .order
-            .iter()
-            .zip(cols)
-            .map(|(name, b)| {
-                let name = PlSmallStr::from_str(name);
-                match b {
-                    Builder::Bool(v, ok) => column_of!(name, v, ok),
-                    Builder::I64(v, ok) => column_of!(name, v, ok),
-                    Builder::U64(v, ok) => column_of!(name, v, ok),
-                    Builder::F64(v, ok) => column_of!(name, v, ok),
-                    Builder::Str(v) => Column::new(name, v),
-                }
-            })
-            .collect();
-        Ok(DataFrame::new(n, columns)?)
+#[cfg(feature = "tables")]
+pub use parquet::properties as parquet_properties;
+
+/// Parquet files through arrow-rs' writer: the record batches of [`arrow::Gather`], one row
+/// group each, zstd-compressed.
+#[cfg(feature = "tables")]
+mod parquet {
+    use super::arrow::{Gather, GROUP_ROWS};
+    use super::Batch;
+    use ::parquet::arrow::ArrowWriter;
+    use ::parquet::basic::{Compression, ZstdLevel};
+    use ::parquet::file::properties::{EnabledStatistics, WriterProperties};
+
+    /// Gives the allocator's free pages back to the system. Writing a row group frees tens of
+    /// megabytes of column buffers between long-lived allocations, and glibc keeps such holes
+    /// resident; trimming after each group keeps the resident size near what is allocated.
+    fn return_free_memory() {
+        #[cfg(all(target_os = "linux", target_env = "gnu"))]
+        // SAFETY: malloc_trim only releases free memory; it has no preconditions.
+        unsafe {
+            libc::malloc_trim(0);
+        }
+    }
+
+    /// The writer's properties: zstd (level 3), row groups of [`GROUP_ROWS`] rows, statistics
+    /// per column chunk and no page index: the page index (column and offset indexes) is kept
+    /// in memory until the end of the file, so without it memory is flat in the file size.
+    pub fn properties() -> WriterProperties {
+        WriterProperties::builder()
+            .set_compression(Compression::ZSTD(ZstdLevel::default()))
+            .set_statistics_enabled(EnabledStatistics::Chunk)
+            .set_offset_index_disabled(true)
+            .set_max_row_group_row_count(Some(GROUP_ROWS))
+            .build()
+    }
+
+    /// Streams batches into a Parquet file, one row group per [`GROUP_ROWS`] rows.
+    pub struct ParquetWriter<'f> {
+        file: Option<&'f mut std::fs::File>,
+        gather: Gather,
+        sink: Option<ArrowWriter<&'f mut std::fs::File>>,
+    }
+
+    impl<'f> ParquetWriter<'f> {
+        pub fn new(file: &'f mut std::fs::File) -> Self {
+            ParquetWriter {
+                file: Some(file),
+                gather: Gather::default(),
+                sink: None,
+            }
+        }
+
+        fn open(
+            file: &mut Option<&'f mut std::fs::File>,
+            sink: &mut Option<ArrowWriter<&'f mut std::fs::File>>,
+            gather: &mut Gather,
+        ) -> anyhow::Result<()> {
+            if sink.is_none() {
+                let f = file.take().expect("file until the writer is open");
+                *sink = Some(ArrowWriter::try_new(
+                    f,
+                    gather.schema(),
+                    Some(properties()),
+                )?);
+            }
+            Ok(())
+        }
+
+        pub fn write(&mut self, b: &Batch) -> anyhow::Result<()> {
+            let (file, sink) = (&mut self.file, &mut self.sink);
+            let mut groups = Vec::new();
+            self.gather.write(b, &mut |rb| {
+                groups.push(rb);
+                Ok(())
+            })?;
+            for rb in groups {
+                Self::open(file, sink, &mut self.gather)?;
+                let w = sink.as_mut().expect("opened above");
+                w.write(&rb)?;
+                w.flush()?;
+                drop(rb);
+                return_free_memory();
+            }
+            Ok(())
+        }
+
+        pub fn finish(mut self) -> anyhow::Result<()> {
+            let rest = self.gather.rest()?;
+            Self::open(&mut self.file, &mut self.sink, &mut self.gather)?;
+            let mut w = self.sink.take().expect("opened above");
+            if let Some(rb) = rest {
+                w.write(&rb)?;
+            }
+            w.close()?;
+            Ok(())
+        }
     }
 }
 

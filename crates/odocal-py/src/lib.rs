@@ -1,0 +1,397 @@
+//! `odocal._odocal`: the Python binding of odocal's library entry points ([`odocal::api`]).
+//!
+//! Every function converts its arguments, releases the GIL while odocal works, and returns
+//! the document the matching command prints with `--json` (as Python objects, through
+//! `json.loads` of the same serialisation, so values are exactly the CLI's), or for `export`
+//! a [`Table`] implementing the Arrow C stream interface. Failures raise the exception
+//! classes of `odocal._errors` (kind, message, diagnosis codes, file/topic/offset).
+//!
+//! `main` is the `odocal` command of the wheel: [`odocal::cli::main`] on `sys.argv`, so the
+//! command behaves exactly as the cargo-built binary (same parser, messages, exit codes).
+//! `simulate` takes the command's options as keyword arguments and parses them with the
+//! command's own clap definition, so names, defaults and checks exist once.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use arrow_array::ffi_stream::FFI_ArrowArrayStream;
+use arrow_array::{RecordBatch, RecordBatchIterator};
+use arrow_schema::SchemaRef;
+use clap::Parser;
+use odocal::api::{self, Input};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyCapsule, PyDict, PyList, PyTuple};
+
+/// One recording argument. The bytes stay owned by Python: the library reads them through a
+/// borrowed slice while the GIL is released (a bytes object is immutable and `Given` keeps it
+/// alive).
+enum Given<'py> {
+    Path(PathBuf),
+    Bytes(Bound<'py, PyBytes>),
+}
+
+/// `recordings`: a path (str or os.PathLike), bytes, or a list/tuple of them (already
+/// normalised by the Python wrapper: buffers other than bytes arrive as bytes).
+fn given<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<Given<'py>>> {
+    if let Ok(list) = obj.cast::<PyList>() {
+        return list.iter().map(|o| one(&o)).collect();
+    }
+    if let Ok(t) = obj.cast::<PyTuple>() {
+        return t.iter().map(|o| one(&o)).collect();
+    }
+    Ok(vec![one(obj)?])
+}
+
+fn one<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Given<'py>> {
+    if let Ok(b) = obj.cast::<PyBytes>() {
+        return Ok(Given::Bytes(b.clone()));
+    }
+    let p: PathBuf = obj.extract().map_err(|_| {
+        pyo3::exceptions::PyTypeError::new_err(format!(
+            "a recording is a path (str or os.PathLike) or its bytes, not {}",
+            obj.get_type()
+                .name()
+                .map(|n| n.to_string())
+                .unwrap_or_default()
+        ))
+    })?;
+    Ok(Given::Path(p))
+}
+
+/// The given recordings as library inputs.
+fn inputs<'a>(g: &'a [Given<'_>]) -> Vec<Input<'a>> {
+    g.iter()
+        .map(|x| match x {
+            Given::Path(p) => Input::Path(p),
+            Given::Bytes(b) => Input::Bytes(b.as_bytes()),
+        })
+        .collect()
+}
+
+/// Raises the exception class of the error's kind (odocal._errors) with its fields.
+fn raise(py: Python<'_>, e: api::Error) -> PyErr {
+    let build = || -> PyResult<PyErr> {
+        let m = py.import("odocal._errors")?;
+        let cls = m.getattr(match e.kind() {
+            api::ErrorKind::BadInput => "BadInputError",
+            api::ErrorKind::Damaged => "DamagedFileError",
+            api::ErrorKind::NothingEstimable => "NothingEstimableError",
+            api::ErrorKind::Io => "FileIOError",
+        })?;
+        let codes: Vec<&str> = e.codes().iter().map(|c| c.as_str()).collect();
+        let report = match e.report() {
+            Some(r) => to_py(py, r)?,
+            None => py.None(),
+        };
+        let kw = PyDict::new(py);
+        kw.set_item("kind", e.kind().as_str())?;
+        kw.set_item("codes", codes)?;
+        kw.set_item("file", e.file().map(|p| p.display().to_string()))?;
+        kw.set_item("topic", e.topic())?;
+        kw.set_item("offset", e.offset())?;
+        kw.set_item("report", report)?;
+        let exc = cls.call((e.to_string(),), Some(&kw))?;
+        Ok(PyErr::from_value(exc))
+    };
+    build().unwrap_or_else(|err| err)
+}
+
+/// A JSON document as Python objects (`json.loads` of its serialisation: the CLI's values).
+fn to_py(py: Python<'_>, v: &serde_json::Value) -> PyResult<Py<PyAny>> {
+    let text = serde_json::to_string(v)
+        .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?;
+    Ok(py.import("json")?.call_method1("loads", (text,))?.unbind())
+}
+
+/// `config`: None, a path to a TOML file, or the file's tables as a dict (passed as JSON
+/// text by the wrapper, `config_json`).
+fn config(
+    config_path: Option<PathBuf>,
+    config_json: Option<String>,
+) -> api::Result<odocal::calibrate::config::Config> {
+    match (config_path, config_json) {
+        (Some(p), _) => api::config_from_file(&p),
+        (None, Some(j)) => {
+            let v: serde_json::Value = serde_json::from_str(&j)
+                .map_err(|e| api::Error::bad_input(format!("config: {e}")))?;
+            api::config_from_json(&v)
+        }
+        (None, None) => Ok(Default::default()),
+    }
+}
+
+/// `start`/`end` as the command line takes them (seconds from the start, or absolute ns).
+fn window(start: Option<String>, end: Option<String>) -> api::Result<odocal::ingest::WindowSpec> {
+    let parse = |s: Option<String>, name: &str| -> api::Result<Option<odocal::ingest::TimePoint>> {
+        s.map(|s| {
+            s.parse().map_err(|e: odocal::ingest::TimeError| {
+                api::Error::bad_input(format!("{name}: {e}"))
+            })
+        })
+        .transpose()
+    };
+    Ok(odocal::ingest::WindowSpec {
+        start: parse(start, "start")?,
+        end: parse(end, "end")?,
+    })
+}
+
+#[pyfunction]
+#[pyo3(signature = (recordings, config_path=None, config_json=None, method=None, each=false, start=None, end=None, seed=1))]
+#[allow(clippy::too_many_arguments)]
+fn calibrate(
+    py: Python<'_>,
+    recordings: &Bound<'_, PyAny>,
+    config_path: Option<PathBuf>,
+    config_json: Option<String>,
+    method: Option<String>,
+    each: bool,
+    start: Option<String>,
+    end: Option<String>,
+    seed: u64,
+) -> PyResult<Py<PyAny>> {
+    let g = given(recordings)?;
+    let ins = inputs(&g);
+    let doc = py.detach(|| -> api::Result<serde_json::Value> {
+        let method = match method.as_deref() {
+            None => odocal::calibrate::pipeline::Method::Heading,
+            Some(m) => match m.to_ascii_lowercase().as_str() {
+                "heading" => odocal::calibrate::pipeline::Method::Heading,
+                "umbmark" => odocal::calibrate::pipeline::Method::Umbmark,
+                "trajectory" => odocal::calibrate::pipeline::Method::Trajectory,
+                _ => {
+                    return Err(api::Error::bad_input(format!(
+                        "method {m:?}: expected \"heading\", \"umbmark\" or \"trajectory\""
+                    )))
+                }
+            },
+        };
+        let o = api::CalibrateOptions {
+            config: self::config(config_path, config_json)?,
+            method,
+            each,
+            seed,
+            window: window(start, end)?,
+            quiet: true,
+            tuples: None,
+        };
+        api::calibrate_document(&ins, &o)
+    });
+    match doc {
+        Ok(v) => to_py(py, &v),
+        Err(e) => Err(raise(py, e)),
+    }
+}
+
+#[pyfunction]
+#[pyo3(signature = (recordings, config_path=None, config_json=None, each=false, start=None, end=None))]
+fn segment(
+    py: Python<'_>,
+    recordings: &Bound<'_, PyAny>,
+    config_path: Option<PathBuf>,
+    config_json: Option<String>,
+    each: bool,
+    start: Option<String>,
+    end: Option<String>,
+) -> PyResult<Py<PyAny>> {
+    let g = given(recordings)?;
+    let ins = inputs(&g);
+    let doc = py.detach(|| -> api::Result<serde_json::Value> {
+        let cfg = config(config_path, config_json)?;
+        api::segment_document(&ins, &cfg, each, &window(start, end)?)
+    });
+    doc.map_or_else(|e| Err(raise(py, e)), |v| to_py(py, &v))
+}
+
+#[pyfunction]
+#[pyo3(signature = (recordings, config_path=None, config_json=None, check=false, start=None, end=None))]
+fn inspect(
+    py: Python<'_>,
+    recordings: &Bound<'_, PyAny>,
+    config_path: Option<PathBuf>,
+    config_json: Option<String>,
+    check: bool,
+    start: Option<String>,
+    end: Option<String>,
+) -> PyResult<Py<PyAny>> {
+    let g = given(recordings)?;
+    let ins = inputs(&g);
+    let doc = py.detach(|| -> api::Result<serde_json::Value> {
+        let cfg = config(config_path, config_json)?;
+        api::inspect_document(&ins, &cfg, &window(start, end)?, check)
+    });
+    doc.map_or_else(|e| Err(raise(py, e)), |v| to_py(py, &v))
+}
+
+/// `design`'s options as command-line flags (`["--e-b", "0.99", ...]`, from the wrapper).
+#[derive(Parser)]
+#[command(name = "design", no_binary_name = true)]
+struct DesignFlags {
+    #[command(flatten)]
+    options: odocal::api::design::DesignOptions,
+}
+
+#[pyfunction]
+fn design(py: Python<'_>, flags: Vec<String>) -> PyResult<Py<PyAny>> {
+    let doc = py.detach(|| -> api::Result<serde_json::Value> {
+        let f = DesignFlags::try_parse_from(&flags)
+            .map_err(|e| api::Error::bad_input(flag_error(&e)))?;
+        api::design::design_document(&f.options)
+    });
+    doc.map_or_else(|e| Err(raise(py, e)), |v| to_py(py, &v))
+}
+
+/// `simulate`'s options as command-line flags, parsed by the command's definition.
+#[derive(Parser)]
+#[command(name = "simulate", no_binary_name = true)]
+struct SimulateFlags {
+    #[command(flatten)]
+    args: odocal::cli::simulate::Args,
+}
+
+#[pyfunction]
+fn simulate(py: Python<'_>, flags: Vec<String>) -> PyResult<Py<PyAny>> {
+    let doc = py.detach(|| -> api::Result<serde_json::Value> {
+        let f = SimulateFlags::try_parse_from(&flags)
+            .map_err(|e| api::Error::bad_input(flag_error(&e)))?;
+        let a = &f.args;
+        if a.free_drive.free_drive || a.viz.wanted() {
+            return Err(api::Error::bad_input(
+                "free driving and Rerun/plot output are options of the command: run `odocal simulate --free-drive ...` or `odocal simulate --rerun-save ...`",
+            ));
+        }
+        let s = api::simulate(&a.spec(), &a.out, a.truth.as_deref(), a.force)?;
+        serde_json::to_value(&s).map_err(|e| api::Error::bad_input(format!("internal: {e}")))
+    });
+    doc.map_or_else(|e| Err(raise(py, e)), |v| to_py(py, &v))
+}
+
+/// A clap error as one line naming the keyword argument.
+fn flag_error(e: &clap::Error) -> String {
+    let text = e.to_string();
+    let first = text
+        .lines()
+        .next()
+        .unwrap_or_default()
+        .trim_start_matches("error: ");
+    format!("{first} (keyword arguments are the command's options with _ for -)")
+}
+
+/// The rows of one topic: Arrow record batches, handed to pyarrow, polars or DuckDB through
+/// the Arrow C stream interface (`__arrow_c_stream__`) without a copy.
+#[pyclass(frozen, module = "odocal")]
+struct Table {
+    schema: SchemaRef,
+    batches: Vec<RecordBatch>,
+    /// Problems met while reading (a truncated file, a corrupt chunk).
+    #[pyo3(get)]
+    warnings: Vec<String>,
+    /// Whether messages were lost on the way.
+    #[pyo3(get)]
+    data_loss: bool,
+}
+
+#[pymethods]
+impl Table {
+    /// An Arrow C stream of the record batches (a PyCapsule named "arrow_array_stream").
+    /// `requested_schema` is accepted and ignored: the columns' types are fixed by the data.
+    #[pyo3(signature = (requested_schema=None))]
+    fn __arrow_c_stream__<'py>(
+        &self,
+        py: Python<'py>,
+        requested_schema: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyCapsule>> {
+        let _ = requested_schema;
+        let reader = RecordBatchIterator::new(
+            self.batches.clone().into_iter().map(Ok),
+            Arc::clone(&self.schema),
+        );
+        let stream = FFI_ArrowArrayStream::new(Box::new(reader));
+        PyCapsule::new_with_value(py, stream, c"arrow_array_stream")
+    }
+
+    /// Number of rows.
+    #[getter]
+    fn num_rows(&self) -> usize {
+        self.batches.iter().map(RecordBatch::num_rows).sum()
+    }
+
+    /// Column names, in order.
+    #[getter]
+    fn column_names(&self) -> Vec<String> {
+        self.schema
+            .fields()
+            .iter()
+            .map(|f| f.name().clone())
+            .collect()
+    }
+
+    fn __len__(&self) -> usize {
+        self.num_rows()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "odocal.Table({} rows, {} columns)",
+            self.num_rows(),
+            self.schema.fields().len()
+        )
+    }
+}
+
+#[pyfunction]
+#[pyo3(signature = (recording, topic, fields=None, start=None, end=None))]
+fn export(
+    py: Python<'_>,
+    recording: &Bound<'_, PyAny>,
+    topic: String,
+    fields: Option<Vec<String>>,
+    start: Option<String>,
+    end: Option<String>,
+) -> PyResult<Table> {
+    let g = vec![one(recording)?];
+    let ins = inputs(&g);
+    let out = py.detach(|| {
+        let w = window(start, end)?;
+        api::export(ins[0], &topic, fields.as_deref().unwrap_or(&[]), &w)
+    });
+    match out {
+        Ok((schema, batches, report)) => Ok(Table {
+            schema,
+            batches,
+            warnings: report.warnings.iter().map(|w| w.to_string()).collect(),
+            data_loss: report.data_loss,
+        }),
+        Err(e) => Err(raise(py, e)),
+    }
+}
+
+/// The `odocal` command: the CLI on `sys.argv`; returns the exit code.
+#[pyfunction]
+fn main(py: Python<'_>) -> PyResult<i32> {
+    let argv: Vec<String> = py.import("sys")?.getattr("argv")?.extract()?;
+    let mut args = vec!["odocal".to_string()];
+    args.extend(argv.into_iter().skip(1));
+    Ok(py.detach(|| odocal::cli::main(args)))
+}
+
+/// The optional parts compiled into this module (cargo features of odocal).
+#[pyfunction]
+fn features() -> Vec<&'static str> {
+    odocal::features::enabled()
+}
+
+#[pymodule]
+fn _odocal(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(calibrate, m)?)?;
+    m.add_function(wrap_pyfunction!(segment, m)?)?;
+    m.add_function(wrap_pyfunction!(inspect, m)?)?;
+    m.add_function(wrap_pyfunction!(design, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(export, m)?)?;
+    m.add_function(wrap_pyfunction!(main, m)?)?;
+    m.add_function(wrap_pyfunction!(features, m)?)?;
+    m.add_class::<Table>()?;
+    m.add("FULL_WHEEL", odocal::features::FULL_WHEEL)?;
+    Ok(())
+}
