@@ -359,7 +359,11 @@ impl McapFile {
         if !complete || !in_file || s.chunk_indexes.is_empty() {
             return false;
         }
-        for (id, ch) in &s.channels {
+        // The summary's channels are a hash map: in channel-id order, so that connections
+        // (and `inspect`'s topics) come in the same order on every run.
+        let mut channels: Vec<_> = s.channels.iter().collect();
+        channels.sort_by_key(|(id, _)| **id);
+        for (id, ch) in channels {
             let (name, enc, def) = match &ch.schema {
                 Some(sc) => (
                     sc.name.clone(),
