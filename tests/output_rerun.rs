@@ -299,3 +299,121 @@ print(json.dumps(out))
     // Map, one view per plot group, three residual views, warnings.
     assert!(views >= 5, "{views} views");
 }
+
+/// A free TCP port on the loopback interface.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The rerun-sdk wheel's `rerun` executable (not the Python launcher in .venv/bin).
+fn rerun_exe() -> std::path::PathBuf {
+    let out = std::process::Command::new(common::python())
+        .args([
+            "-c",
+            "import os, rerun_cli; print(os.path.join(os.path.dirname(rerun_cli.__file__), 'rerun'))",
+        ])
+        .output()
+        .unwrap();
+    let p = std::path::PathBuf::from(String::from_utf8(out.stdout).unwrap().trim());
+    assert!(p.exists(), "no rerun executable at {}", p.display());
+    p
+}
+
+/// Waits until `path` holds data that stops growing (at most 60 s); its size.
+fn settled_size(path: &std::path::Path) -> u64 {
+    let mut last = 0;
+    for _ in 0..120 {
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        let n = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+        if n > 0 && n == last {
+            return n;
+        }
+        last = n;
+    }
+    last
+}
+
+/// `--rerun-connect` through `re_sdk`'s gRPC client: the rerun-sdk wheel's `rerun` listens on
+/// a local port and saves what it receives (`--save`), and the saved recording holds the
+/// scene.
+#[test]
+fn connect_streams_the_scene_to_a_running_rerun() {
+    let dir = common::tempdir();
+    let saved = dir.path().join("received.rrd");
+    let port = free_port();
+    let mut server = std::process::Command::new(rerun_exe())
+        .args(["--bind", "127.0.0.1", "--port", &port.to_string(), "--save"])
+        .arg(&saved)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let up = (0..300).any(|_| {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        std::net::TcpStream::connect(("127.0.0.1", port)).is_ok()
+    });
+    let scene = synthetic_scene(2, 20);
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let sent = up.then(|| log_scene(&scene, &RerunTarget::Connect(Some(url)), false));
+    let size = settled_size(&saved);
+    let _ = server.kill();
+    let _ = server.wait();
+    assert!(up, "rerun did not listen on port {port}");
+    sent.unwrap().unwrap();
+    assert!(size > 0, "nothing received");
+    let v = read(&saved);
+    for t in &scene.trajectories {
+        let pose = entity(&v, &format!("/map/{}/pose", t.method));
+        assert_eq!(rows(pose), t.t_ns.len() as u64, "{}", t.method);
+    }
+}
+
+/// `--rerun-spawn` through `re_sdk`'s spawn: the `rerun` on PATH (here a wrapper around the
+/// rerun-sdk wheel's that saves what it receives instead of opening a window, and notes its
+/// process id) is started, and the scene reaches it.
+#[test]
+fn spawn_starts_the_rerun_on_path_and_streams_the_scene() {
+    use std::os::unix::fs::PermissionsExt as _;
+    let dir = common::tempdir();
+    let saved = dir.path().join("spawned.rrd");
+    let pid_file = dir.path().join("rerun.pid");
+    let bin = dir.path().join("bin");
+    std::fs::create_dir(&bin).unwrap();
+    let wrapper = bin.join("rerun");
+    std::fs::write(
+        &wrapper,
+        format!(
+            "#!/bin/sh\necho $$ > '{}'\nexec '{}' \"$@\" --bind 127.0.0.1 --save '{}'\n",
+            pid_file.display(),
+            rerun_exe().display(),
+            saved.display()
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(&wrapper, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let path = format!(
+        "{}:{}",
+        bin.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    // Only this test starts a program by name (the others use absolute paths).
+    std::env::set_var("PATH", path);
+    let scene = synthetic_scene(1, 10);
+    let sent = log_scene(&scene, &RerunTarget::Spawn, false);
+    let size = settled_size(&saved);
+    if let Ok(pid) = std::fs::read_to_string(&pid_file) {
+        let _ = std::process::Command::new("kill").arg(pid.trim()).status();
+    }
+    sent.unwrap();
+    assert!(size > 0, "the spawned rerun received nothing");
+    let v = read(&saved);
+    let t = &scene.trajectories[0];
+    assert_eq!(
+        rows(entity(&v, &format!("/map/{}/pose", t.method))),
+        t.t_ns.len() as u64
+    );
+}

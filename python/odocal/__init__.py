@@ -189,7 +189,7 @@ def export(
     """The messages of ``topic`` as a table: the rows ``odocal export --topic`` writes
     (``log_time_ns``, ``stamp_ns`` for types with a header, then every field flattened, or
     ``fields``). The result implements ``__arrow_c_stream__``: ``pyarrow.table(t)``,
-    ``polars.from_arrow(t)`` or DuckDB read it without a copy."""
+    ``polars.DataFrame(t)`` or DuckDB read it without a copy."""
     return _odocal.export(
         _one(recording),
         topic,

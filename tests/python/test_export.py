@@ -88,6 +88,8 @@ def test_export_equals_rosbags_and_the_cli(rec, topic, demo, tmp_path):
                 assert c == ("true" if g else "false"), name
             elif isinstance(g, float):
                 assert float(c) == g or (math.isnan(g) and c.lower() == "nan"), name
+            elif isinstance(g, str):
+                assert (c or "") == g, name  # an empty field reads back as null
             else:
                 assert type(g)(c) == g, name
 
@@ -122,7 +124,7 @@ def test_tables_go_to_polars_and_pyarrow_without_python_objects(demo):
     a = pa.table(t)
     assert a.num_rows == t.num_rows == len(t) > 0
     assert t.column_names == a.column_names
-    df = pl.from_arrow(pa.RecordBatchReader.from_stream(t))
+    df = pl.DataFrame(t)
     assert df.to_dicts() == a.to_pylist()
     # The stream can be taken more than once.
     assert pa.table(t).equals(a)
