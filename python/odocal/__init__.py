@@ -111,8 +111,8 @@ def calibrate(
 
     Returns the report document (docs/report.schema.json) as a dict; with ``each=True`` and
     recordings far apart in time, a list of them. ``config`` is a TOML file's path or its
-    tables as a dict; ``method`` (``"heading"``, ``"umbmark"``, ``"trajectory"``) chooses the
-    estimate behind ``ros2_control``. Raises :class:`NothingEstimableError` (with the report
+    tables as a dict; ``method`` (``"heading"``, ``"umbmark"``, ``"trajectory"``,
+    ``"gyro"``) chooses the estimate behind ``ros2_control``. Raises :class:`NothingEstimableError` (with the report
     in ``.report``) when nothing could be estimated.
     """
     return _odocal.calibrate(
@@ -168,7 +168,9 @@ def simulate(
 ) -> Dict[str, Any]:
     """Simulates a calibration session into the MCAP file ``out``: ``odocal simulate --out OUT
     --json``. ``options`` are the command's options with ``_`` for ``-`` (``seed=3,
-    e_b=0.99, hand_moves=True``); ``truth`` also writes the ground-truth script as JSON."""
+    e_b=0.99, hand_moves=True``); ``truth`` also writes the ground-truth script as JSON.
+    ``free_drive=True`` simulates ordinary driving instead, ``fleet=N`` a fleet of N robots
+    over ``days`` into the directory ``out``."""
     flags = ["--out", _os.fspath(out)] + _flags({"truth": truth, "force": force, **options})
     return _odocal.simulate(flags)
 

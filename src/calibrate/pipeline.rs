@@ -33,6 +33,44 @@ pub enum Method {
     Gyro,
 }
 
+impl Method {
+    /// Every method, in the order the report lists them.
+    pub const ALL: [Method; 4] = [
+        Method::Heading,
+        Method::Umbmark,
+        Method::Trajectory,
+        Method::Gyro,
+    ];
+
+    /// The name the command line, the JSON report (`methods.NAME`) and the Python binding use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Heading => "heading",
+            Method::Umbmark => "umbmark",
+            Method::Trajectory => "trajectory",
+            Method::Gyro => "gyro",
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+
+    /// A method by its [`Method::name`], case-insensitive.
+    fn from_str(s: &str) -> Result<Self, String> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name().eq_ignore_ascii_case(s))
+            .ok_or_else(|| {
+                let names: Vec<String> = Method::ALL
+                    .iter()
+                    .map(|m| format!("{:?}", m.name()))
+                    .collect();
+                format!("method {s:?}: expected one of {}", names.join(", "))
+            })
+    }
+}
+
 /// Where the trajectory method's intervals come from.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum TrajectoryReference {

@@ -22,12 +22,20 @@ pub struct FleetArgs {
     pub start_date: String,
     /// A change from a day on: r1:3:E_d:+0.004 steps r1's E_d by +0.004 from day 3 (days
     /// count from 1); an unsigned VALUE sets it; PARAM E_b, E_d, E_s, E_s_per_day (wear:
-    /// E_s drifts by VALUE per day) or k. Repeatable.
-    #[arg(long, value_name = "ROBOT:DAY:PARAM:VALUE", allow_hyphen_values = true)]
+    /// E_s drifts by VALUE per day) or k. Repeatable, or comma-separated.
+    #[arg(
+        long,
+        value_name = "ROBOT:DAY:PARAM:VALUE",
+        allow_hyphen_values = true,
+        value_delimiter = ','
+    )]
     pub change: Vec<String>,
 }
 
-pub fn run(args: &super::simulate::Args, robots: u32) -> Result<Outcome> {
+/// Simulates the fleet into `args.out`; returns the summary document (`simulate --fleet
+/// --json`): the directory, the recordings written, their bytes and the truth file. Also what
+/// the Python binding calls.
+pub fn write_fleet(args: &super::simulate::Args, robots: u32) -> Result<serde_json::Value> {
     let f = &args.fleet;
     let (robots, days) = (robots as usize, f.days as usize);
     let first_day_ns = crate::fleet::time::parse_date(&f.start_date).ok_or_else(|| {
@@ -93,13 +101,32 @@ pub fn run(args: &super::simulate::Args, robots: u32) -> Result<Outcome> {
         Ok(())
     })
     .with_context(|| format!("writing {}", truth_path.display()))?;
-    outln!(
-        "wrote {} recordings of {robots} robot(s) over {days} day(s) into {} ({:.1} MB, {:.1} s) and {}",
-        jobs.len(),
-        dir.display(),
-        bytes as f64 / 1e6,
-        t0.elapsed().as_secs_f64(),
-        truth_path.display()
-    );
+    Ok(serde_json::json!({
+        "out": dir,
+        "robots": robots,
+        "days": days,
+        "recordings": jobs.iter().map(|&(r, d)| dir.join(spec.relative_path(r, d))).collect::<Vec<_>>(),
+        "bytes": bytes,
+        "truth": truth_path,
+        "elapsed_s": t0.elapsed().as_secs_f64(),
+    }))
+}
+
+pub fn run(args: &super::simulate::Args, robots: u32) -> Result<Outcome> {
+    let doc = write_fleet(args, robots)?;
+    if args.json {
+        outln!("{}", serde_json::to_string_pretty(&doc)?);
+    } else {
+        outln!(
+            "wrote {} recordings of {} robot(s) over {} day(s) into {} ({:.1} MB, {:.1} s) and {}",
+            doc["recordings"].as_array().map_or(0, |r| r.len()),
+            doc["robots"],
+            doc["days"],
+            args.out.display(),
+            doc["bytes"].as_f64().unwrap_or(0.0) / 1e6,
+            doc["elapsed_s"].as_f64().unwrap_or(0.0),
+            args.out.join("fleet_truth.json").display()
+        );
+    }
     Ok(Outcome::Clean)
 }

@@ -126,7 +126,9 @@ impl FreeDriveArgs {
     }
 }
 
-pub fn run(a: &Args) -> Result<Outcome> {
+/// Simulates free driving into `a.out` (and the tuple and truth files asked for); returns the
+/// summary document (`simulate --free-drive --json`). Also what the Python binding calls.
+pub fn write_free_drive(a: &Args) -> Result<serde_json::Value> {
     let f = &a.free_drive;
     let spec = f.spec(a);
     spec.validate()
@@ -176,17 +178,29 @@ pub fn run(a: &Args) -> Result<Outcome> {
             Ok(())
         })?;
     }
+    Ok(summary)
+}
+
+pub fn run(a: &Args) -> Result<Outcome> {
+    let summary = write_free_drive(a)?;
+    let spec = a.free_drive.spec(a);
+    let truth = spec.truth();
+    let f = &a.free_drive;
+    let joints = &summary["messages"]["joint_states"];
+    let refs = &summary["messages"]["reference"];
+    let imu = &summary["messages"]["imu"];
+    let intervals = &summary["intervals"];
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         outln!(
             "wrote {} ({joints} joint states, {refs} reference poses on {REFERENCE_TOPIC}, {} IMU samples, {:.0} s of free driving)",
             a.out.display(),
-            d.imu.len(),
+            imu,
             spec.duration_s
         );
         if let Some(p) = &f.tuples {
-            outln!("wrote {} ({} intervals)", p.display(), set.intervals.len());
+            outln!("wrote {} ({intervals} intervals)", p.display());
         }
         outln!(
             "truth: r_left {:.6} m, r_right {:.6} m, wheelbase {:.5} m, sensor ({:.3}, {:.3}) m {:.2}°",

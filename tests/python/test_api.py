@@ -34,6 +34,16 @@ def test_method_and_config_reach_the_calibration(demo, tmp_path):
     assert odocal.calibrate(demo, config=cfg, method="umbmark") == want
 
 
+def test_gyro_method_on_ordinary_driving_is_the_cli_document(tmp_path):
+    # Wheels and an IMU only, no test track and no pose reference: the gyro method.
+    rec = tmp_path / "drive.mcap"
+    odocal.simulate(rec, seed=5, free_drive=True, imu=True, no_reference=True, duration_s=300)
+    got = odocal.calibrate(rec, method="gyro")
+    assert got == cli_json("calibrate", rec, "--method", "gyro")
+    assert got["methods"]["gyro"]["e_d"] > 0.9
+    assert got["parameters"]["method"] == "gyro"
+
+
 def test_simulated_sessions_calibrate_as_on_the_command_line(tmp_path):
     for seed in (3, 11):
         py_out = tmp_path / f"py{seed}.mcap"
@@ -174,3 +184,22 @@ def test_what_the_wheel_lacks_says_how_to_get_it(demo, tmp_path):
                         "--rerun-save", str(tmp_path / "x.rrd")], capture_output=True, text=True)
     assert p.returncode == 1
     assert "--features full" in p.stderr and "pip install ." in p.stderr
+
+
+def test_the_readme_example_runs_as_written(monkeypatch):
+    # The README's Python example, run as a user would paste it (from the repository's root).
+    readme = (ROOT / "README.md").read_text()
+    block = readme.split("### From Python", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    monkeypatch.chdir(ROOT)
+    exec(compile(block, "README.md", "exec"), {})
+
+
+def test_a_fleet_simulates_as_on_the_command_line(tmp_path):
+    doc = odocal.simulate(tmp_path / "py", fleet=2, days=2, change=["r1:2:E_d:+0.004", "r0:2:E_s:0.999"])
+    want = cli_json("simulate", "--out", tmp_path / "cli", "--fleet", 2, "--days", 2,
+                    "--change", "r1:2:E_d:+0.004", "--change", "r0:2:E_s:0.999")
+    assert len(doc["recordings"]) == len(want["recordings"]) == 4
+    for a, b in zip(doc["recordings"], want["recordings"]):
+        assert Path(a).read_bytes() == Path(b).read_bytes()
+    assert (tmp_path / "py" / "fleet_truth.json").read_text() == (
+        tmp_path / "cli" / "fleet_truth.json").read_text()

@@ -155,16 +155,7 @@ fn calibrate(
     let doc = py.detach(|| -> api::Result<serde_json::Value> {
         let method = match method.as_deref() {
             None => odocal::calibrate::pipeline::Method::Heading,
-            Some(m) => match m.to_ascii_lowercase().as_str() {
-                "heading" => odocal::calibrate::pipeline::Method::Heading,
-                "umbmark" => odocal::calibrate::pipeline::Method::Umbmark,
-                "trajectory" => odocal::calibrate::pipeline::Method::Trajectory,
-                _ => {
-                    return Err(api::Error::bad_input(format!(
-                        "method {m:?}: expected \"heading\", \"umbmark\" or \"trajectory\""
-                    )))
-                }
-            },
+            Some(m) => m.parse().map_err(api::Error::bad_input)?,
         };
         let o = api::CalibrateOptions {
             config: self::config(config_path, config_json)?,
@@ -255,10 +246,17 @@ fn simulate(py: Python<'_>, flags: Vec<String>) -> PyResult<Py<PyAny>> {
         let f = SimulateFlags::try_parse_from(&flags)
             .map_err(|e| api::Error::bad_input(flag_error(&e)))?;
         let a = &f.args;
-        if a.free_drive.free_drive || a.viz.wanted() {
+        if a.viz.wanted() {
             return Err(api::Error::bad_input(
-                "free driving and Rerun/plot output are options of the command: run `odocal simulate --free-drive ...` or `odocal simulate --rerun-save ...`",
+                "Rerun and plot output are options of the command: run `odocal simulate --rerun-save ...`",
             ));
+        }
+        let classify = |e: anyhow::Error| api::Error::classify(&e, api::ErrorKind::BadInput);
+        if let Some(robots) = a.fleet.fleet {
+            return odocal::cli::fleet_sim::write_fleet(a, robots).map_err(classify);
+        }
+        if a.free_drive.free_drive {
+            return odocal::cli::free_drive::write_free_drive(a).map_err(classify);
         }
         let s = api::simulate(&a.spec(), &a.out, a.truth.as_deref(), a.force)?;
         serde_json::to_value(&s).map_err(|e| api::Error::bad_input(format!("internal: {e}")))
