@@ -352,7 +352,7 @@ fn a_0_3_percent_e_d_step_is_detected_between_the_right_days() {
 }
 
 /// What the user had is never replaced: a file that is not a results table, and a Parquet
-/// FILE (not supported), stop the command before anything is calibrated; --results needs
+/// FILE (without --features full) or another extension, stop the command before anything is calibrated; --results needs
 /// --each.
 #[test]
 fn results_refuse_foreign_files_parquet_and_pooling_before_any_work() {
@@ -384,9 +384,23 @@ fn results_refuse_foreign_files_parquet_and_pooling_before_any_work() {
         "name,score\nada,3\n"
     );
     let pq = dir.path().join("t.parquet");
-    let (code, err) = run(&["--each".as_ref(), "--results".as_ref(), pq.as_os_str()]);
+    if !cfg!(feature = "tables") {
+        // The core build refuses Parquet tables before any work, naming the complete build.
+        let (code, err) = run(&["--each".as_ref(), "--results".as_ref(), pq.as_os_str()]);
+        assert_eq!(code, Some(1));
+        assert!(
+            err.contains("--features full") && err.contains(".csv") && !pq.exists(),
+            "{err}"
+        );
+        let h = odocal().arg("history").arg(&pq).output().unwrap();
+        let err = String::from_utf8_lossy(&h.stderr);
+        assert_eq!(h.status.code(), Some(1));
+        assert!(err.contains("--features full"), "{err}");
+    }
+    let other = dir.path().join("t.json");
+    let (code, err) = run(&["--each".as_ref(), "--results".as_ref(), other.as_os_str()]);
     assert_eq!(code, Some(1));
-    assert!(err.contains("give a .csv file") && !pq.exists(), "{err}");
+    assert!(err.contains(".csv or .parquet") && !other.exists(), "{err}");
     let csv = dir.path().join("t.csv");
     let (code, err) = run(&["--results".as_ref(), csv.as_os_str()]);
     assert_eq!(code, Some(1));
@@ -403,4 +417,119 @@ fn results_refuse_foreign_files_parquet_and_pooling_before_any_work() {
         err.contains("does not match --robot-id-from") && !csv.exists(),
         "{err}"
     );
+}
+
+/// `--results T.parquet` (the complete tool): the same rows as `--results T.csv` from the same
+/// recordings, a failure among them; pyarrow reads the file with the documented column types
+/// and the same values; `history` reads both (and a directory of Parquet tables) alike.
+#[cfg(feature = "tables")]
+#[test]
+fn parquet_results_are_the_csv_rows_and_pyarrow_reads_them() {
+    let dir = tempdir();
+    let fleet = dir.path().join("fleet");
+    odocal()
+        .args([
+            "simulate", "--fleet", "2", "--days", "2", "--seed", "5", "--out",
+        ])
+        .arg(&fleet)
+        .run_ok();
+    std::fs::write(fleet.join("r1/2026-11-03.mcap"), b"not a recording\n").unwrap();
+    let mut recs: Vec<_> = ["r0", "r1"]
+        .iter()
+        .flat_map(|r| {
+            std::fs::read_dir(fleet.join(r))
+                .unwrap()
+                .map(|e| e.unwrap().path())
+        })
+        .collect();
+    recs.sort();
+    assert_eq!(recs.len(), 5);
+    let write = |table: &Path, recs: &[std::path::PathBuf]| {
+        let out = odocal()
+            .args(["calibrate", "--each", "--quiet", "--results"])
+            .arg(table)
+            .args(["--robot-id-from", "{robot}/{date}.mcap"])
+            .args(recs)
+            .output()
+            .unwrap();
+        // 3: finished, with a recording that gave no row of estimates (the junk file).
+        let want = if recs.iter().any(|p| p.ends_with("r1/2026-11-03.mcap")) {
+            3
+        } else {
+            0
+        };
+        let err = String::from_utf8_lossy(&out.stderr).to_string();
+        assert_eq!(out.status.code(), Some(want), "{err}");
+        err
+    };
+    let csv = dir.path().join("t.csv");
+    let pq = dir.path().join("t.parquet");
+    write(&csv, &recs);
+    write(&pq, &recs[..3]);
+    let err = write(&pq, &recs[2..]);
+    assert!(err.contains("2 row(s) added, 1 replaced, 2 kept"), "{err}");
+    let (from_csv, from_pq) = (read_rows(&csv), read_rows(&pq));
+    assert_eq!(from_csv.len(), 5);
+    assert_eq!(from_pq, from_csv);
+    assert_eq!(
+        from_pq.iter().filter(|r| r.status == "failed").count(),
+        1,
+        "{from_pq:#?}"
+    );
+
+    // pyarrow: the schema's names and types, and every cell equal to the CSV's.
+    let script = r#"
+import json, sys
+import pyarrow.parquet as pq
+t = pq.read_table(sys.argv[1])
+print(json.dumps({"schema": [[f.name, str(f.type)] for f in t.schema], "rows": t.to_pylist()}))
+"#;
+    let got: serde_json::Value = serde_json::from_str(&common::run_python(script, &[&pq])).unwrap();
+    let names = |k: Kind| match k {
+        Kind::Str => "string",
+        Kind::Int => "int64",
+        Kind::Float => "double",
+        Kind::Bool => "bool",
+    };
+    let want_schema: Vec<serde_json::Value> = COLUMNS
+        .iter()
+        .map(|c| serde_json::json!([c.name, names(c.kind)]))
+        .collect();
+    assert_eq!(got["schema"].as_array().unwrap(), &want_schema);
+    let py_rows: Vec<Row> = serde_json::from_value(got["rows"].clone()).unwrap();
+    assert_eq!(py_rows, from_csv);
+
+    // history: the same document from either table, and from a directory holding the Parquet
+    // table (a dataset).
+    let history = |p: &Path| {
+        let out = odocal().arg("history").arg(p).arg("--json").run_ok();
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let ds = dir.path().join("dataset/r0");
+    std::fs::create_dir_all(&ds).unwrap();
+    std::fs::copy(&pq, ds.join("all.parquet")).unwrap();
+    let h = history(&csv);
+    assert_eq!(h["robots"].as_array().unwrap().len(), 2);
+    assert_eq!(history(&pq), h);
+    assert_eq!(history(&dir.path().join("dataset")), h);
+    // A Parquet file that is not a results table is refused and left alone.
+    let foreign = dir.path().join("foreign.parquet");
+    common::run_python(
+        "import sys, pyarrow as pa, pyarrow.parquet as pq; pq.write_table(pa.table({'a': [1]}), sys.argv[1])",
+        &[&foreign],
+    );
+    let before = std::fs::read(&foreign).unwrap();
+    let out = odocal()
+        .args(["calibrate", "--each", "--results"])
+        .arg(&foreign)
+        .arg(&recs[0])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("not an odocal results table") && err.contains("unknown: [a]"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&foreign).unwrap(), before);
 }

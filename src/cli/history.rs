@@ -9,7 +9,8 @@ use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Results tables written by `calibrate --each --results` (rows of one key count once).
+    /// Results tables written by `calibrate --each --results` (.csv or .parquet), or
+    /// directories of Parquet tables (`odocal.fleet`'s datasets); rows of one key count once.
     #[arg(required = true)]
     pub results: Vec<PathBuf>,
     /// Print the history as JSON.

@@ -11,8 +11,9 @@ use std::path::PathBuf;
 /// The results-table options of `calibrate`.
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct ResultsArgs {
-    /// Write one row per recording into this results table (.csv; docs/fleet.md), replacing
-    /// rows of the same recording key and keeping the others. Needs --each; each REC is one
+    /// Write one row per recording into this results table (.csv, or .parquet with
+    /// --features full; by extension; docs/fleet.md), replacing rows of the same recording
+    /// key and keeping the others. Needs --each; each REC is one
     /// recording. Prints one line per recording instead of the reports.
     #[arg(long, value_name = "FILE")]
     pub results: Option<PathBuf>,
@@ -42,9 +43,9 @@ pub fn run(a: &super::calibrate::Args) -> Result<Outcome> {
         anyhow::bail!("no recording given (REC...)");
     }
     let format = Format::of(file).map_err(anyhow::Error::msg)?;
-    if format == Format::Parquet && !crate::fleet::parquet::SUPPORTED {
-        // Fails before any work, with what to do instead.
-        crate::fleet::parquet::read(file)?;
+    if format == Format::Parquet {
+        // Fails before any work in a build without Parquet, with what to do instead.
+        crate::fleet::parquet::require(file)?;
     }
     // Refuse a file that is not a results table before calibrating anything.
     if file.exists() {

@@ -1,22 +1,239 @@
-//! Results tables as Parquet files: not in this build (CSV is always available).
+//! Results tables as Parquet files (cargo feature `tables`, part of `full`): the columns of
+//! [`COLUMNS`] with their types (string, int64, float64, bool; nulls for absent numbers),
+//! one row group, zstd-compressed, written atomically. A directory of such files is a
+//! dataset (what `odocal.fleet.calibrate` writes: one file per robot and date); reading it
+//! reads every `.parquet` file under it. Without the feature, Parquet tables are refused with
+//! the command that adds them (CSV is always available).
 
 use super::results::Row;
-use std::path::Path;
+#[cfg(feature = "tables")]
+use super::results::{Kind, Value, COLUMNS};
+use std::path::{Path, PathBuf};
 
 /// Whether this build reads and writes Parquet results tables.
-pub const SUPPORTED: bool = false;
+pub const SUPPORTED: bool = cfg!(feature = "tables");
 
+/// The `.parquet` files under a directory, recursively, in path order.
+fn dataset_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    fn walk(d: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
+        for e in std::fs::read_dir(d)? {
+            let p = e?.path();
+            let hidden = p
+                .file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with('.') || n.starts_with('_'));
+            if hidden {
+                continue;
+            }
+            if p.is_dir() {
+                walk(&p, out)?;
+            } else if p.extension().and_then(|e| e.to_str()) == Some("parquet") {
+                out.push(p);
+            }
+        }
+        Ok(())
+    }
+    let mut files = Vec::new();
+    walk(dir, &mut files).map_err(|e| anyhow::anyhow!("cannot read {}: {e}", dir.display()))?;
+    files.sort();
+    if files.is_empty() {
+        anyhow::bail!(
+            "{}: no .parquet files in this directory (a results dataset holds ROBOT/DATE.parquet files)",
+            dir.display()
+        );
+    }
+    Ok(files)
+}
+
+/// Reads every Parquet results table under `dir` (a dataset), in path order.
+pub fn read_dataset(dir: &Path) -> anyhow::Result<Vec<Row>> {
+    let mut rows = Vec::new();
+    for f in dataset_files(dir)? {
+        rows.extend(read(&f)?);
+    }
+    Ok(rows)
+}
+
+#[cfg(not(feature = "tables"))]
 fn unsupported(path: &Path) -> anyhow::Error {
     anyhow::anyhow!(
-        "{}: results tables are CSV files in this version of odocal (Parquet is not supported yet); give a .csv file",
-        path.display()
+        "{}: {}; or give a .csv results file",
+        path.display(),
+        crate::features::missing("Parquet results tables", "tables")
     )
 }
 
+/// Ok when this build has Parquet tables, else the error naming the build that has them
+/// (checked before any work).
+pub fn require(path: &Path) -> anyhow::Result<()> {
+    #[cfg(feature = "tables")]
+    {
+        let _ = path;
+        Ok(())
+    }
+    #[cfg(not(feature = "tables"))]
+    {
+        Err(unsupported(path))
+    }
+}
+
+#[cfg(not(feature = "tables"))]
 pub fn read(path: &Path) -> anyhow::Result<Vec<Row>> {
     Err(unsupported(path))
 }
 
+#[cfg(not(feature = "tables"))]
 pub fn write(path: &Path, _rows: &[Row]) -> anyhow::Result<()> {
     Err(unsupported(path))
+}
+
+/// The Arrow schema of the table: every column nullable (pyarrow's default, so files written
+/// by `odocal.fleet` and by the command read alike).
+#[cfg(feature = "tables")]
+pub fn schema() -> arrow_schema::SchemaRef {
+    use arrow_schema::{DataType, Field, Schema};
+    let fields: Vec<Field> = COLUMNS
+        .iter()
+        .map(|c| {
+            let t = match c.kind {
+                Kind::Str => DataType::Utf8,
+                Kind::Int => DataType::Int64,
+                Kind::Float => DataType::Float64,
+                Kind::Bool => DataType::Boolean,
+            };
+            Field::new(c.name, t, true)
+        })
+        .collect();
+    std::sync::Arc::new(Schema::new(fields))
+}
+
+/// The rows as one record batch of [`schema`].
+#[cfg(feature = "tables")]
+pub fn record_batch(rows: &[Row]) -> anyhow::Result<arrow_array::RecordBatch> {
+    use arrow_array::{ArrayRef, BooleanArray, Float64Array, Int64Array, StringArray};
+    use std::sync::Arc;
+    let values: Vec<Vec<Value<'_>>> = rows.iter().map(Row::values).collect();
+    let column = |i: usize, kind: Kind| -> ArrayRef {
+        let cells = values.iter().map(move |v| v[i]);
+        match kind {
+            Kind::Str => Arc::new(
+                cells
+                    .map(|v| match v {
+                        Value::Str(s) => Some(s),
+                        _ => None,
+                    })
+                    .collect::<StringArray>(),
+            ),
+            Kind::Int => Arc::new(
+                cells
+                    .map(|v| match v {
+                        Value::Int(x) => x,
+                        _ => None,
+                    })
+                    .collect::<Int64Array>(),
+            ),
+            Kind::Float => Arc::new(
+                cells
+                    .map(|v| match v {
+                        Value::Float(x) => x,
+                        _ => None,
+                    })
+                    .collect::<Float64Array>(),
+            ),
+            Kind::Bool => Arc::new(
+                cells
+                    .map(|v| match v {
+                        Value::Bool(x) => Some(x),
+                        _ => None,
+                    })
+                    .collect::<BooleanArray>(),
+            ),
+        }
+    };
+    let arrays: Vec<ArrayRef> = COLUMNS
+        .iter()
+        .enumerate()
+        .map(|(i, c)| column(i, c.kind))
+        .collect();
+    Ok(arrow_array::RecordBatch::try_new(schema(), arrays)?)
+}
+
+/// Writes the rows as a Parquet file, atomically (a temporary file renamed into place).
+#[cfg(feature = "tables")]
+pub fn write(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
+    let rb = record_batch(rows)?;
+    crate::output::atomic::write_atomic(path, true, |w| {
+        let props = crate::export::batch::parquet_properties();
+        let mut pw = parquet::arrow::ArrowWriter::try_new(w, rb.schema(), Some(props))?;
+        pw.write(&rb)?;
+        pw.close()?;
+        Ok(())
+    })
+}
+
+/// Reads a Parquet results table (written by odocal or by `odocal.fleet` through pyarrow).
+/// Its columns must be this version's, in order; string columns stored as large or view
+/// strings are read as strings. A null string reads as empty, a null bool as false.
+#[cfg(feature = "tables")]
+pub fn read(path: &Path) -> anyhow::Result<Vec<Row>> {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::{Float64Type, Int64Type};
+    use arrow_array::Array;
+    use parquet::arrow::arrow_reader::{ArrowReaderOptions, ParquetRecordBatchReaderBuilder};
+    let open = || {
+        std::fs::File::open(path)
+            .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))
+    };
+    let context = |e: parquet::errors::ParquetError| {
+        anyhow::anyhow!("{}: not a readable Parquet file ({e})", path.display())
+    };
+    let plain = ParquetRecordBatchReaderBuilder::try_new(open()?).map_err(context)?;
+    let names: Vec<&str> = plain
+        .schema()
+        .fields()
+        .iter()
+        .map(|f| f.name().as_str())
+        .collect();
+    super::results::check_columns(&names)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    drop(plain);
+    let reader = ParquetRecordBatchReaderBuilder::try_new_with_options(
+        open()?,
+        ArrowReaderOptions::new().with_schema(schema()),
+    )
+    .map_err(|e| {
+        anyhow::anyhow!(
+            "{}: the columns' types are not a results table's ({e}; see docs/fleet.md)",
+            path.display()
+        )
+    })?
+    .build()
+    .map_err(context)?;
+    let mut rows = Vec::new();
+    for batch in reader {
+        let batch = batch.map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let start = rows.len();
+        rows.resize(start + batch.num_rows(), Row::default());
+        for (c, col) in COLUMNS.iter().zip(batch.columns()) {
+            for (j, row) in rows[start..].iter_mut().enumerate() {
+                let v = match c.kind {
+                    Kind::Str => Value::Str(if col.is_null(j) {
+                        ""
+                    } else {
+                        col.as_string::<i32>().value(j)
+                    }),
+                    Kind::Int => Value::Int(
+                        (!col.is_null(j)).then(|| col.as_primitive::<Int64Type>().value(j)),
+                    ),
+                    Kind::Float => Value::Float(
+                        (!col.is_null(j)).then(|| col.as_primitive::<Float64Type>().value(j)),
+                    ),
+                    Kind::Bool => Value::Bool(!col.is_null(j) && col.as_boolean().value(j)),
+                };
+                row.set_value(c.name, v)
+                    .map_err(|e| anyhow::anyhow!("{}, column {}: {e}", path.display(), c.name))?;
+            }
+        }
+    }
+    Ok(rows)
 }

@@ -52,10 +52,25 @@ pub struct Column {
     pub doc: &'static str,
 }
 
-/// A cell's text form and back.
+/// A cell, typed as its column (what Parquet tables store).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Value<'a> {
+    Str(&'a str),
+    Int(Option<i64>),
+    Float(Option<f64>),
+    Bool(bool),
+}
+
+/// A cell's text form and typed value, and back.
 trait Cell: Sized {
     fn to_text(&self) -> String;
     fn from_text(s: &str) -> Result<Self, String>;
+    fn value(&self) -> Value<'_>;
+    fn from_value(v: Value<'_>) -> Result<Self, String>;
+}
+
+fn wrong_type(v: Value<'_>) -> String {
+    format!("unexpected value {v:?} for this column's type")
 }
 
 impl Cell for String {
@@ -64,6 +79,15 @@ impl Cell for String {
     }
     fn from_text(s: &str) -> Result<Self, String> {
         Ok(s.to_string())
+    }
+    fn value(&self) -> Value<'_> {
+        Value::Str(self)
+    }
+    fn from_value(v: Value<'_>) -> Result<Self, String> {
+        match v {
+            Value::Str(s) => Ok(s.to_string()),
+            _ => Err(wrong_type(v)),
+        }
     }
 }
 
@@ -79,6 +103,15 @@ impl Cell for Option<f64> {
             .map(Some)
             .map_err(|_| format!("'{s}' is not a number"))
     }
+    fn value(&self) -> Value<'_> {
+        Value::Float(*self)
+    }
+    fn from_value(v: Value<'_>) -> Result<Self, String> {
+        match v {
+            Value::Float(x) => Ok(x),
+            _ => Err(wrong_type(v)),
+        }
+    }
 }
 
 impl Cell for Option<i64> {
@@ -93,6 +126,15 @@ impl Cell for Option<i64> {
             .map(Some)
             .map_err(|_| format!("'{s}' is not an integer"))
     }
+    fn value(&self) -> Value<'_> {
+        Value::Int(*self)
+    }
+    fn from_value(v: Value<'_>) -> Result<Self, String> {
+        match v {
+            Value::Int(x) => Ok(x),
+            _ => Err(wrong_type(v)),
+        }
+    }
 }
 
 impl Cell for bool {
@@ -104,6 +146,15 @@ impl Cell for bool {
             "true" => Ok(true),
             "false" => Ok(false),
             _ => Err(format!("'{s}' is not true or false")),
+        }
+    }
+    fn value(&self) -> Value<'_> {
+        Value::Bool(*self)
+    }
+    fn from_value(v: Value<'_>) -> Result<Self, String> {
+        match v {
+            Value::Bool(x) => Ok(x),
+            _ => Err(wrong_type(v)),
         }
     }
 }
@@ -128,10 +179,24 @@ macro_rules! table {
                 vec![$(self.$field.to_text(),)*]
             }
 
+            /// The cells typed as their columns, in column order.
+            pub fn values(&self) -> Vec<Value<'_>> {
+                vec![$(Cell::value(&self.$field),)*]
+            }
+
             /// Sets a column from its text form.
             fn set(&mut self, column: &str, text: &str) -> Result<(), String> {
                 match column {
                     $(stringify!($field) => self.$field = Cell::from_text(text)?,)*
+                    _ => return Err(format!("unknown column {column}")),
+                }
+                Ok(())
+            }
+
+            /// Sets a column from its typed value.
+            pub fn set_value(&mut self, column: &str, v: Value<'_>) -> Result<(), String> {
+                match column {
+                    $(stringify!($field) => self.$field = Cell::from_value(v)?,)*
                     _ => return Err(format!("unknown column {column}")),
                 }
                 Ok(())
@@ -608,6 +673,35 @@ fn csv_records(text: &str) -> Result<Vec<(usize, Vec<String>)>, String> {
     Ok(out)
 }
 
+/// Checks a table's column names (CSV header, Parquet schema) against [`COLUMNS`]: a table
+/// of other columns is refused, saying which differ.
+pub fn check_columns(names: &[&str]) -> Result<(), String> {
+    let expected: Vec<&str> = COLUMNS.iter().map(|c| c.name).collect();
+    if names == expected.as_slice() {
+        return Ok(());
+    }
+    let missing: Vec<&str> = expected
+        .iter()
+        .copied()
+        .filter(|c| !names.contains(c))
+        .collect();
+    let extra: Vec<&str> = names
+        .iter()
+        .copied()
+        .filter(|h| !expected.contains(h))
+        .collect();
+    Err(format!(
+        "not an odocal results table of this version (columns missing: [{}], unknown: [{}]{}; see docs/fleet.md)",
+        missing.join(", "),
+        extra.join(", "),
+        if missing.is_empty() && extra.is_empty() {
+            ", in another order"
+        } else {
+            ""
+        }
+    ))
+}
+
 /// Reads a results table written by [`to_csv`]. The header must be this version's columns:
 /// a table of other columns is refused rather than guessed at.
 pub fn from_csv(text: &str) -> Result<Vec<Row>, String> {
@@ -615,28 +709,7 @@ pub fn from_csv(text: &str) -> Result<Vec<Row>, String> {
     let Some(((_, header), body)) = records.split_first() else {
         return Err("empty file (no header)".into());
     };
-    let expected: Vec<&str> = COLUMNS.iter().map(|c| c.name).collect();
-    if header
-        .iter()
-        .map(String::as_str)
-        .ne(expected.iter().copied())
-    {
-        let missing: Vec<&str> = expected
-            .iter()
-            .copied()
-            .filter(|c| !header.iter().any(|h| h == c))
-            .collect();
-        let extra: Vec<&str> = header
-            .iter()
-            .map(String::as_str)
-            .filter(|h| !expected.contains(h))
-            .collect();
-        return Err(format!(
-            "not an odocal results table of this version (columns missing: [{}], unknown: [{}]; see docs/fleet.md)",
-            missing.join(", "),
-            extra.join(", ")
-        ));
-    }
+    check_columns(&header.iter().map(String::as_str).collect::<Vec<_>>())?;
     let mut rows = Vec::with_capacity(body.len());
     for (line, rec) in body {
         if rec.len() != COLUMNS.len() {
@@ -728,8 +801,13 @@ impl Format {
     }
 }
 
-/// Reads a results table (CSV; Parquet needs the Parquet feature).
+/// Reads a results table: a CSV or Parquet file (by extension), or a directory of Parquet
+/// files (a dataset as `odocal.fleet.calibrate` writes it: `ROBOT/DATE.parquet`), read
+/// recursively in name order. Parquet needs the `tables` feature.
 pub fn read(path: &Path) -> anyhow::Result<Vec<Row>> {
+    if path.is_dir() {
+        return super::parquet::read_dataset(path);
+    }
     match Format::of(path).map_err(anyhow::Error::msg)? {
         Format::Csv => {
             let text = std::fs::read_to_string(path)
