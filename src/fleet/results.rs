@@ -464,13 +464,17 @@ fn failed(mut row: Row, code: Code, msg: String) -> Row {
 }
 
 /// The row of a recording that could not even be fetched (a missing object, a refused
-/// read): status `failed`, code `recording-unreadable`, key `:` + the name.
-pub fn unreadable_row(name: &str, cfg: &Config, message: &str) -> Row {
+/// read): status `failed`, code `recording-unreadable`, key `:` + the name; its robot id and
+/// date from the name as for any row (empty when the name does not match the pattern).
+pub fn unreadable_row(name: &str, cfg: &Config, o: &RowOptions, message: &str) -> Row {
     let name = name.strip_prefix("./").unwrap_or(name);
+    let (robot_id, date) = robot_of(name, cfg, o).unwrap_or_default();
     failed(
         Row {
             key: format!(":{name}"),
             path: name.to_string(),
+            robot_id,
+            date: date.unwrap_or_default(),
             odocal_version: env!("CARGO_PKG_VERSION").to_string(),
             config_sha256: config_sha256(cfg),
             ..Row::default()
@@ -496,6 +500,7 @@ pub fn calibrate_bytes(data: &[u8], name: &str, cfg: &Config, o: &RowOptions) ->
         Err(e) => unreadable_row(
             name,
             cfg,
+            o,
             &format!("cannot write {name} to a temporary file (TMPDIR full?): {e}"),
         ),
     }

@@ -379,6 +379,186 @@ fn features() -> Vec<&'static str> {
     odocal::features::enabled()
 }
 
+// --- odocal.fleet (docs/fleet.md): rows of the results table, merging, and the history.
+// Rows cross the boundary as JSON text of `fleet::results::Row` (serde: absent numbers are
+// null), so both engines of odocal.fleet and the command line make the same rows.
+
+fn bad(py: Python<'_>, msg: impl Into<String>) -> PyErr {
+    raise(py, api::Error::bad_input(msg.into()))
+}
+
+fn rows_from_json(py: Python<'_>, text: &str) -> PyResult<Vec<odocal::fleet::results::Row>> {
+    serde_json::from_str(text).map_err(|e| bad(py, format!("rows: {e}")))
+}
+
+fn rows_to_json(py: Python<'_>, rows: &[odocal::fleet::results::Row]) -> PyResult<String> {
+    serde_json::to_string(rows).map_err(|e| bad(py, format!("internal: {e}")))
+}
+
+fn pattern(py: Python<'_>, p: Option<&str>) -> PyResult<Option<odocal::fleet::pattern::Pattern>> {
+    p.map(odocal::fleet::pattern::Pattern::parse)
+        .transpose()
+        .map_err(|e| bad(py, format!("robot_id_from: {e}")))
+}
+
+/// The results table's columns: [(name, type)], types "string", "int64", "float64", "bool".
+#[pyfunction]
+fn fleet_columns() -> Vec<(&'static str, &'static str)> {
+    odocal::fleet::results::COLUMNS
+        .iter()
+        .map(|c| (c.name, c.kind.as_str()))
+        .collect()
+}
+
+/// Checks the options of a fleet run once, before any task: the config (path or JSON), the
+/// `robot_id_from` pattern and the time window. Returns the config's SHA-256 (the rows'
+/// `config_sha256`). Raises BadInputError (or FileIOError for an unreadable config file).
+#[pyfunction]
+#[pyo3(signature = (config_path=None, config_json=None, robot_id_from=None, start=None, end=None))]
+fn fleet_check(
+    py: Python<'_>,
+    config_path: Option<PathBuf>,
+    config_json: Option<String>,
+    robot_id_from: Option<String>,
+    start: Option<String>,
+    end: Option<String>,
+) -> PyResult<String> {
+    let cfg = config(config_path, config_json).map_err(|e| raise(py, e))?;
+    pattern(py, robot_id_from.as_deref())?;
+    window(start, end).map_err(|e| raise(py, e))?;
+    Ok(odocal::fleet::results::config_sha256(&cfg))
+}
+
+/// The key a recording's row has: the first 16 hex digits of its bytes' SHA-256, ':', the
+/// name (without a leading "./"), as `calibrate --results` makes it.
+#[pyfunction]
+fn fleet_key(py: Python<'_>, data: &Bound<'_, PyBytes>, name: &str) -> String {
+    let bytes = data.as_bytes();
+    let sha = py.detach(|| odocal::fleet::results::bytes_sha256(bytes));
+    let name = name.strip_prefix("./").unwrap_or(name);
+    format!("{}:{name}", &sha[..16])
+}
+
+/// One recording's row as JSON text: calibrated from its bytes (`data`), or a `failed` row
+/// (`recording-unreadable`) when it could not be fetched (`data` None, `error` saying why).
+/// Never raises for the recording's content: a damaged or unestimable recording is a row
+/// with its diagnosis. `threads`: decompression and worker threads of this process (set
+/// once per process; a task of one CPU uses 1).
+#[pyfunction]
+#[pyo3(signature = (data, name, config_path=None, config_json=None, robot_id=None, robot_id_from=None, seed=1, start=None, end=None, error=None, threads=None))]
+#[allow(clippy::too_many_arguments)]
+fn fleet_row(
+    py: Python<'_>,
+    data: Option<Bound<'_, PyBytes>>,
+    name: String,
+    config_path: Option<PathBuf>,
+    config_json: Option<String>,
+    robot_id: Option<String>,
+    robot_id_from: Option<String>,
+    seed: u64,
+    start: Option<String>,
+    end: Option<String>,
+    error: Option<String>,
+    threads: Option<usize>,
+) -> PyResult<String> {
+    use odocal::fleet::results;
+    let cfg = config(config_path, config_json).map_err(|e| raise(py, e))?;
+    let opts = results::RowOptions {
+        robot_id,
+        robot_id_from: pattern(py, robot_id_from.as_deref())?,
+        seed,
+        window: window(start, end).map_err(|e| raise(py, e))?,
+    };
+    if let Some(n) = threads.filter(|&n| n > 0) {
+        odocal::ingest::set_default_threads(n);
+        // Fails only when the pool already exists: it then keeps its size.
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global();
+    }
+    let row = match &data {
+        Some(b) => {
+            let bytes = b.as_bytes();
+            py.detach(|| results::calibrate_bytes(bytes, &name, &cfg, &opts))
+        }
+        None => results::unreadable_row(&name, &cfg, &opts, error.as_deref().unwrap_or("not read")),
+    };
+    serde_json::to_string(&row).map_err(|e| bad(py, format!("internal: {e}")))
+}
+
+/// The rows already in a table merged with new ones (JSON texts): a new row replaces the old
+/// row of its key, others are kept; sorted by robot, start time and key. Returns (rows as
+/// JSON text, (added, replaced, kept)).
+#[pyfunction]
+fn fleet_merge(
+    py: Python<'_>,
+    old_json: &str,
+    new_json: &str,
+) -> PyResult<(String, (usize, usize, usize))> {
+    let old = rows_from_json(py, old_json)?;
+    let new = rows_from_json(py, new_json)?;
+    let (rows, n) = odocal::fleet::results::merge(old, new);
+    Ok((rows_to_json(py, &rows)?, (n.added, n.replaced, n.kept)))
+}
+
+/// Checks a table's column names against this version's (raises BadInputError saying
+/// which differ).
+#[pyfunction]
+fn fleet_check_columns(py: Python<'_>, names: Vec<String>) -> PyResult<()> {
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    odocal::fleet::results::check_columns(&names).map_err(|e| bad(py, e))
+}
+
+/// The rows of a results table the command line reads (CSV; Parquet and datasets in a
+/// build with `tables`), as JSON text.
+#[pyfunction]
+fn fleet_read(py: Python<'_>, path: PathBuf) -> PyResult<String> {
+    let rows = py
+        .detach(|| odocal::fleet::results::read(&path))
+        .map_err(|e| raise(py, api::Error::classify(&e, api::ErrorKind::BadInput)))?;
+    rows_to_json(py, &rows)
+}
+
+/// Merges rows (JSON text) into the table at `path` by key, atomically, as `calibrate
+/// --results` does. Returns (added, replaced, kept).
+#[pyfunction]
+fn fleet_update(py: Python<'_>, path: PathBuf, rows_json: &str) -> PyResult<(usize, usize, usize)> {
+    let rows = rows_from_json(py, rows_json)?;
+    let n = py
+        .detach(|| odocal::fleet::results::update(&path, rows))
+        .map_err(|e| raise(py, api::Error::classify(&e, api::ErrorKind::BadInput)))?;
+    Ok((n.added, n.replaced, n.kept))
+}
+
+/// The `odocal history --json` document of rows (JSON text).
+#[pyfunction]
+#[pyo3(signature = (rows_json, method="heading", alpha=0.01))]
+fn fleet_history(py: Python<'_>, rows_json: &str, method: &str, alpha: f64) -> PyResult<Py<PyAny>> {
+    use odocal::fleet::history::{self, MethodChoice};
+    let rows = rows_from_json(py, rows_json)?;
+    let method = <MethodChoice as clap::ValueEnum>::from_str(method, false).map_err(|_| {
+        bad(
+            py,
+            format!("method is \"heading\", \"umbmark\" or \"trajectory\", not {method:?}"),
+        )
+    })?;
+    if !(alpha > 0.0 && alpha < 0.5) {
+        return Err(bad(
+            py,
+            "alpha (the false-alarm probability) must be in (0, 0.5), e.g. 0.01",
+        ));
+    }
+    let o = history::Options {
+        method,
+        test: odocal::fleet::changepoint::Test {
+            alpha,
+            ..Default::default()
+        },
+    };
+    let doc = py.detach(|| history::build(&rows, &o).json());
+    to_py(py, &doc)
+}
+
 #[pymodule]
 fn _odocal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(calibrate, m)?)?;
@@ -389,6 +569,15 @@ fn _odocal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(export, m)?)?;
     m.add_function(wrap_pyfunction!(main, m)?)?;
     m.add_function(wrap_pyfunction!(features, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet_columns, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet_check, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet_key, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet_row, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet_merge, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet_check_columns, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet_read, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet_update, m)?)?;
+    m.add_function(wrap_pyfunction!(fleet_history, m)?)?;
     m.add_class::<Table>()?;
     m.add("FULL_WHEEL", odocal::features::FULL_WHEEL)?;
     Ok(())
