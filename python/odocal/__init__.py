@@ -5,7 +5,8 @@ Every function returns what the matching command prints with ``--json`` (same ke
 values), or for :func:`export` a table that pyarrow, polars and DuckDB read through the Arrow
 C stream interface. Recordings are paths or the bytes of a file; several are one session, as
 on the command line. odocal works with the GIL released. Failures raise :class:`Error`
-subclasses. See docs/python.md.
+subclasses. :mod:`odocal.fleet` calibrates a fleet's recordings into a results table on a
+process pool or Ray, and :func:`history` follows each robot over time. See docs/python.md.
 """
 
 import json as _json
@@ -30,6 +31,8 @@ __all__ = [
     "design",
     "export",
     "features",
+    "history",
+    "fleet",
     "Table",
     "Error",
     "BadInputError",
@@ -207,3 +210,23 @@ def features() -> List[str]:
     command (``pyarrow.parquet.write_table(pyarrow.table(odocal.export(...)), path)`` writes
     Parquet from Python)."""
     return list(_odocal.features())
+
+
+def history(
+    results: Any,
+    method: str = "heading",
+    alpha: float = 0.01,
+) -> Dict[str, Any]:
+    """A fleet's history: ``odocal history RESULTS... --json``. ``results`` is a results table
+    (a ``.csv`` or ``.parquet`` file, a Parquet dataset directory written by
+    :func:`odocal.fleet.calibrate`), a list of them, or the rows :func:`odocal.fleet.calibrate`
+    returned. Per robot: E_b, E_d (of ``method``: ``"heading"``, ``"umbmark"``,
+    ``"trajectory"``), E_s and k over time with their 95 % intervals, the changes beyond what
+    the intervals explain (false-alarm probability ``alpha`` per robot and parameter) and the
+    rows that failed. See docs/fleet.md."""
+    from .fleet import history as _history
+
+    return _history(results, method=method, alpha=alpha)
+
+
+from . import fleet  # noqa: E402  (after the functions it uses)

@@ -3,6 +3,8 @@
 import os
 from typing import Any, Dict, List, Optional, Sequence, Union
 
+from . import fleet as fleet
+
 Recording = Union[str, os.PathLike[str], bytes, bytearray, memoryview]
 Recordings = Union[Recording, Sequence[Recording]]
 Config = Union[str, os.PathLike[str], Dict[str, Any], None]
@@ -76,3 +78,8 @@ def export(
     end: Time = None,
 ) -> Table: ...
 def features() -> List[str]: ...
+def history(
+    results: Union[str, os.PathLike[str], Sequence[Union[str, os.PathLike[str]]], List[Dict[str, Any]]],
+    method: str = "heading",
+    alpha: float = 0.01,
+) -> Dict[str, Any]: ...
