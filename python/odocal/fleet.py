@@ -121,7 +121,11 @@ def _local(uris: List[str], opts, present, workers: Optional[int], max_retries: 
                     why[i] = f"{type(e).__name__}: {e}"
                     todo.append(i)
     for i in todo:
-        out[i] = _task_failed(uris[i], opts, f"its worker died every time ({why[i]}; {1 + max_retries} attempts in a process of its own)")
+        out[i] = _task_failed(
+            uris[i], opts,
+            f"its worker died or it raised, every time ({why[i]}; {1 + max_retries} attempts, "
+            "each in a process of its own)",
+        )
     return [out[i] for i in range(len(uris))]
 
 
@@ -145,7 +149,8 @@ def _ray(uris: List[str], opts, present, ray_init: Optional[Dict[str, Any]], max
     ctx.max_errored_blocks = -1
     ctx.enable_progress_bars = False
     got: Dict[int, Optional[str]] = {}
-    why = "its Ray task did not return: its worker died (killed, out of memory, crashed) every time; see the Ray logs"
+    why = ("its Ray task did not return: its worker died (killed, out of memory, crashed) or it "
+           "raised, every time; see the Ray logs")
     try:
         ds = ray.data.from_items(
             [{"i": i, "uri": u} for i, u in enumerate(uris)], override_num_blocks=max(1, len(uris))
