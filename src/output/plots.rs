@@ -593,6 +593,7 @@ fn draw_run_markers(
 // ---------------------------------------------------------------------------------------
 // (a″) The segmentation over the whole recording
 
+/// The segmentation map as SVG; None without a trajectory to draw on or anything found.
 fn segmentation_figure(scene: &Scene) -> Result<Option<String>> {
     let Some(map) = scene.ground_truth().or_else(|| {
         scene
@@ -611,6 +612,40 @@ fn segmentation_figure(scene: &Scene) -> Result<Option<String>> {
         .iter()
         .map(|r| (r, window(map, r.start_ns, r.end_ns, MAX_LINE_POINTS)))
         .collect();
+    let b = segmentation_bounds(scene, &all);
+    let title = caption(
+        scene,
+        &format!(
+            "Segmentation: {} runs, {} stops, {} hand moves",
+            scene.runs.len(),
+            scene.stops.len(),
+            scene.hand_moves.len()
+        ),
+    );
+    let svg = render((1300, 900), |root| {
+        let area = root.titled(&title, title_font()).map_err(plot_err)?;
+        let (w, _) = area.dim_in_pixel();
+        let (plot, side) = area.split_horizontally(w.saturating_sub(LEGEND_W + 30));
+        let mut chart = map_chart(&plot, &b, 0.5)?;
+        let mut legend = draw_segmentation_runs(&mut chart, &all, &runs)?;
+        legend.extend(draw_leg_labels(&mut chart, scene, map)?);
+        legend.extend(draw_stops(&mut chart, scene)?);
+        legend.extend(draw_hand_moves(&mut chart, scene)?);
+        draw_side_legend(&side, &legend)
+    })?;
+    Ok(Some(svg))
+}
+
+/// The colour of a `[r, g, b]` triple.
+fn rgb(c: [u8; 3]) -> RGBColor {
+    RGBColor(c[0], c[1], c[2])
+}
+
+/// Near-black of markers and labels.
+const INK: RGBColor = RGBColor(20, 20, 20);
+
+/// Bounds of the segmentation map: the trajectory's pieces, the stops and the hand moves.
+fn segmentation_bounds(scene: &Scene, all: &[Vec<(f64, f64)>]) -> Bounds {
     let mut b = Bounds::empty();
     all.iter().flatten().for_each(|p| b.add(p.0, p.1));
     for st in &scene.stops {
@@ -623,136 +658,139 @@ fn segmentation_figure(scene: &Scene) -> Result<Option<String>> {
             b.add(p.x, p.y);
         }
     }
-    let title = caption(
-        scene,
-        &format!(
-            "Segmentation: {} runs, {} stops, {} hand moves",
-            scene.runs.len(),
-            scene.stops.len(),
-            scene.hand_moves.len()
-        ),
-    );
-    let rgb = |c: [u8; 3]| RGBColor(c[0], c[1], c[2]);
-    let magenta = rgb(super::HAND_MOVE_RGB);
-    let black = RGBColor(20, 20, 20);
-    let svg = render((1300, 900), |root| {
-        let area = root.titled(&title, title_font()).map_err(plot_err)?;
-        let (w, _) = area.dim_in_pixel();
-        let (plot, side) = area.split_horizontally(w.saturating_sub(LEGEND_W + 30));
-        let mut chart = map_chart(&plot, &b, 0.5)?;
-        let grey = RGBColor(200, 200, 200);
-        for p in &all {
-            chart
-                .draw_series(LineSeries::new(p.clone(), grey.stroke_width(1)))
-                .map_err(plot_err)?;
-        }
-        let mut legend: Vec<(String, Mark)> =
-            vec![("not in a run".to_string(), Mark::Line(grey, 1))];
-        let mut kinds: Vec<&str> = Vec::new();
-        for (r, pts) in &runs {
-            if pts.len() < 2 {
-                continue;
-            }
-            let c = rgb(super::run_rgb(&r.kind));
-            chart
-                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(3)))
-                .map_err(plot_err)?;
-            if !kinds.contains(&r.kind.as_str()) {
-                kinds.push(&r.kind);
-                legend.push((format!("run: {}", r.kind), Mark::Line(c, 3)));
-            }
-        }
-        // Leg labels "#run.leg" at the legs' middles, one per place: legs that pass the
-        // same place (twelve back-and-forth runs on one line, the same corner of nine
-        // squares) share one label listing them compactly.
-        let font = ("sans-serif", 12).into_font().color(&black);
-        let mids: Vec<((f64, f64), (usize, usize))> = scene
-            .legs
-            .iter()
-            .filter_map(|l| {
-                let pts = window(map, l.start_ns, l.end_ns, usize::MAX);
-                pts.get(pts.len() / 2).map(|&p| (p, (l.run, l.index)))
-            })
-            .collect();
-        let pixels: Vec<(i32, i32)> = mids.iter().map(|(p, _)| chart.backend_coord(p)).collect();
-        for (first, legs) in label_places(&pixels, LABEL_PLACE_PX) {
-            let listed: Vec<(usize, usize)> = legs.iter().map(|&i| mids[i].1).collect();
-            for (k, line) in wrap(&compact_legs(&listed, 6), 28).iter().enumerate() {
-                chart
-                    .draw_series(std::iter::once(
-                        EmptyElement::at(mids[first].0)
-                            + Text::new(line.clone(), (3, -14 + 13 * k as i32), font.clone()),
-                    ))
-                    .map_err(plot_err)?;
-            }
-        }
-        if !scene.legs.is_empty() {
-            legend.push((
-                "#r.l: run r, leg l (as in `odocal segment`)".to_string(),
-                Mark::Line(RGBColor(255, 255, 255), 1),
-            ));
-        }
-        let stops: Vec<(f64, f64)> = scene
-            .stops
-            .iter()
-            .filter_map(|s| s.pose.map(|p| (p.x, p.y)))
-            .collect();
+    b
+}
+
+/// Draws the whole trajectory in grey and each run on it coloured by kind; returns their
+/// legend entries (one per kind).
+fn draw_segmentation_runs(
+    chart: &mut Chart2<'_, '_>,
+    all: &[Vec<(f64, f64)>],
+    runs: &[(&RunMarker, Vec<(f64, f64)>)],
+) -> Result<Vec<(String, Mark)>> {
+    let grey = RGBColor(200, 200, 200);
+    for p in all {
         chart
-            .draw_series(stops.iter().map(|&p| Circle::new(p, 3, black.filled())))
+            .draw_series(LineSeries::new(p.clone(), grey.stroke_width(1)))
             .map_err(plot_err)?;
-        if !stops.is_empty() {
-            legend.push((format!("stop ({})", stops.len()), Mark::Dot(black)));
+    }
+    let mut legend: Vec<(String, Mark)> = vec![("not in a run".to_string(), Mark::Line(grey, 1))];
+    let mut kinds: Vec<&str> = Vec::new();
+    for (r, pts) in runs {
+        if pts.len() < 2 {
+            continue;
         }
-        let mut hands = 0;
-        // Every drawn hand move's start (pixel, data) and label; labelled once per place.
-        let mut hand_labels: Vec<(HandLabelAt, String)> = Vec::new();
-        for h in &scene.hand_moves {
-            let (Some(a), to) = (h.from, h.to) else {
-                continue;
-            };
-            let bpt = to.unwrap_or(a);
-            hands += 1;
-            chart
-                .draw_series(std::iter::once(Circle::new(
-                    (a.x, a.y),
-                    8,
-                    magenta.stroke_width(2),
-                )))
-                .map_err(plot_err)?;
-            if (bpt.x - a.x).hypot(bpt.y - a.y) > 1e-3 {
-                chart
-                    .draw_series(arrow((a.x, a.y), (bpt.x, bpt.y), magenta))
-                    .map_err(plot_err)?;
-            }
-            let label = match h.shift_m {
-                Some(d) => format!("hand {d:.2} m, {:.0}°", h.turn_rad.to_degrees()),
-                None => format!("hand {:.0}°", h.turn_rad.to_degrees()),
-            };
-            hand_labels.push(((chart.backend_coord(&(a.x, a.y)), (a.x, a.y)), label));
+        let c = rgb(super::run_rgb(&r.kind));
+        chart
+            .draw_series(LineSeries::new(pts.clone(), c.stroke_width(3)))
+            .map_err(plot_err)?;
+        if !kinds.contains(&r.kind.as_str()) {
+            kinds.push(&r.kind);
+            legend.push((format!("run: {}", r.kind), Mark::Line(c, 3)));
         }
-        let pixels: Vec<(i32, i32)> = hand_labels.iter().map(|h| h.0 .0).collect();
-        for (first, members) in label_places(&pixels, LABEL_PLACE_PX) {
-            let label = match members.len() {
-                1 => hand_labels[first].1.clone(),
-                n => format!("{} (+{} more here)", hand_labels[first].1, n - 1),
-            };
+    }
+    Ok(legend)
+}
+
+/// Draws the leg labels "#run.leg" at the legs' middles, one per place: legs that pass the
+/// same place (twelve back-and-forth runs on one line, the same corner of nine squares)
+/// share one label listing them compactly. Returns the legend entry explaining them.
+fn draw_leg_labels(
+    chart: &mut Chart2<'_, '_>,
+    scene: &Scene,
+    map: &Trajectory,
+) -> Result<Option<(String, Mark)>> {
+    let font = ("sans-serif", 12).into_font().color(&INK);
+    let mids: Vec<((f64, f64), (usize, usize))> = scene
+        .legs
+        .iter()
+        .filter_map(|l| {
+            let pts = window(map, l.start_ns, l.end_ns, usize::MAX);
+            pts.get(pts.len() / 2).map(|&p| (p, (l.run, l.index)))
+        })
+        .collect();
+    let pixels: Vec<(i32, i32)> = mids.iter().map(|(p, _)| chart.backend_coord(p)).collect();
+    for (first, legs) in label_places(&pixels, LABEL_PLACE_PX) {
+        let listed: Vec<(usize, usize)> = legs.iter().map(|&i| mids[i].1).collect();
+        for (k, line) in wrap(&compact_legs(&listed, 6), 28).iter().enumerate() {
             chart
                 .draw_series(std::iter::once(
-                    EmptyElement::at(hand_labels[first].0 .1)
-                        + Text::new(
-                            label,
-                            (10, 4),
-                            ("sans-serif", 13).into_font().color(&magenta),
-                        ),
+                    EmptyElement::at(mids[first].0)
+                        + Text::new(line.clone(), (3, -14 + 13 * k as i32), font.clone()),
                 ))
                 .map_err(plot_err)?;
         }
-        if hands > 0 {
-            legend.push((format!("hand move ({hands})"), Mark::Ring(magenta)));
+    }
+    Ok((!scene.legs.is_empty()).then(|| {
+        (
+            "#r.l: run r, leg l (as in `odocal segment`)".to_string(),
+            Mark::Line(RGBColor(255, 255, 255), 1),
+        )
+    }))
+}
+
+/// Draws every stop as a black dot; returns their legend entry.
+fn draw_stops(chart: &mut Chart2<'_, '_>, scene: &Scene) -> Result<Option<(String, Mark)>> {
+    let stops: Vec<(f64, f64)> = scene
+        .stops
+        .iter()
+        .filter_map(|s| s.pose.map(|p| (p.x, p.y)))
+        .collect();
+    chart
+        .draw_series(stops.iter().map(|&p| Circle::new(p, 3, INK.filled())))
+        .map_err(plot_err)?;
+    Ok((!stops.is_empty()).then(|| (format!("stop ({})", stops.len()), Mark::Dot(INK))))
+}
+
+/// Draws every hand move as a ring at its start and an arrow to its end, labelled once per
+/// place with its shift and turn; returns their legend entry.
+fn draw_hand_moves(chart: &mut Chart2<'_, '_>, scene: &Scene) -> Result<Option<(String, Mark)>> {
+    let magenta = rgb(super::HAND_MOVE_RGB);
+    let mut hands = 0;
+    // Every drawn hand move's start (pixel, data) and label; labelled once per place.
+    let mut hand_labels: Vec<(HandLabelAt, String)> = Vec::new();
+    for h in &scene.hand_moves {
+        let (Some(a), to) = (h.from, h.to) else {
+            continue;
+        };
+        let bpt = to.unwrap_or(a);
+        hands += 1;
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                (a.x, a.y),
+                8,
+                magenta.stroke_width(2),
+            )))
+            .map_err(plot_err)?;
+        if (bpt.x - a.x).hypot(bpt.y - a.y) > 1e-3 {
+            chart
+                .draw_series(arrow((a.x, a.y), (bpt.x, bpt.y), magenta))
+                .map_err(plot_err)?;
         }
-        draw_side_legend(&side, &legend)
-    })?;
-    Ok(Some(svg))
+        let label = match h.shift_m {
+            Some(d) => format!("hand {d:.2} m, {:.0}°", h.turn_rad.to_degrees()),
+            None => format!("hand {:.0}°", h.turn_rad.to_degrees()),
+        };
+        hand_labels.push(((chart.backend_coord(&(a.x, a.y)), (a.x, a.y)), label));
+    }
+    let pixels: Vec<(i32, i32)> = hand_labels.iter().map(|h| h.0 .0).collect();
+    for (first, members) in label_places(&pixels, LABEL_PLACE_PX) {
+        let label = match members.len() {
+            1 => hand_labels[first].1.clone(),
+            n => format!("{} (+{} more here)", hand_labels[first].1, n - 1),
+        };
+        chart
+            .draw_series(std::iter::once(
+                EmptyElement::at(hand_labels[first].0 .1)
+                    + Text::new(
+                        label,
+                        (10, 4),
+                        ("sans-serif", 13).into_font().color(&magenta),
+                    ),
+            ))
+            .map_err(plot_err)?;
+    }
+    Ok((hands > 0).then(|| (format!("hand move ({hands})"), Mark::Ring(magenta))))
 }
 
 /// An arrow from `a` to `b` (shaft and a two-stroke head) as path elements, in data
@@ -909,66 +947,75 @@ fn slip_figure(scene: &Scene) -> Result<Option<String>> {
         scene,
         "Effective wheelbase by turn rate (gyro against wheels)",
     );
-    let blue = GROUP_COLORS[0];
-    let svg =
-        render(SIZE, |root| {
-            let area = root.titled(&title, title_font()).map_err(plot_err)?;
-            let (fx, fy) = (
-                tick_format(xr.end - xr.start),
-                tick_format(yr.end - yr.start),
-            );
-            let mut chart = chart(&area, 0.0..x_end, yr, None)?;
-            mesh(
-                &mut chart,
-                "turn rate (gyro) [rad/s]",
-                "effective wheelbase [m]",
-                &fx,
-                &fy,
-            )?;
-            chart
-                .draw_series(DashedLineSeries::new(
-                    [(0.0, c.nominal_m), (x_end, c.nominal_m)],
-                    8,
-                    5,
-                    BLACK.stroke_width(1),
-                ))
-                .map_err(plot_err)?
-                .label(format!("nominal {:.4} m", c.nominal_m))
-                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK));
-            chart
-                .draw_series(LineSeries::new(
-                    [(0.0, c.best_m), (x_end, c.best_m)],
-                    RGBColor(214, 39, 40).stroke_width(2),
-                ))
-                .map_err(plot_err)?
-                .label(format!("best single value {:.4} m", c.best_m))
-                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RGBColor(214, 39, 40)));
-            chart
-                .draw_series(c.turn_rate_radps.iter().zip(&c.ci95).map(|(&w, ci)| {
-                    PathElement::new([(w, ci[0]), (w, ci[1])], blue.stroke_width(2))
-                }))
-                .map_err(plot_err)?;
-            chart
-                .draw_series(
-                    c.turn_rate_radps
-                        .iter()
-                        .zip(&c.wheelbase_m)
-                        .map(|(&w, &m)| Circle::new((w, m), 4, blue.filled())),
-                )
-                .map_err(plot_err)?
-                .label("bin estimate, 95 % interval")
-                .legend(move |(x, y)| Circle::new((x + 10, y), 4, blue.filled()));
-            chart
-                .configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE.mix(0.9))
-                .label_font(("sans-serif", 15))
-                .position(SeriesLabelPosition::UpperLeft)
-                .draw()
-                .map_err(plot_err)?;
-            Ok(())
-        })?;
+    let svg = render(SIZE, |root| {
+        let area = root.titled(&title, title_font()).map_err(plot_err)?;
+        let (fx, fy) = (
+            tick_format(xr.end - xr.start),
+            tick_format(yr.end - yr.start),
+        );
+        let mut chart = chart(&area, 0.0..x_end, yr, None)?;
+        mesh(
+            &mut chart,
+            "turn rate (gyro) [rad/s]",
+            "effective wheelbase [m]",
+            &fx,
+            &fy,
+        )?;
+        draw_slip_series(&mut chart, c, x_end)?;
+        chart
+            .configure_series_labels()
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.9))
+            .label_font(("sans-serif", 15))
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(plot_err)?;
+        Ok(())
+    })?;
     Ok(Some(svg))
+}
+
+/// Draws the slip curve's series, labelled: the nominal wheelbase dashed, the best single one
+/// solid, each bin's estimate as a dot with its 95 % bar.
+fn draw_slip_series(chart: &mut Chart2<'_, '_>, c: &super::SlipCurve, x_end: f64) -> Result<()> {
+    let blue = GROUP_COLORS[0];
+    chart
+        .draw_series(DashedLineSeries::new(
+            [(0.0, c.nominal_m), (x_end, c.nominal_m)],
+            8,
+            5,
+            BLACK.stroke_width(1),
+        ))
+        .map_err(plot_err)?
+        .label(format!("nominal {:.4} m", c.nominal_m))
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK));
+    chart
+        .draw_series(LineSeries::new(
+            [(0.0, c.best_m), (x_end, c.best_m)],
+            RGBColor(214, 39, 40).stroke_width(2),
+        ))
+        .map_err(plot_err)?
+        .label(format!("best single value {:.4} m", c.best_m))
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RGBColor(214, 39, 40)));
+    chart
+        .draw_series(
+            c.turn_rate_radps
+                .iter()
+                .zip(&c.ci95)
+                .map(|(&w, ci)| PathElement::new([(w, ci[0]), (w, ci[1])], blue.stroke_width(2))),
+        )
+        .map_err(plot_err)?;
+    chart
+        .draw_series(
+            c.turn_rate_radps
+                .iter()
+                .zip(&c.wheelbase_m)
+                .map(|(&w, &m)| Circle::new((w, m), 4, blue.filled())),
+        )
+        .map_err(plot_err)?
+        .label("bin estimate, 95 % interval")
+        .legend(move |(x, y)| Circle::new((x + 10, y), 4, blue.filled()));
+    Ok(())
 }
 
 fn residuals_figure(scene: &Scene) -> Result<Option<String>> {
@@ -985,7 +1032,6 @@ fn residuals_figure(scene: &Scene) -> Result<Option<String>> {
         .iter()
         .map(|&t| (t - t0) as f64 * 1e-9)
         .collect();
-    let t_end = ts.iter().copied().fold(0.0_f64, f64::max).max(1e-3);
     let rejected = r.inlier[..n].iter().filter(|&&k| !k).count();
     let title = caption(
         scene,
@@ -996,41 +1042,14 @@ fn residuals_figure(scene: &Scene) -> Result<Option<String>> {
         ),
     );
     let panels = residual_panels(r);
-    let (blue, red) = (GROUP_COLORS[0], RGBColor(214, 39, 40));
+    let (blue, red) = (GROUP_COLORS[0], RED_REJECTED);
     let svg = render((1150, 900), |root| {
         let area = root.titled(&title, title_font()).map_err(plot_err)?;
         let (w, _) = area.dim_in_pixel();
         let (plots, side) = area.split_horizontally(w.saturating_sub(LEGEND_W));
         let rows = plots.split_evenly((3, 1));
         for (row, (label, v)) in rows.iter().zip(&panels) {
-            let mut b = Bounds::empty();
-            v[..n].iter().for_each(|&y| b.add(0.0, y));
-            b.add(0.0, 0.0);
-            let (_, yr) = b.padded(0.08, 1e-3);
-            let fy = tick_format(yr.end - yr.start);
-            let fx = tick_format(t_end);
-            let mut chart = chart(row, 0.0..t_end * 1.01, yr, None)?;
-            mesh(
-                &mut chart,
-                "time since the first interval [s]",
-                label,
-                &fx,
-                &fy,
-            )?;
-            chart
-                .draw_series(
-                    (0..n)
-                        .filter(|&k| r.inlier[k] && v[k].is_finite())
-                        .map(|k| Circle::new((ts[k], v[k]), 2, blue.mix(0.7).filled())),
-                )
-                .map_err(plot_err)?;
-            chart
-                .draw_series(
-                    (0..n)
-                        .filter(|&k| !r.inlier[k] && v[k].is_finite())
-                        .map(|k| Cross::new((ts[k], v[k]), 4, red.stroke_width(2))),
-                )
-                .map_err(plot_err)?;
+            residual_panel(row, label, &v[..n], &ts, &r.inlier[..n])?;
         }
         draw_side_legend(
             &side,
@@ -1041,6 +1060,52 @@ fn residuals_figure(scene: &Scene) -> Result<Option<String>> {
         )
     })?;
     Ok(Some(svg))
+}
+
+/// The colour of rejected intervals.
+const RED_REJECTED: RGBColor = RGBColor(214, 39, 40);
+
+/// Draws one residual component against time `ts` (s) on `row`: the intervals used as blue
+/// dots, the rejected ones as red crosses.
+fn residual_panel(
+    row: &Area<'_>,
+    label: &str,
+    v: &[f64],
+    ts: &[f64],
+    inlier: &[bool],
+) -> Result<()> {
+    let (blue, red) = (GROUP_COLORS[0], RED_REJECTED);
+    let n = v.len();
+    let t_end = ts.iter().copied().fold(0.0_f64, f64::max).max(1e-3);
+    let mut b = Bounds::empty();
+    v.iter().for_each(|&y| b.add(0.0, y));
+    b.add(0.0, 0.0);
+    let (_, yr) = b.padded(0.08, 1e-3);
+    let fy = tick_format(yr.end - yr.start);
+    let fx = tick_format(t_end);
+    let mut chart = chart(row, 0.0..t_end * 1.01, yr, None)?;
+    mesh(
+        &mut chart,
+        "time since the first interval [s]",
+        label,
+        &fx,
+        &fy,
+    )?;
+    chart
+        .draw_series(
+            (0..n)
+                .filter(|&k| inlier[k] && v[k].is_finite())
+                .map(|k| Circle::new((ts[k], v[k]), 2, blue.mix(0.7).filled())),
+        )
+        .map_err(plot_err)?;
+    chart
+        .draw_series(
+            (0..n)
+                .filter(|&k| !inlier[k] && v[k].is_finite())
+                .map(|k| Cross::new((ts[k], v[k]), 4, red.stroke_width(2))),
+        )
+        .map_err(plot_err)?;
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1125,29 +1190,7 @@ fn final_errors_figure(scene: &Scene) -> Result<Option<String>> {
             .bold_line_style(RGBColor(215, 215, 215))
             .draw()
             .map_err(plot_err)?;
-        let mut legend = Vec::new();
-        for g in 0..3 {
-            let pts: Vec<(f64, f64)> = data
-                .iter()
-                .enumerate()
-                .flat_map(|(i, (_, v))| {
-                    v.iter()
-                        .filter(move |p| p.0 == g)
-                        .map(move |p| (i as f64 + group_offset(g), p.1))
-                })
-                .collect();
-            if pts.is_empty() {
-                continue;
-            }
-            let color = GROUP_COLORS[g];
-            chart
-                .draw_series(
-                    pts.into_iter()
-                        .map(|p| Circle::new(p, 5, color.mix(0.8).filled())),
-                )
-                .map_err(plot_err)?;
-            legend.push((GROUP_NAMES[g].to_string(), Mark::Dot(color)));
-        }
+        let mut legend = draw_error_groups(&mut chart, &data)?;
         draw_mean_sd(&mut chart, &stats)?;
         legend.push((
             "mean ± sd over runs".to_string(),
@@ -1156,6 +1199,38 @@ fn final_errors_figure(scene: &Scene) -> Result<Option<String>> {
         draw_side_legend(&side, &legend)
     })?;
     Ok(Some(svg))
+}
+
+/// Draws every run's final error as a dot in its method's slot, coloured and offset by
+/// direction group; returns the groups' legend entries.
+fn draw_error_groups(
+    chart: &mut Chart2<'_, '_>,
+    data: &[(String, Vec<(usize, f64)>)],
+) -> Result<Vec<(String, Mark)>> {
+    let mut legend = Vec::new();
+    for g in 0..3 {
+        let pts: Vec<(f64, f64)> = data
+            .iter()
+            .enumerate()
+            .flat_map(|(i, (_, v))| {
+                v.iter()
+                    .filter(move |p| p.0 == g)
+                    .map(move |p| (i as f64 + group_offset(g), p.1))
+            })
+            .collect();
+        if pts.is_empty() {
+            continue;
+        }
+        let color = GROUP_COLORS[g];
+        chart
+            .draw_series(
+                pts.into_iter()
+                    .map(|p| Circle::new(p, 5, color.mix(0.8).filled())),
+            )
+            .map_err(plot_err)?;
+        legend.push((GROUP_NAMES[g].to_string(), Mark::Dot(color)));
+    }
+    Ok(legend)
 }
 
 fn category_label(names: &[String], v: f64) -> String {
