@@ -538,7 +538,47 @@ pub fn heading_uncertainty(
             "uncertainty needs at least 2 runs".into(),
         ));
     }
-    // Weighted normal equations for (u, w).
+    let (a, g) = weighted_normal_equations(runs, b_belief, k)?;
+    let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
+    if !gt(det, 0.0) {
+        return Err(EstimateError::Degenerate(
+            "runs do not separate straight and turning effects".into(),
+        ));
+    }
+    let mut cov = [
+        [a[1][1] / det, -a[0][1] / det],
+        [-a[1][0] / det, a[0][0] / det],
+    ];
+    let u = cov[0][0] * g[0] + cov[0][1] * g[1];
+    let w = cov[1][0] * g[0] + cov[1][1] * g[1];
+    let (quant, method) = match k {
+        Some(_) => (
+            normal_quantile(0.5 + level / 2.0),
+            "known k (exact Gaussian)",
+        ),
+        None => residual_scaled(runs, u, w, &mut cov, level)?,
+    };
+    let f = factors_from_uw(u, w, b_belief)?;
+    let (e_b, e_d, cov_be) = factor_intervals(f, u, w, b_belief, &cov, quant, level);
+    let (eb_sd, ed_sd) = (e_b.sd, e_d.sd);
+    Ok(HeadingUncertainty {
+        e_b,
+        e_d,
+        corr: if eb_sd > 0.0 && ed_sd > 0.0 {
+            cov_be / (eb_sd * ed_sd)
+        } else {
+            0.0
+        },
+        method,
+    })
+}
+
+/// The weighted normal equations (A, g) for (u, w): weights 1/σ_i² with known `k`, else 1.
+fn weighted_normal_equations(
+    runs: &[HeadingRun],
+    b_belief: f64,
+    k: Option<(f64, f64)>,
+) -> Result<([[f64; 2]; 2], [f64; 2])> {
     let var_i = |r: &HeadingRun| match k {
         Some((kr, kl)) => (kr * r.travel_r_m + kl * r.travel_l_m) / (b_belief * b_belief),
         None => 1.0,
@@ -559,47 +599,50 @@ pub fn heading_uncertainty(
             }
         }
     }
-    let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
-    if !gt(det, 0.0) {
-        return Err(EstimateError::Degenerate(
-            "runs do not separate straight and turning effects".into(),
+    Ok((a, g))
+}
+
+/// Scales `cov` by the residual variance of (u, w); returns the Student-t quantile and the
+/// method's name.
+fn residual_scaled(
+    runs: &[HeadingRun],
+    u: f64,
+    w: f64,
+    cov: &mut [[f64; 2]; 2],
+    level: f64,
+) -> Result<(f64, &'static str)> {
+    let dof = runs.len() as f64 - 2.0;
+    if dof < 1.0 {
+        return Err(EstimateError::NotEnoughData(
+            "without k the residual variance needs at least 3 runs".into(),
         ));
     }
-    let mut cov = [
-        [a[1][1] / det, -a[0][1] / det],
-        [-a[1][0] / det, a[0][0] / det],
-    ];
-    let u = cov[0][0] * g[0] + cov[0][1] * g[1];
-    let w = cov[1][0] * g[0] + cov[1][1] * g[1];
-    let (quant, method) = match k {
-        Some(_) => (
-            normal_quantile(0.5 + level / 2.0),
-            "known k (exact Gaussian)",
-        ),
-        None => {
-            let dof = runs.len() as f64 - 2.0;
-            if dof < 1.0 {
-                return Err(EstimateError::NotEnoughData(
-                    "without k the residual variance needs at least 3 runs".into(),
-                ));
-            }
-            let rss: f64 = runs
-                .iter()
-                .map(|r| (r.heading_error_rad - r.straight_m * u - r.turning_rad * w).powi(2))
-                .sum();
-            let s2 = rss / dof;
-            for row in cov.iter_mut() {
-                for c in row.iter_mut() {
-                    *c *= s2;
-                }
-            }
-            (
-                super::uncertainty::student_quantile(0.5 + level / 2.0, dof),
-                "residual variance (Student t)",
-            )
+    let rss: f64 = runs
+        .iter()
+        .map(|r| (r.heading_error_rad - r.straight_m * u - r.turning_rad * w).powi(2))
+        .sum();
+    let s2 = rss / dof;
+    for row in cov.iter_mut() {
+        for c in row.iter_mut() {
+            *c *= s2;
         }
-    };
-    let f = factors_from_uw(u, w, b_belief)?;
+    }
+    Ok((
+        super::uncertainty::student_quantile(0.5 + level / 2.0, dof),
+        "residual variance (Student t)",
+    ))
+}
+
+/// The E_b and E_d intervals from the (u, w) covariance, and the covariance of E_b and E_d.
+fn factor_intervals(
+    f: ErrorFactors,
+    u: f64,
+    w: f64,
+    b_belief: f64,
+    cov: &[[f64; 2]; 2],
+    quant: f64,
+    level: f64,
+) -> (Interval, Interval, f64) {
     let sd_w = cov[1][1].sqrt();
     // E_b = 1/(1+w): exact interval by monotone mapping.
     let eb_sd = f.e_b * f.e_b * sd_w;
@@ -631,16 +674,7 @@ pub fn heading_uncertainty(
         hi: f.e_d + quant * ed_sd,
         level,
     };
-    Ok(HeadingUncertainty {
-        e_b,
-        e_d,
-        corr: if eb_sd > 0.0 && ed_sd > 0.0 {
-            cov_be / (eb_sd * ed_sd)
-        } else {
-            0.0
-        },
-        method,
-    })
+    (e_b, e_d, cov_be)
 }
 
 #[cfg(test)]
