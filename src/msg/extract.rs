@@ -8,6 +8,7 @@
 //! nanoseconds as `I64`), e.g. `header.stamp`, `angular_velocity.z`,
 //! `transforms[0].header.frame_id`.
 
+use std::collections::BTreeMap;
 use std::fmt;
 use std::str::FromStr;
 
@@ -566,57 +567,114 @@ fn elem_need(plan: &Plan, elem: Elem, reqs: &[Req<'_>], what: &str) -> Result<El
 
 fn compile_sel(plan: &Plan, sid: usize, reqs: &[Req<'_>]) -> Result<Sel, CErr> {
     let s = &plan.structs[sid];
-    // field index -> (scalar requests, indexed requests by position, keyed requests)
-    type Groups<'p> = Vec<(Option<Index>, Vec<Req<'p>>)>;
-    let mut by_field: std::collections::BTreeMap<usize, Groups<'_>> = Default::default();
+    let by_field = group_by_field(plan, sid, reqs)?;
+    let (record, keyed, mut needs) = field_needs(plan, sid, &by_field)?;
+    let mut fields: Vec<usize> = needs.keys().chain(record.keys()).copied().collect();
+    fields.sort_unstable();
+    fields.dedup();
+    let mut items = Vec::new();
+    let mut prev = 0;
+    for fi in fields {
+        items.push(Item {
+            field: fi,
+            pre: skips(plan, sid, prev, fi),
+            record: record.get(&fi).copied(),
+            needs: needs.remove(&fi).unwrap_or_default(),
+        });
+        prev = fi + 1;
+    }
+    Ok(Sel {
+        sid,
+        items,
+        tail: skips(plan, sid, prev, s.fields.len()),
+        keyed,
+    })
+}
+
+/// The requests of one field grouped by index (none, a position or a key), each with the
+/// rest of its path.
+type Groups<'p> = Vec<(Option<Index>, Vec<Req<'p>>)>;
+
+/// The requests on struct `sid` by field index, each field's grouped by index.
+fn group_by_field<'p>(
+    plan: &Plan,
+    sid: usize,
+    reqs: &[Req<'p>],
+) -> Result<BTreeMap<usize, Groups<'p>>, CErr> {
+    let mut by_field: BTreeMap<usize, Groups<'_>> = Default::default();
     for &(slot, segs) in reqs {
         let seg = &segs[0];
-        let Some(fi) = s.fields.iter().position(|f| *f.name == *seg.name) else {
-            return Err((
-                slot,
-                format!(
-                    "{} has no field {:?} (fields: {})",
-                    s.name,
-                    seg.name,
-                    field_list(plan, sid)
-                ),
-            ));
-        };
-        let f = &s.fields[fi];
-        match (&seg.index, f.card) {
-            (None, Card::Scalar) | (Some(_), Card::Fixed(_) | Card::Seq(_)) => {}
-            (Some(_), Card::Scalar) => {
-                return Err((slot, format!("{} is not an array", seg.name)));
-            }
-            (None, _) => {
-                return Err((
-                    slot,
-                    format!(
-                        "{} is an array; select an element: {}[0] or {}[name=...]",
-                        seg.name, seg.name, seg.name
-                    ),
-                ));
-            }
-        }
-        if let Some(Index::Key { field, .. }) = &seg.index {
-            let Some(kf) = s.fields.iter().find(|f| *f.name == **field) else {
-                return Err((slot, format!("{} has no key field {field:?}", s.name)));
-            };
-            if kf.elem != Elem::Str || kf.card == Card::Scalar {
-                return Err((slot, format!("key field {field:?} is not a string array")));
-            }
-        }
+        let fi = check_segment(plan, sid, slot, seg)?;
         let groups = by_field.entry(fi).or_default();
         match groups.iter_mut().find(|g| g.0 == seg.index) {
             Some(g) => g.1.push((slot, &segs[1..])),
             None => groups.push((seg.index.clone(), vec![(slot, &segs[1..])])),
         }
     }
-    // Record slots for keyed lookups (key array and value array start positions).
-    let mut record: std::collections::BTreeMap<usize, usize> = Default::default();
+    Ok(by_field)
+}
+
+/// The index of the field `seg` names in struct `sid`, once its index fits the field's
+/// cardinality (and a key names a string array).
+fn check_segment(plan: &Plan, sid: usize, slot: usize, seg: &Segment) -> Result<usize, CErr> {
+    let s = &plan.structs[sid];
+    let Some(fi) = s.fields.iter().position(|f| *f.name == *seg.name) else {
+        return Err((
+            slot,
+            format!(
+                "{} has no field {:?} (fields: {})",
+                s.name,
+                seg.name,
+                field_list(plan, sid)
+            ),
+        ));
+    };
+    let f = &s.fields[fi];
+    match (&seg.index, f.card) {
+        (None, Card::Scalar) | (Some(_), Card::Fixed(_) | Card::Seq(_)) => {}
+        (Some(_), Card::Scalar) => {
+            return Err((slot, format!("{} is not an array", seg.name)));
+        }
+        (None, _) => {
+            return Err((
+                slot,
+                format!(
+                    "{} is an array; select an element: {}[0] or {}[name=...]",
+                    seg.name, seg.name, seg.name
+                ),
+            ));
+        }
+    }
+    if let Some(Index::Key { field, .. }) = &seg.index {
+        let Some(kf) = s.fields.iter().find(|f| *f.name == **field) else {
+            return Err((slot, format!("{} has no key field {field:?}", s.name)));
+        };
+        if kf.elem != Elem::Str || kf.card == Card::Scalar {
+            return Err((slot, format!("key field {field:?} is not a string array")));
+        }
+    }
+    Ok(fi)
+}
+
+/// Record slots of keyed lookups (key array and value array start positions, by field),
+/// the keyed lookups, and the needs by field.
+type FieldNeeds = (
+    BTreeMap<usize, usize>,
+    Vec<Keyed>,
+    BTreeMap<usize, Vec<Need>>,
+);
+
+/// What struct `sid`'s requested fields need (see [`FieldNeeds`]).
+fn field_needs(
+    plan: &Plan,
+    sid: usize,
+    by_field: &BTreeMap<usize, Groups<'_>>,
+) -> Result<FieldNeeds, CErr> {
+    let s = &plan.structs[sid];
+    let mut record: BTreeMap<usize, usize> = Default::default();
     let mut keyed = Vec::new();
-    let mut needs: std::collections::BTreeMap<usize, Vec<Need>> = Default::default();
-    for (&fi, groups) in &by_field {
+    let mut needs: BTreeMap<usize, Vec<Need>> = Default::default();
+    for (&fi, groups) in by_field {
         let f = &s.fields[fi];
         for (idx, rs) in groups {
             let what = f.name.to_string();
@@ -657,24 +715,5 @@ fn compile_sel(plan: &Plan, sid: usize, reqs: &[Req<'_>]) -> Result<Sel, CErr> {
             }
         }
     }
-    let mut fields: Vec<usize> = needs.keys().chain(record.keys()).copied().collect();
-    fields.sort_unstable();
-    fields.dedup();
-    let mut items = Vec::new();
-    let mut prev = 0;
-    for fi in fields {
-        items.push(Item {
-            field: fi,
-            pre: skips(plan, sid, prev, fi),
-            record: record.get(&fi).copied(),
-            needs: needs.remove(&fi).unwrap_or_default(),
-        });
-        prev = fi + 1;
-    }
-    Ok(Sel {
-        sid,
-        items,
-        tail: skips(plan, sid, prev, s.fields.len()),
-        keyed,
-    })
+    Ok((record, keyed, needs))
 }
