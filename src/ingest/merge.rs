@@ -4,7 +4,10 @@
 //! bounded by the chunks whose time ranges overlap; payloads are borrowed from the chunk buffers.
 
 use std::borrow::Cow;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
 use std::ops::ControlFlow;
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 
 /// One message inside a window buffer.
 #[derive(Clone, Copy, Debug)]
@@ -186,10 +189,6 @@ pub(super) fn read_files(
     wanted: &[bool],
     f: &mut dyn FnMut(super::MessageRef<'_>) -> ControlFlow<()>,
 ) -> Result<super::ReadReport, super::IngestError> {
-    use std::cmp::Reverse;
-    use std::collections::BinaryHeap;
-    use std::sync::mpsc::sync_channel;
-
     let conns = &rec.connections;
     // The files are read at the same time: share the decompression threads among them.
     let threads = (rec.threads() / rec.sources.len().max(1)).max(1);
@@ -199,96 +198,134 @@ pub(super) fn read_files(
         for s in &rec.sources {
             let (tx, rx) = sync_channel::<Batch>(1);
             let wanted = wanted.to_vec();
-            handles.push(scope.spawn(move || {
-                let mut batch = Batch::default();
-                let mut closed = false;
-                let (res, report) = {
-                    let mut cb = |m: super::MessageRef<'_>| {
-                        batch.push(&m);
-                        if batch.full() && tx.send(std::mem::take(&mut batch)).is_err() {
-                            closed = true;
-                            return ControlFlow::Break(());
-                        }
-                        ControlFlow::Continue(())
-                    };
-                    let mut sink = super::Sink {
-                        conns,
-                        wanted,
-                        f: &mut cb,
-                        report: super::ReadReport::default(),
-                        payload_zstd: false,
-                        scratch: Vec::new(),
-                        window: rec.window,
-                        threads,
-                    };
-                    let res = s.reader.read(&s.map, &mut sink);
-                    (res, sink.report)
-                };
-                if !closed && batch.len() > 0 {
-                    let _ = tx.send(batch);
-                }
-                (res, report)
-            }));
+            let window = rec.window;
+            handles.push(scope.spawn(move || read_batches(s, conns, wanted, window, threads, tx)));
             rxs.push((s.given, rx));
         }
-        let mut heads: Vec<Option<(Batch, usize)>> = rxs
-            .iter()
-            .map(|(_, rx)| rx.recv().ok().map(|b| (b, 0)))
-            .collect();
-        let mut heap = BinaryHeap::new();
-        for (i, h) in heads.iter().enumerate() {
-            if let Some((b, _)) = h {
-                heap.push(Reverse((b.time[0], rxs[i].0, i)));
-            }
-        }
-        let mut delivered = 0u64;
-        let mut stopped = false;
-        while let Some(Reverse((_, given, i))) = heap.pop() {
-            let Some((b, pos)) = heads[i].as_mut() else {
-                continue;
-            };
-            delivered += 1;
-            let flow = f(super::MessageRef {
-                connection: &conns[b.conn[*pos] as usize],
-                log_time_ns: b.time[*pos],
-                data: b.payload(*pos),
-            });
-            if flow.is_break() {
-                stopped = true;
-                break;
-            }
-            *pos += 1;
-            if *pos == b.len() {
-                heads[i] = rxs[i].1.recv().ok().map(|b| (b, 0));
-            }
-            if let Some((b, pos)) = &heads[i] {
-                heap.push(Reverse((b.time[*pos], given, i)));
-            }
-        }
+        let (delivered, stopped) = merge_batches(&rxs, conns, f);
         // Dropping the receivers stops threads still sending after an early stop.
-        drop(heads);
         drop(rxs);
-        let mut report = super::ReadReport {
-            messages_read: delivered,
-            stopped,
-            ..super::ReadReport::default()
-        };
-        let mut first_err = None;
-        for h in handles {
-            let (res, r) = match h.join() {
-                Ok(v) => v,
-                Err(p) => std::panic::resume_unwind(p),
-            };
-            report.data_loss |= r.data_loss;
-            report.warnings.extend(r.warnings);
-            report.lost.extend(r.lost);
-            if let Err(e) = res {
-                first_err.get_or_insert(e);
-            }
-        }
-        match first_err {
-            Some(e) if !stopped => Err(e),
-            _ => Ok(report),
-        }
+        join_readers(handles, delivered, stopped)
     })
+}
+
+/// What a file's reading thread ends with: the reader's result and its report.
+type FileRead = (
+    Result<ControlFlow<()>, super::IngestError>,
+    super::ReadReport,
+);
+
+/// Reads one file, sending its wanted messages to `tx` in batches; returns the reader's
+/// result and report.
+fn read_batches(
+    s: &super::Source,
+    conns: &[super::Connection],
+    wanted: Vec<bool>,
+    window: super::TimeWindow,
+    threads: usize,
+    tx: SyncSender<Batch>,
+) -> FileRead {
+    let mut batch = Batch::default();
+    let mut closed = false;
+    let (res, report) = {
+        let mut cb = |m: super::MessageRef<'_>| {
+            batch.push(&m);
+            if batch.full() && tx.send(std::mem::take(&mut batch)).is_err() {
+                closed = true;
+                return ControlFlow::Break(());
+            }
+            ControlFlow::Continue(())
+        };
+        let mut sink = super::Sink {
+            conns,
+            wanted,
+            f: &mut cb,
+            report: super::ReadReport::default(),
+            payload_zstd: false,
+            scratch: Vec::new(),
+            window,
+            threads,
+        };
+        let res = s.reader.read(&s.map, &mut sink);
+        (res, sink.report)
+    };
+    if !closed && batch.len() > 0 {
+        let _ = tx.send(batch);
+    }
+    (res, report)
+}
+
+/// Hands the files' batches to `f` in one log-time order (ties by the files' given order);
+/// returns how many messages were delivered and whether `f` stopped the reading.
+fn merge_batches(
+    rxs: &[(usize, Receiver<Batch>)],
+    conns: &[super::Connection],
+    f: &mut dyn FnMut(super::MessageRef<'_>) -> ControlFlow<()>,
+) -> (u64, bool) {
+    let mut heads: Vec<Option<(Batch, usize)>> = rxs
+        .iter()
+        .map(|(_, rx)| rx.recv().ok().map(|b| (b, 0)))
+        .collect();
+    let mut heap = BinaryHeap::new();
+    for (i, h) in heads.iter().enumerate() {
+        if let Some((b, _)) = h {
+            heap.push(Reverse((b.time[0], rxs[i].0, i)));
+        }
+    }
+    let mut delivered = 0u64;
+    let mut stopped = false;
+    while let Some(Reverse((_, given, i))) = heap.pop() {
+        let Some((b, pos)) = heads[i].as_mut() else {
+            continue;
+        };
+        delivered += 1;
+        let flow = f(super::MessageRef {
+            connection: &conns[b.conn[*pos] as usize],
+            log_time_ns: b.time[*pos],
+            data: b.payload(*pos),
+        });
+        if flow.is_break() {
+            stopped = true;
+            break;
+        }
+        *pos += 1;
+        if *pos == b.len() {
+            heads[i] = rxs[i].1.recv().ok().map(|b| (b, 0));
+        }
+        if let Some((b, pos)) = &heads[i] {
+            heap.push(Reverse((b.time[*pos], given, i)));
+        }
+    }
+    (delivered, stopped)
+}
+
+/// The recording's read report from the reading threads' ones (the first error unless the
+/// reading was stopped).
+fn join_readers(
+    handles: Vec<std::thread::ScopedJoinHandle<'_, FileRead>>,
+    delivered: u64,
+    stopped: bool,
+) -> Result<super::ReadReport, super::IngestError> {
+    let mut report = super::ReadReport {
+        messages_read: delivered,
+        stopped,
+        ..super::ReadReport::default()
+    };
+    let mut first_err = None;
+    for h in handles {
+        let (res, r) = match h.join() {
+            Ok(v) => v,
+            Err(p) => std::panic::resume_unwind(p),
+        };
+        report.data_loss |= r.data_loss;
+        report.warnings.extend(r.warnings);
+        report.lost.extend(r.lost);
+        if let Err(e) = res {
+            first_err.get_or_insert(e);
+        }
+    }
+    match first_err {
+        Some(e) if !stopped => Err(e),
+        _ => Ok(report),
+    }
 }
