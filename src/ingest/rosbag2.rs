@@ -386,58 +386,9 @@ impl SqliteFile {
                 }
             };
             n += 1;
-            let (tid, ts) = match (row.get::<_, i64>(0), row.get::<_, i64>(1)) {
-                (Ok(tid), Ok(ts)) => (tid, ts),
-                (Err(e), _) | (_, Err(e)) => {
-                    sink.warn(Warning::new(
-                        WarningKind::MessageLost,
-                        Location::file(&self.path),
-                        format!("message row {n}: unreadable topic id or timestamp ({e}); skipped"),
-                    ));
-                    continue;
-                }
-            };
-            let Some(g) = u64::try_from(tid).ok().and_then(|t| map.get(t)) else {
-                sink.warn(Warning::new(
-                    WarningKind::MessageLost,
-                    Location::file(&self.path),
-                    format!("message row {n} at {ts} ns: topic id {tid} is not in the topics table; skipped"),
-                ));
+            let Some((g, log_time, data)) = self.row_message(row, n, map, sink, &mut scratch)
+            else {
                 continue;
-            };
-            if !sink.wants(g) {
-                continue;
-            }
-            let Ok(log_time) = u64::try_from(ts) else {
-                sink.warn(Warning::new(
-                    WarningKind::MessageLost,
-                    Location::file(&self.path).with_topic(sink.topic(g)),
-                    format!("message row {n}: negative timestamp {ts} ns (before 1970); skipped"),
-                ));
-                continue;
-            };
-            let Ok(data) = row.get_ref(2).and_then(|v| Ok(v.as_blob()?)) else {
-                sink.warn(Warning::new(
-                    WarningKind::MessageLost,
-                    Location::file(&self.path).with_topic(sink.topic(g)),
-                    format!("message {n} has no blob payload; skipped"),
-                ));
-                continue;
-            };
-            let data = if self.per_message_zstd {
-                match unzstd(data, &mut scratch) {
-                    Ok(()) => &scratch[..],
-                    Err(what) => {
-                        sink.warn(Warning::new(
-                            WarningKind::MessageLost,
-                            Location::file(&self.path).with_topic(sink.topic(g)),
-                            format!("message at {ts} ns: {what}; skipped"),
-                        ));
-                        continue;
-                    }
-                }
-            } else {
-                data
             };
             if sink
                 .emit(Emitted {
@@ -451,6 +402,70 @@ impl SqliteFile {
             }
         }
         Ok(ControlFlow::Continue(()))
+    }
+
+    /// Row `n`'s global connection, log time and payload (decompressed into `scratch`), or
+    /// None when the row is skipped: not wanted, or unreadable (with a warning).
+    fn row_message<'a>(
+        &self,
+        row: &'a rusqlite::Row<'_>,
+        n: u64,
+        map: &LocalMap,
+        sink: &mut Sink<'_, '_>,
+        scratch: &'a mut Vec<u8>,
+    ) -> Option<(u32, u64, &'a [u8])> {
+        let (tid, ts) = match (row.get::<_, i64>(0), row.get::<_, i64>(1)) {
+            (Ok(tid), Ok(ts)) => (tid, ts),
+            (Err(e), _) | (_, Err(e)) => {
+                sink.warn(Warning::new(
+                    WarningKind::MessageLost,
+                    Location::file(&self.path),
+                    format!("message row {n}: unreadable topic id or timestamp ({e}); skipped"),
+                ));
+                return None;
+            }
+        };
+        let Some(g) = u64::try_from(tid).ok().and_then(|t| map.get(t)) else {
+            sink.warn(Warning::new(
+                WarningKind::MessageLost,
+                Location::file(&self.path),
+                format!("message row {n} at {ts} ns: topic id {tid} is not in the topics table; skipped"),
+            ));
+            return None;
+        };
+        if !sink.wants(g) {
+            return None;
+        }
+        let Ok(log_time) = u64::try_from(ts) else {
+            sink.warn(Warning::new(
+                WarningKind::MessageLost,
+                Location::file(&self.path).with_topic(sink.topic(g)),
+                format!("message row {n}: negative timestamp {ts} ns (before 1970); skipped"),
+            ));
+            return None;
+        };
+        let Ok(data) = row.get_ref(2).and_then(|v| Ok(v.as_blob()?)) else {
+            sink.warn(Warning::new(
+                WarningKind::MessageLost,
+                Location::file(&self.path).with_topic(sink.topic(g)),
+                format!("message {n} has no blob payload; skipped"),
+            ));
+            return None;
+        };
+        if !self.per_message_zstd {
+            return Some((g, log_time, data));
+        }
+        match unzstd(data, scratch) {
+            Ok(()) => Some((g, log_time, &scratch[..])),
+            Err(what) => {
+                sink.warn(Warning::new(
+                    WarningKind::MessageLost,
+                    Location::file(&self.path).with_topic(sink.topic(g)),
+                    format!("message at {ts} ns: {what}; skipped"),
+                ));
+                None
+            }
+        }
     }
 }
 
