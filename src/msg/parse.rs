@@ -500,50 +500,7 @@ impl MsgDefs {
     fn resolve(&mut self) -> Result<(), MsgError> {
         let mut todo: Vec<String> = self.types.keys().cloned().collect();
         while let Some(name) = todo.pop() {
-            let Some((def, _)) = self.types.get(&name) else {
-                continue;
-            };
-            let def = def.clone();
-            let mut fixes = Vec::new();
-            for (i, f) in def.fields.iter().enumerate() {
-                let TypeRef::Msg(dep) = &f.ty else { continue };
-                if self.types.contains_key(dep) {
-                    continue;
-                }
-                if let Some(text) = builtin::builtin(dep, self.dialect) {
-                    let sec = Section {
-                        name: dep.clone(),
-                        first_line: 1,
-                        lines: text.lines().collect(),
-                    };
-                    let d = parse_body(&sec)?;
-                    self.types.insert(dep.clone(), (d, DefSource::Builtin));
-                    todo.push(dep.clone());
-                    continue;
-                }
-                // Relative name that exists under another package in the text.
-                let short = dep.rsplit('/').next().unwrap_or("");
-                let cands: Vec<&String> = self
-                    .types
-                    .keys()
-                    .filter(|k| k.rsplit('/').next() == Some(short))
-                    .collect();
-                if let [only] = cands.as_slice() {
-                    fixes.push((i, (*only).clone()));
-                    continue;
-                }
-                return Err(MsgError::Unknown {
-                    msgtype: dep.clone(),
-                    needed_by: Some(format!("{name}.{}", f.name)),
-                });
-            }
-            if !fixes.is_empty() {
-                if let Some((def, _)) = self.types.get_mut(&name) {
-                    for (i, to) in fixes {
-                        def.fields[i].ty = TypeRef::Msg(to);
-                    }
-                }
-            }
+            self.resolve_fields(&name, &mut todo)?;
         }
         if !self.types.contains_key(&self.root) {
             return Err(MsgError::Unknown {
@@ -553,42 +510,57 @@ impl MsgDefs {
         }
         // Reject recursive types (they cannot be decoded finitely).
         let mut state: BTreeMap<&str, u8> = BTreeMap::new();
-        fn visit<'a>(
-            defs: &'a BTreeMap<String, (MsgDef, DefSource)>,
-            n: &'a str,
-            state: &mut BTreeMap<&'a str, u8>,
-            depth: usize,
-        ) -> Result<(), MsgError> {
-            if depth > MAX_DEPTH {
-                return Err(MsgError::Parse {
-                    msgtype: n.to_string(),
-                    line: 0,
-                    what: format!("message types nested more than {MAX_DEPTH} levels deep"),
-                });
+        check_acyclic(&self.types, &self.root, &mut state, 0)
+    }
+
+    /// Resolves the message-typed fields of type `name` (if defined): adds built-in
+    /// dependencies (queued on `todo`) and fixes relative names; errs on an unknown type.
+    fn resolve_fields(&mut self, name: &str, todo: &mut Vec<String>) -> Result<(), MsgError> {
+        let Some((def, _)) = self.types.get(name) else {
+            return Ok(());
+        };
+        let def = def.clone();
+        let mut fixes = Vec::new();
+        for (i, f) in def.fields.iter().enumerate() {
+            let TypeRef::Msg(dep) = &f.ty else { continue };
+            if self.types.contains_key(dep) {
+                continue;
             }
-            match state.get(n) {
-                Some(2) => return Ok(()),
-                Some(_) => {
-                    return Err(MsgError::Parse {
-                        msgtype: n.to_string(),
-                        line: 0,
-                        what: "recursive message type".into(),
-                    })
-                }
-                None => {}
+            if let Some(text) = builtin::builtin(dep, self.dialect) {
+                let sec = Section {
+                    name: dep.clone(),
+                    first_line: 1,
+                    lines: text.lines().collect(),
+                };
+                let d = parse_body(&sec)?;
+                self.types.insert(dep.clone(), (d, DefSource::Builtin));
+                todo.push(dep.clone());
+                continue;
             }
-            state.insert(n, 1);
-            if let Some((d, _)) = defs.get(n) {
-                for f in &d.fields {
-                    if let TypeRef::Msg(dep) = &f.ty {
-                        visit(defs, dep, state, depth + 1)?;
-                    }
-                }
+            // Relative name that exists under another package in the text.
+            let short = dep.rsplit('/').next().unwrap_or("");
+            let cands: Vec<&String> = self
+                .types
+                .keys()
+                .filter(|k| k.rsplit('/').next() == Some(short))
+                .collect();
+            if let [only] = cands.as_slice() {
+                fixes.push((i, (*only).clone()));
+                continue;
             }
-            state.insert(n, 2);
-            Ok(())
+            return Err(MsgError::Unknown {
+                msgtype: dep.clone(),
+                needed_by: Some(format!("{name}.{}", f.name)),
+            });
         }
-        visit(&self.types, &self.root, &mut state, 0)
+        if !fixes.is_empty() {
+            if let Some((def, _)) = self.types.get_mut(name) {
+                for (i, to) in fixes {
+                    def.fields[i].ty = TypeRef::Msg(to);
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Normalised root type name (`pkg/msg/Type`).
@@ -630,6 +602,44 @@ impl MsgDefs {
                 && f.ty == TypeRef::Msg("std_msgs/msg/Header".into())
         })
     }
+}
+
+/// Ok when type `n` and everything it uses are defined without recursion and at most
+/// `MAX_DEPTH` levels deep (`state`: 1 while visiting, 2 when done).
+fn check_acyclic<'a>(
+    defs: &'a BTreeMap<String, (MsgDef, DefSource)>,
+    n: &'a str,
+    state: &mut BTreeMap<&'a str, u8>,
+    depth: usize,
+) -> Result<(), MsgError> {
+    if depth > MAX_DEPTH {
+        return Err(MsgError::Parse {
+            msgtype: n.to_string(),
+            line: 0,
+            what: format!("message types nested more than {MAX_DEPTH} levels deep"),
+        });
+    }
+    match state.get(n) {
+        Some(2) => return Ok(()),
+        Some(_) => {
+            return Err(MsgError::Parse {
+                msgtype: n.to_string(),
+                line: 0,
+                what: "recursive message type".into(),
+            })
+        }
+        None => {}
+    }
+    state.insert(n, 1);
+    if let Some((d, _)) = defs.get(n) {
+        for f in &d.fields {
+            if let TypeRef::Msg(dep) = &f.ty {
+                check_acyclic(defs, dep, state, depth + 1)?;
+            }
+        }
+    }
+    state.insert(n, 2);
+    Ok(())
 }
 
 impl fmt::Display for TypeRef {
