@@ -27,7 +27,7 @@
 use std::borrow::Cow;
 use std::ops::ControlFlow;
 use std::path::Path;
-use std::sync::{Condvar, Mutex};
+use std::sync::{Condvar, Mutex, MutexGuard};
 
 use super::decompress::{decompress, Codec};
 use super::error::{Location, Warning, WarningKind, HINT_TRUNCATED};
@@ -155,89 +155,101 @@ pub(crate) fn decompress_chunk<F: ChunkFormat + ?Sized>(
 ) -> (Option<String>, Option<Warning>) {
     buf.clear();
     let loc = Location::at(fmt.path(), offset as u64);
-    let lost = |what: String| {
-        Warning::new(
-            WarningKind::ChunkLost,
-            loc.clone(),
-            format!("chunk skipped, its messages are lost: {what}"),
-        )
-    };
     let raw = match fmt.chunk_at(offset) {
         Ok(r) => r,
-        Err(ChunkFault::NotAChunk) => {
-            return (
-                None,
-                Some(lost(
-                    "the chunk index points at a record that is not a chunk".into(),
-                )),
-            )
-        }
-        Err(ChunkFault::Damaged(what)) => {
-            return (
-                None,
-                Some(truncated(fmt.path(), fmt.bytes().len(), offset, &what)),
-            )
-        }
-        Err(ChunkFault::BadHeader(what)) => {
-            return (None, Some(lost(format!("bad chunk header: {what}"))))
-        }
+        Err(fault) => return (None, Some(fault_warning(fmt, offset, &loc, fault))),
     };
     let name = compression_name(&raw.compression);
     let Some(codec) = raw.codec else {
         return (
             Some(name),
-            Some(lost(format!(
-                "unsupported compression `{}`",
-                raw.compression
-            ))),
+            Some(chunk_lost(
+                &loc,
+                format!("unsupported compression `{}`", raw.compression),
+            )),
         );
     };
     let res = decompress(codec, raw.data, raw.declared, buf);
     super::release(fmt.bytes(), offset, raw.record_len);
-    let partly = |what: String| {
-        Warning::new(
-            WarningKind::ChunkPartlyLost,
-            loc.clone(),
-            format!("chunk damaged ({what}); the messages after the damage in this chunk are lost"),
-        )
-    };
+    (Some(name), damage(res, &raw, &loc, buf))
+}
+
+/// The warning for a chunk lost whole.
+fn chunk_lost(loc: &Location, what: String) -> Warning {
+    Warning::new(
+        WarningKind::ChunkLost,
+        loc.clone(),
+        format!("chunk skipped, its messages are lost: {what}"),
+    )
+}
+
+/// The warning for a chunk whose messages after the damage are lost.
+fn chunk_partly_lost(loc: &Location, what: String) -> Warning {
+    Warning::new(
+        WarningKind::ChunkPartlyLost,
+        loc.clone(),
+        format!("chunk damaged ({what}); the messages after the damage in this chunk are lost"),
+    )
+}
+
+/// The warning for an index entry at `offset` that leads to no usable chunk record.
+fn fault_warning<F: ChunkFormat + ?Sized>(
+    fmt: &F,
+    offset: usize,
+    loc: &Location,
+    fault: ChunkFault,
+) -> Warning {
+    match fault {
+        ChunkFault::NotAChunk => chunk_lost(
+            loc,
+            "the chunk index points at a record that is not a chunk".into(),
+        ),
+        ChunkFault::Damaged(what) => truncated(fmt.path(), fmt.bytes().len(), offset, &what),
+        ChunkFault::BadHeader(what) => chunk_lost(loc, format!("bad chunk header: {what}")),
+    }
+}
+
+/// The damage of a decompressed chunk (`res` the decompression's outcome), if any; `buf` is
+/// cleared when nothing of it can be kept.
+fn damage(
+    res: Result<(), String>,
+    raw: &RawChunk<'_>,
+    loc: &Location,
+    buf: &mut Vec<u8>,
+) -> Option<Warning> {
     match res {
         Err(what) => {
             // Without a CRC the bytes before the damage are as good as the format's record
             // framing makes them; with one, nothing of the chunk can be verified.
             if raw.crc.is_some() {
                 buf.clear();
-                return (Some(name), Some(lost(what)));
+                return Some(chunk_lost(loc, what));
             }
             let what = if raw.cut_short {
                 format!("the record is cut short by the end of the file: {what}")
             } else {
                 what
             };
-            (Some(name), Some(partly(what)))
+            Some(chunk_partly_lost(loc, what))
         }
         Ok(()) => {
             if let Some(stored) = raw.crc {
                 let crc = crc32fast::hash(buf);
                 if crc != stored {
                     buf.clear();
-                    return (
-                        Some(name),
-                        Some(lost(format!(
-                            "CRC mismatch (stored {stored:08x}, computed {crc:08x})"
-                        ))),
-                    );
+                    return Some(chunk_lost(
+                        loc,
+                        format!("CRC mismatch (stored {stored:08x}, computed {crc:08x})"),
+                    ));
                 }
             }
             if raw.cut_short {
-                return (
-                    Some(name),
-                    Some(partly(
-                        "the record is cut short by the end of the file".into(),
-                    )),
-                );
+                return Some(chunk_partly_lost(
+                    loc,
+                    "the record is cut short by the end of the file".into(),
+                ));
             }
-            (Some(name), None)
+            None
         }
     }
 }
@@ -404,74 +416,122 @@ fn read_parallel<F: ChunkFormat>(
     merger: &mut Merger<'_>,
 ) -> ControlFlow<()> {
     let threads = sink.threads.min(plan.len());
-    let ahead = IN_FLIGHT_PER_THREAD * threads;
-    let state = Mutex::new(Pipeline {
-        next: 0,
-        consumed: 0,
-        ready: Default::default(),
-        spare: Vec::new(),
-        stop: false,
-    });
-    let cv = Condvar::new();
-    let lock = || state.lock().unwrap_or_else(|p| p.into_inner());
+    let shared = Shared {
+        state: Mutex::new(Pipeline {
+            next: 0,
+            consumed: 0,
+            ready: Default::default(),
+            spare: Vec::new(),
+            stop: false,
+        }),
+        cv: Condvar::new(),
+        len: plan.len(),
+        ahead: IN_FLIGHT_PER_THREAD * threads,
+    };
     let wanted = sink.wanted.clone();
     std::thread::scope(|scope| {
         for _ in 0..threads {
-            scope.spawn(|| loop {
-                let (i, buf) = {
-                    let mut s = lock();
-                    while !s.stop && s.next < plan.len() && s.next >= s.consumed + ahead {
-                        s = cv.wait(s).unwrap_or_else(|p| p.into_inner());
-                    }
-                    if s.stop || s.next >= plan.len() {
-                        return;
-                    }
-                    s.next += 1;
-                    (s.next - 1, s.spare.pop().unwrap_or_default())
-                };
-                let loaded = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    load(fmt, plan[i].offset as usize, map, &wanted, buf)
-                }));
-                lock().ready.insert(i, loaded);
-                cv.notify_all();
-            });
+            scope.spawn(|| load_claimed(&shared, fmt, plan, map, &wanted));
         }
         let mut flow = ControlFlow::Continue(());
         for (i, c) in plan.iter().enumerate() {
-            let loaded = {
-                let mut s = lock();
-                loop {
-                    match s.ready.remove(&i) {
-                        Some(Ok(l)) => break l,
-                        Some(Err(panic)) => {
-                            // Let the other workers end, then pass the panic on.
-                            s.stop = true;
-                            drop(s);
-                            cv.notify_all();
-                            std::panic::resume_unwind(panic);
-                        }
-                        None => s = cv.wait(s).unwrap_or_else(|p| p.into_inner()),
-                    }
-                }
-            };
+            let loaded = shared.wait_for(i);
             flow = consume(fmt.path(), c, loaded, map, sink, merger);
-            {
-                let mut s = lock();
-                s.consumed = i + 1;
-                while let Some(b) = merger.pop_spare() {
-                    if s.spare.len() < threads {
-                        s.spare.push(b);
-                    }
-                }
-                s.stop = flow.is_break();
-            }
-            cv.notify_all();
+            shared.consumed(i, merger, threads, flow.is_break());
             if flow.is_break() {
                 break;
             }
         }
         flow
     })
+}
+
+/// A worker's loop: loads the chunks it claims until the plan is done or the consumer stops.
+fn load_claimed<F: ChunkFormat>(
+    shared: &Shared,
+    fmt: &F,
+    plan: &[&ChunkRef],
+    map: &LocalMap,
+    wanted: &[bool],
+) {
+    while let Some((i, buf)) = shared.claim() {
+        let loaded = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            load(fmt, plan[i].offset as usize, map, wanted, buf)
+        }));
+        shared.deliver(i, loaded);
+    }
+}
+
+/// The [`Pipeline`] with its lock and condition variable, shared by workers and consumer.
+struct Shared {
+    state: Mutex<Pipeline>,
+    cv: Condvar,
+    /// Length of the plan.
+    len: usize,
+    /// How many chunks the workers may load ahead of the consumer.
+    ahead: usize,
+}
+
+impl Shared {
+    /// The locked state (also after a panic poisoned the lock).
+    fn lock(&self) -> MutexGuard<'_, Pipeline> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The next plan position to load and a buffer for it, once it is less than `ahead`
+    /// beyond the consumer; None when the plan is done or the consumer stopped.
+    fn claim(&self) -> Option<(usize, Vec<u8>)> {
+        let mut s = self.lock();
+        while !s.stop && s.next < self.len && s.next >= s.consumed + self.ahead {
+            s = self.cv.wait(s).unwrap_or_else(|p| p.into_inner());
+        }
+        if s.stop || s.next >= self.len {
+            return None;
+        }
+        s.next += 1;
+        Some((s.next - 1, s.spare.pop().unwrap_or_default()))
+    }
+
+    /// Hands the loaded chunk at plan position `i` (or its worker's panic) to the consumer.
+    fn deliver(&self, i: usize, loaded: std::thread::Result<Loaded>) {
+        self.lock().ready.insert(i, loaded);
+        self.cv.notify_all();
+    }
+
+    /// The loaded chunk at plan position `i`, once a worker has it (a worker's panic is
+    /// passed on after telling the others to end).
+    fn wait_for(&self, i: usize) -> Loaded {
+        let mut s = self.lock();
+        loop {
+            match s.ready.remove(&i) {
+                Some(Ok(l)) => break l,
+                Some(Err(panic)) => {
+                    // Let the other workers end, then pass the panic on.
+                    s.stop = true;
+                    drop(s);
+                    self.cv.notify_all();
+                    std::panic::resume_unwind(panic);
+                }
+                None => s = self.cv.wait(s).unwrap_or_else(|p| p.into_inner()),
+            }
+        }
+    }
+
+    /// Records plan position `i` as consumed (and whether the consumer stops) and passes the
+    /// merger's spare buffers (up to `threads`) to the workers.
+    fn consumed(&self, i: usize, merger: &mut Merger<'_>, threads: usize, stop: bool) {
+        {
+            let mut s = self.lock();
+            s.consumed = i + 1;
+            while let Some(b) = merger.pop_spare() {
+                if s.spare.len() < threads {
+                    s.spare.push(b);
+                }
+            }
+            s.stop = stop;
+        }
+        self.cv.notify_all();
+    }
 }
 
 /// Reads the whole data section in file order (no usable index). Damage was reported by the
