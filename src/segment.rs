@@ -497,66 +497,18 @@ fn location_scale(v: &[f64]) -> Option<(f64, f64)> {
 /// integrates to more than `hand_turn_rad`, or the ground truth moves between the start and
 /// the end of the stop by more than `hand_shift_m` and 6 standard errors.
 pub fn find_hand_moves(stops: &[(i64, i64)], wit: Witnesses, cfg: &SegmentConfig) -> Vec<HandMove> {
-    // Gyro bias and noise from every stop sample (robust to the moves themselves).
-    let gyro_ref = wit.gyro.and_then(|g| {
-        let mut v = Vec::new();
-        for &(a, b) in stops {
-            let (i, j) = (lower_bound(&g.t_ns, a), lower_bound(&g.t_ns, b));
-            v.extend_from_slice(&g.rate[i..j]);
-        }
-        location_scale(&v)
-    });
-    // Ground-truth noise of the session (median over stops of at least 1 s): a floor for a
-    // short stop's own noise estimate, which a few samples can make absurdly small.
-    let floor = wit.truth.map(|t| {
-        let (mut ps, mut ts) = (Vec::new(), Vec::new());
-        for &(a, b) in stops {
-            if b - a >= 1_000_000_000 {
-                if let Some(c) = cluster(t, a, b) {
-                    ps.push(c.pos_sd);
-                    ts.push(c.theta_sd);
-                }
-            }
-        }
-        (
-            median(&mut ps).unwrap_or(0.0),
-            median(&mut ts).unwrap_or(0.0),
-        )
-    });
+    let gyro_ref = wit.gyro.and_then(|g| gyro_reference(g, stops));
+    let floor = wit.truth.map(|t| truth_noise_floor(t, stops));
     let mut out = Vec::new();
     for &stop in stops {
         let (a, b) = stop;
         if b - a < 200_000_000 {
             continue;
         }
-        let mut span: Option<(i64, i64)> = None;
-        let mut turn = None;
-        if let (Some(g), Some((bias, sd))) = (wit.gyro, gyro_ref) {
-            let (i, j) = (lower_bound(&g.t_ns, a), lower_bound(&g.t_ns, b));
-            if j > i + 1 {
-                let mut total = 0.0;
-                let thr = (6.0 * sd).max(0.03);
-                // The first and last 0.25 s of a stop carry the vibration of the motion that
-                // ends or starts there: they count for the turn, not for the move's span.
-                let (ea, eb) = (a + EDGE_NS, b - EDGE_NS);
-                let (mut first, mut last) = (None, None);
-                for k in i..j - 1 {
-                    let dt = (g.t_ns[k + 1] - g.t_ns[k]) as f64 * 1e-9;
-                    let r = g.rate[k] - bias;
-                    total += r * dt;
-                    if r.abs() > thr && g.t_ns[k] >= ea && g.t_ns[k] <= eb {
-                        first.get_or_insert(g.t_ns[k]);
-                        last = Some(g.t_ns[k + 1]);
-                    }
-                }
-                if total.abs() > cfg.hand_turn_rad {
-                    turn = Some(total);
-                    if let (Some(f), Some(l)) = (first, last) {
-                        span = Some((f, l));
-                    }
-                }
-            }
-        }
+        let (mut turn, mut span) = match (wit.gyro, gyro_ref) {
+            (Some(g), Some(reference)) => gyro_turn(g, stop, reference, cfg),
+            _ => (None, None),
+        };
         let mut shift = None;
         if let Some(t) = wit.truth {
             if let Some((t0, t1, d, dth)) = truth_jump(t, stop, floor.unwrap_or((0.0, 0.0)), cfg) {
@@ -587,6 +539,71 @@ pub fn find_hand_moves(stops: &[(i64, i64)], wit: Witnesses, cfg: &SegmentConfig
         }
     }
     out
+}
+
+/// Gyro bias and noise (median, robust sd) from every stop sample (robust to the moves
+/// themselves).
+fn gyro_reference(g: &GyroTrack, stops: &[(i64, i64)]) -> Option<(f64, f64)> {
+    let mut v = Vec::new();
+    for &(a, b) in stops {
+        let (i, j) = (lower_bound(&g.t_ns, a), lower_bound(&g.t_ns, b));
+        v.extend_from_slice(&g.rate[i..j]);
+    }
+    location_scale(&v)
+}
+
+/// Ground-truth noise of the session (position, heading: medians over stops of at least
+/// 1 s): a floor for a short stop's own noise estimate, which a few samples can make
+/// absurdly small.
+fn truth_noise_floor(t: &PoseTrack, stops: &[(i64, i64)]) -> (f64, f64) {
+    let (mut ps, mut ts) = (Vec::new(), Vec::new());
+    for &(a, b) in stops {
+        if b - a >= 1_000_000_000 {
+            if let Some(c) = cluster(t, a, b) {
+                ps.push(c.pos_sd);
+                ts.push(c.theta_sd);
+            }
+        }
+    }
+    (
+        median(&mut ps).unwrap_or(0.0),
+        median(&mut ts).unwrap_or(0.0),
+    )
+}
+
+/// The gyro's turn during a stop beyond `hand_turn_rad` (bias removed) and the span of its
+/// fast samples away from the stop's edges: (turn rad, span), each None when not seen.
+fn gyro_turn(
+    g: &GyroTrack,
+    stop: (i64, i64),
+    (bias, sd): (f64, f64),
+    cfg: &SegmentConfig,
+) -> (Option<f64>, Option<(i64, i64)>) {
+    let (a, b) = stop;
+    let (i, j) = (lower_bound(&g.t_ns, a), lower_bound(&g.t_ns, b));
+    if j <= i + 1 {
+        return (None, None);
+    }
+    let mut total = 0.0;
+    let thr = (6.0 * sd).max(0.03);
+    // The first and last 0.25 s of a stop carry the vibration of the motion that ends or
+    // starts there: they count for the turn, not for the move's span.
+    let (ea, eb) = (a + EDGE_NS, b - EDGE_NS);
+    let (mut first, mut last) = (None, None);
+    for k in i..j - 1 {
+        let dt = (g.t_ns[k + 1] - g.t_ns[k]) as f64 * 1e-9;
+        let r = g.rate[k] - bias;
+        total += r * dt;
+        if r.abs() > thr && g.t_ns[k] >= ea && g.t_ns[k] <= eb {
+            first.get_or_insert(g.t_ns[k]);
+            last = Some(g.t_ns[k + 1]);
+        }
+    }
+    if total.abs() > cfg.hand_turn_rad {
+        (Some(total), first.zip(last))
+    } else {
+        (None, None)
+    }
 }
 
 /// Robust pose of ground truth in [a, b): medians of x, y and of the heading (about the
@@ -639,72 +656,124 @@ fn truth_jump(
     cfg: &SegmentConfig,
 ) -> Option<(i64, i64, f64, f64)> {
     let (a, b) = stop;
-    let w = 1_000_000_000i64.min((b - a) / 3);
-    let floored = |mut c: Cluster| {
-        c.pos_sd = c.pos_sd.max(floor.0);
-        c.theta_sd = c.theta_sd.max(floor.1);
-        c
-    };
-    let p = floored(cluster(t, a, a + w)?);
-    let q = floored(cluster(t, b - w, b)?);
-    let d = (q.x - p.x).hypot(q.y - p.y);
-    let dth = wrap_angle(q.theta - p.theta);
-    let inv_n = (1.0 / p.n as f64 + 1.0 / q.n as f64).sqrt();
-    let shifted = d > cfg.hand_shift_m && d > 6.0 * p.pos_sd.max(q.pos_sd) * inv_n;
-    let turned =
-        dth.abs() > 4.0 * cfg.hand_turn_rad && dth.abs() > 6.0 * p.theta_sd.max(q.theta_sd) * inv_n;
-    if !shifted && !turned {
-        return None;
+    let jump = Jump::detect(t, stop, floor, cfg)?;
+    let (s, e) = jump.band_exits(t, stop);
+    let ext_ns = jump.extension_ns(s, e);
+    Some(((s - ext_ns).max(a), (e + ext_ns).min(b), jump.d, jump.dth))
+}
+
+/// The poses at the start and the end of a stop that differ beyond the noise.
+struct Jump {
+    /// Poses of the stop's first and last second (or third), noise floored.
+    p: Cluster,
+    q: Cluster,
+    /// Shift (m) and turn (rad) from `p` to `q`.
+    d: f64,
+    dth: f64,
+    /// The shift, the turn is beyond the noise.
+    shifted: bool,
+    turned: bool,
+}
+
+impl Jump {
+    /// The jump inside `stop`, if its end pose differs from its start pose beyond the noise
+    /// (each pose's noise at least `floor`).
+    fn detect(
+        t: &PoseTrack,
+        stop: (i64, i64),
+        floor: (f64, f64),
+        cfg: &SegmentConfig,
+    ) -> Option<Jump> {
+        let (a, b) = stop;
+        let w = 1_000_000_000i64.min((b - a) / 3);
+        let floored = |mut c: Cluster| {
+            c.pos_sd = c.pos_sd.max(floor.0);
+            c.theta_sd = c.theta_sd.max(floor.1);
+            c
+        };
+        let p = floored(cluster(t, a, a + w)?);
+        let q = floored(cluster(t, b - w, b)?);
+        let d = (q.x - p.x).hypot(q.y - p.y);
+        let dth = wrap_angle(q.theta - p.theta);
+        let inv_n = (1.0 / p.n as f64 + 1.0 / q.n as f64).sqrt();
+        let shifted = d > cfg.hand_shift_m && d > 6.0 * p.pos_sd.max(q.pos_sd) * inv_n;
+        let turned = dth.abs() > 4.0 * cfg.hand_turn_rad
+            && dth.abs() > 6.0 * p.theta_sd.max(q.theta_sd) * inv_n;
+        (shifted || turned).then_some(Jump {
+            p,
+            q,
+            d,
+            dth,
+            shifted,
+            turned,
+        })
     }
-    // The move: from the last sample near the start pose before three consecutive samples
-    // away from it, to the first sample after which three are near the end pose. "Near" is
-    // 4 noise sd (not less than 2.5 sd, not more than half the move): a slow move (a robot
-    // carried at walking pace over a few seconds) leaves the noise band early.
-    let (i, j) = (lower_bound(&t.t_ns, a), lower_bound(&t.t_ns, b));
-    let pos_thr = |c: &Cluster| (4.0 * c.pos_sd).min(0.5 * d).max(2.5 * c.pos_sd);
-    let th_thr = |c: &Cluster| {
+
+    /// The position band about `c`, m: 4 noise sd, not less than 2.5 sd, not more than half
+    /// the move (a slow move, a robot carried at walking pace over a few seconds, leaves the
+    /// noise band early).
+    fn pos_thr(&self, c: &Cluster) -> f64 {
+        (4.0 * c.pos_sd).min(0.5 * self.d).max(2.5 * c.pos_sd)
+    }
+
+    /// The heading band about `c`, rad (as [`Jump::pos_thr`]).
+    fn th_thr(&self, c: &Cluster) -> f64 {
         (4.0 * c.theta_sd)
-            .min(0.5 * dth.abs())
+            .min(0.5 * self.dth.abs())
             .max(2.5 * c.theta_sd)
-    };
-    let near = |k: usize, c: &Cluster| {
-        let pos_ok = !shifted || (t.x[k] - c.x).hypot(t.y[k] - c.y) <= pos_thr(c);
-        let th_ok = !turned || wrap_angle(t.yaw[k] - c.theta).abs() <= th_thr(c);
+    }
+
+    /// Whether sample `k` of `t` is within the band about `c` (in what moved).
+    fn near(&self, t: &PoseTrack, k: usize, c: &Cluster) -> bool {
+        let pos_ok = !self.shifted || (t.x[k] - c.x).hypot(t.y[k] - c.y) <= self.pos_thr(c);
+        let th_ok = !self.turned || wrap_angle(t.yaw[k] - c.theta).abs() <= self.th_thr(c);
         pos_ok && th_ok
-    };
-    let mut s = t.t_ns[i];
-    for k in i..j.saturating_sub(2) {
-        if !near(k, &p) && !near(k + 1, &p) && !near(k + 2, &p) {
-            s = t.t_ns[k];
-            break;
-        }
     }
-    let mut e = t.t_ns[j - 1];
-    for k in (i + 2..j).rev() {
-        if !near(k, &q) && !near(k - 1, &q) && !near(k - 2, &q) {
-            e = t.t_ns[k];
-            break;
+
+    /// The move's (start, end) ns: from the last sample near the start pose before three
+    /// consecutive samples away from it, to the first sample after which three are near the
+    /// end pose.
+    fn band_exits(&self, t: &PoseTrack, (a, b): (i64, i64)) -> (i64, i64) {
+        let (i, j) = (lower_bound(&t.t_ns, a), lower_bound(&t.t_ns, b));
+        let (p, q) = (&self.p, &self.q);
+        let mut s = t.t_ns[i];
+        for k in i..j.saturating_sub(2) {
+            if !self.near(t, k, p) && !self.near(t, k + 1, p) && !self.near(t, k + 2, p) {
+                s = t.t_ns[k];
+                break;
+            }
         }
-    }
-    if e < s {
-        std::mem::swap(&mut s, &mut e);
-    }
-    // The samples left the band a threshold's worth of motion after the move began: extend
-    // the span by the time the mean speed of the move takes to cover it.
-    let dur = (e - s) as f64 * 1e-9;
-    let mut ext: f64 = 0.0;
-    if dur > 0.0 {
-        let thr = pos_thr(&p).max(pos_thr(&q));
-        if shifted && d > 2.0 * thr {
-            ext = ext.max(thr * dur / (d - 2.0 * thr));
+        let mut e = t.t_ns[j - 1];
+        for k in (i + 2..j).rev() {
+            if !self.near(t, k, q) && !self.near(t, k - 1, q) && !self.near(t, k - 2, q) {
+                e = t.t_ns[k];
+                break;
+            }
         }
-        let thr = th_thr(&p).max(th_thr(&q));
-        if turned && dth.abs() > 2.0 * thr {
-            ext = ext.max(thr * dur / (dth.abs() - 2.0 * thr));
+        if e < s {
+            std::mem::swap(&mut s, &mut e);
         }
+        (s, e)
     }
-    let ext_ns = (ext.min(dur.max(1.0)) * 1e9) as i64;
-    Some(((s - ext_ns).max(a), (e + ext_ns).min(b), d, dth))
+
+    /// How much earlier and later (ns) the move began and ended than the samples left and
+    /// entered the bands: the time the move's mean speed takes to cover a band.
+    fn extension_ns(&self, s: i64, e: i64) -> i64 {
+        let (p, q) = (&self.p, &self.q);
+        let dur = (e - s) as f64 * 1e-9;
+        let mut ext: f64 = 0.0;
+        if dur > 0.0 {
+            let thr = self.pos_thr(p).max(self.pos_thr(q));
+            if self.shifted && self.d > 2.0 * thr {
+                ext = ext.max(thr * dur / (self.d - 2.0 * thr));
+            }
+            let thr = self.th_thr(p).max(self.th_thr(q));
+            if self.turned && self.dth.abs() > 2.0 * thr {
+                ext = ext.max(thr * dur / (self.dth.abs() - 2.0 * thr));
+            }
+        }
+        (ext.min(dur.max(1.0)) * 1e9) as i64
+    }
 }
 
 fn close(a: f64, b: f64, rel: f64) -> bool {
