@@ -559,6 +559,34 @@ fn fit_once(
 
 /// The full method: fit, outlier rounds, covariance and intervals.
 pub fn calibrate(iv: &[Interval], o: &Options) -> Result<Fit> {
+    check_intervals(iv, o)?;
+    let r = reject_outliers(iv, o)?;
+    let w = invert_noise(&r.noise)?;
+    let cov = parameter_covariance(&r.params, &r.selected, &w, o)?;
+    let z = normal_quantile(0.5 + o.level / 2.0);
+    let a = r.params.to_array();
+    let ci = std::array::from_fn(|k| {
+        let sd = cov[(k, k)].max(0.0).sqrt();
+        [a[k] - z * sd, a[k] + z * sd]
+    });
+    let used = r.selected.len();
+    Ok(Fit {
+        params: r.params,
+        covariance: std::array::from_fn(|row| std::array::from_fn(|k| cov[(row, k)])),
+        ci,
+        level: o.level,
+        noise_covariance: std::array::from_fn(|row| std::array::from_fn(|k| r.noise[(row, k)])),
+        inlier: r.inlier,
+        intervals_used: used,
+        intervals_rejected: iv.len() - used,
+        rounds: r.rounds,
+        closed_form: r.closed_form,
+        condition: r.condition,
+    })
+}
+
+/// Ok when every interval is valid and there are enough of them.
+fn check_intervals(iv: &[Interval], o: &Options) -> Result<()> {
     for (k, i) in iv.iter().enumerate() {
         i.validate()
             .map_err(|e| EstimateError::InvalidInput(format!("interval {k}: {e}")))?;
@@ -570,22 +598,34 @@ pub fn calibrate(iv: &[Interval], o: &Options) -> Result<Fit> {
             o.min_intervals.max(7)
         )));
     }
+    Ok(())
+}
+
+/// The fit after the outlier rounds.
+struct Robust {
+    params: Params,
+    closed_form: Params,
+    condition: f64,
+    /// Residual covariance of the selected intervals.
+    noise: Matrix3<f64>,
+    /// Per interval: passed the outlier test.
+    inlier: Vec<bool>,
+    /// The intervals that passed.
+    selected: Vec<Interval>,
+    /// Outlier rounds that changed the selection.
+    rounds: usize,
+}
+
+/// Fits, then refits on the intervals that pass the χ² outlier test until the selection
+/// stops changing (at most `o.max_rounds` times); returns the last fit.
+fn reject_outliers(iv: &[Interval], o: &Options) -> Result<Robust> {
     let cut = chi2_quantile(1.0 - o.outlier_alpha, 3.0);
     let mut inlier = vec![true; iv.len()];
     let mut sel: Vec<Interval> = iv.to_vec();
     let (mut p, mut cf, mut cond, mut c) = fit_once(&sel, o, None)?;
     let mut rounds = 0;
     for round in 0..o.max_rounds {
-        // Residual scale: robust (MAD, diagonal) in the first round, then the inliers'
-        // full covariance.
-        let w = if round == 0 {
-            let res: Vec<[f64; 3]> = iv.iter().map(|i| residual(&p, i)).collect();
-            let sd: [f64; 3] = std::array::from_fn(|k| mad_sd(res.iter().map(|r| r[k]).collect()));
-            let d = Matrix3::from_diagonal(&Vector3::from(sd.map(|s| s * s)));
-            invert_noise(&d)?
-        } else {
-            invert_noise(&c)?
-        };
+        let w = outlier_weight(round, &p, iv, &c)?;
         let next: Vec<bool> = iv
             .iter()
             .map(|i| {
@@ -613,8 +653,44 @@ pub fn calibrate(iv: &[Interval], o: &Options) -> Result<Fit> {
             .collect();
         (p, cf, cond, c) = fit_once(&sel, o, Some(p))?;
     }
-    let w = invert_noise(&c)?;
-    let f = fisher(&p, &sel, &w);
+    Ok(Robust {
+        params: p,
+        closed_form: cf,
+        condition: cond,
+        noise: c,
+        inlier,
+        selected: sel,
+        rounds,
+    })
+}
+
+/// The residual weight of an outlier round: from the robust scale (MAD, diagonal) of all
+/// intervals in the first round, then from the inliers' full covariance `c`.
+fn outlier_weight(
+    round: usize,
+    p: &Params,
+    iv: &[Interval],
+    c: &Matrix3<f64>,
+) -> Result<Matrix3<f64>> {
+    if round == 0 {
+        let res: Vec<[f64; 3]> = iv.iter().map(|i| residual(p, i)).collect();
+        let sd: [f64; 3] = std::array::from_fn(|k| mad_sd(res.iter().map(|r| r[k]).collect()));
+        let d = Matrix3::from_diagonal(&Vector3::from(sd.map(|s| s * s)));
+        invert_noise(&d)
+    } else {
+        invert_noise(c)
+    }
+}
+
+/// The parameters' 6×6 covariance (inverse Fisher information, sandwiched with the scores'
+/// outer product when `o.robust_covariance`), symmetrised.
+fn parameter_covariance(
+    p: &Params,
+    sel: &[Interval],
+    w: &Matrix3<f64>,
+    o: &Options,
+) -> Result<Matrix6<f64>> {
+    let f = fisher(p, sel, w);
     let cov = f.try_inverse().ok_or_else(|| {
         EstimateError::Degenerate(
             "the Fisher information is singular: the data do not determine all six parameters"
@@ -622,33 +698,13 @@ pub fn calibrate(iv: &[Interval], o: &Options) -> Result<Fit> {
         )
     })?;
     let cov = if o.robust_covariance {
-        let m = score_outer(&p, &sel, &w);
+        let m = score_outer(p, sel, w);
         let n = sel.len() as f64;
         cov * m * cov * (n / (n - 6.0))
     } else {
         cov
     };
-    let cov = (cov + cov.transpose()) * 0.5;
-    let z = normal_quantile(0.5 + o.level / 2.0);
-    let a = p.to_array();
-    let ci = std::array::from_fn(|k| {
-        let sd = cov[(k, k)].max(0.0).sqrt();
-        [a[k] - z * sd, a[k] + z * sd]
-    });
-    let used = sel.len();
-    Ok(Fit {
-        params: p,
-        covariance: std::array::from_fn(|r| std::array::from_fn(|k| cov[(r, k)])),
-        ci,
-        level: o.level,
-        noise_covariance: std::array::from_fn(|r| std::array::from_fn(|k| c[(r, k)])),
-        inlier,
-        intervals_used: used,
-        intervals_rejected: iv.len() - used,
-        rounds,
-        closed_form: cf,
-        condition: cond,
-    })
+    Ok((cov + cov.transpose()) * 0.5)
 }
 
 // ---------------------------------------------------------------------------------------
