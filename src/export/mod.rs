@@ -272,16 +272,13 @@ pub fn export_messages<S: Sink>(
     let (to_writer, batches) = std::sync::mpsc::sync_channel::<batch::Batch>(1);
     let (give_back, spare) = std::sync::mpsc::channel::<batch::Batch>();
     std::thread::scope(|scope| {
-        let writer = scope.spawn(move || -> anyhow::Result<S::Output> {
-            let mut w = sink;
-            for b in batches {
-                w.write(&b)?;
-                let _ = give_back.send(b);
-            }
-            w.finish()
-        });
+        let writer = scope.spawn(move || write_batches(sink, batches, give_back));
+        let mut handoff = Handoff {
+            to_writer,
+            spare,
+            made: 1,
+        };
         let mut current = batch::Batch::default();
-        let mut made = 1;
         let mut failure: Option<anyhow::Error> = None;
         let mut stopped = false;
         let mut scratch = Leaves::<'static>::default();
@@ -303,27 +300,7 @@ pub fn export_messages<S: Sink>(
                 failure = Some(e);
                 return ControlFlow::Break(());
             }
-            if !current.full() {
-                return ControlFlow::Continue(());
-            }
-            // Two batches in all: this one, and the one being written (returned when
-            // written), so memory does not grow with the number of rows.
-            let next = if made < 2 {
-                made += 1;
-                spare.try_recv().unwrap_or_default()
-            } else {
-                match spare.recv() {
-                    Ok(b) => b,
-                    Err(_) => {
-                        stopped = true;
-                        return ControlFlow::Break(());
-                    }
-                }
-            }
-            .reset();
-            let end = current.end();
-            let full = std::mem::replace(&mut current, next.starting_at(end));
-            if to_writer.send(full).is_err() {
+            if current.full() && !handoff.pass_full(&mut current) {
                 stopped = true;
                 return ControlFlow::Break(());
             }
@@ -331,9 +308,9 @@ pub fn export_messages<S: Sink>(
         });
         progress.inc(count % PROGRESS_STEP);
         if failure.is_none() && !stopped && !current.is_empty() {
-            let _ = to_writer.send(current);
+            let _ = handoff.to_writer.send(current);
         }
-        drop(to_writer);
+        drop(handoff);
         let written = writer
             .join()
             .map_err(|_| anyhow::anyhow!("the output writer panicked"))?;
@@ -347,4 +324,50 @@ pub fn export_messages<S: Sink>(
         }
         Ok((report?, output))
     })
+}
+
+/// The writer thread's work: writes each batch into `sink` and hands it back; returns the
+/// sink's output.
+fn write_batches<S: Sink>(
+    sink: S,
+    batches: std::sync::mpsc::Receiver<batch::Batch>,
+    give_back: std::sync::mpsc::Sender<batch::Batch>,
+) -> anyhow::Result<S::Output> {
+    let mut w = sink;
+    for b in batches {
+        w.write(&b)?;
+        let _ = give_back.send(b);
+    }
+    w.finish()
+}
+
+/// The reading side's ends of the channels to and from the writer thread.
+struct Handoff {
+    to_writer: std::sync::mpsc::SyncSender<batch::Batch>,
+    /// Batches the writer has written, for reuse.
+    spare: std::sync::mpsc::Receiver<batch::Batch>,
+    /// Batches made so far.
+    made: usize,
+}
+
+impl Handoff {
+    /// Sends the full batch `current` to the writer and puts an empty one in its place;
+    /// false when the writer has gone.
+    fn pass_full(&mut self, current: &mut batch::Batch) -> bool {
+        // Two batches in all: this one, and the one being written (returned when written),
+        // so memory does not grow with the number of rows.
+        let next = if self.made < 2 {
+            self.made += 1;
+            self.spare.try_recv().unwrap_or_default()
+        } else {
+            match self.spare.recv() {
+                Ok(b) => b,
+                Err(_) => return false,
+            }
+        }
+        .reset();
+        let end = current.end();
+        let full = std::mem::replace(current, next.starting_at(end));
+        self.to_writer.send(full).is_ok()
+    }
 }
