@@ -2,7 +2,9 @@
 //! side lengths (Fig. 3, 4, 8), Monte Carlo calibration on squares of several sides evaluated
 //! on a reference square with t-tests (Fig. 5, Table 1), and a recommended side length.
 
-use crate::design::{self, CalMethod, LegError, McConfig, McResult, Recommendation, Variant};
+use crate::design::{
+    self, CalMethod, LegError, McConfig, McResult, McSide, Recommendation, Variant,
+};
 use crate::model::execute::{Motion, NoiseConstants};
 use crate::model::{ErrorFactors, Geometry};
 use anyhow::Context;
@@ -171,7 +173,6 @@ pub fn build_report(a: &DesignOptions) -> anyhow::Result<(Report, Option<McResul
     let design_rule_side_m = a
         .target_ratio
         .and_then(|t| design::design_rule_side(t, f, k));
-    let (runs, noisy_eval) = a.mc.variant.settings();
     let mut report = Report {
         leg_factors: f,
         noise: k,
@@ -188,7 +189,28 @@ pub fn build_report(a: &DesignOptions) -> anyhow::Result<(Report, Option<McResul
     if a.mc.no_monte_carlo {
         return Ok((report, None));
     }
-    let cfg = McConfig {
+    let cfg = mc_config(a, g, k);
+    let mc = design::monte_carlo(&cfg).context("Monte Carlo")?;
+    report.monte_carlo = mc.sides.iter().map(mc_row).collect();
+    let rec = design::recommend(
+        &mc.sides,
+        a.max_side_m,
+        a.target_ratio,
+        |s| design::leg_error(s, f, k, g.wheelbase_m).relative_size,
+        cfg.alpha,
+    );
+    report.recommended_side_m = rec.side_m;
+    report.recommendation = Some(rec);
+    report.monte_carlo_steps = mc.steps;
+    report.monte_carlo_config = Some(cfg);
+    Ok((report, Some(mc)))
+}
+
+/// The Monte Carlo's configuration from the options (its E_b, E_d overriding the per-leg
+/// ones, variant B's by default).
+fn mc_config(a: &DesignOptions, g: Geometry, k: NoiseConstants) -> McConfig {
+    let (runs, noisy_eval) = a.mc.variant.settings();
+    McConfig {
         geometry: g,
         truth: ErrorFactors {
             e_b: a.mc.mc_e_b.or(a.e_b).unwrap_or(0.975),
@@ -205,40 +227,25 @@ pub fn build_report(a: &DesignOptions) -> anyhow::Result<(Report, Option<McResul
         method: a.mc.method,
         seed: a.mc.seed,
         alpha: 0.05,
-    };
-    let mc = design::monte_carlo(&cfg).context("Monte Carlo")?;
-    report.monte_carlo = mc
-        .sides
-        .iter()
-        .map(|s| {
-            let r = s.test.as_ref().map(|t| *t.reported_row());
-            McRow {
-                side_m: s.side_m,
-                mean_error_m: s.mean_error_m,
-                sd_error_m: s.sd_error_m,
-                t: r.map(|r| r.t),
-                df: r.map(|r| r.df),
-                p: r.map(|r| r.p),
-                mean_difference_m: r.map(|r| r.mean_difference),
-                reported_row: s.test.as_ref().map(|t| t.reported),
-                student: s.test.as_ref().map(|t| t.student),
-                welch: s.test.as_ref().map(|t| t.welch),
-                levene: s.test.as_ref().map(|t| t.levene),
-            }
-        })
-        .collect();
-    let rec = design::recommend(
-        &mc.sides,
-        a.max_side_m,
-        a.target_ratio,
-        |s| design::leg_error(s, f, k, g.wheelbase_m).relative_size,
-        cfg.alpha,
-    );
-    report.recommended_side_m = rec.side_m;
-    report.recommendation = Some(rec);
-    report.monte_carlo_steps = mc.steps;
-    report.monte_carlo_config = Some(cfg);
-    Ok((report, Some(mc)))
+    }
+}
+
+/// One side's row of the Monte Carlo table, with its test against the reference side.
+fn mc_row(s: &McSide) -> McRow {
+    let r = s.test.as_ref().map(|t| *t.reported_row());
+    McRow {
+        side_m: s.side_m,
+        mean_error_m: s.mean_error_m,
+        sd_error_m: s.sd_error_m,
+        t: r.map(|r| r.t),
+        df: r.map(|r| r.df),
+        p: r.map(|r| r.p),
+        mean_difference_m: r.map(|r| r.mean_difference),
+        reported_row: s.test.as_ref().map(|t| t.reported),
+        student: s.test.as_ref().map(|t| t.student),
+        welch: s.test.as_ref().map(|t| t.welch),
+        levene: s.test.as_ref().map(|t| t.levene),
+    }
 }
 
 /// `design --json`'s document.
