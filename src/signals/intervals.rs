@@ -145,12 +145,14 @@ fn wheel_gap_between(w: &WheelTrack, a: i64, b: i64, max_gap_ns: i64) -> bool {
 /// Cuts `reference` (sorted by time) into intervals against `wheels`.
 pub fn build(wheels: &WheelTrack, reference: &PoseTrack, o: &IntervalOptions) -> IntervalSet {
     let mut out = IntervalSet::default();
-    let m = reference.t_ns.len();
-    let lat = (o.latency_s * 1e9).round() as i64;
-    let t = |k: usize| reference.t_ns[k] - lat;
-    let len_ns = (o.length_s * 1e9).round() as i64;
-    let gap_ns = (o.max_gap_s * 1e9).round() as i64;
-    let pose = |k: usize| Pose2::new(reference.x[k], reference.y[k], reference.yaw[k]);
+    let c = Cutter {
+        wheels,
+        reference,
+        o,
+        lat: (o.latency_s * 1e9).round() as i64,
+        len_ns: (o.length_s * 1e9).round() as i64,
+        gap_ns: (o.max_gap_s * 1e9).round() as i64,
+    };
     // Still stretches, classified once all are known (the noise floor needs them all).
     let mut still: Vec<Still> = Vec::new();
     let close = |v: &mut Vec<Still>| {
@@ -159,71 +161,116 @@ pub fn build(wheels: &WheelTrack, reference: &PoseTrack, o: &IntervalOptions) ->
         }
     };
     let mut i = 0;
-    while i + 1 < m {
+    while i + 1 < reference.t_ns.len() {
+        let Some((j, gap)) = c.span_end(i) else {
+            break;
+        };
+        let (ta, tb) = (c.t(i), c.t(j));
+        match c.piece(i, j, gap) {
+            Piece::Gap { next } => {
+                close(&mut still);
+                out.gaps += 1;
+                out.left_out.push((ta, tb, LeftOut::Gap));
+                i = next;
+            }
+            Piece::Still => {
+                match still.last_mut() {
+                    Some(st) if st.open => st.end = tb,
+                    _ => still.push(Still {
+                        start: ta,
+                        end: tb,
+                        open: true,
+                        at: out.left_out.len(),
+                    }),
+                }
+                i = j + 1;
+            }
+            Piece::Moving(iv) => {
+                close(&mut still);
+                out.intervals.push(iv);
+                out.spans_ns.push((ta, tb));
+                i = j + 1;
+            }
+        }
+    }
+    classify_still(&mut out, &still, reference, c.lat, o);
+    out
+}
+
+/// What the reference between two samples is.
+enum Piece {
+    /// A gap in the reference or the wheels; the cutting goes on at sample `next`.
+    Gap { next: usize },
+    /// The wheels stood still.
+    Still,
+    /// An interval of motion.
+    Moving(Interval),
+}
+
+/// The tracks and settings [`build`] cuts with (times in ns).
+struct Cutter<'a> {
+    wheels: &'a WheelTrack,
+    reference: &'a PoseTrack,
+    o: &'a IntervalOptions,
+    /// Reference latency, interval length and largest gap.
+    lat: i64,
+    len_ns: i64,
+    gap_ns: i64,
+}
+
+impl Cutter<'_> {
+    /// Time of reference sample `k` on the wheel time base.
+    fn t(&self, k: usize) -> i64 {
+        self.reference.t_ns[k] - self.lat
+    }
+
+    /// The sample ending the interval that starts at sample `i` (the first one at least
+    /// the interval length later, or the one after a gap) and whether a gap ended it; None
+    /// at the end of the reference.
+    fn span_end(&self, i: usize) -> Option<(usize, bool)> {
+        let m = self.reference.t_ns.len();
         let mut j = i + 1;
         let mut gap = false;
-        while j < m && t(j) - t(i) < len_ns {
-            if t(j) - t(j - 1) > gap_ns {
+        while j < m && self.t(j) - self.t(i) < self.len_ns {
+            if self.t(j) - self.t(j - 1) > self.gap_ns {
                 gap = true;
                 break;
             }
             j += 1;
         }
-        if j >= m {
-            break;
+        (j < m).then_some((j, gap))
+    }
+
+    /// What the reference from sample `i` to sample `j` is (`gap`: a gap ended it).
+    fn piece(&self, i: usize, j: usize, gap: bool) -> Piece {
+        let (wheels, gap_ns) = (self.wheels, self.gap_ns);
+        if gap || self.t(j) - self.t(j - 1) > gap_ns {
+            return Piece::Gap { next: j };
         }
-        if gap || t(j) - t(j - 1) > gap_ns {
-            close(&mut still);
-            out.gaps += 1;
-            out.left_out.push((t(i), t(j), LeftOut::Gap));
-            i = j;
-            continue;
-        }
-        let (ta, tb) = (t(i), t(j));
+        let (ta, tb) = (self.t(i), self.t(j));
         let (Some(wa), Some(wb)) = (wheels_at(wheels, ta, gap_ns), wheels_at(wheels, tb, gap_ns))
         else {
-            close(&mut still);
-            out.gaps += 1;
-            out.left_out.push((ta, tb, LeftOut::Gap));
-            i = j + 1;
-            continue;
+            return Piece::Gap { next: j + 1 };
         };
         if wheel_gap_between(wheels, ta, tb, gap_ns) {
-            close(&mut still);
-            out.gaps += 1;
-            out.left_out.push((ta, tb, LeftOut::Gap));
-            i = j + 1;
-            continue;
+            return Piece::Gap { next: j + 1 };
         }
+        let r = self.reference;
+        let pose = |k: usize| Pose2::new(r.x[k], r.y[k], r.yaw[k]);
         let rel = pose(j).relative_to(&pose(i));
         let sm = [rel.x, rel.y, wrap_angle(rel.theta)];
         let (dl, dr) = (wb.0 - wa.0, wb.1 - wa.1);
-        if dl.abs() < o.still_rad && dr.abs() < o.still_rad {
-            match still.last_mut() {
-                Some(st) if st.open => st.end = tb,
-                _ => still.push(Still {
-                    start: ta,
-                    end: tb,
-                    open: true,
-                    at: out.left_out.len(),
-                }),
-            }
-            i = j + 1;
-            continue;
+        if dl.abs() < self.o.still_rad && dr.abs() < self.o.still_rad {
+            return Piece::Still;
         }
-        close(&mut still);
         let dt = (tb - ta) as f64 * 1e-9;
-        out.intervals.push(Interval {
+        Piece::Moving(Interval {
             t: dt,
             phi_l: dl / dt,
             phi_r: dr / dt,
             sm,
-        });
-        out.spans_ns.push((ta, tb));
-        i = j + 1;
+        })
     }
-    classify_still(&mut out, &still, reference, lat, o);
-    out
 }
 
 /// A run of still intervals, [start, end] on the wheel time base; `at`: where its entry goes
