@@ -8,7 +8,7 @@
 
 use std::sync::Arc;
 
-use super::parse::{Card, MsgDefs, Prim, TypeRef};
+use super::parse::{Card, FieldDef, MsgDefs, Prim, TypeRef};
 use super::{DecodeError, MsgError};
 
 /// Wire format of the payloads.
@@ -136,27 +136,8 @@ impl Plan {
         })?;
         let mut fields = Vec::with_capacity(def.fields.len());
         for f in &def.fields {
-            let elem = match &f.ty {
-                TypeRef::Prim(p) => Elem::Prim(*p),
-                TypeRef::String(_) => Elem::Str,
-                TypeRef::Msg(m) => Elem::Struct(self.add(defs, m, ids)?),
-            };
-            let one = match elem {
-                Elem::Prim(p) => Some(prim_table(p, self.wire)),
-                Elem::Str => None,
-                Elem::Struct(id) => self.structs[id].fixed,
-            };
-            let fixed = match f.card {
-                Card::Scalar => one,
-                Card::Fixed(n) => one.and_then(|t| repeat(&t, n)),
-                Card::Seq(_) => None,
-            };
-            fields.push(FieldPlan {
-                name: f.name.as_str().into(),
-                elem,
-                card: f.card,
-                fixed,
-            });
+            let field = self.field_plan(defs, f, ids)?;
+            fields.push(field);
         }
         if fields.is_empty() && self.wire == Wire::Cdr {
             // An empty ROS 2 message is serialized with one dummy byte (rosbags and rosidl
@@ -171,27 +152,8 @@ impl Plan {
         let fixed = fields.iter().try_fold([0u32; 8], |acc, f| {
             f.fixed.as_ref().map(|t| compose(&acc, t))
         });
-        let min_size = fields
-            .iter()
-            .map(|f| match (f.card, f.elem) {
-                (Card::Seq(_), _) => 4,
-                (Card::Fixed(0), _) => 0,
-                (_, Elem::Prim(p)) => p.size(),
-                (_, Elem::Str) => 4,
-                (_, Elem::Struct(id)) => self.structs[id].min_size,
-            })
-            .sum::<usize>()
-            .max(1);
-        let is_time = fields.len() == 2
-            && matches!(&*fields[0].name, "sec" | "secs")
-            && matches!(&*fields[1].name, "nanosec" | "nsecs")
-            && fields.iter().all(|f| {
-                f.card == Card::Scalar
-                    && matches!(
-                        f.elem,
-                        Elem::Prim(Prim::I32 | Prim::U32 | Prim::I64 | Prim::U64)
-                    )
-            });
+        let min_size = self.min_size(&fields);
+        let is_time = is_time(&fields);
         let id = self.structs.len();
         self.structs.push(StructPlan {
             name: name.into(),
@@ -203,6 +165,65 @@ impl Plan {
         ids.insert(name.to_string(), id);
         Ok(id)
     }
+
+    /// The plan of field `f` (compiling its message type first, if it has one).
+    fn field_plan(
+        &mut self,
+        defs: &MsgDefs,
+        f: &FieldDef,
+        ids: &mut std::collections::BTreeMap<String, usize>,
+    ) -> Result<FieldPlan, MsgError> {
+        let elem = match &f.ty {
+            TypeRef::Prim(p) => Elem::Prim(*p),
+            TypeRef::String(_) => Elem::Str,
+            TypeRef::Msg(m) => Elem::Struct(self.add(defs, m, ids)?),
+        };
+        let one = match elem {
+            Elem::Prim(p) => Some(prim_table(p, self.wire)),
+            Elem::Str => None,
+            Elem::Struct(id) => self.structs[id].fixed,
+        };
+        let fixed = match f.card {
+            Card::Scalar => one,
+            Card::Fixed(n) => one.and_then(|t| repeat(&t, n)),
+            Card::Seq(_) => None,
+        };
+        Ok(FieldPlan {
+            name: f.name.as_str().into(),
+            elem,
+            card: f.card,
+            fixed,
+        })
+    }
+
+    /// The minimum wire size of a struct with `fields`, bytes (at least 1).
+    fn min_size(&self, fields: &[FieldPlan]) -> usize {
+        fields
+            .iter()
+            .map(|f| match (f.card, f.elem) {
+                (Card::Seq(_), _) => 4,
+                (Card::Fixed(0), _) => 0,
+                (_, Elem::Prim(p)) => p.size(),
+                (_, Elem::Str) => 4,
+                (_, Elem::Struct(id)) => self.structs[id].min_size,
+            })
+            .sum::<usize>()
+            .max(1)
+    }
+}
+
+/// Whether `fields` are a time or duration: integers `sec`/`secs` and `nanosec`/`nsecs`.
+fn is_time(fields: &[FieldPlan]) -> bool {
+    fields.len() == 2
+        && matches!(&*fields[0].name, "sec" | "secs")
+        && matches!(&*fields[1].name, "nanosec" | "nsecs")
+        && fields.iter().all(|f| {
+            f.card == Card::Scalar
+                && matches!(
+                    f.elem,
+                    Elem::Prim(Prim::I32 | Prim::U32 | Prim::I64 | Prim::U64)
+                )
+        })
 }
 
 /// Bounds-checked reader over one payload (CDR: the bytes after the encapsulation header).
