@@ -239,65 +239,21 @@ pub fn estimate_offset(
     if reference.len() < 3 || other.len() < 3 {
         return Err(OffsetError::TooShort(MIN_SPAN_S));
     }
-    // Features are taken at the sparser track's own samples (no interpolation there); the
-    // denser one is interpolated, so interpolation errors are those of the finer sampling.
-    let (dr, dg) = (median_dt(&reference.t_ns), median_dt(&other.t_ns));
-    let (sparse, dense, sign) = if dg >= dr {
-        (other, reference, -1.0)
-    } else {
-        (reference, other, 1.0)
-    };
-    let dt = median_dt(&sparse.t_ns).max(1.0);
-    let k = ((o.half_window_s * 1e9 / dt).round() as usize).max(1);
-    let lag = o.max_lag_s * 1e9;
-    let (d0, d1) = (dense.t_ns[0] as f64, dense.t_ns[dense.len() - 1] as f64);
-    let yaw = Interp::new(sparse).yaw;
-    let (mut pairs, mut sparse_w, mut sparse_v) = (Vec::new(), Vec::new(), Vec::new());
-    for i in k..sparse.len().saturating_sub(k) {
-        let (a, b) = (i - k, i + k);
-        let (ta, tb) = (sparse.t_ns[a] as f64, sparse.t_ns[b] as f64);
-        if ta - lag < d0 || tb + lag > d1 || tb - ta > 3.0 * (2 * k) as f64 * dt || tb <= ta {
-            continue; // outside what the dense track covers at every offset, or a gap
-        }
-        let d = (tb - ta) * 1e-9;
-        pairs.push((ta, tb));
-        sparse_w.push((yaw[b] - yaw[a]) / d);
-        sparse_v.push((sparse.x[b] - sparse.x[a]).hypot(sparse.y[b] - sparse.y[a]) / d);
-    }
+    let p = Problem::new(reference, other, o);
+    let pairs = &p.pairs;
     let span = pairs.last().map_or(0.0, |p| p.1) - pairs.first().map_or(0.0, |p| p.0);
     if pairs.len() < 20 || span < f64::from(MIN_SPAN_S) * 1e9 {
         return Err(OffsetError::TooShort(MIN_SPAN_S));
     }
     let n = pairs.len();
-    let (sw, sv) = (sd(&sparse_w), sd(&sparse_v));
+    let (sw, sv) = (sd(&p.sparse_w), sd(&p.sparse_v));
     if sw < 1e-6 && sv < 1e-6 {
         return Err(OffsetError::NoMotion);
     }
-    let p = Problem {
-        pairs,
-        sparse_w,
-        sparse_v,
-        dense,
-        sign,
-    };
     let step = o.coarse_step_s;
     let (tau, score) = p.best(-o.max_lag_s, o.max_lag_s, step, 0..n);
     let at_search_limit = tau.abs() > o.max_lag_s - step;
-
-    let mut est = Vec::new();
-    let b = o.blocks.max(1);
-    for k in 0..b {
-        let r = (k * n / b)..((k + 1) * n / b);
-        if r.len() < 10 {
-            continue;
-        }
-        let (bw, bv) = (sd(&p.sparse_w[r.clone()]), sd(&p.sparse_v[r.clone()]));
-        if bw < 0.05 * sw && bv < 0.05 * sv {
-            continue; // no motion in this block
-        }
-        let (t, _) = p.best(tau - 2.0 * step, tau + 2.0 * step, step / 4.0, r);
-        est.push(t);
-    }
+    let est = p.block_offsets(tau, step, o.blocks.max(1), (sw, sv));
     let ci95_s = (est.len() >= 3).then(|| {
         let m = est.iter().sum::<f64>() / est.len() as f64;
         let var = est.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (est.len() - 1) as f64;
@@ -310,6 +266,65 @@ pub fn estimate_offset(
         blocks_used: est.len(),
         at_search_limit,
     })
+}
+
+impl<'a> Problem<'a> {
+    /// The features of the sparser of the two tracks at its own samples (no interpolation
+    /// there; the denser one is interpolated, so interpolation errors are those of the finer
+    /// sampling), where the denser track covers them at every offset up to the largest lag.
+    fn new(reference: &'a PoseTrack, other: &'a PoseTrack, o: &OffsetOptions) -> Self {
+        let (dr, dg) = (median_dt(&reference.t_ns), median_dt(&other.t_ns));
+        let (sparse, dense, sign) = if dg >= dr {
+            (other, reference, -1.0)
+        } else {
+            (reference, other, 1.0)
+        };
+        let dt = median_dt(&sparse.t_ns).max(1.0);
+        let k = ((o.half_window_s * 1e9 / dt).round() as usize).max(1);
+        let lag = o.max_lag_s * 1e9;
+        let (d0, d1) = (dense.t_ns[0] as f64, dense.t_ns[dense.len() - 1] as f64);
+        let yaw = Interp::new(sparse).yaw;
+        let (mut pairs, mut sparse_w, mut sparse_v) = (Vec::new(), Vec::new(), Vec::new());
+        for i in k..sparse.len().saturating_sub(k) {
+            let (a, b) = (i - k, i + k);
+            let (ta, tb) = (sparse.t_ns[a] as f64, sparse.t_ns[b] as f64);
+            if ta - lag < d0 || tb + lag > d1 || tb - ta > 3.0 * (2 * k) as f64 * dt || tb <= ta {
+                continue; // outside what the dense track covers at every offset, or a gap
+            }
+            let d = (tb - ta) * 1e-9;
+            pairs.push((ta, tb));
+            sparse_w.push((yaw[b] - yaw[a]) / d);
+            sparse_v.push((sparse.x[b] - sparse.x[a]).hypot(sparse.y[b] - sparse.y[a]) / d);
+        }
+        Problem {
+            pairs,
+            sparse_w,
+            sparse_v,
+            dense,
+            sign,
+        }
+    }
+
+    /// The best offset within two coarse steps of `tau` in each of `blocks` blocks of the
+    /// pairs that has enough pairs and motion (`sd_all`: the features' sd over all pairs).
+    fn block_offsets(&self, tau: f64, step: f64, blocks: usize, sd_all: (f64, f64)) -> Vec<f64> {
+        let (sw, sv) = sd_all;
+        let n = self.pairs.len();
+        let mut est = Vec::new();
+        for k in 0..blocks {
+            let r = (k * n / blocks)..((k + 1) * n / blocks);
+            if r.len() < 10 {
+                continue;
+            }
+            let (bw, bv) = (sd(&self.sparse_w[r.clone()]), sd(&self.sparse_v[r.clone()]));
+            if bw < 0.05 * sw && bv < 0.05 * sv {
+                continue; // no motion in this block
+            }
+            let (t, _) = self.best(tau - 2.0 * step, tau + 2.0 * step, step / 4.0, r);
+            est.push(t);
+        }
+        est
+    }
 }
 
 /// The robot's own planar track by dead reckoning (eq. 8) from its wheel rotations, in its
