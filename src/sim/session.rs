@@ -157,7 +157,33 @@ fn aborted(k: usize, p: &super::spec::Protocols) -> PlannedRun {
 /// first square, and then before every following run group.
 pub fn plan(spec: &SessionSpec) -> Vec<PlannedRun> {
     let p = &spec.protocols;
-    let mut groups: Vec<Vec<PlannedRun>> = Vec::new();
+    let groups = [
+        line_runs(p),
+        square_runs(p, Direction::Cw, RunKind::SquareCw),
+        square_runs(p, Direction::Ccw, RunKind::SquareCcw),
+        verification_runs(p),
+    ];
+    let mut out = Vec::new();
+    let mut left = spec.field.aborted_runs;
+    let mut k = 0;
+    for g in groups {
+        if left > 0 && !g.is_empty() {
+            out.push(aborted(k, p));
+            k += 1;
+            left -= 1;
+        }
+        out.extend(g);
+    }
+    while left > 0 {
+        out.push(aborted(k, p));
+        k += 1;
+        left -= 1;
+    }
+    out
+}
+
+/// The back-and-forth runs, then the lone straight lines.
+fn line_runs(p: &super::spec::Protocols) -> Vec<PlannedRun> {
     let mut g = Vec::new();
     for _ in 0..p.back_and_forth {
         g.push(PlannedRun {
@@ -179,24 +205,27 @@ pub fn plan(spec: &SessionSpec) -> Vec<PlannedRun> {
             carry_back: true,
         });
     }
-    groups.push(g);
-    for (dir, kind) in [
-        (Direction::Cw, RunKind::SquareCw),
-        (Direction::Ccw, RunKind::SquareCcw),
-    ] {
-        let mut g = Vec::new();
-        for _ in 0..p.squares {
-            g.push(PlannedRun {
-                kind,
-                sides: 4,
-                size_m: p.side_m,
-                protocol: None,
-                path: polygon(4, p.side_m, dir, true),
-                carry_back: false,
-            });
-        }
-        groups.push(g);
+    g
+}
+
+/// The square runs in direction `dir` (of run kind `kind`).
+fn square_runs(p: &super::spec::Protocols, dir: Direction, kind: RunKind) -> Vec<PlannedRun> {
+    let mut g = Vec::new();
+    for _ in 0..p.squares {
+        g.push(PlannedRun {
+            kind,
+            sides: 4,
+            size_m: p.side_m,
+            protocol: None,
+            path: polygon(4, p.side_m, dir, true),
+            carry_back: false,
+        });
     }
+    g
+}
+
+/// The CCW verification polygon runs.
+fn verification_runs(p: &super::spec::Protocols) -> Vec<PlannedRun> {
     let mut g = Vec::new();
     for _ in 0..p.verification {
         g.push(PlannedRun {
@@ -213,24 +242,7 @@ pub fn plan(spec: &SessionSpec) -> Vec<PlannedRun> {
             carry_back: false,
         });
     }
-    groups.push(g);
-    let mut out = Vec::new();
-    let mut left = spec.field.aborted_runs;
-    let mut k = 0;
-    for g in groups {
-        if left > 0 && !g.is_empty() {
-            out.push(aborted(k, p));
-            k += 1;
-            left -= 1;
-        }
-        out.extend(g);
-    }
-    while left > 0 {
-        out.push(aborted(k, p));
-        k += 1;
-        left -= 1;
-    }
-    out
+    g
 }
 
 /// Converts session seconds to ns since the epoch.
