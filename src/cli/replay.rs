@@ -148,44 +148,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
         if a.json {
             json.push(serde_json::json!({"recordings": l.names, "params": params, "runs": scene.runs, "warnings": c.warnings}));
         } else {
-            outln!(
-                "{}: {} runs replayed with {}",
-                l.names.join(", "),
-                scene.runs.len(),
-                methods.iter().map(|m| m.0).collect::<Vec<_>>().join(", ")
-            );
-            if let Some(p) = &params {
-                outln!(
-                    "  params: {} — wheel_radius {} m ({}), wheel_separation {} m ({}), multipliers {}/{}/{} (separation/left/right): r_left {:.6} m, r_right {:.6} m, wheelbase {:.6} m",
-                    p.file.display(),
-                    p.wheel_radius_m,
-                    p.geometry_from[0],
-                    p.wheel_separation_m,
-                    p.geometry_from[1],
-                    p.wheel_separation_multiplier,
-                    p.left_wheel_radius_multiplier,
-                    p.right_wheel_radius_multiplier,
-                    p.r_left_m,
-                    p.r_right_m,
-                    p.wheelbase_m
-                );
-            }
-            for r in &scene.runs {
-                let errs: Vec<String> = r
-                    .ends
-                    .iter()
-                    .map(|e| {
-                        format!(
-                            "{} {}",
-                            e.method,
-                            e.error_m
-                                .map(|v| format!("{v:.4} m"))
-                                .unwrap_or_else(|| "-".into())
-                        )
-                    })
-                    .collect();
-                outln!("  {:<28} {}", r.label, errs.join("   "));
-            }
+            print_replay(&l.names, &scene, &methods, params.as_ref());
         }
         a.viz.emit(&scene, a.force)?;
     }
@@ -202,4 +165,52 @@ pub fn run(a: &Args) -> Result<Outcome> {
     } else {
         Outcome::Clean
     })
+}
+
+/// Prints the text report of one replay: the methods, the parameters replayed and each run's
+/// final errors.
+fn print_replay(
+    names: &[String],
+    scene: &crate::output::Scene,
+    methods: &[(&str, WheelParams)],
+    params: Option<&ReplayParams>,
+) {
+    outln!(
+        "{}: {} runs replayed with {}",
+        names.join(", "),
+        scene.runs.len(),
+        methods.iter().map(|m| m.0).collect::<Vec<_>>().join(", ")
+    );
+    if let Some(p) = params {
+        outln!(
+            "  params: {} — wheel_radius {} m ({}), wheel_separation {} m ({}), multipliers {}/{}/{} (separation/left/right): r_left {:.6} m, r_right {:.6} m, wheelbase {:.6} m",
+            p.file.display(),
+            p.wheel_radius_m,
+            p.geometry_from[0],
+            p.wheel_separation_m,
+            p.geometry_from[1],
+            p.wheel_separation_multiplier,
+            p.left_wheel_radius_multiplier,
+            p.right_wheel_radius_multiplier,
+            p.r_left_m,
+            p.r_right_m,
+            p.wheelbase_m
+        );
+    }
+    for r in &scene.runs {
+        let errs: Vec<String> = r
+            .ends
+            .iter()
+            .map(|e| {
+                format!(
+                    "{} {}",
+                    e.method,
+                    e.error_m
+                        .map(|v| format!("{v:.4} m"))
+                        .unwrap_or_else(|| "-".into())
+                )
+            })
+            .collect();
+        outln!("  {:<28} {}", r.label, errs.join("   "));
+    }
 }
