@@ -47,6 +47,25 @@ fn opt(v: Option<f64>, prec: usize) -> String {
 pub fn human(r: &Report) -> String {
     use std::fmt::Write;
     let mut s = String::new();
+    write_leg_budget(&mut s, r);
+    if let Some(c) = &r.monte_carlo_config {
+        write_monte_carlo(&mut s, r, c);
+    }
+    if let Some(rec) = &r.recommendation {
+        let _ = writeln!(
+            s,
+            "\nRecommended side: {} m\n  rule: {}\n  {}",
+            opt(rec.side_m, 2),
+            rec.rule,
+            rec.note
+        );
+    }
+    s
+}
+
+/// Writes the per-leg error budget table (and the design rule's side) into `s`.
+fn write_leg_budget(s: &mut String, r: &Report) {
+    use std::fmt::Write;
     let _ = writeln!(
         s,
         "Per-leg orientation error (math.md §5.1–5.2): E_b {}, E_d {}, k_r {:e}, k_l {:e}, b_n {} m",
@@ -67,55 +86,48 @@ pub fn human(r: &Report) -> String {
     if let (Some(t), Some(l)) = (r.target_ratio, r.design_rule_side_m) {
         let _ = writeln!(s, "Design rule: ρ ≥ {t} needs a side ≥ {l:.2} m");
     }
-    if let Some(c) = &r.monte_carlo_config {
+}
+
+/// Writes the Monte Carlo settings and table into `s`.
+fn write_monte_carlo(s: &mut String, r: &Report, c: &crate::design::McConfig) {
+    use std::fmt::Write;
+    let _ = writeln!(
+        s,
+        "\nMonte Carlo (math.md §5.3): true E_b {}, E_d {}; {} + {} {:?} calibration runs per repetition, \
+         {} repetitions; evaluation: {} m CCW square ({}); t-tests vs {} m ({} odometry steps)",
+        c.truth.e_b,
+        c.truth.e_d,
+        c.runs_per_direction,
+        c.runs_per_direction,
+        c.method,
+        c.reps,
+        c.eval_side_m,
+        if c.noisy_eval { "noisy" } else { "noise-free" },
+        c.reference_side_m,
+        r.monte_carlo_steps
+    );
+    let _ = writeln!(
+        s,
+        "{:>8}  {:>10}  {:>10}  {:>8}  {:>8}  {:>10}  {:>7}  {:>9}",
+        "side m", "mean m", "sd m", "t", "df", "p", "row", "Levene p"
+    );
+    for m in &r.monte_carlo {
         let _ = writeln!(
             s,
-            "\nMonte Carlo (math.md §5.3): true E_b {}, E_d {}; {} + {} {:?} calibration runs per repetition, \
-             {} repetitions; evaluation: {} m CCW square ({}); t-tests vs {} m ({} odometry steps)",
-            c.truth.e_b,
-            c.truth.e_d,
-            c.runs_per_direction,
-            c.runs_per_direction,
-            c.method,
-            c.reps,
-            c.eval_side_m,
-            if c.noisy_eval { "noisy" } else { "noise-free" },
-            c.reference_side_m,
-            r.monte_carlo_steps
-        );
-        let _ = writeln!(
-            s,
-            "{:>8}  {:>10}  {:>10}  {:>8}  {:>8}  {:>10}  {:>7}  {:>9}",
-            "side m", "mean m", "sd m", "t", "df", "p", "row", "Levene p"
-        );
-        for m in &r.monte_carlo {
-            let _ = writeln!(
-                s,
-                "{:>8.2}  {:>10.4}  {:>10.4}  {:>8}  {:>8}  {:>10}  {:>7}  {:>9}",
-                m.side_m,
-                m.mean_error_m,
-                m.sd_error_m,
-                opt(m.t, 3),
-                opt(m.df, 2),
-                m.p.map_or("—".into(), |p| format!("{p:.3e}")),
-                m.reported_row.map_or("ref", |r| match r {
-                    crate::stats::Row::Student => "student",
-                    crate::stats::Row::Welch => "welch",
-                }),
-                opt(m.levene.map(|l| l.p), 3)
-            );
-        }
-    }
-    if let Some(rec) = &r.recommendation {
-        let _ = writeln!(
-            s,
-            "\nRecommended side: {} m\n  rule: {}\n  {}",
-            opt(rec.side_m, 2),
-            rec.rule,
-            rec.note
+            "{:>8.2}  {:>10.4}  {:>10.4}  {:>8}  {:>8}  {:>10}  {:>7}  {:>9}",
+            m.side_m,
+            m.mean_error_m,
+            m.sd_error_m,
+            opt(m.t, 3),
+            opt(m.df, 2),
+            m.p.map_or("—".into(), |p| format!("{p:.3e}")),
+            m.reported_row.map_or("ref", |r| match r {
+                crate::stats::Row::Student => "student",
+                crate::stats::Row::Welch => "welch",
+            }),
+            opt(m.levene.map(|l| l.p), 3)
         );
     }
-    s
 }
 
 // ---------------------------------------------------------------------------------------------
