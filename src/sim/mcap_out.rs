@@ -123,7 +123,18 @@ pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts>
     let ch_imu = channel(IMU_TYPE, ros::imu_definition(), IMU_TOPIC)?;
     let ch_pose = channel(POSE_TYPE, ros::pose_stamped_definition(), POSE_TOPIC)?;
 
-    // Merge the three sorted-by-sample-time streams by log time.
+    write_messages(&mut w, session, [ch_joint, ch_imu, ch_pose])?;
+    w.finish().context("finishing the MCAP file")?;
+    Ok(Counts {
+        joint_states: session.joints.len(),
+        imu: session.imu.len(),
+        stargazer_pose: session.ground_truth.len(),
+    })
+}
+
+/// The session's messages in log-time order: (log time, stream 0 joints / 1 IMU / 2 ground
+/// truth, index in the stream); the three sorted-by-sample-time streams merged by log time.
+fn log_order(session: &Session) -> Vec<(u64, u8, usize)> {
     let mut order: Vec<(u64, u8, usize)> =
         Vec::with_capacity(session.joints.len() + session.imu.len() + session.ground_truth.len());
     order.extend(
@@ -148,9 +159,19 @@ pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts>
             .map(|(i, s)| (s.log_time_ns, 2, i)),
     );
     order.sort_unstable();
+    order
+}
 
+/// Writes every message of the session, in log-time order, to its channel (`channels`: joint
+/// states, IMU, ground truth).
+fn write_messages<W: Write + Seek>(
+    w: &mut mcap::Writer<W>,
+    session: &Session,
+    channels: [u16; 3],
+) -> Result<()> {
+    let [ch_joint, ch_imu, ch_pose] = channels;
     let mut seq = [0u32; 3];
-    for (log_time, topic, i) in order {
+    for (log_time, topic, i) in log_order(session) {
         let (channel_id, data) = match topic {
             0 => (ch_joint, ros::encode(&joint_state(&session.joints[i]))),
             1 => (ch_imu, ros::encode(&imu(&session.imu[i]))),
@@ -172,12 +193,7 @@ pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts>
             &data,
         )?;
     }
-    w.finish().context("finishing the MCAP file")?;
-    Ok(Counts {
-        joint_states: session.joints.len(),
-        imu: session.imu.len(),
-        stargazer_pose: session.ground_truth.len(),
-    })
+    Ok(())
 }
 
 /// Writes `path` atomically through [`crate::output::atomic::write_atomic`] (temporary file
