@@ -21,6 +21,30 @@ pub enum ProtocolArg {
     HandTurn,
 }
 
+/// A sensor whose mounting is left out of `/tf_static`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum UndeclaredArg {
+    Imu,
+    GroundTruth,
+}
+
+fn parse_floats<const N: usize>(s: &str) -> Result<[f64; N], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().map_err(|e| format!("`{p}`: {e}")))
+        .collect::<Result<_, _>>()?;
+    v.try_into()
+        .map_err(|v: Vec<f64>| format!("{N} comma-separated numbers expected, got {}", v.len()))
+}
+
+fn parse_rpy(s: &str) -> Result<[f64; 3], String> {
+    parse_floats::<3>(s)
+}
+
+fn parse_xy(s: &str) -> Result<[f64; 2], String> {
+    parse_floats::<2>(s)
+}
+
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Output MCAP file (with --fleet: the fleet's directory).
@@ -175,6 +199,22 @@ pub struct MoreArgs {
     #[arg(long, default_value_t = 2.0)]
     pub latency_ms: f64,
 
+    /// IMU mounting: imu_link's roll, pitch, yaw in base_link, degrees (tf's convention;
+    /// 180,0,0 is upside down, 90,0,0 has its y axis up); its three rates are written and the
+    /// mounting declared in /tf_static (see --no-tf-static, --undeclared).
+    #[arg(long, value_name = "R,P,Y", value_parser = parse_rpy, allow_hyphen_values = true)]
+    pub imu_rpy_deg: Option<[f64; 3]>,
+    /// Ground-truth sensor (stargazer_link) position on the robot, x forward and y left of the
+    /// axle midpoint, m; the published poses are the sensor's, declared in /tf_static.
+    #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
+    pub gt_lever_arm: Option<[f64; 2]>,
+    /// Write no /tf_static: the mountings are left for odocal to find from the data.
+    #[arg(long)]
+    pub no_tf_static: bool,
+    /// Leave one mounting out of /tf_static (repeatable).
+    #[arg(long, value_enum, value_name = "SENSOR")]
+    pub undeclared: Vec<UndeclaredArg>,
+
     /// Field condition: the robot is carried back home between runs (wheels still).
     #[arg(long)]
     pub carried: bool,
@@ -270,6 +310,14 @@ impl MoreArgs {
         s.field.hand_moves = self.hand_moves;
         s.field.transits = self.transits;
         s.field.aborted_runs = self.aborted_runs;
+        s.mounting = crate::sim::MountingSpec {
+            imu_rpy_deg: self.imu_rpy_deg,
+            gt_lever_arm_m: self.gt_lever_arm,
+            declare_imu: !self.no_tf_static && !self.undeclared.contains(&UndeclaredArg::Imu),
+            declare_ground_truth: !self.no_tf_static
+                && !self.undeclared.contains(&UndeclaredArg::GroundTruth),
+            ..Default::default()
+        };
         s
     }
 }

@@ -33,7 +33,6 @@ use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
-use std::collections::BTreeMap;
 use std::f64::consts::TAU;
 use std::io::{Seek, Write};
 use std::path::Path;
@@ -416,6 +415,7 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
                         + gauss(&mut gyro_rng, sd),
                     true_yaw_rate: rate,
                     noise_sd: sd,
+                    body_xy: [0.0; 2],
                 });
                 next_imu += 1;
             }
@@ -483,38 +483,20 @@ impl FreeDrive {
     /// Writes the session as a ROS 2 MCAP into a seekable sink: (joint states, reference
     /// poses) written (and the IMU samples, `self.imu.len()`).
     pub fn write_mcap<W: Write + Seek>(&self, sink: W) -> Result<(usize, usize)> {
-        let mut w = mcap::WriteOptions::new()
-            .profile("ros2")
-            .library(concat!("odocal ", env!("CARGO_PKG_VERSION")))
-            .compression(Some(mcap::Compression::Zstd))
-            .create(sink)
-            .context("starting the MCAP writer")?;
-        let meta = BTreeMap::new();
-        let s = w.add_schema(
-            super::mcap_out::JOINT_TYPE,
-            "ros2msg",
-            ros::joint_state_definition().as_bytes(),
-        )?;
-        let ch_joint = w.add_channel(s, super::mcap_out::JOINT_TOPIC, "cdr", &meta)?;
+        use super::mcap_out::{
+            Ros2Writer, IMU_TOPIC, IMU_TYPE, JOINT_TOPIC, JOINT_TYPE, POSE_TYPE,
+        };
+        let mut w = Ros2Writer::new(sink)?;
+        let ch_joint = w.channel(JOINT_TYPE, &ros::joint_state_definition(), JOINT_TOPIC)?;
         let ch_ref = if self.spec.reference {
-            let s = w.add_schema(
-                super::mcap_out::POSE_TYPE,
-                "ros2msg",
-                ros::pose_stamped_definition().as_bytes(),
-            )?;
-            Some(w.add_channel(s, REFERENCE_TOPIC, "cdr", &meta)?)
+            Some(w.channel(POSE_TYPE, &ros::pose_stamped_definition(), REFERENCE_TOPIC)?)
         } else {
             None
         };
         let ch_imu = if self.imu.is_empty() {
             None
         } else {
-            let s = w.add_schema(
-                super::mcap_out::IMU_TYPE,
-                "ros2msg",
-                ros::imu_definition().as_bytes(),
-            )?;
-            Some(w.add_channel(s, super::mcap_out::IMU_TOPIC, "cdr", &meta)?)
+            Some(w.channel(IMU_TYPE, &ros::imu_definition(), IMU_TOPIC)?)
         };
         let mut order: Vec<(u64, u8, usize)> = Vec::new();
         order.extend(
@@ -536,31 +518,19 @@ impl FreeDrive {
                 .map(|(i, s)| (s.log_time_ns, 2, i)),
         );
         order.sort_unstable();
-        let mut seq = [0u32; 3];
         for (log_time, topic, i) in order {
-            let (channel_id, data) = match (topic, ch_ref, ch_imu) {
-                (0, _, _) => (ch_joint, ros::encode(&joint_state(&self.joints[i]))),
+            match (topic, ch_ref, ch_imu) {
+                (0, _, _) => w.write(ch_joint, log_time, &joint_state(&self.joints[i]))?,
                 (1, Some(ch), _) => {
                     let mut m = pose_stamped(&self.reference[i]);
                     m.header.frame_id = REFERENCE_FRAME.into();
-                    (ch, ros::encode(&m))
+                    w.write(ch, log_time, &m)?;
                 }
-                (2, _, Some(ch)) => (ch, ros::encode(&super::mcap_out::imu(&self.imu[i]))),
+                (2, _, Some(ch)) => w.write(ch, log_time, &super::mcap_out::imu(&self.imu[i]))?,
                 _ => continue,
-            };
-            let data = data.context("CDR encoding")?;
-            seq[topic as usize] += 1;
-            w.write_to_known_channel(
-                &mcap::records::MessageHeader {
-                    channel_id,
-                    sequence: seq[topic as usize],
-                    log_time,
-                    publish_time: log_time,
-                },
-                &data,
-            )?;
+            }
         }
-        w.finish().context("finishing the MCAP file")?;
+        w.finish()?;
         Ok((self.joints.len(), self.reference.len()))
     }
 

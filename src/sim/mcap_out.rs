@@ -3,8 +3,12 @@
 //! log-time order. The file appears atomically (temporary file in the same directory, then
 //! rename).
 
-use super::ros::{self, Header, Imu, JointState, Pose, PoseStamped, Quaternion, Time, Vector3};
+use super::ros::{
+    self, Header, Imu, JointState, Pose, PoseStamped, Quaternion, TfMessage, Time,
+    TransformStamped, Vector3,
+};
 use super::session::{ImuSample, JointSample, PoseSample, Session, LEFT_JOINT, RIGHT_JOINT};
+use super::spec::MountingSpec;
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Seek, Write};
@@ -17,10 +21,13 @@ pub const POSE_TOPIC: &str = "/stargazer/pose";
 pub const JOINT_TYPE: &str = "sensor_msgs/msg/JointState";
 pub const IMU_TYPE: &str = "sensor_msgs/msg/Imu";
 pub const POSE_TYPE: &str = "geometry_msgs/msg/PoseStamped";
+pub const TF_STATIC_TOPIC: &str = "/tf_static";
+pub const TF_TYPE: &str = "tf2_msgs/msg/TFMessage";
 /// Frame ids.
 pub const BASE_FRAME: &str = "base_link";
 pub const IMU_FRAME: &str = "imu_link";
 pub const MAP_FRAME: &str = "map";
+pub const GROUND_TRUTH_FRAME: &str = "stargazer_link";
 
 /// Message counts per topic of a written file.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
@@ -47,6 +54,29 @@ pub fn joint_state(s: &JointSample) -> JointState {
         velocity: idx.iter().map(|&i| s.velocity[i]).collect(),
         effort: vec![],
     }
+}
+
+/// The Imu message of a sample from an IMU mounted as `m` says: with a mounting, the robot's
+/// rates (x, y from the sample's own noise, z its yaw rate) rotated into imu_link,
+/// `ω_imu = Rᵀ·ω_base`; without one, [`imu`].
+pub fn imu_mounted(s: &ImuSample, m: &MountingSpec) -> Imu {
+    let mut msg = imu(s);
+    if let Some(rpy) = m.imu_rpy_deg {
+        let r = crate::frames::rotation_from_rpy_deg(rpy);
+        let w = r.inverse() * nalgebra::Vector3::new(s.body_xy[0], s.body_xy[1], s.yaw_rate);
+        msg.angular_velocity = Vector3 {
+            x: w.x,
+            y: w.y,
+            z: w.z,
+        };
+        let g = r.inverse() * nalgebra::Vector3::new(0.0, 0.0, 9.80665);
+        msg.linear_acceleration = Vector3 {
+            x: g.x,
+            y: g.y,
+            z: g.z,
+        };
+    }
+    msg
 }
 
 /// The Imu message of a sample: no orientation (`orientation_covariance[0] = -1`), z rate with its
@@ -106,22 +136,148 @@ pub fn pose_stamped(s: &PoseSample) -> PoseStamped {
     }
 }
 
+/// The simulator's one MCAP writer: profile `ros2`, zstd chunks, `ros2msg` schemas, `cdr`
+/// channels, a sequence number per channel. Both session writers ([`write_mcap`] and
+/// [`super::free_drive::FreeDrive::write_mcap`]) go through it.
+pub struct Ros2Writer<W: Write + Seek> {
+    w: mcap::Writer<W>,
+    seq: BTreeMap<u16, u32>,
+}
+
+impl<W: Write + Seek> Ros2Writer<W> {
+    pub fn new(sink: W) -> Result<Self> {
+        let w = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(concat!("odocal ", env!("CARGO_PKG_VERSION")))
+            .compression(Some(mcap::Compression::Zstd))
+            .create(sink)
+            .context("starting the MCAP writer")?;
+        Ok(Ros2Writer {
+            w,
+            seq: BTreeMap::new(),
+        })
+    }
+
+    /// A channel for `topic` of type `ty` (`pkg/msg/Type`) with its full definition text.
+    pub fn channel(&mut self, ty: &str, definition: &str, topic: &str) -> Result<u16> {
+        let schema = self.w.add_schema(ty, "ros2msg", definition.as_bytes())?;
+        let id = self.w.add_channel(schema, topic, "cdr", &BTreeMap::new())?;
+        self.seq.insert(id, 0);
+        Ok(id)
+    }
+
+    /// Writes one message (CDR-encoded) at `log_time` (also its publish time).
+    pub fn write<T: serde::Serialize>(
+        &mut self,
+        channel: u16,
+        log_time: u64,
+        msg: &T,
+    ) -> Result<()> {
+        let data = ros::encode(msg).context("CDR encoding")?;
+        let s = self.seq.entry(channel).or_insert(0);
+        *s += 1;
+        self.w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: *s,
+                log_time,
+                publish_time: log_time,
+            },
+            &data,
+        )?;
+        Ok(())
+    }
+
+    /// Writes `/tf_static` with the given transforms (parent, child, translation, rotation),
+    /// one message at `log_time`.
+    pub fn tf_static(
+        &mut self,
+        log_time: u64,
+        transforms: &[(&str, &str, Vector3, Quaternion)],
+    ) -> Result<()> {
+        let ch = self.channel(TF_TYPE, &ros::tf_message_definition(), TF_STATIC_TOPIC)?;
+        let msg = TfMessage {
+            transforms: transforms
+                .iter()
+                .map(|(parent, child, t, q)| TransformStamped {
+                    header: Header {
+                        stamp: Time::from_ns(log_time),
+                        frame_id: parent.to_string(),
+                    },
+                    child_frame_id: child.to_string(),
+                    transform: ros::Transform {
+                        translation: *t,
+                        rotation: *q,
+                    },
+                })
+                .collect(),
+        };
+        self.write(ch, log_time, &msg)
+    }
+
+    pub fn finish(mut self) -> Result<()> {
+        self.w.finish().context("finishing the MCAP file")?;
+        Ok(())
+    }
+}
+
+/// Where the simulator puts the IMU on base_link (translation only; its rotation is the
+/// session's mounting).
+pub const IMU_OFFSET_M: [f64; 3] = [0.05, 0.0, 0.12];
+
+/// The `/tf_static` transforms the session declares (empty when it declares none).
+pub fn static_transforms(
+    m: &MountingSpec,
+) -> Vec<(&'static str, &'static str, Vector3, Quaternion)> {
+    let mut out = Vec::new();
+    if let (true, Some(rpy)) = (m.declare_imu, m.imu_rpy_deg) {
+        let q = crate::frames::rotation_from_rpy_deg(m.imu_declared_rpy_deg.unwrap_or(rpy));
+        let [x, y, z] = IMU_OFFSET_M;
+        out.push((
+            BASE_FRAME,
+            IMU_FRAME,
+            Vector3 { x, y, z },
+            Quaternion {
+                x: q.i,
+                y: q.j,
+                z: q.k,
+                w: q.w,
+            },
+        ));
+    }
+    if let (true, Some(l)) = (m.declare_ground_truth, m.gt_lever_arm_m) {
+        let [x, y] = m.gt_declared_lever_arm_m.unwrap_or(l);
+        out.push((
+            BASE_FRAME,
+            GROUND_TRUTH_FRAME,
+            Vector3 { x, y, z: 0.4 },
+            Quaternion::from_yaw(0.0),
+        ));
+    }
+    out
+}
+
 /// Writes the session as MCAP into any seekable sink and returns the counts.
 pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts> {
-    let mut w = mcap::WriteOptions::new()
-        .profile("ros2")
-        .library(concat!("odocal ", env!("CARGO_PKG_VERSION")))
-        .compression(Some(mcap::Compression::Zstd))
-        .create(sink)
-        .context("starting the MCAP writer")?;
-    let meta = BTreeMap::new();
-    let mut channel = |ty: &str, def: String, topic: &str| -> Result<u16> {
-        let schema = w.add_schema(ty, "ros2msg", def.as_bytes())?;
-        Ok(w.add_channel(schema, topic, "cdr", &meta)?)
-    };
-    let ch_joint = channel(JOINT_TYPE, ros::joint_state_definition(), JOINT_TOPIC)?;
-    let ch_imu = channel(IMU_TYPE, ros::imu_definition(), IMU_TOPIC)?;
-    let ch_pose = channel(POSE_TYPE, ros::pose_stamped_definition(), POSE_TOPIC)?;
+    let mut w = Ros2Writer::new(sink)?;
+    let ch_joint = w.channel(JOINT_TYPE, &ros::joint_state_definition(), JOINT_TOPIC)?;
+    let ch_imu = w.channel(IMU_TYPE, &ros::imu_definition(), IMU_TOPIC)?;
+    let ch_pose = w.channel(POSE_TYPE, &ros::pose_stamped_definition(), POSE_TOPIC)?;
+    let mounting = session.script.spec.mounting;
+    let tf = static_transforms(&mounting);
+    if !tf.is_empty() {
+        // Latched: one message before everything else.
+        let first = [
+            session.joints.first().map(|s| s.log_time_ns),
+            session.imu.first().map(|s| s.log_time_ns),
+            session.ground_truth.first().map(|s| s.log_time_ns),
+        ]
+        .into_iter()
+        .flatten()
+        .min()
+        .unwrap_or(session.script.start_ns);
+        w.tf_static(first, &tf)?;
+    }
 
     // Merge the three sorted-by-sample-time streams by log time.
     let mut order: Vec<(u64, u8, usize)> =
@@ -149,30 +305,14 @@ pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts>
     );
     order.sort_unstable();
 
-    let mut seq = [0u32; 3];
     for (log_time, topic, i) in order {
-        let (channel_id, data) = match topic {
-            0 => (ch_joint, ros::encode(&joint_state(&session.joints[i]))),
-            1 => (ch_imu, ros::encode(&imu(&session.imu[i]))),
-            _ => (
-                ch_pose,
-                ros::encode(&pose_stamped(&session.ground_truth[i])),
-            ),
-        };
-        let data = data.context("CDR encoding")?;
-        let s = &mut seq[topic as usize];
-        *s += 1;
-        w.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id,
-                sequence: *s,
-                log_time,
-                publish_time: log_time,
-            },
-            &data,
-        )?;
+        match topic {
+            0 => w.write(ch_joint, log_time, &joint_state(&session.joints[i]))?,
+            1 => w.write(ch_imu, log_time, &imu_mounted(&session.imu[i], &mounting))?,
+            _ => w.write(ch_pose, log_time, &pose_stamped(&session.ground_truth[i]))?,
+        }
     }
-    w.finish().context("finishing the MCAP file")?;
+    w.finish()?;
     Ok(Counts {
         joint_states: session.joints.len(),
         imu: session.imu.len(),
@@ -280,5 +420,99 @@ mod tests {
             summary.stats.unwrap().message_count as usize,
             n.iter().sum::<usize>()
         );
+    }
+
+    #[test]
+    fn a_mounted_imu_and_an_offset_sensor_are_written_and_declared() {
+        use crate::sim::MountingSpec;
+        let mut spec = SessionSpec::paper();
+        spec.protocols.back_and_forth = 1;
+        spec.protocols.line_m = 1.0;
+        spec.protocols.squares = 0;
+        spec.protocols.verification = 0;
+        spec.protocols.standstill_s = 2.0;
+        spec.ground_truth.position_sd_m = 0.0;
+        spec.ground_truth.heading_sd_rad = 0.0;
+        spec.ground_truth.outlier_prob = 0.0;
+        let plain = simulate(&spec);
+        spec.mounting = MountingSpec {
+            imu_rpy_deg: Some([90.0, 0.0, 0.0]),
+            gt_lever_arm_m: Some([0.2, -0.1]),
+            declare_imu: true,
+            declare_ground_truth: true,
+            ..Default::default()
+        };
+        let s = simulate(&spec);
+        // The motion and the z samples are those of the unmounted session.
+        assert_eq!(s.joints, plain.joints);
+        let k = s.imu.len() / 2;
+        assert_eq!(s.imu[k].yaw_rate, plain.imu[k].yaw_rate);
+        // Roll 90°: the robot's z is the IMU's y, its y the IMU's −z.
+        let m = imu_mounted(&s.imu[k], &spec.mounting);
+        assert!((m.angular_velocity.y - s.imu[k].yaw_rate).abs() < 1e-15);
+        assert!((m.angular_velocity.z + s.imu[k].body_xy[1]).abs() < 1e-15);
+        assert!((m.linear_acceleration.y - 9.80665).abs() < 1e-12);
+        // The ground truth is the sensor's pose: axle + R(θ)·l.
+        let g = &s.ground_truth[s.ground_truth.len() / 2];
+        let p = s.true_pose_at(g.stamp_ns);
+        let (sn, c) = p.theta.sin_cos();
+        let axle = (
+            g.pose.x - (0.2 * c + 0.1 * sn),
+            g.pose.y - (0.2 * sn - 0.1 * c),
+        );
+        assert!(
+            (axle.0 - p.x).abs() < 1e-3 && (axle.1 - p.y).abs() < 1e-3,
+            "{axle:?} vs {p:?}"
+        );
+        let mut buf = std::io::Cursor::new(Vec::new());
+        write_mcap(&s, &mut buf).unwrap();
+        let bytes = buf.into_inner();
+        let tf: Vec<_> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .filter(|m| m.channel.topic == TF_STATIC_TOPIC)
+            .collect();
+        assert_eq!(tf.len(), 1);
+        let schema = tf[0].channel.schema.clone().unwrap();
+        let defs = crate::msg::MsgDefs::parse(
+            &schema.name,
+            std::str::from_utf8(&schema.data).unwrap(),
+            crate::msg::Dialect::from_schema_encoding(&schema.encoding).unwrap(),
+        )
+        .unwrap();
+        let v = crate::msg::Decoder::new(&defs, crate::msg::Wire::Cdr)
+            .unwrap()
+            .decode(&tf[0].data)
+            .unwrap();
+        let Some(crate::msg::Value::Array(list)) = v.get("transforms") else {
+            panic!("{v:?}");
+        };
+        let field = |t: &crate::msg::Value, path: &[&str]| -> crate::msg::Value {
+            path.iter()
+                .fold(Some(t), |v, k| v.and_then(|v| v.get(k)))
+                .cloned()
+                .unwrap()
+        };
+        let num = |t: &crate::msg::Value, path: &[&str]| field(t, path).as_f64().unwrap();
+        let child = |t: &crate::msg::Value| match field(t, &["child_frame_id"]) {
+            crate::msg::Value::String(s) => s,
+            other => panic!("{other:?}"),
+        };
+        assert_eq!(list.len(), 2);
+        assert_eq!(
+            [child(&list[0]), child(&list[1])],
+            [IMU_FRAME, GROUND_TRUTH_FRAME]
+        );
+        let q = ["x", "y", "z", "w"].map(|k| num(&list[0], &["transform", "rotation", k]));
+        let r = crate::frames::Transform::from_tf([0.0; 3], q)
+            .unwrap()
+            .rotation;
+        assert_eq!(crate::frames::rpy_deg(&r), [90.0, 0.0, 0.0]);
+        let t = ["x", "y"].map(|k| num(&list[1], &["transform", "translation", k]));
+        assert_eq!(t, [0.2, -0.1]);
+        // Undeclared: no /tf_static.
+        spec.mounting.declare_imu = false;
+        spec.mounting.declare_ground_truth = false;
+        assert!(static_transforms(&spec.mounting).is_empty());
     }
 }

@@ -17,9 +17,14 @@
 //!   rate, not quantised.
 //! - **Gyro.** Each sample is the true yaw rate averaged over the preceding sample interval,
 //!   plus bias and white noise (sd = density·√rate); Σ z/rate telescopes to the true heading
-//!   change. Linear acceleration is gravity only (covariance all 0 = unknown).
-//! - **Ground truth.** Pose of the axle centre in `map`, heading wrapped, Gaussian noise,
-//!   dropouts (missing samples) and outliers ([`session::PoseSample::outlier`]).
+//!   change. Linear acceleration is gravity only (covariance all 0 = unknown). With a
+//!   mounting ([`spec::MountingSpec::imu_rpy_deg`]) the robot's x and y rates (zero, plus
+//!   their own noise and bias) are rotated with it into imu_link and all three written.
+//! - **Ground truth.** Pose of the axle centre in `map` (of the sensor, at its lever arm, with
+//!   [`spec::MountingSpec::gt_lever_arm_m`]), heading wrapped, Gaussian noise, dropouts
+//!   (missing samples) and outliers ([`session::PoseSample::outlier`]).
+//! - **Frames.** `/tf_static` (base_link → imu_link, base_link → stargazer_link) is written
+//!   when a mounting is declared; none by default.
 //! - **Time.** Samples at k/rate s after `timing.start_time_ns`; header stamps jitter around
 //!   that, log time = stamp + latency + |jitter|; messages are written in log-time order.
 
@@ -34,4 +39,4 @@ pub mod spec;
 
 pub use script::{Event, EventKind, Run, RunKind, Script, ScriptSegment};
 pub use session::{simulate, Session};
-pub use spec::SessionSpec;
+pub use spec::{MountingSpec, SessionSpec};

@@ -96,6 +96,27 @@ pub struct PoseStamped {
     pub pose: Pose,
 }
 
+/// geometry_msgs/msg/Transform.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Transform {
+    pub translation: Vector3,
+    pub rotation: Quaternion,
+}
+
+/// geometry_msgs/msg/TransformStamped.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TransformStamped {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub transform: Transform,
+}
+
+/// tf2_msgs/msg/TFMessage.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TfMessage {
+    pub transforms: Vec<TransformStamped>,
+}
+
 /// Encodes a message as a ROS 2 CDR payload (with the `00 01 00 00` header).
 pub fn encode<T: Serialize>(msg: &T) -> Result<Vec<u8>, cdr::Error> {
     cdr::serialize::<_, _, cdr::CdrLe>(msg, cdr::Infinite)
@@ -162,6 +183,27 @@ pub fn pose_stamped_definition() -> String {
                 "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n",
             ),
             ("geometry_msgs/Point", VECTOR3),
+            ("geometry_msgs/Quaternion", QUATERNION),
+        ],
+    )
+}
+
+/// Full `ros2msg` schema text of tf2_msgs/msg/TFMessage.
+pub fn tf_message_definition() -> String {
+    concat(
+        "geometry_msgs/TransformStamped[] transforms\n",
+        &[
+            (
+                "geometry_msgs/TransformStamped",
+                "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n",
+            ),
+            ("std_msgs/Header", HEADER),
+            ("builtin_interfaces/Time", TIME),
+            (
+                "geometry_msgs/Transform",
+                "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n",
+            ),
+            ("geometry_msgs/Vector3", VECTOR3),
             ("geometry_msgs/Quaternion", QUATERNION),
         ],
     )

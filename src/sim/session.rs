@@ -58,6 +58,9 @@ pub struct ImuSample {
     pub true_yaw_rate: f64,
     /// Per-sample noise standard deviation, rad/s.
     pub noise_sd: f64,
+    /// The robot's measured x and y rates (noise and bias only: it turns about z), rad/s;
+    /// written only for a mounted IMU ([`super::spec::MountingSpec::imu_rpy_deg`]).
+    pub body_xy: [f64; 2],
 }
 
 /// One /stargazer/pose message.
@@ -98,6 +101,7 @@ enum Stream {
     PoseField = 10,
     Placement = 11,
     Operator = 12,
+    GyroAxes = 13,
 }
 
 fn rng_for(seed: u64, stream: Stream) -> Pcg64Mcg {
@@ -678,12 +682,24 @@ fn sample_imu(spec: &SessionSpec, d: &Drive) -> Vec<ImuSample> {
     let mut track = Track::new(&d.knots);
     let mut out = Vec::new();
     let mut prev_theta = d.knots.first().map_or(0.0, |k| k.pose.theta);
+    // The x and y axes' own noise and bias (their own stream: the z samples stay those of an
+    // unmounted IMU).
+    let mut axes = rng_for(spec.seed, Stream::GyroAxes);
+    let mounted = spec.mounting.imu_rpy_deg.is_some();
     for t in sample_times(g.rate_hz, end) {
         let theta = track.at(t).pose.theta;
         let rate = (theta - prev_theta) * g.rate_hz;
         prev_theta = theta;
         let (stamp_ns, log_time_ns) = stamps(spec, &mut timing, t);
         let noise = gauss(&mut rng, sd);
+        let body_xy = if mounted {
+            [
+                0.6 * g.bias_radps + gauss(&mut axes, sd),
+                -0.4 * g.bias_radps + gauss(&mut axes, sd),
+            ]
+        } else {
+            [0.0; 2]
+        };
         if spec.field.drop_prob > 0.0 && field.random::<f64>() < spec.field.drop_prob {
             continue;
         }
@@ -693,6 +709,7 @@ fn sample_imu(spec: &SessionSpec, d: &Drive) -> Vec<ImuSample> {
             yaw_rate: (1.0 + g.scale_error) * rate + g.bias_radps + noise,
             true_yaw_rate: rate,
             noise_sd: sd,
+            body_xy,
         });
     }
     out
@@ -706,12 +723,15 @@ fn sample_ground_truth(spec: &SessionSpec, d: &Drive) -> Vec<PoseSample> {
     let end = d.knots.last().map_or(0.0, |k| k.t);
     let mut track = Track::new(&d.knots);
     let mut out = Vec::new();
+    let [lx, ly] = spec.mounting.gt_lever_arm_m.unwrap_or([0.0; 2]);
     for t in sample_times(g.rate_hz, end) {
         let s = track.at(t);
         let (stamp_ns, log_time_ns) = stamps(spec, &mut timing, t);
+        // The sensor at its lever arm: p + R(θ)·l.
+        let (sn, cs) = s.pose.theta.sin_cos();
         let mut pose = Pose2 {
-            x: s.pose.x + gauss(&mut rng, g.position_sd_m),
-            y: s.pose.y + gauss(&mut rng, g.position_sd_m),
+            x: s.pose.x + cs * lx - sn * ly + gauss(&mut rng, g.position_sd_m),
+            y: s.pose.y + sn * lx + cs * ly + gauss(&mut rng, g.position_sd_m),
             theta: s.pose.theta + gauss(&mut rng, g.heading_sd_rad),
         };
         let dropped = g.dropout_prob > 0.0 && rng.random::<f64>() < g.dropout_prob;

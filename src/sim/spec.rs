@@ -58,6 +58,39 @@ pub struct TimingSpec {
     pub latency_s: f64,
 }
 
+/// How the IMU and the ground-truth sensor sit on the robot, and whether `/tf_static` says
+/// so. The default is the paper's robot as the simulator always wrote it: a z-up IMU that
+/// publishes only its z rate, the ground truth at the axle midpoint, no `/tf_static`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct MountingSpec {
+    /// The IMU frame's orientation in base_link (roll, pitch, yaw in degrees, tf's
+    /// convention): its three rates are the robot's rotation seen in that frame, each axis
+    /// with its own noise and bias. `None`: z up, only the z rate published.
+    pub imu_rpy_deg: Option<[f64; 3]>,
+    /// The ground-truth sensor's position in base_link (x forward, y left), m: the published
+    /// pose is the sensor's. `None`: at the axle midpoint.
+    pub gt_lever_arm_m: Option<[f64; 2]>,
+    /// Declare base_link → imu_link (when `imu_rpy_deg` is set) in `/tf_static`.
+    pub declare_imu: bool,
+    /// Declare base_link → stargazer_link (when `gt_lever_arm_m` is set) in `/tf_static`.
+    pub declare_ground_truth: bool,
+    /// A wrong declaration: what `/tf_static` says instead of `imu_rpy_deg` (tests of the
+    /// disagreement between tf and the data).
+    #[serde(default)]
+    pub imu_declared_rpy_deg: Option<[f64; 3]>,
+    /// A wrong declaration: what `/tf_static` says instead of `gt_lever_arm_m`.
+    #[serde(default)]
+    pub gt_declared_lever_arm_m: Option<[f64; 2]>,
+}
+
+impl MountingSpec {
+    /// Whether the recording has a `/tf_static` topic.
+    pub fn writes_tf_static(&self) -> bool {
+        (self.declare_imu && self.imu_rpy_deg.is_some())
+            || (self.declare_ground_truth && self.gt_lever_arm_m.is_some())
+    }
+}
+
 /// Field conditions for robustness tests; all off by default.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct FieldConditions {
@@ -147,6 +180,9 @@ pub struct SessionSpec {
     /// wheelbase kept, so turns scale too). 1 = no scale error.
     #[serde(default = "one")]
     pub e_s: f64,
+    /// Sensor mountings and their declaration in `/tf_static`.
+    #[serde(default)]
+    pub mounting: MountingSpec,
 }
 
 fn one() -> f64 {
@@ -217,6 +253,7 @@ impl SessionSpec {
             field: FieldConditions::default(),
             seed: 1,
             e_s: 1.0,
+            mounting: MountingSpec::default(),
         }
     }
 
@@ -302,6 +339,16 @@ impl SessionSpec {
             "ground-truth outlier probability",
         )?;
         prob(self.field.drop_prob, "message drop probability")?;
+        if let Some(r) = self.mounting.imu_rpy_deg {
+            if !r.iter().all(|v| v.is_finite() && v.abs() <= 360.0) {
+                return Err(SpecError::ImuRpy(r));
+            }
+        }
+        if let Some(l) = self.mounting.gt_lever_arm_m {
+            if !l.iter().all(|v| v.is_finite() && v.abs() <= 5.0) {
+                return Err(SpecError::LeverArm(l));
+            }
+        }
         nonneg(self.timing.stamp_jitter_s, "stamp jitter")?;
         nonneg(self.timing.latency_s, "latency")?;
         Ok(())
@@ -331,6 +378,10 @@ pub enum SpecError {
     Rates,
     #[error("sensor pose must be finite")]
     SensorPose,
+    #[error("IMU roll, pitch, yaw must be finite degrees within ±360 (got {0:?})")]
+    ImuRpy([f64; 3]),
+    #[error("ground-truth lever arm must be within ±5 m (got {0:?})")]
+    LeverArm([f64; 2]),
     /// A setting that breaks a rule of its own, said in the message.
     #[error("{0}")]
     Invalid(&'static str),
