@@ -85,6 +85,29 @@ codes! {
     /// The estimated clock offset of the ground truth's file lies at the edge of the search
     /// range; not corrected.
     ClockOffsetAtLimit = "clock-offset-at-limit", Warning;
+    /// Samples of a role topic had NaN or infinite values and were dropped (a track that is
+    /// mostly non-finite is an error instead).
+    NonFiniteSamples = "non-finite-samples", Warning;
+    // --- sensor frames
+    /// No mounting of the IMU was declared (`/tf_static`, config); its yaw axis and sign were
+    /// found from the data.
+    GyroAxisDetected = "gyro-axis-detected", Info;
+    /// No mounting of the IMU was declared and the data show no clear yaw axis (or too little
+    /// turning to tell): the gyro is not used.
+    GyroAxisUnclear = "gyro-axis-unclear", Error;
+    /// The declared mounting of the IMU (`/tf_static` or config) and the data disagree on its
+    /// yaw axis; the declared one is used unless `[gyro] prefer = "data"`.
+    GyroFrameMismatch = "gyro-frame-mismatch", Error;
+    /// The pose sensor's lever arm was not declared; it was estimated from the spot turns and
+    /// the poses were moved to the axle midpoint.
+    LeverArmEstimated = "lever-arm-estimated", Info;
+    /// The pose sensor's lever arm was neither declared nor estimable from the data (no spot
+    /// turns); its poses are taken as the axle midpoint's.
+    LeverArmUnestimated = "lever-arm-unestimated", Info;
+    /// The declared lever arm (`/tf_static` or config) and the one the spot turns show differ
+    /// by more than the estimate's interval; the declared one is used unless
+    /// `prefer = "data"`.
+    LeverArmMismatch = "lever-arm-mismatch", Error;
     // --- segmentation
     /// Runs overlapping a configured exclusion were dropped.
     RunsExcluded = "runs-excluded", Info;

@@ -372,6 +372,7 @@ fn loaded(name: &str, signals: odocal::calibrate::measure::Signals) -> Loaded {
         data_loss: false,
         grouping: Vec::new(),
         clock_offsets: Vec::new(),
+        frames: Vec::new(),
     }
 }
 

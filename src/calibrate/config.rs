@@ -48,6 +48,10 @@ pub struct RobotConfig {
     pub wheelbase_m: f64,
     #[serde(default = "default_ticks")]
     pub ticks_per_rev: u32,
+    /// The robot's frame in tf, which sensor frames are looked up against (default
+    /// `base_link`, else `base_footprint`).
+    #[serde(default)]
+    pub base_frame: Option<String>,
 }
 
 fn default_diameter() -> f64 {
@@ -67,6 +71,7 @@ impl Default for RobotConfig {
             wheel_diameter_m: default_diameter(),
             wheelbase_m: default_wheelbase(),
             ticks_per_rev: default_ticks(),
+            base_frame: None,
         }
     }
 }
@@ -114,16 +119,48 @@ fn default_bits() -> u32 {
     32
 }
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// `[gyro]`: the topic (default: the only sensor_msgs/Imu), and how the IMU sits on the
+/// robot when `/tf_static` does not say or says it wrong.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GyroConfig {
-    pub topic: String,
-    #[serde(default = "default_rate")]
-    pub rate: String,
+    pub topic: Option<String>,
+    /// A scalar field that is the robot's yaw rate as it stands (e.g. `angular_velocity.z`);
+    /// default: the three rates of `angular_velocity`, rotated into base_link by the mounting.
+    pub rate: Option<String>,
+    /// The IMU axis that points up (`+z`, `-z`, `+y`, …).
+    pub axis: Option<String>,
+    /// The rotation base_link → IMU frame as roll, pitch, yaw in degrees (tf's convention, as
+    /// a static_transform_publisher takes it).
+    pub rotation_rpy_deg: Option<[f64; 3]>,
+    /// When `/tf_static` and the data disagree on the mounting, which is used.
+    #[serde(default)]
+    pub prefer: Prefer,
 }
 
-fn default_rate() -> String {
-    "angular_velocity.z".into()
+/// What wins when a declared mounting (`/tf_static`) and the data disagree.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Prefer {
+    /// The declared transform (the data's disagreement is diagnosed).
+    #[default]
+    Tf,
+    /// What the data show.
+    Data,
+}
+
+impl GyroConfig {
+    /// The mounting given in the config, if any.
+    pub fn mounting(&self) -> Option<crate::frames::gyro::Mounting> {
+        use crate::frames::gyro::{Mounting, SignedAxis};
+        if let Some(rpy) = self.rotation_rpy_deg {
+            return Some(Mounting {
+                base_from_imu: crate::frames::rotation_from_rpy_deg(rpy),
+            });
+        }
+        let a = SignedAxis::parse(self.axis.as_deref()?).ok()?;
+        Some(Mounting::from_axis(a))
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -146,6 +183,14 @@ pub struct TruthConfig {
     /// Scale applied to x and y (e.g. 0.01 for centimetres).
     #[serde(default = "one")]
     pub position_scale: f64,
+    /// The sensor's tf frame (default: an Odometry's `child_frame_id`, else the one tf
+    /// frame named like the topic, `/stargazer/pose` ↔ `stargazer_link`).
+    pub frame: Option<String>,
+    /// Where the sensor sits in base_link (x forward, y left), m; overrides tf.
+    pub lever_arm_m: Option<[f64; 2]>,
+    /// When tf and the lever arm estimated from the spot turns disagree, which is used.
+    #[serde(default)]
+    pub prefer: Prefer,
 }
 
 fn default_angle_unit() -> AngleUnit {
@@ -169,6 +214,11 @@ pub struct ReferenceConfig {
     pub yaw_unit: AngleUnit,
     #[serde(default = "one")]
     pub position_scale: f64,
+    /// The reference's tf frame and lever arm, as for `[ground_truth]`.
+    pub frame: Option<String>,
+    pub lever_arm_m: Option<[f64; 2]>,
+    #[serde(default)]
+    pub prefer: Prefer,
     /// Minimum interval length, s.
     #[serde(default = "default_interval")]
     pub interval_s: f64,
@@ -206,6 +256,9 @@ impl ReferenceConfig {
             yaw: self.yaw.clone(),
             yaw_unit: self.yaw_unit,
             position_scale: self.position_scale,
+            frame: self.frame.clone(),
+            lever_arm_m: self.lever_arm_m,
+            prefer: self.prefer,
         }
     }
 }
@@ -277,6 +330,42 @@ impl Config {
                 );
             }
         }
+        if let Some(g) = &cfg.gyro {
+            if g.axis.is_some() && g.rotation_rpy_deg.is_some() {
+                anyhow::bail!("[gyro]: give axis or rotation_rpy_deg, not both");
+            }
+            if let Some(a) = &g.axis {
+                crate::frames::gyro::SignedAxis::parse(a)
+                    .map_err(|e| anyhow::anyhow!("[gyro] {e}"))?;
+            }
+            if let Some(r) = g.rotation_rpy_deg {
+                if !r.iter().all(|v| v.is_finite() && v.abs() <= 360.0) {
+                    anyhow::bail!(
+                        "[gyro] rotation_rpy_deg = {r:?}: roll, pitch, yaw in degrees within ±360"
+                    );
+                }
+            }
+            if g.rate.is_some() && (g.axis.is_some() || g.rotation_rpy_deg.is_some()) {
+                anyhow::bail!("[gyro]: `rate` is a yaw-rate field used as it stands; give it or a mounting (axis, rotation_rpy_deg), not both");
+            }
+        }
+        let levers = [
+            (
+                "ground_truth",
+                cfg.ground_truth.as_ref().and_then(|t| t.lever_arm_m),
+            ),
+            (
+                "reference",
+                cfg.reference.as_ref().and_then(|t| t.lever_arm_m),
+            ),
+        ];
+        for (section, l) in levers {
+            if let Some(l) = l {
+                if !l.iter().all(|v| v.is_finite() && v.abs() < 10.0) {
+                    anyhow::bail!("[{section}] lever_arm_m = {l:?}: the sensor's x, y in base_link in metres (within ±10 m)");
+                }
+            }
+        }
         for (k, v) in [("k_r", cfg.noise.k_r), ("k_l", cfg.noise.k_l)] {
             if let Some(v) = v {
                 if !(v.is_finite() && v > 0.0 && v < 1e-2) {
@@ -338,5 +427,43 @@ yaw_unit = "rad"
             .unwrap_err()
             .to_string();
         assert!(e.contains("counter_bits"), "{e}");
+        let e = Config::parse("[gyro]\naxis = \"up\"\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("+x, -x"), "{e}");
+        let e = Config::parse("[gyro]\naxis = \"+y\"\nrotation_rpy_deg = [90, 0, 0]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not both"), "{e}");
+        let e = Config::parse("[ground_truth]\ntopic = \"/gt\"\nlever_arm_m = [0.1, nan]\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("lever_arm_m"), "{e}");
+    }
+
+    #[test]
+    fn the_readme_config_parses() {
+        let readme = include_str!("../../README.md");
+        let block = readme
+            .split("```toml\n")
+            .nth(1)
+            .and_then(|b| b.split("```").next())
+            .expect("a toml block in README.md");
+        let c = Config::parse(block).unwrap();
+        assert_eq!(c.robot.base_frame.as_deref(), Some("base_link"));
+        assert_eq!(c.gyro.unwrap().axis.as_deref(), Some("+y"));
+        assert_eq!(c.ground_truth.unwrap().lever_arm_m, Some([0.12, -0.05]));
+    }
+
+    #[test]
+    fn gyro_mounting_from_the_config() {
+        use nalgebra::Vector3;
+        let c = Config::parse("[gyro]\naxis = \"-z\"\nprefer = \"data\"\n").unwrap();
+        let g = c.gyro.unwrap();
+        assert_eq!(g.prefer, Prefer::Data);
+        let up = g.mounting().unwrap().up_in_imu();
+        assert!((up - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12, "{up}");
+        let c = Config::parse("[gyro]\nrotation_rpy_deg = [0, -90, 0]\n").unwrap();
+        assert_eq!(c.gyro.unwrap().mounting().unwrap().axis().to_string(), "+x");
     }
 }

@@ -26,6 +26,19 @@ pub struct Extracted {
     pub data_loss: bool,
     /// Clock offsets of files from other machines (ground truth recorded elsewhere).
     pub clock_offsets: Vec<ClockOffset>,
+    /// How the gyro and the pose sensors sit on the robot, as used.
+    pub frames: super::frames::Frames,
+}
+
+/// A role's track is mostly NaN or infinite: nothing to calibrate from.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("topic {topic}: {bad} of {total} {role} messages have a NaN or infinite {field}; the track is mostly not numbers (check the publisher, or name other fields in the config)")]
+pub struct NonFiniteTrack {
+    pub topic: String,
+    pub field: String,
+    pub role: &'static str,
+    pub bad: u64,
+    pub total: u64,
 }
 
 /// The clock of a file recorded on another machine against the robot's.
@@ -120,12 +133,25 @@ enum Role {
     Reference,
 }
 
+impl Role {
+    fn name(self) -> &'static str {
+        match self {
+            Role::Encoder => "encoder",
+            Role::Gyro => "gyro",
+            Role::Truth => "ground truth",
+            Role::Reference => "reference",
+        }
+    }
+}
+
 struct Plan {
     role: Role,
     extractor: Extractor,
     has_stamp: bool,
     quaternion: bool,
     fields: usize,
+    /// The field paths after the stamp, in order (for messages about them).
+    names: Vec<String>,
 }
 
 fn paths(list: &[String]) -> Result<Vec<FieldPath>> {
@@ -164,24 +190,30 @@ fn plan_for(
         with_q.extend(qp);
         if let Ok(ex) = Extractor::compile(defs, wire, &with_q) {
             quaternion = true;
+            let mut names = fields.to_vec();
+            names.extend(["x", "y", "z", "w"].map(|c| format!("{q}.{c}")));
             return Ok(Plan {
                 role,
                 extractor: ex,
                 has_stamp: stamp.is_some(),
                 quaternion,
                 fields: fields.len() + 4,
+                names,
             });
         }
         list.extend(paths(&[q.to_string()])?);
     }
     let n = list.len() - stamp.is_some() as usize;
     let extractor = Extractor::compile(defs, wire, &list).map_err(|e| anyhow!("{e}"))?;
+    let mut names = fields.to_vec();
+    names.extend(quaternion_field.map(str::to_string));
     Ok(Plan {
         role,
         extractor,
         has_stamp: stamp.is_some(),
         quaternion,
         fields: n,
+        names,
     })
 }
 
@@ -214,6 +246,8 @@ pub fn extract(
     // Plans per connection.
     let time = cfg.time.source;
     let mut plans: HashMap<u32, Plan> = HashMap::new();
+    let mut tf_decoders: HashMap<u32, (Decoder, bool)> = HashMap::new();
+    let mut frame_extractors: HashMap<u32, Extractor> = HashMap::new();
     let mut topics = Vec::new();
     for c in rec.connections() {
         let role_fields: Option<(Role, Vec<String>, Option<String>)> = if c.topic == enc.topic {
@@ -229,12 +263,12 @@ pub fn extract(
                     None,
                 ),
             })
-        } else if roles.gyro.as_ref().is_some_and(|g| g.topic == c.topic) {
-            Some((
-                Role::Gyro,
-                vec![roles.gyro.as_ref().unwrap().rate.clone()],
-                None,
-            ))
+        } else if let Some(g) = roles.gyro.as_ref().filter(|g| g.topic == c.topic) {
+            let fields = match &g.vector {
+                Some(v) => ["x", "y", "z"].map(|a| format!("{v}.{a}")).to_vec(),
+                None => vec![g.rate.clone()],
+            };
+            Some((Role::Gyro, fields, None))
         } else if let Some(t) = roles.reference.as_ref().filter(|t| t.topic == c.topic) {
             Some((
                 Role::Reference,
@@ -254,6 +288,19 @@ pub fn extract(
                     )
                 })
         };
+        if role_fields.is_none() {
+            if let Some(is_static) = super::frames::tf_topic(&c.topic, &c.msgtype) {
+                // tf is optional: a connection that cannot be decoded is left out.
+                let dec = c.definitions().ok().and_then(|(defs, _)| {
+                    let wire = Wire::from_message_encoding(&c.message_encoding).ok()?;
+                    Decoder::new(&defs, wire).ok()
+                });
+                if let Some(d) = dec {
+                    tf_decoders.insert(c.id, (d, is_static));
+                    topics.push(c.topic.clone());
+                }
+            }
+        }
         let Some((role, fields, q)) = role_fields else {
             continue;
         };
@@ -262,6 +309,18 @@ pub fn extract(
             .map_err(|e| anyhow!("topic {} ({}): {e}", c.topic, c.msgtype))?;
         let wire = Wire::from_message_encoding(&c.message_encoding)
             .map_err(|e| anyhow!("topic {}: {e}", c.topic))?;
+        // The sensor's frame: the Imu's header.frame_id, a pose's child_frame_id.
+        let frame_field = match role {
+            Role::Gyro => Some("header.frame_id"),
+            Role::Truth | Role::Reference => Some("child_frame_id"),
+            Role::Encoder => None,
+        };
+        if let Some(ex) = frame_field
+            .and_then(|f| FieldPath::parse(f).ok())
+            .and_then(|f| Extractor::compile(&defs, wire, &[f]).ok())
+        {
+            frame_extractors.insert(c.id, ex);
+        }
         let plan = plan_for(&defs, wire, role, &fields, q.as_deref(), time)
             .with_context(|| format!("topic {} ({})", c.topic, c.msgtype))?;
         if !plan.has_stamp {
@@ -274,7 +333,7 @@ pub fn extract(
     let total: u64 = rec
         .connections()
         .iter()
-        .filter(|c| plans.contains_key(&c.id))
+        .filter(|c| plans.contains_key(&c.id) || tf_decoders.contains_key(&c.id))
         .map(|c| c.message_count)
         .sum();
     let bar = progress(total, quiet);
@@ -282,6 +341,12 @@ pub fn extract(
     let mut enc_v: Vec<[f64; 4]> = Vec::new();
     let mut tick_raw: Vec<[i64; 2]> = Vec::new();
     let mut gyro = GyroTrack::default();
+    let mut gyro_w: Vec<[f64; 3]> = Vec::new();
+    let mut seen = super::frames::FramesSeen::default();
+    // Messages per topic that reached their role, and those with non-finite values per
+    // (topic, field).
+    let mut role_messages: HashMap<String, (Role, u64)> = HashMap::new();
+    let mut nonfinite: std::collections::BTreeMap<(String, String), u64> = Default::default();
     let mut truth_raw: Vec<(i64, f64, f64, f64)> = Vec::new();
     let mut ref_raw: Vec<(i64, f64, f64, f64)> = Vec::new();
     let mut missing = HashMap::<&'static str, u64>::new();
@@ -293,9 +358,31 @@ pub fn extract(
         if n.is_multiple_of(65536) {
             bar.set_position(n);
         }
+        if let Some((d, is_static)) = tf_decoders.get(&m.connection.id) {
+            if let Ok(v) = d.decode(m.data) {
+                seen.add_tf_message(&v, *is_static);
+            }
+            return ControlFlow::Continue(());
+        }
         let Some(p) = plans.get(&m.connection.id) else {
             return ControlFlow::Continue(());
         };
+        if let Some(ex) = frame_extractors.get(&m.connection.id) {
+            let slot = match p.role {
+                Role::Gyro => &mut seen.imu_frame,
+                Role::Truth => &mut seen.truth_frame,
+                Role::Reference => &mut seen.reference_frame,
+                Role::Encoder => &mut None,
+            };
+            if slot.is_none() {
+                let mut out = [Scalar::Missing];
+                if ex.extract(m.data, &mut out).is_ok() {
+                    if let Scalar::Str(f) = out[0] {
+                        *slot = Some(f.to_string());
+                    }
+                }
+            }
+        }
         let k = p.has_stamp as usize + p.fields;
         let mut out = [Scalar::Missing; 10];
         if let Err(e) = p.extractor.extract(m.data, &mut out[..k]) {
@@ -314,6 +401,19 @@ pub fn extract(
             m.log_time_ns as i64
         };
         let v = &out[p.has_stamp as usize..k];
+        role_messages
+            .entry(m.connection.topic.clone())
+            .or_insert((p.role, 0))
+            .1 += 1;
+        if let Some(i) = v
+            .iter()
+            .position(|x| matches!(x, Scalar::F64(f) if !f.is_finite()))
+        {
+            *nonfinite
+                .entry((m.connection.topic.clone(), p.names[i].clone()))
+                .or_default() += 1;
+            return ControlFlow::Continue(());
+        }
         match p.role {
             Role::Encoder if enc.unit == EncoderUnit::Ticks => match (as_i64(&v[0]), as_i64(&v[1]))
             {
@@ -345,6 +445,13 @@ pub fn extract(
                     None => *missing.entry("encoder").or_default() += 1,
                 }
             }
+            Role::Gyro if v.len() == 3 => match (as_f64(&v[0]), as_f64(&v[1]), as_f64(&v[2])) {
+                (Some(x), Some(y), Some(z)) => {
+                    gyro.t_ns.push(t);
+                    gyro_w.push([x, y, z]);
+                }
+                _ => *missing.entry("gyro").or_default() += 1,
+            },
             Role::Gyro => match as_f64(&v[0]) {
                 Some(r) => {
                     gyro.t_ns.push(t);
@@ -390,6 +497,7 @@ pub fn extract(
     for (role, k) in &missing {
         warnings.push(warn(Code::MissingFields, format!("{k} {role} message(s) lack the configured fields (e.g. a joint missing after a restart) and were skipped")));
     }
+    non_finite_check(&nonfinite, &role_messages, &mut warnings)?;
 
     // Encoders → accumulated wheel rotation.
     let (idx, back) = sort_by_time(&enc_t);
@@ -434,7 +542,9 @@ pub fn extract(
         }
     };
 
-    // Gyro in time order.
+    // Gyro in time order, its yaw rate through its mounting.
+    let tree = std::mem::take(&mut seen.tree).build();
+    let mut frames = super::frames::Frames::default();
     let gyro = if gyro.t_ns.is_empty() {
         None
     } else {
@@ -445,10 +555,37 @@ pub fn extract(
                 format!("gyro stamps went backwards {back} time(s); put in time order"),
             ));
         }
-        Some(GyroTrack {
-            t_ns: idx.iter().map(|&i| gyro.t_ns[i]).collect(),
-            rate: idx.iter().map(|&i| gyro.rate[i]).collect(),
-        })
+        let t_ns: Vec<i64> = idx.iter().map(|&i| gyro.t_ns[i]).collect();
+        let g = roles
+            .gyro
+            .as_ref()
+            .expect("gyro samples come from the gyro role");
+        if gyro_w.is_empty() {
+            frames.gyro = Some(super::frames::scalar_gyro_frame(
+                &g.rate,
+                seen.imu_frame.as_deref(),
+            ));
+            Some(GyroTrack {
+                t_ns,
+                rate: idx.iter().map(|&i| gyro.rate[i]).collect(),
+            })
+        } else {
+            let w: Vec<[f64; 3]> = idx.iter().map(|&i| gyro_w[i]).collect();
+            let (track, frame, diags, note) = super::frames::gyro_track(
+                cfg,
+                &tree,
+                &g.topic,
+                seen.imu_frame.as_deref(),
+                t_ns,
+                &w,
+                &wheels,
+                belief,
+            );
+            frames.gyro = Some(frame);
+            warnings.extend(diags);
+            notes.push(note);
+            track
+        }
     };
 
     // Ground truth: units, order, outliers.
@@ -474,7 +611,7 @@ pub fn extract(
     });
     // Moving reference: units and time order only (the trajectory method's χ² test deals
     // with outliers; its mounting and motion are not those of the axle centre).
-    let reference = roles.reference.as_ref().and_then(|tr| {
+    let mut reference = roles.reference.as_ref().and_then(|tr| {
         if ref_raw.is_empty() {
             warnings.push(crate::diagnosis::warn(
                 crate::diagnosis::Code::RoleMissingInRecording,
@@ -517,6 +654,60 @@ pub fn extract(
         ),
         _ => Vec::new(),
     };
+    // The pose sensors moved to the axle midpoint.
+    if truth.is_some() || reference.is_some() {
+        let windows = super::frames::turn_windows(
+            &wheels,
+            gyro.as_ref(),
+            truth.as_ref().or(reference.as_ref()),
+            cfg,
+            belief,
+        );
+        let imu = seen.imu_frame.clone();
+        let sensors = [
+            (
+                truth.take(),
+                roles.ground_truth.as_ref(),
+                cfg.ground_truth.as_ref(),
+                seen.truth_frame.as_deref(),
+                "ground truth",
+                "ground_truth",
+            ),
+            (
+                reference.take(),
+                roles.reference.as_ref(),
+                cfg.reference.as_ref().map(|r| r.as_truth()).as_ref(),
+                seen.reference_frame.as_deref(),
+                "reference",
+                "reference",
+            ),
+        ]
+        .map(|(track, role, c, msg_frame, name, section)| {
+            let (Some(track), Some(role)) = (track, role) else {
+                return (None, None);
+            };
+            let input = super::frames::SensorInput {
+                role: name,
+                section,
+                topic: &role.topic,
+                frame_cfg: c.and_then(|c| c.frame.as_deref()),
+                lever_cfg: c.and_then(|c| c.lever_arm_m),
+                prefer: c.map_or(Default::default(), |c| c.prefer),
+                msg_frame,
+                other_frames: imu.as_deref().into_iter().collect(),
+                apply_estimate: section == "ground_truth",
+            };
+            let (moved, frame, diags, note) =
+                super::frames::sensor_track(&input, track, cfg, belief, &tree, &windows);
+            warnings.extend(diags);
+            notes.push(note);
+            (Some(moved), Some(frame))
+        });
+        let [(t, tf), (r, rf)] = sensors;
+        (truth, reference) = (t, r);
+        frames.ground_truth = tf;
+        frames.reference = rf;
+    }
     if wheels.len() < 10 {
         anyhow::bail!(
             "encoder topic {} has {} usable message(s); a calibration needs a log of the robot driving the test runs",
@@ -536,7 +727,49 @@ pub fn extract(
         warnings,
         data_loss: report.data_loss,
         clock_offsets,
+        frames,
     })
+}
+
+/// Non-finite samples were left out of their tracks: a diagnosis per topic, or an error when
+/// most of a topic's messages had them.
+fn non_finite_check(
+    nonfinite: &std::collections::BTreeMap<(String, String), u64>,
+    role_messages: &HashMap<String, (Role, u64)>,
+    warnings: &mut Vec<Diagnosis>,
+) -> Result<()> {
+    let mut per_topic: std::collections::BTreeMap<&str, Vec<(&str, u64)>> = Default::default();
+    for ((topic, field), n) in nonfinite {
+        per_topic.entry(topic).or_default().push((field, *n));
+    }
+    for (topic, fields) in per_topic {
+        let bad: u64 = fields.iter().map(|f| f.1).sum();
+        let (role, total) = role_messages
+            .get(topic)
+            .copied()
+            .unwrap_or((Role::Encoder, bad));
+        let worst = fields.iter().max_by_key(|f| f.1).map_or("", |f| f.0);
+        if 2 * bad > total {
+            return Err(NonFiniteTrack {
+                topic: topic.to_string(),
+                field: worst.to_string(),
+                role: role.name(),
+                bad,
+                total,
+            }
+            .into());
+        }
+        let list: Vec<String> = fields.iter().map(|(f, n)| format!("{f} ×{n}")).collect();
+        warnings.push(warn(
+            Code::NonFiniteSamples,
+            format!(
+                "topic {topic}: {bad} of {total} {} message(s) had NaN or infinite values ({}) and were dropped",
+                role.name(),
+                list.join(", ")
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// Estimates (or takes from the config) the clock offset of the ground truth's file when it

@@ -29,8 +29,35 @@ pub struct EncoderRole {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GyroRole {
     pub topic: String,
+    /// The yaw-rate field shown to users; read as it stands when `vector` is `None`.
     pub rate: String,
+    /// The angular-velocity vector field (`angular_velocity` of sensor_msgs/Imu) whose three
+    /// rates are rotated into base_link by the IMU's mounting.
+    pub vector: Option<String>,
     pub reason: String,
+}
+
+/// The gyro role of topic `t`: the three rates of an Imu unless `rate` names a scalar.
+fn gyro_role(t: &TopicInfo, rate: Option<&str>, reason: String) -> GyroRole {
+    let imu = short_type(&t.msgtype) == "sensor_msgs/Imu";
+    match rate {
+        Some(r) => GyroRole {
+            topic: t.name.clone(),
+            rate: r.to_string(),
+            vector: None,
+            reason,
+        },
+        None => GyroRole {
+            topic: t.name.clone(),
+            rate: if imu {
+                "angular_velocity (x, y, z)".into()
+            } else {
+                "angular_velocity.z".into()
+            },
+            vector: imu.then(|| "angular_velocity".to_string()),
+            reason,
+        },
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -162,6 +189,11 @@ fn truth_paths(msgtype: &str) -> Option<(&'static str, &'static str, &'static st
             "pose.pose.position.y",
             "pose.pose.orientation",
         )),
+        "geometry_msgs/TransformStamped" => Some((
+            "transform.translation.x",
+            "transform.translation.y",
+            "transform.rotation",
+        )),
         "geometry_msgs/Pose2D" => Some(("x", "y", "theta")),
         _ => None,
     }
@@ -212,14 +244,14 @@ pub fn assign(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Roles> {
     };
     let truth_topic = ground_truth.as_ref().map(|r| r.topic.clone());
 
-    let gyro = match &cfg.gyro {
-        Some(c) => {
-            let t = find(&c.topic).ok_or_else(|| missing_topic("gyro", &c.topic, topics))?;
-            Some(GyroRole {
-                topic: t.name.clone(),
-                rate: c.rate.clone(),
-                reason: "config [gyro]".into(),
-            })
+    let gyro = match cfg
+        .gyro
+        .as_ref()
+        .and_then(|c| c.topic.as_ref().map(|t| (c, t)))
+    {
+        Some((c, topic)) => {
+            let t = find(topic).ok_or_else(|| missing_topic("gyro", topic, topics))?;
+            Some(gyro_role(t, c.rate.as_deref(), "config [gyro]".into()))
         }
         None => {
             let cands: Vec<&TopicInfo> = topics
@@ -228,19 +260,16 @@ pub fn assign(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Roles> {
                 .collect();
             match cands.as_slice() {
                 [] => None,
-                [t] => Some(GyroRole {
-                    topic: t.name.clone(),
-                    rate: "angular_velocity.z".into(),
-                    reason: "the only sensor_msgs/Imu topic".into(),
-                }),
+                [t] => Some(gyro_role(
+                    t,
+                    cfg.gyro.as_ref().and_then(|c| c.rate.as_deref()),
+                    "the only sensor_msgs/Imu topic".into(),
+                )),
                 many => {
                     return Err(ambiguous(
                         "gyro",
                         many,
-                        &format!(
-                            "  [gyro]\n  topic = \"{}\"\n  rate = \"angular_velocity.z\"",
-                            many[0].name
-                        ),
+                        &format!("  [gyro]\n  topic = \"{}\"", many[0].name),
                     ))
                 }
             }

@@ -22,6 +22,31 @@ pub struct Loaded {
     pub grouping: Vec<ingest::GroupInfo>,
     /// Clock offsets of files from other machines, estimated or configured.
     pub clock_offsets: Vec<ClockOffset>,
+    /// The sensor frames used, one entry per recording (name, frames).
+    pub frames: Vec<(String, super::frames::Frames)>,
+}
+
+impl Loaded {
+    /// The `frames` object of the JSON report: the first recording's frames, and each
+    /// recording's in `per_recording` when several were pooled.
+    pub fn frames_json(&self) -> serde_json::Value {
+        let mut v = self.frames.first().map_or(
+            serde_json::json!({"gyro": null, "ground_truth": null, "reference": null}),
+            |f| serde_json::to_value(&f.1).unwrap_or_default(),
+        );
+        if self.frames.len() > 1 {
+            v["per_recording"] = self
+                .frames
+                .iter()
+                .map(|(name, f)| {
+                    let mut o = serde_json::to_value(f).unwrap_or_default();
+                    o["recording"] = name.clone().into();
+                    o
+                })
+                .collect();
+        }
+        v
+    }
 }
 
 /// Options from the config.
@@ -76,6 +101,7 @@ pub fn load_recording(
         warnings,
         data_loss,
         clock_offsets,
+        frames,
         ..
     } = extract(rec, cfg, &belief, quiet).with_context(|| label.clone())?;
     if info.paths.len() > 1 {
@@ -95,6 +121,7 @@ pub fn load_recording(
         data_loss,
         grouping: vec![info],
         clock_offsets,
+        frames: vec![(label, frames)],
     })
 }
 
@@ -232,6 +259,7 @@ pub fn pool(mut parts: Vec<Loaded>) -> Loaded {
         out.names.extend(p.names);
         out.grouping.extend(p.grouping);
         out.clock_offsets.extend(p.clock_offsets);
+        out.frames.extend(p.frames);
         out.notes.extend(p.notes);
         out.warnings.extend(p.warnings);
         out.data_loss |= p.data_loss;

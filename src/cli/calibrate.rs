@@ -183,6 +183,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
             let mut v = json_report(c, &names, notes, warnings, params.as_ref(), &opts.belief);
             if let Some(l) = l {
                 v["clock_offsets"] = serde_json::to_value(&l.clock_offsets)?;
+                v["frames"] = l.frames_json();
                 v["grouping"] = serde_json::to_value(&l.grouping)?;
             }
             json_out.push(v);

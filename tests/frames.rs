@@ -1,0 +1,328 @@
+//! Issue 17 items 1, 2 and 7 (frames): the gyro's mounting and the ground-truth sensor's
+//! lever arm, declared in `/tf_static` or not, on simulated recordings written to MCAP and
+//! read back the way users' recordings are. The full matrices (≥ 20 seeds per cell) are
+//! `examples/frames.rs` (docs/frames.md); this is a reduced but real version of them.
+
+mod common;
+
+use odocal::calibrate::config::Config;
+use odocal::calibrate::frames::FrameSource;
+use odocal::calibrate::pipeline::Calibration;
+use odocal::calibrate::session::{self, Loaded};
+use odocal::diagnosis::{Code, Diagnoses, Diagnosis};
+use odocal::model::ErrorFactors;
+use odocal::sim::mcap_out::write_mcap_file;
+use odocal::sim::{simulate, MountingSpec, SessionSpec};
+
+/// 2+2 squares, 3 turn-around runs on a 5 m line and the verification triangle, at light
+/// sensor rates.
+fn spec(seed: u64) -> SessionSpec {
+    let mut s = SessionSpec::paper();
+    s.seed = seed;
+    s.factors = ErrorFactors {
+        e_b: 0.985,
+        e_d: 0.993,
+    };
+    s.protocols.back_and_forth = 3;
+    s.protocols.line_m = 5.0;
+    s.protocols.squares = 2;
+    s.encoder.rate_hz = 25.0;
+    s.gyro.rate_hz = 25.0;
+    s.ground_truth.rate_hz = 10.0;
+    s
+}
+
+fn calibrate_file(s: &SessionSpec, cfg: &Config) -> (Loaded, Calibration, Vec<Diagnosis>) {
+    let sess = simulate(s);
+    let dir = common::tempdir();
+    let path = dir.path().join("s.mcap");
+    write_mcap_file(&sess, &path, false).unwrap();
+    let l = session::load_one(&path, cfg, true).unwrap();
+    let c = session::run(&l, cfg, s.seed);
+    let all: Vec<Diagnosis> = l.warnings.iter().chain(&c.warnings).cloned().collect();
+    (l, c, all)
+}
+
+fn mounted(seed: u64, rpy: [f64; 3], declared: bool) -> SessionSpec {
+    let mut s = spec(seed);
+    s.mounting = MountingSpec {
+        imu_rpy_deg: Some(rpy),
+        declare_imu: declared,
+        ..Default::default()
+    };
+    s
+}
+
+const MOUNTINGS: [(&str, [f64; 3], &str); 6] = [
+    ("z up", [0.0, 0.0, 0.0], "+z"),
+    ("z down", [180.0, 0.0, 0.0], "-z"),
+    ("y up", [90.0, 0.0, 0.0], "+y"),
+    ("x up", [0.0, -90.0, 0.0], "+x"),
+    ("yawed 90°", [0.0, 0.0, 90.0], "+z"),
+    ("tilted 5°", [5.0, 0.0, 0.0], "+z"),
+];
+
+#[test]
+fn every_imu_mounting_gives_the_right_axis_and_the_z_up_estimate() {
+    let cfg = Config::default();
+    let (_, zup, _) = calibrate_file(&mounted(21, [0.0; 3], true), &cfg);
+    let zup = zup.heading.expect("heading on the z-up IMU");
+    let half = |ci: [f64; 2]| 0.5 * (ci[1] - ci[0]);
+    for (name, rpy, axis) in MOUNTINGS {
+        for declared in [true, false] {
+            let (l, c, diags) = calibrate_file(&mounted(21, rpy, declared), &cfg);
+            let what = format!(
+                "{name}, {}",
+                if declared {
+                    "in /tf_static"
+                } else {
+                    "undeclared"
+                }
+            );
+            let g = l.frames[0].1.gyro.clone().expect("gyro frame");
+            assert_eq!(g.axis.as_deref(), Some(axis), "{what}: {g:?}");
+            assert_eq!(g.data_axis.as_deref(), Some(axis), "{what}: {g:?}");
+            let want = if declared {
+                FrameSource::TfStatic
+            } else {
+                FrameSource::Detected
+            };
+            assert_eq!(g.source, want, "{what}");
+            assert_eq!(
+                diags.has(Code::GyroAxisDetected),
+                !declared,
+                "{what}: {diags:#?}"
+            );
+            for bad in [
+                Code::GyroAxisUnclear,
+                Code::GyroFrameMismatch,
+                Code::GyroScaleCorrected,
+                Code::WheelsSwapped,
+                Code::GeometryMismatch,
+            ] {
+                assert!(!diags.has(bad), "{what}: {bad} in {diags:#?}");
+            }
+            // The whole rotation is used, tilt included: the yaw rate is the z-up IMU's.
+            let h = c.heading.expect("heading estimate");
+            let (d_b, d_d) = ((h.e_b - zup.e_b).abs(), (h.e_d - zup.e_d).abs());
+            eprintln!(
+                "{what}: axis {axis}, rpy {:?}, ΔE_b {d_b:.1e}, ΔE_d {d_d:.1e}",
+                g.rotation_rpy_deg
+            );
+            assert!(
+                d_b < 1e-3 * half(zup.e_b_ci95) && d_d < 1e-3 * half(zup.e_d_ci95),
+                "{what}"
+            );
+        }
+    }
+}
+
+#[test]
+fn issue_17_an_upside_down_imu_declared_in_tf_static_is_not_blamed_on_the_wheels() {
+    // Before: odocal read angular_velocity.z as it stands, "corrected" the gyro's scale by
+    // −65 % and reported every square's wheels as swapped.
+    let s = mounted(22, [180.0, 0.0, 0.0], true);
+    let (l, c, diags) = calibrate_file(&s, &Config::default());
+    assert_eq!(
+        l.frames[0].1.gyro.as_ref().unwrap().axis.as_deref(),
+        Some("-z")
+    );
+    assert!(
+        !diags.has(Code::GyroScaleCorrected) && !diags.has(Code::WheelsSwapped),
+        "{diags:#?}"
+    );
+    let h = c.heading.expect("heading");
+    let t = s.factors;
+    assert!(
+        h.e_b_ci95[0] <= t.e_b && t.e_b <= h.e_b_ci95[1],
+        "{:?}",
+        h.e_b_ci95
+    );
+    // Read as it stands (the old behaviour, now only by asking for it), the gyro turns the
+    // wrong way and the diagnoses say so instead of blaming the scale.
+    let cfg = Config::parse("[gyro]\nrate = \"angular_velocity.z\"\n").unwrap();
+    let (_, _, diags) = calibrate_file(&s, &cfg);
+    assert!(diags.has(Code::WheelsSwapped), "{diags:#?}");
+}
+
+#[test]
+fn declared_and_detected_mountings_that_disagree_are_diagnosed_and_the_choice_is_the_users() {
+    // The IMU is upside down but /tf_static says z up.
+    let mut s = mounted(23, [180.0, 0.0, 0.0], true);
+    s.mounting.imu_declared_rpy_deg = Some([0.0; 3]);
+    let (l, _, diags) = calibrate_file(&s, &Config::default());
+    let g = l.frames[0].1.gyro.clone().unwrap();
+    assert!(diags.has(Code::GyroFrameMismatch), "{diags:#?}");
+    assert_eq!(
+        (g.axis.as_deref(), g.source),
+        (Some("+z"), FrameSource::TfStatic)
+    );
+    let cfg = Config::parse("[gyro]\nprefer = \"data\"\n").unwrap();
+    let (l, c, diags) = calibrate_file(&s, &cfg);
+    let g = l.frames[0].1.gyro.clone().unwrap();
+    assert!(diags.has(Code::GyroFrameMismatch));
+    assert_eq!(
+        (g.axis.as_deref(), g.source),
+        (Some("-z"), FrameSource::Detected)
+    );
+    assert!(!diags.has(Code::WheelsSwapped) && c.heading.is_some());
+    // The config's axis overrides tf.
+    let cfg = Config::parse("[gyro]\naxis = \"-z\"\n").unwrap();
+    let (l, _, diags) = calibrate_file(&s, &cfg);
+    let g = l.frames[0].1.gyro.clone().unwrap();
+    assert_eq!(
+        (g.axis.as_deref(), g.source),
+        (Some("-z"), FrameSource::Config)
+    );
+    assert!(!diags.has(Code::GyroFrameMismatch), "{diags:#?}");
+}
+
+#[test]
+fn a_gyro_that_matches_no_axis_is_refused_with_the_correlations() {
+    // Halfway between y and z, undeclared: no axis is clear.
+    let (l, c, diags) = calibrate_file(&mounted(24, [45.0, 0.0, 0.0], false), &Config::default());
+    let g = l.frames[0].1.gyro.clone().unwrap();
+    assert!(
+        !g.used && g.axis.is_none() && g.source == FrameSource::None,
+        "{g:?}"
+    );
+    let d = diags
+        .iter()
+        .find(|d| d.code == Code::GyroAxisUnclear)
+        .unwrap_or_else(|| panic!("{diags:#?}"));
+    assert_eq!(d.severity, odocal::diagnosis::Severity::Error);
+    assert!(
+        d.message.contains("y +") && d.message.contains("z +") && d.message.contains("[gyro] axis"),
+        "{}",
+        d.message
+    );
+    // Without the gyro the heading method falls back to the ground truth's heading.
+    assert!(l.signals.gyro.is_none() && diags.has(Code::NoGyro) && c.heading.is_some());
+    // Declared, the same IMU is fine.
+    let (l, _, diags) = calibrate_file(&mounted(24, [45.0, 0.0, 0.0], true), &Config::default());
+    assert!(l.frames[0].1.gyro.as_ref().unwrap().used && !diags.has(Code::GyroAxisUnclear));
+}
+
+fn lever(seed: u64, l: [f64; 2], declared: bool) -> SessionSpec {
+    let mut s = spec(seed);
+    s.mounting = MountingSpec {
+        gt_lever_arm_m: Some(l),
+        declare_ground_truth: declared,
+        ..Default::default()
+    };
+    s
+}
+
+struct Tally {
+    n: u64,
+    e_s: u64,
+    e_b: u64,
+    e_d: u64,
+    e_s_err: Vec<f64>,
+}
+
+impl Tally {
+    fn new() -> Tally {
+        Tally {
+            n: 0,
+            e_s: 0,
+            e_b: 0,
+            e_d: 0,
+            e_s_err: Vec::new(),
+        }
+    }
+
+    fn add(&mut self, s: &SessionSpec, c: &Calibration) {
+        let inside = |ci: [f64; 2], v: f64| (ci[0] <= v && v <= ci[1]) as u64;
+        let h = c.heading.as_ref().expect("heading");
+        let e = c.scale.as_ref().expect("E_s");
+        self.n += 1;
+        self.e_b += inside(h.e_b_ci95, s.factors.e_b);
+        self.e_d += inside(h.e_d_ci95, s.factors.e_d);
+        self.e_s += inside(e.e_s_ci95, s.e_s);
+        self.e_s_err.push(e.e_s - s.e_s);
+    }
+
+    fn mean_e_s_error(&self) -> f64 {
+        self.e_s_err.iter().sum::<f64>() / self.e_s_err.len() as f64
+    }
+}
+
+#[test]
+fn lever_arms_declared_or_estimated_keep_e_s_and_the_heading_method_covering() {
+    // 28 cm off the axle, diagonally: 20 seeds declared, undeclared (estimated), and the old
+    // behaviour (taken as the axle midpoint's pose) as the control that must fail.
+    let l = [-0.2, 0.2];
+    let zero =
+        Config::parse("[ground_truth]\ntopic = \"/stargazer/pose\"\nlever_arm_m = [0.0, 0.0]\n")
+            .unwrap();
+    let (mut declared, mut estimated, mut ignored) = (Tally::new(), Tally::new(), Tally::new());
+    for seed in 0..20 {
+        let s = lever(300 + seed, l, true);
+        let (fr, c, diags) = calibrate_file(&s, &Config::default());
+        let f = fr.frames[0].1.ground_truth.clone().unwrap();
+        assert_eq!((f.source, f.lever_arm_m), (FrameSource::TfStatic, l));
+        assert_eq!(f.frame.as_deref(), Some("stargazer_link"));
+        assert!(!diags.has(Code::LeverArmMismatch), "{diags:#?}");
+        declared.add(&s, &c);
+        let s = lever(300 + seed, l, false);
+        let (fr, c, diags) = calibrate_file(&s, &Config::default());
+        let f = fr.frames[0].1.ground_truth.clone().unwrap();
+        assert_eq!(f.source, FrameSource::Estimated);
+        assert!(diags.has(Code::LeverArmEstimated));
+        for (est, truth) in f.lever_arm_m.iter().zip(l) {
+            assert!((est - truth).abs() < 0.003, "{f:?}");
+        }
+        estimated.add(&s, &c);
+        let (_, c, diags) = calibrate_file(&s, &zero);
+        assert!(diags.has(Code::LeverArmMismatch));
+        ignored.add(&s, &c);
+    }
+    for (name, t) in [("declared", &declared), ("estimated", &estimated)] {
+        eprintln!("{name}: mean E_s error {:+.2e}", t.mean_e_s_error());
+        common::assert_coverage(&format!("{name} E_s"), t.e_s, t.n, 0.95);
+        common::assert_coverage(&format!("{name} heading E_b"), t.e_b, t.n, 0.95);
+        common::assert_coverage(&format!("{name} heading E_d"), t.e_d, t.n, 0.95);
+    }
+    // The control: the same check fails without the lever arm.
+    let (lo, _) = common::binomial_range(ignored.n, 0.95, common::COVERAGE_ALPHA);
+    eprintln!(
+        "ignored: E_s coverage {}/{}, mean error {:+.2e}",
+        ignored.e_s,
+        ignored.n,
+        ignored.mean_e_s_error()
+    );
+    assert!(
+        ignored.e_s < lo,
+        "the lever arm does not matter here: the test cannot fail"
+    );
+}
+
+#[test]
+fn the_lever_arm_is_estimated_within_5_mm_at_1_cm_ground_truth_noise() {
+    for (i, l) in [[0.3, 0.0], [0.0, -0.3], [0.1, 0.15]]
+        .into_iter()
+        .enumerate()
+    {
+        let mut s = lever(400 + i as u64, l, false);
+        s.ground_truth.position_sd_m = 0.01;
+        let (fr, _, _) = calibrate_file(&s, &Config::default());
+        let f = fr.frames[0].1.ground_truth.clone().unwrap();
+        let ci = f.lever_arm_ci95.unwrap();
+        eprintln!("{l:?}: estimated {:?}, 95 % {ci:?}", f.lever_arm_m);
+        assert_eq!(f.source, FrameSource::Estimated);
+        for (k, ci) in ci.iter().enumerate() {
+            assert!((f.lever_arm_m[k] - l[k]).abs() < 0.005, "{l:?}: {f:?}");
+            assert!(ci[1] - ci[0] < 0.01, "{l:?}: {f:?}");
+        }
+    }
+    // A declared lever arm that the data contradict is diagnosed; the declared one is used.
+    let mut s = lever(410, [0.2, 0.0], true);
+    s.mounting.gt_declared_lever_arm_m = Some([0.0, 0.2]);
+    let (fr, _, diags) = calibrate_file(&s, &Config::default());
+    assert!(diags.has(Code::LeverArmMismatch), "{diags:#?}");
+    assert_eq!(
+        fr.frames[0].1.ground_truth.as_ref().unwrap().lever_arm_m,
+        [0.0, 0.2]
+    );
+}
