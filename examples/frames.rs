@@ -230,6 +230,12 @@ fn imu_matrix(seeds: u64) {
             let want_text = want.map_or("refused".to_string(), str::to_string);
             let right_text = if want.is_some() {
                 format!("{right}/{n} ({want_text})")
+            } else if declared {
+                let used = cell
+                    .iter()
+                    .filter(|r| r.4.gyro.as_ref().is_some_and(|g| g.used))
+                    .count();
+                format!("{used}/{n} used as declared")
             } else {
                 let refused = cell
                     .iter()
@@ -424,7 +430,8 @@ fn accuracy_matrix(seeds: u64) {
     let cfg = Config::default();
     let jobs: Vec<(usize, usize, u64)> = (0..designs.len())
         .flat_map(|d| {
-            (0..levers.len()).flat_map(move |l| (0..seeds).map(move |i| (d, l, 9000 + i)))
+            (0..levers.len())
+                .flat_map(move |l| (0..seeds).map(move |i| (d, l, 9000 + 100 * l as u64 + i)))
         })
         .collect();
     let results: Vec<_> = jobs

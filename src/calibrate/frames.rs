@@ -233,9 +233,11 @@ pub fn gyro_track(
         Ok(d) => Some(d.correlations),
         Err(e) => e.correlations(),
     };
-    let corr_text = correlations.map_or(String::new(), |c| {
-        format!("; correlations with the wheels' yaw rate {c}")
-    });
+    // A refusal's text lists the correlations itself.
+    let corr_text = match (&data, correlations) {
+        (Ok(_), Some(c)) => format!("; correlations with the wheels' yaw rate {c}"),
+        _ => String::new(),
+    };
     let chosen: Option<(Mounting, FrameSource, String)> = match (declared, &data) {
         (Some((m, src, how)), Ok(d)) => {
             let apart = m.up_in_imu().angle(&d.mounting.up_in_imu()).to_degrees();
@@ -292,8 +294,9 @@ pub fn gyro_track(
     let frame = imu_frame.map(str::to_string);
     let Some((m, source, how)) = chosen else {
         let note = format!(
-            "gyro frame: {} not used (no clear yaw axis){corr_text}",
-            frame.as_deref().unwrap_or("unnamed")
+            "gyro frame: {} not used: no mounting declared and {}",
+            frame.as_deref().unwrap_or("unnamed"),
+            data.as_ref().err().map_or(String::new(), |e| e.to_string())
         );
         return (
             None,
@@ -329,7 +332,7 @@ pub fn gyro_track(
             (Ok(d), _) if d.axis == m.axis() => "; the data agree".to_string(),
             (Ok(d), _) => format!("; the data say {}", d.axis),
             (Err(AxisError::NoOverlap { .. }), _) => "; no data to check it against".into(),
-            (Err(_), _) => "; the data cannot tell".into(),
+            (Err(e), _) => format!("; the data cannot tell: {e}"),
         }
     );
     (
