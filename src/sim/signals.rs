@@ -10,7 +10,10 @@ use crate::model::odometry::wrap_angle;
 use crate::signals::{GyroTrack, PoseTrack, WheelTrack};
 
 impl Session {
-    /// The session's wheel, gyro and ground-truth tracks.
+    /// The session's wheel, gyro and ground-truth tracks. No frames are applied: the gyro is
+    /// the robot's measured yaw rate and the ground truth the sensor's pose as sampled (at its
+    /// lever arm, [`super::MountingSpec`]); recordings written to MCAP go through
+    /// [`crate::calibrate::frames`] instead.
     pub fn signals(&self) -> Signals {
         let wheels = WheelTrack {
             t_ns: self.joints.iter().map(|j| j.stamp_ns as i64).collect(),
