@@ -101,6 +101,12 @@ impl FreeDriveArgs {
                 bias_radps: a.more.gyro_bias,
                 scale_error: a.more.gyro_scale_error,
             }),
+            imu_rpy_deg: a.more.imu_rpy_deg,
+            declare_imu: !a.more.no_tf_static
+                && !a
+                    .more
+                    .undeclared
+                    .contains(&super::simulate::UndeclaredArg::Imu),
             reference: !self.no_reference,
             deadband: self.imu,
             initial_standstill_s: self.free_standstill_s,
@@ -128,6 +134,14 @@ impl FreeDriveArgs {
 
 pub fn run(a: &Args) -> Result<Outcome> {
     let f = &a.free_drive;
+    if a.more.imu_rpy_deg.is_some() && !f.imu {
+        anyhow::bail!("--imu-rpy-deg mounts the IMU of --imu: add --imu");
+    }
+    if a.more.gt_lever_arm.is_some() {
+        anyhow::bail!(
+            "--gt-lever-arm is the test-track session's; free driving places its pose sensor with --sensor-x, --sensor-y"
+        );
+    }
     let spec = f.spec(a);
     spec.validate()
         .map_err(|e| anyhow::anyhow!("invalid simulation settings: {e}"))?;

@@ -201,7 +201,8 @@ pub struct MoreArgs {
 
     /// IMU mounting: imu_link's roll, pitch, yaw in base_link, degrees (tf's convention;
     /// 180,0,0 is upside down, 90,0,0 has its y axis up); its three rates are written and the
-    /// mounting declared in /tf_static (see --no-tf-static, --undeclared).
+    /// mounting declared in /tf_static (see --no-tf-static, --undeclared); also the IMU of
+    /// --free-drive --imu.
     #[arg(long, value_name = "R,P,Y", value_parser = parse_rpy, allow_hyphen_values = true)]
     pub imu_rpy_deg: Option<[f64; 3]>,
     /// Ground-truth sensor (stargazer_link) position on the robot, x forward and y left of the

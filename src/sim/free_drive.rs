@@ -76,6 +76,13 @@ pub struct FreeDriveSpec {
     pub seed: u64,
     /// A gyro on `/imu` (None: no IMU).
     pub gyro: Option<GyroSpec>,
+    /// The IMU's mounting: imu_link's roll, pitch, yaw in base_link, degrees (tf's
+    /// convention); its three rates are the robot's rotation seen in that frame, x and y with
+    /// their own noise and bias (as [`super::MountingSpec::imu_rpy_deg`]). `None`: z up, only
+    /// the z rate published.
+    pub imu_rpy_deg: Option<[f64; 3]>,
+    /// Declare base_link → imu_link (with `imu_rpy_deg`) in `/tf_static`.
+    pub declare_imu: bool,
     /// Write the pose reference (false: wheels and IMU only).
     pub reference: bool,
     /// Standstill at the start, s.
@@ -129,6 +136,8 @@ impl Default for FreeDriveSpec {
             start_time_ns: 1_765_584_000_000_000_000,
             seed: 1,
             gyro: None,
+            imu_rpy_deg: None,
+            declare_imu: false,
             reference: true,
             initial_standstill_s: 1.0,
             skid: None,
@@ -140,6 +149,16 @@ impl Default for FreeDriveSpec {
 impl FreeDriveSpec {
     pub fn truth_wheels(&self) -> WheelParams {
         WheelParams::from_factors(&self.geometry, self.factors)
+    }
+
+    /// The IMU's mounting as the session writers take it (no ground-truth lever arm: the
+    /// free drive's pose sensor is [`FreeDriveSpec::sensor`]).
+    pub fn mounting(&self) -> super::MountingSpec {
+        super::MountingSpec {
+            imu_rpy_deg: self.imu_rpy_deg,
+            declare_imu: self.declare_imu,
+            ..Default::default()
+        }
     }
 
     /// The true parameters the trajectory method estimates.
@@ -182,6 +201,11 @@ impl FreeDriveSpec {
         probability(self.stop_prob, "stop probability")?;
         probability(self.spot_turn_prob, "spot-turn probability")?;
         nonneg(self.initial_standstill_s, "initial standstill")?;
+        if let Some(r) = self.imu_rpy_deg {
+            if !r.iter().all(|v| v.is_finite() && v.abs() <= 360.0) {
+                return Err(SpecError::ImuRpy(r));
+            }
+        }
         if self.initial_standstill_s >= self.duration_s {
             return Err(SpecError::Invalid(
                 "the initial standstill must be shorter than the duration",
@@ -246,6 +270,9 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
     let mut sensor = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x5E05_0002);
     let mut enc = Pcg64Mcg::seed_from_u64(spec.seed ^ 0xE1C0_0003);
     let mut gyro_rng = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x6170_0004);
+    // The x and y axes' own noise and bias, drawn only for a mounted IMU (its own stream: the
+    // z samples stay those of an unmounted IMU).
+    let mut gyro_axes = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x6170_0005);
     let belief = WheelParams::nominal(&spec.geometry);
     let truth = spec.truth_wheels();
     let n_ticks = spec.geometry.ticks_per_rev;
@@ -407,15 +434,23 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
                 let rate = (p.theta - imu_theta) * g.rate_hz;
                 imu_theta = p.theta;
                 let stamp = to_ns(ts);
+                let yaw_rate =
+                    (1.0 + g.scale_error) * rate + g.bias_radps + gauss(&mut gyro_rng, sd);
+                let body_xy = if spec.imu_rpy_deg.is_some() {
+                    [
+                        0.6 * g.bias_radps + gauss(&mut gyro_axes, sd),
+                        -0.4 * g.bias_radps + gauss(&mut gyro_axes, sd),
+                    ]
+                } else {
+                    [0.0; 2]
+                };
                 imu.push(ImuSample {
                     stamp_ns: stamp,
                     log_time_ns: stamp + 1_500_000,
-                    yaw_rate: (1.0 + g.scale_error) * rate
-                        + g.bias_radps
-                        + gauss(&mut gyro_rng, sd),
+                    yaw_rate,
                     true_yaw_rate: rate,
                     noise_sd: sd,
-                    body_xy: [0.0; 2],
+                    body_xy,
                 });
                 next_imu += 1;
             }
@@ -498,6 +533,21 @@ impl FreeDrive {
         } else {
             Some(w.channel(IMU_TYPE, &ros::imu_definition(), IMU_TOPIC)?)
         };
+        let mounting = self.spec.mounting();
+        let tf = super::mcap_out::static_transforms(&mounting);
+        if !tf.is_empty() {
+            // Latched: one message before everything else.
+            let first = [
+                self.joints.first().map(|s| s.log_time_ns),
+                self.imu.first().map(|s| s.log_time_ns),
+                self.reference.first().map(|s| s.log_time_ns),
+            ]
+            .into_iter()
+            .flatten()
+            .min()
+            .unwrap_or(self.spec.start_time_ns);
+            w.tf_static(first, &tf)?;
+        }
         let mut order: Vec<(u64, u8, usize)> = Vec::new();
         order.extend(
             self.joints
@@ -526,7 +576,11 @@ impl FreeDrive {
                     m.header.frame_id = REFERENCE_FRAME.into();
                     w.write(ch, log_time, &m)?;
                 }
-                (2, _, Some(ch)) => w.write(ch, log_time, &super::mcap_out::imu(&self.imu[i]))?,
+                (2, _, Some(ch)) => w.write(
+                    ch,
+                    log_time,
+                    &super::mcap_out::imu_mounted(&self.imu[i], &mounting),
+                )?,
                 _ => continue,
             }
         }
