@@ -211,6 +211,127 @@ fn a_wheels_and_imu_recording_gives_a_gyro_calibration_through_the_cli() {
     );
 }
 
+/// The gyro method reads the gyro's yaw rate through its mounting (issue 17, items 1 and 3):
+/// an upside-down or y-up IMU, declared in `/tf_static` or found from ordinary driving (no
+/// runs), gives the z-up IMU's E_b and E_d within their intervals. The control: the same
+/// upside-down recording read as `angular_velocity.z` as it stands is refused as a gyro that
+/// turns the other way, so the check can fail.
+#[test]
+fn an_upside_down_or_y_up_imu_gives_the_z_up_estimate_under_the_gyro_method() {
+    let dir = common::tempdir();
+    let record = |name: &str, mounting: &[&str]| -> std::path::PathBuf {
+        let rec = dir.path().join(format!("{name}.mcap"));
+        common::odocal()
+            .args(["simulate", "--free-drive", "--imu", "--no-reference"])
+            .args(["--duration-s", "600", "--e-b", "1.02", "--e-d", "0.995"])
+            .args(["--seed", "17"])
+            .args(mounting)
+            .arg("-o")
+            .arg(&rec)
+            .run_ok();
+        rec
+    };
+    let calibrate = |rec: &std::path::Path, config: Option<&std::path::Path>| -> Value {
+        let mut cmd = common::odocal();
+        cmd.args(["calibrate", "--json", "--method", "gyro"]);
+        if let Some(c) = config {
+            cmd.arg("--config").arg(c);
+        }
+        json(&cmd.arg(rec).output().unwrap())
+    };
+    let codes = |v: &Value| -> Vec<String> {
+        v["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| w["code"].as_str().unwrap().to_string())
+            .collect()
+    };
+    let estimate = |v: &Value| -> ([f64; 2], [f64; 2], [f64; 2]) {
+        let g = &v["methods"]["gyro"];
+        assert!(g.is_object(), "no gyro estimate: {:?}", codes(v));
+        let ci = |k: &str| [g[k][0].as_f64().unwrap(), g[k][1].as_f64().unwrap()];
+        (
+            [g["e_b"].as_f64().unwrap(), g["e_d"].as_f64().unwrap()],
+            ci("e_b_ci95"),
+            ci("e_d_ci95"),
+        )
+    };
+    let zup = calibrate(&record("zup", &["--imu-rpy-deg", "0,0,0"]), None);
+    assert_eq!(zup["frames"]["gyro"]["source"], "tf_static");
+    let (e0, b_ci, d_ci) = estimate(&zup);
+    assert!(b_ci[0] <= 1.02 && 1.02 <= b_ci[1], "E_b {e0:?} {b_ci:?}");
+    assert!(d_ci[0] <= 0.995 && 0.995 <= d_ci[1], "E_d {e0:?} {d_ci:?}");
+    let half = |ci: [f64; 2]| 0.5 * (ci[1] - ci[0]);
+    let upside_down = record("down", &["--imu-rpy-deg", "180,0,0", "--no-tf-static"]);
+    for (name, rec, axis, source) in [
+        (
+            "upside down, undeclared",
+            upside_down.clone(),
+            "-z",
+            "detected",
+        ),
+        (
+            "y up, undeclared",
+            record("yup", &["--imu-rpy-deg", "90,0,0", "--no-tf-static"]),
+            "+y",
+            "detected",
+        ),
+        (
+            "y up, in /tf_static",
+            record("yup_tf", &["--imu-rpy-deg", "90,0,0"]),
+            "+y",
+            "tf_static",
+        ),
+    ] {
+        let v = calibrate(&rec, None);
+        let f = &v["frames"]["gyro"];
+        assert_eq!(
+            (f["axis"].as_str(), f["source"].as_str()),
+            (Some(axis), Some(source)),
+            "{name}: {f}"
+        );
+        assert_eq!(
+            codes(&v).contains(&"gyro-axis-detected".to_string()),
+            source == "detected",
+            "{name}: {:?}",
+            codes(&v)
+        );
+        let (e, _, d) = estimate(&v);
+        eprintln!(
+            "{name}: E_b {:.6}, E_d {:.6} (z up {:.6}, {:.6})",
+            e[0], e[1], e0[0], e0[1]
+        );
+        assert!(
+            (e[1] - e0[1]).abs() < half(d_ci),
+            "{name}: E_d {} vs z up {}",
+            e[1],
+            e0[1]
+        );
+        assert!(
+            (e[0] - e0[0]).abs() < half(b_ci),
+            "{name}: E_b {} vs z up {}",
+            e[0],
+            e0[0]
+        );
+        assert!(d[0] <= 0.995 && 0.995 <= d[1], "{name}: E_d {e:?} {d:?}");
+    }
+    // The control: the upside-down IMU's z rate taken as it stands.
+    let cfg = dir.path().join("z.toml");
+    std::fs::write(
+        &cfg,
+        "[gyro]\ntopic = \"/imu\"\nrate = \"angular_velocity.z\"\n",
+    )
+    .unwrap();
+    let v = calibrate(&upside_down, Some(&cfg));
+    assert!(v["methods"]["gyro"].is_null(), "{}", v["methods"]["gyro"]);
+    assert!(
+        codes(&v).contains(&"gyro-opposite".to_string()),
+        "{:?}",
+        codes(&v)
+    );
+}
+
 #[test]
 fn covariance_diagonals_follow_the_floor_noise_by_hand() {
     // k_r = k_l = 1e-6 m, v = 0.5 m/s, ω = 0, b = 0.4 m: each wheel 0.5 m/s, K = 1e-6 m/s.
