@@ -66,6 +66,7 @@ const MOUNTINGS: [(&str, [f64; 3], &str); 6] = [
 fn every_imu_mounting_gives_the_right_axis_and_the_z_up_estimate() {
     let cfg = Config::default();
     let (_, zup, _) = calibrate_file(&mounted(21, [0.0; 3], true), &cfg);
+    let zup_gyro = zup.gyro.clone().expect("gyro method on the z-up IMU");
     let zup = zup.heading.expect("heading on the z-up IMU");
     let half = |ci: [f64; 2]| 0.5 * (ci[1] - ci[0]);
     for (name, rpy, axis) in MOUNTINGS {
@@ -102,7 +103,18 @@ fn every_imu_mounting_gives_the_right_axis_and_the_z_up_estimate() {
             ] {
                 assert!(!diags.has(bad), "{what}: {bad} in {diags:#?}");
             }
-            // The whole rotation is used, tilt included: the yaw rate is the z-up IMU's.
+            // The whole rotation is used, tilt included: the yaw rate is the z-up IMU's, for
+            // the heading method and the gyro method (all driving, between standstills) alike.
+            let gm = c.gyro.clone().expect("gyro method estimate");
+            assert!(
+                (gm.e_b - zup_gyro.e_b).abs() < 1e-3 * half(zup_gyro.e_b_ci95)
+                    && (gm.e_d - zup_gyro.e_d).abs() < 1e-3 * half(zup_gyro.e_d_ci95),
+                "{what}: gyro method E_b {} E_d {} vs z up {} {}",
+                gm.e_b,
+                gm.e_d,
+                zup_gyro.e_b,
+                zup_gyro.e_d
+            );
             let h = c.heading.expect("heading estimate");
             let (d_b, d_d) = ((h.e_b - zup.e_b).abs(), (h.e_d - zup.e_d).abs());
             eprintln!(
@@ -213,84 +225,113 @@ fn lever(seed: u64, l: [f64; 2], declared: bool) -> SessionSpec {
     s
 }
 
+/// Whether one session's heading and E_s intervals cover the truth, and its E_s error.
+#[derive(Clone, Copy, Debug)]
+struct Trial {
+    e_s: bool,
+    e_b: bool,
+    e_d: bool,
+    e_s_err: f64,
+}
+
+impl Trial {
+    fn of(s: &SessionSpec, c: &Calibration) -> Trial {
+        let inside = |ci: [f64; 2], v: f64| ci[0] <= v && v <= ci[1];
+        let h = c.heading.as_ref().expect("heading");
+        let e = c.scale.as_ref().expect("E_s");
+        Trial {
+            e_s: inside(e.e_s_ci95, s.e_s),
+            e_b: inside(h.e_b_ci95, s.factors.e_b),
+            e_d: inside(h.e_d_ci95, s.factors.e_d),
+            e_s_err: e.e_s - s.e_s,
+        }
+    }
+}
+
+/// Hits out of `n` per interval.
 struct Tally {
     n: u64,
     e_s: u64,
     e_b: u64,
     e_d: u64,
-    e_s_err: Vec<f64>,
+    mean_e_s_err: f64,
 }
 
 impl Tally {
-    fn new() -> Tally {
+    fn of(t: &[Trial]) -> Tally {
+        let count = |f: fn(&Trial) -> bool| t.iter().filter(|t| f(t)).count() as u64;
         Tally {
-            n: 0,
-            e_s: 0,
-            e_b: 0,
-            e_d: 0,
-            e_s_err: Vec::new(),
+            n: t.len() as u64,
+            e_s: count(|t| t.e_s),
+            e_b: count(|t| t.e_b),
+            e_d: count(|t| t.e_d),
+            mean_e_s_err: t.iter().map(|t| t.e_s_err).sum::<f64>() / t.len() as f64,
         }
     }
+}
 
-    fn add(&mut self, s: &SessionSpec, c: &Calibration) {
-        let inside = |ci: [f64; 2], v: f64| (ci[0] <= v && v <= ci[1]) as u64;
-        let h = c.heading.as_ref().expect("heading");
-        let e = c.scale.as_ref().expect("E_s");
-        self.n += 1;
-        self.e_b += inside(h.e_b_ci95, s.factors.e_b);
-        self.e_d += inside(h.e_d_ci95, s.factors.e_d);
-        self.e_s += inside(e.e_s_ci95, s.e_s);
-        self.e_s_err.push(e.e_s - s.e_s);
-    }
-
-    fn mean_e_s_error(&self) -> f64 {
-        self.e_s_err.iter().sum::<f64>() / self.e_s_err.len() as f64
-    }
+/// `f` over `seeds` on two threads (the simulations dominate), in seed order.
+fn on_two_threads<T: Send>(seeds: std::ops::Range<u64>, f: impl Fn(u64) -> T + Sync) -> Vec<T> {
+    let seeds: Vec<u64> = seeds.collect();
+    let (a, b) = seeds.split_at(seeds.len() / 2);
+    let go = |s: &[u64]| s.iter().map(|&x| f(x)).collect::<Vec<T>>();
+    std::thread::scope(|sc| {
+        let h = sc.spawn(|| go(b));
+        let mut out = go(a);
+        out.extend(h.join().unwrap());
+        out
+    })
 }
 
 #[test]
 fn lever_arms_declared_or_estimated_keep_e_s_and_the_heading_method_covering() {
-    // 28 cm off the axle, diagonally: 20 seeds declared, undeclared (estimated), and the old
-    // behaviour (taken as the axle midpoint's pose) as the control that must fail.
+    // 28 cm off the axle, diagonally: 200 seeds declared and undeclared (estimated), so that
+    // each coverage check has the power tests/common asks for (181..=197 of 200 accepted for
+    // 95 %; 85 % passes with probability 0.015); and on 20 of them the old behaviour (taken
+    // as the axle midpoint's pose) as the control that must fail.
     let l = [-0.2, 0.2];
     let zero =
         Config::parse("[ground_truth]\ntopic = \"/stargazer/pose\"\nlever_arm_m = [0.0, 0.0]\n")
             .unwrap();
-    let (mut declared, mut estimated, mut ignored) = (Tally::new(), Tally::new(), Tally::new());
-    for seed in 0..20 {
-        let s = lever(300 + seed, l, true);
+    let trials = on_two_threads(300..500, |seed| {
+        let s = lever(seed, l, true);
         let (fr, c, diags) = calibrate_file(&s, &Config::default());
         let f = fr.frames[0].1.ground_truth.clone().unwrap();
         assert_eq!((f.source, f.lever_arm_m), (FrameSource::TfStatic, l));
         assert_eq!(f.frame.as_deref(), Some("stargazer_link"));
         assert!(!diags.has(Code::LeverArmMismatch), "{diags:#?}");
-        declared.add(&s, &c);
-        let s = lever(300 + seed, l, false);
+        let declared = Trial::of(&s, &c);
+        let s = lever(seed, l, false);
         let (fr, c, diags) = calibrate_file(&s, &Config::default());
         let f = fr.frames[0].1.ground_truth.clone().unwrap();
         assert_eq!(f.source, FrameSource::Estimated);
         assert!(diags.has(Code::LeverArmEstimated));
         for (est, truth) in f.lever_arm_m.iter().zip(l) {
-            assert!((est - truth).abs() < 0.003, "{f:?}");
+            assert!((est - truth).abs() < 0.003, "seed {seed}: {f:?}");
         }
-        estimated.add(&s, &c);
-        let (_, c, diags) = calibrate_file(&s, &zero);
-        assert!(diags.has(Code::LeverArmMismatch));
-        ignored.add(&s, &c);
-    }
+        let estimated = Trial::of(&s, &c);
+        let ignored = (seed < 320).then(|| {
+            let (_, c, diags) = calibrate_file(&s, &zero);
+            assert!(diags.has(Code::LeverArmMismatch));
+            Trial::of(&s, &c)
+        });
+        (declared, estimated, ignored)
+    });
+    let declared = Tally::of(&trials.iter().map(|t| t.0).collect::<Vec<_>>());
+    let estimated = Tally::of(&trials.iter().map(|t| t.1).collect::<Vec<_>>());
+    let ignored = Tally::of(&trials.iter().filter_map(|t| t.2).collect::<Vec<_>>());
     for (name, t) in [("declared", &declared), ("estimated", &estimated)] {
-        eprintln!("{name}: mean E_s error {:+.2e}", t.mean_e_s_error());
+        eprintln!("{name}: mean E_s error {:+.2e}", t.mean_e_s_err);
         common::assert_coverage(&format!("{name} E_s"), t.e_s, t.n, 0.95);
         common::assert_coverage(&format!("{name} heading E_b"), t.e_b, t.n, 0.95);
         common::assert_coverage(&format!("{name} heading E_d"), t.e_d, t.n, 0.95);
     }
-    // The control: the same check fails without the lever arm.
+    // The control: the same check fails without the lever arm (20 sessions are plenty to
+    // show it: the acceptance range's lower end for 20 at 95 % is 16).
     let (lo, _) = common::binomial_range(ignored.n, 0.95, common::COVERAGE_ALPHA);
     eprintln!(
         "ignored: E_s coverage {}/{}, mean error {:+.2e}",
-        ignored.e_s,
-        ignored.n,
-        ignored.mean_e_s_error()
+        ignored.e_s, ignored.n, ignored.mean_e_s_err
     );
     assert!(
         ignored.e_s < lo,
