@@ -516,11 +516,11 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
             let (code, what) = match &e {
                 GyroError::Unmatched { .. } => (
                     Code::GyroUnmatched,
-                    "check [gyro] topic and rate (the yaw axis may be x or y, or the IMU is not on this robot)",
+                    "check [gyro] topic and the IMU's mounting (/tf_static base_link → its frame, [gyro] axis, or a configured [gyro] rate: the yaw axis may be x or y), or the IMU is not on this robot",
                 ),
                 GyroError::Opposite { .. } => (
                     Code::GyroOpposite,
-                    "the IMU is upside down (negate the rate) or the wheels are swapped or one encoder's sign is inverted",
+                    "the IMU's mounting is declared upside down (or a configured [gyro] rate is an upside-down IMU's: set [gyro] axis = \"-z\" instead), or the wheels are swapped or one encoder's sign is inverted",
                 ),
                 _ => (Code::GyroMethodUnestimated, "drive curves, straight lines and turns both ways, with standstills now and then"),
             };
