@@ -488,10 +488,7 @@ mod tests {
             panic!("{v:?}");
         };
         let field = |t: &crate::msg::Value, path: &[&str]| -> crate::msg::Value {
-            path.iter()
-                .fold(Some(t), |v, k| v.and_then(|v| v.get(k)))
-                .cloned()
-                .unwrap()
+            path.iter().try_fold(t, |v, k| v.get(k)).cloned().unwrap()
         };
         let num = |t: &crate::msg::Value, path: &[&str]| field(t, path).as_f64().unwrap();
         let child = |t: &crate::msg::Value| match field(t, &["child_frame_id"]) {
