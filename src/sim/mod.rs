@@ -28,6 +28,7 @@
 //! - **Time.** Samples at k/rate s after `timing.start_time_ns`; header stamps jitter around
 //!   that, log time = stamp + latency + |jitter|; messages are written in log-time order.
 
+pub mod files;
 pub mod fleet;
 pub mod free_drive;
 pub mod mcap_out;
@@ -37,6 +38,7 @@ pub mod session;
 pub mod signals;
 pub mod spec;
 
+pub use files::{simulate_to_files, Summary};
 pub use script::{Event, EventKind, Run, RunKind, Script, ScriptSegment};
 pub use session::{simulate, Session};
 pub use spec::{MountingSpec, SessionSpec};
