@@ -4,14 +4,16 @@
 //! `cargo run --no-default-features --example gyro_coverage -- [SEEDS] [DURATIONS_S] [random|default]`
 //!
 //! DURATIONS_S is a comma list (default 600,1200,1800). `random` (default) draws the robot
-//! and the gyro per seed from the range users meet (`odocal::gyro_study::random_spec`);
+//! and the gyro per seed from the range users meet (`tests/support/gyro_study.rs`);
 //! `default` uses the simulator's default noise. Prints per duration the 95 % interval
 //! coverage of E_b and E_d with the two-sided 99 % binomial acceptance range, the median and
 //! largest |error|, the median interval width over 2·1.96·rms error (≈ 1 when honest), and
 //! how many sessions got a slip report (`multiplier-absorbs-slip`: false alarms here, since
 //! these robots do not slip; `skid` mode drives a skid-steer robot instead).
 
-use odocal::gyro_study::{default_spec, random_spec, run, Trial};
+#[path = "../tests/support/gyro_study.rs"]
+mod gyro_study;
+use gyro_study::{default_spec, random_spec, run, Trial};
 
 use statrs::distribution::{Binomial, DiscreteCDF};
 
@@ -62,7 +64,7 @@ fn main() {
         for seed in 1..=seeds {
             let spec = match mode {
                 "default" => default_spec(seed, dur),
-                "skid" => odocal::gyro_study::skid_spec(seed, dur),
+                "skid" => gyro_study::skid_spec(seed, dur),
                 _ => random_spec(seed, dur),
             };
             match run(&spec).1 {

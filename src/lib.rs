@@ -12,7 +12,6 @@ pub mod export;
 pub mod features;
 pub mod fleet;
 pub mod frames;
-pub mod gyro_study;
 pub mod ingest;
 pub mod model;
 pub mod msg;

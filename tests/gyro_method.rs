@@ -14,7 +14,9 @@ use odocal::diagnosis::{Code, Diagnoses};
 #[allow(dead_code)]
 mod study;
 
-use odocal::gyro_study::{default_spec, random_spec, run, skid_spec, Trial};
+#[path = "support/gyro_study.rs"]
+mod gyro_study;
+use gyro_study::{default_spec, random_spec, run, skid_spec, Trial};
 use odocal::sim::free_drive::simulate_free_drive;
 use serde_json::Value;
 

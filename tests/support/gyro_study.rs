@@ -3,11 +3,14 @@
 //! free-driving session, the full pipeline, and the estimate scored against the truth. Used
 //! by `examples/gyro_coverage.rs` (the matrix) and by a reduced set in `tests/gyro_method.rs`.
 
-use crate::calibrate::pipeline::{calibrate, Calibration, Options};
-use crate::model::execute::NoiseConstants;
-use crate::model::ErrorFactors;
-use crate::sim::free_drive::{simulate_free_drive, FreeDriveSpec, SkidSlip};
-use crate::sim::spec::GyroSpec;
+// Each including binary uses part of it.
+#![allow(dead_code)]
+
+use odocal::calibrate::pipeline::{calibrate, Calibration, Options};
+use odocal::model::execute::NoiseConstants;
+use odocal::model::ErrorFactors;
+use odocal::sim::free_drive::{simulate_free_drive, FreeDriveSpec, SkidSlip};
+use odocal::sim::spec::GyroSpec;
 use rand::{Rng, SeedableRng};
 
 /// The default gyro of the simulator (a calibration-grade MEMS gyro, math.md §10).
