@@ -11,7 +11,7 @@ pub mod estimate;
 pub mod export;
 pub mod features;
 pub mod fleet;
-pub mod gyro_study;
+pub mod frames;
 pub mod ingest;
 pub mod model;
 pub mod msg;

@@ -223,6 +223,7 @@ impl Calibrated {
         );
         if let Some(l) = &a.loaded {
             v["clock_offsets"] = serde_json::to_value(&l.clock_offsets).map_err(internal)?;
+            v["frames"] = l.frames_json();
             v["grouping"] = serde_json::to_value(&l.grouping).map_err(internal)?;
         }
         Ok(v)
