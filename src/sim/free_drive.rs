@@ -33,7 +33,6 @@ use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_pcg::Pcg64Mcg;
 use serde::Serialize;
-use std::collections::BTreeMap;
 use std::f64::consts::TAU;
 use std::io::{Seek, Write};
 use std::path::Path;
@@ -77,6 +76,13 @@ pub struct FreeDriveSpec {
     pub seed: u64,
     /// A gyro on `/imu` (None: no IMU).
     pub gyro: Option<GyroSpec>,
+    /// The IMU's mounting: imu_link's roll, pitch, yaw in base_link, degrees (tf's
+    /// convention); its three rates are the robot's rotation seen in that frame, x and y with
+    /// their own noise and bias (as [`super::MountingSpec::imu_rpy_deg`]). `None`: z up, only
+    /// the z rate published.
+    pub imu_rpy_deg: Option<[f64; 3]>,
+    /// Declare base_link → imu_link (with `imu_rpy_deg`) in `/tf_static`.
+    pub declare_imu: bool,
     /// Write the pose reference (false: wheels and IMU only).
     pub reference: bool,
     /// Standstill at the start, s.
@@ -130,6 +136,8 @@ impl Default for FreeDriveSpec {
             start_time_ns: 1_765_584_000_000_000_000,
             seed: 1,
             gyro: None,
+            imu_rpy_deg: None,
+            declare_imu: false,
             reference: true,
             initial_standstill_s: 1.0,
             skid: None,
@@ -141,6 +149,16 @@ impl Default for FreeDriveSpec {
 impl FreeDriveSpec {
     pub fn truth_wheels(&self) -> WheelParams {
         WheelParams::from_factors(&self.geometry, self.factors)
+    }
+
+    /// The IMU's mounting as the session writers take it (no ground-truth lever arm: the
+    /// free drive's pose sensor is [`FreeDriveSpec::sensor`]).
+    pub fn mounting(&self) -> super::MountingSpec {
+        super::MountingSpec {
+            imu_rpy_deg: self.imu_rpy_deg,
+            declare_imu: self.declare_imu,
+            ..Default::default()
+        }
     }
 
     /// The true parameters the trajectory method estimates.
@@ -183,6 +201,11 @@ impl FreeDriveSpec {
         probability(self.stop_prob, "stop probability")?;
         probability(self.spot_turn_prob, "spot-turn probability")?;
         nonneg(self.initial_standstill_s, "initial standstill")?;
+        if let Some(r) = self.imu_rpy_deg {
+            if !r.iter().all(|v| v.is_finite() && v.abs() <= 360.0) {
+                return Err(SpecError::ImuRpy(r));
+            }
+        }
         if self.initial_standstill_s >= self.duration_s {
             return Err(SpecError::Invalid(
                 "the initial standstill must be shorter than the duration",
@@ -247,6 +270,9 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
     let mut sensor = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x5E05_0002);
     let mut enc = Pcg64Mcg::seed_from_u64(spec.seed ^ 0xE1C0_0003);
     let mut gyro_rng = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x6170_0004);
+    // The x and y axes' own noise and bias, drawn only for a mounted IMU (its own stream: the
+    // z samples stay those of an unmounted IMU).
+    let mut gyro_axes = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x6170_0005);
     let belief = WheelParams::nominal(&spec.geometry);
     let truth = spec.truth_wheels();
     let n_ticks = spec.geometry.ticks_per_rev;
@@ -408,14 +434,23 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
                 let rate = (p.theta - imu_theta) * g.rate_hz;
                 imu_theta = p.theta;
                 let stamp = to_ns(ts);
+                let yaw_rate =
+                    (1.0 + g.scale_error) * rate + g.bias_radps + gauss(&mut gyro_rng, sd);
+                let body_xy = if spec.imu_rpy_deg.is_some() {
+                    [
+                        0.6 * g.bias_radps + gauss(&mut gyro_axes, sd),
+                        -0.4 * g.bias_radps + gauss(&mut gyro_axes, sd),
+                    ]
+                } else {
+                    [0.0; 2]
+                };
                 imu.push(ImuSample {
                     stamp_ns: stamp,
                     log_time_ns: stamp + 1_500_000,
-                    yaw_rate: (1.0 + g.scale_error) * rate
-                        + g.bias_radps
-                        + gauss(&mut gyro_rng, sd),
+                    yaw_rate,
                     true_yaw_rate: rate,
                     noise_sd: sd,
+                    body_xy,
                 });
                 next_imu += 1;
             }
@@ -483,39 +518,36 @@ impl FreeDrive {
     /// Writes the session as a ROS 2 MCAP into a seekable sink: (joint states, reference
     /// poses) written (and the IMU samples, `self.imu.len()`).
     pub fn write_mcap<W: Write + Seek>(&self, sink: W) -> Result<(usize, usize)> {
-        let mut w = mcap::WriteOptions::new()
-            .profile("ros2")
-            .library(concat!("odocal ", env!("CARGO_PKG_VERSION")))
-            .compression(Some(mcap::Compression::Zstd))
-            .create(sink)
-            .context("starting the MCAP writer")?;
-        let meta = BTreeMap::new();
-        let s = w.add_schema(
-            super::mcap_out::JOINT_TYPE,
-            "ros2msg",
-            ros::joint_state_definition().as_bytes(),
-        )?;
-        let ch_joint = w.add_channel(s, super::mcap_out::JOINT_TOPIC, "cdr", &meta)?;
+        use super::mcap_out::{
+            Ros2Writer, IMU_TOPIC, IMU_TYPE, JOINT_TOPIC, JOINT_TYPE, POSE_TYPE,
+        };
+        let mut w = Ros2Writer::new(sink)?;
+        let ch_joint = w.channel(JOINT_TYPE, &ros::joint_state_definition(), JOINT_TOPIC)?;
         let ch_ref = if self.spec.reference {
-            let s = w.add_schema(
-                super::mcap_out::POSE_TYPE,
-                "ros2msg",
-                ros::pose_stamped_definition().as_bytes(),
-            )?;
-            Some(w.add_channel(s, REFERENCE_TOPIC, "cdr", &meta)?)
+            Some(w.channel(POSE_TYPE, &ros::pose_stamped_definition(), REFERENCE_TOPIC)?)
         } else {
             None
         };
         let ch_imu = if self.imu.is_empty() {
             None
         } else {
-            let s = w.add_schema(
-                super::mcap_out::IMU_TYPE,
-                "ros2msg",
-                ros::imu_definition().as_bytes(),
-            )?;
-            Some(w.add_channel(s, super::mcap_out::IMU_TOPIC, "cdr", &meta)?)
+            Some(w.channel(IMU_TYPE, &ros::imu_definition(), IMU_TOPIC)?)
         };
+        let mounting = self.spec.mounting();
+        let tf = super::mcap_out::static_transforms(&mounting);
+        if !tf.is_empty() {
+            // Latched: one message before everything else.
+            let first = [
+                self.joints.first().map(|s| s.log_time_ns),
+                self.imu.first().map(|s| s.log_time_ns),
+                self.reference.first().map(|s| s.log_time_ns),
+            ]
+            .into_iter()
+            .flatten()
+            .min()
+            .unwrap_or(self.spec.start_time_ns);
+            w.tf_static(first, &tf)?;
+        }
         let mut order: Vec<(u64, u8, usize)> = Vec::new();
         order.extend(
             self.joints
@@ -536,31 +568,23 @@ impl FreeDrive {
                 .map(|(i, s)| (s.log_time_ns, 2, i)),
         );
         order.sort_unstable();
-        let mut seq = [0u32; 3];
         for (log_time, topic, i) in order {
-            let (channel_id, data) = match (topic, ch_ref, ch_imu) {
-                (0, _, _) => (ch_joint, ros::encode(&joint_state(&self.joints[i]))),
+            match (topic, ch_ref, ch_imu) {
+                (0, _, _) => w.write(ch_joint, log_time, &joint_state(&self.joints[i]))?,
                 (1, Some(ch), _) => {
                     let mut m = pose_stamped(&self.reference[i]);
                     m.header.frame_id = REFERENCE_FRAME.into();
-                    (ch, ros::encode(&m))
+                    w.write(ch, log_time, &m)?;
                 }
-                (2, _, Some(ch)) => (ch, ros::encode(&super::mcap_out::imu(&self.imu[i]))),
-                _ => continue,
-            };
-            let data = data.context("CDR encoding")?;
-            seq[topic as usize] += 1;
-            w.write_to_known_channel(
-                &mcap::records::MessageHeader {
-                    channel_id,
-                    sequence: seq[topic as usize],
+                (2, _, Some(ch)) => w.write(
+                    ch,
                     log_time,
-                    publish_time: log_time,
-                },
-                &data,
-            )?;
+                    &super::mcap_out::imu_mounted(&self.imu[i], &mounting),
+                )?,
+                _ => continue,
+            }
         }
-        w.finish().context("finishing the MCAP file")?;
+        w.finish()?;
         Ok((self.joints.len(), self.reference.len()))
     }
 

@@ -58,6 +58,9 @@ pub struct ImuSample {
     pub true_yaw_rate: f64,
     /// Per-sample noise standard deviation, rad/s.
     pub noise_sd: f64,
+    /// The robot's measured x and y rates (noise and bias only: it turns about z), rad/s;
+    /// written only for a mounted IMU ([`super::spec::MountingSpec::imu_rpy_deg`]).
+    pub body_xy: [f64; 2],
 }
 
 /// One /stargazer/pose message.
@@ -98,6 +101,7 @@ enum Stream {
     PoseField = 10,
     Placement = 11,
     Operator = 12,
+    GyroAxes = 13,
 }
 
 fn rng_for(seed: u64, stream: Stream) -> Pcg64Mcg {
@@ -157,7 +161,33 @@ fn aborted(k: usize, p: &super::spec::Protocols) -> PlannedRun {
 /// first square, and then before every following run group.
 pub fn plan(spec: &SessionSpec) -> Vec<PlannedRun> {
     let p = &spec.protocols;
-    let mut groups: Vec<Vec<PlannedRun>> = Vec::new();
+    let groups = [
+        line_runs(p),
+        square_runs(p, Direction::Cw, RunKind::SquareCw),
+        square_runs(p, Direction::Ccw, RunKind::SquareCcw),
+        verification_runs(p),
+    ];
+    let mut out = Vec::new();
+    let mut left = spec.field.aborted_runs;
+    let mut k = 0;
+    for g in groups {
+        if left > 0 && !g.is_empty() {
+            out.push(aborted(k, p));
+            k += 1;
+            left -= 1;
+        }
+        out.extend(g);
+    }
+    while left > 0 {
+        out.push(aborted(k, p));
+        k += 1;
+        left -= 1;
+    }
+    out
+}
+
+/// The back-and-forth runs, then the lone straight lines.
+fn line_runs(p: &super::spec::Protocols) -> Vec<PlannedRun> {
     let mut g = Vec::new();
     for _ in 0..p.back_and_forth {
         g.push(PlannedRun {
@@ -179,24 +209,27 @@ pub fn plan(spec: &SessionSpec) -> Vec<PlannedRun> {
             carry_back: true,
         });
     }
-    groups.push(g);
-    for (dir, kind) in [
-        (Direction::Cw, RunKind::SquareCw),
-        (Direction::Ccw, RunKind::SquareCcw),
-    ] {
-        let mut g = Vec::new();
-        for _ in 0..p.squares {
-            g.push(PlannedRun {
-                kind,
-                sides: 4,
-                size_m: p.side_m,
-                protocol: None,
-                path: polygon(4, p.side_m, dir, true),
-                carry_back: false,
-            });
-        }
-        groups.push(g);
+    g
+}
+
+/// The square runs in direction `dir` (of run kind `kind`).
+fn square_runs(p: &super::spec::Protocols, dir: Direction, kind: RunKind) -> Vec<PlannedRun> {
+    let mut g = Vec::new();
+    for _ in 0..p.squares {
+        g.push(PlannedRun {
+            kind,
+            sides: 4,
+            size_m: p.side_m,
+            protocol: None,
+            path: polygon(4, p.side_m, dir, true),
+            carry_back: false,
+        });
     }
+    g
+}
+
+/// The CCW verification polygon runs.
+fn verification_runs(p: &super::spec::Protocols) -> Vec<PlannedRun> {
     let mut g = Vec::new();
     for _ in 0..p.verification {
         g.push(PlannedRun {
@@ -213,24 +246,7 @@ pub fn plan(spec: &SessionSpec) -> Vec<PlannedRun> {
             carry_back: false,
         });
     }
-    groups.push(g);
-    let mut out = Vec::new();
-    let mut left = spec.field.aborted_runs;
-    let mut k = 0;
-    for g in groups {
-        if left > 0 && !g.is_empty() {
-            out.push(aborted(k, p));
-            k += 1;
-            left -= 1;
-        }
-        out.extend(g);
-    }
-    while left > 0 {
-        out.push(aborted(k, p));
-        k += 1;
-        left -= 1;
-    }
-    out
+    g
 }
 
 /// Converts session seconds to ns since the epoch.
@@ -678,12 +694,24 @@ fn sample_imu(spec: &SessionSpec, d: &Drive) -> Vec<ImuSample> {
     let mut track = Track::new(&d.knots);
     let mut out = Vec::new();
     let mut prev_theta = d.knots.first().map_or(0.0, |k| k.pose.theta);
+    // The x and y axes' own noise and bias (their own stream: the z samples stay those of an
+    // unmounted IMU).
+    let mut axes = rng_for(spec.seed, Stream::GyroAxes);
+    let mounted = spec.mounting.imu_rpy_deg.is_some();
     for t in sample_times(g.rate_hz, end) {
         let theta = track.at(t).pose.theta;
         let rate = (theta - prev_theta) * g.rate_hz;
         prev_theta = theta;
         let (stamp_ns, log_time_ns) = stamps(spec, &mut timing, t);
         let noise = gauss(&mut rng, sd);
+        let body_xy = if mounted {
+            [
+                0.6 * g.bias_radps + gauss(&mut axes, sd),
+                -0.4 * g.bias_radps + gauss(&mut axes, sd),
+            ]
+        } else {
+            [0.0; 2]
+        };
         if spec.field.drop_prob > 0.0 && field.random::<f64>() < spec.field.drop_prob {
             continue;
         }
@@ -693,6 +721,7 @@ fn sample_imu(spec: &SessionSpec, d: &Drive) -> Vec<ImuSample> {
             yaw_rate: (1.0 + g.scale_error) * rate + g.bias_radps + noise,
             true_yaw_rate: rate,
             noise_sd: sd,
+            body_xy,
         });
     }
     out
@@ -706,12 +735,15 @@ fn sample_ground_truth(spec: &SessionSpec, d: &Drive) -> Vec<PoseSample> {
     let end = d.knots.last().map_or(0.0, |k| k.t);
     let mut track = Track::new(&d.knots);
     let mut out = Vec::new();
+    let [lx, ly] = spec.mounting.gt_lever_arm_m.unwrap_or([0.0; 2]);
     for t in sample_times(g.rate_hz, end) {
         let s = track.at(t);
         let (stamp_ns, log_time_ns) = stamps(spec, &mut timing, t);
+        // The sensor at its lever arm: p + R(θ)·l.
+        let (sn, cs) = s.pose.theta.sin_cos();
         let mut pose = Pose2 {
-            x: s.pose.x + gauss(&mut rng, g.position_sd_m),
-            y: s.pose.y + gauss(&mut rng, g.position_sd_m),
+            x: s.pose.x + cs * lx - sn * ly + gauss(&mut rng, g.position_sd_m),
+            y: s.pose.y + sn * lx + cs * ly + gauss(&mut rng, g.position_sd_m),
             theta: s.pose.theta + gauss(&mut rng, g.heading_sd_rad),
         };
         let dropped = g.dropout_prob > 0.0 && rng.random::<f64>() < g.dropout_prob;
