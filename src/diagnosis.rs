@@ -168,6 +168,25 @@ codes! {
     /// The wheels' and the gyro's yaw rates disagree by far more than a geometry error, or
     /// their ratio depends on the turn rate: the wheelbase multiplier absorbs slip.
     MultiplierAbsorbsSlip = "multiplier-absorbs-slip", Warning;
+    // --- GPS (distance scale E_s from NavSatFix)
+    /// The GPS topic has no fix at all (status −1 throughout): no E_s from it.
+    GpsNoFix = "gps-no-fix", Error;
+    /// GPS fixes with a NaN, infinite or out-of-range latitude, longitude or altitude were
+    /// dropped (an error when no fix is left).
+    GpsNonFinite = "gps-non-finite", Warning;
+    /// GPS messages without a fix (status < 0) were dropped; the others are used.
+    GpsFixesDropped = "gps-fixes-dropped", Info;
+    /// Too little GPS time or driving for E_s (at least 2 min and 50 m).
+    GpsTooShort = "gps-too-short", Warning;
+    /// The GPS positions do not move while the wheels do (frozen receiver, antenna not on
+    /// this robot): no E_s.
+    GpsStatic = "gps-static", Error;
+    /// The wheels' track and the GPS track do not match (best scale far from 1, fit
+    /// singular): no E_s.
+    GpsMismatch = "gps-mismatch", Error;
+    /// The GPS gave no E_s for another reason (pooled recordings, no wheel data over its
+    /// span); the message says which.
+    GpsUnestimated = "gps-unestimated", Warning;
 }
 
 impl fmt::Display for Code {

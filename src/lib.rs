@@ -7,6 +7,7 @@ pub mod design;
 pub mod diagnosis;
 pub mod estimate;
 pub mod fleet;
+pub mod gps_study;
 pub mod gyro_study;
 pub mod ingest;
 pub mod model;

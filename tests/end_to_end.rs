@@ -436,12 +436,14 @@ fn split(
             gyro: Some(a_g),
             truth: Some(a_p),
             reference: None,
+            gps: None,
         },
         Signals {
             wheels: b_w,
             gyro: Some(b_g),
             truth: Some(b_p),
             reference: None,
+            gps: None,
         },
     )
 }

@@ -16,6 +16,8 @@ pub struct Config {
     /// A moving pose reference (scan matcher, SLAM, VO, motion capture rigid body) for the
     /// trajectory method; its mounting on the robot is estimated.
     pub reference: Option<ReferenceConfig>,
+    /// A GPS receiver (`sensor_msgs/NavSatFix`) for the distance scale E_s.
+    pub gps: Option<GpsConfig>,
     #[serde(default)]
     pub segment: SegmentOverrides,
     #[serde(default)]
@@ -210,6 +212,26 @@ impl ReferenceConfig {
     }
 }
 
+/// `[gps]`: the NavSatFix topic (optional when there is exactly one) and the antenna.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GpsConfig {
+    pub topic: Option<String>,
+    /// Antenna position on the robot relative to the axle centre (x forward, y left), m.
+    #[serde(default)]
+    pub lever_arm_m: [f64; 2],
+    /// Position sd assumed for fixes without a covariance (`position_covariance_type` 0),
+    /// m. Only relative weights matter (the noise level is estimated); default: the median
+    /// of the fixes that have one, or equal weights.
+    pub sigma_m: Option<f64>,
+    /// Spacing of the heading correction's knots, s (default 60 with a gyro, 20 with the
+    /// wheels' heading).
+    pub heading_knot_s: Option<f64>,
+    /// Ignore the GPS (no E_s from it).
+    #[serde(default)]
+    pub disabled: bool,
+}
+
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentOverrides {
@@ -267,6 +289,28 @@ impl Config {
                     "[reference] latency_s = {}: must be within ±10 s",
                     r.latency_s
                 );
+            }
+        }
+        if let Some(g) = &cfg.gps {
+            if !g
+                .lever_arm_m
+                .iter()
+                .all(|v| v.is_finite() && v.abs() < 10.0)
+            {
+                anyhow::bail!(
+                    "[gps] lever_arm_m = {:?}: the antenna's position on the robot in m (x forward, y left), each within ±10 m",
+                    g.lever_arm_m
+                );
+            }
+            if let Some(s) = g.sigma_m {
+                if !(s.is_finite() && s > 0.0 && s < 1000.0) {
+                    anyhow::bail!("[gps] sigma_m = {s}: must be a positive sd in m");
+                }
+            }
+            if let Some(k) = g.heading_knot_s {
+                if !(k.is_finite() && (1.0..=3600.0).contains(&k)) {
+                    anyhow::bail!("[gps] heading_knot_s = {k}: must be 1 to 3600 s");
+                }
             }
         }
         if let Some(e) = &cfg.encoder {

@@ -118,7 +118,19 @@ enum Role {
     Gyro,
     Truth,
     Reference,
+    Gps,
 }
+
+/// The NavSatFix fields read (after the stamp).
+const GPS_FIELDS: [&str; 7] = [
+    "status.status",
+    "latitude",
+    "longitude",
+    "altitude",
+    "position_covariance[0]",
+    "position_covariance[4]",
+    "position_covariance_type",
+];
 
 struct Plan {
     role: Role,
@@ -210,6 +222,9 @@ pub fn extract(
     if let Some(t) = &roles.reference {
         notes.push(format!("moving reference: {} ({})", t.topic, t.reason));
     }
+    if let Some(g) = &roles.gps {
+        notes.push(format!("GPS: {} ({})", g.topic, g.reason));
+    }
 
     // Plans per connection.
     let time = cfg.time.source;
@@ -233,6 +248,12 @@ pub fn extract(
             Some((
                 Role::Gyro,
                 vec![roles.gyro.as_ref().unwrap().rate.clone()],
+                None,
+            ))
+        } else if roles.gps.as_ref().is_some_and(|g| g.topic == c.topic) {
+            Some((
+                Role::Gps,
+                GPS_FIELDS.iter().map(|s| s.to_string()).collect(),
                 None,
             ))
         } else if let Some(t) = roles.reference.as_ref().filter(|t| t.topic == c.topic) {
@@ -284,6 +305,8 @@ pub fn extract(
     let mut gyro = GyroTrack::default();
     let mut truth_raw: Vec<(i64, f64, f64, f64)> = Vec::new();
     let mut ref_raw: Vec<(i64, f64, f64, f64)> = Vec::new();
+    let mut gps_raw: Vec<(i64, [f64; 5])> = Vec::new();
+    let (mut gps_msgs, mut gps_no_fix, mut gps_non_finite) = (0usize, 0usize, 0usize);
     let mut missing = HashMap::<&'static str, u64>::new();
     let mut bad = 0u64;
     let mut first_error: Option<String> = None;
@@ -352,6 +375,33 @@ pub fn extract(
                 }
                 None => *missing.entry("gyro").or_default() += 1,
             },
+            Role::Gps => {
+                gps_msgs += 1;
+                let status = as_i64(&v[0]);
+                let vals: Option<Vec<f64>> = v[1..].iter().map(as_f64).collect();
+                match (status, vals) {
+                    (Some(s), _) if s < 0 => gps_no_fix += 1,
+                    (Some(_), Some(vals)) => {
+                        let fix = crate::model::geodesy::Geodetic::new(vals[0], vals[1], vals[2]);
+                        if !fix.is_valid() {
+                            gps_non_finite += 1;
+                        } else {
+                            // position_covariance is ENU, row-major; type 0: unknown.
+                            let known = vals[5] > 0.0;
+                            let var = |x: f64| {
+                                if known && x.is_finite() && x > 0.0 {
+                                    x
+                                } else {
+                                    f64::NAN
+                                }
+                            };
+                            gps_raw
+                                .push((t, [vals[0], vals[1], vals[2], var(vals[3]), var(vals[4])]));
+                        }
+                    }
+                    _ => *missing.entry("GPS").or_default() += 1,
+                }
+            }
             Role::Truth | Role::Reference => {
                 let vals: Option<Vec<f64>> = v.iter().map(as_f64).collect();
                 let (sink, what) = if p.role == Role::Truth {
@@ -503,6 +553,39 @@ pub fn extract(
             yaw: idx.iter().map(|&i| ref_raw[i].3 * yaw_k).collect(),
         })
     });
+    // GPS: fixes in time order, with what was dropped.
+    let gps = roles.gps.as_ref().map(|g| {
+        let t: Vec<i64> = gps_raw.iter().map(|s| s.0).collect();
+        let (idx, back) = sort_by_time(&t);
+        if back > 0 {
+            warnings.push(warn(
+                Code::StampsOutOfOrder,
+                format!(
+                    "GPS stamps on {} went backwards {back} time(s); put in time order",
+                    g.topic
+                ),
+            ));
+        }
+        let col = |k: usize| idx.iter().map(|&i| gps_raw[i].1[k]).collect::<Vec<f64>>();
+        crate::signals::GpsTrack {
+            t_ns: idx.iter().map(|&i| gps_raw[i].0).collect(),
+            lat_deg: col(0),
+            lon_deg: col(1),
+            alt_m: col(2),
+            var_east: col(3),
+            var_north: col(4),
+            topic: g.topic.clone(),
+            files: rec
+                .files_with_topic(&g.topic)
+                .iter()
+                .map(|&i| rec.files[i].display().to_string())
+                .collect::<Vec<_>>()
+                .join(" + "),
+            messages: gps_msgs,
+            no_fix: gps_no_fix,
+            non_finite: gps_non_finite,
+        }
+    });
     let clock_offsets = match (&roles.ground_truth, truth.as_mut()) {
         (Some(tr), Some(track)) => clock_offset(
             rec,
@@ -530,6 +613,7 @@ pub fn extract(
             gyro,
             truth,
             reference,
+            gps,
         },
         roles,
         notes,

@@ -55,7 +55,8 @@ pub struct GyroEstimate {
     pub e_d: f64,
     pub e_b_ci95: [f64; 2],
     pub e_d_ci95: [f64; 2],
-    /// Distance scale the parameters use: 1, or E_s from straight legs against ground truth.
+    /// Distance scale the parameters use: 1, or E_s from straight legs against ground truth
+    /// or from GPS (`scale.source`).
     pub e_s_assumed: f64,
     pub intervals_used: usize,
     /// Intervals left out: outliers of the fit and intervals with a data gap.
@@ -556,8 +557,17 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
             ));
         }
     }
-    if e_s == 1.0 {
-        how.push_str("; E_s = 1 assumed (the gyro sees E_b/E_s)");
+    match x.scale {
+        None => how.push_str("; E_s = 1 assumed (the gyro sees E_b/E_s)"),
+        Some(s) => how.push_str(&format!(
+            "; E_s = {:.5} from {} (the gyro sees E_b/E_s; E_s's own interval is in `scale`)",
+            s.e_s,
+            match s.source {
+                "gps" => "the GPS track",
+                "ground_truth" => "straight legs against ground truth",
+                other => other,
+            }
+        )),
     }
     match clock {
         Some(tau) if tau.abs() > 1e-3 => how.push_str(&format!(

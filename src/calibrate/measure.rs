@@ -20,6 +20,8 @@ pub struct Signals {
     pub truth: Option<PoseTrack>,
     /// A moving pose reference for the trajectory method (mounting unknown), in time order.
     pub reference: Option<PoseTrack>,
+    /// GPS fixes (`[gps]`, or the only NavSatFix topic).
+    pub gps: Option<crate::signals::GpsTrack>,
 }
 
 /// The gyro is integrated this far into the stops around a run, ns.

@@ -4,6 +4,7 @@
 
 pub mod config;
 pub mod extract;
+pub mod gps_method;
 pub mod gyro_method;
 pub mod measure;
 pub mod measurements;

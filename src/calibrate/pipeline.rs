@@ -62,6 +62,8 @@ pub struct Options {
     pub prior_k: Option<NoiseConstants>,
     /// The trajectory method's reference (None: the method is not run).
     pub trajectory: Option<TrajectoryReference>,
+    /// How a GPS is used for E_s (antenna lever arm, weights, heading knots).
+    pub gps: super::gps_method::GpsOptions,
 }
 
 impl Options {
@@ -76,6 +78,7 @@ impl Options {
             estimate: true,
             prior_k: None,
             trajectory: None,
+            gps: Default::default(),
         }
     }
 }
@@ -103,8 +106,11 @@ pub struct Calibration {
     pub trajectory: Option<TrajectoryEstimate>,
     /// Pairwise E_b/E_d agreement of the methods that produced estimates.
     pub agreement: Vec<Agreement>,
-    /// Distance scale E_s (None without straight legs measured at both ends).
+    /// Distance scale E_s: from straight legs against ground truth, else from GPS (None
+    /// without either).
     pub scale: Option<ScaleEstimate>,
+    /// E_s from GPS when a GPS track gave one (also when ground truth's legs are `scale`).
+    pub gps_scale: Option<ScaleEstimate>,
     /// The gyro method: wheels against the gyro over any driving (None without a gyro).
     pub gyro: Option<super::gyro_method::GyroEstimate>,
     pub warnings: Vec<Diagnosis>,
@@ -129,6 +135,7 @@ impl Calibration {
             trajectory: None,
             agreement: Vec::new(),
             scale: None,
+            gps_scale: None,
             gyro: None,
             warnings: Vec::new(),
         }
@@ -161,6 +168,26 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         return Calibration::assemble(m, Estimates::default(), Verification::default());
     }
     let mut e = estimate(&m, opt);
+    // E_s from GPS (with the gyro's heading and the standstill bias): the scale when no
+    // straight legs against ground truth measured one. Before the gyro method, whose
+    // parameters carry E_s.
+    let gps_scale = super::gps_method::estimate(
+        &super::gps_method::Inputs {
+            signals: s,
+            segmentation: &m.segmentation,
+            bias: m.gyro_bias.as_ref(),
+            gyro_scale_error: m
+                .gyro_scale
+                .as_ref()
+                .filter(|g| g.applied)
+                .map_or(0.0, |g| g.scale_error),
+        },
+        opt,
+        &mut e.warnings,
+    );
+    if e.scale.is_none() {
+        e.scale = gps_scale.clone();
+    }
     // The gyro method reads the gyro and wheel tracks over all driving (not only the runs),
     // with the bias and gyro scale the measure step found.
     e.gyro = super::gyro_method::estimate(
@@ -175,7 +202,9 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
         &mut e.warnings,
     );
     let v = verify(&m, &e, opt);
-    Calibration::assemble(m, e, v)
+    let mut c = Calibration::assemble(m, e, v);
+    c.gps_scale = gps_scale;
+    c
 }
 
 impl Calibration {
@@ -199,6 +228,7 @@ impl Calibration {
             trajectory: e.trajectory,
             agreement: v.agreement,
             scale: e.scale,
+            gps_scale: None,
             gyro: e.gyro,
             warnings,
         }

@@ -287,6 +287,7 @@ pub fn json_report(
         "gyro_scale": c.gyro_scale,
         "nonsystematic": c.nonsystematic,
         "scale": c.scale,
+        "gps_scale": c.gps_scale,
         "methods": {
             "umbmark": method_json(&c.umbmark),
             "heading": method_json(&c.heading),
@@ -509,13 +510,19 @@ fn systematic_text(s: &mut String, c: &Calibration) {
     }
     match &c.scale {
         Some(sc) => {
+            let from = match &sc.gps {
+                Some(g) => format!(
+                    "GPS {}: {} fixes over {:.0} s, {:.0} m of driving",
+                    g.topic, g.fixes_used, g.span_s, g.travel_m
+                ),
+                None => format!("{} straight legs", sc.legs_used),
+            };
             let _ = writeln!(
                 s,
-                "  {:<8} {:>9.5} {:>22}  (distance scale E_s = true mean wheel radius / used; {} straight legs)",
+                "  {:<8} {:>9.5} {:>22}  (distance scale E_s = true mean wheel radius / used; {from})",
                 "E_s",
                 sc.e_s,
                 fmt_ci(sc.e_s_ci95, 5),
-                sc.legs_used
             );
             let _ = writeln!(s, "  E_s interval: {}", sc.uncertainty);
         }

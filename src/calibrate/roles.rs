@@ -44,6 +44,12 @@ pub struct TruthRole {
     pub reason: String,
 }
 
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GpsRole {
+    pub topic: String,
+    pub reason: String,
+}
+
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Roles {
     pub encoder: Option<EncoderRole>,
@@ -51,6 +57,8 @@ pub struct Roles {
     pub ground_truth: Option<TruthRole>,
     /// Moving pose reference for the trajectory method.
     pub reference: Option<TruthRole>,
+    /// GPS receiver (sensor_msgs/NavSatFix).
+    pub gps: Option<GpsRole>,
 }
 
 /// `pkg/msg/Type` and `pkg/Type` → `pkg/Type`.
@@ -277,12 +285,55 @@ pub fn assign(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Roles> {
         }
         None => auto_encoder(topics, truth_topic.as_deref())?,
     };
+    let gps = gps_role(topics, cfg)?;
     Ok(Roles {
         encoder,
         gyro,
         ground_truth,
         reference,
+        gps,
     })
+}
+
+/// The GPS: `[gps] topic`, else the only sensor_msgs/NavSatFix topic.
+fn gps_role(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Option<GpsRole>> {
+    let c = cfg.gps.as_ref();
+    if c.is_some_and(|c| c.disabled) {
+        return Ok(None);
+    }
+    if let Some(name) = c.and_then(|c| c.topic.as_deref()) {
+        let t = topics
+            .iter()
+            .find(|t| t.name == name)
+            .ok_or_else(|| missing_topic("gps", name, topics))?;
+        if short_type(&t.msgtype) != "sensor_msgs/NavSatFix" {
+            anyhow::bail!(
+                "[gps] topic {} has type {}: odocal reads sensor_msgs/NavSatFix (latitude, longitude, status, position_covariance)",
+                t.name,
+                t.msgtype
+            );
+        }
+        return Ok(Some(GpsRole {
+            topic: t.name.clone(),
+            reason: "config [gps]".into(),
+        }));
+    }
+    let cands: Vec<&TopicInfo> = topics
+        .iter()
+        .filter(|t| short_type(&t.msgtype) == "sensor_msgs/NavSatFix")
+        .collect();
+    match cands.as_slice() {
+        [] => Ok(None),
+        [t] => Ok(Some(GpsRole {
+            topic: t.name.clone(),
+            reason: "the only sensor_msgs/NavSatFix topic".into(),
+        })),
+        many => Err(ambiguous(
+            "GPS",
+            many,
+            &format!("  [gps]\n  topic = \"{}\"", many[0].name),
+        )),
+    }
 }
 
 /// A pose role named in the config (`[ground_truth]` or `[reference]`): the topic must exist;
@@ -491,6 +542,35 @@ mod tests {
             ..info("/arm", "sensor_msgs/JointState", None)
         }]);
         assert!(m.contains("j7 and 4 more"), "{m}");
+    }
+
+    #[test]
+    fn gps_is_the_only_navsatfix_or_the_configured_one() {
+        let mut topics = vec![
+            topic(
+                "/joint_states",
+                "sensor_msgs/msg/JointState",
+                Some(&["left_wheel_joint", "right_wheel_joint"]),
+            ),
+            topic("/gps/fix", "sensor_msgs/msg/NavSatFix", None),
+        ];
+        let r = assign(&topics, &Config::default()).unwrap();
+        assert_eq!(r.gps.unwrap().topic, "/gps/fix");
+        topics.push(topic("/gnss2/fix", "sensor_msgs/NavSatFix", None));
+        let e = assign(&topics, &Config::default()).unwrap_err().to_string();
+        assert!(e.contains("/gnss2/fix") && e.contains("[gps]"), "{e}");
+        let cfg =
+            Config::parse("[gps]\ntopic = \"/gnss2/fix\"\nlever_arm_m = [0.2, 0.0]\n").unwrap();
+        assert_eq!(
+            assign(&topics, &cfg).unwrap().gps.unwrap().topic,
+            "/gnss2/fix"
+        );
+        let cfg = Config::parse("[gps]\ntopic = \"/joint_states\"\n").unwrap();
+        assert!(assign(&topics, &cfg)
+            .unwrap_err()
+            .to_string()
+            .contains("NavSatFix"));
+        assert!(Config::parse("[gps]\nlever_arm_m = [1e9, 0.0]\n").is_err());
     }
 
     #[test]

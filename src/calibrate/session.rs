@@ -40,6 +40,14 @@ pub fn options(cfg: &Config) -> Options {
         (Some(k), None) | (None, Some(k)) => Some(crate::model::execute::NoiseConstants::equal(k)),
         (None, None) => None,
     };
+    if let Some(g) = &cfg.gps {
+        // The antenna's lever arm: from the config (a tf-based one would be set here).
+        o.gps = super::gps_method::GpsOptions {
+            lever_arm_m: g.lever_arm_m,
+            sigma_m: g.sigma_m,
+            heading_knot_s: g.heading_knot_s,
+        };
+    }
     o
 }
 
@@ -180,6 +188,7 @@ pub fn pool(mut parts: Vec<Loaded>) -> Loaded {
     .flatten()
     .collect();
     let mut out = parts.remove(0);
+    let mut gps_dropped = false;
     for p in parts {
         let end = last_time(&out.signals);
         let start = first_time(&p.signals);
@@ -219,6 +228,12 @@ pub fn pool(mut parts: Vec<Loaded>) -> Loaded {
                 t @ None => *t = Some(pt),
             }
         }
+        // GPS tracks of different recordings are not one track (the robot may have been
+        // carried between them, and each has its own first fix): not pooled.
+        if p.signals.gps.is_some() || out.signals.gps.is_some() {
+            gps_dropped = true;
+            out.signals.gps = None;
+        }
         match (&mut out.signals.reference, p.signals.reference) {
             (Some(t), Some(pt)) => {
                 t.t_ns.extend(pt.t_ns.iter().map(|v| v + shift));
@@ -237,6 +252,12 @@ pub fn pool(mut parts: Vec<Loaded>) -> Loaded {
         out.data_loss |= p.data_loss;
     }
     out.warnings.extend(role_notes);
+    if gps_dropped {
+        out.warnings.push(warn(
+            Code::GpsUnestimated,
+            "GPS not used: recordings pooled into one analysis are not one GPS track (the robot may have been carried between them); calibrate them one by one with --each for E_s from each",
+        ));
+    }
     out
 }
 

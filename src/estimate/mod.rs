@@ -10,6 +10,7 @@
 //! All factor estimates are **belief-relative** (math.md §3.2): apply them with
 //! [`crate::model::WheelParams::corrected`].
 
+pub mod gps;
 pub mod gyro;
 pub mod heading;
 pub mod legs;

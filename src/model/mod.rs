@@ -6,6 +6,7 @@
 
 pub mod covariance;
 pub mod execute;
+pub mod geodesy;
 pub mod geometry;
 pub mod odometry;
 pub mod path;

@@ -30,6 +30,16 @@ const IMU: &str = "std_msgs/Header header\ngeometry_msgs/Quaternion orientation\
 const ODOMETRY: &str = "std_msgs/Header header\nstring child_frame_id\n\
                         geometry_msgs/PoseWithCovariance pose\n\
                         geometry_msgs/TwistWithCovariance twist\n";
+const NAV_SAT_STATUS: &str = "int8 STATUS_NO_FIX=-1\nint8 STATUS_FIX=0\nint8 STATUS_SBAS_FIX=1\n\
+                              int8 STATUS_GBAS_FIX=2\nint8 status\nuint16 SERVICE_GPS=1\n\
+                              uint16 SERVICE_GLONASS=2\nuint16 SERVICE_COMPASS=4\n\
+                              uint16 SERVICE_GALILEO=8\nuint16 service\n";
+const NAV_SAT_FIX: &str = "std_msgs/Header header\nsensor_msgs/NavSatStatus status\n\
+                           float64 latitude\nfloat64 longitude\nfloat64 altitude\n\
+                           float64[9] position_covariance\n\
+                           uint8 COVARIANCE_TYPE_UNKNOWN=0\nuint8 COVARIANCE_TYPE_APPROXIMATED=1\n\
+                           uint8 COVARIANCE_TYPE_DIAGONAL_KNOWN=2\nuint8 COVARIANCE_TYPE_KNOWN=3\n\
+                           uint8 position_covariance_type\n";
 const TF_MESSAGE: &str = "geometry_msgs/TransformStamped[] transforms\n";
 
 /// Own `.msg` text of a built-in type (`pkg/msg/Type` or `pkg/Type`) for a dialect.
@@ -68,6 +78,8 @@ pub fn builtin(msgtype: &str, dialect: Dialect) -> Option<&'static str> {
         "geometry_msgs/msg/TransformStamped" => TRANSFORM_STAMPED,
         "sensor_msgs/msg/JointState" => JOINT_STATE,
         "sensor_msgs/msg/Imu" => IMU,
+        "sensor_msgs/msg/NavSatStatus" => NAV_SAT_STATUS,
+        "sensor_msgs/msg/NavSatFix" => NAV_SAT_FIX,
         "nav_msgs/msg/Odometry" => ODOMETRY,
         "tf2_msgs/msg/TFMessage" => TF_MESSAGE,
         _ => return None,
@@ -105,6 +117,8 @@ pub const BUILTIN_TYPES: &[&str] = &[
     "geometry_msgs/msg/TransformStamped",
     "sensor_msgs/msg/JointState",
     "sensor_msgs/msg/Imu",
+    "sensor_msgs/msg/NavSatStatus",
+    "sensor_msgs/msg/NavSatFix",
     "nav_msgs/msg/Odometry",
     "tf2_msgs/msg/TFMessage",
 ];

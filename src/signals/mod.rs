@@ -35,6 +35,37 @@ pub struct PoseTrack {
     pub yaw: Vec<f64>,
 }
 
+/// GPS fixes (`sensor_msgs/NavSatFix`) with a fix and finite coordinates, sorted by time,
+/// and what was dropped.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GpsTrack {
+    pub t_ns: Vec<i64>,
+    pub lat_deg: Vec<f64>,
+    pub lon_deg: Vec<f64>,
+    pub alt_m: Vec<f64>,
+    /// The fix's own east and north variance, m² (NaN when the receiver gives none).
+    pub var_east: Vec<f64>,
+    pub var_north: Vec<f64>,
+    /// The topic and the file(s) it came from (for messages).
+    pub topic: String,
+    pub files: String,
+    /// Messages read from the topic.
+    pub messages: usize,
+    /// Dropped: status < 0 (no fix).
+    pub no_fix: usize,
+    /// Dropped: a latitude, longitude or altitude that is NaN, infinite or out of range.
+    pub non_finite: usize,
+}
+
+impl GpsTrack {
+    pub fn len(&self) -> usize {
+        self.t_ns.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.t_ns.is_empty()
+    }
+}
+
 impl WheelTrack {
     pub fn len(&self) -> usize {
         self.t_ns.len()

@@ -38,6 +38,78 @@ use std::f64::consts::TAU;
 use std::io::{Seek, Write};
 use std::path::Path;
 
+/// Topic and frame of the GPS receiver.
+pub const GPS_TOPIC: &str = "/gps/fix";
+pub const GPS_FRAME: &str = "gps";
+pub const GPS_TYPE: &str = "sensor_msgs/msg/NavSatFix";
+
+/// A GPS receiver on the robot: `sensor_msgs/NavSatFix` on [`GPS_TOPIC`]. The simulated
+/// world's x, y are east, north of `origin`; the antenna's error is white (per axis and fix)
+/// plus a first-order Gauss–Markov term per axis (multipath: a wander over tens of seconds).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct GpsSpec {
+    pub rate_hz: f64,
+    /// White noise sd per axis, m.
+    pub white_sd_m: f64,
+    /// Gauss–Markov sd per axis, m, and its correlation time, s.
+    pub markov_sd_m: f64,
+    pub markov_tau_s: f64,
+    /// Antenna position on the robot (x forward, y left), m.
+    pub antenna_m: [f64; 2],
+    /// Probability that a fix is not published.
+    pub dropout_prob: f64,
+    /// Latitude, longitude (degrees) and ellipsoidal height (m) of the world origin.
+    pub origin: [f64; 3],
+    /// Publish `position_covariance` (type DIAGONAL_KNOWN: white + correlated variance);
+    /// false: type UNKNOWN, zeros.
+    pub covariance: bool,
+    pub fault: GpsFault,
+}
+
+/// Receiver faults for the bad-input tests.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GpsFault {
+    None,
+    /// Status −1 (no fix) in every message, latitude and longitude NaN.
+    NoFix,
+    /// Every `n`th fix has NaN latitude and longitude (status still "fix").
+    NanEvery(u32),
+    /// The position never moves from the first fix.
+    Frozen,
+}
+
+impl Default for GpsSpec {
+    fn default() -> Self {
+        GpsSpec {
+            rate_hz: 5.0,
+            white_sd_m: 0.8,
+            markov_sd_m: 0.7,
+            markov_tau_s: 60.0,
+            antenna_m: [0.0, 0.0],
+            dropout_prob: 0.01,
+            origin: [48.137_154, 11.576_124, 520.0],
+            covariance: true,
+            fault: GpsFault::None,
+        }
+    }
+}
+
+/// One NavSatFix as published.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GpsSample {
+    pub stamp_ns: u64,
+    pub log_time_ns: u64,
+    pub status: i8,
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+    pub alt_m: f64,
+    pub covariance: [f64; 9],
+    pub covariance_type: u8,
+    /// True antenna position (east, north), m.
+    pub true_enu: [f64; 2],
+}
+
 /// Topic of the reference sensor.
 pub const REFERENCE_TOPIC: &str = "/reference/pose";
 pub const REFERENCE_FRAME: &str = "odom";
@@ -86,6 +158,12 @@ pub struct FreeDriveSpec {
     /// A controller deadband: when stopping, the wheels come to rest once both are slower
     /// than 1 cm/s (false: the first-order lag decays until 1e-4, a creep of seconds).
     pub deadband: bool,
+    /// True distance scale E_s: both true radii are the Borenstein radii × this (the
+    /// wheelbase kept). 1 = no scale error.
+    pub e_s: f64,
+    /// A GPS receiver on `/gps/fix` (None: none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gps: Option<GpsSpec>,
 }
 
 /// Effective wheelbase of a skid-steer robot: b_eff = b·(base + per_radps·|ω|).
@@ -134,13 +212,20 @@ impl Default for FreeDriveSpec {
             initial_standstill_s: 1.0,
             skid: None,
             deadband: false,
+            e_s: 1.0,
+            gps: None,
         }
     }
 }
 
 impl FreeDriveSpec {
     pub fn truth_wheels(&self) -> WheelParams {
-        WheelParams::from_factors(&self.geometry, self.factors)
+        let t = WheelParams::from_factors(&self.geometry, self.factors);
+        WheelParams {
+            r_right: t.r_right * self.e_s,
+            r_left: t.r_left * self.e_s,
+            ..t
+        }
     }
 
     /// The true parameters the trajectory method estimates.
@@ -200,6 +285,26 @@ impl FreeDriveSpec {
                 ));
             }
         }
+        pos(self.e_s, "E_s")?;
+        if let Some(g) = &self.gps {
+            pos(g.rate_hz, "GPS rate")?;
+            if g.rate_hz > 100.0 {
+                return Err(SpecError::Invalid("GPS rate must be ≤ 100 Hz"));
+            }
+            nonneg(g.white_sd_m, "GPS white noise")?;
+            nonneg(g.markov_sd_m, "GPS correlated noise")?;
+            pos(g.markov_tau_s, "GPS correlation time")?;
+            probability(g.dropout_prob, "GPS dropout probability")?;
+            if !(g.antenna_m.iter().all(|v| v.is_finite())
+                && g.origin[0].abs() < 89.0
+                && g.origin[1].abs() <= 180.0
+                && g.origin[2].is_finite())
+            {
+                return Err(SpecError::Invalid(
+                    "GPS antenna must be finite and the origin a latitude within ±89°, a longitude within ±180°",
+                ));
+            }
+        }
         if let Some(k) = &self.skid {
             pos(k.base, "skid base factor")?;
             nonneg(k.per_radps, "skid factor per rad/s")?;
@@ -230,6 +335,8 @@ pub struct FreeDrive {
     pub imu: Vec<ImuSample>,
     /// (start, end) of each hand move, s since the start.
     pub hand_moves_s: Vec<(f64, f64)>,
+    /// GPS fixes (empty without `spec.gps`).
+    pub gps: Vec<GpsSample>,
 }
 
 fn gauss<R: Rng>(rng: &mut R, sd: f64) -> f64 {
@@ -247,6 +354,25 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
     let mut sensor = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x5E05_0002);
     let mut enc = Pcg64Mcg::seed_from_u64(spec.seed ^ 0xE1C0_0003);
     let mut gyro_rng = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x6170_0004);
+    let mut gps_rng = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x6B50_0005);
+    let gps_frame = spec.gps.map(|g| {
+        crate::model::geodesy::EnuFrame::new(crate::model::geodesy::Geodetic::new(
+            g.origin[0],
+            g.origin[1],
+            g.origin[2],
+        ))
+    });
+    let mut gps = Vec::new();
+    let mut next_gps = 0u64;
+    // Gauss–Markov state per axis, started from its stationary distribution.
+    let mut gm = match &spec.gps {
+        Some(g) => [
+            gauss(&mut gps_rng, g.markov_sd_m),
+            gauss(&mut gps_rng, g.markov_sd_m),
+        ],
+        None => [0.0, 0.0],
+    };
+    let mut frozen: Option<(f64, f64, f64)> = None;
     let belief = WheelParams::nominal(&spec.geometry);
     let truth = spec.truth_wheels();
     let n_ticks = spec.geometry.ticks_per_rev;
@@ -397,6 +523,67 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
             true_robot.push(p);
             next_ref += 1;
         }
+        if let (Some(g), Some(frame)) = (&spec.gps, &gps_frame) {
+            let phi = (-1.0 / (g.rate_hz * g.markov_tau_s)).exp();
+            while (next_gps as f64) / g.rate_hz <= t1 + 1e-12 {
+                let ts = next_gps as f64 / g.rate_hz;
+                next_gps += 1;
+                let f = ((ts - t0) / dt).clamp(0.0, 1.0);
+                let (p, _, _) = state_at(f);
+                let a = p.compose(&Pose2::new(g.antenna_m[0], g.antenna_m[1], 0.0));
+                if ts > 0.0 {
+                    let innov = (1.0 - phi * phi).sqrt() * g.markov_sd_m;
+                    gm = [
+                        phi * gm[0] + gauss(&mut gps_rng, innov),
+                        phi * gm[1] + gauss(&mut gps_rng, innov),
+                    ];
+                }
+                let e = a.x + gm[0] + gauss(&mut gps_rng, g.white_sd_m);
+                let n = a.y + gm[1] + gauss(&mut gps_rng, g.white_sd_m);
+                if gps_rng.random::<f64>() < g.dropout_prob {
+                    continue;
+                }
+                let geo = frame.geodetic([e, n, 0.0]);
+                let (mut lat, mut lon, alt) = (geo.lat_deg, geo.lon_deg, geo.alt_m);
+                let mut status = 0i8;
+                match g.fault {
+                    GpsFault::None => {}
+                    GpsFault::NoFix => {
+                        status = -1;
+                        lat = f64::NAN;
+                        lon = f64::NAN;
+                    }
+                    GpsFault::NanEvery(k) => {
+                        if k > 0 && (gps.len() as u64 + 1).is_multiple_of(k as u64) {
+                            lat = f64::NAN;
+                            lon = f64::NAN;
+                        }
+                    }
+                    GpsFault::Frozen => {
+                        let fz = *frozen.get_or_insert((lat, lon, alt));
+                        lat = fz.0;
+                        lon = fz.1;
+                    }
+                }
+                let var = g.white_sd_m.powi(2) + g.markov_sd_m.powi(2);
+                let stamp = to_ns(ts);
+                gps.push(GpsSample {
+                    stamp_ns: stamp,
+                    log_time_ns: stamp + 3_000_000,
+                    status,
+                    lat_deg: lat,
+                    lon_deg: lon,
+                    alt_m: alt,
+                    covariance: if g.covariance {
+                        [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, 4.0 * var]
+                    } else {
+                        [0.0; 9]
+                    },
+                    covariance_type: if g.covariance { 2 } else { 0 },
+                    true_enu: [a.x, a.y],
+                });
+            }
+        }
         if let Some(g) = &spec.gyro {
             // The rate averaged over the sample period ending at the sample (an IMU's
             // anti-aliased output), so Σ z / rate telescopes to the true heading change.
@@ -432,6 +619,7 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
         true_robot,
         imu,
         hand_moves_s,
+        gps,
     }
 }
 
@@ -471,7 +659,39 @@ impl FreeDrive {
             gyro,
             truth: None,
             reference: (!reference.is_empty()).then_some(reference),
+            gps: self.gps_track(),
         }
+    }
+
+    /// The GPS as a recording's extraction gives it (fixes without a fix or with NaN
+    /// coordinates dropped and counted; None without a GPS).
+    pub fn gps_track(&self) -> Option<crate::signals::GpsTrack> {
+        self.spec.gps?;
+        let mut t = crate::signals::GpsTrack {
+            topic: GPS_TOPIC.into(),
+            files: "(simulated)".into(),
+            messages: self.gps.len(),
+            ..Default::default()
+        };
+        for s in &self.gps {
+            if s.status < 0 {
+                t.no_fix += 1;
+                continue;
+            }
+            if !crate::model::geodesy::Geodetic::new(s.lat_deg, s.lon_deg, s.alt_m).is_valid() {
+                t.non_finite += 1;
+                continue;
+            }
+            let known = s.covariance_type > 0;
+            let var = |x: f64| if known && x > 0.0 { x } else { f64::NAN };
+            t.t_ns.push(s.stamp_ns as i64);
+            t.lat_deg.push(s.lat_deg);
+            t.lon_deg.push(s.lon_deg);
+            t.alt_m.push(s.alt_m);
+            t.var_east.push(var(s.covariance[0]));
+            t.var_north.push(var(s.covariance[4]));
+        }
+        Some(t)
     }
 
     /// Intervals as the recording path builds them (latency taken as known: `o.latency_s`).
@@ -516,6 +736,16 @@ impl FreeDrive {
             )?;
             Some(w.add_channel(s, super::mcap_out::IMU_TOPIC, "cdr", &meta)?)
         };
+        let ch_gps = if self.gps.is_empty() {
+            None
+        } else {
+            let s = w.add_schema(
+                GPS_TYPE,
+                "ros2msg",
+                ros::nav_sat_fix_definition().as_bytes(),
+            )?;
+            Some(w.add_channel(s, GPS_TOPIC, "cdr", &meta)?)
+        };
         let mut order: Vec<(u64, u8, usize)> = Vec::new();
         order.extend(
             self.joints
@@ -535,9 +765,46 @@ impl FreeDrive {
                 .enumerate()
                 .map(|(i, s)| (s.log_time_ns, 2, i)),
         );
+        order.extend(
+            self.gps
+                .iter()
+                .enumerate()
+                .map(|(i, s)| (s.log_time_ns, 3, i)),
+        );
         order.sort_unstable();
-        let mut seq = [0u32; 3];
+        let mut seq = [0u32; 4];
         for (log_time, topic, i) in order {
+            if topic == 3 {
+                let Some(ch) = ch_gps else { continue };
+                let s = &self.gps[i];
+                let m = ros::NavSatFix {
+                    header: ros::Header {
+                        stamp: ros::Time::from_ns(s.stamp_ns),
+                        frame_id: GPS_FRAME.into(),
+                    },
+                    status: ros::NavSatStatus {
+                        status: s.status,
+                        service: 1,
+                    },
+                    latitude: s.lat_deg,
+                    longitude: s.lon_deg,
+                    altitude: s.alt_m,
+                    position_covariance: s.covariance,
+                    position_covariance_type: s.covariance_type,
+                };
+                let data = ros::encode(&m).context("CDR encoding")?;
+                seq[3] += 1;
+                w.write_to_known_channel(
+                    &mcap::records::MessageHeader {
+                        channel_id: ch,
+                        sequence: seq[3],
+                        log_time,
+                        publish_time: log_time,
+                    },
+                    &data,
+                )?;
+                continue;
+            }
             let (channel_id, data) = match (topic, ch_ref, ch_imu) {
                 (0, _, _) => (ch_joint, ros::encode(&joint_state(&self.joints[i]))),
                 (1, Some(ch), _) => {

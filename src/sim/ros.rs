@@ -96,6 +96,25 @@ pub struct PoseStamped {
     pub pose: Pose,
 }
 
+/// sensor_msgs/msg/NavSatStatus.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct NavSatStatus {
+    pub status: i8,
+    pub service: u16,
+}
+
+/// sensor_msgs/msg/NavSatFix.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct NavSatFix {
+    pub header: Header,
+    pub status: NavSatStatus,
+    pub latitude: f64,
+    pub longitude: f64,
+    pub altitude: f64,
+    pub position_covariance: [f64; 9],
+    pub position_covariance_type: u8,
+}
+
 /// Encodes a message as a ROS 2 CDR payload (with the `00 01 00 00` header).
 pub fn encode<T: Serialize>(msg: &T) -> Result<Vec<u8>, cdr::Error> {
     cdr::serialize::<_, _, cdr::CdrLe>(msg, cdr::Infinite)
@@ -146,6 +165,27 @@ pub fn imu_definition() -> String {
             ("builtin_interfaces/Time", TIME),
             ("geometry_msgs/Quaternion", QUATERNION),
             ("geometry_msgs/Vector3", VECTOR3),
+        ],
+    )
+}
+
+/// Full `ros2msg` schema text of sensor_msgs/msg/NavSatFix (with its constants, as the
+/// upstream definition has them).
+pub fn nav_sat_fix_definition() -> String {
+    concat(
+        "std_msgs/Header header\nsensor_msgs/NavSatStatus status\nfloat64 latitude\nfloat64 longitude\n\
+         float64 altitude\nfloat64[9] position_covariance\nuint8 COVARIANCE_TYPE_UNKNOWN=0\n\
+         uint8 COVARIANCE_TYPE_APPROXIMATED=1\nuint8 COVARIANCE_TYPE_DIAGONAL_KNOWN=2\n\
+         uint8 COVARIANCE_TYPE_KNOWN=3\nuint8 position_covariance_type\n",
+        &[
+            ("std_msgs/Header", HEADER),
+            ("builtin_interfaces/Time", TIME),
+            (
+                "sensor_msgs/NavSatStatus",
+                "int8 STATUS_NO_FIX=-1\nint8 STATUS_FIX=0\nint8 STATUS_SBAS_FIX=1\nint8 STATUS_GBAS_FIX=2\n\
+                 int8 status\nuint16 SERVICE_GPS=1\nuint16 SERVICE_GLONASS=2\nuint16 SERVICE_COMPASS=4\n\
+                 uint16 SERVICE_GALILEO=8\nuint16 service\n",
+            ),
         ],
     )
 }

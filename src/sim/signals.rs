@@ -36,6 +36,7 @@ impl Session {
             gyro,
             truth,
             reference: None,
+            gps: None,
         }
     }
 }

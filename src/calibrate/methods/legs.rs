@@ -41,18 +41,24 @@ pub struct Nonsystematic {
     pub detail: KEstimate,
 }
 
-/// Distance scale from straight legs with ground truth at both ends.
+/// The distance scale E_s: from straight legs with ground truth at both ends
+/// (`source: "ground_truth"`) or from a GPS track (`"gps"`, [`crate::calibrate::gps_method`]).
 #[derive(Clone, Debug, Serialize)]
 pub struct ScaleEstimate {
     /// E_s = true mean wheel radius / the radius the odometry used (with E_b, E_d applied).
     pub e_s: f64,
     pub e_s_ci95: [f64; 2],
+    /// "ground_truth" (straight legs), "gps" or "reference".
+    pub source: &'static str,
+    /// Straight legs used (0 for a GPS scale).
     pub legs_used: usize,
     /// Residual heading drift on straight legs after the calibration, rad/m (≈ 0 when E_d
-    /// is right).
-    pub residual_drift_rad_per_m: f64,
+    /// is right); null for a GPS scale.
+    pub residual_drift_rad_per_m: Option<f64>,
     /// How the interval was made, and whether it is approximate.
     pub uncertainty: String,
+    /// What the GPS fit found (null for other sources).
+    pub gps: Option<crate::calibrate::gps_method::GpsDetail>,
 }
 
 /// k_r, k_l (and E_s from straight legs) about the odometry with `reference` parameters.
@@ -66,9 +72,11 @@ pub fn estimate(
     let scale = leg_fit.as_ref().map(|f| ScaleEstimate {
         e_s: f.e_s.estimate,
         e_s_ci95: ci(&f.e_s),
+        source: "ground_truth",
         legs_used: f.legs,
-        residual_drift_rad_per_m: f.drift_rad_per_m.estimate,
+        residual_drift_rad_per_m: Some(f.drift_rad_per_m.estimate),
         uncertainty: "generalised least squares at the REML k, Wald, with the mean's design taken along each recorded leg (coverage 0.92-0.94 in docs/coverage.md)".to_string(),
+        gps: None,
     });
     let nonsystematic = match &leg_fit {
         Some(f) => Some(nonsys_from_legs(f, &m.legs, &m.segmentation)),

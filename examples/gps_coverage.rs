@@ -1,0 +1,136 @@
+//! Coverage study of E_s from GPS on simulated outdoor driving (wheels, IMU, GPS; no ground
+//! truth): the matrix of docs/gps.md.
+//!
+//! `cargo run --release --no-default-features --example gps_coverage -- [SEEDS] [DURATION_S] [CELLS]`
+//!
+//! CELLS: `matrix` (default: each factor varied around the acceptance case), `accept` (the
+//! acceptance case only), or `one:WHITE,MARKOV,TAU,RATE,E_S,ANTENNA`. Prints per cell the
+//! 95 % interval coverage of E_s with the two-sided 99 % binomial acceptance range, the
+//! median and largest |E_s error|, the median interval width over 2·1.96·rms error (≈ 1 when
+//! honest), sessions without a GPS E_s, and the median time per session.
+
+use odocal::gps_study::{outdoor_spec, run, Cell, Trial};
+use statrs::distribution::{Binomial, DiscreteCDF};
+
+fn binomial_range(n: u64, p: f64, alpha: f64) -> (u64, u64) {
+    let b = Binomial::new(p, n).expect("binomial");
+    let lo = (0..=n)
+        .take_while(|&k| k == 0 || b.cdf(k - 1) <= alpha / 2.0)
+        .last()
+        .unwrap_or(0);
+    let hi = (0..=n)
+        .find(|&k| 1.0 - b.cdf(k) <= alpha / 2.0)
+        .unwrap_or(n);
+    (lo, hi)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn cells(which: &str) -> Vec<Cell> {
+    let base = Cell::default();
+    if which == "accept" {
+        return vec![base];
+    }
+    if let Some(list) = which.strip_prefix("one:") {
+        let v: Vec<f64> = list.split(',').filter_map(|x| x.parse().ok()).collect();
+        assert_eq!(v.len(), 6, "one:WHITE,MARKOV,TAU,RATE,E_S,ANTENNA");
+        return vec![Cell {
+            white_sd_m: v[0],
+            markov_sd_m: v[1],
+            markov_tau_s: v[2],
+            rate_hz: v[3],
+            e_s: v[4],
+            antenna_x_m: v[5],
+        }];
+    }
+    let mut out = vec![base];
+    for w in [0.5, 1.0, 2.0] {
+        out.push(Cell {
+            white_sd_m: w,
+            ..base
+        });
+    }
+    out.push(Cell {
+        markov_sd_m: 0.0,
+        ..base
+    });
+    for r in [1.0, 10.0] {
+        out.push(Cell { rate_hz: r, ..base });
+    }
+    for e in [0.98, 1.02] {
+        out.push(Cell { e_s: e, ..base });
+    }
+    out.push(Cell {
+        antenna_x_m: 0.3,
+        ..base
+    });
+    out.push(Cell {
+        white_sd_m: 2.0,
+        rate_hz: 1.0,
+        e_s: 0.98,
+        antenna_x_m: 0.3,
+        ..base
+    });
+    out
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let seeds: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(20);
+    let duration: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1500.0);
+    let which = args.get(3).map(String::as_str).unwrap_or("matrix");
+    println!(
+        "E_s from GPS, outdoor driving {:.0} min, {seeds} seeds per cell",
+        duration / 60.0
+    );
+    println!("| white m | GM m | τ s | Hz | E_s | antenna m | n | none | cov | accepted (99 %) | median \\|ΔE_s\\| | max \\|ΔE_s\\| | w/rms | s/session |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for cell in cells(which) {
+        let mut trials: Vec<Trial> = Vec::new();
+        let mut none = 0;
+        let mut times = Vec::new();
+        for seed in 1..=seeds {
+            let spec = outdoor_spec(seed, duration, &cell);
+            let t = std::time::Instant::now();
+            let (c, trial) = run(&spec);
+            times.push(t.elapsed().as_secs_f64());
+            match trial {
+                Some(t) => trials.push(t),
+                None => {
+                    none += 1;
+                    let codes: Vec<&str> = c.warnings.iter().map(|w| w.code.as_str()).collect();
+                    eprintln!("seed {seed}: no GPS E_s ({codes:?})");
+                }
+            }
+        }
+        let n = trials.len() as u64;
+        let hits = trials.iter().filter(|t| t.covers()).count();
+        let (lo, hi) = if n > 0 {
+            binomial_range(n, 0.95, 0.01)
+        } else {
+            (0, 0)
+        };
+        let errs: Vec<f64> = trials.iter().map(|t| t.error().abs()).collect();
+        let rms = (trials.iter().map(|t| t.error().powi(2)).sum::<f64>() / n.max(1) as f64).sqrt();
+        let width = median(trials.iter().map(|t| t.ci95[1] - t.ci95[0]).collect());
+        println!(
+            "| {} | {} | {} | {} | {} | {} | {n} | {none} | {hits}/{n} | {lo}..{hi} | {:.1e} | {:.1e} | {:.2} | {:.1} |",
+            cell.white_sd_m,
+            cell.markov_sd_m,
+            cell.markov_tau_s,
+            cell.rate_hz,
+            cell.e_s,
+            cell.antenna_x_m,
+            median(errs.clone()),
+            errs.iter().copied().fold(0.0, f64::max),
+            width / (2.0 * 1.96 * rms),
+            median(times)
+        );
+    }
+}

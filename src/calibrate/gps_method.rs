@@ -1,0 +1,305 @@
+//! The distance scale E_s from GPS in the pipeline (docs/gps.md): the NavSatFix fixes to
+//! local east-north coordinates on the WGS-84 tangent plane at the first good fix, the
+//! wheels' dead-reckoned track (distance from the wheels at the radii the robot used,
+//! heading from the gyro with the standstill bias removed, else from the wheels), and
+//! [`crate::estimate::gps::fit`] (E_s jointly with a wandering heading correction, GLS under
+//! a white + Gauss–Markov error model estimated by REML). Bad input — no fix, NaN fixes, a
+//! GPS that never moves, too little driving — gives a typed diagnosis, never a number.
+//!
+//! The antenna's lever arm comes from `[gps] lever_arm_m` ([`GpsOptions::lever_arm_m`]); a
+//! tf-based lever arm would be set there by whoever builds the [`Options`].
+
+use super::measure::Signals;
+use super::methods::legs::ScaleEstimate;
+use super::pipeline::Options;
+use crate::diagnosis::{warn, Code, Diagnosis, Severity};
+use crate::estimate::gps::{self, DeadReckoning, Fix, GpsError, NoiseModel};
+use crate::model::geodesy::{EnuFrame, Geodetic};
+use crate::segment::Segmentation;
+use crate::signals::gyro::BiasEstimate;
+use crate::signals::{GpsTrack, GyroTrack, WheelTrack};
+use serde::Serialize;
+
+/// How the pipeline uses a GPS.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GpsOptions {
+    /// Antenna position on the robot relative to the axle centre (x forward, y left), m.
+    pub lever_arm_m: [f64; 2],
+    /// Position sd assumed for fixes without a covariance, m (None: the median weight).
+    pub sigma_m: Option<f64>,
+    /// Knot spacing of the heading correction, s (None: 60 with a gyro, 20 without).
+    pub heading_knot_s: Option<f64>,
+}
+
+impl Default for GpsOptions {
+    fn default() -> Self {
+        GpsOptions {
+            lever_arm_m: [0.0, 0.0],
+            sigma_m: None,
+            heading_knot_s: None,
+        }
+    }
+}
+
+/// Knot spacing with the gyro's heading, s.
+pub const KNOT_S_GYRO: f64 = 60.0;
+/// Knot spacing with the wheels' heading (it random-walks with the floor), s.
+pub const KNOT_S_WHEELS: f64 = 20.0;
+/// E_s outside this range is no scale error but a mismatch (wrong units, other robot).
+pub const PLAUSIBLE_E_S: (f64, f64) = (0.8, 1.25);
+
+/// `scale.gps` in the JSON: what the GPS fit used and found.
+#[derive(Clone, Debug, Serialize)]
+pub struct GpsDetail {
+    pub topic: String,
+    /// Messages on the topic, fixes used, and dropped: no fix, non-finite, gross outliers.
+    pub messages: usize,
+    pub fixes_used: usize,
+    pub dropped_no_fix: usize,
+    pub dropped_non_finite: usize,
+    pub rejected_outliers: usize,
+    /// GPS time span and wheel travel over it.
+    pub span_s: f64,
+    pub travel_m: f64,
+    /// "gyro" or "wheels".
+    pub heading_source: &'static str,
+    pub heading_knot_s: f64,
+    /// Mean slope of the heading correction, rad/s (minus a gyro bias left over from the
+    /// standstills, with the gyro's heading).
+    pub heading_drift_radps: f64,
+    /// The GPS error model estimated (REML).
+    pub noise: NoiseModel,
+    pub residual_rms_m: f64,
+    /// Share of whitened residuals beyond 1.96 sd (≈ 0.05 when the error model holds).
+    pub beyond_1_96: f64,
+    pub lever_arm_m: [f64; 2],
+    /// The tangent plane's origin: the first good fix (latitude, longitude in degrees,
+    /// height in m).
+    pub origin: [f64; 3],
+}
+
+/// Everything the pipeline knows that the GPS method uses.
+pub struct Inputs<'a> {
+    pub signals: &'a Signals,
+    pub segmentation: &'a Segmentation,
+    pub bias: Option<&'a BiasEstimate>,
+    /// The gyro's scale error when it was measured and corrected.
+    pub gyro_scale_error: f64,
+}
+
+fn heading_from_gyro(w: &WheelTrack, g: &GyroTrack, bias: f64, scale: f64) -> Vec<f64> {
+    // Cumulative heading at the gyro samples (trapezoid), then at the wheel samples.
+    let mut cum = Vec::with_capacity(g.t_ns.len());
+    let mut acc = 0.0;
+    cum.push(0.0);
+    for k in 1..g.t_ns.len() {
+        let dt = (g.t_ns[k] - g.t_ns[k - 1]) as f64 * 1e-9;
+        acc += 0.5 * (g.rate[k] + g.rate[k - 1] - 2.0 * bias) * dt / (1.0 + scale);
+        cum.push(acc);
+    }
+    w.t_ns
+        .iter()
+        .map(|&t| {
+            let i = g.t_ns.partition_point(|&x| x < t);
+            if i == 0 {
+                cum[0]
+            } else if i >= g.t_ns.len() {
+                cum[cum.len() - 1]
+            } else {
+                let (a, b) = (g.t_ns[i - 1], g.t_ns[i]);
+                let f = (t - a) as f64 / (b - a).max(1) as f64;
+                cum[i - 1] + f * (cum[i] - cum[i - 1])
+            }
+        })
+        .collect()
+}
+
+/// The dead-reckoned track at the wheel samples (times relative to `t0`).
+fn dead_reckoning(
+    w: &WheelTrack,
+    gyro: Option<(&GyroTrack, f64, f64)>,
+    opt: &Options,
+    t0: i64,
+) -> DeadReckoning {
+    let b = &opt.belief;
+    let n = w.len();
+    let mut ds = vec![0.0; n];
+    let mut wheel_heading = vec![0.0; n];
+    for k in 1..n {
+        let dr = b.r_right * (w.right_rad[k] - w.right_rad[k - 1]);
+        let dl = b.r_left * (w.left_rad[k] - w.left_rad[k - 1]);
+        ds[k] = 0.5 * (dr + dl);
+        wheel_heading[k] = wheel_heading[k - 1] + (dr - dl) / b.wheelbase;
+    }
+    DeadReckoning {
+        t_s: w.t_ns.iter().map(|t| (t - t0) as f64 * 1e-9).collect(),
+        ds_m: ds,
+        heading_rad: match gyro {
+            Some((g, bias, s)) => heading_from_gyro(w, g, bias, s),
+            None => wheel_heading,
+        },
+    }
+}
+
+/// Diagnoses about what the GPS topic delivered; false when nothing usable is left.
+fn input_diagnoses(g: &GpsTrack, warnings: &mut Vec<Diagnosis>) -> bool {
+    let what = format!("GPS topic {} ({})", g.topic, g.files);
+    if g.messages > 0 && g.no_fix == g.messages {
+        warnings.push(warn(
+            Code::GpsNoFix,
+            format!(
+                "{what}: all {} messages have status -1 (no fix); no E_s from GPS. Check the antenna's view of the sky and the receiver's configuration, or record where it gets a fix",
+                g.messages
+            ),
+        ));
+        return false;
+    }
+    if g.messages == 0 {
+        warnings.push(warn(
+            Code::GpsUnestimated,
+            format!("{what}: no messages could be read; no E_s from GPS"),
+        ));
+        return false;
+    }
+    if g.non_finite > 0 {
+        let none_left = g.is_empty();
+        let mut d = warn(
+            Code::GpsNonFinite,
+            format!(
+                "{what}: {} of {} fixes have a NaN, infinite or out-of-range latitude, longitude or altitude and were dropped{}",
+                g.non_finite,
+                g.messages,
+                if none_left {
+                    "; none is left, so no E_s from GPS. Check the receiver's driver (a NaN position with status 0 is a driver bug)"
+                } else {
+                    ""
+                }
+            ),
+        );
+        if none_left {
+            d = d.with_severity(Severity::Error);
+        }
+        warnings.push(d);
+    }
+    if g.no_fix > 0 {
+        warnings.push(warn(
+            Code::GpsFixesDropped,
+            format!(
+                "{what}: {} of {} messages without a fix (status -1) were dropped",
+                g.no_fix, g.messages
+            ),
+        ));
+    }
+    !g.is_empty()
+}
+
+/// E_s from the GPS; `None` (with a diagnosis saying why) when there is none.
+pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Option<ScaleEstimate> {
+    let g = x.signals.gps.as_ref()?;
+    if !input_diagnoses(g, warnings) {
+        return None;
+    }
+    let w = &x.signals.wheels;
+    if w.len() < 2 {
+        return None;
+    }
+    let what = format!("GPS topic {} ({})", g.topic, g.files);
+    let origin = Geodetic::new(g.lat_deg[0], g.lon_deg[0], g.alt_m[0]);
+    let frame = EnuFrame::new(origin);
+    let t0 = w.t_ns[0];
+    let sigma_var = opt.gps.sigma_m.map(|s| s * s);
+    let fixes: Vec<Fix> = (0..g.len())
+        .map(|i| {
+            let enu = frame.enu(&Geodetic::new(g.lat_deg[i], g.lon_deg[i], g.alt_m[i]));
+            let or_assumed = |v: f64| {
+                if v.is_finite() {
+                    v
+                } else {
+                    sigma_var.unwrap_or(f64::NAN)
+                }
+            };
+            Fix {
+                t_s: (g.t_ns[i] - t0) as f64 * 1e-9,
+                east_m: enu[0],
+                north_m: enu[1],
+                rel_var_east: or_assumed(g.var_east[i]),
+                rel_var_north: or_assumed(g.var_north[i]),
+            }
+        })
+        .collect();
+    let gyro = x.signals.gyro.as_ref().and_then(|gt| {
+        let windows = super::measure::bias_windows(&x.segmentation.still_parts());
+        let bias = super::gyro_method::robust_bias(gt, &windows)
+            .map(|b| b.bias)
+            .or(x.bias.map(|b| b.bias))?;
+        Some((gt, bias, x.gyro_scale_error))
+    });
+    let heading_source = if gyro.is_some() { "gyro" } else { "wheels" };
+    let knot_s = opt.gps.heading_knot_s.unwrap_or(if gyro.is_some() {
+        KNOT_S_GYRO
+    } else {
+        KNOT_S_WHEELS
+    });
+    let dr = dead_reckoning(w, gyro, opt, t0);
+    let o = gps::Options {
+        level: opt.level,
+        lever_arm_m: opt.gps.lever_arm_m,
+        knot_s,
+        ..gps::Options::default()
+    };
+    let fit = match gps::fit(&dr, &fixes, &o) {
+        Ok(f) => f,
+        Err(e) => {
+            let (code, todo) = match &e {
+                GpsError::TooShort(_) => (Code::GpsTooShort, "record at least a few minutes (better 20-30) of driving outdoors with a GPS fix, with straight stretches of tens of metres"),
+                GpsError::Static { .. } => (Code::GpsStatic, "the receiver may be frozen (a driver repeating its last fix), or the GPS is not on this robot; check the topic with odocal export"),
+                GpsError::Degenerate(_) => (Code::GpsMismatch, "check [robot] wheel_diameter_m and the encoder unit, and that the GPS is on this robot"),
+                GpsError::InvalidInput(_) => (Code::GpsUnestimated, "check the wheel and GPS stamps"),
+            };
+            warnings.push(warn(code, format!("{what}: no E_s from GPS: {e}; {todo}")));
+            return None;
+        }
+    };
+    let e = fit.e_s;
+    if !(e.estimate > PLAUSIBLE_E_S.0 && e.estimate < PLAUSIBLE_E_S.1 && e.sd.is_finite()) {
+        warnings.push(warn(
+            Code::GpsMismatch,
+            format!(
+                "{what}: the GPS track and the wheels' disagree by a scale of {:.3}, beyond any wheel-radius error ({}-{}); no E_s from GPS. Check [robot] wheel_diameter_m, the encoder unit, and that the GPS is on this robot",
+                e.estimate, PLAUSIBLE_E_S.0, PLAUSIBLE_E_S.1
+            ),
+        ));
+        return None;
+    }
+    let n = &fit.noise;
+    let uncertainty = format!(
+        "Wald from generalised least squares of the wheels' track (heading from the {heading_source}, corrected by a piecewise-linear drift with knots every {knot_s:.0} s) against {} GPS fixes over {:.0} s and {:.0} m of driving, under a white ({:.2} m) + Gauss-Markov ({:.2} m, {:.0} s) error model estimated by REML (docs/gps.md); a lever arm error, an error that is not Gauss-Markov (jumps between multipath states) or a wheel scale that changes along the way are not in it",
+        fit.fixes_used, fit.span_s, fit.travel_m, n.white_sd_m, n.correlated_sd_m, n.correlation_time_s
+    );
+    Some(ScaleEstimate {
+        e_s: e.estimate,
+        e_s_ci95: [e.lo, e.hi],
+        source: "gps",
+        legs_used: 0,
+        residual_drift_rad_per_m: None,
+        uncertainty,
+        gps: Some(GpsDetail {
+            topic: g.topic.clone(),
+            messages: g.messages,
+            fixes_used: fit.fixes_used,
+            dropped_no_fix: g.no_fix,
+            dropped_non_finite: g.non_finite,
+            rejected_outliers: fit.fixes_rejected,
+            span_s: fit.span_s,
+            travel_m: fit.travel_m,
+            heading_source,
+            heading_knot_s: knot_s,
+            heading_drift_radps: fit.heading_drift_radps,
+            noise: fit.noise,
+            residual_rms_m: fit.residual_rms_m,
+            beyond_1_96: fit.beyond_1_96,
+            lever_arm_m: opt.gps.lever_arm_m,
+            origin: [origin.lat_deg, origin.lon_deg, origin.alt_m],
+        }),
+    })
+}
