@@ -33,8 +33,8 @@ impl Default for Cell {
     }
 }
 
-/// Outdoor driving: up to 1.2 m/s, gentle turns (≤ 0.4 rad/s), targets every 8 s on average,
-/// few stops and spot turns; the default gyro; a GPS as in `cell`.
+/// Outdoor driving: forward at 0.45–1.5 m/s, gentle turns (≤ 0.1 rad/s), targets every 15 s
+/// on average, few stops and spot turns; the default gyro; a GPS as in `cell`.
 pub fn outdoor_spec(seed: u64, duration_s: f64, cell: &Cell) -> FreeDriveSpec {
     FreeDriveSpec {
         duration_s,
@@ -43,9 +43,10 @@ pub fn outdoor_spec(seed: u64, duration_s: f64, cell: &Cell) -> FreeDriveSpec {
         reference: false,
         deadband: true,
         initial_standstill_s: 5.0,
-        max_speed_mps: 1.2,
-        max_turn_radps: 0.4,
-        mean_segment_s: 8.0,
+        max_speed_mps: 1.5,
+        max_turn_radps: 0.1,
+        min_speed_frac: 0.3,
+        mean_segment_s: 15.0,
         stop_prob: 0.05,
         spot_turn_prob: 0.05,
         e_s: cell.e_s,

@@ -27,7 +27,8 @@ pub struct GpsOptions {
     pub lever_arm_m: [f64; 2],
     /// Position sd assumed for fixes without a covariance, m (None: the median weight).
     pub sigma_m: Option<f64>,
-    /// Knot spacing of the heading correction, s (None: 60 with a gyro, 20 without).
+    /// Knot spacing of the heading correction, s (None: [`KNOT_S_GYRO`] with the gyro's
+    /// heading, [`KNOT_S_WHEELS`] with the wheels').
     pub heading_knot_s: Option<f64>,
 }
 
@@ -41,8 +42,15 @@ impl Default for GpsOptions {
     }
 }
 
-/// Knot spacing with the gyro's heading, s.
+/// Knot spacing with the gyro's heading, s: the piecewise-linear correction follows the
+/// gyro's random walk to a few centimetres of track at 1 m/s (its Brownian bridge between
+/// knots, σ√h/2 ≈ 1e-3 rad for σ = 3e-4 rad/√s, over a lever of v·h/4); the prior on the
+/// steps keeps the knots from absorbing the GPS's own errors.
 pub const KNOT_S_GYRO: f64 = 60.0;
+
+/// The heading's random walk in motion is taken as this many times the gyro's white noise at
+/// standstill (vibration, temperature).
+pub const RW_ALLOWANCE: f64 = 1.5;
 /// Knot spacing with the wheels' heading (it random-walks with the floor), s.
 pub const KNOT_S_WHEELS: f64 = 20.0;
 /// E_s outside this range is no scale error but a mismatch (wrong units, other robot).
@@ -227,24 +235,37 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
             }
         })
         .collect();
+    let mut density = f64::NAN;
     let gyro = x.signals.gyro.as_ref().and_then(|gt| {
         let windows = super::measure::bias_windows(&x.segmentation.still_parts());
-        let bias = super::gyro_method::robust_bias(gt, &windows)
-            .map(|b| b.bias)
-            .or(x.bias.map(|b| b.bias))?;
-        Some((gt, bias, x.gyro_scale_error))
+        let b = super::gyro_method::robust_bias(gt, &windows).or(x.bias.cloned())?;
+        let mut periods: Vec<f64> = gt
+            .t_ns
+            .windows(2)
+            .map(|p| (p[1] - p[0]) as f64 * 1e-9)
+            .collect();
+        periods.sort_by(f64::total_cmp);
+        density = b.noise_sd
+            * periods
+                .get(periods.len() / 2)
+                .copied()
+                .unwrap_or(0.01)
+                .sqrt();
+        Some((gt, b.bias, x.gyro_scale_error))
     });
     let heading_source = if gyro.is_some() { "gyro" } else { "wheels" };
+    let dr = dead_reckoning(w, gyro, opt, t0);
     let knot_s = opt.gps.heading_knot_s.unwrap_or(if gyro.is_some() {
         KNOT_S_GYRO
     } else {
         KNOT_S_WHEELS
     });
-    let dr = dead_reckoning(w, gyro, opt, t0);
     let o = gps::Options {
         level: opt.level,
         lever_arm_m: opt.gps.lever_arm_m,
         knot_s,
+        heading_rw_density: (gyro.is_some() && density.is_finite() && density > 0.0)
+            .then_some(RW_ALLOWANCE * density),
         ..gps::Options::default()
     };
     let fit = match gps::fit(&dr, &fixes, &o) {

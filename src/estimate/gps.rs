@@ -65,8 +65,14 @@ pub struct Options {
     pub min_travel_m: f64,
     /// Least number of fixes.
     pub min_fixes: usize,
-    /// Prior sd of the heading correction's change between two knots, rad (keeps knots over
-    /// standstills determined).
+    /// Random-walk density of the dead-reckoned heading, rad/√s (the gyro's white noise):
+    /// the heading correction's steps between knots, less a free mean drift, have variance
+    /// density²·h + (turn_scale_sd·turn)². None: a loose bound `knot_step_sd_rad` per step.
+    pub heading_rw_density: Option<f64>,
+    /// Allowance for a gyro scale-factor error on the turning between two knots (relative).
+    pub turn_scale_sd: f64,
+    /// Prior sd of the heading correction's step between two knots without a random-walk
+    /// model, rad (keeps knots over standstills determined).
     pub knot_step_sd_rad: f64,
 }
 
@@ -79,6 +85,8 @@ impl Default for Options {
             min_span_s: 120.0,
             min_travel_m: 50.0,
             min_fixes: 60,
+            heading_rw_density: None,
+            turn_scale_sd: 0.003,
             knot_step_sd_rad: 0.1,
         }
     }
@@ -215,8 +223,8 @@ fn prepare(dr: &DeadReckoning, fixes: &[Fix]) -> Prepared {
 fn evaluate(p: &Prepared, kn: &Knots, beta: &[f64], lever: [f64; 2], jac: bool) -> Eval {
     let nf = p.at.len();
     let nk = kn.m + 1;
-    let np = 3 + nk;
-    let (p0, e_s, c) = ([beta[0], beta[1]], beta[2], &beta[3..]);
+    let np = 4 + nk;
+    let (p0, e_s, c) = ([beta[0], beta[1]], beta[2], &beta[4..]);
     let mut s = [0.0f64; 2];
     let mut g = vec![[0.0f64; 2]; nk];
     let mut pred = Vec::with_capacity(nf);
@@ -287,8 +295,8 @@ fn evaluate(p: &Prepared, kn: &Knots, beta: &[f64], lever: [f64; 2], jac: bool) 
                 } else {
                     0.0
                 };
-                jm[(row, 3 + m)] = v[0] - g_first[m][0] + w * dl[0];
-                jm[(row + 1, 3 + m)] = v[1] - g_first[m][1] + w * dl[1];
+                jm[(row, 4 + m)] = v[0] - g_first[m][0] + w * dl[0];
+                jm[(row + 1, 4 + m)] = v[1] - g_first[m][1] + w * dl[1];
             }
         }
     }
@@ -378,12 +386,20 @@ fn whiten(
     (x, logdet)
 }
 
-/// Normal equations of whitened [J | r] with the knot-step prior (its weight `prior_w` in
-/// whitened units) added: (A, b, r̃ᵀr̃).
+/// The heading correction's prior: its steps between knots, less the mean drift β·h, are
+/// independent with these variances (rad²) — the gyro's random walk (and a scale-factor
+/// allowance on the turning), or a loose bound without a gyro model.
+struct Prior {
+    step_var: Vec<f64>,
+    h: f64,
+}
+
+/// Normal equations of whitened [J | r] with the prior's rows added (in whitened units: the
+/// data's scale is `sigma_ref`): (A, b, r̃ᵀr̃).
 fn normal(
     x: &DMatrix<f64>,
-    nk: usize,
-    prior_w: f64,
+    prior: &Prior,
+    sigma_ref: f64,
     beta: &[f64],
 ) -> (DMatrix<f64>, DVector<f64>, f64) {
     let p = x.ncols() - 1;
@@ -392,18 +408,19 @@ fn normal(
     let mut a = j.transpose() * j;
     let mut b = j.transpose() * r;
     let mut rr = r.dot(&r);
-    // Prior rows: (c_{m+1} − c_m)·w with residual −(c_{m+1} − c_m)·w.
-    for m in 0..nk.saturating_sub(1) {
-        let (i0, i1) = (3 + m, 4 + m);
-        let w2 = prior_w * prior_w;
-        a[(i0, i0)] += w2;
-        a[(i1, i1)] += w2;
-        a[(i0, i1)] -= w2;
-        a[(i1, i0)] -= w2;
-        let d = beta[i1] - beta[i0];
-        b[i0] += w2 * d;
-        b[i1] -= w2 * d;
-        rr += w2 * d * d;
+    // Prior rows e_m = c_{m+1} − c_m − β·h, derivative g = (β: −h, c_m: −1, c_{m+1}: +1).
+    for (m, var) in prior.step_var.iter().enumerate() {
+        let w2 = sigma_ref * sigma_ref / var;
+        let idx = [3, 4 + m, 5 + m];
+        let g = [-prior.h, -1.0, 1.0];
+        let e = beta[5 + m] - beta[4 + m] - beta[3] * prior.h;
+        for (u, gu) in idx.iter().zip(g) {
+            for (v, gv) in idx.iter().zip(g) {
+                a[(*u, *v)] += w2 * gu * gv;
+            }
+            b[*u] -= w2 * gu * e;
+        }
+        rr += w2 * e * e;
     }
     (a, b, rr)
 }
@@ -443,16 +460,15 @@ fn gauss_newton(
     q: f64,
     tau: f64,
     sigma_ref: f64,
+    prior: &Prior,
 ) -> Result<Solved, GpsError> {
     let t: Vec<f64> = (0..fixes.len()).map(|j| fix_time(p, j)).collect();
     let mut beta = beta;
-    let nk = kn.m + 1;
     for it in 0..MAX_ITER {
         let e = evaluate(p, kn, &beta, o.lever_arm_m, true);
         let res = residuals(fixes, &e.pred);
         let (x, _) = whiten(&e.jac, &res, &t, v, q, tau);
-        let prior_w = sigma_ref / o.knot_step_sd_rad;
-        let (a, b, rr) = normal(&x, nk, prior_w, &beta);
+        let (a, b, rr) = normal(&x, prior, sigma_ref, &beta);
         let chol = a.clone().cholesky().ok_or_else(|| {
             GpsError::Degenerate("the GPS fit is singular (no driving between the fixes?)".into())
         })?;
@@ -479,6 +495,9 @@ fn gauss_newton(
     unreachable!("the loop returns on its last round")
 }
 
+/// Variance of the knot steps in the REML criterion, rad² (knots as fixed effects).
+const REML_KNOT_VAR: f64 = 1.0;
+
 /// REML criterion (to be maximised) of the noise (q, τ), the model linearised at the current
 /// parameters (Jacobian `jac`, residuals `res`); the scale σ² is profiled out.
 fn reml(
@@ -487,12 +506,18 @@ fn reml(
     t: &[f64],
     v: &[[f64; 2]],
     (q, tau): (f64, f64),
-    nk: usize,
-    prior_w: f64,
+    prior: &Prior,
+    sigma_ref: f64,
     beta: &[f64],
 ) -> f64 {
     let (x, logdet) = whiten(jac, res, t, v, q, tau);
-    let (a, b, rr) = normal(&x, nk, prior_w, beta);
+    // The knots are fixed effects here (a prior only to keep them determined): a prior
+    // scaled by the previous fit's σ would pull the noise estimate towards it.
+    let loose = Prior {
+        step_var: vec![REML_KNOT_VAR; prior.step_var.len()],
+        h: prior.h,
+    };
+    let (a, b, rr) = normal(&x, &loose, sigma_ref, beta);
     let Some(ch) = a.cholesky() else {
         return f64::NEG_INFINITY;
     };
@@ -604,6 +629,29 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
     };
     let nk = kn.m + 1;
     let p = prepare(dr, &fx);
+    let heading_at = |t: f64| {
+        let k = dr.t_s.partition_point(|&x| x < t).clamp(1, n - 1);
+        let (a, b) = (dr.t_s[k - 1], dr.t_s[k]);
+        let f = if b > a {
+            ((t - a) / (b - a)).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        dr.heading_rad[k - 1] + f * (dr.heading_rad[k] - dr.heading_rad[k - 1])
+    };
+    let prior = Prior {
+        step_var: (0..kn.m)
+            .map(|m| match o.heading_rw_density {
+                Some(d) => {
+                    let turn = heading_at(kn.t0 + (m + 1) as f64 * kn.h)
+                        - heading_at(kn.t0 + m as f64 * kn.h);
+                    (d * d * kn.h + (o.turn_scale_sd * turn).powi(2)).max(1e-12)
+                }
+                None => o.knot_step_sd_rad.powi(2),
+            })
+            .collect(),
+        h: kn.h,
+    };
 
     // Static GPS: the fixes' spread against the dead-reckoned track's.
     let spread = |xs: &[[f64; 2]]| -> f64 {
@@ -618,7 +666,7 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
         d.sort_by(f64::total_cmp);
         d[(d.len() * 9) / 10]
     };
-    let mut beta0 = vec![0.0; 3 + nk];
+    let mut beta0 = vec![0.0; 4 + nk];
     beta0[2] = 1.0;
     let track0: Vec<[f64; 2]> = evaluate(&p, &kn, &beta0, [0.0; 2], false).pred;
     let gps_xy: Vec<[f64; 2]> = fx.iter().map(|f| [f.east_m, f.north_m]).collect();
@@ -679,9 +727,9 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
         c.push(a);
         last = a;
     }
-    let mut beta = vec![0.0; 3 + nk];
+    let mut beta = vec![0.0; 4 + nk];
     beta[2] = 1.0;
-    beta[3..].copy_from_slice(&c);
+    beta[4..].copy_from_slice(&c);
     let track1 = evaluate(&p, &kn, &beta, [0.0; 2], false).pred;
     {
         let k = fx.len() as f64;
@@ -708,7 +756,7 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
         beta[0] = zc[0] - (ca * dc[0] - sa * dc[1]);
         beta[1] = zc[1] - (sa * dc[0] + ca * dc[1]);
         beta[2] = es;
-        for cm in &mut beta[3..] {
+        for cm in &mut beta[4..] {
             *cm += ang;
         }
     }
@@ -720,9 +768,9 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
     }
 
     // Ordinary least squares first (white noise), then gross outliers out.
-    let ols = gauss_newton(&p, &kn, &fx, &v, beta, o, 0.0, 1.0, 1.0)?;
+    let ols = gauss_newton(&p, &kn, &fx, &v, beta, o, 0.0, 1.0, 1.0, &prior)?;
     let sd0 = ols.sigma2.sqrt().max(1e-6);
-    let ols = gauss_newton(&p, &kn, &fx, &v, ols.beta, o, 0.0, 1.0, sd0)?;
+    let ols = gauss_newton(&p, &kn, &fx, &v, ols.beta, o, 0.0, 1.0, sd0, &prior)?;
     let e = evaluate(&p, &kn, &ols.beta, o.lever_arm_m, false);
     let res = residuals(&fx, &e.pred);
     let mut absr: Vec<f64> = res.iter().map(|r| r.abs()).collect();
@@ -760,14 +808,14 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
     for _round in 0..2 {
         let e = evaluate(&p, &kn, &beta, o.lever_arm_m, true);
         let res = residuals(&fx, &e.pred);
-        let prior_w = sigma_ref / o.knot_step_sd_rad;
-        let crit = |q: f64, tau: f64| reml(&e.jac, &res, &times, &v, (q, tau), nk, prior_w, &beta);
+        let crit =
+            |q: f64, tau: f64| reml(&e.jac, &res, &times, &v, (q, tau), &prior, sigma_ref, &beta);
         let tau_max = (span / 4.0).max(2.0);
         let taus: Vec<f64> = [1.0, 2.0, 4.0, 8.0, 15.0, 30.0, 60.0, 120.0, 240.0, 480.0]
             .into_iter()
             .filter(|t| *t <= tau_max)
             .collect();
-        let qs = [0.1, 0.25, 0.4, 0.55, 0.7, 0.85, 0.95];
+        let qs = [0.1, 0.25, 0.4, 0.55, 0.7, 0.85, 0.95, 0.99, 0.998];
         let mut best = (crit(0.0, 1.0), 0.0, 1.0);
         for &tau in &taus {
             for &q in &qs {
@@ -782,7 +830,11 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
             let (_, q0, t0) = best;
             for dq in [-0.06, -0.03, 0.0, 0.03, 0.06] {
                 for ft in [0.7, 0.85, 1.0, 1.18, 1.4] {
-                    let q = (q0 + dq).clamp(0.0, 0.98);
+                    let q = if q0 > 0.95 {
+                        (q0 + dq / 20.0).clamp(0.9, 0.999)
+                    } else {
+                        (q0 + dq).clamp(0.0, 0.98)
+                    };
                     let tau = (t0 * ft).clamp(0.5, tau_max);
                     if q == 0.0 && (q0 != 0.0 || ft != 1.0) {
                         continue;
@@ -806,6 +858,7 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
             q_best,
             tau_best,
             sigma_ref,
+            &prior,
         )?;
         beta = s.beta.clone();
         sigma_ref = s.sigma2.sqrt().max(1e-6);
@@ -821,7 +874,7 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
     let sig = s.sigma2.sqrt().max(1e-12);
     let beyond = s.white_res.iter().filter(|r| (*r / sig).abs() > z).count() as f64
         / s.white_res.len() as f64;
-    let knots = s.beta[3..].to_vec();
+    let knots = s.beta[4..].to_vec();
     Ok(GpsFit {
         e_s,
         noise: NoiseModel {
@@ -829,7 +882,7 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
             correlated_sd_m: (s.sigma2 * q_best).sqrt(),
             correlation_time_s: if q_best > 0.0 { tau_best } else { 0.0 },
         },
-        heading_drift_radps: (knots[nk - 1] - knots[0]) / span,
+        heading_drift_radps: s.beta[3],
         knot_t_s: (0..nk).map(|m| kn.t0 + m as f64 * kn.h).collect(),
         knots_rad: knots,
         fixes_used: fx.len(),
@@ -957,5 +1010,37 @@ mod tests {
             fit(&dr, &fx, &Options::default()),
             Err(GpsError::Static { .. })
         ));
+    }
+}
+
+#[cfg(test)]
+mod whitening_tests {
+    use super::*;
+
+    #[test]
+    fn kalman_whitening_is_the_inverse_covariance() {
+        // Irregular times, relative variances, two columns: J̃ᵀJ̃ = Jᵀ C⁻¹ J with
+        // C_ij = q·exp(−|t_i − t_j|/τ) + (1 − q)·v_i·δ_ij.
+        let t = [0.0, 0.2, 0.4, 1.0, 1.1, 3.0, 3.2];
+        let v = [1.0, 2.0, 0.5, 1.0, 1.0, 3.0, 1.0];
+        let (q, tau) = (0.6, 0.8);
+        let n = t.len();
+        let j = DMatrix::from_fn(
+            n,
+            2,
+            |i, c| if c == 0 { 1.0 } else { t[i] * t[i] - i as f64 },
+        );
+        let mut x = j.clone();
+        let rows: Vec<usize> = (0..n).collect();
+        let logdet = whiten_axis(&mut x, &rows, &t, &v, q, tau);
+        let c = DMatrix::from_fn(n, n, |a, b| {
+            q * (-(t[a] - t[b]).abs() / tau).exp() + if a == b { (1.0 - q) * v[a] } else { 0.0 }
+        });
+        let want = j.transpose() * c.clone().try_inverse().unwrap() * &j;
+        let got = x.transpose() * &x;
+        for (a, b) in want.iter().zip(got.iter()) {
+            assert!((a - b).abs() < 1e-9 * a.abs().max(1.0), "{want} vs {got}");
+        }
+        assert!((logdet - c.determinant().ln()).abs() < 1e-9);
     }
 }

@@ -123,6 +123,9 @@ pub struct FreeDriveSpec {
     pub noise: NoiseConstants,
     pub duration_s: f64,
     pub max_speed_mps: f64,
+    /// Targets of driving segments have speeds uniform in [this, 1]·`max_speed_mps`
+    /// (negative: reversing sometimes; default −0.3).
+    pub min_speed_frac: f64,
     pub max_turn_radps: f64,
     /// Mean time between new (v, ω) targets, s.
     pub mean_segment_s: f64,
@@ -191,6 +194,7 @@ impl Default for FreeDriveSpec {
             noise: NoiseConstants::equal(1.69e-6),
             duration_s: 900.0,
             max_speed_mps: 0.4,
+            min_speed_frac: -0.3,
             max_turn_radps: 0.8,
             mean_segment_s: 3.0,
             smoothing_s: 0.6,
@@ -251,6 +255,11 @@ impl FreeDriveSpec {
             return Err(SpecError::Duration(self.duration_s));
         }
         pos(self.max_speed_mps, "speed")?;
+        if !(self.min_speed_frac >= -1.0 && self.min_speed_frac < 1.0) {
+            return Err(SpecError::Invalid(
+                "the least speed fraction must be in [-1, 1)",
+            ));
+        }
         pos(self.max_turn_radps, "turn rate")?;
         pos(self.mean_segment_s, "segment time")?;
         nonneg(self.smoothing_s, "smoothing")?;
@@ -437,7 +446,7 @@ pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
                 tw = motion.random_range(-1.0..1.0) * spec.max_turn_radps;
                 next_target = t0 + seg;
             } else {
-                tv = motion.random_range(-0.3..1.0) * spec.max_speed_mps;
+                tv = motion.random_range(spec.min_speed_frac..1.0) * spec.max_speed_mps;
                 tw = motion.random_range(-1.0..1.0) * spec.max_turn_radps;
                 next_target = t0 + seg;
             }
