@@ -8,7 +8,9 @@ use super::Outcome;
 use crate::model::execute::NoiseConstants;
 use crate::model::{ErrorFactors, Pose2};
 use crate::signals::intervals::IntervalOptions;
-use crate::sim::free_drive::{simulate_free_drive, FreeDriveSpec, SkidSlip, REFERENCE_TOPIC};
+use crate::sim::free_drive::{
+    simulate_free_drive, FreeDriveSpec, SkidSlip, GPS_TOPIC, REFERENCE_TOPIC,
+};
 use crate::sim::spec::GyroSpec;
 use anyhow::Result;
 use std::path::PathBuf;
@@ -68,6 +70,46 @@ pub struct FreeDriveArgs {
     /// Free driving: skid-steer slip, the rise of b_eff/b per rad/s of turn rate (PER).
     #[arg(long, default_value_t = 0.0)]
     pub skid_per_radps: f64,
+    /// Free driving: outdoor driving (forward at 0.45-1.5 m/s, turns ≤ 0.1 rad/s, targets
+    /// every 15 s, few stops), as the GPS study drives.
+    #[arg(long)]
+    pub outdoor: bool,
+    /// Free driving: a GPS receiver (sensor_msgs/NavSatFix on /gps/fix; --gps-rate,
+    /// --gps-white-sd, --gps-markov-sd, --gps-markov-tau-s, --gps-antenna-x/-y, --gps-origin).
+    #[arg(long)]
+    pub gps: bool,
+    /// GPS: fix rate, Hz.
+    #[arg(long, default_value_t = 5.0)]
+    pub gps_rate: f64,
+    /// GPS: white noise sd per axis, m.
+    #[arg(long, default_value_t = 0.8)]
+    pub gps_white_sd: f64,
+    /// GPS: correlated (Gauss-Markov) noise sd per axis, m.
+    #[arg(long, default_value_t = 0.7)]
+    pub gps_markov_sd: f64,
+    /// GPS: correlation time of the Gauss-Markov noise, s.
+    #[arg(long, default_value_t = 60.0)]
+    pub gps_markov_tau_s: f64,
+    /// GPS: antenna x on the robot (forward), m.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub gps_antenna_x: f64,
+    /// GPS: antenna y on the robot (left), m.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub gps_antenna_y: f64,
+    /// GPS: probability that a fix is not published.
+    #[arg(long, default_value_t = 0.01)]
+    pub gps_dropout: f64,
+    /// GPS: latitude,longitude,height of the world origin (degrees, degrees, m).
+    #[arg(long, value_delimiter = ',', num_args = 3, allow_hyphen_values = true,
+          default_values_t = [48.137_154, 11.576_124, 520.0])]
+    pub gps_origin: Vec<f64>,
+    /// GPS: publish no position_covariance (type UNKNOWN).
+    #[arg(long)]
+    pub gps_no_covariance: bool,
+    /// GPS: a receiver fault for testing: none, no-fix (status -1 throughout), nan (every
+    /// 10th fix NaN), frozen (the first fix repeated).
+    #[arg(long, default_value = "none")]
+    pub gps_fault: String,
 }
 
 impl FreeDriveArgs {
@@ -110,6 +152,38 @@ impl FreeDriveArgs {
             }),
             ..FreeDriveSpec::default()
         };
+        s.e_s = a.e_s;
+        if self.outdoor {
+            s.max_speed_mps = 1.5;
+            s.min_speed_frac = 0.3;
+            s.max_turn_radps = 0.1;
+            s.mean_segment_s = 15.0;
+            s.stop_prob = 0.05;
+            s.spot_turn_prob = 0.05;
+        }
+        if self.gps {
+            use crate::sim::free_drive::{GpsFault, GpsSpec};
+            s.gps = Some(GpsSpec {
+                rate_hz: self.gps_rate,
+                white_sd_m: self.gps_white_sd,
+                markov_sd_m: self.gps_markov_sd,
+                markov_tau_s: self.gps_markov_tau_s,
+                antenna_m: [self.gps_antenna_x, self.gps_antenna_y],
+                dropout_prob: self.gps_dropout,
+                origin: [
+                    self.gps_origin.first().copied().unwrap_or(f64::NAN),
+                    self.gps_origin.get(1).copied().unwrap_or(f64::NAN),
+                    self.gps_origin.get(2).copied().unwrap_or(f64::NAN),
+                ],
+                covariance: !self.gps_no_covariance,
+                fault: match self.gps_fault.as_str() {
+                    "no-fix" => GpsFault::NoFix,
+                    "nan" => GpsFault::NanEvery(10),
+                    "frozen" => GpsFault::Frozen,
+                    _ => GpsFault::None,
+                },
+            });
+        }
         s.geometry.wheel_diameter_m = a.more.wheel_diameter;
         s.geometry.wheelbase_m = a.more.wheelbase;
         s.geometry.ticks_per_rev = a.more.ticks_per_rev;
@@ -121,6 +195,11 @@ impl FreeDriveArgs {
                 g.noise_density = 0.0;
                 g.bias_radps = 0.0;
             }
+            if let Some(g) = &mut s.gps {
+                g.white_sd_m = 0.0;
+                g.markov_sd_m = 0.0;
+                g.dropout_prob = 0.0;
+            }
         }
         s
     }
@@ -128,6 +207,12 @@ impl FreeDriveArgs {
 
 pub fn run(a: &Args) -> Result<Outcome> {
     let f = &a.free_drive;
+    if !["none", "no-fix", "nan", "frozen"].contains(&f.gps_fault.as_str()) {
+        anyhow::bail!(
+            "--gps-fault {}: one of none, no-fix, nan, frozen",
+            f.gps_fault
+        );
+    }
     let spec = f.spec(a);
     spec.validate()
         .map_err(|e| anyhow::anyhow!("invalid simulation settings: {e}"))?;
@@ -162,7 +247,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
         "seed": spec.seed,
         "duration_s": spec.duration_s,
         "reference_topic": REFERENCE_TOPIC,
-        "messages": {"joint_states": joints, "reference": refs, "imu": d.imu.len()},
+        "messages": {"joint_states": joints, "reference": refs, "imu": d.imu.len(), "gps": d.gps.len()},
         "factors": spec.factors,
         "intervals": set.intervals.len(),
         "stops": set.stops,
@@ -197,6 +282,18 @@ pub fn run(a: &Args) -> Result<Outcome> {
             truth.sensor_y,
             truth.sensor_theta.to_degrees()
         );
+        if let Some(g) = &spec.gps {
+            outln!(
+                "GPS: {} fixes on {GPS_TOPIC} at {} Hz (antenna at ({}, {}) m: calibrate with [gps] lever_arm_m = [{}, {}]); true E_s {}",
+                d.gps.len(),
+                g.rate_hz,
+                g.antenna_m[0],
+                g.antenna_m[1],
+                g.antenna_m[0],
+                g.antenna_m[1],
+                spec.e_s
+            );
+        }
         if spec.reference {
             outln!("calibrate with: odocal calibrate {} --config CONFIG  (CONFIG: [reference] topic = \"{REFERENCE_TOPIC}\")", a.out.display());
         } else {
