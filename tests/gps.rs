@@ -1,0 +1,364 @@
+//! E_s from GPS (docs/gps.md): the geodesy against pymap3d, the simulated NavSatFix against
+//! rosbags, a reduced coverage study on outdoor driving, bad input (NaN fixes, no fix,
+//! a frozen receiver, too short) and the CLI end to end with the report schema.
+
+mod common;
+
+use common::RunOk;
+use odocal::calibrate::pipeline::Calibration;
+use odocal::diagnosis::{Code, Severity};
+use odocal::gps_study::{outdoor_spec, run, Cell};
+use odocal::model::geodesy::{EnuFrame, Geodetic};
+use odocal::sim::free_drive::GpsFault;
+use serde_json::Value;
+
+const PYMAP3D: &str = r#"
+import json, sys
+import pymap3d as pm
+cases = json.loads(sys.argv[1])
+out = []
+for (lat0, lon0, h0), (lat, lon, h), (e, n, u) in cases:
+    enu = pm.geodetic2enu(lat, lon, h, lat0, lon0, h0)
+    geo = pm.enu2geodetic(e, n, u, lat0, lon0, h0)
+    ecef = pm.geodetic2ecef(lat, lon, h)
+    out.append({"enu": [float(x) for x in enu], "geo": [float(x) for x in geo],
+                "ecef": [float(x) for x in ecef]})
+print(json.dumps(out))
+"#;
+
+#[test]
+fn geodesy_matches_pymap3d() {
+    let cases: Vec<([f64; 3], [f64; 3], [f64; 3])> = vec![
+        (
+            [48.137154, 11.576124, 520.0],
+            [48.138, 11.5772, 523.5],
+            [120.0, -340.0, 2.0],
+        ),
+        (
+            [-33.8688, 151.2093, 10.0],
+            [-33.87, 151.21, 0.0],
+            [-2500.0, 1800.0, -5.0],
+        ),
+        ([0.0, 0.0, 0.0], [0.001, -0.002, 100.0], [10.0, 10.0, 0.0]),
+        (
+            [64.1466, -21.9426, 30.0],
+            [64.15, -21.95, 40.0],
+            [300.0, 400.0, 1.0],
+        ),
+        (
+            [-77.85, 166.67, 5.0],
+            [-77.851, 166.66, 5.0],
+            [-50.0, 75.0, 0.0],
+        ),
+    ];
+    let arg = serde_json::to_string(&cases).unwrap();
+    let out = common::run_python(PYMAP3D, &[&arg]);
+    let refs: Value = serde_json::from_str(out.trim()).unwrap();
+    for ((o, p, enu), r) in cases.iter().zip(refs.as_array().unwrap()) {
+        let f = EnuFrame::new(Geodetic::new(o[0], o[1], o[2]));
+        let got = f.enu(&Geodetic::new(p[0], p[1], p[2]));
+        let ecef = odocal::model::geodesy::geodetic_to_ecef(&Geodetic::new(p[0], p[1], p[2]));
+        for k in 0..3 {
+            let w = r["enu"][k].as_f64().unwrap();
+            assert!(
+                (got[k] - w).abs() < 1e-6,
+                "enu {k}: {} vs pymap3d {w}",
+                got[k]
+            );
+            let w = r["ecef"][k].as_f64().unwrap();
+            assert!(
+                (ecef[k] - w).abs() < 1e-6,
+                "ecef {k}: {} vs pymap3d {w}",
+                ecef[k]
+            );
+        }
+        let g = f.geodetic(*enu);
+        let w: Vec<f64> = (0..3).map(|k| r["geo"][k].as_f64().unwrap()).collect();
+        assert!(
+            (g.lat_deg - w[0]).abs() < 1e-10 && (g.lon_deg - w[1]).abs() < 1e-10,
+            "{g:?} vs {w:?}"
+        );
+        assert!((g.alt_m - w[2]).abs() < 1e-5, "{g:?} vs {w:?}");
+    }
+}
+
+const ROSBAGS: &str = r#"
+import json, math, sys
+from pathlib import Path
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+out = []
+with AnyReader([Path(sys.argv[1])], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as r:
+    conns = [c for c in r.connections if c.topic == '/gps/fix']
+    for c, t, raw in r.messages(connections=conns):
+        m = r.deserialize(raw, c.msgtype)
+        f = lambda x: None if math.isnan(x) else float(x)
+        out.append([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, int(m.status.status),
+                    f(m.latitude), f(m.longitude), f(m.altitude), float(m.position_covariance[0]),
+                    int(m.position_covariance_type), c.msgtype])
+print(json.dumps(out))
+"#;
+
+/// A short simulated recording with a GPS, written as MCAP; returns (dir, file, session).
+fn write_session(
+    duration_s: f64,
+    fault: GpsFault,
+) -> (
+    tempfile::TempDir,
+    std::path::PathBuf,
+    odocal::sim::free_drive::FreeDrive,
+) {
+    let mut spec = outdoor_spec(3, duration_s, &Cell::default());
+    if let Some(g) = &mut spec.gps {
+        g.fault = fault;
+    }
+    let d = odocal::sim::free_drive::simulate_free_drive(&spec);
+    let dir = common::tempdir();
+    let p = dir.path().join("gps.mcap");
+    d.write_mcap_file(&p, false).unwrap();
+    (dir, p, d)
+}
+
+#[test]
+fn simulated_navsatfix_reads_back_with_rosbags() {
+    let (_dir, p, d) = write_session(30.0, GpsFault::NanEvery(7));
+    let out = common::run_python(ROSBAGS, &[&p]);
+    let rows: Vec<Value> = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(rows.len(), d.gps.len());
+    for (r, s) in rows.iter().zip(&d.gps) {
+        assert_eq!(r[0].as_u64().unwrap(), s.stamp_ns);
+        assert_eq!(r[1].as_i64().unwrap(), s.status as i64);
+        assert_eq!(r[7].as_str().unwrap(), "sensor_msgs/msg/NavSatFix");
+        if s.lat_deg.is_nan() {
+            assert!(r[2].is_null() && r[3].is_null());
+        } else {
+            assert_eq!(r[2].as_f64().unwrap(), s.lat_deg);
+            assert_eq!(r[3].as_f64().unwrap(), s.lon_deg);
+            assert_eq!(r[4].as_f64().unwrap(), s.alt_m);
+        }
+        assert_eq!(r[5].as_f64().unwrap(), s.covariance[0]);
+        assert_eq!(r[6].as_i64().unwrap(), 2);
+    }
+}
+
+fn codes(c: &Calibration) -> Vec<Code> {
+    c.warnings.iter().map(|w| w.code).collect()
+}
+
+/// The reduced study: a few seeds of 20 min at the acceptance noise (0.7 m white + 0.7 m
+/// over 60 s, 5 Hz, antenna 0.3 m forward, E_s 1.015): no bias beyond the scatter, errors
+/// within 0.5 %, intervals neither absurdly narrow nor wide (the full matrix is
+/// examples/gps_coverage.rs, table in docs/gps.md).
+#[test]
+fn outdoor_driving_gives_e_s_within_half_a_percent() {
+    let cell = Cell {
+        e_s: 1.015,
+        antenna_x_m: 0.3,
+        ..Cell::default()
+    };
+    let mut errs = Vec::new();
+    let mut covered = 0;
+    let mut widths = Vec::new();
+    for seed in 1..=5 {
+        let spec = outdoor_spec(seed, 1200.0, &cell);
+        let (c, t) = run(&spec);
+        let t = t.unwrap_or_else(|| panic!("seed {seed}: no GPS scale: {:?}", codes(&c)));
+        let g = c.scale.as_ref().unwrap().gps.as_ref().unwrap();
+        eprintln!(
+            "seed {seed}: E_s {:.5} [{:.5}, {:.5}] noise {:?}",
+            t.e_s, t.ci95[0], t.ci95[1], g.noise
+        );
+        assert_eq!(g.heading_source, "gyro");
+        assert_eq!(g.lever_arm_m, [0.3, 0.0]);
+        // The gyro method's parameters carry the GPS's E_s.
+        assert_eq!(c.gyro.as_ref().unwrap().e_s_assumed, t.e_s);
+        errs.push(t.error());
+        covered += t.covers() as usize;
+        widths.push(t.ci95[1] - t.ci95[0]);
+    }
+    let n = errs.len() as f64;
+    let mean = errs.iter().sum::<f64>() / n;
+    let rms = (errs.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+    let mut w = widths.clone();
+    w.sort_by(f64::total_cmp);
+    let ratio = w[w.len() / 2] / (2.0 * 1.96 * rms);
+    eprintln!("mean error {mean:.2e}, rms {rms:.2e}, covered {covered}/5, width/rms {ratio:.2}");
+    assert!(errs.iter().all(|e| e.abs() < 0.005), "{errs:?}");
+    assert!(mean.abs() < 2.5e-3, "bias {mean}");
+    assert!(covered >= 4, "{covered}/5");
+    assert!((0.4..=4.0).contains(&ratio), "width/rms {ratio}");
+}
+
+fn run_fault(fault: GpsFault, duration_s: f64) -> Calibration {
+    let mut spec = outdoor_spec(2, duration_s, &Cell::default());
+    if let Some(g) = &mut spec.gps {
+        g.fault = fault;
+    }
+    run(&spec).0
+}
+
+#[test]
+fn no_fix_throughout_is_a_typed_error_and_no_number() {
+    let c = run_fault(GpsFault::NoFix, 600.0);
+    let d = c
+        .warnings
+        .iter()
+        .find(|w| w.code == Code::GpsNoFix)
+        .expect("gps-no-fix");
+    assert_eq!(d.severity, Severity::Error);
+    assert!(
+        d.message.contains("/gps/fix") && d.message.contains("status -1"),
+        "{}",
+        d.message
+    );
+    assert!(c.scale.is_none() && c.gps_scale.is_none());
+    assert_eq!(c.gyro.as_ref().unwrap().e_s_assumed, 1.0);
+}
+
+#[test]
+fn nan_fixes_are_dropped_and_counted_or_refused_when_all() {
+    let c = run_fault(GpsFault::NanEvery(10), 600.0);
+    let d = c
+        .warnings
+        .iter()
+        .find(|w| w.code == Code::GpsNonFinite)
+        .expect("gps-non-finite");
+    assert_eq!(d.severity, Severity::Warning);
+    let g = c.gps_scale.as_ref().expect("E_s from the other fixes");
+    let detail = g.gps.as_ref().unwrap();
+    assert!(
+        detail.dropped_non_finite > 250,
+        "{}",
+        detail.dropped_non_finite
+    );
+    assert_eq!(
+        detail.fixes_used + detail.dropped_non_finite,
+        detail.messages
+    );
+    assert!(g.e_s.is_finite() && g.e_s_ci95.iter().all(|v| v.is_finite()));
+    let c = run_fault(GpsFault::NanEvery(1), 300.0);
+    let d = c
+        .warnings
+        .iter()
+        .find(|w| w.code == Code::GpsNonFinite)
+        .expect("gps-non-finite");
+    assert_eq!(d.severity, Severity::Error);
+    assert!(c.gps_scale.is_none());
+}
+
+#[test]
+fn a_gps_that_never_moves_or_records_too_little_is_refused() {
+    let c = run_fault(GpsFault::Frozen, 600.0);
+    assert!(codes(&c).contains(&Code::GpsStatic), "{:?}", codes(&c));
+    assert!(c.gps_scale.is_none());
+    let c = run_fault(GpsFault::None, 60.0);
+    assert!(codes(&c).contains(&Code::GpsTooShort), "{:?}", codes(&c));
+    assert!(c.gps_scale.is_none());
+}
+
+fn schema_errors(v: &Value) -> Vec<String> {
+    let schema: Value = serde_json::from_str(
+        &std::fs::read_to_string(common::root().join("docs/report.schema.json")).unwrap(),
+    )
+    .unwrap();
+    let val = jsonschema::validator_for(&schema).unwrap();
+    val.iter_errors(v)
+        .map(|e| format!("{e} at {}", e.instance_path))
+        .collect()
+}
+
+#[test]
+fn cli_calibrates_e_s_from_a_recorded_gps_and_writes_the_multipliers() {
+    let dir = common::tempdir();
+    let rec = dir.path().join("drive.mcap");
+    common::odocal()
+        .args([
+            "simulate",
+            "--free-drive",
+            "--imu",
+            "--no-reference",
+            "--outdoor",
+            "--gps",
+        ])
+        .args([
+            "--gps-antenna-x",
+            "0.3",
+            "--e-s",
+            "1.01",
+            "--duration-s",
+            "600",
+            "--seed",
+            "4",
+        ])
+        .arg("-o")
+        .arg(&rec)
+        .run_ok();
+    let cfg = dir.path().join("odocal.toml");
+    std::fs::write(&cfg, "[gps]\nlever_arm_m = [0.3, 0.0]\n").unwrap();
+    let yaml = dir.path().join("ddc.yaml");
+    let out = common::odocal()
+        .arg("calibrate")
+        .arg(&rec)
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--method", "gyro", "--json", "--ros2-control"])
+        .arg(&yaml)
+        .run_ok();
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let errs = schema_errors(&v);
+    assert!(errs.is_empty(), "{errs:#?}");
+    let s = &v["scale"];
+    assert_eq!(s["source"], "gps");
+    assert_eq!(s["gps"]["topic"], "/gps/fix");
+    let e_s = s["e_s"].as_f64().unwrap();
+    assert!((e_s - 1.01).abs() < 0.01, "{e_s}");
+    assert_eq!(v["methods"]["gyro"]["e_s_assumed"].as_f64().unwrap(), e_s);
+    let p = &v["parameters"];
+    let radius = p["wheel_radius"].as_f64().unwrap();
+    assert!((radius - 0.075 * e_s).abs() < 1e-12, "{radius}");
+    let text = std::fs::read_to_string(&yaml).unwrap();
+    assert!(text.contains(&format!("wheel_radius: {radius}")), "{text}");
+    // No fix throughout: a diagnosis naming the topic, no GPS scale.
+    let bad = dir.path().join("nofix.mcap");
+    common::odocal()
+        .args([
+            "simulate",
+            "--free-drive",
+            "--imu",
+            "--no-reference",
+            "--outdoor",
+            "--gps",
+        ])
+        .args(["--gps-fault", "no-fix", "--duration-s", "300"])
+        .arg("-o")
+        .arg(&bad)
+        .run_ok();
+    let out = common::odocal()
+        .arg("calibrate")
+        .arg(&bad)
+        .args(["--method", "gyro", "--json"])
+        .run_ok();
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(schema_errors(&v).is_empty());
+    assert!(v["scale"].is_null() && v["gps_scale"].is_null());
+    let w = v["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|w| w["code"] == "gps-no-fix")
+        .expect("gps-no-fix");
+    assert!(w["message"].as_str().unwrap().contains("/gps/fix"));
+    assert!(w["message"].as_str().unwrap().contains("nofix.mcap"));
+    // A configured topic that is not there names the topics present.
+    std::fs::write(&cfg, "[gps]\ntopic = \"/nope\"\n").unwrap();
+    let out = common::odocal()
+        .arg("calibrate")
+        .arg(&rec)
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nope") && err.contains("/gps/fix"), "{err}");
+}
