@@ -500,6 +500,7 @@ const REML_KNOT_VAR: f64 = 1.0;
 
 /// REML criterion (to be maximised) of the noise (q, τ), the model linearised at the current
 /// parameters (Jacobian `jac`, residuals `res`); the scale σ² is profiled out.
+#[allow(clippy::too_many_arguments)]
 fn reml(
     jac: &DMatrix<f64>,
     res: &[f64],
