@@ -179,7 +179,7 @@ table! {
     trajectory_e_d_lo: Float => "its 95 % interval, lower end",
     trajectory_e_d_hi: Float => "its 95 % interval, upper end",
     trajectory_intervals: Int => "intervals the trajectory method used",
-    e_s: Float => "distance scale E_s from the straight legs",
+    e_s: Float => "distance scale E_s (straight legs against ground truth, else GPS: the report's scale.source)",
     e_s_lo: Float => "its 95 % interval, lower end",
     e_s_hi: Float => "its 95 % interval, upper end",
     k_r: Float => "non-systematic constant of the right wheel, m",
