@@ -558,16 +558,12 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         }
     }
     match x.scale {
-        None => how.push_str("; E_s = 1 assumed (the gyro sees E_b/E_s)"),
-        Some(s) => how.push_str(&format!(
-            "; E_s = {:.5} from {} (the gyro sees E_b/E_s; E_s's own interval is in `scale`)",
-            s.e_s,
-            match s.source {
-                "gps" => "the GPS track",
-                "ground_truth" => "straight legs against ground truth",
-                other => other,
-            }
+        Some(s) if s.source == "gps" => how.push_str(&format!(
+            "; E_s = {:.5} from the GPS track (the gyro sees E_b/E_s; E_s's own interval is in `scale`)",
+            s.e_s
         )),
+        _ if e_s == 1.0 => how.push_str("; E_s = 1 assumed (the gyro sees E_b/E_s)"),
+        _ => {}
     }
     match clock {
         Some(tau) if tau.abs() > 1e-3 => how.push_str(&format!(
