@@ -9,7 +9,11 @@
 //! median and largest |E_s error|, the median interval width over 2·1.96·rms error (≈ 1 when
 //! honest), sessions without a GPS E_s, and the median time per session.
 
-use odocal::gps_study::{outdoor_spec, run, Cell, Trial};
+#[path = "../tests/support/gps_study.rs"]
+mod gps_study;
+#[path = "../tests/support/gyro_study.rs"]
+mod gyro_study;
+use gps_study::{outdoor_spec, run, Cell, Trial};
 use statrs::distribution::{Binomial, DiscreteCDF};
 
 fn binomial_range(n: u64, p: f64, alpha: f64) -> (u64, u64) {

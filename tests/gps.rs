@@ -7,7 +7,11 @@ mod common;
 use common::RunOk;
 use odocal::calibrate::pipeline::Calibration;
 use odocal::diagnosis::{Code, Severity};
-use odocal::gps_study::{outdoor_spec, run, Cell};
+#[path = "support/gps_study.rs"]
+mod gps_study;
+#[path = "support/gyro_study.rs"]
+mod gyro_study;
+use gps_study::{outdoor_spec, run, Cell};
 use odocal::model::geodesy::{EnuFrame, Geodetic};
 use odocal::sim::free_drive::GpsFault;
 use serde_json::Value;

@@ -143,6 +143,12 @@ impl FreeDriveArgs {
                 bias_radps: a.more.gyro_bias,
                 scale_error: a.more.gyro_scale_error,
             }),
+            imu_rpy_deg: a.more.imu_rpy_deg,
+            declare_imu: !a.more.no_tf_static
+                && !a
+                    .more
+                    .undeclared
+                    .contains(&super::simulate::UndeclaredArg::Imu),
             reference: !self.no_reference,
             deadband: self.imu,
             initial_standstill_s: self.free_standstill_s,
@@ -205,12 +211,22 @@ impl FreeDriveArgs {
     }
 }
 
-pub fn run(a: &Args) -> Result<Outcome> {
+/// Simulates free driving into `a.out` (and the tuple and truth files asked for); returns the
+/// summary document (`simulate --free-drive --json`). Also what the Python binding calls.
+pub fn write_free_drive(a: &Args) -> Result<serde_json::Value> {
     let f = &a.free_drive;
     if !["none", "no-fix", "nan", "frozen"].contains(&f.gps_fault.as_str()) {
         anyhow::bail!(
             "--gps-fault {}: one of none, no-fix, nan, frozen",
             f.gps_fault
+        );
+    }
+    if a.more.imu_rpy_deg.is_some() && !f.imu {
+        anyhow::bail!("--imu-rpy-deg mounts the IMU of --imu: add --imu");
+    }
+    if a.more.gt_lever_arm.is_some() {
+        anyhow::bail!(
+            "--gt-lever-arm is the test-track session's; free driving places its pose sensor with --sensor-x, --sensor-y"
         );
     }
     let spec = f.spec(a);
@@ -261,17 +277,29 @@ pub fn run(a: &Args) -> Result<Outcome> {
             Ok(())
         })?;
     }
+    Ok(summary)
+}
+
+pub fn run(a: &Args) -> Result<Outcome> {
+    let summary = write_free_drive(a)?;
+    let spec = a.free_drive.spec(a);
+    let truth = spec.truth();
+    let f = &a.free_drive;
+    let joints = &summary["messages"]["joint_states"];
+    let refs = &summary["messages"]["reference"];
+    let imu = &summary["messages"]["imu"];
+    let intervals = &summary["intervals"];
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         outln!(
             "wrote {} ({joints} joint states, {refs} reference poses on {REFERENCE_TOPIC}, {} IMU samples, {:.0} s of free driving)",
             a.out.display(),
-            d.imu.len(),
+            imu,
             spec.duration_s
         );
         if let Some(p) = &f.tuples {
-            outln!("wrote {} ({} intervals)", p.display(), set.intervals.len());
+            outln!("wrote {} ({intervals} intervals)", p.display());
         }
         outln!(
             "truth: r_left {:.6} m, r_right {:.6} m, wheelbase {:.5} m, sensor ({:.3}, {:.3}) m {:.2}°",
@@ -285,7 +313,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
         if let Some(g) = &spec.gps {
             outln!(
                 "GPS: {} fixes on {GPS_TOPIC} at {} Hz (antenna at ({}, {}) m: calibrate with [gps] lever_arm_m = [{}, {}]); true E_s {}",
-                d.gps.len(),
+                summary["messages"]["gps"],
                 g.rate_hz,
                 g.antenna_m[0],
                 g.antenna_m[1],

@@ -4,11 +4,9 @@
 use super::Outcome;
 use crate::model::execute::NoiseConstants;
 use crate::model::{ErrorFactors, Protocol};
-use crate::sim::mcap_out::{write_atomically, write_mcap_file, Counts};
-use crate::sim::{simulate, SessionSpec};
-use anyhow::{Context, Result};
+use crate::sim::SessionSpec;
+use anyhow::Result;
 use std::path::PathBuf;
-use std::time::Instant;
 
 /// Return protocol of the back-and-forth runs.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -19,6 +17,30 @@ pub enum ProtocolArg {
     Reverse,
     /// Forward, turned 180° by hand (wheels still), forward back.
     HandTurn,
+}
+
+/// A sensor whose mounting is left out of `/tf_static`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum UndeclaredArg {
+    Imu,
+    GroundTruth,
+}
+
+fn parse_floats<const N: usize>(s: &str) -> Result<[f64; N], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().map_err(|e| format!("`{p}`: {e}")))
+        .collect::<Result<_, _>>()?;
+    v.try_into()
+        .map_err(|v: Vec<f64>| format!("{N} comma-separated numbers expected, got {}", v.len()))
+}
+
+fn parse_rpy(s: &str) -> Result<[f64; 3], String> {
+    parse_floats::<3>(s)
+}
+
+fn parse_xy(s: &str) -> Result<[f64; 2], String> {
+    parse_floats::<2>(s)
 }
 
 #[derive(clap::Args, Debug)]
@@ -175,6 +197,23 @@ pub struct MoreArgs {
     #[arg(long, default_value_t = 2.0)]
     pub latency_ms: f64,
 
+    /// IMU mounting: imu_link's roll, pitch, yaw in base_link, degrees (tf's convention;
+    /// 180,0,0 is upside down, 90,0,0 has its y axis up); its three rates are written and the
+    /// mounting declared in /tf_static (see --no-tf-static, --undeclared); also the IMU of
+    /// --free-drive --imu.
+    #[arg(long, value_name = "R,P,Y", value_parser = parse_rpy, allow_hyphen_values = true)]
+    pub imu_rpy_deg: Option<[f64; 3]>,
+    /// Ground-truth sensor (stargazer_link) position on the robot, x forward and y left of the
+    /// axle midpoint, m; the published poses are the sensor's, declared in /tf_static.
+    #[arg(long, value_name = "X,Y", value_parser = parse_xy, allow_hyphen_values = true)]
+    pub gt_lever_arm: Option<[f64; 2]>,
+    /// Write no /tf_static: the mountings are left for odocal to find from the data.
+    #[arg(long)]
+    pub no_tf_static: bool,
+    /// Leave one mounting out of /tf_static (repeatable).
+    #[arg(long, value_enum, value_name = "SENSOR")]
+    pub undeclared: Vec<UndeclaredArg>,
+
     /// Field condition: the robot is carried back home between runs (wheels still).
     #[arg(long)]
     pub carried: bool,
@@ -270,23 +309,16 @@ impl MoreArgs {
         s.field.hand_moves = self.hand_moves;
         s.field.transits = self.transits;
         s.field.aborted_runs = self.aborted_runs;
+        s.mounting = crate::sim::MountingSpec {
+            imu_rpy_deg: self.imu_rpy_deg,
+            gt_lever_arm_m: self.gt_lever_arm,
+            declare_imu: !self.no_tf_static && !self.undeclared.contains(&UndeclaredArg::Imu),
+            declare_ground_truth: !self.no_tf_static
+                && !self.undeclared.contains(&UndeclaredArg::GroundTruth),
+            ..Default::default()
+        };
         s
     }
-}
-
-/// What `simulate` reports.
-#[derive(Debug, serde::Serialize)]
-struct Summary {
-    out: PathBuf,
-    truth: Option<PathBuf>,
-    seed: u64,
-    duration_s: f64,
-    start_ns: u64,
-    end_ns: u64,
-    runs: usize,
-    messages: Counts,
-    file_bytes: u64,
-    elapsed_s: f64,
 }
 
 pub fn run(args: &Args) -> Result<Outcome> {
@@ -296,26 +328,15 @@ pub fn run(args: &Args) -> Result<Outcome> {
     if args.free_drive.free_drive {
         return super::free_drive::run(args);
     }
-    let t0 = Instant::now();
     let spec = args.spec();
-    spec.validate()
-        .map_err(|e| anyhow::anyhow!("invalid simulation settings: {e}"))?;
-    if let Some(t) = &args.truth {
-        if t.exists() && !args.force {
-            anyhow::bail!("{} already exists (use --force to overwrite)", t.display());
-        }
-    }
-    let session = simulate(&spec);
-    let counts = write_mcap_file(&session, &args.out, args.force)?;
-    if let Some(t) = &args.truth {
-        write_atomically(t, args.force, |w| {
-            serde_json::to_writer_pretty(&mut *w, &session.script)?;
-            use std::io::Write;
-            writeln!(w)?;
-            Ok(())
-        })
-        .with_context(|| format!("writing {}", t.display()))?;
-    }
+    let (summary, session) = crate::sim::files::simulate_to_files_with_session(
+        &spec,
+        &args.out,
+        args.truth.as_deref(),
+        args.force,
+    )?;
+    let counts = summary.messages;
+    let file_bytes = summary.file_bytes;
     if args.viz.wanted() {
         let signals = session.signals();
         let mut opt = crate::calibrate::pipeline::Options::new(spec.geometry);
@@ -330,21 +351,6 @@ pub fn run(args: &Args) -> Result<Outcome> {
         );
         args.viz.emit(&scene, args.force)?;
     }
-    let file_bytes = std::fs::metadata(&args.out)
-        .with_context(|| format!("reading the size of {}", args.out.display()))?
-        .len();
-    let summary = Summary {
-        out: args.out.clone(),
-        truth: args.truth.clone(),
-        seed: spec.seed,
-        duration_s: session.duration_s(),
-        start_ns: session.script.start_ns,
-        end_ns: session.script.end_ns,
-        runs: session.script.runs.len(),
-        messages: counts,
-        file_bytes,
-        elapsed_s: t0.elapsed().as_secs_f64(),
-    };
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

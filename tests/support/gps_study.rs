@@ -3,9 +3,12 @@
 //! for the cell, the full pipeline, and `scale` scored against the truth. Used by
 //! `examples/gps_coverage.rs` (the matrix) and by a reduced set in `tests/gps.rs`.
 
-use crate::calibrate::pipeline::{calibrate, Calibration, Options};
+// Each including binary uses part of it; it needs `gyro_study` beside it (crate::gyro_study).
+#![allow(dead_code)]
+
 use crate::gyro_study::DEFAULT_GYRO;
-use crate::sim::free_drive::{simulate_free_drive, FreeDriveSpec, GpsSpec};
+use odocal::calibrate::pipeline::{calibrate, Calibration, Options};
+use odocal::sim::free_drive::{simulate_free_drive, FreeDriveSpec, GpsSpec};
 
 /// One cell of the matrix: the GPS's errors and rate, the robot's E_s and the antenna.
 #[derive(Clone, Copy, Debug, PartialEq)]
