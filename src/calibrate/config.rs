@@ -488,11 +488,13 @@ yaw_unit = "rad"
     #[test]
     fn the_readme_config_parses() {
         let readme = include_str!("../../README.md");
+        // The config file's block (the one that starts with [robot]).
         let block = readme
             .split("```toml\n")
-            .nth(1)
+            .skip(1)
+            .find(|b| b.starts_with("[robot]"))
             .and_then(|b| b.split("```").next())
-            .expect("a toml block in README.md");
+            .expect("a toml block with [robot] in README.md");
         let c = Config::parse(block).unwrap();
         assert_eq!(c.robot.base_frame.as_deref(), Some("base_link"));
         assert_eq!(c.gyro.unwrap().axis.as_deref(), Some("+y"));

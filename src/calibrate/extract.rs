@@ -430,9 +430,12 @@ pub fn extract(
             .entry(m.connection.topic.clone())
             .or_insert((p.role, 0))
             .1 += 1;
+        // A GPS without a fix publishes NaN positions (status −1): the GPS track counts and
+        // diagnoses them itself (gps-no-fix, gps-non-finite), and they end no calibration.
         if let Some(i) = v
             .iter()
             .position(|x| matches!(x, Scalar::F64(f) if !f.is_finite()))
+            .filter(|_| p.role != Role::Gps)
         {
             *nonfinite
                 .entry((m.connection.topic.clone(), p.names[i].clone()))
