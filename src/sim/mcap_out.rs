@@ -279,7 +279,18 @@ pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts>
         w.tf_static(first, &tf)?;
     }
 
-    // Merge the three sorted-by-sample-time streams by log time.
+    write_messages(&mut w, session, [ch_joint, ch_imu, ch_pose])?;
+    w.finish()?;
+    Ok(Counts {
+        joint_states: session.joints.len(),
+        imu: session.imu.len(),
+        stargazer_pose: session.ground_truth.len(),
+    })
+}
+
+/// The session's messages in log-time order: (log time, stream 0 joints / 1 IMU / 2 ground
+/// truth, index in the stream); the three sorted-by-sample-time streams merged by log time.
+fn log_order(session: &Session) -> Vec<(u64, u8, usize)> {
     let mut order: Vec<(u64, u8, usize)> =
         Vec::with_capacity(session.joints.len() + session.imu.len() + session.ground_truth.len());
     order.extend(
@@ -304,20 +315,26 @@ pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts>
             .map(|(i, s)| (s.log_time_ns, 2, i)),
     );
     order.sort_unstable();
+    order
+}
 
-    for (log_time, topic, i) in order {
+/// Writes every message of the session, in log-time order, to its channel (`channels`: joint
+/// states, IMU as mounted, ground truth).
+fn write_messages<W: Write + Seek>(
+    w: &mut Ros2Writer<W>,
+    session: &Session,
+    channels: [u16; 3],
+) -> Result<()> {
+    let [ch_joint, ch_imu, ch_pose] = channels;
+    let mounting = session.script.spec.mounting;
+    for (log_time, topic, i) in log_order(session) {
         match topic {
             0 => w.write(ch_joint, log_time, &joint_state(&session.joints[i]))?,
             1 => w.write(ch_imu, log_time, &imu_mounted(&session.imu[i], &mounting))?,
             _ => w.write(ch_pose, log_time, &pose_stamped(&session.ground_truth[i]))?,
         }
     }
-    w.finish()?;
-    Ok(Counts {
-        joint_states: session.joints.len(),
-        imu: session.imu.len(),
-        stargazer_pose: session.ground_truth.len(),
-    })
+    Ok(())
 }
 
 /// Writes `path` atomically through [`crate::output::atomic::write_atomic`] (temporary file
