@@ -131,7 +131,19 @@ enum Role {
     Gyro,
     Truth,
     Reference,
+    Gps,
 }
+
+/// The NavSatFix fields read (after the stamp).
+const GPS_FIELDS: [&str; 7] = [
+    "status.status",
+    "latitude",
+    "longitude",
+    "altitude",
+    "position_covariance[0]",
+    "position_covariance[4]",
+    "position_covariance_type",
+];
 
 impl Role {
     fn name(self) -> &'static str {
@@ -140,6 +152,7 @@ impl Role {
             Role::Gyro => "gyro",
             Role::Truth => "ground truth",
             Role::Reference => "reference",
+            Role::Gps => "GPS",
         }
     }
 }
@@ -242,6 +255,9 @@ pub fn extract(
     if let Some(t) = &roles.reference {
         notes.push(format!("moving reference: {} ({})", t.topic, t.reason));
     }
+    if let Some(g) = &roles.gps {
+        notes.push(format!("GPS: {} ({})", g.topic, g.reason));
+    }
 
     // Plans per connection.
     let time = cfg.time.source;
@@ -269,6 +285,12 @@ pub fn extract(
                 None => vec![g.rate.clone()],
             };
             Some((Role::Gyro, fields, None))
+        } else if roles.gps.as_ref().is_some_and(|g| g.topic == c.topic) {
+            Some((
+                Role::Gps,
+                GPS_FIELDS.iter().map(|s| s.to_string()).collect(),
+                None,
+            ))
         } else if let Some(t) = roles.reference.as_ref().filter(|t| t.topic == c.topic) {
             Some((
                 Role::Reference,
@@ -313,7 +335,8 @@ pub fn extract(
         let frame_field = match role {
             Role::Gyro => Some("header.frame_id"),
             Role::Truth | Role::Reference => Some("child_frame_id"),
-            Role::Encoder => None,
+            // The antenna's lever arm comes from `[gps] lever_arm_m` only (not yet from tf).
+            Role::Encoder | Role::Gps => None,
         };
         if let Some(ex) = frame_field
             .and_then(|f| FieldPath::parse(f).ok())
@@ -349,6 +372,8 @@ pub fn extract(
     let mut nonfinite: std::collections::BTreeMap<(String, String), u64> = Default::default();
     let mut truth_raw: Vec<(i64, f64, f64, f64)> = Vec::new();
     let mut ref_raw: Vec<(i64, f64, f64, f64)> = Vec::new();
+    let mut gps_raw: Vec<(i64, [f64; 5])> = Vec::new();
+    let (mut gps_msgs, mut gps_no_fix, mut gps_non_finite) = (0usize, 0usize, 0usize);
     let mut missing = HashMap::<&'static str, u64>::new();
     let mut bad = 0u64;
     let mut first_error: Option<String> = None;
@@ -372,7 +397,7 @@ pub fn extract(
                 Role::Gyro => &mut seen.imu_frame,
                 Role::Truth => &mut seen.truth_frame,
                 Role::Reference => &mut seen.reference_frame,
-                Role::Encoder => &mut None,
+                Role::Encoder | Role::Gps => &mut None,
             };
             if slot.is_none() {
                 let mut out = [Scalar::Missing];
@@ -405,9 +430,12 @@ pub fn extract(
             .entry(m.connection.topic.clone())
             .or_insert((p.role, 0))
             .1 += 1;
+        // A GPS without a fix publishes NaN positions (status −1): the GPS track counts and
+        // diagnoses them itself (gps-no-fix, gps-non-finite), and they end no calibration.
         if let Some(i) = v
             .iter()
             .position(|x| matches!(x, Scalar::F64(f) if !f.is_finite()))
+            .filter(|_| p.role != Role::Gps)
         {
             *nonfinite
                 .entry((m.connection.topic.clone(), p.names[i].clone()))
@@ -459,6 +487,33 @@ pub fn extract(
                 }
                 None => *missing.entry("gyro").or_default() += 1,
             },
+            Role::Gps => {
+                gps_msgs += 1;
+                let status = as_i64(&v[0]);
+                let vals: Option<Vec<f64>> = v[1..].iter().map(as_f64).collect();
+                match (status, vals) {
+                    (Some(s), _) if s < 0 => gps_no_fix += 1,
+                    (Some(_), Some(vals)) => {
+                        let fix = crate::model::geodesy::Geodetic::new(vals[0], vals[1], vals[2]);
+                        if !fix.is_valid() {
+                            gps_non_finite += 1;
+                        } else {
+                            // position_covariance is ENU, row-major; type 0: unknown.
+                            let known = vals[5] > 0.0;
+                            let var = |x: f64| {
+                                if known && x.is_finite() && x > 0.0 {
+                                    x
+                                } else {
+                                    f64::NAN
+                                }
+                            };
+                            gps_raw
+                                .push((t, [vals[0], vals[1], vals[2], var(vals[3]), var(vals[4])]));
+                        }
+                    }
+                    _ => *missing.entry("GPS").or_default() += 1,
+                }
+            }
             Role::Truth | Role::Reference => {
                 let vals: Option<Vec<f64>> = v.iter().map(as_f64).collect();
                 let (sink, what) = if p.role == Role::Truth {
@@ -640,6 +695,39 @@ pub fn extract(
             yaw: idx.iter().map(|&i| ref_raw[i].3 * yaw_k).collect(),
         })
     });
+    // GPS: fixes in time order, with what was dropped.
+    let gps = roles.gps.as_ref().map(|g| {
+        let t: Vec<i64> = gps_raw.iter().map(|s| s.0).collect();
+        let (idx, back) = sort_by_time(&t);
+        if back > 0 {
+            warnings.push(warn(
+                Code::StampsOutOfOrder,
+                format!(
+                    "GPS stamps on {} went backwards {back} time(s); put in time order",
+                    g.topic
+                ),
+            ));
+        }
+        let col = |k: usize| idx.iter().map(|&i| gps_raw[i].1[k]).collect::<Vec<f64>>();
+        crate::signals::GpsTrack {
+            t_ns: idx.iter().map(|&i| gps_raw[i].0).collect(),
+            lat_deg: col(0),
+            lon_deg: col(1),
+            alt_m: col(2),
+            var_east: col(3),
+            var_north: col(4),
+            topic: g.topic.clone(),
+            files: rec
+                .files_with_topic(&g.topic)
+                .iter()
+                .map(|&i| rec.files[i].display().to_string())
+                .collect::<Vec<_>>()
+                .join(" + "),
+            messages: gps_msgs,
+            no_fix: gps_no_fix,
+            non_finite: gps_non_finite,
+        }
+    });
     let clock_offsets = match (&roles.ground_truth, truth.as_mut()) {
         (Some(tr), Some(track)) => clock_offset(
             rec,
@@ -721,6 +809,7 @@ pub fn extract(
             gyro,
             truth,
             reference,
+            gps,
         },
         roles,
         notes,

@@ -5,6 +5,7 @@
 pub mod config;
 pub mod extract;
 pub mod frames;
+pub mod gps_method;
 pub mod gyro_method;
 pub mod measure;
 pub mod measurements;

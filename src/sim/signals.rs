@@ -39,6 +39,7 @@ impl Session {
             gyro,
             truth,
             reference: None,
+            gps: None,
         }
     }
 }
