@@ -3,17 +3,20 @@
 //! samples are put in time order, unwrapped and converted to SI units.
 
 use super::config::{AngleUnit, Config, EncoderUnit, TimeSource};
+use super::frames::{GyroFrame, SensorFrame};
 use super::measure::Signals;
-use super::roles::{assign, short_type, Roles, TopicInfo};
+use super::roles::{assign, short_type, EncoderRole, GpsRole, Roles, TopicInfo, TruthRole};
 use crate::diagnosis::{warn, Code, Diagnosis};
-use crate::ingest::{Recording, TopicFilter};
+use crate::frames::lever::TurnWindow;
+use crate::frames::FrameTree;
+use crate::ingest::{Connection, MessageRef, ReadReport, Recording, TopicFilter};
 use crate::model::WheelParams;
 use crate::msg::{header_stamp_path, Decoder, Extractor, FieldPath, MsgDefs, Scalar, Value, Wire};
 use crate::signals::truth::{filter, reject_outliers, yaw_from_quaternion};
 use crate::signals::wheels::{from_odometry, ticks_to_rad, unwrap_ticks};
 use crate::signals::{sort_by_time, GyroTrack, PoseTrack, WheelTrack};
 use anyhow::{anyhow, Context, Result};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::ops::ControlFlow;
 
 /// Signals plus what was done to get them.
@@ -230,6 +233,13 @@ fn plan_for(
     })
 }
 
+/// Notes and warnings gathered on the way, each list in the order met.
+#[derive(Default)]
+struct Log {
+    notes: Vec<String>,
+    warnings: Vec<Diagnosis>,
+}
+
 /// Reads the role topics of `rec` and conditions them.
 pub fn extract(
     rec: &Recording,
@@ -239,12 +249,76 @@ pub fn extract(
 ) -> Result<Extracted> {
     let infos = topic_infos(rec);
     let roles = assign(&infos, cfg)?;
-    let mut notes = Vec::new();
-    let mut warnings = Vec::new();
+    let mut log = Log::default();
+    let enc = role_notes(&roles, &infos, &mut log.notes)?;
+    let plans = plans(rec, &roles, &enc, cfg.time.source, &mut log.notes)?;
+    let (mut raw, report) = read_raw(rec, &plans, enc.unit, quiet)?;
+    read_diagnoses(&report, &raw, &mut log.warnings)?;
+    let ctx = Ctx {
+        rec,
+        cfg,
+        belief,
+        roles: &roles,
+        enc: &enc,
+    };
+    let wheels = ctx.wheels(&raw, &mut log);
+    let tree = std::mem::take(&mut raw.seen.tree).build();
+    let (gyro, gyro_frame) = ctx.gyro(&raw, &tree, &wheels, &mut log);
+    let mut truth =
+        (roles.ground_truth.as_ref()).and_then(|tr| truth_track(&raw.truth, tr, &mut log.notes));
+    let reference = (roles.reference.as_ref())
+        .and_then(|tr| reference_track(&raw.reference, tr, &mut log.warnings));
+    let gps = (roles.gps.as_ref()).map(|g| gps_track(rec, &raw, g, &mut log.warnings));
+    let clock_offsets = ctx.clock_offsets(&wheels, truth.as_mut(), &mut log);
+    // The pose sensors moved to the axle midpoint.
+    let ([truth, reference], [truth_frame, reference_frame]) =
+        if truth.is_some() || reference.is_some() {
+            let windows = super::frames::turn_windows(
+                &wheels,
+                gyro.as_ref(),
+                truth.as_ref().or(reference.as_ref()),
+                cfg,
+                belief,
+            );
+            ctx.pose_frames([truth, reference], &raw.seen, &tree, &windows, &mut log)
+        } else {
+            ([truth, reference], [None, None])
+        };
+    if wheels.len() < 10 {
+        anyhow::bail!(
+            "encoder topic {} has {} usable message(s); a calibration needs a log of the robot driving the test runs",
+            enc.topic,
+            wheels.len()
+        );
+    }
+    Ok(Extracted {
+        signals: Signals {
+            wheels,
+            gyro,
+            truth,
+            reference,
+            gps,
+        },
+        roles,
+        notes: log.notes,
+        warnings: log.warnings,
+        data_loss: report.data_loss,
+        clock_offsets,
+        frames: super::frames::Frames {
+            gyro: gyro_frame,
+            ground_truth: truth_frame,
+            reference: reference_frame,
+        },
+    })
+}
+
+/// The encoder role (an error listing the candidates when there is none), with a note per
+/// role found pushed to `notes`.
+fn role_notes(roles: &Roles, infos: &[TopicInfo], notes: &mut Vec<String>) -> Result<EncoderRole> {
     let enc = roles
         .encoder
         .clone()
-        .ok_or_else(|| anyhow!("{}", super::roles::no_encoder_message(&infos)))?;
+        .ok_or_else(|| anyhow!("{}", super::roles::no_encoder_message(infos)))?;
     notes.push(format!("wheel encoders: {} ({})", enc.topic, enc.reason));
     if let Some(g) = &roles.gyro {
         notes.push(format!("gyro: {} {} ({})", g.topic, g.rate, g.reason));
@@ -258,72 +332,110 @@ pub fn extract(
     if let Some(g) = &roles.gps {
         notes.push(format!("GPS: {} ({})", g.topic, g.reason));
     }
+    Ok(enc)
+}
 
-    // Plans per connection.
-    let time = cfg.time.source;
-    let mut plans: HashMap<u32, Plan> = HashMap::new();
-    let mut tf_decoders: HashMap<u32, (Decoder, bool)> = HashMap::new();
-    let mut frame_extractors: HashMap<u32, Extractor> = HashMap::new();
-    let mut topics = Vec::new();
-    for c in rec.connections() {
-        let role_fields: Option<(Role, Vec<String>, Option<String>)> = if c.topic == enc.topic {
-            Some(match enc.unit {
-                EncoderUnit::Odometry => (
-                    Role::Encoder,
-                    vec!["pose.pose.position.x".into(), "pose.pose.position.y".into()],
-                    Some("pose.pose.orientation".into()),
-                ),
-                _ => (
-                    Role::Encoder,
-                    vec![enc.left.clone(), enc.right.clone()],
-                    None,
-                ),
-            })
-        } else if let Some(g) = roles.gyro.as_ref().filter(|g| g.topic == c.topic) {
-            let fields = match &g.vector {
-                Some(v) => ["x", "y", "z"].map(|a| format!("{v}.{a}")).to_vec(),
-                None => vec![g.rate.clone()],
-            };
-            Some((Role::Gyro, fields, None))
-        } else if roles.gps.as_ref().is_some_and(|g| g.topic == c.topic) {
-            Some((
-                Role::Gps,
-                GPS_FIELDS.iter().map(|s| s.to_string()).collect(),
+/// How the connections are read: role plans, tf decoders and frame-name extractors by
+/// connection id, and the topics to read.
+#[derive(Default)]
+struct Plans {
+    roles: HashMap<u32, Plan>,
+    tf: HashMap<u32, (Decoder, bool)>,
+    frames: HashMap<u32, Extractor>,
+    topics: Vec<String>,
+}
+
+/// The role a topic is read for, its field paths and its quaternion field (`None` when it
+/// has no role).
+fn role_fields(
+    topic: &str,
+    enc: &EncoderRole,
+    roles: &Roles,
+) -> Option<(Role, Vec<String>, Option<String>)> {
+    if topic == enc.topic {
+        Some(match enc.unit {
+            EncoderUnit::Odometry => (
+                Role::Encoder,
+                vec!["pose.pose.position.x".into(), "pose.pose.position.y".into()],
+                Some("pose.pose.orientation".into()),
+            ),
+            _ => (
+                Role::Encoder,
+                vec![enc.left.clone(), enc.right.clone()],
                 None,
-            ))
-        } else if let Some(t) = roles.reference.as_ref().filter(|t| t.topic == c.topic) {
-            Some((
-                Role::Reference,
-                vec![t.x.clone(), t.y.clone()],
-                Some(t.yaw.clone()),
-            ))
-        } else {
-            roles
-                .ground_truth
-                .as_ref()
-                .filter(|t| t.topic == c.topic)
-                .map(|t| {
-                    (
-                        Role::Truth,
-                        vec![t.x.clone(), t.y.clone()],
-                        Some(t.yaw.clone()),
-                    )
-                })
+            ),
+        })
+    } else if let Some(g) = roles.gyro.as_ref().filter(|g| g.topic == topic) {
+        let fields = match &g.vector {
+            Some(v) => ["x", "y", "z"].map(|a| format!("{v}.{a}")).to_vec(),
+            None => vec![g.rate.clone()],
         };
-        if role_fields.is_none() {
-            if let Some(is_static) = super::frames::tf_topic(&c.topic, &c.msgtype) {
-                // tf is optional: a connection that cannot be decoded is left out.
-                let dec = c.definitions().ok().and_then(|(defs, _)| {
-                    let wire = Wire::from_message_encoding(&c.message_encoding).ok()?;
-                    Decoder::new(&defs, wire).ok()
-                });
-                if let Some(d) = dec {
-                    tf_decoders.insert(c.id, (d, is_static));
-                    topics.push(c.topic.clone());
-                }
+        Some((Role::Gyro, fields, None))
+    } else if roles.gps.as_ref().is_some_and(|g| g.topic == topic) {
+        Some((
+            Role::Gps,
+            GPS_FIELDS.iter().map(|s| s.to_string()).collect(),
+            None,
+        ))
+    } else if let Some(t) = roles.reference.as_ref().filter(|t| t.topic == topic) {
+        Some((
+            Role::Reference,
+            vec![t.x.clone(), t.y.clone()],
+            Some(t.yaw.clone()),
+        ))
+    } else {
+        roles
+            .ground_truth
+            .as_ref()
+            .filter(|t| t.topic == topic)
+            .map(|t| {
+                (
+                    Role::Truth,
+                    vec![t.x.clone(), t.y.clone()],
+                    Some(t.yaw.clone()),
+                )
+            })
+    }
+}
+
+/// The decoder of a tf connection and whether it is static (`None` for other topics, and for
+/// one that cannot be decoded: tf is optional).
+fn tf_decoder(c: &Connection) -> Option<(Decoder, bool)> {
+    let is_static = super::frames::tf_topic(&c.topic, &c.msgtype)?;
+    let (defs, _) = c.definitions().ok()?;
+    let wire = Wire::from_message_encoding(&c.message_encoding).ok()?;
+    Some((Decoder::new(&defs, wire).ok()?, is_static))
+}
+
+/// The extractor of the sensor's frame name for a role's messages, if the role has one.
+fn frame_extractor(defs: &MsgDefs, wire: Wire, role: Role) -> Option<Extractor> {
+    // The sensor's frame: the Imu's header.frame_id, a pose's child_frame_id.
+    let field = match role {
+        Role::Gyro => Some("header.frame_id"),
+        Role::Truth | Role::Reference => Some("child_frame_id"),
+        // The antenna's lever arm comes from `[gps] lever_arm_m` only (not yet from tf).
+        Role::Encoder | Role::Gps => None,
+    };
+    field
+        .and_then(|f| FieldPath::parse(f).ok())
+        .and_then(|f| Extractor::compile(defs, wire, &[f]).ok())
+}
+
+/// The reading plans of all connections of `rec`; notes the role topics without header stamps.
+fn plans(
+    rec: &Recording,
+    roles: &Roles,
+    enc: &EncoderRole,
+    time: TimeSource,
+    notes: &mut Vec<String>,
+) -> Result<Plans> {
+    let mut out = Plans::default();
+    for c in rec.connections() {
+        let Some((role, fields, q)) = role_fields(&c.topic, enc, roles) else {
+            if let Some(d) = tf_decoder(c) {
+                out.tf.insert(c.id, d);
+                out.topics.push(c.topic.clone());
             }
-        }
-        let Some((role, fields, q)) = role_fields else {
             continue;
         };
         let (defs, _) = c
@@ -331,94 +443,100 @@ pub fn extract(
             .map_err(|e| anyhow!("topic {} ({}): {e}", c.topic, c.msgtype))?;
         let wire = Wire::from_message_encoding(&c.message_encoding)
             .map_err(|e| anyhow!("topic {}: {e}", c.topic))?;
-        // The sensor's frame: the Imu's header.frame_id, a pose's child_frame_id.
-        let frame_field = match role {
-            Role::Gyro => Some("header.frame_id"),
-            Role::Truth | Role::Reference => Some("child_frame_id"),
-            // The antenna's lever arm comes from `[gps] lever_arm_m` only (not yet from tf).
-            Role::Encoder | Role::Gps => None,
-        };
-        if let Some(ex) = frame_field
-            .and_then(|f| FieldPath::parse(f).ok())
-            .and_then(|f| Extractor::compile(&defs, wire, &[f]).ok())
-        {
-            frame_extractors.insert(c.id, ex);
+        if let Some(ex) = frame_extractor(&defs, wire, role) {
+            out.frames.insert(c.id, ex);
         }
         let plan = plan_for(&defs, wire, role, &fields, q.as_deref(), time)
             .with_context(|| format!("topic {} ({})", c.topic, c.msgtype))?;
         if !plan.has_stamp {
             notes.push(format!("{}: no header stamp, log time used", c.topic));
         }
-        plans.insert(c.id, plan);
-        topics.push(c.topic.clone());
+        out.roles.insert(c.id, plan);
+        out.topics.push(c.topic.clone());
     }
+    Ok(out)
+}
 
+/// A pose sample: time, x, y, yaw as recorded.
+type RawPose = (i64, f64, f64, f64);
+
+/// The samples of each role as read (before time order and units), the frames seen, and
+/// what was skipped.
+#[derive(Default)]
+struct Raw {
+    enc_t: Vec<i64>,
+    enc_v: Vec<[f64; 4]>,
+    tick_raw: Vec<[i64; 2]>,
+    gyro: GyroTrack,
+    gyro_w: Vec<[f64; 3]>,
+    seen: super::frames::FramesSeen,
+    /// Messages per topic that reached their role.
+    role_messages: HashMap<String, (Role, u64)>,
+    /// Messages with non-finite values per (topic, field).
+    nonfinite: BTreeMap<(String, String), u64>,
+    truth: Vec<RawPose>,
+    reference: Vec<RawPose>,
+    gps: Vec<(i64, [f64; 5])>,
+    gps_msgs: usize,
+    gps_no_fix: usize,
+    gps_non_finite: usize,
+    missing: HashMap<&'static str, u64>,
+    bad: u64,
+    first_error: Option<String>,
+}
+
+/// The raw samples of one pass over the role and tf topics, and the reader's report.
+fn read_raw(
+    rec: &Recording,
+    plans: &Plans,
+    unit: EncoderUnit,
+    quiet: bool,
+) -> Result<(Raw, ReadReport)> {
     let total: u64 = rec
         .connections()
         .iter()
-        .filter(|c| plans.contains_key(&c.id) || tf_decoders.contains_key(&c.id))
+        .filter(|c| plans.roles.contains_key(&c.id) || plans.tf.contains_key(&c.id))
         .map(|c| c.message_count)
         .sum();
     let bar = progress(total, quiet);
-    let mut enc_t = Vec::new();
-    let mut enc_v: Vec<[f64; 4]> = Vec::new();
-    let mut tick_raw: Vec<[i64; 2]> = Vec::new();
-    let mut gyro = GyroTrack::default();
-    let mut gyro_w: Vec<[f64; 3]> = Vec::new();
-    let mut seen = super::frames::FramesSeen::default();
-    // Messages per topic that reached their role, and those with non-finite values per
-    // (topic, field).
-    let mut role_messages: HashMap<String, (Role, u64)> = HashMap::new();
-    let mut nonfinite: std::collections::BTreeMap<(String, String), u64> = Default::default();
-    let mut truth_raw: Vec<(i64, f64, f64, f64)> = Vec::new();
-    let mut ref_raw: Vec<(i64, f64, f64, f64)> = Vec::new();
-    let mut gps_raw: Vec<(i64, [f64; 5])> = Vec::new();
-    let (mut gps_msgs, mut gps_no_fix, mut gps_non_finite) = (0usize, 0usize, 0usize);
-    let mut missing = HashMap::<&'static str, u64>::new();
-    let mut bad = 0u64;
-    let mut first_error: Option<String> = None;
+    let mut raw = Raw::default();
     let mut n = 0u64;
-    let report = rec.read(&TopicFilter::topics(topics.iter().cloned()), |m| {
+    let report = rec.read(&TopicFilter::topics(plans.topics.iter().cloned()), |m| {
         n += 1;
         if n.is_multiple_of(65536) {
             bar.set_position(n);
         }
-        if let Some((d, is_static)) = tf_decoders.get(&m.connection.id) {
+        let id = m.connection.id;
+        if let Some((d, is_static)) = plans.tf.get(&id) {
             if let Ok(v) = d.decode(m.data) {
-                seen.add_tf_message(&v, *is_static);
+                raw.seen.add_tf_message(&v, *is_static);
             }
-            return ControlFlow::Continue(());
+        } else if let Some(p) = plans.roles.get(&id) {
+            raw.message(p, plans.frames.get(&id), &m, unit);
         }
-        let Some(p) = plans.get(&m.connection.id) else {
-            return ControlFlow::Continue(());
-        };
-        if let Some(ex) = frame_extractors.get(&m.connection.id) {
-            let slot = match p.role {
-                Role::Gyro => &mut seen.imu_frame,
-                Role::Truth => &mut seen.truth_frame,
-                Role::Reference => &mut seen.reference_frame,
-                Role::Encoder | Role::Gps => &mut None,
-            };
-            if slot.is_none() {
-                let mut out = [Scalar::Missing];
-                if ex.extract(m.data, &mut out).is_ok() {
-                    if let Scalar::Str(f) = out[0] {
-                        *slot = Some(f.to_string());
-                    }
-                }
-            }
+        ControlFlow::Continue(())
+    })?;
+    bar.finish_and_clear();
+    Ok((raw, report))
+}
+
+impl Raw {
+    /// Takes one message of a role's connection (plan `p`, frame-name extractor `frame`).
+    fn message(&mut self, p: &Plan, frame: Option<&Extractor>, m: &MessageRef, unit: EncoderUnit) {
+        if let Some(ex) = frame {
+            self.frame_name(p.role, ex, m.data);
         }
         let k = p.has_stamp as usize + p.fields;
         let mut out = [Scalar::Missing; 10];
         if let Err(e) = p.extractor.extract(m.data, &mut out[..k]) {
-            bad += 1;
-            if first_error.is_none() {
-                first_error = Some(format!(
+            self.bad += 1;
+            if self.first_error.is_none() {
+                self.first_error = Some(format!(
                     "topic {} at log time {} ns: {e}",
                     m.connection.topic, m.log_time_ns
                 ));
             }
-            return ControlFlow::Continue(());
+            return;
         }
         let t = if p.has_stamp {
             as_i64(&out[0]).unwrap_or(m.log_time_ns as i64)
@@ -426,7 +544,7 @@ pub fn extract(
             m.log_time_ns as i64
         };
         let v = &out[p.has_stamp as usize..k];
-        role_messages
+        self.role_messages
             .entry(m.connection.topic.clone())
             .or_insert((p.role, 0))
             .1 += 1;
@@ -434,324 +552,306 @@ pub fn extract(
             .iter()
             .position(|x| matches!(x, Scalar::F64(f) if !f.is_finite()))
         {
-            *nonfinite
+            *self
+                .nonfinite
                 .entry((m.connection.topic.clone(), p.names[i].clone()))
                 .or_default() += 1;
-            return ControlFlow::Continue(());
+            return;
         }
         match p.role {
-            Role::Encoder if enc.unit == EncoderUnit::Ticks => match (as_i64(&v[0]), as_i64(&v[1]))
-            {
-                (Some(l), Some(r)) => {
-                    enc_t.push(t);
-                    tick_raw.push([l, r]);
-                }
-                _ => *missing.entry("encoder").or_default() += 1,
-            },
-            Role::Encoder => {
-                let vals: Option<Vec<f64>> = v.iter().map(as_f64).collect();
-                match vals {
-                    Some(vals) => {
-                        let mut a = [0.0; 4];
-                        if enc.unit == EncoderUnit::Odometry {
-                            a = [
-                                vals[0],
-                                vals[1],
-                                yaw_from_quaternion(vals[2], vals[3], vals[4], vals[5]),
-                                0.0,
-                            ];
-                        } else {
-                            a[0] = vals[0];
-                            a[1] = vals[1];
-                        }
-                        enc_t.push(t);
-                        enc_v.push(a);
-                    }
-                    None => *missing.entry("encoder").or_default() += 1,
-                }
-            }
-            Role::Gyro if v.len() == 3 => match (as_f64(&v[0]), as_f64(&v[1]), as_f64(&v[2])) {
-                (Some(x), Some(y), Some(z)) => {
-                    gyro.t_ns.push(t);
-                    gyro_w.push([x, y, z]);
-                }
-                _ => *missing.entry("gyro").or_default() += 1,
-            },
-            Role::Gyro => match as_f64(&v[0]) {
-                Some(r) => {
-                    gyro.t_ns.push(t);
-                    gyro.rate.push(r);
-                }
-                None => *missing.entry("gyro").or_default() += 1,
-            },
-            Role::Gps => {
-                gps_msgs += 1;
-                let status = as_i64(&v[0]);
-                let vals: Option<Vec<f64>> = v[1..].iter().map(as_f64).collect();
-                match (status, vals) {
-                    (Some(s), _) if s < 0 => gps_no_fix += 1,
-                    (Some(_), Some(vals)) => {
-                        let fix = crate::model::geodesy::Geodetic::new(vals[0], vals[1], vals[2]);
-                        if !fix.is_valid() {
-                            gps_non_finite += 1;
-                        } else {
-                            // position_covariance is ENU, row-major; type 0: unknown.
-                            let known = vals[5] > 0.0;
-                            let var = |x: f64| {
-                                if known && x.is_finite() && x > 0.0 {
-                                    x
-                                } else {
-                                    f64::NAN
-                                }
-                            };
-                            gps_raw
-                                .push((t, [vals[0], vals[1], vals[2], var(vals[3]), var(vals[4])]));
-                        }
-                    }
-                    _ => *missing.entry("GPS").or_default() += 1,
-                }
-            }
-            Role::Truth | Role::Reference => {
-                let vals: Option<Vec<f64>> = v.iter().map(as_f64).collect();
-                let (sink, what) = if p.role == Role::Truth {
-                    (&mut truth_raw, "ground truth")
-                } else {
-                    (&mut ref_raw, "reference")
-                };
-                match vals {
-                    Some(vals) => {
-                        let yaw = if p.quaternion {
-                            yaw_from_quaternion(vals[2], vals[3], vals[4], vals[5])
-                        } else {
-                            vals[2]
-                        };
-                        sink.push((t, vals[0], vals[1], yaw));
-                    }
-                    None => *missing.entry(what).or_default() += 1,
+            Role::Encoder => self.encoder(unit, t, v),
+            Role::Gyro => self.gyro(t, v),
+            Role::Gps => self.gps(t, v),
+            Role::Truth | Role::Reference => self.pose(p, t, v),
+        }
+    }
+
+    /// Keeps the first frame name a gyro or pose message carries.
+    fn frame_name(&mut self, role: Role, ex: &Extractor, data: &[u8]) {
+        let slot = match role {
+            Role::Gyro => &mut self.seen.imu_frame,
+            Role::Truth => &mut self.seen.truth_frame,
+            Role::Reference => &mut self.seen.reference_frame,
+            Role::Encoder | Role::Gps => &mut None,
+        };
+        if slot.is_none() {
+            let mut out = [Scalar::Missing];
+            if ex.extract(data, &mut out).is_ok() {
+                if let Scalar::Str(f) = out[0] {
+                    *slot = Some(f.to_string());
                 }
             }
         }
-        ControlFlow::Continue(())
-    })?;
-    bar.finish_and_clear();
+    }
+
+    /// Takes the encoder fields of one message: ticks, wheel rad or m, or odometry.
+    fn encoder(&mut self, unit: EncoderUnit, t: i64, v: &[Scalar]) {
+        if unit == EncoderUnit::Ticks {
+            match (as_i64(&v[0]), as_i64(&v[1])) {
+                (Some(l), Some(r)) => {
+                    self.enc_t.push(t);
+                    self.tick_raw.push([l, r]);
+                }
+                _ => *self.missing.entry("encoder").or_default() += 1,
+            }
+            return;
+        }
+        let vals: Option<Vec<f64>> = v.iter().map(as_f64).collect();
+        match vals {
+            Some(vals) => {
+                let mut a = [0.0; 4];
+                if unit == EncoderUnit::Odometry {
+                    a = [
+                        vals[0],
+                        vals[1],
+                        yaw_from_quaternion(vals[2], vals[3], vals[4], vals[5]),
+                        0.0,
+                    ];
+                } else {
+                    a[0] = vals[0];
+                    a[1] = vals[1];
+                }
+                self.enc_t.push(t);
+                self.enc_v.push(a);
+            }
+            None => *self.missing.entry("encoder").or_default() += 1,
+        }
+    }
+
+    /// Takes the gyro fields of one message: three rates, or one yaw rate.
+    fn gyro(&mut self, t: i64, v: &[Scalar]) {
+        if v.len() == 3 {
+            match (as_f64(&v[0]), as_f64(&v[1]), as_f64(&v[2])) {
+                (Some(x), Some(y), Some(z)) => {
+                    self.gyro.t_ns.push(t);
+                    self.gyro_w.push([x, y, z]);
+                }
+                _ => *self.missing.entry("gyro").or_default() += 1,
+            }
+            return;
+        }
+        match as_f64(&v[0]) {
+            Some(r) => {
+                self.gyro.t_ns.push(t);
+                self.gyro.rate.push(r);
+            }
+            None => *self.missing.entry("gyro").or_default() += 1,
+        }
+    }
+
+    /// Takes one NavSatFix: a fix with its variances, or counts it as without fix or invalid.
+    fn gps(&mut self, t: i64, v: &[Scalar]) {
+        self.gps_msgs += 1;
+        let status = as_i64(&v[0]);
+        let vals: Option<Vec<f64>> = v[1..].iter().map(as_f64).collect();
+        match (status, vals) {
+            (Some(s), _) if s < 0 => self.gps_no_fix += 1,
+            (Some(_), Some(vals)) => {
+                let fix = crate::model::geodesy::Geodetic::new(vals[0], vals[1], vals[2]);
+                if !fix.is_valid() {
+                    self.gps_non_finite += 1;
+                } else {
+                    // position_covariance is ENU, row-major; type 0: unknown.
+                    let known = vals[5] > 0.0;
+                    let var = |x: f64| {
+                        if known && x.is_finite() && x > 0.0 {
+                            x
+                        } else {
+                            f64::NAN
+                        }
+                    };
+                    self.gps
+                        .push((t, [vals[0], vals[1], vals[2], var(vals[3]), var(vals[4])]));
+                }
+            }
+            _ => *self.missing.entry("GPS").or_default() += 1,
+        }
+    }
+
+    /// Takes one ground-truth or reference pose: x, y and the yaw or its quaternion.
+    fn pose(&mut self, p: &Plan, t: i64, v: &[Scalar]) {
+        let vals: Option<Vec<f64>> = v.iter().map(as_f64).collect();
+        let (sink, what) = if p.role == Role::Truth {
+            (&mut self.truth, "ground truth")
+        } else {
+            (&mut self.reference, "reference")
+        };
+        match vals {
+            Some(vals) => {
+                let yaw = if p.quaternion {
+                    yaw_from_quaternion(vals[2], vals[3], vals[4], vals[5])
+                } else {
+                    vals[2]
+                };
+                sink.push((t, vals[0], vals[1], yaw));
+            }
+            None => *self.missing.entry(what).or_default() += 1,
+        }
+    }
+}
+
+/// Nothing, after pushing the warnings about what was lost or skipped while reading; an
+/// error when a track is mostly not numbers.
+fn read_diagnoses(report: &ReadReport, raw: &Raw, warnings: &mut Vec<Diagnosis>) -> Result<()> {
     for w in &report.warnings {
         warnings.push(warn(Code::IngestWarning, w.to_string()));
     }
-    if bad > 0 {
+    if raw.bad > 0 {
         warnings.push(warn(
             Code::UndecodableMessages,
             format!(
-                "{bad} message(s) could not be decoded and were skipped; first: {}",
-                first_error.unwrap_or_default()
+                "{} message(s) could not be decoded and were skipped; first: {}",
+                raw.bad,
+                raw.first_error.as_deref().unwrap_or_default()
             ),
         ));
     }
-    for (role, k) in &missing {
+    for (role, k) in &raw.missing {
         warnings.push(warn(Code::MissingFields, format!("{k} {role} message(s) lack the configured fields (e.g. a joint missing after a restart) and were skipped")));
     }
-    non_finite_check(&nonfinite, &role_messages, &mut warnings)?;
+    non_finite_check(&raw.nonfinite, &raw.role_messages, warnings)
+}
 
-    // Encoders → accumulated wheel rotation.
-    let (idx, back) = sort_by_time(&enc_t);
-    if back > 0 {
-        warnings.push(warn(Code::StampsOutOfOrder, format!("encoder stamps went backwards {back} time(s) (clock jump or out-of-order delivery); samples were put in time order")));
-    }
-    let t_sorted: Vec<i64> = idx.iter().map(|&i| enc_t[i]).collect();
-    let wheels = match enc.unit {
-        EncoderUnit::Ticks => {
-            let l: Vec<i64> = idx.iter().map(|&i| tick_raw[i][0]).collect();
-            let r: Vec<i64> = idx.iter().map(|&i| tick_raw[i][1]).collect();
-            let tpr = cfg.robot.ticks_per_rev;
-            notes.push(format!(
-                "encoder ticks unwrapped at {} bits, {} ticks/rev",
-                enc.counter_bits, tpr
-            ));
-            WheelTrack {
+/// What every conditioning step reads: the recording, the config, the belief and the roles.
+struct Ctx<'a> {
+    rec: &'a Recording,
+    cfg: &'a Config,
+    belief: &'a WheelParams,
+    roles: &'a Roles,
+    enc: &'a EncoderRole,
+}
+
+impl Ctx<'_> {
+    /// The encoders' accumulated wheel rotation in time order.
+    fn wheels(&self, raw: &Raw, log: &mut Log) -> WheelTrack {
+        let (enc, belief) = (self.enc, self.belief);
+        let (idx, back) = sort_by_time(&raw.enc_t);
+        if back > 0 {
+            log.warnings.push(warn(Code::StampsOutOfOrder, format!("encoder stamps went backwards {back} time(s) (clock jump or out-of-order delivery); samples were put in time order")));
+        }
+        let t_sorted: Vec<i64> = idx.iter().map(|&i| raw.enc_t[i]).collect();
+        let enc_v = &raw.enc_v;
+        match enc.unit {
+            EncoderUnit::Ticks => {
+                let l: Vec<i64> = idx.iter().map(|&i| raw.tick_raw[i][0]).collect();
+                let r: Vec<i64> = idx.iter().map(|&i| raw.tick_raw[i][1]).collect();
+                let tpr = self.cfg.robot.ticks_per_rev;
+                log.notes.push(format!(
+                    "encoder ticks unwrapped at {} bits, {} ticks/rev",
+                    enc.counter_bits, tpr
+                ));
+                WheelTrack {
+                    t_ns: t_sorted,
+                    left_rad: ticks_to_rad(&unwrap_ticks(&l, enc.counter_bits), tpr),
+                    right_rad: ticks_to_rad(&unwrap_ticks(&r, enc.counter_bits), tpr),
+                }
+            }
+            EncoderUnit::Rad => WheelTrack {
                 t_ns: t_sorted,
-                left_rad: ticks_to_rad(&unwrap_ticks(&l, enc.counter_bits), tpr),
-                right_rad: ticks_to_rad(&unwrap_ticks(&r, enc.counter_bits), tpr),
+                left_rad: idx.iter().map(|&i| enc_v[i][0]).collect(),
+                right_rad: idx.iter().map(|&i| enc_v[i][1]).collect(),
+            },
+            EncoderUnit::M => WheelTrack {
+                t_ns: t_sorted,
+                left_rad: idx.iter().map(|&i| enc_v[i][0] / belief.r_left).collect(),
+                right_rad: idx.iter().map(|&i| enc_v[i][1] / belief.r_right).collect(),
+            },
+            EncoderUnit::Odometry => {
+                let odom = PoseTrack {
+                    t_ns: t_sorted,
+                    x: idx.iter().map(|&i| enc_v[i][0]).collect(),
+                    y: idx.iter().map(|&i| enc_v[i][1]).collect(),
+                    yaw: idx.iter().map(|&i| enc_v[i][2]).collect(),
+                };
+                log.notes.push("wheel motion recovered from the robot's own wheel odometry through the nominal geometry (an approximation: the controller's own parameters are what E_b, E_d are then relative to)".into());
+                from_odometry(&odom, belief.mean_radius(), belief.wheelbase)
             }
         }
-        EncoderUnit::Rad => WheelTrack {
-            t_ns: t_sorted,
-            left_rad: idx.iter().map(|&i| enc_v[i][0]).collect(),
-            right_rad: idx.iter().map(|&i| enc_v[i][1]).collect(),
-        },
-        EncoderUnit::M => WheelTrack {
-            t_ns: t_sorted,
-            left_rad: idx.iter().map(|&i| enc_v[i][0] / belief.r_left).collect(),
-            right_rad: idx.iter().map(|&i| enc_v[i][1] / belief.r_right).collect(),
-        },
-        EncoderUnit::Odometry => {
-            let odom = PoseTrack {
-                t_ns: t_sorted,
-                x: idx.iter().map(|&i| enc_v[i][0]).collect(),
-                y: idx.iter().map(|&i| enc_v[i][1]).collect(),
-                yaw: idx.iter().map(|&i| enc_v[i][2]).collect(),
-            };
-            notes.push("wheel motion recovered from the robot's own wheel odometry through the nominal geometry (an approximation: the controller's own parameters are what E_b, E_d are then relative to)".into());
-            from_odometry(&odom, belief.mean_radius(), belief.wheelbase)
-        }
-    };
+    }
 
-    // Gyro in time order, its yaw rate through its mounting.
-    let tree = std::mem::take(&mut seen.tree).build();
-    let mut frames = super::frames::Frames::default();
-    let gyro = if gyro.t_ns.is_empty() {
-        None
-    } else {
+    /// The gyro's yaw rate in time order through its mounting, and its frame (both `None`
+    /// without gyro samples).
+    fn gyro(
+        &self,
+        raw: &Raw,
+        tree: &FrameTree,
+        wheels: &WheelTrack,
+        log: &mut Log,
+    ) -> (Option<GyroTrack>, Option<GyroFrame>) {
+        let gyro = &raw.gyro;
+        if gyro.t_ns.is_empty() {
+            return (None, None);
+        }
         let (idx, back) = sort_by_time(&gyro.t_ns);
         if back > 0 {
-            warnings.push(warn(
+            log.warnings.push(warn(
                 Code::StampsOutOfOrder,
                 format!("gyro stamps went backwards {back} time(s); put in time order"),
             ));
         }
         let t_ns: Vec<i64> = idx.iter().map(|&i| gyro.t_ns[i]).collect();
-        let g = roles
-            .gyro
-            .as_ref()
-            .expect("gyro samples come from the gyro role");
-        if gyro_w.is_empty() {
-            frames.gyro = Some(super::frames::scalar_gyro_frame(
-                &g.rate,
-                seen.imu_frame.as_deref(),
-            ));
-            Some(GyroTrack {
-                t_ns,
-                rate: idx.iter().map(|&i| gyro.rate[i]).collect(),
-            })
-        } else {
-            let w: Vec<[f64; 3]> = idx.iter().map(|&i| gyro_w[i]).collect();
-            let (track, frame, diags, note) = super::frames::gyro_track(
-                cfg,
-                &tree,
-                &g.topic,
-                seen.imu_frame.as_deref(),
-                t_ns,
-                &w,
-                &wheels,
-                belief,
-            );
-            frames.gyro = Some(frame);
-            warnings.extend(diags);
-            notes.push(note);
-            track
+        let g = (self.roles.gyro.as_ref()).expect("gyro samples come from the gyro role");
+        let imu_frame = raw.seen.imu_frame.as_deref();
+        if raw.gyro_w.is_empty() {
+            let frame = super::frames::scalar_gyro_frame(&g.rate, imu_frame);
+            let rate = idx.iter().map(|&i| gyro.rate[i]).collect();
+            return (Some(GyroTrack { t_ns, rate }), Some(frame));
         }
-    };
-
-    // Ground truth: units, order, outliers.
-    let mut truth = roles.ground_truth.as_ref().and_then(|tr| {
-        if truth_raw.is_empty() {
-            return None;
-        }
-        let t: Vec<i64> = truth_raw.iter().map(|s| s.0).collect();
-        let (idx, _) = sort_by_time(&t);
-        let s = tr.position_scale;
-        let yaw_k = if tr.yaw_unit == AngleUnit::Deg { std::f64::consts::PI / 180.0 } else { 1.0 };
-        let track = PoseTrack {
-            t_ns: idx.iter().map(|&i| truth_raw[i].0).collect(),
-            x: idx.iter().map(|&i| truth_raw[i].1 * s).collect(),
-            y: idx.iter().map(|&i| truth_raw[i].2 * s).collect(),
-            yaw: idx.iter().map(|&i| truth_raw[i].3 * yaw_k).collect(),
-        };
-        let (track, dropped) = condition_truth(&track);
-        if dropped > 0 {
-            notes.push(format!("ground truth: {dropped} gross outlier(s) rejected (jumps beyond what the robot can do)"));
-        }
-        Some(track)
-    });
-    // Moving reference: units and time order only (the trajectory method's χ² test deals
-    // with outliers; its mounting and motion are not those of the axle centre).
-    let mut reference = roles.reference.as_ref().and_then(|tr| {
-        if ref_raw.is_empty() {
-            warnings.push(crate::diagnosis::warn(
-                crate::diagnosis::Code::RoleMissingInRecording,
-                format!("reference topic {}: no usable messages", tr.topic),
-            ));
-            return None;
-        }
-        let t: Vec<i64> = ref_raw.iter().map(|s| s.0).collect();
-        let (idx, back) = sort_by_time(&t);
-        if back > 0 {
-            warnings.push(crate::diagnosis::warn(
-                crate::diagnosis::Code::StampsOutOfOrder,
-                format!("reference stamps went backwards {back} time(s); put in time order"),
-            ));
-        }
-        let s = tr.position_scale;
-        let yaw_k = if tr.yaw_unit == AngleUnit::Deg {
-            std::f64::consts::PI / 180.0
-        } else {
-            1.0
-        };
-        Some(PoseTrack {
-            t_ns: idx.iter().map(|&i| ref_raw[i].0).collect(),
-            x: idx.iter().map(|&i| ref_raw[i].1 * s).collect(),
-            y: idx.iter().map(|&i| ref_raw[i].2 * s).collect(),
-            yaw: idx.iter().map(|&i| ref_raw[i].3 * yaw_k).collect(),
-        })
-    });
-    // GPS: fixes in time order, with what was dropped.
-    let gps = roles.gps.as_ref().map(|g| {
-        let t: Vec<i64> = gps_raw.iter().map(|s| s.0).collect();
-        let (idx, back) = sort_by_time(&t);
-        if back > 0 {
-            warnings.push(warn(
-                Code::StampsOutOfOrder,
-                format!(
-                    "GPS stamps on {} went backwards {back} time(s); put in time order",
-                    g.topic
-                ),
-            ));
-        }
-        let col = |k: usize| idx.iter().map(|&i| gps_raw[i].1[k]).collect::<Vec<f64>>();
-        crate::signals::GpsTrack {
-            t_ns: idx.iter().map(|&i| gps_raw[i].0).collect(),
-            lat_deg: col(0),
-            lon_deg: col(1),
-            alt_m: col(2),
-            var_east: col(3),
-            var_north: col(4),
-            topic: g.topic.clone(),
-            files: rec
-                .files_with_topic(&g.topic)
-                .iter()
-                .map(|&i| rec.files[i].display().to_string())
-                .collect::<Vec<_>>()
-                .join(" + "),
-            messages: gps_msgs,
-            no_fix: gps_no_fix,
-            non_finite: gps_non_finite,
-        }
-    });
-    let clock_offsets = match (&roles.ground_truth, truth.as_mut()) {
-        (Some(tr), Some(track)) => clock_offset(
-            rec,
-            &enc.topic,
-            &tr.topic,
-            &wheels,
-            belief,
-            track,
-            cfg.time.ground_truth_offset_s,
-            &mut notes,
-            &mut warnings,
-        ),
-        _ => Vec::new(),
-    };
-    // The pose sensors moved to the axle midpoint.
-    if truth.is_some() || reference.is_some() {
-        let windows = super::frames::turn_windows(
-            &wheels,
-            gyro.as_ref(),
-            truth.as_ref().or(reference.as_ref()),
-            cfg,
-            belief,
+        let w: Vec<[f64; 3]> = idx.iter().map(|&i| raw.gyro_w[i]).collect();
+        let (track, frame, diags, note) = super::frames::gyro_track(
+            self.cfg,
+            tree,
+            &g.topic,
+            imu_frame,
+            t_ns,
+            &w,
+            wheels,
+            self.belief,
         );
+        log.warnings.extend(diags);
+        log.notes.push(note);
+        (track, Some(frame))
+    }
+
+    /// The clock offsets of the ground truth's files (applied to `truth`), when there is a
+    /// ground truth.
+    fn clock_offsets(
+        &self,
+        wheels: &WheelTrack,
+        truth: Option<&mut PoseTrack>,
+        log: &mut Log,
+    ) -> Vec<ClockOffset> {
+        match (&self.roles.ground_truth, truth) {
+            (Some(tr), Some(track)) => clock_offset(
+                self.rec,
+                &self.enc.topic,
+                &tr.topic,
+                wheels,
+                self.belief,
+                track,
+                self.cfg.time.ground_truth_offset_s,
+                &mut log.notes,
+                &mut log.warnings,
+            ),
+            _ => Vec::new(),
+        }
+    }
+
+    /// The ground truth and the reference moved to the axle midpoint, and their frames.
+    fn pose_frames(
+        &self,
+        tracks: [Option<PoseTrack>; 2],
+        seen: &super::frames::FramesSeen,
+        tree: &FrameTree,
+        windows: &[TurnWindow],
+        log: &mut Log,
+    ) -> ([Option<PoseTrack>; 2], [Option<SensorFrame>; 2]) {
+        let (cfg, roles) = (self.cfg, self.roles);
         let imu = seen.imu_frame.clone();
+        let [truth, reference] = tracks;
         let sensors = [
             (
-                truth.take(),
+                truth,
                 roles.ground_truth.as_ref(),
                 cfg.ground_truth.as_ref(),
                 seen.truth_frame.as_deref(),
@@ -759,7 +859,7 @@ pub fn extract(
                 "ground_truth",
             ),
             (
-                reference.take(),
+                reference,
                 roles.reference.as_ref(),
                 cfg.reference.as_ref().map(|r| r.as_truth()).as_ref(),
                 seen.reference_frame.as_deref(),
@@ -783,38 +883,111 @@ pub fn extract(
                 apply_estimate: section == "ground_truth",
             };
             let (moved, frame, diags, note) =
-                super::frames::sensor_track(&input, track, cfg, belief, &tree, &windows);
-            warnings.extend(diags);
-            notes.push(note);
+                super::frames::sensor_track(&input, track, cfg, self.belief, tree, windows);
+            log.warnings.extend(diags);
+            log.notes.push(note);
             (Some(moved), Some(frame))
         });
         let [(t, tf), (r, rf)] = sensors;
-        (truth, reference) = (t, r);
-        frames.ground_truth = tf;
-        frames.reference = rf;
+        ([t, r], [tf, rf])
     }
-    if wheels.len() < 10 {
-        anyhow::bail!(
-            "encoder topic {} has {} usable message(s); a calibration needs a log of the robot driving the test runs",
-            enc.topic,
-            wheels.len()
-        );
+}
+
+/// A pose track in SI units from the raw samples `raw` taken in the order `idx`.
+fn pose_track(raw: &[RawPose], idx: &[usize], tr: &TruthRole) -> PoseTrack {
+    let s = tr.position_scale;
+    let yaw_k = if tr.yaw_unit == AngleUnit::Deg {
+        std::f64::consts::PI / 180.0
+    } else {
+        1.0
+    };
+    PoseTrack {
+        t_ns: idx.iter().map(|&i| raw[i].0).collect(),
+        x: idx.iter().map(|&i| raw[i].1 * s).collect(),
+        y: idx.iter().map(|&i| raw[i].2 * s).collect(),
+        yaw: idx.iter().map(|&i| raw[i].3 * yaw_k).collect(),
     }
-    Ok(Extracted {
-        signals: Signals {
-            wheels,
-            gyro,
-            truth,
-            reference,
-            gps,
-        },
-        roles,
-        notes,
-        warnings,
-        data_loss: report.data_loss,
-        clock_offsets,
-        frames,
-    })
+}
+
+/// The ground truth in SI units and time order, gross outliers rejected (`None` without
+/// samples).
+fn truth_track(raw: &[RawPose], tr: &TruthRole, notes: &mut Vec<String>) -> Option<PoseTrack> {
+    if raw.is_empty() {
+        return None;
+    }
+    let t: Vec<i64> = raw.iter().map(|s| s.0).collect();
+    let (idx, _) = sort_by_time(&t);
+    let (track, dropped) = condition_truth(&pose_track(raw, &idx, tr));
+    if dropped > 0 {
+        notes.push(format!("ground truth: {dropped} gross outlier(s) rejected (jumps beyond what the robot can do)"));
+    }
+    Some(track)
+}
+
+/// The moving reference in SI units and time order only (the trajectory method's χ² test
+/// deals with outliers; its mounting and motion are not those of the axle centre); `None`,
+/// with a warning, without samples.
+fn reference_track(
+    raw: &[RawPose],
+    tr: &TruthRole,
+    warnings: &mut Vec<Diagnosis>,
+) -> Option<PoseTrack> {
+    if raw.is_empty() {
+        warnings.push(warn(
+            Code::RoleMissingInRecording,
+            format!("reference topic {}: no usable messages", tr.topic),
+        ));
+        return None;
+    }
+    let t: Vec<i64> = raw.iter().map(|s| s.0).collect();
+    let (idx, back) = sort_by_time(&t);
+    if back > 0 {
+        warnings.push(warn(
+            Code::StampsOutOfOrder,
+            format!("reference stamps went backwards {back} time(s); put in time order"),
+        ));
+    }
+    Some(pose_track(raw, &idx, tr))
+}
+
+/// The GPS fixes in time order, with the counts of what was dropped.
+fn gps_track(
+    rec: &Recording,
+    raw: &Raw,
+    g: &GpsRole,
+    warnings: &mut Vec<Diagnosis>,
+) -> crate::signals::GpsTrack {
+    let gps_raw = &raw.gps;
+    let t: Vec<i64> = gps_raw.iter().map(|s| s.0).collect();
+    let (idx, back) = sort_by_time(&t);
+    if back > 0 {
+        warnings.push(warn(
+            Code::StampsOutOfOrder,
+            format!(
+                "GPS stamps on {} went backwards {back} time(s); put in time order",
+                g.topic
+            ),
+        ));
+    }
+    let col = |k: usize| idx.iter().map(|&i| gps_raw[i].1[k]).collect::<Vec<f64>>();
+    crate::signals::GpsTrack {
+        t_ns: idx.iter().map(|&i| gps_raw[i].0).collect(),
+        lat_deg: col(0),
+        lon_deg: col(1),
+        alt_m: col(2),
+        var_east: col(3),
+        var_north: col(4),
+        topic: g.topic.clone(),
+        files: rec
+            .files_with_topic(&g.topic)
+            .iter()
+            .map(|&i| rec.files[i].display().to_string())
+            .collect::<Vec<_>>()
+            .join(" + "),
+        messages: raw.gps_msgs,
+        no_fix: raw.gps_no_fix,
+        non_finite: raw.gps_non_finite,
+    }
 }
 
 /// Non-finite samples were left out of their tracks: a diagnosis per topic, or an error when
@@ -873,7 +1046,6 @@ fn clock_offset(
     notes: &mut Vec<String>,
     warnings: &mut Vec<Diagnosis>,
 ) -> Vec<ClockOffset> {
-    use crate::signals::clock::{dead_reckon, estimate_offset, OffsetOptions};
     let gt_files = rec.files_with_topic(truth_topic);
     let enc_files = rec.files_with_topic(enc_topic);
     let elsewhere = !gt_files.is_empty() && gt_files.iter().all(|i| !enc_files.contains(i));
@@ -882,14 +1054,8 @@ fn clock_offset(
         .map(|&i| rec.files[i].display().to_string())
         .collect::<Vec<_>>()
         .join(" + ");
-    let shift = |track: &mut PoseTrack, s: f64| {
-        let d = (s * 1e9).round() as i64;
-        for t in &mut track.t_ns {
-            *t -= d;
-        }
-    };
     if let Some(s) = configured {
-        shift(track, s);
+        shift_times(track, s);
         notes.push(format!(
             "ground truth clock offset {:+.4} s from the config ([time] ground_truth_offset_s); ground-truth times corrected",
             s
@@ -905,48 +1071,71 @@ fn clock_offset(
     if !elsewhere {
         return Vec::new();
     }
+    estimated_clock_offset(file, wheels, belief, track, notes, warnings)
+        .into_iter()
+        .collect()
+}
+
+/// Moves the track's times back by `s` seconds.
+fn shift_times(track: &mut PoseTrack, s: f64) {
+    let d = (s * 1e9).round() as i64;
+    for t in &mut track.t_ns {
+        *t -= d;
+    }
+}
+
+/// The clock offset of the ground truth's `file` estimated from the motion (`None`, with a
+/// warning, when it cannot be); the track's times are corrected when it is worth it.
+fn estimated_clock_offset(
+    file: String,
+    wheels: &WheelTrack,
+    belief: &WheelParams,
+    track: &mut PoseTrack,
+    notes: &mut Vec<String>,
+    warnings: &mut Vec<Diagnosis>,
+) -> Option<ClockOffset> {
+    use crate::signals::clock::{dead_reckon, estimate_offset, OffsetOptions};
     let robot = dead_reckon(wheels, belief.r_left, belief.r_right, belief.wheelbase);
-    match estimate_offset(&robot, track, &OffsetOptions::default()) {
-        Ok(e) => {
-            let ci95 = e.ci95_s.map(|h| [e.offset_s - h, e.offset_s + h]);
-            let applied = !e.at_search_limit && e.offset_s.abs() >= MIN_OFFSET_CORRECTION_S;
-            let ci_text = e
-                .ci95_s
-                .map_or("interval unknown: too few turns and stops".into(), |h| {
-                    format!("95 % ± {:.4} s", h)
-                });
-            notes.push(format!(
-                "ground truth from another file ({file}): its clock is {:+.4} s against the robot's ({ci_text}, from turn rates and starts/stops){}",
-                e.offset_s,
-                if applied {
-                    "; ground-truth times corrected"
-                } else {
-                    "; too small to correct"
-                }
-            ));
-            if e.at_search_limit {
-                warnings.push(warn(Code::ClockOffsetAtLimit, format!(
-                    "the clock offset of {file} lies at the edge of the ±{} s search: not corrected; give it as [time] ground_truth_offset_s",
-                    OffsetOptions::default().max_lag_s
-                )));
-            } else if applied {
-                shift(track, e.offset_s);
-            }
-            vec![ClockOffset {
-                file,
-                offset_s: e.offset_s,
-                ci95,
-                source: "estimated",
-                applied: applied && !e.at_search_limit,
-            }]
-        }
+    let e = match estimate_offset(&robot, track, &OffsetOptions::default()) {
+        Ok(e) => e,
         Err(err) => {
             warnings.push(warn(Code::ClockOffsetUnestimated, format!(
                 "ground truth comes from another file ({file}) but its clock offset against the robot's could not be estimated ({err}); used as recorded (set [time] ground_truth_offset_s if the clocks differ)"
             )));
-            Vec::new()
+            return None;
         }
+    };
+    let ci95 = e.ci95_s.map(|h| [e.offset_s - h, e.offset_s + h]);
+    let applied = !e.at_search_limit && e.offset_s.abs() >= MIN_OFFSET_CORRECTION_S;
+    let ci_text = e
+        .ci95_s
+        .map_or("interval unknown: too few turns and stops".into(), |h| {
+            format!("95 % ± {:.4} s", h)
+        });
+    notes.push(format!(
+        "ground truth from another file ({file}): its clock is {:+.4} s against the robot's ({ci_text}, from turn rates and starts/stops){}",
+        e.offset_s,
+        if applied {
+            "; ground-truth times corrected"
+        } else {
+            "; too small to correct"
+        }
+    ));
+    if e.at_search_limit {
+        warnings.push(warn(Code::ClockOffsetAtLimit, format!(
+            "the clock offset of {file} lies at the edge of the ±{} s search: not corrected; give it as [time] ground_truth_offset_s",
+            OffsetOptions::default().max_lag_s
+        )));
+    } else if applied {
+        shift_times(track, e.offset_s);
     }
+    Some(ClockOffset {
+        file,
+        offset_s: e.offset_s,
+        ci95,
+        source: "estimated",
+        applied: applied && !e.at_search_limit,
+    })
 }
 
 /// Rejects gross ground-truth outliers (jumps of more than 0.15 m beyond what 1.5 m/s
