@@ -463,37 +463,7 @@ pub fn sensor_track(
     let base = base_frame(cfg, tree);
     let (frame, frame_from, ambiguity) = sensor_frame_name(s, tree, &base);
     let mut diags = Vec::new();
-    // Declared: the config's lever arm, the sensor frame being base_link, or tf.
-    let tf = frame
-        .as_deref()
-        .filter(|f| *f != base)
-        .and_then(|f| tree.lookup(&base, f));
-    let declared: Option<([f64; 2], f64, FrameSource, String)> = if let Some(l) = s.lever_cfg {
-        Some((
-            l,
-            0.0,
-            FrameSource::Config,
-            format!("config [{}]", s.section),
-        ))
-    } else if frame.as_deref() == Some(base.as_str()) {
-        Some((
-            [0.0; 2],
-            0.0,
-            FrameSource::FrameId,
-            format!("its frame is {base}"),
-        ))
-    } else {
-        tf.as_ref().map(|l| {
-            let t = l.transform.translation;
-            let yaw = crate::frames::rpy_deg(&l.transform.rotation)[2].to_radians();
-            (
-                [t.x, t.y],
-                yaw,
-                l.source.into(),
-                format!("{} {}", l.source.topic(), l.path.join(" → ")),
-            )
-        })
-    };
+    let declared = declared_lever(s, tree, &base, frame.as_deref());
     let yaw_offset = declared.as_ref().map_or(0.0, |d| d.1);
     let rotated = if yaw_offset != 0.0 {
         lever::to_axle(&track, [0.0, 0.0], yaw_offset)
@@ -503,50 +473,10 @@ pub fn sensor_track(
     let estimate: Result<LeverEstimate, lever::LeverError> =
         lever::estimate(&rotated, windows, belief.wheelbase, 0.95);
     let est = estimate.as_ref().ok();
-    let fmt_l = |l: [f64; 2]| format!("[{:+.3}, {:+.3}] m", l[0], l[1]);
-    let fmt_est = |e: &LeverEstimate| {
-        format!(
-            "{} ± [{:.1}, {:.1}] mm (95 %) from {} spot turns",
-            fmt_l(e.lever_arm_m),
-            500.0 * (e.ci[0][1] - e.ci[0][0]),
-            500.0 * (e.ci[1][1] - e.ci[1][0]),
-            e.turns_used
-        )
-    };
+    let ambiguity = ambiguity.as_deref();
     let (lever_arm, source, how) = match (&declared, est) {
         (Some((l, _, src, how)), Some(e)) => {
-            let apart =
-                ((l[0] - e.lever_arm_m[0]).powi(2) + (l[1] - e.lever_arm_m[1]).powi(2)).sqrt();
-            if e.distance_to(*l) > CHI2_2_95 && apart > LEVER_MISMATCH_M {
-                let use_data = s.prefer == Prefer::Data;
-                diags.push(warn(
-                    Code::LeverArmMismatch,
-                    format!(
-                        "{} {}: the declared lever arm {} ({how}) and the spot turns' {} are {:.1} cm apart; {}",
-                        s.role,
-                        s.topic,
-                        fmt_l(*l),
-                        fmt_est(e),
-                        100.0 * apart,
-                        if use_data {
-                            format!("the estimate is used ([{}] prefer = \"data\")", s.section)
-                        } else {
-                            format!("the declared one is used (fix /tf_static, or set [{}] lever_arm_m or prefer = \"data\")", s.section)
-                        }
-                    ),
-                ));
-                if use_data {
-                    (
-                        e.lever_arm_m,
-                        FrameSource::Estimated,
-                        "the spot turns".to_string(),
-                    )
-                } else {
-                    (*l, *src, how.clone())
-                }
-            } else {
-                (*l, *src, how.clone())
-            }
+            declared_or_estimate(s, (*l, *src, how), e, &mut diags)
         }
         (Some((l, _, src, how)), None) => (*l, *src, how.clone()),
         (None, Some(_)) if !s.apply_estimate => (
@@ -554,33 +484,7 @@ pub fn sensor_track(
             FrameSource::None,
             "none (its mounting is the trajectory method's to estimate)".to_string(),
         ),
-        (None, Some(e)) => {
-            let size = e.lever_arm_m[0].hypot(e.lever_arm_m[1]);
-            if e.distance_from_zero > CHI2_2_999 && size > MIN_LEVER_M {
-                diags.push(warn(
-                    Code::LeverArmEstimated,
-                    format!(
-                        "{} {}: no lever arm declared{}; the spot turns show the sensor at {}: its poses were moved to the axle midpoint (declare base_link → the sensor's frame in /tf_static or set [{}] lever_arm_m to make it explicit)",
-                        s.role,
-                        s.topic,
-                        ambiguity.as_deref().map_or(String::new(), |a| format!(" ({a})")),
-                        fmt_est(e),
-                        s.section
-                    ),
-                ));
-                (
-                    e.lever_arm_m,
-                    FrameSource::Estimated,
-                    "the spot turns".to_string(),
-                )
-            } else {
-                (
-                    [0.0; 2],
-                    FrameSource::None,
-                    "none (the spot turns show none)".to_string(),
-                )
-            }
-        }
+        (None, Some(e)) => undeclared_estimate(s, e, ambiguity, &mut diags),
         (None, None) => {
             if s.section == "ground_truth" {
                 diags.push(warn(
@@ -589,7 +493,7 @@ pub fn sensor_track(
                         "{} {}: no lever arm declared{} and none estimable ({}); its poses are taken as the axle midpoint's",
                         s.role,
                         s.topic,
-                        ambiguity.as_deref().map_or(String::new(), |a| format!(" ({a})")),
+                        ambiguity.map_or(String::new(), |a| format!(" ({a})")),
                         estimate.as_ref().err().map_or(String::new(), |e| e.to_string())
                     ),
                 ));
@@ -606,17 +510,176 @@ pub fn sensor_track(
     } else {
         rotated
     };
+    let used = (lever_arm, source, how);
+    let note = lever_note(s, frame.as_deref(), yaw_offset, &used, est);
+    (
+        moved,
+        SensorFrame {
+            lever_arm_m: lever_arm,
+            lever_arm_ci95: est.map(|e| e.ci),
+            source,
+            frame,
+            frame_from,
+            yaw_offset_deg: yaw_offset.to_degrees(),
+            estimated_m: est.map(|e| e.lever_arm_m),
+            turns_used: est.map(|e| e.turns_used),
+        },
+        diags,
+        note,
+    )
+}
+
+/// A lever arm as used: the arm, where it comes from and how that is said.
+type UsedLever = ([f64; 2], FrameSource, String);
+
+/// The declared lever arm, yaw, source and its wording: the config's lever arm, the sensor
+/// frame being base_link, or tf (`None` when none is declared).
+fn declared_lever(
+    s: &SensorInput,
+    tree: &FrameTree,
+    base: &str,
+    frame: Option<&str>,
+) -> Option<([f64; 2], f64, FrameSource, String)> {
+    if let Some(l) = s.lever_cfg {
+        return Some((
+            l,
+            0.0,
+            FrameSource::Config,
+            format!("config [{}]", s.section),
+        ));
+    }
+    if frame == Some(base) {
+        return Some((
+            [0.0; 2],
+            0.0,
+            FrameSource::FrameId,
+            format!("its frame is {base}"),
+        ));
+    }
+    let tf = frame
+        .filter(|f| *f != base)
+        .and_then(|f| tree.lookup(base, f));
+    tf.as_ref().map(|l| {
+        let t = l.transform.translation;
+        let yaw = crate::frames::rpy_deg(&l.transform.rotation)[2].to_radians();
+        (
+            [t.x, t.y],
+            yaw,
+            l.source.into(),
+            format!("{} {}", l.source.topic(), l.path.join(" → ")),
+        )
+    })
+}
+
+/// A lever arm as text, m.
+fn fmt_l(l: [f64; 2]) -> String {
+    format!("[{:+.3}, {:+.3}] m", l[0], l[1])
+}
+
+/// A spot-turn estimate with its 95 % half-widths as text.
+fn fmt_est(e: &LeverEstimate) -> String {
+    format!(
+        "{} ± [{:.1}, {:.1}] mm (95 %) from {} spot turns",
+        fmt_l(e.lever_arm_m),
+        500.0 * (e.ci[0][1] - e.ci[0][0]),
+        500.0 * (e.ci[1][1] - e.ci[1][0]),
+        e.turns_used
+    )
+}
+
+/// The lever arm used when one is declared and the spot turns estimate one: the declared
+/// one unless they disagree and the data are preferred (a warning when they disagree).
+fn declared_or_estimate(
+    s: &SensorInput,
+    (l, src, how): ([f64; 2], FrameSource, &String),
+    e: &LeverEstimate,
+    diags: &mut Vec<Diagnosis>,
+) -> UsedLever {
+    let apart = ((l[0] - e.lever_arm_m[0]).powi(2) + (l[1] - e.lever_arm_m[1]).powi(2)).sqrt();
+    if !(e.distance_to(l) > CHI2_2_95 && apart > LEVER_MISMATCH_M) {
+        return (l, src, how.clone());
+    }
+    let use_data = s.prefer == Prefer::Data;
+    diags.push(warn(
+        Code::LeverArmMismatch,
+        format!(
+            "{} {}: the declared lever arm {} ({how}) and the spot turns' {} are {:.1} cm apart; {}",
+            s.role,
+            s.topic,
+            fmt_l(l),
+            fmt_est(e),
+            100.0 * apart,
+            if use_data {
+                format!("the estimate is used ([{}] prefer = \"data\")", s.section)
+            } else {
+                format!("the declared one is used (fix /tf_static, or set [{}] lever_arm_m or prefer = \"data\")", s.section)
+            }
+        ),
+    ));
+    if use_data {
+        (
+            e.lever_arm_m,
+            FrameSource::Estimated,
+            "the spot turns".to_string(),
+        )
+    } else {
+        (l, src, how.clone())
+    }
+}
+
+/// The lever arm used when none is declared and the estimate is to be applied: the estimate
+/// when clearly off zero (with a warning), else none.
+fn undeclared_estimate(
+    s: &SensorInput,
+    e: &LeverEstimate,
+    ambiguity: Option<&str>,
+    diags: &mut Vec<Diagnosis>,
+) -> UsedLever {
+    let size = e.lever_arm_m[0].hypot(e.lever_arm_m[1]);
+    if !(e.distance_from_zero > CHI2_2_999 && size > MIN_LEVER_M) {
+        return (
+            [0.0; 2],
+            FrameSource::None,
+            "none (the spot turns show none)".to_string(),
+        );
+    }
+    diags.push(warn(
+        Code::LeverArmEstimated,
+        format!(
+            "{} {}: no lever arm declared{}; the spot turns show the sensor at {}: its poses were moved to the axle midpoint (declare base_link → the sensor's frame in /tf_static or set [{}] lever_arm_m to make it explicit)",
+            s.role,
+            s.topic,
+            ambiguity.map_or(String::new(), |a| format!(" ({a})")),
+            fmt_est(e),
+            s.section
+        ),
+    ));
+    (
+        e.lever_arm_m,
+        FrameSource::Estimated,
+        "the spot turns".to_string(),
+    )
+}
+
+/// The note saying where the sensor sits and what its poses were moved by.
+fn lever_note(
+    s: &SensorInput,
+    frame: Option<&str>,
+    yaw_offset: f64,
+    (lever_arm, source, how): &UsedLever,
+    est: Option<&LeverEstimate>,
+) -> String {
     let sensor = format!(
         "{} sensor{}",
         s.role,
-        frame.as_deref().map_or(String::new(), |f| format!(" {f}"))
+        frame.map_or(String::new(), |f| format!(" {f}"))
     );
     let yawed = if yaw_offset != 0.0 {
         format!(", yawed {:.1}° on the robot", yaw_offset.to_degrees())
     } else {
         String::new()
     };
-    let note = match (source, est) {
+    match (*source, est) {
         (FrameSource::Estimated, Some(e)) => format!(
             "{sensor}: lever arm {}; poses moved to the axle midpoint",
             fmt_est(e)
@@ -634,26 +697,11 @@ pub fn sensor_track(
         ),
         (_, Some(e)) => format!(
             "{sensor}: lever arm {} from {how}{yawed}; the spot turns show {}",
-            fmt_l(lever_arm),
+            fmt_l(*lever_arm),
             fmt_est(e)
         ),
-        (_, None) => format!("{sensor}: lever arm {} from {how}{yawed}", fmt_l(lever_arm)),
-    };
-    (
-        moved,
-        SensorFrame {
-            lever_arm_m: lever_arm,
-            lever_arm_ci95: est.map(|e| e.ci),
-            source,
-            frame,
-            frame_from,
-            yaw_offset_deg: yaw_offset.to_degrees(),
-            estimated_m: est.map(|e| e.lever_arm_m),
-            turns_used: est.map(|e| e.turns_used),
-        },
-        diags,
-        note,
-    )
+        (_, None) => format!("{sensor}: lever arm {} from {how}{yawed}", fmt_l(*lever_arm)),
+    }
 }
 
 /// The spot turns of the wheels (segmented with the config's overrides; the gyro and the
