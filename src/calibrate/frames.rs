@@ -227,7 +227,6 @@ pub fn gyro_track(
     let base = base_frame(cfg, tree);
     let data = detect(&t_ns, w, &wheels.t_ns, &wheel_heading(wheels, belief));
     let declared = declared_mounting(cfg, tree, &base, imu_frame);
-    let prefer = cfg.gyro.as_ref().map_or(Prefer::Tf, |g| g.prefer);
     let mut diags = Vec::new();
     let correlations = match &data {
         Ok(d) => Some(d.correlations),
@@ -239,56 +238,11 @@ pub fn gyro_track(
         _ => String::new(),
     };
     let chosen: Option<(Mounting, FrameSource, String)> = match (declared, &data) {
-        (Some((m, src, how)), Ok(d)) => {
-            let apart = m.up_in_imu().angle(&d.mounting.up_in_imu()).to_degrees();
-            if apart > MOUNT_MISMATCH_DEG {
-                let use_data = prefer == Prefer::Data;
-                diags.push(warn(
-                    Code::GyroFrameMismatch,
-                    format!(
-                        "{topic}: the declared mounting ({how}: yaw axis {}, rpy {:?}°) and the data (yaw axis {}{corr_text}) are {apart:.0}° apart; {}",
-                        m.axis(),
-                        m.rpy_deg(),
-                        d.axis,
-                        if use_data {
-                            "the data's axis is used ([gyro] prefer = \"data\")"
-                        } else {
-                            "the declared one is used (fix /tf_static, or set [gyro] prefer = \"data\" or [gyro] axis)"
-                        }
-                    ),
-                ));
-                if use_data {
-                    Some((d.mounting, FrameSource::Detected, "the data".into()))
-                } else {
-                    Some((m, src, how))
-                }
-            } else {
-                Some((m, src, how))
-            }
-        }
+        (Some(decl), Ok(d)) => Some(declared_or_data(
+            topic, decl, d, cfg, &corr_text, &mut diags,
+        )),
         (Some(decl), Err(_)) => Some(decl),
-        (None, Ok(d)) => {
-            diags.push(warn(
-                Code::GyroAxisDetected,
-                format!(
-                    "{topic}: no mounting declared (frame {}); its yaw axis {} was found from the data{corr_text} (declare base_link → IMU in /tf_static or set [gyro] axis to make it explicit)",
-                    imu_frame.unwrap_or("unnamed"),
-                    d.axis
-                ),
-            ));
-            Some((d.mounting, FrameSource::Detected, "the data".into()))
-        }
-        (None, Err(e)) => {
-            diags.push(warn(
-                Code::GyroAxisUnclear,
-                format!(
-                    "{topic}: no mounting declared (frame {}) and {e}; the gyro is not used. Declare base_link → {} in /tf_static or set [gyro] axis = \"+z\" (or rotation_rpy_deg = [roll, pitch, yaw])",
-                    imu_frame.unwrap_or("unnamed"),
-                    imu_frame.unwrap_or("the IMU's frame")
-                ),
-            ));
-            None
-        }
+        (None, data) => undeclared_mounting(topic, imu_frame, data, &corr_text, &mut diags),
     };
     let data_axis = data.as_ref().ok().map(|d: &DataAxis| d.axis.to_string());
     let frame = imu_frame.map(str::to_string);
@@ -313,28 +267,8 @@ pub fn gyro_track(
             note,
         );
     };
-    let rate: Vec<f64> = w.iter().map(|v| m.yaw_rate(*v)).collect();
-    let tilt = m.tilt_deg();
-    let note = format!(
-        "gyro frame: {}, yaw axis {}{} (rpy [{:.1}, {:.1}, {:.1}]°) from {how}{}{corr_text}",
-        frame.as_deref().unwrap_or("unnamed"),
-        m.axis(),
-        if tilt > 0.05 {
-            format!(" tilted {tilt:.1}°")
-        } else {
-            String::new()
-        },
-        m.rpy_deg()[0],
-        m.rpy_deg()[1],
-        m.rpy_deg()[2],
-        match (&data, source) {
-            (_, FrameSource::Detected) => String::new(),
-            (Ok(d), _) if d.axis == m.axis() => "; the data agree".to_string(),
-            (Ok(d), _) => format!("; the data say {}", d.axis),
-            (Err(AxisError::NoOverlap { .. }), _) => "; no data to check it against".into(),
-            (Err(e), _) => format!("; the data cannot tell: {e}"),
-        }
-    );
+    let rate = w.iter().map(|v| m.yaw_rate(*v)).collect();
+    let note = mounting_note(frame.as_deref(), &m, source, &how, &data, &corr_text);
     (
         Some(GyroTrack { t_ns, rate }),
         GyroFrame {
@@ -348,6 +282,108 @@ pub fn gyro_track(
         },
         diags,
         note,
+    )
+}
+
+/// The mounting used when one is declared and the data show one: the declared one unless
+/// they disagree and the data are preferred by `[gyro] prefer` (a warning when they disagree).
+fn declared_or_data(
+    topic: &str,
+    (m, src, how): (Mounting, FrameSource, String),
+    d: &DataAxis,
+    cfg: &Config,
+    corr_text: &str,
+    diags: &mut Vec<Diagnosis>,
+) -> (Mounting, FrameSource, String) {
+    let apart = m.up_in_imu().angle(&d.mounting.up_in_imu()).to_degrees();
+    if apart > MOUNT_MISMATCH_DEG {
+        let prefer = cfg.gyro.as_ref().map_or(Prefer::Tf, |g| g.prefer);
+        let use_data = prefer == Prefer::Data;
+        diags.push(warn(
+            Code::GyroFrameMismatch,
+            format!(
+                "{topic}: the declared mounting ({how}: yaw axis {}, rpy {:?}°) and the data (yaw axis {}{corr_text}) are {apart:.0}° apart; {}",
+                m.axis(),
+                m.rpy_deg(),
+                d.axis,
+                if use_data {
+                    "the data's axis is used ([gyro] prefer = \"data\")"
+                } else {
+                    "the declared one is used (fix /tf_static, or set [gyro] prefer = \"data\" or [gyro] axis)"
+                }
+            ),
+        ));
+        if use_data {
+            return (d.mounting, FrameSource::Detected, "the data".into());
+        }
+    }
+    (m, src, how)
+}
+
+/// The mounting used when none is declared: the data's (with a warning), or `None` (with a
+/// warning) when the data cannot tell.
+fn undeclared_mounting(
+    topic: &str,
+    imu_frame: Option<&str>,
+    data: &Result<DataAxis, AxisError>,
+    corr_text: &str,
+    diags: &mut Vec<Diagnosis>,
+) -> Option<(Mounting, FrameSource, String)> {
+    match data {
+        Ok(d) => {
+            diags.push(warn(
+                Code::GyroAxisDetected,
+                format!(
+                    "{topic}: no mounting declared (frame {}); its yaw axis {} was found from the data{corr_text} (declare base_link → IMU in /tf_static or set [gyro] axis to make it explicit)",
+                    imu_frame.unwrap_or("unnamed"),
+                    d.axis
+                ),
+            ));
+            Some((d.mounting, FrameSource::Detected, "the data".into()))
+        }
+        Err(e) => {
+            diags.push(warn(
+                Code::GyroAxisUnclear,
+                format!(
+                    "{topic}: no mounting declared (frame {}) and {e}; the gyro is not used. Declare base_link → {} in /tf_static or set [gyro] axis = \"+z\" (or rotation_rpy_deg = [roll, pitch, yaw])",
+                    imu_frame.unwrap_or("unnamed"),
+                    imu_frame.unwrap_or("the IMU's frame")
+                ),
+            ));
+            None
+        }
+    }
+}
+
+/// The note saying how the gyro is mounted, from what, and whether the data agree.
+fn mounting_note(
+    frame: Option<&str>,
+    m: &Mounting,
+    source: FrameSource,
+    how: &str,
+    data: &Result<DataAxis, AxisError>,
+    corr_text: &str,
+) -> String {
+    let tilt = m.tilt_deg();
+    format!(
+        "gyro frame: {}, yaw axis {}{} (rpy [{:.1}, {:.1}, {:.1}]°) from {how}{}{corr_text}",
+        frame.unwrap_or("unnamed"),
+        m.axis(),
+        if tilt > 0.05 {
+            format!(" tilted {tilt:.1}°")
+        } else {
+            String::new()
+        },
+        m.rpy_deg()[0],
+        m.rpy_deg()[1],
+        m.rpy_deg()[2],
+        match (data, source) {
+            (_, FrameSource::Detected) => String::new(),
+            (Ok(d), _) if d.axis == m.axis() => "; the data agree".to_string(),
+            (Ok(d), _) => format!("; the data say {}", d.axis),
+            (Err(AxisError::NoOverlap { .. }), _) => "; no data to check it against".into(),
+            (Err(e), _) => format!("; the data cannot tell: {e}"),
+        }
     )
 }
 
@@ -485,25 +521,7 @@ pub fn sensor_track(
             "none (its mounting is the trajectory method's to estimate)".to_string(),
         ),
         (None, Some(e)) => undeclared_estimate(s, e, ambiguity, &mut diags),
-        (None, None) => {
-            if s.section == "ground_truth" {
-                diags.push(warn(
-                    Code::LeverArmUnestimated,
-                    format!(
-                        "{} {}: no lever arm declared{} and none estimable ({}); its poses are taken as the axle midpoint's",
-                        s.role,
-                        s.topic,
-                        ambiguity.map_or(String::new(), |a| format!(" ({a})")),
-                        estimate.as_ref().err().map_or(String::new(), |e| e.to_string())
-                    ),
-                ));
-            }
-            (
-                [0.0; 2],
-                FrameSource::None,
-                "none declared or estimable".to_string(),
-            )
-        }
+        (None, None) => unestimated(s, ambiguity, estimate.as_ref().err(), &mut diags),
     };
     let moved = if lever_arm != [0.0; 2] {
         lever::to_axle(&rotated, lever_arm, 0.0)
@@ -658,6 +676,32 @@ fn undeclared_estimate(
         e.lever_arm_m,
         FrameSource::Estimated,
         "the spot turns".to_string(),
+    )
+}
+
+/// No lever arm declared or estimable: none, with a warning for the ground truth.
+fn unestimated(
+    s: &SensorInput,
+    ambiguity: Option<&str>,
+    err: Option<&lever::LeverError>,
+    diags: &mut Vec<Diagnosis>,
+) -> UsedLever {
+    if s.section == "ground_truth" {
+        diags.push(warn(
+            Code::LeverArmUnestimated,
+            format!(
+                "{} {}: no lever arm declared{} and none estimable ({}); its poses are taken as the axle midpoint's",
+                s.role,
+                s.topic,
+                ambiguity.map_or(String::new(), |a| format!(" ({a})")),
+                err.map_or(String::new(), |e| e.to_string())
+            ),
+        ));
+    }
+    (
+        [0.0; 2],
+        FrameSource::None,
+        "none declared or estimable".to_string(),
     )
 }
 
