@@ -1,5 +1,5 @@
 //! Trajectory files for other tools: TUM (evo, rpg tools), CSV and Parquet (pandas, polars,
-//! spreadsheets; Parquet through polars, feature `tables`) and JSON. All are written atomically and
+//! spreadsheets; Parquet through arrow-rs' `parquet`, feature `tables`) and JSON. All are written atomically and
 //! refuse to overwrite without `force` (see [`super::atomic`]).
 //!
 //! Columns of the table formats (CSV, Parquet, JSON):
