@@ -26,6 +26,9 @@ import sys
 import tempfile
 import time
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from doc_section import out, write_section  # noqa: E402
+
 PATTERN = "{robot}/{date}.mcap"
 
 
@@ -137,12 +140,12 @@ def main():
         assert same, "the three paths made different rows"
         serial = n / results["cli"]["wall_s"]
         load = os.getloadavg()
-        print(f"{n} recordings ({size:.0f} MB) of {a.robots} robots x {a.days} days; "
-              f"{os.cpu_count()} cores, load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}; "
-              f"identical rows: {same}")
-        print()
-        print("| path | workers | wall, s | recordings/s | vs serial CLI | peak RSS per worker, MB |")
-        print("|---|---|---|---|---|---|")
+        out(f"{n} recordings ({size:.0f} MB) of {a.robots} robots x {a.days} days; "
+            f"{os.cpu_count()} cores, load average {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}; "
+            f"identical rows: {same}")
+        out()
+        out("| path | workers | wall, s | recordings/s | vs serial CLI | peak RSS per worker, MB |")
+        out("|---|---|---|---|---|---|")
         names = {"cli": "serial CLI loop (one process per recording)",
                  "local": 'odocal.fleet, engine="local"',
                  "ray": 'odocal.fleet, engine="ray"'}
@@ -153,8 +156,9 @@ def main():
             peak_s = f"{max(peak):.0f}" if len(peak) == 1 else \
                 f"{min(peak):.0f}–{max(peak):.0f} ({len(peak)} workers)"
             extra = f" (+ {r['init_s']:.1f} s ray.init)" if "init_s" in r else ""
-            print(f"| {names[mode]} | {r['workers']} | {r['wall_s']:.1f}{extra} | {rate:.2f} | "
-                  f"{rate / serial:.2f}× | {peak_s} |")
+            out(f"| {names[mode]} | {r['workers']} | {r['wall_s']:.1f}{extra} | {rate:.2f} | "
+                f"{rate / serial:.2f}× | {peak_s} |")
+    write_section("fleet")
 
 
 if __name__ == "__main__":

@@ -28,6 +28,9 @@ import pyarrow as pa
 
 import odocal
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from doc_section import out, write_section  # noqa: E402
+
 
 def timed(f):
     t0 = time.perf_counter()
@@ -44,8 +47,8 @@ def main() -> int:
         rec = Path(d) / "hour.mcap"
         # 100 back-and-forth runs of 10 m and 10+10 squares: about an hour of driving.
         s = odocal.simulate(rec, seed=1, back_and_forth=100, squares=10)
-        print(f"session: {s['duration_s'] / 60:.1f} min, {s['file_bytes'] / 1e6:.1f} MB, "
-              f"{s['runs']} runs", flush=True)
+        out(f"session: {s['duration_s'] / 60:.1f} min, {s['file_bytes'] / 1e6:.1f} MB, "
+            f"{s['runs']} runs")
 
         py_t, cli_t = [], []
         for _ in range(args.reps):
@@ -56,8 +59,8 @@ def main() -> int:
             cli_t.append(t)
             assert doc == json.loads(p.stdout), "the package and the command disagree"
         ratio = statistics.median(py_t) / statistics.median(cli_t)
-        print(f"calibrate: python {statistics.median(py_t):.3f} s, command "
-              f"{statistics.median(cli_t):.3f} s, ratio {ratio:.3f} (target <= 1.05)")
+        out(f"calibrate: python {statistics.median(py_t):.3f} s, command "
+            f"{statistics.median(cli_t):.3f} s, ratio {ratio:.3f} (target <= 1.05)")
 
         arrow_t, parquet_t = [], []
         out = Path(d) / "imu.parquet"
@@ -70,13 +73,14 @@ def main() -> int:
                  "-o", str(out), "--force", "--quiet"], capture_output=True, text=True))
             if p.returncode != 0:
                 parquet = False
-                print(f"export: the command has no Parquet ({p.stderr.strip()[:120]}...)")
+                out(f"export: the command has no Parquet ({p.stderr.strip()[:120]}...)")
                 break
             parquet_t.append(t)
         if parquet:
             r = statistics.median(arrow_t) / statistics.median(parquet_t)
-            print(f"export /imu ({table.num_rows} rows): to Arrow {statistics.median(arrow_t):.3f} s, "
-                  f"command to Parquet {statistics.median(parquet_t):.3f} s, ratio {r:.3f}")
+            out(f"export /imu ({table.num_rows} rows): to Arrow {statistics.median(arrow_t):.3f} s, "
+                f"command to Parquet {statistics.median(parquet_t):.3f} s, ratio {r:.3f}")
+        write_section("python_overhead")
         return 0 if ratio <= 1.05 else 1
 
 
