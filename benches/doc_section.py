@@ -32,13 +32,16 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, Linux {platform.release()}, load average {load}"
 
 
-def write_section(name: str) -> None:
+def write_section(name: str, code_block: bool = False) -> None:
     """Replaces bench `name`'s section of docs/benchmarks.md with the kept lines (or appends
-    it), headed by the command that ran, the machine and the date."""
-    command = " ".join([".venv/bin/python", os.path.relpath(sys.argv[0], DOC.parent.parent)]
+    it), headed by the command that ran, the machine and the date; `code_block` puts the
+    lines in a ```text block (plain lines rather than a Markdown table)."""
+    command = " ".join(["python", os.path.relpath(sys.argv[0], DOC.parent.parent)]
                        + sys.argv[1:])
     open_, close = f"<!-- bench:{name} -->", f"<!-- /bench:{name} -->"
     body = "\n".join(LINES)
+    if code_block:
+        body = f"```text\n{body}\n```"
     section = (f"{open_}\nMeasured {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d} on "
                f"{machine()} with\n`{command}`:\n\n{body}\n{close}")
     doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"

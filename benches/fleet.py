@@ -33,12 +33,12 @@ PATTERN = "{robot}/{date}.mcap"
 
 
 def uris(fleet):
-    out = []
+    found = []
     for d in sorted(os.listdir(fleet)):
         p = os.path.join(fleet, d)
         if os.path.isdir(p):
-            out += [os.path.join(p, f) for f in sorted(os.listdir(p)) if f.endswith(".mcap")]
-    return out
+            found += [os.path.join(p, f) for f in sorted(os.listdir(p)) if f.endswith(".mcap")]
+    return found
 
 
 def children_peak_mb():
@@ -129,12 +129,12 @@ def main():
         size = sum(os.path.getsize(u) for u in uris(fleet)) / 1e6
         results = {}
         for mode in ("cli", "local", "ray"):
-            out = os.path.join(tmp, f"{mode}.csv")
+            table = os.path.join(tmp, f"{mode}.csv")
             p = subprocess.run([sys.executable, __file__, "--one", mode, "--fleet", fleet,
-                                "--out", out, "--cli", a.cli], capture_output=True, text=True)
+                                "--out", table, "--cli", a.cli], capture_output=True, text=True)
             assert p.returncode == 0, p.stderr[-4000:]
             results[mode] = json.loads(p.stdout.strip().splitlines()[-1])
-            with open(out + ".rows.json") as f:
+            with open(table + ".rows.json") as f:
                 results[mode]["rows"] = json.load(f)
         same = results["cli"]["rows"] == results["local"]["rows"] == results["ray"]["rows"]
         assert same, "the three paths made different rows"

@@ -1,7 +1,7 @@
 """Python package overhead, measured against the command line in one run.
 
 1. `odocal.calibrate(rec)` against `odocal calibrate rec --json` (a process: start-up, JSON
-   printed and parsed) on a simulated session of about an hour: target ratio <= 1.05.
+   printed and parsed) on a simulated session of about four hours (122 runs): target ratio <= 1.05.
 2. `odocal.export(rec, topic)` into a pyarrow table against `odocal export --format parquet`
    (the command writing the same rows to a Parquet file), on the same session's /imu topic:
    the ratio is reported (the Arrow table has no encoding or compression to do).
@@ -45,7 +45,7 @@ def main() -> int:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         rec = Path(d) / "hour.mcap"
-        # 100 back-and-forth runs of 10 m and 10+10 squares: about an hour of driving.
+        # 100 back-and-forth runs of 10 m and 10+10 squares: about four hours at the simulator's pace.
         s = odocal.simulate(rec, seed=1, back_and_forth=100, squares=10)
         out(f"session: {s['duration_s'] / 60:.1f} min, {s['file_bytes'] / 1e6:.1f} MB, "
             f"{s['runs']} runs")
@@ -63,14 +63,14 @@ def main() -> int:
             f"{statistics.median(cli_t):.3f} s, ratio {ratio:.3f} (target <= 1.05)")
 
         arrow_t, parquet_t = [], []
-        out = Path(d) / "imu.parquet"
+        pq_path = Path(d) / "imu.parquet"
         parquet = True
         for _ in range(args.reps):
             t, table = timed(lambda: pa.table(odocal.export(rec, "/imu")))
             arrow_t.append(t)
             t, p = timed(lambda: subprocess.run(
                 [args.cli, "export", str(rec), "--topic", "/imu", "--format", "parquet",
-                 "-o", str(out), "--force", "--quiet"], capture_output=True, text=True))
+                 "-o", str(pq_path), "--force", "--quiet"], capture_output=True, text=True))
             if p.returncode != 0:
                 parquet = False
                 out(f"export: the command has no Parquet ({p.stderr.strip()[:120]}...)")
@@ -80,7 +80,7 @@ def main() -> int:
             r = statistics.median(arrow_t) / statistics.median(parquet_t)
             out(f"export /imu ({table.num_rows} rows): to Arrow {statistics.median(arrow_t):.3f} s, "
                 f"command to Parquet {statistics.median(parquet_t):.3f} s, ratio {r:.3f}")
-        write_section("python_overhead")
+        write_section("python_overhead", code_block=True)
         return 0 if ratio <= 1.05 else 1
 
 
