@@ -366,3 +366,77 @@ fn cli_calibrates_e_s_from_a_recorded_gps_and_writes_the_multipliers() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nope") && err.contains("/gps/fix"), "{err}");
 }
+
+/// Calibrates `rec` with the gyro method (and `config` when given) and returns the JSON.
+fn calibrate_json(rec: &std::path::Path, config: Option<&std::path::Path>) -> Value {
+    let mut cmd = common::odocal();
+    cmd.arg("calibrate").arg(rec);
+    if let Some(c) = config {
+        cmd.arg("--config").arg(c);
+    }
+    let out = cmd.args(["--method", "gyro", "--json"]).run_ok();
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let errs = schema_errors(&v);
+    assert!(errs.is_empty(), "{errs:#?}");
+    v
+}
+
+#[test]
+fn the_antenna_lever_arm_comes_from_tf_static_unless_the_config_overrides_it() {
+    // An antenna 0.3 m forward, 0.1 m right, declared base_link → gps in /tf_static (the
+    // simulator's default), and the same drive with it left out of /tf_static.
+    let dir = common::tempdir();
+    let sim = |name: &str, declared: bool| {
+        let rec = dir.path().join(name);
+        let mut cmd = common::odocal();
+        cmd.args([
+            "simulate",
+            "--free-drive",
+            "--imu",
+            "--no-reference",
+            "--outdoor",
+            "--gps",
+        ])
+        .args(["--gps-antenna-x", "0.3", "--gps-antenna-y=-0.1"])
+        .args(["--e-s", "1.01", "--duration-s", "600", "--seed", "5"]);
+        if !declared {
+            cmd.args(["--undeclared", "gps"]);
+        }
+        cmd.arg("-o").arg(&rec).run_ok();
+        rec
+    };
+    let declared = sim("declared.mcap", true);
+    let v = calibrate_json(&declared, None);
+    let g = &v["scale"]["gps"];
+    assert_eq!(g["lever_arm_source"], "tf_static", "{g}");
+    assert_eq!(g["lever_arm_m"], serde_json::json!([0.3, -0.1]));
+    assert_eq!(g["frame"], "gps");
+    let e_s = v["scale"]["e_s"].as_f64().unwrap();
+    assert!((e_s - 1.01).abs() < 0.01, "{e_s}");
+    let notes = v["notes"].to_string();
+    assert!(
+        notes.contains(
+            "GPS antenna (frame gps): [+0.300, -0.100] m from /tf_static base_link → gps"
+        ),
+        "{notes}"
+    );
+    // The config overrides tf, and the note says what tf declared.
+    let cfg = dir.path().join("odocal.toml");
+    std::fs::write(&cfg, "[gps]\nlever_arm_m = [0.25, 0.0]\n").unwrap();
+    let v = calibrate_json(&declared, Some(&cfg));
+    let g = &v["scale"]["gps"];
+    assert_eq!(g["lever_arm_source"], "config");
+    assert_eq!(g["lever_arm_m"], serde_json::json!([0.25, 0.0]));
+    assert!(v["notes"]
+        .to_string()
+        .contains("from config [gps] (the recording declares [+0.300, -0.100] m"));
+    // Nothing declared: the axle midpoint, and the note says how to declare it.
+    let undeclared = sim("undeclared.mcap", false);
+    let v = calibrate_json(&undeclared, None);
+    let g = &v["scale"]["gps"];
+    assert_eq!(g["lever_arm_source"], "none");
+    assert_eq!(g["lever_arm_m"], serde_json::json!([0.0, 0.0]));
+    assert!(v["notes"]
+        .to_string()
+        .contains("none declared, taken at the axle midpoint"));
+}

@@ -270,9 +270,9 @@ impl ReferenceConfig {
 #[serde(deny_unknown_fields)]
 pub struct GpsConfig {
     pub topic: Option<String>,
-    /// Antenna position on the robot relative to the axle centre (x forward, y left), m.
-    #[serde(default)]
-    pub lever_arm_m: [f64; 2],
+    /// Antenna position on the robot relative to the axle centre (x forward, y left), m;
+    /// overrides tf (base_link → the NavSatFix's `header.frame_id`). Default: tf, else 0.
+    pub lever_arm_m: Option<[f64; 2]>,
     /// Position sd assumed for fixes without a covariance (`position_covariance_type` 0),
     /// m. Only relative weights matter (the noise level is estimated); default: the median
     /// of the fixes that have one, or equal weights.
@@ -345,14 +345,12 @@ impl Config {
             }
         }
         if let Some(g) = &cfg.gps {
-            if !g
+            if let Some(l) = g
                 .lever_arm_m
-                .iter()
-                .all(|v| v.is_finite() && v.abs() < 10.0)
+                .filter(|l| !l.iter().all(|v| v.is_finite() && v.abs() < 10.0))
             {
                 anyhow::bail!(
-                    "[gps] lever_arm_m = {:?}: the antenna's position on the robot in m (x forward, y left), each within ±10 m",
-                    g.lever_arm_m
+                    "[gps] lever_arm_m = {l:?}: the antenna's position on the robot in m (x forward, y left), each within ±10 m"
                 );
             }
             if let Some(s) = g.sigma_m {

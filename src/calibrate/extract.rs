@@ -268,7 +268,12 @@ pub fn extract(
         (roles.ground_truth.as_ref()).and_then(|tr| truth_track(&raw.truth, tr, &mut log.notes));
     let reference = (roles.reference.as_ref())
         .and_then(|tr| reference_track(&raw.reference, tr, &mut log.warnings));
-    let gps = (roles.gps.as_ref()).map(|g| gps_track(rec, &raw, g, &mut log.warnings));
+    let gps = (roles.gps.as_ref()).map(|g| {
+        let mut track = gps_track(rec, &raw, g, &mut log.warnings);
+        track.declared_antenna = declared_antenna(cfg, &tree, track.frame.as_deref());
+        log.notes.push(antenna_note(&track, cfg));
+        track
+    });
     let clock_offsets = ctx.clock_offsets(&wheels, truth.as_mut(), &mut log);
     // The pose sensors moved to the axle midpoint.
     let ([truth, reference], [truth_frame, reference_frame]) =
@@ -409,12 +414,11 @@ fn tf_decoder(c: &Connection) -> Option<(Decoder, bool)> {
 
 /// The extractor of the sensor's frame name for a role's messages, if the role has one.
 fn frame_extractor(defs: &MsgDefs, wire: Wire, role: Role) -> Option<Extractor> {
-    // The sensor's frame: the Imu's header.frame_id, a pose's child_frame_id.
+    // The sensor's frame: the Imu's and NavSatFix's header.frame_id, a pose's child_frame_id.
     let field = match role {
-        Role::Gyro => Some("header.frame_id"),
+        Role::Gyro | Role::Gps => Some("header.frame_id"),
         Role::Truth | Role::Reference => Some("child_frame_id"),
-        // The antenna's lever arm comes from `[gps] lever_arm_m` only (not yet from tf).
-        Role::Encoder | Role::Gps => None,
+        Role::Encoder => None,
     };
     field
         .and_then(|f| FieldPath::parse(f).ok())
@@ -569,13 +573,14 @@ impl Raw {
         }
     }
 
-    /// Keeps the first frame name a gyro or pose message carries.
+    /// Keeps the first frame name a gyro, GPS or pose message carries.
     fn frame_name(&mut self, role: Role, ex: &Extractor, data: &[u8]) {
         let slot = match role {
             Role::Gyro => &mut self.seen.imu_frame,
             Role::Truth => &mut self.seen.truth_frame,
             Role::Reference => &mut self.seen.reference_frame,
-            Role::Encoder | Role::Gps => &mut None,
+            Role::Gps => &mut self.seen.gps_frame,
+            Role::Encoder => &mut None,
         };
         if slot.is_none() {
             let mut out = [Scalar::Missing];
@@ -990,6 +995,55 @@ fn gps_track(
         messages: raw.gps_msgs,
         no_fix: raw.gps_no_fix,
         non_finite: raw.gps_non_finite,
+        frame: raw.seen.gps_frame.clone(),
+        declared_antenna: None,
+    }
+}
+
+/// The antenna's position as the recording declares it: tf from base_link to the fixes'
+/// frame, or nothing to move when that frame is base_link itself.
+fn declared_antenna(
+    cfg: &Config,
+    tree: &crate::frames::FrameTree,
+    frame: Option<&str>,
+) -> Option<crate::signals::DeclaredAntenna> {
+    let frame = frame.filter(|f| !f.is_empty())?;
+    let base = super::frames::base_frame(cfg, tree);
+    if crate::frames::frame_name(frame) == base {
+        return Some(crate::signals::DeclaredAntenna {
+            lever_arm_m: [0.0; 2],
+            source: "frame_id",
+            how: format!("its frame is {base}"),
+        });
+    }
+    let l = tree.lookup(&base, frame)?;
+    let t = l.transform.translation;
+    Some(crate::signals::DeclaredAntenna {
+        lever_arm_m: [t.x, t.y],
+        source: match l.source {
+            crate::frames::TfSource::TfStatic => "tf_static",
+            crate::frames::TfSource::Tf => "tf",
+        },
+        how: format!("{} {}", l.source.topic(), l.path.join(" → ")),
+    })
+}
+
+/// The note saying where the GPS antenna is taken to be, and from what.
+fn antenna_note(g: &crate::signals::GpsTrack, cfg: &Config) -> String {
+    let frame = g.frame.as_deref().unwrap_or("unnamed");
+    let fmt = |l: [f64; 2]| format!("[{:+.3}, {:+.3}] m", l[0], l[1]);
+    match (cfg.gps.as_ref().and_then(|c| c.lever_arm_m), &g.declared_antenna) {
+        (Some(l), Some(d)) => format!(
+            "GPS antenna (frame {frame}): {} from config [gps] (the recording declares {} by {})",
+            fmt(l),
+            fmt(d.lever_arm_m),
+            d.how
+        ),
+        (Some(l), None) => format!("GPS antenna (frame {frame}): {} from config [gps]", fmt(l)),
+        (None, Some(d)) => format!("GPS antenna (frame {frame}): {} from {}", fmt(d.lever_arm_m), d.how),
+        (None, None) => format!(
+            "GPS antenna (frame {frame}): none declared, taken at the axle midpoint (declare base_link → {frame} in /tf_static or set [gps] lever_arm_m)"
+        ),
     }
 }
 

@@ -101,6 +101,8 @@ pub struct FramesSeen {
     /// TransformStamped).
     pub truth_frame: Option<String>,
     pub reference_frame: Option<String>,
+    /// `header.frame_id` of the first NavSatFix message.
+    pub gps_frame: Option<String>,
     pub tf_messages: u64,
 }
 

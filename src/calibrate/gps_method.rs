@@ -6,8 +6,9 @@
 //! a white + Gauss–Markov error model estimated by REML). Bad input — no fix, NaN fixes, a
 //! GPS that never moves, too little driving — gives a typed diagnosis, never a number.
 //!
-//! The antenna's lever arm comes from `[gps] lever_arm_m` ([`GpsOptions::lever_arm_m`]); a
-//! tf-based lever arm would be set there by whoever builds the [`Options`].
+//! The antenna's lever arm comes from `[gps] lever_arm_m` ([`GpsOptions::lever_arm_m`]) when
+//! set, else from what the recording declares (tf from base_link to the fixes' frame,
+//! [`GpsTrack::declared_antenna`]), else the antenna is taken at the axle midpoint.
 
 use super::measure::Signals;
 use super::methods::legs::ScaleEstimate;
@@ -21,25 +22,16 @@ use crate::signals::{GpsTrack, GyroTrack, WheelTrack};
 use serde::Serialize;
 
 /// How the pipeline uses a GPS.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct GpsOptions {
-    /// Antenna position on the robot relative to the axle centre (x forward, y left), m.
-    pub lever_arm_m: [f64; 2],
+    /// Antenna position on the robot relative to the axle centre (x forward, y left), m;
+    /// `None`: the recording's declaration (tf), else the axle midpoint.
+    pub lever_arm_m: Option<[f64; 2]>,
     /// Position sd assumed for fixes without a covariance, m (None: the median weight).
     pub sigma_m: Option<f64>,
     /// Knot spacing of the heading correction, s (None: [`KNOT_S_GYRO`] with the gyro's
     /// heading, [`KNOT_S_WHEELS`] with the wheels').
     pub heading_knot_s: Option<f64>,
-}
-
-impl Default for GpsOptions {
-    fn default() -> Self {
-        GpsOptions {
-            lever_arm_m: [0.0, 0.0],
-            sigma_m: None,
-            heading_knot_s: None,
-        }
-    }
 }
 
 /// Knot spacing with the gyro's heading, s: the piecewise-linear correction follows the
@@ -81,6 +73,11 @@ pub struct GpsDetail {
     /// Share of whitened residuals beyond 1.96 sd (≈ 0.05 when the error model holds).
     pub beyond_1_96: f64,
     pub lever_arm_m: [f64; 2],
+    /// Where the lever arm came from: `config`, `tf_static`, `tf`, `frame_id` (the fixes'
+    /// frame is base_link) or `none` (nothing declared: the axle midpoint).
+    pub lever_arm_source: &'static str,
+    /// The fixes' `header.frame_id`.
+    pub frame: Option<String>,
     /// The tangent plane's origin: the first good fix (latitude, longitude in degrees,
     /// height in m).
     pub origin: [f64; 3],
@@ -201,6 +198,16 @@ fn input_diagnoses(g: &GpsTrack, warnings: &mut Vec<Diagnosis>) -> bool {
     !g.is_empty()
 }
 
+/// The antenna's lever arm used and where it came from: the config, else the recording's
+/// declaration, else the axle midpoint.
+fn antenna(g: &GpsTrack, o: &GpsOptions) -> ([f64; 2], &'static str) {
+    match (o.lever_arm_m, &g.declared_antenna) {
+        (Some(l), _) => (l, "config"),
+        (None, Some(d)) => (d.lever_arm_m, d.source),
+        (None, None) => ([0.0; 2], "none"),
+    }
+}
+
 /// E_s from the GPS; `None` (with a diagnosis saying why) when there is none.
 pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Option<ScaleEstimate> {
     let g = x.signals.gps.as_ref()?;
@@ -260,9 +267,10 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
     } else {
         KNOT_S_WHEELS
     });
+    let (lever_arm_m, lever_arm_source) = antenna(g, &opt.gps);
     let o = gps::Options {
         level: opt.level,
-        lever_arm_m: opt.gps.lever_arm_m,
+        lever_arm_m,
         knot_s,
         heading_rw_density: (gyro.is_some() && density.is_finite() && density > 0.0)
             .then_some(RW_ALLOWANCE * density),
@@ -319,7 +327,9 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
             noise: fit.noise,
             residual_rms_m: fit.residual_rms_m,
             beyond_1_96: fit.beyond_1_96,
-            lever_arm_m: opt.gps.lever_arm_m,
+            lever_arm_m,
+            lever_arm_source,
+            frame: g.frame.clone(),
             origin: [origin.lat_deg, origin.lon_deg, origin.alt_m],
         }),
     })

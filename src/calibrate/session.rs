@@ -66,7 +66,7 @@ pub fn options(cfg: &Config) -> Options {
         (None, None) => None,
     };
     if let Some(g) = &cfg.gps {
-        // The antenna's lever arm: from the config (a tf-based one would be set here).
+        // The antenna's lever arm from the config overrides the recording's tf.
         o.gps = super::gps_method::GpsOptions {
             lever_arm_m: g.lever_arm_m,
             sigma_m: g.sigma_m,

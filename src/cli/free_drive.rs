@@ -9,7 +9,7 @@ use crate::model::execute::NoiseConstants;
 use crate::model::{ErrorFactors, Pose2};
 use crate::signals::intervals::IntervalOptions;
 use crate::sim::free_drive::{
-    simulate_free_drive, FreeDriveSpec, SkidSlip, GPS_TOPIC, REFERENCE_TOPIC,
+    simulate_free_drive, FreeDriveSpec, SkidSlip, GPS_FRAME, GPS_TOPIC, REFERENCE_TOPIC,
 };
 use crate::sim::spec::GyroSpec;
 use anyhow::Result;
@@ -149,6 +149,11 @@ impl FreeDriveArgs {
                     .more
                     .undeclared
                     .contains(&super::simulate::UndeclaredArg::Imu),
+            declare_gps: !a.more.no_tf_static
+                && !a
+                    .more
+                    .undeclared
+                    .contains(&super::simulate::UndeclaredArg::Gps),
             reference: !self.no_reference,
             deadband: self.imu,
             initial_standstill_s: self.free_standstill_s,
@@ -312,13 +317,19 @@ pub fn run(a: &Args) -> Result<Outcome> {
         );
         if let Some(g) = &spec.gps {
             outln!(
-                "GPS: {} fixes on {GPS_TOPIC} at {} Hz (antenna at ({}, {}) m: calibrate with [gps] lever_arm_m = [{}, {}]); true E_s {}",
+                "GPS: {} fixes on {GPS_TOPIC} at {} Hz (antenna at ({}, {}) m, {}); true E_s {}",
                 summary["messages"]["gps"],
                 g.rate_hz,
                 g.antenna_m[0],
                 g.antenna_m[1],
-                g.antenna_m[0],
-                g.antenna_m[1],
+                if spec.declare_gps {
+                    format!("declared in /tf_static as base_link → {GPS_FRAME}")
+                } else {
+                    format!(
+                        "not declared: calibrate with [gps] lever_arm_m = [{}, {}]",
+                        g.antenna_m[0], g.antenna_m[1]
+                    )
+                },
                 spec.e_s
             );
         }

@@ -24,6 +24,7 @@ pub enum ProtocolArg {
 pub enum UndeclaredArg {
     Imu,
     GroundTruth,
+    Gps,
 }
 
 fn parse_floats<const N: usize>(s: &str) -> Result<[f64; N], String> {

@@ -55,6 +55,23 @@ pub struct GpsTrack {
     pub no_fix: usize,
     /// Dropped: a latitude, longitude or altitude that is NaN, infinite or out of range.
     pub non_finite: usize,
+    /// The fixes' `header.frame_id` (the antenna's tf frame).
+    pub frame: Option<String>,
+    /// The antenna's position on the robot as the recording declares it (tf from base_link
+    /// to `frame`, or `frame` being base_link); `None` when it declares none.
+    pub declared_antenna: Option<DeclaredAntenna>,
+}
+
+/// Where a recording says the GPS antenna sits on the robot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DeclaredAntenna {
+    /// x forward, y left in base_link, m.
+    pub lever_arm_m: [f64; 2],
+    /// `tf_static`, `tf` (transforms that never changed) or `frame_id` (the fixes' frame is
+    /// base_link).
+    pub source: &'static str,
+    /// How it was found, for the notes (`/tf_static base_link → gps`).
+    pub how: String,
 }
 
 impl GpsTrack {

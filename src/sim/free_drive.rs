@@ -158,6 +158,8 @@ pub struct FreeDriveSpec {
     pub imu_rpy_deg: Option<[f64; 3]>,
     /// Declare base_link → imu_link (with `imu_rpy_deg`) in `/tf_static`.
     pub declare_imu: bool,
+    /// Declare base_link → the GPS antenna's frame (at `gps.antenna_m`) in `/tf_static`.
+    pub declare_gps: bool,
     /// Write the pose reference (false: wheels and IMU only).
     pub reference: bool,
     /// Standstill at the start, s.
@@ -220,6 +222,7 @@ impl Default for FreeDriveSpec {
             gyro: None,
             imu_rpy_deg: None,
             declare_imu: false,
+            declare_gps: false,
             reference: true,
             initial_standstill_s: 1.0,
             skid: None,
@@ -246,6 +249,11 @@ impl FreeDriveSpec {
         super::MountingSpec {
             imu_rpy_deg: self.imu_rpy_deg,
             declare_imu: self.declare_imu,
+            gps_antenna_m: self
+                .gps
+                .as_ref()
+                .filter(|_| self.declare_gps)
+                .map(|g| g.antenna_m),
             ..Default::default()
         }
     }

@@ -254,6 +254,14 @@ pub fn static_transforms(
             Quaternion::from_yaw(0.0),
         ));
     }
+    if let Some([x, y]) = m.gps_antenna_m {
+        out.push((
+            BASE_FRAME,
+            super::free_drive::GPS_FRAME,
+            Vector3 { x, y, z: 0.6 },
+            Quaternion::from_yaw(0.0),
+        ));
+    }
     out
 }
 

@@ -81,6 +81,10 @@ pub struct MountingSpec {
     /// A wrong declaration: what `/tf_static` says instead of `gt_lever_arm_m`.
     #[serde(default)]
     pub gt_declared_lever_arm_m: Option<[f64; 2]>,
+    /// Declare base_link → the GPS antenna's frame at this position (x forward, y left, m)
+    /// in `/tf_static` (free driving with a GPS).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gps_antenna_m: Option<[f64; 2]>,
 }
 
 impl MountingSpec {
@@ -88,6 +92,7 @@ impl MountingSpec {
     pub fn writes_tf_static(&self) -> bool {
         (self.declare_imu && self.imu_rpy_deg.is_some())
             || (self.declare_ground_truth && self.gt_lever_arm_m.is_some())
+            || self.gps_antenna_m.is_some()
     }
 }
 

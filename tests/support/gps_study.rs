@@ -89,7 +89,7 @@ pub fn run(spec: &FreeDriveSpec) -> (Calibration, Option<Trial>) {
     let signals = d.signals();
     let mut opt = Options::new(spec.geometry);
     if let Some(g) = &spec.gps {
-        opt.gps.lever_arm_m = g.antenna_m;
+        opt.gps.lever_arm_m = Some(g.antenna_m);
     }
     let c = calibrate(&signals, &opt);
     let trial = c
