@@ -220,13 +220,80 @@ fn prepare(dr: &DeadReckoning, fixes: &[Fix]) -> Prepared {
     }
 }
 
+/// The track summed over the whole wheel increments so far, and its derivatives by the knots.
+struct TrackSum {
+    s: [f64; 2],
+    g: Vec<[f64; 2]>,
+    /// Increments 1..=k_done are in s, g.
+    k_done: usize,
+}
+
+impl TrackSum {
+    /// Adds the whole increments before increment k (and their knot derivatives when `jac`),
+    /// each at its midpoint's direction corrected by the knots `c`, scaled by `e_s`.
+    fn advance(&mut self, p: &Prepared, kn: &Knots, (c, e_s): (&[f64], f64), k: usize, jac: bool) {
+        while self.k_done + 1 < k {
+            self.k_done += 1;
+            let kk = self.k_done;
+            let dir = p.mid_h[kk] + kn.delta(c, p.mid_t[kk]);
+            let (sn, cs) = dir.sin_cos();
+            let ds = p.ds[kk];
+            self.s[0] += ds * cs;
+            self.s[1] += ds * sn;
+            if jac {
+                let (i, f) = kn.at(p.mid_t[kk]);
+                let b = [-ds * sn * e_s, ds * cs * e_s];
+                let g = &mut self.g;
+                g[i][0] += (1.0 - f) * b[0];
+                g[i][1] += (1.0 - f) * b[1];
+                g[i + 1][0] += f * b[0];
+                g[i + 1][1] += f * b[1];
+            }
+        }
+    }
+}
+
+/// The track's knot derivatives at a fix: those of the whole increments `g` plus the partial
+/// increment's (at its mid time `tm`, derivative `b` by the direction).
+fn knot_derivs(kn: &Knots, g: &[[f64; 2]], tm: f64, b: [f64; 2]) -> Vec<[f64; 2]> {
+    let (i, f) = kn.at(tm);
+    let mut out = Vec::with_capacity(g.len());
+    for (m, gm) in g.iter().enumerate() {
+        let mut v = *gm;
+        if m == i {
+            v[0] += (1.0 - f) * b[0];
+            v[1] += (1.0 - f) * b[1];
+        }
+        if m == i + 1 {
+            v[0] += f * b[0];
+            v[1] += f * b[1];
+        }
+        out.push(v);
+    }
+    out
+}
+
+/// Weight of knot m in the hat functions (i, f) of a time.
+fn hat_weight(m: usize, (ia, fa): (usize, f64)) -> f64 {
+    if m == ia {
+        1.0 - fa
+    } else if m == ia + 1 {
+        fa
+    } else {
+        0.0
+    }
+}
+
 fn evaluate(p: &Prepared, kn: &Knots, beta: &[f64], lever: [f64; 2], jac: bool) -> Eval {
     let nf = p.at.len();
     let nk = kn.m + 1;
     let np = 4 + nk;
     let (p0, e_s, c) = ([beta[0], beta[1]], beta[2], &beta[4..]);
-    let mut s = [0.0f64; 2];
-    let mut g = vec![[0.0f64; 2]; nk];
+    let mut sum = TrackSum {
+        s: [0.0f64; 2],
+        g: vec![[0.0f64; 2]; nk],
+        k_done: 0,
+    };
     let mut pred = Vec::with_capacity(nf);
     let mut jm = if jac {
         DMatrix::zeros(2 * nf, np)
@@ -238,32 +305,15 @@ fn evaluate(p: &Prepared, kn: &Knots, beta: &[f64], lever: [f64; 2], jac: bool) 
     let mut cum_s = vec![[0.0f64; 2]; nf];
     // The track part of the first fix's knot derivatives.
     let mut g_first = vec![[0.0f64; 2]; nk];
-    let mut k_done = 0usize; // increments 1..=k_done are in s, g
     for (j, &(k, fr, head)) in p.at.iter().enumerate() {
-        while k_done + 1 < k {
-            k_done += 1;
-            let kk = k_done;
-            let dir = p.mid_h[kk] + kn.delta(c, p.mid_t[kk]);
-            let (sn, cs) = dir.sin_cos();
-            let ds = p.ds[kk];
-            s[0] += ds * cs;
-            s[1] += ds * sn;
-            if jac {
-                let (i, f) = kn.at(p.mid_t[kk]);
-                let b = [-ds * sn * e_s, ds * cs * e_s];
-                g[i][0] += (1.0 - f) * b[0];
-                g[i][1] += (1.0 - f) * b[1];
-                g[i + 1][0] += f * b[0];
-                g[i + 1][1] += f * b[1];
-            }
-        }
+        sum.advance(p, kn, (c, e_s), k, jac);
         // The partial increment k up to the fix, at the midpoint of the part driven.
         let tm = p.t[k - 1] + 0.5 * fr * (p.t[k] - p.t[k - 1]);
         let hm = p.h[k - 1] + 0.5 * fr * (p.h[k] - p.h[k - 1]);
         let dir = hm + kn.delta(c, tm);
         let (sn, cs) = dir.sin_cos();
         let ds = fr * p.ds[k];
-        cum_s[j] = [s[0] + ds * cs, s[1] + ds * sn];
+        cum_s[j] = [sum.s[0] + ds * cs, sum.s[1] + ds * sn];
         let tj = fix_time(p, j);
         let th = head + kn.delta(c, tj);
         let (st, ct) = th.sin_cos();
@@ -271,32 +321,16 @@ fn evaluate(p: &Prepared, kn: &Knots, beta: &[f64], lever: [f64; 2], jac: bool) 
         pred.push(lev);
         if jac {
             let row = 2 * j;
-            let (i, f) = kn.at(tm);
-            let b = [-ds * sn * e_s, ds * cs * e_s];
-            let (ia, fa) = kn.at(tj);
+            let v = knot_derivs(kn, &sum.g, tm, [-ds * sn * e_s, ds * cs * e_s]);
+            if j == 0 {
+                g_first.copy_from_slice(&v);
+            }
+            let at_fix = kn.at(tj);
             let dl = [-lev[1], lev[0]];
             for m in 0..nk {
-                let mut v = g[m];
-                if m == i {
-                    v[0] += (1.0 - f) * b[0];
-                    v[1] += (1.0 - f) * b[1];
-                }
-                if m == i + 1 {
-                    v[0] += f * b[0];
-                    v[1] += f * b[1];
-                }
-                if j == 0 {
-                    g_first[m] = v;
-                }
-                let w = if m == ia {
-                    1.0 - fa
-                } else if m == ia + 1 {
-                    fa
-                } else {
-                    0.0
-                };
-                jm[(row, 4 + m)] = v[0] - g_first[m][0] + w * dl[0];
-                jm[(row + 1, 4 + m)] = v[1] - g_first[m][1] + w * dl[1];
+                let w = hat_weight(m, at_fix);
+                jm[(row, 4 + m)] = v[m][0] - g_first[m][0] + w * dl[0];
+                jm[(row + 1, 4 + m)] = v[m][1] - g_first[m][1] + w * dl[1];
             }
         }
     }
@@ -448,27 +482,94 @@ struct Solved {
 /// Most Gauss–Newton steps.
 const MAX_ITER: usize = 15;
 
+/// One GLS problem: the fixes with their relative white variances and times, their
+/// interpolation into the dead-reckoned track, the knots, the heading prior and the antenna's
+/// lever arm.
+struct Problem {
+    p: Prepared,
+    kn: Knots,
+    fixes: Vec<Fix>,
+    v: Vec<[f64; 2]>,
+    /// The fixes' times (interpolated on the track), s.
+    times: Vec<f64>,
+    prior: Prior,
+    lever: [f64; 2],
+}
+
+impl Problem {
+    /// The problem of these fixes (and their relative variances) on the track `dr`.
+    fn new(
+        dr: &DeadReckoning,
+        fixes: Vec<Fix>,
+        v: Vec<[f64; 2]>,
+        kn: Knots,
+        prior: Prior,
+        lever: [f64; 2],
+    ) -> Self {
+        let p = prepare(dr, &fixes);
+        let times = fix_times(&p, fixes.len());
+        Problem {
+            p,
+            kn,
+            fixes,
+            v,
+            times,
+            prior,
+            lever,
+        }
+    }
+
+    /// The same problem with only the fixes marked in `keep` (unchanged when all are kept).
+    fn keeping(self, dr: &DeadReckoning, keep: &[bool]) -> Self {
+        if keep.iter().all(|k| *k) {
+            return self;
+        }
+        let fixes: Vec<Fix> = self
+            .fixes
+            .iter()
+            .zip(keep)
+            .filter(|(_, k)| **k)
+            .map(|(f, _)| *f)
+            .collect();
+        let v: Vec<[f64; 2]> = self
+            .v
+            .iter()
+            .zip(keep)
+            .filter(|(_, k)| **k)
+            .map(|(f, _)| *f)
+            .collect();
+        Problem::new(dr, fixes, v, self.kn, self.prior, self.lever)
+    }
+
+    /// Predicted antenna positions (and the Jacobian when `jac`) at the parameters `beta`.
+    fn evaluate(&self, beta: &[f64], jac: bool) -> Eval {
+        evaluate(&self.p, &self.kn, beta, self.lever, jac)
+    }
+
+    /// Residuals of the fixes at the parameters `beta`.
+    fn residuals(&self, beta: &[f64]) -> Vec<f64> {
+        residuals(&self.fixes, &self.evaluate(beta, false).pred)
+    }
+}
+
+/// The fixes' times, interpolated on the track.
+fn fix_times(p: &Prepared, nf: usize) -> Vec<f64> {
+    (0..nf).map(|j| fix_time(p, j)).collect()
+}
+
 /// Gauss–Newton under noise (q, τ), starting at `beta`.
-#[allow(clippy::too_many_arguments)]
 fn gauss_newton(
-    p: &Prepared,
-    kn: &Knots,
-    fixes: &[Fix],
-    v: &[[f64; 2]],
+    pr: &Problem,
     beta: Vec<f64>,
-    o: &Options,
-    q: f64,
-    tau: f64,
+    (q, tau): (f64, f64),
     sigma_ref: f64,
-    prior: &Prior,
 ) -> Result<Solved, GpsError> {
-    let t: Vec<f64> = (0..fixes.len()).map(|j| fix_time(p, j)).collect();
     let mut beta = beta;
     for it in 0..MAX_ITER {
-        let e = evaluate(p, kn, &beta, o.lever_arm_m, true);
-        let res = residuals(fixes, &e.pred);
-        let (x, _) = whiten(&e.jac, &res, &t, v, q, tau);
-        let (a, b, rr) = normal(&x, prior, sigma_ref, &beta);
+        let e = pr.evaluate(&beta, true);
+        let res = residuals(&pr.fixes, &e.pred);
+        let (x, _) = whiten(&e.jac, &res, &pr.times, &pr.v, q, tau);
+        let (a, b, rr) = normal(&x, &pr.prior, sigma_ref, &beta);
         let chol = a.clone().cholesky().ok_or_else(|| {
             GpsError::Degenerate("the GPS fit is singular (no driving between the fixes?)".into())
         })?;
@@ -498,40 +599,38 @@ fn gauss_newton(
 /// Variance of the knot steps in the REML criterion, rad² (knots as fixed effects).
 const REML_KNOT_VAR: f64 = 1.0;
 
+/// The model linearised at the current parameters `beta`: Jacobian `jac`, residuals `res`.
+struct Linearised<'a> {
+    jac: &'a DMatrix<f64>,
+    res: &'a [f64],
+    beta: &'a [f64],
+}
+
 /// REML criterion (to be maximised) of the noise (q, τ), the model linearised at the current
-/// parameters (Jacobian `jac`, residuals `res`); the scale σ² is profiled out.
-#[allow(clippy::too_many_arguments)]
-fn reml(
-    jac: &DMatrix<f64>,
-    res: &[f64],
-    t: &[f64],
-    v: &[[f64; 2]],
-    (q, tau): (f64, f64),
-    prior: &Prior,
-    sigma_ref: f64,
-    beta: &[f64],
-) -> f64 {
-    let (x, logdet) = whiten(jac, res, t, v, q, tau);
+/// parameters; the scale σ² is profiled out.
+fn reml(pr: &Problem, lin: &Linearised, (q, tau): (f64, f64), sigma_ref: f64) -> f64 {
+    let (x, logdet) = whiten(lin.jac, lin.res, &pr.times, &pr.v, q, tau);
     // The knots are fixed effects here (a prior only to keep them determined): a prior
     // scaled by the previous fit's σ would pull the noise estimate towards it.
     let loose = Prior {
-        step_var: vec![REML_KNOT_VAR; prior.step_var.len()],
-        h: prior.h,
+        step_var: vec![REML_KNOT_VAR; pr.prior.step_var.len()],
+        h: pr.prior.h,
     };
-    let (a, b, rr) = normal(&x, &loose, sigma_ref, beta);
+    let (a, b, rr) = normal(&x, &loose, sigma_ref, lin.beta);
     let Some(ch) = a.cholesky() else {
         return f64::NEG_INFINITY;
     };
     let sol = ch.solve(&b);
     let n = x.nrows() as f64;
-    let pp = beta.len() as f64;
+    let pp = lin.beta.len() as f64;
     let rss = (rr - b.dot(&sol)).max(1e-300);
     let logdet_a: f64 = 2.0 * ch.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
     -0.5 * ((n - pp) * (rss / (n - pp)).ln() + logdet + logdet_a)
 }
 
-/// Fits E_s (see the module docs).
-pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, GpsError> {
+/// Refuses a dead-reckoned track too short, non-finite or out of order, and options without
+/// a finite lever arm and a positive knot spacing.
+fn check_inputs(dr: &DeadReckoning, o: &Options) -> Result<(), GpsError> {
     let n = dr.t_s.len();
     if n < 2 || dr.ds_m.len() != n || dr.heading_rad.len() != n {
         return Err(GpsError::InvalidInput(
@@ -556,8 +655,12 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
             "lever arm must be finite and the knot spacing positive".into(),
         ));
     }
-    // Fixes inside the track, finite, in time order.
-    let (t_a, t_b) = (dr.t_s[0], dr.t_s[n - 1]);
+    Ok(())
+}
+
+/// The fixes inside the track, finite, in time order (one per time); too few refused.
+fn usable_fixes(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<Vec<Fix>, GpsError> {
+    let (t_a, t_b) = (dr.t_s[0], dr.t_s[dr.t_s.len() - 1]);
     let mut fx: Vec<Fix> = fixes
         .iter()
         .filter(|f| {
@@ -578,6 +681,12 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
             o.min_fixes
         )));
     }
+    Ok(fx)
+}
+
+/// The fixes' time span, s, and the wheel travel over it, m; too short or too little
+/// driving refused.
+fn span_and_travel(dr: &DeadReckoning, fx: &[Fix], o: &Options) -> Result<(f64, f64), GpsError> {
     let span = fx[fx.len() - 1].t_s - fx[0].t_s;
     let (ka, kb) = (
         dr.t_s.partition_point(|&t| t < fx[0].t_s),
@@ -593,7 +702,12 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
             o.min_span_s, o.min_travel_m
         )));
     }
-    // Relative white variances (median 1).
+    Ok((span, travel))
+}
+
+/// The fixes' relative white variances per axis, scaled to median 1 and clamped to
+/// [0.01, 100] (1 where unknown).
+fn relative_variances(fx: &[Fix]) -> Vec<[f64; 2]> {
     let rel = |v: f64| {
         if v.is_finite() && v > 0.0 {
             v
@@ -608,8 +722,7 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
         .collect();
     all.sort_by(f64::total_cmp);
     let med = all.get(all.len() / 2).copied().unwrap_or(1.0);
-    let v: Vec<[f64; 2]> = fx
-        .iter()
+    fx.iter()
         .map(|f| {
             let g = |x: f64| {
                 let r = rel(x) / med;
@@ -621,57 +734,57 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
             };
             [g(f.rel_var_east), g(f.rel_var_north)]
         })
-        .collect();
+        .collect()
+}
 
-    let kn = Knots {
-        t0: fx[0].t_s,
-        h: span / (span / o.knot_s).round().max(1.0),
-        m: (span / o.knot_s).round().max(1.0) as usize,
+/// The dead-reckoned heading at time t, interpolated.
+fn heading_at(dr: &DeadReckoning, t: f64) -> f64 {
+    let n = dr.t_s.len();
+    let k = dr.t_s.partition_point(|&x| x < t).clamp(1, n - 1);
+    let (a, b) = (dr.t_s[k - 1], dr.t_s[k]);
+    let f = if b > a {
+        ((t - a) / (b - a)).clamp(0.0, 1.0)
+    } else {
+        1.0
     };
-    let nk = kn.m + 1;
-    let p = prepare(dr, &fx);
-    let heading_at = |t: f64| {
-        let k = dr.t_s.partition_point(|&x| x < t).clamp(1, n - 1);
-        let (a, b) = (dr.t_s[k - 1], dr.t_s[k]);
-        let f = if b > a {
-            ((t - a) / (b - a)).clamp(0.0, 1.0)
-        } else {
-            1.0
-        };
-        dr.heading_rad[k - 1] + f * (dr.heading_rad[k] - dr.heading_rad[k - 1])
-    };
-    let prior = Prior {
+    dr.heading_rad[k - 1] + f * (dr.heading_rad[k] - dr.heading_rad[k - 1])
+}
+
+/// The heading correction's prior on the knots `kn`: the gyro's random walk and the
+/// scale-factor allowance on the turning between two knots, or the loose bound.
+fn heading_prior(dr: &DeadReckoning, kn: &Knots, o: &Options) -> Prior {
+    Prior {
         step_var: (0..kn.m)
             .map(|m| match o.heading_rw_density {
                 Some(d) => {
-                    let turn = heading_at(kn.t0 + (m + 1) as f64 * kn.h)
-                        - heading_at(kn.t0 + m as f64 * kn.h);
+                    let turn = heading_at(dr, kn.t0 + (m + 1) as f64 * kn.h)
+                        - heading_at(dr, kn.t0 + m as f64 * kn.h);
                     (d * d * kn.h + (o.turn_scale_sd * turn).powi(2)).max(1e-12)
                 }
                 None => o.knot_step_sd_rad.powi(2),
             })
             .collect(),
         h: kn.h,
-    };
+    }
+}
 
-    // Static GPS: the fixes' spread against the dead-reckoned track's.
-    let spread = |xs: &[[f64; 2]]| -> f64 {
-        let c = xs
-            .iter()
-            .fold([0.0, 0.0], |a, x| [a[0] + x[0], a[1] + x[1]]);
-        let c = [c[0] / xs.len() as f64, c[1] / xs.len() as f64];
-        let mut d: Vec<f64> = xs
-            .iter()
-            .map(|x| (x[0] - c[0]).hypot(x[1] - c[1]))
-            .collect();
-        d.sort_by(f64::total_cmp);
-        d[(d.len() * 9) / 10]
-    };
-    let mut beta0 = vec![0.0; 4 + nk];
-    beta0[2] = 1.0;
-    let track0: Vec<[f64; 2]> = evaluate(&p, &kn, &beta0, [0.0; 2], false).pred;
-    let gps_xy: Vec<[f64; 2]> = fx.iter().map(|f| [f.east_m, f.north_m]).collect();
-    let (g_ext, t_ext) = (spread(&gps_xy), spread(&track0));
+/// The 90th percentile of the points' distances from their centroid, m.
+fn spread(xs: &[[f64; 2]]) -> f64 {
+    let c = xs
+        .iter()
+        .fold([0.0, 0.0], |a, x| [a[0] + x[0], a[1] + x[1]]);
+    let c = [c[0] / xs.len() as f64, c[1] / xs.len() as f64];
+    let mut d: Vec<f64> = xs
+        .iter()
+        .map(|x| (x[0] - c[0]).hypot(x[1] - c[1]))
+        .collect();
+    d.sort_by(f64::total_cmp);
+    d[(d.len() * 9) / 10]
+}
+
+/// Refuses static GPS: the fixes' spread small against the dead-reckoned track's.
+fn check_moving(gps_xy: &[[f64; 2]], track0: &[[f64; 2]], travel: f64) -> Result<(), GpsError> {
+    let (g_ext, t_ext) = (spread(gps_xy), spread(track0));
     if t_ext > 10.0 && g_ext < 0.2 * t_ext {
         return Err(GpsError::Static {
             extent_m: g_ext,
@@ -679,48 +792,78 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
             track_extent_m: t_ext,
         });
     }
+    Ok(())
+}
 
-    // Start: per knot the rotation of the track onto the fixes around it, unwrapped; then
-    // E_s and p0 from a global complex fit.
-    let times: Vec<f64> = (0..fx.len()).map(|j| fix_time(&p, j)).collect();
+/// Centroids of the fixes `z` and the track `d` over the indices `idx`, and the moments of
+/// their centred points: z·conj(d) (real, imaginary) and |d|².
+struct Moments {
+    zc: [f64; 2],
+    dc: [f64; 2],
+    re: f64,
+    im: f64,
+    dd: f64,
+}
+
+/// The [`Moments`] of the fixes `z` against the track `d` over the indices `idx`.
+fn moments(idx: &[usize], z: &[[f64; 2]], d: &[[f64; 2]]) -> Moments {
+    let k = idx.len() as f64;
+    let (mut zc, mut dc) = ([0.0; 2], [0.0; 2]);
+    for &j in idx {
+        zc[0] += z[j][0] / k;
+        zc[1] += z[j][1] / k;
+        dc[0] += d[j][0] / k;
+        dc[1] += d[j][1] / k;
+    }
+    let (mut re, mut im, mut dd) = (0.0, 0.0, 0.0);
+    for &j in idx {
+        let zz = [z[j][0] - zc[0], z[j][1] - zc[1]];
+        let dj = [d[j][0] - dc[0], d[j][1] - dc[1]];
+        // z · conj(d)
+        re += zz[0] * dj[0] + zz[1] * dj[1];
+        im += zz[1] * dj[0] - zz[0] * dj[1];
+        dd += dj[0] * dj[0] + dj[1] * dj[1];
+    }
+    Moments { zc, dc, re, im, dd }
+}
+
+/// Per knot the rotation of the track onto the fixes within a knot spacing of it (None with
+/// fewer than 5 fixes or too little driving there).
+fn knot_rotations(
+    kn: &Knots,
+    times: &[f64],
+    gps_xy: &[[f64; 2]],
+    track0: &[[f64; 2]],
+) -> Vec<Option<f64>> {
+    let nk = kn.m + 1;
     let mut rot: Vec<Option<f64>> = Vec::with_capacity(nk);
     for m in 0..nk {
         let tc = kn.t0 + m as f64 * kn.h;
         let (lo, hi) = (tc - kn.h, tc + kn.h);
-        let idx: Vec<usize> = (0..fx.len())
+        let idx: Vec<usize> = (0..gps_xy.len())
             .filter(|&j| times[j] >= lo && times[j] <= hi)
             .collect();
         if idx.len() < 5 {
             rot.push(None);
             continue;
         }
-        let k = idx.len() as f64;
-        let (mut zc, mut dc) = ([0.0; 2], [0.0; 2]);
-        for &j in &idx {
-            zc[0] += gps_xy[j][0] / k;
-            zc[1] += gps_xy[j][1] / k;
-            dc[0] += track0[j][0] / k;
-            dc[1] += track0[j][1] / k;
-        }
-        let (mut re, mut im, mut dd) = (0.0, 0.0, 0.0);
-        for &j in &idx {
-            let z = [gps_xy[j][0] - zc[0], gps_xy[j][1] - zc[1]];
-            let d = [track0[j][0] - dc[0], track0[j][1] - dc[1]];
-            // z · conj(d)
-            re += z[0] * d[0] + z[1] * d[1];
-            im += z[1] * d[0] - z[0] * d[1];
-            dd += d[0] * d[0] + d[1] * d[1];
-        }
-        rot.push((dd > 25.0).then(|| im.atan2(re)));
+        let mo = moments(&idx, gps_xy, track0);
+        rot.push((mo.dd > 25.0).then(|| mo.im.atan2(mo.re)));
     }
+    rot
+}
+
+/// The knot rotations unwrapped, a knot without one taking its predecessor's (the first
+/// found before the first); none at all refused.
+fn unwrap_rotations(rot: &[Option<f64>]) -> Result<Vec<f64>, GpsError> {
     let Some(first) = rot.iter().flatten().next().copied() else {
         return Err(GpsError::TooShort(
             "no stretch of driving long enough to align the wheels' track with the GPS".into(),
         ));
     };
-    let mut c = Vec::with_capacity(nk);
+    let mut c = Vec::with_capacity(rot.len());
     let mut last = first;
-    for r in &rot {
+    for r in rot {
         let a = match r {
             Some(a) => last + crate::model::odometry::wrap_angle(a - last),
             None => last,
@@ -728,38 +871,32 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
         c.push(a);
         last = a;
     }
+    Ok(c)
+}
+
+/// The start parameters: per knot the rotation of the track onto the fixes around it,
+/// unwrapped; then E_s, p0 and a common rotation from a global complex fit. A scale outside
+/// (0.5, 2) refused.
+fn start(pr: &Problem, gps_xy: &[[f64; 2]], track0: &[[f64; 2]]) -> Result<Vec<f64>, GpsError> {
+    let nk = pr.kn.m + 1;
+    let rot = knot_rotations(&pr.kn, &pr.times, gps_xy, track0);
+    let c = unwrap_rotations(&rot)?;
     let mut beta = vec![0.0; 4 + nk];
     beta[2] = 1.0;
     beta[4..].copy_from_slice(&c);
-    let track1 = evaluate(&p, &kn, &beta, [0.0; 2], false).pred;
-    {
-        let k = fx.len() as f64;
-        let (mut zc, mut dc) = ([0.0; 2], [0.0; 2]);
-        for j in 0..fx.len() {
-            zc[0] += gps_xy[j][0] / k;
-            zc[1] += gps_xy[j][1] / k;
-            dc[0] += track1[j][0] / k;
-            dc[1] += track1[j][1] / k;
-        }
-        let (mut re, mut im, mut dd) = (0.0, 0.0, 0.0);
-        for j in 0..fx.len() {
-            let z = [gps_xy[j][0] - zc[0], gps_xy[j][1] - zc[1]];
-            let d = [track1[j][0] - dc[0], track1[j][1] - dc[1]];
-            re += z[0] * d[0] + z[1] * d[1];
-            im += z[1] * d[0] - z[0] * d[1];
-            dd += d[0] * d[0] + d[1] * d[1];
-        }
-        let (re, im) = (re / dd, im / dd);
-        let es = re.hypot(im);
-        let ang = im.atan2(re);
-        // p0 = zc − a·dc with the track's own first point at the origin.
-        let (ca, sa) = (es * ang.cos(), es * ang.sin());
-        beta[0] = zc[0] - (ca * dc[0] - sa * dc[1]);
-        beta[1] = zc[1] - (sa * dc[0] + ca * dc[1]);
-        beta[2] = es;
-        for cm in &mut beta[4..] {
-            *cm += ang;
-        }
+    let track1 = evaluate(&pr.p, &pr.kn, &beta, [0.0; 2], false).pred;
+    let all: Vec<usize> = (0..gps_xy.len()).collect();
+    let Moments { zc, dc, re, im, dd } = moments(&all, gps_xy, &track1);
+    let (re, im) = (re / dd, im / dd);
+    let es = re.hypot(im);
+    let ang = im.atan2(re);
+    // p0 = zc − a·dc with the track's own first point at the origin.
+    let (ca, sa) = (es * ang.cos(), es * ang.sin());
+    beta[0] = zc[0] - (ca * dc[0] - sa * dc[1]);
+    beta[1] = zc[1] - (sa * dc[0] + ca * dc[1]);
+    beta[2] = es;
+    for cm in &mut beta[4..] {
+        *cm += ang;
     }
     if !(beta[2].is_finite() && beta[2] > 0.5 && beta[2] < 2.0) {
         return Err(GpsError::Degenerate(format!(
@@ -767,115 +904,138 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
             beta[2]
         )));
     }
+    Ok(beta)
+}
 
-    // Ordinary least squares first (white noise), then gross outliers out.
-    let ols = gauss_newton(&p, &kn, &fx, &v, beta, o, 0.0, 1.0, 1.0, &prior)?;
-    let sd0 = ols.sigma2.sqrt().max(1e-6);
-    let ols = gauss_newton(&p, &kn, &fx, &v, ols.beta, o, 0.0, 1.0, sd0, &prior)?;
-    let e = evaluate(&p, &kn, &ols.beta, o.lever_arm_m, false);
-    let res = residuals(&fx, &e.pred);
+/// Which fixes to keep: those within 8 robust sd (of the residuals at `beta`) of the model.
+fn inliers(pr: &Problem, beta: &[f64]) -> Vec<bool> {
+    let res = pr.residuals(beta);
     let mut absr: Vec<f64> = res.iter().map(|r| r.abs()).collect();
     absr.sort_by(f64::total_cmp);
     let robust = 1.4826 * absr[absr.len() / 2];
-    let keep: Vec<bool> = (0..fx.len())
+    (0..pr.fixes.len())
         .map(|j| res[2 * j].hypot(res[2 * j + 1]) <= 8.0 * robust.max(1e-6))
-        .collect();
-    let rejected = keep.iter().filter(|k| !**k).count();
-    let (fx, v, p, beta) = if rejected > 0 {
-        let fx2: Vec<Fix> = fx
-            .iter()
-            .zip(&keep)
-            .filter(|(_, k)| **k)
-            .map(|(f, _)| *f)
-            .collect();
-        let v2: Vec<[f64; 2]> = v
-            .iter()
-            .zip(&keep)
-            .filter(|(_, k)| **k)
-            .map(|(f, _)| *f)
-            .collect();
-        let p2 = prepare(dr, &fx2);
-        (fx2, v2, p2, ols.beta)
-    } else {
-        (fx, v, p, ols.beta)
-    };
-    let times: Vec<f64> = (0..fx.len()).map(|j| fix_time(&p, j)).collect();
+        .collect()
+}
 
-    // Noise model by REML over a grid (correlated share q, correlation time τ), twice.
-    let mut beta = beta;
-    let mut sigma_ref = sd0;
-    let (mut q_best, mut tau_best) = (0.0, 1.0);
-    let mut solved = None;
-    for _round in 0..2 {
-        let e = evaluate(&p, &kn, &beta, o.lever_arm_m, true);
-        let res = residuals(&fx, &e.pred);
-        let crit =
-            |q: f64, tau: f64| reml(&e.jac, &res, &times, &v, (q, tau), &prior, sigma_ref, &beta);
-        let tau_max = (span / 4.0).max(2.0);
-        let taus: Vec<f64> = [1.0, 2.0, 4.0, 8.0, 15.0, 30.0, 60.0, 120.0, 240.0, 480.0]
-            .into_iter()
-            .filter(|t| *t <= tau_max)
-            .collect();
-        let qs = [0.1, 0.25, 0.4, 0.55, 0.7, 0.85, 0.95, 0.99, 0.998];
-        let mut best = (crit(0.0, 1.0), 0.0, 1.0);
-        for &tau in &taus {
-            for &q in &qs {
+/// The noise (q, τ) of the highest criterion `crit`: a grid over the correlated share q and
+/// the correlation time τ (up to a quarter of the span), refined twice around the best.
+fn best_noise(crit: impl Fn(f64, f64) -> f64, span: f64) -> (f64, f64) {
+    let tau_max = (span / 4.0).max(2.0);
+    let taus: Vec<f64> = [1.0, 2.0, 4.0, 8.0, 15.0, 30.0, 60.0, 120.0, 240.0, 480.0]
+        .into_iter()
+        .filter(|t| *t <= tau_max)
+        .collect();
+    let qs = [0.1, 0.25, 0.4, 0.55, 0.7, 0.85, 0.95, 0.99, 0.998];
+    let mut best = (crit(0.0, 1.0), 0.0, 1.0);
+    for &tau in &taus {
+        for &q in &qs {
+            let l = crit(q, tau);
+            if l > best.0 {
+                best = (l, q, tau);
+            }
+        }
+    }
+    // Refine around the best.
+    for _ in 0..2 {
+        let (_, q0, t0) = best;
+        for dq in [-0.06, -0.03, 0.0, 0.03, 0.06] {
+            for ft in [0.7, 0.85, 1.0, 1.18, 1.4] {
+                let q = if q0 > 0.95 {
+                    (q0 + dq / 20.0).clamp(0.9, 0.999)
+                } else {
+                    (q0 + dq).clamp(0.0, 0.98)
+                };
+                let tau = (t0 * ft).clamp(0.5, tau_max);
+                if q == 0.0 && (q0 != 0.0 || ft != 1.0) {
+                    continue;
+                }
                 let l = crit(q, tau);
                 if l > best.0 {
                     best = (l, q, tau);
                 }
             }
         }
-        // Refine around the best.
-        for _ in 0..2 {
-            let (_, q0, t0) = best;
-            for dq in [-0.06, -0.03, 0.0, 0.03, 0.06] {
-                for ft in [0.7, 0.85, 1.0, 1.18, 1.4] {
-                    let q = if q0 > 0.95 {
-                        (q0 + dq / 20.0).clamp(0.9, 0.999)
-                    } else {
-                        (q0 + dq).clamp(0.0, 0.98)
-                    };
-                    let tau = (t0 * ft).clamp(0.5, tau_max);
-                    if q == 0.0 && (q0 != 0.0 || ft != 1.0) {
-                        continue;
-                    }
-                    let l = crit(q, tau);
-                    if l > best.0 {
-                        best = (l, q, tau);
-                    }
-                }
-            }
-        }
-        q_best = best.1;
-        tau_best = best.2;
-        let s = gauss_newton(
-            &p,
-            &kn,
-            &fx,
-            &v,
-            beta.clone(),
-            o,
-            q_best,
-            tau_best,
-            sigma_ref,
-            &prior,
-        )?;
+    }
+    (best.1, best.2)
+}
+
+/// The GLS fit under the noise model estimated by REML, twice (each round linearised at the
+/// previous round's parameters, starting at `beta` with scale `sd0`): the fit and (q, τ).
+fn fit_noise(
+    pr: &Problem,
+    beta: Vec<f64>,
+    sd0: f64,
+    span: f64,
+) -> Result<(Solved, (f64, f64)), GpsError> {
+    let mut beta = beta;
+    let mut sigma_ref = sd0;
+    let mut noise = (0.0, 1.0);
+    let mut solved = None;
+    for _round in 0..2 {
+        let e = pr.evaluate(&beta, true);
+        let res = residuals(&pr.fixes, &e.pred);
+        let lin = Linearised {
+            jac: &e.jac,
+            res: &res,
+            beta: &beta,
+        };
+        noise = best_noise(|q, tau| reml(pr, &lin, (q, tau), sigma_ref), span);
+        let s = gauss_newton(pr, beta.clone(), noise, sigma_ref)?;
         beta = s.beta.clone();
         sigma_ref = s.sigma2.sqrt().max(1e-6);
         solved = Some(s);
     }
-    let s = solved.expect("two rounds ran");
-    let var_es = s.sigma2 * s.cov_unit[(2, 2)];
-    let e_s = Interval::wald(s.beta[2], var_es.max(0.0).sqrt(), o.level);
-    let e = evaluate(&p, &kn, &s.beta, o.lever_arm_m, false);
-    let res = residuals(&fx, &e.pred);
+    Ok((solved.expect("two rounds ran"), noise))
+}
+
+/// RMS residual of the fit (both axes), m, and the share of whitened residuals beyond 1.96 sd.
+fn residual_summary(pr: &Problem, s: &Solved) -> (f64, f64) {
+    let res = pr.residuals(&s.beta);
     let rms = (res.iter().map(|r| r * r).sum::<f64>() / res.len() as f64).sqrt();
     let z = crate::estimate::uncertainty::normal_quantile(0.975);
     let sig = s.sigma2.sqrt().max(1e-12);
     let beyond = s.white_res.iter().filter(|r| (*r / sig).abs() > z).count() as f64
         / s.white_res.len() as f64;
-    let knots = s.beta[4..].to_vec();
+    (rms, beyond)
+}
+
+/// Fits E_s (see the module docs).
+pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, GpsError> {
+    check_inputs(dr, o)?;
+    let fx = usable_fixes(dr, fixes, o)?;
+    let (span, travel) = span_and_travel(dr, &fx, o)?;
+    let v = relative_variances(&fx);
+    let kn = Knots {
+        t0: fx[0].t_s,
+        h: span / (span / o.knot_s).round().max(1.0),
+        m: (span / o.knot_s).round().max(1.0) as usize,
+    };
+    let nk = kn.m + 1;
+    let prior = heading_prior(dr, &kn, o);
+    let gps_xy: Vec<[f64; 2]> = fx.iter().map(|f| [f.east_m, f.north_m]).collect();
+    let pr = Problem::new(dr, fx, v, kn, prior, o.lever_arm_m);
+
+    // Static GPS: the fixes' spread against the dead-reckoned track's.
+    let mut beta0 = vec![0.0; 4 + nk];
+    beta0[2] = 1.0;
+    let track0: Vec<[f64; 2]> = evaluate(&pr.p, &kn, &beta0, [0.0; 2], false).pred;
+    check_moving(&gps_xy, &track0, travel)?;
+    let beta = start(&pr, &gps_xy, &track0)?;
+
+    // Ordinary least squares first (white noise), then gross outliers out.
+    let ols = gauss_newton(&pr, beta, (0.0, 1.0), 1.0)?;
+    let sd0 = ols.sigma2.sqrt().max(1e-6);
+    let ols = gauss_newton(&pr, ols.beta, (0.0, 1.0), sd0)?;
+    let keep = inliers(&pr, &ols.beta);
+    let rejected = keep.iter().filter(|k| !**k).count();
+    let pr = pr.keeping(dr, &keep);
+
+    // Noise model by REML over a grid (correlated share q, correlation time τ), twice.
+    let (s, (q_best, tau_best)) = fit_noise(&pr, ols.beta, sd0, span)?;
+    let var_es = s.sigma2 * s.cov_unit[(2, 2)];
+    let e_s = Interval::wald(s.beta[2], var_es.max(0.0).sqrt(), o.level);
+    let (rms, beyond) = residual_summary(&pr, &s);
     Ok(GpsFit {
         e_s,
         noise: NoiseModel {
@@ -885,8 +1045,8 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
         },
         heading_drift_radps: s.beta[3],
         knot_t_s: (0..nk).map(|m| kn.t0 + m as f64 * kn.h).collect(),
-        knots_rad: knots,
-        fixes_used: fx.len(),
+        knots_rad: s.beta[4..].to_vec(),
+        fixes_used: pr.fixes.len(),
         fixes_rejected: rejected,
         travel_m: travel,
         span_s: span,
