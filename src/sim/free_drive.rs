@@ -398,292 +398,546 @@ fn nav_sat_fix(s: &GpsSample) -> ros::NavSatFix {
     }
 }
 
-/// Runs the simulation (deterministic for `spec.seed`).
-pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
-    let mut motion = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x5EED_F00D);
-    let mut floor = Pcg64Mcg::seed_from_u64(spec.seed ^ 0xF100_0001);
-    let mut sensor = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x5E05_0002);
-    let mut enc = Pcg64Mcg::seed_from_u64(spec.seed ^ 0xE1C0_0003);
-    let mut gyro_rng = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x6170_0004);
-    let mut gps_rng = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x6B50_0005);
-    let gps_frame = spec.gps.map(|g| {
-        crate::model::geodesy::EnuFrame::new(crate::model::geodesy::Geodetic::new(
+/// The random streams of a free drive, one per purpose, each drawn in its own order.
+struct Streams {
+    motion: Pcg64Mcg,
+    floor: Pcg64Mcg,
+    sensor: Pcg64Mcg,
+    gyro: Pcg64Mcg,
+    gps: Pcg64Mcg,
+    /// The x and y axes' own noise and bias, drawn only for a mounted IMU (its own stream:
+    /// the z samples stay those of an unmounted IMU).
+    gyro_axes: Pcg64Mcg,
+}
+
+impl Streams {
+    /// The streams of `seed`, and the two encoders' tick offsets (their own stream).
+    fn new(seed: u64) -> (Self, [f64; 2]) {
+        let mut enc = Pcg64Mcg::seed_from_u64(seed ^ 0xE1C0_0003);
+        let offsets: [f64; 2] = [enc.random(), enc.random()];
+        let streams = Streams {
+            motion: Pcg64Mcg::seed_from_u64(seed ^ 0x5EED_F00D),
+            floor: Pcg64Mcg::seed_from_u64(seed ^ 0xF100_0001),
+            sensor: Pcg64Mcg::seed_from_u64(seed ^ 0x5E05_0002),
+            gyro: Pcg64Mcg::seed_from_u64(seed ^ 0x6170_0004),
+            gps: Pcg64Mcg::seed_from_u64(seed ^ 0x6B50_0005),
+            gyro_axes: Pcg64Mcg::seed_from_u64(seed ^ 0x6170_0005),
+        };
+        (streams, offsets)
+    }
+}
+
+/// The commanded motion: the target (v, ω), when the next one is due, and the hand moves.
+struct Planner {
+    tv: f64,
+    tw: f64,
+    next_target: f64,
+    /// Hand moves: during the first `hand_moves` stops long enough, from 25 % to 75 % of it.
+    hand_left: usize,
+    /// (start, end, world velocity) of the last hand move.
+    hand: Option<(f64, f64, Pose2)>,
+    hand_moves_s: Vec<(f64, f64)>,
+}
+
+impl Planner {
+    /// The standstill at the start.
+    fn new(spec: &FreeDriveSpec) -> Self {
+        Planner {
+            tv: 0.0,
+            tw: 0.0,
+            next_target: spec.initial_standstill_s.max(1.0),
+            hand_left: spec.hand_moves,
+            hand: None,
+            hand_moves_s: Vec::new(),
+        }
+    }
+
+    /// At a step starting at t0, a new target when one is due: a stop, a spot turn or
+    /// driving, for a segment of random length (drawn from `motion`).
+    fn update(&mut self, spec: &FreeDriveSpec, t0: f64, motion: &mut Pcg64Mcg) {
+        if t0 >= self.next_target {
+            self.draw_target(spec, t0, motion);
+        }
+    }
+
+    /// A new target at t0 (drawn from `motion`): see [`Planner::update`].
+    fn draw_target(&mut self, spec: &FreeDriveSpec, t0: f64, motion: &mut Pcg64Mcg) {
+        let u: f64 = motion.random();
+        let seg = -spec.mean_segment_s * (1.0 - motion.random::<f64>()).ln();
+        let seg = seg.clamp(0.3, 5.0 * spec.mean_segment_s);
+        if u < spec.stop_prob {
+            self.stop(t0, seg, motion);
+        } else if u < spec.stop_prob + spec.spot_turn_prob {
+            self.tv = 0.0;
+            self.tw = motion.random_range(-1.0..1.0) * spec.max_turn_radps;
+            self.next_target = t0 + seg;
+        } else {
+            self.tv = motion.random_range(spec.min_speed_frac..1.0) * spec.max_speed_mps;
+            self.tw = motion.random_range(-1.0..1.0) * spec.max_turn_radps;
+            self.next_target = t0 + seg;
+        }
+    }
+
+    /// A stop from t0 (at least `seg`), with a hand move in it while any are left.
+    fn stop(&mut self, t0: f64, seg: f64, motion: &mut Pcg64Mcg) {
+        self.tv = 0.0;
+        self.tw = 0.0;
+        let stop = seg.max(if self.hand_left > 0 { 5.0 } else { 1.0 });
+        if self.hand_left > 0 {
+            self.hand_left -= 1;
+            let (a, b) = (t0 + 0.5 * stop, t0 + 0.8 * stop);
+            let d = motion.random_range(0.2..0.5);
+            let dir: f64 = motion.random_range(0.0..TAU);
+            let rot = motion.random_range(-1.0..1.0);
+            let len = b - a;
+            self.hand = Some((
+                a,
+                b,
+                Pose2::new(d * dir.cos() / len, d * dir.sin() / len, rot / len),
+            ));
+            self.hand_moves_s.push((a, b));
+        }
+        self.next_target = t0 + stop;
+    }
+
+    /// The world velocity of a hand move under way at t0.
+    fn hand_velocity(&self, t0: f64) -> Option<Pose2> {
+        self.hand.filter(|(a, b, _)| t0 >= *a && t0 < *b).map(|h| h.2)
+    }
+}
+
+/// One integration step from its start state: the wheels' angle increments and the true
+/// travel (with floor noise) on the effective wheelbase, or a hand move's velocity.
+struct Step {
+    t0: f64,
+    dt: f64,
+    pose: Pose2,
+    phi_l: f64,
+    phi_r: f64,
+    dphi_l: f64,
+    dphi_r: f64,
+    /// True travel with floor noise of each wheel over the step, m.
+    s_r: f64,
+    s_l: f64,
+    b_eff: f64,
+    hand_vel: Option<Pose2>,
+    /// Commanded wheel rates, rad/s.
+    rate_l: f64,
+    rate_r: f64,
+}
+
+impl Step {
+    /// True pose and wheel angles (left, right) at the fraction f of the step.
+    fn state_at(&self, f: f64) -> (Pose2, f64, f64) {
+        let (pose, dt) = (self.pose, self.dt);
+        let p = match self.hand_vel {
+            Some(hv) => Pose2::new(
+                pose.x + hv.x * f * dt,
+                pose.y + hv.y * f * dt,
+                pose.theta + hv.theta * f * dt,
+            ),
+            None => exact_arc_step(pose, f * self.s_r, f * self.s_l, self.b_eff),
+        };
+        (p, self.phi_l + f * self.dphi_l, self.phi_r + f * self.dphi_r)
+    }
+
+    /// The fraction of the step at time ts (clamped to it).
+    fn fraction(&self, ts: f64) -> f64 {
+        ((ts - self.t0) / self.dt).clamp(0.0, 1.0)
+    }
+}
+
+/// The stamp of time t (s since `start_ns`), ns.
+fn stamp_ns(start_ns: u64, t: f64) -> u64 {
+    start_ns + (t * 1e9).round() as u64
+}
+
+/// A receiver fault applied to a fix (the `published`-th, from 1): (status, lat, lon).
+fn apply_fault(
+    fault: GpsFault,
+    published: u64,
+    frozen: &mut Option<(f64, f64, f64)>,
+    (lat, lon, alt): (f64, f64, f64),
+) -> (i8, f64, f64) {
+    match fault {
+        GpsFault::None => (0, lat, lon),
+        GpsFault::NoFix => (-1, f64::NAN, f64::NAN),
+        GpsFault::NanEvery(k) => {
+            if k > 0 && published.is_multiple_of(k as u64) {
+                (0, f64::NAN, f64::NAN)
+            } else {
+                (0, lat, lon)
+            }
+        }
+        GpsFault::Frozen => {
+            let fz = *frozen.get_or_insert((lat, lon, alt));
+            (0, fz.0, fz.1)
+        }
+    }
+}
+
+/// The published covariance and its type: diagonal white + correlated variance (4× up), or
+/// unknown zeros.
+fn gps_covariance(g: &GpsSpec) -> ([f64; 9], u8) {
+    let var = g.white_sd_m.powi(2) + g.markov_sd_m.powi(2);
+    if g.covariance {
+        ([var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, 4.0 * var], 2)
+    } else {
+        ([0.0; 9], 0)
+    }
+}
+
+/// The GPS receiver's state: the world's geodetic frame, the next fix, the Gauss–Markov
+/// error per axis and a frozen position.
+struct GpsState {
+    spec: GpsSpec,
+    frame: crate::model::geodesy::EnuFrame,
+    next: u64,
+    gm: [f64; 2],
+    frozen: Option<(f64, f64, f64)>,
+}
+
+impl GpsState {
+    /// The receiver at the start, its Gauss–Markov state drawn from its stationary
+    /// distribution.
+    fn new(g: GpsSpec, rng: &mut Pcg64Mcg) -> Self {
+        let frame = crate::model::geodesy::EnuFrame::new(crate::model::geodesy::Geodetic::new(
             g.origin[0],
             g.origin[1],
             g.origin[2],
-        ))
-    });
-    let mut gps = Vec::new();
-    let mut next_gps = 0u64;
-    // Gauss–Markov state per axis, started from its stationary distribution.
-    let mut gm = match &spec.gps {
-        Some(g) => [
-            gauss(&mut gps_rng, g.markov_sd_m),
-            gauss(&mut gps_rng, g.markov_sd_m),
-        ],
-        None => [0.0, 0.0],
-    };
-    let mut frozen: Option<(f64, f64, f64)> = None;
-    // The x and y axes' own noise and bias, drawn only for a mounted IMU (its own stream: the
-    // z samples stay those of an unmounted IMU).
-    let mut gyro_axes = Pcg64Mcg::seed_from_u64(spec.seed ^ 0x6170_0005);
-    let belief = WheelParams::nominal(&spec.geometry);
-    let truth = spec.truth_wheels();
-    let n_ticks = spec.geometry.ticks_per_rev;
-    let offsets: [f64; 2] = [enc.random(), enc.random()];
-    let tick = TAU / n_ticks as f64;
-    let dt = 1.0 / spec.rate_hz;
-    let steps = (spec.duration_s * spec.rate_hz).ceil() as u64;
-    let to_ns = |t: f64| spec.start_time_ns + (t * 1e9).round() as u64;
+        ));
+        let gm = [gauss(rng, g.markov_sd_m), gauss(rng, g.markov_sd_m)];
+        GpsState {
+            spec: g,
+            frame,
+            next: 0,
+            gm,
+            frozen: None,
+        }
+    }
 
-    let mut pose = Pose2::new(1.0, -2.0, 0.3);
-    let (mut v, mut w) = (0.0f64, 0.0f64);
-    let (mut tv, mut tw) = (0.0f64, 0.0f64);
-    let mut next_target = spec.initial_standstill_s.max(1.0);
-    let (mut phi_l, mut phi_r) = (0.0f64, 0.0f64);
-    // Hand moves: during the first `hand_moves` stops long enough, from 25 % to 75 % of it.
-    let mut hand_left = spec.hand_moves;
-    let mut hand: Option<(f64, f64, Pose2)> = None; // (start, end, world velocity)
-    let mut hand_moves_s = Vec::new();
-
-    let mut joints = Vec::new();
-    let mut reference = Vec::new();
-    let mut true_robot = Vec::new();
-    let mut imu = Vec::new();
-    let mut next_joint = 0u64;
-    let mut next_ref = 0u64;
-    let mut next_imu = 0u64;
-    let mut imu_theta = pose.theta;
-    let lag = if spec.smoothing_s > 0.0 {
-        1.0 - (-dt / spec.smoothing_s).exp()
-    } else {
-        1.0
-    };
-
-    // Emits samples whose time falls in (t0, t0 + dt] given the step's start state.
-    for k in 0..steps {
-        let t0 = k as f64 * dt;
-        if t0 >= next_target {
-            let u: f64 = motion.random();
-            let seg = -spec.mean_segment_s * (1.0 - motion.random::<f64>()).ln();
-            let seg = seg.clamp(0.3, 5.0 * spec.mean_segment_s);
-            if u < spec.stop_prob {
-                tv = 0.0;
-                tw = 0.0;
-                let stop = seg.max(if hand_left > 0 { 5.0 } else { 1.0 });
-                if hand_left > 0 {
-                    hand_left -= 1;
-                    let (a, b) = (t0 + 0.5 * stop, t0 + 0.8 * stop);
-                    let d = motion.random_range(0.2..0.5);
-                    let dir: f64 = motion.random_range(0.0..TAU);
-                    let rot = motion.random_range(-1.0..1.0);
-                    let len = b - a;
-                    hand = Some((
-                        a,
-                        b,
-                        Pose2::new(d * dir.cos() / len, d * dir.sin() / len, rot / len),
-                    ));
-                    hand_moves_s.push((a, b));
-                }
-                next_target = t0 + stop;
-            } else if u < spec.stop_prob + spec.spot_turn_prob {
-                tv = 0.0;
-                tw = motion.random_range(-1.0..1.0) * spec.max_turn_radps;
-                next_target = t0 + seg;
-            } else {
-                tv = motion.random_range(spec.min_speed_frac..1.0) * spec.max_speed_mps;
-                tw = motion.random_range(-1.0..1.0) * spec.max_turn_radps;
-                next_target = t0 + seg;
+    /// The fixes due in the step up to t1 (stamped from `start_ns`), appended to `out`.
+    fn sample(
+        &mut self,
+        st: &Step,
+        t1: f64,
+        rng: &mut Pcg64Mcg,
+        start_ns: u64,
+        out: &mut Vec<GpsSample>,
+    ) {
+        let g = self.spec;
+        let phi = (-1.0 / (g.rate_hz * g.markov_tau_s)).exp();
+        while (self.next as f64) / g.rate_hz <= t1 + 1e-12 {
+            let ts = self.next as f64 / g.rate_hz;
+            self.next += 1;
+            let (p, _, _) = st.state_at(st.fraction(ts));
+            let a = p.compose(&Pose2::new(g.antenna_m[0], g.antenna_m[1], 0.0));
+            if ts > 0.0 {
+                let innov = (1.0 - phi * phi).sqrt() * g.markov_sd_m;
+                self.gm = [
+                    phi * self.gm[0] + gauss(rng, innov),
+                    phi * self.gm[1] + gauss(rng, innov),
+                ];
             }
+            let e = a.x + self.gm[0] + gauss(rng, g.white_sd_m);
+            let n = a.y + self.gm[1] + gauss(rng, g.white_sd_m);
+            if rng.random::<f64>() < g.dropout_prob {
+                continue;
+            }
+            let geo = self.frame.geodetic([e, n, 0.0]);
+            let alt = geo.alt_m;
+            let published = out.len() as u64 + 1;
+            let (status, lat, lon) = apply_fault(
+                g.fault,
+                published,
+                &mut self.frozen,
+                (geo.lat_deg, geo.lon_deg, alt),
+            );
+            let (covariance, covariance_type) = gps_covariance(&g);
+            let stamp = stamp_ns(start_ns, ts);
+            out.push(GpsSample {
+                stamp_ns: stamp,
+                log_time_ns: stamp + 3_000_000,
+                status,
+                lat_deg: lat,
+                lon_deg: lon,
+                alt_m: alt,
+                covariance,
+                covariance_type,
+                true_enu: [a.x, a.y],
+            });
         }
-        let hand_vel = hand.filter(|(a, b, _)| t0 >= *a && t0 < *b).map(|h| h.2);
-        v += lag * (tv - v);
-        w += lag * (tw - w);
-        if hand_vel.is_some() {
-            v = 0.0;
-            w = 0.0;
+    }
+}
+
+/// A free drive under way: the streams, the state at the current step and the samples so far.
+struct Sim<'a> {
+    spec: &'a FreeDriveSpec,
+    rng: Streams,
+    belief: WheelParams,
+    truth: WheelParams,
+    offsets: [f64; 2],
+    tick: f64,
+    dt: f64,
+    lag: f64,
+    planner: Planner,
+    pose: Pose2,
+    /// The wheels' (v, ω).
+    v: f64,
+    w: f64,
+    phi_l: f64,
+    phi_r: f64,
+    next_joint: u64,
+    next_ref: u64,
+    next_imu: u64,
+    imu_theta: f64,
+    gps_state: Option<GpsState>,
+    joints: Vec<JointSample>,
+    reference: Vec<PoseSample>,
+    true_robot: Vec<Pose2>,
+    imu: Vec<ImuSample>,
+    gps: Vec<GpsSample>,
+}
+
+impl<'a> Sim<'a> {
+    /// The drive at its start (streams seeded, the GPS's correlated error drawn).
+    fn new(spec: &'a FreeDriveSpec) -> Self {
+        let (mut rng, offsets) = Streams::new(spec.seed);
+        let gps_state = spec.gps.map(|g| GpsState::new(g, &mut rng.gps));
+        let dt = 1.0 / spec.rate_hz;
+        let pose = Pose2::new(1.0, -2.0, 0.3);
+        Sim {
+            spec,
+            rng,
+            belief: WheelParams::nominal(&spec.geometry),
+            truth: spec.truth_wheels(),
+            offsets,
+            tick: TAU / spec.geometry.ticks_per_rev as f64,
+            dt,
+            lag: if spec.smoothing_s > 0.0 {
+                1.0 - (-dt / spec.smoothing_s).exp()
+            } else {
+                1.0
+            },
+            planner: Planner::new(spec),
+            pose,
+            v: 0.0,
+            w: 0.0,
+            phi_l: 0.0,
+            phi_r: 0.0,
+            next_joint: 0,
+            next_ref: 0,
+            next_imu: 0,
+            imu_theta: pose.theta,
+            gps_state,
+            joints: Vec::new(),
+            reference: Vec::new(),
+            true_robot: Vec::new(),
+            imu: Vec::new(),
+            gps: Vec::new(),
         }
+    }
+
+    /// The stamp of time t (s since the start), ns.
+    fn to_ns(&self, t: f64) -> u64 {
+        stamp_ns(self.spec.start_time_ns, t)
+    }
+
+    /// The wheels' (v, ω) following the target through the lag: still during a hand move,
+    /// at rest once slow enough when stopping.
+    fn follow(&mut self, hand: bool) {
+        let (spec, tv, tw) = (self.spec, self.planner.tv, self.planner.tw);
+        self.v += self.lag * (tv - self.v);
+        self.w += self.lag * (tw - self.w);
+        if hand {
+            self.v = 0.0;
+            self.w = 0.0;
+        }
+        let (v, w) = (self.v, self.w);
         let resting = if spec.deadband {
-            v.abs() + 0.5 * w.abs() * belief.wheelbase < 0.01
+            v.abs() + 0.5 * w.abs() * self.belief.wheelbase < 0.01
         } else {
             v.abs() < 1e-4 && w.abs() < 1e-4
         };
         if tv == 0.0 && tw == 0.0 && resting {
-            v = 0.0;
-            w = 0.0;
+            self.v = 0.0;
+            self.w = 0.0;
         }
-        // Commanded wheel rates through the belief (nominal) geometry.
+    }
+
+    /// The step from t0: commanded wheel rates through the belief (nominal) geometry, the
+    /// true travel with floor noise, the skid-steer's effective wheelbase.
+    fn integrate(&mut self, t0: f64, hand_vel: Option<Pose2>) -> Step {
+        let (spec, belief, truth, dt) = (self.spec, &self.belief, &self.truth, self.dt);
+        let (v, w) = (self.v, self.w);
         let rate_r = (v + 0.5 * w * belief.wheelbase) / belief.r_right;
         let rate_l = (v - 0.5 * w * belief.wheelbase) / belief.r_left;
         let (dphi_r, dphi_l) = (rate_r * dt, rate_l * dt);
         let ds_r = truth.r_right * dphi_r;
         let ds_l = truth.r_left * dphi_l;
-        let ns_r = gauss(&mut floor, (spec.noise.k_r * ds_r.abs()).sqrt());
-        let ns_l = gauss(&mut floor, (spec.noise.k_l * ds_l.abs()).sqrt());
+        let ns_r = gauss(&mut self.rng.floor, (spec.noise.k_r * ds_r.abs()).sqrt());
+        let ns_l = gauss(&mut self.rng.floor, (spec.noise.k_l * ds_l.abs()).sqrt());
         // Skid-steer: the robot turns as if on the wider effective wheelbase.
         let b_eff = match &spec.skid {
             Some(k) => truth.wheelbase * k.factor((ds_r - ds_l) / truth.wheelbase / dt),
             None => truth.wheelbase,
         };
-        let state_at = |f: f64| -> (Pose2, f64, f64) {
-            let p = match hand_vel {
-                Some(hv) => Pose2::new(
-                    pose.x + hv.x * f * dt,
-                    pose.y + hv.y * f * dt,
-                    pose.theta + hv.theta * f * dt,
-                ),
-                None => exact_arc_step(pose, f * (ds_r + ns_r), f * (ds_l + ns_l), b_eff),
-            };
-            (p, phi_l + f * dphi_l, phi_r + f * dphi_r)
-        };
-        let t1 = t0 + dt;
-        // Wheels are still during a hand move (the target is a stop then).
-        while (next_joint as f64) / spec.encoder_rate_hz <= t1 + 1e-12 {
-            let ts = next_joint as f64 / spec.encoder_rate_hz;
-            let f = ((ts - t0) / dt).clamp(0.0, 1.0);
-            let (_, pl, pr) = state_at(f);
+        Step {
+            t0,
+            dt,
+            pose: self.pose,
+            phi_l: self.phi_l,
+            phi_r: self.phi_r,
+            dphi_l,
+            dphi_r,
+            s_r: ds_r + ns_r,
+            s_l: ds_l + ns_l,
+            b_eff,
+            hand_vel,
+            rate_l,
+            rate_r,
+        }
+    }
+
+    /// The joint states due in the step up to t1 (wheels are still during a hand move: the
+    /// target is a stop then).
+    fn sample_joints(&mut self, st: &Step, t1: f64) {
+        let spec = self.spec;
+        let n_ticks = spec.geometry.ticks_per_rev;
+        while (self.next_joint as f64) / spec.encoder_rate_hz <= t1 + 1e-12 {
+            let ts = self.next_joint as f64 / spec.encoder_rate_hz;
+            let (_, pl, pr) = st.state_at(st.fraction(ts));
             let ticks = [
-                ticks_of(pl, n_ticks, offsets[0]),
-                ticks_of(pr, n_ticks, offsets[1]),
+                ticks_of(pl, n_ticks, self.offsets[0]),
+                ticks_of(pr, n_ticks, self.offsets[1]),
             ];
-            let stamp = to_ns(ts);
-            joints.push(JointSample {
+            let stamp = self.to_ns(ts);
+            let tick = self.tick;
+            self.joints.push(JointSample {
                 stamp_ns: stamp,
                 log_time_ns: stamp + 1_000_000,
                 right_first: false,
                 ticks,
                 position: ticks.map(|t| wrap_counter(t, spec.counter_bits) as f64 * tick),
-                velocity: [rate_l, rate_r],
+                velocity: [st.rate_l, st.rate_r],
             });
-            next_joint += 1;
+            self.next_joint += 1;
         }
-        while spec.reference && (next_ref as f64) / spec.sensor_rate_hz <= t1 + 1e-12 {
-            let ts = next_ref as f64 / spec.sensor_rate_hz;
-            let f = ((ts - t0) / dt).clamp(0.0, 1.0);
-            let (p, _, _) = state_at(f);
+    }
+
+    /// The reference poses due in the step up to t1 (the sensor's pose with white noise,
+    /// stamped late by the latency), and the true robot poses at them.
+    fn sample_reference(&mut self, st: &Step, t1: f64) {
+        let spec = self.spec;
+        while spec.reference && (self.next_ref as f64) / spec.sensor_rate_hz <= t1 + 1e-12 {
+            let ts = self.next_ref as f64 / spec.sensor_rate_hz;
+            let (p, _, _) = st.state_at(st.fraction(ts));
             let s = p.compose(&spec.sensor);
+            let sensor = &mut self.rng.sensor;
             let meas = Pose2::new(
-                s.x + gauss(&mut sensor, spec.sensor_pos_sd_m),
-                s.y + gauss(&mut sensor, spec.sensor_pos_sd_m),
-                wrap_angle(s.theta + gauss(&mut sensor, spec.sensor_heading_sd_rad)),
+                s.x + gauss(sensor, spec.sensor_pos_sd_m),
+                s.y + gauss(sensor, spec.sensor_pos_sd_m),
+                wrap_angle(s.theta + gauss(sensor, spec.sensor_heading_sd_rad)),
             );
-            let stamp = to_ns(ts + spec.sensor_latency_s);
-            reference.push(PoseSample {
+            let stamp = self.to_ns(ts + spec.sensor_latency_s);
+            self.reference.push(PoseSample {
                 stamp_ns: stamp,
                 log_time_ns: stamp + 2_000_000,
                 pose: meas,
                 outlier: false,
             });
-            true_robot.push(p);
-            next_ref += 1;
+            self.true_robot.push(p);
+            self.next_ref += 1;
         }
-        if let (Some(g), Some(frame)) = (&spec.gps, &gps_frame) {
-            let phi = (-1.0 / (g.rate_hz * g.markov_tau_s)).exp();
-            while (next_gps as f64) / g.rate_hz <= t1 + 1e-12 {
-                let ts = next_gps as f64 / g.rate_hz;
-                next_gps += 1;
-                let f = ((ts - t0) / dt).clamp(0.0, 1.0);
-                let (p, _, _) = state_at(f);
-                let a = p.compose(&Pose2::new(g.antenna_m[0], g.antenna_m[1], 0.0));
-                if ts > 0.0 {
-                    let innov = (1.0 - phi * phi).sqrt() * g.markov_sd_m;
-                    gm = [
-                        phi * gm[0] + gauss(&mut gps_rng, innov),
-                        phi * gm[1] + gauss(&mut gps_rng, innov),
-                    ];
-                }
-                let e = a.x + gm[0] + gauss(&mut gps_rng, g.white_sd_m);
-                let n = a.y + gm[1] + gauss(&mut gps_rng, g.white_sd_m);
-                if gps_rng.random::<f64>() < g.dropout_prob {
-                    continue;
-                }
-                let geo = frame.geodetic([e, n, 0.0]);
-                let (mut lat, mut lon, alt) = (geo.lat_deg, geo.lon_deg, geo.alt_m);
-                let mut status = 0i8;
-                match g.fault {
-                    GpsFault::None => {}
-                    GpsFault::NoFix => {
-                        status = -1;
-                        lat = f64::NAN;
-                        lon = f64::NAN;
-                    }
-                    GpsFault::NanEvery(k) => {
-                        if k > 0 && (gps.len() as u64 + 1).is_multiple_of(k as u64) {
-                            lat = f64::NAN;
-                            lon = f64::NAN;
-                        }
-                    }
-                    GpsFault::Frozen => {
-                        let fz = *frozen.get_or_insert((lat, lon, alt));
-                        lat = fz.0;
-                        lon = fz.1;
-                    }
-                }
-                let var = g.white_sd_m.powi(2) + g.markov_sd_m.powi(2);
-                let stamp = to_ns(ts);
-                gps.push(GpsSample {
-                    stamp_ns: stamp,
-                    log_time_ns: stamp + 3_000_000,
-                    status,
-                    lat_deg: lat,
-                    lon_deg: lon,
-                    alt_m: alt,
-                    covariance: if g.covariance {
-                        [var, 0.0, 0.0, 0.0, var, 0.0, 0.0, 0.0, 4.0 * var]
-                    } else {
-                        [0.0; 9]
-                    },
-                    covariance_type: if g.covariance { 2 } else { 0 },
-                    true_enu: [a.x, a.y],
-                });
-            }
-        }
-        if let Some(g) = &spec.gyro {
-            // The rate averaged over the sample period ending at the sample (an IMU's
-            // anti-aliased output), so Σ z / rate telescopes to the true heading change.
-            let sd = g.noise_density * g.rate_hz.sqrt();
-            while (next_imu as f64) / g.rate_hz <= t1 + 1e-12 {
-                let ts = next_imu as f64 / g.rate_hz;
-                let f = ((ts - t0) / dt).clamp(0.0, 1.0);
-                let (p, _, _) = state_at(f);
-                let rate = (p.theta - imu_theta) * g.rate_hz;
-                imu_theta = p.theta;
-                let stamp = to_ns(ts);
-                let yaw_rate =
-                    (1.0 + g.scale_error) * rate + g.bias_radps + gauss(&mut gyro_rng, sd);
-                let body_xy = if spec.imu_rpy_deg.is_some() {
-                    [
-                        0.6 * g.bias_radps + gauss(&mut gyro_axes, sd),
-                        -0.4 * g.bias_radps + gauss(&mut gyro_axes, sd),
-                    ]
-                } else {
-                    [0.0; 2]
-                };
-                imu.push(ImuSample {
-                    stamp_ns: stamp,
-                    log_time_ns: stamp + 1_500_000,
-                    yaw_rate,
-                    true_yaw_rate: rate,
-                    noise_sd: sd,
-                    body_xy,
-                });
-                next_imu += 1;
-            }
-        }
-        let (p, pl, pr) = state_at(1.0);
-        pose = p;
-        phi_l = pl;
-        phi_r = pr;
     }
-    FreeDrive {
-        spec: *spec,
-        joints,
-        reference,
-        true_robot,
-        imu,
-        hand_moves_s,
-        gps,
+
+    /// The GPS fixes due in the step up to t1.
+    fn sample_gps(&mut self, st: &Step, t1: f64) {
+        if let Some(g) = &mut self.gps_state {
+            let start_ns = self.spec.start_time_ns;
+            g.sample(st, t1, &mut self.rng.gps, start_ns, &mut self.gps);
+        }
     }
+
+    /// The gyro samples due in the step up to t1: the rate averaged over the sample period
+    /// ending at the sample (an IMU's anti-aliased output), so Σ z / rate telescopes to the
+    /// true heading change.
+    fn sample_imu(&mut self, st: &Step, t1: f64) {
+        let spec = self.spec;
+        let Some(g) = &spec.gyro else {
+            return;
+        };
+        let sd = g.noise_density * g.rate_hz.sqrt();
+        while (self.next_imu as f64) / g.rate_hz <= t1 + 1e-12 {
+            let ts = self.next_imu as f64 / g.rate_hz;
+            let (p, _, _) = st.state_at(st.fraction(ts));
+            let rate = (p.theta - self.imu_theta) * g.rate_hz;
+            self.imu_theta = p.theta;
+            let stamp = self.to_ns(ts);
+            let yaw_rate =
+                (1.0 + g.scale_error) * rate + g.bias_radps + gauss(&mut self.rng.gyro, sd);
+            let body_xy = if spec.imu_rpy_deg.is_some() {
+                let axes = &mut self.rng.gyro_axes;
+                [
+                    0.6 * g.bias_radps + gauss(axes, sd),
+                    -0.4 * g.bias_radps + gauss(axes, sd),
+                ]
+            } else {
+                [0.0; 2]
+            };
+            self.imu.push(ImuSample {
+                stamp_ns: stamp,
+                log_time_ns: stamp + 1_500_000,
+                yaw_rate,
+                true_yaw_rate: rate,
+                noise_sd: sd,
+                body_xy,
+            });
+            self.next_imu += 1;
+        }
+    }
+
+    /// Step k: a new target when due, the wheels following it, the motion over the step and
+    /// the samples whose time falls in (t0, t0 + dt] given the step's start state.
+    fn step(&mut self, k: u64) {
+        let t0 = k as f64 * self.dt;
+        self.planner.update(self.spec, t0, &mut self.rng.motion);
+        let hand_vel = self.planner.hand_velocity(t0);
+        self.follow(hand_vel.is_some());
+        let st = self.integrate(t0, hand_vel);
+        let t1 = t0 + self.dt;
+        self.sample_joints(&st, t1);
+        self.sample_reference(&st, t1);
+        self.sample_gps(&st, t1);
+        self.sample_imu(&st, t1);
+        let (p, pl, pr) = st.state_at(1.0);
+        self.pose = p;
+        self.phi_l = pl;
+        self.phi_r = pr;
+    }
+
+    /// The session simulated.
+    fn finish(self) -> FreeDrive {
+        FreeDrive {
+            spec: *self.spec,
+            joints: self.joints,
+            reference: self.reference,
+            true_robot: self.true_robot,
+            imu: self.imu,
+            hand_moves_s: self.planner.hand_moves_s,
+            gps: self.gps,
+        }
+    }
+}
+
+/// Runs the simulation (deterministic for `spec.seed`).
+pub fn simulate_free_drive(spec: &FreeDriveSpec) -> FreeDrive {
+    let mut sim = Sim::new(spec);
+    let steps = (spec.duration_s * spec.rate_hz).ceil() as u64;
+    for k in 0..steps {
+        sim.step(k);
+    }
+    sim.finish()
 }
 
 impl FreeDrive {
