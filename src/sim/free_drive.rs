@@ -264,8 +264,20 @@ impl FreeDriveSpec {
     }
 
     pub fn validate(&self) -> Result<(), SpecError> {
+        self.validate_motion()?;
+        self.validate_sampling()?;
+        self.validate_imu()?;
+        super::spec::positive(self.e_s, "E_s")?;
+        if let Some(g) = &self.gps {
+            validate_gps(g)?;
+        }
+        self.validate_hardware()
+    }
+
+    /// The geometry, the true factors, the duration and the driving.
+    fn validate_motion(&self) -> Result<(), SpecError> {
         self.geometry.validate()?;
-        use super::spec::{non_negative as nonneg, positive as pos, probability};
+        use super::spec::{non_negative as nonneg, positive as pos};
         pos(self.factors.e_b, "E_b")?;
         pos(self.factors.e_d, "E_d")?;
         pos(self.duration_s, "duration")?;
@@ -281,6 +293,13 @@ impl FreeDriveSpec {
         pos(self.max_turn_radps, "turn rate")?;
         pos(self.mean_segment_s, "segment time")?;
         nonneg(self.smoothing_s, "smoothing")?;
+        Ok(())
+    }
+
+    /// The rates, the sensor's noise and latency, the floor noise, the target probabilities
+    /// and the initial standstill.
+    fn validate_sampling(&self) -> Result<(), SpecError> {
+        use super::spec::{non_negative as nonneg, positive as pos, probability};
         pos(self.sensor_rate_hz, "sensor rate")?;
         pos(self.encoder_rate_hz, "encoder rate")?;
         pos(self.rate_hz, "integration rate")?;
@@ -295,6 +314,12 @@ impl FreeDriveSpec {
         probability(self.stop_prob, "stop probability")?;
         probability(self.spot_turn_prob, "spot-turn probability")?;
         nonneg(self.initial_standstill_s, "initial standstill")?;
+        Ok(())
+    }
+
+    /// The IMU's mounting, the initial standstill within the duration, the gyro.
+    fn validate_imu(&self) -> Result<(), SpecError> {
+        use super::spec::{non_negative as nonneg, positive as pos};
         if let Some(r) = self.imu_rpy_deg {
             if !r.iter().all(|v| v.is_finite() && v.abs() <= 360.0) {
                 return Err(SpecError::ImuRpy(r));
@@ -317,26 +342,12 @@ impl FreeDriveSpec {
                 ));
             }
         }
-        pos(self.e_s, "E_s")?;
-        if let Some(g) = &self.gps {
-            pos(g.rate_hz, "GPS rate")?;
-            if g.rate_hz > 100.0 {
-                return Err(SpecError::Invalid("GPS rate must be ≤ 100 Hz"));
-            }
-            nonneg(g.white_sd_m, "GPS white noise")?;
-            nonneg(g.markov_sd_m, "GPS correlated noise")?;
-            pos(g.markov_tau_s, "GPS correlation time")?;
-            probability(g.dropout_prob, "GPS dropout probability")?;
-            if !(g.antenna_m.iter().all(|v| v.is_finite())
-                && g.origin[0].abs() < 89.0
-                && g.origin[1].abs() <= 180.0
-                && g.origin[2].is_finite())
-            {
-                return Err(SpecError::Invalid(
-                    "GPS antenna must be finite and the origin a latitude within ±89°, a longitude within ±180°",
-                ));
-            }
-        }
+        Ok(())
+    }
+
+    /// The skid-steer slip, the counter width and the sensor's pose.
+    fn validate_hardware(&self) -> Result<(), SpecError> {
+        use super::spec::{non_negative as nonneg, positive as pos};
         if let Some(k) = &self.skid {
             pos(k.base, "skid base factor")?;
             nonneg(k.per_radps, "skid factor per rad/s")?;
@@ -352,6 +363,29 @@ impl FreeDriveSpec {
         }
         Ok(())
     }
+}
+
+/// The GPS receiver's rate, noise, dropout probability, antenna and origin.
+fn validate_gps(g: &GpsSpec) -> Result<(), SpecError> {
+    use super::spec::{non_negative as nonneg, positive as pos, probability};
+    pos(g.rate_hz, "GPS rate")?;
+    if g.rate_hz > 100.0 {
+        return Err(SpecError::Invalid("GPS rate must be ≤ 100 Hz"));
+    }
+    nonneg(g.white_sd_m, "GPS white noise")?;
+    nonneg(g.markov_sd_m, "GPS correlated noise")?;
+    pos(g.markov_tau_s, "GPS correlation time")?;
+    probability(g.dropout_prob, "GPS dropout probability")?;
+    if !(g.antenna_m.iter().all(|v| v.is_finite())
+        && g.origin[0].abs() < 89.0
+        && g.origin[1].abs() <= 180.0
+        && g.origin[2].is_finite())
+    {
+        return Err(SpecError::Invalid(
+            "GPS antenna must be finite and the origin a latitude within ±89°, a longitude within ±180°",
+        ));
+    }
+    Ok(())
 }
 
 /// A simulated free-driving session.
@@ -1017,6 +1051,52 @@ impl FreeDrive {
         build(&w, &r, o)
     }
 
+    /// Log time of the latched static transforms: that of the first joint state, IMU sample
+    /// or reference pose (the start without any).
+    fn first_log_time(&self) -> u64 {
+        [
+            self.joints.first().map(|s| s.log_time_ns),
+            self.imu.first().map(|s| s.log_time_ns),
+            self.reference.first().map(|s| s.log_time_ns),
+        ]
+        .into_iter()
+        .flatten()
+        .min()
+        .unwrap_or(self.spec.start_time_ns)
+    }
+
+    /// All messages in log-time order: (log time, topic: 0 joints, 1 reference, 2 IMU,
+    /// 3 GPS; index in its samples).
+    fn message_order(&self) -> Vec<(u64, u8, usize)> {
+        let mut order: Vec<(u64, u8, usize)> = Vec::new();
+        order.extend(
+            self.joints
+                .iter()
+                .enumerate()
+                .map(|(i, s)| (s.log_time_ns, 0, i)),
+        );
+        order.extend(
+            self.reference
+                .iter()
+                .enumerate()
+                .map(|(i, s)| (s.log_time_ns, 1, i)),
+        );
+        order.extend(
+            self.imu
+                .iter()
+                .enumerate()
+                .map(|(i, s)| (s.log_time_ns, 2, i)),
+        );
+        order.extend(
+            self.gps
+                .iter()
+                .enumerate()
+                .map(|(i, s)| (s.log_time_ns, 3, i)),
+        );
+        order.sort_unstable();
+        order
+    }
+
     /// Writes the session as a ROS 2 MCAP into a seekable sink: (joint states, reference
     /// poses) written (and the IMU samples, `self.imu.len()`).
     pub fn write_mcap<W: Write + Seek>(&self, sink: W) -> Result<(usize, usize)> {
@@ -1044,44 +1124,9 @@ impl FreeDrive {
         let tf = super::mcap_out::static_transforms(&mounting);
         if !tf.is_empty() {
             // Latched: one message before everything else.
-            let first = [
-                self.joints.first().map(|s| s.log_time_ns),
-                self.imu.first().map(|s| s.log_time_ns),
-                self.reference.first().map(|s| s.log_time_ns),
-            ]
-            .into_iter()
-            .flatten()
-            .min()
-            .unwrap_or(self.spec.start_time_ns);
-            w.tf_static(first, &tf)?;
+            w.tf_static(self.first_log_time(), &tf)?;
         }
-        let mut order: Vec<(u64, u8, usize)> = Vec::new();
-        order.extend(
-            self.joints
-                .iter()
-                .enumerate()
-                .map(|(i, s)| (s.log_time_ns, 0, i)),
-        );
-        order.extend(
-            self.reference
-                .iter()
-                .enumerate()
-                .map(|(i, s)| (s.log_time_ns, 1, i)),
-        );
-        order.extend(
-            self.imu
-                .iter()
-                .enumerate()
-                .map(|(i, s)| (s.log_time_ns, 2, i)),
-        );
-        order.extend(
-            self.gps
-                .iter()
-                .enumerate()
-                .map(|(i, s)| (s.log_time_ns, 3, i)),
-        );
-        order.sort_unstable();
-        for (log_time, topic, i) in order {
+        for (log_time, topic, i) in self.message_order() {
             match (topic, ch_ref, ch_imu) {
                 (0, _, _) => w.write(ch_joint, log_time, &joint_state(&self.joints[i]))?,
                 (1, Some(ch), _) => {
