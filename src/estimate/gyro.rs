@@ -289,13 +289,9 @@ fn correlation(iv: &[GyroInterval], use_it: &[bool], belief: &WheelParams) -> f6
     sxy / (sxx * syy).sqrt()
 }
 
-/// Fits (c_R, c_L) and the belief-relative factors with intervals (module doc).
-pub fn fit(
-    iv: &[GyroInterval],
-    belief: &WheelParams,
-    model: &ResidualModel,
-    o: &Options,
-) -> Result<GyroFit, GyroError> {
+/// Refuses intervals with a non-finite value or no duration, and a residual model with a
+/// negative or non-finite term.
+fn check_inputs(iv: &[GyroInterval], model: &ResidualModel) -> Result<(), GyroError> {
     for i in iv {
         if !(i.right_rad.is_finite()
             && i.left_rad.is_finite()
@@ -318,15 +314,51 @@ pub fn fit(
             "the residual model has a negative or non-finite term".into(),
         ));
     }
+    Ok(())
+}
+
+/// The least-squares slope of the gyro's heading changes on the believed wheels' (through
+/// the origin), and the scatter about it beyond the gyro's noise as a floor-noise constant
+/// k, m.
+fn slope_and_scatter(
+    iv: &[GyroInterval],
+    belief: &WheelParams,
+    model: &ResidualModel,
+) -> (f64, f64) {
+    let pairs: Vec<(f64, f64, f64)> = iv
+        .iter()
+        .map(|i| {
+            let wheels =
+                (belief.r_right * i.right_rad - belief.r_left * i.left_rad) / belief.wheelbase;
+            (wheels, i.gyro_rad, travel_m(i, belief))
+        })
+        .collect();
+    let sxx: f64 = pairs.iter().map(|p| p.0 * p.0).sum();
+    let slope = if sxx > 0.0 {
+        pairs.iter().map(|p| p.0 * p.1).sum::<f64>() / sxx
+    } else {
+        0.0
+    };
+    let ss: f64 = pairs.iter().map(|p| (p.1 - slope * p.0).powi(2)).sum();
+    let gyro: f64 = iv
+        .iter()
+        .map(|i| model.gyro_density.powi(2) * i.duration_s)
+        .sum();
+    let travel: f64 = pairs.iter().map(|p| p.2).sum();
+    let k_m = ((ss - gyro).max(0.0) / travel.max(1e-9)) * belief.wheelbase.powi(2);
+    (slope, k_m)
+}
+
+/// Refuses a gyro turning opposite to the wheels, or one whose heading changes do not follow
+/// theirs (low correlation and a scatter or ratio no floor or geometry makes).
+fn check_matches(
+    iv: &[GyroInterval],
+    belief: &WheelParams,
+    model: &ResidualModel,
+    o: &Options,
+) -> Result<(), GyroError> {
     let n = iv.len();
-    if n < o.min_intervals {
-        return Err(GyroError::NotEnoughData(format!(
-            "{n} interval(s) of driving, at least {} needed",
-            o.min_intervals
-        )));
-    }
-    let all = vec![true; n];
-    let corr = correlation(iv, &all, belief);
+    let corr = correlation(iv, &vec![true; n], belief);
     if corr <= -o.min_correlation {
         return Err(GyroError::Opposite {
             correlation: corr,
@@ -336,27 +368,7 @@ pub fn fit(
     if corr.is_nan() || corr < o.min_correlation {
         // Little turning makes the correlation small even for a good gyro; what matters is
         // whether the scatter about the best line is noise a floor can make.
-        let pairs: Vec<(f64, f64, f64)> = iv
-            .iter()
-            .map(|i| {
-                let wheels =
-                    (belief.r_right * i.right_rad - belief.r_left * i.left_rad) / belief.wheelbase;
-                (wheels, i.gyro_rad, travel_m(i, belief))
-            })
-            .collect();
-        let sxx: f64 = pairs.iter().map(|p| p.0 * p.0).sum();
-        let slope = if sxx > 0.0 {
-            pairs.iter().map(|p| p.0 * p.1).sum::<f64>() / sxx
-        } else {
-            0.0
-        };
-        let ss: f64 = pairs.iter().map(|p| (p.1 - slope * p.0).powi(2)).sum();
-        let gyro: f64 = iv
-            .iter()
-            .map(|i| model.gyro_density.powi(2) * i.duration_s)
-            .sum();
-        let travel: f64 = pairs.iter().map(|p| p.2).sum();
-        let k_m = ((ss - gyro).max(0.0) / travel.max(1e-9)) * belief.wheelbase.powi(2);
+        let (slope, k_m) = slope_and_scatter(iv, belief, model);
         // Nor can a geometry error or slip make the gyro see less than a quarter (or more than
         // four times) of the wheels' turning.
         if corr.is_nan() || k_m > o.max_k_m || !(0.25..=4.0).contains(&slope) {
@@ -369,8 +381,12 @@ pub fn fit(
             });
         }
     }
-    // Identifiability: straight travel (Δφ_R + Δφ_L) and turning (Δφ_R − Δφ_L) must both be
-    // present; the normalised Gram matrix of the two regressors must not be singular.
+    Ok(())
+}
+
+/// Identifiability: straight travel (Δφ_R + Δφ_L) and turning (Δφ_R − Δφ_L) must both be
+/// present; the normalised Gram matrix of the two regressors must not be singular.
+fn check_separable(iv: &[GyroInterval]) -> Result<(), GyroError> {
     let (mut s_rr, mut s_ll, mut s_rl) = (0.0, 0.0, 0.0);
     for i in iv {
         let x = row(i);
@@ -388,46 +404,98 @@ pub fn fit(
             "the driving does not separate the right wheel from the left (only straight lines, only spot turns, or one wheel still): drive curves, straights and turns both ways".into(),
         ));
     }
+    Ok(())
+}
 
-    let zcut = normal_quantile(1.0 - 0.025 / n as f64).max(3.0);
-    let mut inlier = all.clone();
-    let mut kappa = 0.0;
-    let mut c = [0.0; 2];
-    let mut cov_res = [[0.0; 2]; 2];
-    let mut var = vec![0.0; n];
-    let mut rounds = 0;
-    let mut res = vec![0.0; n];
-    for round in 1..=o.max_rounds {
-        rounds = round;
-        // Alternate the weighted fit and κ until κ settles.
+/// The robust fit's state: the inliers, κ, the fit (c, its residual covariance), each
+/// interval's model variance and residual, and the rounds run.
+struct Robust {
+    inlier: Vec<bool>,
+    kappa: f64,
+    c: [f64; 2],
+    cov_res: M2,
+    var: Vec<f64>,
+    res: Vec<f64>,
+    rounds: usize,
+}
+
+impl Robust {
+    /// Every interval in, nothing fitted yet.
+    fn new(n: usize) -> Self {
+        Robust {
+            inlier: vec![true; n],
+            kappa: 0.0,
+            c: [0.0; 2],
+            cov_res: [[0.0; 2]; 2],
+            var: vec![0.0; n],
+            res: vec![0.0; n],
+            rounds: 0,
+        }
+    }
+
+    /// Every interval's model variance at the current κ and c.
+    fn reweight(&mut self, iv: &[GyroInterval], belief: &WheelParams, model: &ResidualModel) {
+        for (v, i) in self.var.iter_mut().zip(iv) {
+            *v = variance(i, belief, model, self.kappa, self.c);
+        }
+    }
+
+    /// Alternates the weighted fit on the inliers and κ until κ settles (at most 50 times).
+    fn settle(
+        &mut self,
+        iv: &[GyroInterval],
+        belief: &WheelParams,
+        model: &ResidualModel,
+    ) -> Result<(), GyroError> {
         for _ in 0..50 {
-            for (v, i) in var.iter_mut().zip(iv) {
-                *v = variance(i, belief, model, kappa, c);
-            }
-            let f = wls(iv, &inlier, &var).ok_or_else(|| {
+            self.reweight(iv, belief, model);
+            let f = wls(iv, &self.inlier, &self.var).ok_or_else(|| {
                 GyroError::Degenerate(
                     "the intervals left do not separate the right wheel from the left".into(),
                 )
             })?;
-            c = f.c;
-            cov_res = f.cov;
-            for (r, i) in res.iter_mut().zip(iv) {
+            let c = f.c;
+            self.c = c;
+            self.cov_res = f.cov;
+            for (r, i) in self.res.iter_mut().zip(iv) {
                 let x = row(i);
                 *r = i.gyro_rad - c[0] * x[0] - c[1] * x[1];
             }
-            let k_new = solve_kappa(iv, &inlier, &res, belief, model, c);
-            let settled = (k_new - kappa).abs() <= 1e-9 * k_new.max(1e-30);
-            kappa = k_new;
+            let k_new = solve_kappa(iv, &self.inlier, &self.res, belief, model, c);
+            let settled = (k_new - self.kappa).abs() <= 1e-9 * k_new.max(1e-30);
+            self.kappa = k_new;
             if settled {
                 break;
             }
         }
-        for (v, i) in var.iter_mut().zip(iv) {
-            *v = variance(i, belief, model, kappa, c);
-        }
-        let next: Vec<bool> = res
+        Ok(())
+    }
+
+    /// Number of inliers.
+    fn used(&self) -> usize {
+        self.inlier.iter().filter(|&&u| u).count()
+    }
+}
+
+/// The fit with outliers left out: rounds of the settled fit, each keeping the intervals
+/// within the Bonferroni limit of their own model sd, until the set is stable.
+fn robust_fit(
+    iv: &[GyroInterval],
+    belief: &WheelParams,
+    model: &ResidualModel,
+    o: &Options,
+) -> Result<Robust, GyroError> {
+    let n = iv.len();
+    let zcut = normal_quantile(1.0 - 0.025 / n as f64).max(3.0);
+    let mut st = Robust::new(n);
+    for round in 1..=o.max_rounds {
+        st.rounds = round;
+        st.settle(iv, belief, model)?;
+        st.reweight(iv, belief, model);
+        let next: Vec<bool> = st
+            .res
             .iter()
-            .zip(&var)
+            .zip(&st.var)
             .map(|(r, v)| r.abs() <= zcut * v.sqrt())
             .collect();
         let used = next.iter().filter(|&&u| u).count();
@@ -437,16 +505,21 @@ pub fn fit(
                 o.min_intervals
             )));
         }
-        if next == inlier {
+        if next == st.inlier {
             break;
         }
-        inlier = next;
+        st.inlier = next;
     }
-    let used = inlier.iter().filter(|&&u| u).count();
-    // The weights carry the fitted variance components, so (XᵀWX)⁻¹ is the covariance.
-    // Common errors on top: the bias (δb·T_i in every interval) and the gyro scale.
+    Ok(st)
+}
+
+/// The covariance of (c_R, c_L): the weights carry the fitted variance components, so
+/// (XᵀWX)⁻¹ is the residuals' part; on top the errors common to every interval, the bias
+/// (δb·T_i in every interval) and the gyro scale.
+fn with_common_errors(iv: &[GyroInterval], st: &Robust, model: &ResidualModel) -> M2 {
+    let (c, cov_res) = (st.c, st.cov_res);
     let mut g = [0.0; 2];
-    for ((i, &u), &v) in iv.iter().zip(&inlier).zip(&var) {
+    for ((i, &u), &v) in iv.iter().zip(&st.inlier).zip(&st.var) {
         if u {
             let x = row(i);
             g[0] += x[0] * i.duration_s / v;
@@ -463,12 +536,17 @@ pub fn fit(
             cov[r][q] += model.bias_se.powi(2) * g[r] * g[q] + model.scale_sd.powi(2) * c[r] * c[q];
         }
     }
-    if !(c[0] > 0.0 && c[1] > 0.0) {
-        return Err(GyroError::Degenerate(format!(
-            "the fit gives a non-positive wheel ratio (r_R/b = {:.4}, r_L/b = {:.4}): check the encoder signs and the gyro axis",
-            c[0], c[1]
-        )));
-    }
+    cov
+}
+
+/// The belief-relative factors from c and their Wald intervals (E_b, E_d) from the
+/// covariance of c through the Jacobians in (c_R, c_L).
+fn factor_intervals(
+    c: [f64; 2],
+    cov: &M2,
+    belief: &WheelParams,
+    level: f64,
+) -> (ErrorFactors, Interval, Interval) {
     let (a_r, a_l) = (c[0] / belief.r_right, c[1] / belief.r_left);
     let e_d = a_r / a_l;
     let e_b = 2.0 / (belief.wheelbase * (a_r + a_l));
@@ -484,45 +562,88 @@ pub fn fit(
             + j[1] * (cov[1][0] * j[0] + cov[1][1] * j[1]))
             .max(0.0)
     };
+    (
+        ErrorFactors { e_b, e_d },
+        Interval::wald(e_b, quad(j_b).sqrt(), level),
+        Interval::wald(e_d, quad(j_d).sqrt(), level),
+    )
+}
+
+/// The residual checks of the used intervals: the share beyond 1.96 model sd, and the mean
+/// squared normalised residual of the travel- and the gyro-dominated halves (split by the
+/// gyro's share of the variance).
+fn residual_checks(iv: &[GyroInterval], st: &Robust, model: &ResidualModel) -> (f64, f64, f64) {
+    let (res, var, inlier) = (&st.res, &st.var, &st.inlier);
     let z: Vec<f64> = res
         .iter()
-        .zip(&var)
-        .zip(&inlier)
+        .zip(var)
+        .zip(inlier)
         .filter(|(_, &u)| u)
         .map(|((r, v), _)| r / v.sqrt())
         .collect();
-    let beyond = z.iter().filter(|z| z.abs() > 1.96).count() as f64 / used as f64;
-    // Split the used intervals by the gyro's share of their variance.
+    let beyond = z.iter().filter(|z| z.abs() > 1.96).count() as f64 / st.used() as f64;
     let mut share: Vec<(f64, f64)> = iv
         .iter()
-        .zip(&var)
-        .zip(&res)
-        .zip(&inlier)
+        .zip(var)
+        .zip(res)
+        .zip(inlier)
         .filter(|(_, &u)| u)
         .map(|(((i, v), r), _)| (model.gyro_density.powi(2) * i.duration_s / v, r * r / v))
         .collect();
     share.sort_by(|a, b| a.0.total_cmp(&b.0));
     let half = share.len() / 2;
     let mean = |s: &[(f64, f64)]| s.iter().map(|p| p.1).sum::<f64>() / s.len().max(1) as f64;
+    (beyond, mean(&share[..half]), mean(&share[half..]))
+}
+
+/// Fits (c_R, c_L) and the belief-relative factors with intervals (module doc).
+pub fn fit(
+    iv: &[GyroInterval],
+    belief: &WheelParams,
+    model: &ResidualModel,
+    o: &Options,
+) -> Result<GyroFit, GyroError> {
+    check_inputs(iv, model)?;
+    let n = iv.len();
+    if n < o.min_intervals {
+        return Err(GyroError::NotEnoughData(format!(
+            "{n} interval(s) of driving, at least {} needed",
+            o.min_intervals
+        )));
+    }
+    check_matches(iv, belief, model, o)?;
+    check_separable(iv)?;
+    let st = robust_fit(iv, belief, model, o)?;
+    let used = st.used();
+    let cov = with_common_errors(iv, &st, model);
+    let c = st.c;
+    if !(c[0] > 0.0 && c[1] > 0.0) {
+        return Err(GyroError::Degenerate(format!(
+            "the fit gives a non-positive wheel ratio (r_R/b = {:.4}, r_L/b = {:.4}): check the encoder signs and the gyro axis",
+            c[0], c[1]
+        )));
+    }
+    let (factors, e_b, e_d) = factor_intervals(c, &cov, belief, o.level);
+    let (beyond, z2_travel, z2_gyro) = residual_checks(iv, &st, model);
     Ok(GyroFit {
         c_right: c[0],
         c_left: c[1],
-        covariance_residual: cov_res,
+        covariance_residual: st.cov_res,
         covariance: cov,
-        factors: ErrorFactors { e_b, e_d },
-        e_b: Interval::wald(e_b, quad(j_b).sqrt(), o.level),
-        e_d: Interval::wald(e_d, quad(j_d).sqrt(), o.level),
-        slip_var_per_m: kappa,
-        inlier,
-        residuals: res,
-        residual_sd: var.iter().map(|v| v.sqrt()).collect(),
+        factors,
+        e_b,
+        e_d,
+        slip_var_per_m: st.kappa,
+        residual_sd: st.var.iter().map(|v| v.sqrt()).collect(),
+        inlier: st.inlier,
+        residuals: st.res,
         intervals_used: used,
         intervals_rejected: n - used,
-        rounds,
+        rounds: st.rounds,
         correlation: correlation(iv, &vec![true; n], belief),
         beyond_1_96: beyond,
-        z2_travel_dominated: mean(&share[..half]),
-        z2_gyro_dominated: mean(&share[half..]),
+        z2_travel_dominated: z2_travel,
+        z2_gyro_dominated: z2_gyro,
     })
 }
 
@@ -553,28 +674,26 @@ pub struct RateCurve {
     pub p_value: f64,
 }
 
-/// Effective wheelbase by turn rate: the intervals (typically short, ~1 s, so each has one
-/// turn rate) are binned by |Δθ_gyro|/T into `edges` (rad/s, increasing); in each bin the
-/// one-parameter fit of the turning part, Δθ_gyro − ½(c_R − c_L)(Δφ_R + Δφ_L) =
-/// s·½(c_R + c_L)(Δφ_R − Δφ_L), with the weights of `fit`'s residual model gives
-/// b_eff = b_fit / s, its interval inflated by the bin's own scatter when that
-/// exceeds the model. Bins with fewer than `min_per_bin` intervals are left out.
-pub fn by_turn_rate(
-    iv: &[GyroInterval],
-    fit: &GyroFit,
-    belief: &WheelParams,
-    model: &ResidualModel,
-    edges: &[f64],
+/// What the turn-rate bins are fitted with: the intervals, the overall fit, the belief and
+/// the residual model, the fewest intervals per bin and the interval level.
+struct BinFit<'a> {
+    iv: &'a [GyroInterval],
+    fit: &'a GyroFit,
+    belief: &'a WheelParams,
+    model: &'a ResidualModel,
     min_per_bin: usize,
     level: f64,
-) -> Option<RateCurve> {
-    let c = [fit.c_right, fit.c_left];
-    let b_fit = fit.factors.e_b * belief.wheelbase;
-    let mut bins = Vec::new();
-    for w in edges.windows(2) {
-        let (lo, hi) = (w[0], w[1]);
+}
+
+impl BinFit<'_> {
+    /// The effective wheelbase from the intervals with a turn rate in [lo, hi) (None with too
+    /// few, no turning or a non-positive heading scale).
+    fn bin(&self, lo: f64, hi: f64) -> Option<RateBin> {
+        let (fit, belief) = (self.fit, self.belief);
+        let c = [fit.c_right, fit.c_left];
+        let b_fit = fit.factors.e_b * belief.wheelbase;
         let mut rows = Vec::new();
-        for i in iv {
+        for i in self.iv {
             let rate = i.gyro_rad.abs() / i.duration_s;
             if rate < lo || rate >= hi {
                 continue;
@@ -584,37 +703,39 @@ pub fn by_turn_rate(
             // curvature of unequal wheels, kept at the fit's value.
             let turning = 0.5 * (c[0] + c[1]) * (i.right_rad - i.left_rad);
             let curvature = 0.5 * (c[0] - c[1]) * (i.right_rad + i.left_rad);
-            let v = variance(i, belief, model, fit.slip_var_per_m, c);
+            let v = variance(i, belief, self.model, fit.slip_var_per_m, c);
             rows.push((turning, i.gyro_rad - curvature, v, rate));
         }
-        if rows.len() < min_per_bin.max(3) {
-            continue;
+        if rows.len() < self.min_per_bin.max(3) {
+            return None;
         }
         let sxx: f64 = rows.iter().map(|r| r.0 * r.0 / r.2).sum();
         let sxy: f64 = rows.iter().map(|r| r.0 * r.1 / r.2).sum();
         if sxx <= 0.0 {
-            continue;
+            return None;
         }
         let s = sxy / sxx;
         let chi2: f64 = rows.iter().map(|r| (r.1 - s * r.0).powi(2) / r.2).sum();
         let disp = (chi2 / (rows.len() - 1) as f64).max(1.0);
         let sd_s = (disp / sxx).sqrt();
         if s <= 0.0 {
-            continue;
+            return None;
         }
         let b = b_fit / s;
         let sd_b = b_fit * sd_s / (s * s);
-        bins.push(RateBin {
+        Some(RateBin {
             turn_rate_radps: rows.iter().map(|r| r.3).sum::<f64>() / rows.len() as f64,
             lo_radps: lo,
             hi_radps: hi,
             intervals: rows.len(),
-            wheelbase_m: Interval::wald(b, sd_b, level),
-        });
+            wheelbase_m: Interval::wald(b, sd_b, self.level),
+        })
     }
-    if bins.len() < 2 {
-        return None;
-    }
+}
+
+/// The bins' trend: the χ² of their effective wheelbases about the weighted mean (and its
+/// p-value), and the weighted slope against the turn rate.
+fn rate_trend(bins: Vec<RateBin>, level: f64) -> RateCurve {
     let w: Vec<f64> = bins
         .iter()
         .map(|b| 1.0 / b.wheelbase_m.sd.powi(2))
@@ -658,13 +779,46 @@ pub fn by_turn_rate(
     } else {
         f64::INFINITY
     };
-    Some(RateCurve {
+    RateCurve {
         bins,
         slope_m_per_radps: Interval::wald(slope, slope_sd, level),
         chi2,
         dof,
         p_value,
-    })
+    }
+}
+
+/// Effective wheelbase by turn rate: the intervals (typically short, ~1 s, so each has one
+/// turn rate) are binned by |Δθ_gyro|/T into `edges` (rad/s, increasing); in each bin the
+/// one-parameter fit of the turning part, Δθ_gyro − ½(c_R − c_L)(Δφ_R + Δφ_L) =
+/// s·½(c_R + c_L)(Δφ_R − Δφ_L), with the weights of `fit`'s residual model gives
+/// b_eff = b_fit / s, its interval inflated by the bin's own scatter when that
+/// exceeds the model. Bins with fewer than `min_per_bin` intervals are left out.
+pub fn by_turn_rate(
+    iv: &[GyroInterval],
+    fit: &GyroFit,
+    belief: &WheelParams,
+    model: &ResidualModel,
+    edges: &[f64],
+    min_per_bin: usize,
+    level: f64,
+) -> Option<RateCurve> {
+    let bf = BinFit {
+        iv,
+        fit,
+        belief,
+        model,
+        min_per_bin,
+        level,
+    };
+    let bins: Vec<RateBin> = edges
+        .windows(2)
+        .filter_map(|w| bf.bin(w[0], w[1]))
+        .collect();
+    if bins.len() < 2 {
+        return None;
+    }
+    Some(rate_trend(bins, level))
 }
 
 #[cfg(test)]
