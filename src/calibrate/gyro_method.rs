@@ -276,19 +276,16 @@ pub fn intervals(
     (spans, out, gaps)
 }
 
-/// The gyro bias from standstill windows for the gyro method, robust to windows that are not
-/// still (a slow creep or a push the 2° test lets through): each window's mean rate against
-/// the pooled mean, windows beyond the Bonferroni 1 % limit of their own standard error left
-/// out until none is; the noise from the scatter within windows; and when the windows still
-/// scatter more than their noise allows (a bias that wanders), that extra variance goes into
-/// the standard error.
-pub fn robust_bias(g: &GyroTrack, windows: &[(i64, i64)]) -> Option<BiasEstimate> {
-    struct W {
-        n: f64,
-        mean: f64,
-        ss: f64,
-    }
-    let mut ws: Vec<W> = windows
+/// One standstill window's gyro samples: their number, mean and sum of squares about it.
+struct BiasWindow {
+    n: f64,
+    mean: f64,
+    ss: f64,
+}
+
+/// The windows' statistics (windows with fewer than 3 gyro samples left out).
+fn bias_window_stats(g: &GyroTrack, windows: &[(i64, i64)]) -> Vec<BiasWindow> {
+    windows
         .iter()
         .filter_map(|&(a, b)| {
             let (i, j) = (lower_bound(&g.t_ns, a), lower_bound(&g.t_ns, b));
@@ -298,27 +295,32 @@ pub fn robust_bias(g: &GyroTrack, windows: &[(i64, i64)]) -> Option<BiasEstimate
             let v = &g.rate[i..j];
             let n = v.len() as f64;
             let mean = v.iter().sum::<f64>() / n;
-            Some(W {
+            Some(BiasWindow {
                 n,
                 mean,
                 ss: v.iter().map(|x| (x - mean).powi(2)).sum(),
             })
         })
-        .collect();
-    let total = ws.len();
-    if total == 0 {
-        return None;
-    }
-    let within = |ws: &[W]| -> f64 {
-        let dof: f64 = ws.iter().map(|w| w.n - 1.0).sum();
-        (ws.iter().map(|w| w.ss).sum::<f64>() / dof.max(1.0)).sqrt()
-    };
-    let pooled = |ws: &[W]| -> f64 {
-        ws.iter().map(|w| w.n * w.mean).sum::<f64>() / ws.iter().map(|w| w.n).sum::<f64>()
-    };
-    let sd = within(&ws);
+        .collect()
+}
+
+/// The noise sd from the scatter within the windows.
+fn within_sd(ws: &[BiasWindow]) -> f64 {
+    let dof: f64 = ws.iter().map(|w| w.n - 1.0).sum();
+    (ws.iter().map(|w| w.ss).sum::<f64>() / dof.max(1.0)).sqrt()
+}
+
+/// The windows' pooled mean rate.
+fn pooled_mean(ws: &[BiasWindow]) -> f64 {
+    ws.iter().map(|w| w.n * w.mean).sum::<f64>() / ws.iter().map(|w| w.n).sum::<f64>()
+}
+
+/// Leaves out windows whose mean lies beyond the Bonferroni 1 % limit of its own standard
+/// error (noise sd `sd`) from the pooled mean, the worst first, one at a time, until none
+/// does (one window always stays).
+fn reject_moving_windows(ws: &mut Vec<BiasWindow>, sd: f64) {
     loop {
-        let mu = pooled(&ws);
+        let mu = pooled_mean(ws);
         let zcut =
             crate::estimate::uncertainty::normal_quantile(1.0 - 0.005 / ws.len() as f64).max(3.0);
         let before = ws.len();
@@ -337,8 +339,24 @@ pub fn robust_bias(g: &GyroTrack, windows: &[(i64, i64)]) -> Option<BiasEstimate
             break;
         }
     }
-    let sd = within(&ws);
-    let mu = pooled(&ws);
+}
+
+/// The gyro bias from standstill windows for the gyro method, robust to windows that are not
+/// still (a slow creep or a push the 2° test lets through): each window's mean rate against
+/// the pooled mean, windows beyond the Bonferroni 1 % limit of their own standard error left
+/// out until none is; the noise from the scatter within windows; and when the windows still
+/// scatter more than their noise allows (a bias that wanders), that extra variance goes into
+/// the standard error.
+pub fn robust_bias(g: &GyroTrack, windows: &[(i64, i64)]) -> Option<BiasEstimate> {
+    let mut ws = bias_window_stats(g, windows);
+    let total = ws.len();
+    if total == 0 {
+        return None;
+    }
+    let sd = within_sd(&ws);
+    reject_moving_windows(&mut ws, sd);
+    let sd = within_sd(&ws);
+    let mu = pooled_mean(&ws);
     let n: f64 = ws.iter().map(|w| w.n).sum();
     let j = ws.len() as f64;
     // Between-window variance beyond the noise (method of moments), 0 when none.
@@ -440,79 +458,68 @@ pub struct Inputs<'a> {
     pub scale: Option<&'a ScaleEstimate>,
 }
 
-/// The gyro method; `None` (with a diagnosis saying why) when it cannot be made.
-pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Option<GyroEstimate> {
-    let g = x.signals.gyro.as_ref()?;
-    let w = &x.signals.wheels;
-    if w.len() < 2 {
-        return None;
+/// The gyro's track on the encoders' clock when its clock offset `clock` (s) is more than
+/// 1 ms (None: used as stamped).
+fn clock_shifted(g: &GyroTrack, clock: Option<f64>) -> Option<GyroTrack> {
+    match clock {
+        Some(tau) if tau.abs() > 1e-3 => Some(GyroTrack {
+            t_ns: g
+                .t_ns
+                .iter()
+                .map(|t| t - (tau * 1e9).round() as i64)
+                .collect(),
+            rate: g.rate.clone(),
+        }),
+        _ => None,
     }
-    let Some(pipeline_bias) = x.bias else {
-        warnings.push(warn(
-            Code::GyroMethodUnestimated,
-            "gyro method not estimated: it needs the gyro bias from standstills (stop for a few seconds now and then while recording)",
-        ));
-        return None;
-    };
-    let windows = super::measure::bias_windows(&x.segmentation.still_parts());
-    let bias = &robust_bias(g, &windows).unwrap_or_else(|| pipeline_bias.clone());
-    let belief = &opt.belief;
-    // The IMU's clock against the encoders' (stamps, filter delay), from the yaw rates both
-    // saw; the gyro's stamps are moved onto the encoders' clock when it is off by more than
-    // 1 ms, since a turn that starts or ends inside an interval would otherwise cost heading.
-    let clock = gyro_clock_offset(w, g, bias.bias, belief);
-    let shifted;
-    let g = match clock {
-        Some(tau) if tau.abs() > 1e-3 => {
-            shifted = GyroTrack {
-                t_ns: g
-                    .t_ns
-                    .iter()
-                    .map(|t| t - (tau * 1e9).round() as i64)
-                    .collect(),
-                rate: g.rate.clone(),
-            };
-            &shifted
-        }
-        _ => g,
-    };
-    let applied = x.gyro_scale.filter(|s| s.applied);
-    let s_corr = applied.map_or(0.0, |s| s.scale_error);
-    let moving_s: f64 = moving_stretches(w, x.segmentation)
+}
+
+/// The intervals' target length, s: about [`TARGET_INTERVALS`] over the driving, within
+/// [`MIN_INTERVAL_S`]..[`INTERVAL_S`].
+fn interval_length(w: &WheelTrack, seg: &Segmentation) -> f64 {
+    let moving_s: f64 = moving_stretches(w, seg)
         .iter()
         .map(|s| (s.1 - s.0) as f64 * 1e-9)
         .sum();
-    let len_s = (moving_s / TARGET_INTERVALS).clamp(MIN_INTERVAL_S, INTERVAL_S);
-    let (spans, iv, gaps) = intervals(w, g, x.segmentation, belief, bias.bias, s_corr, len_s);
+    (moving_s / TARGET_INTERVALS).clamp(MIN_INTERVAL_S, INTERVAL_S)
+}
+
+/// The residual model: the gyro's noise density (the standstill noise at the median sample
+/// period), the bias's standard error, the encoder tick and the gyro scale's sd.
+fn residual_model(
+    g: &GyroTrack,
+    bias: &BiasEstimate,
+    opt: &Options,
+    gyro_scale: Option<&GyroScale>,
+) -> ResidualModel {
     let period = median(
         g.t_ns
             .windows(2)
             .map(|p| (p[1] - p[0]) as f64 * 1e-9)
             .collect(),
     );
-    let model = ResidualModel {
+    ResidualModel {
         gyro_density: bias.noise_sd * period.max(0.0).sqrt(),
         bias_se: bias.std_error,
         tick_rad: std::f64::consts::TAU / opt.geometry.ticks_per_rev.max(1) as f64,
-        scale_sd: x.gyro_scale.map_or(0.0, |s| s.sd),
-    };
-    if iv.is_empty() {
-        warnings.push(warn(
-            Code::GyroMethodUnestimated,
-            format!(
-                "gyro method not estimated: no driving with gyro data between the standstills ({} wheel samples, {} stretch(es) left out for gaps)",
-                w.len(),
-                gaps
-            ),
-        ));
-        return None;
+        scale_sd: gyro_scale.map_or(0.0, |s| s.sd),
     }
+}
+
+/// The fit, or a diagnosis saying why not (and what to check).
+fn fit_or_warn(
+    iv: &[GyroInterval],
+    belief: &WheelParams,
+    model: &ResidualModel,
+    level: f64,
+    warnings: &mut Vec<Diagnosis>,
+) -> Option<GyroFit> {
     let o = gyro::Options {
-        level: opt.level,
+        level,
         ..gyro::Options::default()
     };
-    let fit = match gyro::fit(&iv, belief, &model, &o) {
-        Ok(f) => f,
+    match gyro::fit(iv, belief, model, &o) {
+        Ok(f) => Some(f),
         Err(e) => {
             let (code, what) = match &e {
                 GyroError::Unmatched { .. } => (
@@ -532,12 +539,22 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
                     iv.len()
                 ),
             ));
-            return None;
+            None
         }
-    };
+    }
+}
+
+/// How the intervals were made, in words: the residual model, the bias, the gyro scale (a
+/// warning when no ground truth measured it), the distance scale and the IMU's clock.
+fn uncertainty_text(
+    fit: &GyroFit,
+    model: &ResidualModel,
+    len_s: f64,
+    x: &Inputs,
+    clock: Option<f64>,
+    warnings: &mut Vec<Diagnosis>,
+) -> String {
     let e_s = x.scale.map_or(1.0, |s| s.e_s);
-    let params = belief.corrected(fit.factors);
-    let ci = |i: &crate::estimate::Interval| [i.lo, i.hi];
     let mut how = format!(
         "Wald from the weighted least squares over {} intervals of about {len_s:.0} s (residual model: gyro noise {:.1e} rad/s/√Hz × √T, floor slip {:.2e} rad²/m of wheel travel, ±½ tick quantisation at both ends) combined with the standstill bias's standard error {:.1e} rad/s",
         fit.intervals_used, model.gyro_density, fit.slip_var_per_m, model.bias_se
@@ -573,7 +590,18 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         Some(_) => {}
         None => how.push_str("; the IMU's clock offset against the encoders could not be estimated (used as stamped)"),
     }
-    let check = ResidualCheck {
+    how
+}
+
+/// The residuals against their model, with the bias and the IMU's clock offset.
+fn residual_check(
+    fit: &GyroFit,
+    model: &ResidualModel,
+    bias: &BiasEstimate,
+    belief: &WheelParams,
+    clock: Option<f64>,
+) -> ResidualCheck {
+    ResidualCheck {
         gyro_noise_density: model.gyro_density,
         gyro_bias: bias.bias,
         gyro_bias_se: model.bias_se,
@@ -586,7 +614,53 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         z2_travel_dominated: fit.z2_travel_dominated,
         correlation: fit.correlation,
         gyro_clock_offset_s: clock,
+    }
+}
+
+/// The gyro method; `None` (with a diagnosis saying why) when it cannot be made.
+pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Option<GyroEstimate> {
+    let g = x.signals.gyro.as_ref()?;
+    let w = &x.signals.wheels;
+    if w.len() < 2 {
+        return None;
+    }
+    let Some(pipeline_bias) = x.bias else {
+        warnings.push(warn(
+            Code::GyroMethodUnestimated,
+            "gyro method not estimated: it needs the gyro bias from standstills (stop for a few seconds now and then while recording)",
+        ));
+        return None;
     };
+    let windows = super::measure::bias_windows(&x.segmentation.still_parts());
+    let bias = &robust_bias(g, &windows).unwrap_or_else(|| pipeline_bias.clone());
+    let belief = &opt.belief;
+    // The IMU's clock against the encoders' (stamps, filter delay), from the yaw rates both
+    // saw; the gyro's stamps are moved onto the encoders' clock when it is off by more than
+    // 1 ms, since a turn that starts or ends inside an interval would otherwise cost heading.
+    let clock = gyro_clock_offset(w, g, bias.bias, belief);
+    let shifted = clock_shifted(g, clock);
+    let g = shifted.as_ref().unwrap_or(g);
+    let applied = x.gyro_scale.filter(|s| s.applied);
+    let s_corr = applied.map_or(0.0, |s| s.scale_error);
+    let len_s = interval_length(w, x.segmentation);
+    let (spans, iv, gaps) = intervals(w, g, x.segmentation, belief, bias.bias, s_corr, len_s);
+    let model = residual_model(g, bias, opt, x.gyro_scale);
+    if iv.is_empty() {
+        warnings.push(warn(
+            Code::GyroMethodUnestimated,
+            format!(
+                "gyro method not estimated: no driving with gyro data between the standstills ({} wheel samples, {} stretch(es) left out for gaps)",
+                w.len(),
+                gaps
+            ),
+        ));
+        return None;
+    }
+    let fit = fit_or_warn(&iv, belief, &model, opt.level, warnings)?;
+    let params = belief.corrected(fit.factors);
+    let ci = |i: &crate::estimate::Interval| [i.lo, i.hi];
+    let how = uncertainty_text(&fit, &model, len_s, x, clock, warnings);
+    let check = residual_check(&fit, &model, bias, belief, clock);
     residual_warnings(&fit, warnings);
     let driving = driving_stats(&iv, &fit, belief, w);
     let mut est = GyroEstimate {
@@ -594,7 +668,7 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         e_d: fit.factors.e_d,
         e_b_ci95: ci(&fit.e_b),
         e_d_ci95: ci(&fit.e_d),
-        e_s_assumed: e_s,
+        e_s_assumed: x.scale.map_or(1.0, |s| s.e_s),
         intervals_used: fit.intervals_used,
         intervals_rejected: fit.intervals_rejected + gaps,
         uncertainty: how,
@@ -605,15 +679,8 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         slip: None,
         driving,
     };
-    let (_, short, _) = intervals(
-        w,
-        g,
-        x.segmentation,
-        belief,
-        bias.bias,
-        s_corr,
-        RATE_INTERVAL_S,
-    );
+    let seg = x.segmentation;
+    let (_, short, _) = intervals(w, g, seg, belief, bias.bias, s_corr, RATE_INTERVAL_S);
     est.slip = slip(&short, &est, belief, &model, opt, warnings);
     Some(est)
 }
@@ -673,44 +740,30 @@ fn residual_warnings(fit: &GyroFit, warnings: &mut Vec<Diagnosis>) {
     }
 }
 
-/// The effective wheelbase by turn rate from short intervals, reported (with a
-/// `multiplier-absorbs-slip` diagnosis) when E_b is far from any geometry error or the
-/// wheelbase depends on the turn rate.
-fn slip(
-    short: &[GyroInterval],
-    est: &GyroEstimate,
-    belief: &WheelParams,
-    model: &ResidualModel,
-    opt: &Options,
-    warnings: &mut Vec<Diagnosis>,
-) -> Option<Slip> {
-    // Equal-count bins over the intervals that turned at all.
+/// Bins of equal count for the turn-rate curve over the short intervals that turned at all:
+/// the edges (rad/s), None with too few such intervals.
+fn turn_rate_edges(short: &[GyroInterval], bins: usize, min_per_bin: usize) -> Option<Vec<f64>> {
     let mut rates: Vec<f64> = short
         .iter()
         .map(|i| i.gyro_rad.abs() / i.duration_s)
         .filter(|r| *r >= MIN_TURN_RATE)
         .collect();
     rates.sort_by(f64::total_cmp);
-    const BINS: usize = 6;
-    const MIN_PER_BIN: usize = 10;
-    if rates.len() < BINS * MIN_PER_BIN {
+    if rates.len() < bins * min_per_bin {
         return None;
     }
     let mut edges = vec![MIN_TURN_RATE];
-    for k in 1..BINS {
-        edges.push(rates[k * rates.len() / BINS]);
+    for k in 1..bins {
+        edges.push(rates[k * rates.len() / bins]);
     }
     edges.push(f64::INFINITY);
     edges.dedup();
-    let curve: RateCurve = gyro::by_turn_rate(
-        short,
-        &est.fit,
-        belief,
-        model,
-        &edges,
-        MIN_PER_BIN,
-        opt.level,
-    )?;
+    Some(edges)
+}
+
+/// Why the slip is reported: E_b far from any geometry error, and a turn-rate dependence
+/// that is significant and large enough to matter.
+fn slip_reasons(curve: &RateCurve, est: &GyroEstimate, belief: &WheelParams) -> Vec<&'static str> {
     let mut reasons = Vec::new();
     if (est.e_b - 1.0).abs() > SLIP_FACTOR {
         reasons.push("far-from-geometry");
@@ -728,9 +781,78 @@ fn slip(
     {
         reasons.push("turn-rate-dependent");
     }
+    reasons
+}
+
+/// The `multiplier-absorbs-slip` diagnosis: the effective wheelbase's range over the turn
+/// rates (`points`), why, and the best single multiplier.
+fn slip_warning(
+    curve: &RateCurve,
+    est: &GyroEstimate,
+    points: &[RatePoint],
+    reasons: &[&str],
+    opt: &Options,
+    best: f64,
+) -> Diagnosis {
+    let sl = curve.slope_m_per_radps;
+    let range = |f: fn(&RatePoint) -> f64| {
+        points
+            .iter()
+            .map(f)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v), b.max(v))
+            })
+    };
+    let (w_lo, w_hi) = range(|p| p.wheelbase_m);
+    let (r_lo, r_hi) = range(|p| p.turn_rate_radps);
+    warn(
+        Code::MultiplierAbsorbsSlip,
+        format!(
+            "the wheels' yaw rate and the gyro's {}: the effective wheelbase is {:.3}-{:.3} m between {:.2} and {:.2} rad/s (nominal {:.3} m; table `slip`); the wheel_separation_multiplier {:.4} is the best single value for the driving recorded and absorbs wheel slip (skid-steer?), so it holds only for a similar mix of turn rates",
+            match reasons {
+                ["far-from-geometry"] => format!("disagree by far more than a geometry error (E_b {:.3})", est.e_b),
+                ["turn-rate-dependent"] => format!("differ by a ratio that depends on the turn rate (slope {:+.3} m per rad/s, p = {:.1e})", sl.estimate, curve.p_value),
+                _ => format!("disagree by far more than a geometry error (E_b {:.3}) and by a ratio that depends on the turn rate (slope {:+.3} m per rad/s, p = {:.1e})", est.e_b, sl.estimate, curve.p_value),
+            },
+            w_lo,
+            w_hi,
+            r_lo,
+            r_hi,
+            opt.geometry.wheelbase_m,
+            best
+        ),
+    )
+}
+
+/// The effective wheelbase by turn rate from short intervals, reported (with a
+/// `multiplier-absorbs-slip` diagnosis) when E_b is far from any geometry error or the
+/// wheelbase depends on the turn rate.
+fn slip(
+    short: &[GyroInterval],
+    est: &GyroEstimate,
+    belief: &WheelParams,
+    model: &ResidualModel,
+    opt: &Options,
+    warnings: &mut Vec<Diagnosis>,
+) -> Option<Slip> {
+    // Equal-count bins over the intervals that turned at all.
+    const BINS: usize = 6;
+    const MIN_PER_BIN: usize = 10;
+    let edges = turn_rate_edges(short, BINS, MIN_PER_BIN)?;
+    let curve: RateCurve = gyro::by_turn_rate(
+        short,
+        &est.fit,
+        belief,
+        model,
+        &edges,
+        MIN_PER_BIN,
+        opt.level,
+    )?;
+    let reasons = slip_reasons(&curve, est, belief);
     if reasons.is_empty() {
         return None;
     }
+    let sl = curve.slope_m_per_radps;
     let (best, _, _) = est.params.multipliers(&opt.geometry);
     let points: Vec<RatePoint> = curve
         .bins
@@ -745,33 +867,7 @@ fn slip(
             intervals: b.intervals,
         })
         .collect();
-    let range = |f: fn(&RatePoint) -> f64| {
-        points
-            .iter()
-            .map(f)
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-                (a.min(v), b.max(v))
-            })
-    };
-    let (w_lo, w_hi) = range(|p| p.wheelbase_m);
-    let (r_lo, r_hi) = range(|p| p.turn_rate_radps);
-    warnings.push(warn(
-        Code::MultiplierAbsorbsSlip,
-        format!(
-            "the wheels' yaw rate and the gyro's {}: the effective wheelbase is {:.3}-{:.3} m between {:.2} and {:.2} rad/s (nominal {:.3} m; table `slip`); the wheel_separation_multiplier {:.4} is the best single value for the driving recorded and absorbs wheel slip (skid-steer?), so it holds only for a similar mix of turn rates",
-            match reasons.as_slice() {
-                ["far-from-geometry"] => format!("disagree by far more than a geometry error (E_b {:.3})", est.e_b),
-                ["turn-rate-dependent"] => format!("differ by a ratio that depends on the turn rate (slope {:+.3} m per rad/s, p = {:.1e})", sl.estimate, curve.p_value),
-                _ => format!("disagree by far more than a geometry error (E_b {:.3}) and by a ratio that depends on the turn rate (slope {:+.3} m per rad/s, p = {:.1e})", est.e_b, sl.estimate, curve.p_value),
-            },
-            w_lo,
-            w_hi,
-            r_lo,
-            r_hi,
-            opt.geometry.wheelbase_m,
-            best
-        ),
-    ));
+    warnings.push(slip_warning(&curve, est, &points, &reasons, opt, best));
     Some(Slip {
         effective_wheelbase_by_turn_rate: points,
         best_multiplier: best,
