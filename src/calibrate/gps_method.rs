@@ -201,22 +201,10 @@ fn input_diagnoses(g: &GpsTrack, warnings: &mut Vec<Diagnosis>) -> bool {
     !g.is_empty()
 }
 
-/// E_s from the GPS; `None` (with a diagnosis saying why) when there is none.
-pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Option<ScaleEstimate> {
-    let g = x.signals.gps.as_ref()?;
-    if !input_diagnoses(g, warnings) {
-        return None;
-    }
-    let w = &x.signals.wheels;
-    if w.len() < 2 {
-        return None;
-    }
-    let what = format!("GPS topic {} ({})", g.topic, g.files);
-    let origin = Geodetic::new(g.lat_deg[0], g.lon_deg[0], g.alt_m[0]);
-    let frame = EnuFrame::new(origin);
-    let t0 = w.t_ns[0];
-    let sigma_var = opt.gps.sigma_m.map(|s| s * s);
-    let fixes: Vec<Fix> = (0..g.len())
+/// The fixes in local east-north coordinates of `frame`, times relative to `t0`; a fix
+/// without a covariance gets the assumed variance `sigma_var` (NaN: none assumed).
+fn local_fixes(g: &GpsTrack, frame: &EnuFrame, t0: i64, sigma_var: Option<f64>) -> Vec<Fix> {
+    (0..g.len())
         .map(|i| {
             let enu = frame.enu(&Geodetic::new(g.lat_deg[i], g.lon_deg[i], g.alt_m[i]));
             let or_assumed = |v: f64| {
@@ -234,7 +222,12 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
                 rel_var_north: or_assumed(g.var_north[i]),
             }
         })
-        .collect();
+        .collect()
+}
+
+/// The gyro for the heading (its track, the standstill bias, the scale error) when there is
+/// one with a bias, and its white-noise density at the median sample period (NaN without).
+fn gyro_for_heading<'a>(x: &Inputs<'a>) -> (Option<(&'a GyroTrack, f64, f64)>, f64) {
     let mut density = f64::NAN;
     let gyro = x.signals.gyro.as_ref().and_then(|gt| {
         let windows = super::measure::bias_windows(&x.segmentation.still_parts());
@@ -253,6 +246,77 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
                 .sqrt();
         Some((gt, b.bias, x.gyro_scale_error))
     });
+    (gyro, density)
+}
+
+/// The GPS fit, or a diagnosis (about `what`) saying why not and what to check.
+fn fit_or_warn(
+    dr: &DeadReckoning,
+    fixes: &[Fix],
+    o: &gps::Options,
+    what: &str,
+    warnings: &mut Vec<Diagnosis>,
+) -> Option<gps::GpsFit> {
+    match gps::fit(dr, fixes, o) {
+        Ok(f) => Some(f),
+        Err(e) => {
+            let (code, todo) = match &e {
+                GpsError::TooShort(_) => (Code::GpsTooShort, "record at least a few minutes (better 20-30) of driving outdoors with a GPS fix, with straight stretches of tens of metres"),
+                GpsError::Static { .. } => (Code::GpsStatic, "the receiver may be frozen (a driver repeating its last fix), or the GPS is not on this robot; check the topic with odocal export"),
+                GpsError::Degenerate(_) => (Code::GpsMismatch, "check [robot] wheel_diameter_m and the encoder unit, and that the GPS is on this robot"),
+                GpsError::InvalidInput(_) => (Code::GpsUnestimated, "check the wheel and GPS stamps"),
+            };
+            warnings.push(warn(code, format!("{what}: no E_s from GPS: {e}; {todo}")));
+            None
+        }
+    }
+}
+
+/// What the fit used and found, for `scale.gps`.
+fn gps_detail(
+    g: &GpsTrack,
+    fit: &gps::GpsFit,
+    heading_source: &'static str,
+    knot_s: f64,
+    lever_arm_m: [f64; 2],
+    origin: &Geodetic,
+) -> GpsDetail {
+    GpsDetail {
+        topic: g.topic.clone(),
+        messages: g.messages,
+        fixes_used: fit.fixes_used,
+        dropped_no_fix: g.no_fix,
+        dropped_non_finite: g.non_finite,
+        rejected_outliers: fit.fixes_rejected,
+        span_s: fit.span_s,
+        travel_m: fit.travel_m,
+        heading_source,
+        heading_knot_s: knot_s,
+        heading_drift_radps: fit.heading_drift_radps,
+        noise: fit.noise,
+        residual_rms_m: fit.residual_rms_m,
+        beyond_1_96: fit.beyond_1_96,
+        lever_arm_m,
+        origin: [origin.lat_deg, origin.lon_deg, origin.alt_m],
+    }
+}
+
+/// E_s from the GPS; `None` (with a diagnosis saying why) when there is none.
+pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Option<ScaleEstimate> {
+    let g = x.signals.gps.as_ref()?;
+    if !input_diagnoses(g, warnings) {
+        return None;
+    }
+    let w = &x.signals.wheels;
+    if w.len() < 2 {
+        return None;
+    }
+    let what = format!("GPS topic {} ({})", g.topic, g.files);
+    let origin = Geodetic::new(g.lat_deg[0], g.lon_deg[0], g.alt_m[0]);
+    let frame = EnuFrame::new(origin);
+    let t0 = w.t_ns[0];
+    let fixes = local_fixes(g, &frame, t0, opt.gps.sigma_m.map(|s| s * s));
+    let (gyro, density) = gyro_for_heading(x);
     let heading_source = if gyro.is_some() { "gyro" } else { "wheels" };
     let dr = dead_reckoning(w, gyro, opt, t0);
     let knot_s = opt.gps.heading_knot_s.unwrap_or(if gyro.is_some() {
@@ -268,19 +332,7 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
             .then_some(RW_ALLOWANCE * density),
         ..gps::Options::default()
     };
-    let fit = match gps::fit(&dr, &fixes, &o) {
-        Ok(f) => f,
-        Err(e) => {
-            let (code, todo) = match &e {
-                GpsError::TooShort(_) => (Code::GpsTooShort, "record at least a few minutes (better 20-30) of driving outdoors with a GPS fix, with straight stretches of tens of metres"),
-                GpsError::Static { .. } => (Code::GpsStatic, "the receiver may be frozen (a driver repeating its last fix), or the GPS is not on this robot; check the topic with odocal export"),
-                GpsError::Degenerate(_) => (Code::GpsMismatch, "check [robot] wheel_diameter_m and the encoder unit, and that the GPS is on this robot"),
-                GpsError::InvalidInput(_) => (Code::GpsUnestimated, "check the wheel and GPS stamps"),
-            };
-            warnings.push(warn(code, format!("{what}: no E_s from GPS: {e}; {todo}")));
-            return None;
-        }
-    };
+    let fit = fit_or_warn(&dr, &fixes, &o, &what, warnings)?;
     let e = fit.e_s;
     if !(e.estimate > PLAUSIBLE_E_S.0 && e.estimate < PLAUSIBLE_E_S.1 && e.sd.is_finite()) {
         warnings.push(warn(
@@ -304,23 +356,6 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         legs_used: 0,
         residual_drift_rad_per_m: None,
         uncertainty,
-        gps: Some(GpsDetail {
-            topic: g.topic.clone(),
-            messages: g.messages,
-            fixes_used: fit.fixes_used,
-            dropped_no_fix: g.no_fix,
-            dropped_non_finite: g.non_finite,
-            rejected_outliers: fit.fixes_rejected,
-            span_s: fit.span_s,
-            travel_m: fit.travel_m,
-            heading_source,
-            heading_knot_s: knot_s,
-            heading_drift_radps: fit.heading_drift_radps,
-            noise: fit.noise,
-            residual_rms_m: fit.residual_rms_m,
-            beyond_1_96: fit.beyond_1_96,
-            lever_arm_m: opt.gps.lever_arm_m,
-            origin: [origin.lat_deg, origin.lon_deg, origin.alt_m],
-        }),
+        gps: Some(gps_detail(g, &fit, heading_source, knot_s, opt.gps.lever_arm_m, &origin)),
     })
 }
