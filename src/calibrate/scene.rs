@@ -278,45 +278,106 @@ pub fn build(c: &Calibration, s: &Signals, belief: &WheelParams, recording: &str
     build_with(c, s, belief, &methods(c, belief), recording)
 }
 
-/// Builds the scene replaying the given parameter sets.
-pub fn build_with(
+/// The gyro method's effective wheelbase by turn rate, when it reported one.
+fn slip_curve(c: &Calibration, belief: &WheelParams) -> Option<crate::output::SlipCurve> {
+    c.gyro.as_ref().and_then(|g| g.slip.as_ref()).map(|sl| {
+        let pts = &sl.effective_wheelbase_by_turn_rate;
+        crate::output::SlipCurve {
+            turn_rate_radps: pts.iter().map(|p| p.turn_rate_radps).collect(),
+            wheelbase_m: pts.iter().map(|p| p.wheelbase_m).collect(),
+            ci95: pts.iter().map(|p| p.ci95).collect(),
+            nominal_m: belief.wheelbase,
+            best_m: g_best(c, belief),
+        }
+    })
+}
+
+/// The trajectories: ground truth, the moving reference, each parameter set's replay, and
+/// the odometry before and after on the trajectory method's reference.
+fn trajectories(
     c: &Calibration,
     s: &Signals,
     belief: &WheelParams,
     ms: &[(&'static str, WheelParams)],
-    recording: &str,
-) -> Scene {
-    let mut scene = Scene {
-        recording: recording.to_string(),
-        slip: c.gyro.as_ref().and_then(|g| g.slip.as_ref()).map(|sl| {
-            let pts = &sl.effective_wheelbase_by_turn_rate;
-            crate::output::SlipCurve {
-                turn_rate_radps: pts.iter().map(|p| p.turn_rate_radps).collect(),
-                wheelbase_m: pts.iter().map(|p| p.wheelbase_m).collect(),
-                ci95: pts.iter().map(|p| p.ci95).collect(),
-                nominal_m: belief.wheelbase,
-                best_m: g_best(c, belief),
-            }
-        }),
-        ..Default::default()
-    };
+) -> Vec<Trajectory> {
+    let mut out = Vec::new();
     if let Some(t) = truth_trajectory(c, s) {
-        scene.trajectories.push(t);
+        out.push(t);
     }
     if let Some(t) = reference_trajectory(s) {
-        scene.trajectories.push(t);
+        out.push(t);
     }
     for (name, p) in ms {
-        scene.trajectories.push(method_trajectory(c, s, name, p));
+        out.push(method_trajectory(c, s, name, p));
     }
     if let Some(t) = &c.trajectory {
         for (name, p) in [(ODOMETRY_BEFORE, *belief), (ODOMETRY_AFTER, t.wheels())] {
             if let Some(tr) = odometry_on_reference(s, t, name, &p) {
-                scene.trajectories.push(tr);
+                out.push(tr);
             }
         }
-        scene.trajectory_residuals = Some(trajectory_residuals(t));
     }
+    out
+}
+
+/// Eq. 9's covariance of a run's end position with the wheel parameters `p`, rotated from
+/// the start frame (heading `theta`) into the world frame.
+fn run_covariance(
+    k: &super::methods::legs::Nonsystematic,
+    s: &Signals,
+    p: &WheelParams,
+    m: &super::measure::RunMeasure,
+    theta: f64,
+) -> [[f64; 2]; 2] {
+    let (a_r, a_l) = sensitivity_along(&s.wheels, p, m.i0, m.i1);
+    let p = a_r * k.k_r + a_l * k.k_l;
+    let (sn, cs) = theta.sin_cos();
+    let (xx, xy, yy) = (p[(0, 0)], p[(0, 1)], p[(1, 1)]);
+    // Rotate the start-frame covariance into the world frame.
+    let wxx = cs * cs * xx - 2.0 * sn * cs * xy + sn * sn * yy;
+    let wyy = sn * sn * xx + 2.0 * sn * cs * xy + cs * cs * yy;
+    let wxy = sn * cs * (xx - yy) + (cs * cs - sn * sn) * xy;
+    [[wxx, wxy], [wxy, wyy]]
+}
+
+/// The span of leg `li` of run `ri`, labelled with its kind and size.
+fn leg_span(ri: usize, li: usize, l: &crate::segment::Leg) -> LegSpan {
+    use crate::segment::LegKind;
+    let label = match l.kind {
+        LegKind::Straight => format!("run {ri} leg {li}: straight {:.2} m", l.length_m),
+        LegKind::SpotTurn => {
+            format!("run {ri} leg {li}: turn {:.0}°", l.turn_rad.to_degrees())
+        }
+        LegKind::Other => format!(
+            "run {ri} leg {li}: other {:.2} m, {:.0}°",
+            l.length_m,
+            l.turn_rad.to_degrees()
+        ),
+    };
+    LegSpan {
+        run: ri,
+        index: li,
+        kind: match l.kind {
+            LegKind::Straight => "straight",
+            LegKind::SpotTurn => "spot_turn",
+            LegKind::Other => "other",
+        }
+        .into(),
+        start_ns: l.start_ns,
+        end_ns: l.end_ns,
+        label,
+    }
+}
+
+/// Run markers (each parameter set's end against the truth, eq. 9's ellipse), leg spans and
+/// the back-and-forth errors of every run.
+fn add_runs(
+    scene: &mut Scene,
+    c: &Calibration,
+    s: &Signals,
+    belief: &WheelParams,
+    ms: &[(&'static str, WheelParams)],
+) {
     let cov_params = c.heading.as_ref().map(|h| h.params).unwrap_or(*belief);
     let mut ordinal = std::collections::HashMap::new();
     for (ri, (r, m)) in c.segmentation.runs.iter().zip(&c.measures).enumerate() {
@@ -335,17 +396,10 @@ pub fn build_with(
                 }
             })
             .collect();
-        let covariance_xy = c.nonsystematic.as_ref().map(|k| {
-            let (a_r, a_l) = sensitivity_along(&s.wheels, &cov_params, m.i0, m.i1);
-            let p = a_r * k.k_r + a_l * k.k_l;
-            let (sn, cs) = start.theta.sin_cos();
-            let (xx, xy, yy) = (p[(0, 0)], p[(0, 1)], p[(1, 1)]);
-            // Rotate the start-frame covariance into the world frame.
-            let wxx = cs * cs * xx - 2.0 * sn * cs * xy + sn * sn * yy;
-            let wyy = sn * sn * xx + 2.0 * sn * cs * xy + cs * cs * yy;
-            let wxy = sn * cs * (xx - yy) + (cs * cs - sn * sn) * xy;
-            [[wxx, wxy], [wxy, wyy]]
-        });
+        let covariance_xy = c
+            .nonsystematic
+            .as_ref()
+            .map(|k| run_covariance(k, s, &cov_params, m, start.theta));
         scene.runs.push(RunMarker {
             id: ri,
             kind: r.kind.label().into(),
@@ -358,31 +412,7 @@ pub fn build_with(
             covariance_xy,
         });
         for (li, l) in r.legs.iter().enumerate() {
-            use crate::segment::LegKind;
-            let label = match l.kind {
-                LegKind::Straight => format!("run {ri} leg {li}: straight {:.2} m", l.length_m),
-                LegKind::SpotTurn => {
-                    format!("run {ri} leg {li}: turn {:.0}°", l.turn_rad.to_degrees())
-                }
-                LegKind::Other => format!(
-                    "run {ri} leg {li}: other {:.2} m, {:.0}°",
-                    l.length_m,
-                    l.turn_rad.to_degrees()
-                ),
-            };
-            scene.legs.push(LegSpan {
-                run: ri,
-                index: li,
-                kind: match l.kind {
-                    LegKind::Straight => "straight",
-                    LegKind::SpotTurn => "spot_turn",
-                    LegKind::Other => "other",
-                }
-                .into(),
-                start_ns: l.start_ns,
-                end_ns: l.end_ns,
-                label,
-            });
+            scene.legs.push(leg_span(ri, li, l));
         }
         if r.kind == crate::segment::RunKind::BackAndForth {
             if let Some(e) = m.error() {
@@ -390,6 +420,26 @@ pub fn build_with(
             }
         }
     }
+}
+
+/// Builds the scene replaying the given parameter sets.
+pub fn build_with(
+    c: &Calibration,
+    s: &Signals,
+    belief: &WheelParams,
+    ms: &[(&'static str, WheelParams)],
+    recording: &str,
+) -> Scene {
+    let mut scene = Scene {
+        recording: recording.to_string(),
+        slip: slip_curve(c, belief),
+        trajectories: trajectories(c, s, belief, ms),
+        ..Default::default()
+    };
+    if let Some(t) = &c.trajectory {
+        scene.trajectory_residuals = Some(trajectory_residuals(t));
+    }
+    add_runs(&mut scene, c, s, belief, ms);
     stops_and_hand_moves(&mut scene, c, s);
     scene.series = series(c, s, belief);
     let t0 = s.wheels.t_ns.first().copied().unwrap_or(0);
