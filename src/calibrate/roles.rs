@@ -207,111 +207,123 @@ fn truth_paths(msgtype: &str) -> Option<(&'static str, &'static str, &'static st
     }
 }
 
+/// The ground truth: configured, else the one pose topic named like ground truth (several:
+/// an error asking to choose).
+fn ground_truth_role(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Option<TruthRole>> {
+    if let Some(c) = &cfg.ground_truth {
+        return Ok(Some(configured_pose("ground_truth", c, topics)?));
+    }
+    let cands: Vec<&TopicInfo> = topics
+        .iter()
+        .filter(|t| truth_paths(&t.msgtype).is_some() && is_truth_name(&t.name))
+        .collect();
+    match cands.as_slice() {
+        [] => Ok(None),
+        [t] => {
+            let (x, y, yaw) = truth_paths(&t.msgtype).unwrap();
+            Ok(Some(TruthRole {
+                topic: t.name.clone(),
+                x: x.into(),
+                y: y.into(),
+                yaw: yaw.into(),
+                yaw_unit: AngleUnit::Rad,
+                position_scale: 1.0,
+                reason: format!(
+                    "{} on a topic named like ground truth",
+                    short_type(&t.msgtype)
+                ),
+            }))
+        }
+        many => Err(ambiguous(
+            "ground truth",
+            many,
+            &format!("  [ground_truth]\n  topic = \"{}\"", many[0].name),
+        )),
+    }
+}
+
+/// The gyro: the configured topic, else the only `sensor_msgs/Imu` topic (several: an error
+/// asking to choose).
+fn gyro_of(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Option<GyroRole>> {
+    if let Some((c, topic)) = cfg
+        .gyro
+        .as_ref()
+        .and_then(|c| c.topic.as_ref().map(|t| (c, t)))
+    {
+        let t = topics
+            .iter()
+            .find(|t| t.name == *topic)
+            .ok_or_else(|| missing_topic("gyro", topic, topics))?;
+        return Ok(Some(gyro_role(t, c.rate.as_deref(), "config [gyro]".into())));
+    }
+    let cands: Vec<&TopicInfo> = topics
+        .iter()
+        .filter(|t| short_type(&t.msgtype) == "sensor_msgs/Imu")
+        .collect();
+    match cands.as_slice() {
+        [] => Ok(None),
+        [t] => Ok(Some(gyro_role(
+            t,
+            cfg.gyro.as_ref().and_then(|c| c.rate.as_deref()),
+            "the only sensor_msgs/Imu topic".into(),
+        ))),
+        many => Err(ambiguous(
+            "gyro",
+            many,
+            &format!("  [gyro]\n  topic = \"{}\"", many[0].name),
+        )),
+    }
+}
+
+/// The configured encoder: its topic, and the wheels' field paths as given or from the
+/// joint names.
+fn configured_encoder(
+    c: &super::config::EncoderConfig,
+    topics: &[TopicInfo],
+) -> anyhow::Result<EncoderRole> {
+    let t = topics
+        .iter()
+        .find(|t| t.name == c.topic)
+        .ok_or_else(|| missing_topic("encoder", &c.topic, topics))?;
+    let (left, right) = match (&c.left, &c.right) {
+        (Some(l), Some(r)) => (l.clone(), r.clone()),
+        _ if c.unit == EncoderUnit::Odometry => (String::new(), String::new()),
+        _ => {
+            let joints = t.joint_names.as_deref().and_then(wheel_joints).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "[encoder] topic {}: give `left` and `right` field paths (e.g. left = \"position[name=left_wheel_joint]\")",
+                    t.name
+                )
+            })?;
+            (
+                format!("position[name={}]", joints.0),
+                format!("position[name={}]", joints.1),
+            )
+        }
+    };
+    Ok(EncoderRole {
+        topic: t.name.clone(),
+        left,
+        right,
+        unit: c.unit,
+        counter_bits: c.counter_bits,
+        reason: "config [encoder]".into(),
+    })
+}
+
 /// Assigns roles. Config sections win; missing ones are filled automatically where exactly
 /// one candidate fits.
 pub fn assign(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Roles> {
-    let find = |name: &str| topics.iter().find(|t| t.name == name);
     // Ground truth first: its topics are excluded from the encoder's odometry fallback.
     let reference = match &cfg.reference {
         Some(c) => Some(configured_pose("reference", &c.as_truth(), topics)?),
         None => None,
     };
-    let ground_truth = match &cfg.ground_truth {
-        Some(c) => Some(configured_pose("ground_truth", c, topics)?),
-        None => {
-            let cands: Vec<&TopicInfo> = topics
-                .iter()
-                .filter(|t| truth_paths(&t.msgtype).is_some() && is_truth_name(&t.name))
-                .collect();
-            match cands.as_slice() {
-                [] => None,
-                [t] => {
-                    let (x, y, yaw) = truth_paths(&t.msgtype).unwrap();
-                    Some(TruthRole {
-                        topic: t.name.clone(),
-                        x: x.into(),
-                        y: y.into(),
-                        yaw: yaw.into(),
-                        yaw_unit: AngleUnit::Rad,
-                        position_scale: 1.0,
-                        reason: format!(
-                            "{} on a topic named like ground truth",
-                            short_type(&t.msgtype)
-                        ),
-                    })
-                }
-                many => {
-                    return Err(ambiguous(
-                        "ground truth",
-                        many,
-                        &format!("  [ground_truth]\n  topic = \"{}\"", many[0].name),
-                    ))
-                }
-            }
-        }
-    };
+    let ground_truth = ground_truth_role(topics, cfg)?;
     let truth_topic = ground_truth.as_ref().map(|r| r.topic.clone());
-
-    let gyro = match cfg
-        .gyro
-        .as_ref()
-        .and_then(|c| c.topic.as_ref().map(|t| (c, t)))
-    {
-        Some((c, topic)) => {
-            let t = find(topic).ok_or_else(|| missing_topic("gyro", topic, topics))?;
-            Some(gyro_role(t, c.rate.as_deref(), "config [gyro]".into()))
-        }
-        None => {
-            let cands: Vec<&TopicInfo> = topics
-                .iter()
-                .filter(|t| short_type(&t.msgtype) == "sensor_msgs/Imu")
-                .collect();
-            match cands.as_slice() {
-                [] => None,
-                [t] => Some(gyro_role(
-                    t,
-                    cfg.gyro.as_ref().and_then(|c| c.rate.as_deref()),
-                    "the only sensor_msgs/Imu topic".into(),
-                )),
-                many => {
-                    return Err(ambiguous(
-                        "gyro",
-                        many,
-                        &format!("  [gyro]\n  topic = \"{}\"", many[0].name),
-                    ))
-                }
-            }
-        }
-    };
-
+    let gyro = gyro_of(topics, cfg)?;
     let encoder = match &cfg.encoder {
-        Some(c) => {
-            let t = find(&c.topic).ok_or_else(|| missing_topic("encoder", &c.topic, topics))?;
-            let (left, right) = match (&c.left, &c.right) {
-                (Some(l), Some(r)) => (l.clone(), r.clone()),
-                _ if c.unit == EncoderUnit::Odometry => (String::new(), String::new()),
-                _ => {
-                    let joints = t.joint_names.as_deref().and_then(wheel_joints).ok_or_else(|| {
-                        anyhow::anyhow!(
-                            "[encoder] topic {}: give `left` and `right` field paths (e.g. left = \"position[name=left_wheel_joint]\")",
-                            t.name
-                        )
-                    })?;
-                    (
-                        format!("position[name={}]", joints.0),
-                        format!("position[name={}]", joints.1),
-                    )
-                }
-            };
-            Some(EncoderRole {
-                topic: t.name.clone(),
-                left,
-                right,
-                unit: c.unit,
-                counter_bits: c.counter_bits,
-                reason: "config [encoder]".into(),
-            })
-        }
+        Some(c) => Some(configured_encoder(c, topics)?),
         None => auto_encoder(topics, truth_topic.as_deref())?,
     };
     let gps = gps_role(topics, cfg)?;
