@@ -177,6 +177,77 @@ pub fn load_all_in(
     })
 }
 
+/// A note when some but not all of the recordings lack a role (`has` says whether a
+/// recording's signals have it).
+fn lacks(parts: &[Loaded], role: &str, has: &dyn Fn(&Signals) -> bool) -> Option<Diagnosis> {
+    let missing: Vec<&str> = parts
+        .iter()
+        .filter(|p| !has(&p.signals))
+        .flat_map(|p| p.names.iter().map(String::as_str))
+        .collect();
+    (!missing.is_empty() && missing.len() < parts.iter().map(|p| p.names.len()).sum::<usize>())
+        .then(|| {
+            warn(
+                Code::RoleMissingInRecording,
+                format!(
+                    "no {role} in {}: its runs are analysed without one (the other recordings' {role} data is kept)",
+                    missing.join(", ")
+                ),
+            )
+        })
+}
+
+/// Appends the signals `p`, `shift` ns later, to `out`: the wheels continued from their last
+/// angles, the gyro and the ground truth added (or taken), the reference only when both
+/// have one. (The GPS is left to the caller.)
+fn append_signals(out: &mut Signals, p: Signals, shift: i64) {
+    let w = &mut out.wheels;
+    let (l0, r0) = (
+        w.left_rad.last().copied().unwrap_or(0.0),
+        w.right_rad.last().copied().unwrap_or(0.0),
+    );
+    let pw = &p.wheels;
+    let (pl, pr) = (
+        pw.left_rad.first().copied().unwrap_or(0.0),
+        pw.right_rad.first().copied().unwrap_or(0.0),
+    );
+    w.t_ns.extend(pw.t_ns.iter().map(|t| t + shift));
+    w.left_rad.extend(pw.left_rad.iter().map(|v| v - pl + l0));
+    w.right_rad.extend(pw.right_rad.iter().map(|v| v - pr + r0));
+    if let Some(mut pg) = p.gyro {
+        pg.t_ns.iter_mut().for_each(|t| *t += shift);
+        match &mut out.gyro {
+            Some(g) => {
+                g.t_ns.extend(pg.t_ns);
+                g.rate.extend(pg.rate);
+            }
+            g @ None => *g = Some(pg),
+        }
+    }
+    if let Some(mut pt) = p.truth {
+        pt.t_ns.iter_mut().for_each(|t| *t += shift);
+        match &mut out.truth {
+            Some(t) => {
+                t.t_ns.extend(pt.t_ns);
+                t.x.extend(pt.x);
+                t.y.extend(pt.y);
+                t.yaw.extend(pt.yaw);
+            }
+            t @ None => *t = Some(pt),
+        }
+    }
+    match (&mut out.reference, p.reference) {
+        (Some(t), Some(pt)) => {
+            t.t_ns.extend(pt.t_ns.iter().map(|v| v + shift));
+            t.x.extend(pt.x);
+            t.y.extend(pt.y);
+            t.yaw.extend(pt.yaw);
+        }
+        (t @ None, Some(_)) => *t = None,
+        _ => {}
+    }
+}
+
 /// Pools several recordings into one signal set: each later recording is shifted in time to
 /// start 60 s after the previous one ends (a long stop, so no run spans two files) and its
 /// wheel angles continue from the previous end. Runs are analysed relative to their own
@@ -187,26 +258,6 @@ pub fn load_all_in(
 /// method then falls back to the ground-truth heading, position-based estimates leave those
 /// runs out), and a `role-missing-in-recording` diagnosis says which recording lacks what.
 pub fn pool(mut parts: Vec<Loaded>) -> Loaded {
-    let lacks = |parts: &[Loaded],
-                 role: &str,
-                 has: &dyn Fn(&Signals) -> bool|
-     -> Option<Diagnosis> {
-        let missing: Vec<&str> = parts
-            .iter()
-            .filter(|p| !has(&p.signals))
-            .flat_map(|p| p.names.iter().map(String::as_str))
-            .collect();
-        (!missing.is_empty() && missing.len() < parts.iter().map(|p| p.names.len()).sum::<usize>())
-            .then(|| {
-                warn(
-                    Code::RoleMissingInRecording,
-                    format!(
-                        "no {role} in {}: its runs are analysed without one (the other recordings' {role} data is kept)",
-                        missing.join(", ")
-                    ),
-                )
-            })
-    };
     let role_notes: Vec<Diagnosis> = [
         lacks(&parts, "gyro", &|s| s.gyro.is_some()),
         lacks(&parts, "ground truth", &|s| s.truth.is_some()),
@@ -220,57 +271,13 @@ pub fn pool(mut parts: Vec<Loaded>) -> Loaded {
         let end = last_time(&out.signals);
         let start = first_time(&p.signals);
         let shift = end + 60_000_000_000 - start;
-        let w = &mut out.signals.wheels;
-        let (l0, r0) = (
-            w.left_rad.last().copied().unwrap_or(0.0),
-            w.right_rad.last().copied().unwrap_or(0.0),
-        );
-        let pw = &p.signals.wheels;
-        let (pl, pr) = (
-            pw.left_rad.first().copied().unwrap_or(0.0),
-            pw.right_rad.first().copied().unwrap_or(0.0),
-        );
-        w.t_ns.extend(pw.t_ns.iter().map(|t| t + shift));
-        w.left_rad.extend(pw.left_rad.iter().map(|v| v - pl + l0));
-        w.right_rad.extend(pw.right_rad.iter().map(|v| v - pr + r0));
-        if let Some(mut pg) = p.signals.gyro {
-            pg.t_ns.iter_mut().for_each(|t| *t += shift);
-            match &mut out.signals.gyro {
-                Some(g) => {
-                    g.t_ns.extend(pg.t_ns);
-                    g.rate.extend(pg.rate);
-                }
-                g @ None => *g = Some(pg),
-            }
-        }
-        if let Some(mut pt) = p.signals.truth {
-            pt.t_ns.iter_mut().for_each(|t| *t += shift);
-            match &mut out.signals.truth {
-                Some(t) => {
-                    t.t_ns.extend(pt.t_ns);
-                    t.x.extend(pt.x);
-                    t.y.extend(pt.y);
-                    t.yaw.extend(pt.yaw);
-                }
-                t @ None => *t = Some(pt),
-            }
-        }
         // GPS tracks of different recordings are not one track (the robot may have been
         // carried between them, and each has its own first fix): not pooled.
         if p.signals.gps.is_some() || out.signals.gps.is_some() {
             gps_dropped = true;
             out.signals.gps = None;
         }
-        match (&mut out.signals.reference, p.signals.reference) {
-            (Some(t), Some(pt)) => {
-                t.t_ns.extend(pt.t_ns.iter().map(|v| v + shift));
-                t.x.extend(pt.x);
-                t.y.extend(pt.y);
-                t.yaw.extend(pt.yaw);
-            }
-            (t @ None, Some(_)) => *t = None,
-            _ => {}
-        }
+        append_signals(&mut out.signals, p.signals, shift);
         out.names.extend(p.names);
         out.grouping.extend(p.grouping);
         out.clock_offsets.extend(p.clock_offsets);
