@@ -26,11 +26,8 @@ pub struct ResultsArgs {
     pub robot_id_from: Option<String>,
 }
 
-pub fn run(a: &super::calibrate::Args) -> Result<Outcome> {
-    let r = &a.fleet;
-    let Some(file) = &r.results else {
-        anyhow::bail!("internal: results::run without --results");
-    };
+/// Refuses option combinations `--results` cannot make rows with, and no recordings.
+fn check_args(a: &super::calibrate::Args) -> Result<()> {
     if !a.input.each {
         anyhow::bail!("--results writes one row per recording: add --each");
     }
@@ -42,6 +39,12 @@ pub fn run(a: &super::calibrate::Args) -> Result<Outcome> {
     if a.input.rec.is_empty() {
         anyhow::bail!("no recording given (REC...)");
     }
+    Ok(())
+}
+
+/// Refuses a results file this build cannot write (Parquet without it) or an existing file
+/// that is not a results table, before calibrating anything.
+fn check_file(file: &std::path::Path) -> Result<()> {
     let format = Format::of(file).map_err(anyhow::Error::msg)?;
     if format == Format::Parquet {
         // Fails before any work in a build without Parquet, with what to do instead.
@@ -56,6 +59,39 @@ pub fn run(a: &super::calibrate::Args) -> Result<Outcome> {
             )
         })?;
     }
+    Ok(())
+}
+
+/// The progress line of row `i` (from 0) of `n`: ok with the heading E_d, or why not.
+fn progress_line(i: usize, n: usize, row: &results::Row) -> String {
+    let what = if row.status == STATUS_OK {
+        let e_d = row
+            .heading_e_d
+            .map_or(String::from("-"), |v| format!("{v:.5}"));
+        format!("ok, heading E_d {e_d}")
+    } else {
+        format!("{} [{}]: {}", row.status, row.diagnoses, row.error)
+    };
+    format!(
+        "[{}/{n}] {} (robot {}, {}): {what}",
+        i + 1,
+        row.path,
+        if row.robot_id.is_empty() {
+            "-"
+        } else {
+            &row.robot_id
+        },
+        if row.date.is_empty() { "-" } else { &row.date }
+    )
+}
+
+pub fn run(a: &super::calibrate::Args) -> Result<Outcome> {
+    let r = &a.fleet;
+    let Some(file) = &r.results else {
+        anyhow::bail!("internal: results::run without --results");
+    };
+    check_args(a)?;
+    check_file(file)?;
     let cfg = a.input.config()?;
     let opts = RowOptions {
         robot_id: r.robot_id.clone(),
@@ -79,25 +115,7 @@ pub fn run(a: &super::calibrate::Args) -> Result<Outcome> {
         let rec = results::calibrate_recording(p, &name, None, &cfg, &opts);
         let row = rec.row;
         if !a.json {
-            let what = if row.status == STATUS_OK {
-                let e_d = row
-                    .heading_e_d
-                    .map_or(String::from("-"), |v| format!("{v:.5}"));
-                format!("ok, heading E_d {e_d}")
-            } else {
-                format!("{} [{}]: {}", row.status, row.diagnoses, row.error)
-            };
-            outln!(
-                "[{}/{n}] {} (robot {}, {}): {what}",
-                i + 1,
-                row.path,
-                if row.robot_id.is_empty() {
-                    "-"
-                } else {
-                    &row.robot_id
-                },
-                if row.date.is_empty() { "-" } else { &row.date }
-            );
+            outln!("{}", progress_line(i, n, &row));
         }
         rows.push(row);
     }
