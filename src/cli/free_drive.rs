@@ -160,54 +160,70 @@ impl FreeDriveArgs {
         };
         s.e_s = a.e_s;
         if self.outdoor {
-            s.max_speed_mps = 1.5;
-            s.min_speed_frac = 0.3;
-            s.max_turn_radps = 0.1;
-            s.mean_segment_s = 15.0;
-            s.stop_prob = 0.05;
-            s.spot_turn_prob = 0.05;
+            outdoor(&mut s);
         }
         if self.gps {
-            use crate::sim::free_drive::{GpsFault, GpsSpec};
-            s.gps = Some(GpsSpec {
-                rate_hz: self.gps_rate,
-                white_sd_m: self.gps_white_sd,
-                markov_sd_m: self.gps_markov_sd,
-                markov_tau_s: self.gps_markov_tau_s,
-                antenna_m: [self.gps_antenna_x, self.gps_antenna_y],
-                dropout_prob: self.gps_dropout,
-                origin: [
-                    self.gps_origin.first().copied().unwrap_or(f64::NAN),
-                    self.gps_origin.get(1).copied().unwrap_or(f64::NAN),
-                    self.gps_origin.get(2).copied().unwrap_or(f64::NAN),
-                ],
-                covariance: !self.gps_no_covariance,
-                fault: match self.gps_fault.as_str() {
-                    "no-fix" => GpsFault::NoFix,
-                    "nan" => GpsFault::NanEvery(10),
-                    "frozen" => GpsFault::Frozen,
-                    _ => GpsFault::None,
-                },
-            });
+            s.gps = Some(self.gps_spec());
         }
         s.geometry.wheel_diameter_m = a.more.wheel_diameter;
         s.geometry.wheelbase_m = a.more.wheelbase;
         s.geometry.ticks_per_rev = a.more.ticks_per_rev;
         if a.noise_free {
-            s.noise = NoiseConstants::ZERO;
-            s.sensor_pos_sd_m = 0.0;
-            s.sensor_heading_sd_rad = 0.0;
-            if let Some(g) = &mut s.gyro {
-                g.noise_density = 0.0;
-                g.bias_radps = 0.0;
-            }
-            if let Some(g) = &mut s.gps {
-                g.white_sd_m = 0.0;
-                g.markov_sd_m = 0.0;
-                g.dropout_prob = 0.0;
-            }
+            noise_free(&mut s);
         }
         s
+    }
+
+    /// The GPS receiver these arguments describe.
+    fn gps_spec(&self) -> crate::sim::free_drive::GpsSpec {
+        use crate::sim::free_drive::{GpsFault, GpsSpec};
+        GpsSpec {
+            rate_hz: self.gps_rate,
+            white_sd_m: self.gps_white_sd,
+            markov_sd_m: self.gps_markov_sd,
+            markov_tau_s: self.gps_markov_tau_s,
+            antenna_m: [self.gps_antenna_x, self.gps_antenna_y],
+            dropout_prob: self.gps_dropout,
+            origin: [
+                self.gps_origin.first().copied().unwrap_or(f64::NAN),
+                self.gps_origin.get(1).copied().unwrap_or(f64::NAN),
+                self.gps_origin.get(2).copied().unwrap_or(f64::NAN),
+            ],
+            covariance: !self.gps_no_covariance,
+            fault: match self.gps_fault.as_str() {
+                "no-fix" => GpsFault::NoFix,
+                "nan" => GpsFault::NanEvery(10),
+                "frozen" => GpsFault::Frozen,
+                _ => GpsFault::None,
+            },
+        }
+    }
+}
+
+/// Outdoor driving, as the GPS study drives: forward at 0.45-1.5 m/s, turns ≤ 0.1 rad/s,
+/// targets every 15 s, few stops.
+fn outdoor(s: &mut FreeDriveSpec) {
+    s.max_speed_mps = 1.5;
+    s.min_speed_frac = 0.3;
+    s.max_turn_radps = 0.1;
+    s.mean_segment_s = 15.0;
+    s.stop_prob = 0.05;
+    s.spot_turn_prob = 0.05;
+}
+
+/// Every random effect off: floor, sensor, gyro noise and bias, GPS noise and dropouts.
+fn noise_free(s: &mut FreeDriveSpec) {
+    s.noise = NoiseConstants::ZERO;
+    s.sensor_pos_sd_m = 0.0;
+    s.sensor_heading_sd_rad = 0.0;
+    if let Some(g) = &mut s.gyro {
+        g.noise_density = 0.0;
+        g.bias_radps = 0.0;
+    }
+    if let Some(g) = &mut s.gps {
+        g.white_sd_m = 0.0;
+        g.markov_sd_m = 0.0;
+        g.dropout_prob = 0.0;
     }
 }
 
