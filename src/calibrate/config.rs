@@ -333,38 +333,10 @@ impl Config {
             .validate()
             .map_err(|e| anyhow::anyhow!("[robot]: {e}"))?;
         if let Some(r) = &cfg.reference {
-            let ok = |v: f64| v.is_finite() && v > 0.0 && v < 3600.0;
-            if !ok(r.interval_s) || !ok(r.max_gap_s) {
-                anyhow::bail!("[reference] interval_s and max_gap_s must be > 0 s and < 1 h");
-            }
-            if !(r.latency_s.is_finite() && r.latency_s.abs() < 10.0) {
-                anyhow::bail!(
-                    "[reference] latency_s = {}: must be within ±10 s",
-                    r.latency_s
-                );
-            }
+            check_reference(r)?;
         }
         if let Some(g) = &cfg.gps {
-            if !g
-                .lever_arm_m
-                .iter()
-                .all(|v| v.is_finite() && v.abs() < 10.0)
-            {
-                anyhow::bail!(
-                    "[gps] lever_arm_m = {:?}: the antenna's position on the robot in m (x forward, y left), each within ±10 m",
-                    g.lever_arm_m
-                );
-            }
-            if let Some(s) = g.sigma_m {
-                if !(s.is_finite() && s > 0.0 && s < 1000.0) {
-                    anyhow::bail!("[gps] sigma_m = {s}: must be a positive sd in m");
-                }
-            }
-            if let Some(k) = g.heading_knot_s {
-                if !(k.is_finite() && (1.0..=3600.0).contains(&k)) {
-                    anyhow::bail!("[gps] heading_knot_s = {k}: must be 1 to 3600 s");
-                }
-            }
+            check_gps(g)?;
         }
         if let Some(e) = &cfg.encoder {
             if ![8, 16, 32, 64].contains(&e.counter_bits) {
@@ -375,24 +347,16 @@ impl Config {
             }
         }
         if let Some(g) = &cfg.gyro {
-            if g.axis.is_some() && g.rotation_rpy_deg.is_some() {
-                anyhow::bail!("[gyro]: give axis or rotation_rpy_deg, not both");
-            }
-            if let Some(a) = &g.axis {
-                crate::frames::gyro::SignedAxis::parse(a)
-                    .map_err(|e| anyhow::anyhow!("[gyro] {e}"))?;
-            }
-            if let Some(r) = g.rotation_rpy_deg {
-                if !r.iter().all(|v| v.is_finite() && v.abs() <= 360.0) {
-                    anyhow::bail!(
-                        "[gyro] rotation_rpy_deg = {r:?}: roll, pitch, yaw in degrees within ±360"
-                    );
-                }
-            }
-            if g.rate.is_some() && (g.axis.is_some() || g.rotation_rpy_deg.is_some()) {
-                anyhow::bail!("[gyro]: `rate` is a yaw-rate field used as it stands; give it or a mounting (axis, rotation_rpy_deg), not both");
-            }
+            check_gyro(g)?;
         }
+        cfg.check_levers_and_noise()?;
+        Ok(cfg)
+    }
+
+    /// Refuses a ground-truth or reference lever arm beyond ±10 m and a noise constant that
+    /// is no variance per metre.
+    fn check_levers_and_noise(&self) -> anyhow::Result<()> {
+        let cfg = self;
         let levers = [
             (
                 "ground_truth",
@@ -417,8 +381,71 @@ impl Config {
                 }
             }
         }
-        Ok(cfg)
+        Ok(())
     }
+}
+
+/// Refuses a `[reference]` interval or gap outside (0, 1 h) and a latency beyond ±10 s.
+fn check_reference(r: &ReferenceConfig) -> anyhow::Result<()> {
+    let ok = |v: f64| v.is_finite() && v > 0.0 && v < 3600.0;
+    if !ok(r.interval_s) || !ok(r.max_gap_s) {
+        anyhow::bail!("[reference] interval_s and max_gap_s must be > 0 s and < 1 h");
+    }
+    if !(r.latency_s.is_finite() && r.latency_s.abs() < 10.0) {
+        anyhow::bail!(
+            "[reference] latency_s = {}: must be within ±10 s",
+            r.latency_s
+        );
+    }
+    Ok(())
+}
+
+/// Refuses a `[gps]` lever arm beyond ±10 m, a sigma that is no sd and a knot spacing
+/// outside 1-3600 s.
+fn check_gps(g: &GpsConfig) -> anyhow::Result<()> {
+    if !g
+        .lever_arm_m
+        .iter()
+        .all(|v| v.is_finite() && v.abs() < 10.0)
+    {
+        anyhow::bail!(
+            "[gps] lever_arm_m = {:?}: the antenna's position on the robot in m (x forward, y left), each within ±10 m",
+            g.lever_arm_m
+        );
+    }
+    if let Some(s) = g.sigma_m {
+        if !(s.is_finite() && s > 0.0 && s < 1000.0) {
+            anyhow::bail!("[gps] sigma_m = {s}: must be a positive sd in m");
+        }
+    }
+    if let Some(k) = g.heading_knot_s {
+        if !(k.is_finite() && (1.0..=3600.0).contains(&k)) {
+            anyhow::bail!("[gps] heading_knot_s = {k}: must be 1 to 3600 s");
+        }
+    }
+    Ok(())
+}
+
+/// Refuses a `[gyro]` with both an axis and a rotation, an axis that does not parse, a
+/// rotation beyond ±360°, or a rate field together with a mounting.
+fn check_gyro(g: &GyroConfig) -> anyhow::Result<()> {
+    if g.axis.is_some() && g.rotation_rpy_deg.is_some() {
+        anyhow::bail!("[gyro]: give axis or rotation_rpy_deg, not both");
+    }
+    if let Some(a) = &g.axis {
+        crate::frames::gyro::SignedAxis::parse(a).map_err(|e| anyhow::anyhow!("[gyro] {e}"))?;
+    }
+    if let Some(r) = g.rotation_rpy_deg {
+        if !r.iter().all(|v| v.is_finite() && v.abs() <= 360.0) {
+            anyhow::bail!(
+                "[gyro] rotation_rpy_deg = {r:?}: roll, pitch, yaw in degrees within ±360"
+            );
+        }
+    }
+    if g.rate.is_some() && (g.axis.is_some() || g.rotation_rpy_deg.is_some()) {
+        anyhow::bail!("[gyro]: `rate` is a yaw-rate field used as it stands; give it or a mounting (axis, rotation_rpy_deg), not both");
+    }
+    Ok(())
 }
 
 #[cfg(test)]
