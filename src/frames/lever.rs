@@ -241,6 +241,80 @@ fn centred(samples: &[Sample], keep: &[bool]) -> Vec<(usize, Matrix2<f64>, Vecto
         .collect()
 }
 
+/// The least-squares fit of the lever arm with outliers left out: its estimate, (AᵀA)⁻¹, the
+/// centred rows used and the residual scale (median-based).
+struct LeverFit {
+    l: Vector2<f64>,
+    b_inv: Matrix2<f64>,
+    rows: Vec<(usize, Matrix2<f64>, Vector2<f64>)>,
+    sd: f64,
+}
+
+/// The least-squares lever arm from centred rows and (AᵀA)⁻¹.
+fn least_squares(
+    rows: &[(usize, Matrix2<f64>, Vector2<f64>)],
+) -> Result<(Vector2<f64>, Matrix2<f64>), LeverError> {
+    let mut b = Matrix2::zeros();
+    let mut g = Vector2::zeros();
+    for (_, a, q) in rows {
+        b += a.transpose() * a;
+        g += a.transpose() * q;
+    }
+    let b_inv = b.try_inverse().ok_or(LeverError::Singular)?;
+    Ok((b_inv * g, b_inv))
+}
+
+/// Up to three rounds of the fit, each leaving out the samples beyond `REJECT_SD` robust sd
+/// of the previous one (rejected samples may come back).
+fn robust_fit(samples: &[Sample]) -> Result<LeverFit, LeverError> {
+    let mut keep = vec![true; samples.len()];
+    let mut fit = None;
+    for _round in 0..3 {
+        let rows = centred(samples, &keep);
+        let (l, b_inv) = least_squares(&rows)?;
+        // Residuals of every sample (rejected ones too, so that they may come back).
+        let all = centred(samples, &vec![true; samples.len()]);
+        let res: Vec<f64> = all.iter().map(|(_, a, q)| (q - a * l).norm()).collect();
+        let mut kept: Vec<f64> = res
+            .iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(r, _)| *r)
+            .collect();
+        kept.sort_by(f64::total_cmp);
+        // The norm of a 2-D normal residual has median σ·√(2 ln 2).
+        let sd = kept[kept.len() / 2] / (2.0 * std::f64::consts::LN_2).sqrt();
+        fit = Some(LeverFit { l, b_inv, rows, sd });
+        let next: Vec<bool> = res.iter().map(|r| *r <= REJECT_SD * sd.max(1e-9)).collect();
+        if next == keep {
+            break;
+        }
+        keep = next;
+    }
+    Ok(fit.expect("at least one round"))
+}
+
+/// The clustered (sandwich) covariance over the `turns` turns, without the small-sample
+/// factor, and the number of turns with samples in the fit (too few refused).
+fn clustered_meat(fit: &LeverFit, turns: usize) -> Result<(Matrix2<f64>, usize), LeverError> {
+    let l = fit.l;
+    let mut score = vec![Vector2::zeros(); turns];
+    let mut used = vec![false; turns];
+    for (j, a, q) in &fit.rows {
+        score[*j] += a.transpose() * (q - a * l);
+        used[*j] = true;
+    }
+    let j_used = used.iter().filter(|u| **u).count();
+    if j_used < MIN_TURNS {
+        return Err(LeverError::TooFewTurns {
+            turns: j_used,
+            min: MIN_TURNS,
+        });
+    }
+    let meat: Matrix2<f64> = score.iter().map(|s| s * s.transpose()).sum();
+    Ok((meat, j_used))
+}
+
 /// Estimates the lever arm from the sensor's `track` (headings of base_link) during the
 /// spot turns `windows` of a robot with wheelbase `wheelbase_m`, with per-component
 /// intervals at `level`.
@@ -257,53 +331,10 @@ pub fn estimate(
             min: MIN_TURNS,
         });
     }
-    let mut keep = vec![true; samples.len()];
-    let mut fit = None;
-    for _round in 0..3 {
-        let rows = centred(&samples, &keep);
-        let mut b = Matrix2::zeros();
-        let mut g = Vector2::zeros();
-        for (_, a, q) in &rows {
-            b += a.transpose() * a;
-            g += a.transpose() * q;
-        }
-        let b_inv = b.try_inverse().ok_or(LeverError::Singular)?;
-        let l = b_inv * g;
-        // Residuals of every sample (rejected ones too, so that they may come back).
-        let all = centred(&samples, &vec![true; samples.len()]);
-        let res: Vec<f64> = all.iter().map(|(_, a, q)| (q - a * l).norm()).collect();
-        let mut kept: Vec<f64> = res
-            .iter()
-            .zip(&keep)
-            .filter(|(_, k)| **k)
-            .map(|(r, _)| *r)
-            .collect();
-        kept.sort_by(f64::total_cmp);
-        // The norm of a 2-D normal residual has median σ·√(2 ln 2).
-        let sd = kept[kept.len() / 2] / (2.0 * std::f64::consts::LN_2).sqrt();
-        fit = Some((l, b_inv, rows, sd));
-        let next: Vec<bool> = res.iter().map(|r| *r <= REJECT_SD * sd.max(1e-9)).collect();
-        if next == keep {
-            break;
-        }
-        keep = next;
-    }
-    let (l, b_inv, rows, sd) = fit.expect("at least one round");
+    let fit = robust_fit(&samples)?;
     // Clustered (sandwich) covariance over turns, with the J/(J−1) small-sample factor.
-    let mut score = vec![Vector2::zeros(); turns];
-    let mut used = vec![false; turns];
-    for (j, a, q) in &rows {
-        score[*j] += a.transpose() * (q - a * l);
-        used[*j] = true;
-    }
-    let j_used = used.iter().filter(|u| **u).count();
-    if j_used < MIN_TURNS {
-        return Err(LeverError::TooFewTurns {
-            turns: j_used,
-            min: MIN_TURNS,
-        });
-    }
-    let meat: Matrix2<f64> = score.iter().map(|s| s * s.transpose()).sum();
+    let (meat, j_used) = clustered_meat(&fit, turns)?;
+    let LeverFit { l, b_inv, rows, sd } = fit;
     let jf = j_used as f64;
     let t = crate::estimate::uncertainty::student_quantile(0.5 + level / 2.0, jf - 1.0);
     // The turn centre's offset by E_d, as a systematic error whose bound is the interval's
