@@ -65,6 +65,38 @@ impl From<MethodArg> for Method {
     }
 }
 
+/// Writes the analysis's controller parameters to the `--ros2-control` file `path` (suffixed
+/// with its first recording's name when there are `several` analyses); an error when the
+/// method gave none.
+fn write_ros2_control(
+    a: &Args,
+    path: &std::path::Path,
+    an: &crate::api::Analysis,
+    params: Option<&crate::calibrate::report::ControllerParams>,
+    several: bool,
+) -> Result<()> {
+    match params {
+        Some(p) => {
+            let path = if several {
+                suffixed(path, &an.names[0])
+            } else {
+                path.to_path_buf()
+            };
+            let text = ros2_control_yaml(p, &a.controller, a.ros1_keys);
+            crate::output::atomic::write_atomic(&path, a.force, |w| {
+                w.write_all(text.as_bytes()).map_err(Into::into)
+            })?;
+            eprintln!("wrote {}", path.display());
+            Ok(())
+        }
+        None => anyhow::bail!(
+            "no {:?} estimate, so no parameter file was written: {}",
+            a.method,
+            crate::diagnosis::Diagnoses::joined(&an.calibration.warnings)
+        ),
+    }
+}
+
 pub fn run_cmd(a: &Args) -> Result<Outcome> {
     if a.fleet.results.is_some() {
         return super::results::run(a);
@@ -93,25 +125,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
         let names = &an.names;
         let params = controller_params(c, a.method.into(), &g);
         if let Some(path) = &a.ros2_control {
-            match &params {
-                Some(p) => {
-                    let path = if out.analyses.len() > 1 {
-                        suffixed(path, &names[0])
-                    } else {
-                        path.clone()
-                    };
-                    let text = ros2_control_yaml(p, &a.controller, a.ros1_keys);
-                    crate::output::atomic::write_atomic(&path, a.force, |w| {
-                        w.write_all(text.as_bytes()).map_err(Into::into)
-                    })?;
-                    eprintln!("wrote {}", path.display());
-                }
-                None => anyhow::bail!(
-                    "no {:?} estimate, so no parameter file was written: {}",
-                    a.method,
-                    crate::diagnosis::Diagnoses::joined(&c.warnings)
-                ),
-            }
+            write_ros2_control(a, path, an, params.as_ref(), out.analyses.len() > 1)?;
         }
         if a.viz.wanted() {
             let scene = match &an.loaded {
