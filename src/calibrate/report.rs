@@ -185,22 +185,21 @@ pub fn controller_params(
     })
 }
 
-/// YAML for diff_drive_controller (ROS 2; with `ros1`, the ROS 1 keys as a second document).
-pub fn ros2_control_yaml(p: &ControllerParams, controller: &str, ros1: bool) -> String {
-    let mut s = String::new();
+/// The parameter file's header: which method, and what the radius and separation carry.
+fn ros2_control_header(s: &mut String, method: Method) {
     let _ = writeln!(
         s,
         "# odocal calibration ({} method). Multipliers are relative to the nominal",
-        match p.method {
+        match method {
             Method::Heading => "heading",
             Method::Umbmark => "UMBmark",
             Method::Trajectory => "trajectory",
             Method::Gyro => "gyro",
         }
     );
-    if p.method == Method::Trajectory {
+    if method == Method::Trajectory {
         let _ = writeln!(s, "# wheel_separation and wheel_radius below; absolute radii and wheelbase from driving against a pose reference.");
-    } else if p.method == Method::Gyro {
+    } else if method == Method::Gyro {
         let _ = writeln!(s, "# wheel_separation and wheel_radius below, from the gyro against the wheels over ordinary driving.");
         let _ = writeln!(s, "# The gyro sees E_b/E_s: wheel_radius and wheel_separation carry E_s from straight legs against");
         let _ = writeln!(s, "# ground truth when measured (else 1), and a gyro scale-factor error enters the separation one to one.");
@@ -211,23 +210,50 @@ pub fn ros2_control_yaml(p: &ControllerParams, controller: &str, ros1: bool) -> 
         );
         let _ = writeln!(s, "# distance scale E_s measured on straight legs against ground truth (1 when not measured).");
     }
-    let keys = |s: &mut String, indent: &str| {
-        let _ = writeln!(s, "{indent}wheel_separation: {}", p.wheel_separation);
-        let _ = writeln!(s, "{indent}wheel_radius: {}", p.wheel_radius);
-        for (k, v) in [
-            ("wheel_separation_multiplier", p.wheel_separation_multiplier),
-            (
-                "left_wheel_radius_multiplier",
-                p.left_wheel_radius_multiplier,
-            ),
-            (
-                "right_wheel_radius_multiplier",
-                p.right_wheel_radius_multiplier,
-            ),
-        ] {
-            let _ = writeln!(s, "{indent}{k}: {v:.6}");
-        }
-    };
+}
+
+/// The controller's keys at `indent`: separation, radius, the multipliers and, when known,
+/// the covariance diagonals.
+fn ros2_control_keys(s: &mut String, p: &ControllerParams, indent: &str) {
+    let _ = writeln!(s, "{indent}wheel_separation: {}", p.wheel_separation);
+    let _ = writeln!(s, "{indent}wheel_radius: {}", p.wheel_radius);
+    for (k, v) in [
+        ("wheel_separation_multiplier", p.wheel_separation_multiplier),
+        (
+            "left_wheel_radius_multiplier",
+            p.left_wheel_radius_multiplier,
+        ),
+        (
+            "right_wheel_radius_multiplier",
+            p.right_wheel_radius_multiplier,
+        ),
+    ] {
+        let _ = writeln!(s, "{indent}{k}: {v:.6}");
+    }
+    if let Some(c) = &p.covariance {
+        let list = |v: &[f64; 6]| {
+            v.iter()
+                .map(|x| format!("{x:e}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let _ = writeln!(
+            s,
+            "{indent}pose_covariance_diagonal: [{}]",
+            list(&c.pose_covariance_diagonal)
+        );
+        let _ = writeln!(
+            s,
+            "{indent}twist_covariance_diagonal: [{}]",
+            list(&c.twist_covariance_diagonal)
+        );
+    }
+}
+
+/// YAML for diff_drive_controller (ROS 2; with `ros1`, the ROS 1 keys as a second document).
+pub fn ros2_control_yaml(p: &ControllerParams, controller: &str, ros1: bool) -> String {
+    let mut s = String::new();
+    ros2_control_header(&mut s, p.method);
     if let Some(c) = &p.covariance {
         let _ = writeln!(
             s,
@@ -235,35 +261,14 @@ pub fn ros2_control_yaml(p: &ControllerParams, controller: &str, ros1: bool) -> 
             c.assumptions
         );
     }
-    let keys = |s: &mut String, indent: &str| {
-        keys(s, indent);
-        if let Some(c) = &p.covariance {
-            let list = |v: &[f64; 6]| {
-                v.iter()
-                    .map(|x| format!("{x:e}"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            };
-            let _ = writeln!(
-                s,
-                "{indent}pose_covariance_diagonal: [{}]",
-                list(&c.pose_covariance_diagonal)
-            );
-            let _ = writeln!(
-                s,
-                "{indent}twist_covariance_diagonal: [{}]",
-                list(&c.twist_covariance_diagonal)
-            );
-        }
-    };
     let _ = writeln!(s, "{controller}:\n  ros__parameters:");
-    keys(&mut s, "    ");
+    ros2_control_keys(&mut s, p, "    ");
     if ros1 {
         let _ = writeln!(
             s,
             "---\n# ROS 1 diff_drive_controller (ros_controllers)\n{controller}:"
         );
-        keys(&mut s, "  ");
+        ros2_control_keys(&mut s, p, "  ");
     }
     s
 }
@@ -508,6 +513,16 @@ fn systematic_text(s: &mut String, c: &Calibration) {
             g.intervals_used
         );
     }
+    scale_text(s, c);
+    for (name, m) in [("UMBmark", &c.umbmark), ("heading", &c.heading)] {
+        if let Some(m) = m {
+            let _ = writeln!(s, "  {name} intervals: {}", m.uncertainty);
+        }
+    }
+}
+
+/// The distance scale's line in the systematic table (and its interval), or why none.
+fn scale_text(s: &mut String, c: &Calibration) {
     match &c.scale {
         Some(sc) => {
             let from = match &sc.gps {
@@ -531,11 +546,6 @@ fn systematic_text(s: &mut String, c: &Calibration) {
                 s,
                 "  E_s      not estimated (needs straight legs with ground truth at both ends)"
             );
-        }
-    }
-    for (name, m) in [("UMBmark", &c.umbmark), ("heading", &c.heading)] {
-        if let Some(m) = m {
-            let _ = writeln!(s, "  {name} intervals: {}", m.uncertainty);
         }
     }
 }
