@@ -378,6 +378,34 @@ pub struct Recorded {
     pub analysis: Option<(Calibration, Loaded)>,
 }
 
+/// Loads and calibrates the recording `file` (shown as `name`), a panic caught: the
+/// calibration and the recording, or the message why not.
+fn load_and_calibrate(
+    file: &Path,
+    name: &str,
+    cfg: &Config,
+    o: &RowOptions,
+) -> Result<(Calibration, Loaded), String> {
+    let work = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        load(file, cfg, o).map(|l| {
+            let c = session::run(&l, cfg, o.seed);
+            (c, l)
+        })
+    }));
+    match work {
+        Ok(Ok(x)) => Ok(x),
+        Ok(Err(e)) => Err(format!("{e:#}").replace(&file.display().to_string(), name)),
+        Err(panic) => {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_default();
+            Err(format!("internal error while calibrating {name} ({what}); please report it with the recording"))
+        }
+    }
+}
+
 /// Calibrates one recording into its row. Never fails and never panics out: an unreadable
 /// recording, an unmatched robot id or an internal error becomes a `failed` row with its
 /// code and message. `file` is what is read; `name` is the path the row records (the same,
@@ -421,30 +449,9 @@ pub fn calibrate_recording(
         Err(e) => return fail(row, Code::RobotIdUnmatched, e),
     };
     row.date = date_from_path.clone().unwrap_or_default();
-    let work = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        load(file, cfg, o).map(|l| {
-            let c = session::run(&l, cfg, o.seed);
-            (c, l)
-        })
-    }));
-    let (c, l) = match work {
-        Ok(Ok(x)) => x,
-        Ok(Err(e)) => {
-            let msg = format!("{e:#}").replace(&file.display().to_string(), name);
-            return fail(row, Code::RecordingUnreadable, msg);
-        }
-        Err(panic) => {
-            let what = panic
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| panic.downcast_ref::<String>().cloned())
-                .unwrap_or_default();
-            return fail(
-                row,
-                Code::RecordingUnreadable,
-                format!("internal error while calibrating {name} ({what}); please report it with the recording"),
-            );
-        }
+    let (c, l) = match load_and_calibrate(file, name, cfg, o) {
+        Ok(x) => x,
+        Err(msg) => return fail(row, Code::RecordingUnreadable, msg),
     };
     fill(&mut row, &c, &l);
     if date_from_path.is_none() {
@@ -538,6 +545,29 @@ fn fill(row: &mut Row, c: &Calibration, l: &Loaded) {
         .chain(&c.warnings)
         .map(|w| w.code.as_str())
         .collect();
+    fill_estimates(row, c);
+    let nothing = c.heading.is_none()
+        && c.umbmark.is_none()
+        && c.nonsystematic.is_none()
+        && c.trajectory.is_none();
+    if nothing {
+        row.status = STATUS_NOTHING.into();
+        codes.push(Code::NothingEstimated.as_str());
+        row.error = format!(
+            "nothing could be estimated: {}",
+            crate::diagnosis::Diagnoses::joined(&c.warnings)
+        );
+    } else {
+        row.status = STATUS_OK.into();
+    }
+    codes.sort_unstable();
+    codes.dedup();
+    row.diagnoses = codes.join(";");
+}
+
+/// The estimates' columns: heading, UMBmark and trajectory E_b, E_d with their intervals,
+/// E_s, k_r, k_l and the gyro scale error, where estimated.
+fn fill_estimates(row: &mut Row, c: &Calibration) {
     let method = |m: &Option<MethodEstimate>| {
         m.as_ref().map(|m| {
             (
@@ -584,23 +614,6 @@ fn fill(row: &mut Row, c: &Calibration, l: &Loaded) {
             row.gyro_scale_error_hi,
         ] = [g.scale_error, g.ci95[0], g.ci95[1]].map(Some);
     }
-    let nothing = c.heading.is_none()
-        && c.umbmark.is_none()
-        && c.nonsystematic.is_none()
-        && c.trajectory.is_none();
-    if nothing {
-        row.status = STATUS_NOTHING.into();
-        codes.push(Code::NothingEstimated.as_str());
-        row.error = format!(
-            "nothing could be estimated: {}",
-            crate::diagnosis::Diagnoses::joined(&c.warnings)
-        );
-    } else {
-        row.status = STATUS_OK.into();
-    }
-    codes.sort_unstable();
-    codes.dedup();
-    row.diagnoses = codes.join(";");
 }
 
 // --- CSV
