@@ -32,12 +32,12 @@ pub struct FleetArgs {
     pub change: Vec<String>,
 }
 
-/// Simulates the fleet into `args.out`; returns the summary document (`simulate --fleet
-/// --json`): the directory, the recordings written, their bytes and the truth file. Also what
-/// the Python binding calls.
-pub fn write_fleet(args: &super::simulate::Args, robots: u32) -> Result<serde_json::Value> {
+/// The fleet these arguments describe: `robots` robots over `--days` days from
+/// `--start-date`, with the `--change`s, each day a short session around the centre's
+/// factors, distance scale and noise.
+fn fleet_spec(args: &super::simulate::Args, robots: usize) -> Result<FleetSpec> {
     let f = &args.fleet;
-    let (robots, days) = (robots as usize, f.days as usize);
+    let days = f.days as usize;
     let first_day_ns = crate::fleet::time::parse_date(&f.start_date).ok_or_else(|| {
         anyhow::anyhow!("--start-date '{}' is not a YYYY-MM-DD date", f.start_date)
     })?;
@@ -55,14 +55,46 @@ pub fn write_fleet(args: &super::simulate::Args, robots: u32) -> Result<serde_js
     if args.noise_free {
         session = session.noise_free();
     }
-    let spec = FleetSpec {
+    Ok(FleetSpec {
         robots,
         days,
         first_day_ns,
         seed: args.seed,
         session,
         changes,
-    };
+    })
+}
+
+/// Simulates the (robot, day) recordings `jobs` into `dir` in parallel: the bytes written.
+fn write_recordings(
+    spec: &FleetSpec,
+    jobs: &[(usize, usize)],
+    dir: &std::path::Path,
+    force: bool,
+) -> Result<u64> {
+    Ok(jobs
+        .par_iter()
+        .map(|&(r, d)| -> Result<u64> {
+            let s = spec.session(r, d);
+            s.validate().map_err(|e| {
+                anyhow::anyhow!("invalid simulation settings for r{r} day {d}: {e}")
+            })?;
+            let session = crate::sim::simulate(&s);
+            let path = dir.join(spec.relative_path(r, d));
+            crate::sim::mcap_out::write_mcap_file(&session, &path, force)?;
+            Ok(std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0))
+        })
+        .collect::<Result<Vec<u64>>>()?
+        .into_iter()
+        .sum())
+}
+
+/// Simulates the fleet into `args.out`; returns the summary document (`simulate --fleet
+/// --json`): the directory, the recordings written, their bytes and the truth file. Also what
+/// the Python binding calls.
+pub fn write_fleet(args: &super::simulate::Args, robots: u32) -> Result<serde_json::Value> {
+    let (robots, days) = (robots as usize, args.fleet.days as usize);
+    let spec = fleet_spec(args, robots)?;
     let dir = &args.out;
     let truth_path = dir.join("fleet_truth.json");
     if truth_path.exists() && !args.force {
@@ -79,21 +111,7 @@ pub fn write_fleet(args: &super::simulate::Args, robots: u32) -> Result<serde_js
         .flat_map(|r| (1..=days).map(move |d| (r, d)))
         .collect();
     let t0 = std::time::Instant::now();
-    let bytes: u64 = jobs
-        .par_iter()
-        .map(|&(r, d)| -> Result<u64> {
-            let s = spec.session(r, d);
-            s.validate().map_err(|e| {
-                anyhow::anyhow!("invalid simulation settings for r{r} day {d}: {e}")
-            })?;
-            let session = crate::sim::simulate(&s);
-            let path = dir.join(spec.relative_path(r, d));
-            crate::sim::mcap_out::write_mcap_file(&session, &path, args.force)?;
-            Ok(std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0))
-        })
-        .collect::<Result<Vec<u64>>>()?
-        .into_iter()
-        .sum();
+    let bytes = write_recordings(&spec, &jobs, dir, args.force)?;
     crate::sim::mcap_out::write_atomically(&truth_path, args.force, |w| {
         serde_json::to_writer_pretty(&mut *w, &spec.truth_json())?;
         use std::io::Write;
