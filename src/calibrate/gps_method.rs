@@ -356,6 +356,13 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         legs_used: 0,
         residual_drift_rad_per_m: None,
         uncertainty,
-        gps: Some(gps_detail(g, &fit, heading_source, knot_s, opt.gps.lever_arm_m, &origin)),
+        gps: Some(gps_detail(
+            g,
+            &fit,
+            heading_source,
+            knot_s,
+            opt.gps.lever_arm_m,
+            &origin,
+        )),
     })
 }

@@ -254,7 +254,11 @@ fn gyro_of(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Option<GyroRole
             .iter()
             .find(|t| t.name == *topic)
             .ok_or_else(|| missing_topic("gyro", topic, topics))?;
-        return Ok(Some(gyro_role(t, c.rate.as_deref(), "config [gyro]".into())));
+        return Ok(Some(gyro_role(
+            t,
+            c.rate.as_deref(),
+            "config [gyro]".into(),
+        )));
     }
     let cands: Vec<&TopicInfo> = topics
         .iter()

@@ -536,7 +536,9 @@ impl Planner {
 
     /// The world velocity of a hand move under way at t0.
     fn hand_velocity(&self, t0: f64) -> Option<Pose2> {
-        self.hand.filter(|(a, b, _)| t0 >= *a && t0 < *b).map(|h| h.2)
+        self.hand
+            .filter(|(a, b, _)| t0 >= *a && t0 < *b)
+            .map(|h| h.2)
     }
 }
 
@@ -572,7 +574,11 @@ impl Step {
             ),
             None => exact_arc_step(pose, f * self.s_r, f * self.s_l, self.b_eff),
         };
-        (p, self.phi_l + f * self.dphi_l, self.phi_r + f * self.dphi_r)
+        (
+            p,
+            self.phi_l + f * self.dphi_l,
+            self.phi_r + f * self.dphi_r,
+        )
     }
 
     /// The fraction of the step at time ts (clamped to it).
