@@ -268,12 +268,7 @@ pub fn extract(
         (roles.ground_truth.as_ref()).and_then(|tr| truth_track(&raw.truth, tr, &mut log.notes));
     let reference = (roles.reference.as_ref())
         .and_then(|tr| reference_track(&raw.reference, tr, &mut log.warnings));
-    let gps = (roles.gps.as_ref()).map(|g| {
-        let mut track = gps_track(rec, &raw, g, &mut log.warnings);
-        track.declared_antenna = declared_antenna(cfg, &tree, track.frame.as_deref());
-        log.notes.push(antenna_note(&track, cfg));
-        track
-    });
+    let gps = (roles.gps.as_ref()).map(|g| gps_track(rec, &raw, g, (cfg, &tree), &mut log));
     let clock_offsets = ctx.clock_offsets(&wheels, truth.as_mut(), &mut log);
     // The pose sensors moved to the axle midpoint.
     let ([truth, reference], [truth_frame, reference_frame]) =
@@ -958,13 +953,16 @@ fn reference_track(
     Some(pose_track(raw, &idx, tr))
 }
 
-/// The GPS fixes in time order, with the counts of what was dropped.
+/// The GPS fixes in time order, with the counts of what was dropped and the antenna's
+/// position as the recording declares it (with a note saying where it is taken to be).
 fn gps_track(
     rec: &Recording,
     raw: &Raw,
     g: &GpsRole,
-    warnings: &mut Vec<Diagnosis>,
+    (cfg, tree): (&Config, &FrameTree),
+    log: &mut Log,
 ) -> crate::signals::GpsTrack {
+    let warnings = &mut log.warnings;
     let gps_raw = &raw.gps;
     let t: Vec<i64> = gps_raw.iter().map(|s| s.0).collect();
     let (idx, back) = sort_by_time(&t);
@@ -978,7 +976,7 @@ fn gps_track(
         ));
     }
     let col = |k: usize| idx.iter().map(|&i| gps_raw[i].1[k]).collect::<Vec<f64>>();
-    crate::signals::GpsTrack {
+    let mut track = crate::signals::GpsTrack {
         t_ns: idx.iter().map(|&i| gps_raw[i].0).collect(),
         lat_deg: col(0),
         lon_deg: col(1),
@@ -997,7 +995,10 @@ fn gps_track(
         non_finite: raw.gps_non_finite,
         frame: raw.seen.gps_frame.clone(),
         declared_antenna: None,
-    }
+    };
+    track.declared_antenna = declared_antenna(cfg, tree, track.frame.as_deref());
+    log.notes.push(antenna_note(&track, cfg));
+    track
 }
 
 /// The antenna's position as the recording declares it: tf from base_link to the fixes'
