@@ -271,19 +271,25 @@ fn schema_errors(v: &Value) -> Vec<String> {
         .collect()
 }
 
+/// `odocal simulate` of outdoor free driving with an IMU and a GPS and no pose reference.
+fn outdoor_gps_drive() -> std::process::Command {
+    let mut cmd = common::odocal();
+    cmd.args([
+        "simulate",
+        "--free-drive",
+        "--imu",
+        "--no-reference",
+        "--outdoor",
+        "--gps",
+    ]);
+    cmd
+}
+
 #[test]
 fn cli_calibrates_e_s_from_a_recorded_gps_and_writes_the_multipliers() {
     let dir = common::tempdir();
     let rec = dir.path().join("drive.mcap");
-    common::odocal()
-        .args([
-            "simulate",
-            "--free-drive",
-            "--imu",
-            "--no-reference",
-            "--outdoor",
-            "--gps",
-        ])
+    outdoor_gps_drive()
         .args([
             "--gps-antenna-x",
             "0.3",
@@ -324,15 +330,7 @@ fn cli_calibrates_e_s_from_a_recorded_gps_and_writes_the_multipliers() {
     assert!(text.contains(&format!("wheel_radius: {radius}")), "{text}");
     // No fix throughout: a diagnosis naming the topic, no GPS scale.
     let bad = dir.path().join("nofix.mcap");
-    common::odocal()
-        .args([
-            "simulate",
-            "--free-drive",
-            "--imu",
-            "--no-reference",
-            "--outdoor",
-            "--gps",
-        ])
+    outdoor_gps_drive()
         .args(["--gps-fault", "no-fix", "--duration-s", "300"])
         .arg("-o")
         .arg(&bad)
@@ -388,17 +386,9 @@ fn the_antenna_lever_arm_comes_from_tf_static_unless_the_config_overrides_it() {
     let dir = common::tempdir();
     let sim = |name: &str, declared: bool| {
         let rec = dir.path().join(name);
-        let mut cmd = common::odocal();
-        cmd.args([
-            "simulate",
-            "--free-drive",
-            "--imu",
-            "--no-reference",
-            "--outdoor",
-            "--gps",
-        ])
-        .args(["--gps-antenna-x", "0.3", "--gps-antenna-y=-0.1"])
-        .args(["--e-s", "1.01", "--duration-s", "600", "--seed", "5"]);
+        let mut cmd = outdoor_gps_drive();
+        cmd.args(["--gps-antenna-x", "0.3", "--gps-antenna-y=-0.1"])
+            .args(["--e-s", "1.01", "--duration-s", "600", "--seed", "5"]);
         if !declared {
             cmd.args(["--undeclared", "gps"]);
         }
