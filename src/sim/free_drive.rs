@@ -1065,13 +1065,14 @@ impl FreeDrive {
         build(&w, &r, o)
     }
 
-    /// Log time of the latched static transforms: that of the first joint state, IMU sample
-    /// or reference pose (the start without any).
+    /// Log time of the latched static transforms: that of the first joint state, IMU sample,
+    /// reference pose or GPS fix (the start without any), so they come before every message.
     fn first_log_time(&self) -> u64 {
         [
             self.joints.first().map(|s| s.log_time_ns),
             self.imu.first().map(|s| s.log_time_ns),
             self.reference.first().map(|s| s.log_time_ns),
+            self.gps.first().map(|s| s.log_time_ns),
         ]
         .into_iter()
         .flatten()
