@@ -26,8 +26,12 @@
 //! Pure: no I/O.
 
 use super::uncertainty::Interval;
-use nalgebra::{DMatrix, DVector};
+use sequential::{PriorRows, Sweep};
 use serde::Serialize;
+
+#[cfg(test)]
+mod dense;
+mod sequential;
 
 /// The dead-reckoned track at the wheel samples.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -168,34 +172,24 @@ impl Knots {
     }
 }
 
-/// Model evaluation: predicted antenna positions and the Jacobian (rows 2j east, 2j+1
-/// north; columns p0x, p0y, E_s, c_0..c_M).
-struct Eval {
-    pred: Vec<[f64; 2]>,
-    jac: DMatrix<f64>,
-}
-
-/// Precomputed per-fix interpolation: the wheel increment k the fix falls in and its
-/// fraction, and the interpolated dead-reckoned heading.
-struct Prepared {
-    /// Per wheel increment k (1..): mid time, mid heading, ds.
-    mid_t: Vec<f64>,
-    mid_h: Vec<f64>,
-    ds: Vec<f64>,
-    t: Vec<f64>,
-    h: Vec<f64>,
+/// Precomputed per-fix interpolation into the dead-reckoned track `dr`: the wheel increment
+/// k the fix falls in, its fraction, and the interpolated dead-reckoned heading.
+struct Prepared<'a> {
+    dr: &'a DeadReckoning,
     /// Per fix: increment index k (t_{k-1} < t_j ≤ t_k), fraction, heading at t_j.
     at: Vec<(usize, f64, f64)>,
 }
 
-fn prepare(dr: &DeadReckoning, fixes: &[Fix]) -> Prepared {
-    let n = dr.t_s.len();
-    let mut mid_t = vec![0.0; n];
-    let mut mid_h = vec![0.0; n];
-    for k in 1..n {
-        mid_t[k] = 0.5 * (dr.t_s[k] + dr.t_s[k - 1]);
-        mid_h[k] = 0.5 * (dr.heading_rad[k] + dr.heading_rad[k - 1]);
+impl Prepared<'_> {
+    /// Mid time and mid heading of wheel increment k (1..).
+    fn mid(&self, k: usize) -> (f64, f64) {
+        let (t, h) = (&self.dr.t_s, &self.dr.heading_rad);
+        (0.5 * (t[k] + t[k - 1]), 0.5 * (h[k] + h[k - 1]))
     }
+}
+
+fn prepare<'a>(dr: &'a DeadReckoning, fixes: &[Fix]) -> Prepared<'a> {
+    let n = dr.t_s.len();
     let at = fixes
         .iter()
         .map(|f| {
@@ -210,14 +204,7 @@ fn prepare(dr: &DeadReckoning, fixes: &[Fix]) -> Prepared {
             (k, fr, h)
         })
         .collect();
-    Prepared {
-        mid_t,
-        mid_h,
-        ds: dr.ds_m.clone(),
-        t: dr.t_s.clone(),
-        h: dr.heading_rad.clone(),
-        at,
-    }
+    Prepared { dr, at }
 }
 
 /// The track summed over the whole wheel increments so far, and its derivatives by the knots.
@@ -235,13 +222,14 @@ impl TrackSum {
         while self.k_done + 1 < k {
             self.k_done += 1;
             let kk = self.k_done;
-            let dir = p.mid_h[kk] + kn.delta(c, p.mid_t[kk]);
+            let (mid_t, mid_h) = p.mid(kk);
+            let dir = mid_h + kn.delta(c, mid_t);
             let (sn, cs) = dir.sin_cos();
-            let ds = p.ds[kk];
+            let ds = p.dr.ds_m[kk];
             self.s[0] += ds * cs;
             self.s[1] += ds * sn;
             if jac {
-                let (i, f) = kn.at(p.mid_t[kk]);
+                let (i, f) = kn.at(mid_t);
                 let b = [-ds * sn * e_s, ds * cs * e_s];
                 let g = &mut self.g;
                 g[i][0] += (1.0 - f) * b[0];
@@ -251,26 +239,6 @@ impl TrackSum {
             }
         }
     }
-}
-
-/// The track's knot derivatives at a fix: those of the whole increments `g` plus the partial
-/// increment's (at its mid time `tm`, derivative `b` by the direction).
-fn knot_derivs(kn: &Knots, g: &[[f64; 2]], tm: f64, b: [f64; 2]) -> Vec<[f64; 2]> {
-    let (i, f) = kn.at(tm);
-    let mut out = Vec::with_capacity(g.len());
-    for (m, gm) in g.iter().enumerate() {
-        let mut v = *gm;
-        if m == i {
-            v[0] += (1.0 - f) * b[0];
-            v[1] += (1.0 - f) * b[1];
-        }
-        if m == i + 1 {
-            v[0] += f * b[0];
-            v[1] += f * b[1];
-        }
-        out.push(v);
-    }
-    out
 }
 
 /// Weight of knot m in the hat functions (i, f) of a time.
@@ -284,140 +252,158 @@ fn hat_weight(m: usize, (ia, fa): (usize, f64)) -> f64 {
     }
 }
 
-fn evaluate(p: &Prepared, kn: &Knots, beta: &[f64], lever: [f64; 2], jac: bool) -> Eval {
-    let nf = p.at.len();
-    let nk = kn.m + 1;
-    let np = 4 + nk;
-    let (p0, e_s, c) = ([beta[0], beta[1]], beta[2], &beta[4..]);
-    let mut sum = TrackSum {
-        s: [0.0f64; 2],
-        g: vec![[0.0f64; 2]; nk],
-        k_done: 0,
-    };
-    let mut pred = Vec::with_capacity(nf);
-    let mut jm = if jac {
-        DMatrix::zeros(2 * nf, np)
-    } else {
-        DMatrix::zeros(0, 0)
-    };
-    // Cumulative track (from the track's start) at each fix; the first fix's value is
-    // subtracted below, so the track starts at p0.
-    let mut cum_s = vec![[0.0f64; 2]; nf];
-    // The track part of the first fix's knot derivatives.
-    let mut g_first = vec![[0.0f64; 2]; nk];
-    for (j, &(k, fr, head)) in p.at.iter().enumerate() {
-        sum.advance(p, kn, (c, e_s), k, jac);
+/// Most knots in one fix's row: its time and the midpoint of the partial wheel increment
+/// before it fall within one knot spacing of each other ([`Problem::check_window`]).
+const ROW_KNOTS: usize = 3;
+
+/// One fix's rows (east, north) of the model linearised at the parameters: the predicted
+/// antenna position, the E_s column `d` and the knot columns `k` of the knots `lo..=hi`.
+/// Knots before `lo` are settled (their columns stay [`RowGen::settled`] at every later
+/// fix), knots after `hi` have zero columns; the p₀ columns are 1.
+#[derive(Clone, Copy, Debug, Default)]
+struct Row {
+    pred: [f64; 2],
+    d: [f64; 2],
+    lo: usize,
+    hi: usize,
+    k: [[f64; 2]; ROW_KNOTS],
+}
+
+/// The model evaluated fix by fix in time order (predictions and, when `jac`, the Jacobian's
+/// rows in [`Row`] form), in one pass over the wheel increments: O(1) memory per fix.
+struct RowGen<'a> {
+    p: &'a Prepared<'a>,
+    kn: Knots,
+    c: &'a [f64],
+    p0: [f64; 2],
+    e_s: f64,
+    lever: [f64; 2],
+    jac: bool,
+    sum: TrackSum,
+    j: usize,
+    /// The track at the first fix (the track starts at p₀ there) and its knot derivatives.
+    s0: [f64; 2],
+    g_first: [[f64; 2]; 2],
+}
+
+impl<'a> RowGen<'a> {
+    fn new(p: &'a Prepared<'a>, kn: Knots, beta: &'a [f64], lever: [f64; 2], jac: bool) -> Self {
+        RowGen {
+            p,
+            kn,
+            c: &beta[4..],
+            p0: [beta[0], beta[1]],
+            e_s: beta[2],
+            lever,
+            jac,
+            sum: TrackSum {
+                s: [0.0; 2],
+                g: if jac {
+                    vec![[0.0; 2]; kn.m + 1]
+                } else {
+                    Vec::new()
+                },
+                k_done: 0,
+            },
+            j: 0,
+            s0: [0.0; 2],
+            g_first: [[0.0; 2]; 2],
+        }
+    }
+
+    /// The next fix's row.
+    fn next_row(&mut self) -> Option<Row> {
+        let j = self.j;
+        let &(k, fr, head) = self.p.at.get(j)?;
+        let (c, e_s, kn) = (self.c, self.e_s, self.kn);
+        self.sum.advance(self.p, &kn, (c, e_s), k, self.jac);
+        let (t, h) = (&self.p.dr.t_s, &self.p.dr.heading_rad);
         // The partial increment k up to the fix, at the midpoint of the part driven.
-        let tm = p.t[k - 1] + 0.5 * fr * (p.t[k] - p.t[k - 1]);
-        let hm = p.h[k - 1] + 0.5 * fr * (p.h[k] - p.h[k - 1]);
-        let dir = hm + kn.delta(c, tm);
-        let (sn, cs) = dir.sin_cos();
-        let ds = fr * p.ds[k];
-        cum_s[j] = [sum.s[0] + ds * cs, sum.s[1] + ds * sn];
-        let tj = fix_time(p, j);
-        let th = head + kn.delta(c, tj);
-        let (st, ct) = th.sin_cos();
-        let lev = [lever[0] * ct - lever[1] * st, lever[0] * st + lever[1] * ct];
-        pred.push(lev);
-        if jac {
-            let row = 2 * j;
-            let v = knot_derivs(kn, &sum.g, tm, [-ds * sn * e_s, ds * cs * e_s]);
-            if j == 0 {
-                g_first.copy_from_slice(&v);
+        let tm = t[k - 1] + 0.5 * fr * (t[k] - t[k - 1]);
+        let hm = h[k - 1] + 0.5 * fr * (h[k] - h[k - 1]);
+        let (sn, cs) = (hm + kn.delta(c, tm)).sin_cos();
+        let ds = fr * self.p.dr.ds_m[k];
+        let cum = [self.sum.s[0] + ds * cs, self.sum.s[1] + ds * sn];
+        if j == 0 {
+            self.s0 = cum;
+        }
+        let tj = fix_time(self.p, j);
+        let (st, ct) = (head + kn.delta(c, tj)).sin_cos();
+        let l = self.lever;
+        let lev = [l[0] * ct - l[1] * st, l[0] * st + l[1] * ct];
+        let d = [cum[0] - self.s0[0], cum[1] - self.s0[1]];
+        let mut row = Row {
+            pred: [
+                lev[0] + (self.p0[0] + e_s * d[0]),
+                lev[1] + (self.p0[1] + e_s * d[1]),
+            ],
+            d,
+            ..Row::default()
+        };
+        if self.jac {
+            let b = [-ds * sn * e_s, ds * cs * e_s];
+            self.knot_columns(&mut row, (tm, tj), b, [-lev[1], lev[0]]);
+        }
+        self.j += 1;
+        Some(row)
+    }
+
+    /// The knot columns of the row: the whole increments' derivatives, the partial
+    /// increment's (at its mid time, derivative `b` by the direction) and the lever arm's
+    /// (`dl`, at the fix time), less the first fix's.
+    fn knot_columns(&mut self, row: &mut Row, (tm, tj): (f64, f64), b: [f64; 2], dl: [f64; 2]) {
+        let (it, ft) = self.kn.at(tm);
+        let at_fix = self.kn.at(tj);
+        row.lo = it.min(at_fix.0);
+        row.hi = (it.max(at_fix.0) + 1).min(row.lo + ROW_KNOTS - 1);
+        for (i, m) in (row.lo..=row.hi).enumerate() {
+            let mut v = self.sum.g[m];
+            if m == it {
+                v[0] += (1.0 - ft) * b[0];
+                v[1] += (1.0 - ft) * b[1];
             }
-            let at_fix = kn.at(tj);
-            let dl = [-lev[1], lev[0]];
-            for m in 0..nk {
-                let w = hat_weight(m, at_fix);
-                jm[(row, 4 + m)] = v[m][0] - g_first[m][0] + w * dl[0];
-                jm[(row + 1, 4 + m)] = v[m][1] - g_first[m][1] + w * dl[1];
+            if m == it + 1 {
+                v[0] += ft * b[0];
+                v[1] += ft * b[1];
             }
+            if self.j == 0 && m < 2 {
+                self.g_first[m] = v;
+            }
+            let gf = self.first(m);
+            let w = hat_weight(m, at_fix);
+            row.k[i] = [v[0] - gf[0] + w * dl[0], v[1] - gf[1] + w * dl[1]];
         }
     }
-    let s0 = cum_s.first().copied().unwrap_or([0.0; 2]);
-    for j in 0..nf {
-        let d = [cum_s[j][0] - s0[0], cum_s[j][1] - s0[1]];
-        pred[j][0] += p0[0] + e_s * d[0];
-        pred[j][1] += p0[1] + e_s * d[1];
-        if jac {
-            let row = 2 * j;
-            jm[(row, 0)] = 1.0;
-            jm[(row + 1, 1)] = 1.0;
-            jm[(row, 2)] = d[0];
-            jm[(row + 1, 2)] = d[1];
+
+    /// The first fix's knot derivatives (only the first two knots have any).
+    fn first(&self, m: usize) -> [f64; 2] {
+        if m < 2 {
+            self.g_first[m]
+        } else {
+            [0.0; 2]
         }
     }
-    Eval { pred, jac: jm }
+
+    /// The column of a settled knot m (before the current row's `lo`), east and north: it
+    /// holds at every later fix.
+    fn settled(&self, m: usize) -> [f64; 2] {
+        let (g, gf) = (self.sum.g[m], self.first(m));
+        [g[0] - gf[0], g[1] - gf[1]]
+    }
+}
+
+/// The predicted antenna positions at the parameters `beta`.
+fn predict(p: &Prepared, kn: &Knots, beta: &[f64], lever: [f64; 2]) -> Vec<[f64; 2]> {
+    let mut gen = RowGen::new(p, *kn, beta, lever, false);
+    std::iter::from_fn(|| gen.next_row())
+        .map(|r| r.pred)
+        .collect()
 }
 
 fn fix_time(p: &Prepared, j: usize) -> f64 {
     let (k, fr, _) = p.at[j];
-    p.t[k - 1] + fr * (p.t[k] - p.t[k - 1])
-}
-
-/// Whitening of the rows of one axis under the white + Gauss–Markov model with unit total
-/// variance: correlated share q, correlation time tau; relative white variances v. Applies
-/// the Kalman filter's innovations map to every column of `x` (rows of this axis only, in
-/// time order) in place; returns Σ ln S.
-fn whiten_axis(
-    x: &mut DMatrix<f64>,
-    rows: &[usize],
-    t: &[f64],
-    v: &[f64],
-    q: f64,
-    tau: f64,
-) -> f64 {
-    let nc = x.ncols();
-    let mut mean = vec![0.0; nc];
-    let mut pvar = q;
-    let mut logdet = 0.0;
-    let mut prev_t = f64::NAN;
-    for (idx, &r) in rows.iter().enumerate() {
-        let (phi, pminus) = if idx == 0 || q == 0.0 {
-            (0.0, q)
-        } else {
-            let phi = (-(t[idx] - prev_t).max(0.0) / tau).exp();
-            (phi, phi * phi * pvar + q * (1.0 - phi * phi))
-        };
-        prev_t = t[idx];
-        let s = pminus + (1.0 - q) * v[idx];
-        let gain = pminus / s;
-        let rs = 1.0 / s.sqrt();
-        logdet += s.ln();
-        for (c, m) in mean.iter_mut().enumerate() {
-            let mm = phi * *m;
-            let nu = x[(r, c)] - mm;
-            x[(r, c)] = nu * rs;
-            *m = mm + gain * nu;
-        }
-        pvar = (1.0 - gain) * pminus;
-    }
-    logdet
-}
-
-/// Whitened [J | r] and Σ ln S for noise parameters (q, τ).
-fn whiten(
-    jac: &DMatrix<f64>,
-    res: &[f64],
-    t: &[f64],
-    v: &[[f64; 2]],
-    q: f64,
-    tau: f64,
-) -> (DMatrix<f64>, f64) {
-    let (n, p) = jac.shape();
-    let mut x = DMatrix::zeros(n, p + 1);
-    x.view_mut((0, 0), (n, p)).copy_from(jac);
-    for (i, r) in res.iter().enumerate() {
-        x[(i, p)] = *r;
-    }
-    let nf = n / 2;
-    let mut logdet = 0.0;
-    for axis in 0..2 {
-        let rows: Vec<usize> = (0..nf).map(|j| 2 * j + axis).collect();
-        let va: Vec<f64> = v.iter().map(|w| w[axis]).collect();
-        logdet += whiten_axis(&mut x, &rows, t, &va, q, tau);
-    }
-    (x, logdet)
+    let t = &p.dr.t_s;
+    t[k - 1] + fr * (t[k] - t[k - 1])
 }
 
 /// The heading correction's prior: its steps between knots, less the mean drift β·h, are
@@ -426,37 +412,6 @@ fn whiten(
 struct Prior {
     step_var: Vec<f64>,
     h: f64,
-}
-
-/// Normal equations of whitened [J | r] with the prior's rows added (in whitened units: the
-/// data's scale is `sigma_ref`): (A, b, r̃ᵀr̃).
-fn normal(
-    x: &DMatrix<f64>,
-    prior: &Prior,
-    sigma_ref: f64,
-    beta: &[f64],
-) -> (DMatrix<f64>, DVector<f64>, f64) {
-    let p = x.ncols() - 1;
-    let j = x.columns(0, p);
-    let r = x.column(p);
-    let mut a = j.transpose() * j;
-    let mut b = j.transpose() * r;
-    let mut rr = r.dot(&r);
-    // Prior rows e_m = c_{m+1} − c_m − β·h, derivative g = (β: −h, c_m: −1, c_{m+1}: +1).
-    for (m, var) in prior.step_var.iter().enumerate() {
-        let w2 = sigma_ref * sigma_ref / var;
-        let idx = [3, 4 + m, 5 + m];
-        let g = [-prior.h, -1.0, 1.0];
-        let e = beta[5 + m] - beta[4 + m] - beta[3] * prior.h;
-        for (u, gu) in idx.iter().zip(g) {
-            for (v, gv) in idx.iter().zip(g) {
-                a[(*u, *v)] += w2 * gu * gv;
-            }
-            b[*u] -= w2 * gu * e;
-        }
-        rr += w2 * e * e;
-    }
-    (a, b, rr)
 }
 
 /// Residual vector (rows 2j, 2j+1) of the fixes against a prediction.
@@ -471,12 +426,14 @@ fn residuals(fixes: &[Fix], pred: &[[f64; 2]]) -> Vec<f64> {
 
 struct Solved {
     beta: Vec<f64>,
-    /// (JᵀWJ)⁻¹ at unit scale.
-    cov_unit: DMatrix<f64>,
+    /// (JᵀWJ)⁻¹ of E_s at unit scale.
+    var_es_unit: f64,
     /// σ̂² (REML scale at the final fit).
     sigma2: f64,
-    /// Whitened residuals (rows as the fixes).
-    white_res: Vec<f64>,
+    /// The parameters of the last linearisation (before the last step) and the noise (q, τ):
+    /// the whitened residuals there are the fit's.
+    beta_lin: Vec<f64>,
+    noise: (f64, f64),
 }
 
 /// Most Gauss–Newton steps.
@@ -485,8 +442,8 @@ const MAX_ITER: usize = 15;
 /// One GLS problem: the fixes with their relative white variances and times, their
 /// interpolation into the dead-reckoned track, the knots, the heading prior and the antenna's
 /// lever arm.
-struct Problem {
-    p: Prepared,
+struct Problem<'a> {
+    p: Prepared<'a>,
     kn: Knots,
     fixes: Vec<Fix>,
     v: Vec<[f64; 2]>,
@@ -496,10 +453,10 @@ struct Problem {
     lever: [f64; 2],
 }
 
-impl Problem {
+impl<'a> Problem<'a> {
     /// The problem of these fixes (and their relative variances) on the track `dr`.
     fn new(
-        dr: &DeadReckoning,
+        dr: &'a DeadReckoning,
         fixes: Vec<Fix>,
         v: Vec<[f64; 2]>,
         kn: Knots,
@@ -520,35 +477,69 @@ impl Problem {
     }
 
     /// The same problem with only the fixes marked in `keep` (unchanged when all are kept).
-    fn keeping(self, dr: &DeadReckoning, keep: &[bool]) -> Self {
+    fn keeping(self, keep: &[bool]) -> Self {
         if keep.iter().all(|k| *k) {
             return self;
         }
-        let fixes: Vec<Fix> = self
-            .fixes
-            .iter()
-            .zip(keep)
-            .filter(|(_, k)| **k)
-            .map(|(f, _)| *f)
+        let kept = |j: &usize| keep[*j];
+        let fixes: Vec<Fix> = (0..self.fixes.len())
+            .filter(kept)
+            .map(|j| self.fixes[j])
             .collect();
-        let v: Vec<[f64; 2]> = self
-            .v
-            .iter()
-            .zip(keep)
-            .filter(|(_, k)| **k)
-            .map(|(f, _)| *f)
-            .collect();
-        Problem::new(dr, fixes, v, self.kn, self.prior, self.lever)
+        let v: Vec<[f64; 2]> = (0..self.v.len()).filter(kept).map(|j| self.v[j]).collect();
+        Problem::new(self.p.dr, fixes, v, self.kn, self.prior, self.lever)
     }
 
-    /// Predicted antenna positions (and the Jacobian when `jac`) at the parameters `beta`.
-    fn evaluate(&self, beta: &[f64], jac: bool) -> Eval {
-        evaluate(&self.p, &self.kn, beta, self.lever, jac)
+    /// Predicted antenna positions at the parameters `beta`.
+    fn predict(&self, beta: &[f64]) -> Vec<[f64; 2]> {
+        predict(&self.p, &self.kn, beta, self.lever)
     }
 
     /// Residuals of the fixes at the parameters `beta`.
     fn residuals(&self, beta: &[f64]) -> Vec<f64> {
-        residuals(&self.fixes, &self.evaluate(beta, false).pred)
+        residuals(&self.fixes, &self.predict(beta))
+    }
+
+    /// Refuses fixes whose time and the midpoint of the wheel increment before them are more
+    /// than a knot spacing apart (a gap in the wheel data spanning knots while the GPS goes
+    /// on): a row of the fit then involves more than [`ROW_KNOTS`] knots.
+    fn check_window(&self) -> Result<(), GpsError> {
+        let t = &self.p.dr.t_s;
+        for (j, &(k, fr, _)) in self.p.at.iter().enumerate() {
+            let tm = t[k - 1] + 0.5 * fr * (t[k] - t[k - 1]);
+            let (a, b) = (self.kn.at(tm).0, self.kn.at(self.times[j]).0);
+            if a.max(b) - a.min(b) > 1 {
+                return Err(GpsError::InvalidInput(format!(
+                    "the wheel data has a gap of {:.0} s before the GPS fix at {:.1} s, longer than the heading correction's knot spacing ({:.0} s); split the recording at the gap",
+                    t[k] - t[k - 1],
+                    self.times[j],
+                    self.kn.h
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Runs the fixes' rows, linearised at `beta`, through every sweep (in lockstep, so the
+    /// model is evaluated once for all of them).
+    fn sweep(&self, beta: &[f64], sweeps: &mut [Sweep]) {
+        let mut gen = RowGen::new(&self.p, self.kn, beta, self.lever, true);
+        let mut j = 0;
+        while let Some(row) = gen.next_row() {
+            let f = &self.fixes[j];
+            let r = [f.east_m - row.pred[0], f.north_m - row.pred[1]];
+            for s in sweeps.iter_mut() {
+                s.add_fix(&row, r, self.times[j], self.v[j], |m| gen.settled(m));
+            }
+            j += 1;
+        }
+    }
+
+    /// The heading prior's residuals −e at `beta` (per knot step).
+    fn prior_residuals(&self, beta: &[f64]) -> Vec<f64> {
+        (0..self.prior.step_var.len())
+            .map(|m| beta[5 + m] - beta[4 + m] - beta[3] * self.prior.h)
+            .collect()
     }
 }
 
@@ -557,39 +548,69 @@ fn fix_times(p: &Prepared, nf: usize) -> Vec<f64> {
     (0..nf).map(|j| fix_time(p, j)).collect()
 }
 
+/// Which GLS solver: the sequential one, or (in the tests) the dense reference.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Solver {
+    Sequential,
+    #[cfg(test)]
+    Dense,
+}
+
 /// Gauss–Newton under noise (q, τ), starting at `beta`.
 fn gauss_newton(
     pr: &Problem,
     beta: Vec<f64>,
-    (q, tau): (f64, f64),
+    noise: (f64, f64),
+    sigma_ref: f64,
+    solver: Solver,
+) -> Result<Solved, GpsError> {
+    match solver {
+        Solver::Sequential => gauss_newton_sequential(pr, beta, noise, sigma_ref),
+        #[cfg(test)]
+        Solver::Dense => dense::gauss_newton(pr, beta, noise, sigma_ref),
+    }
+}
+
+/// Gauss–Newton by [`Sweep`]s (linear in the fixes).
+fn gauss_newton_sequential(
+    pr: &Problem,
+    beta: Vec<f64>,
+    noise: (f64, f64),
     sigma_ref: f64,
 ) -> Result<Solved, GpsError> {
+    let singular =
+        || GpsError::Degenerate("the GPS fit is singular (no driving between the fixes?)".into());
+    let w2: Vec<f64> = (pr.prior.step_var.iter())
+        .map(|var| sigma_ref * sigma_ref / var)
+        .collect();
     let mut beta = beta;
     for it in 0..MAX_ITER {
-        let e = pr.evaluate(&beta, true);
-        let res = residuals(&pr.fixes, &e.pred);
-        let (x, _) = whiten(&e.jac, &res, &pr.times, &pr.v, q, tau);
-        let (a, b, rr) = normal(&x, &pr.prior, sigma_ref, &beta);
-        let chol = a.clone().cholesky().ok_or_else(|| {
-            GpsError::Degenerate("the GPS fit is singular (no driving between the fixes?)".into())
-        })?;
-        let step = chol.solve(&b);
-        for (bi, s) in beta.iter_mut().zip(step.iter()) {
+        let e = pr.prior_residuals(&beta);
+        let rows = PriorRows {
+            w2: &w2,
+            e: &e,
+            h: pr.prior.h,
+        };
+        let mut sw = [Sweep::new(noise, pr.kn.m + 1, &rows, true)];
+        pr.sweep(&beta, &mut sw);
+        let [sw] = sw;
+        let sol = sw.solve(beta.len()).ok_or_else(singular)?;
+        let step = sol.step.ok_or_else(singular)?;
+        let beta_lin = beta.clone();
+        for (bi, s) in beta.iter_mut().zip(&step) {
             *bi += s;
         }
         let small =
             step.iter().skip(2).all(|s| s.abs() < 1e-8) && step[0].abs().max(step[1].abs()) < 1e-5;
         if small || it == MAX_ITER - 1 {
-            let n = x.nrows();
-            let rss = rr - b.dot(&step);
-            let sigma2 = (rss / (n as f64 - beta.len() as f64).max(1.0)).max(0.0);
-            let pcol = x.ncols() - 1;
-            let white_res: Vec<f64> = (0..n).map(|i| x[(i, pcol)]).collect();
+            let n = sol.rows as f64;
+            let sigma2 = (sol.rss / (n - beta.len() as f64).max(1.0)).max(0.0);
             return Ok(Solved {
                 beta,
-                cov_unit: chol.inverse(),
+                var_es_unit: sol.var_es,
                 sigma2,
-                white_res,
+                beta_lin,
+                noise,
             });
         }
     }
@@ -599,33 +620,51 @@ fn gauss_newton(
 /// Variance of the knot steps in the REML criterion, rad² (knots as fixed effects).
 const REML_KNOT_VAR: f64 = 1.0;
 
-/// The model linearised at the current parameters `beta`: Jacobian `jac`, residuals `res`.
-struct Linearised<'a> {
-    jac: &'a DMatrix<f64>,
-    res: &'a [f64],
-    beta: &'a [f64],
-}
-
-/// REML criterion (to be maximised) of the noise (q, τ), the model linearised at the current
-/// parameters; the scale σ² is profiled out.
-fn reml(pr: &Problem, lin: &Linearised, (q, tau): (f64, f64), sigma_ref: f64) -> f64 {
-    let (x, logdet) = whiten(lin.jac, lin.res, &pr.times, &pr.v, q, tau);
+/// REML criteria (to be maximised) of the noises `noises` (q, τ), the model linearised at
+/// `beta`; the scale σ² is profiled out. One pass over the fixes for all of them.
+fn reml(pr: &Problem, beta: &[f64], noises: &[(f64, f64)], sigma_ref: f64) -> Vec<f64> {
     // The knots are fixed effects here (a prior only to keep them determined): a prior
     // scaled by the previous fit's σ would pull the noise estimate towards it.
-    let loose = Prior {
-        step_var: vec![REML_KNOT_VAR; pr.prior.step_var.len()],
+    let w2 = vec![sigma_ref * sigma_ref / REML_KNOT_VAR; pr.prior.step_var.len()];
+    let e = pr.prior_residuals(beta);
+    let rows = PriorRows {
+        w2: &w2,
+        e: &e,
         h: pr.prior.h,
     };
-    let (a, b, rr) = normal(&x, &loose, sigma_ref, lin.beta);
-    let Some(ch) = a.cholesky() else {
-        return f64::NEG_INFINITY;
-    };
-    let sol = ch.solve(&b);
-    let n = x.nrows() as f64;
-    let pp = lin.beta.len() as f64;
-    let rss = (rr - b.dot(&sol)).max(1e-300);
-    let logdet_a: f64 = 2.0 * ch.l().diagonal().iter().map(|d| d.ln()).sum::<f64>();
-    -0.5 * ((n - pp) * (rss / (n - pp)).ln() + logdet + logdet_a)
+    let mut sweeps: Vec<Sweep> = (noises.iter())
+        .map(|&nz| Sweep::new(nz, pr.kn.m + 1, &rows, false))
+        .collect();
+    pr.sweep(beta, &mut sweeps);
+    let pp = beta.len() as f64;
+    sweeps
+        .into_iter()
+        .map(|s| match s.solve(beta.len()) {
+            None => f64::NEG_INFINITY,
+            Some(sol) => {
+                let n = sol.rows as f64;
+                let rss = sol.rss.max(1e-300);
+                -0.5 * ((n - pp) * (rss / (n - pp)).ln() + sol.logdet_s + sol.logdet_a)
+            }
+        })
+        .collect()
+}
+
+/// [`reml`] by the solver `solver`.
+fn reml_by(
+    pr: &Problem,
+    beta: &[f64],
+    noises: &[(f64, f64)],
+    sigma_ref: f64,
+    solver: Solver,
+) -> Vec<f64> {
+    match solver {
+        Solver::Sequential => reml(pr, beta, noises, sigma_ref),
+        #[cfg(test)]
+        Solver::Dense => (noises.iter())
+            .map(|&nz| dense::reml(pr, beta, nz, sigma_ref))
+            .collect(),
+    }
 }
 
 /// Refuses a dead-reckoned track too short, non-finite or out of order, and options without
@@ -884,7 +923,7 @@ fn start(pr: &Problem, gps_xy: &[[f64; 2]], track0: &[[f64; 2]]) -> Result<Vec<f
     let mut beta = vec![0.0; 4 + nk];
     beta[2] = 1.0;
     beta[4..].copy_from_slice(&c);
-    let track1 = evaluate(&pr.p, &pr.kn, &beta, [0.0; 2], false).pred;
+    let track1 = predict(&pr.p, &pr.kn, &beta, [0.0; 2]);
     let all: Vec<usize> = (0..gps_xy.len()).collect();
     let Moments { zc, dc, re, im, dd } = moments(&all, gps_xy, &track1);
     let (re, im) = (re / dd, im / dd);
@@ -918,27 +957,31 @@ fn inliers(pr: &Problem, beta: &[f64]) -> Vec<bool> {
         .collect()
 }
 
-/// The noise (q, τ) of the highest criterion `crit`: a grid over the correlated share q and
-/// the correlation time τ (up to a quarter of the span), refined twice around the best.
-fn best_noise(crit: impl Fn(f64, f64) -> f64, span: f64) -> (f64, f64) {
+/// The noise (q, τ) of the highest criterion `crit` (which scores a batch of noises at
+/// once): a grid over the correlated share q and the correlation time τ (up to a quarter of
+/// the span), refined twice around the best.
+fn best_noise(crit: impl Fn(&[(f64, f64)]) -> Vec<f64>, span: f64) -> (f64, f64) {
     let tau_max = (span / 4.0).max(2.0);
     let taus: Vec<f64> = [1.0, 2.0, 4.0, 8.0, 15.0, 30.0, 60.0, 120.0, 240.0, 480.0]
         .into_iter()
         .filter(|t| *t <= tau_max)
         .collect();
     let qs = [0.1, 0.25, 0.4, 0.55, 0.7, 0.85, 0.95, 0.99, 0.998];
-    let mut best = (crit(0.0, 1.0), 0.0, 1.0);
-    for &tau in &taus {
-        for &q in &qs {
-            let l = crit(q, tau);
-            if l > best.0 {
-                best = (l, q, tau);
-            }
+    let mut grid = vec![(0.0, 1.0)];
+    grid.extend(
+        taus.iter()
+            .flat_map(|&tau| qs.iter().map(move |&q| (q, tau))),
+    );
+    let mut best = (f64::NAN, 0.0, 1.0);
+    for (i, (&(q, tau), l)) in grid.iter().zip(crit(&grid)).enumerate() {
+        if i == 0 || l > best.0 {
+            best = (l, q, tau);
         }
     }
     // Refine around the best.
     for _ in 0..2 {
         let (_, q0, t0) = best;
+        let mut near = Vec::with_capacity(25);
         for dq in [-0.06, -0.03, 0.0, 0.03, 0.06] {
             for ft in [0.7, 0.85, 1.0, 1.18, 1.4] {
                 let q = if q0 > 0.95 {
@@ -947,13 +990,14 @@ fn best_noise(crit: impl Fn(f64, f64) -> f64, span: f64) -> (f64, f64) {
                     (q0 + dq).clamp(0.0, 0.98)
                 };
                 let tau = (t0 * ft).clamp(0.5, tau_max);
-                if q == 0.0 && (q0 != 0.0 || ft != 1.0) {
-                    continue;
+                if !(q == 0.0 && (q0 != 0.0 || ft != 1.0)) {
+                    near.push((q, tau));
                 }
-                let l = crit(q, tau);
-                if l > best.0 {
-                    best = (l, q, tau);
-                }
+            }
+        }
+        for (&(q, tau), l) in near.iter().zip(crit(&near)) {
+            if l > best.0 {
+                best = (l, q, tau);
             }
         }
     }
@@ -965,28 +1009,48 @@ fn best_noise(crit: impl Fn(f64, f64) -> f64, span: f64) -> (f64, f64) {
 fn fit_noise(
     pr: &Problem,
     beta: Vec<f64>,
-    sd0: f64,
-    span: f64,
+    (sd0, span): (f64, f64),
+    solver: Solver,
 ) -> Result<(Solved, (f64, f64)), GpsError> {
     let mut beta = beta;
     let mut sigma_ref = sd0;
     let mut noise = (0.0, 1.0);
     let mut solved = None;
     for _round in 0..2 {
-        let e = pr.evaluate(&beta, true);
-        let res = residuals(&pr.fixes, &e.pred);
-        let lin = Linearised {
-            jac: &e.jac,
-            res: &res,
-            beta: &beta,
-        };
-        noise = best_noise(|q, tau| reml(pr, &lin, (q, tau), sigma_ref), span);
-        let s = gauss_newton(pr, beta.clone(), noise, sigma_ref)?;
+        noise = best_noise(|nz| reml_by(pr, &beta, nz, sigma_ref, solver), span);
+        let s = gauss_newton(pr, beta.clone(), noise, sigma_ref, solver)?;
         beta = s.beta.clone();
         sigma_ref = s.sigma2.sqrt().max(1e-6);
         solved = Some(s);
     }
     Ok((solved.expect("two rounds ran"), noise))
+}
+
+/// The number of whitened residuals (both axes) beyond `limit`, the residuals at `beta`
+/// whitened by the scalar Kalman filters of the noise (q, τ).
+fn whitened_beyond(pr: &Problem, beta: &[f64], (q, tau): (f64, f64), limit: f64) -> usize {
+    let res = pr.residuals(beta);
+    let mut count = 0;
+    for axis in 0..2 {
+        let (mut mean, mut pvar, mut prev_t) = (0.0, q, f64::NAN);
+        for (j, &t) in pr.times.iter().enumerate() {
+            let (phi, pminus) = if j == 0 || q == 0.0 {
+                (0.0, q)
+            } else {
+                let phi = (-(t - prev_t).max(0.0) / tau).exp();
+                (phi, phi * phi * pvar + q * (1.0 - phi * phi))
+            };
+            prev_t = t;
+            let s = pminus + (1.0 - q) * pr.v[j][axis];
+            let gain = pminus / s;
+            let mm = phi * mean;
+            let nu = res[2 * j + axis] - mm;
+            count += usize::from((nu / s.sqrt()).abs() > limit);
+            mean = mm + gain * nu;
+            pvar = (1.0 - gain) * pminus;
+        }
+    }
+    count
 }
 
 /// RMS residual of the fit (both axes), m, and the share of whitened residuals beyond 1.96 sd.
@@ -995,13 +1059,22 @@ fn residual_summary(pr: &Problem, s: &Solved) -> (f64, f64) {
     let rms = (res.iter().map(|r| r * r).sum::<f64>() / res.len() as f64).sqrt();
     let z = crate::estimate::uncertainty::normal_quantile(0.975);
     let sig = s.sigma2.sqrt().max(1e-12);
-    let beyond = s.white_res.iter().filter(|r| (*r / sig).abs() > z).count() as f64
-        / s.white_res.len() as f64;
+    let beyond = whitened_beyond(pr, &s.beta_lin, s.noise, z * sig) as f64 / res.len() as f64;
     (rms, beyond)
 }
 
 /// Fits E_s (see the module docs).
 pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, GpsError> {
+    fit_with(dr, fixes, o, Solver::Sequential)
+}
+
+/// [`fit`] by the GLS solver `solver`.
+fn fit_with(
+    dr: &DeadReckoning,
+    fixes: &[Fix],
+    o: &Options,
+    solver: Solver,
+) -> Result<GpsFit, GpsError> {
     check_inputs(dr, o)?;
     let fx = usable_fixes(dr, fixes, o)?;
     let (span, travel) = span_and_travel(dr, &fx, o)?;
@@ -1015,25 +1088,27 @@ pub fn fit(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<GpsFit, Gps
     let prior = heading_prior(dr, &kn, o);
     let gps_xy: Vec<[f64; 2]> = fx.iter().map(|f| [f.east_m, f.north_m]).collect();
     let pr = Problem::new(dr, fx, v, kn, prior, o.lever_arm_m);
+    pr.check_window()?;
 
     // Static GPS: the fixes' spread against the dead-reckoned track's.
     let mut beta0 = vec![0.0; 4 + nk];
     beta0[2] = 1.0;
-    let track0: Vec<[f64; 2]> = evaluate(&pr.p, &kn, &beta0, [0.0; 2], false).pred;
+    let track0 = predict(&pr.p, &kn, &beta0, [0.0; 2]);
     check_moving(&gps_xy, &track0, travel)?;
     let beta = start(&pr, &gps_xy, &track0)?;
+    drop((gps_xy, track0));
 
     // Ordinary least squares first (white noise), then gross outliers out.
-    let ols = gauss_newton(&pr, beta, (0.0, 1.0), 1.0)?;
+    let ols = gauss_newton(&pr, beta, (0.0, 1.0), 1.0, solver)?;
     let sd0 = ols.sigma2.sqrt().max(1e-6);
-    let ols = gauss_newton(&pr, ols.beta, (0.0, 1.0), sd0)?;
+    let ols = gauss_newton(&pr, ols.beta, (0.0, 1.0), sd0, solver)?;
     let keep = inliers(&pr, &ols.beta);
     let rejected = keep.iter().filter(|k| !**k).count();
-    let pr = pr.keeping(dr, &keep);
+    let pr = pr.keeping(&keep);
 
     // Noise model by REML over a grid (correlated share q, correlation time τ), twice.
-    let (s, (q_best, tau_best)) = fit_noise(&pr, ols.beta, sd0, span)?;
-    let var_es = s.sigma2 * s.cov_unit[(2, 2)];
+    let (s, (q_best, tau_best)) = fit_noise(&pr, ols.beta, (sd0, span), solver)?;
+    let var_es = s.sigma2 * s.var_es_unit;
     let e_s = Interval::wald(s.beta[2], var_es.max(0.0).sqrt(), o.level);
     let (rms, beyond) = residual_summary(&pr, &s);
     Ok(GpsFit {
@@ -1171,37 +1246,5 @@ mod tests {
             fit(&dr, &fx, &Options::default()),
             Err(GpsError::Static { .. })
         ));
-    }
-}
-
-#[cfg(test)]
-mod whitening_tests {
-    use super::*;
-
-    #[test]
-    fn kalman_whitening_is_the_inverse_covariance() {
-        // Irregular times, relative variances, two columns: J̃ᵀJ̃ = Jᵀ C⁻¹ J with
-        // C_ij = q·exp(−|t_i − t_j|/τ) + (1 − q)·v_i·δ_ij.
-        let t = [0.0, 0.2, 0.4, 1.0, 1.1, 3.0, 3.2];
-        let v = [1.0, 2.0, 0.5, 1.0, 1.0, 3.0, 1.0];
-        let (q, tau) = (0.6, 0.8);
-        let n = t.len();
-        let j = DMatrix::from_fn(
-            n,
-            2,
-            |i, c| if c == 0 { 1.0 } else { t[i] * t[i] - i as f64 },
-        );
-        let mut x = j.clone();
-        let rows: Vec<usize> = (0..n).collect();
-        let logdet = whiten_axis(&mut x, &rows, &t, &v, q, tau);
-        let c = DMatrix::from_fn(n, n, |a, b| {
-            q * (-(t[a] - t[b]).abs() / tau).exp() + if a == b { (1.0 - q) * v[a] } else { 0.0 }
-        });
-        let want = j.transpose() * c.clone().try_inverse().unwrap() * &j;
-        let got = x.transpose() * &x;
-        for (a, b) in want.iter().zip(got.iter()) {
-            assert!((a - b).abs() < 1e-9 * a.abs().max(1.0), "{want} vs {got}");
-        }
-        assert!((logdet - c.determinant().ln()).abs() < 1e-9);
     }
 }
