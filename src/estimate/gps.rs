@@ -19,9 +19,15 @@
 //! seconds. The fit is generalised least squares under the white + Gauss–Markov model, whose
 //! three parameters are estimated by restricted maximum likelihood from the data (a grid over
 //! the correlated share and τ, the scale profiled out); the model is whitened by a scalar
-//! Kalman filter per axis (O(n) per column). The E_s interval is Wald from the GLS covariance
-//! at the REML noise: it widens with the correlated share and its correlation time, which an
-//! ordinary least-squares interval would ignore (too narrow by √(τ·rate) and more).
+//! Kalman filter per axis. The E_s interval is Wald from the GLS covariance at the REML
+//! noise: it widens with the correlated share and its correlation time, which an ordinary
+//! least-squares interval would ignore (too narrow by √(τ·rate) and more).
+//!
+//! **Linear time, flat memory.** The Jacobian is never formed: the model is evaluated fix by
+//! fix ([`RowGen`]) and each fix's rows go, whitened, into the normal equations of the few
+//! variables still active ([`sequential`]: passed knots folded into the start, carried as
+//! two combinations, the rest eliminated), the REML grid's noises in lockstep. The dense
+//! solution is kept as the tests' reference (`dense`, test-only).
 //!
 //! Pure: no I/O.
 
@@ -283,7 +289,7 @@ struct RowGen<'a> {
     j: usize,
     /// The track at the first fix (the track starts at p₀ there) and its knot derivatives.
     s0: [f64; 2],
-    g_first: [[f64; 2]; 2],
+    g_first: Vec<[f64; 2]>,
 }
 
 impl<'a> RowGen<'a> {
@@ -307,7 +313,7 @@ impl<'a> RowGen<'a> {
             },
             j: 0,
             s0: [0.0; 2],
-            g_first: [[0.0; 2]; 2],
+            g_first: Vec::new(),
         }
     }
 
@@ -356,6 +362,10 @@ impl<'a> RowGen<'a> {
         let at_fix = self.kn.at(tj);
         row.lo = it.min(at_fix.0);
         row.hi = (it.max(at_fix.0) + 1).min(row.lo + ROW_KNOTS - 1);
+        if self.j == 0 {
+            // Knots before the first fix's are settled there: their columns stay zero.
+            self.g_first = self.sum.g.clone();
+        }
         for (i, m) in (row.lo..=row.hi).enumerate() {
             let mut v = self.sum.g[m];
             if m == it {
@@ -366,28 +376,19 @@ impl<'a> RowGen<'a> {
                 v[0] += ft * b[0];
                 v[1] += ft * b[1];
             }
-            if self.j == 0 && m < 2 {
+            if self.j == 0 {
                 self.g_first[m] = v;
             }
-            let gf = self.first(m);
+            let gf = self.g_first[m];
             let w = hat_weight(m, at_fix);
             row.k[i] = [v[0] - gf[0] + w * dl[0], v[1] - gf[1] + w * dl[1]];
-        }
-    }
-
-    /// The first fix's knot derivatives (only the first two knots have any).
-    fn first(&self, m: usize) -> [f64; 2] {
-        if m < 2 {
-            self.g_first[m]
-        } else {
-            [0.0; 2]
         }
     }
 
     /// The column of a settled knot m (before the current row's `lo`), east and north: it
     /// holds at every later fix.
     fn settled(&self, m: usize) -> [f64; 2] {
-        let (g, gf) = (self.sum.g[m], self.first(m));
+        let (g, gf) = (self.sum.g[m], self.g_first[m]);
         [g[0] - gf[0], g[1] - gf[1]]
     }
 }
@@ -879,9 +880,12 @@ fn knot_rotations(
     for m in 0..nk {
         let tc = kn.t0 + m as f64 * kn.h;
         let (lo, hi) = (tc - kn.h, tc + kn.h);
-        let idx: Vec<usize> = (0..gps_xy.len())
-            .filter(|&j| times[j] >= lo && times[j] <= hi)
-            .collect();
+        // The times are in order: the fixes with lo ≤ t ≤ hi are one run of indices.
+        let (a, b) = (
+            times.partition_point(|&t| t < lo),
+            times.partition_point(|&t| t <= hi),
+        );
+        let idx: Vec<usize> = (a..b.max(a)).collect();
         if idx.len() < 5 {
             rot.push(None);
             continue;

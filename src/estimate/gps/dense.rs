@@ -313,6 +313,8 @@ mod equality_tests {
         dropout: f64,
         lever: [f64; 2],
         varying_cov: bool,
+        /// Gross errors on the first and last fixes and a few between.
+        outliers: bool,
     }
 
     impl Default for Spec {
@@ -326,6 +328,7 @@ mod equality_tests {
                 dropout: 0.0,
                 lever: [0.0, 0.0],
                 varying_cov: false,
+                outliers: false,
             }
         }
     }
@@ -389,6 +392,12 @@ mod equality_tests {
                 rel_var_east: rel,
                 rel_var_north: if s.varying_cov { rel * 1.5 } else { rel },
             });
+        }
+        if s.outliers {
+            let n = fixes.len();
+            for j in (0..3).chain(n - 3..n).chain((0..n).step_by(997)) {
+                fixes[j].east_m += 60.0;
+            }
         }
         (dr, fixes)
     }
@@ -541,6 +550,15 @@ mod equality_tests {
                 20.0,
                 None,
             ),
+            (
+                Spec {
+                    seed: 8,
+                    outliers: true,
+                    ..Spec::default()
+                },
+                60.0,
+                Some(4.5e-4),
+            ),
         ];
         for (spec, knot_s, density) in cases {
             let (dr, fixes) = session(&spec);
@@ -576,6 +594,7 @@ mod equality_tests {
                 (a.fixes_used, a.fixes_rejected),
                 (b.fixes_used, b.fixes_rejected)
             );
+            assert_eq!(a.fixes_rejected > 0, spec.outliers, "{what}");
             assert!((a.residual_rms_m - b.residual_rms_m).abs() < 1e-9);
             assert!((a.beyond_1_96 - b.beyond_1_96).abs() <= 1.0 / a.fixes_used as f64);
             eprintln!("{what}: noise {:?}", a.noise);

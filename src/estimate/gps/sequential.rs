@@ -130,6 +130,8 @@ pub(super) struct Sweep<'a> {
     /// Active knots `knots.0..=knots.1` (none before the first row), carried ids.
     knots: Option<(usize, usize)>,
     carried: Vec<usize>,
+    /// All knots; ids of new variables from here on.
+    knots_total: usize,
     next_id: usize,
     rows: usize,
     prev_t: f64,
@@ -177,6 +179,7 @@ impl<'a> Sweep<'a> {
             map: [[NONE; L]; 2],
             knots: None,
             carried: Vec::with_capacity(3),
+            knots_total: knots,
             next_id: KNOT0 + knots,
             rows: 0,
             prev_t: f64::NAN,
@@ -331,6 +334,22 @@ impl<'a> Sweep<'a> {
             lo += 1;
         }
         self.knots = Some((row.lo, row.hi));
+    }
+
+    /// The knots after the last row's (no fix reaches them: only their prior rows), each
+    /// eliminated once its successor's prior row is in.
+    fn trailing_knots(&mut self) {
+        let Some((_, hi)) = self.knots else {
+            return;
+        };
+        for m in hi + 1..self.knots_total {
+            self.add_variable(KNOT0 + m);
+            self.prior_row(m - 1);
+            if m > hi + 1 {
+                let p = self.pos(KNOT0 + m - 1);
+                self.eliminate(p);
+            }
+        }
     }
 
     fn add_variable(&mut self, id: usize) {
@@ -503,6 +522,7 @@ impl<'a> Sweep<'a> {
     /// eliminated one back. None when the normal matrix is not positive definite.
     pub fn solve(mut self, params: usize) -> Option<Solution> {
         self.flush();
+        self.trailing_knots();
         if self.failed {
             return None;
         }
