@@ -33,7 +33,6 @@ fn evaluate(
     kn: &Knots,
     beta: &[f64],
     lever: [f64; 2],
-    jac: bool,
 ) -> (Vec<[f64; 2]>, DMatrix<f64>) {
     let nf = p.at.len();
     let nk = kn.m + 1;
@@ -45,11 +44,7 @@ fn evaluate(
         k_done: 0,
     };
     let mut pred = Vec::with_capacity(nf);
-    let mut jm = if jac {
-        DMatrix::zeros(2 * nf, np)
-    } else {
-        DMatrix::zeros(0, 0)
-    };
+    let mut jm = DMatrix::zeros(2 * nf, np);
     // Cumulative track (from the track's start) at each fix; the first fix's value is
     // subtracted below, so the track starts at p0.
     let (t, h) = (&p.dr.t_s, &p.dr.heading_rad);
@@ -57,7 +52,7 @@ fn evaluate(
     // The track part of the first fix's knot derivatives.
     let mut g_first = vec![[0.0f64; 2]; nk];
     for (j, &(k, fr, head)) in p.at.iter().enumerate() {
-        sum.advance(p, kn, (c, e_s), k, jac);
+        sum.advance(p, kn, (c, e_s), k, true);
         // The partial increment k up to the fix, at the midpoint of the part driven.
         let tm = t[k - 1] + 0.5 * fr * (t[k] - t[k - 1]);
         let hm = h[k - 1] + 0.5 * fr * (h[k] - h[k - 1]);
@@ -70,19 +65,17 @@ fn evaluate(
         let (st, ct) = th.sin_cos();
         let lev = [lever[0] * ct - lever[1] * st, lever[0] * st + lever[1] * ct];
         pred.push(lev);
-        if jac {
-            let row = 2 * j;
-            let v = knot_derivs(kn, &sum.g, tm, [-ds * sn * e_s, ds * cs * e_s]);
-            if j == 0 {
-                g_first.copy_from_slice(&v);
-            }
-            let at_fix = kn.at(tj);
-            let dl = [-lev[1], lev[0]];
-            for m in 0..nk {
-                let w = hat_weight(m, at_fix);
-                jm[(row, 4 + m)] = v[m][0] - g_first[m][0] + w * dl[0];
-                jm[(row + 1, 4 + m)] = v[m][1] - g_first[m][1] + w * dl[1];
-            }
+        let row = 2 * j;
+        let v = knot_derivs(kn, &sum.g, tm, [-ds * sn * e_s, ds * cs * e_s]);
+        if j == 0 {
+            g_first.copy_from_slice(&v);
+        }
+        let at_fix = kn.at(tj);
+        let dl = [-lev[1], lev[0]];
+        for m in 0..nk {
+            let w = hat_weight(m, at_fix);
+            jm[(row, 4 + m)] = v[m][0] - g_first[m][0] + w * dl[0];
+            jm[(row + 1, 4 + m)] = v[m][1] - g_first[m][1] + w * dl[1];
         }
     }
     let s0 = cum_s.first().copied().unwrap_or([0.0; 2]);
@@ -90,13 +83,10 @@ fn evaluate(
         let d = [cum_s[j][0] - s0[0], cum_s[j][1] - s0[1]];
         pred[j][0] += p0[0] + e_s * d[0];
         pred[j][1] += p0[1] + e_s * d[1];
-        if jac {
-            let row = 2 * j;
-            jm[(row, 0)] = 1.0;
-            jm[(row + 1, 1)] = 1.0;
-            jm[(row, 2)] = d[0];
-            jm[(row + 1, 2)] = d[1];
-        }
+        jm[(2 * j, 0)] = 1.0;
+        jm[(2 * j + 1, 1)] = 1.0;
+        jm[(2 * j, 2)] = d[0];
+        jm[(2 * j + 1, 2)] = d[1];
     }
     (pred, jm)
 }
@@ -206,7 +196,7 @@ pub(super) fn gauss_newton(
 ) -> Result<Solved, GpsError> {
     let mut beta = beta;
     for it in 0..MAX_ITER {
-        let (pred, jac) = evaluate(&pr.p, &pr.kn, &beta, pr.lever, true);
+        let (pred, jac) = evaluate(&pr.p, &pr.kn, &beta, pr.lever);
         let res = residuals(&pr.fixes, &pred);
         let (x, _) = whiten(&jac, &res, &pr.times, &pr.v, q, tau);
         let (a, b, rr) = normal(&x, &pr.prior, sigma_ref, &beta);
@@ -239,7 +229,7 @@ pub(super) fn gauss_newton(
 /// REML criterion (to be maximised) of the noise (q, τ), the model linearised at the current
 /// parameters; the scale σ² is profiled out.
 pub(super) fn reml(pr: &Problem, beta: &[f64], (q, tau): (f64, f64), sigma_ref: f64) -> f64 {
-    let (pred, jac) = evaluate(&pr.p, &pr.kn, beta, pr.lever, true);
+    let (pred, jac) = evaluate(&pr.p, &pr.kn, beta, pr.lever);
     let res = residuals(&pr.fixes, &pred);
     let (x, logdet) = whiten(&jac, &res, &pr.times, &pr.v, q, tau);
     // The knots are fixed effects here (a prior only to keep them determined): a prior
@@ -502,9 +492,9 @@ mod equality_tests {
         }
     }
 
-    #[test]
-    fn fit_equals_the_dense_fit_on_half_hour_sessions() {
-        let cases = [
+    /// The sessions of the whole-fit comparison: (session, knot spacing, random-walk density).
+    fn cases() -> Vec<(Spec, f64, Option<f64>)> {
+        vec![
             (Spec::default(), 60.0, Some(4.5e-4)),
             (
                 Spec {
@@ -559,8 +549,12 @@ mod equality_tests {
                 60.0,
                 Some(4.5e-4),
             ),
-        ];
-        for (spec, knot_s, density) in cases {
+        ]
+    }
+
+    #[test]
+    fn fit_equals_the_dense_fit_on_half_hour_sessions() {
+        for (spec, knot_s, density) in cases() {
             let (dr, fixes) = session(&spec);
             let o = options(&spec, knot_s, density);
             let a = fit_with(&dr, &fixes, &o, Solver::Sequential).unwrap();
