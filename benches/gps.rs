@@ -18,6 +18,10 @@
 //! - the 8 h fit in under [`TIME_TARGET_S`] s with a peak RSS under [`RSS_TARGET_MB`] MB;
 //! - linear time: the time per fix at 8 h at most [`LINEAR_TARGET`]× that at 0.5 h.
 //!
+//! The times checked are the fit's CPU time (user + system, best of [`RUNS`]): the machines
+//! this runs on are shared, and the wall time (printed beside it) then counts the waits for a
+//! core. The fit is single-threaded, so on an idle core the two agree.
+//!
 //! ```sh
 //! cargo bench --no-default-features --bench gps
 //! ```
@@ -55,6 +59,20 @@ fn vm_hwm_mb() -> f64 {
                 .and_then(|v| v.parse::<f64>().ok())
         })
         .map_or(f64::NAN, |kb| kb / 1024.0)
+}
+
+/// CPU time (user + system) of this process so far, s (Linux clock ticks of 10 ms).
+fn cpu_s() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after_comm = stat.rsplit(')').next().unwrap_or("");
+    let f: Vec<f64> = after_comm
+        .split_whitespace()
+        .map(|x| x.parse().unwrap_or(f64::NAN))
+        .collect();
+    // Fields 14 and 15 of the line (utime, stime) are the 12th and 13th after the name.
+    f.get(11)
+        .zip(f.get(12))
+        .map_or(f64::NAN, |(u, s)| (u + s) / 100.0)
 }
 
 /// An outdoor session of `hours` (see the module docs), true E_s 1.004.
@@ -128,17 +146,18 @@ fn options() -> Options {
 fn child(hours: f64) {
     let (dr, fixes) = session(hours, 23);
     let input_mb = vm_hwm_mb();
-    let mut best = f64::INFINITY;
+    let (mut best, mut best_cpu) = (f64::INFINITY, f64::INFINITY);
     let mut last: Option<GpsFit> = None;
     for _ in 0..RUNS {
-        let t = Instant::now();
+        let (t, c) = (Instant::now(), cpu_s());
         let f = fit(&dr, &fixes, &options()).expect("the simulated session fits");
         best = best.min(t.elapsed().as_secs_f64());
+        best_cpu = best_cpu.min(cpu_s() - c);
         last = Some(f);
     }
     let f = last.expect("ran");
     println!(
-        "RESULT {hours} {} {} {best} {input_mb} {} {} {} {}",
+        "RESULT {hours} {} {} {best} {best_cpu} {input_mb} {} {} {} {}",
         f.fixes_used,
         f.knots_rad.len(),
         vm_hwm_mb(),
@@ -154,6 +173,7 @@ struct Run {
     fixes: f64,
     knots: f64,
     time_s: f64,
+    cpu_s: f64,
     input_mb: f64,
     peak_mb: f64,
     e_s: f64,
@@ -183,11 +203,12 @@ fn measure(hours: f64) -> Run {
         fixes: v[1],
         knots: v[2],
         time_s: v[3],
-        input_mb: v[4],
-        peak_mb: v[5],
-        e_s: v[6],
-        sd: v[7],
-        tau: v[8],
+        cpu_s: v[4],
+        input_mb: v[5],
+        peak_mb: v[6],
+        e_s: v[7],
+        sd: v[8],
+        tau: v[9],
     }
 }
 
@@ -206,18 +227,19 @@ fn main() {
     let base = &runs[0];
     out!("E_s from GPS (10 Hz fixes, 50 Hz wheels, knots every 60 s), by recording length; ratios against the 0.5 h run ({before}, {}):", load("after"));
     out!();
-    out!("| hours | fixes | knots | fit s | ×0.5 h | per fix ×0.5 h | input MB | peak RSS MB | fit's own MB | ×0.5 h | E_s ± sd | τ s |");
-    out!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    out!("| hours | fixes | knots | fit CPU s | ×0.5 h | per fix ×0.5 h | wall s | input MB | peak RSS MB | fit's own MB | ×0.5 h | E_s ± sd | τ s |");
+    out!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &runs {
         let own = r.peak_mb - r.input_mb;
         out!(
-            "| {} | {:.0} | {:.0} | {:.3} | {:.1} | {:.2} | {:.0} | {:.0} | {:.1} | {:.1} | {:.4} ± {:.4} | {:.0} |",
+            "| {} | {:.0} | {:.0} | {:.2} | {:.1} | {:.2} | {:.2} | {:.0} | {:.0} | {:.1} | {:.1} | {:.4} ± {:.4} | {:.0} |",
             r.hours,
             r.fixes,
             r.knots,
+            r.cpu_s,
+            r.cpu_s / base.cpu_s,
+            (r.cpu_s / r.fixes) / (base.cpu_s / base.fixes),
             r.time_s,
-            r.time_s / base.time_s,
-            (r.time_s / r.fixes) / (base.time_s / base.fixes),
             r.input_mb,
             r.peak_mb,
             own,
@@ -228,12 +250,12 @@ fn main() {
         );
     }
     let last = runs.last().expect("lengths");
-    let linear = (last.time_s / last.fixes) / (base.time_s / base.fixes);
+    let linear = (last.cpu_s / last.fixes) / (base.cpu_s / base.fixes);
     let mut missed = Vec::new();
-    if last.time_s >= TIME_TARGET_S {
+    if last.cpu_s >= TIME_TARGET_S {
         missed.push(format!(
-            "{} h fit {:.2} s, target < {TIME_TARGET_S} s",
-            last.hours, last.time_s
+            "{} h fit {:.2} s of CPU, target < {TIME_TARGET_S} s",
+            last.hours, last.cpu_s
         ));
     }
     if last.peak_mb >= RSS_TARGET_MB {
@@ -244,7 +266,7 @@ fn main() {
     }
     if linear > LINEAR_TARGET {
         missed.push(format!(
-            "time per fix at {} h is {linear:.2}× that at 0.5 h, target ≤ {LINEAR_TARGET}",
+            "CPU time per fix at {} h is {linear:.2}× that at 0.5 h, target ≤ {LINEAR_TARGET}",
             last.hours
         ));
     }
