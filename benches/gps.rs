@@ -225,7 +225,7 @@ fn main() {
     let before = load("before");
     let runs: Vec<Run> = HOURS.iter().map(|&h| measure(h)).collect();
     let base = &runs[0];
-    out!("E_s from GPS (10 Hz fixes, 50 Hz wheels, knots every 60 s), by recording length; ratios against the 0.5 h run ({before}, {}):", load("after"));
+    out!("E_s from GPS (10 Hz fixes, 50 Hz wheels, knots every 60 s), by recording length (true E_s 1.004); ratios against the 0.5 h run ({before}, {}):", load("after"));
     out!();
     out!("| hours | fixes | knots | fit CPU s | ×0.5 h | per fix ×0.5 h | wall s | input MB | peak RSS MB | fit's own MB | ×0.5 h | E_s ± sd | τ s |");
     out!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");

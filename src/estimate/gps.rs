@@ -482,13 +482,24 @@ impl<'a> Problem<'a> {
         if keep.iter().all(|k| *k) {
             return self;
         }
+        let Problem {
+            p,
+            kn,
+            fixes: old_fixes,
+            v: old_v,
+            times,
+            prior,
+            lever,
+        } = self;
         let kept = |j: &usize| keep[*j];
-        let fixes: Vec<Fix> = (0..self.fixes.len())
+        let fixes: Vec<Fix> = (0..old_fixes.len())
             .filter(kept)
-            .map(|j| self.fixes[j])
+            .map(|j| old_fixes[j])
             .collect();
-        let v: Vec<[f64; 2]> = (0..self.v.len()).filter(kept).map(|j| self.v[j]).collect();
-        Problem::new(self.p.dr, fixes, v, self.kn, self.prior, self.lever)
+        let v: Vec<[f64; 2]> = (0..old_v.len()).filter(kept).map(|j| old_v[j]).collect();
+        let dr = p.dr;
+        drop((p, old_fixes, old_v, times));
+        Problem::new(dr, fixes, v, kn, prior, lever)
     }
 
     /// Predicted antenna positions at the parameters `beta`.
@@ -522,17 +533,32 @@ impl<'a> Problem<'a> {
     }
 
     /// Runs the fixes' rows, linearised at `beta`, through every sweep (in lockstep, so the
-    /// model is evaluated once for all of them).
+    /// model is evaluated once for all of them): a block of rows at a time, each sweep over
+    /// the block, so that a sweep's state stays in the cache.
     fn sweep(&self, beta: &[f64], sweeps: &mut [Sweep]) {
+        const BLOCK: usize = 256;
         let mut gen = RowGen::new(&self.p, self.kn, beta, self.lever, true);
-        let mut j = 0;
-        while let Some(row) = gen.next_row() {
-            let f = &self.fixes[j];
-            let r = [f.east_m - row.pred[0], f.north_m - row.pred[1]];
-            for s in sweeps.iter_mut() {
-                s.add_fix(&row, r, self.times[j], self.v[j], |m| gen.settled(m));
+        let mut block: Vec<(Row, [f64; 2])> = Vec::with_capacity(BLOCK);
+        let mut j0 = 0;
+        loop {
+            block.clear();
+            while block.len() < BLOCK {
+                let Some(row) = gen.next_row() else { break };
+                let f = &self.fixes[j0 + block.len()];
+                block.push((row, [f.east_m - row.pred[0], f.north_m - row.pred[1]]));
             }
-            j += 1;
+            if block.is_empty() {
+                return;
+            }
+            // A knot's settled column is final once it has settled, so reading it at the
+            // block's end is reading it where it settled.
+            for s in sweeps.iter_mut() {
+                for (i, (row, r)) in block.iter().enumerate() {
+                    let j = j0 + i;
+                    s.add_fix(row, *r, self.times[j], self.v[j], |m| gen.settled(m));
+                }
+            }
+            j0 += block.len();
         }
     }
 
