@@ -149,7 +149,16 @@ fn a_wheels_and_imu_recording_gives_a_gyro_calibration_through_the_cli() {
         (e_b - 1.02).abs() < 2e-3 && (e_d - 0.995).abs() < 1e-3,
         "{g}"
     );
-    assert!(ci("e_b_ci95")[0] < e_b && e_b < ci("e_b_ci95")[1]);
+    // The intervals hold the truth (a fixed seed: this is one draw, checked, not a coverage
+    // claim: the coverage studies measure that) and are not vacuously wide: this 10-min drive's
+    // are 1.2e-3 (E_b) and 1.3e-3 (E_d) wide, twice that fails.
+    let (b_ci, d_ci) = (ci("e_b_ci95"), ci("e_d_ci95"));
+    assert!(b_ci[0] < 1.02 && 1.02 < b_ci[1], "E_b {b_ci:?}");
+    assert!(d_ci[0] < 0.995 && 0.995 < d_ci[1], "E_d {d_ci:?}");
+    assert!(
+        b_ci[1] - b_ci[0] < 2.5e-3 && d_ci[1] - d_ci[0] < 2.5e-3,
+        "{b_ci:?} {d_ci:?}"
+    );
     assert_eq!(g["e_s_assumed"].as_f64(), Some(1.0));
     assert!(g["intervals_used"].as_u64().unwrap() >= 30);
     let codes: Vec<&str> = v["warnings"]

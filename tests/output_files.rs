@@ -260,18 +260,6 @@ print(json.dumps(out))
         .starts_with("<svg"));
 }
 
-/// Writes the figures of a synthetic scene into `target/tmp/plots-review` to look at:
-/// `cargo test --test output_files -- --ignored review_plots`.
-#[test]
-#[ignore = "writes files for a person to look at, checks nothing"]
-fn review_plots() {
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("plots-review");
-    let files = write_plots(&synthetic_scene(4, 400), &dir, true).unwrap();
-    for f in files {
-        println!("{}", f.display());
-    }
-}
-
 #[test]
 fn demo_scene_sizes_and_consistency() {
     let s = synthetic_scene(2, 10);

@@ -166,21 +166,6 @@ fn save_refuses_to_overwrite_and_leaves_no_temp_file() {
     assert_eq!(names.keys().collect::<Vec<_>>(), ["x.rrd"]);
 }
 
-/// Writes a small scene to `target/tmp/review.rrd` to open in a viewer:
-/// `cargo test --features viz --test output_rerun -- --ignored review_rrd`.
-#[test]
-#[ignore = "writes files for a person to look at, checks nothing"]
-fn review_rrd() {
-    let path = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("review.rrd");
-    log_scene(
-        &synthetic_scene(4, 200),
-        &RerunTarget::Save(path.clone()),
-        true,
-    )
-    .unwrap();
-    println!("{}", path.display());
-}
-
 /// The trajectory method's residuals, the stops and hand moves, and the top-down blueprint:
 /// entity row counts and labels as logged, and the blueprint store laid out as the Python
 /// SDK lays out `Spatial3DView(eye_controls=EyeControls3D(...))` (`view/<id>/EyeControls3D`).

@@ -369,18 +369,3 @@ fn scene_marks_stops_and_hand_moves_and_the_map_figure_draws_them() {
         assert!(svg.contains(&format!("run: {kind}")), "{kind}");
     }
 }
-
-/// Writes the figures of a hand-move session into `target/tmp/segment-review` to look at:
-/// `cargo test --no-default-features --test segment_field -- --ignored review_segmentation`.
-#[test]
-#[ignore]
-fn review_segmentation() {
-    let mut spec = short(11);
-    spec.field.hand_moves = true;
-    spec.protocols.protocol = odocal::model::Protocol::HandTurn;
-    let (sess, c) = calibrate_spec(&spec);
-    let sig = sess.signals();
-    let scene = odocal::calibrate::scene::build(&c, &sig, &sess.script.belief, "sim");
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/tmp/segment-review");
-    odocal::output::write_plots(&scene, &dir, true).unwrap();
-}
