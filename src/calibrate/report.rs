@@ -737,6 +737,8 @@ fn trajectory_text(s: &mut String, c: &Calibration) {
 fn fmt_ci_e(v: [f64; 2]) -> String {
     if v[0].is_finite() && v[1].is_finite() {
         format!("[{:.3e}, {:.3e}]", v[0], v[1])
+    } else if v[0].is_finite() && v[1] == f64::INFINITY {
+        format!("[{:.3e}, unbounded]", v[0])
     } else {
         "(n/a)".into()
     }
@@ -802,5 +804,17 @@ fn gyro_method_text(s: &mut String, c: &Calibration) {
             sl.p_value,
             sl.best_multiplier
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fmt_ci_e;
+
+    #[test]
+    fn an_interval_the_data_do_not_bound_reads_unbounded() {
+        assert_eq!(fmt_ci_e([1.5e-6, 4.25e-6]), "[1.500e-6, 4.250e-6]");
+        assert_eq!(fmt_ci_e([0.0, f64::INFINITY]), "[0.000e0, unbounded]");
+        assert_eq!(fmt_ci_e([f64::NAN, 1.0]), "(n/a)");
     }
 }

@@ -250,26 +250,41 @@ fn golden(f: &impl Fn(f64) -> f64, a: f64, b: f64, lo: f64, hi: f64, tol: f64) -
     }
 }
 
+/// One profile-likelihood interval on the log scale ([`profile_interval`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct ProfileEnds {
+    /// Lower end; `LOG_K_MIN` when it reaches k ≈ 0.
+    pub lo: f64,
+    /// Upper end; +∞ when the deviance stays within the cut up to `LOG_K_MAX` (the data do
+    /// not bound k from above).
+    pub hi: f64,
+    /// The deviance at the optimum the search started from.
+    pub at_optimum: f64,
+    /// The lowest deviance the search met, and where: below `at_optimum` when the optimiser
+    /// stopped short of the minimum.
+    pub lowest: f64,
+    pub lowest_at: [f64; 2],
+}
+
 /// Profile-likelihood interval of coordinate `which` of a deviance `dev` over (log k_r,
 /// log k_l) with minimum at `u_hat`: the values u with min over the other coordinate of
-/// dev − min dev ≤ χ²₁(level). Returns (lo, hi) on the log scale, `LOG_K_MIN` for a lower
-/// end that reaches k ≈ 0, and the lowest deviance seen (≤ dev(u_hat)).
+/// dev − min dev ≤ χ²₁(level).
 pub(super) fn profile_interval(
     dev: &impl Fn([f64; 2]) -> f64,
     u_hat: [f64; 2],
     which: usize,
     scale: f64,
     level: f64,
-) -> (f64, f64, f64) {
+) -> ProfileEnds {
     let other = 1 - which;
-    let at = |u: f64, v: f64| {
+    let at = move |u: f64, v: f64| {
         let mut x = [0.0; 2];
         x[which] = u;
         x[other] = v;
         x
     };
     let prof = |u: f64, v0: f64| min_1d(|v| dev(at(u, v)), v0, 0.25, LOG_K_MIN, LOG_K_MAX, 1e-4);
-    let (_, p_hat) = prof(u_hat[which], u_hat[other]);
+    let (v_hat, p_hat) = prof(u_hat[which], u_hat[other]);
     let f_min = p_hat.min(dev(u_hat));
     let q = chi2_quantile(level, 1.0);
     let step = if scale.is_finite() && scale > 0.0 {
@@ -277,7 +292,12 @@ pub(super) fn profile_interval(
     } else {
         0.5
     };
-    let mut seen = f_min;
+    let mut seen = (p_hat, at(u_hat[which], v_hat));
+    let mut see = |u: f64, v: f64, p: f64| {
+        if p < seen.0 {
+            seen = (p, at(u, v));
+        }
+    };
     let mut end = |sign: f64| -> f64 {
         // Outward until the profile deviance exceeds the threshold (or a bound is reached).
         let (mut inside, mut v) = (u_hat[which], u_hat[other]);
@@ -285,12 +305,12 @@ pub(super) fn profile_interval(
         let mut outside = loop {
             let u = (inside + sign * h).clamp(LOG_K_MIN, LOG_K_MAX);
             let (vv, p) = prof(u, v);
-            seen = seen.min(p);
+            see(u, vv, p);
             if p - f_min > q {
                 break u;
             }
             if u == LOG_K_MIN || u == LOG_K_MAX {
-                return u;
+                return if u == LOG_K_MAX { f64::INFINITY } else { u };
             }
             (inside, v) = (u, vv);
             h *= 1.6;
@@ -299,7 +319,7 @@ pub(super) fn profile_interval(
         while (outside - inside).abs() > 1e-3 {
             let mid = 0.5 * (inside + outside);
             let (vv, p) = prof(mid, v);
-            seen = seen.min(p);
+            see(mid, vv, p);
             if p - f_min > q {
                 outside = mid;
             } else {
@@ -308,19 +328,59 @@ pub(super) fn profile_interval(
         }
         0.5 * (inside + outside)
     };
-    let lo = end(-1.0);
-    let hi = end(1.0);
-    (lo, hi, seen)
+    let (lo, hi) = (end(-1.0), end(1.0));
+    ProfileEnds {
+        lo,
+        hi,
+        at_optimum: f_min,
+        lowest: seen.0,
+        lowest_at: seen.1,
+    }
 }
 
-/// Profile-likelihood interval for k (log scale `lo`, `hi` from [`profile_interval`]); a
-/// lower end at the search bound is reported as 0.
-pub(super) fn profile_k(k: f64, sd: f64, lo: f64, hi: f64, level: f64) -> Interval {
+/// A deviance drop that says the optimiser stopped short (χ²₁'s 95 % cut is 3.84: 10⁻³
+/// moves an interval end by well under 0.1 %).
+const MISSED_MINIMUM: f64 = 1e-3;
+
+/// The optimum of `dev` from `u` with both profile intervals (`scale(u)`: their initial steps
+/// on the log scale). When a profile search meets a deviance lower than the optimum's by
+/// more than [`MISSED_MINIMUM`], the optimiser had stopped short: it is restarted from the
+/// lowest point met and the intervals are redone (at most three times).
+pub(super) fn checked_optimum(
+    dev: &impl Fn([f64; 2]) -> f64,
+    mut u: [f64; 2],
+    scale: impl Fn([f64; 2]) -> [f64; 2],
+    level: f64,
+) -> ([f64; 2], [ProfileEnds; 2]) {
+    let mut round = 0;
+    loop {
+        let s = scale(u);
+        let ends = [0, 1].map(|i| profile_interval(dev, u, i, s[i], level));
+        let worst = if ends[0].lowest <= ends[1].lowest {
+            ends[0]
+        } else {
+            ends[1]
+        };
+        if round == 3 || worst.lowest >= worst.at_optimum - MISSED_MINIMUM {
+            return (u, ends);
+        }
+        u = nelder_mead(dev, worst.lowest_at, 0.2, 400).map(|v| v.clamp(LOG_K_MIN, LOG_K_MAX));
+        round += 1;
+    }
+}
+
+/// Profile-likelihood interval for k from [`profile_interval`]'s ends: a lower end at the
+/// search bound is reported as 0, an upper end beyond it as +∞.
+pub(super) fn profile_k(k: f64, sd: f64, ends: &ProfileEnds, level: f64) -> Interval {
     Interval {
         estimate: k,
         sd,
-        lo: if lo <= LOG_K_MIN { 0.0 } else { lo.exp() },
-        hi: hi.exp(),
+        lo: if ends.lo <= LOG_K_MIN {
+            0.0
+        } else {
+            ends.lo.exp()
+        },
+        hi: ends.hi.exp(),
         level,
     }
 }
@@ -372,6 +432,17 @@ pub fn fit_legs(obs: &[LegObs], level: f64) -> Result<LegFit> {
     // Polish from the optimum (NM can stall on the first simplex's scale).
     u = nelder_mead(obj, u, 0.2, 400);
     let u = u.map(|v| v.clamp(LOG_K_MIN, LOG_K_MAX));
+    // k_r and k_l by profile likelihood: their difference is weakly identified by few legs
+    // of one direction, and a profile interval is as wide and as lopsided as that leaves it
+    // (down to k = 0), where a Wald interval at k̂'s Fisher information is not (docs/coverage.md).
+    let rel_sd = |u: [f64; 2]| {
+        let k = u.map(f64::exp);
+        match leg_fisher(k[0], k[1], obs).and_then(|f| f.try_inverse()) {
+            Some(c) => [c[(0, 0)].sqrt() / k[0], c[(1, 1)].sqrt() / k[1]],
+            None => [f64::NAN; 2],
+        }
+    };
+    let (u, [r_ends, l_ends]) = checked_optimum(&obj, u, rel_sd, level);
     let (k_r, k_l) = (u[0].exp(), u[1].exp());
     let (beta, m, _) = profile(k_r, k_l, obs).ok_or_else(|| {
         EstimateError::Degenerate("leg covariance not positive definite at the optimum".into())
@@ -391,14 +462,9 @@ pub fn fit_legs(obs: &[LegObs], level: f64) -> Result<LegFit> {
         rel_sd_k_l: sd_l / k_l,
         corr: c[(0, 1)] / (c[(0, 0)] * c[(1, 1)]).sqrt(),
     });
-    // k_r and k_l by profile likelihood: their difference is weakly identified by few legs
-    // of one direction, and a profile interval is as wide and as lopsided as that leaves it
-    // (down to k = 0), where a Wald interval at k̂'s Fisher information is not (docs/coverage.md).
-    let (r_lo, r_hi, _) = profile_interval(&obj, u, 0, sd_r / k_r, level);
-    let (l_lo, l_hi, _) = profile_interval(&obj, u, 1, sd_l / k_l, level);
     Ok(LegFit {
-        k_r: profile_k(k_r, sd_r, r_lo, r_hi, level),
-        k_l: profile_k(k_l, sd_l, l_lo, l_hi, level),
+        k_r: profile_k(k_r, sd_r, &r_ends, level),
+        k_l: profile_k(k_l, sd_l, &l_ends, level),
         k_s: log_wald(k_r + k_l, sd_s, level),
         e_s: Interval::wald(1.0 + beta[0], mcov[(0, 0)].sqrt(), level),
         drift_rad_per_m: Interval::wald(beta[1], mcov[(1, 1)].sqrt(), level),
@@ -508,11 +574,11 @@ mod tests {
             (c11 * a * a - 2.0 * c01 * a * b + c00 * b * b) / det
         };
         for (i, c) in [(0, c00), (1, c11)] {
-            let (lo, hi, min) = profile_interval(&dev, u_hat, i, 0.3, 0.95);
+            let e = profile_interval(&dev, u_hat, i, 0.3, 0.95);
             let half = 1.959_963_985 * f64::sqrt(c);
-            assert!((lo - (u_hat[i] - half)).abs() < 1e-3, "{i}: lo {lo}");
-            assert!((hi - (u_hat[i] + half)).abs() < 1e-3, "{i}: hi {hi}");
-            assert!(min.abs() < 1e-8);
+            assert!((e.lo - (u_hat[i] - half)).abs() < 1e-3, "{i}: lo {}", e.lo);
+            assert!((e.hi - (u_hat[i] + half)).abs() < 1e-3, "{i}: hi {}", e.hi);
+            assert!(e.lowest.abs() < 1e-8 && e.at_optimum.abs() < 1e-8);
         }
         // A lower end that reaches the search bound is k = 0.
         let flat = |u: [f64; 2]| {
@@ -523,8 +589,47 @@ mod tests {
                     0.0
                 }
         };
-        let (lo, _, _) = profile_interval(&flat, [-25.0, -13.0], 0, 1.0, 0.95);
-        assert_eq!(profile_k(1e-11, 1e-11, lo, -18.0, 0.95).lo, 0.0);
+        let e = profile_interval(&flat, [-25.0, -13.0], 0, 1.0, 0.95);
+        assert_eq!(e.lo, LOG_K_MIN);
+        assert_eq!(profile_k(1e-11, 1e-11, &e, 0.95).lo, 0.0);
+        // An upper end that the deviance never reaches within the search is unbounded, not
+        // the bound's k = e⁻² ≈ 0.135 m.
+        let rising_slowly = |u: [f64; 2]| (u[1] + 13.0).powi(2) + 1e-3 * (u[0] + 20.0).abs();
+        let e = profile_interval(&rising_slowly, [-20.0, -13.0], 0, 1.0, 0.95);
+        assert_eq!(e.hi, f64::INFINITY);
+        assert_eq!(profile_k(2e-9, 1e-9, &e, 0.95).hi, f64::INFINITY);
+        assert!(e.lo < -20.0);
+    }
+
+    #[test]
+    fn a_profile_search_that_meets_a_lower_deviance_restarts_the_optimum_there() {
+        // Two basins along u₀: a shallow one at −16 (deviance 2) where the optimiser stopped,
+        // and the true minimum at −12 (deviance 0), 4 log units away: within the profile
+        // search's reach but not a local step's.
+        let dev = |u: [f64; 2]| {
+            let a = 2.0 + 4.0 * (u[0] + 16.0).powi(2);
+            let b = 0.5 * (u[0] + 12.0).powi(2);
+            a.min(b) + (u[1] + 14.0).powi(2)
+        };
+        let first = profile_interval(&dev, [-16.0, -14.0], 0, 0.5, 0.95);
+        assert!(first.lowest < first.at_optimum - 1.0, "{first:?}");
+        let (u, [e0, e1]) = checked_optimum(&dev, [-16.0, -14.0], |_| [0.5, 0.5], 0.95);
+        assert!(
+            (u[0] + 12.0).abs() < 1e-3 && (u[1] + 14.0).abs() < 1e-3,
+            "{u:?}"
+        );
+        // At the true minimum the intervals are the quadratic's: ±√(3.8415/0.5) in u₀
+        // (cut off below by the other basin, whose deviance 2 + … exceeds 3.84 only beyond
+        // ±0.46 of −16) and ±√3.8415 in u₁.
+        assert!(
+            (e0.hi - (-12.0 + (3.841_459_f64 / 0.5).sqrt())).abs() < 2e-3,
+            "{e0:?}"
+        );
+        assert!(
+            (e1.hi - (-14.0 + 3.841_459_f64.sqrt())).abs() < 2e-3,
+            "{e1:?}"
+        );
+        assert!(e0.lowest >= e0.at_optimum - MISSED_MINIMUM);
     }
 
     #[test]

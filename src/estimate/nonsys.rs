@@ -359,17 +359,20 @@ pub fn ml(
     // Profile-likelihood intervals over log k (the Wald ones at the Fisher information of k̂
     // covered k_l 0.89 on 30 reverse runs, tests/est_nonsys.rs): deviance ν·(log det P +
     // tr(P⁻¹S)), the other k minimised out.
-    use super::legs::{profile_interval, profile_k, LOG_K_MAX, LOG_K_MIN};
+    use super::legs::{checked_optimum, profile_k, LOG_K_MAX, LOG_K_MIN};
     let dev = |u: [f64; 2]| {
         let u = u.map(|v| v.clamp(LOG_K_MIN, LOG_K_MAX));
         nu * objective(u[0].exp(), u[1].exp(), &s, &ar, &al)
     };
     let u_hat = k.map(|v| v.max(f64::MIN_POSITIVE).ln().clamp(LOG_K_MIN, LOG_K_MAX));
-    let (r_lo, r_hi, _) = profile_interval(&dev, u_hat, 0, sd_r / k[0], level);
-    let (l_lo, l_hi, _) = profile_interval(&dev, u_hat, 1, sd_l / k[1], level);
+    // The profile searches' initial steps: the relative sds at the scoring optimum.
+    let steps = |_: [f64; 2]| [sd_r / k[0], sd_l / k[1]];
+    let (u, [r_ends, l_ends]) = checked_optimum(&dev, u_hat, steps, level);
+    // A lower deviance met by the profile searches moves the estimate there.
+    let k = if u == u_hat { k } else { u.map(f64::exp) };
     Ok(MlFit {
-        k_r: profile_k(k[0], sd_r, r_lo, r_hi, level),
-        k_l: profile_k(k[1], sd_l, l_lo, l_hi, level),
+        k_r: profile_k(k[0], sd_r, &r_ends, level),
+        k_l: profile_k(k[1], sd_l, &l_ends, level),
         corr,
         at_boundary,
         iterations,

@@ -249,10 +249,10 @@ table! {
     e_s_hi: Float => "its 95 % interval, upper end",
     k_r: Float => "non-systematic constant of the right wheel, m",
     k_r_lo: Float => "its 95 % interval, lower end",
-    k_r_hi: Float => "its 95 % interval, upper end",
+    k_r_hi: Float => "its 95 % interval, upper end (empty when the data do not bound it)",
     k_l: Float => "non-systematic constant of the left wheel, m",
     k_l_lo: Float => "its 95 % interval, lower end",
-    k_l_hi: Float => "its 95 % interval, upper end",
+    k_l_hi: Float => "its 95 % interval, upper end (empty when the data do not bound it)",
     gyro_scale_error: Float => "the gyro's scale-factor error s (it reports (1 + s) x the true rate)",
     gyro_scale_error_lo: Float => "its 95 % interval, lower end",
     gyro_scale_error_hi: Float => "its 95 % interval, upper end",
@@ -604,8 +604,10 @@ fn fill_estimates(row: &mut Row, c: &Calibration) {
         [row.e_s, row.e_s_lo, row.e_s_hi] = [s.e_s, s.e_s_ci95[0], s.e_s_ci95[1]].map(Some);
     }
     if let Some(n) = &c.nonsystematic {
-        [row.k_r, row.k_r_lo, row.k_r_hi] = [n.k_r, n.k_r_ci95[0], n.k_r_ci95[1]].map(Some);
-        [row.k_l, row.k_l_lo, row.k_l_hi] = [n.k_l, n.k_l_ci95[0], n.k_l_ci95[1]].map(Some);
+        // An unbounded upper end (the data do not bound k) is an empty cell.
+        let finite = |v: f64| v.is_finite().then_some(v);
+        [row.k_r, row.k_r_lo, row.k_r_hi] = [n.k_r, n.k_r_ci95[0], n.k_r_ci95[1]].map(finite);
+        [row.k_l, row.k_l_lo, row.k_l_hi] = [n.k_l, n.k_l_ci95[0], n.k_l_ci95[1]].map(finite);
     }
     if let Some(g) = &c.gyro_scale {
         [
