@@ -620,3 +620,79 @@ fn a_clock_offset_between_imu_and_encoders_costs_little() {
         g0.e_d
     );
 }
+
+/// The effective-wheelbase curve finds no slope on a robot that does not slip: over 400
+/// simulated no-slip drives (1-s intervals of random speeds and turn rates; gyro noise
+/// 0.005–0.03 rad/s/√Hz, rates to 0.3–2 rad/s drawn per drive), the slope's 95 % interval
+/// holds 0 at the nominal rate (two-sided binomial range). The curve bins by the wheels'
+/// yaw rate; binning by the gyro's own rate, the response, put the intervals whose noise ran
+/// high into the fast bins.
+#[test]
+fn the_turn_rate_curve_finds_no_slope_on_a_robot_that_does_not_slip() {
+    use odocal::estimate::gyro::{by_turn_rate, fit, wheel_turn_rate, GyroInterval, ResidualModel};
+    use rand::{Rng, SeedableRng};
+    use rand_distr::{Distribution, Normal};
+    let belief = odocal::model::WheelParams {
+        r_right: 0.075,
+        r_left: 0.075,
+        wheelbase: 0.385,
+    };
+    let n = 400u64;
+    let (mut holds_zero, mut bins, mut bins_cover) = (0, 0, 0);
+    for seed in 0..n {
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0x51ee_0000 + seed);
+        let density = rng.random_range(0.005..0.03);
+        let max_rate = rng.random_range(0.3..2.0);
+        let noise = Normal::new(0.0, density).unwrap();
+        let data: Vec<GyroInterval> = (0..300)
+            .map(|_| {
+                let (v, w): (f64, f64) = (
+                    rng.random_range(0.0..0.5),
+                    rng.random_range(-max_rate..max_rate),
+                );
+                let half = w * belief.wheelbase / 2.0;
+                GyroInterval {
+                    right_rad: (v + half) / belief.r_right,
+                    left_rad: (v - half) / belief.r_left,
+                    gyro_rad: w + noise.sample(&mut rng),
+                    duration_s: 1.0,
+                }
+            })
+            .collect();
+        let model = ResidualModel {
+            gyro_density: density,
+            bias_se: 0.0,
+            tick_rad: 0.0,
+            scale_sd: 0.0,
+        };
+        let f = fit(&data, &belief, &model, &Default::default()).expect("a no-slip drive fits");
+        // Six equal-count bins by the wheels' rate over the intervals turning faster than
+        // 0.05 rad/s, as the gyro method makes them.
+        let mut rates: Vec<f64> = data
+            .iter()
+            .map(|i| wheel_turn_rate(i, &f))
+            .filter(|r| *r >= 0.05)
+            .collect();
+        rates.sort_by(f64::total_cmp);
+        let mut edges = vec![0.05];
+        edges.extend((1..6).map(|k| rates[k * rates.len() / 6]));
+        edges.push(f64::INFINITY);
+        let curve = by_turn_rate(&data, &f, &belief, &model, &edges, 10, 0.95).expect("six bins");
+        let s = curve.slope_m_per_radps;
+        if s.lo <= 0.0 && 0.0 <= s.hi {
+            holds_zero += 1;
+        }
+        bins += curve.bins.len() as u64;
+        bins_cover += curve
+            .bins
+            .iter()
+            .filter(|b| {
+                b.wheelbase_m.lo <= belief.wheelbase && belief.wheelbase <= b.wheelbase_m.hi
+            })
+            .count() as u64;
+    }
+    assert_coverage("turn-rate slope of a no-slip robot", holds_zero, n, 0.95);
+    // Each bin's wheelbase holds the true one (bins of one drive share the fit's E_d: the
+    // count is not quite binomial, and the check is at that count's range).
+    assert_coverage("effective wheelbase per bin", bins_cover, bins, 0.95);
+}

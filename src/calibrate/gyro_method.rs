@@ -740,12 +740,18 @@ fn residual_warnings(fit: &GyroFit, warnings: &mut Vec<Diagnosis>) {
     }
 }
 
-/// Bins of equal count for the turn-rate curve over the short intervals that turned at all:
-/// the edges (rad/s), None with too few such intervals.
-fn turn_rate_edges(short: &[GyroInterval], bins: usize, min_per_bin: usize) -> Option<Vec<f64>> {
+/// Bins of equal count for the turn-rate curve over the short intervals that turned at all
+/// (by the wheels' yaw rate at the fit's factors, as `gyro::by_turn_rate` bins): the edges
+/// (rad/s), None with too few such intervals.
+fn turn_rate_edges(
+    short: &[GyroInterval],
+    fit: &gyro::GyroFit,
+    bins: usize,
+    min_per_bin: usize,
+) -> Option<Vec<f64>> {
     let mut rates: Vec<f64> = short
         .iter()
-        .map(|i| i.gyro_rad.abs() / i.duration_s)
+        .map(|i| gyro::wheel_turn_rate(i, fit))
         .filter(|r| *r >= MIN_TURN_RATE)
         .collect();
     rates.sort_by(f64::total_cmp);
@@ -838,7 +844,7 @@ fn slip(
     // Equal-count bins over the intervals that turned at all.
     const BINS: usize = 6;
     const MIN_PER_BIN: usize = 10;
-    let edges = turn_rate_edges(short, BINS, MIN_PER_BIN)?;
+    let edges = turn_rate_edges(short, &est.fit, BINS, MIN_PER_BIN)?;
     let curve: RateCurve = gyro::by_turn_rate(
         short,
         &est.fit,

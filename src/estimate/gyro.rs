@@ -685,6 +685,14 @@ struct BinFit<'a> {
     level: f64,
 }
 
+/// The interval's yaw rate by the wheels at the fit's factors, |c_R Δφ_R − c_L Δφ_L|/T, rad/s:
+/// what [`by_turn_rate`] bins by. Binning by the gyro's own rate would select on the
+/// response: intervals whose gyro noise ran high would gather in the fast bins and fake a
+/// wheelbase that falls with the turn rate.
+pub fn wheel_turn_rate(i: &GyroInterval, fit: &GyroFit) -> f64 {
+    (fit.c_right * i.right_rad - fit.c_left * i.left_rad).abs() / i.duration_s
+}
+
 impl BinFit<'_> {
     /// The effective wheelbase from the intervals with a turn rate in [lo, hi) (None with too
     /// few, no turning or a non-positive heading scale).
@@ -694,7 +702,7 @@ impl BinFit<'_> {
         let b_fit = fit.factors.e_b * belief.wheelbase;
         let mut rows = Vec::new();
         for i in self.iv {
-            let rate = i.gyro_rad.abs() / i.duration_s;
+            let rate = wheel_turn_rate(i, fit);
             if rate < lo || rate >= hi {
                 continue;
             }
@@ -716,7 +724,10 @@ impl BinFit<'_> {
         }
         let s = sxy / sxx;
         let chi2: f64 = rows.iter().map(|r| (r.1 - s * r.0).powi(2) / r.2).sum();
-        let disp = (chi2 / (rows.len() - 1) as f64).max(1.0);
+        // The bin's own scatter scales the model's variances (an estimated scale, hence the
+        // Student interval below): flooring it at the model's made every slope interval
+        // conservative (the no-slip study in tests/gyro_method.rs: 97.8 % instead of 95 %).
+        let disp = chi2 / (rows.len() - 1) as f64;
         let sd_s = (disp / sxx).sqrt();
         if s <= 0.0 {
             return None;
@@ -728,7 +739,7 @@ impl BinFit<'_> {
             lo_radps: lo,
             hi_radps: hi,
             intervals: rows.len(),
-            wheelbase_m: Interval::wald(b, sd_b, self.level),
+            wheelbase_m: Interval::student(b, sd_b, (rows.len() - 1) as f64, self.level),
         })
     }
 }
@@ -789,11 +800,12 @@ fn rate_trend(bins: Vec<RateBin>, level: f64) -> RateCurve {
 }
 
 /// Effective wheelbase by turn rate: the intervals (typically short, ~1 s, so each has one
-/// turn rate) are binned by |Δθ_gyro|/T into `edges` (rad/s, increasing); in each bin the
+/// turn rate) are binned by the wheels' yaw rate ([`wheel_turn_rate`]) into `edges` (rad/s,
+/// increasing); in each bin the
 /// one-parameter fit of the turning part, Δθ_gyro − ½(c_R − c_L)(Δφ_R + Δφ_L) =
 /// s·½(c_R + c_L)(Δφ_R − Δφ_L), with the weights of `fit`'s residual model gives
-/// b_eff = b_fit / s, its interval inflated by the bin's own scatter when that
-/// exceeds the model. Bins with fewer than `min_per_bin` intervals are left out.
+/// b_eff = b_fit / s, its variance scaled by the bin's own scatter about the model (a
+/// Student interval). Bins with fewer than `min_per_bin` intervals are left out.
 pub fn by_turn_rate(
     iv: &[GyroInterval],
     fit: &GyroFit,
