@@ -367,3 +367,111 @@ fn the_lever_arm_is_estimated_within_5_mm_at_1_cm_ground_truth_noise() {
         [0.0, 0.2]
     );
 }
+
+/// Spot turns of ±90° (half CCW, half CW) at 10 Hz, 2 s still on each side, about centres that
+/// wander from turn to turn, the sensor at `l`; pose noise of sd `sd` that is AR(1) with
+/// coefficient `rho` within a turn (a tracker's noise is correlated from sample to sample).
+fn noisy_turns(
+    l: [f64; 2],
+    sd: f64,
+    rho: f64,
+    n: usize,
+    rng: &mut rand_pcg::Pcg64Mcg,
+) -> (
+    odocal::signals::PoseTrack,
+    Vec<odocal::frames::lever::TurnWindow>,
+) {
+    use rand_distr::{Distribution, Normal};
+    let innov = Normal::new(0.0, sd * (1.0 - rho * rho).sqrt()).unwrap();
+    let first = Normal::new(0.0, sd).unwrap();
+    let mut track = odocal::signals::PoseTrack::default();
+    let mut windows = Vec::new();
+    let mut th0: f64 = 0.3;
+    for j in 0..n {
+        let t0 = j as i64 * 20_000_000_000;
+        let c = [j as f64 * 0.5, (j % 3) as f64];
+        let dir = if j % 2 == 0 { 1.0 } else { -1.0 };
+        let (mut ex, mut ey) = (first.sample(rng), first.sample(rng));
+        for k in 0..72 {
+            let t = k as f64 * 0.1;
+            let th = th0 + dir * 0.5 * (t - 2.0).clamp(0.0, std::f64::consts::PI);
+            let (s, co) = th.sin_cos();
+            if k > 0 {
+                ex = rho * ex + innov.sample(rng);
+                ey = rho * ey + innov.sample(rng);
+            }
+            track.t_ns.push(t0 + (t * 1e9) as i64);
+            track.x.push(c[0] + co * l[0] - s * l[1] + ex);
+            track.y.push(c[1] + s * l[0] + co * l[1] + ey);
+            track.yaw.push(odocal::model::odometry::wrap_angle(th));
+        }
+        th0 += dir * std::f64::consts::FRAC_PI_2;
+        windows.push(odocal::frames::lever::TurnWindow {
+            start_ns: t0,
+            end_ns: t0 + 7_200_000_000,
+            axle: vec![(t0, 0.0, 0.0, 0.0), (t0 + 7_200_000_000, 0.0, 0.0, 0.0)],
+        });
+    }
+    (track, windows)
+}
+
+/// The lever arm's own interval (`frames.*.lever_arm_ci95`) covers at its level over what
+/// users meet: 3–40 spot turns, pose noise 2 mm–2 cm, correlated within a turn (AR(1) up to
+/// 0.9), sensors up to 0.3 m off the axle; 200 sessions, x and y each at the two-sided
+/// binomial range, widths within the power rule's bounds. The E_d allowance of the y interval
+/// is a systematic bound, not a statistical error: it is off here (wheelbase 0), as these
+/// turns have no E_d. And "clearly non-zero" (beyond the 99.9 % region) is wrongly claimed for
+/// a sensor at the axle at most at the binomial range of 0.1 %.
+#[test]
+fn the_lever_arm_interval_covers_over_turn_counts_noise_and_correlation() {
+    use odocal::frames::lever::estimate;
+    use rand::{Rng, SeedableRng};
+    let n = 200u64;
+    let (mut hits, mut widths, mut errors) = (
+        [0u64; 2],
+        [Vec::new(), Vec::new()],
+        [Vec::new(), Vec::new()],
+    );
+    let (mut false_nonzero, mut chi2_nonzero) = (0u64, 0u64);
+    for seed in 0..n {
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0x1e7e_0000 + seed);
+        let turns = [3, 4, 5, 6, 8, 10, 20, 40][seed as usize % 8];
+        let sd = rng.random_range(0.002..0.02);
+        let rho = rng.random_range(0.0..0.9);
+        let l = [rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3)];
+        let (track, w) = noisy_turns(l, sd, rho, turns, &mut rng);
+        let e = estimate(&track, &w, 0.0, 0.95).expect("enough turns");
+        for c in 0..2 {
+            hits[c] += (e.ci[c][0] <= l[c] && l[c] <= e.ci[c][1]) as u64;
+            widths[c].push((e.ci[c][1] - e.ci[c][0]) / 2.0);
+            errors[c].push(e.lever_arm_m[c] - l[c]);
+        }
+        let (track0, w0) = noisy_turns([0.0, 0.0], sd, rho, turns, &mut rng);
+        let e0 = estimate(&track0, &w0, 0.0, 0.95).expect("enough turns");
+        false_nonzero += e0.outside_region([0.0; 2], 0.999) as u64;
+        chi2_nonzero += (e0.distance_from_zero > 13.816) as u64;
+    }
+    for (c, name) in ["lever arm x", "lever arm y"].iter().enumerate() {
+        common::assert_coverage(name, hits[c], n, 0.95);
+        // Width: the errors in units of their half-widths have an rms of 1/1.96 ≈ 0.51 for
+        // honest intervals (a little more where Student's t is wide); ±25 % of that.
+        let rms = (errors[c]
+            .iter()
+            .zip(&widths[c])
+            .map(|(e, h)| (e / h).powi(2))
+            .sum::<f64>()
+            / n as f64)
+            .sqrt();
+        eprintln!("{name}: rms error / half-width {rms:.3}");
+        assert!(
+            (0.38..=0.64).contains(&rms),
+            "{name}: rms error / half-width {rms:.3}"
+        );
+    }
+    eprintln!("sensors at the axle called non-zero: {false_nonzero}/{n} (by χ²₂'s 13.8: {chi2_nonzero}/{n})");
+    let (_, hi) = common::binomial_range(n, 0.001, common::COVERAGE_ALPHA);
+    assert!(
+        false_nonzero <= hi,
+        "{false_nonzero}/{n} sensors at the axle called non-zero"
+    );
+}

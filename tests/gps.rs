@@ -321,7 +321,7 @@ fn cli_calibrates_e_s_from_a_recorded_gps_and_writes_the_multipliers() {
     assert_eq!(s["source"], "gps");
     assert_eq!(s["gps"]["topic"], "/gps/fix");
     let e_s = s["e_s"].as_f64().unwrap();
-    assert!((e_s - 1.01).abs() < 0.01, "{e_s}");
+    assert_e_s_near_truth(s, 1.01);
     assert_eq!(v["methods"]["gyro"]["e_s_assumed"].as_f64().unwrap(), e_s);
     let p = &v["parameters"];
     let radius = p["wheel_radius"].as_f64().unwrap();
@@ -401,8 +401,7 @@ fn the_antenna_lever_arm_comes_from_tf_static_unless_the_config_overrides_it() {
     assert_eq!(g["lever_arm_source"], "tf_static", "{g}");
     assert_eq!(g["lever_arm_m"], serde_json::json!([0.3, -0.1]));
     assert_eq!(g["frame"], "gps");
-    let e_s = v["scale"]["e_s"].as_f64().unwrap();
-    assert!((e_s - 1.01).abs() < 0.01, "{e_s}");
+    assert_e_s_near_truth(&v["scale"], 1.01);
     let notes = v["notes"].to_string();
     assert!(
         notes.contains(
@@ -429,4 +428,22 @@ fn the_antenna_lever_arm_comes_from_tf_static_unless_the_config_overrides_it() {
     assert!(v["notes"]
         .to_string()
         .contains("none declared, taken at the axle midpoint"));
+}
+
+/// One simulated drive's E_s against its truth: its interval holds the truth and is not
+/// vacuous (these drives' are 0.015–0.023 wide), and the estimate is within the accuracy
+/// docs/gps.md reports (worst 0.52 % over its grid). A fixed seed: one draw checked, not a
+/// coverage claim (the study measures that).
+fn assert_e_s_near_truth(scale: &Value, truth: f64) {
+    let e_s = scale["e_s"].as_f64().unwrap();
+    let ci = [0, 1].map(|i| scale["e_s_ci95"][i].as_f64().unwrap());
+    assert!(
+        ci[0] < truth && truth < ci[1],
+        "E_s {e_s} {ci:?} against {truth}"
+    );
+    assert!(
+        ci[1] - ci[0] < 0.03,
+        "E_s interval {ci:?} too wide to mean anything"
+    );
+    assert!((e_s - truth).abs() < 0.006, "E_s {e_s} against {truth}");
 }

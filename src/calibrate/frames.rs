@@ -479,11 +479,12 @@ fn sensor_frame_name(
 }
 
 /// A declared lever arm differs from the spot turns' estimate when it lies outside the
-/// estimate's 95 % ellipse (χ²₂) and by more than this, m.
+/// estimate's 95 % region and by more than this, m.
 const LEVER_MISMATCH_M: f64 = 0.005;
-/// χ²₂ quantiles: 95 % for a disagreement, 99.9 % for an estimate clearly off zero.
-const CHI2_2_95: f64 = 5.991;
-const CHI2_2_999: f64 = 13.816;
+/// Region levels (`frames::lever::region_bound`: Hotelling's T² over the turns): 95 % for a
+/// disagreement, 99.9 % for an estimate clearly off zero.
+const MISMATCH_LEVEL: f64 = 0.95;
+const NONZERO_LEVEL: f64 = 0.999;
 /// An undeclared lever arm smaller than this is not corrected (the spot-turn estimate
 /// carries the turn centre's offset from E_d, about a millimetre), m.
 const MIN_LEVER_M: f64 = 0.002;
@@ -616,7 +617,7 @@ fn declared_or_estimate(
     diags: &mut Vec<Diagnosis>,
 ) -> UsedLever {
     let apart = ((l[0] - e.lever_arm_m[0]).powi(2) + (l[1] - e.lever_arm_m[1]).powi(2)).sqrt();
-    if !(e.distance_to(l) > CHI2_2_95 && apart > LEVER_MISMATCH_M) {
+    if !(e.outside_region(l, MISMATCH_LEVEL) && apart > LEVER_MISMATCH_M) {
         return (l, src, how.clone());
     }
     let use_data = s.prefer == Prefer::Data;
@@ -656,7 +657,7 @@ fn undeclared_estimate(
     diags: &mut Vec<Diagnosis>,
 ) -> UsedLever {
     let size = e.lever_arm_m[0].hypot(e.lever_arm_m[1]);
-    if !(e.distance_from_zero > CHI2_2_999 && size > MIN_LEVER_M) {
+    if !(e.outside_region([0.0; 2], NONZERO_LEVEL) && size > MIN_LEVER_M) {
         return (
             [0.0; 2],
             FrameSource::None,

@@ -95,7 +95,26 @@ pub struct LeverEstimate {
     pub residual_sd_m: f64,
 }
 
+/// The `level` confidence region of a lever-arm estimate from `turns` spot turns, as a bound
+/// on `distance_to`/`distance_from_zero`: Hotelling's T² for a covariance clustered over
+/// `turns` (ν = turns − 1 degrees of freedom), 2ν/(ν − 1)·F(2, ν − 1), the same small-sample
+/// basis as the per-component Student intervals. χ²₂ (its limit for many turns) is too small
+/// for few: at 3 turns the 99.9 % bound is ≈ 2000, not 13.8. Infinite below 3 turns.
+pub fn region_bound(turns: usize, level: f64) -> f64 {
+    use statrs::distribution::{ContinuousCDF, FisherSnedecor};
+    let nu = turns as f64 - 1.0;
+    match FisherSnedecor::new(2.0, nu - 1.0) {
+        Ok(f) if nu > 1.0 => 2.0 * nu / (nu - 1.0) * f.inverse_cdf(level),
+        _ => f64::INFINITY,
+    }
+}
+
 impl LeverEstimate {
+    /// Whether `other` lies outside the estimate's `level` region ([`region_bound`]).
+    pub fn outside_region(&self, other: [f64; 2], level: f64) -> bool {
+        self.distance_to(other) > region_bound(self.turns_used, level)
+    }
+
     /// `lᵀ·cov⁻¹·l` of `other − self`: how far `other` lies from the estimate.
     pub fn distance_to(&self, other: [f64; 2]) -> f64 {
         let d = Vector2::new(

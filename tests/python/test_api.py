@@ -22,7 +22,12 @@ def renamed(doc, path: str, name: str):
 def test_demo_calibration_is_the_cli_document(demo):
     got = odocal.calibrate(str(demo))
     assert got == cli_json("calibrate", demo)
-    assert got["methods"]["heading"]["e_b"] == cli_json("calibrate", demo)["methods"]["heading"]["e_b"]
+    # And the document is right, not only the same: the demo's intervals hold its truth.
+    truth = json.loads(demo.with_name("session.truth.json").read_text())["factors_relative_to_belief"]
+    heading = got["methods"]["heading"]
+    for k in ("e_b", "e_d"):
+        lo, hi = heading[k + "_ci95"]
+        assert lo < truth[k] < hi, (k, lo, hi, truth[k])
 
 
 def test_method_and_config_reach_the_calibration(demo, tmp_path):
