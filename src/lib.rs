@@ -3,7 +3,7 @@
 
 pub mod api;
 pub mod calibrate;
-pub mod cli;
+mod cli;
 pub mod design;
 pub mod diagnosis;
 pub mod error;
@@ -22,3 +22,18 @@ pub mod sim;
 pub mod stats;
 
 pub use error::{Error, ErrorKind};
+
+/// Runs odocal's command line on `args` (the program name first) and returns the exit code:
+/// what the `odocal` binary and the Python package's `odocal` command run. The command line
+/// itself is private; libraries and the binding call [`api`]:
+///
+/// ```compile_fail
+/// let _ = odocal::cli::main::<[&str; 1], &str>;
+/// ```
+pub fn run_cli<I, T>(args: I) -> i32
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    cli::main(args)
+}

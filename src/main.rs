@@ -1,5 +1,5 @@
-//! The `odocal` binary: the command line of [`odocal::cli::main`].
+//! The `odocal` binary: the command line of [`odocal::run_cli`].
 
 fn main() {
-    std::process::exit(odocal::cli::main(std::env::args_os()));
+    std::process::exit(odocal::run_cli(std::env::args_os()));
 }

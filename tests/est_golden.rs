@@ -4,7 +4,9 @@ use odocal::estimate::heading::{
     alpha_beta, from_encoder_sums, heading_uncertainty, least_squares, polygon_closed_form,
     EncoderRun, HeadingRun,
 };
-use odocal::estimate::umbmark::{canonical_error, exact_position_fit, umbmark, umbmark_bootstrap};
+use odocal::estimate::umbmark::{
+    canonical_error, exact_position_fit, umbmark, umbmark_bootstrap, Resampling,
+};
 use odocal::estimate::EstimateError;
 use odocal::model::execute::{Motion, NoiseConstants, Robot};
 use odocal::model::path::{commanded_end, commanded_totals, polygon, wheel_rotations};
@@ -360,8 +362,13 @@ fn analytic_heading_uncertainty_and_bootstrap() {
         .map(|i| [1.1 + 0.01 * i as f64, 0.7 - 0.01 * i as f64])
         .collect();
     let ccw: Vec<[f64; 2]> = (0..5).map(|i| [-0.33 + 0.005 * i as f64, 0.41]).collect();
-    let (ieb, ied) = umbmark_bootstrap(&cw, &ccw, 4.0, b, 500, 3, 0.95).unwrap();
+    let draws = |reps| Resampling {
+        reps,
+        seed: 3,
+        level: 0.95,
+    };
+    let (ieb, ied) = umbmark_bootstrap(&cw, &ccw, 4.0, b, &draws(500)).unwrap();
     assert!(ieb.sd > 0.0 && ieb.lo <= ieb.estimate && ieb.estimate <= ieb.hi);
     assert!(ied.sd > 0.0);
-    assert!(umbmark_bootstrap(&cw[..1], &ccw, 4.0, b, 10, 3, 0.95).is_err());
+    assert!(umbmark_bootstrap(&cw[..1], &ccw, 4.0, b, &draws(10)).is_err());
 }

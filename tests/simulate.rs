@@ -37,7 +37,7 @@ const SMALL: &[&str] = &[
 #[derive(Parser)]
 struct Wrap {
     #[command(flatten)]
-    args: odocal::cli::simulate::Args,
+    args: odocal::api::simulate::SimulateOptions,
 }
 
 const READ_BACK: &str = r#"
@@ -431,5 +431,46 @@ fn noise_free_recording_agrees_with_its_truth_under_the_stated_geometry() {
             "{}: ground truth {gt:?} vs ({tx}, {ty}, {tth})",
             r["kind"]
         );
+    }
+}
+
+/// The checks of free driving and fleets are the library's (`api::simulate::document`, what the
+/// Python binding calls too): a bad setting is a typed bad-input error naming the option, and
+/// nothing is written.
+#[test]
+fn the_library_checks_free_drive_and_fleet_settings() {
+    let dir = common::tempdir();
+    let out = dir.path().join("o");
+    let cases: [(&[&str], &str); 6] = [
+        (
+            &["--free-drive", "--gps-fault", "bogus"],
+            "--gps-fault bogus",
+        ),
+        (
+            &["--free-drive", "--gt-lever-arm", "0.1,0"],
+            "--gt-lever-arm",
+        ),
+        (&["--free-drive", "--imu-rpy-deg", "0,0,90"], "add --imu"),
+        (&["--free-drive", "--interval-s", "0"], "--interval-s"),
+        (
+            &["--fleet", "2", "--start-date", "2026-13-45"],
+            "--start-date",
+        ),
+        (
+            &["--fleet", "2", "--change", "r1:9:E_d:+0.1"],
+            "--change 'r1:9:E_d:+0.1'",
+        ),
+    ];
+    for (flags, want) in cases {
+        let wrap = Wrap::parse_from(
+            ["x", "--out", out.to_str().unwrap()]
+                .iter()
+                .chain(flags)
+                .copied(),
+        );
+        let e = odocal::api::simulate::document(&wrap.args).unwrap_err();
+        assert_eq!(e.kind(), odocal::ErrorKind::BadInput, "{flags:?}: {e}");
+        assert!(e.to_string().contains(want), "{flags:?}: {e}");
+        assert!(!out.exists(), "{flags:?} wrote {}", out.display());
     }
 }

@@ -118,15 +118,10 @@ def calibrate(
     ``"gyro"``) chooses the estimate behind ``ros2_control``. Raises :class:`NothingEstimableError` (with the report
     in ``.report``) when nothing could be estimated.
     """
-    return _odocal.calibrate(
-        _recordings(recordings),
-        method=method,
-        each=each,
-        start=_time(start),
-        end=_time(end),
-        seed=seed,
-        **_config(config),
+    options = dict(
+        _config(config), method=method, each=each, start=_time(start), end=_time(end), seed=seed
     )
+    return _odocal.calibrate(_recordings(recordings), options)
 
 
 def segment(

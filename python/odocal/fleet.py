@@ -69,15 +69,15 @@ def _row(uri: str, opts: Dict[str, Any], present: Optional[frozenset] = None) ->
     except Exception as e:  # a missing object, a refused read: a failed row, not an exception
         if present is not None and ":" + _name(uri) in present:
             return None  # its failed row is there already
-        return _odocal.fleet_row(None, uri, error=f"cannot read {_name(uri)}: {e}", **opts)
+        return _odocal.fleet_row(None, uri, opts, error=f"cannot read {_name(uri)}: {e}")
     if present is not None and _odocal.fleet_key(data, uri) in present:
         return None
-    return _odocal.fleet_row(data, uri, **opts)
+    return _odocal.fleet_row(data, uri, opts)
 
 
 def _task_failed(uri: str, opts: Dict[str, Any], why: str) -> str:
     """The row of a recording whose task itself was lost (its worker died every time)."""
-    return _odocal.fleet_row(None, uri, error=f"the task for {_name(uri)} failed: {why}", **opts)
+    return _odocal.fleet_row(None, uri, opts, error=f"the task for {_name(uri)} failed: {why}")
 
 
 def _isolated(ctx, uri: str, opts, present) -> Optional[str]:

@@ -24,6 +24,7 @@ use crate::ingest::WindowSpec;
 
 pub mod design;
 pub mod inspect;
+pub mod simulate;
 
 /// A recording given to an entry point.
 #[derive(Clone, Copy, Debug)]

@@ -801,16 +801,14 @@ impl Ctx<'_> {
             return (Some(GyroTrack { t_ns, rate }), Some(frame));
         }
         let w: Vec<[f64; 3]> = idx.iter().map(|&i| raw.gyro_w[i]).collect();
-        let (track, frame, diags, note) = super::frames::gyro_track(
-            self.cfg,
-            tree,
-            &g.topic,
-            imu_frame,
+        let imu = super::frames::ImuSamples {
+            topic: &g.topic,
+            frame: imu_frame,
             t_ns,
-            &w,
-            wheels,
-            self.belief,
-        );
+            w: &w,
+        };
+        let (track, frame, diags, note) =
+            super::frames::gyro_track(self.cfg, tree, imu, wheels, self.belief);
         log.warnings.extend(diags);
         log.notes.push(note);
         (track, Some(frame))
@@ -827,14 +825,12 @@ impl Ctx<'_> {
         match (&self.roles.ground_truth, truth) {
             (Some(tr), Some(track)) => clock_offset(
                 self.rec,
-                &self.enc.topic,
-                &tr.topic,
+                [&self.enc.topic, &tr.topic],
                 wheels,
                 self.belief,
                 track,
                 self.cfg.time.ground_truth_offset_s,
-                &mut log.notes,
-                &mut log.warnings,
+                log,
             ),
             _ => Vec::new(),
         }
@@ -1090,20 +1086,18 @@ fn non_finite_check(
 }
 
 /// Estimates (or takes from the config) the clock offset of the ground truth's file when it
-/// is not a file the encoders are in, and shifts the ground-truth times onto the robot's
-/// clock when the offset is worth correcting.
-#[allow(clippy::too_many_arguments)]
+/// is not a file the encoders are in (`[encoder topic, ground-truth topic]`), and shifts the
+/// ground-truth times onto the robot's clock when the offset is worth correcting.
 fn clock_offset(
     rec: &Recording,
-    enc_topic: &str,
-    truth_topic: &str,
+    [enc_topic, truth_topic]: [&str; 2],
     wheels: &WheelTrack,
     belief: &WheelParams,
     track: &mut PoseTrack,
     configured: Option<f64>,
-    notes: &mut Vec<String>,
-    warnings: &mut Vec<Diagnosis>,
+    log: &mut Log,
 ) -> Vec<ClockOffset> {
+    let Log { notes, warnings } = log;
     let gt_files = rec.files_with_topic(truth_topic);
     let enc_files = rec.files_with_topic(enc_topic);
     let elsewhere = !gt_files.is_empty() && gt_files.iter().all(|i| !enc_files.contains(i));

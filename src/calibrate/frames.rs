@@ -212,20 +212,31 @@ fn declared_mounting(
 /// Declared and data mountings further apart than this disagree, degrees.
 const MOUNT_MISMATCH_DEG: f64 = 5.0;
 
-/// The gyro's yaw rate from the IMU's three rates `w` (IMU frame, at `t_ns`, time order):
-/// the mounting from the config, tf or the data (see the module doc), the track, what was
-/// used, diagnoses and a note. `None` for the track when no mounting can be trusted.
-#[allow(clippy::too_many_arguments)]
+/// The IMU's samples as read: its topic, its frame (the messages' `header.frame_id`), and the
+/// three rates `w` (IMU frame) at `t_ns` (time order).
+pub struct ImuSamples<'a> {
+    pub topic: &'a str,
+    pub frame: Option<&'a str>,
+    pub t_ns: Vec<i64>,
+    pub w: &'a [[f64; 3]],
+}
+
+/// The gyro's yaw rate from the IMU's three rates: the mounting from the config, tf or the
+/// data (see the module doc), the track, what was used, diagnoses and a note. `None` for the
+/// track when no mounting can be trusted.
 pub fn gyro_track(
     cfg: &Config,
     tree: &FrameTree,
-    topic: &str,
-    imu_frame: Option<&str>,
-    t_ns: Vec<i64>,
-    w: &[[f64; 3]],
+    imu: ImuSamples<'_>,
     wheels: &WheelTrack,
     belief: &WheelParams,
 ) -> (Option<GyroTrack>, GyroFrame, Vec<Diagnosis>, String) {
+    let ImuSamples {
+        topic,
+        frame: imu_frame,
+        t_ns,
+        w,
+    } = imu;
     let base = base_frame(cfg, tree);
     let data = detect(&t_ns, w, &wheels.t_ns, &wheel_heading(wheels, belief));
     let declared = declared_mounting(cfg, tree, &base, imu_frame);

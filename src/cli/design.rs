@@ -3,7 +3,7 @@
 //! a reference square with t-tests (Fig. 5, Table 1), and a recommended side length.
 
 use super::Outcome;
-pub use crate::api::design::{build_report, DesignOptions, McArgs, McRow, Report};
+pub use crate::api::design::{build_report, DesignOptions, Report};
 use crate::design::{self, LegError, McResult};
 use anyhow::Context;
 use std::path::{Path, PathBuf};

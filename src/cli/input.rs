@@ -104,8 +104,3 @@ pub fn load_config(path: &Option<PathBuf>) -> Result<Config> {
         None => Ok(Config::default()),
     }
 }
-
-/// Loads the recordings: files of one session joined, separate sessions pooled unless `each`.
-pub fn load_all(recs: &[PathBuf], cfg: &Config, each: bool, quiet: bool) -> Result<Vec<Loaded>> {
-    crate::calibrate::session::load_all(recs, cfg, each, quiet)
-}

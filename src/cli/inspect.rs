@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use super::Outcome;
-pub use crate::api::inspect::{check, report, CheckReport, CountMismatch, Report, TopicInfo};
+pub use crate::api::inspect::{CheckReport, Report, TopicInfo};
 pub use crate::msg::DefinitionSource;
 
 #[derive(clap::Args, Debug)]

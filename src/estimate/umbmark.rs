@@ -269,6 +269,14 @@ pub fn exact_position_fit(
     })
 }
 
+/// How an interval is drawn: `reps` resamples from `seed`, percentile interval of `level`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Resampling {
+    pub reps: usize,
+    pub seed: u64,
+    pub level: f64,
+}
+
 /// Bootstrap uncertainty of the averaged UMBmark form: runs are resampled with replacement
 /// within each direction (needs ≥ 2 runs per direction). Returns (E_b, E_d) intervals.
 pub fn umbmark_bootstrap(
@@ -276,10 +284,9 @@ pub fn umbmark_bootstrap(
     ccw: &[[f64; 2]],
     side_m: f64,
     b: f64,
-    reps: usize,
-    seed: u64,
-    level: f64,
+    r: &Resampling,
 ) -> Result<(Interval, Interval)> {
+    let Resampling { reps, seed, level } = *r;
     let est = umbmark(cw, ccw, side_m, b)?;
     if cw.len() < 2 || ccw.len() < 2 {
         return Err(EstimateError::NotEnoughData(
@@ -313,7 +320,6 @@ pub fn umbmark_bootstrap(
 /// `e_i + L_i z` with `L_i L_iᵀ = cov_i` (its (x, y) covariance from the noise model, eq. 9
 /// with k) and the estimate recomputed. Percentile intervals. Measurement noise of the
 /// reference is not in `cov_i` (add it there if known).
-#[allow(clippy::too_many_arguments)]
 pub fn umbmark_parametric(
     cw: &[[f64; 2]],
     ccw: &[[f64; 2]],
@@ -321,10 +327,9 @@ pub fn umbmark_parametric(
     cov_ccw: &[[[f64; 2]; 2]],
     side_m: f64,
     b: f64,
-    reps: usize,
-    seed: u64,
-    level: f64,
+    r: &Resampling,
 ) -> Result<(Interval, Interval)> {
+    let Resampling { reps, seed, level } = *r;
     let est = umbmark(cw, ccw, side_m, b)?;
     if cov_cw.len() != cw.len() || cov_ccw.len() != ccw.len() {
         return Err(EstimateError::InvalidInput(

@@ -869,9 +869,10 @@ pub(crate) fn map_file(path: &Path) -> Result<memmap2::Mmap, IngestError> {
     // docs/ingest.md ("Limits") tells users to copy a recording that is still being written.
     let map = unsafe { memmap2::Mmap::map(&f) }
         .map_err(|e| IngestError::io(Location::file(path), "cannot memory-map", e))?;
-    #[cfg(debug_assertions)]
+    #[cfg(feature = "test-hooks")]
     if std::env::var_os("ODOCAL_TEST_TRUNCATE_AFTER_MAP").is_some() {
-        // Test hook: another process truncating the file while odocal reads it.
+        // Test hook (feature `test-hooks`, in no shipped build): another process truncating
+        // the file while odocal reads it.
         let _ = std::fs::OpenOptions::new()
             .write(true)
             .open(path)

@@ -6,7 +6,7 @@
 //! a [`Table`] implementing the Arrow C stream interface. Failures raise the exception
 //! classes of `odocal._errors` (kind, message, diagnosis codes, file/topic/offset).
 //!
-//! `main` is the `odocal` command of the wheel: [`odocal::cli::main`] on `sys.argv`, so the
+//! `main` is the `odocal` command of the wheel: [`odocal::run_cli`] on `sys.argv`, so the
 //! command behaves exactly as the cargo-built binary (same parser, messages, exit codes).
 //! `simulate` takes the command's options as keyword arguments and parses them with the
 //! command's own clap definition, so names, defaults and checks exist once.
@@ -136,12 +136,10 @@ fn window(start: Option<String>, end: Option<String>) -> api::Result<odocal::ing
     })
 }
 
-#[pyfunction]
-#[pyo3(signature = (recordings, config_path=None, config_json=None, method=None, each=false, start=None, end=None, seed=1))]
-#[allow(clippy::too_many_arguments)]
-fn calibrate(
-    py: Python<'_>,
-    recordings: &Bound<'_, PyAny>,
+/// `calibrate`'s options, a dict from the wrapper with every key (None when not given).
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+struct CalibrateArgs {
     config_path: Option<PathBuf>,
     config_json: Option<String>,
     method: Option<String>,
@@ -149,20 +147,28 @@ fn calibrate(
     start: Option<String>,
     end: Option<String>,
     seed: u64,
+}
+
+#[pyfunction]
+fn calibrate(
+    py: Python<'_>,
+    recordings: &Bound<'_, PyAny>,
+    options: CalibrateArgs,
 ) -> PyResult<Py<PyAny>> {
     let g = given(recordings)?;
     let ins = inputs(&g);
+    let a = options;
     let doc = py.detach(|| -> api::Result<serde_json::Value> {
-        let method = match method.as_deref() {
+        let method = match a.method.as_deref() {
             None => odocal::calibrate::pipeline::Method::Heading,
             Some(m) => m.parse().map_err(api::Error::bad_input)?,
         };
         let o = api::CalibrateOptions {
-            config: self::config(config_path, config_json)?,
+            config: self::config(a.config_path, a.config_json)?,
             method,
-            each,
-            seed,
-            window: window(start, end)?,
+            each: a.each,
+            seed: a.seed,
+            window: window(a.start, a.end)?,
             quiet: true,
             tuples: None,
         };
@@ -237,29 +243,23 @@ fn design(py: Python<'_>, flags: Vec<String>) -> PyResult<Py<PyAny>> {
 #[command(name = "simulate", no_binary_name = true)]
 struct SimulateFlags {
     #[command(flatten)]
-    args: odocal::cli::simulate::Args,
+    options: api::simulate::SimulateOptions,
 }
 
 #[pyfunction]
 fn simulate(py: Python<'_>, flags: Vec<String>) -> PyResult<Py<PyAny>> {
     let doc = py.detach(|| -> api::Result<serde_json::Value> {
-        let f = SimulateFlags::try_parse_from(&flags)
-            .map_err(|e| api::Error::bad_input(flag_error(&e)))?;
-        let a = &f.args;
-        if a.viz.wanted() {
+        if flags
+            .iter()
+            .any(|f| f.starts_with("--rerun") || f == "--plot")
+        {
             return Err(api::Error::bad_input(
                 "Rerun and plot output are options of the command: run `odocal simulate --rerun-save ...`",
             ));
         }
-        let classify = |e: anyhow::Error| api::Error::classify(&e, api::ErrorKind::BadInput);
-        if let Some(robots) = a.fleet.fleet {
-            return odocal::cli::fleet_sim::write_fleet(a, robots).map_err(classify);
-        }
-        if a.free_drive.free_drive {
-            return odocal::cli::free_drive::write_free_drive(a).map_err(classify);
-        }
-        let s = api::simulate(&a.spec(), &a.out, a.truth.as_deref(), a.force)?;
-        serde_json::to_value(&s).map_err(|e| api::Error::bad_input(format!("internal: {e}")))
+        let f = SimulateFlags::try_parse_from(&flags)
+            .map_err(|e| api::Error::bad_input(flag_error(&e)))?;
+        api::simulate::document(&f.options)
     });
     doc.map_or_else(|e| Err(raise(py, e)), |v| to_py(py, &v))
 }
@@ -370,7 +370,7 @@ fn main(py: Python<'_>) -> PyResult<i32> {
     let argv: Vec<String> = py.import("sys")?.getattr("argv")?.extract()?;
     let mut args = vec!["odocal".to_string()];
     args.extend(argv.into_iter().skip(1));
-    Ok(py.detach(|| odocal::cli::main(args)))
+    Ok(py.detach(|| odocal::run_cli(args)))
 }
 
 /// The optional parts compiled into this module (cargo features of odocal).
@@ -439,18 +439,12 @@ fn fleet_key(py: Python<'_>, data: &Bound<'_, PyBytes>, name: &str) -> String {
     format!("{}:{name}", &sha[..16])
 }
 
-/// One recording's row as JSON text: calibrated from its bytes (`data`), or a `failed` row
-/// (`recording-unreadable`) when it could not be fetched (`data` None, `error` saying why).
-/// Never raises for the recording's content: a damaged or unestimable recording is a row
-/// with its diagnosis. `threads`: decompression and worker threads of this process (set
-/// once per process; a task of one CPU uses 1).
-#[pyfunction]
-#[pyo3(signature = (data, name, config_path=None, config_json=None, robot_id=None, robot_id_from=None, seed=1, start=None, end=None, error=None, threads=None))]
-#[allow(clippy::too_many_arguments)]
-fn fleet_row(
-    py: Python<'_>,
-    data: Option<Bound<'_, PyBytes>>,
-    name: String,
+/// The options of a fleet run's rows, the dict `odocal.fleet` builds once (every key).
+/// `threads`: decompression and worker threads of this process (set once per process; a task
+/// of one CPU uses 1).
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+struct RowArgs {
     config_path: Option<PathBuf>,
     config_json: Option<String>,
     robot_id: Option<String>,
@@ -458,18 +452,32 @@ fn fleet_row(
     seed: u64,
     start: Option<String>,
     end: Option<String>,
-    error: Option<String>,
     threads: Option<usize>,
+}
+
+/// One recording's row as JSON text: calibrated from its bytes (`data`), or a `failed` row
+/// (`recording-unreadable`) when it could not be fetched (`data` None, `error` saying why).
+/// Never raises for the recording's content: a damaged or unestimable recording is a row
+/// with its diagnosis.
+#[pyfunction]
+#[pyo3(signature = (data, name, options, error=None))]
+fn fleet_row(
+    py: Python<'_>,
+    data: Option<Bound<'_, PyBytes>>,
+    name: String,
+    options: RowArgs,
+    error: Option<String>,
 ) -> PyResult<String> {
     use odocal::fleet::results;
-    let cfg = config(config_path, config_json).map_err(|e| raise(py, e))?;
+    let a = options;
+    let cfg = config(a.config_path, a.config_json).map_err(|e| raise(py, e))?;
     let opts = results::RowOptions {
-        robot_id,
-        robot_id_from: pattern(py, robot_id_from.as_deref())?,
-        seed,
-        window: window(start, end).map_err(|e| raise(py, e))?,
+        robot_id: a.robot_id,
+        robot_id_from: pattern(py, a.robot_id_from.as_deref())?,
+        seed: a.seed,
+        window: window(a.start, a.end).map_err(|e| raise(py, e))?,
     };
-    if let Some(n) = threads.filter(|&n| n > 0) {
+    if let Some(n) = a.threads.filter(|&n| n > 0) {
         odocal::ingest::set_default_threads(n);
         // Fails only when the pool already exists: it then keeps its size.
         let _ = rayon::ThreadPoolBuilder::new()

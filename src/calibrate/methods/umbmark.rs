@@ -7,7 +7,9 @@ use super::{ci, IntervalBasis, MethodEstimate};
 use crate::calibrate::measurements::Measurements;
 use crate::calibrate::pipeline::Options;
 use crate::diagnosis::{warn, Code, Diagnosis};
-use crate::estimate::umbmark::{umbmark, umbmark_bootstrap, umbmark_parametric, Umbmark};
+use crate::estimate::umbmark::{
+    umbmark, umbmark_bootstrap, umbmark_parametric, Resampling, Umbmark,
+};
 use crate::segment::RunKind;
 
 /// What the UMBmark interval text says about its coverage (measured in docs/coverage.md).
@@ -15,6 +17,15 @@ pub const UMBMARK_APPROXIMATE: &str = "APPROXIMATE: covers the truth in only 55-
 
 /// Bootstrap resamples (and parametric draws) of the UMBmark intervals.
 const DRAWS: usize = 2000;
+
+/// The intervals' draws: [`DRAWS`] from the analysis's seed at its level.
+fn resampling(opt: &Options) -> Resampling {
+    Resampling {
+        reps: DRAWS,
+        seed: opt.seed,
+        level: opt.level,
+    }
+}
 
 /// The squares UMBmark uses: CW and CCW runs with a measured final error.
 fn squares(m: &Measurements) -> (Vec<usize>, Vec<usize>) {
@@ -75,24 +86,21 @@ pub fn estimate(
         }
     };
     let f = est.xy.factors();
-    let (eb, ed, how, basis) =
-        match umbmark_bootstrap(&ecw, &eccw, side, b, DRAWS, opt.seed, opt.level) {
-            Ok((eb, ed)) => (
-                ci(&eb),
-                ci(&ed),
-                format!(
-                    "bootstrap over runs (2000 resamples), 95 % percentile; {UMBMARK_APPROXIMATE}"
-                ),
-                IntervalBasis::Bootstrap,
-            ),
-            // Too few runs to resample: a model-based interval is made once k is known.
-            Err(e) => (
-                [f64::NAN; 2],
-                [f64::NAN; 2],
-                format!("none: {e}"),
-                IntervalBasis::None,
-            ),
-        };
+    let (eb, ed, how, basis) = match umbmark_bootstrap(&ecw, &eccw, side, b, &resampling(opt)) {
+        Ok((eb, ed)) => (
+            ci(&eb),
+            ci(&ed),
+            format!("bootstrap over runs (2000 resamples), 95 % percentile; {UMBMARK_APPROXIMATE}"),
+            IntervalBasis::Bootstrap,
+        ),
+        // Too few runs to resample: a model-based interval is made once k is known.
+        Err(e) => (
+            [f64::NAN; 2],
+            [f64::NAN; 2],
+            format!("none: {e}"),
+            IntervalBasis::None,
+        ),
+    };
     (
         Some(MethodEstimate {
             e_b: f.e_b,
@@ -142,9 +150,7 @@ pub fn model_interval(
         &cov(&ccw),
         side,
         opt.belief.wheelbase,
-        DRAWS,
-        opt.seed,
-        opt.level,
+        &resampling(opt),
     ) {
         Ok((eb, ed)) => {
             u.e_b_ci95 = ci(&eb);
