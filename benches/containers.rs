@@ -31,7 +31,7 @@
 //! Run (Parquet needs the `tables` feature; without it Parquet is not measured and its memory
 //! target counts as missed):
 //! ```sh
-//! nice cargo bench --no-default-features --features tables --bench containers
+//! nice cargo bench --no-default-features --features tables --bench containers  # -- --write-docs: into docs/benchmarks.md
 //! ODOCAL_BENCH_KEEP=/tmp/odocal-bench ODOCAL_BENCH_BACK_AND_FORTH=14 \
 //!     cargo bench --no-default-features --features tables --bench containers
 //! ```
@@ -581,7 +581,7 @@ fn main() {
     }
     doc_section::write_section(
         "containers",
-        "nice cargo bench --no-default-features --features tables --bench containers",
+        "nice cargo bench --no-default-features --features tables --bench containers -- --write-docs",
     );
     if !missed.is_empty() {
         std::process::exit(1);

@@ -1,8 +1,12 @@
 """Benchmark output that is also documentation, for the Python benchmarks (as
 benches/doc_section.rs is for the Rust ones): every line printed with `out` is kept, and
-`write_section` puts them into docs/benchmarks.md between the bench's markers
-(``<!-- bench:NAME -->`` ... ``<!-- /bench:NAME -->``), under a line that says the command,
-the machine and the date. The file is replaced atomically."""
+with ``--write-docs`` on the bench's command line `write_section` puts them into
+docs/benchmarks.md between the bench's markers (``<!-- bench:NAME -->`` ...
+``<!-- /bench:NAME -->``), under a line that says the command, the machine and the date. The
+file is replaced atomically. Without the flag the checkout is left as it is."""
+
+WRITE_DOCS = "--write-docs"
+WRITE_DOCS_HELP = "also write the result into docs/benchmarks.md (its section of this bench)"
 
 import datetime
 import os
@@ -35,7 +39,12 @@ def machine() -> str:
 def write_section(name: str, code_block: bool = False) -> None:
     """Replaces bench `name`'s section of docs/benchmarks.md with the kept lines (or appends
     it), headed by the command that ran, the machine and the date; `code_block` puts the
-    lines in a ```text block (plain lines rather than a Markdown table)."""
+    lines in a ```text block (plain lines rather than a Markdown table). Only with
+    ``--write-docs`` among the command's arguments."""
+    if WRITE_DOCS not in sys.argv[1:]:
+        print(f"(docs/benchmarks.md not written: add {WRITE_DOCS} to write this run's section)",
+              file=sys.stderr)
+        return
     command = " ".join(["python", os.path.relpath(sys.argv[0], DOC.parent.parent)]
                        + sys.argv[1:])
     open_, close = f"<!-- bench:{name} -->", f"<!-- /bench:{name} -->"

@@ -27,7 +27,7 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from doc_section import out, write_section  # noqa: E402
+from doc_section import WRITE_DOCS, WRITE_DOCS_HELP, out, write_section  # noqa: E402
 
 PATTERN = "{robot}/{date}.mcap"
 
@@ -110,6 +110,7 @@ def one(mode, fleet, out, cli):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument(WRITE_DOCS, action="store_true", help=WRITE_DOCS_HELP)
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--days", type=int, default=8)
     ap.add_argument("--cli", default=os.environ.get("ODOCAL_CLI", "target/debug/odocal"))

@@ -29,7 +29,7 @@ import pyarrow as pa
 import odocal
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from doc_section import out, write_section  # noqa: E402
+from doc_section import WRITE_DOCS, WRITE_DOCS_HELP, out, write_section  # noqa: E402
 
 
 def timed(f):
@@ -40,6 +40,7 @@ def timed(f):
 
 def main() -> int:
     ap = argparse.ArgumentParser()
+    ap.add_argument(WRITE_DOCS, action="store_true", help=WRITE_DOCS_HELP)
     ap.add_argument("--cli", default=str(Path(sys.executable).parent / "odocal"))
     ap.add_argument("--reps", type=int, default=5)
     args = ap.parse_args()

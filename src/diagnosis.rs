@@ -79,6 +79,9 @@ codes! {
     StampsOutOfOrder = "stamps-out-of-order", Info;
     /// Pooled recordings differ in which roles they have (one has a gyro, another not).
     RoleMissingInRecording = "role-missing-in-recording", Warning;
+    /// Files read as one recording overlap in time and both carry the wheel encoders: two
+    /// sessions or two robots, not one recording split across files.
+    OverlappingSessions = "overlapping-sessions", Warning;
     /// The ground truth comes from another file (another machine) and its clock offset
     /// against the robot's could not be estimated from the motion; used as recorded.
     ClockOffsetUnestimated = "clock-offset-unestimated", Warning;

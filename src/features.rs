@@ -7,8 +7,9 @@
 /// The cargo command that builds the complete tool.
 pub const FULL_BUILD: &str = "cargo build --release --features full";
 
-/// The pip command that builds the Python package with the complete tool.
-pub const FULL_WHEEL: &str = "pip install . --config-settings=maturin.build-args=--features=full";
+/// The pip command that builds the Python package with the complete tool (maturin's PEP 517
+/// backend reads its build arguments from `MATURIN_PEP517_ARGS`).
+pub const FULL_WHEEL: &str = "MATURIN_PEP517_ARGS=\"--features full\" pip install .";
 
 /// `what` (part of cargo feature `feature`) is not in this build: the message says how to
 /// get it, for a cargo build and for the Python package.

@@ -23,7 +23,10 @@ from ._errors import (
 )
 from ._odocal import Table
 
+__version__: str = _odocal.__version__
+
 __all__ = [
+    "__version__",
     "calibrate",
     "inspect",
     "segment",

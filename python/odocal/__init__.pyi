@@ -3,9 +3,15 @@
 import os
 from typing import Any, Dict, List, Optional, Sequence, Union
 
+from typing_extensions import Buffer
+
 from . import fleet as fleet
 
-Recording = Union[str, os.PathLike[str], bytes, bytearray, memoryview]
+__version__: str
+
+# Any buffer (bytes, bytearray, memoryview, array.array, mmap, a NumPy array) is a recording's
+# bytes; Buffer is collections.abc.Buffer (PEP 688), typing_extensions' for Python < 3.12.
+Recording = Union[str, os.PathLike[str], Buffer]
 Recordings = Union[Recording, Sequence[Recording]]
 Config = Union[str, os.PathLike[str], Dict[str, Any], None]
 Time = Union[int, float, str, None]

@@ -18,7 +18,7 @@ import warnings
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple, Union
 
 from . import _odocal
-from ._errors import BadInputError
+from ._errors import BadInputError, FileIOError
 
 __all__ = ["calibrate", "history", "read_results", "write_results", "columns"]
 
@@ -87,6 +87,37 @@ def _isolated(ctx, uri: str, opts, present) -> Optional[str]:
         return ex.submit(_row, uri, opts, present).result()
 
 
+def _spawnable() -> None:
+    """Raises BadInputError when spawned workers cannot start: ``spawn`` imports the calling
+    script again in every worker, so a script read from stdin (``python -``) cannot be used,
+    and a script without the ``if __name__ == "__main__":`` guard would start the run again
+    in each worker (every task fails)."""
+    import sys
+
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if path is None:  # an interactive session or python -c: nothing is imported again
+        return
+    how = ('engine="local" runs the tasks in worker processes started with spawn, which import '
+           "the calling script again")
+    if not _os.path.isfile(path):
+        raise BadInputError(
+            f"{how}, and a script read from {path} (python -) cannot be: save it as a file with "
+            'the calls under `if __name__ == "__main__":`, or use engine="ray"'
+        )
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            text = f.read()
+    except OSError:
+        return
+    if "__main__" not in text:
+        raise BadInputError(
+            f"{how}: put the calls in {path} under `if __name__ == \"__main__\":` (the guard "
+            "every spawn pool needs), or use engine=\"ray\"",
+            file=path,
+        )
+
+
 def _local(uris: List[str], opts, present, workers: Optional[int], max_retries: int) -> List[Optional[str]]:
     import concurrent.futures as cf
     import multiprocessing as mp
@@ -136,9 +167,22 @@ def _ray_task(item: Dict[str, Any], opts: Dict[str, Any], present: Optional[froz
     return {"i": item["i"], "row": "" if row is None else row}
 
 
+def _ray_data() -> Any:
+    """``ray`` with Ray Data, or BadInputError saying how to install it."""
+    try:
+        import ray
+        import ray.data  # noqa: F401  (Ray Data needs pandas and pyarrow beside ray)
+    except ImportError as e:
+        raise BadInputError(
+            f'engine="ray" needs Ray Data (ray[data]) and pyarrow: pip install "odocal[ray]" '
+            f"(import failed: {e})"
+        ) from None
+    return ray
+
+
 def _ray(uris: List[str], opts, present, ray_init: Optional[Dict[str, Any]], max_retries: int,
          ray_map_args: Optional[Dict[str, Any]]) -> List[Optional[str]]:
-    import ray
+    ray = _ray_data()
 
     if not ray.is_initialized():
         ray.init(**(ray_init or {}))
@@ -225,9 +269,11 @@ def calibrate(
     from . import _config, _time
 
     if engine not in _ENGINES:
-        raise ValueError(f'engine is "local" or "ray", not {engine!r}')
+        raise BadInputError(f'engine is "local" or "ray", not {engine!r}')
     if skip_existing not in (False, True, "path", "key"):
-        raise ValueError(f'skip_existing is False, True (by key) or "path", not {skip_existing!r}')
+        raise BadInputError(
+            f'skip_existing is False, True (by key) or "path", not {skip_existing!r}'
+        )
     uris = [_os.fspath(u) for u in uris]
     opts: Dict[str, Any] = dict(
         _config(config),
@@ -237,12 +283,14 @@ def calibrate(
         start=_time(start),
         end=_time(end),
     )
-    # The options are checked once here (BadInputError), not in every task.
-    _odocal.fleet_check(
-        config_path=opts["config_path"], config_json=opts["config_json"],
-        robot_id_from=robot_id_from, start=opts["start"], end=opts["end"],
-    )
     opts["threads"] = threads
+    # The options are checked once here (BadInputError), not in every task: the config, the
+    # window, and robot_id_from against every URI, as the command does.
+    _odocal.fleet_check([_name(u) for u in uris], opts)
+    if engine == "ray":
+        _ray_data()
+    elif len(uris) > 0:
+        _spawnable()
     present = None
     if skip_existing and results is not None and _exists(results):
         old = read_results(results)
@@ -318,6 +366,8 @@ def read_results(results: Union[Results, Sequence[Results]]) -> List[Dict[str, A
         return [r for t in results for r in read_results(t)]
     path = _os.fspath(results)
     kind = _kind(path)
+    if kind != "dataset" and not _os.path.isfile(path):
+        raise FileIOError(f"cannot read {path}: no such results table", file=path)
     if kind == "csv":
         return _json.loads(_odocal.fleet_read(path))
     if kind == "parquet":

@@ -226,6 +226,7 @@ impl Calibrated {
             v["clock_offsets"] = serde_json::to_value(&l.clock_offsets).map_err(internal)?;
             v["frames"] = l.frames_json();
             v["grouping"] = serde_json::to_value(&l.grouping).map_err(internal)?;
+            v["data_loss"] = l.data_loss.into();
         }
         Ok(v)
     }

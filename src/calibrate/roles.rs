@@ -319,11 +319,12 @@ fn configured_encoder(
 /// one candidate fits.
 pub fn assign(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Roles> {
     // Ground truth first: its topics are excluded from the encoder's odometry fallback.
+    let ground_truth = ground_truth_role(topics, cfg)?;
     let reference = match &cfg.reference {
         Some(c) => Some(configured_pose("reference", &c.as_truth(), topics)?),
+        None if ground_truth.is_none() => auto_reference(topics),
         None => None,
     };
-    let ground_truth = ground_truth_role(topics, cfg)?;
     let truth_topic = ground_truth.as_ref().map(|r| r.topic.clone());
     let gyro = gyro_of(topics, cfg)?;
     let encoder = match &cfg.encoder {
@@ -379,6 +380,39 @@ fn gps_role(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Option<GpsRole
             &format!("  [gps]\n  topic = \"{}\"", many[0].name),
         )),
     }
+}
+
+/// The moving pose reference without a `[reference]` section: the one pose topic whose name
+/// has a `reference` component (`/reference/pose`, what `simulate --free-drive` writes), when
+/// there is no ground truth.
+fn auto_reference(topics: &[TopicInfo]) -> Option<TruthRole> {
+    let named = |t: &&TopicInfo| {
+        t.name
+            .to_ascii_lowercase()
+            .split(|c: char| !c.is_ascii_alphanumeric())
+            .any(|tok| tok == "reference")
+    };
+    let cands: Vec<&TopicInfo> = topics
+        .iter()
+        .filter(|t| truth_paths(&t.msgtype).is_some())
+        .filter(named)
+        .collect();
+    let [t] = cands.as_slice() else {
+        return None;
+    };
+    let (x, y, yaw) = truth_paths(&t.msgtype)?;
+    Some(TruthRole {
+        topic: t.name.clone(),
+        x: x.into(),
+        y: y.into(),
+        yaw: yaw.into(),
+        yaw_unit: AngleUnit::Rad,
+        position_scale: 1.0,
+        reason: format!(
+            "{} on a topic named like a reference (the only one)",
+            short_type(&t.msgtype)
+        ),
+    })
 }
 
 /// A pose role named in the config (`[ground_truth]` or `[reference]`): the topic must exist;
@@ -478,10 +512,12 @@ fn auto_encoder(
 
 fn missing_topic(role: &str, topic: &str, topics: &[TopicInfo]) -> anyhow::Error {
     let names: Vec<&str> = topics.iter().map(|t| t.name.as_str()).collect();
-    anyhow::anyhow!(
+    crate::Error::bad_input(format!(
         "[{role}] topic {topic} is not in the recording; topics present: {}",
         names.join(", ")
-    )
+    ))
+    .on_topic(topic)
+    .into()
 }
 
 #[cfg(test)]

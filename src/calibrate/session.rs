@@ -76,6 +76,91 @@ pub fn options(cfg: &Config) -> Options {
     o
 }
 
+/// A recording of which not one message could be read because it is damaged (a valid
+/// magic and nothing readable after it): the damage is the error, not the roles missing from
+/// an empty recording.
+fn nothing_readable(rec: &ingest::Recording, label: &str) -> Option<crate::Error> {
+    if rec.message_count() > 0 || !rec.connections().is_empty() {
+        return None;
+    }
+    let w = rec.open_warnings().iter().find(|w| w.data_loss)?;
+    let e = crate::Error::new(
+        crate::ErrorKind::Damaged,
+        format!("{label} is damaged: not one message could be read ({w})"),
+    );
+    Some(match rec.files.first() {
+        Some(f) => e.in_file(f),
+        None => e,
+    })
+}
+
+/// Files read as one recording that overlap in time while each carries the encoder topic:
+/// two sessions (or robots) at once, not one recording split across files.
+fn overlapping_sessions(rec: &ingest::Recording, encoder_topic: &str) -> Option<Diagnosis> {
+    let ranges = rec.file_ranges();
+    let with = rec.files_with_topic(encoder_topic);
+    let overlap = |i: usize, j: usize| match (ranges[i], ranges[j]) {
+        ((Some(a0), Some(a1)), (Some(b0), Some(b1))) => a0 <= b1 && b0 <= a1,
+        _ => false,
+    };
+    let (i, j) = with.iter().enumerate().find_map(|(n, &i)| {
+        with[n + 1..]
+            .iter()
+            .find(|&&j| overlap(i, j))
+            .map(|&j| (i, j))
+    })?;
+    Some(warn(
+        Code::OverlappingSessions,
+        format!(
+            "{} and {} overlap in time and both carry the wheel encoders ({encoder_topic}): two sessions or two robots recorded at the same time, read as one recording with their wheel samples interleaved; calibrate each session's files on their own",
+            rec.files[i].display(),
+            rec.files[j].display()
+        ),
+    ))
+}
+
+/// The extraction's error with the recording named in its message and, when the recording is
+/// one file and the error is already typed (a topic named), as the error's file.
+fn in_recording(e: anyhow::Error, label: &str, rec: &ingest::Recording) -> anyhow::Error {
+    let typed = e
+        .chain()
+        .any(|c| c.downcast_ref::<crate::Error>().is_some());
+    let e = e.context(label.to_string());
+    match (typed, rec.paths.as_slice()) {
+        (true, [p]) => crate::Error::classify(&e, crate::ErrorKind::BadInput)
+            .in_file(p)
+            .into(),
+        _ => e,
+    }
+}
+
+/// A time window that holds none of the recording's messages: the window is the error.
+fn outside_window(rec: &ingest::Recording, w: &ingest::TimeWindow) -> Result<()> {
+    let (Some(first), Some(last)) = (rec.start_ns, rec.end_ns) else {
+        return Ok(());
+    };
+    if w.overlaps(first, last) {
+        return Ok(());
+    }
+    let s = |t: Option<u64>, none: &str| {
+        t.map_or(none.to_string(), |t| {
+            format!("{:.1} s", (t as f64 - first as f64) / 1e9)
+        })
+    };
+    Err(crate::Error::bad_input(format!(
+        "{}: the time window (from {} to {}) holds no message: the recording spans 0 to {:.1} s from its first message; choose start/end inside it",
+        rec.paths
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(" + "),
+        s(w.start_ns, "its start"),
+        s(w.end_ns, "its end"),
+        (last - first) as f64 / 1e9
+    ))
+    .into())
+}
+
 /// Opens one recording (a file, a rosbag2 directory, or split files given together).
 pub fn load_one(path: &PathBuf, cfg: &Config, quiet: bool) -> Result<Loaded> {
     let rec = ingest::open(std::slice::from_ref(path))
@@ -102,16 +187,22 @@ pub fn load_recording(
         .map(|p| p.display().to_string())
         .collect::<Vec<_>>()
         .join(" + ");
+    if let Some(e) = nothing_readable(rec, &label) {
+        return Err(e.into());
+    }
     let belief = WheelParams::nominal(&cfg.robot.geometry());
     let Extracted {
         signals,
         mut notes,
-        warnings,
+        mut warnings,
         data_loss,
         clock_offsets,
         frames,
-        ..
-    } = extract(rec, cfg, &belief, quiet).with_context(|| label.clone())?;
+        roles,
+    } = extract(rec, cfg, &belief, quiet).map_err(|e| in_recording(e, &label, rec))?;
+    if let Some(enc) = &roles.encoder {
+        warnings.extend(overlapping_sessions(rec, &enc.topic));
+    }
     if info.paths.len() > 1 {
         notes.insert(
             0,
@@ -155,6 +246,7 @@ pub fn load_all_in(
             let w = window
                 .resolve(g.recording.start_ns)
                 .map_err(anyhow::Error::msg)?;
+            outside_window(&g.recording, &w)?;
             g.recording.set_window(w);
             let mut l = load_recording(&g.recording, g.info, cfg, quiet)?;
             if !w.is_all() {
@@ -332,6 +424,8 @@ pub fn run(l: &Loaded, cfg: &Config, seed: u64) -> Calibration {
         .collect();
     o.trajectory = Some(match &cfg.reference {
         Some(rc) => TrajectoryReference::Reference(rc.interval_options()),
+        // A reference found by its topic's name (roles::auto_reference): default intervals.
+        None if l.signals.reference.is_some() => TrajectoryReference::Reference(Default::default()),
         None => TrajectoryReference::GroundTruth,
     });
     calibrate(&l.signals, &o)

@@ -58,7 +58,10 @@ pub fn run(args: &Args) -> Result<Outcome> {
             );
         }
         if spec.reference {
-            outln!("calibrate with: odocal calibrate {} --config CONFIG  (CONFIG: [reference] topic = \"{REFERENCE_TOPIC}\")", a.out.display());
+            outln!(
+                "calibrate with: odocal calibrate {} (the reference on {REFERENCE_TOPIC} is found by its name)",
+                a.out.display()
+            );
         } else {
             outln!(
                 "truth: E_b {:.5}, E_d {:.5}; calibrate with: odocal calibrate {} --method gyro",

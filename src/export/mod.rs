@@ -86,10 +86,16 @@ impl RowMaker {
         let conns: Vec<_> = rec.connections_of(topic).collect();
         let Some(c) = conns.first() else {
             let names: Vec<&str> = rec.connections().iter().map(|c| c.topic.as_str()).collect();
-            bail!(
+            let e = crate::Error::bad_input(format!(
                 "topic {topic} is not in the recording (topics: {})",
                 names.join(", ")
-            );
+            ))
+            .on_topic(topic);
+            return Err(match rec.paths.as_slice() {
+                [p] => e.in_file(p),
+                _ => e,
+            }
+            .into());
         };
         if conns.iter().any(|o| o.msgtype != c.msgtype) {
             bail!("topic {topic} carries several message types; cannot export it as one table");

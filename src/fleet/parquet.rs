@@ -57,9 +57,11 @@ pub fn read_dataset(dir: &Path) -> anyhow::Result<Vec<Row>> {
 #[cfg(not(feature = "tables"))]
 fn unsupported(path: &Path) -> anyhow::Error {
     anyhow::anyhow!(
-        "{}: {}; or give a .csv results file",
+        "{}: {}; or give a .csv results file; from Python, odocal.history(\"{}\") and \
+         odocal.fleet.read_results read Parquet tables in any build (with pyarrow)",
         path.display(),
-        crate::features::missing("Parquet results tables", "tables")
+        crate::features::missing("Parquet results tables", "tables"),
+        path.display()
     )
 }
 

@@ -828,8 +828,10 @@ pub fn read(path: &Path) -> anyhow::Result<Vec<Row>> {
     }
     match Format::of(path).map_err(anyhow::Error::msg)? {
         Format::Csv => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+            // The io::Error stays in the chain: a missing or unreadable table is an I/O error.
+            let text = std::fs::read_to_string(path).map_err(|e| {
+                anyhow::Error::new(e).context(format!("cannot read {}", path.display()))
+            })?;
             from_csv(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
         }
         Format::Parquet => super::parquet::read(path),

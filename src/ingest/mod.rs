@@ -224,6 +224,20 @@ pub struct WindowSpec {
 }
 
 impl WindowSpec {
+    /// An error when the window is empty whatever the recording: `end` before `start`, both
+    /// from the start or both absolute (checked before any recording is read).
+    pub fn check(&self) -> Result<(), TimeError> {
+        match (self.start, self.end) {
+            (Some(TimePoint::FromStart(a)), Some(TimePoint::FromStart(b))) if b < a => {
+                self.resolve(Some(0)).map(|_| ())
+            }
+            (Some(TimePoint::Absolute(a)), Some(TimePoint::Absolute(b))) if b < a => {
+                self.resolve(None).map(|_| ())
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// The window for a recording starting at `start_ns`; an error if it is empty.
     pub fn resolve(&self, start_ns: Option<u64>) -> Result<TimeWindow, TimeError> {
         let w = TimeWindow {

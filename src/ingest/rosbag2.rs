@@ -96,6 +96,47 @@ fn format_of_name(p: &Path) -> Option<Format> {
     }
 }
 
+/// A directory without metadata.yaml is read as a rosbag2 directory whose recorder stopped
+/// before writing it only when its storage files are named as rosbag2 names them
+/// (`NAME_0.db3`, `NAME_1.mcap`, … for the directory NAME); any other directory is refused,
+/// naming the files to give instead (a folder of separate recordings is not one recording).
+fn not_a_folder_of_recordings(dir: &Path, files: &[PathBuf]) -> Result<(), IngestError> {
+    let bag = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    let rosbag2_named = |f: &PathBuf| {
+        let name = f.file_name().unwrap_or_default().to_string_lossy();
+        let name = name.to_ascii_lowercase();
+        let name = name.strip_suffix(".zstd").unwrap_or(&name);
+        let stem = name
+            .strip_suffix(".db3")
+            .or_else(|| name.strip_suffix(".mcap"))
+            .unwrap_or(name);
+        stem.strip_prefix(bag.as_str())
+            .and_then(|r| r.strip_prefix('_'))
+            .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+    };
+    if files.is_empty() || files.iter().all(rosbag2_named) {
+        return Ok(());
+    }
+    let names: Vec<String> = files
+        .iter()
+        .take(3)
+        .map(|f| f.display().to_string())
+        .collect();
+    Err(IngestError::UnknownFormat {
+        loc: Location::file(dir),
+        what: format!(
+            "a directory without metadata.yaml is not a recording (a rosbag2 directory has one); to \
+             analyse the {} file(s) in it, give them as recordings ({}{})",
+            files.len(),
+            names.join(" "),
+            if files.len() > 3 { " ..." } else { "" }
+        ),
+    })
+}
+
 /// A bag directory → its storage files in order.
 pub fn expand_dir(
     dir: &Path,
@@ -113,6 +154,7 @@ pub fn expand_dir(
                 .filter(|p| format_of_name(p).is_some())
                 .collect();
             v.sort();
+            not_a_folder_of_recordings(dir, &v)?;
             v
         }
     };

@@ -130,10 +130,13 @@ fn window(start: Option<String>, end: Option<String>) -> api::Result<odocal::ing
         })
         .transpose()
     };
-    Ok(odocal::ingest::WindowSpec {
+    let w = odocal::ingest::WindowSpec {
         start: parse(start, "start")?,
         end: parse(end, "end")?,
-    })
+    };
+    w.check()
+        .map_err(|e| api::Error::bad_input(format!("start/end: {e}")))?;
+    Ok(w)
 }
 
 /// `calibrate`'s options, a dict from the wrapper with every key (None when not given).
@@ -259,7 +262,8 @@ fn simulate(py: Python<'_>, flags: Vec<String>) -> PyResult<Py<PyAny>> {
         }
         let f = SimulateFlags::try_parse_from(&flags)
             .map_err(|e| api::Error::bad_input(flag_error(&e)))?;
-        api::simulate::document(&f.options)
+        // The command's "use --force" is the keyword argument here.
+        api::simulate::document(&f.options).map_err(|e| e.renamed("--force", "force=True"))
     });
     doc.map_or_else(|e| Err(raise(py, e)), |v| to_py(py, &v))
 }
@@ -410,22 +414,29 @@ fn fleet_columns() -> Vec<(&'static str, &'static str)> {
         .collect()
 }
 
-/// Checks the options of a fleet run once, before any task: the config (path or JSON), the
-/// `robot_id_from` pattern and the time window. Returns the config's SHA-256 (the rows'
-/// `config_sha256`). Raises BadInputError (or FileIOError for an unreadable config file).
+/// Checks the options of a fleet run once, before any task, as the command does: the config
+/// (path or JSON), the time window, and that `robot_id_from` fits every recording's name.
+/// Returns the config's SHA-256 (the rows' `config_sha256`). Raises BadInputError (or
+/// FileIOError for an unreadable config file).
 #[pyfunction]
-#[pyo3(signature = (config_path=None, config_json=None, robot_id_from=None, start=None, end=None))]
-fn fleet_check(
-    py: Python<'_>,
-    config_path: Option<PathBuf>,
-    config_json: Option<String>,
-    robot_id_from: Option<String>,
-    start: Option<String>,
-    end: Option<String>,
-) -> PyResult<String> {
-    let cfg = config(config_path, config_json).map_err(|e| raise(py, e))?;
-    pattern(py, robot_id_from.as_deref())?;
-    window(start, end).map_err(|e| raise(py, e))?;
+fn fleet_check(py: Python<'_>, names: Vec<String>, options: RowArgs) -> PyResult<String> {
+    let a = options;
+    let cfg = config(a.config_path, a.config_json).map_err(|e| raise(py, e))?;
+    let opts = odocal::fleet::results::RowOptions {
+        robot_id: a.robot_id,
+        robot_id_from: pattern(py, a.robot_id_from.as_deref())?,
+        seed: a.seed,
+        window: window(a.start, a.end).map_err(|e| raise(py, e))?,
+    };
+    for n in &names {
+        odocal::fleet::results::robot_of(n, &cfg, &opts).map_err(|e| {
+            bad(
+                py,
+                e.replace("--robot-id-from", "robot_id_from")
+                    .replace("--robot-id", "robot_id"),
+            )
+        })?;
+    }
     Ok(odocal::fleet::results::config_sha256(&cfg))
 }
 
@@ -588,5 +599,6 @@ fn _odocal(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fleet_history, m)?)?;
     m.add_class::<Table>()?;
     m.add("FULL_WHEEL", odocal::features::FULL_WHEEL)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
