@@ -231,12 +231,7 @@ pub fn gyro_track(
     wheels: &WheelTrack,
     belief: &WheelParams,
 ) -> (Option<GyroTrack>, GyroFrame, Vec<Diagnosis>, String) {
-    let ImuSamples {
-        topic,
-        frame: imu_frame,
-        t_ns,
-        w,
-    } = imu;
+    let (topic, imu_frame, t_ns, w) = (imu.topic, imu.frame, imu.t_ns, imu.w);
     let base = base_frame(cfg, tree);
     let data = detect(&t_ns, w, &wheels.t_ns, &wheel_heading(wheels, belief));
     let declared = declared_mounting(cfg, tree, &base, imu_frame);
