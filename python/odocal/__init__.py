@@ -23,7 +23,10 @@ from ._errors import (
 )
 from ._odocal import Table
 
+__version__: str = _odocal.__version__
+
 __all__ = [
+    "__version__",
     "calibrate",
     "inspect",
     "segment",
@@ -118,15 +121,10 @@ def calibrate(
     ``"gyro"``) chooses the estimate behind ``ros2_control``. Raises :class:`NothingEstimableError` (with the report
     in ``.report``) when nothing could be estimated.
     """
-    return _odocal.calibrate(
-        _recordings(recordings),
-        method=method,
-        each=each,
-        start=_time(start),
-        end=_time(end),
-        seed=seed,
-        **_config(config),
+    options = dict(
+        _config(config), method=method, each=each, start=_time(start), end=_time(end), seed=seed
     )
+    return _odocal.calibrate(_recordings(recordings), options)
 
 
 def segment(

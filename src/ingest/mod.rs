@@ -224,6 +224,20 @@ pub struct WindowSpec {
 }
 
 impl WindowSpec {
+    /// An error when the window is empty whatever the recording: `end` before `start`, both
+    /// from the start or both absolute (checked before any recording is read).
+    pub fn check(&self) -> Result<(), TimeError> {
+        match (self.start, self.end) {
+            (Some(TimePoint::FromStart(a)), Some(TimePoint::FromStart(b))) if b < a => {
+                self.resolve(Some(0)).map(|_| ())
+            }
+            (Some(TimePoint::Absolute(a)), Some(TimePoint::Absolute(b))) if b < a => {
+                self.resolve(None).map(|_| ())
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// The window for a recording starting at `start_ns`; an error if it is empty.
     pub fn resolve(&self, start_ns: Option<u64>) -> Result<TimeWindow, TimeError> {
         let w = TimeWindow {
@@ -869,9 +883,10 @@ pub(crate) fn map_file(path: &Path) -> Result<memmap2::Mmap, IngestError> {
     // docs/ingest.md ("Limits") tells users to copy a recording that is still being written.
     let map = unsafe { memmap2::Mmap::map(&f) }
         .map_err(|e| IngestError::io(Location::file(path), "cannot memory-map", e))?;
-    #[cfg(debug_assertions)]
+    #[cfg(feature = "test-hooks")]
     if std::env::var_os("ODOCAL_TEST_TRUNCATE_AFTER_MAP").is_some() {
-        // Test hook: another process truncating the file while odocal reads it.
+        // Test hook (feature `test-hooks`, in no shipped build): another process truncating
+        // the file while odocal reads it.
         let _ = std::fs::OpenOptions::new()
             .write(true)
             .open(path)
