@@ -36,6 +36,19 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, Linux {platform.release()}, load average {load}"
 
 
+def shown_path(arg: str) -> str:
+    """An argument as the docs show it: a path inside the checkout relative to it, one outside
+    it (a scratch build, another machine's folder) as ``<…/name>``, which says what was run
+    without naming this machine's folders."""
+    if not os.path.isabs(arg):
+        return arg
+    root = DOC.parent.parent.resolve()
+    path = os.path.realpath(arg)
+    if os.path.commonpath([root, path]) == str(root):
+        return os.path.relpath(path, root)
+    return f"<…/{os.path.basename(path)}>"
+
+
 def write_section(name: str, code_block: bool = False) -> None:
     """Replaces bench `name`'s section of docs/benchmarks.md with the kept lines (or appends
     it), headed by the command that ran, the machine and the date; `code_block` puts the
@@ -46,7 +59,7 @@ def write_section(name: str, code_block: bool = False) -> None:
               file=sys.stderr)
         return
     command = " ".join(["python", os.path.relpath(sys.argv[0], DOC.parent.parent)]
-                       + sys.argv[1:])
+                       + [shown_path(a) for a in sys.argv[1:]])
     open_, close = f"<!-- bench:{name} -->", f"<!-- /bench:{name} -->"
     body = "\n".join(LINES)
     if code_block:
