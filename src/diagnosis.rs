@@ -88,6 +88,12 @@ codes! {
     /// Samples of a role topic had NaN or infinite values and were dropped (a track that is
     /// mostly non-finite is an error instead).
     NonFiniteSamples = "non-finite-samples", Warning;
+    /// The wheel encoders carry no header stamp and are stamped by the recorder's log time
+    /// while other role topics use header stamps.
+    EncoderLogTime = "encoder-log-time", Info;
+    /// An encoder's stamps have gaps beyond a few nominal periods that are bridged: speeds
+    /// integrated across them, or one wheel's rotation interpolated across them.
+    EncoderGaps = "encoder-gaps", Warning;
     // --- sensor frames
     /// No mounting of the IMU was declared (`/tf_static`, config); its yaw axis and sign were
     /// found from the data.
@@ -130,6 +136,9 @@ codes! {
     TruthMissingAtStop = "truth-missing-at-stop", Warning;
     /// Encoders and gyro turned in opposite directions: wheels swapped or a sign inverted.
     WheelsSwapped = "wheels-swapped", Error;
+    /// One wheel's encoder (or both) counts backwards against the ground truth's or the
+    /// gyro's heading; the message names the side and the config lines that fix it.
+    EncoderReversed = "encoder-reversed", Error;
     /// Encoders and gyro disagree on a run's turn by more than 30 %: geometry or units wrong.
     GeometryMismatch = "geometry-mismatch", Error;
     // --- non-systematic constants

@@ -97,28 +97,94 @@ pub enum EncoderUnit {
     Rad,
     /// Accumulated wheel travel in metres.
     M,
+    /// Wheel angular speed, rad/s (JointState velocities): integrated over the stamps.
+    #[serde(rename = "rad/s")]
+    RadPerS,
+    /// Wheel speed over the ground, m/s: integrated over the stamps.
+    #[serde(rename = "m/s")]
+    MPerS,
     /// A nav_msgs/Odometry topic from the robot's controller; wheel motion is recovered.
     Odometry,
 }
 
+impl EncoderUnit {
+    /// A speed, integrated over the stamps into a position.
+    pub fn is_velocity(self) -> bool {
+        matches!(self, EncoderUnit::RadPerS | EncoderUnit::MPerS)
+    }
+
+    /// The config spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EncoderUnit::Ticks => "ticks",
+            EncoderUnit::Rad => "rad",
+            EncoderUnit::M => "m",
+            EncoderUnit::RadPerS => "rad/s",
+            EncoderUnit::MPerS => "m/s",
+            EncoderUnit::Odometry => "odometry",
+        }
+    }
+}
+
+/// `[encoder]`: one topic with both wheels (`topic`, `left`, `right`), or each wheel on its
+/// own topic (`left_topic`, `right_topic`, each with its field `left`/`left_field`,
+/// `right`/`right_field`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EncoderConfig {
-    pub topic: String,
-    /// Field paths, as in `export` (e.g. `position[name=wheel_left_joint]`, `left_ticks`).
+    pub topic: Option<String>,
+    /// The left wheel's topic when each wheel has its own.
+    pub left_topic: Option<String>,
+    pub right_topic: Option<String>,
+    /// Field paths, as in `export` (e.g. `position[name=wheel_left_joint]`, `left_ticks`,
+    /// `data`); default per type (JointState joints named left/right, `data` of std_msgs).
+    #[serde(alias = "left_field")]
     pub left: Option<String>,
+    #[serde(alias = "right_field")]
     pub right: Option<String>,
-    #[serde(default = "default_unit")]
-    pub unit: EncoderUnit,
-    #[serde(default = "default_bits")]
-    pub counter_bits: u32,
+    /// Default: ticks for an integer field, else rad.
+    pub unit: Option<EncoderUnit>,
+    /// Width of a wrapping tick counter (8, 16, 32, 64); default: the field's integer type,
+    /// else 32.
+    #[serde(alias = "bits")]
+    pub counter_bits: Option<u32>,
+    /// −1 for a wheel whose encoder counts backwards (mounted mirrored).
+    #[serde(default = "plus_one")]
+    pub left_sign: i32,
+    #[serde(default = "plus_one")]
+    pub right_sign: i32,
 }
 
-fn default_unit() -> EncoderUnit {
-    EncoderUnit::Rad
+fn plus_one() -> i32 {
+    1
 }
-fn default_bits() -> u32 {
-    32
+
+/// Refuses an `[encoder]` that names no topic or both layouts, a counter width other than
+/// 8/16/32/64, and a sign other than ±1.
+fn check_encoder(e: &EncoderConfig) -> anyhow::Result<()> {
+    match (&e.topic, &e.left_topic, &e.right_topic) {
+        (Some(_), None, None) | (None, Some(_), Some(_)) => {}
+        (Some(_), _, _) => anyhow::bail!(
+            "[encoder]: give `topic` (both wheels on one topic) or `left_topic` and `right_topic` (each wheel on its own), not both"
+        ),
+        (None, _, _) => anyhow::bail!(
+            "[encoder]: name the encoder topic: `topic = \"/joint_states\"` (both wheels on one topic), or `left_topic = \"/lwheel\"` and `right_topic = \"/rwheel\"` (each wheel on its own)"
+        ),
+    }
+    if let Some(b) = e.counter_bits.filter(|b| ![8, 16, 32, 64].contains(b)) {
+        anyhow::bail!("[encoder] counter_bits = {b}: must be 8, 16, 32 or 64");
+    }
+    for (k, v) in [("left_sign", e.left_sign), ("right_sign", e.right_sign)] {
+        if v != 1 && v != -1 {
+            anyhow::bail!(
+                "[encoder] {k} = {v}: must be 1 or -1 (-1: the encoder counts backwards)"
+            );
+        }
+    }
+    if e.unit == Some(EncoderUnit::Odometry) && e.topic.is_none() {
+        anyhow::bail!("[encoder] unit = \"odometry\" reads one nav_msgs/Odometry `topic`, not left_topic/right_topic");
+    }
+    Ok(())
 }
 
 /// `[gyro]`: the topic (default: the only sensor_msgs/Imu), and how the IMU sits on the
@@ -339,12 +405,7 @@ impl Config {
             check_gps(g)?;
         }
         if let Some(e) = &cfg.encoder {
-            if ![8, 16, 32, 64].contains(&e.counter_bits) {
-                anyhow::bail!(
-                    "[encoder] counter_bits = {}: must be 8, 16, 32 or 64",
-                    e.counter_bits
-                );
-            }
+            check_encoder(e)?;
         }
         if let Some(g) = &cfg.gyro {
             check_gyro(g)?;
@@ -474,7 +535,7 @@ yaw = "pose.orientation"
 yaw_unit = "rad"
 "#;
         let c = Config::parse(text).unwrap();
-        assert_eq!(c.encoder.as_ref().unwrap().unit, EncoderUnit::Ticks);
+        assert_eq!(c.encoder.as_ref().unwrap().unit, Some(EncoderUnit::Ticks));
         assert_eq!(c.robot.ticks_per_rev, 4096);
         assert_eq!(
             c.ground_truth.unwrap().yaw.as_deref(),

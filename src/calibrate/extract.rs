@@ -10,10 +10,13 @@ use crate::diagnosis::{warn, Code, Diagnosis};
 use crate::frames::lever::TurnWindow;
 use crate::frames::FrameTree;
 use crate::ingest::{Connection, MessageRef, ReadReport, Recording, TopicFilter};
+use crate::model::odometry::wrap_angle;
 use crate::model::WheelParams;
 use crate::msg::{header_stamp_path, Decoder, Extractor, FieldPath, MsgDefs, Scalar, Value, Wire};
 use crate::signals::truth::{filter, reject_outliers, yaw_from_quaternion};
-use crate::signals::wheels::{from_odometry, ticks_to_rad, unwrap_ticks};
+use crate::signals::wheels::{
+    from_odometry, integrate_trapezoid, merge_sides, stamp_gaps, ticks_to_rad, unwrap_ticks,
+};
 use crate::signals::{sort_by_time, GyroTrack, PoseTrack, WheelTrack};
 use anyhow::{anyhow, Context, Result};
 use std::collections::{BTreeMap, HashMap};
@@ -74,13 +77,49 @@ pub fn topic_infos(rec: &Recording) -> Vec<TopicInfo> {
         let joint_names = (short_type(&c.msgtype) == "sensor_msgs/JointState")
             .then(|| first_joint_names(rec, &c.topic))
             .flatten();
+        let fields = c
+            .definitions()
+            .map_or(Vec::new(), |(d, _)| numeric_fields(&d));
         out.push(TopicInfo {
             name: c.topic.clone(),
             msgtype: c.msgtype.clone(),
             count: c.message_count,
             joint_names,
+            fields,
         });
     }
+    out
+}
+
+/// The numeric scalar fields of a message outside its header, with their types, depth first
+/// in definition order (at most 64, nested at most 4 deep): the candidates for a field path.
+fn numeric_fields(defs: &MsgDefs) -> Vec<(String, &'static str)> {
+    use crate::msg::{Card, TypeRef};
+    fn walk(
+        defs: &MsgDefs,
+        def: &crate::msg::MsgDef,
+        prefix: &str,
+        depth: usize,
+        out: &mut Vec<(String, &'static str)>,
+    ) {
+        for f in def.fields.iter().filter(|f| f.card == Card::Scalar) {
+            if out.len() >= 64 {
+                return;
+            }
+            let path = format!("{prefix}{}", f.name);
+            match &f.ty {
+                TypeRef::Prim(p) => out.push((path, p.name())),
+                TypeRef::Msg(m) if depth < 4 && !m.ends_with("/Header") => {
+                    if let Some(d) = defs.get(m) {
+                        walk(defs, d, &format!("{path}."), depth + 1, out);
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(defs, defs.root_def(), "", 0, &mut out);
     out
 }
 
@@ -131,6 +170,9 @@ fn as_i64(s: &Scalar) -> Option<i64> {
 #[derive(Clone, Copy, PartialEq, Eq, Hash, Debug)]
 enum Role {
     Encoder,
+    /// One wheel of encoders published each on its own topic.
+    WheelLeft,
+    WheelRight,
     Gyro,
     Truth,
     Reference,
@@ -152,6 +194,8 @@ impl Role {
     fn name(self) -> &'static str {
         match self {
             Role::Encoder => "encoder",
+            Role::WheelLeft => "left wheel",
+            Role::WheelRight => "right wheel",
             Role::Gyro => "gyro",
             Role::Truth => "ground truth",
             Role::Reference => "reference",
@@ -254,6 +298,7 @@ pub fn extract(
     let plans = plans(rec, &roles, &enc, cfg.time.source, &mut log.notes)?;
     let (mut raw, report) = read_raw(rec, &plans, enc.unit, quiet)?;
     read_diagnoses(&report, &raw, &mut log.warnings)?;
+    log_time_diagnosis(&plans, cfg.time.source, &mut log.warnings);
     let ctx = Ctx {
         rec,
         cfg,
@@ -270,6 +315,14 @@ pub fn extract(
         .and_then(|tr| reference_track(&raw.reference, tr, &mut log.warnings));
     let gps = (roles.gps.as_ref()).map(|g| gps_track(rec, &raw, g, (cfg, &tree), &mut log));
     let clock_offsets = ctx.clock_offsets(&wheels, truth.as_mut(), &mut log);
+    if enc.unit != EncoderUnit::Odometry {
+        side_diagnosis(
+            &ctx,
+            &wheels,
+            (gyro.as_ref(), truth.as_ref()),
+            &mut log.warnings,
+        );
+    }
     // The pose sensors moved to the axle midpoint.
     let ([truth, reference], [truth_frame, reference_frame]) =
         if truth.is_some() || reference.is_some() {
@@ -287,7 +340,7 @@ pub fn extract(
     if wheels.len() < 10 {
         anyhow::bail!(
             "encoder topic {} has {} usable message(s); a calibration needs a log of the robot driving the test runs",
-            enc.topic,
+            enc.describe(),
             wheels.len()
         );
     }
@@ -319,7 +372,11 @@ fn role_notes(roles: &Roles, infos: &[TopicInfo], notes: &mut Vec<String>) -> Re
         .encoder
         .clone()
         .ok_or_else(|| anyhow!("{}", super::roles::no_encoder_message(infos)))?;
-    notes.push(format!("wheel encoders: {} ({})", enc.topic, enc.reason));
+    notes.push(format!(
+        "wheel encoders: {} ({})",
+        enc.describe(),
+        enc.reason
+    ));
     if let Some(g) = &roles.gyro {
         notes.push(format!("gyro: {} {} ({})", g.topic, g.rate, g.reason));
     }
@@ -343,6 +400,10 @@ struct Plans {
     tf: HashMap<u32, (Decoder, bool)>,
     frames: HashMap<u32, Extractor>,
     topics: Vec<String>,
+    /// Encoder topics read without a header stamp (stamped by log time).
+    log_time_encoders: Vec<String>,
+    /// Other role topics read with header stamps.
+    stamped_topics: Vec<String>,
 }
 
 /// The role a topic is read for, its field paths and its quaternion field (`None` when it
@@ -352,6 +413,15 @@ fn role_fields(
     enc: &EncoderRole,
     roles: &Roles,
 ) -> Option<(Role, Vec<String>, Option<String>)> {
+    if let Some(rt) = &enc.right_topic {
+        // Each wheel on its own topic (both names equal are one topic: config check).
+        if topic == enc.topic {
+            return Some((Role::WheelLeft, vec![enc.left.clone()], None));
+        }
+        if topic == rt {
+            return Some((Role::WheelRight, vec![enc.right.clone()], None));
+        }
+    }
     if topic == enc.topic {
         Some(match enc.unit {
             EncoderUnit::Odometry => (
@@ -413,7 +483,7 @@ fn frame_extractor(defs: &MsgDefs, wire: Wire, role: Role) -> Option<Extractor> 
     let field = match role {
         Role::Gyro | Role::Gps => Some("header.frame_id"),
         Role::Truth | Role::Reference => Some("child_frame_id"),
-        Role::Encoder => None,
+        Role::Encoder | Role::WheelLeft | Role::WheelRight => None,
     };
     field
         .and_then(|f| FieldPath::parse(f).ok())
@@ -445,8 +515,28 @@ fn plans(
         if let Some(ex) = frame_extractor(&defs, wire, role) {
             out.frames.insert(c.id, ex);
         }
-        let plan = plan_for(&defs, wire, role, &fields, q.as_deref(), time)
-            .with_context(|| format!("topic {} ({})", c.topic, c.msgtype))?;
+        let encoder = matches!(role, Role::Encoder | Role::WheelLeft | Role::WheelRight);
+        let plan = plan_for(&defs, wire, role, &fields, q.as_deref(), time).with_context(|| {
+            let seen = numeric_fields(&defs);
+            let list: Vec<String> = seen.iter().map(|(p, t)| format!("{p} ({t})")).collect();
+            match encoder {
+                true if !list.is_empty() => format!(
+                    "topic {} ({}): its numeric fields are {}; name the [encoder] fields among them",
+                    c.topic,
+                    c.msgtype,
+                    list.join(", ")
+                ),
+                _ => format!("topic {} ({})", c.topic, c.msgtype),
+            }
+        })?;
+        let list = match (plan.has_stamp, encoder) {
+            (false, true) => Some(&mut out.log_time_encoders),
+            (true, false) => Some(&mut out.stamped_topics),
+            _ => None,
+        };
+        if let Some(l) = list.filter(|l| !l.contains(&c.topic)) {
+            l.push(c.topic.clone());
+        }
         if !plan.has_stamp {
             notes.push(format!("{}: no header stamp, log time used", c.topic));
         }
@@ -466,6 +556,8 @@ struct Raw {
     enc_t: Vec<i64>,
     enc_v: Vec<[f64; 4]>,
     tick_raw: Vec<[i64; 2]>,
+    /// Each wheel's samples when each has its own topic (left, right).
+    sides: [SideRaw; 2],
     gyro: GyroTrack,
     gyro_w: Vec<[f64; 3]>,
     seen: super::frames::FramesSeen,
@@ -482,6 +574,14 @@ struct Raw {
     missing: HashMap<&'static str, u64>,
     bad: u64,
     first_error: Option<String>,
+}
+
+/// One wheel's samples from its own topic as read: stamps, and counts (ticks) or numbers.
+#[derive(Default)]
+struct SideRaw {
+    t: Vec<i64>,
+    counts: Vec<i64>,
+    values: Vec<f64>,
 }
 
 /// The raw samples of one pass over the role and tf topics, and the reader's report.
@@ -562,6 +662,8 @@ impl Raw {
         }
         match p.role {
             Role::Encoder => self.encoder(unit, t, v),
+            Role::WheelLeft => self.side(0, unit, t, &v[0]),
+            Role::WheelRight => self.side(1, unit, t, &v[0]),
             Role::Gyro => self.gyro(t, v),
             Role::Gps => self.gps(t, v),
             Role::Truth | Role::Reference => self.pose(p, t, v),
@@ -575,7 +677,7 @@ impl Raw {
             Role::Truth => &mut self.seen.truth_frame,
             Role::Reference => &mut self.seen.reference_frame,
             Role::Gps => &mut self.seen.gps_frame,
-            Role::Encoder => &mut None,
+            Role::Encoder | Role::WheelLeft | Role::WheelRight => &mut None,
         };
         if slot.is_none() {
             let mut out = [Scalar::Missing];
@@ -618,6 +720,22 @@ impl Raw {
                 self.enc_v.push(a);
             }
             None => *self.missing.entry("encoder").or_default() += 1,
+        }
+    }
+
+    /// Takes one wheel's field from its own topic (`side` 0 left, 1 right): a count for
+    /// ticks, else a number.
+    fn side(&mut self, side: usize, unit: EncoderUnit, t: i64, v: &Scalar) {
+        let s = &mut self.sides[side];
+        let ok = if unit == EncoderUnit::Ticks {
+            as_i64(v).map(|c| s.counts.push(c)).is_some()
+        } else {
+            as_f64(v).map(|x| s.values.push(x)).is_some()
+        };
+        if ok {
+            s.t.push(t);
+        } else {
+            *self.missing.entry("encoder").or_default() += 1;
         }
     }
 
@@ -715,6 +833,168 @@ fn read_diagnoses(report: &ReadReport, raw: &Raw, warnings: &mut Vec<Diagnosis>)
     non_finite_check(&raw.nonfinite, &raw.role_messages, warnings)
 }
 
+/// One wheel's samples in time order: stamps and counts (ticks) or numbers (other units).
+struct SideSamples<'a> {
+    t: &'a [i64],
+    counts: &'a [i64],
+    values: &'a [f64],
+}
+
+impl<'a> SideSamples<'a> {
+    fn new(t: &'a [i64], counts: &'a [i64], values: &'a [f64]) -> Self {
+        SideSamples { t, counts, values }
+    }
+}
+
+/// A warning when a speed's stamps (`t`, sorted) have gaps beyond a few nominal periods: the
+/// trapezoid bridges them with a straight line between the speeds either side.
+fn velocity_gaps(t: &[i64], rate: &[f64], what: &str, warnings: &mut Vec<Diagnosis>) {
+    let Some(g) = stamp_gaps(t).filter(|g| !g.gaps.is_empty()) else {
+        return;
+    };
+    let largest = g.gaps.iter().map(|x| x.1).fold(0.0, f64::max);
+    let moving: Vec<&(usize, f64)> = (g.gaps.iter())
+        .filter(|(i, _)| rate[*i].abs().max(rate[i - 1].abs()) > 1e-3)
+        .collect();
+    let bridged: f64 = moving
+        .iter()
+        .map(|&&(i, d)| 0.5 * (rate[i] + rate[i - 1]) * d)
+        .map(f64::abs)
+        .sum();
+    warnings.push(warn(Code::EncoderGaps, format!(
+        "{what}: speeds with {} gap(s) in the stamps longer than {} nominal periods of {:.1} ms (largest {:.2} s), {} of them while the wheel turned: integrated across them as a straight line between the speeds either side ({bridged:.3} rad of rotation); the motion inside a gap is not known, so runs across them are less accurate",
+        g.gaps.len(), crate::signals::wheels::GAP_PERIODS, g.nominal_s * 1e3, largest, moving.len()
+    )));
+}
+
+/// An `encoder-log-time` diagnosis when encoder topics have no header stamp and are stamped
+/// by log time while other role topics use header stamps.
+fn log_time_diagnosis(plans: &Plans, time: TimeSource, warnings: &mut Vec<Diagnosis>) {
+    if plans.log_time_encoders.is_empty() || time == TimeSource::Log {
+        return;
+    }
+    let stamped = &plans.stamped_topics;
+    let others = if stamped.is_empty() {
+        String::new()
+    } else {
+        format!(
+            ", while {} use their header stamps (the sensor's time, before the transport latency)",
+            stamped.join(", ")
+        )
+    };
+    warnings.push(warn(Code::EncoderLogTime, format!(
+        "wheel encoders {} carry no header stamp: stamped by the recorder's log time (when each message was recorded){others}; set [time] source = \"log\" to stamp every topic by log time",
+        plans.log_time_encoders.join(", ")
+    )));
+}
+
+/// A diagnosis with the config lines that fix it when the wheels turn against the heading
+/// of the ground truth (or else the gyro) as one side counting backwards, both, or left and
+/// right swapped ([`crate::signals::wheels::side_check`]).
+fn side_diagnosis(
+    ctx: &Ctx,
+    wheels: &WheelTrack,
+    (gyro, truth): (Option<&GyroTrack>, Option<&PoseTrack>),
+    warnings: &mut Vec<Diagnosis>,
+) {
+    use crate::signals::wheels::{side_check, HeadingRef, SideFault};
+    let (r, b) = (ctx.belief.mean_radius(), ctx.belief.wheelbase);
+    let (check, source) = if let Some(t) = truth.filter(|t| t.len() > 20) {
+        let mut heading = Vec::with_capacity(t.len());
+        for (i, &y) in t.yaw.iter().enumerate() {
+            let prev = if i == 0 {
+                y
+            } else {
+                heading[i - 1] + wrap_angle(y - t.yaw[i - 1])
+            };
+            heading.push(prev);
+        }
+        let h = HeadingRef {
+            t_ns: &t.t_ns,
+            heading: &heading,
+            xy: Some((&t.x, &t.y)),
+        };
+        (side_check(wheels, &h, r, b), "the ground truth")
+    } else if let Some(g) = gyro.filter(|g| g.t_ns.len() > 20) {
+        let heading = integrate_trapezoid(&g.t_ns, &g.rate);
+        let h = HeadingRef {
+            t_ns: &g.t_ns,
+            heading: &heading,
+            xy: None,
+        };
+        (side_check(wheels, &h, r, b), "the gyro")
+    } else {
+        return;
+    };
+    let enc = ctx.enc;
+    let fit = format!(
+        "against {source}'s heading over {} windows ({:.0} turns), the wheels' difference follows the turning with gain {:+.2} of b/r (R² {:.2}), their sum with {:+.2} (R² {:.2})",
+        check.windows,
+        check.turned_rad / std::f64::consts::TAU,
+        check.diff.0,
+        check.diff.1,
+        check.sum.0,
+        check.sum.1
+    );
+    let (code, what, fixes) = match check.verdict() {
+        SideFault::None | SideFault::Unclear => return,
+        SideFault::LeftReversed => (Code::EncoderReversed, "the left wheel's encoder counts backwards (mounted mirrored?)", vec![encoder_lines(enc, false, [true, false])]),
+        SideFault::RightReversed => (Code::EncoderReversed, "the right wheel's encoder counts backwards (mounted mirrored?)", vec![encoder_lines(enc, false, [false, true])]),
+        SideFault::BothReversed => (Code::EncoderReversed, "both encoders count backwards (the robot drove forward while they counted back)", vec![encoder_lines(enc, false, [true, true])]),
+        SideFault::Swapped => (Code::WheelsSwapped, "the left and right wheels are swapped (the robot drove forward but the wheels turn it the other way)", vec![encoder_lines(enc, true, [false, false])]),
+        SideFault::SwappedOrBothReversed => (Code::WheelsSwapped, "the left and right wheels are swapped, or both encoders count backwards (the gyro cannot tell which; a ground truth would); or the gyro is mounted upside down", vec![encoder_lines(enc, true, [false, false]), encoder_lines(enc, false, [true, true])]),
+    };
+    warnings.push(warn(code, format!(
+        "{what}: {fit}; E_b, E_d from these wheels mean nothing. Fix it in the config (--config):\n{}",
+        fixes.join("\n  or\n")
+    )));
+}
+
+/// The `[encoder]` section that reads `enc` with left and right swapped and the sides in
+/// `flip` negated (two-space indented lines).
+fn encoder_lines(enc: &EncoderRole, swap: bool, flip: [bool; 2]) -> String {
+    let mut topics = [
+        enc.topic.clone(),
+        enc.right_topic.clone().unwrap_or_default(),
+    ];
+    let mut fields = [enc.left.clone(), enc.right.clone()];
+    let mut signs = [enc.left_sign, enc.right_sign];
+    if swap {
+        topics.swap(0, 1);
+        fields.swap(0, 1);
+        signs.swap(0, 1);
+    }
+    for (s, f) in signs.iter_mut().zip(flip) {
+        if f {
+            *s = -*s;
+        }
+    }
+    let mut l = vec!["[encoder]".to_string()];
+    if enc.right_topic.is_some() {
+        l.push(format!("left_topic = \"{}\"", topics[0]));
+        l.push(format!("left_field = \"{}\"", fields[0]));
+        l.push(format!("right_topic = \"{}\"", topics[1]));
+        l.push(format!("right_field = \"{}\"", fields[1]));
+    } else {
+        l.push(format!("topic = \"{}\"", enc.topic));
+        l.push(format!("left = \"{}\"", fields[0]));
+        l.push(format!("right = \"{}\"", fields[1]));
+    }
+    l.push(format!("unit = \"{}\"", enc.unit.as_str()));
+    if enc.unit == EncoderUnit::Ticks {
+        l.push(format!("counter_bits = {}", enc.counter_bits));
+    }
+    for (side, s) in ["left", "right"].iter().zip(signs) {
+        if s != 1 {
+            l.push(format!("{side}_sign = {s}"));
+        }
+    }
+    l.iter()
+        .map(|x| format!("  {x}"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 /// What every conditioning step reads: the recording, the config, the belief and the roles.
 struct Ctx<'a> {
     rec: &'a Recording,
@@ -725,8 +1005,61 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
-    /// The encoders' accumulated wheel rotation in time order.
+    /// The encoders' accumulated wheel rotation in time order, each side's sign applied.
     fn wheels(&self, raw: &Raw, log: &mut Log) -> WheelTrack {
+        let enc = self.enc;
+        let mut w = match enc.right_topic {
+            Some(_) => self.side_wheels(raw, log),
+            None => self.one_topic_wheels(raw, log),
+        };
+        if enc.unit == EncoderUnit::Ticks {
+            log.notes.push(format!(
+                "encoder ticks unwrapped at {} bits, {} ticks/rev",
+                enc.counter_bits, self.cfg.robot.ticks_per_rev
+            ));
+        }
+        for (sign, v, side) in [
+            (enc.left_sign, &mut w.left_rad, "left"),
+            (enc.right_sign, &mut w.right_rad, "right"),
+        ] {
+            if sign < 0 {
+                v.iter_mut().for_each(|x| *x = -*x);
+                log.notes.push(format!(
+                    "the {side} encoder negated ([encoder] {side}_sign = -1)"
+                ));
+            }
+        }
+        w
+    }
+
+    /// Accumulated rotation, rad, of one wheel's samples in time order (`t`, and `counts`
+    /// for ticks or `values` for the other units): counters unwrapped, metres over the
+    /// wheel's radius, speeds integrated (gaps reported, with `what` naming the wheel).
+    fn side_rad(&self, s: SideSamples, radius: f64, what: &str, log: &mut Log) -> Vec<f64> {
+        let enc = self.enc;
+        match enc.unit {
+            EncoderUnit::Ticks => ticks_to_rad(
+                &unwrap_ticks(s.counts, enc.counter_bits),
+                self.cfg.robot.ticks_per_rev,
+            ),
+            EncoderUnit::Rad => s.values.to_vec(),
+            EncoderUnit::M => s.values.iter().map(|v| v / radius).collect(),
+            EncoderUnit::RadPerS | EncoderUnit::MPerS => {
+                let k = if enc.unit == EncoderUnit::MPerS {
+                    1.0 / radius
+                } else {
+                    1.0
+                };
+                let rate: Vec<f64> = s.values.iter().map(|v| v * k).collect();
+                velocity_gaps(s.t, &rate, what, &mut log.warnings);
+                integrate_trapezoid(s.t, &rate)
+            }
+            EncoderUnit::Odometry => unreachable!("odometry is read from one topic"),
+        }
+    }
+
+    /// Both wheels from one topic.
+    fn one_topic_wheels(&self, raw: &Raw, log: &mut Log) -> WheelTrack {
         let (enc, belief) = (self.enc, self.belief);
         let (idx, back) = sort_by_time(&raw.enc_t);
         if back > 0 {
@@ -734,42 +1067,89 @@ impl Ctx<'_> {
         }
         let t_sorted: Vec<i64> = idx.iter().map(|&i| raw.enc_t[i]).collect();
         let enc_v = &raw.enc_v;
-        match enc.unit {
-            EncoderUnit::Ticks => {
-                let l: Vec<i64> = idx.iter().map(|&i| raw.tick_raw[i][0]).collect();
-                let r: Vec<i64> = idx.iter().map(|&i| raw.tick_raw[i][1]).collect();
-                let tpr = self.cfg.robot.ticks_per_rev;
-                log.notes.push(format!(
-                    "encoder ticks unwrapped at {} bits, {} ticks/rev",
-                    enc.counter_bits, tpr
-                ));
-                WheelTrack {
-                    t_ns: t_sorted,
-                    left_rad: ticks_to_rad(&unwrap_ticks(&l, enc.counter_bits), tpr),
-                    right_rad: ticks_to_rad(&unwrap_ticks(&r, enc.counter_bits), tpr),
-                }
-            }
-            EncoderUnit::Rad => WheelTrack {
+        if enc.unit == EncoderUnit::Odometry {
+            let odom = PoseTrack {
                 t_ns: t_sorted,
-                left_rad: idx.iter().map(|&i| enc_v[i][0]).collect(),
-                right_rad: idx.iter().map(|&i| enc_v[i][1]).collect(),
-            },
-            EncoderUnit::M => WheelTrack {
-                t_ns: t_sorted,
-                left_rad: idx.iter().map(|&i| enc_v[i][0] / belief.r_left).collect(),
-                right_rad: idx.iter().map(|&i| enc_v[i][1] / belief.r_right).collect(),
-            },
-            EncoderUnit::Odometry => {
-                let odom = PoseTrack {
-                    t_ns: t_sorted,
-                    x: idx.iter().map(|&i| enc_v[i][0]).collect(),
-                    y: idx.iter().map(|&i| enc_v[i][1]).collect(),
-                    yaw: idx.iter().map(|&i| enc_v[i][2]).collect(),
-                };
-                log.notes.push("wheel motion recovered from the robot's own wheel odometry through the nominal geometry (an approximation: the controller's own parameters are what E_b, E_d are then relative to)".into());
-                from_odometry(&odom, belief.mean_radius(), belief.wheelbase)
-            }
+                x: idx.iter().map(|&i| enc_v[i][0]).collect(),
+                y: idx.iter().map(|&i| enc_v[i][1]).collect(),
+                yaw: idx.iter().map(|&i| enc_v[i][2]).collect(),
+            };
+            log.notes.push("wheel motion recovered from the robot's own wheel odometry through the nominal geometry (an approximation: the controller's own parameters are what E_b, E_d are then relative to)".into());
+            return from_odometry(&odom, belief.mean_radius(), belief.wheelbase);
         }
+        let side = |k: usize| -> (Vec<i64>, Vec<f64>) {
+            if enc.unit == EncoderUnit::Ticks {
+                (
+                    idx.iter().map(|&i| raw.tick_raw[i][k]).collect(),
+                    Vec::new(),
+                )
+            } else {
+                (Vec::new(), idx.iter().map(|&i| enc_v[i][k]).collect())
+            }
+        };
+        let ((lc, lv), (rc, rv)) = (side(0), side(1));
+        let what = |s: &str| format!("{} ({s} wheel)", enc.topic);
+        let left_rad = self.side_rad(
+            SideSamples::new(&t_sorted, &lc, &lv),
+            belief.r_left,
+            &what("left"),
+            log,
+        );
+        let right_rad = self.side_rad(
+            SideSamples::new(&t_sorted, &rc, &rv),
+            belief.r_right,
+            &what("right"),
+            log,
+        );
+        WheelTrack {
+            t_ns: t_sorted,
+            left_rad,
+            right_rad,
+        }
+    }
+
+    /// Each wheel from its own topic, in time order and converted, merged at the stamps of
+    /// the side with more samples (the other interpolated), with a note saying so and a
+    /// warning when the interpolated side has gaps.
+    fn side_wheels(&self, raw: &Raw, log: &mut Log) -> WheelTrack {
+        let enc = self.enc;
+        let topics = [enc.topic.as_str(), enc.right_topic.as_deref().unwrap_or("")];
+        let radii = [self.belief.r_left, self.belief.r_right];
+        let sides: Vec<(Vec<i64>, Vec<f64>)> = (0..2)
+            .map(|k| {
+                let s = &raw.sides[k];
+                let (idx, back) = sort_by_time(&s.t);
+                if back > 0 {
+                    log.warnings.push(warn(Code::StampsOutOfOrder, format!("encoder stamps on {} went backwards {back} time(s); samples were put in time order", topics[k])));
+                }
+                let t: Vec<i64> = idx.iter().map(|&i| s.t[i]).collect();
+                let pick = |v: &[i64]| -> Vec<i64> { idx.iter().filter_map(|&i| v.get(i).copied()).collect() };
+                let counts = pick(&s.counts);
+                let values: Vec<f64> = idx.iter().filter_map(|&i| s.values.get(i).copied()).collect();
+                let rad = self.side_rad(SideSamples::new(&t, &counts, &values), radii[k], topics[k], log);
+                (t, rad)
+            })
+            .collect();
+        let m = merge_sides((&sides[0].0, &sides[0].1), (&sides[1].0, &sides[1].1));
+        let other = 1 - m.base;
+        log.notes.push(format!(
+            "wheels from two topics merged at the {} stamps of {} ({} of them shared by {}, the rest interpolated linearly; {} outside the span both cover left out)",
+            m.track.len(),
+            topics[m.base],
+            m.shared,
+            topics[other],
+            m.outside
+        ));
+        if let Some(g) =
+            stamp_gaps(&sides[other].0).filter(|g| !g.gaps.is_empty() && !enc.unit.is_velocity())
+        {
+            let largest = g.gaps.iter().map(|x| x.1).fold(0.0, f64::max);
+            log.warnings.push(warn(Code::EncoderGaps, format!(
+                "{}: {} gap(s) in the stamps longer than {} nominal periods of {:.1} ms (largest {:.2} s): its rotation is interpolated linearly across them at {}'s stamps; motion inside a gap is not known",
+                topics[other], g.gaps.len(), crate::signals::wheels::GAP_PERIODS, g.nominal_s * 1e3, largest, topics[m.base]
+            )));
+        }
+        m.track
     }
 
     /// The gyro's yaw rate in time order through its mounting, and its frame (both `None`

@@ -340,7 +340,7 @@ fn swap_and_sign_checks(seg: &Segmentation, m: &[RunMeasure], warnings: &mut Vec
         let odo = mm.odo_end.theta;
         if odo.abs() > 1.0 && g * odo < 0.0 {
             warnings.push(warn(Code::WheelsSwapped, format!(
-                "run {i} ({}): the encoders say the robot turned {:.0}° but the gyro says {:.0}°: left and right wheels are swapped or one encoder's sign is inverted; fix [encoder] left/right (or negate) in the config",
+                "run {i} ({}): the encoders say the robot turned {:.0}° but the gyro says {:.0}°: left and right wheels are swapped, both encoders count backwards, or the gyro is mounted the other way up: swap the wheels' fields in [encoder] (`left` ↔ `right`, or `left_topic` ↔ `right_topic`), set `left_sign = -1` and `right_sign = -1` for encoders that count backwards, or fix the IMU's mounting (/tf_static or [gyro] axis)",
                 r.kind.label(),
                 odo.to_degrees(),
                 g.to_degrees()

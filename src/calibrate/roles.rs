@@ -14,16 +14,75 @@ pub struct TopicInfo {
     pub count: u64,
     /// For JointState topics: joint names of the first message.
     pub joint_names: Option<Vec<String>>,
+    /// The message's numeric scalar fields (outside its header) with their types, in
+    /// definition order (`data`, `int16`): the candidates an error names.
+    pub fields: Vec<(String, &'static str)>,
+}
+
+impl TopicInfo {
+    /// The type (`int16`, `float64`, …) of a scalar field path, when the topic has it.
+    fn field_type(&self, path: &str) -> Option<&'static str> {
+        self.fields.iter().find(|f| f.0 == path).map(|f| f.1)
+    }
+}
+
+/// The bits of an integer type name (`uint16` → 16), `None` for others.
+fn int_bits(ty: &str) -> Option<u32> {
+    ty.strip_prefix('u')
+        .unwrap_or(ty)
+        .strip_prefix("int")
+        .and_then(|b| b.parse().ok())
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EncoderRole {
+    /// The encoder topic, or the left wheel's when each wheel has its own.
     pub topic: String,
+    /// The right wheel's topic when each wheel has its own.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub right_topic: Option<String>,
     pub left: String,
     pub right: String,
     pub unit: EncoderUnit,
     pub counter_bits: u32,
+    /// −1 for a wheel whose encoder counts backwards.
+    #[serde(skip_serializing_if = "is_plus_one")]
+    pub left_sign: i32,
+    #[serde(skip_serializing_if = "is_plus_one")]
+    pub right_sign: i32,
     pub reason: String,
+}
+
+fn is_plus_one(v: &i32) -> bool {
+    *v == 1
+}
+
+impl EncoderRole {
+    /// A role read from one topic with both wheels, counting forward.
+    fn one_topic(t: &TopicInfo, fields: (String, String), unit: EncoderUnit, bits: u32) -> Self {
+        EncoderRole {
+            topic: t.name.clone(),
+            right_topic: None,
+            left: fields.0,
+            right: fields.1,
+            unit,
+            counter_bits: bits,
+            left_sign: 1,
+            right_sign: 1,
+            reason: String::new(),
+        }
+    }
+
+    /// The topics as the notes show them (`/lwheel data + /rwheel data`).
+    pub fn describe(&self) -> String {
+        match &self.right_topic {
+            Some(r) => format!(
+                "left {} {}, right {r} {}",
+                self.topic, self.left, self.right
+            ),
+            None => self.topic.clone(),
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -118,8 +177,9 @@ fn is_truth_name(topic: &str) -> bool {
 }
 
 /// What to say when no topic can be the wheel encoders: the topics present (with the joint
-/// names of JointState topics) and an `[encoder]` section to start from, filled in from the
-/// first JointState topic when there is one (its wheel joints did not have recognisable names).
+/// names of JointState topics and the numeric fields of others) and an `[encoder]` section to
+/// start from: a pair of topics named like the left and right wheel, else the first
+/// JointState topic (its wheel joints did not have recognisable names), else a placeholder.
 pub fn no_encoder_message(infos: &[TopicInfo]) -> String {
     const SHOWN_JOINTS: usize = 8;
     let list: Vec<String> = infos
@@ -133,26 +193,73 @@ pub fn no_encoder_message(infos: &[TopicInfo]) -> String {
                 }
                 format!("  {} ({}; joints {names})", t.name, t.msgtype)
             }
+            _ if !t.fields.is_empty() && !is_known_type(&t.msgtype) => {
+                format!("  {} ({}; fields {})", t.name, t.msgtype, field_list(t))
+            }
             _ => format!("  {} ({})", t.name, t.msgtype),
         })
         .collect();
     let joint_topic = infos
         .iter()
         .find(|t| t.joint_names.as_ref().is_some_and(|j| j.len() >= 2));
-    let section = match joint_topic {
-        Some(t) => {
+    let section = match (side_pair(infos), joint_topic) {
+        (Some((l, r)), _) => {
+            let unit = match l.fields.first().map(|f| f.1) {
+                Some(ty) if int_bits(ty).is_some() => "\"ticks\"",
+                _ => "\"rad\"   # or ticks, m, rad/s, m/s",
+            };
+            format!(
+                "  [encoder]\n  left_topic = \"{}\"\n  left_field = \"{}\"\n  right_topic = \"{}\"\n  right_field = \"{}\"\n  unit = {unit}",
+                l.name, l.fields[0].0, r.name, r.fields[0].0
+            )
+        }
+        (None, Some(t)) => {
             let j = t.joint_names.as_ref().expect("found above");
             format!(
                 "  [encoder]\n  topic = \"{}\"\n  left = \"position[name={}]\"    # the left wheel's joint\n  right = \"position[name={}]\"   # the right wheel's joint\n  unit = \"rad\"",
                 t.name, j[0], j[1]
             )
         }
-        None => "  [encoder]\n  topic = \"/your/topic\"\n  left = \"left_ticks\"\n  right = \"right_ticks\"\n  unit = \"ticks\"".to_string(),
+        (None, None) => "  [encoder]\n  topic = \"/your/topic\"\n  left = \"left_ticks\"\n  right = \"right_ticks\"\n  unit = \"ticks\"\n  # or each wheel on its own topic: left_topic, left_field, right_topic, right_field".to_string(),
     };
     format!(
-        "no wheel encoder topic found. odocal needs a sensor_msgs/JointState with left/right wheel joints (names containing left and right, or ending in _l and _r), a tick-counter message or nav_msgs/Odometry from the wheels. Topics present:\n{}\nname the encoders in a config file (--config), e.g.:\n{section}",
+        "no wheel encoder topic found. odocal needs a sensor_msgs/JointState with left/right wheel joints (names containing left and right, or ending in _l and _r), turtlebot3_msgs/SensorState or kobuki_msgs/SensorState, or nav_msgs/Odometry from the wheels; anything else (a tick-counter message, each wheel on its own topic) is named in the config. Topics present:\n{}\nname the encoders in a config file (--config), e.g.:\n{section}",
         list.join("\n")
     )
+}
+
+/// Types whose fields are no encoder (their roles are found by type).
+fn is_known_type(msgtype: &str) -> bool {
+    matches!(
+        short_type(msgtype).as_str(),
+        "sensor_msgs/Imu"
+            | "sensor_msgs/NavSatFix"
+            | "tf2_msgs/TFMessage"
+            | "geometry_msgs/PoseStamped"
+            | "geometry_msgs/PoseWithCovarianceStamped"
+            | "geometry_msgs/TransformStamped"
+            | "geometry_msgs/Twist"
+            | "geometry_msgs/TwistStamped"
+    )
+}
+
+/// Two topics of the same type with numeric fields, one named like the left wheel and one
+/// like the right (`/lwheel`, `/rwheel`; `/left_wheel/ticks`, `/right_wheel/ticks`), for the
+/// example section.
+fn side_pair(infos: &[TopicInfo]) -> Option<(&TopicInfo, &TopicInfo)> {
+    let sided = |t: &TopicInfo, side: &str| {
+        let last = t.name.rsplit('/').next().unwrap_or("").to_ascii_lowercase();
+        let lower = t.name.to_ascii_lowercase();
+        let s = &side[..1];
+        lower.contains(side)
+            || last.starts_with(&format!("{s}wheel"))
+            || last.starts_with(&format!("{s}_"))
+    };
+    let usable = |t: &&TopicInfo| !t.fields.is_empty() && !is_known_type(&t.msgtype);
+    let left = infos.iter().filter(usable).find(|t| sided(t, "left"))?;
+    let right = (infos.iter().filter(usable))
+        .find(|t| sided(t, "right") && t.msgtype == left.msgtype && t.name != left.name)?;
+    Some((left, right))
 }
 
 /// Finds the left and right wheel joints among JointState names (names containing
@@ -179,7 +286,16 @@ pub fn wheel_joints(names: &[String]) -> Option<(String, String)> {
 fn ambiguous(role: &str, candidates: &[&TopicInfo], example: &str) -> anyhow::Error {
     let list: Vec<String> = candidates
         .iter()
-        .map(|t| format!("  {} ({}, {} messages)", t.name, t.msgtype, t.count))
+        .map(|t| {
+            let what = match &t.joint_names {
+                Some(j) if !j.is_empty() => format!("; joints {}", j.join(", ")),
+                _ if !t.fields.is_empty() && !is_known_type(&t.msgtype) => {
+                    format!("; fields {}", field_list(t))
+                }
+                _ => String::new(),
+            };
+            format!("  {} ({}, {} messages{what})", t.name, t.msgtype, t.count)
+        })
         .collect();
     anyhow::anyhow!(
         "more than one topic could be the {role}:\n{}\nchoose one in a config file (--config FILE.toml), e.g.\n{example}",
@@ -279,40 +395,141 @@ fn gyro_of(topics: &[TopicInfo], cfg: &Config) -> anyhow::Result<Option<GyroRole
     }
 }
 
-/// The configured encoder: its topic, and the wheels' field paths as given or from the
-/// joint names.
+/// The configured encoder: its topic (or each wheel's), the wheels' field paths as given or
+/// the type's default, the unit (default: ticks for an integer field, else rad), the counter
+/// width (default: the field's integer type, else 32) and the signs.
 fn configured_encoder(
     c: &super::config::EncoderConfig,
     topics: &[TopicInfo],
 ) -> anyhow::Result<EncoderRole> {
-    let t = topics
-        .iter()
-        .find(|t| t.name == c.topic)
-        .ok_or_else(|| missing_topic("encoder", &c.topic, topics))?;
-    let (left, right) = match (&c.left, &c.right) {
-        (Some(l), Some(r)) => (l.clone(), r.clone()),
-        _ if c.unit == EncoderUnit::Odometry => (String::new(), String::new()),
+    let find = |name: &str| {
+        topics
+            .iter()
+            .find(|t| t.name == name)
+            .ok_or_else(|| missing_topic("encoder", name, topics))
+    };
+    let (t, right_t, left, right) = match (&c.left_topic, &c.right_topic) {
+        (Some(lt), Some(rt)) => {
+            let (l, r) = (find(lt)?, find(rt)?);
+            let left = side_field(l, c.left.as_deref(), c.unit, "left")?;
+            let right = side_field(r, c.right.as_deref(), c.unit, "right")?;
+            (l, Some(r), left, right)
+        }
+        _ => {
+            let name = c
+                .topic
+                .as_deref()
+                .expect("config check: topic or both side topics");
+            let t = find(name)?;
+            let (left, right) = one_topic_fields(c, t)?;
+            (t, None, left, right)
+        }
+    };
+    let ty = t.field_type(&left);
+    let unit = c.unit.unwrap_or(if ty.and_then(int_bits).is_some() {
+        EncoderUnit::Ticks
+    } else {
+        EncoderUnit::Rad
+    });
+    let bits = c.counter_bits.or(ty.and_then(int_bits)).unwrap_or(32);
+    let mut role = EncoderRole::one_topic(t, (left, right), unit, bits);
+    role.right_topic = right_t.map(|r| r.name.clone());
+    role.left_sign = c.left_sign;
+    role.right_sign = c.right_sign;
+    role.reason = "config [encoder]".into();
+    Ok(role)
+}
+
+/// The wheels' fields on one topic: as given, or the JointState's wheel joints (positions, or
+/// velocities for a speed unit).
+fn one_topic_fields(
+    c: &super::config::EncoderConfig,
+    t: &TopicInfo,
+) -> anyhow::Result<(String, String)> {
+    match (&c.left, &c.right) {
+        (Some(l), Some(r)) => Ok((l.clone(), r.clone())),
+        _ if c.unit == Some(EncoderUnit::Odometry) => Ok((String::new(), String::new())),
         _ => {
             let joints = t.joint_names.as_deref().and_then(wheel_joints).ok_or_else(|| {
                 anyhow::anyhow!(
-                    "[encoder] topic {}: give `left` and `right` field paths (e.g. left = \"position[name=left_wheel_joint]\")",
-                    t.name
+                    "[encoder] topic {} ({}): give `left` and `right` field paths (e.g. left = \"position[name=left_wheel_joint]\"){}",
+                    t.name,
+                    t.msgtype,
+                    candidates_of(t)
                 )
             })?;
-            (
-                format!("position[name={}]", joints.0),
-                format!("position[name={}]", joints.1),
-            )
+            let array = joint_array(c.unit);
+            Ok((
+                format!("{array}[name={}]", joints.0),
+                format!("{array}[name={}]", joints.1),
+            ))
         }
-    };
-    Ok(EncoderRole {
-        topic: t.name.clone(),
-        left,
-        right,
-        unit: c.unit,
-        counter_bits: c.counter_bits,
-        reason: "config [encoder]".into(),
-    })
+    }
+}
+
+/// The JointState array a unit reads: `velocity` for speeds, else `position`.
+fn joint_array(unit: Option<EncoderUnit>) -> &'static str {
+    if unit.is_some_and(|u| u.is_velocity()) {
+        "velocity"
+    } else {
+        "position"
+    }
+}
+
+/// `; fields: data (int16), …` or the joints of topic `t`, for messages asking for a field.
+fn candidates_of(t: &TopicInfo) -> String {
+    match &t.joint_names {
+        Some(j) if !j.is_empty() => format!("; its joints: {}", j.join(", ")),
+        _ if t.fields.is_empty() => "; it has no numeric fields".into(),
+        _ => format!("; its numeric fields: {}", field_list(t)),
+    }
+}
+
+/// `a (int32), b (float64)` (the first 12).
+fn field_list(t: &TopicInfo) -> String {
+    const SHOWN: usize = 12;
+    let mut s: Vec<String> = (t.fields.iter().take(SHOWN))
+        .map(|(p, ty)| format!("{p} ({ty})"))
+        .collect();
+    if t.fields.len() > SHOWN {
+        s.push(format!("and {} more", t.fields.len() - SHOWN));
+    }
+    s.join(", ")
+}
+
+/// The field of one wheel's own topic: as given, else `data` of a std_msgs number, the one
+/// joint (or the `side` wheel joint) of a JointState, or the message's only numeric field.
+fn side_field(
+    t: &TopicInfo,
+    given: Option<&str>,
+    unit: Option<EncoderUnit>,
+    side: &str,
+) -> anyhow::Result<String> {
+    if let Some(f) = given {
+        return Ok(f.to_string());
+    }
+    let array = joint_array(unit);
+    if let Some(j) = &t.joint_names {
+        let pick = match j.as_slice() {
+            [_] => Some(format!("{array}[0]")),
+            _ => wheel_joints(j).map(|(l, r)| {
+                let name = if side == "left" { l } else { r };
+                format!("{array}[name={name}]")
+            }),
+        };
+        if let Some(p) = pick {
+            return Ok(p);
+        }
+    }
+    match t.fields.as_slice() {
+        [(only, _)] => Ok(only.clone()),
+        _ => Err(anyhow::anyhow!(
+            "[encoder] {side}_topic {} ({}): give `{side}_field`, the field with the {side} wheel's count, angle or speed{}",
+            t.name,
+            t.msgtype,
+            candidates_of(t)
+        )),
+    }
 }
 
 /// Assigns roles. Config sections win; missing ones are filled automatically where exactly
@@ -431,14 +648,10 @@ fn auto_encoder(
         .collect();
     match js.as_slice() {
         [(t, (l, r))] => {
-            return Ok(Some(EncoderRole {
-                topic: t.name.clone(),
-                left: format!("position[name={l}]"),
-                right: format!("position[name={r}]"),
-                unit: EncoderUnit::Rad,
-                counter_bits: 64,
-                reason: format!("sensor_msgs/JointState with wheel joints {l}, {r}"),
-            }))
+            let fields = (format!("position[name={l}]"), format!("position[name={r}]"));
+            let mut role = EncoderRole::one_topic(t, fields, EncoderUnit::Rad, 64);
+            role.reason = format!("sensor_msgs/JointState with wheel joints {l}, {r}");
+            return Ok(Some(role));
         }
         [] => {}
         many => {
@@ -450,6 +663,9 @@ fn auto_encoder(
             ));
         }
     }
+    if let Some(role) = sensor_state_encoder(topics)? {
+        return Ok(Some(role));
+    }
     let odom: Vec<&TopicInfo> = topics
         .iter()
         .filter(|t| {
@@ -460,19 +676,62 @@ fn auto_encoder(
         .collect();
     match odom.as_slice() {
         [] => Ok(None),
-        [t] => Ok(Some(EncoderRole {
-            topic: t.name.clone(),
-            left: String::new(),
-            right: String::new(),
-            unit: EncoderUnit::Odometry,
-            counter_bits: 64,
-            reason: "no wheel JointState; wheel motion recovered from the robot's own nav_msgs/Odometry through the nominal geometry".into(),
-        })),
+        [t] => {
+            let fields = (String::new(), String::new());
+            let mut role = EncoderRole::one_topic(t, fields, EncoderUnit::Odometry, 64);
+            role.reason = "no wheel JointState; wheel motion recovered from the robot's own nav_msgs/Odometry through the nominal geometry".into();
+            Ok(Some(role))
+        }
         many => Err(ambiguous(
             "wheel odometry",
             many,
-            &format!("  [encoder]\n  topic = \"{}\"\n  unit = \"odometry\"", many[0].name),
+            &format!(
+                "  [encoder]\n  topic = \"{}\"\n  unit = \"odometry\"",
+                many[0].name
+            ),
         )),
+    }
+}
+
+/// The counters of a robot base's own state message: TurtleBot3's `SensorState` (int32
+/// ticks) and Kobuki's (uint16 ticks that wrap every 65 536).
+const SENSOR_STATES: [(&str, u32); 2] = [
+    ("turtlebot3_msgs/SensorState", 32),
+    ("kobuki_msgs/SensorState", 16),
+];
+
+/// The one robot-base `SensorState` topic as tick counters (several: an error asking to
+/// choose).
+fn sensor_state_encoder(topics: &[TopicInfo]) -> anyhow::Result<Option<EncoderRole>> {
+    let cands: Vec<(&TopicInfo, u32)> = topics
+        .iter()
+        .filter_map(|t| {
+            let ty = short_type(&t.msgtype);
+            SENSOR_STATES.iter().find(|s| s.0 == ty).map(|s| (t, s.1))
+        })
+        .collect();
+    match cands.as_slice() {
+        [] => Ok(None),
+        [(t, bits)] => {
+            let fields = ("left_encoder".to_string(), "right_encoder".to_string());
+            let mut role = EncoderRole::one_topic(t, fields, EncoderUnit::Ticks, *bits);
+            role.reason = format!(
+                "{}: left_encoder, right_encoder ticks ({bits}-bit counters)",
+                short_type(&t.msgtype)
+            );
+            Ok(Some(role))
+        }
+        many => {
+            let c: Vec<&TopicInfo> = many.iter().map(|(t, _)| *t).collect();
+            Err(ambiguous(
+                "wheel encoders",
+                &c,
+                &format!(
+                    "  [encoder]\n  topic = \"{}\"\n  unit = \"ticks\"",
+                    c[0].name
+                ),
+            ))
+        }
     }
 }
 
@@ -494,7 +753,126 @@ mod tests {
             msgtype: t.into(),
             count: 10,
             joint_names: joints.map(|j| j.iter().map(|s| s.to_string()).collect()),
+            fields: vec![],
         }
+    }
+
+    fn numbers(name: &str, t: &str, fields: &[(&str, &'static str)]) -> TopicInfo {
+        TopicInfo {
+            fields: fields.iter().map(|(p, ty)| (p.to_string(), *ty)).collect(),
+            ..topic(name, t, None)
+        }
+    }
+
+    #[test]
+    fn each_wheel_on_its_own_topic_with_defaults_by_type() {
+        let topics = vec![
+            numbers("/lwheel", "std_msgs/msg/Int16", &[("data", "int16")]),
+            numbers("/rwheel", "std_msgs/msg/Int16", &[("data", "int16")]),
+            numbers("/lvel", "std_msgs/msg/Float64", &[("data", "float64")]),
+            numbers("/rvel", "std_msgs/msg/Float64", &[("data", "float64")]),
+            topic("/left/joint", "sensor_msgs/JointState", Some(&["l"])),
+            topic("/right/joint", "sensor_msgs/JointState", Some(&["r"])),
+            numbers(
+                "/custom",
+                "my/WheelOdom",
+                &[("ticks", "uint32"), ("speed", "float32")],
+            ),
+        ];
+        let cfg = Config::parse("[encoder]\nleft_topic = \"/lwheel\"\nright_topic = \"/rwheel\"\n")
+            .unwrap();
+        let e = assign(&topics, &cfg).unwrap().encoder.unwrap();
+        assert_eq!(
+            (e.topic.as_str(), e.right_topic.as_deref()),
+            ("/lwheel", Some("/rwheel"))
+        );
+        assert_eq!((e.left.as_str(), e.right.as_str()), ("data", "data"));
+        // An Int16 counts ticks that wrap at 16 bits unless the config says otherwise.
+        assert_eq!((e.unit, e.counter_bits), (EncoderUnit::Ticks, 16));
+        let cfg = Config::parse(
+            "[encoder]\nleft_topic = \"/lwheel\"\nright_topic = \"/rwheel\"\nbits = 12\n",
+        );
+        assert!(cfg.unwrap_err().to_string().contains("counter_bits = 12"));
+        let cfg = Config::parse("[encoder]\nleft_topic = \"/lvel\"\nright_topic = \"/rvel\"\nunit = \"m/s\"\nright_sign = -1\n").unwrap();
+        let e = assign(&topics, &cfg).unwrap().encoder.unwrap();
+        assert_eq!(
+            (e.unit, e.left_sign, e.right_sign),
+            (EncoderUnit::MPerS, 1, -1)
+        );
+        let cfg = Config::parse("[encoder]\nleft_topic = \"/left/joint\"\nright_topic = \"/right/joint\"\nunit = \"rad/s\"\n").unwrap();
+        let e = assign(&topics, &cfg).unwrap().encoder.unwrap();
+        assert_eq!(
+            (e.left.as_str(), e.right.as_str()),
+            ("velocity[0]", "velocity[0]")
+        );
+        // A custom message with two numbers: the error names them.
+        let cfg = Config::parse("[encoder]\nleft_topic = \"/custom\"\nright_topic = \"/rwheel\"\n")
+            .unwrap();
+        let err = assign(&topics, &cfg).unwrap_err().to_string();
+        assert!(
+            err.contains("left_field") && err.contains("ticks (uint32), speed (float32)"),
+            "{err}"
+        );
+        let cfg = Config::parse("[encoder]\nleft_topic = \"/custom\"\nleft_field = \"ticks\"\nright_topic = \"/custom\"\nright_field = \"speed\"\n").unwrap();
+        let e = assign(&topics, &cfg).unwrap().encoder.unwrap();
+        assert_eq!(
+            (e.left.as_str(), e.unit, e.counter_bits),
+            ("ticks", EncoderUnit::Ticks, 32)
+        );
+        for bad in [
+            "[encoder]\ntopic = \"/a\"\nleft_topic = \"/b\"\nright_topic = \"/c\"\n",
+            "[encoder]\nleft_topic = \"/b\"\n",
+            "[encoder]\ntopic = \"/a\"\nleft_sign = 2\n",
+            "[encoder]\ntopic = \"/a\"\nleft = \"x\"\nleft_field = \"y\"\n",
+        ] {
+            assert!(Config::parse(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn robot_base_sensor_states_are_tick_counters_without_a_config() {
+        let t = |ty: &str| {
+            vec![
+                topic("/sensor_state", ty, None),
+                topic("/imu", "sensor_msgs/Imu", None),
+            ]
+        };
+        let e = assign(&t("turtlebot3_msgs/msg/SensorState"), &Config::default())
+            .unwrap()
+            .encoder
+            .unwrap();
+        assert_eq!(
+            (e.left.as_str(), e.right.as_str()),
+            ("left_encoder", "right_encoder")
+        );
+        assert_eq!((e.unit, e.counter_bits), (EncoderUnit::Ticks, 32));
+        let e = assign(&t("kobuki_msgs/SensorState"), &Config::default())
+            .unwrap()
+            .encoder
+            .unwrap();
+        assert_eq!((e.unit, e.counter_bits), (EncoderUnit::Ticks, 16));
+    }
+
+    #[test]
+    fn no_encoder_message_suggests_the_two_topics_it_saw() {
+        let m = no_encoder_message(&[
+            numbers("/lwheel", "std_msgs/msg/Int16", &[("data", "int16")]),
+            numbers("/rwheel", "std_msgs/msg/Int16", &[("data", "int16")]),
+            numbers("/battery", "std_msgs/msg/Float32", &[("data", "float32")]),
+        ]);
+        assert!(
+            m.contains("  /lwheel (std_msgs/msg/Int16; fields data (int16))"),
+            "{m}"
+        );
+        assert!(
+            m.contains("left_topic = \"/lwheel\"") && m.contains("right_topic = \"/rwheel\""),
+            "{m}"
+        );
+        assert!(m.contains("unit = \"ticks\""), "{m}");
+        assert!(
+            Config::parse(m.split("e.g.:\n").nth(1).unwrap()).is_ok(),
+            "{m}"
+        );
     }
 
     #[test]
@@ -563,6 +941,7 @@ mod tests {
             msgtype: msgtype.into(),
             count: 10,
             joint_names: joints.map(|j| j.into_iter().map(String::from).collect()),
+            fields: vec![],
         };
         let m = no_encoder_message(&[
             info("/imu", "sensor_msgs/Imu", None),

@@ -19,6 +19,33 @@ pub enum ProtocolArg {
     HandTurn,
 }
 
+/// How `simulate` publishes the wheel encoders ([`crate::sim::EncoderLayout`]).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EncoderLayoutArg {
+    JointState,
+    TwoTopics,
+    Int16Wrap,
+    Velocity,
+    MirroredLeft,
+    Turtlebot3,
+    Kobuki,
+}
+
+impl EncoderLayoutArg {
+    pub fn layout(self) -> crate::sim::EncoderLayout {
+        use crate::sim::EncoderLayout as L;
+        match self {
+            EncoderLayoutArg::JointState => L::JointState,
+            EncoderLayoutArg::TwoTopics => L::TwoTopics,
+            EncoderLayoutArg::Int16Wrap => L::Int16Wrap,
+            EncoderLayoutArg::Velocity => L::Velocity,
+            EncoderLayoutArg::MirroredLeft => L::MirroredLeft,
+            EncoderLayoutArg::Turtlebot3 => L::Turtlebot3,
+            EncoderLayoutArg::Kobuki => L::Kobuki,
+        }
+    }
+}
+
 /// A sensor whose mounting is left out of `/tf_static`.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum UndeclaredArg {
@@ -108,6 +135,12 @@ pub struct MoreArgs {
     /// Encoder counter width in bits (16, 32, 64); the counter wraps.
     #[arg(long, default_value_t = 32)]
     pub counter_bits: u32,
+    /// How the encoders are published: one JointState (joint-state), a JointState per wheel
+    /// (two-topics), std_msgs/Int16 counters per wheel that wrap (int16-wrap), JointState
+    /// velocities only (velocity), the left encoder counting backwards (mirrored-left),
+    /// turtlebot3_msgs/SensorState (turtlebot3), kobuki_msgs/SensorState (kobuki).
+    #[arg(long, value_enum, default_value_t = EncoderLayoutArg::JointState)]
+    pub encoder_layout: EncoderLayoutArg,
 
     /// Initial standstill, s.
     #[arg(long, default_value_t = 20.0)]
@@ -290,6 +323,7 @@ impl MoreArgs {
         p.straight_runs = self.straight_runs;
         s.encoder.rate_hz = self.joint_rate;
         s.encoder.counter_bits = self.counter_bits;
+        s.encoder.layout = self.encoder_layout.layout();
         s.gyro.rate_hz = self.imu_rate;
         s.gyro.noise_density = self.gyro_noise;
         s.gyro.bias_radps = self.gyro_bias;
@@ -356,11 +390,12 @@ pub fn run(args: &Args) -> Result<Outcome> {
         outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         outln!(
-            "wrote {} ({:.1} MB): {:.1} s, {} runs, /joint_states {}, /imu {}, /stargazer/pose {} messages ({:.1} s)",
+            "wrote {} ({:.1} MB): {:.1} s, {} runs, {} {}, /imu {}, /stargazer/pose {} messages ({:.1} s)",
             args.out.display(),
             file_bytes as f64 / 1e6,
             summary.duration_s,
             summary.runs,
+            spec.encoder.layout.topics(),
             counts.joint_states,
             counts.imu,
             counts.stargazer_pose,

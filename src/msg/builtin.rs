@@ -40,6 +40,18 @@ const NAV_SAT_FIX: &str = "std_msgs/Header header\nsensor_msgs/NavSatStatus stat
                            uint8 COVARIANCE_TYPE_UNKNOWN=0\nuint8 COVARIANCE_TYPE_APPROXIMATED=1\n\
                            uint8 COVARIANCE_TYPE_DIAGONAL_KNOWN=2\nuint8 COVARIANCE_TYPE_KNOWN=3\n\
                            uint8 position_covariance_type\n";
+/// turtlebot3_msgs/SensorState (constants left out: they are not on the wire).
+const TURTLEBOT3_SENSOR_STATE: &str = "std_msgs/Header header\nuint8 bumper\nfloat32 cliff\n\
+                                       float32 sonar\nfloat32 illumination\nuint8 led\n\
+                                       uint8 button\nbool torque\nint32 left_encoder\n\
+                                       int32 right_encoder\nfloat32 battery\n";
+/// kobuki_msgs/SensorState (constants left out).
+const KOBUKI_SENSOR_STATE: &str = "std_msgs/Header header\nuint16 time_stamp\nuint8 bumper\n\
+                                   uint8 wheel_drop\nuint8 cliff\nuint16 left_encoder\n\
+                                   uint16 right_encoder\nint8 left_pwm\nint8 right_pwm\n\
+                                   uint8 buttons\nuint8 charger\nuint8 battery\n\
+                                   uint16[] bottom\nuint8[] current\nuint8 over_current\n\
+                                   uint16 digital_input\nuint16[] analog_input\n";
 const TF_MESSAGE: &str = "geometry_msgs/TransformStamped[] transforms\n";
 
 /// Own `.msg` text of a built-in type (`pkg/msg/Type` or `pkg/Type`) for a dialect.
@@ -78,6 +90,8 @@ pub fn builtin(msgtype: &str, dialect: Dialect) -> Option<&'static str> {
         "geometry_msgs/msg/TransformStamped" => TRANSFORM_STAMPED,
         "sensor_msgs/msg/JointState" => JOINT_STATE,
         "sensor_msgs/msg/Imu" => IMU,
+        "turtlebot3_msgs/msg/SensorState" => TURTLEBOT3_SENSOR_STATE,
+        "kobuki_msgs/msg/SensorState" => KOBUKI_SENSOR_STATE,
         "sensor_msgs/msg/NavSatStatus" => NAV_SAT_STATUS,
         "sensor_msgs/msg/NavSatFix" => NAV_SAT_FIX,
         "nav_msgs/msg/Odometry" => ODOMETRY,
@@ -117,6 +131,8 @@ pub const BUILTIN_TYPES: &[&str] = &[
     "geometry_msgs/msg/TransformStamped",
     "sensor_msgs/msg/JointState",
     "sensor_msgs/msg/Imu",
+    "turtlebot3_msgs/msg/SensorState",
+    "kobuki_msgs/msg/SensorState",
     "sensor_msgs/msg/NavSatStatus",
     "sensor_msgs/msg/NavSatFix",
     "nav_msgs/msg/Odometry",

@@ -8,7 +8,7 @@ use super::ros::{
     TransformStamped, Vector3,
 };
 use super::session::{ImuSample, JointSample, PoseSample, Session, LEFT_JOINT, RIGHT_JOINT};
-use super::spec::MountingSpec;
+use super::spec::{EncoderLayout, MountingSpec};
 use anyhow::{Context, Result};
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Seek, Write};
@@ -53,6 +53,150 @@ pub fn joint_state(s: &JointSample) -> JointState {
         position: idx.iter().map(|&i| s.position[i]).collect(),
         velocity: idx.iter().map(|&i| s.velocity[i]).collect(),
         effort: vec![],
+    }
+}
+
+/// The topics, types and definitions of an encoder layout's channels: one, or the left
+/// wheel's and the right's.
+pub fn encoder_channels(layout: EncoderLayout) -> Vec<(&'static str, &'static str, String)> {
+    let js = || (JOINT_TYPE, ros::joint_state_definition());
+    let one = |topic, (ty, def): (&'static str, String)| vec![(topic, ty, def)];
+    match layout {
+        EncoderLayout::JointState | EncoderLayout::Velocity | EncoderLayout::MirroredLeft => {
+            one(JOINT_TOPIC, js())
+        }
+        EncoderLayout::TwoTopics => vec![
+            (
+                "/wheel_left/joint_states",
+                JOINT_TYPE,
+                ros::joint_state_definition(),
+            ),
+            (
+                "/wheel_right/joint_states",
+                JOINT_TYPE,
+                ros::joint_state_definition(),
+            ),
+        ],
+        EncoderLayout::Int16Wrap => vec![
+            ("/lwheel", "std_msgs/msg/Int16", ros::int16_definition()),
+            ("/rwheel", "std_msgs/msg/Int16", ros::int16_definition()),
+        ],
+        EncoderLayout::Turtlebot3 => one(
+            "/sensor_state",
+            (
+                "turtlebot3_msgs/msg/SensorState",
+                ros::turtlebot3_sensor_state_definition(),
+            ),
+        ),
+        EncoderLayout::Kobuki => one(
+            "/mobile_base/sensors/core",
+            (
+                "kobuki_msgs/msg/SensorState",
+                ros::kobuki_sensor_state_definition(),
+            ),
+        ),
+    }
+}
+
+/// How much later than the left wheel's message the right's is recorded in a layout with
+/// one topic per wheel, ns (`None`: one topic).
+fn right_delay_ns(layout: EncoderLayout) -> Option<u64> {
+    match layout {
+        EncoderLayout::TwoTopics => Some(0),
+        EncoderLayout::Int16Wrap => Some(1_000_000),
+        _ => None,
+    }
+}
+
+/// Writes one encoder sample in `layout` on `channels` at `log_time`: both wheels (`side`
+/// `None`) or one wheel's topic (`Some(0)` left, `Some(1)` right).
+fn write_encoder<W: Write + Seek>(
+    w: &mut Ros2Writer<W>,
+    (layout, channels): (EncoderLayout, &[u16]),
+    s: &JointSample,
+    side: Option<usize>,
+    log_time: u64,
+) -> Result<()> {
+    use super::session::wrap_counter;
+    let header = Header {
+        stamp: Time::from_ns(s.stamp_ns),
+        frame_id: BASE_FRAME.into(),
+    };
+    let ch = channels[side.unwrap_or(0)];
+    match (layout, side) {
+        (EncoderLayout::TwoTopics, Some(k)) => {
+            let msg = JointState {
+                header,
+                name: vec![[LEFT_JOINT, RIGHT_JOINT][k].to_string()],
+                position: vec![s.position[k]],
+                velocity: vec![s.velocity[k]],
+                effort: vec![],
+            };
+            w.write(ch, log_time, &msg)
+        }
+        (EncoderLayout::Int16Wrap, Some(k)) => w.write(
+            ch,
+            log_time,
+            &ros::Int16 {
+                data: wrap_counter(s.ticks[k], 16) as i16,
+            },
+        ),
+        (EncoderLayout::Velocity, _) => {
+            let mut msg = joint_state(s);
+            msg.position.clear();
+            w.write(ch, log_time, &msg)
+        }
+        (EncoderLayout::MirroredLeft, _) => {
+            let mut m = *s;
+            m.position[0] = -m.position[0];
+            m.velocity[0] = -m.velocity[0];
+            w.write(ch, log_time, &joint_state(&m))
+        }
+        (EncoderLayout::Turtlebot3, _) => w.write(ch, log_time, &turtlebot3_state(s, header)),
+        (EncoderLayout::Kobuki, _) => w.write(ch, log_time, &kobuki_state(s, header)),
+        _ => w.write(ch, log_time, &joint_state(s)),
+    }
+}
+
+/// The TurtleBot3 SensorState of a sample: int32 counters, the rest idle.
+fn turtlebot3_state(s: &JointSample, header: Header) -> ros::Turtlebot3SensorState {
+    let c = |k: usize| super::session::wrap_counter(s.ticks[k], 32) as i32;
+    ros::Turtlebot3SensorState {
+        header,
+        bumper: 0,
+        cliff: 0.0,
+        sonar: 0.0,
+        illumination: 0.0,
+        led: 0,
+        button: 0,
+        torque: true,
+        left_encoder: c(0),
+        right_encoder: c(1),
+        battery: 12.1,
+    }
+}
+
+/// The Kobuki SensorState of a sample: uint16 counters (they wrap every 65 536), the rest
+/// idle.
+fn kobuki_state(s: &JointSample, header: Header) -> ros::KobukiSensorState {
+    ros::KobukiSensorState {
+        header,
+        time_stamp: ((s.stamp_ns / 1_000_000) % 65_536) as u16,
+        bumper: 0,
+        wheel_drop: 0,
+        cliff: 0,
+        left_encoder: s.ticks[0] as u16,
+        right_encoder: s.ticks[1] as u16,
+        left_pwm: 0,
+        right_pwm: 0,
+        buttons: 0,
+        charger: 0,
+        battery: 160,
+        bottom: vec![0, 0, 0],
+        current: vec![0, 0],
+        over_current: 0,
+        digital_input: 0,
+        analog_input: vec![0, 0, 0, 0],
     }
 }
 
@@ -268,7 +412,11 @@ pub fn static_transforms(
 /// Writes the session as MCAP into any seekable sink and returns the counts.
 pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts> {
     let mut w = Ros2Writer::new(sink)?;
-    let ch_joint = w.channel(JOINT_TYPE, &ros::joint_state_definition(), JOINT_TOPIC)?;
+    let layout = session.script.spec.encoder.layout;
+    let ch_enc: Vec<u16> = encoder_channels(layout)
+        .iter()
+        .map(|(topic, ty, def)| w.channel(ty, def, topic))
+        .collect::<Result<_>>()?;
     let ch_imu = w.channel(IMU_TYPE, &ros::imu_definition(), IMU_TOPIC)?;
     let ch_pose = w.channel(POSE_TYPE, &ros::pose_stamped_definition(), POSE_TOPIC)?;
     let mounting = session.script.spec.mounting;
@@ -287,7 +435,7 @@ pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts>
         w.tf_static(first, &tf)?;
     }
 
-    write_messages(&mut w, session, [ch_joint, ch_imu, ch_pose])?;
+    write_messages(&mut w, session, (&ch_enc, [ch_imu, ch_pose]))?;
     w.finish()?;
     Ok(Counts {
         joint_states: session.joints.len(),
@@ -296,8 +444,9 @@ pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts>
     })
 }
 
-/// The session's messages in log-time order: (log time, stream 0 joints / 1 IMU / 2 ground
-/// truth, index in the stream); the three sorted-by-sample-time streams merged by log time.
+/// The session's messages in log-time order: (log time, stream 0 encoders (the left wheel's
+/// when each has its topic) / 1 IMU / 2 ground truth / 3 the right wheel's, index in the
+/// stream); the sorted-by-sample-time streams merged by log time.
 fn log_order(session: &Session) -> Vec<(u64, u8, usize)> {
     let mut order: Vec<(u64, u8, usize)> =
         Vec::with_capacity(session.joints.len() + session.imu.len() + session.ground_truth.len());
@@ -322,22 +471,29 @@ fn log_order(session: &Session) -> Vec<(u64, u8, usize)> {
             .enumerate()
             .map(|(i, s)| (s.log_time_ns, 2, i)),
     );
+    if let Some(d) = right_delay_ns(session.script.spec.encoder.layout) {
+        order.extend((session.joints.iter().enumerate()).map(|(i, s)| (s.log_time_ns + d, 3, i)));
+    }
     order.sort_unstable();
     order
 }
 
-/// Writes every message of the session, in log-time order, to its channel (`channels`: joint
-/// states, IMU as mounted, ground truth).
+/// Writes every message of the session, in log-time order, to its channel (`channels`: the
+/// encoders' (one, or left and right), IMU as mounted, ground truth).
 fn write_messages<W: Write + Seek>(
     w: &mut Ros2Writer<W>,
     session: &Session,
-    channels: [u16; 3],
+    (ch_enc, channels): (&[u16], [u16; 2]),
 ) -> Result<()> {
-    let [ch_joint, ch_imu, ch_pose] = channels;
+    let [ch_imu, ch_pose] = channels;
     let mounting = session.script.spec.mounting;
+    let layout = session.script.spec.encoder.layout;
+    let per_side = ch_enc.len() == 2;
     for (log_time, topic, i) in log_order(session) {
+        let enc = (layout, ch_enc);
         match topic {
-            0 => w.write(ch_joint, log_time, &joint_state(&session.joints[i]))?,
+            0 => write_encoder(w, enc, &session.joints[i], per_side.then_some(0), log_time)?,
+            3 => write_encoder(w, enc, &session.joints[i], Some(1), log_time)?,
             1 => w.write(ch_imu, log_time, &imu_mounted(&session.imu[i], &mounting))?,
             _ => w.write(ch_pose, log_time, &pose_stamped(&session.ground_truth[i]))?,
         }

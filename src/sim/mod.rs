@@ -41,4 +41,4 @@ pub mod spec;
 pub use files::{simulate_to_files, Summary};
 pub use script::{Event, EventKind, Run, RunKind, Script, ScriptSegment};
 pub use session::{simulate, Session};
-pub use spec::{MountingSpec, SessionSpec};
+pub use spec::{EncoderLayout, MountingSpec, SessionSpec};

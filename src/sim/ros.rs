@@ -40,6 +40,50 @@ pub struct JointState {
     pub effort: Vec<f64>,
 }
 
+/// std_msgs/msg/Int16 (no header: stamped by log time).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Int16 {
+    pub data: i16,
+}
+
+/// turtlebot3_msgs/msg/SensorState (its constants are not on the wire).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Turtlebot3SensorState {
+    pub header: Header,
+    pub bumper: u8,
+    pub cliff: f32,
+    pub sonar: f32,
+    pub illumination: f32,
+    pub led: u8,
+    pub button: u8,
+    pub torque: bool,
+    pub left_encoder: i32,
+    pub right_encoder: i32,
+    pub battery: f32,
+}
+
+/// kobuki_msgs/msg/SensorState (its constants are not on the wire).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct KobukiSensorState {
+    pub header: Header,
+    pub time_stamp: u16,
+    pub bumper: u8,
+    pub wheel_drop: u8,
+    pub cliff: u8,
+    pub left_encoder: u16,
+    pub right_encoder: u16,
+    pub left_pwm: i8,
+    pub right_pwm: i8,
+    pub buttons: u8,
+    pub charger: u8,
+    pub battery: u8,
+    pub bottom: Vec<u16>,
+    pub current: Vec<u8>,
+    pub over_current: u8,
+    pub digital_input: u16,
+    pub analog_input: Vec<u16>,
+}
+
 /// geometry_msgs/msg/Quaternion.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Quaternion {
@@ -168,6 +212,37 @@ fn concat(top: &str, deps: &[(&str, &str)]) -> String {
 pub fn joint_state_definition() -> String {
     concat(
         "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n",
+        &[
+            ("std_msgs/Header", HEADER),
+            ("builtin_interfaces/Time", TIME),
+        ],
+    )
+}
+
+/// Full `ros2msg` schema text of std_msgs/msg/Int16.
+pub fn int16_definition() -> String {
+    "int16 data\n".to_string()
+}
+
+/// Full `ros2msg` schema text of turtlebot3_msgs/msg/SensorState (constants left out).
+pub fn turtlebot3_sensor_state_definition() -> String {
+    concat(
+        "std_msgs/Header header\nuint8 bumper\nfloat32 cliff\nfloat32 sonar\nfloat32 illumination\n\
+         uint8 led\nuint8 button\nbool torque\nint32 left_encoder\nint32 right_encoder\nfloat32 battery\n",
+        &[
+            ("std_msgs/Header", HEADER),
+            ("builtin_interfaces/Time", TIME),
+        ],
+    )
+}
+
+/// Full `ros2msg` schema text of kobuki_msgs/msg/SensorState (constants left out).
+pub fn kobuki_sensor_state_definition() -> String {
+    concat(
+        "std_msgs/Header header\nuint16 time_stamp\nuint8 bumper\nuint8 wheel_drop\nuint8 cliff\n\
+         uint16 left_encoder\nuint16 right_encoder\nint8 left_pwm\nint8 right_pwm\nuint8 buttons\n\
+         uint8 charger\nuint8 battery\nuint16[] bottom\nuint8[] current\nuint8 over_current\n\
+         uint16 digital_input\nuint16[] analog_input\n",
         &[
             ("std_msgs/Header", HEADER),
             ("builtin_interfaces/Time", TIME),

@@ -41,7 +41,9 @@ pub struct JointSample {
     pub ticks: [i64; 2],
     /// Published positions (left, right), rad: wrapped counter × 2π/ticks_per_rev.
     pub position: [f64; 2],
-    /// Published velocities (left, right), rad/s (true wheel rates, not quantised).
+    /// Published velocities (left, right), rad/s: the true wheels' mean rate over the sample
+    /// period ending at this sample (what a driver differentiating its counter publishes,
+    /// without the quantisation; the first sample's is the rate at its time).
     pub velocity: [f64; 2],
 }
 
@@ -653,8 +655,17 @@ fn sample_joints(spec: &SessionSpec, d: &Drive, gap: Option<(f64, f64)>) -> Vec<
     let end = d.knots.last().map_or(0.0, |k| k.t);
     let mut track = Track::new(&d.knots);
     let mut out = Vec::new();
+    // The wheels at the previous sample time, for the published velocity.
+    let mut prev: Option<(f64, [f64; 2])> = None;
     for t in sample_times(spec.encoder.rate_hz, end) {
         let s = track.at(t);
+        let velocity = match prev {
+            Some((t0, [l0, r0])) if t > t0 => {
+                [(s.phi_l - l0) / (t - t0), (s.phi_r - r0) / (t - t0)]
+            }
+            _ => [s.rate_l, s.rate_r],
+        };
+        prev = Some((t, [s.phi_l, s.phi_r]));
         let (stamp_ns, log_time_ns) = stamps(spec, &mut timing, t);
         if gap.is_some_and(|(a, b)| t >= a && t < b) {
             continue;
@@ -678,7 +689,7 @@ fn sample_joints(spec: &SessionSpec, d: &Drive, gap: Option<(f64, f64)>) -> Vec<
             right_first: gap.is_some_and(|(_, b)| t >= b),
             ticks,
             position: ticks.map(|k| wrap_counter(k, bits) as f64 * tick),
-            velocity: [s.rate_l, s.rate_r],
+            velocity,
         });
     }
     out

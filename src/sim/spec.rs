@@ -13,6 +13,53 @@ pub struct EncoderSpec {
     /// Width of the tick counter in bits (16, 32 or 64). The counter is two's-complement
     /// signed and wraps; the published position is `wrapped_ticks · 2π / ticks_per_rev`.
     pub counter_bits: u32,
+    /// How the encoders are published (default: one JointState with both wheels).
+    #[serde(default, skip_serializing_if = "EncoderLayout::is_joint_state")]
+    pub layout: EncoderLayout,
+}
+
+/// How the simulator publishes the wheel encoders: the same samples, the message layouts
+/// robots use.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EncoderLayout {
+    /// `/joint_states`: sensor_msgs/JointState with both wheels' positions and velocities.
+    #[default]
+    JointState,
+    /// `/wheel_left/joint_states` and `/wheel_right/joint_states`: a JointState per wheel,
+    /// each with its one joint, stamped alike.
+    TwoTopics,
+    /// `/lwheel` and `/rwheel`: std_msgs/Int16 tick counters (no header, wrapping every
+    /// 65 536 ticks), the right's message recorded 1 ms after the left's.
+    Int16Wrap,
+    /// `/joint_states` with velocities only (no positions).
+    Velocity,
+    /// `/joint_states` with the left wheel's position and velocity negated (its encoder
+    /// mounted mirrored).
+    MirroredLeft,
+    /// `/sensor_state`: turtlebot3_msgs/SensorState, int32 `left_encoder`/`right_encoder`.
+    Turtlebot3,
+    /// `/mobile_base/sensors/core`: kobuki_msgs/SensorState, uint16 counters that wrap.
+    Kobuki,
+}
+
+impl EncoderLayout {
+    pub fn is_joint_state(&self) -> bool {
+        *self == EncoderLayout::JointState
+    }
+
+    /// The encoder topics written, as the summary names them.
+    pub fn topics(self) -> &'static str {
+        match self {
+            EncoderLayout::JointState | EncoderLayout::Velocity | EncoderLayout::MirroredLeft => {
+                "/joint_states"
+            }
+            EncoderLayout::TwoTopics => "/wheel_left/joint_states + /wheel_right/joint_states",
+            EncoderLayout::Int16Wrap => "/lwheel + /rwheel",
+            EncoderLayout::Turtlebot3 => "/sensor_state",
+            EncoderLayout::Kobuki => "/mobile_base/sensors/core",
+        }
+    }
 }
 
 /// Rate gyro about +z, published as `sensor_msgs/Imu` `angular_velocity.z`.
@@ -235,6 +282,7 @@ impl SessionSpec {
             encoder: EncoderSpec {
                 rate_hz: 50.0,
                 counter_bits: 32,
+                layout: EncoderLayout::JointState,
             },
             gyro: GyroSpec {
                 rate_hz: 100.0,
