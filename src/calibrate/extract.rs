@@ -306,7 +306,7 @@ pub fn extract(
         roles: &roles,
         enc: &enc,
     };
-    let wheels = ctx.wheels(&raw, &mut log);
+    let wheels = ctx.wheels(&raw, &mut log)?;
     let tree = std::mem::take(&mut raw.seen.tree).build();
     let (gyro, gyro_frame) = ctx.gyro(&raw, &tree, &wheels, &mut log);
     let mut truth =
@@ -315,14 +315,12 @@ pub fn extract(
         .and_then(|tr| reference_track(&raw.reference, tr, &mut log.warnings));
     let gps = (roles.gps.as_ref()).map(|g| gps_track(rec, &raw, g, (cfg, &tree), &mut log));
     let clock_offsets = ctx.clock_offsets(&wheels, truth.as_mut(), &mut log);
-    if enc.unit != EncoderUnit::Odometry {
-        side_diagnosis(
-            &ctx,
-            &wheels,
-            (gyro.as_ref(), truth.as_ref()),
-            &mut log.warnings,
-        );
-    }
+    side_diagnosis(
+        &ctx,
+        &wheels,
+        (gyro.as_ref(), truth.as_ref()),
+        &mut log.warnings,
+    );
     // The pose sensors moved to the axle midpoint.
     let ([truth, reference], [truth_frame, reference_frame]) =
         if truth.is_some() || reference.is_some() {
@@ -337,13 +335,6 @@ pub fn extract(
         } else {
             ([truth, reference], [None, None])
         };
-    if wheels.len() < 10 {
-        anyhow::bail!(
-            "encoder topic {} has {} usable message(s); a calibration needs a log of the robot driving the test runs",
-            enc.describe(),
-            wheels.len()
-        );
-    }
     Ok(Extracted {
         signals: Signals {
             wheels,
@@ -898,6 +889,9 @@ fn side_diagnosis(
     warnings: &mut Vec<Diagnosis>,
 ) {
     use crate::signals::wheels::{side_check, HeadingRef, SideFault};
+    if ctx.enc.unit == EncoderUnit::Odometry {
+        return; // wheels recovered from odometry cannot turn against it
+    }
     let (r, b) = (ctx.belief.mean_radius(), ctx.belief.wheelbase);
     let (check, source) = if let Some(t) = truth.filter(|t| t.len() > 20) {
         let mut heading = Vec::with_capacity(t.len());
@@ -1005,8 +999,9 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
-    /// The encoders' accumulated wheel rotation in time order, each side's sign applied.
-    fn wheels(&self, raw: &Raw, log: &mut Log) -> WheelTrack {
+    /// The encoders' accumulated wheel rotation in time order, each side's sign applied (an
+    /// error with fewer than 10 samples).
+    fn wheels(&self, raw: &Raw, log: &mut Log) -> Result<WheelTrack> {
         let enc = self.enc;
         let mut w = match enc.right_topic {
             Some(_) => self.side_wheels(raw, log),
@@ -1029,7 +1024,14 @@ impl Ctx<'_> {
                 ));
             }
         }
-        w
+        if w.len() < 10 {
+            anyhow::bail!(
+                "encoder topic {} has {} usable message(s); a calibration needs a log of the robot driving the test runs",
+                enc.describe(),
+                w.len()
+            );
+        }
+        Ok(w)
     }
 
     /// Accumulated rotation, rad, of one wheel's samples in time order (`t`, and `counts`

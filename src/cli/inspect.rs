@@ -164,12 +164,12 @@ fn print_roles(roles: &anyhow::Result<crate::calibrate::roles::Roles>) {
                 Some((topic, why)) => outln!("  {name:<13} {topic}  ({why})"),
                 None => outln!("  {name:<13} none found"),
             };
+            let wheels = roles.encoder.as_ref().map(|e| (e.describe(), e));
             show(
                 "wheels",
-                roles
-                    .encoder
+                wheels
                     .as_ref()
-                    .map(|e| (e.topic.as_str(), e.reason.as_str())),
+                    .map(|(d, e)| (d.as_str(), e.reason.as_str())),
             );
             show(
                 "gyro",
