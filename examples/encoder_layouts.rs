@@ -44,9 +44,9 @@ fn main() {
                     (got[1] - w[1]).abs() / w[3],
                 ];
                 let cell = &mut cells[k][m];
-                for i in 0..4 {
-                    cell.max[i] = cell.max[i].max(d[i]);
-                    cell.sum[i] += d[i];
+                for (i, v) in d.iter().enumerate() {
+                    cell.max[i] = cell.max[i].max(*v);
+                    cell.sum[i] += v;
                 }
             }
         }

@@ -15,15 +15,16 @@ use odocal::sim::EncoderLayout;
 /// stamps, a sign negated twice, integer ticks instead of ticks × 2π/N) differ by rounding
 /// only (measured: exactly 0). Int16 counters are stamped by log time (2-4 ms after the
 /// header stamps) and the right wheel, recorded 1 ms after the left, is interpolated: a few
-/// ms of timing that moves stop boundaries by at most a sample (measured ≤ 0.024). Speeds
+/// ms of timing that moves stop boundaries by at most a sample (measured ≤ 0.050 over 20
+/// seeds, docs/encoders.md). Speeds
 /// (each the wheel's mean rate over its sample period) integrated by the trapezoid agree
 /// with the counter at every stop but lag it by half a period (10 ms at 50 Hz) while
 /// driving, and are not quantised to ticks: the segmentation's boundaries and the gyro
 /// method's IMU clock offset and interval cuts move by about a sample, so the gyro method
-/// integrates other stretches of gyro noise (measured ≤ 0.27, seeds 31-33).
+/// integrates other stretches of gyro noise (measured ≤ 0.27 here, ≤ 0.25 over 20 seeds).
 fn tolerance(layout: EncoderLayout) -> f64 {
     match layout {
-        EncoderLayout::Int16Wrap => 0.05,
+        EncoderLayout::Int16Wrap => 0.1,
         EncoderLayout::Velocity => 0.4,
         _ => 1e-9,
     }
