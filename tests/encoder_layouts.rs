@@ -3,6 +3,7 @@
 //! calibrated from the file gives the E_b, E_d of the JointState original, for several
 //! seeds; a mirrored encoder is named with the config line that fixes it.
 
+mod common;
 #[path = "support/layouts.rs"]
 mod layouts;
 
@@ -127,4 +128,61 @@ fn velocity_gaps_are_reported_not_silently_bridged() {
         "{}",
         gaps[0].message
     );
+}
+
+/// Through the command line: `simulate --encoder-layout int16-wrap` writes the two Int16
+/// topics; `calibrate` without a config stops with an error that lists them with their
+/// fields and gives the `[encoder]` section, and with that section as the config it
+/// calibrates.
+#[test]
+fn the_command_line_writes_a_layout_and_the_error_gives_the_config_that_reads_it() {
+    let dir = common::tempdir();
+    let rec = dir.path().join("lwheel.mcap");
+    let o = common::odocal()
+        .args(["simulate", "--encoder-layout", "int16-wrap", "--seed", "36"])
+        .args(["--back-and-forth", "2", "--line-m", "4", "--squares", "2"])
+        .arg("-o")
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("/lwheel + /rwheel"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let o = common::odocal()
+        .args(["calibrate", "--quiet"])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("/lwheel (std_msgs/msg/Int16; fields data (int16))")
+            && err.contains("/rwheel (std_msgs/msg/Int16; fields data (int16))"),
+        "{err}"
+    );
+    let section = err.split("e.g.:\n").nth(1).expect("an example section");
+    assert!(section.contains("left_topic = \"/lwheel\""), "{section}");
+    let cfg = dir.path().join("odocal.toml");
+    std::fs::write(&cfg, section).unwrap();
+    let o = common::odocal()
+        .args(["calibrate", "--quiet", "--json", "--config"])
+        .arg(&cfg)
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.code().is_some_and(|c| c == 0 || c == 2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let e_b = v["methods"]["heading"]["e_b"].as_f64().unwrap();
+    assert!((e_b - 0.98).abs() < 0.01, "{e_b}");
+    let codes: Vec<&str> = (v["warnings"].as_array().unwrap().iter())
+        .filter_map(|w| w["code"].as_str())
+        .collect();
+    assert!(codes.contains(&"encoder-log-time"), "{codes:?}");
 }
