@@ -433,7 +433,8 @@ fn configured_encoder(
     });
     let bits = c.counter_bits.or(ty.and_then(int_bits)).unwrap_or(32);
     let mut role = EncoderRole::one_topic(t, (left, right), unit, bits);
-    role.right_topic = right_t.map(|r| r.name.clone());
+    // Both wheels named on one topic are read as one topic with two fields.
+    role.right_topic = right_t.map(|r| r.name.clone()).filter(|r| *r != t.name);
     role.left_sign = c.left_sign;
     role.right_sign = c.right_sign;
     role.reason = "config [encoder]".into();
@@ -818,6 +819,10 @@ mod tests {
         assert_eq!(
             (e.left.as_str(), e.unit, e.counter_bits),
             ("ticks", EncoderUnit::Ticks, 32)
+        );
+        assert_eq!(
+            (e.topic.as_str(), e.right_topic.as_deref()),
+            ("/custom", None)
         );
         for bad in [
             "[encoder]\ntopic = \"/a\"\nleft_topic = \"/b\"\nright_topic = \"/c\"\n",
