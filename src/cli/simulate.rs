@@ -48,11 +48,12 @@ pub fn run(args: &Args) -> Result<Outcome> {
         outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
         outln!(
-            "wrote {} ({:.1} MB): {:.1} s, {} runs, /joint_states {}, /imu {}, /stargazer/pose {} messages ({:.1} s)",
+            "wrote {} ({:.1} MB): {:.1} s, {} runs, {} {}, /imu {}, /stargazer/pose {} messages ({:.1} s)",
             o.out.display(),
             file_bytes as f64 / 1e6,
             summary.duration_s,
             summary.runs,
+            spec.encoder.layout.topics(),
             counts.joint_states,
             counts.imu,
             counts.stargazer_pose,
