@@ -114,8 +114,10 @@ def calibrate(
 
     Returns the report document (docs/report.schema.json) as a dict; with ``each=True`` and
     recordings far apart in time, a list of them. ``config`` is a TOML file's path or its
-    tables as a dict; ``method`` (``"heading"``, ``"umbmark"``, ``"trajectory"``,
-    ``"gyro"``) chooses the estimate behind ``ros2_control``. Raises :class:`NothingEstimableError` (with the report
+    tables as a dict; ``method`` chooses the estimate behind ``parameters``: ``None`` or
+    ``"auto"`` (the default) the first usable method in the evidence order heading > umbmark >
+    trajectory > gyro (``parameter_choice`` says why), ``"heading"``, ``"umbmark"``,
+    ``"trajectory"`` or ``"gyro"`` forces one. Raises :class:`NothingEstimableError` (with the report
     in ``.report``) when nothing could be estimated.
     """
     return _odocal.calibrate(

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 use crate::calibrate::config::Config;
 use crate::calibrate::pipeline::{Calibration, Method};
-use crate::calibrate::report::{controller_params, json_report};
+use crate::calibrate::report::{json_report, parameters};
 use crate::calibrate::session::{self, Loaded};
 use crate::diagnosis::Code;
 pub use crate::error::{Error, ErrorKind, Result};
@@ -149,8 +149,9 @@ pub fn config_from_json(v: &serde_json::Value) -> Result<Config> {
 #[derive(Clone, Debug)]
 pub struct CalibrateOptions {
     pub config: Config,
-    /// Which estimate the ros2_control parameters in the document come from.
-    pub method: Method,
+    /// Which estimate the ros2_control parameters in the document come from: None for the
+    /// automatic choice ([`crate::calibrate::choice`]), else that method's.
+    pub method: Option<Method>,
     /// One analysis per recording instead of pooling.
     pub each: bool,
     /// Seed of the bootstrap intervals.
@@ -166,7 +167,7 @@ impl Default for CalibrateOptions {
     fn default() -> Self {
         CalibrateOptions {
             config: Config::default(),
-            method: Method::Heading,
+            method: None,
             each: false,
             seed: 1,
             window: WindowSpec::default(),
@@ -208,17 +209,17 @@ impl Calibrated {
         let a = &self.analyses[i];
         let g = self.options.config.robot.geometry();
         let opts = session::options(&self.options.config);
-        let params = controller_params(&a.calibration, self.options.method, &g);
         let (notes, warnings): (&[String], &[crate::diagnosis::Diagnosis]) = match &a.loaded {
             Some(l) => (&l.notes, &l.warnings),
             None => (&[], &[]),
         };
+        let params = parameters(&a.calibration, warnings, self.options.method, &g);
         let mut v = json_report(
             &a.calibration,
             &a.names,
             notes,
             warnings,
-            params.as_ref(),
+            Some(&params),
             &opts.belief,
         );
         if let Some(l) = &a.loaded {

@@ -2,6 +2,7 @@
 //! per-run and per-leg measurements) → estimate (`methods`, one module per method) → verify
 //! → report and scene.
 
+pub mod choice;
 pub mod config;
 pub mod extract;
 pub mod frames;

@@ -1,6 +1,7 @@
 //! The calibrate report: JSON (machine-readable) and the human text on stdout, plus the
 //! ros2_control parameter file.
 
+use super::choice::{choose, Choice, Selection};
 use super::methods::MethodEstimate;
 use super::pipeline::{Calibration, Method};
 use crate::diagnosis::Diagnosis;
@@ -49,6 +50,10 @@ fn method_json(m: &Option<MethodEstimate>) -> Value {
 #[derive(Clone, Debug, Serialize)]
 pub struct ControllerParams {
     pub method: Method,
+    /// Chosen by the rule (`automatic`) or by `--method` (`forced`).
+    pub selection: Selection,
+    /// Which method and why ([`super::choice`]).
+    pub why: String,
     pub wheel_separation: f64,
     pub wheel_radius: f64,
     pub wheel_separation_multiplier: f64,
@@ -133,6 +138,35 @@ pub fn controller_covariance(
     })
 }
 
+/// The parameters and the choice behind them: the method `forced` (by `--method`) or the
+/// one the rule of [`super::choice`] picks, with the recording's diagnoses `extra`.
+#[derive(Clone, Debug)]
+pub struct Parameters {
+    pub choice: Choice,
+    /// None when the chosen method gave no estimate or no method is usable.
+    pub controller: Option<ControllerParams>,
+}
+
+/// [`Parameters`] of an analysis: the choice, then that method's controller parameters.
+pub fn parameters(
+    c: &Calibration,
+    extra: &[Diagnosis],
+    forced: Option<Method>,
+    g: &Geometry,
+) -> Parameters {
+    let choice = choose(c, extra, forced);
+    let controller = choice
+        .method
+        .and_then(|m| controller_params(c, m, g))
+        .map(|mut p| {
+            p.selection = choice.selection;
+            p.why = choice.why.clone();
+            p
+        });
+    Parameters { choice, controller }
+}
+
+/// The controller parameters from `method`'s estimate (None when it has none), as if forced.
 pub fn controller_params(
     c: &Calibration,
     method: Method,
@@ -176,6 +210,8 @@ pub fn controller_params(
     // wheelbase scales with it, since E_b is measured from headings at the radius used.
     Some(ControllerParams {
         method,
+        selection: Selection::Forced,
+        why: format!("the {} method, forced", method.name()),
         wheel_separation: g.wheelbase_m * e_s,
         wheel_radius: g.wheel_diameter_m / 2.0 * e_s,
         wheel_separation_multiplier: ws,
@@ -185,8 +221,9 @@ pub fn controller_params(
     })
 }
 
-/// The parameter file's header: which method, and what the radius and separation carry.
-fn ros2_control_header(s: &mut String, method: Method) {
+/// The parameter file's header: which method and why, and what the radius and separation
+/// carry.
+fn ros2_control_header(s: &mut String, method: Method, why: &str) {
     let _ = writeln!(
         s,
         "# odocal calibration ({} method). Multipliers are relative to the nominal",
@@ -197,6 +234,7 @@ fn ros2_control_header(s: &mut String, method: Method) {
             Method::Gyro => "gyro",
         }
     );
+    let _ = writeln!(s, "# (parameters from {why})");
     if method == Method::Trajectory {
         let _ = writeln!(s, "# wheel_separation and wheel_radius below; absolute radii and wheelbase from driving against a pose reference.");
     } else if method == Method::Gyro {
@@ -253,7 +291,7 @@ fn ros2_control_keys(s: &mut String, p: &ControllerParams, indent: &str) {
 /// YAML for diff_drive_controller (ROS 2; with `ros1`, the ROS 1 keys as a second document).
 pub fn ros2_control_yaml(p: &ControllerParams, controller: &str, ros1: bool) -> String {
     let mut s = String::new();
-    ros2_control_header(&mut s, p.method);
+    ros2_control_header(&mut s, p.method, &p.why);
     if let Some(c) = &p.covariance {
         let _ = writeln!(
             s,
@@ -279,7 +317,7 @@ pub fn json_report(
     recordings: &[String],
     notes: &[String],
     extra_warnings: &[Diagnosis],
-    params: Option<&ControllerParams>,
+    params: Option<&Parameters>,
     belief: &WheelParams,
 ) -> Value {
     let warnings: Vec<&Diagnosis> = extra_warnings.iter().chain(&c.warnings).collect();
@@ -305,7 +343,8 @@ pub fn json_report(
         "verification_wheels": c.verification_wheels,
         "comparisons": c.comparisons,
         "track": c.track,
-        "parameters": params,
+        "parameters": params.and_then(|p| p.controller.as_ref()),
+        "parameter_choice": params.map(|p| &p.choice),
         "warnings": warnings,
     })
 }
@@ -324,7 +363,7 @@ pub fn text_report(
     recordings: &[String],
     notes: &[String],
     extra_warnings: &[Diagnosis],
-    params: Option<&ControllerParams>,
+    params: Option<&Parameters>,
 ) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "odocal calibrate: {}", recordings.join(", "));
@@ -622,13 +661,18 @@ fn track_text(s: &mut String, c: &Calibration) {
     }
 }
 
-/// The diff_drive_controller multipliers written.
-fn params_text(s: &mut String, params: Option<&ControllerParams>) {
-    if let Some(p) = params {
+/// Which method the parameters come from and why, then the diff_drive_controller
+/// multipliers written (or why there are none).
+fn params_text(s: &mut String, params: Option<&Parameters>) {
+    let Some(pp) = params else {
+        return;
+    };
+    let _ = writeln!(s, "\nParameters: {}", pp.choice.why);
+    if let Some(p) = &pp.controller {
         let _ = writeln!(
             s,
-            "\ndiff_drive_controller ({:?}): wheel_separation_multiplier {:.6}, left_wheel_radius_multiplier {:.6}, right_wheel_radius_multiplier {:.6}",
-            p.method, p.wheel_separation_multiplier, p.left_wheel_radius_multiplier, p.right_wheel_radius_multiplier
+            "diff_drive_controller ({} method): wheel_separation_multiplier {:.6}, left_wheel_radius_multiplier {:.6}, right_wheel_radius_multiplier {:.6}",
+            p.method.name(), p.wheel_separation_multiplier, p.left_wheel_radius_multiplier, p.right_wheel_radius_multiplier
         );
         if let Some(cv) = &p.covariance {
             let list = |v: &[f64; 6]| {
@@ -645,6 +689,8 @@ fn params_text(s: &mut String, params: Option<&ControllerParams>) {
                 cv.assumptions
             );
         }
+    } else {
+        let _ = writeln!(s, "  no diff_drive_controller parameters");
     }
 }
 

@@ -3,7 +3,7 @@
 
 use super::Outcome;
 use crate::calibrate::pipeline::Method;
-use crate::calibrate::report::{controller_params, ros2_control_yaml, text_report};
+use crate::calibrate::report::{parameters, ros2_control_yaml, text_report};
 use anyhow::Result;
 use std::io::Write;
 use std::path::PathBuf;
@@ -20,8 +20,10 @@ pub struct Args {
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
-    /// Which estimate the written parameters come from.
-    #[arg(long, value_enum, default_value = "heading")]
+    /// Which estimate the written parameters come from: `auto` (the default) takes the first
+    /// usable method in the evidence order heading > umbmark > trajectory > gyro (usable: E_b
+    /// and E_d with 95 % intervals, no error diagnosis against it); a method name forces it.
+    #[arg(long, value_enum, default_value = "auto")]
     pub method: MethodArg,
     /// Write a diff_drive_controller parameter file (YAML) for ros2_control.
     #[arg(long, value_name = "FILE.yaml")]
@@ -44,9 +46,11 @@ pub struct Args {
     pub fleet: super::results::ResultsArgs,
 }
 
-/// `--method`: the command line's names for [`Method`].
+/// `--method`: the automatic choice, or the command line's names for [`Method`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum MethodArg {
+    /// The first usable method in the evidence order (crate::calibrate::choice).
+    Auto,
     Heading,
     Umbmark,
     Trajectory,
@@ -54,13 +58,15 @@ pub enum MethodArg {
     Gyro,
 }
 
-impl From<MethodArg> for Method {
-    fn from(m: MethodArg) -> Method {
-        match m {
-            MethodArg::Heading => Method::Heading,
-            MethodArg::Umbmark => Method::Umbmark,
-            MethodArg::Trajectory => Method::Trajectory,
-            MethodArg::Gyro => Method::Gyro,
+impl MethodArg {
+    /// The method forced, None for the automatic choice.
+    pub fn forced(self) -> Option<Method> {
+        match self {
+            MethodArg::Auto => None,
+            MethodArg::Heading => Some(Method::Heading),
+            MethodArg::Umbmark => Some(Method::Umbmark),
+            MethodArg::Trajectory => Some(Method::Trajectory),
+            MethodArg::Gyro => Some(Method::Gyro),
         }
     }
 }
@@ -72,10 +78,10 @@ fn write_ros2_control(
     a: &Args,
     path: &std::path::Path,
     an: &crate::api::Analysis,
-    params: Option<&crate::calibrate::report::ControllerParams>,
+    params: &crate::calibrate::report::Parameters,
     several: bool,
 ) -> Result<()> {
-    match params {
+    match &params.controller {
         Some(p) => {
             let path = if several {
                 suffixed(path, &an.names[0])
@@ -90,9 +96,9 @@ fn write_ros2_control(
             Ok(())
         }
         None => anyhow::bail!(
-            "no {:?} estimate, so no parameter file was written: {}",
-            a.method,
-            crate::diagnosis::Diagnoses::joined(&an.calibration.warnings)
+            "no parameter file was written ({}): {}",
+            path.display(),
+            params.choice.why
         ),
     }
 }
@@ -110,7 +116,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
     a.input.window.set_threads();
     let opts = crate::api::CalibrateOptions {
         config: cfg.clone(),
-        method: a.method.into(),
+        method: a.method.forced(),
         each: a.input.each,
         seed: a.seed,
         window: a.input.window.spec(),
@@ -123,9 +129,10 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
     for an in &out.analyses {
         let c = &an.calibration;
         let names = &an.names;
-        let params = controller_params(c, a.method.into(), &g);
+        let extra = an.loaded.as_ref().map_or(&[][..], |l| &l.warnings[..]);
+        let params = parameters(c, extra, a.method.forced(), &g);
         if let Some(path) = &a.ros2_control {
-            write_ros2_control(a, path, an, params.as_ref(), out.analyses.len() > 1)?;
+            write_ros2_control(a, path, an, &params, out.analyses.len() > 1)?;
         }
         if a.viz.wanted() {
             let scene = match &an.loaded {
@@ -142,10 +149,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
                 Some(l) => (&l.notes, &l.warnings),
                 None => (&[], &[]),
             };
-            out!(
-                "{}",
-                text_report(c, names, notes, warnings, params.as_ref())
-            );
+            out!("{}", text_report(c, names, notes, warnings, Some(&params)));
         }
     }
     let doc = out.json()?;

@@ -223,6 +223,7 @@ table! {
     error: Str => "why the row failed or has no estimate (empty when ok)",
     diagnoses: Str => "the diagnosis codes of the analysis (docs/diagnoses.md), sorted, separated by ';'",
     data_loss: Bool => "whether the reader lost data (damaged or truncated file)",
+    parameters_method: Str => "the method calibrate's parameters come from by the automatic rule (README: which method writes the parameters): heading, umbmark, trajectory or gyro; empty when none is usable",
     heading_e_b: Float => "E_b by the heading method",
     heading_e_b_lo: Float => "its 95 % interval, lower end",
     heading_e_b_hi: Float => "its 95 % interval, upper end",
@@ -546,10 +547,15 @@ fn fill(row: &mut Row, c: &Calibration, l: &Loaded) {
         .map(|w| w.code.as_str())
         .collect();
     fill_estimates(row, c);
+    let choice = crate::calibrate::choice::choose(c, &l.warnings, None);
+    row.parameters_method = choice
+        .method
+        .map_or(String::new(), |m| m.name().to_string());
     let nothing = c.heading.is_none()
         && c.umbmark.is_none()
         && c.nonsystematic.is_none()
-        && c.trajectory.is_none();
+        && c.trajectory.is_none()
+        && c.gyro.is_none();
     if nothing {
         row.status = STATUS_NOTHING.into();
         codes.push(Code::NothingEstimated.as_str());

@@ -22,6 +22,7 @@ def renamed(doc, path: str, name: str):
 def test_demo_calibration_is_the_cli_document(demo):
     got = odocal.calibrate(str(demo))
     assert got == cli_json("calibrate", demo)
+    assert got["parameters"]["method"] == "heading"
     assert got["methods"]["heading"]["e_b"] == cli_json("calibrate", demo)["methods"]["heading"]["e_b"]
 
 
@@ -42,6 +43,16 @@ def test_gyro_method_on_ordinary_driving_is_the_cli_document(tmp_path):
     assert got == cli_json("calibrate", rec, "--method", "gyro")
     assert got["methods"]["gyro"]["e_d"] > 0.9
     assert got["parameters"]["method"] == "gyro"
+    assert got["parameters"]["selection"] == "forced"
+    # By default the rule picks the gyro method here (no ground truth): the same numbers.
+    auto = odocal.calibrate(rec)
+    assert auto == cli_json("calibrate", rec) == odocal.calibrate(rec, method="auto")
+    assert auto["parameters"]["selection"] == "automatic"
+    assert auto["parameter_choice"]["method"] == "gyro"
+    same = ("selection", "why")
+    assert {k: v for k, v in auto["parameters"].items() if k not in same} == {
+        k: v for k, v in got["parameters"].items() if k not in same
+    }
 
 
 def test_simulated_sessions_calibrate_as_on_the_command_line(tmp_path):

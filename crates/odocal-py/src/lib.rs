@@ -154,8 +154,8 @@ fn calibrate(
     let ins = inputs(&g);
     let doc = py.detach(|| -> api::Result<serde_json::Value> {
         let method = match method.as_deref() {
-            None => odocal::calibrate::pipeline::Method::Heading,
-            Some(m) => m.parse().map_err(api::Error::bad_input)?,
+            None | Some("auto") => None,
+            Some(m) => Some(m.parse().map_err(api::Error::bad_input)?),
         };
         let o = api::CalibrateOptions {
             config: self::config(config_path, config_json)?,
