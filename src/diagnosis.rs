@@ -130,6 +130,16 @@ codes! {
     TruthMissingAtStop = "truth-missing-at-stop", Warning;
     /// Encoders and gyro turned in opposite directions: wheels swapped or a sign inverted.
     WheelsSwapped = "wheels-swapped", Error;
+    /// The gyro's scale-factor error against the ground truth's turns is beyond ±5 %, more than
+    /// any gyro is off: not corrected, the gyro is at fault (sign, axis or config) and is left
+    /// out of the heading method.
+    GyroScaleImplausible = "gyro-scale-implausible", Error;
+    /// The ground truth's spot turns agree with the wheels' and the gyro's do not: the gyro is
+    /// at fault (sign, axis or config) and is left out of the heading method.
+    GyroContradictsGroundTruth = "gyro-contradicts-ground-truth", Error;
+    /// A configured scalar `[gyro] rate` (used as it stands) contradicts the IMU's mounting
+    /// declared in `/tf_static` (or the config's `[gyro]` mounting).
+    GyroRateContradictsTf = "gyro-rate-contradicts-tf", Error;
     /// Encoders and gyro disagree on a run's turn by more than 30 %: geometry or units wrong.
     GeometryMismatch = "geometry-mismatch", Error;
     // --- non-systematic constants

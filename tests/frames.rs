@@ -151,10 +151,25 @@ fn issue_17_an_upside_down_imu_declared_in_tf_static_is_not_blamed_on_the_wheels
         h.e_b_ci95
     );
     // Read as it stands (the old behaviour, now only by asking for it), the gyro turns the
-    // wrong way and the diagnoses say so instead of blaming the scale.
+    // wrong way: the configured rate contradicts /tf_static, and since the ground truth agrees
+    // with the wheels the gyro is blamed (issue 23), not the wheels nor its scale; the heading
+    // method takes the ground truth's headings.
     let cfg = Config::parse("[gyro]\nrate = \"angular_velocity.z\"\n").unwrap();
-    let (_, _, diags) = calibrate_file(&s, &cfg);
-    assert!(diags.has(Code::WheelsSwapped), "{diags:#?}");
+    let (_, c, diags) = calibrate_file(&s, &cfg);
+    assert!(
+        diags.has(Code::GyroRateContradictsTf) && diags.has(Code::GyroContradictsGroundTruth),
+        "{diags:#?}"
+    );
+    assert!(
+        !diags.has(Code::WheelsSwapped) && !diags.has(Code::GyroScaleCorrected),
+        "{diags:#?}"
+    );
+    let h = c.heading.expect("heading from the ground truth's headings");
+    assert!(
+        h.e_b_ci95[0] <= t.e_b && t.e_b <= h.e_b_ci95[1],
+        "{:?}",
+        h.e_b_ci95
+    );
 }
 
 #[test]

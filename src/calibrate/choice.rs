@@ -79,6 +79,12 @@ pub fn against(code: Code) -> &'static [Method] {
         Code::GyroAxisUnclear => &[Method::Gyro],
         // The gyro's heading is wrong or unrelated: the methods that read it.
         Code::GyroFrameMismatch | Code::GyroUnmatched | Code::GyroOpposite => GYRO_USERS,
+        // The gyro found at fault against the ground truth is left out of the heading method
+        // (which then uses the ground truth's headings); a configured rate against tf is
+        // checked by those when ground truth is there.
+        Code::GyroScaleImplausible
+        | Code::GyroContradictsGroundTruth
+        | Code::GyroRateContradictsTf => &[Method::Gyro],
         // The pose sensor's lever arm moves the stop poses (the trajectory method estimates
         // the sensor's pose itself).
         Code::LeverArmMismatch => &[Method::Heading, Method::Umbmark],
@@ -188,6 +194,43 @@ pub fn candidate(c: &Calibration, diags: &[&Diagnosis], m: Method) -> Candidate 
     }
 }
 
+/// The choice when `--method` forced `m`: its estimate whenever it has one.
+fn forced_choice(c: &Calibration, m: Method, methods: Vec<Candidate>) -> Choice {
+    let k = methods
+        .iter()
+        .find(|k| k.method == m)
+        .expect("every method");
+    let name = m.name();
+    let (method, why) = match (intervals(c, m).is_some(), k.usable) {
+        (true, true) => (
+            Some(m),
+            format!(
+                "the {name} method, forced by --method; it is also usable by the automatic rule"
+            ),
+        ),
+        (true, false) => (
+            Some(m),
+            format!(
+                "the {name} method, forced by --method; the automatic rule would not use it: {}",
+                k.reason
+            ),
+        ),
+        (false, _) => (
+            None,
+            format!(
+                "--method {name} forced a method that gave no estimate: {}",
+                k.reason
+            ),
+        ),
+    };
+    Choice {
+        selection: Selection::Forced,
+        method,
+        why,
+        methods,
+    }
+}
+
 /// The method the parameters come from: `forced` when given (whenever it has an estimate),
 /// else the first usable one in [`EVIDENCE_ORDER`]. `extra` are the recording's diagnoses
 /// (extraction, frames, pooling); the analysis's are in `c.warnings`.
@@ -197,45 +240,8 @@ pub fn choose(c: &Calibration, extra: &[Diagnosis], forced: Option<Method>) -> C
         .iter()
         .map(|&m| candidate(c, &diags, m))
         .collect();
-    let find = |m: Method| {
-        methods
-            .iter()
-            .find(|k| k.method == m)
-            .expect("every method")
-    };
     if let Some(m) = forced {
-        let k = find(m);
-        let (method, why) = match (intervals(c, m).is_some(), k.usable) {
-            (true, true) => (
-                Some(m),
-                format!(
-                    "the {} method, forced by --method; it is also usable by the automatic rule",
-                    m.name()
-                ),
-            ),
-            (true, false) => (
-                Some(m),
-                format!(
-                    "the {} method, forced by --method; the automatic rule would not use it: {}",
-                    m.name(),
-                    k.reason
-                ),
-            ),
-            (false, _) => (
-                None,
-                format!(
-                    "--method {} forced a method that gave no estimate: {}",
-                    m.name(),
-                    k.reason
-                ),
-            ),
-        };
-        return Choice {
-            selection: Selection::Forced,
-            method,
-            why,
-            methods,
-        };
+        return forced_choice(c, m, methods);
     }
     let chosen = methods.iter().position(|k| k.usable);
     let passed = |full: bool| -> String {

@@ -797,6 +797,9 @@ impl Ctx<'_> {
         let imu_frame = raw.seen.imu_frame.as_deref();
         if raw.gyro_w.is_empty() {
             let frame = super::frames::scalar_gyro_frame(&g.rate, imu_frame);
+            let check =
+                super::frames::scalar_rate_check(self.cfg, tree, &g.topic, &g.rate, imu_frame);
+            log.warnings.extend(check);
             let rate = idx.iter().map(|&i| gyro.rate[i]).collect();
             return (Some(GyroTrack { t_ns, rate }), Some(frame));
         }

@@ -389,6 +389,39 @@ fn mounting_note(
     )
 }
 
+/// A configured scalar yaw-rate field (`[gyro] rate = "angular_velocity.A"`, used as it
+/// stands: +A is taken as the yaw axis) checked against the IMU's mounting declared in tf (or
+/// `[gyro] axis`/`rotation_rpy_deg`): a `gyro-rate-contradicts-tf` error naming both when the
+/// declared yaw axis is more than 5° from +A (an upside-down IMU read through its z rate turns
+/// the other way). None when they agree, nothing is declared or the field is no axis.
+pub fn scalar_rate_check(
+    cfg: &Config,
+    tree: &FrameTree,
+    topic: &str,
+    rate_field: &str,
+    imu_frame: Option<&str>,
+) -> Option<Diagnosis> {
+    let a = ["x", "y", "z"]
+        .into_iter()
+        .find(|a| rate_field == format!("angular_velocity.{a}"))?;
+    let taken = crate::frames::gyro::SignedAxis::parse(&format!("+{a}")).ok()?;
+    let taken = Mounting::from_axis(taken);
+    let base = base_frame(cfg, tree);
+    let (m, _, how) = declared_mounting(cfg, tree, &base, imu_frame)?;
+    let apart = m.up_in_imu().angle(&taken.up_in_imu()).to_degrees();
+    (apart > MOUNT_MISMATCH_DEG).then(|| {
+        warn(
+            Code::GyroRateContradictsTf,
+            format!(
+                "{topic}: [gyro] rate = \"{rate_field}\" is used as it stands (yaw axis +{a} of the IMU), but {how} declares the IMU's yaw axis {} (rpy {:?}°), {apart:.0}° apart; the gyro's turns are wrong by that mounting. Remove [gyro] rate to read the three rates through the declared mounting (or replace it by [gyro] axis = \"{}\"), or fix /tf_static",
+                m.axis(),
+                m.rpy_deg(),
+                m.axis()
+            ),
+        )
+    })
+}
+
 /// The gyro frame of a configured scalar yaw-rate field (`[gyro] rate`): used as it stands.
 pub fn scalar_gyro_frame(rate_field: &str, imu_frame: Option<&str>) -> GyroFrame {
     let axis = ["x", "y", "z"]

@@ -19,6 +19,10 @@ use crate::signals::intervals::{build, IntervalOptions, IntervalSet};
 use crate::signals::WheelTrack;
 use serde::Serialize;
 
+/// The largest gyro scale-factor error taken for a scale error and corrected (a MEMS gyro is
+/// off by 0.1–1 %, a poor one a few %); beyond it the gyro is at fault (sign, axis, config).
+pub const MAX_GYRO_SCALE_ERROR: f64 = 0.05;
+
 /// Spot-turn legs the heading method needs before it takes E_b from the legs (and the gyro
 /// scale check before it measures the scale on legs rather than whole runs).
 pub const MIN_TURN_LEGS: usize = 6;
@@ -40,6 +44,10 @@ pub struct Measurements<'s> {
     pub legs: Vec<LegMeasure>,
     pub gyro_bias: Option<BiasEstimate>,
     pub gyro_scale: Option<GyroScale>,
+    /// Whether the gyro was found at fault against the ground truth (`gyro-contradicts-ground-
+    /// truth`, `gyro-scale-implausible`): the runs are measured without it and the gyro method
+    /// is not run.
+    pub gyro_excluded: bool,
     /// The trajectory method's intervals (when [`Options::trajectory`] asks for them).
     pub trajectory: TrajectoryInput,
     /// Diagnoses of the measure step, in the order they were found.
@@ -110,12 +118,29 @@ pub fn measure<'s>(s: &'s Signals, opt: &Options) -> Measurements<'s> {
     let seg = segmentation(s, opt, &mut warnings);
     let gyro_bias = gyro_bias(s, &seg, &mut warnings);
     role_warnings(s, &mut warnings);
-    let mut runs: Vec<RunMeasure> = seg
-        .runs
-        .iter()
-        .map(|r| measure_run(s, &seg, r, &opt.belief, gyro_bias.as_ref()))
-        .collect();
-    let gyro_scale = gyro_scale_check(&seg, &mut runs, opt.level, &mut warnings);
+    let measure_runs = |s: &Signals| -> Vec<RunMeasure> {
+        let m = |r| measure_run(s, &seg, r, &opt.belief, gyro_bias.as_ref());
+        seg.runs.iter().map(m).collect()
+    };
+    let mut runs = measure_runs(s);
+    let mut gyro_scale = None;
+    let verdict = turn_arbitration(&seg, &runs, &mut warnings);
+    let mut gyro_excluded = verdict == Culprit::Gyro;
+    if verdict == Culprit::None {
+        gyro_scale = gyro_scale_check(&seg, &mut runs, opt.level, &mut warnings);
+        gyro_excluded = gyro_scale
+            .as_ref()
+            .is_some_and(|g| g.scale_error.abs() > MAX_GYRO_SCALE_ERROR);
+    }
+    if gyro_excluded {
+        // The gyro is at fault and ground truth is there: the runs are measured without it,
+        // so the heading method takes its headings from the ground truth.
+        let without = Signals {
+            gyro: None,
+            ..s.clone()
+        };
+        runs = measure_runs(&without);
+    }
     truth_at_stops(s, &seg, &runs, &mut warnings);
     swap_and_sign_checks(&seg, &runs, &mut warnings);
     let legs = measure_legs(s, &seg);
@@ -127,6 +152,7 @@ pub fn measure<'s>(s: &'s Signals, opt: &Options) -> Measurements<'s> {
         legs,
         gyro_bias,
         gyro_scale,
+        gyro_excluded,
         trajectory: trajectory_input(s, opt.trajectory.as_ref()),
         warnings,
     }
@@ -257,7 +283,22 @@ fn gyro_scale_check(
     use crate::estimate::heading::gyro_scale_error;
     let (pairs, what) = turn_pairs(seg, m);
     let iv = gyro_scale_error(&pairs, level).ok()?;
-    let applied = iv.estimate.abs() > 3.0 * iv.sd && iv.estimate.abs() > 3e-4;
+    if iv.estimate.abs() > MAX_GYRO_SCALE_ERROR {
+        warnings.push(warn(
+            Code::GyroScaleImplausible,
+            format!(
+                "the gyro reads {:+.1} % off the ground truth's turns over {} {what} (95 % CI [{:+.1}, {:+.1}] %), beyond the ±{:.0} % a gyro's scale factor can be off: not corrected; the gyro is at fault (its sign or axis, or the config's [gyro] rate/axis, /tf_static base_link → IMU) and is left out: the heading method uses the ground truth's headings, the gyro method is not run",
+                100.0 * iv.estimate,
+                pairs.len(),
+                100.0 * iv.lo,
+                100.0 * iv.hi,
+                100.0 * MAX_GYRO_SCALE_ERROR
+            ),
+        ));
+    }
+    let applied = iv.estimate.abs() > 3.0 * iv.sd
+        && iv.estimate.abs() > 3e-4
+        && iv.estimate.abs() <= MAX_GYRO_SCALE_ERROR;
     if applied {
         let f = 1.0 + iv.estimate;
         for mm in m.iter_mut() {
@@ -286,6 +327,83 @@ fn gyro_scale_check(
         turns_used: pairs.len(),
         applied,
     })
+}
+
+/// Which sensor the ground truth's turns contradict (see [`turn_arbitration`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Culprit {
+    None,
+    Gyro,
+    Wheels,
+}
+
+/// Ground truth against wheels against gyro over the spot turns of 20–150° with ground truth
+/// on both sides (a half turn's wrapped heading change cannot tell a sign; at least 3 turns).
+/// When at least two thirds have the ground truth's turn within 30 % of the wheels' and at most
+/// a third the gyro's, the gyro is at fault (`gyro-contradicts-ground-truth`, not the wheels);
+/// when at most a third agree with the wheels, the wheels (or their config) are: opposite turns
+/// give `wheels-swapped`, others `geometry-mismatch`, whatever the gyro says (its axis may have
+/// been found from those wheels).
+fn turn_arbitration(
+    seg: &Segmentation,
+    m: &[RunMeasure],
+    warnings: &mut Vec<Diagnosis>,
+) -> Culprit {
+    use crate::model::odometry::wrap_angle;
+    let calib = seg
+        .runs
+        .iter()
+        .zip(m)
+        .filter(|(r, _)| r.is_calibration_run());
+    let turns: Vec<(f64, f64, f64)> = calib
+        .flat_map(|(_, mm)| mm.turn_legs.iter())
+        .filter_map(|t| {
+            let wheels = t.leg.turning_rad;
+            let size = wheels.abs().to_degrees();
+            let gyro = t.leg.heading_error_rad + wheels;
+            ((20.0..=150.0).contains(&size)).then_some((wheels, gyro, t.truth_turn_rad?))
+        })
+        .collect();
+    let n = turns.len();
+    let near = |a: f64, b: f64, w: f64| wrap_angle(a - b).abs() <= 0.3 * w.abs();
+    let count = |f: &dyn Fn(&(f64, f64, f64)) -> bool| turns.iter().filter(|x| f(x)).count();
+    let wheels_ok = count(&|(w, _, t)| near(*t, *w, *w));
+    let gyro_ok = count(&|(w, g, t)| near(*t, *g, *w));
+    let opposite = count(&|(w, _, t)| near(*t, -*w, *w));
+    if n < 3 {
+        return Culprit::None;
+    }
+    let median = |f: &dyn Fn(&(f64, f64, f64)) -> f64| {
+        let mut v: Vec<f64> = turns.iter().map(f).collect();
+        v.sort_by(f64::total_cmp);
+        v[n / 2]
+    };
+    if 3 * wheels_ok <= n {
+        let (code, what) = if 3 * opposite >= 2 * n {
+            (Code::WheelsSwapped, "turned the other way: left and right wheels are swapped or one encoder's sign is inverted; fix [encoder] left/right (or negate) in the config")
+        } else {
+            (
+                Code::GeometryMismatch,
+                "disagree by more than 30 %: wheel diameter, wheelbase or encoder units look wrong",
+            )
+        };
+        warnings.push(warn(code, format!(
+            "over {n} spot turns the ground truth's turn agrees with the wheels' in only {wheels_ok} (within 30 %): the ground truth turned {:+.2} times the wheels (median), so the encoders {what}; the gyro's scale is not checked",
+            median(&|(w, _, t)| wrap_angle(*t) / w)
+        )));
+        return Culprit::Wheels;
+    }
+    if 3 * wheels_ok < 2 * n || 3 * gyro_ok > n {
+        return Culprit::None;
+    }
+    warnings.push(warn(
+        Code::GyroContradictsGroundTruth,
+        format!(
+            "over {n} spot turns the ground truth's turn agrees with the wheels' in {wheels_ok} (within 30 %) and with the gyro's in {gyro_ok}: the gyro turned {:+.2} times the wheels (median), so the gyro is at fault, not the wheels: its sign or axis, or the config's [gyro] rate/axis, /tf_static base_link → IMU. The gyro is left out: the heading method uses the ground truth's headings, the gyro method is not run",
+            median(&|(w, g, _)| g / w)
+        ),
+    ));
+    Culprit::Gyro
 }
 
 /// Gyro and ground-truth turns of the calibration runs: the spot-turn legs with ground truth

@@ -228,17 +228,22 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
     }
     // The gyro method reads the gyro and wheel tracks over all driving (not only the runs),
     // with the bias and gyro scale the measure step found.
-    e.gyro = super::gyro_method::estimate(
-        &super::gyro_method::Inputs {
-            signals: s,
-            segmentation: &m.segmentation,
-            bias: m.gyro_bias.as_ref(),
-            gyro_scale: m.gyro_scale.as_ref(),
-            scale: e.scale.as_ref(),
-        },
-        opt,
-        &mut e.warnings,
-    );
+    // Not when the measure step found the gyro at fault against the ground truth.
+    e.gyro = if m.gyro_excluded {
+        None
+    } else {
+        super::gyro_method::estimate(
+            &super::gyro_method::Inputs {
+                signals: s,
+                segmentation: &m.segmentation,
+                bias: m.gyro_bias.as_ref(),
+                gyro_scale: m.gyro_scale.as_ref(),
+                scale: e.scale.as_ref(),
+            },
+            opt,
+            &mut e.warnings,
+        )
+    };
     let v = verify(&m, &e, opt);
     let mut c = Calibration::assemble(m, e, v);
     c.gps_scale = gps_scale;

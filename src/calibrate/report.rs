@@ -441,7 +441,13 @@ fn gyro_text(s: &mut String, c: &Calibration) {
             100.0 * g.ci95[0],
             100.0 * g.ci95[1],
             g.turns_used,
-            if g.applied { "corrected" } else { "not significant, not corrected" }
+            if g.applied {
+                "corrected"
+            } else if g.scale_error.abs() > super::measurements::MAX_GYRO_SCALE_ERROR {
+                "beyond ±5 %: not corrected, the gyro is at fault"
+            } else {
+                "not significant, not corrected"
+            }
         );
     }
 }
