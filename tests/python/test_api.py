@@ -22,6 +22,7 @@ def renamed(doc, path: str, name: str):
 def test_demo_calibration_is_the_cli_document(demo):
     got = odocal.calibrate(str(demo))
     assert got == cli_json("calibrate", demo)
+    assert got["parameters"]["method"] == "heading"
     # And the document is right, not only the same: the demo's intervals hold its truth.
     truth = json.loads(demo.with_name("session.truth.json").read_text())["factors_relative_to_belief"]
     heading = got["methods"]["heading"]
@@ -47,6 +48,16 @@ def test_gyro_method_on_ordinary_driving_is_the_cli_document(tmp_path):
     assert got == cli_json("calibrate", rec, "--method", "gyro")
     assert got["methods"]["gyro"]["e_d"] > 0.9
     assert got["parameters"]["method"] == "gyro"
+    assert got["parameters"]["selection"] == "forced"
+    # By default the rule picks the gyro method here (no ground truth): the same numbers.
+    auto = odocal.calibrate(rec)
+    assert auto == cli_json("calibrate", rec) == odocal.calibrate(rec, method="auto")
+    assert auto["parameters"]["selection"] == "automatic"
+    assert auto["parameter_choice"]["method"] == "gyro"
+    same = ("selection", "why")
+    assert {k: v for k, v in auto["parameters"].items() if k not in same} == {
+        k: v for k, v in got["parameters"].items() if k not in same
+    }
 
 
 def test_simulated_sessions_calibrate_as_on_the_command_line(tmp_path):

@@ -163,8 +163,8 @@ fn calibrate(
     let a = options;
     let doc = py.detach(|| -> api::Result<serde_json::Value> {
         let method = match a.method.as_deref() {
-            None => odocal::calibrate::pipeline::Method::Heading,
-            Some(m) => m.parse().map_err(api::Error::bad_input)?,
+            None | Some("auto") => None,
+            Some(m) => Some(m.parse().map_err(api::Error::bad_input)?),
         };
         let o = api::CalibrateOptions {
             config: self::config(a.config_path, a.config_json)?,
