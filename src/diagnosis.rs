@@ -79,6 +79,9 @@ codes! {
     StampsOutOfOrder = "stamps-out-of-order", Info;
     /// Pooled recordings differ in which roles they have (one has a gyro, another not).
     RoleMissingInRecording = "role-missing-in-recording", Warning;
+    /// Files read as one recording overlap in time and both carry the wheel encoders: two
+    /// sessions or two robots, not one recording split across files.
+    OverlappingSessions = "overlapping-sessions", Warning;
     /// The ground truth comes from another file (another machine) and its clock offset
     /// against the robot's could not be estimated from the motion; used as recorded.
     ClockOffsetUnestimated = "clock-offset-unestimated", Warning;
@@ -88,6 +91,12 @@ codes! {
     /// Samples of a role topic had NaN or infinite values and were dropped (a track that is
     /// mostly non-finite is an error instead).
     NonFiniteSamples = "non-finite-samples", Warning;
+    /// The wheel encoders carry no header stamp and are stamped by the recorder's log time
+    /// while other role topics use header stamps.
+    EncoderLogTime = "encoder-log-time", Info;
+    /// An encoder's stamps have gaps beyond a few nominal periods that are bridged: speeds
+    /// integrated across them, or one wheel's rotation interpolated across them.
+    EncoderGaps = "encoder-gaps", Warning;
     // --- sensor frames
     /// No mounting of the IMU was declared (`/tf_static`, config); its yaw axis and sign were
     /// found from the data.
@@ -130,6 +139,19 @@ codes! {
     TruthMissingAtStop = "truth-missing-at-stop", Warning;
     /// Encoders and gyro turned in opposite directions: wheels swapped or a sign inverted.
     WheelsSwapped = "wheels-swapped", Error;
+    /// One wheel's encoder (or both) counts backwards against the ground truth's or the
+    /// gyro's heading; the message names the side and the config lines that fix it.
+    EncoderReversed = "encoder-reversed", Error;
+    /// The gyro's scale-factor error against the ground truth's turns is beyond ±5 %, more than
+    /// any gyro is off: not corrected, the gyro is at fault (sign, axis or config) and is left
+    /// out of the heading method.
+    GyroScaleImplausible = "gyro-scale-implausible", Error;
+    /// The ground truth's spot turns agree with the wheels' and the gyro's do not: the gyro is
+    /// at fault (sign, axis or config) and is left out of the heading method.
+    GyroContradictsGroundTruth = "gyro-contradicts-ground-truth", Error;
+    /// A configured scalar `[gyro] rate` (used as it stands) contradicts the IMU's mounting
+    /// declared in `/tf_static` (or the config's `[gyro]` mounting).
+    GyroRateContradictsTf = "gyro-rate-contradicts-tf", Error;
     /// Encoders and gyro disagree on a run's turn by more than 30 %: geometry or units wrong.
     GeometryMismatch = "geometry-mismatch", Error;
     // --- non-systematic constants

@@ -149,7 +149,16 @@ fn a_wheels_and_imu_recording_gives_a_gyro_calibration_through_the_cli() {
         (e_b - 1.02).abs() < 2e-3 && (e_d - 0.995).abs() < 1e-3,
         "{g}"
     );
-    assert!(ci("e_b_ci95")[0] < e_b && e_b < ci("e_b_ci95")[1]);
+    // The intervals hold the truth (a fixed seed: this is one draw, checked, not a coverage
+    // claim: the coverage studies measure that) and are not vacuously wide: this 10-min drive's
+    // are 1.2e-3 (E_b) and 1.3e-3 (E_d) wide, twice that fails.
+    let (b_ci, d_ci) = (ci("e_b_ci95"), ci("e_d_ci95"));
+    assert!(b_ci[0] < 1.02 && 1.02 < b_ci[1], "E_b {b_ci:?}");
+    assert!(d_ci[0] < 0.995 && 0.995 < d_ci[1], "E_d {d_ci:?}");
+    assert!(
+        b_ci[1] - b_ci[0] < 2.5e-3 && d_ci[1] - d_ci[0] < 2.5e-3,
+        "{b_ci:?} {d_ci:?}"
+    );
     assert_eq!(g["e_s_assumed"].as_f64(), Some(1.0));
     assert!(g["intervals_used"].as_u64().unwrap() >= 30);
     let codes: Vec<&str> = v["warnings"]
@@ -610,4 +619,80 @@ fn a_clock_offset_between_imu_and_encoders_costs_little() {
         g1.e_d,
         g0.e_d
     );
+}
+
+/// The effective-wheelbase curve finds no slope on a robot that does not slip: over 400
+/// simulated no-slip drives (1-s intervals of random speeds and turn rates; gyro noise
+/// 0.005–0.03 rad/s/√Hz, rates to 0.3–2 rad/s drawn per drive), the slope's 95 % interval
+/// holds 0 at the nominal rate (two-sided binomial range). The curve bins by the wheels'
+/// yaw rate; binning by the gyro's own rate, the response, put the intervals whose noise ran
+/// high into the fast bins.
+#[test]
+fn the_turn_rate_curve_finds_no_slope_on_a_robot_that_does_not_slip() {
+    use odocal::estimate::gyro::{by_turn_rate, fit, wheel_turn_rate, GyroInterval, ResidualModel};
+    use rand::{Rng, SeedableRng};
+    use rand_distr::{Distribution, Normal};
+    let belief = odocal::model::WheelParams {
+        r_right: 0.075,
+        r_left: 0.075,
+        wheelbase: 0.385,
+    };
+    let n = 400u64;
+    let (mut holds_zero, mut bins, mut bins_cover) = (0, 0, 0);
+    for seed in 0..n {
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0x51ee_0000 + seed);
+        let density = rng.random_range(0.005..0.03);
+        let max_rate = rng.random_range(0.3..2.0);
+        let noise = Normal::new(0.0, density).unwrap();
+        let data: Vec<GyroInterval> = (0..300)
+            .map(|_| {
+                let (v, w): (f64, f64) = (
+                    rng.random_range(0.0..0.5),
+                    rng.random_range(-max_rate..max_rate),
+                );
+                let half = w * belief.wheelbase / 2.0;
+                GyroInterval {
+                    right_rad: (v + half) / belief.r_right,
+                    left_rad: (v - half) / belief.r_left,
+                    gyro_rad: w + noise.sample(&mut rng),
+                    duration_s: 1.0,
+                }
+            })
+            .collect();
+        let model = ResidualModel {
+            gyro_density: density,
+            bias_se: 0.0,
+            tick_rad: 0.0,
+            scale_sd: 0.0,
+        };
+        let f = fit(&data, &belief, &model, &Default::default()).expect("a no-slip drive fits");
+        // Six equal-count bins by the wheels' rate over the intervals turning faster than
+        // 0.05 rad/s, as the gyro method makes them.
+        let mut rates: Vec<f64> = data
+            .iter()
+            .map(|i| wheel_turn_rate(i, &f))
+            .filter(|r| *r >= 0.05)
+            .collect();
+        rates.sort_by(f64::total_cmp);
+        let mut edges = vec![0.05];
+        edges.extend((1..6).map(|k| rates[k * rates.len() / 6]));
+        edges.push(f64::INFINITY);
+        let curve = by_turn_rate(&data, &f, &belief, &model, &edges, 10, 0.95).expect("six bins");
+        let s = curve.slope_m_per_radps;
+        if s.lo <= 0.0 && 0.0 <= s.hi {
+            holds_zero += 1;
+        }
+        bins += curve.bins.len() as u64;
+        bins_cover += curve
+            .bins
+            .iter()
+            .filter(|b| {
+                b.wheelbase_m.lo <= belief.wheelbase && belief.wheelbase <= b.wheelbase_m.hi
+            })
+            .count() as u64;
+    }
+    assert_coverage("turn-rate slope of a no-slip robot", holds_zero, n, 0.95);
+    // Each bin's wheelbase holds the true one (bins of one drive share the fit's E_d: the
+    // count is not quite binomial, and the check is at that count's range).
+    assert_coverage("effective wheelbase per bin", bins_cover, bins, 0.95);
 }

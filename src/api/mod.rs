@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 use crate::calibrate::config::Config;
 use crate::calibrate::pipeline::{Calibration, Method};
-use crate::calibrate::report::{controller_params, json_report};
+use crate::calibrate::report::{json_report, parameters};
 use crate::calibrate::session::{self, Loaded};
 use crate::diagnosis::Code;
 pub use crate::error::{Error, ErrorKind, Result};
@@ -24,6 +24,7 @@ use crate::ingest::WindowSpec;
 
 pub mod design;
 pub mod inspect;
+pub mod simulate;
 
 /// A recording given to an entry point.
 #[derive(Clone, Copy, Debug)]
@@ -149,8 +150,9 @@ pub fn config_from_json(v: &serde_json::Value) -> Result<Config> {
 #[derive(Clone, Debug)]
 pub struct CalibrateOptions {
     pub config: Config,
-    /// Which estimate the ros2_control parameters in the document come from.
-    pub method: Method,
+    /// Which estimate the ros2_control parameters in the document come from: None for the
+    /// automatic choice ([`crate::calibrate::choice`]), else that method's.
+    pub method: Option<Method>,
     /// One analysis per recording instead of pooling.
     pub each: bool,
     /// Seed of the bootstrap intervals.
@@ -166,7 +168,7 @@ impl Default for CalibrateOptions {
     fn default() -> Self {
         CalibrateOptions {
             config: Config::default(),
-            method: Method::Heading,
+            method: None,
             each: false,
             seed: 1,
             window: WindowSpec::default(),
@@ -208,23 +210,24 @@ impl Calibrated {
         let a = &self.analyses[i];
         let g = self.options.config.robot.geometry();
         let opts = session::options(&self.options.config);
-        let params = controller_params(&a.calibration, self.options.method, &g);
         let (notes, warnings): (&[String], &[crate::diagnosis::Diagnosis]) = match &a.loaded {
             Some(l) => (&l.notes, &l.warnings),
             None => (&[], &[]),
         };
+        let params = parameters(&a.calibration, warnings, self.options.method, &g);
         let mut v = json_report(
             &a.calibration,
             &a.names,
             notes,
             warnings,
-            params.as_ref(),
+            Some(&params),
             &opts.belief,
         );
         if let Some(l) = &a.loaded {
             v["clock_offsets"] = serde_json::to_value(&l.clock_offsets).map_err(internal)?;
             v["frames"] = l.frames_json();
             v["grouping"] = serde_json::to_value(&l.grouping).map_err(internal)?;
+            v["data_loss"] = l.data_loss.into();
         }
         Ok(v)
     }

@@ -212,20 +212,26 @@ fn declared_mounting(
 /// Declared and data mountings further apart than this disagree, degrees.
 const MOUNT_MISMATCH_DEG: f64 = 5.0;
 
-/// The gyro's yaw rate from the IMU's three rates `w` (IMU frame, at `t_ns`, time order):
-/// the mounting from the config, tf or the data (see the module doc), the track, what was
-/// used, diagnoses and a note. `None` for the track when no mounting can be trusted.
-#[allow(clippy::too_many_arguments)]
+/// The IMU's samples as read: its topic, its frame (the messages' `header.frame_id`), and the
+/// three rates `w` (IMU frame) at `t_ns` (time order).
+pub struct ImuSamples<'a> {
+    pub topic: &'a str,
+    pub frame: Option<&'a str>,
+    pub t_ns: Vec<i64>,
+    pub w: &'a [[f64; 3]],
+}
+
+/// The gyro's yaw rate from the IMU's three rates: the mounting from the config, tf or the
+/// data (see the module doc), the track, what was used, diagnoses and a note. `None` for the
+/// track when no mounting can be trusted.
 pub fn gyro_track(
     cfg: &Config,
     tree: &FrameTree,
-    topic: &str,
-    imu_frame: Option<&str>,
-    t_ns: Vec<i64>,
-    w: &[[f64; 3]],
+    imu: ImuSamples<'_>,
     wheels: &WheelTrack,
     belief: &WheelParams,
 ) -> (Option<GyroTrack>, GyroFrame, Vec<Diagnosis>, String) {
+    let (topic, imu_frame, t_ns, w) = (imu.topic, imu.frame, imu.t_ns, imu.w);
     let base = base_frame(cfg, tree);
     let data = detect(&t_ns, w, &wheels.t_ns, &wheel_heading(wheels, belief));
     let declared = declared_mounting(cfg, tree, &base, imu_frame);
@@ -389,6 +395,39 @@ fn mounting_note(
     )
 }
 
+/// A configured scalar yaw-rate field (`[gyro] rate = "angular_velocity.A"`, used as it
+/// stands: +A is taken as the yaw axis) checked against the IMU's mounting declared in tf (or
+/// `[gyro] axis`/`rotation_rpy_deg`): a `gyro-rate-contradicts-tf` error naming both when the
+/// declared yaw axis is more than 5° from +A (an upside-down IMU read through its z rate turns
+/// the other way). None when they agree, nothing is declared or the field is no axis.
+pub fn scalar_rate_check(
+    cfg: &Config,
+    tree: &FrameTree,
+    topic: &str,
+    rate_field: &str,
+    imu_frame: Option<&str>,
+) -> Option<Diagnosis> {
+    let a = ["x", "y", "z"]
+        .into_iter()
+        .find(|a| rate_field == format!("angular_velocity.{a}"))?;
+    let taken = crate::frames::gyro::SignedAxis::parse(&format!("+{a}")).ok()?;
+    let taken = Mounting::from_axis(taken);
+    let base = base_frame(cfg, tree);
+    let (m, _, how) = declared_mounting(cfg, tree, &base, imu_frame)?;
+    let apart = m.up_in_imu().angle(&taken.up_in_imu()).to_degrees();
+    (apart > MOUNT_MISMATCH_DEG).then(|| {
+        warn(
+            Code::GyroRateContradictsTf,
+            format!(
+                "{topic}: [gyro] rate = \"{rate_field}\" is used as it stands (yaw axis +{a} of the IMU), but {how} declares the IMU's yaw axis {} (rpy {:?}°), {apart:.0}° apart; the gyro's turns are wrong by that mounting. Remove [gyro] rate to read the three rates through the declared mounting (or replace it by [gyro] axis = \"{}\"), or fix /tf_static",
+                m.axis(),
+                m.rpy_deg(),
+                m.axis()
+            ),
+        )
+    })
+}
+
 /// The gyro frame of a configured scalar yaw-rate field (`[gyro] rate`): used as it stands.
 pub fn scalar_gyro_frame(rate_field: &str, imu_frame: Option<&str>) -> GyroFrame {
     let axis = ["x", "y", "z"]
@@ -479,11 +518,12 @@ fn sensor_frame_name(
 }
 
 /// A declared lever arm differs from the spot turns' estimate when it lies outside the
-/// estimate's 95 % ellipse (χ²₂) and by more than this, m.
+/// estimate's 95 % region and by more than this, m.
 const LEVER_MISMATCH_M: f64 = 0.005;
-/// χ²₂ quantiles: 95 % for a disagreement, 99.9 % for an estimate clearly off zero.
-const CHI2_2_95: f64 = 5.991;
-const CHI2_2_999: f64 = 13.816;
+/// Region levels (`frames::lever::region_bound`: Hotelling's T² over the turns): 95 % for a
+/// disagreement, 99.9 % for an estimate clearly off zero.
+const MISMATCH_LEVEL: f64 = 0.95;
+const NONZERO_LEVEL: f64 = 0.999;
 /// An undeclared lever arm smaller than this is not corrected (the spot-turn estimate
 /// carries the turn centre's offset from E_d, about a millimetre), m.
 const MIN_LEVER_M: f64 = 0.002;
@@ -616,7 +656,7 @@ fn declared_or_estimate(
     diags: &mut Vec<Diagnosis>,
 ) -> UsedLever {
     let apart = ((l[0] - e.lever_arm_m[0]).powi(2) + (l[1] - e.lever_arm_m[1]).powi(2)).sqrt();
-    if !(e.distance_to(l) > CHI2_2_95 && apart > LEVER_MISMATCH_M) {
+    if !(e.outside_region(l, MISMATCH_LEVEL) && apart > LEVER_MISMATCH_M) {
         return (l, src, how.clone());
     }
     let use_data = s.prefer == Prefer::Data;
@@ -656,7 +696,7 @@ fn undeclared_estimate(
     diags: &mut Vec<Diagnosis>,
 ) -> UsedLever {
     let size = e.lever_arm_m[0].hypot(e.lever_arm_m[1]);
-    if !(e.distance_from_zero > CHI2_2_999 && size > MIN_LEVER_M) {
+    if !(e.outside_region([0.0; 2], NONZERO_LEVEL) && size > MIN_LEVER_M) {
         return (
             [0.0; 2],
             FrameSource::None,

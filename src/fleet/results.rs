@@ -223,6 +223,7 @@ table! {
     error: Str => "why the row failed or has no estimate (empty when ok)",
     diagnoses: Str => "the diagnosis codes of the analysis (docs/diagnoses.md), sorted, separated by ';'",
     data_loss: Bool => "whether the reader lost data (damaged or truncated file)",
+    parameters_method: Str => "the method calibrate's parameters come from by the automatic rule (README: which method writes the parameters): heading, umbmark, trajectory or gyro; empty when none is usable",
     heading_e_b: Float => "E_b by the heading method",
     heading_e_b_lo: Float => "its 95 % interval, lower end",
     heading_e_b_hi: Float => "its 95 % interval, upper end",
@@ -249,10 +250,10 @@ table! {
     e_s_hi: Float => "its 95 % interval, upper end",
     k_r: Float => "non-systematic constant of the right wheel, m",
     k_r_lo: Float => "its 95 % interval, lower end",
-    k_r_hi: Float => "its 95 % interval, upper end",
+    k_r_hi: Float => "its 95 % interval, upper end (empty when the data do not bound it)",
     k_l: Float => "non-systematic constant of the left wheel, m",
     k_l_lo: Float => "its 95 % interval, lower end",
-    k_l_hi: Float => "its 95 % interval, upper end",
+    k_l_hi: Float => "its 95 % interval, upper end (empty when the data do not bound it)",
     gyro_scale_error: Float => "the gyro's scale-factor error s (it reports (1 + s) x the true rate)",
     gyro_scale_error_lo: Float => "its 95 % interval, lower end",
     gyro_scale_error_hi: Float => "its 95 % interval, upper end",
@@ -546,10 +547,15 @@ fn fill(row: &mut Row, c: &Calibration, l: &Loaded) {
         .map(|w| w.code.as_str())
         .collect();
     fill_estimates(row, c);
+    let choice = crate::calibrate::choice::choose(c, &l.warnings, None);
+    row.parameters_method = choice
+        .method
+        .map_or(String::new(), |m| m.name().to_string());
     let nothing = c.heading.is_none()
         && c.umbmark.is_none()
         && c.nonsystematic.is_none()
-        && c.trajectory.is_none();
+        && c.trajectory.is_none()
+        && c.gyro.is_none();
     if nothing {
         row.status = STATUS_NOTHING.into();
         codes.push(Code::NothingEstimated.as_str());
@@ -604,8 +610,10 @@ fn fill_estimates(row: &mut Row, c: &Calibration) {
         [row.e_s, row.e_s_lo, row.e_s_hi] = [s.e_s, s.e_s_ci95[0], s.e_s_ci95[1]].map(Some);
     }
     if let Some(n) = &c.nonsystematic {
-        [row.k_r, row.k_r_lo, row.k_r_hi] = [n.k_r, n.k_r_ci95[0], n.k_r_ci95[1]].map(Some);
-        [row.k_l, row.k_l_lo, row.k_l_hi] = [n.k_l, n.k_l_ci95[0], n.k_l_ci95[1]].map(Some);
+        // An unbounded upper end (the data do not bound k) is an empty cell.
+        let finite = |v: f64| v.is_finite().then_some(v);
+        [row.k_r, row.k_r_lo, row.k_r_hi] = [n.k_r, n.k_r_ci95[0], n.k_r_ci95[1]].map(finite);
+        [row.k_l, row.k_l_lo, row.k_l_hi] = [n.k_l, n.k_l_ci95[0], n.k_l_ci95[1]].map(finite);
     }
     if let Some(g) = &c.gyro_scale {
         [
@@ -828,8 +836,10 @@ pub fn read(path: &Path) -> anyhow::Result<Vec<Row>> {
     }
     match Format::of(path).map_err(anyhow::Error::msg)? {
         Format::Csv => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+            // The io::Error stays in the chain: a missing or unreadable table is an I/O error.
+            let text = std::fs::read_to_string(path).map_err(|e| {
+                anyhow::Error::new(e).context(format!("cannot read {}", path.display()))
+            })?;
             from_csv(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
         }
         Format::Parquet => super::parquet::read(path),
