@@ -57,6 +57,9 @@ pub struct GpsDetail {
     pub fixes_used: usize,
     pub dropped_no_fix: usize,
     pub dropped_non_finite: usize,
+    /// Fixes outside the wheels' time span, and second fixes with a stamp already used.
+    pub dropped_outside_wheels: usize,
+    pub dropped_duplicate_stamps: usize,
     pub rejected_outliers: usize,
     /// GPS time span and wheel travel over it.
     pub span_s: f64,
@@ -279,6 +282,30 @@ fn fit_or_warn(
     }
 }
 
+/// Fixes the fit left out before it started (outside the wheels' time span, a stamp used
+/// twice), said once (`gps-fixes-dropped`, info).
+fn dropped_warning(d: &gps::FixesDropped, what: &str, warnings: &mut Vec<Diagnosis>) {
+    let mut parts = Vec::new();
+    if d.outside_wheels > 0 {
+        parts.push(format!(
+            "{} outside the wheels' time span (no dead reckoning there)",
+            d.outside_wheels
+        ));
+    }
+    if d.duplicate_stamps > 0 {
+        parts.push(format!(
+            "{} with a stamp another fix already has (the first kept)",
+            d.duplicate_stamps
+        ));
+    }
+    if !parts.is_empty() {
+        warnings.push(warn(
+            Code::GpsFixesDropped,
+            format!("{what}: fixes left out: {}", parts.join("; ")),
+        ));
+    }
+}
+
 /// What the fit used and found, for `scale.gps`.
 fn gps_detail(
     g: &GpsTrack,
@@ -294,6 +321,8 @@ fn gps_detail(
         fixes_used: fit.fixes_used,
         dropped_no_fix: g.no_fix,
         dropped_non_finite: g.non_finite,
+        dropped_outside_wheels: fit.dropped.outside_wheels,
+        dropped_duplicate_stamps: fit.dropped.duplicate_stamps,
         rejected_outliers: fit.fixes_rejected,
         span_s: fit.span_s,
         travel_m: fit.travel_m,
@@ -343,6 +372,7 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         ..gps::Options::default()
     };
     let fit = fit_or_warn(&dr, &fixes, &o, &what, warnings)?;
+    dropped_warning(&fit.dropped, &what, warnings);
     let e = fit.e_s;
     if !(e.estimate > PLAUSIBLE_E_S.0 && e.estimate < PLAUSIBLE_E_S.1 && e.sd.is_finite()) {
         warnings.push(warn(

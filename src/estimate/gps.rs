@@ -149,6 +149,8 @@ pub struct GpsFit {
     pub fixes_used: usize,
     /// Fixes left out as gross outliers (beyond 8 robust sd of the first fit).
     pub fixes_rejected: usize,
+    /// Fixes left out before the fit (non-finite, outside the wheels' span, duplicate stamps).
+    pub dropped: FixesDropped,
     /// Wheel travel over the GPS span, m.
     pub travel_m: f64,
     pub span_s: f64,
@@ -724,22 +726,41 @@ fn check_inputs(dr: &DeadReckoning, o: &Options) -> Result<(), GpsError> {
     Ok(())
 }
 
-/// The fixes inside the track, finite, in time order (one per time); too few refused.
-fn usable_fixes(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<Vec<Fix>, GpsError> {
+/// Fixes the fit leaves out before it starts, counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct FixesDropped {
+    /// Non-finite time or position.
+    pub non_finite: usize,
+    /// Outside the wheels' time span (no dead reckoning to compare with).
+    pub outside_wheels: usize,
+    /// A second fix with the same stamp as one kept (the first in time order is kept).
+    pub duplicate_stamps: usize,
+}
+
+/// The fixes inside the track, finite, in time order (one per time), and what was left out;
+/// too few refused.
+fn usable_fixes(
+    dr: &DeadReckoning,
+    fixes: &[Fix],
+    o: &Options,
+) -> Result<(Vec<Fix>, FixesDropped), GpsError> {
     let (t_a, t_b) = (dr.t_s[0], dr.t_s[dr.t_s.len() - 1]);
+    let finite = |f: &&Fix| f.t_s.is_finite() && f.east_m.is_finite() && f.north_m.is_finite();
+    let n_finite = fixes.iter().filter(finite).count();
     let mut fx: Vec<Fix> = fixes
         .iter()
-        .filter(|f| {
-            f.t_s.is_finite()
-                && f.east_m.is_finite()
-                && f.north_m.is_finite()
-                && f.t_s >= t_a
-                && f.t_s <= t_b
-        })
+        .filter(finite)
+        .filter(|f| f.t_s >= t_a && f.t_s <= t_b)
         .copied()
         .collect();
+    let inside = fx.len();
     fx.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
     fx.dedup_by(|a, b| a.t_s == b.t_s);
+    let dropped = FixesDropped {
+        non_finite: fixes.len() - n_finite,
+        outside_wheels: n_finite - inside,
+        duplicate_stamps: inside - fx.len(),
+    };
     if fx.len() < o.min_fixes {
         return Err(GpsError::TooShort(format!(
             "{} GPS fixes within the wheel data, at least {} needed",
@@ -747,7 +768,7 @@ fn usable_fixes(dr: &DeadReckoning, fixes: &[Fix], o: &Options) -> Result<Vec<Fi
             o.min_fixes
         )));
     }
-    Ok(fx)
+    Ok((fx, dropped))
 }
 
 /// The fixes' time span, s, and the wheel travel over it, m; too short or too little
@@ -1106,7 +1127,7 @@ fn fit_with(
     solver: Solver,
 ) -> Result<GpsFit, GpsError> {
     check_inputs(dr, o)?;
-    let fx = usable_fixes(dr, fixes, o)?;
+    let (fx, dropped) = usable_fixes(dr, fixes, o)?;
     let (span, travel) = span_and_travel(dr, &fx, o)?;
     let v = relative_variances(&fx);
     let kn = Knots {
@@ -1153,6 +1174,7 @@ fn fit_with(
         knots_rad: s.beta[4..].to_vec(),
         fixes_used: pr.fixes.len(),
         fixes_rejected: rejected,
+        dropped,
         travel_m: travel,
         span_s: span,
         residual_rms_m: rms,
@@ -1226,6 +1248,43 @@ mod tests {
             }
         }
         (dr, fixes)
+    }
+
+    #[test]
+    fn fixes_left_out_before_the_fit_are_counted() {
+        // 600 s of wheels; 3 fixes before them, 2 after, 4 repeated stamps, 1 NaN: the fit
+        // counts each and gives the same E_s as without them.
+        let (dr, clean) = synth(5, 600.0, 1.0, 0.3, (1e-4, 10.0), [0.0, 0.0]);
+        let mut fx = clean.clone();
+        let f0 = clean[0];
+        for dt in [-3.0, -2.0, -1.0] {
+            fx.push(Fix { t_s: dt, ..f0 });
+        }
+        for dt in [700.0, 701.0] {
+            fx.push(Fix { t_s: dt, ..f0 });
+        }
+        for k in [10, 20, 30, 40] {
+            fx.push(Fix {
+                east_m: clean[k].east_m + 50.0,
+                ..clean[k]
+            });
+        }
+        fx.push(Fix {
+            east_m: f64::NAN,
+            ..clean[50]
+        });
+        let o = Options::default();
+        let (a, b) = (fit(&dr, &clean, &o).unwrap(), fit(&dr, &fx, &o).unwrap());
+        assert_eq!(
+            b.dropped,
+            FixesDropped {
+                non_finite: 1,
+                outside_wheels: 5,
+                duplicate_stamps: 4
+            }
+        );
+        assert_eq!(a.dropped, FixesDropped::default());
+        assert_eq!(a.e_s, b.e_s);
     }
 
     #[test]

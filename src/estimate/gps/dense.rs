@@ -403,7 +403,7 @@ mod equality_tests {
 
     /// The problem of a session as `fit_with` builds it, and its start parameters.
     fn problem<'a>(dr: &'a DeadReckoning, fixes: &[Fix], o: &Options) -> (Problem<'a>, Vec<f64>) {
-        let fx = usable_fixes(dr, fixes, o).unwrap();
+        let (fx, _) = usable_fixes(dr, fixes, o).unwrap();
         let (span, _) = span_and_travel(dr, &fx, o).unwrap();
         let v = relative_variances(&fx);
         let kn = Knots {
