@@ -23,6 +23,7 @@ use crate::ingest;
 use crate::ingest::WindowSpec;
 
 pub mod design;
+mod html;
 pub mod inspect;
 
 /// A recording given to an entry point.

@@ -32,6 +32,9 @@ pub struct Args {
     /// Controller name in the parameter file.
     #[arg(long, default_value = "diff_drive_controller")]
     pub controller: String,
+    /// Write the calibration as one self-contained HTML page (no network; docs/report.md).
+    #[arg(long, value_name = "FILE.html")]
+    pub report: Option<PathBuf>,
     /// Overwrite existing output files.
     #[arg(long)]
     pub force: bool,
@@ -149,6 +152,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
         }
     }
     let doc = out.json()?;
+    super::html_report::write(a, &out)?;
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&doc)?);
     }
@@ -163,7 +167,7 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
 }
 
 /// `out.yaml` + `rec.bag` → `out.rec.yaml` (one file per recording with --each).
-fn suffixed(path: &std::path::Path, rec: &str) -> PathBuf {
+pub(super) fn suffixed(path: &std::path::Path, rec: &str) -> PathBuf {
     let stem = std::path::Path::new(rec)
         .file_stem()
         .and_then(|s| s.to_str())

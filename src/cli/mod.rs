@@ -27,6 +27,7 @@ pub mod export;
 pub mod fleet_sim;
 pub mod free_drive;
 pub mod history;
+pub mod html_report;
 pub mod input;
 pub mod inspect;
 pub mod replay;

@@ -1,6 +1,7 @@
 //! Outputs of an analysis: a format-neutral [`Scene`] (trajectories, runs, legs, series,
 //! warnings) that the calibrate/replay pipeline fills, and sinks that write it: Rerun
-//! (`rerun_log`, feature `viz`), trajectory files (TUM, CSV, Parquet, JSON) and SVG plots.
+//! (`rerun_log`, feature `viz`), trajectory files (TUM, CSV, Parquet, JSON), SVG plots and the
+//! self-contained HTML report (`html`, from the JSON document and the plots' SVG).
 //! Every file is written atomically and never overwrites without `force`.
 
 use crate::model::Pose2;
@@ -8,6 +9,7 @@ use serde::Serialize;
 
 pub mod atomic;
 pub mod history_plot;
+pub mod html;
 pub mod plots;
 #[cfg(feature = "viz")]
 pub mod rerun_log;

@@ -22,7 +22,8 @@
 //!   time, x, y (mm) and θ (deg) in three panels; intervals rejected by the outlier test are
 //!   red crosses, the ones used blue dots.
 //!
-//! [`write_plots`] writes the figures that the scene has data for and returns their paths.
+//! [`figures`] draws the figures that the scene has data for as SVG text (what the HTML report
+//! inlines); [`write_plots`] writes them and returns their paths.
 
 use super::atomic::write_atomic;
 use super::{RunMarker, Scene, Trajectory};
@@ -47,37 +48,62 @@ const Y_LABEL_AREA: u32 = 70;
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 
+/// One figure as SVG text, with the file name `write_plots` gives it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Figure {
+    /// `segmentation.svg`, `run_03_square_cw.svg`, … (see the module documentation).
+    pub name: String,
+    pub svg: String,
+}
+
+/// A figure maker: the scene → the SVG, or None without the data for it.
+type Maker = fn(&Scene) -> Result<Option<String>>;
+
+/// The whole-recording figures, in the order they are written.
+const FIGURES: [(&str, Maker); 6] = [
+    ("segmentation.svg", segmentation_figure),
+    ("final_errors.svg", final_errors_figure),
+    ("back_and_forth_spread.svg", spread_figure),
+    ("trajectory_method.svg", trajectory_method_figure),
+    ("trajectory_residuals.svg", residuals_figure),
+    ("effective_wheelbase.svg", slip_figure),
+];
+
+/// The figures the scene has data for whose file name `wanted` accepts (asked before a
+/// figure is drawn, so the unwanted cost nothing): the per-run maps first, then the
+/// whole-recording figures. No I/O: what `write_plots` writes and the HTML report inlines.
+pub fn figures(scene: &Scene, wanted: impl Fn(&str) -> bool) -> Result<Vec<Figure>> {
+    let mut out = Vec::new();
+    for run in &scene.runs {
+        let name = format!("run_{:02}_{}.svg", run.id, file_safe(&run.kind));
+        if wanted(&name) {
+            if let Some(svg) = run_figure(scene, run)? {
+                out.push(Figure { name, svg });
+            }
+        }
+    }
+    for (name, make) in FIGURES {
+        if wanted(name) {
+            if let Some(svg) = make(scene)? {
+                out.push(Figure {
+                    name: name.to_string(),
+                    svg,
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// Writes every figure the scene has data for into `dir` (created if missing) and returns the
 /// paths written. Existing files are replaced only with `force`.
 pub fn write_plots(scene: &Scene, dir: &Path, force: bool) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir)
         .with_context(|| format!("cannot create plot directory {}", dir.display()))?;
-    let mut written = Vec::new();
-    for run in &scene.runs {
-        if let Some(svg) = run_figure(scene, run)? {
-            let name = format!("run_{:02}_{}.svg", run.id, file_safe(&run.kind));
-            written.push(save(dir, &name, &svg, force)?);
-        }
-    }
-    if let Some(svg) = segmentation_figure(scene)? {
-        written.push(save(dir, "segmentation.svg", &svg, force)?);
-    }
-    if let Some(svg) = final_errors_figure(scene)? {
-        written.push(save(dir, "final_errors.svg", &svg, force)?);
-    }
-    if let Some(svg) = spread_figure(scene)? {
-        written.push(save(dir, "back_and_forth_spread.svg", &svg, force)?);
-    }
-    if let Some(svg) = trajectory_method_figure(scene)? {
-        written.push(save(dir, "trajectory_method.svg", &svg, force)?);
-    }
-    if let Some(svg) = residuals_figure(scene)? {
-        written.push(save(dir, "trajectory_residuals.svg", &svg, force)?);
-    }
-    if let Some(svg) = slip_figure(scene)? {
-        written.push(save(dir, "effective_wheelbase.svg", &svg, force)?);
-    }
-    Ok(written)
+    figures(scene, |_| true)?
+        .iter()
+        .map(|f| save(dir, &f.name, &f.svg, force))
+        .collect()
 }
 
 fn save(dir: &Path, name: &str, svg: &str, force: bool) -> Result<PathBuf> {
