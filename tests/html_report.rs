@@ -1,0 +1,203 @@
+//! `calibrate --report FILE.html` on the demo: every number on the page equals the JSON
+//! document's at the path it is tagged with (`data-json`, `data-scale`), the YAML block's
+//! values equal the document's `parameters`, nothing would be loaded from the network, and
+//! the page is under 1 MB. The page in a real browser: tests/python/test_html_report.py.
+
+mod common;
+
+use common::{odocal, tempdir};
+use serde_json::Value;
+
+const DEMO: &str = "fixtures/demo/session.mcap";
+
+/// The demo's JSON document and its page, from two runs of the command.
+fn demo() -> (Value, String) {
+    let dir = tempdir();
+    let page = dir.path().join("demo.html");
+    let out = odocal()
+        .args(["calibrate", DEMO, "--json", "--quiet", "--report"])
+        .arg(&page)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: Value = serde_json::from_slice(&out.stdout).unwrap();
+    (doc, std::fs::read_to_string(&page).unwrap())
+}
+
+fn at<'a>(doc: &'a Value, path: &str) -> Option<&'a Value> {
+    path.split('.').try_fold(doc, |v, k| match v {
+        Value::Object(o) => o.get(k),
+        Value::Array(a) => k.parse::<usize>().ok().and_then(|i| a.get(i)),
+        _ => None,
+    })
+}
+
+/// Half a unit of the last digit shown: the most a correctly rounded number can differ by.
+fn rounding(shown: &str) -> f64 {
+    let (mantissa, exp) = match shown.split_once(['e', 'E']) {
+        Some((m, e)) => (m, e.parse::<i32>().unwrap()),
+        None => (shown, 0),
+    };
+    let decimals = mantissa.split_once('.').map_or(0, |(_, d)| d.len()) as i32;
+    0.5 * 10f64.powi(exp - decimals)
+}
+
+/// (path, scale, shown text) of every tagged number.
+fn tagged(page: &str) -> Vec<(String, f64, String)> {
+    let mut out = Vec::new();
+    for piece in page.split("data-json=\"").skip(1) {
+        let (path, rest) = piece.split_once('"').unwrap();
+        let (attrs, rest) = rest.split_once('>').unwrap();
+        let scale = attrs
+            .split_once("data-scale=\"")
+            .map_or(1.0, |(_, s)| s.split('"').next().unwrap().parse().unwrap());
+        let shown = rest.split('<').next().unwrap().to_string();
+        out.push((path.to_string(), scale, shown));
+    }
+    out
+}
+
+fn json_value(doc: &Value, path: &str) -> f64 {
+    let get = |p: &str| {
+        at(doc, p)
+            .and_then(Value::as_f64)
+            .unwrap_or_else(|| panic!("{p} is no number in the JSON"))
+    };
+    match path.split_once('-') {
+        Some((a, b)) => get(a) - get(b),
+        None => get(path),
+    }
+}
+
+#[test]
+fn every_number_on_the_page_is_the_jsons() {
+    let (doc, page) = demo();
+    let numbers = tagged(&page);
+    for (path, scale, shown) in &numbers {
+        let x: f64 = shown
+            .parse()
+            .unwrap_or_else(|_| panic!("{path}: {shown:?} is not a number"));
+        let want = json_value(&doc, path) * scale;
+        let tol = rounding(shown) * (1.0 + 1e-9) + 1e-12 * want.abs();
+        assert!(
+            (x - want).abs() <= tol,
+            "{path}: page shows {shown}, the JSON has {want} (×{scale})"
+        );
+    }
+    // The page shows what matters, each number found in the JSON (not only a few).
+    for path in [
+        "parameters.wheel_separation",
+        "methods.heading.e_b",
+        "methods.heading.e_b_ci95.0",
+        "methods.umbmark.e_d_ci95.1",
+        "methods.trajectory.e_b",
+        "methods.gyro.e_d",
+        "scale.e_s",
+        "nonsystematic.k_r",
+        "agreement.0.difference",
+        "comparisons.0.mean_a_m",
+        "verification.0.nominal_m",
+        "verification.10.heading_m",
+        "runs.16.duration_s",
+        "frames.ground_truth.lever_arm_ci95.1.1",
+        "methods.gyro.residual_check.z2_gyro_dominated",
+        "grouping.0.end_ns-grouping.0.start_ns",
+    ] {
+        assert!(
+            numbers.iter().any(|(p, _, _)| p == path),
+            "{path} is not on the page"
+        );
+    }
+    assert!(numbers.len() > 150, "{} numbers", numbers.len());
+}
+
+#[test]
+fn the_yaml_block_is_the_documents_parameters() {
+    let (doc, page) = demo();
+    let pre = page.split("<pre id=\"yaml\">").nth(1).unwrap();
+    let yaml = pre.split("</pre>").next().unwrap();
+    let mut checked = 0;
+    for line in yaml.lines().filter(|l| !l.trim_start().starts_with('#')) {
+        let Some((key, value)) = line.trim().split_once(": ") else {
+            continue;
+        };
+        let (want, shown): (Vec<f64>, Vec<&str>) = if value.starts_with('[') {
+            let v = at(&doc, &format!("parameters.covariance.{key}")).unwrap();
+            let want = v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap());
+            (
+                want.collect(),
+                value.trim_matches(['[', ']']).split(", ").collect(),
+            )
+        } else {
+            let v = at(&doc, &format!("parameters.{key}")).unwrap();
+            (vec![v.as_f64().unwrap()], vec![value])
+        };
+        assert_eq!(want.len(), shown.len(), "{key}");
+        for (w, s) in want.iter().zip(&shown) {
+            let x: f64 = s.parse().unwrap();
+            assert!(
+                (x - w).abs() <= rounding(s) * (1.0 + 1e-9) + 1e-15,
+                "{key}: {s} vs {w}"
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(
+        checked,
+        5 + 12,
+        "separation, radius, 3 multipliers, 2 × 6 covariances"
+    );
+}
+
+#[test]
+fn nothing_is_fetched_and_the_page_is_small() {
+    let (_, page) = demo();
+    assert!(page.len() < 1_000_000, "{} bytes", page.len());
+    let lower = page.to_ascii_lowercase();
+    for attr in ["src=", "href=", "srcset=", "action="] {
+        for piece in lower.split(attr).skip(1) {
+            let target = piece.trim_start_matches(['"', '\'', ' ']);
+            assert!(
+                target.starts_with('#'),
+                "{attr}{} loads or links outside the page",
+                &target[..target.len().min(60)]
+            );
+        }
+    }
+    for bad in ["<script", "<link", "<iframe", "<img", "@import", "url("] {
+        assert!(!lower.contains(bad), "{bad}");
+    }
+    for id in [
+        "verdict",
+        "methods",
+        "recording",
+        "map",
+        "verification",
+        "slip-gyro",
+        "diagnoses",
+    ] {
+        assert!(page.contains(&format!("<section id=\"{id}\">")), "{id}");
+    }
+    assert!(
+        page.contains("id=\"fig-segmentation\"") && page.contains("id=\"fig-trajectory_method\"")
+    );
+}
+
+#[test]
+fn an_existing_report_is_kept_without_force() {
+    let dir = tempdir();
+    let page = dir.path().join("r.html");
+    std::fs::write(&page, "keep").unwrap();
+    let out = odocal()
+        .args(["calibrate", DEMO, "--quiet", "--report"])
+        .arg(&page)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--force"));
+    assert_eq!(std::fs::read_to_string(&page).unwrap(), "keep");
+}
