@@ -21,7 +21,7 @@ impl Calibrated {
         let scene = match &a.loaded {
             Some(l) => {
                 let belief = session::options(&self.options.config).belief;
-                scene::build(&a.calibration, &l.signals, &belief, &l.names.join(", "))
+                scene::for_report(&a.calibration, &l.signals, &belief, &l.names.join(", "))
             }
             None => scene::tuples_only(&a.calibration, &a.names.join(", ")),
         };

@@ -377,6 +377,7 @@ fn add_runs(
     s: &Signals,
     belief: &WheelParams,
     ms: &[(&'static str, WheelParams)],
+    ellipses: bool,
 ) {
     let cov_params = c.heading.as_ref().map(|h| h.params).unwrap_or(*belief);
     let mut ordinal = std::collections::HashMap::new();
@@ -399,6 +400,7 @@ fn add_runs(
         let covariance_xy = c
             .nonsystematic
             .as_ref()
+            .filter(|_| ellipses)
             .map(|k| run_covariance(k, s, &cov_params, m, start.theta));
         scene.runs.push(RunMarker {
             id: ri,
@@ -422,6 +424,28 @@ fn add_runs(
     }
 }
 
+/// The scene the HTML report's figures draw from (`output::html::wants_figure`): the map's
+/// trajectories (ground truth, reference, odometry before and after), the runs with each
+/// parameter set's end, stops and hand moves; without the per-method whole-recording
+/// replays, eq. 9's end ellipses and the time series, which only the per-run figures and
+/// Rerun show (a third of the full scene's cost on the demo).
+/// The map's trajectories are replayed on a second thread while the runs are.
+pub fn for_report(c: &Calibration, s: &Signals, belief: &WheelParams, recording: &str) -> Scene {
+    let mut scene = Scene {
+        recording: recording.to_string(),
+        slip: slip_curve(c, belief),
+        ..Default::default()
+    };
+    scene.trajectories = std::thread::scope(|sc| {
+        let map = sc.spawn(|| trajectories(c, s, belief, &[]));
+        add_runs(&mut scene, c, s, belief, &methods(c, belief), false);
+        map.join().unwrap_or_else(|e| std::panic::resume_unwind(e))
+    });
+    // Stops fall back to the map trajectory's poses: after it.
+    stops_and_hand_moves(&mut scene, c, s);
+    scene
+}
+
 /// Builds the scene replaying the given parameter sets.
 pub fn build_with(
     c: &Calibration,
@@ -439,7 +463,7 @@ pub fn build_with(
     if let Some(t) = &c.trajectory {
         scene.trajectory_residuals = Some(trajectory_residuals(t));
     }
-    add_runs(&mut scene, c, s, belief, ms);
+    add_runs(&mut scene, c, s, belief, ms, true);
     stops_and_hand_moves(&mut scene, c, s);
     scene.series = series(c, s, belief);
     let t0 = s.wheels.t_ns.first().copied().unwrap_or(0);

@@ -69,27 +69,48 @@ const FIGURES: [(&str, Maker); 6] = [
     ("effective_wheelbase.svg", slip_figure),
 ];
 
+/// One figure to draw: a run's map or a whole-recording figure.
+enum Job<'a> {
+    Run(&'a RunMarker),
+    Whole(Maker),
+}
+
 /// The figures the scene has data for whose file name `wanted` accepts (asked before a
 /// figure is drawn, so the unwanted cost nothing): the per-run maps first, then the
-/// whole-recording figures. No I/O: what `write_plots` writes and the HTML report inlines.
+/// whole-recording figures, drawn on a thread each (they are independent). No I/O: what
+/// `write_plots` writes and the HTML report inlines.
 pub fn figures(scene: &Scene, wanted: impl Fn(&str) -> bool) -> Result<Vec<Figure>> {
-    let mut out = Vec::new();
+    let mut jobs: Vec<(String, Job<'_>)> = Vec::new();
     for run in &scene.runs {
         let name = format!("run_{:02}_{}.svg", run.id, file_safe(&run.kind));
-        if wanted(&name) {
-            if let Some(svg) = run_figure(scene, run)? {
-                out.push(Figure { name, svg });
-            }
-        }
+        jobs.push((name, Job::Run(run)));
     }
     for (name, make) in FIGURES {
-        if wanted(name) {
-            if let Some(svg) = make(scene)? {
-                out.push(Figure {
-                    name: name.to_string(),
-                    svg,
-                });
-            }
+        jobs.push((name.to_string(), Job::Whole(make)));
+    }
+    jobs.retain(|(name, _)| wanted(name));
+    let drawn: Vec<Result<Option<String>>> = std::thread::scope(|s| {
+        let handles: Vec<_> = jobs
+            .iter()
+            .map(|(_, job)| {
+                s.spawn(move || match job {
+                    Job::Run(run) => run_figure(scene, run),
+                    Job::Whole(make) => make(scene),
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow!("drawing a figure panicked")))
+            })
+            .collect()
+    });
+    let mut out = Vec::new();
+    for ((name, _), svg) in jobs.into_iter().zip(drawn) {
+        if let Some(svg) = svg? {
+            out.push(Figure { name, svg });
         }
     }
     Ok(out)
@@ -340,11 +361,16 @@ pub fn ellipse_2sigma(cov: &[[f64; 2]; 2]) -> (f64, f64, f64) {
 }
 
 /// The poses of `traj` inside [start, end] ns, decimated to at most `max` vertices (the last
-/// pose is always kept).
+/// pose is always kept). The times are ascending (as in every scene trajectory): the window
+/// is found by bisection, so a hundred legs' labels on a long recording cost no scans.
 fn window(traj: &Trajectory, start: i64, end: i64, max: usize) -> Vec<(f64, f64)> {
-    let idx: Vec<usize> = (0..traj.t_ns.len().min(traj.x.len()).min(traj.y.len()))
-        .filter(|&i| traj.t_ns[i] >= start && traj.t_ns[i] <= end)
-        .collect();
+    let n = traj.t_ns.len().min(traj.x.len()).min(traj.y.len());
+    let t = &traj.t_ns[..n];
+    let (i0, i1) = (
+        t.partition_point(|&x| x < start),
+        t.partition_point(|&x| x <= end),
+    );
+    let idx: Vec<usize> = (i0..i1.max(i0)).collect();
     let step = idx.len().div_ceil(max.max(2)).max(1);
     let mut pts: Vec<(f64, f64)> = idx
         .iter()

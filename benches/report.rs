@@ -1,0 +1,72 @@
+//! The HTML report's cost (issue 26): `calibrate --report` on the demo recording. Baseline in
+//! the same run: the calibration itself (`api::calibrate`: open, extract, estimate, verify),
+//! best of 3. Measured: making the page of that calibration (`Calibrated::html_report`: the
+//! JSON document, the scene, the inlined figures, the page), best of 3. Target (checked; exit
+//! status 1 on a miss): the page at most [`RATIO_TARGET`] of the calibration's time.
+//!
+//! ```sh
+//! cargo bench --bench report
+//! ```
+
+use odocal::api::{calibrate, CalibrateOptions};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Making the page / calibrating, at most.
+const RATIO_TARGET: f64 = 0.10;
+
+fn best_of<T>(n: usize, mut f: impl FnMut() -> T) -> (f64, T) {
+    let mut best = f64::INFINITY;
+    let mut last = None;
+    for _ in 0..n {
+        let t0 = Instant::now();
+        let v = f();
+        best = best.min(t0.elapsed().as_secs_f64());
+        last = Some(v);
+    }
+    (best, last.expect("n > 0"))
+}
+
+fn main() {
+    let demo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/demo/session.mcap");
+    let opts = CalibrateOptions::default();
+    let (cal_s, out) = best_of(3, || calibrate(std::slice::from_ref(&demo), &opts).unwrap());
+    let (page_s, page) = best_of(3, || {
+        out.html_report(0, "diff_drive_controller", false).unwrap()
+    });
+    let ratio = page_s / cal_s;
+    let ok = ratio <= RATIO_TARGET;
+    println!("| step (demo recording) | time s | |");
+    println!("|---|---:|---|");
+    println!("| calibrate (baseline) | {cal_s:.3} | |");
+    println!(
+        "| HTML page ({} kB) | {page_s:.3} | {:.1} % of the calibration, target ≤ {:.0} % {} |",
+        page.len() / 1000,
+        100.0 * ratio,
+        100.0 * RATIO_TARGET,
+        if ok { "ok" } else { "MISS" }
+    );
+    // Where the page's time goes: the scene, then each figure alone.
+    let an = &out.analyses[0];
+    let l = an.loaded.as_ref().expect("a recording");
+    let belief = odocal::calibrate::session::options(&opts.config).belief;
+    let name = l.names.join(", ");
+    let (scene_s, scene) = best_of(3, || {
+        odocal::calibrate::scene::for_report(&an.calibration, &l.signals, &belief, &name)
+    });
+    println!("| of which the scene | {scene_s:.3} | |");
+    for f in odocal::output::plots::figures(&scene, odocal::output::html::wants_figure).unwrap() {
+        let (s, _) = best_of(3, || {
+            odocal::output::plots::figures(&scene, |n| n == f.name).unwrap()
+        });
+        println!(
+            "| of which {} ({} kB) | {s:.3} | |",
+            f.name,
+            f.svg.len() / 1000
+        );
+    }
+    if !ok {
+        eprintln!("target missed: the page took {ratio:.3} × the calibration's time");
+        std::process::exit(1);
+    }
+}
