@@ -10,12 +10,19 @@ use serde_json::Value;
 
 const DEMO: &str = "fixtures/demo/session.mcap";
 
-/// The demo's JSON document and its page, from two runs of the command.
+/// The demo's JSON document and its page, from one run of the command.
 fn demo() -> (Value, String) {
+    report_of(std::path::Path::new(DEMO))
+}
+
+/// A recording's JSON document and its page, from one run of the command.
+fn report_of(rec: &std::path::Path) -> (Value, String) {
     let dir = tempdir();
-    let page = dir.path().join("demo.html");
+    let page = dir.path().join("report.html");
     let out = odocal()
-        .args(["calibrate", DEMO, "--json", "--quiet", "--report"])
+        .arg("calibrate")
+        .arg(rec)
+        .args(["--json", "--quiet", "--report"])
         .arg(&page)
         .output()
         .unwrap();
@@ -73,10 +80,9 @@ fn json_value(doc: &Value, path: &str) -> f64 {
     }
 }
 
-#[test]
-fn every_number_on_the_page_is_the_jsons() {
-    let (doc, page) = demo();
-    let numbers = tagged(&page);
+/// Checks every tagged number against the document; returns them.
+fn check_numbers(doc: &Value, page: &str) -> Vec<(String, f64, String)> {
+    let numbers = tagged(page);
     for (path, scale, shown) in &numbers {
         let x: f64 = shown
             .parse()
@@ -88,6 +94,13 @@ fn every_number_on_the_page_is_the_jsons() {
             "{path}: page shows {shown}, the JSON has {want} (×{scale})"
         );
     }
+    numbers
+}
+
+#[test]
+fn every_number_on_the_page_is_the_jsons() {
+    let (doc, page) = demo();
+    let numbers = check_numbers(&doc, &page);
     // The page shows what matters, each number found in the JSON (not only a few).
     for path in [
         "parameters.wheel_separation",
@@ -185,6 +198,68 @@ fn nothing_is_fetched_and_the_page_is_small() {
     assert!(
         page.contains("id=\"fig-segmentation\"") && page.contains("id=\"fig-trajectory_method\"")
     );
+}
+
+#[test]
+fn diagnoses_are_listed_linked_and_explained() {
+    // Squares only, with hand moves: no back-and-forth runs (no k), hand-move diagnoses.
+    let dir = tempdir();
+    let rec = dir.path().join("squares.mcap");
+    let sim = odocal()
+        .args([
+            "simulate",
+            "--seed",
+            "5",
+            "--back-and-forth",
+            "0",
+            "--squares",
+            "2",
+        ])
+        .args(["--hand-moves", "--out"])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(
+        sim.status.success(),
+        "{}",
+        String::from_utf8_lossy(&sim.stderr)
+    );
+    let (doc, page) = report_of(&rec);
+    check_numbers(&doc, &page);
+    let warnings = doc["warnings"].as_array().unwrap();
+    assert!(warnings.len() >= 2, "{warnings:?}");
+    for w in warnings {
+        let code = w["code"].as_str().unwrap();
+        let sev = w["severity"].as_str().unwrap();
+        assert!(
+            page.contains(&format!("href=\"#diag-{code}\"")),
+            "{code} linked"
+        );
+        assert!(
+            page.contains(&format!("id=\"diag-{code}\"")),
+            "{code} explained"
+        );
+        assert!(
+            page.contains(&format!("class=\"sev sev-{sev}\"")),
+            "{code}: {sev}"
+        );
+    }
+    // The explanation is docs/diagnoses.md's row, shipped inside the page.
+    let docs = std::fs::read_to_string("docs/diagnoses.md").unwrap();
+    let code = warnings[0]["code"].as_str().unwrap();
+    let row = docs
+        .lines()
+        .find(|l| l.starts_with(&format!("| `{code}` |")))
+        .unwrap();
+    let meaning = row.split(" | ").nth(2).unwrap();
+    let plain = meaning.split('`').next().unwrap().trim();
+    let escaped = plain
+        .replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+        .replace('\'', "&#39;");
+    assert!(page.contains(&escaped), "{code}: {escaped}");
 }
 
 #[test]
