@@ -87,7 +87,7 @@ fn check_numbers(doc: &Value, page: &str) -> Vec<(String, f64, String)> {
         let x: f64 = shown
             .parse()
             .unwrap_or_else(|_| panic!("{path}: {shown:?} is not a number"));
-        let want = json_value(&doc, path) * scale;
+        let want = json_value(doc, path) * scale;
         let tol = rounding(shown) * (1.0 + 1e-9) + 1e-12 * want.abs();
         assert!(
             (x - want).abs() <= tol,
