@@ -6,7 +6,12 @@
 //!
 //! ```sh
 //! cargo bench --bench report
+//! cargo bench --profile dev --bench report   # what docs/benchmarks.md shows: no release build
 //! ```
+
+#[path = "doc_section.rs"]
+#[macro_use]
+mod doc_section;
 
 use odocal::api::{calibrate, CalibrateOptions};
 use std::path::PathBuf;
@@ -36,10 +41,10 @@ fn main() {
     });
     let ratio = page_s / cal_s;
     let ok = ratio <= RATIO_TARGET;
-    println!("| step (demo recording) | time s | |");
-    println!("|---|---:|---|");
-    println!("| calibrate (baseline) | {cal_s:.3} | |");
-    println!(
+    out!("| step (demo recording) | time s | |");
+    out!("|---|---:|---|");
+    out!("| calibrate (baseline) | {cal_s:.3} | |");
+    out!(
         "| HTML page ({} kB) | {page_s:.3} | {:.1} % of the calibration, target ≤ {:.0} % {} |",
         page.len() / 1000,
         100.0 * ratio,
@@ -54,17 +59,18 @@ fn main() {
     let (scene_s, scene) = best_of(3, || {
         odocal::calibrate::scene::for_report(&an.calibration, &l.signals, &belief, &name)
     });
-    println!("| of which the scene | {scene_s:.3} | |");
+    out!("| of which the scene | {scene_s:.3} | |");
     for f in odocal::output::plots::figures(&scene, odocal::output::html::wants_figure).unwrap() {
         let (s, _) = best_of(3, || {
             odocal::output::plots::figures(&scene, |n| n == f.name).unwrap()
         });
-        println!(
+        out!(
             "| of which {} ({} kB) | {s:.3} | |",
             f.name,
             f.svg.len() / 1000
         );
     }
+    doc_section::write_section("report", "cargo bench --profile dev --bench report");
     if !ok {
         eprintln!("target missed: the page took {ratio:.3} × the calibration's time");
         std::process::exit(1);
