@@ -22,7 +22,8 @@
 //!   time, x, y (mm) and θ (deg) in three panels; intervals rejected by the outlier test are
 //!   red crosses, the ones used blue dots.
 //!
-//! [`write_plots`] writes the figures that the scene has data for and returns their paths.
+//! [`figures`] draws the figures that the scene has data for as SVG text (what the HTML report
+//! inlines); [`write_plots`] writes them and returns their paths.
 
 use super::atomic::write_atomic;
 use super::{RunMarker, Scene, Trajectory};
@@ -47,37 +48,83 @@ const Y_LABEL_AREA: u32 = 70;
 
 type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 
+/// One figure as SVG text, with the file name `write_plots` gives it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Figure {
+    /// `segmentation.svg`, `run_03_square_cw.svg`, … (see the module documentation).
+    pub name: String,
+    pub svg: String,
+}
+
+/// A figure maker: the scene → the SVG, or None without the data for it.
+type Maker = fn(&Scene) -> Result<Option<String>>;
+
+/// The whole-recording figures, in the order they are written.
+const FIGURES: [(&str, Maker); 6] = [
+    ("segmentation.svg", segmentation_figure),
+    ("final_errors.svg", final_errors_figure),
+    ("back_and_forth_spread.svg", spread_figure),
+    ("trajectory_method.svg", trajectory_method_figure),
+    ("trajectory_residuals.svg", residuals_figure),
+    ("effective_wheelbase.svg", slip_figure),
+];
+
+/// One figure to draw: a run's map or a whole-recording figure.
+enum Job<'a> {
+    Run(&'a RunMarker),
+    Whole(Maker),
+}
+
+/// The figures the scene has data for whose file name `wanted` accepts (asked before a
+/// figure is drawn, so the unwanted cost nothing): the per-run maps first, then the
+/// whole-recording figures, drawn on a thread each (they are independent). No I/O: what
+/// `write_plots` writes and the HTML report inlines.
+pub fn figures(scene: &Scene, wanted: impl Fn(&str) -> bool) -> Result<Vec<Figure>> {
+    let mut jobs: Vec<(String, Job<'_>)> = Vec::new();
+    for run in &scene.runs {
+        let name = format!("run_{:02}_{}.svg", run.id, file_safe(&run.kind));
+        jobs.push((name, Job::Run(run)));
+    }
+    for (name, make) in FIGURES {
+        jobs.push((name.to_string(), Job::Whole(make)));
+    }
+    jobs.retain(|(name, _)| wanted(name));
+    let drawn: Vec<Result<Option<String>>> = std::thread::scope(|s| {
+        let handles: Vec<_> = jobs
+            .iter()
+            .map(|(_, job)| {
+                s.spawn(move || match job {
+                    Job::Run(run) => run_figure(scene, run),
+                    Job::Whole(make) => make(scene),
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(anyhow!("drawing a figure panicked")))
+            })
+            .collect()
+    });
+    let mut out = Vec::new();
+    for ((name, _), svg) in jobs.into_iter().zip(drawn) {
+        if let Some(svg) = svg? {
+            out.push(Figure { name, svg });
+        }
+    }
+    Ok(out)
+}
+
 /// Writes every figure the scene has data for into `dir` (created if missing) and returns the
 /// paths written. Existing files are replaced only with `force`.
 pub fn write_plots(scene: &Scene, dir: &Path, force: bool) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir)
         .with_context(|| format!("cannot create plot directory {}", dir.display()))?;
-    let mut written = Vec::new();
-    for run in &scene.runs {
-        if let Some(svg) = run_figure(scene, run)? {
-            let name = format!("run_{:02}_{}.svg", run.id, file_safe(&run.kind));
-            written.push(save(dir, &name, &svg, force)?);
-        }
-    }
-    if let Some(svg) = segmentation_figure(scene)? {
-        written.push(save(dir, "segmentation.svg", &svg, force)?);
-    }
-    if let Some(svg) = final_errors_figure(scene)? {
-        written.push(save(dir, "final_errors.svg", &svg, force)?);
-    }
-    if let Some(svg) = spread_figure(scene)? {
-        written.push(save(dir, "back_and_forth_spread.svg", &svg, force)?);
-    }
-    if let Some(svg) = trajectory_method_figure(scene)? {
-        written.push(save(dir, "trajectory_method.svg", &svg, force)?);
-    }
-    if let Some(svg) = residuals_figure(scene)? {
-        written.push(save(dir, "trajectory_residuals.svg", &svg, force)?);
-    }
-    if let Some(svg) = slip_figure(scene)? {
-        written.push(save(dir, "effective_wheelbase.svg", &svg, force)?);
-    }
-    Ok(written)
+    figures(scene, |_| true)?
+        .iter()
+        .map(|f| save(dir, &f.name, &f.svg, force))
+        .collect()
 }
 
 fn save(dir: &Path, name: &str, svg: &str, force: bool) -> Result<PathBuf> {
@@ -314,11 +361,16 @@ pub fn ellipse_2sigma(cov: &[[f64; 2]; 2]) -> (f64, f64, f64) {
 }
 
 /// The poses of `traj` inside [start, end] ns, decimated to at most `max` vertices (the last
-/// pose is always kept).
+/// pose is always kept). The times are ascending (as in every scene trajectory): the window
+/// is found by bisection, so a hundred legs' labels on a long recording cost no scans.
 fn window(traj: &Trajectory, start: i64, end: i64, max: usize) -> Vec<(f64, f64)> {
-    let idx: Vec<usize> = (0..traj.t_ns.len().min(traj.x.len()).min(traj.y.len()))
-        .filter(|&i| traj.t_ns[i] >= start && traj.t_ns[i] <= end)
-        .collect();
+    let n = traj.t_ns.len().min(traj.x.len()).min(traj.y.len());
+    let t = &traj.t_ns[..n];
+    let (i0, i1) = (
+        t.partition_point(|&x| x < start),
+        t.partition_point(|&x| x <= end),
+    );
+    let idx: Vec<usize> = (i0..i1.max(i0)).collect();
     let step = idx.len().div_ceil(max.max(2)).max(1);
     let mut pts: Vec<(f64, f64)> = idx
         .iter()
