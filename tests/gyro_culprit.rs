@@ -190,9 +190,11 @@ fn swapped_wheels_are_still_the_wheels_fault_when_the_gyro_agrees_with_the_groun
             .any(|x| x.starts_with("gyro-contradicts") || x == "gyro-scale-implausible"),
         "{c:?}"
     );
+    // Extraction's side check says it first, against the ground truth's heading: the wheels'
+    // difference follows the turning with a gain of −1.
     let m = message(&v, "wheels-swapped");
     assert!(m.contains("ground truth"), "{m}");
-    let r = ratio(m, "the ground truth turned ");
+    let r = ratio(m, "follows the turning with gain ");
     assert!((r + 1.0).abs() < 0.1, "opposite turns: {m}");
     assert!(
         v["parameters"].is_null(),
