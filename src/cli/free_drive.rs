@@ -64,7 +64,7 @@ pub fn run(args: &Args) -> Result<Outcome> {
             );
         } else {
             outln!(
-                "truth: E_b {:.5}, E_d {:.5}; calibrate with: odocal calibrate {} --method gyro",
+                "truth: E_b {:.5}, E_d {:.5}; calibrate with: odocal calibrate {} (the gyro method is chosen when nothing else can be)",
                 spec.factors.e_b,
                 spec.factors.e_d,
                 a.out.display()
