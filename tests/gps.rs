@@ -447,3 +447,38 @@ fn assert_e_s_near_truth(scale: &Value, truth: f64) {
     );
     assert!((e_s - truth).abs() < 0.006, "E_s {e_s} against {truth}");
 }
+
+/// A gyro the measure step found at fault (`gyro_excluded`) gives the GPS fit no heading:
+/// the wheels' heading is used instead, and E_s is still measured.
+#[test]
+fn a_gyro_found_at_fault_is_not_the_gps_fits_heading() {
+    use odocal::calibrate::{gps_method, measurements, pipeline::Options};
+    let cell = Cell {
+        e_s: 1.015,
+        ..Cell::default()
+    };
+    let spec = outdoor_spec(3, 1200.0, &cell);
+    let signals = odocal::sim::free_drive::simulate_free_drive(&spec).signals();
+    let opt = Options::new(spec.geometry);
+    let m = measurements::measure(&signals, &opt);
+    let source = |excluded: bool| {
+        let mut warnings = Vec::new();
+        let s = gps_method::estimate(
+            &gps_method::Inputs {
+                signals: &signals,
+                segmentation: &m.segmentation,
+                bias: m.gyro_bias.as_ref(),
+                gyro_scale_error: 0.0,
+                gyro_excluded: excluded,
+            },
+            &opt,
+            &mut warnings,
+        )
+        .unwrap_or_else(|| panic!("no GPS scale: {warnings:?}"));
+        let g = s.gps.unwrap();
+        assert!((s.e_s - 1.015).abs() < 0.01, "{} {:?}", s.e_s, s.e_s_ci95);
+        g.heading_source
+    };
+    assert_eq!(source(false), "gyro");
+    assert_eq!(source(true), "wheels");
+}

@@ -93,6 +93,9 @@ pub struct Inputs<'a> {
     pub bias: Option<&'a BiasEstimate>,
     /// The gyro's scale error when it was measured and corrected.
     pub gyro_scale_error: f64,
+    /// The measure step found the gyro at fault against the ground truth: the heading comes
+    /// from the wheels.
+    pub gyro_excluded: bool,
 }
 
 fn heading_from_gyro(w: &WheelTrack, g: &GyroTrack, bias: f64, scale: f64) -> Vec<f64> {
@@ -239,23 +242,28 @@ fn local_fixes(g: &GpsTrack, frame: &EnuFrame, t0: i64, sigma_var: Option<f64>) 
 /// one with a bias, and its white-noise density at the median sample period (NaN without).
 fn gyro_for_heading<'a>(x: &Inputs<'a>) -> (Option<(&'a GyroTrack, f64, f64)>, f64) {
     let mut density = f64::NAN;
-    let gyro = x.signals.gyro.as_ref().and_then(|gt| {
-        let windows = super::measure::bias_windows(&x.segmentation.still_parts());
-        let b = super::gyro_method::robust_bias(gt, &windows).or(x.bias.cloned())?;
-        let mut periods: Vec<f64> = gt
-            .t_ns
-            .windows(2)
-            .map(|p| (p[1] - p[0]) as f64 * 1e-9)
-            .collect();
-        periods.sort_by(f64::total_cmp);
-        density = b.noise_sd
-            * periods
-                .get(periods.len() / 2)
-                .copied()
-                .unwrap_or(0.01)
-                .sqrt();
-        Some((gt, b.bias, x.gyro_scale_error))
-    });
+    let gyro = x
+        .signals
+        .gyro
+        .as_ref()
+        .filter(|_| !x.gyro_excluded)
+        .and_then(|gt| {
+            let windows = super::measure::bias_windows(&x.segmentation.still_parts());
+            let b = super::gyro_method::robust_bias(gt, &windows).or(x.bias.cloned())?;
+            let mut periods: Vec<f64> = gt
+                .t_ns
+                .windows(2)
+                .map(|p| (p[1] - p[0]) as f64 * 1e-9)
+                .collect();
+            periods.sort_by(f64::total_cmp);
+            density = b.noise_sd
+                * periods
+                    .get(periods.len() / 2)
+                    .copied()
+                    .unwrap_or(0.01)
+                    .sqrt();
+            Some((gt, b.bias, x.gyro_scale_error))
+        });
     (gyro, density)
 }
 

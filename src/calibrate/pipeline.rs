@@ -219,6 +219,7 @@ pub fn calibrate(s: &Signals, opt: &Options) -> Calibration {
                 .as_ref()
                 .filter(|g| g.applied)
                 .map_or(0.0, |g| g.scale_error),
+            gyro_excluded: m.gyro_excluded,
         },
         opt,
         &mut e.warnings,
