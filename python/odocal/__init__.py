@@ -112,6 +112,8 @@ def calibrate(
     start: Time = None,
     end: Time = None,
     seed: int = 1,
+    report: Union[str, "_os.PathLike[str]", None] = None,
+    force: bool = False,
 ) -> Any:
     """Calibrates from the recordings: ``odocal calibrate REC... --json``.
 
@@ -121,10 +123,13 @@ def calibrate(
     ``"auto"`` (the default) the first usable method in the evidence order heading > umbmark >
     trajectory > gyro (``parameter_choice`` says why), ``"heading"``, ``"umbmark"``,
     ``"trajectory"`` or ``"gyro"`` forces one. Raises :class:`NothingEstimableError` (with the report
-    in ``.report``) when nothing could be estimated.
+    in ``.report``) when nothing could be estimated. ``report`` also writes the calibration's
+    self-contained HTML page there (``--report``, docs/report.md; with several analyses one
+    file per recording), never over an existing file unless ``force=True``.
     """
     options = dict(
-        _config(config), method=method, each=each, start=_time(start), end=_time(end), seed=seed
+        _config(config), method=method, each=each, start=_time(start), end=_time(end), seed=seed,
+        report=None if report is None else _os.fspath(report), force=force,
     )
     return _odocal.calibrate(_recordings(recordings), options)
 

@@ -51,6 +51,8 @@ def calibrate(
     start: Time = None,
     end: Time = None,
     seed: int = 1,
+    report: Union[str, os.PathLike[str], None] = None,
+    force: bool = False,
 ) -> Any: ...
 def segment(
     recordings: Recordings,

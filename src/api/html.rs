@@ -36,3 +36,48 @@ impl Calibrated {
         }))
     }
 }
+
+/// Where `calibrate`'s HTML pages go ([`Calibrated::write_reports`]).
+#[derive(Clone, Debug)]
+pub struct ReportTarget {
+    pub path: std::path::PathBuf,
+    /// Replace an existing file (else an existing one is an error and stays as it was).
+    pub force: bool,
+    /// The controller's name in the YAML block (`--controller`).
+    pub controller: String,
+    /// Also the ROS 1 keys in the YAML block (`--ros1-keys`).
+    pub ros1_keys: bool,
+}
+
+impl Calibrated {
+    /// Writes every analysis's page to `t.path` (with several analyses, one file per
+    /// recording, suffixed with its name as `--ros2-control`'s are), atomically, each with
+    /// `renames` (temporary path → the input's name) applied to its text. Returns the files
+    /// written with their sizes.
+    pub fn write_reports(
+        &self,
+        t: &ReportTarget,
+        renames: &[(String, String)],
+    ) -> Result<Vec<(std::path::PathBuf, usize)>> {
+        use std::io::Write;
+        let several = self.analyses.len() > 1;
+        let mut written = Vec::new();
+        for (i, an) in self.analyses.iter().enumerate() {
+            let mut page = self.html_report(i, &t.controller, t.ros1_keys)?;
+            for (from, to) in renames {
+                page = page.replace(from.as_str(), to);
+            }
+            let path = if several {
+                crate::output::atomic::suffixed(&t.path, &an.names[0])
+            } else {
+                t.path.clone()
+            };
+            crate::output::atomic::write_atomic(&path, t.force, |w| {
+                w.write_all(page.as_bytes()).map_err(Into::into)
+            })
+            .map_err(|e| super::Error::classify(&e, super::ErrorKind::Io))?;
+            written.push((path, page.len()));
+        }
+        Ok(written)
+    }
+}

@@ -24,6 +24,7 @@ use crate::ingest::WindowSpec;
 
 pub mod design;
 mod html;
+pub use html::ReportTarget;
 pub mod inspect;
 pub mod simulate;
 
@@ -358,9 +359,22 @@ pub fn calibrate(paths: &[PathBuf], o: &CalibrateOptions) -> Result<Calibrated> 
 /// `each` and several recordings. Fails with [`ErrorKind::NothingEstimable`] (the document
 /// attached) when an analysis estimated nothing, as the command exits 1 then.
 pub fn calibrate_document(inputs: &[Input<'_>], o: &CalibrateOptions) -> Result<serde_json::Value> {
+    calibrate_document_with_report(inputs, o, None)
+}
+
+/// [`calibrate_document`], and `calibrate --report`'s HTML pages written to `report` (the
+/// inputs named as in the document) before the document is returned.
+pub fn calibrate_document_with_report(
+    inputs: &[Input<'_>],
+    o: &CalibrateOptions,
+    report: Option<&ReportTarget>,
+) -> Result<serde_json::Value> {
     let files = Inputs::new(inputs)?;
     let run = || -> Result<serde_json::Value> {
         let out = calibrate(&files.paths, o)?;
+        if let Some(t) = report {
+            out.write_reports(t, &files.renames)?;
+        }
         let mut doc = out.json()?;
         files.rename_json(&mut doc);
         match out.nothing_estimated(&doc) {

@@ -87,7 +87,7 @@ fn write_ros2_control(
     match &params.controller {
         Some(p) => {
             let path = if several {
-                suffixed(path, &an.names[0])
+                crate::output::atomic::suffixed(path, &an.names[0])
             } else {
                 path.to_path_buf()
             };
@@ -168,22 +168,6 @@ pub fn run_cmd(a: &Args) -> Result<Outcome> {
     } else {
         Outcome::Clean
     })
-}
-
-/// `out.yaml` + `rec.bag` → `out.rec.yaml` (one file per recording with --each).
-pub(super) fn suffixed(path: &std::path::Path, rec: &str) -> PathBuf {
-    let stem = std::path::Path::new(rec)
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("rec");
-    let mut p = path.to_path_buf();
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("yaml")
-        .to_string();
-    p.set_extension(format!("{stem}.{ext}"));
-    p
 }
 
 pub fn run(a: &Args) -> Result<Outcome> {

@@ -1,26 +1,21 @@
-//! `calibrate --report FILE.html`: writes each analysis's page (`api::Calibrated::html_report`)
+//! `calibrate --report FILE.html`: writes each analysis's page (`api::Calibrated::write_reports`)
 //! atomically, never over an existing file without `--force`; with several analyses
 //! (`--each`) one file per recording, suffixed with its name as `--ros2-control` is.
 
 use anyhow::Result;
-use std::io::Write;
 
 pub fn write(a: &super::calibrate::Args, out: &crate::api::Calibrated) -> Result<()> {
     let Some(path) = &a.report else {
         return Ok(());
     };
-    let several = out.analyses.len() > 1;
-    for (i, an) in out.analyses.iter().enumerate() {
-        let page = out.html_report(i, &a.controller, a.ros1_keys)?;
-        let path = if several {
-            super::calibrate::suffixed(path, &an.names[0])
-        } else {
-            path.clone()
-        };
-        crate::output::atomic::write_atomic(&path, a.force, |w| {
-            w.write_all(page.as_bytes()).map_err(Into::into)
-        })?;
-        eprintln!("wrote {} ({} kB)", path.display(), page.len() / 1000);
+    let target = crate::api::ReportTarget {
+        path: path.clone(),
+        force: a.force,
+        controller: a.controller.clone(),
+        ros1_keys: a.ros1_keys,
+    };
+    for (path, bytes) in out.write_reports(&target, &[])? {
+        eprintln!("wrote {} ({} kB)", path.display(), bytes / 1000);
     }
     Ok(())
 }

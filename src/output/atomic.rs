@@ -276,6 +276,23 @@ fn sync_dir(dir: &Path) {
     }
 }
 
+/// `path` with the recording `rec`'s file stem before its extension (`ddc.yaml` for
+/// `a/run1.mcap` → `ddc.run1.yaml`): one output per recording when there are several.
+pub fn suffixed(path: &Path, rec: &str) -> std::path::PathBuf {
+    let stem = Path::new(rec)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("rec");
+    let mut p = path.to_path_buf();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("yaml")
+        .to_string();
+    p.set_extension(format!("{stem}.{ext}"));
+    p
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -162,3 +162,25 @@ def test_demo_page_in_chromium(page: Path, width: int, height: int, mobile: bool
     keep = os.environ.get("ODOCAL_SCREENSHOT_DIR")
     if keep:
         Path(keep, f"report_{width}.png").write_bytes(shot)
+
+
+def test_the_python_api_writes_the_command_lines_page(tmp_path):
+    """``odocal.calibrate(..., report=path)`` writes the page ``calibrate --report`` writes,
+    byte for byte (bytes input too, named ``bytes[0]``), keeps an existing file unless
+    ``force=True``, and returns the document as without it."""
+    import odocal
+
+    cli_page, py_page = tmp_path / "cli.html", tmp_path / "py.html"
+    run_cli("calibrate", DEMO, "--quiet", "--report", cli_page)
+    doc = odocal.calibrate(str(DEMO), report=py_page)
+    assert py_page.read_bytes() == cli_page.read_bytes()
+    assert doc == odocal.calibrate(str(DEMO))
+    with pytest.raises(odocal.FileIOError, match="exists"):
+        odocal.calibrate(str(DEMO), report=py_page)
+    py_page.write_text("the user's file")
+    with pytest.raises(odocal.Error):
+        odocal.calibrate(str(DEMO), report=py_page)
+    assert py_page.read_text() == "the user's file"
+    odocal.calibrate(DEMO.read_bytes(), report=py_page, force=True)
+    page = py_page.read_text()
+    assert "bytes[0]" in page and str(DEMO) not in page

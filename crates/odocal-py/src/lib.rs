@@ -150,6 +150,9 @@ struct CalibrateArgs {
     start: Option<String>,
     end: Option<String>,
     seed: u64,
+    /// `--report FILE.html`, and whether it may replace an existing file.
+    report: Option<PathBuf>,
+    force: bool,
 }
 
 #[pyfunction]
@@ -175,7 +178,13 @@ fn calibrate(
             quiet: true,
             tuples: None,
         };
-        api::calibrate_document(&ins, &o)
+        let report = a.report.map(|path| api::ReportTarget {
+            path,
+            force: a.force,
+            controller: "diff_drive_controller".into(),
+            ros1_keys: false,
+        });
+        api::calibrate_document_with_report(&ins, &o, report.as_ref())
     });
     match doc {
         Ok(v) => to_py(py, &v),
