@@ -127,7 +127,8 @@ pub fn measure<'s>(s: &'s Signals, opt: &Options) -> Measurements<'s> {
     let verdict = turn_arbitration(&seg, &runs, &mut warnings);
     let mut gyro_excluded = verdict == Culprit::Gyro;
     if verdict == Culprit::None {
-        gyro_scale = gyro_scale_check(&seg, &mut runs, opt.level, &mut warnings);
+        let bias_se = gyro_bias.as_ref().map_or(0.0, |b| b.std_error);
+        gyro_scale = gyro_scale_check(&seg, &mut runs, bias_se, opt.level, &mut warnings);
         gyro_excluded = gyro_scale
             .as_ref()
             .is_some_and(|g| g.scale_error.abs() > MAX_GYRO_SCALE_ERROR);
@@ -277,12 +278,13 @@ fn truth_at_stops(
 fn gyro_scale_check(
     seg: &Segmentation,
     m: &mut [RunMeasure],
+    bias_se: f64,
     level: f64,
     warnings: &mut Vec<Diagnosis>,
 ) -> Option<GyroScale> {
     use crate::estimate::heading::gyro_scale_error;
     let (pairs, what) = turn_pairs(seg, m);
-    let iv = gyro_scale_error(&pairs, level).ok()?;
+    let iv = gyro_scale_error(&pairs, bias_se, level).ok()?;
     if iv.estimate.abs() > MAX_GYRO_SCALE_ERROR {
         warnings.push(warn(
             Code::GyroScaleImplausible,
@@ -428,6 +430,7 @@ fn turn_pairs(
             Some(TurnPair {
                 gyro_rad: t.leg.heading_error_rad + t.leg.turning_rad,
                 truth_rad: t.truth_turn_rad?,
+                duration_s: t.leg.duration_s,
             })
         })
         .collect();
@@ -441,6 +444,7 @@ fn turn_pairs(
             Some(TurnPair {
                 gyro_rad: g,
                 truth_rad: g + wrap_angle(t.theta - g),
+                duration_s: mm.duration_s,
             })
         })
         .collect();

@@ -227,29 +227,37 @@ pub fn straight_coefficient(runs: &[HeadingRun], w: f64, w_se: f64) -> Result<(f
     Ok((u, var.sqrt(), dof))
 }
 
-/// A run's heading change seen by the gyro (bias removed) and by the ground truth, rad.
+/// A run's heading change seen by the gyro (bias removed) and by the ground truth, rad, and
+/// the time the gyro was integrated over, s.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct TurnPair {
     pub gyro_rad: f64,
     pub truth_rad: f64,
+    pub duration_s: f64,
 }
 
 /// The gyro's scale-factor error s (the gyro reports (1 + s) × the true rate) from runs seen
 /// by both: gyro − truth = s·truth + ε, least squares through the origin, Student-t interval
-/// from the residuals. Needs 3 runs and at least a quarter turn of total rotation.
-pub fn gyro_scale_error(pairs: &[TurnPair], level: f64) -> Result<Interval> {
+/// from the residuals, widened by the bias estimate's standard error `bias_se` (rad/s): an
+/// error δb in the bias adds δb·T to every turn, the same in every turn and so not in the
+/// residuals, and moves s by δb·Σ truth·T / Σ truth² (as large as the residuals' part when
+/// the turns all go one way: without it, 3 runs of one direction covered 66 of 80,
+/// docs/coverage.md). Needs 3 runs and at least a quarter turn of total rotation.
+pub fn gyro_scale_error(pairs: &[TurnPair], bias_se: f64, level: f64) -> Result<Interval> {
     if pairs.len() < 3 {
         return Err(EstimateError::NotEnoughData(format!(
             "the gyro scale needs at least 3 runs with gyro and ground truth (got {})",
             pairs.len()
         )));
     }
-    let (mut tt, mut td) = (0.0, 0.0);
+    let (mut tt, mut td, mut t_dur) = (0.0, 0.0, 0.0);
     for p in pairs {
-        require_finite("turn pair", &[p.gyro_rad, p.truth_rad])?;
+        require_finite("turn pair", &[p.gyro_rad, p.truth_rad, p.duration_s])?;
         tt += p.truth_rad * p.truth_rad;
         td += p.truth_rad * (p.gyro_rad - p.truth_rad);
+        t_dur += p.truth_rad * p.duration_s;
     }
+    require_finite("gyro bias standard error", &[bias_se])?;
     if !gt(tt, std::f64::consts::FRAC_PI_2.powi(2)) {
         return Err(EstimateError::Degenerate(
             "the runs turn too little to measure the gyro scale".into(),
@@ -261,8 +269,11 @@ pub fn gyro_scale_error(pairs: &[TurnPair], level: f64) -> Result<Interval> {
         .iter()
         .map(|p| (p.gyro_rad - p.truth_rad - s * p.truth_rad).powi(2))
         .sum();
-    let sd = (rss / dof as f64 / tt).sqrt();
-    let h = super::uncertainty::student_quantile(0.5 + level / 2.0, dof as f64) * sd;
+    // The residuals' part on Student's t; the bias's (from many standstill samples) normal.
+    let (sd_res, sd_bias) = ((rss / dof as f64 / tt).sqrt(), (t_dur / tt * bias_se).abs());
+    let sd = sd_res.hypot(sd_bias);
+    let h = (super::uncertainty::student_quantile(0.5 + level / 2.0, dof as f64) * sd_res)
+        .hypot(super::uncertainty::normal_quantile(0.5 + level / 2.0) * sd_bias);
     Ok(Interval {
         estimate: s,
         sd,
@@ -692,9 +703,10 @@ mod tests {
             .map(|(&t, &n)| TurnPair {
                 gyro_rad: 1.004 * t + n,
                 truth_rad: t,
+                duration_s: 10.0 * t.abs(),
             })
             .collect();
-        let iv = gyro_scale_error(&pairs, 0.95).unwrap();
+        let iv = gyro_scale_error(&pairs, 0.0, 0.95).unwrap();
         let tt = 2.25 * tau * tau;
         let s = 0.004 + (tau * 0.001 + tau * 0.002 + 0.5 * tau * 0.0005) / tt;
         assert!((iv.estimate - s).abs() < 1e-15, "{}", iv.estimate);
@@ -707,15 +719,22 @@ mod tests {
         assert!((iv.sd - sd).abs() < 1e-15);
         // Student t, 2 dof, 97.5 %: 4.302653.
         assert!(((iv.hi - iv.estimate) / sd - 4.302653).abs() < 1e-5);
-        assert!(gyro_scale_error(&pairs[..2], 0.95).is_err());
+        // A bias error δb moves s by δb·Σ truth·T / Σ truth²: here 10·(2π·2π − 2π·2π + π·π)/tt.
+        let b_se = 1e-4;
+        let with_bias = gyro_scale_error(&pairs, b_se, 0.95).unwrap();
+        let ds = 10.0 * (0.5 * tau).powi(2) / tt * b_se;
+        assert_eq!(with_bias.estimate, iv.estimate);
+        assert!((with_bias.sd - (sd * sd + ds * ds).sqrt()).abs() < 1e-15);
+        assert!(gyro_scale_error(&pairs[..2], 0.0, 0.95).is_err());
         let small: Vec<TurnPair> = pairs
             .iter()
             .map(|p| TurnPair {
                 gyro_rad: p.gyro_rad * 0.1,
                 truth_rad: p.truth_rad * 0.1,
+                ..*p
             })
             .collect();
-        assert!(gyro_scale_error(&small, 0.95).is_err());
+        assert!(gyro_scale_error(&small, 0.0, 0.95).is_err());
     }
 
     #[test]
