@@ -614,23 +614,17 @@ fn imu_only_fleet_flags_the_step(f: &ImuFleet) {
         );
         let sd = history::sd_of([lo, hi]);
         let err = e_d - day["E_d"].as_f64().unwrap();
-        // A row whose residuals the gyro method says do not follow their model may have
-        // intervals too narrow (its warning says so); with 3× the gyro noise two of 28 are
-        // 6 sd off at sds ten times the others' (seed 71: r2 day 5, r3 day 2), weights the
-        // history gives them accordingly.
-        if r.codes().contains(&"gyro-residuals-unexplained") {
-            eprintln!(
-                "{}: E_d off by {:.1} sd (residuals unexplained)",
-                r.path,
-                err / sd
-            );
-        } else {
-            assert!(
-                err.abs() < 5.0 * sd,
-                "{}: E_d off by {err:.5}, sd {sd:.5}",
-                r.path
-            );
-        }
+        // Every row, those whose residuals the gyro method says do not follow their model
+        // (`gyro-residuals-unexplained`) too: with 3× the gyro noise, seed 71's r2 day 5 was
+        // 6 sd off (a bias of 3.2e-3 rad/s against a true 1e-4) before the bias estimate was
+        // made robust; it is now 1.7 sd (issue 23).
+        assert!(
+            err.abs() < 5.0 * sd,
+            "{}: E_d off by {err:.5}, sd {sd:.5} ({:.1} sd; {})",
+            r.path,
+            err / sd,
+            r.codes().join(", ")
+        );
         assert_eq!(
             (
                 r.status.as_str(),
