@@ -166,3 +166,96 @@ fn the_command_line_simulates_a_kobuki_and_calibrates_it_without_a_config() {
         h["e_b"]
     );
 }
+
+/// Issue 24's leftover: `replay --params` drives the robot the recording's message types
+/// tell, as `calibrate` does, not the config's default robot. On a Kobuki (0.23 m wheelbase,
+/// 0.035 m wheel radius) with no config, the `--ros2-control` file `calibrate` writes
+/// replays (before, its wheel_radius was checked against the default robot's and refused),
+/// with the file's geometry; a file with only the multipliers takes the Kobuki's geometry,
+/// and both end the runs nearer the truth than the nominal parameters.
+#[test]
+fn replay_uses_the_robot_the_message_types_tell() {
+    let dir = common::tempdir();
+    let rec = dir.path().join("kobuki.mcap");
+    common::odocal()
+        .args(["simulate", "--encoder-layout", "kobuki", "--seed", "46"])
+        .args(["--back-and-forth", "2", "--line-m", "4", "--squares", "2"])
+        .args(["--e-b", "1.02", "--e-d", "0.99"])
+        .arg("-o")
+        .arg(&rec)
+        .output()
+        .unwrap();
+    let yaml = dir.path().join("ddc.yaml");
+    let o = common::odocal()
+        .args(["calibrate", "--quiet", "--json", "--ros2-control"])
+        .arg(&yaml)
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.code().is_some_and(|c| c == 0 || c == 2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let c: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(c["robot"]["model"], "kobuki");
+    let text = std::fs::read_to_string(&yaml).unwrap();
+    let only_multipliers: String = text
+        .lines()
+        .filter(|l| !l.contains("wheel_radius:") && !l.contains("wheel_separation:"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let yaml_m = dir.path().join("multipliers.yaml");
+    std::fs::write(&yaml_m, only_multipliers).unwrap();
+    for (file, from) in [(&yaml, "file"), (&yaml_m, "model")] {
+        let o = common::odocal()
+            .args(["replay", "--json", "--params"])
+            .arg(file)
+            .arg(&rec)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.code().is_some_and(|c| c == 0 || c == 2),
+            "{}: {}",
+            file.display(),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["robot"]["model"], "kobuki");
+        let p = &v["params"];
+        assert_eq!(p["geometry_from"], serde_json::json!([from, from]), "{p}");
+        let ws = p["wheel_separation_multiplier"].as_f64().unwrap();
+        let sep = p["wheel_separation_m"].as_f64().unwrap();
+        let b = p["wheelbase_m"].as_f64().unwrap();
+        assert!((b - ws * sep).abs() < 1e-12, "{p}");
+        // The Kobuki's 0.23 m, not the default robot's 0.385 m.
+        assert!((sep - 0.23).abs() < 0.23 * 0.03, "{p}");
+        assert!(
+            (p["wheel_radius_m"].as_f64().unwrap() - 0.035).abs() < 0.035 * 0.03,
+            "{p}"
+        );
+        // The calibrated parameters end the calibration runs nearer the truth than nominal.
+        let total = |method: &str| -> f64 {
+            v["runs"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|r| r["kind"] == "square_cw" || r["kind"] == "square_ccw")
+                .map(|r| {
+                    r["ends"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .find(|e| e["method"] == method)
+                        .and_then(|e| e["error_m"].as_f64())
+                        .unwrap()
+                })
+                .sum()
+        };
+        let (nominal, params) = (total("nominal"), total("params"));
+        assert!(
+            nominal > 0.0 && params < 0.5 * nominal,
+            "{nominal} {params}"
+        );
+    }
+}

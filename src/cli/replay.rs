@@ -19,7 +19,8 @@ pub struct Args {
     /// --ros2-control` (or any YAML/JSON with wheel_separation_multiplier,
     /// left_wheel_radius_multiplier, right_wheel_radius_multiplier). The replay drives what the
     /// controller would: the file's wheel_radius and wheel_separation times its multipliers
-    /// (the config's `[robot]` geometry for a key the file lacks).
+    /// (for a key the file lacks, the recording's robot as calibrate uses it: the config's
+    /// `[robot]`, or the model its message types tell).
     #[arg(long)]
     pub params: Option<PathBuf>,
     #[arg(long)]
@@ -38,7 +39,8 @@ pub struct ReplayParams {
     pub file: PathBuf,
     pub wheel_radius_m: f64,
     pub wheel_separation_m: f64,
-    /// Where `wheel_radius_m` and `wheel_separation_m` came from: `"file"` or `"config"`.
+    /// Where `wheel_radius_m` and `wheel_separation_m` came from: `"file"`, `"model"` (the
+    /// robot model configured or detected from the message types) or `"config"` (`[robot]`).
     pub geometry_from: [&'static str; 2],
     pub wheel_separation_multiplier: f64,
     pub left_wheel_radius_multiplier: f64,
@@ -59,10 +61,20 @@ impl ReplayParams {
     }
 }
 
-/// Reads a diff_drive_controller parameter file (ROS 2 or ROS 1 keys, YAML or JSON) and
-/// gives the wheels the controller would drive with it. `g` (the config's `[robot]`) stands
-/// in for `wheel_radius` / `wheel_separation` when the file has only the multipliers.
-pub fn load_params(path: &Path, g: &Geometry) -> Result<ReplayParams> {
+/// A diff_drive_controller parameter file as read: its three multipliers (checked to lie in
+/// 0.5–1.5) and its absolute geometry where it has one.
+#[derive(Clone, Debug)]
+pub struct ParamsFile {
+    pub file: PathBuf,
+    pub wheel_radius_m: Option<f64>,
+    pub wheel_separation_m: Option<f64>,
+    pub wheel_separation_multiplier: f64,
+    pub left_wheel_radius_multiplier: f64,
+    pub right_wheel_radius_multiplier: f64,
+}
+
+/// Reads a diff_drive_controller parameter file (ROS 2 or ROS 1 keys, YAML or JSON).
+pub fn read_params(path: &Path) -> Result<ParamsFile> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     // A YAML stream may hold several documents (ROS 2 and ROS 1 keys): use the first.
@@ -99,46 +111,83 @@ pub fn load_params(path: &Path, g: &Geometry) -> Result<ReplayParams> {
             );
         }
     }
-    // The absolute geometry: the file's, checked against the config's robot.
-    let absolute = |key: &str, config: f64| -> Result<(f64, &'static str)> {
-        let Some(x) = find(&v, key) else {
-            return Ok((config, "config"));
-        };
-        if !(x.is_finite() && x > 0.0 && (0.5..=1.5).contains(&(x / config))) {
-            anyhow::bail!(
-                "{}: {key} = {x} m is not within 0.5–1.5× the config's [robot] value {config} m; \
-                 is this file for this robot (or is the config's [robot] section missing)?",
-                path.display()
-            );
-        }
-        Ok((x, "file"))
-    };
-    let (radius, radius_from) = absolute("wheel_radius", g.wheel_diameter_m / 2.0)?;
-    let (separation, separation_from) = absolute("wheel_separation", g.wheelbase_m)?;
-    Ok(ReplayParams {
+    Ok(ParamsFile {
         file: path.to_path_buf(),
-        wheel_radius_m: radius,
-        wheel_separation_m: separation,
-        geometry_from: [radius_from, separation_from],
+        wheel_radius_m: find(&v, "wheel_radius"),
+        wheel_separation_m: find(&v, "wheel_separation"),
         wheel_separation_multiplier: ws,
         left_wheel_radius_multiplier: l,
         right_wheel_radius_multiplier: r,
-        r_left_m: l * radius,
-        r_right_m: r * radius,
-        wheelbase_m: ws * separation,
     })
+}
+
+impl ParamsFile {
+    /// The wheels the controller would drive with this file on the robot of geometry `g`
+    /// (the recording's robot: the config's `[robot]`, or the model its message types tell),
+    /// which stands in for `wheel_radius` / `wheel_separation` when the file lacks them and
+    /// checks them when it has them.
+    pub fn on(&self, g: &Geometry, model: Option<&str>) -> Result<ReplayParams> {
+        let path = &self.file;
+        let (robot, fallback) = match model {
+            Some(m) => (format!("robot model {m:?}"), "model"),
+            None => ("config's [robot] value".to_string(), "config"),
+        };
+        let absolute = |key: &str, x: Option<f64>, nominal: f64| -> Result<(f64, &'static str)> {
+            let Some(x) = x else {
+                return Ok((nominal, fallback));
+            };
+            if !(x.is_finite() && x > 0.0 && (0.5..=1.5).contains(&(x / nominal))) {
+                anyhow::bail!(
+                    "{}: {key} = {x} m is not within 0.5–1.5× the {robot}'s {nominal} m; \
+                     is this file for this robot (or is the config's [robot] section missing)?",
+                    path.display()
+                );
+            }
+            Ok((x, "file"))
+        };
+        let (radius, radius_from) = absolute(
+            "wheel_radius",
+            self.wheel_radius_m,
+            g.wheel_diameter_m / 2.0,
+        )?;
+        let (separation, separation_from) =
+            absolute("wheel_separation", self.wheel_separation_m, g.wheelbase_m)?;
+        let (ws, l, r) = (
+            self.wheel_separation_multiplier,
+            self.left_wheel_radius_multiplier,
+            self.right_wheel_radius_multiplier,
+        );
+        Ok(ReplayParams {
+            file: path.to_path_buf(),
+            wheel_radius_m: radius,
+            wheel_separation_m: separation,
+            geometry_from: [radius_from, separation_from],
+            wheel_separation_multiplier: ws,
+            left_wheel_radius_multiplier: l,
+            right_wheel_radius_multiplier: r,
+            r_left_m: l * radius,
+            r_right_m: r * radius,
+            wheelbase_m: ws * separation,
+        })
+    }
 }
 
 pub fn run(a: &Args) -> Result<Outcome> {
     let cfg = a.input.config()?;
-    let g = cfg.robot.geometry();
-    let params = a.params.as_ref().map(|p| load_params(p, &g)).transpose()?;
+    // The file read (and its multipliers checked) before the recordings are; its geometry is
+    // resolved against each recording's robot below.
+    let file = a.params.as_ref().map(|p| read_params(p)).transpose()?;
     let mut loss = false;
     let mut json = Vec::new();
     for l in a.input.load(&cfg)? {
         loss |= l.data_loss;
-        // The belief of the robot these recordings' message types told.
-        let mut opt = options(&l.config(&cfg));
+        // The robot these recordings' message types told (as calibrate uses it): its belief
+        // and the geometry a parameter file's missing keys fall back on.
+        let rcfg = l.config(&cfg);
+        let params = (file.as_ref())
+            .map(|f| f.on(&rcfg.robot.geometry(), rcfg.robot.model.as_deref()))
+            .transpose()?;
+        let mut opt = options(&rcfg);
         opt.estimate = false;
         let c = calibrate(&l.signals, &opt);
         let mut methods = vec![("nominal", opt.belief)];
@@ -147,7 +196,7 @@ pub fn run(a: &Args) -> Result<Outcome> {
         }
         let scene = build_with(&c, &l.signals, &opt.belief, &methods, &l.names.join(", "));
         if a.json {
-            json.push(serde_json::json!({"recordings": l.names, "params": params, "runs": scene.runs, "warnings": c.warnings}));
+            json.push(serde_json::json!({"recordings": l.names, "robot": rcfg.robot.report(), "params": params, "runs": scene.runs, "warnings": c.warnings}));
         } else {
             print_replay(&l.names, &scene, &methods, params.as_ref());
         }
