@@ -6,7 +6,7 @@
 //! cargo run --example interval_coverage -- [N] [scale|lever|lever-ed1|lever-1pct] [--recording K]
 //! ```
 //!
-//! N sessions per study (default 400), in memory; `lever` draws E_d over ±2 % (the range the
+//! N sessions per study (default 400, seeds from `--from K`, default 0), in memory; `lever` draws E_d over ±2 % (the range the
 //! y interval's allowance is for), `lever-ed1` sets E_d = 1 and the allowance off (the
 //! interval's statistical part), `lever-1pct` draws E_d over ±1 %. `--recording K` also runs the first K
 //! seeds through the recording (MCAP written, read back, calibrated) and says whether each
@@ -77,7 +77,12 @@ fn main() {
         .and_then(|i| args.get(i + 1)?.parse().ok())
         .unwrap_or(0);
     let threads = std::thread::available_parallelism().map_or(2, |p| p.get());
-    let seeds: Vec<u64> = (0..n).collect();
+    let from: u64 = args
+        .iter()
+        .position(|a| a == "--from")
+        .and_then(|i| args.get(i + 1)?.parse().ok())
+        .unwrap_or(0);
+    let seeds: Vec<u64> = (from..from + n).collect();
     let t0 = std::time::Instant::now();
     if which.is_none_or(|w| w == "scale") {
         let all = par_map(&seeds, threads, |s| scale_trial(&scale_spec(s)));
@@ -218,6 +223,28 @@ fn main() {
                 1000.0,
                 "mm",
             );
+        }
+        if args.iter().any(|a| a == "--misses") {
+            for tr in &t {
+                for k in 0..2 {
+                    let x = tr.xy[k];
+                    if !x.covers() {
+                        println!(
+                            "miss seed {} {} cell {} turns {} noise {:.4}: truth {:+.5} estimate {:+.5} ci [{:+.5}, {:+.5}] ({:.1} half-widths)",
+                            tr.seed,
+                            ["x", "y"][k],
+                            tr.cell,
+                            tr.turns_used,
+                            tr.position_sd_m,
+                            x.truth,
+                            x.estimate,
+                            x.ci[0],
+                            x.ci[1],
+                            x.error() / (x.width() / 2.0)
+                        );
+                    }
+                }
+            }
         }
         let at_zero: Vec<&LeverTrial> = t
             .iter()

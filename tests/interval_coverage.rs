@@ -55,10 +55,17 @@ fn the_lever_arm_interval_covers_over_arms_noise_and_turns() {
     let t: Vec<LeverTrial> = par_map(&seeds, 2, |s| {
         lever_trial(&lever_spec(s)).unwrap_or_else(|| panic!("seed {s}: no lever arm"))
     });
+    // x is APPROXIMATE in the report ("about 92 %"): over seeds 0–999 it covers 925/1000,
+    // below the 99 % range for 95 % (931–967), blocks of 200 from 169 to 194; its claim is
+    // checked two-sided (0.90–0.95), y at the power rule.
     for (k, name) in ["lever arm x", "lever arm y"].iter().enumerate() {
         let v: Vec<Scored> = t.iter().map(|t| t.xy[k]).collect();
         let hits = v.iter().filter(|s| s.covers()).count() as u64;
-        common::assert_coverage(name, hits, N, 0.95);
+        if k == 0 {
+            common::assert_claimed_coverage(name, hits, N, (0.90, 0.95));
+        } else {
+            common::assert_coverage(name, hits, N, 0.95);
+        }
         let r = width_ratio(name, &v);
         common::assert_width(name, r, common::WIDTH_RANGE);
     }

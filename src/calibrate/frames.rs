@@ -636,10 +636,11 @@ fn fmt_l(l: [f64; 2]) -> String {
     format!("[{:+.3}, {:+.3}] m", l[0], l[1])
 }
 
-/// A spot-turn estimate with its 95 % half-widths as text.
+/// A spot-turn estimate with its 95 % half-widths as text. The x interval is APPROXIMATE:
+/// over simulated sessions it covers about 92 % (925 of 1000, docs/coverage.md), y 95 %.
 fn fmt_est(e: &LeverEstimate) -> String {
     format!(
-        "{} ± [{:.1}, {:.1}] mm (95 %) from {} spot turns",
+        "{} ± [{:.1}, {:.1}] mm (95 %; x APPROXIMATE, about 92 %) from {} spot turns",
         fmt_l(e.lever_arm_m),
         500.0 * (e.ci[0][1] - e.ci[0][0]),
         500.0 * (e.ci[1][1] - e.ci[1][0]),
