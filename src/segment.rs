@@ -691,6 +691,94 @@ pub fn find_hand_moves(stops: &[(i64, i64)], wit: Witnesses, cfg: &SegmentConfig
     out
 }
 
+/// Bins over which the gyro's turn is compared with what the wheels allow, ns.
+const HANDLED_BIN_NS: i64 = 250_000_000;
+/// The wheels allow a turn of at most this times their travel over the wheelbase …
+const HANDLED_WHEEL_FACTOR: f64 = 1.5;
+/// … plus this rate, rad/s (a hand turns a robot at 0.5–2 rad/s).
+const HANDLED_RATE: f64 = 0.2;
+/// Flagged bins closer than this are one stretch, and each stretch is widened by half of it
+/// on either side (hands arrive before and leave after the turn), ns.
+const HANDLED_JOIN_NS: i64 = 1_000_000_000;
+/// When more than this share of the recording is flagged, the gyro does not follow the wheels
+/// at all (a wrong axis, a unit, another robot): that is not handling, and nothing is flagged.
+const HANDLED_MAX_SHARE: f64 = 0.2;
+
+/// Stretches where the robot was handled — turned, lifted, carried — whether or not the
+/// wheels were still: the gyro (bias removed) turns faster than the wheels allow, i.e. by
+/// more than 1.5× their travel (|Δs_R| + |Δs_L| over the believed wheelbase, the turn of the
+/// tightest spin they could make) plus 0.2 rad/s, and beyond 6 sd of the gyro's noise
+/// (`noise_sd` per sample), over bins of 0.25 s; flagged bins within 1 s of each other
+/// joined and widened by 0.5 s. A skid-steer's or a worn robot's wheels allow more turning
+/// than the gyro sees, never less, so driving is not flagged; a gyro that exceeds them over
+/// more than 20 % of the recording is not following these wheels at all and nothing is
+/// flagged (the gyro method's fit refuses it). (start, end) ns, in order.
+pub fn handled_stretches(
+    w: &WheelTrack,
+    g: &GyroTrack,
+    belief: &WheelParams,
+    bias: f64,
+    noise_sd: f64,
+) -> Vec<(i64, i64)> {
+    let (Some(&w0), Some(&w1), Some(&g0), Some(&g1)) =
+        (w.t_ns.first(), w.t_ns.last(), g.t_ns.first(), g.t_ns.last())
+    else {
+        return Vec::new();
+    };
+    let (t0, t1) = (w0.max(g0), w1.min(g1));
+    if t1 - t0 < HANDLED_BIN_NS {
+        return Vec::new();
+    }
+    let wheels_at = |t: i64| -> (f64, f64) {
+        let i = lower_bound(&w.t_ns, t).clamp(1, w.t_ns.len() - 1);
+        let (a, b) = (w.t_ns[i - 1], w.t_ns[i]);
+        let f = if b > a {
+            ((t - a) as f64 / (b - a) as f64).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (
+            w.right_rad[i - 1] + f * (w.right_rad[i] - w.right_rad[i - 1]),
+            w.left_rad[i - 1] + f * (w.left_rad[i] - w.left_rad[i - 1]),
+        )
+    };
+    let bin_s = HANDLED_BIN_NS as f64 * 1e-9;
+    let mut flagged: Vec<(i64, i64)> = Vec::new();
+    let mut a = t0;
+    while a + HANDLED_BIN_NS <= t1 {
+        let b = a + HANDLED_BIN_NS;
+        let (r0, l0) = wheels_at(a);
+        let (r1, l1) = wheels_at(b);
+        let travel = belief.r_right * (r1 - r0).abs() + belief.r_left * (l1 - l0).abs();
+        let n = (lower_bound(&g.t_ns, b) - lower_bound(&g.t_ns, a)).max(1) as f64;
+        let noise = 6.0 * noise_sd.max(0.0) * (bin_s * bin_s / n).sqrt();
+        let allowed =
+            HANDLED_WHEEL_FACTOR * travel / belief.wheelbase + (HANDLED_RATE * bin_s).max(noise);
+        let turn = crate::signals::gyro::integrate(g, bias, a, b);
+        if turn.abs() > allowed {
+            match flagged.last_mut() {
+                Some(last) if a - last.1 <= HANDLED_JOIN_NS => last.1 = b,
+                _ => flagged.push((a, b)),
+            }
+        }
+        a = b;
+    }
+    let share = flagged.iter().map(|f| f.1 - f.0).sum::<i64>() as f64 / (t1 - t0) as f64;
+    if share > HANDLED_MAX_SHARE {
+        return Vec::new();
+    }
+    let m = HANDLED_JOIN_NS / 2;
+    let mut out: Vec<(i64, i64)> = Vec::new();
+    for (a, b) in flagged {
+        let (a, b) = ((a - m).max(t0), (b + m).min(t1));
+        match out.last_mut() {
+            Some(last) if a <= last.1 => last.1 = last.1.max(b),
+            _ => out.push((a, b)),
+        }
+    }
+    out
+}
+
 /// Gyro bias and noise (median, robust sd) from every stop sample (robust to the moves
 /// themselves).
 fn gyro_reference(g: &GyroTrack, stops: &[(i64, i64)]) -> Option<(f64, f64)> {

@@ -231,6 +231,9 @@ pub struct MoreArgs {
     /// Size of a ground-truth outlier jump, m.
     #[arg(long, default_value_t = 0.5)]
     pub gt_outlier_m: f64,
+    /// No ground truth in the recording (wheels and IMU only; the same motion and sensors).
+    #[arg(long)]
+    pub no_ground_truth: bool,
     /// Header stamp jitter (sd), ms.
     #[arg(long, default_value_t = 1.0)]
     pub jitter_ms: f64,
@@ -358,6 +361,7 @@ impl MoreArgs {
         g.dropout_prob = self.gt_dropout;
         g.outlier_prob = self.gt_outlier;
         g.outlier_jump_m = self.gt_outlier_m;
+        g.published = !self.no_ground_truth;
         s.timing.stamp_jitter_s = self.jitter_ms * 1e-3;
         s.timing.latency_s = self.latency_ms * 1e-3;
         s.field.carried_between_runs = self.carried;
@@ -412,6 +416,11 @@ pub struct FreeDriveArgs {
     /// Free driving: number of stops during which the robot is moved by hand.
     #[arg(long = "free-hand-moves", default_value_t = 0)]
     pub free_hand_moves: usize,
+    /// Free driving: number of times the robot is lifted and carried 2-6 m (turned up to
+    /// ±180° on the way, evenly spread over the drive; its wheels spin down freely when lifted
+    /// while driving, stay still when lifted at a stop).
+    #[arg(long = "free-carries", default_value_t = 0)]
+    pub free_carries: usize,
     /// Free driving: also write the tuple file (intervals as `calibrate --tuples` reads them).
     #[arg(long, value_name = "FILE")]
     pub tuples: Option<PathBuf>,
@@ -498,6 +507,7 @@ impl FreeDriveArgs {
             sensor_heading_sd_rad: self.sensor_heading_sd_deg.to_radians(),
             sensor_latency_s: self.sensor_latency_ms * 1e-3,
             hand_moves: self.free_hand_moves,
+            carries: self.free_carries,
             encoder_rate_hz: a.more.joint_rate,
             counter_bits: a.more.counter_bits,
             seed: a.seed,
@@ -639,6 +649,7 @@ fn write_free_drive(a: &SimulateOptions) -> Result<serde_json::Value> {
         "intervals": set.intervals.len(),
         "stops": set.stops,
         "hand_moves": set.hand_moves,
+        "carried_s": d.carries_s,
         "truth": truth,
         "spec": spec,
     });

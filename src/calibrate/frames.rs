@@ -176,6 +176,23 @@ fn wheel_heading(wheels: &WheelTrack, belief: &WheelParams) -> Vec<f64> {
         .collect()
 }
 
+/// The wheels' turn capacity by the belief, rad: Σ (r_R·|Δφ_R| + r_L·|Δφ_L|)/b, the turn
+/// they would make spinning on the spot (what the axis detection lets the gyro exceed only
+/// when the robot is handled).
+fn turn_capacity(wheels: &WheelTrack, belief: &WheelParams) -> Vec<f64> {
+    let mut acc = 0.0;
+    let mut out = Vec::with_capacity(wheels.len());
+    for k in 0..wheels.len() {
+        if k > 0 {
+            acc += (belief.r_right * (wheels.right_rad[k] - wheels.right_rad[k - 1]).abs()
+                + belief.r_left * (wheels.left_rad[k] - wheels.left_rad[k - 1]).abs())
+                / belief.wheelbase;
+        }
+        out.push(acc);
+    }
+    out
+}
+
 /// A declared mounting: from the config, the Imu's own frame being base_link, or tf.
 fn declared_mounting(
     cfg: &Config,
@@ -233,7 +250,14 @@ pub fn gyro_track(
 ) -> (Option<GyroTrack>, GyroFrame, Vec<Diagnosis>, String) {
     let (topic, imu_frame, t_ns, w) = (imu.topic, imu.frame, imu.t_ns, imu.w);
     let base = base_frame(cfg, tree);
-    let data = detect(&t_ns, w, &wheels.t_ns, &wheel_heading(wheels, belief));
+    let heading = wheel_heading(wheels, belief);
+    let capacity = turn_capacity(wheels, belief);
+    let yaw = crate::frames::gyro::WheelYaw {
+        t_ns: &wheels.t_ns,
+        heading: &heading,
+        capacity: &capacity,
+    };
+    let data = detect(&t_ns, w, yaw);
     let declared = declared_mounting(cfg, tree, &base, imu_frame);
     let mut diags = Vec::new();
     let correlations = match &data {

@@ -61,6 +61,11 @@ pub struct GyroEstimate {
     pub intervals_used: usize,
     /// Intervals left out: outliers of the fit and intervals with a data gap.
     pub intervals_rejected: usize,
+    /// Stretches where the robot was handled (hand moves in stops, stretches where the gyro
+    /// turned faster than the wheels allow: turned, lifted or carried), left out of every
+    /// interval, and their total time, s.
+    pub handling_excluded: usize,
+    pub handling_excluded_s: f64,
     /// How the intervals were made, in words (including what they do not contain).
     pub uncertainty: String,
     /// The residuals against their model.
@@ -173,26 +178,98 @@ fn wheels_at(w: &WheelTrack, t: i64) -> (f64, f64) {
 /// where a clock offset between the gyro and the wheels would cost heading.
 const STOP_PAD_NS: i64 = 300_000_000;
 
+/// Where the robot was handled (turned, lifted, pushed or carried by hand), left out of
+/// every interval: the segmentation's hand moves in stops and the stretches where the gyro
+/// turned faster than the wheels allow ([`crate::segment::handled_stretches`]: a hand move
+/// the stops do not show, a carried stretch whose wheels spin), merged, (start, end) ns.
+#[derive(Clone, Debug, Default)]
+pub struct Handling {
+    pub spans: Vec<(i64, i64)>,
+}
+
+impl Handling {
+    fn new(
+        w: &WheelTrack,
+        g: &GyroTrack,
+        seg: &Segmentation,
+        belief: &WheelParams,
+        bias: &BiasEstimate,
+    ) -> Handling {
+        let mut spans: Vec<(i64, i64)> = seg
+            .hand_moves
+            .iter()
+            .map(|h| (h.start_ns, h.end_ns))
+            .chain(crate::segment::handled_stretches(
+                w,
+                g,
+                belief,
+                bias.bias,
+                bias.noise_sd,
+            ))
+            .collect();
+        spans.sort_unstable();
+        let mut merged: Vec<(i64, i64)> = Vec::new();
+        for (a, b) in spans {
+            match merged.last_mut() {
+                Some(last) if a <= last.1 => last.1 = last.1.max(b),
+                _ => merged.push((a, b)),
+            }
+        }
+        Handling { spans: merged }
+    }
+
+    /// Total time handled, s.
+    fn seconds(&self) -> f64 {
+        self.spans.iter().map(|s| (s.1 - s.0) as f64 * 1e-9).sum()
+    }
+}
+
 /// The stretches of driving between standstills, (start, end) ns, reaching into the
-/// standstills by [`STOP_PAD_NS`].
-fn moving_stretches(w: &WheelTrack, seg: &Segmentation) -> Vec<(i64, i64)> {
+/// standstills by [`STOP_PAD_NS`] (not into a hand move's span), with the handled spans cut
+/// out.
+fn moving_stretches(w: &WheelTrack, seg: &Segmentation, handled: &Handling) -> Vec<(i64, i64)> {
     let (Some(&first), Some(&last)) = (w.t_ns.first(), w.t_ns.last()) else {
         return Vec::new();
     };
     let mut out = Vec::new();
     let mut from = first;
-    for (a, b) in seg.still_parts() {
-        let pad = STOP_PAD_NS.min((b - a) / 2);
+    for &(a, b) in &seg.stops {
+        // A hand move splits the stop into its still parts: the pads reach into those only.
+        let (pad_a, pad_b) = match seg.hand_move_in((a, b)) {
+            Some(h) => (
+                STOP_PAD_NS.min((h.start_ns - a) / 2).max(0),
+                STOP_PAD_NS.min((b - h.end_ns) / 2).max(0),
+            ),
+            None => {
+                let p = STOP_PAD_NS.min((b - a) / 2);
+                (p, p)
+            }
+        };
         if a > from {
-            out.push((from, (a + pad).min(last)));
+            out.push((from, (a + pad_a).min(last)));
         }
-        from = from.max(b - pad);
+        from = from.max(b - pad_b);
     }
     if last > from {
         out.push((from, last));
     }
-    out.retain(|s| s.1 - s.0 >= 200_000_000);
-    out
+    let mut cut = Vec::with_capacity(out.len());
+    for (mut a, b) in out {
+        for &(h0, h1) in &handled.spans {
+            if h1 <= a || h0 >= b {
+                continue;
+            }
+            if h0 > a {
+                cut.push((a, h0));
+            }
+            a = a.max(h1);
+        }
+        if b > a {
+            cut.push((a, b));
+        }
+    }
+    cut.retain(|s| s.1 - s.0 >= 200_000_000);
+    cut
 }
 
 /// Cuts a stretch into pieces of about `len_s`, each cut at the wheel sample with the
@@ -237,11 +314,14 @@ fn split(w: &WheelTrack, belief: &WheelParams, (a, b): (i64, i64), len_s: f64) -
         .collect()
 }
 
-/// Intervals of driving: (spans, intervals, left out for data gaps).
+/// Intervals of driving, none across a handled span: (spans, intervals, left out for data
+/// gaps).
+#[allow(clippy::too_many_arguments)]
 pub fn intervals(
     w: &WheelTrack,
     g: &GyroTrack,
     seg: &Segmentation,
+    handled: &Handling,
     belief: &WheelParams,
     bias: f64,
     gyro_scale: f64,
@@ -251,7 +331,7 @@ pub fn intervals(
     let (Some(&g0), Some(&g1)) = (g.t_ns.first(), g.t_ns.last()) else {
         return (spans, out, 0);
     };
-    for st in moving_stretches(w, seg) {
+    for st in moving_stretches(w, seg, handled) {
         for (a, b) in split(w, belief, st, len_s) {
             if a < g0 || b > g1 {
                 gaps += 1;
@@ -375,8 +455,8 @@ fn clock_shifted(g: &GyroTrack, clock: Option<f64>) -> Option<GyroTrack> {
 
 /// The intervals' target length, s: about [`TARGET_INTERVALS`] over the driving, within
 /// [`MIN_INTERVAL_S`]..[`INTERVAL_S`].
-fn interval_length(w: &WheelTrack, seg: &Segmentation) -> f64 {
-    let moving_s: f64 = moving_stretches(w, seg)
+fn interval_length(w: &WheelTrack, seg: &Segmentation, handled: &Handling) -> f64 {
+    let moving_s: f64 = moving_stretches(w, seg, handled)
         .iter()
         .map(|s| (s.1 - s.0) as f64 * 1e-9)
         .sum();
@@ -540,8 +620,10 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
     let g = shifted.as_ref().unwrap_or(g);
     let applied = x.gyro_scale.filter(|s| s.applied);
     let s_corr = applied.map_or(0.0, |s| s.scale_error);
-    let len_s = interval_length(w, x.segmentation);
-    let (spans, iv, gaps) = intervals(w, g, x.segmentation, belief, bias.bias, s_corr, len_s);
+    let handled = Handling::new(w, g, x.segmentation, belief, bias);
+    let len_s = interval_length(w, x.segmentation, &handled);
+    let seg = x.segmentation;
+    let (spans, iv, gaps) = intervals(w, g, seg, &handled, belief, bias.bias, s_corr, len_s);
     let model = residual_model(g, bias, opt, x.gyro_scale);
     if iv.is_empty() {
         warnings.push(warn(
@@ -569,6 +651,8 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         e_s_assumed: x.scale.map_or(1.0, |s| s.e_s),
         intervals_used: fit.intervals_used,
         intervals_rejected: fit.intervals_rejected + gaps,
+        handling_excluded: handled.spans.len(),
+        handling_excluded_s: handled.seconds(),
         uncertainty: how,
         residual_check: check,
         params,
@@ -577,8 +661,16 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         slip: None,
         driving,
     };
-    let seg = x.segmentation;
-    let (_, short, _) = intervals(w, g, seg, belief, bias.bias, s_corr, RATE_INTERVAL_S);
+    let (_, short, _) = intervals(
+        w,
+        g,
+        seg,
+        &handled,
+        belief,
+        bias.bias,
+        s_corr,
+        RATE_INTERVAL_S,
+    );
     est.slip = slip(&short, &est, belief, &model, opt, warnings);
     Some(est)
 }

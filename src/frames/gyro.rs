@@ -163,6 +163,9 @@ pub struct DataAxis {
     /// Time bins compared and the wheels' total turning over them, rad.
     pub bins: usize,
     pub turned_rad: f64,
+    /// Bins left out because the gyro turned faster than the wheels allow (the robot turned,
+    /// lifted or carried by hand: [`handled`]).
+    pub bins_handled: usize,
     /// The axis that matches, and the mounting the data support: the axis, tilted onto the
     /// direction of the axes' covariances with the wheels' yaw rate when that tilt exceeds
     /// 0.5° (else the axis exactly).
@@ -222,6 +225,22 @@ const MAX_WHEEL_GAP_S: f64 = 0.5;
 /// scale moves by less than 4·10⁻⁵), degrees.
 const MIN_TILT_DEG: f64 = 0.5;
 
+/// The wheels allow a turn rate of at most this times their turn capacity's rate …
+pub const HANDLED_WHEEL_FACTOR: f64 = 1.5;
+/// … plus this, rad/s: the IMU's rate (all three axes) beyond it is the robot handled.
+pub const HANDLED_RATE: f64 = 0.2;
+/// Bins handled are left out only while they are at most this share of all.
+pub const HANDLED_MAX_SHARE: f64 = 0.2;
+
+/// Whether a bin is the robot handled: the IMU's rate vector (whatever its mounting) is
+/// larger than 1.5× the turn rate the wheels could make (`capacity_rate`: |Δs_R| + |Δs_L|
+/// over the wheelbase, per s — a spin on the spot) plus 0.2 rad/s. A hand turn, a lift or a
+/// carry while the wheels are still (or nearly) is; no driving is, whatever the geometry
+/// error or skid.
+pub fn handled(w_imu: [f64; 3], capacity_rate: f64) -> bool {
+    Vector3::from(w_imu).norm() > HANDLED_WHEEL_FACTOR * capacity_rate.abs() + HANDLED_RATE
+}
+
 /// Linear interpolation of `v` at `t` between samples no further apart than `max_gap_ns`.
 fn interpolate(t_ns: &[i64], v: &[f64], t: i64, max_gap_ns: i64) -> Option<f64> {
     let j = t_ns.partition_point(|&x| x < t);
@@ -235,25 +254,31 @@ fn interpolate(t_ns: &[i64], v: &[f64], t: i64, max_gap_ns: i64) -> Option<f64> 
     Some(v[j - 1] + f * (v[j] - v[j - 1]))
 }
 
+/// The wheels as the axis detection compares them: the heading by the belief and the turn
+/// capacity (cumulative (r_R·|Δφ_R| + r_L·|Δφ_L|)/b), rad, at `t_ns`.
+#[derive(Clone, Copy, Debug)]
+pub struct WheelYaw<'a> {
+    pub t_ns: &'a [i64],
+    pub heading: &'a [f64],
+    pub capacity: &'a [f64],
+}
+
 /// Pairs (IMU rate vector, wheels' yaw rate) over bins of [`BIN_S`]: the mean of the IMU
-/// samples in a bin against the wheels' heading change across it.
-fn binned(
-    gyro_t: &[i64],
-    gyro_w: &[[f64; 3]],
-    wheel_t: &[i64],
-    wheel_heading: &[f64],
-) -> Vec<([f64; 3], f64)> {
+/// samples in a bin against the wheels' heading change across it; bins where the robot was
+/// handled ([`handled`]) left out and counted.
+fn binned(gyro_t: &[i64], gyro_w: &[[f64; 3]], wheels: WheelYaw) -> (Vec<([f64; 3], f64)>, usize) {
+    let (wheel_t, wheel_heading) = (wheels.t_ns, wheels.heading);
     let (Some(&g0), Some(&g1), Some(&w0), Some(&w1)) = (
         gyro_t.first(),
         gyro_t.last(),
         wheel_t.first(),
         wheel_t.last(),
     ) else {
-        return Vec::new();
+        return (Vec::new(), 0);
     };
     let (t0, t1) = (g0.max(w0), g1.min(w1));
     if t1 <= t0 {
-        return Vec::new();
+        return (Vec::new(), 0);
     }
     let bin_ns = (BIN_S * 1e9) as i64;
     let n = ((t1 - t0) / bin_ns) as usize;
@@ -290,10 +315,25 @@ fn binned(
         }
         if let (Some(h0), Some(h1)) = (h0, h1) {
             let c = count[k] as f64;
-            out.push((sum[k].map(|s| s / c), (h1 - h0) / BIN_S));
+            let rate = sum[k].map(|s| s / c);
+            let cap = |t| interpolate(wheel_t, wheels.capacity, t, gap);
+            let capacity = match (cap(a), cap(a + bin_ns)) {
+                (Some(c0), Some(c1)) => (c1 - c0) / BIN_S,
+                _ => f64::INFINITY,
+            };
+            out.push((rate, (h1 - h0) / BIN_S, handled(rate, capacity)));
         }
     }
-    out
+    let handled_bins = out.iter().filter(|p| p.2).count();
+    // A gyro beyond the wheels in more than a fifth of the bins is not the robot handled but a
+    // gyro that does not follow them (another unit, another robot): the correlations say so.
+    let drop = handled_bins as f64 <= HANDLED_MAX_SHARE * out.len() as f64;
+    let kept = out
+        .into_iter()
+        .filter(|p| !(drop && p.2))
+        .map(|p| (p.0, p.1))
+        .collect();
+    (kept, if drop { handled_bins } else { 0 })
 }
 
 fn pearson(x: &[f64], y: &[f64]) -> f64 {
@@ -313,7 +353,10 @@ fn pearson(x: &[f64], y: &[f64]) -> f64 {
 }
 
 /// Finds the gyro's yaw axis from the data: the IMU's rates (`gyro_w`, IMU frame, at
-/// `gyro_t`) against the heading the wheels give (`wheel_heading`, rad, at `wheel_t`).
+/// `gyro_t`) against the heading the wheels give (`wheels`), leaving out the bins where the
+/// IMU turned faster than the wheels allow (the robot turned or carried by hand: a hand turn
+/// correlates with nothing the wheels did, and 30 of them at a test track's far ends took
+/// z's correlation down to 0.44).
 ///
 /// Each IMU axis's covariance with the wheels' yaw rate is the robot's up axis (in IMU
 /// coordinates) times the yaw rate's variance, whatever the noise of the axes: their
@@ -323,10 +366,9 @@ fn pearson(x: &[f64], y: &[f64]) -> f64 {
 pub fn detect(
     gyro_t: &[i64],
     gyro_w: &[[f64; 3]],
-    wheel_t: &[i64],
-    wheel_heading: &[f64],
+    wheels: WheelYaw,
 ) -> Result<DataAxis, AxisError> {
-    let pairs = binned(gyro_t, gyro_w, wheel_t, wheel_heading);
+    let (pairs, bins_handled) = binned(gyro_t, gyro_w, wheels);
     if pairs.len() < 20 {
         return Err(AxisError::NoOverlap {
             bins: pairs.len(),
@@ -394,6 +436,7 @@ pub fn detect(
         correlations,
         bins: pairs.len(),
         turned_rad,
+        bins_handled,
         axis,
         mounting,
     })
@@ -436,6 +479,25 @@ mod tests {
         // from_up recovers the yaw axis (not the yaw about it, which does not matter).
         let back = Mounting::from_up(&m.up_in_imu());
         assert_relative_eq!(back.up_in_imu(), m.up_in_imu(), epsilon = 1e-12);
+    }
+
+    fn yaw<'a>(t_ns: &'a [i64], heading: &'a [f64], capacity: &'a [f64]) -> WheelYaw<'a> {
+        WheelYaw {
+            t_ns,
+            heading,
+            capacity,
+        }
+    }
+
+    /// The turn capacity of wheels that only spin on the spot: the heading's total variation.
+    fn cap(h: &[f64]) -> Vec<f64> {
+        let mut acc = 0.0;
+        let mut out = vec![0.0];
+        for p in h.windows(2) {
+            acc += (p[1] - p[0]).abs();
+            out.push(acc);
+        }
+        out
     }
 
     /// Wheels turning ±0.5 rad/s in 90° turns with stops; the IMU sees Rᵀ·(0, 0, w) plus
@@ -484,7 +546,7 @@ mod tests {
         ] {
             let r = rotation_from_rpy_deg(rpy);
             let (gt, gw, wt, wh) = session(r, 0.003);
-            let d = detect(&gt, &gw, &wt, &wh).unwrap();
+            let d = detect(&gt, &gw, yaw(&wt, &wh, &cap(&wh))).unwrap();
             assert_eq!(d.axis.to_string(), want, "{rpy:?}: {}", d.correlations);
             let best = d.correlations.as_array()[d.axis.index].abs();
             assert!(best > 0.95, "{rpy:?}: {}", d.correlations);
@@ -494,10 +556,51 @@ mod tests {
     }
 
     #[test]
+    fn hand_turns_while_the_wheels_are_still_are_left_out() {
+        // Every 12 s cycle: the wheels' turn, then a hand turn of π/2 at 1 rad/s in the
+        // stop (the gyro turns, the wheels do not). Without the rule, z correlates 0.6 and
+        // the tilt is made up from the hand turns' scatter.
+        let r = rotation_from_rpy_deg([180.0, 0.0, 0.0]);
+        let (gt, mut gw, wt, wh) = session(r, 0.003);
+        let mut hand = 0;
+        for (t, w) in gt.iter().zip(gw.iter_mut()) {
+            let s = (*t as f64 * 1e-9) % 12.0;
+            if (8.0..8.0 + std::f64::consts::FRAC_PI_2).contains(&s) {
+                let v = r.inverse() * Vector3::new(0.0, 0.0, 1.0);
+                for a in 0..3 {
+                    w[a] += v[a];
+                }
+                hand += 1;
+            }
+        }
+        let all = detect(
+            &gt,
+            &gw,
+            yaw(&wt, &wh, &wh.iter().map(|_| 0.0).collect::<Vec<_>>()),
+        );
+        // With no capacity given the wheels allow no turn anywhere: every turning bin is
+        // "handled", more than a fifth, so nothing is left out (and z correlates worse).
+        let all = all.unwrap();
+        assert_eq!(all.bins_handled, 0);
+        let d = detect(&gt, &gw, yaw(&wt, &wh, &cap(&wh))).unwrap();
+        assert_eq!(d.axis.to_string(), "-z", "{}", d.correlations);
+        assert!(d.correlations.z < -0.95, "{}", d.correlations);
+        assert!(all.correlations.z > -0.8, "{}", all.correlations);
+        // 10 hand turns of π/2 s: about 7.85 bins each.
+        let want = hand as f64 / 100.0 / BIN_S;
+        assert!(
+            (d.bins_handled as f64 - want).abs() < 20.0,
+            "{} vs {want}",
+            d.bins_handled
+        );
+        assert!(d.mounting.tilt_deg() < MIN_TILT_DEG);
+    }
+
+    #[test]
     fn a_tilt_is_measured_from_the_covariances() {
         let r = rotation_from_rpy_deg([5.0, -3.0, 40.0]);
         let (gt, gw, wt, wh) = session(r, 0.003);
-        let d = detect(&gt, &gw, &wt, &wh).unwrap();
+        let d = detect(&gt, &gw, yaw(&wt, &wh, &cap(&wh))).unwrap();
         assert_eq!(d.axis, SignedAxis::PLUS_Z);
         let truth = Mounting { base_from_imu: r };
         let err = d
@@ -513,23 +616,23 @@ mod tests {
         // Halfway between +y and +z: both correlate 0.7.
         let r = rotation_from_rpy_deg([45.0, 0.0, 0.0]);
         let (gt, gw, wt, wh) = session(r, 0.003);
-        let e = detect(&gt, &gw, &wt, &wh).unwrap_err();
+        let e = detect(&gt, &gw, yaw(&wt, &wh, &cap(&wh))).unwrap_err();
         let c = e.correlations().unwrap();
         assert!(c.y > 0.9 && c.z > 0.9, "{c}");
         assert!(e.to_string().contains("45° off the nearest axis"), "{e}");
         // A gyro that sees nothing of the robot's turning.
         let (gt, mut gw, wt, wh) = session(UnitQuaternion::identity(), 0.003);
         gw.iter_mut().for_each(|w| w[2] = w[0]);
-        let e = detect(&gt, &gw, &wt, &wh).unwrap_err();
+        let e = detect(&gt, &gw, yaw(&wt, &wh, &cap(&wh))).unwrap_err();
         assert!(matches!(e, AxisError::NoMatch { .. }), "{e}");
         // Wheels that never turn.
         let still = vec![0.0; wh.len()];
         assert!(matches!(
-            detect(&gt, &gw, &wt, &still),
+            detect(&gt, &gw, yaw(&wt, &still, &still)),
             Err(AxisError::TooLittleTurning { .. })
         ));
         assert!(matches!(
-            detect(&gt[..10], &gw[..10], &wt, &wh),
+            detect(&gt[..10], &gw[..10], yaw(&wt, &wh, &cap(&wh))),
             Err(AxisError::NoOverlap { .. })
         ));
     }

@@ -1,5 +1,6 @@
 //! Free driving for the trajectory method and the gyro method: random smooth paths (mixed
-//! speed and turn rate, spot turns, reversing, stops, optional hand moves) of a robot whose
+//! speed and turn rate, spot turns, reversing, stops, optional hand moves and carried
+//! stretches) of a robot whose
 //! true wheels differ from the nominal ones, sampled by wheel encoders, by a pose sensor
 //! mounted off-centre (pose ℓ on the robot, white noise per sample, rate, stamp latency; can
 //! be left out) and optionally by a gyro (rate, white noise density, bias, scale error).
@@ -17,6 +18,13 @@
 //! and the true pose moves on the exact arc, with floor noise of variance k·|Δs| on each
 //! wheel's travel (paper eq. 10). The reference pose is (robot ⊕ ℓ) + N(0, σ) per sample,
 //! stamped `latency_s` late.
+//!
+//! Handling: a hand move happens in a stop (wheels still; the robot pushed 0.2–0.5 m and turned
+//! up to ±1 rad over 30 % of the stop). A carried stretch (`carries`) lifts the robot at an
+//! evenly spaced time, whatever it is doing, and carries it 2–6 m over 4–10 s, turned up to
+//! ±180° on the way (a smooth velocity profile); lifted while driving, its wheels spin freely
+//! and run down (each with its own time constant, 0.3–1.5 s), lifted at a stop they stay still.
+//! It is set down and stands for 1 s before driving on.
 
 use super::mcap_out::{joint_state, pose_stamped, write_atomically};
 use super::ros;
@@ -136,6 +144,8 @@ pub struct FreeDriveSpec {
     pub spot_turn_prob: f64,
     /// Number of stops during which the robot is moved by hand (wheels still).
     pub hand_moves: usize,
+    /// Number of times the robot is lifted and carried a few metres (see the module doc).
+    pub carries: usize,
     /// Sensor pose on the robot (x forward, y left, θ CCW).
     pub sensor: Pose2,
     pub sensor_rate_hz: f64,
@@ -209,6 +219,7 @@ impl Default for FreeDriveSpec {
             stop_prob: 0.1,
             spot_turn_prob: 0.1,
             hand_moves: 0,
+            carries: 0,
             sensor: Pose2::new(0.2, -0.1, 20f64.to_radians()),
             sensor_rate_hz: 20.0,
             sensor_pos_sd_m: 0.0005,
@@ -315,6 +326,11 @@ impl FreeDriveSpec {
         pos(self.max_turn_radps, "turn rate")?;
         pos(self.mean_segment_s, "segment time")?;
         nonneg(self.smoothing_s, "smoothing")?;
+        if self.carries as f64 * 20.0 > self.duration_s {
+            return Err(SpecError::Invalid(
+                "at most one carried stretch per 20 s of driving",
+            ));
+        }
         Ok(())
     }
 
@@ -423,6 +439,8 @@ pub struct FreeDrive {
     pub imu: Vec<ImuSample>,
     /// (start, end) of each hand move, s since the start.
     pub hand_moves_s: Vec<(f64, f64)>,
+    /// (start, end) of each carried stretch, s since the start.
+    pub carries_s: Vec<(f64, f64)>,
     /// GPS fixes (empty without `spec.gps`).
     pub gps: Vec<GpsSample>,
 }
@@ -493,6 +511,11 @@ struct Planner {
     /// (start, end, world velocity) of the last hand move.
     hand: Option<(f64, f64, Pose2)>,
     hand_moves_s: Vec<(f64, f64)>,
+    /// Carried stretches: the times they are due, the one under way (start, end, mean
+    /// world velocity: displacement and turn over the duration) and those done.
+    carry_due: Vec<f64>,
+    carry: Option<(f64, f64, Pose2)>,
+    carries_s: Vec<(f64, f64)>,
 }
 
 impl Planner {
@@ -505,7 +528,44 @@ impl Planner {
             hand_left: spec.hand_moves,
             hand: None,
             hand_moves_s: Vec::new(),
+            carry_due: (0..spec.carries)
+                .rev()
+                .map(|i| spec.duration_s * (i as f64 + 0.5) / spec.carries as f64)
+                .collect(),
+            carry: None,
+            carries_s: Vec::new(),
         }
+    }
+
+    /// A carried stretch from t0 when one is due and none is under way (true when one
+    /// starts): the displacement, the turn and the duration drawn from `motion`; the target
+    /// is a stop until 1 s after it ends.
+    fn start_carry(&mut self, t0: f64, motion: &mut Pcg64Mcg) -> bool {
+        let due = self.carry_due.last().is_some_and(|&t| t0 >= t);
+        if !due || self.carry.is_some_and(|c| t0 < c.1) || self.hand_velocity(t0).is_some() {
+            return false;
+        }
+        self.carry_due.pop();
+        let len = motion.random_range(4.0..10.0);
+        let d = motion.random_range(2.0..6.0);
+        let dir: f64 = motion.random_range(0.0..TAU);
+        let rot = motion.random_range(-1.0..1.0) * std::f64::consts::PI;
+        let (a, b) = (t0, t0 + len);
+        self.carry = Some((
+            a,
+            b,
+            Pose2::new(d * dir.cos() / len, d * dir.sin() / len, rot / len),
+        ));
+        self.carries_s.push((a, b));
+        self.tv = 0.0;
+        self.tw = 0.0;
+        self.next_target = b + 1.0;
+        true
+    }
+
+    /// Whether a carried stretch is under way at t0.
+    fn carried(&self, t0: f64) -> bool {
+        self.carry.is_some_and(|(a, b, _)| t0 >= a && t0 < b)
     }
 
     /// At a step starting at t0, a new target when one is due: a stop, a spot turn or
@@ -556,11 +616,21 @@ impl Planner {
         self.next_target = t0 + stop;
     }
 
-    /// The world velocity of a hand move under way at t0.
+    /// The world velocity of a hand move or a carried stretch under way at t0 (a carry's
+    /// mean velocity shaped by 1 − cos, so that it starts and ends at rest).
     fn hand_velocity(&self, t0: f64) -> Option<Pose2> {
-        self.hand
+        let hand = self
+            .hand
             .filter(|(a, b, _)| t0 >= *a && t0 < *b)
-            .map(|h| h.2)
+            .map(|h| h.2);
+        hand.or_else(|| {
+            self.carry
+                .filter(|(a, b, _)| t0 >= *a && t0 < *b)
+                .map(|(a, b, v)| {
+                    let f = 1.0 - (TAU * (t0 - a) / (b - a)).cos();
+                    Pose2::new(v.x * f, v.y * f, v.theta * f)
+                })
+        })
     }
 }
 
@@ -747,6 +817,8 @@ struct Sim<'a> {
     /// The wheels' (v, ω).
     v: f64,
     w: f64,
+    /// Lifted: the wheels' free rates (left, right, rad/s) and their run-down time constants.
+    spin: Option<[f64; 4]>,
     phi_l: f64,
     phi_r: f64,
     next_joint: u64,
@@ -785,6 +857,7 @@ impl<'a> Sim<'a> {
             pose,
             v: 0.0,
             w: 0.0,
+            spin: None,
             phi_l: 0.0,
             phi_r: 0.0,
             next_joint: 0,
@@ -832,8 +905,19 @@ impl<'a> Sim<'a> {
     fn integrate(&mut self, t0: f64, hand_vel: Option<Pose2>) -> Step {
         let (spec, belief, truth, dt) = (self.spec, &self.belief, &self.truth, self.dt);
         let (v, w) = (self.v, self.w);
-        let rate_r = (v + 0.5 * w * belief.wheelbase) / belief.r_right;
-        let rate_l = (v - 0.5 * w * belief.wheelbase) / belief.r_left;
+        let (rate_r, rate_l) = match &mut self.spin {
+            // Lifted: each wheel runs down freely (exactly over the step).
+            Some([l, r, tau_l, tau_r]) => {
+                let (r0, l0) = (*r, *l);
+                *r *= (-dt / *tau_r).exp();
+                *l *= (-dt / *tau_l).exp();
+                ((r0 - *r) * *tau_r / dt, (l0 - *l) * *tau_l / dt)
+            }
+            None => (
+                (v + 0.5 * w * belief.wheelbase) / belief.r_right,
+                (v - 0.5 * w * belief.wheelbase) / belief.r_left,
+            ),
+        };
         let (dphi_r, dphi_l) = (rate_r * dt, rate_l * dt);
         let ds_r = truth.r_right * dphi_r;
         let ds_l = truth.r_left * dphi_l;
@@ -964,6 +1048,22 @@ impl<'a> Sim<'a> {
     fn step(&mut self, k: u64) {
         let t0 = k as f64 * self.dt;
         self.planner.update(self.spec, t0, &mut self.rng.motion);
+        if self.planner.start_carry(t0, &mut self.rng.motion) {
+            // Lifted: the wheels spin on at their rates and run down (still when they were).
+            let b = self.belief.wheelbase;
+            let m = &mut self.rng.motion;
+            self.spin = Some([
+                (self.v - 0.5 * self.w * b) / self.belief.r_left,
+                (self.v + 0.5 * self.w * b) / self.belief.r_right,
+                m.random_range(0.3..1.5),
+                m.random_range(0.3..1.5),
+            ]);
+            self.v = 0.0;
+            self.w = 0.0;
+        }
+        if !self.planner.carried(t0) {
+            self.spin = None;
+        }
         let hand_vel = self.planner.hand_velocity(t0);
         self.follow(hand_vel.is_some());
         let st = self.integrate(t0, hand_vel);
@@ -987,6 +1087,7 @@ impl<'a> Sim<'a> {
             true_robot: self.true_robot,
             imu: self.imu,
             hand_moves_s: self.planner.hand_moves_s,
+            carries_s: self.planner.carries_s,
             gps: self.gps,
         }
     }

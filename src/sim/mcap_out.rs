@@ -418,7 +418,13 @@ pub fn write_mcap<W: Write + Seek>(session: &Session, sink: W) -> Result<Counts>
         .map(|(topic, ty, def)| w.channel(ty, def, topic))
         .collect::<Result<_>>()?;
     let ch_imu = w.channel(IMU_TYPE, &ros::imu_definition(), IMU_TOPIC)?;
-    let ch_pose = w.channel(POSE_TYPE, &ros::pose_stamped_definition(), POSE_TOPIC)?;
+    // Without ground truth (`--no-ground-truth`) its topic is not in the file at all; the id
+    // is then never written (the session has no ground-truth samples).
+    let ch_pose = if session.script.spec.ground_truth.published {
+        w.channel(POSE_TYPE, &ros::pose_stamped_definition(), POSE_TOPIC)?
+    } else {
+        u16::MAX
+    };
     let mounting = session.script.spec.mounting;
     let tf = static_transforms(&mounting);
     if !tf.is_empty() {

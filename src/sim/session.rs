@@ -795,7 +795,11 @@ pub fn simulate(spec: &SessionSpec) -> Session {
     }
     let joints = sample_joints(spec, &d, gap);
     let imu = sample_imu(spec, &d);
-    let ground_truth = sample_ground_truth(spec, &d);
+    let mut ground_truth = sample_ground_truth(spec, &d);
+    if !spec.ground_truth.published {
+        // Sampled all the same, so that every other stream is that of the published session.
+        ground_truth.clear();
+    }
     let end = d.knots.last().map_or(0.0, |k| k.t);
     let truth = spec.truth();
     let script = Script {

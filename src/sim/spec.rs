@@ -91,6 +91,14 @@ pub struct GroundTruthSpec {
     pub outlier_prob: f64,
     /// Size of an outlier's position jump, m (random direction).
     pub outlier_jump_m: f64,
+    /// Write the ground truth (false: a session of wheels and IMU only, `simulate
+    /// --no-ground-truth`; the motion and the other sensors are the same).
+    #[serde(default = "published_default")]
+    pub published: bool,
+}
+
+fn published_default() -> bool {
+    true
 }
 
 /// Timestamps: header stamps jitter around the true sample time; the log time (MCAP
@@ -297,6 +305,7 @@ impl SessionSpec {
                 dropout_prob: 0.01,
                 outlier_prob: 0.002,
                 outlier_jump_m: 0.5,
+                published: true,
             },
             timing: TimingSpec {
                 start_time_ns: 1_765_584_000_000_000_000, // 2025-12-13T00:00:00Z
