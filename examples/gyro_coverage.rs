@@ -11,7 +11,10 @@
 //! coverage of E_b and E_d with the two-sided 99 % binomial acceptance range, the median and
 //! largest |error|, the median interval width over 2·1.96·rms error (≈ 1 when honest), and
 //! how many sessions got a slip report (`multiplier-absorbs-slip`: false alarms here, since
-//! these robots do not slip; `skid` mode drives a skid-steer robot instead).
+//! these robots do not slip; `skid` mode drives a skid-steer robot instead), and "handled":
+//! the handled stretches the gyro method left out over the hand moves and carries simulated
+//! (`random` draws 0-6 hand moves and 0-2 carries per drive; a hand move that barely turned
+//! the robot is not seen, and need not be).
 
 #[path = "../tests/support/gyro_study.rs"]
 mod gyro_study;
@@ -46,7 +49,7 @@ fn main() {
     let mode = args.get(3).map(String::as_str).unwrap_or("random");
     println!("gyro method, {mode} robots and gyros, {seeds} seeds per duration");
     println!(
-        "{:>7} {:>4} {:>5} {:>9} {:>9} {:>9} {:>10} {:>10} {:>10} {:>8} {:>8} {:>5}",
+        "{:>7} {:>4} {:>5} {:>9} {:>9} {:>9} {:>10} {:>10} {:>10} {:>8} {:>8} {:>5} {:>11}",
         "min",
         "n",
         "none",
@@ -58,7 +61,8 @@ fn main() {
         "max|dE_d|",
         "w/rms b",
         "w/rms d",
-        "slip"
+        "slip",
+        "handled"
     );
     for &dur in &durations {
         let mut trials: Vec<Trial> = Vec::new();
@@ -99,8 +103,10 @@ fn main() {
             .iter()
             .map(|t| t.e_d_ci95[1] - t.e_d_ci95[0])
             .collect();
+        let sim: usize = trials.iter().map(|t| t.handled_simulated).sum();
+        let left_out: usize = trials.iter().map(|t| t.handling_excluded).sum();
         println!(
-            "{:>7.0} {:>4} {:>5} {:>9} {:>9} {:>9} {:>10.1e} {:>10.1e} {:>10.1e} {:>8.2} {:>8.2} {:>5}",
+            "{:>7.0} {:>4} {:>5} {:>9} {:>9} {:>9} {:>10.1e} {:>10.1e} {:>10.1e} {:>8.2} {:>8.2} {:>5} {:>11}",
             dur / 60.0,
             n,
             none,
@@ -113,6 +119,7 @@ fn main() {
             ratio(&db, wb),
             ratio(&dd, wd),
             trials.iter().filter(|t| t.slip).count(),
+            format!("{left_out}/{sim}"),
         );
     }
 }

@@ -220,7 +220,7 @@ impl Handling {
 
     /// Total time handled, s.
     fn seconds(&self) -> f64 {
-        self.spans.iter().map(|s| (s.1 - s.0) as f64 * 1e-9).sum()
+        (self.spans.iter()).fold(0.0, |acc, s| acc + (s.1 - s.0) as f64 * 1e-9)
     }
 }
 

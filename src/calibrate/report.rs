@@ -807,6 +807,13 @@ fn gyro_method_text(s: &mut String, c: &Calibration) {
         "\nGyro method (wheels against the gyro over {} intervals of driving, {} left out; no runs or ground truth needed)",
         g.intervals_used, g.intervals_rejected
     );
+    if g.handling_excluded > 0 {
+        let _ = writeln!(
+            s,
+            "  handled: {} stretch(es), {:.1} s in all, where the robot was turned, lifted or carried by hand (the gyro turning faster than the wheels allow) left out of the intervals",
+            g.handling_excluded, g.handling_excluded_s
+        );
+    }
     let _ = writeln!(
         s,
         "  E_b {:.5} {}   E_d {:.5} {}   (E_b at E_s = {:.5})",

@@ -909,8 +909,17 @@ impl<'a> Sim<'a> {
             // Lifted: each wheel runs down freely (exactly over the step).
             Some([l, r, tau_l, tau_r]) => {
                 let (r0, l0) = (*r, *l);
-                *r *= (-dt / *tau_r).exp();
-                *l *= (-dt / *tau_l).exp();
+                // Friction stops a free wheel once it is slow.
+                let run_down = |w: f64, tau: f64| {
+                    let w = w * (-dt / tau).exp();
+                    if w.abs() < 0.05 {
+                        0.0
+                    } else {
+                        w
+                    }
+                };
+                *r = run_down(*r, *tau_r);
+                *l = run_down(*l, *tau_l);
                 ((r0 - *r) * *tau_r / dt, (l0 - *l) * *tau_l / dt)
             }
             None => (
@@ -1319,6 +1328,65 @@ mod tests {
             .filter(|i| i.sm[2].abs() > 0.05)
             .count();
         assert!(turning > 10 && turning < set.intervals.len());
+    }
+
+    #[test]
+    fn carried_stretches_move_the_robot_metres_with_the_wheels_spinning_down() {
+        let spec = FreeDriveSpec {
+            duration_s: 300.0,
+            carries: 4,
+            gyro: Some(GyroSpec {
+                rate_hz: 100.0,
+                noise_density: 0.0,
+                bias_radps: 0.0,
+                scale_error: 0.0,
+            }),
+            ..FreeDriveSpec::default()
+        };
+        let d = simulate_free_drive(&spec);
+        assert_eq!(d.carries_s.len(), 4);
+        let wheels = |t: f64| {
+            let k = d
+                .joints
+                .partition_point(|j| j.stamp_ns < stamp_ns(spec.start_time_ns, t));
+            d.joints[k].position
+        };
+        let pose = |t: f64| d.true_robot[(t * spec.sensor_rate_hz).round() as usize];
+        let mut spun = 0;
+        for (k, &(a, b)) in d.carries_s.iter().enumerate() {
+            // Evenly spread, 4-10 s long.
+            assert!((a - 75.0 * (k as f64 + 0.5)).abs() < 0.01, "{a}");
+            assert!((4.0..=10.0).contains(&(b - a)), "{a}..{b}");
+            // Carried 2-6 m; the wheels run down (or never spun): less in the second half than
+            // in the first, still at the end.
+            let (p, q) = (pose(a), pose(b));
+            let dist = (q.x - p.x).hypot(q.y - p.y);
+            assert!((1.99..6.01).contains(&dist), "carried {dist} m");
+            let mid = 0.5 * (a + b);
+            let (w0, w1, w2) = (wheels(a), wheels(mid), wheels(b - 0.05));
+            for i in 0..2 {
+                let (first, second) = ((w1[i] - w0[i]).abs(), (w2[i] - w1[i]).abs());
+                assert!(second <= 0.5 * first + 1e-3, "{first} then {second}");
+            }
+            let w3 = wheels(b + 0.9);
+            assert!((w3[0] - w2[0]).abs() < 0.05 && (w3[1] - w2[1]).abs() < 0.05);
+            if (w1[0] - w0[0]).abs() > 0.05 {
+                spun += 1;
+            }
+            // The gyro sees the carry's turn.
+            let turn: f64 = d
+                .imu
+                .iter()
+                .filter(|s| {
+                    let t = (s.stamp_ns - spec.start_time_ns) as f64 * 1e-9;
+                    t > a && t <= b + 0.01
+                })
+                .map(|s| s.true_yaw_rate / 100.0)
+                .sum();
+            assert!((turn - wrap_angle(q.theta - p.theta)).abs() < 0.05 || turn.abs() > 3.0);
+        }
+        // Lifted while driving (the robot drives 80 % of the time): its wheels ran on.
+        assert!(spun >= 1, "no carry started while driving");
     }
 
     #[test]

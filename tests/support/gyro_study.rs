@@ -38,7 +38,9 @@ pub fn default_spec(seed: u64, duration_s: f64) -> FreeDriveSpec {
 /// Ordinary driving with the robot and gyro drawn from the range users meet: E_b in
 /// [0.96, 1.04], E_d in [0.99, 1.01], k log-uniform over ¼–4× the paper's robot, gyro noise
 /// log-uniform 1e-4–1e-3 rad/s/√Hz, bias ±3e-3 rad/s, IMU rate 50–200 Hz, stops 5–20 % of
-/// the segments.
+/// the segments; and handled as robots are: 0–6 hand moves in stops (pushed 0.2–0.5 m,
+/// turned up to ±1 rad) and 0–2 carried stretches (2–6 m, turned up to ±180°, the wheels
+/// spinning down when lifted while driving), each count uniform.
 pub fn random_spec(seed: u64, duration_s: f64) -> FreeDriveSpec {
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed.wrapping_mul(0x9E37_79B9) ^ 0x6A7E);
     let log_u = |rng: &mut rand_pcg::Pcg64Mcg, lo: f64, hi: f64| -> f64 {
@@ -58,6 +60,8 @@ pub fn random_spec(seed: u64, duration_s: f64) -> FreeDriveSpec {
             scale_error: 0.0,
         }),
         stop_prob: rng.random_range(0.05..0.2),
+        hand_moves: rng.random_range(0..=6),
+        carries: rng.random_range(0..=2),
         ..default_spec(seed, duration_s)
     }
 }
@@ -75,7 +79,7 @@ pub fn skid_spec(seed: u64, duration_s: f64) -> FreeDriveSpec {
 
 /// Outdoor driving as `simulate --free-drive --outdoor` drives (forward at 0.45–1.5 m/s,
 /// turns and spot turns ≤ 0.1 rad/s, targets every 15 s, few stops), with the robot, its
-/// distance scale and the gyro drawn per seed: E_b in [0.96, 1.04], E_d in [0.99, 1.01], E_s
+/// distance scale and the gyro drawn per seed (no hand moves or carrying): E_b in [0.96, 1.04], E_d in [0.99, 1.01], E_s
 /// in [0.98, 1.02], k log-uniform over ¼–4× the paper's robot, gyro noise log-uniform
 /// 1e-4–1e-3 rad/s/√Hz, bias ±3e-3 rad/s, IMU rate 50–200 Hz. No GPS: the gyro method's E_b
 /// is then E_b/E_s ([`Trial::truth`] says so).
@@ -84,6 +88,8 @@ pub fn outdoor_spec(seed: u64, duration_s: f64) -> FreeDriveSpec {
     let e_s = rng.random_range(0.98..1.02);
     FreeDriveSpec {
         e_s,
+        hand_moves: 0,
+        carries: 0,
         ..random_spec(seed ^ 0x0D0C_0000, duration_s)
     }
     .outdoor()
@@ -125,6 +131,9 @@ pub struct Trial {
     pub intervals_rejected: usize,
     /// A slip report (`multiplier-absorbs-slip`) was given.
     pub slip: bool,
+    /// Hand moves and carried stretches simulated, and handled stretches the method left out.
+    pub handled_simulated: usize,
+    pub handling_excluded: usize,
 }
 
 impl Trial {
@@ -147,6 +156,8 @@ fn trial_of(spec: &FreeDriveSpec, g: &odocal::calibrate::gyro_method::GyroEstima
         intervals_used: g.intervals_used,
         intervals_rejected: g.intervals_rejected,
         slip: g.slip.is_some(),
+        handled_simulated: spec.hand_moves + spec.carries,
+        handling_excluded: g.handling_excluded,
     }
 }
 
