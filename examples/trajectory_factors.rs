@@ -34,6 +34,7 @@ fn spec(seed: u64, duration_s: f64, outdoor: bool) -> FreeDriveSpec {
             noise_density: 3e-4,
             bias_radps: 1e-4,
             scale_error: 0.0,
+            time_offset_s: 0.0,
         }),
         deadband: true,
         ..FreeDriveSpec::default()

@@ -648,14 +648,25 @@ fn a_gyro_scale_error_measured_against_ground_truth_is_taken_out_of_e_b() {
 }
 
 /// An IMU whose stamps run 30 ms late against the encoders' (common on real robots): the
-/// intervals reach into the standstills and split long stretches at their calmest instants,
-/// so E_b and E_d move by much less than their interval.
+/// extraction's clock step (`calibrate::gyro_clock`, applied here to the simulator's signals
+/// as a recording's extraction does) moves them back, so E_b and E_d move by much less than
+/// their interval (uncorrected, E_b moved by 3.0e-4, more than a quarter of its half-width).
 #[test]
 fn a_clock_offset_between_imu_and_encoders_costs_little() {
+    use odocal::calibrate::gyro_clock::decide;
     let spec = default_spec(31, 900.0);
     let d = simulate_free_drive(&spec);
     let opt = Options::new(spec.geometry);
-    let c0 = calibrate(&d.signals(), &opt);
+    let mut notes = Vec::new();
+    let mut s0 = d.signals();
+    decide(
+        String::new(),
+        &s0.wheels,
+        s0.gyro.as_mut().unwrap(),
+        &opt.belief,
+        &mut notes,
+    );
+    let c0 = calibrate(&s0, &opt);
     let mut s = d.signals();
     s.gyro
         .as_mut()
@@ -663,6 +674,12 @@ fn a_clock_offset_between_imu_and_encoders_costs_little() {
         .t_ns
         .iter_mut()
         .for_each(|t| *t += 30_000_000);
+    let g = s.gyro.as_mut().unwrap();
+    let clock = decide(String::new(), &s.wheels, g, &opt.belief, &mut notes).unwrap();
+    assert!(
+        clock.applied && (clock.offset_s - 0.035).abs() < 1e-3,
+        "{clock:?}"
+    );
     let c1 = calibrate(&s, &opt);
     let (g0, g1) = (c0.gyro.unwrap(), c1.gyro.unwrap());
     let half = |ci: [f64; 2]| 0.5 * (ci[1] - ci[0]);

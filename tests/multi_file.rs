@@ -63,7 +63,22 @@ fn ground_truth_from_another_machine_calibrates_like_one_file_and_reports_the_of
 
     let reference = calibrate_json(&[&one]);
     let two = calibrate_json(&[&robot_path, &gt_path]);
-    assert_eq!(reference["clock_offsets"], serde_json::json!([]));
+    // Of one file, only the IMU's clock against the encoders' (the same in both analyses).
+    let sensors = |v: &serde_json::Value| -> Vec<String> {
+        v["clock_offsets"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|o| o["sensor"].as_str().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(sensors(&reference), ["gyro"]);
+    for k in ["offset_s", "ci95", "applied"] {
+        assert_eq!(
+            reference["clock_offsets"][0][k], two["clock_offsets"][1][k],
+            "{k}"
+        );
+    }
     for method in ["heading", "umbmark"] {
         let (rb, rd) = factors(&reference, method);
         let (b, d) = factors(&two, method);
@@ -73,9 +88,8 @@ fn ground_truth_from_another_machine_calibrates_like_one_file_and_reports_the_of
             "{method}: single file E_b {rb} E_d {rd}, two files E_b {b} E_d {d}"
         );
     }
-    let offsets = two["clock_offsets"].as_array().unwrap();
-    assert_eq!(offsets.len(), 1, "{offsets:?}");
-    let o = &offsets[0];
+    assert_eq!(sensors(&two), ["ground_truth", "gyro"]);
+    let o = &two["clock_offsets"][0];
     assert!(o["file"].as_str().unwrap().ends_with("mocap.mcap"), "{o}");
     let est = o["offset_s"].as_f64().unwrap();
     eprintln!("clock offset {o}");
@@ -108,6 +122,7 @@ fn ground_truth_from_another_machine_calibrates_like_one_file_and_reports_the_of
         .arg(&gt_path)
         .run_ok();
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["clock_offsets"][0]["sensor"], "ground_truth");
     assert_eq!(v["clock_offsets"][0]["source"], "config");
     assert_eq!(v["clock_offsets"][0]["offset_s"], 0.25);
     for method in ["heading", "umbmark"] {

@@ -213,6 +213,10 @@ pub struct MoreArgs {
     /// Gyro scale-factor error: the gyro reports (1 + this) × the true rate.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub gyro_scale_error: f64,
+    /// The IMU's clock minus the encoders', ms: its stamps are this much late (negative:
+    /// early); odocal estimates it from the yaw rates (`clock_offsets`).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub imu_offset_ms: f64,
     /// Ground-truth rate, Hz.
     #[arg(long, default_value_t = 10.0)]
     pub gt_rate: f64,
@@ -351,6 +355,7 @@ impl MoreArgs {
         s.gyro.noise_density = self.gyro_noise;
         s.gyro.bias_radps = self.gyro_bias;
         s.gyro.scale_error = self.gyro_scale_error;
+        s.gyro.time_offset_s = self.imu_offset_ms * 1e-3;
         let g = &mut s.ground_truth;
         g.rate_hz = self.gt_rate;
         g.position_sd_m = self.gt_pos_sd;
@@ -506,6 +511,7 @@ impl FreeDriveArgs {
                 noise_density: a.more.gyro_noise,
                 bias_radps: a.more.gyro_bias,
                 scale_error: a.more.gyro_scale_error,
+                time_offset_s: a.more.imu_offset_ms * 1e-3,
             }),
             imu_rpy_deg: a.more.imu_rpy_deg,
             declare_imu: !a.more.no_tf_static && !a.more.undeclared.contains(&UndeclaredArg::Imu),

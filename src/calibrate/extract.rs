@@ -30,7 +30,8 @@ pub struct Extracted {
     pub warnings: Vec<Diagnosis>,
     /// Messages were lost while reading (exit code 3).
     pub data_loss: bool,
-    /// Clock offsets of files from other machines (ground truth recorded elsewhere).
+    /// Clock offsets: the ground truth's files from other machines, and the IMU's against the
+    /// encoders' ([`super::gyro_clock`]).
     pub clock_offsets: Vec<ClockOffset>,
     /// How the gyro and the pose sensors sit on the robot, as used.
     pub frames: super::frames::Frames,
@@ -47,18 +48,22 @@ pub struct NonFiniteTrack {
     pub total: u64,
 }
 
-/// The clock of a file recorded on another machine against the robot's.
+/// A sensor's clock against the robot's encoders: the ground truth's file recorded on
+/// another machine, or the IMU's stamps.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct ClockOffset {
+    /// Whose clock: `ground_truth` or `gyro`.
+    pub sensor: &'static str,
     /// The file (several joined with " + ").
     pub file: String,
-    /// That file's clock minus the robot's, s.
+    /// That sensor's clock minus the encoders', s.
     pub offset_s: f64,
-    /// 95 % interval of the offset, s (`null` when not estimated or too few turns/stops).
+    /// 95 % interval of the offset, s (`null` when not estimated, too few turns/stops, or
+    /// the optimum at the edge of the search).
     pub ci95: Option<[f64; 2]>,
     /// `estimated` from the motion or given in the config (`[time] ground_truth_offset_s`).
     pub source: &'static str,
-    /// Whether the ground-truth times were corrected by it.
+    /// Whether the sensor's times were corrected by it.
     pub applied: bool,
 }
 
@@ -369,13 +374,24 @@ pub fn extract(
     };
     let wheels = ctx.wheels(&raw, &mut log)?;
     let tree = std::mem::take(&mut raw.seen.tree).build();
-    let (gyro, gyro_frame) = ctx.gyro(&raw, &tree, &wheels, &mut log);
+    let (mut gyro, gyro_frame) = ctx.gyro(&raw, &tree, &wheels, &mut log);
     let mut truth =
         (roles.ground_truth.as_ref()).and_then(|tr| truth_track(&raw.truth, tr, &mut log.notes));
     let reference = (roles.reference.as_ref())
         .and_then(|tr| reference_track(&raw.reference, tr, &mut log.warnings));
     let gps = (roles.gps.as_ref()).map(|g| gps_track(rec, &raw, g, (cfg, &tree), &mut log));
-    let clock_offsets = ctx.clock_offsets(&wheels, truth.as_mut(), &mut log);
+    let mut clock_offsets = ctx.clock_offsets(&wheels, truth.as_mut(), &mut log);
+    // The IMU's clock against the encoders', once: everything after reads corrected rates.
+    if let (Some(g), Some(role)) = (gyro.as_mut(), roles.gyro.as_ref()) {
+        let file = files_label(rec, &role.topic);
+        clock_offsets.extend(super::gyro_clock::decide(
+            file,
+            &wheels,
+            g,
+            belief,
+            &mut log.notes,
+        ));
+    }
     side_diagnosis(
         &ctx,
         &wheels,
@@ -1544,11 +1560,7 @@ fn clock_offset(
     let gt_files = rec.files_with_topic(truth_topic);
     let enc_files = rec.files_with_topic(enc_topic);
     let elsewhere = !gt_files.is_empty() && gt_files.iter().all(|i| !enc_files.contains(i));
-    let file = gt_files
-        .iter()
-        .map(|&i| rec.files[i].display().to_string())
-        .collect::<Vec<_>>()
-        .join(" + ");
+    let file = files_label(rec, truth_topic);
     if let Some(s) = configured {
         shift_times(track, s);
         notes.push(format!(
@@ -1556,6 +1568,7 @@ fn clock_offset(
             s
         ));
         return vec![ClockOffset {
+            sensor: "ground_truth",
             file,
             offset_s: s,
             ci95: None,
@@ -1625,12 +1638,22 @@ fn estimated_clock_offset(
         shift_times(track, e.offset_s);
     }
     Some(ClockOffset {
+        sensor: "ground_truth",
         file,
         offset_s: e.offset_s,
         ci95,
         source: "estimated",
         applied: applied && !e.at_search_limit,
     })
+}
+
+/// The files that hold `topic`, joined with " + ".
+fn files_label(rec: &Recording, topic: &str) -> String {
+    rec.files_with_topic(topic)
+        .iter()
+        .map(|&i| rec.files[i].display().to_string())
+        .collect::<Vec<_>>()
+        .join(" + ")
 }
 
 /// Rejects gross ground-truth outliers (jumps of more than 0.15 m beyond what 1.5 m/s

@@ -107,9 +107,6 @@ pub struct ResidualCheck {
     pub z2_travel_dominated: f64,
     /// Correlation between the gyro's and the wheels' heading changes.
     pub correlation: f64,
-    /// The IMU's clock minus the encoders' from the yaw rates, s (applied beyond 1 ms; null
-    /// when it could not be estimated).
-    pub gyro_clock_offset_s: Option<f64>,
 }
 
 /// Top-level `slip` in the JSON: the effective wheelbase by turn rate.
@@ -277,69 +274,6 @@ pub fn intervals(
     (spans, out, gaps)
 }
 
-/// The clock offset is estimated from the first this many ns of the recording.
-const OFFSET_SPAN_NS: i64 = 300_000_000_000;
-
-/// The gyro's clock offset against the encoders (s, gyro minus encoders) from the yaw rates
-/// over the first 5 minutes:
-/// the gyro's integrated heading against the believed wheels' dead reckoning through
-/// [`crate::signals::clock::estimate_offset`], searched over ±0.3 s. `None` when it cannot
-/// be estimated or lies at the edge of the search.
-fn gyro_clock_offset(
-    w: &WheelTrack,
-    g: &GyroTrack,
-    bias: f64,
-    belief: &WheelParams,
-) -> Option<f64> {
-    use crate::signals::clock::{dead_reckon, estimate_offset, OffsetOptions};
-    use crate::signals::PoseTrack;
-    if g.t_ns.len() < 3 {
-        return None;
-    }
-    let mut yaw = Vec::with_capacity(g.t_ns.len());
-    let mut acc = 0.0;
-    yaw.push(0.0);
-    for k in 1..g.t_ns.len() {
-        let dt = (g.t_ns[k] - g.t_ns[k - 1]) as f64 * 1e-9;
-        acc += 0.5 * (g.rate[k] + g.rate[k - 1] - 2.0 * bias) * dt;
-        yaw.push(acc);
-    }
-    let other = PoseTrack {
-        t_ns: g.t_ns.clone(),
-        x: vec![0.0; g.t_ns.len()],
-        y: vec![0.0; g.t_ns.len()],
-        yaw,
-    };
-    let mut reference = dead_reckon(w, belief.r_left, belief.r_right, belief.wheelbase);
-    // A few minutes of driving fix the offset to a fraction of a millisecond; searching the
-    // whole of a long recording only costs time.
-    let (reference, other) = {
-        let end = reference
-            .t_ns
-            .first()
-            .map_or(i64::MAX, |t| t + OFFSET_SPAN_NS);
-        let cut = |p: &mut PoseTrack| {
-            let k = p.t_ns.partition_point(|&t| t < end);
-            p.t_ns.truncate(k);
-            p.x.truncate(k);
-            p.y.truncate(k);
-            p.yaw.truncate(k);
-        };
-        let mut other = other;
-        cut(&mut reference);
-        cut(&mut other);
-        (reference, other)
-    };
-    // The interval is not used: few blocks keep the search cheap.
-    let o = OffsetOptions {
-        max_lag_s: 0.3,
-        blocks: 3,
-        ..OffsetOptions::default()
-    };
-    let e = estimate_offset(&reference, &other, &o).ok()?;
-    (!e.at_search_limit && e.offset_s.is_finite()).then_some(e.offset_s)
-}
-
 fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -355,22 +289,6 @@ pub struct Inputs<'a> {
     pub bias: Option<&'a BiasEstimate>,
     pub gyro_scale: Option<&'a GyroScale>,
     pub scale: Option<&'a ScaleEstimate>,
-}
-
-/// The gyro's track on the encoders' clock when its clock offset `clock` (s) is more than
-/// 1 ms (None: used as stamped).
-fn clock_shifted(g: &GyroTrack, clock: Option<f64>) -> Option<GyroTrack> {
-    match clock {
-        Some(tau) if tau.abs() > 1e-3 => Some(GyroTrack {
-            t_ns: g
-                .t_ns
-                .iter()
-                .map(|t| t - (tau * 1e9).round() as i64)
-                .collect(),
-            rate: g.rate.clone(),
-        }),
-        _ => None,
-    }
 }
 
 /// The intervals' target length, s: about [`TARGET_INTERVALS`] over the driving, within
@@ -444,13 +362,12 @@ fn fit_or_warn(
 }
 
 /// How the intervals were made, in words: the residual model, the bias, the gyro scale (a
-/// warning when no ground truth measured it), the distance scale and the IMU's clock.
+/// warning when no ground truth measured it) and the distance scale.
 fn uncertainty_text(
     fit: &GyroFit,
     model: &ResidualModel,
     len_s: f64,
     x: &Inputs,
-    clock: Option<f64>,
     warnings: &mut Vec<Diagnosis>,
 ) -> String {
     let e_s = x.scale.map_or(1.0, |s| s.e_s);
@@ -481,24 +398,15 @@ fn uncertainty_text(
         _ if e_s == 1.0 => how.push_str("; E_s = 1 assumed (the gyro sees E_b/E_s)"),
         _ => {}
     }
-    match clock {
-        Some(tau) if tau.abs() > 1e-3 => how.push_str(&format!(
-            "; the IMU's stamps were {:+.1} ms off the encoders' (from the yaw rates) and were moved onto their clock",
-            tau * 1e3
-        )),
-        Some(_) => {}
-        None => how.push_str("; the IMU's clock offset against the encoders could not be estimated (used as stamped)"),
-    }
     how
 }
 
-/// The residuals against their model, with the bias and the IMU's clock offset.
+/// The residuals against their model, with the bias.
 fn residual_check(
     fit: &GyroFit,
     model: &ResidualModel,
     bias: &BiasEstimate,
     belief: &WheelParams,
-    clock: Option<f64>,
 ) -> ResidualCheck {
     ResidualCheck {
         gyro_noise_density: model.gyro_density,
@@ -512,7 +420,6 @@ fn residual_check(
         z2_gyro_dominated: fit.z2_gyro_dominated,
         z2_travel_dominated: fit.z2_travel_dominated,
         correlation: fit.correlation,
-        gyro_clock_offset_s: clock,
     }
 }
 
@@ -532,12 +439,8 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
     };
     let bias = pipeline_bias;
     let belief = &opt.belief;
-    // The IMU's clock against the encoders' (stamps, filter delay), from the yaw rates both
-    // saw; the gyro's stamps are moved onto the encoders' clock when it is off by more than
-    // 1 ms, since a turn that starts or ends inside an interval would otherwise cost heading.
-    let clock = gyro_clock_offset(w, g, bias.bias, belief);
-    let shifted = clock_shifted(g, clock);
-    let g = shifted.as_ref().unwrap_or(g);
+    // The gyro is on the encoders' clock already (its offset decided at extraction,
+    // `super::gyro_clock`).
     let applied = x.gyro_scale.filter(|s| s.applied);
     let s_corr = applied.map_or(0.0, |s| s.scale_error);
     let len_s = interval_length(w, x.segmentation);
@@ -557,8 +460,8 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
     let fit = fit_or_warn(&iv, belief, &model, opt.level, warnings)?;
     let params = belief.corrected(fit.factors);
     let ci = |i: &crate::estimate::Interval| [i.lo, i.hi];
-    let how = uncertainty_text(&fit, &model, len_s, x, clock, warnings);
-    let check = residual_check(&fit, &model, bias, belief, clock);
+    let how = uncertainty_text(&fit, &model, len_s, x, warnings);
+    let check = residual_check(&fit, &model, bias, belief);
     residual_warnings(&fit, warnings);
     let driving = driving_stats(&iv, &fit, belief, w);
     let mut est = GyroEstimate {

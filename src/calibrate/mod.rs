@@ -7,6 +7,7 @@ pub mod config;
 pub mod extract;
 pub mod frames;
 pub mod gps_method;
+pub mod gyro_clock;
 pub mod gyro_method;
 pub mod measure;
 pub mod measurements;

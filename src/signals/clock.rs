@@ -18,7 +18,13 @@
 //! Uncertainty: the grid is cut into `blocks` contiguous blocks; the offset is re-estimated
 //! in every block with motion in it, and the 95 % interval half-width is
 //! t₀.₉₇₅(n−1)·sd/√n of those block estimates (blocks long against the motion's correlation
-//! time are nearly independent).
+//! time are nearly independent). An optimum at the edge of the search (the whole track's, or
+//! a block's within its ±2 coarse steps of it) gives no interval: the offset may lie beyond.
+//!
+//! A gyro has no positions: [`OffsetOptions::yaw_rate_only`] compares the yaw rates alone
+//! (its integrated heading against the wheels' dead reckoning) and counts only the blocks
+//! where the robot turned ([`OffsetOptions::min_block_yaw_rate_sd`]); a constant gyro bias
+//! does not move the estimate (a Pearson correlation ignores a constant added to a feature).
 
 use super::PoseTrack;
 use crate::estimate::uncertainty::student_quantile;
@@ -34,6 +40,15 @@ pub struct OffsetOptions {
     pub coarse_step_s: f64,
     /// Number of blocks for the uncertainty.
     pub blocks: usize,
+    /// Compare the yaw rates only (the other track's positions are not measured, e.g. a
+    /// gyro's integrated heading); blocks count when the robot turned in them.
+    pub yaw_rate_only: bool,
+    /// A block counts only when the sd of its yaw-rate feature is at least this, rad/s (and
+    /// 5 % of the whole track's, the rule for either feature).
+    pub min_block_yaw_rate_sd: f64,
+    /// At most this many sample pairs are compared, taken evenly over the whole track (a long
+    /// recording's cost stays bounded).
+    pub max_pairs: usize,
 }
 
 impl Default for OffsetOptions {
@@ -43,6 +58,9 @@ impl Default for OffsetOptions {
             half_window_s: 0.1,
             coarse_step_s: 0.02,
             blocks: 10,
+            yaw_rate_only: false,
+            min_block_yaw_rate_sd: 0.0,
+            max_pairs: usize::MAX,
         }
     }
 }
@@ -52,7 +70,8 @@ impl Default for OffsetOptions {
 pub struct OffsetEstimate {
     /// Other clock minus reference clock, s.
     pub offset_s: f64,
-    /// Half-width of the 95 % interval, s (`None` with fewer than 3 blocks with motion).
+    /// Half-width of the 95 % interval, s (`None` with fewer than 3 blocks with motion, or
+    /// an optimum at the edge of the search).
     pub ci95_s: Option<f64>,
     /// Correlation at the optimum (sum over the two features, at most 2).
     pub score: f64,
@@ -71,28 +90,33 @@ pub enum OffsetError {
     NoMotion,
 }
 
+/// The track's yaw unwrapped (no jumps of 2π).
+fn unwrapped(yaw: &[f64]) -> Vec<f64> {
+    let mut out = Vec::with_capacity(yaw.len());
+    let mut prev = 0.0;
+    for (k, &a) in yaw.iter().enumerate() {
+        let u = if k == 0 {
+            a
+        } else {
+            prev + crate::model::odometry::wrap_angle(a - prev)
+        };
+        out.push(u);
+        prev = u;
+    }
+    out
+}
+
 /// A track with unwrapped yaw, interpolated with a moving cursor.
 struct Interp<'a> {
     t: &'a [i64],
     x: &'a [f64],
     y: &'a [f64],
-    yaw: Vec<f64>,
+    yaw: &'a [f64],
     i: usize,
 }
 
 impl<'a> Interp<'a> {
-    fn new(track: &'a PoseTrack) -> Self {
-        let mut yaw = Vec::with_capacity(track.yaw.len());
-        let mut prev = 0.0;
-        for (k, &a) in track.yaw.iter().enumerate() {
-            let u = if k == 0 {
-                a
-            } else {
-                prev + crate::model::odometry::wrap_angle(a - prev)
-            };
-            yaw.push(u);
-            prev = u;
-        }
+    fn new(track: &'a PoseTrack, yaw: &'a [f64]) -> Self {
         Interp {
             t: &track.t_ns,
             x: &track.x,
@@ -105,6 +129,12 @@ impl<'a> Interp<'a> {
     /// (x, y, yaw) at time `t` (ns, fractional), clamped to the ends.
     fn at(&mut self, t: f64) -> (f64, f64, f64) {
         let n = self.t.len();
+        if self.i + 16 < n && (self.t[self.i + 16] as f64) < t {
+            // A far jump (sparse pairs of a long track): binary search.
+            self.i += self.t[self.i..]
+                .partition_point(|&v| (v as f64) < t)
+                .saturating_sub(1);
+        }
         while self.i + 2 < n && (self.t[self.i + 1] as f64) < t {
             self.i += 1;
         }
@@ -119,7 +149,7 @@ impl<'a> Interp<'a> {
             0.0
         };
         let l = |v: &[f64]| v[a] + w * (v[b] - v[a]);
-        (l(self.x), l(self.y), l(&self.yaw))
+        (l(self.x), l(self.y), l(self.yaw))
     }
 }
 
@@ -158,14 +188,17 @@ struct Problem<'a> {
     sparse_w: Vec<f64>,
     sparse_v: Vec<f64>,
     dense: &'a PoseTrack,
+    /// The dense track's yaw, unwrapped.
+    dense_yaw: Vec<f64>,
     /// +1 when the sparse track is the reference (dense time = t + τ), −1 otherwise.
     sign: f64,
+    yaw_rate_only: bool,
 }
 
 impl Problem<'_> {
     /// Correlation score of offset `tau_s` over the pairs in `range`.
     fn score(&self, tau_s: f64, range: std::ops::Range<usize>) -> f64 {
-        let mut it = Interp::new(self.dense);
+        let mut it = Interp::new(self.dense, &self.dense_yaw);
         let shift = self.sign * tau_s * 1e9;
         let mut w = Vec::with_capacity(range.len());
         let mut v = Vec::with_capacity(range.len());
@@ -174,12 +207,20 @@ impl Problem<'_> {
             let (xb, yb, ab) = it.at(tb + shift);
             let d = (tb - ta) * 1e-9;
             w.push((ab - aa) / d);
-            v.push((xb - xa).hypot(yb - ya) / d);
+            if !self.yaw_rate_only {
+                v.push((xb - xa).hypot(yb - ya) / d);
+            }
         }
-        pearson(&self.sparse_w[range.clone()], &w) + pearson(&self.sparse_v[range], &v)
+        let yaw = pearson(&self.sparse_w[range.clone()], &w);
+        if self.yaw_rate_only {
+            yaw
+        } else {
+            yaw + pearson(&self.sparse_v[range], &v)
+        }
     }
 
     /// The best offset in [lo, hi]: a scan at `step`, then golden section around the best.
+    /// Returns (offset, score).
     fn best(&self, lo: f64, hi: f64, step: f64, range: std::ops::Range<usize>) -> (f64, f64) {
         let n = ((hi - lo) / step).round().max(1.0) as usize;
         let mut best = (f64::NEG_INFINITY, lo);
@@ -247,14 +288,14 @@ pub fn estimate_offset(
     }
     let n = pairs.len();
     let (sw, sv) = (sd(&p.sparse_w), sd(&p.sparse_v));
-    if sw < 1e-6 && sv < 1e-6 {
+    if sw < 1e-6 && (sv < 1e-6 || o.yaw_rate_only) {
         return Err(OffsetError::NoMotion);
     }
     let step = o.coarse_step_s;
     let (tau, score) = p.best(-o.max_lag_s, o.max_lag_s, step, 0..n);
     let at_search_limit = tau.abs() > o.max_lag_s - step;
-    let est = p.block_offsets(tau, step, o.blocks.max(1), (sw, sv));
-    let ci95_s = (est.len() >= 3).then(|| {
+    let (est, block_at_edge) = p.block_offsets(tau, step, o, (sw, sv));
+    let ci95_s = (est.len() >= 3 && !at_search_limit && !block_at_edge).then(|| {
         let m = est.iter().sum::<f64>() / est.len() as f64;
         let var = est.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (est.len() - 1) as f64;
         student_quantile(0.975, (est.len() - 1) as f64) * (var / est.len() as f64).sqrt()
@@ -274,6 +315,7 @@ impl<'a> Problem<'a> {
     /// sampling), where the denser track covers them at every offset up to the largest lag.
     fn new(reference: &'a PoseTrack, other: &'a PoseTrack, o: &OffsetOptions) -> Self {
         let (dr, dg) = (median_dt(&reference.t_ns), median_dt(&other.t_ns));
+        let stride = (reference.len().min(other.len()) / o.max_pairs.max(1)).max(1);
         let (sparse, dense, sign) = if dg >= dr {
             (other, reference, -1.0)
         } else {
@@ -283,9 +325,9 @@ impl<'a> Problem<'a> {
         let k = ((o.half_window_s * 1e9 / dt).round() as usize).max(1);
         let lag = o.max_lag_s * 1e9;
         let (d0, d1) = (dense.t_ns[0] as f64, dense.t_ns[dense.len() - 1] as f64);
-        let yaw = Interp::new(sparse).yaw;
+        let yaw = unwrapped(&sparse.yaw);
         let (mut pairs, mut sparse_w, mut sparse_v) = (Vec::new(), Vec::new(), Vec::new());
-        for i in k..sparse.len().saturating_sub(k) {
+        for i in (k..sparse.len().saturating_sub(k)).step_by(stride) {
             let (a, b) = (i - k, i + k);
             let (ta, tb) = (sparse.t_ns[a] as f64, sparse.t_ns[b] as f64);
             if ta - lag < d0 || tb + lag > d1 || tb - ta > 3.0 * (2 * k) as f64 * dt || tb <= ta {
@@ -300,30 +342,43 @@ impl<'a> Problem<'a> {
             pairs,
             sparse_w,
             sparse_v,
+            dense_yaw: unwrapped(&dense.yaw),
             dense,
             sign,
+            yaw_rate_only: o.yaw_rate_only,
         }
     }
 
-    /// The best offset within two coarse steps of `tau` in each of `blocks` blocks of the
-    /// pairs that has enough pairs and motion (`sd_all`: the features' sd over all pairs).
-    fn block_offsets(&self, tau: f64, step: f64, blocks: usize, sd_all: (f64, f64)) -> Vec<f64> {
+    /// The best offset within two coarse steps of `tau` in each of `o.blocks` blocks of the
+    /// pairs that has enough pairs and motion (`sd_all`: the features' sd over all pairs),
+    /// and whether one of them lies at the edge of that search.
+    fn block_offsets(
+        &self,
+        tau: f64,
+        step: f64,
+        o: &OffsetOptions,
+        sd_all: (f64, f64),
+    ) -> (Vec<f64>, bool) {
         let (sw, sv) = sd_all;
-        let n = self.pairs.len();
-        let mut est = Vec::new();
+        let (n, blocks) = (self.pairs.len(), o.blocks.max(1));
+        let (mut est, mut at_edge) = (Vec::new(), false);
         for k in 0..blocks {
             let r = (k * n / blocks)..((k + 1) * n / blocks);
             if r.len() < 10 {
                 continue;
             }
-            let (bw, bv) = (sd(&self.sparse_w[r.clone()]), sd(&self.sparse_v[r.clone()]));
-            if bw < 0.05 * sw && bv < 0.05 * sv {
-                continue; // no motion in this block
+            let bw = sd(&self.sparse_w[r.clone()]);
+            let turned = bw >= 0.05 * sw && bw >= o.min_block_yaw_rate_sd;
+            let moved = !o.yaw_rate_only && sd(&self.sparse_v[r.clone()]) >= 0.05 * sv;
+            if !turned && !moved {
+                continue; // no motion in this block (no turning, for yaw rates only)
             }
-            let (t, _) = self.best(tau - 2.0 * step, tau + 2.0 * step, step / 4.0, r);
+            let (lo, hi) = (tau - 2.0 * step, tau + 2.0 * step);
+            let (t, _) = self.best(lo, hi, step / 4.0, r);
+            at_edge |= t - lo < 0.02 * step || hi - t < 0.02 * step;
             est.push(t);
         }
-        est
+        (est, at_edge)
     }
 }
 

@@ -358,6 +358,11 @@ impl FreeDriveSpec {
                 return Err(SpecError::Invalid("IMU rate must be ≤ 2 kHz"));
             }
             nonneg(g.noise_density, "gyro noise density")?;
+            if !(g.time_offset_s.abs() <= 1.0) {
+                return Err(SpecError::Invalid(
+                    "the IMU's time offset must be finite and within ±1 s",
+                ));
+            }
             if !g.bias_radps.is_finite() || !g.scale_error.is_finite() || g.scale_error <= -1.0 {
                 return Err(SpecError::Invalid(
                     "gyro bias must be finite and the scale error above -1",
@@ -935,7 +940,7 @@ impl<'a> Sim<'a> {
             let (p, _, _) = st.state_at(st.fraction(ts));
             let rate = (p.theta - self.imu_theta) * g.rate_hz;
             self.imu_theta = p.theta;
-            let stamp = self.to_ns(ts);
+            let stamp = self.to_ns(ts + g.time_offset_s);
             let yaw_rate =
                 (1.0 + g.scale_error) * rate + g.bias_radps + gauss(&mut self.rng.gyro, sd);
             let body_xy = if spec.imu_rpy_deg.is_some() {

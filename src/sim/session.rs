@@ -713,7 +713,7 @@ fn sample_imu(spec: &SessionSpec, d: &Drive) -> Vec<ImuSample> {
         let theta = track.at(t).pose.theta;
         let rate = (theta - prev_theta) * g.rate_hz;
         prev_theta = theta;
-        let (stamp_ns, log_time_ns) = stamps(spec, &mut timing, t);
+        let (stamp_ns, log_time_ns) = stamps(spec, &mut timing, t + g.time_offset_s);
         let noise = gauss(&mut rng, sd);
         let body_xy = if mounted {
             [

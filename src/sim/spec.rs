@@ -75,6 +75,11 @@ pub struct GyroSpec {
     /// 10⁻³ to 10⁻²). 0 by default.
     #[serde(default)]
     pub scale_error: f64,
+    /// The IMU's clock minus the encoders', s: its header stamps are this much later than
+    /// the sample's time (0 by default). Each rate is the average over the sample period
+    /// ending at the sample, so the IMU's effective offset is this plus half a period.
+    #[serde(default)]
+    pub time_offset_s: f64,
 }
 
 /// External ground truth (STARGAZER-like), published as `geometry_msgs/PoseStamped` in `map`.
@@ -289,6 +294,7 @@ impl SessionSpec {
                 noise_density: 0.0003,
                 bias_radps: 1e-4,
                 scale_error: 0.0,
+                time_offset_s: 0.0,
             },
             ground_truth: GroundTruthSpec {
                 rate_hz: 10.0,
@@ -378,6 +384,11 @@ impl SessionSpec {
             return Err(SpecError::CounterBits(self.encoder.counter_bits));
         }
         nonneg(self.gyro.noise_density, "gyro noise density")?;
+        if !(self.gyro.time_offset_s.abs() <= 1.0) {
+            return Err(SpecError::Invalid(
+                "the IMU's time offset must be finite and within ±1 s",
+            ));
+        }
         if self.gyro.scale_error.is_nan() || self.gyro.scale_error.abs() >= 0.5 {
             return Err(SpecError::GyroScale(self.gyro.scale_error));
         }

@@ -19,6 +19,7 @@ pub const DEFAULT_GYRO: GyroSpec = GyroSpec {
     noise_density: 3e-4,
     bias_radps: 1e-4,
     scale_error: 0.0,
+    time_offset_s: 0.0,
 };
 
 /// Ordinary driving with wheels and an IMU at the default noise (E_b 0.98, E_d 0.992,
@@ -56,6 +57,7 @@ pub fn random_spec(seed: u64, duration_s: f64) -> FreeDriveSpec {
             noise_density: log_u(&mut rng, 1e-4, 1e-3),
             bias_radps: rng.random_range(-3e-3..3e-3),
             scale_error: 0.0,
+            time_offset_s: 0.0,
         }),
         stop_prob: rng.random_range(0.05..0.2),
         ..default_spec(seed, duration_s)
@@ -150,11 +152,22 @@ fn trial_of(spec: &FreeDriveSpec, g: &odocal::calibrate::gyro_method::GyroEstima
     }
 }
 
-/// Simulates and calibrates one session (in memory, as a recording's extraction gives it).
+/// Simulates and calibrates one session (in memory, as a recording's extraction gives it:
+/// with the IMU's clock against the encoders' decided, `calibrate::gyro_clock`).
 pub fn run(spec: &FreeDriveSpec) -> (Calibration, Option<Trial>) {
     let d = simulate_free_drive(spec);
-    let signals = d.signals();
+    let mut signals = d.signals();
     let opt = Options::new(spec.geometry);
+    if let Some(g) = signals.gyro.as_mut() {
+        let mut notes = Vec::new();
+        odocal::calibrate::gyro_clock::decide(
+            String::new(),
+            &signals.wheels,
+            g,
+            &opt.belief,
+            &mut notes,
+        );
+    }
     let c = calibrate(&signals, &opt);
     let trial = c.gyro.as_ref().map(|g| trial_of(spec, g));
     (c, trial)
