@@ -34,6 +34,11 @@ pub const MIN_CORRECTION_S: f64 = 0.001;
 /// taken and left); slow steering alone gives no interval.
 pub const MIN_BLOCK_TURN_RADPS: f64 = 0.1;
 
+/// Nothing is corrected when the yaw rates correlate less than this at the optimum: the
+/// gyro does not follow the wheels (its sign, axis or topic is wrong; the diagnoses of the
+/// mounting and of the gyro method say which), so the optimum times nothing.
+pub const MIN_CORRELATION: f64 = 0.5;
+
 /// The search settings.
 pub fn options() -> OffsetOptions {
     OffsetOptions {
@@ -76,11 +81,15 @@ pub fn estimate(
     estimate_offset(&robot, &heading_track(g), &options())
 }
 
-/// Whether an estimate is corrected: an interval that excludes 0, and at least 1 ms.
+/// Whether an estimate is corrected: an interval that excludes 0, at least 1 ms, and yaw
+/// rates that follow each other.
 pub fn worth_applying(e: &OffsetEstimate) -> bool {
     match e.ci95_s {
         Some(h) => {
-            !e.at_search_limit && e.offset_s.abs() > h && e.offset_s.abs() >= MIN_CORRECTION_S
+            !e.at_search_limit
+                && e.score >= MIN_CORRELATION
+                && e.offset_s.abs() > h
+                && e.offset_s.abs() >= MIN_CORRECTION_S
         }
         None => false,
     }
@@ -128,13 +137,18 @@ pub fn decide(
         None => "no interval: too few stretches with turns to time it".into(),
     };
     let verdict = if applied {
-        "the gyro's stamps were moved onto the encoders' clock"
+        "the gyro's stamps were moved onto the encoders' clock".to_string()
+    } else if e.score < MIN_CORRELATION {
+        format!(
+            "not corrected: the yaw rates correlate {:+.2} at best (the gyro does not follow the wheels)",
+            e.score
+        )
     } else if e.ci95_s.is_some_and(|h| e.offset_s.abs() <= h) {
-        "not corrected: its interval holds 0"
+        "not corrected: its interval holds 0".to_string()
     } else if e.ci95_s.is_some() {
-        "not corrected: below 1 ms"
+        "not corrected: below 1 ms".to_string()
     } else {
-        "not corrected"
+        "not corrected".to_string()
     };
     notes.push(format!(
         "gyro clock: the IMU's stamps are {:+.1} ms against the encoders' ({interval}); {verdict}",
@@ -238,5 +252,15 @@ mod tests {
         let c = decide("f".into(), &w, &mut g, &b, &mut notes).unwrap();
         assert!(c.applied && c.sensor == "gyro", "{c:?}");
         assert_eq!(g.t_ns[0], before[0] - (c.offset_s * 1e9).round() as i64);
+        // A gyro turning the other way times nothing.
+        let (w, mut g, b) = drive(0.05, 0.0, 0.6);
+        g.rate.iter_mut().for_each(|r| *r = -*r);
+        let before = g.t_ns.clone();
+        let c = decide("f".into(), &w, &mut g, &b, &mut notes).unwrap();
+        assert!(!c.applied && g.t_ns == before, "{c:?}");
+        assert!(
+            notes.last().unwrap().contains("does not follow"),
+            "{notes:?}"
+        );
     }
 }

@@ -358,7 +358,7 @@ impl FreeDriveSpec {
                 return Err(SpecError::Invalid("IMU rate must be ≤ 2 kHz"));
             }
             nonneg(g.noise_density, "gyro noise density")?;
-            if !(g.time_offset_s.abs() <= 1.0) {
+            if !g.time_offset_s.is_finite() || g.time_offset_s.abs() > 1.0 {
                 return Err(SpecError::Invalid(
                     "the IMU's time offset must be finite and within ±1 s",
                 ));

@@ -384,7 +384,7 @@ impl SessionSpec {
             return Err(SpecError::CounterBits(self.encoder.counter_bits));
         }
         nonneg(self.gyro.noise_density, "gyro noise density")?;
-        if !(self.gyro.time_offset_s.abs() <= 1.0) {
+        if !self.gyro.time_offset_s.is_finite() || self.gyro.time_offset_s.abs() > 1.0 {
             return Err(SpecError::Invalid(
                 "the IMU's time offset must be finite and within ±1 s",
             ));
