@@ -1,7 +1,7 @@
 //! Coverage study of the gyro method on simulated ordinary driving with wheels and an IMU
 //! only (no runs, no ground truth).
 //!
-//! `cargo run --no-default-features --example gyro_coverage -- [SEEDS] [DURATIONS_S] [random|default|skid|outdoor]`
+//! `cargo run --no-default-features --example gyro_coverage -- [SEEDS] [DURATIONS_S] [random|hands|carries|default|skid|outdoor]`
 //!
 //! DURATIONS_S is a comma list (default 600,1200,1800). `random` (default) draws the robot
 //! and the gyro per seed from the range users meet (`tests/support/gyro_study.rs`);
@@ -14,7 +14,8 @@
 //! these robots do not slip; `skid` mode drives a skid-steer robot instead), and "handled":
 //! the handled stretches the gyro method left out over the hand moves and carries simulated
 //! (`random` draws 0-6 hand moves and 0-2 carries per drive; a hand move that barely turned
-//! the robot is not seen, and need not be).
+//! the robot is not seen, and need not be); `hands` and `carries` are the `random` drives with
+//! only their hand moves or only their carries.
 
 #[path = "../tests/support/gyro_study.rs"]
 mod gyro_study;
@@ -73,6 +74,15 @@ fn main() {
                 "default" => default_spec(seed, dur),
                 "skid" => gyro_study::skid_spec(seed, dur),
                 "outdoor" => outdoor_spec(seed, dur),
+                // The random drives with only their hand moves, or only their carries.
+                "hands" => odocal::sim::free_drive::FreeDriveSpec {
+                    carries: 0,
+                    ..random_spec(seed, dur)
+                },
+                "carries" => odocal::sim::free_drive::FreeDriveSpec {
+                    hand_moves: 0,
+                    ..random_spec(seed, dur)
+                },
                 _ => random_spec(seed, dur),
             };
             let trial = if mode == "outdoor" {
