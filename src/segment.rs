@@ -1426,6 +1426,74 @@ fn polygon_match(sides: &[f64], n: usize, ccw: bool, n_legs: usize, cfg: &Segmen
 }
 
 #[cfg(test)]
+mod handled_tests {
+    use super::*;
+    use crate::model::Geometry;
+
+    /// 60 s: spot turns at ±0.5 rad/s for 4 s every 10 s (wheels and gyro agree), and from
+    /// 42 s to 44 s the robot turned by hand at 1 rad/s (wheels still); the gyro × `scale`.
+    fn tracks(scale: f64) -> (WheelTrack, GyroTrack, WheelParams) {
+        let belief = WheelParams::nominal(&Geometry::PAPER);
+        let spin = |t: f64| -> f64 {
+            let s = t % 10.0;
+            let sign = if (t / 10.0) as i64 % 2 == 0 {
+                1.0
+            } else {
+                -1.0
+            };
+            if (2.0..6.0).contains(&s) {
+                0.5 * sign
+            } else {
+                0.0
+            }
+        };
+        let hand = |t: f64| if (42.0..44.0).contains(&t) { 1.0 } else { 0.0 };
+        let (mut w, mut g) = (WheelTrack::default(), GyroTrack::default());
+        let (mut th, dt) = (0.0, 0.01);
+        for k in 0..6000 {
+            let t = k as f64 * dt;
+            if k % 2 == 0 {
+                // A spot turn of rate ω: each wheel ±ω·b/2 over its radius.
+                let phi = th * 0.5 * belief.wheelbase / belief.r_right;
+                w.t_ns.push((t * 1e9) as i64);
+                w.right_rad.push(phi);
+                w.left_rad.push(-phi);
+            }
+            g.t_ns.push((t * 1e9) as i64);
+            g.rate.push(scale * (spin(t) + hand(t)));
+            th += spin(t) * dt;
+        }
+        (w, g, belief)
+    }
+
+    #[test]
+    fn a_hand_turn_is_flagged_and_driving_is_not() {
+        let (w, g, belief) = tracks(1.0);
+        let h = handled_stretches(&w, &g, &belief, 0.0, 0.001);
+        assert_eq!(h.len(), 1, "{h:?}");
+        let (a, b) = (h[0].0 as f64 * 1e-9, h[0].1 as f64 * 1e-9);
+        // The move's bins, widened by 0.5 s.
+        assert!(
+            (41.2..=42.0).contains(&a) && (44.0..=44.8).contains(&b),
+            "{a}..{b}"
+        );
+        // A gyro 57× too large (degrees) exceeds the wheels in every turn: more than a fifth
+        // of the recording, so it is not handling and nothing is flagged.
+        let (w, g, belief) = tracks(57.3);
+        assert!(handled_stretches(&w, &g, &belief, 0.0, 0.001).is_empty());
+        // A gyro that sees less turning than the wheels (a skid-steer's slip) is not flagged
+        // in the spot turns; the hand turn (0.6 rad/s here) still is.
+        let (w, g, belief) = tracks(0.6);
+        let h = handled_stretches(&w, &g, &belief, 0.0, 0.001);
+        assert_eq!(h.len(), 1, "{h:?}");
+        assert!(
+            h[0].0 >= 41_000_000_000 && h[0].1 <= 45_000_000_000,
+            "{h:?}"
+        );
+    }
+}
+
+#[cfg(test)]
 mod tests {
     use super::*;
     use crate::model::execute::{Motion, NoiseConstants, Robot};
