@@ -1431,7 +1431,7 @@ mod handled_tests {
     use crate::model::Geometry;
 
     /// 60 s: spot turns at ±0.5 rad/s for 4 s every 10 s (wheels and gyro agree), and from
-    /// 42 s to 44 s the robot turned by hand at 1 rad/s (wheels still); the gyro × `scale`.
+    /// 47 s to 49 s the robot turned by hand at 1 rad/s (wheels still); the gyro × `scale`.
     fn tracks(scale: f64) -> (WheelTrack, GyroTrack, WheelParams) {
         let belief = WheelParams::nominal(&Geometry::PAPER);
         let spin = |t: f64| -> f64 {
@@ -1447,7 +1447,7 @@ mod handled_tests {
                 0.0
             }
         };
-        let hand = |t: f64| if (42.0..44.0).contains(&t) { 1.0 } else { 0.0 };
+        let hand = |t: f64| if (47.0..49.0).contains(&t) { 1.0 } else { 0.0 };
         let (mut w, mut g) = (WheelTrack::default(), GyroTrack::default());
         let (mut th, dt) = (0.0, 0.01);
         for k in 0..6000 {
@@ -1474,7 +1474,7 @@ mod handled_tests {
         let (a, b) = (h[0].0 as f64 * 1e-9, h[0].1 as f64 * 1e-9);
         // The move's bins, widened by 0.5 s.
         assert!(
-            (41.2..=42.0).contains(&a) && (44.0..=44.8).contains(&b),
+            (46.2..=47.0).contains(&a) && (49.0..=49.8).contains(&b),
             "{a}..{b}"
         );
         // A gyro 57× too large (degrees) exceeds the wheels in every turn: more than a fifth
@@ -1487,7 +1487,7 @@ mod handled_tests {
         let h = handled_stretches(&w, &g, &belief, 0.0, 0.001);
         assert_eq!(h.len(), 1, "{h:?}");
         assert!(
-            h[0].0 >= 41_000_000_000 && h[0].1 <= 45_000_000_000,
+            h[0].0 >= 46_000_000_000 && h[0].1 <= 50_000_000_000,
             "{h:?}"
         );
     }
