@@ -77,14 +77,11 @@ fn hand_turns_are_left_out_of_the_axis_detection_and_the_gyro_method() {
     }
 }
 
-/// The acceptance. Needs the IMU clock offset estimated from the whole recording
-/// (branch `gyroclock`, which moves it into measurement): the gyro method here reads it off
-/// the first 5 minutes, which in this session hold straight runs and hand turns only, and
-/// finds +0.15 to +0.28 s against a true ≈ 0 for seeds 2, 4, 5 and 6 (E_b then 1.04-1.09).
-/// With the offset from the whole recording: seed 2 E_b 0.97997, E_d 0.99202; seed 5
-/// 0.98015, 0.99197.
+/// The acceptance. The IMU clock offset comes from the whole recording (extraction's
+/// clock step): read off the first 5 minutes, which in this session hold straight runs and
+/// hand turns only, it came out +0.15 to +0.28 s against a true ≈ 0 for seeds 2, 4, 5 and 6
+/// (E_b then 1.04-1.09).
 #[test]
-#[ignore = "needs the IMU clock offset from the whole recording (branch gyroclock)"]
 fn hand_turn_sessions_without_ground_truth_give_the_gyro_method_at_the_truth() {
     // The simulator's default robot: E_b 0.980, E_d 0.992; its gyro has no scale error.
     for (seed, v) in reports(&[1, 2, 3, 4]) {

@@ -1345,6 +1345,7 @@ mod tests {
                 noise_density: 0.0,
                 bias_radps: 0.0,
                 scale_error: 0.0,
+                time_offset_s: 0.0,
             }),
             ..FreeDriveSpec::default()
         };
