@@ -527,3 +527,156 @@ fn a_gyro_found_at_fault_is_not_the_gps_fits_heading() {
     assert_eq!(source(false), "gyro");
     assert_eq!(source(true), "wheels");
 }
+
+/// One synthetic outdoor drive for the estimator alone (no recording, no pipeline: the CI's
+/// coverage check at the power rule has to run 200 of them): the wheels' dead reckoning at
+/// 10 Hz (forward 0.45–1.5 m/s, turns ≤ 0.1 rad/s changing every 5–25 s, true scale `e_s`,
+/// a linear heading drift), and the fixes a receiver publishes at `rate_hz`: white +
+/// Gauss–Markov error on the antenna's position, then the receiver's own filter and latency
+/// ([`odocal::sim::gps_receiver::filter_axis`]).
+struct SynthGps {
+    duration_s: f64,
+    rate_hz: f64,
+    e_s: f64,
+    white_m: f64,
+    markov_m: f64,
+    markov_tau_s: f64,
+    receiver: odocal::sim::gps_receiver::ReceiverFilter,
+}
+
+fn synth_gps(
+    seed: u64,
+    s: &SynthGps,
+) -> (
+    odocal::estimate::gps::DeadReckoning,
+    Vec<odocal::estimate::gps::Fix>,
+) {
+    use odocal::estimate::gps::{DeadReckoning, Fix};
+    use rand::{Rng, SeedableRng};
+    use rand_distr::StandardNormal;
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ 0x5ec_e1fe);
+    let dt = 0.1;
+    let n = (s.duration_s / dt) as usize;
+    let per_fix = ((1.0 / s.rate_hz) / dt).round().max(1.0) as usize;
+    let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 0.3f64);
+    let (mut v, mut w, mut next) = (1.0, 0.0, 0usize);
+    let mut dr = DeadReckoning::default();
+    let (mut ft, mut fe, mut fnn) = (Vec::new(), Vec::new(), Vec::new());
+    let mut g = [0.0f64; 2];
+    let drift = 1.5e-4;
+    for k in 0..n {
+        let t = k as f64 * dt;
+        if k == next {
+            v = rng.random_range(0.45..1.5);
+            w = rng.random_range(-0.1..0.1);
+            next = k + rng.random_range(50..250);
+        }
+        if k > 0 {
+            th += w * dt;
+            let ds = v * dt;
+            x += s.e_s * ds * (th - 0.5 * w * dt).cos();
+            y += s.e_s * ds * (th - 0.5 * w * dt).sin();
+            dr.ds_m.push(ds);
+        } else {
+            dr.ds_m.push(0.0);
+        }
+        dr.t_s.push(t);
+        dr.heading_rad.push(th - 0.3 + drift * t);
+        if k % per_fix == 0 {
+            let phi = (-(per_fix as f64 * dt) / s.markov_tau_s).exp();
+            for gi in &mut g {
+                *gi = phi * *gi
+                    + (1.0 - phi * phi).sqrt() * s.markov_m * rng.sample::<f64, _>(StandardNormal);
+            }
+            ft.push(t);
+            fe.push(x + g[0] + s.white_m * rng.sample::<f64, _>(StandardNormal));
+            fnn.push(y + g[1] + s.white_m * rng.sample::<f64, _>(StandardNormal));
+        }
+    }
+    let fe = odocal::sim::gps_receiver::filter_axis(&ft, &fe, &s.receiver);
+    let fnn = odocal::sim::gps_receiver::filter_axis(&ft, &fnn, &s.receiver);
+    let fixes = (0..ft.len())
+        .map(|j| Fix {
+            t_s: ft[j],
+            east_m: fe[j],
+            north_m: fnn[j],
+            rel_var_east: 1.0,
+            rel_var_north: 1.0,
+        })
+        .collect();
+    (dr, fixes)
+}
+
+/// E_s's interval at the power rule against receivers that filter and delay their fixes
+/// (issue 25 item 1): 200 synthetic drives of 10 min, each with the GPS error (white
+/// 0.3–1 m, Gauss–Markov 0–1 m over 20–120 s), the rate (1, 2.5 or 5 Hz), E_s (0.98–1.02) and
+/// the receiver (latency 0–1.5 s, a fading-memory filter of 0–1 s, or none) drawn; the
+/// estimator alone, as the pipeline calls it. Not yet at the power rule: measured 180/200
+/// (0.90) with width ratio 0.72 (2026-12-25), so the test holds the APPROXIMATE claim
+/// 0.85–0.95 two-sided (tests/common `assert_claimed_coverage`) and the width to 0.6–1.3;
+/// without the thinning these receivers gave 3–15 of 19 in the pipeline's study.
+#[test]
+fn e_s_covers_at_the_power_rule_with_receivers_that_filter_and_delay() {
+    use odocal::estimate::gps::{fit, Options};
+    use odocal::sim::gps_receiver::ReceiverFilter;
+    use rand::{Rng, SeedableRng};
+    use rayon::prelude::*;
+    let n = 200;
+    let t0 = std::time::Instant::now();
+    let out: Vec<(bool, f64, f64, bool)> = (0..n)
+        .into_par_iter()
+        .map(|seed| {
+            let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+            let s = SynthGps {
+                duration_s: 600.0,
+                rate_hz: [1.0, 2.5][rng.random_range(0..2)],
+                e_s: rng.random_range(0.98..1.02),
+                white_m: rng.random_range(0.3..1.0),
+                markov_m: rng.random_range(0.0..1.0),
+                markov_tau_s: rng.random_range(20.0..120.0),
+                receiver: ReceiverFilter {
+                    latency_s: [0.0, rng.random_range(0.0..1.5)][rng.random_range(0..2)],
+                    smoothing_s: [0.0, rng.random_range(0.0..RECEIVER_FILTER_HELD_S)]
+                        [rng.random_range(0..2)],
+                },
+            };
+            let (dr, fixes) = synth_gps(seed, &s);
+            let o = Options {
+                heading_rw_density: Some(4.5e-4),
+                ..Options::default()
+            };
+            let f = fit(&dr, &fixes, &o).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+            let hit = f.e_s.contains(s.e_s);
+            if !hit {
+                eprintln!(
+                    "seed {seed}: miss by {:+.2e} (sd {:.1e}), {:.1} Hz, receiver {:?}, noise {:?}, thinned {:?}",
+                    f.e_s.estimate - s.e_s,
+                    f.e_s.sd,
+                    s.rate_hz,
+                    s.receiver,
+                    f.noise,
+                    f.thinned_to_s
+                );
+            }
+            (hit, f.e_s.hi - f.e_s.lo, f.e_s.estimate - s.e_s, f.thinned_to_s.is_some())
+        })
+        .collect();
+    let hits = out.iter().filter(|o| o.0).count() as u64;
+    let widths: Vec<f64> = out.iter().map(|o| o.1).collect();
+    let errors: Vec<f64> = out.iter().map(|o| o.2).collect();
+    let thinned = out.iter().filter(|o| o.3).count();
+    eprintln!(
+        "{n} drives in {:.1} s, {thinned} thinned",
+        t0.elapsed().as_secs_f64()
+    );
+    let ratio = common::width_ratio("GPS E_s, receivers that filter", &widths, &errors, 0.95);
+    common::assert_claimed_coverage("GPS E_s, receivers that filter", hits, n, RECEIVER_CLAIM);
+    common::assert_width("GPS E_s, receivers that filter", ratio, 0.6..=1.3);
+}
+
+/// The coverage docs/gps.md states for E_s under receivers that filter and delay (APPROXIMATE:
+/// the thinning removes most of the too-narrow intervals, not all of them).
+const RECEIVER_CLAIM: (f64, f64) = (0.85, 0.95);
+
+/// The longest receiver filter time constant the CI's coverage check draws, s.
+const RECEIVER_FILTER_HELD_S: f64 = 1.0;

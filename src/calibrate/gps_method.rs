@@ -289,6 +289,36 @@ fn fit_or_warn(
     }
 }
 
+/// A fit whose scale is implausible although the two tracks first aligned at a plausible
+/// one (or whose Gauss–Newton did not converge) failed on its own: the GPS noise is too
+/// large for the track, and the configuration is not to blame (`gps-unestimated`, naming
+/// the noise, the span and what to do). None when the tracks themselves disagree.
+fn unsettled(fit: &gps::GpsFit, what: &str) -> Option<Diagnosis> {
+    let plausible = |v: f64| v > PLAUSIBLE_E_S.0 && v < PLAUSIBLE_E_S.1;
+    if !plausible(fit.start_e_s) && fit.converged {
+        return None;
+    }
+    let n = &fit.noise;
+    let how = if fit.converged {
+        "ended"
+    } else {
+        "did not converge and stopped"
+    };
+    Some(warn(
+        Code::GpsUnestimated,
+        format!(
+            "{what}: no E_s from GPS: the fit {how} at a scale of {:.3} although the wheels' and the GPS tracks first align at {:.3}: the GPS noise ({:.2} m white + {:.2} m correlated over {:.0} s) is too large for {:.0} s and {:.0} m of driving to fix the scale, and the robot's configuration is not what failed; record a longer drive (20-30 min, covering more ground) or with a better GPS fix",
+            fit.e_s.estimate,
+            fit.start_e_s,
+            n.white_sd_m,
+            n.correlated_sd_m,
+            n.correlation_time_s,
+            fit.span_s,
+            fit.travel_m
+        ),
+    ))
+}
+
 /// Fixes the fit left out before it started (outside the wheels' time span, a stamp used
 /// twice), said once (`gps-fixes-dropped`, info).
 fn dropped_warning(d: &gps::FixesDropped, what: &str, warnings: &mut Vec<Diagnosis>) {
@@ -382,6 +412,10 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
     dropped_warning(&fit.dropped, &what, warnings);
     let e = fit.e_s;
     if !(e.estimate > PLAUSIBLE_E_S.0 && e.estimate < PLAUSIBLE_E_S.1 && e.sd.is_finite()) {
+        if let Some(d) = unsettled(&fit, &what) {
+            warnings.push(d);
+            return None;
+        }
         warnings.push(warn(
             Code::GpsMismatch,
             format!(
@@ -412,4 +446,51 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
             &origin,
         )),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimate::uncertainty::Interval;
+
+    fn fit(start: f64, end: f64, converged: bool) -> gps::GpsFit {
+        gps::GpsFit {
+            e_s: Interval::wald(end, 0.01, 0.95),
+            noise: NoiseModel {
+                white_sd_m: 1.9,
+                correlated_sd_m: 0.4,
+                correlation_time_s: 60.0,
+            },
+            knots_rad: vec![0.0; 2],
+            knot_t_s: vec![0.0, 600.0],
+            heading_drift_radps: 0.0,
+            fixes_used: 3000,
+            thinned_to_s: None,
+            start_e_s: start,
+            converged,
+            fixes_rejected: 0,
+            dropped: gps::FixesDropped::default(),
+            travel_m: 600.0,
+            span_s: 600.0,
+            residual_rms_m: 2.0,
+            beyond_1_96: 0.05,
+        }
+    }
+
+    #[test]
+    fn a_fit_that_failed_on_noisy_data_is_not_blamed_on_the_configuration() {
+        // The sweep's failures at ~2 m white noise: the tracks align at 1.01, the fit ends at
+        // −0.33. The diagnosis names the noise and the span, not the wheel radius.
+        let d = unsettled(&fit(1.01, -0.33, true), "GPS topic /fix").expect("a diagnosis");
+        assert_eq!(d.code, Code::GpsUnestimated);
+        assert!(d.message.contains("too large for 600 s"), "{}", d.message);
+        assert!(d.message.contains("configuration is not what failed"));
+        assert!(!d.message.contains("wheel_diameter_m"));
+        // Not converged at all: the same cause, said so.
+        let d = unsettled(&fit(0.6, 0.3, false), "GPS topic /fix").expect("a diagnosis");
+        assert!(d.message.contains("did not converge"), "{}", d.message);
+        // Tracks that disagree from the start (wrong units, another robot) and a fit that
+        // settled there: the configuration's mismatch, not this.
+        assert!(unsettled(&fit(0.6, 0.61, true), "GPS topic /fix").is_none());
+    }
 }

@@ -147,8 +147,16 @@ pub struct GpsFit {
     /// shows as minus this).
     pub heading_drift_radps: f64,
     pub fixes_used: usize,
+    /// The fixes were thinned to this spacing, s, because their error's dominant
+    /// correlation was short (a receiver's own filter; None: all used).
+    pub thinned_to_s: Option<f64>,
     /// Fixes left out as gross outliers (beyond 8 robust sd of the first fit).
     pub fixes_rejected: usize,
+    /// The scale of the first alignment of the two tracks (before the fit's noise model and
+    /// heading correction): a fit that ends far from it did not settle.
+    pub start_e_s: f64,
+    /// The last Gauss–Newton fit converged (its steps fell below tolerance).
+    pub converged: bool,
     /// Fixes left out before the fit (non-finite, outside the wheels' span, duplicate stamps).
     pub dropped: FixesDropped,
     /// Wheel travel over the GPS span, m.
@@ -437,6 +445,8 @@ struct Solved {
     /// the whitened residuals there are the fit's.
     beta_lin: Vec<f64>,
     noise: (f64, f64),
+    /// The Gauss–Newton steps fell below their tolerance (not stopped at [`MAX_ITER`]).
+    converged: bool,
 }
 
 /// Most Gauss–Newton steps.
@@ -640,6 +650,7 @@ fn gauss_newton_sequential(
                 sigma2,
                 beta_lin,
                 noise,
+                converged: small,
             });
         }
     }
@@ -1077,6 +1088,80 @@ fn fit_noise(
     Ok((solved.expect("two rounds ran"), noise))
 }
 
+/// A correlated share at least this, with a correlation time at most [`SHORT_TAU_S`], is
+/// read as a receiver's own filter (or an interpolation for its latency) and thinned.
+const SHORT_Q: f64 = 0.5;
+/// The longest correlation time thinned, s: receivers' navigation filters and latencies
+/// (≤ 3 s) give REML correlation times under it; multipath and atmosphere wander over tens
+/// of seconds.
+const SHORT_TAU_S: f64 = 10.0;
+/// The fixes kept are this many correlation times apart (the filter's error correlation
+/// e^{−3}·(1 + 3) ≈ 0.2 at that lag for a critically damped α–β filter).
+const THIN_TAUS: f64 = 3.0;
+/// At least this many fixes are kept over the span (the spacing is capped at span / this).
+const MIN_THINNED: f64 = 150.0;
+
+/// The median spacing of the times, s.
+fn median_spacing(times: &[f64]) -> f64 {
+    let mut d: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
+    if d.is_empty() {
+        return 0.0;
+    }
+    d.sort_by(f64::total_cmp);
+    d[d.len() / 2]
+}
+
+/// Keeps the first fix and then each fix at least `spacing` s after the last kept.
+fn thin(times: &[f64], spacing: f64) -> Vec<bool> {
+    let mut last = f64::NEG_INFINITY;
+    times
+        .iter()
+        .map(|&t| {
+            let k = t - last >= spacing * (1.0 - 1e-9);
+            if k {
+                last = t;
+            }
+            k
+        })
+        .collect()
+}
+
+/// When REML puts the error mostly into a process with a short correlation time (a receiver's
+/// constant-velocity filter smooths its error over a few seconds; a latency read between
+/// solutions averages neighbours), the white + Gauss–Markov model cannot also hold the slow
+/// wander (multipath, atmosphere) that sets E_s's precision, and the interval would be
+/// several times too narrow. The fixes are thinned to a few such correlation times apart
+/// and the noise estimated again, up to twice: the result, the noise (q, τ) and the spacing
+/// the fixes were thinned to (None when not thinned).
+#[allow(clippy::type_complexity)]
+fn thin_short_correlation<'a>(
+    pr: Problem<'a>,
+    s: Solved,
+    noise: (f64, f64),
+    span: f64,
+    solver: Solver,
+) -> Result<(Problem<'a>, Solved, (f64, f64), Option<f64>), GpsError> {
+    let (mut pr, mut s, mut noise) = (pr, s, noise);
+    let mut spacing: Option<f64> = None;
+    for _ in 0..2 {
+        let (q, tau) = noise;
+        if !(q >= SHORT_Q && tau <= SHORT_TAU_S) {
+            break;
+        }
+        let period = median_spacing(&pr.times);
+        let want = (THIN_TAUS * tau).min(span / MIN_THINNED);
+        if want < 1.5 * period || spacing.is_some_and(|sp| want <= 1.2 * sp) {
+            break;
+        }
+        let keep = thin(&pr.times, want);
+        let sd = s.sigma2.sqrt().max(1e-6);
+        pr = pr.keeping(&keep);
+        let (s2, n2) = fit_noise(&pr, s.beta.clone(), (sd, span), solver)?;
+        (s, noise, spacing) = (s2, n2, Some(want));
+    }
+    Ok((pr, s, noise, spacing))
+}
+
 /// The number of whitened residuals (both axes) beyond `limit`, the residuals at `beta`
 /// whitened by the scalar Kalman filters of the noise (q, τ).
 fn whitened_beyond(pr: &Problem, beta: &[f64], (q, tau): (f64, f64), limit: f64) -> usize {
@@ -1147,6 +1232,7 @@ fn fit_with(
     let track0 = predict(&pr.p, &kn, &beta0, [0.0; 2]);
     check_moving(&gps_xy, &track0, travel)?;
     let beta = start(&pr, &gps_xy, &track0)?;
+    let start_e_s = beta[2];
     drop((gps_xy, track0));
 
     // Ordinary least squares first (white noise), then gross outliers out.
@@ -1158,7 +1244,10 @@ fn fit_with(
     let pr = pr.keeping(&keep);
 
     // Noise model by REML over a grid (correlated share q, correlation time τ), twice.
-    let (s, (q_best, tau_best)) = fit_noise(&pr, ols.beta, (sd0, span), solver)?;
+    let (s, noise) = fit_noise(&pr, ols.beta, (sd0, span), solver)?;
+    // A receiver that filters: the error's dominant correlation is short; thinned.
+    let (pr, s, (q_best, tau_best), thinned_to) =
+        thin_short_correlation(pr, s, noise, span, solver)?;
     let var_es = s.sigma2 * s.var_es_unit;
     let e_s = Interval::wald(s.beta[2], var_es.max(0.0).sqrt(), o.level);
     let (rms, beyond) = residual_summary(&pr, &s);
@@ -1173,6 +1262,9 @@ fn fit_with(
         knot_t_s: (0..nk).map(|m| kn.t0 + m as f64 * kn.h).collect(),
         knots_rad: s.beta[4..].to_vec(),
         fixes_used: pr.fixes.len(),
+        thinned_to_s: thinned_to,
+        start_e_s,
+        converged: s.converged,
         fixes_rejected: rejected,
         dropped,
         travel_m: travel,

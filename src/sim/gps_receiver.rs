@@ -53,6 +53,16 @@ fn at_time(t: &[f64], y: &[f64], at: f64) -> f64 {
     y[i - 1] + w * (y[i] - y[i - 1])
 }
 
+/// What a receiver with `f` publishes on one axis for the raw solutions `z` at the fix times
+/// `t` (s, increasing): the fading-memory filter's position at each t − latency.
+pub fn filter_axis(t: &[f64], z: &[f64], f: &ReceiverFilter) -> Vec<f64> {
+    if z.is_empty() {
+        return Vec::new();
+    }
+    let p = fading_memory(t, z, f.smoothing_s);
+    t.iter().map(|&s| at_time(t, &p, s - f.latency_s)).collect()
+}
+
 /// Replaces the drive's fixes by what a receiver with `f` publishes (same stamps, same
 /// covariance fields; latitude and longitude filtered and delayed). Fixes without a fix or
 /// with non-finite coordinates are left as they are and not fed to the filter.
@@ -87,12 +97,11 @@ pub fn apply(d: &mut FreeDrive, f: &ReceiverFilter) {
         .collect();
     let axis = |k: usize| -> Vec<f64> {
         let z: Vec<f64> = enu.iter().map(|p| p[k]).collect();
-        fading_memory(&t, &z, f.smoothing_s)
+        filter_axis(&t, &z, f)
     };
     let (east, north) = (axis(0), axis(1));
     for (j, &i) in good.iter().enumerate() {
-        let at = t[j] - f.latency_s;
-        let p = [at_time(&t, &east, at), at_time(&t, &north, at), enu[j][2]];
+        let p = [east[j], north[j], enu[j][2]];
         let g = frame.geodetic(p);
         d.gps[i].lat_deg = g.lat_deg;
         d.gps[i].lon_deg = g.lon_deg;

@@ -220,6 +220,7 @@ pub(super) fn gauss_newton(
                 sigma2,
                 beta_lin,
                 noise: (q, tau),
+                converged: small,
             });
         }
     }
