@@ -101,11 +101,14 @@ fn inverse(p: &Pose2) -> Pose2 {
 /// mounted where the trajectory method found it: each chain of intervals (see
 /// [`TrajectoryEstimate::chain_starts_ns`]) starts on the reference's pose and is integrated
 /// over the wheel samples to the chain's last interval; chains are separated by a NaN pose.
+/// Every wheel sample's pose is integrated; the poses of every `every`-th sample of a chain
+/// and its last are kept (1: all of them).
 pub fn odometry_on_reference(
     s: &Signals,
     t: &TrajectoryEstimate,
     name: &str,
     params: &WheelParams,
+    every: usize,
 ) -> Option<Trajectory> {
     let track = if t.on_ground_truth {
         s.truth.as_ref()?
@@ -151,8 +154,11 @@ pub fn odometry_on_reference(
             push(&mut out, last, Pose2::new(f64::NAN, f64::NAN, f64::NAN));
         }
         let robot0 = sensor0.compose(&unmount);
+        let every = every.max(1);
         replay(w, params, i0, i1, robot0, |i, p| {
-            push(&mut out, w.t_ns[i], p.compose(&mount));
+            if (i - i0).is_multiple_of(every) || i == i1 {
+                push(&mut out, w.t_ns[i], p.compose(&mount));
+            }
         });
     }
     (!out.t_ns.is_empty()).then_some(out)
@@ -237,6 +243,51 @@ pub fn replay_run(
     end
 }
 
+/// The end pose of one run replayed with each of `params`, as [`replay_run`] returns it
+/// (the same steps, bit for bit), in one pass over the wheel samples: each increment read
+/// once for all the parameter sets.
+fn run_ends(
+    w: &crate::signals::WheelTrack,
+    params: &[WheelParams],
+    m: &super::measure::RunMeasure,
+) -> Vec<Pose2> {
+    use crate::model::odometry::odometry_step;
+    let start = m.truth_start.map(|p| p.pose).unwrap_or(Pose2::ORIGIN);
+    let whole = [(m.i0, m.i1, m.truth_start)];
+    let pieces: Vec<(usize, usize, Option<crate::signals::truth::StopPose>)> =
+        if m.pieces.len() <= 1 {
+            whole.to_vec()
+        } else {
+            m.pieces
+                .iter()
+                .map(|p| (p.i0, p.i1, p.truth_start))
+                .collect()
+        };
+    let mut ends = vec![start; params.len()];
+    for (k, &(i0, i1, truth_start)) in pieces.iter().enumerate() {
+        for e in &mut ends {
+            *e = match (k, truth_start) {
+                (_, Some(t)) => t.pose,
+                (0, None) => start,
+                (_, None) => *e,
+            };
+        }
+        // A while loop: the dev build (opt-level 1) calls `Range::next` out of line.
+        let mut i = i0;
+        while i < i1 {
+            let (dr, dl) = (
+                w.right_rad[i + 1] - w.right_rad[i],
+                w.left_rad[i + 1] - w.left_rad[i],
+            );
+            for (e, p) in ends.iter_mut().zip(params) {
+                *e = odometry_step(*e, p.r_right * dr, p.r_left * dl, p.wheelbase);
+            }
+            i += 1;
+        }
+    }
+    ends
+}
+
 /// The ground-truth trajectory, with run/leg ids from the wheel samples' time spans.
 pub fn truth_trajectory(c: &Calibration, s: &Signals) -> Option<Trajectory> {
     let g = s.truth.as_ref()?;
@@ -293,12 +344,14 @@ fn slip_curve(c: &Calibration, belief: &WheelParams) -> Option<crate::output::Sl
 }
 
 /// The trajectories: ground truth, the moving reference, each parameter set's replay, and
-/// the odometry before and after on the trajectory method's reference.
+/// the odometry before and after on the trajectory method's reference (the pose of every
+/// `every`-th wheel sample, see [`odometry_on_reference`]).
 fn trajectories(
     c: &Calibration,
     s: &Signals,
     belief: &WheelParams,
     ms: &[(&'static str, WheelParams)],
+    every: usize,
 ) -> Vec<Trajectory> {
     let mut out = Vec::new();
     if let Some(t) = truth_trajectory(c, s) {
@@ -312,7 +365,7 @@ fn trajectories(
     }
     if let Some(t) = &c.trajectory {
         for (name, p) in [(ODOMETRY_BEFORE, *belief), (ODOMETRY_AFTER, t.wheels())] {
-            if let Some(tr) = odometry_on_reference(s, t, name, &p) {
+            if let Some(tr) = odometry_on_reference(s, t, name, &p, every) {
                 out.push(tr);
             }
         }
@@ -386,15 +439,14 @@ fn add_runs(
         *n += 1;
         let start = m.truth_start.map(|p| p.pose).unwrap_or(Pose2::ORIGIN);
         let end_truth = m.truth_end.map(|p| p.pose);
+        let params: Vec<WheelParams> = ms.iter().map(|(_, p)| *p).collect();
         let ends = ms
             .iter()
-            .map(|(name, p)| {
-                let end = replay_run(&s.wheels, p, m, |_, _| {});
-                MethodEnd {
-                    method: name.to_string(),
-                    end,
-                    error_m: end_truth.map(|e| (e.x - end.x).hypot(e.y - end.y)),
-                }
+            .zip(run_ends(&s.wheels, &params, m))
+            .map(|((name, _), end)| MethodEnd {
+                method: name.to_string(),
+                end,
+                error_m: end_truth.map(|e| (e.x - end.x).hypot(e.y - end.y)),
             })
             .collect();
         let covariance_xy = c
@@ -428,7 +480,10 @@ fn add_runs(
 /// trajectories (ground truth, reference, odometry before and after), the runs with each
 /// parameter set's end, stops and hand moves; without the per-method whole-recording
 /// replays, eq. 9's end ellipses and the time series, which only the per-run figures and
-/// Rerun show (a third of the full scene's cost on the demo).
+/// Rerun show (a third of the full scene's cost on the demo). The odometry before and after
+/// keeps the poses of every k-th wheel sample, k such that the whole recording gives at most
+/// the figures' [`MAX_LINE_POINTS`](crate::output::plots::MAX_LINE_POINTS) vertices a line
+/// (they would thin a longer line to that; every sample is still integrated).
 /// The map's trajectories are replayed on a second thread while the runs are.
 pub fn for_report(c: &Calibration, s: &Signals, belief: &WheelParams, recording: &str) -> Scene {
     let mut scene = Scene {
@@ -436,8 +491,12 @@ pub fn for_report(c: &Calibration, s: &Signals, belief: &WheelParams, recording:
         slip: slip_curve(c, belief),
         ..Default::default()
     };
+    let every = s
+        .wheels
+        .len()
+        .div_ceil(crate::output::plots::MAX_LINE_POINTS);
     scene.trajectories = std::thread::scope(|sc| {
-        let map = sc.spawn(|| trajectories(c, s, belief, &[]));
+        let map = sc.spawn(|| trajectories(c, s, belief, &[], every));
         add_runs(&mut scene, c, s, belief, &methods(c, belief), false);
         map.join().unwrap_or_else(|e| std::panic::resume_unwind(e))
     });
@@ -457,7 +516,7 @@ pub fn build_with(
     let mut scene = Scene {
         recording: recording.to_string(),
         slip: slip_curve(c, belief),
-        trajectories: trajectories(c, s, belief, ms),
+        trajectories: trajectories(c, s, belief, ms, 1),
         ..Default::default()
     };
     if let Some(t) = &c.trajectory {

@@ -41,7 +41,11 @@ use std::path::{Path, PathBuf};
 /// Figure size, px.
 const SIZE: (u32, u32) = (1150, 760);
 /// Most vertices drawn per polyline (longer trajectories are decimated for the figure).
-const MAX_LINE_POINTS: usize = 4000;
+pub(crate) const MAX_LINE_POINTS: usize = 4000;
+/// How far a drawn map line may depart from the polyline through all its vertices, px: half
+/// a pixel, what the vertices' rounding to whole pixels (the SVG's coordinates) already moves
+/// them ([`thin_to_pixels`]).
+const LINE_TOLERANCE_PX: f64 = 0.5;
 const MARGIN: u32 = 12;
 const X_LABEL_AREA: u32 = 45;
 const Y_LABEL_AREA: u32 = 70;
@@ -515,6 +519,136 @@ fn mesh(
         .map_err(plot_err)
 }
 
+/// Draws the polyline through `pts` (a trajectory on a map) with the vertices that show:
+/// [`thin_to_pixels`] on the chart's pixels. A straight leg of a thousand samples is drawn as
+/// its two ends; what the figure shows stays within [`LINE_TOLERANCE_PX`] of the line through
+/// every sample, and its text (plotters formats every vertex) is a fraction.
+fn draw_map_line(chart: &mut Chart2<'_, '_>, pts: &[(f64, f64)], style: ShapeStyle) -> Result<()> {
+    let kept = thin_to_pixels(pts, pixel_map(chart), LINE_TOLERANCE_PX);
+    chart
+        .draw_series(LineSeries::new(kept, style))
+        .map_err(plot_err)?;
+    Ok(())
+}
+
+/// The chart's map from data to pixels, `chart.backend_coord` computed as plotters does
+/// for `f64` axes (`Ranged::map` of `RangedCoordf64`), without its per-point call chain
+/// (a thousand instructions a point in the unoptimised dev build). A test checks the two
+/// agree.
+fn pixel_map(chart: &Chart2<'_, '_>) -> impl Fn(&(f64, f64)) -> (i32, i32) {
+    let (xr, yr) = (chart.x_range(), chart.y_range());
+    // The ends of the ranges land exactly on the pixel limits.
+    let lo = chart.backend_coord(&(xr.start, yr.start));
+    let hi = chart.backend_coord(&(xr.end, yr.end));
+    let axis = move |v: f64, r: &Range<f64>, l0: i32, l1: i32| -> i32 {
+        #[allow(clippy::float_cmp)]
+        if r.end == r.start {
+            return (l1 - l0) / 2;
+        }
+        let logic = (v - r.start) / (r.end - r.start);
+        let actual = l1 - l0;
+        if actual == 0 {
+            return l1;
+        }
+        if logic.is_infinite() {
+            return if logic.is_sign_positive() { l1 } else { l0 };
+        }
+        if actual > 0 {
+            l0 + (f64::from(actual) * logic + 1e-3).floor() as i32
+        } else {
+            l0 + (f64::from(actual) * logic - 1e-3).ceil() as i32
+        }
+    };
+    move |p| (axis(p.0, &xr, lo.0, hi.0), axis(p.1, &yr, lo.1, hi.1))
+}
+
+/// The points of the polyline `pts` a figure needs at its pixels (`pixel` maps a point to
+/// its pixel, as the chart draws it): consecutive points on one pixel drawn once, and of
+/// the rest those that Douglas–Peucker keeps for the pixels' polyline at `tolerance_px`
+/// (every point left out lies within `tolerance_px` of the segment between its kept
+/// neighbours; distances to the segment, so a reversal on a line keeps its turning point).
+/// The first and last pixels are always kept.
+pub(crate) fn thin_to_pixels(
+    pts: &[(f64, f64)],
+    pixel: impl Fn(&(f64, f64)) -> (i32, i32),
+    tolerance_px: f64,
+) -> Vec<(f64, f64)> {
+    // The points on distinct pixels (in a row), and those pixels.
+    let mut kept_pts: Vec<(f64, f64)> = Vec::with_capacity(pts.len());
+    let mut px: Vec<(f64, f64)> = Vec::with_capacity(pts.len());
+    let mut last = None;
+    for p in pts {
+        let q = pixel(p);
+        if last != Some(q) {
+            kept_pts.push(*p);
+            px.push((f64::from(q.0), f64::from(q.1)));
+            last = Some(q);
+        }
+    }
+    let n = px.len();
+    if n <= 2 {
+        return kept_pts;
+    }
+    // Douglas–Peucker over stretches of at most THIN_STRETCH pixels (their ends kept): a few
+    // more vertices, and its cost n·log(stretch) instead of up to n² on a recording's loops.
+    const THIN_STRETCH: usize = 256;
+    let mut keep = vec![false; n];
+    let tol2 = tolerance_px * tolerance_px;
+    let mut stack: Vec<(usize, usize)> = (0..n - 1)
+        .step_by(THIN_STRETCH)
+        .map(|a| (a, (a + THIN_STRETCH).min(n - 1)))
+        .collect();
+    for &(a, b) in &stack {
+        keep[a] = true;
+        keep[b] = true;
+    }
+    while let Some((a, b)) = stack.pop() {
+        let (far, d2) = farthest_from_segment(&px[a..=b]);
+        if d2 > tol2 {
+            let far = a + far;
+            keep[far] = true;
+            stack.push((a, far));
+            stack.push((far, b));
+        }
+    }
+    kept_pts
+        .into_iter()
+        .zip(keep)
+        .filter_map(|(p, k)| k.then_some(p))
+        .collect()
+}
+
+/// The inner point of `p` farthest from the segment between its first and last, with its
+/// squared distance (−1 without inner points).
+fn farthest_from_segment(p: &[(f64, f64)]) -> (usize, f64) {
+    let (a, b) = (p[0], p[p.len() - 1]);
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let len2 = dx * dx + dy * dy;
+    let mut best = (0, -1.0);
+    // A while loop: the dev build (opt-level 1) calls `Range::next` out of line, 45
+    // instructions an iteration (four times the body).
+    let mut i = 0;
+    while i + 2 < p.len() {
+        i += 1;
+        let q = p[i];
+        let (ex, ey) = (q.0 - a.0, q.1 - a.1);
+        let dot = ex * dx + ey * dy;
+        let d2 = if dot <= 0.0 || len2 == 0.0 {
+            ex * ex + ey * ey
+        } else if dot >= len2 {
+            let (fx, fy) = (q.0 - b.0, q.1 - b.1);
+            fx * fx + fy * fy
+        } else {
+            let cross = ex * dy - ey * dx;
+            cross * cross / len2
+        };
+        if d2 > best.1 {
+            best = (i, d2);
+        }
+    }
+    best
+}
+
 // ---------------------------------------------------------------------------------------
 // (a) Per-run top-down trajectories
 
@@ -558,9 +692,7 @@ fn run_figure(scene: &Scene, run: &RunMarker) -> Result<Option<String>> {
         let mut legend = Vec::new();
         for l in &lines {
             let width = if is_truth(&l.traj.method) { 3 } else { 2 };
-            chart
-                .draw_series(LineSeries::new(l.pts.clone(), l.color.stroke_width(width)))
-                .map_err(plot_err)?;
+            draw_map_line(&mut chart, &l.pts, l.color.stroke_width(width))?;
             legend.push((
                 method_legend(run, &l.traj.method),
                 Mark::Line(l.color, width),
@@ -722,9 +854,7 @@ fn draw_segmentation_runs(
 ) -> Result<Vec<(String, Mark)>> {
     let grey = RGBColor(200, 200, 200);
     for p in all {
-        chart
-            .draw_series(LineSeries::new(p.clone(), grey.stroke_width(1)))
-            .map_err(plot_err)?;
+        draw_map_line(chart, p, grey.stroke_width(1))?;
     }
     let mut legend: Vec<(String, Mark)> = vec![("not in a run".to_string(), Mark::Line(grey, 1))];
     let mut kinds: Vec<&str> = Vec::new();
@@ -733,9 +863,7 @@ fn draw_segmentation_runs(
             continue;
         }
         let c = rgb(super::run_rgb(&r.kind));
-        chart
-            .draw_series(LineSeries::new(pts.clone(), c.stroke_width(3)))
-            .map_err(plot_err)?;
+        draw_map_line(chart, pts, c.stroke_width(3))?;
         if !kinds.contains(&r.kind.as_str()) {
             kinds.push(&r.kind);
             legend.push((format!("run: {}", r.kind), Mark::Line(c, 3)));
@@ -953,9 +1081,7 @@ fn trajectory_method_figure(scene: &Scene) -> Result<Option<String>> {
         let mut legend = Vec::new();
         for (label, color, width, ps) in &lines {
             for p in ps {
-                chart
-                    .draw_series(LineSeries::new(p.clone(), color.stroke_width(*width)))
-                    .map_err(plot_err)?;
+                draw_map_line(&mut chart, p, color.stroke_width(*width))?;
             }
             legend.push((label.clone(), Mark::Line(*color, *width)));
         }
@@ -1551,6 +1677,77 @@ mod tests {
         let (m, s) = mean_sd(&[1.0, 2.0, 3.0]);
         assert!((m - 2.0).abs() < 1e-12 && (s - 1.0).abs() < 1e-12);
         assert_eq!(mean_sd(&[5.0]), (5.0, 0.0));
+    }
+
+    #[test]
+    fn pixel_map_is_plotters_backend_coord() {
+        let mut svg = String::new();
+        let root = SVGBackend::with_string(&mut svg, (1300, 900)).into_drawing_area();
+        let b = Bounds {
+            x0: -3.7,
+            x1: 11.2,
+            y0: -0.4,
+            y1: 5.9,
+        };
+        let chart = map_chart(&root, &b, 0.5).unwrap();
+        let map = pixel_map(&chart);
+        let mut v = 0.123_f64;
+        for _ in 0..20_000 {
+            // Points inside and outside the ranges, on no particular grid.
+            v = (v * 7.77 + 0.31).fract();
+            let p = (-10.0 + 30.0 * v, -8.0 + 20.0 * (v * 13.1).fract());
+            assert_eq!(map(&p), chart.backend_coord(&p), "{p:?}");
+        }
+    }
+
+    #[test]
+    fn thinning_keeps_shape_within_tolerance() {
+        // A square's back-and-forth with noise of a tenth of a pixel, a spot turn (many
+        // samples on one pixel), a reversal on a line, and a circle.
+        let mut pts = Vec::new();
+        for i in 0..=1000 {
+            pts.push((i as f64 * 0.3, 0.05 * ((i * 7) % 5) as f64 / 5.0));
+        }
+        pts.extend(std::iter::repeat_n((300.0, 0.0), 50));
+        for i in 0..=500 {
+            pts.push((300.0 - i as f64 * 0.4, 0.0));
+        }
+        for i in 0..=2000 {
+            let a = i as f64 * std::f64::consts::TAU / 2000.0;
+            pts.push((100.0 + 80.0 * a.cos(), 100.0 + 80.0 * a.sin()));
+        }
+        let px = |p: &(f64, f64)| (p.0.round() as i32, p.1.round() as i32);
+        let kept = thin_to_pixels(&pts, px, 0.5);
+        assert!(
+            kept.len() < pts.len() / 10,
+            "{} of {}",
+            kept.len(),
+            pts.len()
+        );
+        assert_eq!(px(&kept[0]), px(&pts[0]));
+        assert_eq!(px(kept.last().unwrap()), px(pts.last().unwrap()));
+        // The reversal's far end (x = 300 px) is kept.
+        assert!(kept.iter().any(|p| px(p) == (300, 0)));
+        // Every original point's pixel within 0.5 px of the kept polyline (plus rounding).
+        let f = |p: &(f64, f64)| {
+            let q = px(p);
+            (f64::from(q.0), f64::from(q.1))
+        };
+        let k: Vec<(f64, f64)> = kept.iter().map(f).collect();
+        for p in &pts {
+            let d2 = k
+                .windows(2)
+                .map(|w| farthest_from_segment(&[w[0], f(p), w[1]]).1)
+                .fold(f64::INFINITY, f64::min);
+            assert!(d2 <= 0.25 + 1e-9, "{p:?} is {} px off", d2.sqrt());
+        }
+        // Kept points are original points, in order.
+        let mut j = 0;
+        for q in &kept {
+            while pts[j] != *q {
+                j += 1;
+            }
+        }
     }
 
     #[test]
