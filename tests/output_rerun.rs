@@ -240,24 +240,8 @@ fn rrd_has_residuals_stops_hand_moves_and_a_top_down_eye() {
     }
 
     // The blueprint store.
-    let bp = common::run_python(
-        r#"
-import json, sys
-from rerun.experimental import RrdReader
-r = RrdReader(sys.argv[1])
-out = {}
-for c in r.stream(store=r.blueprints()[0]).to_chunks():
-    rb = c.to_record_batch()
-    e = out.setdefault(c.entity_path, {})
-    for n in rb.schema.names:
-        if ":" in n:
-            e[n] = rb.column(n).to_pylist()[-1]
-print(json.dumps(out))
-"#,
-        &[&path],
-    );
-    let bp: serde_json::Value = serde_json::from_str(&bp).unwrap();
-    let bp = bp.as_object().unwrap();
+    let bp = blueprint(&path);
+    let bp = &bp;
     let eye = odocal::output::rerun_log::top_down_eye(&scene).unwrap();
     let maps: Vec<&String> = bp
         .iter()
