@@ -240,8 +240,7 @@ fn rrd_has_residuals_stops_hand_moves_and_a_top_down_eye() {
     }
 
     // The blueprint store.
-    let bp = blueprint(&path);
-    let bp = &bp;
+    let bp = &blueprint(&path);
     let eye = odocal::output::rerun_log::top_down_eye(&scene).unwrap();
     let maps: Vec<&String> = bp
         .iter()
