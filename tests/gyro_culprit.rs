@@ -49,22 +49,13 @@ fn calibrate(rec: &Path, config: Option<&str>) -> Value {
     serde_json::from_slice(&cmd.run_ok().stdout).unwrap()
 }
 
-fn codes(v: &Value) -> Vec<String> {
-    v["warnings"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|w| w["code"].as_str().unwrap().to_string())
-        .collect()
-}
-
 fn message<'a>(v: &'a Value, code: &str) -> &'a str {
     v["warnings"]
         .as_array()
         .unwrap()
         .iter()
         .find(|w| w["code"] == code)
-        .unwrap_or_else(|| panic!("no {code} in {:?}", codes(v)))["message"]
+        .unwrap_or_else(|| panic!("no {code} in {:?}", common::codes(v)))["message"]
         .as_str()
         .unwrap()
 }
@@ -100,7 +91,7 @@ fn an_upside_down_imu_read_through_its_z_rate_blames_the_gyro_not_the_wheels() {
             ],
         );
         let v = calibrate(&rec, Some(Z_RATE));
-        let c = codes(&v);
+        let c = common::codes(&v);
         for bad in [
             "wheels-swapped",
             "gyro-scale-corrected",
@@ -125,7 +116,7 @@ fn an_upside_down_imu_read_through_its_z_rate_blames_the_gyro_not_the_wheels() {
         assert_eq!(v["parameters"]["method"], "heading", "seed {seed}");
         // Read through its declared mounting, the same IMU is fine: no blame, the gyro used.
         let v = calibrate(&rec, None);
-        let c = codes(&v);
+        let c = common::codes(&v);
         for bad in [
             "gyro-rate-contradicts-tf",
             "gyro-contradicts-ground-truth",
@@ -152,7 +143,7 @@ fn a_gyro_scale_error_beyond_five_percent_is_a_diagnosis_not_a_correction() {
             &["--seed", seed, "--gyro-scale-error", &s.to_string()],
         );
         let v = calibrate(&rec, None);
-        let c = codes(&v);
+        let c = common::codes(&v);
         let g = &v["gyro_scale"];
         let measured = g["scale_error"].as_f64().unwrap();
         assert!((measured - s).abs() < 0.002, "{measured} vs {s}");
@@ -184,7 +175,7 @@ fn swapped_wheels_are_still_the_wheels_fault_when_the_gyro_agrees_with_the_groun
     session(&rec, &["--seed", "4"]);
     let swapped = "[encoder]\ntopic = \"/joint_states\"\nleft = \"position[name=right_wheel_joint]\"\nright = \"position[name=left_wheel_joint]\"\n";
     let v = calibrate(&rec, Some(swapped));
-    let c = codes(&v);
+    let c = common::codes(&v);
     assert!(
         !c.iter()
             .any(|x| x.starts_with("gyro-contradicts") || x == "gyro-scale-implausible"),

@@ -41,15 +41,6 @@ fn reports(seeds: &[u64]) -> Vec<(u64, Value)> {
     })
 }
 
-fn codes(v: &Value) -> Vec<String> {
-    v["warnings"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|w| w["code"].as_str().unwrap().to_string())
-        .collect()
-}
-
 #[test]
 fn hand_turns_are_left_out_of_the_axis_detection_and_the_gyro_method() {
     for (seed, v) in reports(&[1, 2, 3]) {
@@ -70,7 +61,7 @@ fn hand_turns_are_left_out_of_the_axis_detection_and_the_gyro_method() {
         assert!(n >= 30, "seed {seed}: {n} handled stretches");
         assert!(g["handling_excluded_s"].as_f64().unwrap() > 30.0 * 2.0);
         assert!(g["residual_check"]["correlation"].as_f64().unwrap() > 0.99);
-        let c = codes(&v);
+        let c = common::codes(&v);
         for bad in ["gyro-unmatched", "gyro-axis-unclear"] {
             assert!(!c.iter().any(|x| x == bad), "seed {seed}: {c:?}");
         }
@@ -104,7 +95,7 @@ fn hand_turn_sessions_without_ground_truth_give_the_gyro_method_at_the_truth() {
         );
         let n = g["handling_excluded"].as_u64().unwrap();
         assert!((30..=32).contains(&n), "seed {seed}: {n} handled stretches");
-        let c = codes(&v);
+        let c = common::codes(&v);
         assert!(!c.iter().any(|x| x == "multiplier-absorbs-slip"), "{c:?}");
     }
 }

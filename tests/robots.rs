@@ -48,15 +48,6 @@ fn heading(doc: &serde_json::Value, s: &SessionSpec) -> ([f64; 2], bool) {
     ([f("e_b"), f("e_d")], holds)
 }
 
-fn codes(doc: &serde_json::Value) -> Vec<String> {
-    doc["warnings"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|w| w["code"].as_str().unwrap().to_string())
-        .collect()
-}
-
 #[test]
 fn a_kobuki_calibrates_with_no_config_at_its_fractional_ticks_per_rev() {
     for seed in [41, 42] {
@@ -101,7 +92,7 @@ fn a_turtlebot3_needs_only_its_model() {
         let s = on_platform(seed, EncoderLayout::Turtlebot3, id);
         // Its SensorState does not say Burger or Waffle: named, not guessed.
         let doc = document(&s, "");
-        assert!(codes(&doc).contains(&"robot-model-ambiguous".to_string()));
+        assert!(common::codes(&doc).contains(&"robot-model-ambiguous".to_string()));
         let r = &doc["robot"];
         assert!(r["model"].is_null());
         assert_eq!(r["candidates"][0], "turtlebot3_burger");
@@ -110,7 +101,7 @@ fn a_turtlebot3_needs_only_its_model() {
         assert_eq!(r["wheelbase_m"]["from"], "default");
         // With the model alone it calibrates, and the YAML's wheelbase is the robot's.
         let doc = document(&s, &format!("[robot]\nmodel = \"{id}\"\n"));
-        assert!(!codes(&doc).contains(&"robot-model-ambiguous".to_string()));
+        assert!(!common::codes(&doc).contains(&"robot-model-ambiguous".to_string()));
         assert_eq!(doc["robot"]["model_from"], "config [robot] model");
         let (e, holds) = heading(&doc, &s);
         assert!(holds, "{id}: heading {e:?}, truth {:?}", s.factors);

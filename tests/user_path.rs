@@ -168,15 +168,6 @@ fn sim(out: &Path, flags: &[&str]) {
         .run_ok();
 }
 
-fn codes(doc: &serde_json::Value) -> Vec<String> {
-    doc["warnings"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|w| w["code"].as_str().unwrap().to_string())
-        .collect()
-}
-
 /// Two simulated sessions with the same start time given together are two sessions, not one
 /// recording: `overlapping-sessions` names both files. One session (the demo, or a session
 /// beside a file of its ground truth alone) has no such warning.
@@ -207,14 +198,14 @@ fn overlapping_sessions_are_diagnosed() {
         .unwrap()
         .iter()
         .find(|w| w["code"] == "overlapping-sessions")
-        .unwrap_or_else(|| panic!("{:?}", codes(&doc)));
+        .unwrap_or_else(|| panic!("{:?}", common::codes(&doc)));
     let m = w["message"].as_str().unwrap();
     assert!(m.contains("a.mcap") && m.contains("b.mcap"), "{m}");
     let one = calibrate(&[&a], &CalibrateOptions::default());
     let one = one.unwrap_or_else(|e| e.report().cloned().unwrap());
-    assert!(!codes(&one).contains(&"overlapping-sessions".to_string()));
+    assert!(!common::codes(&one).contains(&"overlapping-sessions".to_string()));
     let demo_doc = calibrate(&[&demo()], &CalibrateOptions::default()).unwrap();
-    assert!(!codes(&demo_doc).contains(&"overlapping-sessions".to_string()));
+    assert!(!common::codes(&demo_doc).contains(&"overlapping-sessions".to_string()));
 }
 
 /// `simulate --free-drive`'s `/reference/pose` is found by `calibrate` without a config: the
@@ -256,7 +247,11 @@ fn the_free_drive_reference_needs_no_config() {
         )
         .unwrap();
         let t = &auto["methods"]["trajectory"];
-        assert!(t.is_object(), "no trajectory estimate: {:?}", codes(&auto));
+        assert!(
+            t.is_object(),
+            "no trajectory estimate: {:?}",
+            common::codes(&auto)
+        );
         assert_eq!(t, &configured["methods"]["trajectory"]);
         let close = |k: &str, want: f64, tol: f64| {
             let v = t[k].as_f64().unwrap();

@@ -256,3 +256,13 @@ pub fn vm_peak_mb() -> f64 {
         .expect("VmPeak in /proc/self/status");
     kb / 1024.0
 }
+
+/// The diagnosis codes of a `calibrate --json` document's `warnings`, in order.
+pub fn codes(doc: &serde_json::Value) -> Vec<String> {
+    doc["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w["code"].as_str().unwrap().to_string())
+        .collect()
+}
