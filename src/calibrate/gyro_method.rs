@@ -311,19 +311,31 @@ fn split(w: &WheelTrack, belief: &WheelParams, (a, b): (i64, i64), len_s: f64) -
         .collect()
 }
 
-/// Intervals of driving, none across a handled span: (spans, intervals, left out for data
-/// gaps).
-#[allow(clippy::too_many_arguments)]
-pub fn intervals(
-    w: &WheelTrack,
-    g: &GyroTrack,
-    seg: &Segmentation,
-    handled: &Handling,
-    belief: &WheelParams,
-    bias: f64,
-    gyro_scale: f64,
-    len_s: f64,
-) -> (Vec<(i64, i64)>, Vec<GyroInterval>, usize) {
+/// What the gyro method's intervals are cut from: the tracks, the segmentation and the
+/// handled spans, the belief, and the gyro's bias (rad/s) and scale error.
+#[derive(Clone, Copy)]
+pub struct Driving<'a> {
+    pub w: &'a WheelTrack,
+    pub g: &'a GyroTrack,
+    pub seg: &'a Segmentation,
+    pub handled: &'a Handling,
+    pub belief: &'a WheelParams,
+    pub bias: f64,
+    pub gyro_scale: f64,
+}
+
+/// Intervals of driving of about `len_s`, none across a handled span: (spans, intervals,
+/// left out for data gaps).
+pub fn intervals(d: &Driving, len_s: f64) -> (Vec<(i64, i64)>, Vec<GyroInterval>, usize) {
+    let Driving {
+        w,
+        g,
+        seg,
+        handled,
+        belief,
+        bias,
+        gyro_scale,
+    } = *d;
     let (mut spans, mut out, mut gaps) = (Vec::new(), Vec::new(), 0);
     let (Some(&g0), Some(&g1)) = (g.t_ns.first(), g.t_ns.last()) else {
         return (spans, out, 0);
@@ -526,7 +538,16 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
     let handled = Handling::new(w, g, x.segmentation, belief, bias);
     let len_s = interval_length(w, x.segmentation, &handled);
     let seg = x.segmentation;
-    let (spans, iv, gaps) = intervals(w, g, seg, &handled, belief, bias.bias, s_corr, len_s);
+    let cut = Driving {
+        w,
+        g,
+        seg,
+        handled: &handled,
+        belief,
+        bias: bias.bias,
+        gyro_scale: s_corr,
+    };
+    let (spans, iv, gaps) = intervals(&cut, len_s);
     let model = residual_model(g, bias, opt, x.gyro_scale);
     if iv.is_empty() {
         warnings.push(warn(
@@ -564,16 +585,7 @@ pub fn estimate(x: &Inputs, opt: &Options, warnings: &mut Vec<Diagnosis>) -> Opt
         slip: None,
         driving,
     };
-    let (_, short, _) = intervals(
-        w,
-        g,
-        seg,
-        &handled,
-        belief,
-        bias.bias,
-        s_corr,
-        RATE_INTERVAL_S,
-    );
+    let (_, short, _) = intervals(&cut, RATE_INTERVAL_S);
     est.slip = slip(&short, &est, belief, &model, opt, warnings);
     Some(est)
 }
