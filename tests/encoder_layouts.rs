@@ -175,18 +175,12 @@ fn the_command_line_writes_a_layout_and_the_error_gives_the_config_that_reads_it
     assert!(section.contains("left_topic = \"/lwheel\""), "{section}");
     let cfg = dir.path().join("odocal.toml");
     std::fs::write(&cfg, section).unwrap();
-    let o = common::odocal()
-        .args(["calibrate", "--quiet", "--json", "--config"])
-        .arg(&cfg)
-        .arg(&rec)
-        .output()
-        .unwrap();
-    assert!(
-        o.status.code().is_some_and(|c| c == 0 || c == 2),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
+    let v = common::json_of(
+        common::odocal()
+            .args(["calibrate", "--quiet", "--json", "--config"])
+            .arg(&cfg)
+            .arg(&rec),
     );
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let e_b = v["methods"]["heading"]["e_b"].as_f64().unwrap();
     assert!((e_b - 0.98).abs() < 0.01, "{e_b}");
     let codes: Vec<&str> = (v["warnings"].as_array().unwrap().iter())

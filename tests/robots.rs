@@ -135,17 +135,11 @@ fn the_command_line_simulates_a_kobuki_and_calibrates_it_without_a_config() {
     let truth: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("kobuki.truth.json")).unwrap())
             .unwrap();
-    let o = common::odocal()
-        .args(["calibrate", "--quiet", "--json"])
-        .arg(&rec)
-        .output()
-        .unwrap();
-    assert!(
-        o.status.code().is_some_and(|c| c == 0 || c == 2),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
+    let v = common::json_of(
+        common::odocal()
+            .args(["calibrate", "--quiet", "--json"])
+            .arg(&rec),
     );
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["robot"]["model"], "kobuki");
     assert_eq!(v["robot"]["wheelbase_m"]["value"], 0.23);
     let h = &v["methods"]["heading"];
@@ -177,18 +171,12 @@ fn replay_uses_the_robot_the_message_types_tell() {
         .output()
         .unwrap();
     let yaml = dir.path().join("ddc.yaml");
-    let o = common::odocal()
-        .args(["calibrate", "--quiet", "--json", "--ros2-control"])
-        .arg(&yaml)
-        .arg(&rec)
-        .output()
-        .unwrap();
-    assert!(
-        o.status.code().is_some_and(|c| c == 0 || c == 2),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
+    let c = common::json_of(
+        common::odocal()
+            .args(["calibrate", "--quiet", "--json", "--ros2-control"])
+            .arg(&yaml)
+            .arg(&rec),
     );
-    let c: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(c["robot"]["model"], "kobuki");
     let text = std::fs::read_to_string(&yaml).unwrap();
     let only_multipliers: String = text

@@ -266,3 +266,17 @@ pub fn codes(doc: &serde_json::Value) -> Vec<String> {
         .map(|w| w["code"].as_str().unwrap().to_string())
         .collect()
 }
+
+/// Runs an odocal command that prints a JSON document (`--json`), asserting it ended with
+/// the exit code of a result (0, or 2 for a result with warnings), and returns the document.
+pub fn json_of(cmd: &mut Command) -> serde_json::Value {
+    let o = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    assert!(
+        o.status.code().is_some_and(|c| c == 0 || c == 2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    serde_json::from_slice(&o.stdout).unwrap()
+}
